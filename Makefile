@@ -1,0 +1,57 @@
+# Two commands for a fresh machine: `make run` (set up + main job) and `make test` (set up + tests).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-dev
+BENCH_STAMP := $(VENV)/.installed-bench
+export MUJOCO_GL ?= egl
+export JAX_PLATFORMS ?= cpu
+
+.PHONY: setup run test test-all bench lab browser-deps lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev,bench]"
+	touch $(BENCH_STAMP)
+
+setup: $(STAMP)
+
+## The main job: demonstrations -> train -> Table I -> tray scenario.
+run: setup
+	$(VENV)/bin/imfo run --out out
+
+## The CI test suite (slow cases excluded; see test-all).
+test: setup
+	$(PY) -m pytest -q
+
+## Everything, including slow and browser-driven cases.
+test-all: setup browser-deps
+	$(PY) -m pytest -q -m ""
+
+## Debian's chromium for the real-browser test (never `playwright install`).
+browser-deps:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
+	  || { echo "chromium missing and could not be installed with apt-get" >&2; exit 1; }; }
+
+bench: $(BENCH_STAMP)
+	$(PY) bench/planner.py
+	$(PY) bench/gplvm.py
+	$(PY) bench/speed_baselines.py
+	$(PY) bench/runtime.py
+
+## JupyterLab on 127.0.0.1 with the workbench notebooks.
+lab: setup
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser $$( [ "$$(id -u)" = 0 ] && echo --allow-root ) notebooks
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

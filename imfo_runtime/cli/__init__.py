@@ -1,0 +1,52 @@
+"""The ``imfo`` console command: one subcommand group per concern; handlers only delegate.
+
+Each ``imfo_runtime.cli.<group>`` module has ``register(subparsers)``, adding its subcommands with
+``set_defaults(handler=...)``. A handler returns the exit status. Bad input (``ValueError``,
+including :class:`imfo_runtime.errors.InputError`, and missing files) prints one line on stderr
+and exits 2, as argparse does for malformed arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["build_parser", "main"]
+
+# Group modules, in the order their subcommands appear in `imfo --help`.
+_GROUPS = ("demos", "plan", "learning", "scenario", "runtime", "pipeline")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the full ``imfo`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="imfo",
+        description="IMFO Workbench: speed-adaptive learning from demonstration for the JACO.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in _GROUPS:
+        importlib.import_module(f"{__name__}.{name}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``imfo`` command line; return (and exit with) its status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        status = int(args.handler(args) or 0)
+    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"imfo: error: {message}", file=sys.stderr)
+        status = 2
+    except KeyboardInterrupt:
+        status = 130
+    if argv is None:
+        sys.exit(status)
+    return status
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

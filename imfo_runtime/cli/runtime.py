@@ -1,0 +1,9 @@
+"""`imfo` subcommands for the runtime group (filled in by the issue that owns it)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this group's subcommands to ``sub``."""

@@ -1,0 +1,3 @@
+"""demos subpackage."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""execution subpackage."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""learning subpackage."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""robot subpackage."""
+
+__all__: list[str] = []

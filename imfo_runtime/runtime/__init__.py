@@ -1,0 +1,3 @@
+"""runtime subpackage."""
+
+__all__: list[str] = []

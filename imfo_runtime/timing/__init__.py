@@ -1,0 +1,3 @@
+"""timing subpackage."""
+
+__all__: list[str] = []

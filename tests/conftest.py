@@ -1,0 +1,22 @@
+"""Shared test set-up: headless rendering, CPU JAX, and per-area fixture plugins."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+# Each area keeps its shared fixtures in its own module (tests/_fixtures_<area>.py).
+pytest_plugins: list[str] = []
+
+
+@pytest.fixture
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])

@@ -1,0 +1,3 @@
+"""Notebook widgets for IMFO Workbench; they only call imfo_runtime."""
+
+__all__: list[str] = []
