@@ -1,3 +1,10 @@
-"""robot subpackage."""
+"""robot subpackage: the Kinova JACO model, its scene, kinematics and tracking control."""
 
-__all__: list[str] = []
+from imfo_runtime.robot.jaco import *  # noqa: F403
+from imfo_runtime.robot.jaco import __all__ as _jaco_all
+from imfo_runtime.robot.kinematics import *  # noqa: F403
+from imfo_runtime.robot.kinematics import __all__ as _kinematics_all
+from imfo_runtime.robot.scene import *  # noqa: F403
+from imfo_runtime.robot.scene import __all__ as _scene_all
+
+__all__: list[str] = [*_jaco_all, *_kinematics_all, *_scene_all]

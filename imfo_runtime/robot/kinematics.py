@@ -1,0 +1,477 @@
+"""Forward and inverse kinematics of the JACO, and the paper's three grasp poses (Fig. 2).
+
+FK runs ``mj_kinematics`` on a cached arm-only model (the scene does not move the arm, and the
+world frame is the JACO base frame in both), one ``MjData`` per thread, so calls are cheap
+(~10 us) and safe from several threads. IK is damped least squares on MuJoCo site Jacobians
+(Levenberg-Marquardt damping, step cap, joint limits as an active set, a null-space pull toward
+the warm start for the redundant position-only case); see ``solve_ik``.
+
+Grasp poses. In the grip-site frame, +z is the approach axis (palm -> fingertips), +x points to
+finger 1 (the "thumb") and -x to fingers 2 and 3, which sit side by side along y. A handle
+(a vertical bar) is grasped with the approach axis horizontal and y vertical, so the thumb and the
+two fingers close around it horizontally. The three grasp ids of the paper (handle grasped
+left / centre / right = 0 / 1 / 2) are approach directions to the handle, turned about the vertical
+by ``yaw_offset`` (+35 deg, 0, -35 deg: "left" comes from the robot's left, i.e. counter-clockwise
+seen from above) and tilted ``GRASP_PITCH`` (15 deg) down, each with its finger closure.
+"""
+
+from __future__ import annotations
+
+import threading
+from functools import lru_cache
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.robot.jaco import (
+    ARM_LOWER,
+    ARM_UPPER,
+    GRIP_SITE,
+    HOME_Q,
+    PINCH_SITE,
+    WRIST_SITE,
+    build_jaco_model,
+)
+
+__all__ = [
+    "GRASP_PITCH",
+    "GRASP_POSES",
+    "approach_yaw_to",
+    "GraspPose",
+    "IKResult",
+    "IKPathResult",
+    "forward_kinematics",
+    "grasp_fingers",
+    "grasp_orientation",
+    "grip_path",
+    "orientation_error",
+    "site_jacobian",
+    "site_poses",
+    "solve_ik",
+    "solve_ik_path",
+]
+
+_SITES = {
+    "gripsite": GRIP_SITE,
+    GRIP_SITE: GRIP_SITE,
+    "pinchsite": PINCH_SITE,
+    PINCH_SITE: PINCH_SITE,
+    "wristsite": WRIST_SITE,
+}
+
+
+class IKResult(NamedTuple):
+    """An IK solution: joint angles inside the limits and how far the site ends from the target."""
+
+    q: Float[np.ndarray, "6"]
+    position_error: float
+    """Distance (m) from the site to the target position."""
+    converged: bool
+    """Both errors below tolerance (an unreachable target gives False and the closest pose found)."""
+    rotation_error: float
+    """Angle (rad) between the site and the target orientation (0.0 when none was asked)."""
+    iterations: int
+
+
+class IKPathResult(NamedTuple):
+    """IK along a path, each frame warm-started from the one before."""
+
+    q: Float[np.ndarray, "T 6"]
+    position_error: Float[np.ndarray, " T"]
+    rotation_error: Float[np.ndarray, " T"]
+    converged: np.ndarray
+    """(T,) bool per frame."""
+
+
+class GraspPose(NamedTuple):
+    """One of the paper's three grasp configurations (Fig. 2)."""
+
+    grasp_id: int
+    name: str
+    yaw_offset: float
+    """Turn of the approach direction about the vertical, relative to straight at the handle (rad)."""
+    finger_closure: Float[np.ndarray, "3"]
+    """Finger servo targets (rad) when closed on a cup handle."""
+
+
+GRASP_PITCH = float(np.deg2rad(15.0))
+"""Default downward tilt of the approach axis in a grasp (rad)."""
+
+GRASP_POSES: tuple[GraspPose, ...] = (
+    GraspPose(0, "handle grasped left", float(np.deg2rad(35.0)), np.array([1.05, 1.1, 1.1])),
+    GraspPose(1, "handle grasped centre", 0.0, np.array([1.1, 1.1, 1.1])),
+    GraspPose(2, "handle grasped right", float(np.deg2rad(-35.0)), np.array([1.05, 1.1, 1.1])),
+)
+
+
+def _grasp(grasp_id: int) -> GraspPose:
+    if isinstance(grasp_id, bool) or int(grasp_id) != grasp_id or not 0 <= int(grasp_id) <= 2:
+        raise InputError(f"grasp_id: {grasp_id!r} is not one of 0, 1, 2")
+    return GRASP_POSES[int(grasp_id)]
+
+
+def grasp_orientation(
+    grasp_id: int, *, approach_yaw: float = -np.pi / 2, pitch: float = GRASP_PITCH
+) -> Float[np.ndarray, "3 3"]:
+    """World orientation of the grip site for a grasp: approach axis tilted ``pitch`` down, y up.
+
+    Args:
+        grasp_id: 0 (left), 1 (centre), 2 (right).
+        approach_yaw: direction (rad, about world z) of a straight-on approach to the handle; the
+            default -pi/2 is "away from the robot" (the robot faces -y). ``approach_yaw_to``
+            gives the yaw from the base toward a point.
+        pitch: downward tilt of the approach axis (rad); 15 deg by default: a slightly downward
+            approach, natural for a mug handle, keeps the JACO's bent wrist away from its
+            straight-arm singularity (horizontal, straight-out hand poses close to the base fail).
+
+    Returns:
+        (3, 3) rotation whose columns are the site's x, y, z axes in the world frame.
+    """
+    yaw = float(approach_yaw) + _grasp(grasp_id).yaw_offset
+    z_axis = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), -np.sin(pitch)])
+    up = np.array([0.0, 0.0, 1.0])
+    y_axis = up - z_axis * float(up @ z_axis)
+    y_axis /= np.linalg.norm(y_axis)
+    return np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
+
+
+def approach_yaw_to(point: Float[np.ndarray, "3"]) -> float:
+    """Yaw (rad) of the horizontal direction from the JACO base axis toward ``point``."""
+    values = np.asarray(point, dtype=np.float64)
+    return float(np.arctan2(values[1], values[0]))
+
+
+def grasp_fingers(grasp_id: int) -> Float[np.ndarray, "3"]:
+    """Finger closure (rad, servo targets) of a grasp id."""
+    return _grasp(grasp_id).finger_closure.copy()
+
+
+@lru_cache(maxsize=1)
+def _arm_model() -> mujoco.MjModel:
+    return build_jaco_model(scene=False)
+
+
+_local = threading.local()
+
+
+def _arm_data() -> mujoco.MjData:
+    data = getattr(_local, "data", None)
+    if data is None:
+        model = _arm_model()
+        data = mujoco.MjData(model)
+        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        mujoco.mj_resetDataKeyframe(model, data, key)
+        _local.data = data
+    return data
+
+
+def _site_id(site: str) -> int:
+    if site not in _SITES:
+        raise InputError(f"site: {site!r} is not one of gripsite, pinchsite, wristsite")
+    return int(_arm_model().site(_SITES[site]).id)
+
+
+def _arm_q(q: Float[np.ndarray, "6"], field: str = "q6") -> np.ndarray:
+    values = np.asarray(q, dtype=np.float64)
+    if values.shape != (6,):
+        raise InputError(f"{field}: shape {values.shape} is not (6,) arm joint angles")
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{field}: value {values.tolist()} has NaN or inf")
+    return values
+
+
+def forward_kinematics(
+    q6: Float[np.ndarray, "6"], *, site: str = "gripsite"
+) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]]:
+    """Position and orientation of a hand site for arm joint angles ``q6``.
+
+    Args:
+        q6: joint_1..joint_6 (rad).
+        site: "gripsite" (palm centre, the default), "pinchsite" (fingertips) or "wristsite".
+
+    Returns:
+        ``(pos (3,), rot (3, 3))`` in the world (= JACO base) frame.
+    """
+    site_id = _site_id(site)
+    data = _arm_data()
+    data.qpos[:6] = _arm_q(q6)
+    mujoco.mj_kinematics(_arm_model(), data)
+    return data.site_xpos[site_id].copy(), data.site_xmat[site_id].reshape(3, 3).copy()
+
+
+def site_poses(
+    q_traj: Float[np.ndarray, "T 6"], *, site: str = "gripsite"
+) -> tuple[Float[np.ndarray, "T 3"], Float[np.ndarray, "T 3 3"]]:
+    """Site positions and orientations along a joint trajectory."""
+    q_traj = np.asarray(q_traj, dtype=np.float64)
+    if q_traj.ndim != 2 or q_traj.shape[1] != 6:
+        raise InputError(f"q_traj: shape {q_traj.shape} is not (T, 6) arm joint angles")
+    if not np.all(np.isfinite(q_traj)):
+        raise InputError("q_traj: has NaN or inf")
+    site_id = _site_id(site)
+    model, data = _arm_model(), _arm_data()
+    positions = np.empty((len(q_traj), 3))
+    rotations = np.empty((len(q_traj), 3, 3))
+    for t, q in enumerate(q_traj):
+        data.qpos[:6] = q
+        mujoco.mj_kinematics(model, data)
+        positions[t] = data.site_xpos[site_id]
+        rotations[t] = data.site_xmat[site_id].reshape(3, 3)
+    return positions, rotations
+
+
+def grip_path(
+    q_traj: Float[np.ndarray, "T 6"], *, site: str = "gripsite"
+) -> Float[np.ndarray, "T 3"]:
+    """Grip-site positions along a joint trajectory (the robot's end-effector path)."""
+    return site_poses(q_traj, site=site)[0]
+
+
+def orientation_error(
+    target_rot: Float[np.ndarray, "3 3"], rot: Float[np.ndarray, "3 3"]
+) -> Float[np.ndarray, "3"]:
+    """Rotation vector (world frame, rad) that turns ``rot`` into ``target_rot``."""
+    relative = np.asarray(target_rot) @ np.asarray(rot).T
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, relative.reshape(9))
+    if quat[0] < 0.0:
+        quat = -quat
+    sin_half = np.linalg.norm(quat[1:])
+    if sin_half < 1e-12:
+        return 2.0 * quat[1:]
+    angle = 2.0 * np.arctan2(sin_half, quat[0])
+    return quat[1:] * (angle / sin_half)
+
+
+def site_jacobian(
+    q6: Float[np.ndarray, "6"], *, site: str = "gripsite"
+) -> tuple[Float[np.ndarray, "3 6"], Float[np.ndarray, "3 6"]]:
+    """Translational and rotational Jacobians of a site with respect to the 6 arm joints."""
+    site_id = _site_id(site)
+    model, data = _arm_model(), _arm_data()
+    data.qpos[:6] = _arm_q(q6)
+    return _jacobians(model, data, site_id)
+
+
+def _jacobians(model: mujoco.MjModel, data: mujoco.MjData, site_id: int):
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    jacp = np.zeros((3, model.nv))
+    jacr = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jacp, jacr, site_id)
+    return jacp[:, :6], jacr[:, :6]
+
+
+def _solve_from(
+    q_start: np.ndarray,
+    target_pos: np.ndarray,
+    target_rot: np.ndarray | None,
+    *,
+    site_id: int,
+    q_rest: np.ndarray,
+    tol: float,
+    rot_tol: float,
+    rot_weight: float,
+    max_iters: int,
+    max_step: float,
+    rest_gain: float,
+) -> IKResult:
+    model, data = _arm_model(), _arm_data()
+    q = np.clip(q_start, ARM_LOWER, ARM_UPPER)
+    best = None
+    stall = 0
+    for iteration in range(max_iters + 1):
+        data.qpos[:6] = q
+        jacp, jacr = _jacobians(model, data, site_id)
+        pos_err = target_pos - data.site_xpos[site_id]
+        p_norm = float(np.linalg.norm(pos_err))
+        if target_rot is not None:
+            rot_err = orientation_error(target_rot, data.site_xmat[site_id].reshape(3, 3))
+            r_norm = float(np.linalg.norm(rot_err))
+            error = np.concatenate([pos_err, rot_weight * rot_err])
+            jac = np.vstack([jacp, rot_weight * jacr])
+        else:
+            r_norm = 0.0
+            error = pos_err
+            jac = jacp
+        cost = p_norm + rot_weight * r_norm
+        if best is None or cost < best[0] - 1e-9:
+            stall = 0 if best is None or cost < 0.999 * best[0] else stall + 1
+            best = (cost, q.copy(), p_norm, r_norm, iteration)
+        else:
+            stall += 1
+        if p_norm < tol and r_norm < rot_tol:
+            return IKResult(q.copy(), p_norm, True, r_norm, iteration)
+        if iteration == max_iters or stall >= 12:
+            break
+        # Levenberg-Marquardt damping: large far from the target, small near it.
+        damping = 1e-6 + 1e-2 * float(error @ error)
+        free = np.ones(6, dtype=bool)
+        for _ in range(3):
+            jac_free = jac * free
+            gram = jac_free @ jac_free.T + damping * np.eye(len(error))
+            weights = np.linalg.solve(gram, error)
+            step = jac_free.T @ weights
+            if target_rot is None and rest_gain > 0.0:
+                # Null-space pull toward the warm start: keeps a redundant solution near it.
+                pinv = jac_free.T @ np.linalg.solve(gram, np.eye(len(error)))
+                null = (np.eye(6) - pinv @ jac_free) * free
+                step = step + null @ (rest_gain * (q_rest - q))
+            pushing = ((q <= ARM_LOWER + 1e-9) & (step < 0)) | (
+                (q >= ARM_UPPER - 1e-9) & (step > 0)
+            )
+            if not np.any(pushing & free):
+                break
+            free &= ~pushing
+        largest = float(np.max(np.abs(step)))
+        if largest > max_step:
+            step *= max_step / largest
+        q = np.clip(q + step, ARM_LOWER, ARM_UPPER)
+    _, q_best, p_norm, r_norm, iteration = best
+    return IKResult(q_best, p_norm, p_norm < tol and r_norm < rot_tol, r_norm, iteration)
+
+
+def solve_ik(
+    target_pos: Float[np.ndarray, "3"],
+    *,
+    target_rot: Float[np.ndarray, "3 3"] | None = None,
+    q_init: Float[np.ndarray, "6"] | None = None,
+    site: str = "gripsite",
+    tol: float = 1e-4,
+    rot_tol: float = 1e-3,
+    rot_weight: float = 0.2,
+    max_iters: int = 100,
+    max_step: float = 0.4,
+    rest_gain: float = 0.1,
+    restarts: int = 4,
+    seed: int = 0,
+) -> IKResult:
+    """Joint angles that put ``site`` at ``target_pos`` (and ``target_rot``), inside the limits.
+
+    Damped least squares on MuJoCo's site Jacobian. Each iteration clips to
+    ``[ARM_LOWER, ARM_UPPER]`` and freezes joints that sit at a limit and would be pushed past it.
+    Without ``target_rot`` the arm is redundant: a null-space term pulls toward ``q_init`` so that
+    warm-started solves along a path stay continuous. When the first try fails, up to ``restarts``
+    more start from ``HOME_Q`` and from seeded random poses; the best result is returned.
+
+    Args:
+        target_pos: (3,) world position (m).
+        target_rot: optional (3, 3) world orientation of the site.
+        q_init: warm start (defaults to ``HOME_Q``); clipped into the limits.
+        site: "gripsite", "pinchsite" or "wristsite".
+        tol, rot_tol: convergence tolerances (m, rad).
+        rot_weight: metres per radian when position and orientation errors are mixed.
+        max_iters: iterations per try.
+        max_step: largest joint change per iteration (rad).
+        rest_gain: strength of the null-space pull toward ``q_init`` (position-only case).
+        restarts: extra tries when the first does not converge.
+        seed: seeds the restart poses (same seed, same result).
+
+    Returns:
+        ``IKResult(q, position_error, converged, rotation_error, iterations)``; ``q`` is always
+        inside the limits, and ``converged`` is False for an unreachable target.
+    """
+    target = np.asarray(target_pos, dtype=np.float64)
+    if target.shape != (3,) or not np.all(np.isfinite(target)):
+        raise InputError(
+            f"target_pos: {np.asarray(target_pos).tolist()} is not a finite (3,) position"
+        )
+    rot = None
+    if target_rot is not None:
+        rot = np.asarray(target_rot, dtype=np.float64)
+        if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
+            raise InputError(f"target_rot: shape {rot.shape} is not a finite (3, 3) rotation")
+        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
+            raise InputError("target_rot: matrix is not a rotation (R^T R != I)")
+    start = HOME_Q if q_init is None else _arm_q(q_init, "q_init")
+    site_id = _site_id(site)
+    config = dict(
+        site_id=site_id,
+        tol=tol,
+        rot_tol=rot_tol,
+        rot_weight=rot_weight,
+        max_iters=max_iters,
+        max_step=max_step,
+        rest_gain=rest_gain,
+    )
+    best = _solve_from(start, target, rot, q_rest=np.clip(start, ARM_LOWER, ARM_UPPER), **config)
+    if best.converged or restarts <= 0:
+        return best
+    rng = np.random.default_rng(seed)
+    starts = [HOME_Q] if q_init is not None else []
+    while len(starts) < restarts:
+        # Restarts near home (+/- pi on the continuous joints) keep the answer in a familiar branch.
+        low = np.maximum(ARM_LOWER, HOME_Q - np.pi)
+        high = np.minimum(ARM_UPPER, HOME_Q + np.pi)
+        starts.append(rng.uniform(low, high))
+    for q_start in starts:
+        result = _solve_from(q_start, target, rot, q_rest=q_start, **config)
+        if result.converged:
+            return result
+        if (result.position_error + rot_weight * result.rotation_error) < (
+            best.position_error + rot_weight * best.rotation_error
+        ):
+            best = result
+    return best
+
+
+def solve_ik_path(
+    target_path: Float[np.ndarray, "T 3"],
+    *,
+    target_rot: Float[np.ndarray, "T 3 3"] | Float[np.ndarray, "3 3"] | None = None,
+    q_init: Float[np.ndarray, "6"] | None = None,
+    site: str = "gripsite",
+    tol: float = 1e-4,
+    rot_tol: float = 1e-3,
+    restarts: int = 0,
+    **options,
+) -> IKPathResult:
+    """IK for every frame of a path, each warm-started from the previous solution.
+
+    Args:
+        target_path: (T, 3) site positions.
+        target_rot: one (3, 3) orientation for all frames, (T, 3, 3) per frame, or None.
+        q_init: start of the first solve (defaults to ``HOME_Q``).
+        site, tol, rot_tol, restarts, options: as in ``solve_ik`` (restarts default 0 here: a
+            restart could jump to another branch and break the path's continuity).
+
+    Returns:
+        ``IKPathResult(q (T, 6), position_error (T,), rotation_error (T,), converged (T,))``.
+    """
+    path = np.asarray(target_path, dtype=np.float64)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise InputError(f"target_path: shape {path.shape} is not (T, 3) positions")
+    rots = None
+    if target_rot is not None:
+        rots = np.asarray(target_rot, dtype=np.float64)
+        if rots.shape == (3, 3):
+            rots = np.broadcast_to(rots, (len(path), 3, 3))
+        if rots.shape != (len(path), 3, 3):
+            raise InputError(f"target_rot: shape {rots.shape} is not (3, 3) or ({len(path)}, 3, 3)")
+    q = HOME_Q.copy() if q_init is None else _arm_q(q_init, "q_init")
+    out_q = np.empty((len(path), 6))
+    pos_err = np.empty(len(path))
+    rot_err = np.empty(len(path))
+    converged = np.empty(len(path), dtype=bool)
+    for t in range(len(path)):
+        result = solve_ik(
+            path[t],
+            target_rot=None if rots is None else rots[t],
+            q_init=q,
+            site=site,
+            tol=tol,
+            rot_tol=rot_tol,
+            restarts=restarts,
+            **options,
+        )
+        q = result.q
+        out_q[t], pos_err[t], rot_err[t], converged[t] = (
+            result.q,
+            result.position_error,
+            result.rotation_error,
+            result.converged,
+        )
+    return IKPathResult(out_q, pos_err, rot_err, converged)
