@@ -1,0 +1,55 @@
+"""Shared fixtures for the workbench tests: a recording stand-in for a Meshcat visualizer."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+
+class RecordingVisualizer:
+    """Records what a `MeshcatScene` sends, keyed by Meshcat path (no server, no browser)."""
+
+    def __init__(self, log: list[tuple[str, str, Any]] | None = None, path: str = "") -> None:
+        self.log = log if log is not None else []
+        self.path = path
+
+    def __getitem__(self, sub: str) -> RecordingVisualizer:
+        path = sub if sub.startswith("/") else f"{self.path}/{sub}"
+        return RecordingVisualizer(self.log, path)
+
+    def set_object(self, geometry: Any, material: Any = None) -> None:
+        self.log.append(("set_object", self.path, (geometry, material)))
+
+    def set_transform(self, matrix: np.ndarray) -> None:
+        self.log.append(("set_transform", self.path, np.array(matrix)))
+
+    def set_property(self, key: str, value: Any) -> None:
+        self.log.append(("set_property", self.path, (key, value)))
+
+    def delete(self) -> None:
+        self.log.append(("delete", self.path, None))
+
+    def url(self) -> str:
+        return "http://127.0.0.1:7000/static/"
+
+    def static_html(self) -> str:
+        return "<html><body>static \"scene\" & more</body></html>"
+
+    def calls(self, kind: str) -> list[tuple[str, Any]]:
+        return [(path, payload) for k, path, payload in self.log if k == kind]
+
+
+@pytest.fixture
+def recording_visualizer() -> RecordingVisualizer:
+    """A fresh recording visualizer."""
+    return RecordingVisualizer()
+
+
+@pytest.fixture(scope="session")
+def jaco_scene_model() -> Any:
+    """The JACO with its table, tray, cups and bowl (built once per session)."""
+    from imfo_runtime.robot.jaco import build_jaco_model
+
+    return build_jaco_model(scene=True)
