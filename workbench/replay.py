@@ -286,8 +286,8 @@ class ReplayViewer:
 
     def follow_runtime(self, **connect: Any) -> None:
         """Follow a running runtime's ``jaco/state`` over Zenoh (the runtime's client API)."""
-        from imfo_runtime.runtime import client
+        from workbench._runtime_link import subscribe_states
 
         with self.message.catching(ValueError, OSError, RuntimeError):
-            self.follow(lambda callback: client.subscribe_states(callback, **connect))
+            self.follow(lambda callback: subscribe_states(callback, **connect))
             self.message.show("live: following jaco/state", level="info")

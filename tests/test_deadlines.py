@@ -1,0 +1,110 @@
+"""Deadline tuner: sliders drive the planner; bad values give a message in the widget."""
+
+from __future__ import annotations
+
+import pytest
+
+from imfo_runtime.timing import DurationTable, Trapezoid
+from workbench.deadlines import DeadlineTuner
+
+
+def test_paper_example_gives_gmir_of_the_intersection():
+    tuner = DeadlineTuner()
+    decision = tuner.decision
+    assert tuner.valid and tuner.message.text == ""
+    assert decision.available == pytest.approx((-11, -9, 7, 8))
+    assert decision.intersection == pytest.approx((3, 6, 7, 8))
+    assert decision.requested_time == pytest.approx(37 / 6)
+    assert "6.1667 s" in tuner.result.value and "<b>B</b>" in tuner.result.value
+    assert tuner.plot.value[:4] == b"\x89PNG"
+    # The sliders show the selected (next) action's trapezoid.
+    assert [s.value for s in tuner.corner_sliders.values()] == [3, 6, 9, 10]
+
+
+def test_moving_a_corner_slider_replans():
+    tuner = DeadlineTuner()
+    before = tuner.plot.value
+    tuner.corner_sliders["m"].value = 7.0  # T_B = (3, 7, 9, 10): the cut moves right
+    assert tuner.corners[(1, "normal")] == (3, 7, 9, 10)
+    assert tuner.decision.intersection == pytest.approx((3, 7, 7, 8))
+    assert tuner.decision.requested_time == pytest.approx((3 + 14 + 14 + 8) / 6)
+    assert tuner.plot.value != before
+
+
+def test_deadline_elapsed_and_done_sliders_replan():
+    tuner = DeadlineTuner()
+    tuner.deadline.value = 25.0  # more slack: available (0,0,18,18) - T_C = (-11,-9,12,13)
+    assert tuner.decision.available == pytest.approx((-11, -9, 12, 13))
+    tuner.elapsed.value = 12.0
+    assert tuner.decision.available == pytest.approx((-11, -9, 7, 8))
+    tuner.done.value = 2  # only C is left: available is the whole window (0,0,13,13)
+    assert tuner.decision.available == pytest.approx((0, 0, 13, 13))
+    assert "<b>C</b>" in tuner.result.value
+
+
+def test_inverted_trapezoid_from_sliders_shows_a_message_not_a_traceback():
+    tuner = DeadlineTuner()
+    last = tuner.decision
+    tuner.corner_sliders["p"].value = 8.0  # p > m
+    assert not tuner.valid
+    assert tuner.message.level == "error"
+    assert "action 2 (B) speed normal" in tuner.message.text
+    assert "need p <= m <= n <= q" in tuner.message.text
+    assert "no plan" in tuner.result.value
+    assert tuner.decision is last  # the last valid decision is kept
+    tuner.corner_sliders["p"].value = 2.0
+    assert tuner.valid and tuner.message.text == ""
+
+
+def test_impossible_deadline_is_flagged_as_a_warning():
+    tuner = DeadlineTuner()
+    tuner.deadline.value = 9.0  # A already took 7 s; B and C need at least 8 s
+    assert not tuner.decision.feasible
+    assert tuner.message.level == "warning" and "cannot be met" in tuner.message.text
+
+
+def test_per_speed_table_picks_a_speed_and_edits_the_chosen_class():
+    table = DurationTable.from_samples({
+        (kind, speed): samples for kind in ("reach", "grasp", "place")
+        for speed, samples in (("low", [15.0, 16.0, 17.0]), ("normal", [8.0, 10.0, 12.0]),
+                               ("high", [4.0, 5.0, 6.0]))})
+    tuner = DeadlineTuner.from_table(table, deadline=30.0, elapsed=0.0, done=0)
+    assert tuner.names == ["reach", "grasp", "place"]
+    assert tuner.decision.speed == "normal"
+    tuner.deadline.value = 16.0
+    assert tuner.decision.speed == "high"
+    tuner.action_pick.value = 2
+    tuner.speed_pick.value = "low"
+    assert [s.value for s in tuner.corner_sliders.values()] == list(
+        table.get("place", "low").as_tuple())
+    tuner.set_duration(0, "high", (3.0, 3.5, 4.0, 4.5))
+    assert tuner.corners[(0, "high")] == (3.0, 3.5, 4.0, 4.5)
+
+
+def test_send_button_calls_the_sender_and_reports():
+    sent = []
+    tuner = DeadlineTuner(send_deadline=sent.append)
+    tuner.deadline.value = 22.5
+    tuner.send_button.click()
+    assert sent == [22.5] and tuner.sent == [22.5]
+    assert tuner.message.level == "info" and "22.5" in tuner.message.text
+
+
+def test_send_failure_is_a_message():
+    def refuse(deadline):
+        raise RuntimeError("no runtime at tcp/127.0.0.1:7447")
+
+    tuner = DeadlineTuner(send_deadline=refuse)
+    tuner.send_button.click()
+    assert tuner.message.level == "error" and "no runtime" in tuner.message.text
+
+
+def test_empty_task_is_refused():
+    with pytest.raises(ValueError, match="actions: empty"):
+        DeadlineTuner(actions=())
+
+
+def test_single_class_actions_accept_plain_trapezoids():
+    tuner = DeadlineTuner(actions=[("X", {"normal": Trapezoid(1, 2, 3, 4)})], deadline=10.0,
+                          elapsed=0.0, done=0)
+    assert tuner.decision.speed == "normal" and tuner.decision.feasible

@@ -1,0 +1,259 @@
+"""Deadline tuner: edit each action's fuzzy durations, the deadline and the elapsed time, and watch
+the planner's decision (the paper's Fig. 3: available time, the action's duration, their
+intersection and its GMIR).
+
+All arithmetic is `imfo_runtime.timing`'s; this module only wires sliders to it and draws.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import ipywidgets as widgets
+import numpy as np
+
+from imfo_runtime.timing import DurationTable, PlannerDecision, Trapezoid, plan_next_action
+from workbench._messages import MessageArea
+from workbench._plots import SPEED_COLOURS, new_figure, png_bytes
+
+__all__ = ["PAPER_EXAMPLE", "DeadlineTuner"]
+
+# The paper's worked example (Sec. 3.2): T_A, T_B, T_C; deadline 20 s, A took 7 s.
+PAPER_EXAMPLE: tuple[tuple[str, Mapping[str, Trapezoid]], ...] = (
+    ("A", {"normal": Trapezoid(3, 4, 7, 9)}),
+    ("B", {"normal": Trapezoid(3, 6, 9, 10)}),
+    ("C", {"normal": Trapezoid(5, 6, 9, 11)}),
+)
+_CORNERS = ("p", "m", "n", "q")
+
+
+def _trapezoid_xy(corners: Sequence[float], height: float = 1.0) -> tuple[list[float], list[float]]:
+    p, m, n, q = corners
+    return [p, m, n, q], [0.0, height, height, 0.0]
+
+
+class DeadlineTuner:
+    """Sliders for a task's fuzzy durations, deadline and elapsed time; the planner's answer live.
+
+    Args:
+        actions: the task's actions in order, each ``(name, {speed: Trapezoid})``; default the
+            paper's example (A, B, C with one class each).
+        deadline: C_max in s from the task's start.
+        elapsed: real time the finished actions took, in s.
+        done: how many of the actions are finished (the next one is planned).
+        send_deadline: called with the deadline when "send" is pressed; default sends
+            ``cmd/deadline`` to a running runtime over Zenoh.
+        max_time: the sliders' upper end in s (default from the durations and deadline).
+    """
+
+    def __init__(self, *, actions: Sequence[tuple[str, Mapping[str, Trapezoid]]] = PAPER_EXAMPLE,
+                 deadline: float = 20.0, elapsed: float = 7.0, done: int = 1,
+                 send_deadline: Callable[[float], Any] | None = None,
+                 max_time: float | None = None) -> None:
+        if not actions:
+            raise ValueError("actions: empty; need at least one (name, {speed: Trapezoid})")
+        self.names = [str(name) for name, _ in actions]
+        self._corners: dict[tuple[int, str], tuple[float, float, float, float]] = {
+            (i, speed): trap.as_tuple() for i, (_, table) in enumerate(actions)
+            for speed, trap in table.items()}
+        self._speeds = [list(table) for _, table in actions]
+        self._send_deadline = send_deadline
+        self.decision: PlannerDecision | None = None
+        self.valid = False
+        self.sent: list[float] = []
+        largest = max(max(c) for c in self._corners.values())
+        top = float(max_time if max_time is not None else np.ceil(max(2.0 * largest, 1.5 * deadline)))
+        self.message = MessageArea()
+
+        def slider(description: str, value: float, upper: float) -> widgets.FloatSlider:
+            return widgets.FloatSlider(value=value, min=0.0, max=upper, step=0.1,
+                                       description=description, continuous_update=False,
+                                       readout_format=".1f")
+
+        self.action_pick = widgets.Dropdown(
+            options=[(f"{i + 1}. {name}", i) for i, name in enumerate(self.names)],
+            value=min(done, len(self.names) - 1), description="action")
+        self.speed_pick = widgets.Dropdown(options=self._speeds[self.action_pick.value],
+                                           description="speed")
+        self.corner_sliders = {name: slider(name, 0.0, top) for name in _CORNERS}
+        self.deadline = slider("deadline", float(deadline), top * len(self.names))
+        self.elapsed = slider("elapsed", float(elapsed), top * len(self.names))
+        self.done = widgets.IntSlider(value=int(done), min=0, max=len(self.names) - 1,
+                                      description="done")
+        self.send_button = widgets.Button(description="send deadline to runtime",
+                                          icon="paper-plane", layout=widgets.Layout(width="240px"))
+        self.result = widgets.HTML(value="")
+        self.plot = widgets.Image(format="png", layout=widgets.Layout(width="640px"))
+        self.sliders = {**self.corner_sliders, "deadline": self.deadline,
+                        "elapsed": self.elapsed}
+        self.widget = widgets.VBox([
+            widgets.HBox([
+                widgets.VBox([widgets.HTML("<b>Action durations (fuzzy, s)</b>"),
+                              self.action_pick, self.speed_pick,
+                              *self.corner_sliders.values()]),
+                widgets.VBox([widgets.HTML("<b>Task</b>"), self.done, self.elapsed,
+                              self.deadline, self.send_button]),
+            ]),
+            self.message.widget,
+            widgets.HBox([self.plot, self.result]),
+        ])
+        self._figure = new_figure(width=8.0, height=3.2)
+        self._loading = False
+        self._load_corner_sliders()
+        self.action_pick.observe(self._on_pick_action, names="value")
+        self.speed_pick.observe(lambda _c: self._load_corner_sliders(), names="value")
+        for name, widget in self.corner_sliders.items():
+            widget.observe(lambda change, corner=name: self._on_corner(corner, change), names="value")
+        for widget in (self.deadline, self.elapsed, self.done):
+            widget.observe(lambda _c: self.update(), names="value")
+        self.send_button.on_click(lambda _b: self.send())
+        self.update()
+
+    @classmethod
+    def from_table(cls, table: DurationTable, *, kinds: Sequence[str] = ("reach", "grasp", "place"),
+                   **kwargs: Any) -> DeadlineTuner:
+        """A tuner over a task of ``kinds`` with durations from a `DurationTable`."""
+        return cls(actions=[(kind, table.speeds(kind)) for kind in kinds], **kwargs)
+
+    # -- editing -----------------------------------------------------------------------------
+
+    @property
+    def corners(self) -> dict[tuple[int, str], tuple[float, float, float, float]]:
+        """The (p, m, n, q) currently set for each (action index, speed)."""
+        return dict(self._corners)
+
+    def _on_pick_action(self, change: dict[str, Any]) -> None:
+        self._loading = True
+        try:
+            self.speed_pick.options = self._speeds[int(change["new"])]
+        finally:
+            self._loading = False
+        self._load_corner_sliders()
+
+    def _load_corner_sliders(self) -> None:
+        key = (int(self.action_pick.value), str(self.speed_pick.value))
+        if key not in self._corners:  # options are being swapped
+            return
+        self._loading = True
+        try:
+            for name, value in zip(_CORNERS, self._corners[key], strict=True):
+                self.corner_sliders[name].value = value
+        finally:
+            self._loading = False
+        self.update()
+
+    def _on_corner(self, corner: str, change: dict[str, Any]) -> None:
+        if self._loading:
+            return
+        key = (int(self.action_pick.value), str(self.speed_pick.value))
+        values = list(self._corners[key])
+        values[_CORNERS.index(corner)] = float(change["new"])
+        self._corners[key] = (values[0], values[1], values[2], values[3])
+        self.update()
+
+    def set_duration(self, action: int, speed: str, corners: Sequence[float]) -> None:
+        """Set one (action, speed) trapezoid as if its four sliders were moved."""
+        self.action_pick.value = int(action)
+        self.speed_pick.value = speed
+        p, m, n, q = (float(c) for c in corners)
+        self._corners[(int(action), speed)] = (p, m, n, q)
+        self._load_corner_sliders()
+
+    # -- planning ----------------------------------------------------------------------------
+
+    def _tables(self) -> list[dict[str, Trapezoid]]:
+        tables = []
+        for i, name in enumerate(self.names):
+            table = {}
+            for speed in self._speeds[i]:
+                try:
+                    table[speed] = Trapezoid(*self._corners[(i, speed)])
+                except ValueError as exc:
+                    raise ValueError(f"action {i + 1} ({name}) speed {speed}: {exc}") from None
+            tables.append(table)
+        return tables
+
+    def update(self) -> None:
+        """Re-plan from the current slider values; bad values give a message, not an error."""
+        if self._loading:
+            return
+        try:
+            tables = self._tables()
+            decision = plan_next_action(remaining=tables[int(self.done.value):],
+                                        deadline=float(self.deadline.value),
+                                        elapsed=float(self.elapsed.value),
+                                        action_index=int(self.done.value))
+        except ValueError as exc:
+            self.valid = False
+            self.message.show(str(exc))
+            self.result.value = "<i>no plan: fix the values above</i>"
+            return
+        self.valid = True
+        self.decision = decision
+        if decision.feasible:
+            self.message.clear()
+        else:
+            self.message.show(f"deadline {decision.deadline:g} s cannot be met: expected "
+                              f"lateness {decision.expected_lateness:.2f} s at the fastest speed",
+                              level="warning")
+        self._show(tables, decision)
+
+    def _show(self, tables: list[dict[str, Trapezoid]], decision: PlannerDecision) -> None:
+        index = decision.action_index
+        name = self.names[index]
+        fig = self._figure
+        fig.clear()
+        axis = fig.subplots(1, 1)
+        xs, ys = _trapezoid_xy(decision.available)
+        axis.plot(xs, ys, "--", color="#1f4e79", lw=2, label="available time A")
+        for speed, trap in tables[index].items():
+            xs, ys = _trapezoid_xy(trap.as_tuple())
+            bold = speed == decision.plan_speed
+            axis.plot(xs, ys, "-", lw=2.5 if bold else 1.0, alpha=1.0 if bold else 0.6,
+                      color=SPEED_COLOURS.get(speed, "#ff7f0e"),
+                      label=f"T_{name} ({speed})")
+        if decision.intersection_vertices:
+            ts, mus = zip(*decision.intersection_vertices, strict=True)
+            axis.fill(ts, mus, color="#9467bd", alpha=0.35, label="intersection")
+        axis.axvline(decision.requested_time, color="#000000", lw=1.2)
+        axis.annotate(f"GMIR = {decision.requested_time:.2f} s", (decision.requested_time, 1.05),
+                      ha="center", fontsize=9)
+        axis.set_ylim(0.0, 1.2)
+        axis.set_xlabel("time [s]")
+        axis.set_ylabel("membership")
+        axis.set_title(f"next action: {name}")
+        axis.legend(fontsize=7, loc="upper right")
+        fig.tight_layout()
+        self.plot.value = png_bytes(fig)
+        total = ", ".join(f"{v:.2f}" for v in decision.total)
+        inter = ("empty" if decision.intersection is None else
+                 ", ".join(f"{v:.2f}" for v in decision.intersection)
+                 + f" (height {decision.intersection_height:.2f})")
+        self.result.value = (
+            f"<table class='imfo-decision'>"
+            f"<tr><td>next action</td><td><b>{name}</b></td></tr>"
+            f"<tr><td>chosen speed</td><td><b class='imfo-speed'>{decision.speed}</b></td></tr>"
+            f"<tr><td>requested time</td><td>{decision.requested_time:.4f} s</td></tr>"
+            f"<tr><td>duration</td><td>{decision.duration:.4f} s</td></tr>"
+            f"<tr><td>intersection</td><td>({inter})</td></tr>"
+            f"<tr><td>T_total</td><td>({total})</td></tr>"
+            f"<tr><td>feasible</td><td>{decision.feasible}</td></tr>"
+            f"<tr><td>expected lateness</td><td>{decision.expected_lateness:.2f} s</td></tr>"
+            f"</table>")
+
+    # -- runtime -----------------------------------------------------------------------------
+
+    def send(self) -> None:
+        """Send the current deadline to a running runtime (``cmd/deadline``)."""
+        deadline = float(self.deadline.value)
+        sender = self._send_deadline
+        if sender is None:
+            from workbench._runtime_link import send_deadline as sender
+        try:
+            sender(deadline)
+        except (ValueError, OSError, RuntimeError, TimeoutError) as exc:
+            self.message.show(f"send deadline {deadline:g} s: {exc}")
+            return
+        self.sent.append(deadline)
+        self.message.show(f"sent deadline {deadline:g} s to the runtime", level="info")
