@@ -1,5 +1,7 @@
 """robot subpackage: the Kinova JACO model, its scene, kinematics and tracking control."""
 
+from imfo_runtime.robot.control import *  # noqa: F403
+from imfo_runtime.robot.control import __all__ as _control_all
 from imfo_runtime.robot.jaco import *  # noqa: F403
 from imfo_runtime.robot.jaco import __all__ as _jaco_all
 from imfo_runtime.robot.kinematics import *  # noqa: F403
@@ -7,4 +9,4 @@ from imfo_runtime.robot.kinematics import __all__ as _kinematics_all
 from imfo_runtime.robot.scene import *  # noqa: F403
 from imfo_runtime.robot.scene import __all__ as _scene_all
 
-__all__: list[str] = [*_jaco_all, *_kinematics_all, *_scene_all]
+__all__: list[str] = [*_control_all, *_jaco_all, *_kinematics_all, *_scene_all]

@@ -29,6 +29,7 @@ from jaxtyping import Float, Int
 from imfo_runtime.errors import InputError
 
 __all__ = [
+    "ARM_ACCEL_LIMIT",
     "ARM_ARMATURE",
     "ARM_JOINT_NAMES",
     "ARM_KP",
@@ -103,6 +104,9 @@ ARM_UPPER: Float[np.ndarray, "6"] = np.array(
 )
 ARM_SPEED_LIMIT: Float[np.ndarray, "6"] = np.deg2rad([36.0, 36.0, 36.0, 48.0, 48.0, 48.0])
 """JACO2 joint speed limits (rad/s): 36 deg/s large joints 1-3, 48 deg/s wrist joints 4-6."""
+ARM_ACCEL_LIMIT: Float[np.ndarray, "6"] = np.full(6, 2.0)
+"""Software acceleration limit (rad/s^2) of commanded motions (not a Kinova figure): keeps the
+commanded motion inside the torque limits (armature alone needs 8 / 4 N m at 2 rad/s^2)."""
 ARM_TORQUE_LIMIT: Float[np.ndarray, "6"] = np.array([30.5, 30.5, 30.5, 6.8, 6.8, 6.8])
 """JACO2 continuous torque limits (N m), used as the actuators' force range."""
 
