@@ -1,0 +1,213 @@
+"""Assembly of a runtime process: session, hub, command gate, nodes, clock, signals.
+
+In a notebook or a test: ``async with Runtime(RuntimeConfig(...)) as rt: ...`` (or
+``await rt.start()`` / ``await rt.stop()``). From the command line: :func:`run_runtime`, which
+runs until SIGINT/SIGTERM or ``run_for`` simulated seconds, then cancels the node tasks,
+withdraws the liveliness tokens, closes the session and returns 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from imfo_runtime.runtime.clock import Clock
+from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.hub import Hub
+from imfo_runtime.runtime.keys import DEFAULT_PREFIX, DEFAULT_ROBOT_ID, NODE_NAMES, make_key_space
+from imfo_runtime.runtime.nodes import Node, build_nodes, parse_node_list
+from imfo_runtime.runtime.planner_node import PlanFunction
+from imfo_runtime.runtime.tasks import TaskRunner
+
+__all__ = ["Runtime", "RuntimeConfig", "resolve_bus", "run_runtime"]
+
+STOP_GRACE_S = 0.5
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Everything one runtime process needs.
+
+    Attributes:
+        nodes: which nodes run here (any of robot, planner, executor).
+        prefix, robot_id: the key space (``<prefix>/<robot_id>/...``).
+        listen: endpoints to listen on; None: ``tcp/127.0.0.1:7447``, or an ephemeral loopback
+            port when ``connect`` is given, or the config file's when one is given.
+        connect: endpoints of other runtime processes to connect to.
+        zenoh_config: a Zenoh JSON5 file passed through (router mode, TLS, access control).
+        clock: ``"realtime"`` paces simulated time to the wall clock; ``"fast"`` does not.
+        rate_hz: the robot's control (and state publishing) rate.
+        run_for: stop after this many simulated seconds (None: until stopped).
+        runner, runner_info: the executor's task runner and its description (None: built-in).
+        plan, plan_info: the planner's decision function and its description (None: timing's).
+    """
+
+    nodes: tuple[str, ...] = NODE_NAMES
+    prefix: str = DEFAULT_PREFIX
+    robot_id: str = DEFAULT_ROBOT_ID
+    listen: tuple[str, ...] | None = None
+    connect: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
+    clock: Literal["realtime", "fast"] = "realtime"
+    rate_hz: float = 100.0
+    run_for: float | None = None
+    runner: TaskRunner | None = None
+    runner_info: Mapping[str, Any] | None = None
+    plan: PlanFunction | None = None
+    plan_info: Mapping[str, Any] | None = None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def resolve_bus(config: RuntimeConfig) -> BusConfig:
+    """The bus settings of a runtime process (see :class:`RuntimeConfig` for the defaults)."""
+    listen = config.listen
+    if listen is None and config.zenoh_config is None:
+        listen = ("tcp/127.0.0.1:0",) if config.connect else (DEFAULT_ENDPOINT,)
+    connect = tuple(config.connect) if config.connect or config.zenoh_config is None else None
+    return BusConfig(listen=listen, connect=connect, config_file=config.zenoh_config)
+
+
+class Runtime:
+    """A running set of nodes in this process's event loop."""
+
+    def __init__(self, config: RuntimeConfig) -> None:
+        self.config = config
+        self.keys = make_key_space(prefix=config.prefix, robot_id=config.robot_id)
+        self.node_names = parse_node_list(config.nodes)
+        if config.run_for is not None and not config.run_for > 0:
+            raise InputError(f"run_for {config.run_for!r} s must be > 0")
+        self.clock = Clock(mode=config.clock, rate_hz=config.rate_hz)
+        self.session: Any = None
+        self.hub: Hub | None = None
+        self.gate: CommandGate | None = None
+        self.nodes: list[Node] = []
+        self._tasks: list[asyncio.Task[None]] = []
+        self._stop = asyncio.Event()
+        self.failure: BaseException | None = None
+
+    async def start(self) -> Runtime:
+        """Open the session, build the nodes, declare tokens and queryables, start the tasks.
+
+        Raises:
+            BusError: the session could not open (e.g. the port is taken; one-line message).
+        """
+        loop = asyncio.get_running_loop()
+        self.session = open_session(resolve_bus(self.config))
+        try:
+            self.hub = Hub(session=self.session, keys=self.keys, clock=self.clock,
+                           nodes_in_process=self.node_names)
+            self.gate = CommandGate(hub=self.hub, gate_node="+".join(self.node_names))
+            self.nodes = build_nodes(names=self.node_names, hub=self.hub, gate=self.gate, loop=loop,
+                                     runner=self.config.runner, runner_info=self.config.runner_info,
+                                     plan=self.config.plan, plan_info=self.config.plan_info)
+            self.gate.start()
+            for node in self.nodes:
+                self.hub.declare_status(node.name, node.status_detail)
+                self.hub.declare_liveliness(node.name)
+            if "robot" not in self.node_names:
+                self.clock.start()
+            for node in self.nodes:
+                self._tasks.append(loop.create_task(self._guard(node), name=f"imfo-{node.name}"))
+            if self.config.run_for is not None:
+                self._tasks.append(loop.create_task(self._stop_after(self.config.run_for)))
+        except BaseException:
+            self._close_bus()
+            raise
+        return self
+
+    async def _guard(self, node: Node) -> None:
+        try:
+            await node.run()
+        except asyncio.CancelledError:
+            raise
+        except BaseException as exc:  # a node crash ends the runtime with a message, not a hang
+            self.failure = exc
+            self._stop.set()
+
+    async def _stop_after(self, sim_seconds: float) -> None:
+        while self.clock.sim_time < sim_seconds:
+            await asyncio.sleep(0.005)
+        self._stop.set()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`wait` to return (safe from a signal handler)."""
+        self._stop.set()
+
+    async def wait(self) -> None:
+        """Wait until stopped, ``run_for`` is reached, or a node fails."""
+        await self._stop.wait()
+
+    async def stop(self) -> None:
+        """Cancel the node tasks, withdraw liveliness, undeclare everything, close the session."""
+        self._stop.set()
+        for task in self._tasks:
+            task.cancel()
+        if self._tasks:
+            await asyncio.wait(self._tasks, timeout=STOP_GRACE_S)
+        self._tasks.clear()
+        self._close_bus()
+
+    def _close_bus(self) -> None:
+        if self.gate is not None:
+            self.gate.close()
+        if self.hub is not None:
+            self.hub.close()
+        if self.session is not None:
+            with contextlib.suppress(Exception):
+                self.session.close()
+        self.session = None
+
+    async def __aenter__(self) -> Runtime:
+        return await self.start()
+
+    async def __aexit__(self, *exc_info: object) -> None:
+        await self.stop()
+
+
+def run_runtime(config: RuntimeConfig, *, announce: Callable[[str], None] | None = None) -> int:
+    """Run a runtime process until SIGINT/SIGTERM or ``run_for``; return the exit status.
+
+    Args:
+        config: the runtime configuration.
+        announce: receives one line once the runtime is up (default: stderr).
+
+    Returns:
+        0 after a clean stop; 1 when a node failed.
+
+    Raises:
+        BusError: the session could not open (e.g. the port is taken).
+    """
+    say = announce or (lambda line: print(line, file=sys.stderr, flush=True))
+
+    async def main() -> int:
+        runtime = Runtime(config)
+        loop = asyncio.get_running_loop()
+        await runtime.start()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(signum, runtime.request_stop)
+        bus = resolve_bus(config)
+        say(f"imfo runtime: {','.join(runtime.node_names)} up on "
+            f"{','.join(bus.listen or ('(config file)',))} as {runtime.keys.base} "
+            f"({config.clock}, {config.rate_hz:g} Hz)")
+        try:
+            await runtime.wait()
+        finally:
+            await runtime.stop()
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(signum)
+        if runtime.failure is not None:
+            failure = runtime.failure
+            print(f"imfo runtime: a node failed: {type(failure).__name__}: {failure}".splitlines()[0],
+                  file=sys.stderr)
+            return 1
+        return 0
+
+    return asyncio.run(main())

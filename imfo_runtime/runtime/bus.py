@@ -1,0 +1,322 @@
+"""Zenoh configuration, session opening, and the bridge from Zenoh's threads into asyncio.
+
+Zenoh's Python API is synchronous: subscriber callbacks run on Zenoh's own threads. The bridge
+turns each sample into a plain :class:`Received` record on that thread, then hands it to the
+event loop with ``loop.call_soon_threadsafe`` into a bounded ``asyncio.Queue``.
+
+Full-queue policy (stated, counted, never blocking Zenoh's thread):
+- ``"drop_oldest"`` (state streams, listeners): the oldest queued sample is discarded so the
+  consumer always sees the newest; ``dropped`` counts them.
+- ``"drop_newest"`` (when order of arrival matters more than freshness): the new sample is
+  discarded and counted; the consumer gets an ``on_drop`` call to answer it.
+
+Multicast scouting is forced OFF in every configuration this module builds, including ones
+loaded from a user's JSON5 file: peers meet only through explicit endpoints.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+import zenoh
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.messages import ENCODING, encode
+
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "BusConfig",
+    "BusError",
+    "JsonPublisher",
+    "QueueSubscription",
+    "Received",
+    "SampleQueue",
+    "open_session",
+    "put_json",
+    "received_from",
+    "subscribe_queue",
+    "zenoh_config",
+]
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+QueuePolicy = Literal["drop_oldest", "drop_newest"]
+
+
+class BusError(InputError):
+    """The Zenoh session could not be opened as configured (one-line message)."""
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the bus.
+
+    Attributes:
+        listen: endpoints to listen on; None keeps the config file's (or none).
+        connect: endpoints to connect to; None keeps the config file's (or none).
+        mode: ``"peer"`` (default), ``"client"`` or ``"router"``; None keeps the file's.
+        config_file: a Zenoh JSON5 config (TLS, access control, router mode) passed through.
+    """
+
+    listen: tuple[str, ...] | None = None
+    connect: tuple[str, ...] | None = None
+    mode: Literal["peer", "client", "router"] | None = None
+    config_file: Path | None = None
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    """Build the Zenoh config: the file (if any), then our overrides, multicast scouting off.
+
+    Raises:
+        BusError: the config file is missing or not valid Zenoh JSON5, or an endpoint is malformed.
+    """
+    if bus.config_file is not None:
+        path = Path(bus.config_file)
+        if not path.is_file():
+            raise BusError(f"zenoh config file {str(path)!r} does not exist")
+        try:
+            config = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own ZError with a multi-line text
+            raise BusError(f"zenoh config file {str(path)!r} is not valid: {_first_line(exc)}") from None
+    else:
+        config = zenoh.Config()
+    # Gossip stays as configured: it is unicast over links already open, and lets peers that
+    # reach one hub find each other's listen endpoints.
+    overrides: list[tuple[str, Any]] = [("scouting/multicast/enabled", False)]
+    mode = bus.mode or ("peer" if bus.config_file is None else None)
+    if mode is not None:
+        overrides.append(("mode", mode))
+    if bus.listen is not None:
+        overrides.append(("listen/endpoints", list(_check_endpoints("listen", bus.listen))))
+    if bus.connect is not None:
+        overrides.append(("connect/endpoints", list(_check_endpoints("connect", bus.connect))))
+    for key, value in overrides:
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except Exception as exc:
+            raise BusError(f"zenoh config {key} = {value!r} refused: {_first_line(exc)}") from None
+    return config
+
+
+def open_session(bus: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session; a port already in use becomes a one-line :class:`BusError`."""
+    config = zenoh_config(bus)
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        text = str(exc)
+        if "Address already in use" in text or "os error 98" in text:
+            where = ", ".join(bus.listen or ()) or "the configured endpoint"
+            raise BusError(
+                f"cannot listen on {where}: address already in use (another `imfo runtime` or a "
+                "notebook session holds it); stop that one or pass --listen tcp/127.0.0.1:<port>"
+            ) from None
+        raise BusError(f"cannot open the zenoh session: {_first_line(exc)}") from None
+
+
+@dataclass(frozen=True)
+class Received:
+    """One sample, copied off Zenoh's thread: key, payload bytes, encoding, arrival wall time."""
+
+    key: str
+    payload: bytes
+    encoding: str
+    wall_time: float
+
+
+def received_from(sample: zenoh.Sample) -> Received:
+    """Copy what a consumer needs from a Zenoh sample (on the Zenoh thread)."""
+    return Received(
+        key=str(sample.key_expr),
+        payload=sample.payload.to_bytes(),
+        encoding=str(sample.encoding),
+        wall_time=time.time(),
+    )
+
+
+class SampleQueue:
+    """A bounded asyncio queue fed from Zenoh's threads, with a stated full-queue policy.
+
+    Args:
+        loop: the event loop that consumes the queue.
+        maxsize: capacity (>= 1).
+        policy: ``"drop_oldest"`` or ``"drop_newest"`` (see the module docstring).
+        on_drop: called on the loop with each discarded record (e.g. to answer it on an error key).
+    """
+
+    def __init__(
+        self,
+        *,
+        loop: asyncio.AbstractEventLoop,
+        maxsize: int = 1024,
+        policy: QueuePolicy = "drop_oldest",
+        on_drop: Callable[[Any], None] | None = None,
+    ) -> None:
+        if maxsize < 1:
+            raise InputError(f"maxsize {maxsize} must be >= 1")
+        if policy not in ("drop_oldest", "drop_newest"):
+            raise InputError(f"policy {policy!r} must be 'drop_oldest' or 'drop_newest'")
+        self._loop = loop
+        self._queue: asyncio.Queue[Any] = asyncio.Queue(maxsize=maxsize)
+        self._policy = policy
+        self._on_drop = on_drop
+        self._lock = threading.Lock()
+        self._closed = False
+        self.dropped = 0
+        self.delivered = 0
+
+    def push_threadsafe(self, item: Any) -> None:
+        """Hand ``item`` to the loop from any thread; a closed loop drops it silently."""
+        if self._closed:
+            return
+        try:
+            self._loop.call_soon_threadsafe(self._push, item)
+        except RuntimeError:  # the loop closed while Zenoh was still delivering
+            self._closed = True
+
+    def _push(self, item: Any) -> None:
+        if self._queue.full():
+            if self._policy == "drop_oldest":
+                discarded = self._queue.get_nowait()
+            else:
+                discarded = item
+            self.dropped += 1
+            if self._on_drop is not None:
+                self._on_drop(discarded)
+            if discarded is item:
+                return
+        self._queue.put_nowait(item)
+        self.delivered += 1
+
+    async def get(self) -> Any:
+        """Wait for the next record."""
+        return await self._queue.get()
+
+    def get_nowait(self) -> Any:
+        """The next record, or raise ``asyncio.QueueEmpty``."""
+        return self._queue.get_nowait()
+
+    def qsize(self) -> int:
+        """Records waiting."""
+        return self._queue.qsize()
+
+    def close(self) -> None:
+        """Stop accepting records (already queued ones stay readable)."""
+        self._closed = True
+
+    def __aiter__(self) -> SampleQueue:
+        return self
+
+    async def __anext__(self) -> Any:
+        return await self._queue.get()
+
+
+class QueueSubscription:
+    """A Zenoh subscriber whose samples land in a :class:`SampleQueue`; ``close()`` undeclares."""
+
+    def __init__(self, subscriber: Any, queue: SampleQueue) -> None:
+        self._subscriber = subscriber
+        self.queue = queue
+
+    def close(self) -> None:
+        """Undeclare the subscriber and close the queue."""
+        self.queue.close()
+        with contextlib.suppress(Exception):
+            self._subscriber.undeclare()
+
+
+def subscribe_queue(
+    session: zenoh.Session,
+    key_expr: str,
+    *,
+    loop: asyncio.AbstractEventLoop,
+    maxsize: int = 1024,
+    policy: QueuePolicy = "drop_oldest",
+    transform: Callable[[Received], Any] | None = None,
+) -> QueueSubscription:
+    """Subscribe to ``key_expr`` and bridge its samples into an asyncio queue.
+
+    Args:
+        session: an open Zenoh session.
+        key_expr: the key expression.
+        loop: the consuming event loop.
+        maxsize: queue capacity.
+        policy: the full-queue policy.
+        transform: run on Zenoh's thread on each :class:`Received` (e.g. decoding); an exception
+            drops the sample. None keeps the :class:`Received` itself.
+
+    Returns:
+        The subscription; iterate ``subscription.queue`` with ``async for``.
+    """
+    queue = SampleQueue(loop=loop, maxsize=maxsize, policy=policy)
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        record = received_from(sample)
+        if transform is not None:
+            try:
+                record = transform(record)
+            except Exception:
+                return
+        queue.push_threadsafe(record)
+
+    subscriber = session.declare_subscriber(key_expr, on_sample)
+    return QueueSubscription(subscriber, queue)
+
+
+class JsonPublisher:
+    """A declared Zenoh publisher that sends msgspec Structs as ``application/json``.
+
+    Args:
+        session: an open session.
+        key_expr: the key.
+        drop_when_congested: True for high-rate streams (a slow network never stalls the control
+            loop); False blocks until sent (events, decisions, errors must not be lost).
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str, *, drop_when_congested: bool) -> None:
+        control = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+        self._publisher = session.declare_publisher(
+            key_expr,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=control,
+            express=drop_when_congested,
+        )
+        self.key_expr = key_expr
+        self.published = 0
+
+    def put(self, message: msgspec.Struct) -> None:
+        """Encode and send one message."""
+        self._publisher.put(encode(message))
+        self.published += 1
+
+    def close(self) -> None:
+        """Undeclare the publisher."""
+        with contextlib.suppress(Exception):
+            self._publisher.undeclare()
+
+
+def put_json(session: zenoh.Session, key_expr: str, message: msgspec.Struct | bytes) -> None:
+    """Send one message (or raw bytes) on ``key_expr`` as ``application/json``, blocking if congested."""
+    payload = message if isinstance(message, bytes) else encode(message)
+    session.put(key_expr, payload, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def _check_endpoints(name: str, endpoints: Sequence[str]) -> tuple[str, ...]:
+    for endpoint in endpoints:
+        protocol, _, address = endpoint.partition("/")
+        if not protocol or not address or any(ch.isspace() for ch in endpoint):
+            raise BusError(f"{name} endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+    return tuple(endpoints)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -1,0 +1,105 @@
+"""Simulated time, paced to real time or run as fast as possible.
+
+The robot node owns simulated time: one control step advances it by ``1 / rate_hz``. The pure
+core (:class:`ClockState`, :func:`advance`, :func:`pacing_delay`) says where time is and how long
+to wait; :class:`Clock` is the thin shared shell every node reads its ``sim_time`` from.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from typing import Literal, NamedTuple
+
+from imfo_runtime.errors import InputError
+
+__all__ = ["CLOCK_MODES", "Clock", "ClockState", "advance", "init_clock", "pacing_delay"]
+
+ClockMode = Literal["realtime", "fast"]
+CLOCK_MODES: tuple[str, ...] = ("realtime", "fast")
+MAX_RATE_HZ = 5_000.0
+
+
+class ClockState(NamedTuple):
+    """Simulated time as an integer step count (no drift from summing floats)."""
+
+    step: int
+    period: float
+
+    @property
+    def sim_time(self) -> float:
+        """Seconds of simulated time."""
+        return self.step * self.period
+
+
+def init_clock(*, rate_hz: float) -> ClockState:
+    """Clock at step 0 with period ``1 / rate_hz``.
+
+    Raises:
+        InputError: the rate is not a finite number in (0, 5000] Hz.
+    """
+    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"rate {rate_hz!r} Hz must be in (0, {MAX_RATE_HZ:g}]")
+    return ClockState(step=0, period=1.0 / rate_hz)
+
+
+def advance(state: ClockState) -> ClockState:
+    """One control period later."""
+    return state._replace(step=state.step + 1)
+
+
+def pacing_delay(*, sim_time: float, wall_elapsed: float, mode: ClockMode) -> float:
+    """Seconds to wait before simulating past ``sim_time`` (0 when unpaced or behind)."""
+    if mode == "fast":
+        return 0.0
+    return max(0.0, sim_time - wall_elapsed)
+
+
+class Clock:
+    """The process's shared view of simulated time.
+
+    Args:
+        mode: ``"realtime"`` paces simulated time to the wall clock; ``"fast"`` does not.
+        rate_hz: the robot's control rate.
+    """
+
+    def __init__(self, *, mode: ClockMode = "realtime", rate_hz: float = 100.0) -> None:
+        if mode not in CLOCK_MODES:
+            raise InputError(f"clock mode {mode!r} must be one of {', '.join(CLOCK_MODES)}")
+        self.mode: ClockMode = mode
+        self.state = init_clock(rate_hz=rate_hz)
+        self.rate_hz = float(rate_hz)
+        self.sim_time = 0.0
+        self._wall_start = time.monotonic()
+        self._started = False
+
+    def start(self) -> None:
+        """Anchor simulated time 0 to now."""
+        self._wall_start = time.monotonic()
+        self._started = True
+
+    def tick(self) -> float:
+        """Advance one control period (robot node only); return the new simulated time."""
+        self.state = advance(self.state)
+        self.sim_time = self.state.sim_time
+        return self.sim_time
+
+    def observe(self, sim_time: float) -> None:
+        """Follow a remote robot's simulated time (processes without a robot node)."""
+        if sim_time > self.sim_time:
+            self.sim_time = sim_time
+
+    @staticmethod
+    def wall_time() -> float:
+        """Unix time in seconds (what every message's ``wall_time`` carries)."""
+        return time.time()
+
+    def wall_elapsed(self) -> float:
+        """Seconds of wall time since :meth:`start`."""
+        return time.monotonic() - self._wall_start
+
+    async def pace(self) -> None:
+        """Wait until the wall clock reaches the current simulated time (realtime), else yield."""
+        delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
+        await asyncio.sleep(delay)

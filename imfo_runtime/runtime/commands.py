@@ -1,0 +1,143 @@
+"""One command gate per process: decode and check ``cmd/<verb>`` payloads, route good ones.
+
+Checking happens on Zenoh's thread, before anything reaches the event loop: every refused
+payload (not JSON, another schema version, wrong types, unknown fields, out-of-range values,
+oversized garbage, an unknown verb) is answered on the error key and counted at once, so a flood
+of bad commands can neither fill a queue nor push a good command out. Good commands go to the
+queue of each local node that consumes their verb; that queue drops the *newest* when full
+(commands are acted on in order of arrival) and answers the dropped command on the error key.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import msgspec
+import zenoh
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.bus import SampleQueue
+from imfo_runtime.runtime.hub import Hub
+from imfo_runtime.runtime.messages import COMMAND_TYPES, MAX_PAYLOAD_BYTES, Command, decode_command
+
+__all__ = ["CommandGate", "CommandRoute"]
+
+_PEEK_LIMIT = 64 * 1024
+
+
+@dataclass
+class CommandRoute:
+    """Where one node takes its commands: the verbs it consumes, a check, and its queue."""
+
+    node: str
+    verbs: frozenset[str]
+    queue: SampleQueue
+    check: Callable[[Command], None] = field(default=lambda command: None)
+
+
+class CommandGate:
+    """Subscribes to ``cmd/**`` once and routes checked commands to the local nodes.
+
+    Args:
+        hub: the process hub (session, keys, error reporting).
+        gate_node: the name reported as ``node`` on error answers (e.g. ``"robot+executor"``).
+    """
+
+    def __init__(self, *, hub: Hub, gate_node: str) -> None:
+        self._hub = hub
+        self._gate_node = gate_node
+        self._routes: list[CommandRoute] = []
+        self.accepted = 0
+        self._subscriber = None
+
+    def add_route(self, *, node: str, verbs: tuple[str, ...], loop: asyncio.AbstractEventLoop,
+                  check: Callable[[Command], None] | None = None, maxsize: int = 256) -> SampleQueue:
+        """Register a node's verbs; return the queue its commands arrive on."""
+        unknown = set(verbs) - set(COMMAND_TYPES)
+        if unknown:
+            raise InputError(f"node {node}: unknown command verbs {sorted(unknown)}")
+
+        def on_full(command: Command) -> None:
+            self._hub.report_error(node=node, key=self._hub.keys.command(_verb_of(command)),
+                                   error=f"{node}: command queue full ({maxsize}); command dropped",
+                                   command_id=command.command_id)
+
+        queue = SampleQueue(loop=loop, maxsize=maxsize, policy="drop_newest", on_drop=on_full)
+        self._routes.append(CommandRoute(node, frozenset(verbs), queue, check or (lambda c: None)))
+        return queue
+
+    @property
+    def verbs(self) -> frozenset[str]:
+        """Every verb some local node consumes."""
+        return frozenset().union(*(route.verbs for route in self._routes))
+
+    def start(self) -> None:
+        """Declare the ``cmd/**`` subscriber (call after every route is added)."""
+        self._subscriber = self._hub.keep(
+            self._hub.session.declare_subscriber(self._hub.keys.commands, self._on_sample))
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        self.handle(key, payload)
+
+    def handle(self, key: str, payload: bytes) -> None:
+        """Check one command payload and route it (runs on Zenoh's thread)."""
+        verb = self._hub.keys.verb_of(key)
+        if verb is None:
+            return
+        if verb in COMMAND_TYPES and verb not in self.verbs:
+            return  # another process's node consumes this verb
+        try:
+            command = decode_command(verb, payload)
+            routes = [route for route in self._routes if verb in route.verbs]
+            for route in routes:
+                route.check(command)
+        except InputError as exc:
+            self._hub.report_error(node=self._gate_node, key=key, error=str(exc),
+                                   payload_bytes=len(payload), command_id=_peek_command_id(payload))
+            return
+        except Exception as exc:  # a check must never take the gate down
+            self._hub.report_error(node=self._gate_node, key=key,
+                                   error=f"cmd/{verb}: refused ({type(exc).__name__}: {exc})",
+                                   payload_bytes=len(payload), command_id=_peek_command_id(payload))
+            return
+        self.accepted += 1
+        for route in routes:
+            route.queue.push_threadsafe(command)
+
+    def close(self) -> None:
+        """Stop routing (the subscriber is undeclared by the hub)."""
+        for route in self._routes:
+            route.queue.close()
+        if self._subscriber is not None:
+            with contextlib.suppress(Exception):
+                self._subscriber.undeclare()
+
+
+def _verb_of(command: Command) -> str:
+    for verb, kind in COMMAND_TYPES.items():
+        if type(command) is kind:
+            return verb
+    return "unknown"
+
+
+class _IdOnly(msgspec.Struct):
+    command_id: str | None = None
+
+
+_ID_DECODER = msgspec.json.Decoder(_IdOnly)
+
+
+def _peek_command_id(payload: bytes) -> str | None:
+    """The ``command_id`` of a refused payload, when it has a readable one (echoed in errors)."""
+    if len(payload) > min(_PEEK_LIMIT, MAX_PAYLOAD_BYTES):
+        return None
+    try:
+        value = _ID_DECODER.decode(payload).command_id
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+    return value[:64] if isinstance(value, str) else None

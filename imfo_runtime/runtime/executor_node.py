@@ -1,0 +1,310 @@
+"""The executor node: runs one task at a time and publishes what its runner emits.
+
+``cmd/start`` starts a task (refused while one runs), ``cmd/stop`` cancels it, ``cmd/deadline``
+moves its deadline (the runner's next ``plan`` uses it: the planner replans at the next action),
+``cmd/speed`` forces a speed class. The node talks to the planner and robot nodes only over the
+bus (``planner/request`` -> ``planner/decision``; ``cmd/track`` -> ``task/event``
+``track_finished``), so the three nodes can run in one process or in three.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.bus import put_json
+from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.hub import Hub
+from imfo_runtime.runtime.messages import (
+    SCHEMA_VERSION,
+    ActionRef,
+    Command,
+    Decision,
+    ErrorReport,
+    JacoState,
+    PlanRequest,
+    SetDeadline,
+    SetSpeed,
+    StartTask,
+    StopTask,
+    TaskEvent,
+    Track,
+    decode_message,
+)
+from imfo_runtime.runtime.records import publish_record
+from imfo_runtime.runtime.tasks import PlannedTaskRunner, TaskRunner
+
+__all__ = ["ExecutorNode", "TaskFailure"]
+
+PLAN_TIMEOUT_S = 5.0
+TRACK_MARGIN_S = 30.0
+
+
+class TaskFailure(RuntimeError):
+    """A task could not go on (no planner answer, a refused or interrupted motion)."""
+
+
+class _Waiters:
+    """Futures keyed by id, resolved from Zenoh's threads through the event loop."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._futures: dict[str, asyncio.Future[Any]] = {}
+
+    def expect(self, key: str) -> asyncio.Future[Any]:
+        future = self._loop.create_future()
+        self._futures[key] = future
+        return future
+
+    def forget(self, key: str) -> None:
+        self._futures.pop(key, None)
+
+    def settle_threadsafe(self, key: str | None, value: Any, *, error: bool = False) -> None:
+        if key is None or key not in self._futures:
+            return
+        with contextlib.suppress(RuntimeError):  # the loop is closing
+            self._loop.call_soon_threadsafe(self._settle, key, value, error)
+
+    def _settle(self, key: str, value: Any, error: bool) -> None:
+        future = self._futures.pop(key, None)
+        if future is None or future.done():
+            return
+        if error:
+            future.set_exception(TaskFailure(str(value)))
+        else:
+            future.set_result(value)
+
+
+class _Session:
+    """The :class:`TaskSession` the executor node hands its runner for one task."""
+
+    def __init__(self, node: ExecutorNode, request: StartTask, task_id: str) -> None:
+        self._node = node
+        self.request = request
+        self.task_id = task_id
+        self._deadline = float(request.deadline)
+        self._start = node.hub.clock.sim_time
+        self._plans = itertools.count()
+
+    @property
+    def deadline(self) -> float:
+        return self._deadline
+
+    @property
+    def speed(self) -> str | None:
+        return self._node.speed
+
+    def elapsed(self) -> float:
+        return self._node.hub.clock.sim_time - self._start
+
+    def current_q(self) -> np.ndarray:
+        return self._node.latest_q()
+
+    async def plan(self, *, action_index: int, remaining: Sequence[tuple[str, str]]) -> Decision:
+        node = self._node
+        request_id = f"{self.task_id}:{action_index}:{next(self._plans)}"
+        future = node.waiters.expect(request_id)
+        request = PlanRequest(
+            **node.hub.header("plan_request", node=node.name), request_id=request_id,
+            task_id=self.task_id, action_index=action_index,
+            remaining=tuple(ActionRef(kind=k, target=t) for k, t in remaining),
+            deadline=self._deadline, elapsed=self.elapsed(), speed=self.speed)
+        node.hub.publish("plan_request", request)
+        try:
+            return await asyncio.wait_for(future, PLAN_TIMEOUT_S)
+        except TimeoutError:
+            raise TaskFailure(f"no planner node answered {request_id} within {PLAN_TIMEOUT_S:g} s "
+                              "(is one running on this prefix and robot id?)") from None
+        finally:
+            node.waiters.forget(request_id)
+
+    async def track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
+                    fingers: np.ndarray | None = None) -> Mapping[str, Any]:
+        from imfo_runtime.robot.jaco import FINGER_LOWER, FINGER_UPPER, clip_to_limits
+
+        node = self._node
+        future = node.waiters.expect(track_id)
+        command = Track(
+            schema_version=SCHEMA_VERSION, command_id=track_id, track_id=track_id,
+            times=tuple(np.asarray(times, dtype=np.float64).tolist()),
+            q=tuple(tuple(row) for row in clip_to_limits(q).tolist()),
+            fingers=() if fingers is None else tuple(np.clip(
+                np.asarray(fingers, dtype=np.float64).reshape(-1), float(np.min(FINGER_LOWER)),
+                float(np.max(FINGER_UPPER))).tolist()))
+        put_json(node.hub.session, node.hub.keys.command("track"), command)
+        try:
+            return await asyncio.wait_for(future, float(times[-1]) + TRACK_MARGIN_S)
+        except TimeoutError:
+            raise TaskFailure(f"robot node did not finish {track_id} in time (is one running?)") from None
+        finally:
+            node.waiters.forget(track_id)
+
+    def set_deadline(self, seconds: float) -> float:
+        previous, self._deadline = self._deadline, float(seconds)
+        return previous
+
+    def emit(self, record: Any) -> None:
+        publish_record(self._node.hub, node=self._node.name, record=record)
+
+
+class ExecutorNode:
+    """Runs tasks from ``cmd/start`` with a :class:`TaskRunner` and publishes their records.
+
+    Args:
+        hub: the process hub.
+        gate: the process command gate.
+        loop: the running event loop.
+        runner: the task runner; default :class:`PlannedTaskRunner` (posture reproduction).
+        runner_info: what status replies say about the runner and its model.
+    """
+
+    name = "executor"
+    verbs = ("start", "stop", "deadline", "speed")
+
+    def __init__(self, *, hub: Hub, gate: CommandGate, loop: asyncio.AbstractEventLoop,
+                 runner: TaskRunner | None = None, runner_info: Mapping[str, Any] | None = None) -> None:
+        self.hub = hub
+        self.runner = runner or PlannedTaskRunner()
+        self.runner_info = dict(runner_info or {"runner": type(self.runner).__name__})
+        self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
+        self.waiters = _Waiters(loop)
+        self.speed: str | None = None
+        self.session: _Session | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._latest_q: np.ndarray | None = None
+        self._robot_local = "robot" in hub.nodes_in_process
+        self._tasks_started = itertools.count(1)
+        self.tasks_done = 0
+        self.tasks_failed = 0
+        for key, handler in ((hub.keys.state, self._on_state), (hub.keys.decision, self._on_decision),
+                             (hub.keys.event, self._on_event), (hub.keys.error, self._on_error)):
+            hub.keep(hub.session.declare_subscriber(key, _decoded(handler)))
+        for name in ("event", "trajectory", "decision", "plan_request"):
+            hub.publisher(name)
+
+    def check(self, command: Command) -> None:
+        """Refuse a start while a task runs and a deadline with none (on Zenoh's thread)."""
+        if isinstance(command, StartTask) and self.session is not None:
+            raise InputError(f"cmd/start: task {self.session.task_id!r} is running; send cmd/stop first")
+        if isinstance(command, SetDeadline) and self.session is None:
+            raise InputError("cmd/deadline: no task is running")
+
+    def latest_q(self) -> np.ndarray:
+        """The arm's latest published joint positions."""
+        if self._latest_q is None:
+            raise TaskFailure("no jaco/state received yet (is a robot node running?)")
+        return self._latest_q.copy()
+
+    async def run(self) -> None:
+        """Act on commands forever."""
+        try:
+            while True:
+                self.apply(await self.commands.get())
+        finally:
+            if self._task is not None:
+                self._task.cancel()
+
+    def apply(self, command: Command) -> None:
+        """Act on one checked command."""
+        if isinstance(command, StartTask):
+            if self.session is not None:
+                self.hub.report_error(node=self.name, key=self.hub.keys.command("start"),
+                                      error=f"cmd/start: task {self.session.task_id!r} is running",
+                                      command_id=command.command_id)
+                return
+            task_id = command.task_id or f"task-{next(self._tasks_started)}"
+            self.session = _Session(self, command, task_id)
+            self._task = asyncio.get_running_loop().create_task(self._run_task(self.session))
+        elif isinstance(command, StopTask):
+            if self._task is not None:
+                self._task.cancel()
+        elif isinstance(command, SetDeadline) and self.session is not None:
+            previous = self.session.set_deadline(command.deadline)
+            self.hub.publish_event(node=self.name, event="deadline_changed", task_id=self.session.task_id,
+                                   detail={"previous": previous, "deadline": command.deadline,
+                                           "elapsed": self.session.elapsed()})
+        elif isinstance(command, SetSpeed):
+            self.speed = command.speed
+            self.hub.publish_event(node=self.name, event="speed_changed",
+                                   task_id=None if self.session is None else self.session.task_id,
+                                   detail={"speed": command.speed, "speed_scale": command.speed_scale})
+
+    async def _run_task(self, session: _Session) -> None:
+        hub = self.hub
+        request = session.request
+        hub.publish_event(node=self.name, event="task_start", task_id=session.task_id,
+                          target=request.object, detail={"deadline": session.deadline,
+                                                         "command_id": request.command_id})
+        try:
+            await self.runner.run_task(request, session)
+            self.tasks_done += 1
+        except asyncio.CancelledError:
+            with contextlib.suppress(Exception):
+                hub.publish_event(node=self.name, event="task_stopped", task_id=session.task_id,
+                                  detail={"elapsed": session.elapsed()})
+            raise
+        except Exception as exc:
+            self.tasks_failed += 1
+            message = f"task {session.task_id}: {type(exc).__name__}: {exc}".splitlines()[0]
+            hub.publish_event(node=self.name, event="task_failed", task_id=session.task_id,
+                              detail={"error": message, "elapsed": session.elapsed()})
+            hub.report_error(node=self.name, key=hub.keys.command("start"), error=message,
+                             command_id=request.command_id)
+        finally:
+            self.session = None
+            self._task = None
+
+    def _on_state(self, message: Any) -> None:
+        if isinstance(message, JacoState):
+            self._latest_q = np.asarray(message.q, dtype=np.float64)
+            if not self._robot_local:
+                self.hub.clock.observe(message.sim_time)
+
+    def _on_decision(self, message: Any) -> None:
+        if isinstance(message, Decision):
+            self.waiters.settle_threadsafe(message.request_id, message)
+
+    def _on_event(self, message: Any) -> None:
+        if not isinstance(message, TaskEvent) or message.node != "robot":
+            return
+        track_id = message.detail.get("track_id")
+        if message.event == "track_finished":
+            self.waiters.settle_threadsafe(track_id, message.detail)
+        elif message.event in ("track_stopped", "track_replaced"):
+            self.waiters.settle_threadsafe(track_id, f"motion {track_id}: {message.event}", error=True)
+
+    def _on_error(self, message: Any) -> None:
+        # Only refused motions end a wait: a planner error still comes with a fallback decision.
+        if (isinstance(message, ErrorReport) and message.command_id is not None
+                and message.key == self.hub.keys.command("track")):
+            self.waiters.settle_threadsafe(message.command_id, message.error, error=True)
+
+    def status_detail(self) -> dict[str, Any]:
+        """Status and model info for ``status/executor``."""
+        session = self.session
+        return {
+            "task": None if session is None else {"task_id": session.task_id,
+                                                  "deadline": session.deadline,
+                                                  "elapsed": session.elapsed()},
+            "speed": self.speed,
+            "tasks_done": self.tasks_done,
+            "tasks_failed": self.tasks_failed,
+            **self.runner_info,
+        }
+
+
+def _decoded(handler: Any) -> Any:
+    def on_sample(sample: Any) -> None:
+        try:
+            message = decode_message(sample.payload.to_bytes())
+        except InputError:
+            return
+        handler(message)
+
+    return on_sample

@@ -1,0 +1,159 @@
+"""What the nodes of one process share: the session, key space, clock, publishers and counters.
+
+Publishing and error reporting are safe from any thread (Zenoh callbacks answer bad commands
+on the error key directly, without going through the event loop).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import msgspec
+import zenoh
+
+from imfo_runtime.runtime.bus import JsonPublisher
+from imfo_runtime.runtime.clock import Clock
+from imfo_runtime.runtime.keys import KeySpace
+from imfo_runtime.runtime.messages import (
+    ENCODING,
+    SCHEMA_VERSION,
+    ErrorReport,
+    StatusReport,
+    TaskEvent,
+    encode,
+    json_safe,
+)
+
+__all__ = ["Hub"]
+
+# High-rate streams drop under congestion so a slow link never stalls the control loop.
+_DROPPING_KEYS = ("state",)
+
+
+class Hub:
+    """Shared services for the nodes of one process.
+
+    Args:
+        session: the open Zenoh session.
+        keys: the key space.
+        clock: the process clock.
+        nodes_in_process: the node names running here (reported in status replies).
+    """
+
+    def __init__(self, *, session: zenoh.Session, keys: KeySpace, clock: Clock,
+                 nodes_in_process: tuple[str, ...]) -> None:
+        self.session = session
+        self.keys = keys
+        self.clock = clock
+        self.nodes_in_process = nodes_in_process
+        self.started_wall = time.monotonic()
+        self.errors = 0
+        self.dropped = 0
+        self._lock = threading.Lock()
+        self._publishers: dict[str, JsonPublisher] = {}
+        self._seqs: dict[str, itertools.count[int]] = {}
+        self._declared: list[Any] = []
+        self._error_publisher = self.publisher("error")
+
+    def publisher(self, name: str) -> JsonPublisher:
+        """The (shared) publisher of one key of the key space, e.g. ``"state"`` or ``"event"``."""
+        with self._lock:
+            if name not in self._publishers:
+                self._publishers[name] = JsonPublisher(
+                    self.session, getattr(self.keys, name), drop_when_congested=name in _DROPPING_KEYS)
+                self._seqs[name] = itertools.count()
+            return self._publishers[name]
+
+    def header(self, name: str, *, node: str) -> dict[str, Any]:
+        """Header fields for the next message on key ``name`` (its own ``seq`` counter)."""
+        self.publisher(name)
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "robot_id": self.keys.robot_id,
+            "node": node,
+            "seq": next(self._seqs[name]),
+            "sim_time": self.clock.sim_time,
+            "wall_time": self.clock.wall_time(),
+        }
+
+    def publish(self, name: str, message: msgspec.Struct) -> None:
+        """Send ``message`` on key ``name``."""
+        self.publisher(name).put(message)
+
+    def publish_event(self, *, node: str, event: str, **fields: Any) -> TaskEvent:
+        """Build, send and return a :class:`TaskEvent`."""
+        detail = json_safe(fields.pop("detail", {}) or {})
+        message = TaskEvent(**self.header("event", node=node), event=event, detail=detail, **fields)
+        self.publish("event", message)
+        return message
+
+    def report_error(self, *, node: str, key: str, error: str, payload_bytes: int = 0,
+                     command_id: str | None = None) -> ErrorReport:
+        """Count a refused input and answer it on the error key (any thread)."""
+        with self._lock:
+            self.errors += 1
+            count = self.errors
+        message = ErrorReport(**self.header("error", node=node), key=key, error=error, count=count,
+                              payload_bytes=payload_bytes, command_id=command_id)
+        with contextlib.suppress(Exception):  # a closing session must not raise into a callback
+            self._error_publisher.put(message)
+        return message
+
+    def status_report(self, *, node: str, detail: dict[str, Any]) -> StatusReport:
+        """A :class:`StatusReport` for ``node`` with the process counters."""
+        published = sum(p.published for p in self._publishers.values())
+        return StatusReport(
+            **self._status_header(node),
+            clock=self.clock.mode,
+            rate_hz=self.clock.rate_hz,
+            uptime_s=time.monotonic() - self.started_wall,
+            published=published,
+            errors=self.errors,
+            dropped=self.dropped,
+            nodes_in_process=self.nodes_in_process,
+            detail=json_safe(detail),
+        )
+
+    def _status_header(self, node: str) -> dict[str, Any]:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "robot_id": self.keys.robot_id,
+            "node": node,
+            "seq": 0,
+            "sim_time": self.clock.sim_time,
+            "wall_time": self.clock.wall_time(),
+        }
+
+    def declare_status(self, node: str, detail: Callable[[], dict[str, Any]]) -> None:
+        """Answer ``status/<node>`` queries with :meth:`status_report` (on Zenoh's thread)."""
+        key = self.keys.status(node)
+
+        def on_query(query: zenoh.Query) -> None:
+            with contextlib.suppress(Exception):
+                report = self.status_report(node=node, detail=detail())
+                query.reply(key, encode(report), encoding=ENCODING)
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    def declare_liveliness(self, node: str) -> None:
+        """Declare this node's liveliness token (withdrawn by :meth:`close`)."""
+        self._declared.append(self.session.liveliness().declare_token(self.keys.alive(node)))
+
+    def keep(self, declared: Any) -> Any:
+        """Keep a subscriber/queryable declared until :meth:`close`."""
+        self._declared.append(declared)
+        return declared
+
+    def close(self) -> None:
+        """Withdraw tokens, undeclare everything this hub declared (newest first)."""
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        self._declared.clear()
+        for publisher in self._publishers.values():
+            publisher.close()

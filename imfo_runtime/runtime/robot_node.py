@@ -1,0 +1,189 @@
+"""The robot node: steps the MuJoCo JACO at the control rate and publishes its state every step.
+
+With no motion commanded the arm holds its pose (and the state still streams). ``cmd/goto`` and
+``cmd/track`` give motions; ``cmd/stop`` holds where the target is; ``cmd/speed`` scales the
+joint speed limit (never above it). Every target goes through :func:`motion.limit_target`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.hub import Hub
+from imfo_runtime.runtime.messages import (
+    Command,
+    GoTo,
+    JacoState,
+    SetSpeed,
+    StopTask,
+    Track,
+)
+from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sample_motion
+from imfo_runtime.runtime.plant import JacoPlant
+
+__all__ = ["RobotNode"]
+
+_FINISH_TOLERANCE = 1e-9
+
+
+class RobotNode:
+    """Steps the simulated JACO and publishes ``jaco/state`` at the control rate.
+
+    Args:
+        hub: the process hub (its clock's rate is the control rate).
+        gate: the process command gate.
+        loop: the running event loop.
+    """
+
+    name = "robot"
+    verbs = ("stop", "speed", "goto", "track")
+
+    def __init__(self, *, hub: Hub, gate: CommandGate, loop: asyncio.AbstractEventLoop) -> None:
+        self.hub = hub
+        self.plant = JacoPlant(rate_hz=hub.clock.rate_hz)
+        self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
+        reading = self.plant.reading()
+        self.target = reading.q.copy()
+        self.finger_target = float(np.mean(reading.fingers))
+        self.motion: Motion | None = None
+        self.speed_scale = 1.0
+        self.steps = 0
+        self.late_steps = 0
+        self._goto_count = 0
+        self.hub.publisher("state")
+
+    def check(self, command: Command) -> None:
+        """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
+        from imfo_runtime.robot.jaco import check_arm_configuration
+
+        if isinstance(command, GoTo):
+            check_arm_configuration(np.asarray(command.q), field="cmd/goto q")
+            if command.fingers is not None:
+                self._check_fingers(np.asarray([command.fingers]), "cmd/goto fingers")
+        elif isinstance(command, Track):
+            check_arm_configuration(np.asarray(command.q), field="cmd/track q")
+            if command.fingers:
+                self._check_fingers(np.asarray(command.fingers), "cmd/track fingers")
+
+    def _check_fingers(self, values: np.ndarray, field: str) -> None:
+        low, high = self.plant.finger_lower, self.plant.finger_upper
+        bad = (values < low) | (values > high)
+        if np.any(bad):
+            index = int(np.argmax(bad))
+            raise InputError(f"{field}: value {values[index]:.6g} at index {index} is outside "
+                             f"[{low:.6g}, {high:.6g}] rad")
+
+    async def run(self) -> None:
+        """Control loop: commands, one limited servo step, pace, publish; forever."""
+        clock = self.hub.clock
+        clock.start()
+        self._publish_state()
+        while True:
+            self._drain_commands()
+            self._control_step()
+            clock.tick()
+            if clock.mode == "realtime" and clock.wall_elapsed() > clock.sim_time + clock.state.period:
+                self.late_steps += 1
+            await clock.pace()
+            self._publish_state()
+
+    def _drain_commands(self) -> None:
+        while self.commands.qsize():
+            self.apply(self.commands.get_nowait())
+
+    def apply(self, command: Command) -> None:
+        """Act on one checked command."""
+        now = self.hub.clock.sim_time
+        if isinstance(command, StopTask):
+            self._end_motion("track_stopped", detail={"reason": command.reason})
+        elif isinstance(command, SetSpeed):
+            self.speed_scale = float(command.speed_scale)
+        elif isinstance(command, GoTo):
+            self._goto_count += 1
+            motion = goto_motion(
+                track_id=command.command_id or f"goto-{self._goto_count}", start=now,
+                q_from=self.target, q_to=np.asarray(command.q),
+                duration=command.duration, speed_limit=self._speed_limit(),
+                fingers=command.fingers)
+            self._begin(motion)
+        elif isinstance(command, Track):
+            fingers = np.asarray(command.fingers, dtype=np.float64) if command.fingers else None
+            motion = Motion(track_id=command.track_id, start=now,
+                            times=np.asarray(command.times, dtype=np.float64),
+                            q=np.asarray(command.q, dtype=np.float64), fingers=fingers)
+            self._begin(motion)
+
+    def _speed_limit(self) -> np.ndarray:
+        return self.plant.speed_limit * self.speed_scale
+
+    def _begin(self, motion: Motion) -> None:
+        self._end_motion("track_replaced", detail={"by": motion.track_id})
+        self.motion = motion
+        self.hub.publish_event(node=self.name, event="track_started",
+                               detail={"track_id": motion.track_id, "frames": len(motion.times),
+                                       "duration": motion.duration})
+
+    def _end_motion(self, event: str, *, detail: dict[str, Any]) -> None:
+        motion = self.motion
+        if motion is None:
+            return
+        self.motion = None
+        reading = self.plant.reading()
+        self.hub.publish_event(node=self.name, event=event, detail={
+            "track_id": motion.track_id,
+            "started": motion.start,
+            "elapsed": self.hub.clock.sim_time - motion.start,
+            "final_error": float(np.max(np.abs(reading.q - motion.q[-1]))),
+            **detail,
+        })
+
+    def _control_step(self) -> None:
+        plant = self.plant
+        desired = self.target
+        finished = False
+        if self.motion is not None:
+            sample = sample_motion(self.motion, self.hub.clock.sim_time)
+            desired = sample.q
+            if sample.fingers is not None:
+                self.finger_target = float(np.clip(sample.fingers, plant.finger_lower, plant.finger_upper))
+            finished = sample.finished
+        limited = limit_target(self.target, desired, dt=plant.period, lower=plant.lower,
+                               upper=plant.upper, speed_limit=self._speed_limit())
+        plant.step(self.target, limited.q, self.finger_target)
+        self.target = limited.q
+        self.steps += 1
+        if finished and np.max(np.abs(self.target - desired)) <= _FINISH_TOLERANCE:
+            self._end_motion("track_finished", detail={})
+
+    def _publish_state(self) -> None:
+        reading = self.plant.reading()
+        motion = self.motion
+        message = JacoState(
+            **self.hub.header("state", node=self.name),
+            q=tuple(reading.q.tolist()),
+            qd=tuple(reading.qd.tolist()),
+            q_target=tuple(self.target.tolist()),
+            fingers=tuple(reading.fingers.tolist()),
+            grip_pos=tuple(reading.grip_pos.tolist()),
+            tracking=motion is not None,
+            track_id=None if motion is None else motion.track_id,
+            speed_scale=self.speed_scale,
+        )
+        self.hub.publish("state", message)
+
+    def status_detail(self) -> dict[str, Any]:
+        """Status and model info for ``status/robot``."""
+        return {
+            "steps": self.steps,
+            "late_steps": self.late_steps,
+            "tracking": self.motion is not None,
+            "track_id": None if self.motion is None else self.motion.track_id,
+            "q_target": self.target.tolist(),
+            "speed_scale": self.speed_scale,
+            "plant": self.plant.info(),
+        }
