@@ -53,3 +53,34 @@ def jaco_scene_model() -> Any:
     from imfo_runtime.robot.jaco import build_jaco_model
 
     return build_jaco_model(scene=True)
+
+
+def make_small_demos(durations=(4.5, 5.0, 6.0, 9.0, 10.0, 12.5, 15.0, 16.0, 18.0), frames=6):
+    """A tiny valid DemoSet with the given durations (kinds and targets cycle)."""
+    from imfo_runtime.demos.schema import Action, DemoSet
+    from imfo_runtime.robot import HOME_Q
+
+    kinds = ("reach", "grasp", "place")
+    targets = ("cup_1", "cup_2", "bowl")
+    actions = []
+    for i, duration in enumerate(durations):
+        t = np.linspace(0.0, duration, frames)
+        has = np.zeros((frames, 11))
+        has[:, 0:3] = [0.0, 0.2, 0.5]
+        has[:, 3:6] = [0.1, 0.1, 0.3]
+        has[:, 6:9] = np.linspace([0.3, -0.2, 0.2], [0.4, -0.4, 0.1], frames)
+        has[:, 9] = 1
+        has[:, 10] = t
+        ras = np.zeros((frames, 8))
+        ras[:, :6] = HOME_Q
+        ras[:, 6] = 1
+        ras[:, 7] = t
+        speed = "high" if duration < 7 else ("normal" if duration < 14 else "low")
+        actions.append(Action(has, ras, kinds[i % 3], targets[i % 3], speed, i))
+    return DemoSet(tuple(actions), {})
+
+
+@pytest.fixture
+def small_demos():
+    """Nine demonstrations, three per speed class under the default thresholds."""
+    return make_small_demos()

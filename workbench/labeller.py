@@ -1,0 +1,194 @@
+"""Speed labeller: the demonstrations in a table, threshold sliders with a live histogram of
+durations, a per-demo override, and saving back to the demo file (atomically).
+
+Labels come from `imfo_runtime.demos.labels.relabel` (high < high_below <= normal < low_from
+<= low); this module only wires widgets to it.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from pathlib import Path
+
+import ipywidgets as widgets
+import numpy as np
+
+from imfo_runtime.demos.io import load_demos, save_demos
+from imfo_runtime.demos.labels import duration_labels, relabel, thresholds_of
+from imfo_runtime.demos.schema import SPEEDS, DemoSet
+from workbench._messages import MessageArea
+from workbench._plots import SPEED_COLOURS, new_figure, png_bytes
+
+__all__ = ["AUTO", "SpeedLabeller"]
+
+AUTO = "auto"
+_SPEED_ORDER = ("low", "normal", "high")
+
+
+class SpeedLabeller:
+    """Label demonstration speeds by duration thresholds, with per-demo overrides.
+
+    Args:
+        demos: the demonstrations (their meta's thresholds and overrides are the start).
+        path: where "save" writes (default: nowhere until set in the text box).
+    """
+
+    def __init__(self, demos: DemoSet, *, path: str | os.PathLike[str] | None = None) -> None:
+        self.source = demos
+        self.demos = demos
+        self.valid = True
+        self.saved_to: list[Path] = []
+        self.message = MessageArea()
+        start = thresholds_of(demos)
+        durations = [a.duration for a in demos] or [1.0]
+        top = float(np.ceil(max(30.0, 1.3 * max(durations))))
+
+        def slider(description: str, value: float) -> widgets.FloatSlider:
+            return widgets.FloatSlider(value=value, min=0.5, max=top, step=0.1,
+                                       description=description, continuous_update=False,
+                                       readout_format=".1f",
+                                       style={"description_width": "initial"})
+
+        self.high_below = slider("high below [s]", start.high_below)
+        self.low_from = slider("low from [s]", start.low_from)
+        self.sliders = {"high_below": self.high_below, "low_from": self.low_from}
+        stored = dict(demos.meta.get("overrides", {}))
+        self.overrides: dict[int, widgets.Dropdown] = {}
+        self._auto_cells: dict[int, widgets.HTML] = {}
+        self._label_cells: dict[int, widgets.HTML] = {}
+        cells: list[widgets.Widget] = [widgets.HTML(f"<b>{h}</b>") for h in
+                                       ("id", "kind", "object", "duration", "from duration",
+                                        "override", "label")]
+        for action in demos:
+            aid = action.action_id
+            self.overrides[aid] = widgets.Dropdown(options=[AUTO, *_SPEED_ORDER],
+                                                   value=stored.get(str(aid), AUTO),
+                                                   layout=widgets.Layout(width="110px"))
+            self._auto_cells[aid] = widgets.HTML()
+            self._label_cells[aid] = widgets.HTML()
+            cells += [widgets.HTML(str(aid)), widgets.HTML(html.escape(action.kind)),
+                      widgets.HTML(html.escape(action.target)),
+                      widgets.HTML(f"{action.duration:.2f} s"), self._auto_cells[aid],
+                      self.overrides[aid], self._label_cells[aid]]
+        self.table = widgets.GridBox(cells, layout=widgets.Layout(
+            grid_template_columns="40px 70px 70px 80px 110px 120px 80px",
+            max_height="420px", overflow="auto"))
+        self.histogram = widgets.Image(format="png", layout=widgets.Layout(width="520px"))
+        self.counts = widgets.HTML()
+        self.path = widgets.Text(value="" if path is None else str(path), description="file",
+                                 layout=widgets.Layout(width="420px"))
+        self.save_button = widgets.Button(description="save labels", icon="save")
+        self.widget = widgets.VBox([
+            widgets.HBox([widgets.VBox([self.high_below, self.low_from, self.counts]),
+                          self.histogram]),
+            self.message.widget,
+            self.table,
+            widgets.HBox([self.path, self.save_button]),
+        ])
+        self._figure = new_figure(width=6.5, height=2.8)
+        for widget in (self.high_below, self.low_from, *self.overrides.values()):
+            widget.observe(lambda _change: self.update(), names="value")
+        self.save_button.on_click(lambda _button: self.save())
+        self.update()
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike[str], *,
+                  save_to: str | os.PathLike[str] | None = None) -> SpeedLabeller:
+        """Load a demo file; "save" writes back to it unless ``save_to`` is given."""
+        return cls(load_demos(path), path=path if save_to is None else save_to)
+
+    @property
+    def labels(self) -> dict[int, str]:
+        """The current label of each action, by action id."""
+        return {a.action_id: a.speed for a in self.demos}
+
+    def counts_per_speed(self) -> dict[str, int]:
+        """How many actions carry each label."""
+        labels = list(self.labels.values())
+        return {speed: labels.count(speed) for speed in _SPEED_ORDER}
+
+    def update(self) -> None:
+        """Relabel from the sliders and overrides; bad input is shown, never raised."""
+        overrides = {aid: (None if pick.value == AUTO else pick.value)
+                     for aid, pick in self.overrides.items()}
+        if len(self.source) == 0:
+            self.valid = False
+            self.message.show("no demonstrations to label: the set is empty")
+            self._draw_histogram()
+            return
+        try:
+            demos = relabel(self.source, high_below=float(self.high_below.value),
+                            low_from=float(self.low_from.value), overrides=overrides)
+            auto = duration_labels(demos)
+        except ValueError as exc:
+            self.valid = False
+            self.message.show(str(exc))
+            self.save_button.disabled = True
+            return
+        self.valid = True
+        self.save_button.disabled = False
+        self.demos = demos
+        for aid, label in self.labels.items():
+            self._auto_cells[aid].value = _speed_html(auto[aid])
+            overridden = overrides[aid] is not None
+            self._label_cells[aid].value = _speed_html(label, bold=overridden)
+        counts = self.counts_per_speed()
+        self.counts.value = " &nbsp; ".join(f"{_speed_html(s)}: {counts[s]}" for s in _SPEED_ORDER)
+        empty = [speed for speed in _SPEED_ORDER if counts[speed] == 0]
+        if empty:
+            self.message.show(f"no demonstrations labelled {', '.join(empty)}: move the thresholds "
+                              "or override labels (training needs every speed class)",
+                              level="warning")
+        else:
+            self.message.clear()
+        self._draw_histogram()
+
+    def _draw_histogram(self) -> None:
+        fig = self._figure
+        fig.clear()
+        axis = fig.subplots(1, 1)
+        durations = np.array([a.duration for a in self.demos])
+        if len(durations):
+            bins = np.linspace(0.0, max(durations.max(), float(self.low_from.value)) * 1.1, 31)
+            stacks = [durations[[a.speed == s for a in self.demos]] for s in _SPEED_ORDER]
+            axis.hist(stacks, bins=bins, stacked=True, label=list(_SPEED_ORDER),
+                      color=[SPEED_COLOURS[s] for s in _SPEED_ORDER])
+        for value, name in ((self.high_below.value, "high below"), (self.low_from.value, "low from")):
+            axis.axvline(float(value), color="#000000", ls="--", lw=1)
+            axis.annotate(name, (float(value), axis.get_ylim()[1]), ha="center", va="top",
+                          fontsize=8)
+        axis.set_xlabel("duration [s]")
+        axis.set_ylabel("demonstrations")
+        if len(durations):
+            axis.legend(fontsize=7)
+        fig.tight_layout()
+        self.histogram.value = png_bytes(fig)
+
+    def save(self, path: str | os.PathLike[str] | None = None) -> Path | None:
+        """Write the relabelled set to ``path`` (default the file box) atomically.
+
+        Returns:
+            The path written, or None when nothing was written (the reason is in the message).
+        """
+        target = str(path) if path is not None else self.path.value.strip()
+        if not target:
+            self.message.show("save: no file given (type a path in the file box)")
+            return None
+        if not self.valid:
+            self.message.show("save: the labels are not valid; fix the thresholds first")
+            return None
+        try:
+            written = save_demos(self.demos, target)
+        except (ValueError, OSError) as exc:
+            self.message.show(f"save: {exc}")
+            return None
+        self.saved_to.append(Path(written))
+        self.message.show(f"saved {len(self.demos)} demonstrations to {written}", level="info")
+        return Path(written)
+
+
+def _speed_html(speed: str, *, bold: bool = False) -> str:
+    colour = SPEED_COLOURS.get(speed, "#000000")
+    text = html.escape(speed if speed in SPEEDS else str(speed))
+    return f'<span style="color:{colour}">{"<b>" + text + "</b>" if bold else text}</span>'
