@@ -1,3 +1,35 @@
-"""Notebook widgets for IMFO Workbench; they only call imfo_runtime."""
+"""Notebook widgets for IMFO Workbench; they only call imfo_runtime.
 
-__all__: list[str] = []
+Names are imported on first use, so ``import workbench`` stays light (the trainer pulls in JAX).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "SpeedLabeller": "workbench.labeller",
+    "GPLVMTrainer": "workbench.trainer",
+    "DeadlineTuner": "workbench.deadlines",
+    "PAPER_EXAMPLE": "workbench.deadlines",
+    "ReplayViewer": "workbench.replay",
+    "MeshcatScene": "workbench.meshcat_scene",
+    "scene_visuals": "workbench.meshcat_scene",
+    "shared_visualizer": "workbench.meshcat_scene",
+    "stop_visualizer": "workbench.meshcat_scene",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'workbench' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
