@@ -406,7 +406,8 @@ def intersection_cuts(a: tuple[float, float, float, float, float],
     kinks.sort()
     # The width R - L is concave and non-increasing in alpha: find where it reaches 0.
     height = top
-    if right_at(top) - left_at(top) < 0.0:
+    crossed = right_at(top) - left_at(top) < 0.0
+    if crossed:
         grid = [0.0, *(k for k, _ in kinks), top]
         for a0, a1 in zip(grid, grid[1:], strict=False):
             w0 = right_at(a0) - left_at(a0)
@@ -416,9 +417,6 @@ def intersection_cuts(a: tuple[float, float, float, float, float],
                 break
     if height <= _ALPHA_EPS:
         return None
-    left_top, right_top = left_at(height), right_at(height)
-    if left_top > right_top:  # rounding at the crossing point
-        left_top = right_top = 0.5 * (left_top + right_top)
     left = [(0.0, left_at(0.0))]
     right = [(0.0, right_at(0.0))]
     for k, on_left in kinks:
@@ -427,6 +425,16 @@ def intersection_cuts(a: tuple[float, float, float, float, float],
                 left.append((k, left_at(k)))
             else:
                 right.append((k, right_at(k)))
+    left_top, right_top = left_at(height), right_at(height)
+    if crossed:
+        # The boundaries cross: one top point. Read it off the boundary that is flatter in t
+        # per alpha (the steeper membership), whose value the rounding of `height` moves least.
+        left_slope = sa if pa + sa * height >= pb + sb * height else sb
+        right_slope = ra if qa - ra * height <= qb - rb * height else rb
+        left_top = right_top = left_top if left_slope <= right_slope else right_top
+    # Keep the boundaries monotone and ordered despite rounding.
+    left_top = min(max(left_top, left[-1][1]), right[-1][1])
+    right_top = max(min(right_top, right[-1][1]), left_top)
     left.append((height, left_top))
     right.append((height, right_top))
     return tuple(left), tuple(right)
