@@ -1,7 +1,9 @@
-"""robot subpackage: the Kinova JACO model, its scene, kinematics and tracking control."""
+"""robot subpackage: the Kinova JACO model, its scene, kinematics, grasps and tracking control."""
 
 from imfo_runtime.robot.control import *  # noqa: F403
 from imfo_runtime.robot.control import __all__ as _control_all
+from imfo_runtime.robot.grasps import *  # noqa: F403
+from imfo_runtime.robot.grasps import __all__ as _grasps_all
 from imfo_runtime.robot.jaco import *  # noqa: F403
 from imfo_runtime.robot.jaco import __all__ as _jaco_all
 from imfo_runtime.robot.kinematics import *  # noqa: F403
@@ -9,4 +11,6 @@ from imfo_runtime.robot.kinematics import __all__ as _kinematics_all
 from imfo_runtime.robot.scene import *  # noqa: F403
 from imfo_runtime.robot.scene import __all__ as _scene_all
 
-__all__: list[str] = [*_control_all, *_jaco_all, *_kinematics_all, *_scene_all]
+__all__: list[str] = list(
+    dict.fromkeys([*_control_all, *_grasps_all, *_jaco_all, *_kinematics_all, *_scene_all])
+)

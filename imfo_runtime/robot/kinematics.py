@@ -1,18 +1,11 @@
-"""Forward and inverse kinematics of the JACO, and the paper's three grasp poses (Fig. 2).
+"""Forward and inverse kinematics of the JACO.
 
 FK runs ``mj_kinematics`` on a cached arm-only model (the scene does not move the arm, and the
 world frame is the JACO base frame in both), one ``MjData`` per thread, so calls are cheap
 (~10 us) and safe from several threads. IK is damped least squares on MuJoCo site Jacobians
 (Levenberg-Marquardt damping, step cap, joint limits as an active set, a null-space pull toward
-the warm start for the redundant position-only case); see ``solve_ik``.
-
-Grasp poses. In the grip-site frame, +z is the approach axis (palm -> fingertips), +x points to
-finger 1 (the "thumb") and -x to fingers 2 and 3, which sit side by side along y. A handle
-(a vertical bar) is grasped with the approach axis horizontal and y vertical, so the thumb and the
-two fingers close around it horizontally. The three grasp ids of the paper (handle grasped
-left / centre / right = 0 / 1 / 2) are approach directions to the handle, turned about the vertical
-by ``yaw_offset`` (+35 deg, 0, -35 deg: "left" comes from the robot's left, i.e. counter-clockwise
-seen from above) and tilted ``GRASP_PITCH`` (15 deg) down, each with its finger closure.
+the warm start for the redundant position-only case); see ``solve_ik``. The paper's grasp poses
+live in ``grasps.py`` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -26,6 +19,14 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.grasps import (  # re-exported: the agreed kinematics interface
+    GRASP_PITCH,
+    GRASP_POSES,
+    GraspPose,
+    approach_yaw_to,
+    grasp_fingers,
+    grasp_orientation,
+)
 from imfo_runtime.robot.jaco import (
     ARM_LOWER,
     ARM_UPPER,
@@ -84,69 +85,6 @@ class IKPathResult(NamedTuple):
     rotation_error: Float[np.ndarray, " T"]
     converged: np.ndarray
     """(T,) bool per frame."""
-
-
-class GraspPose(NamedTuple):
-    """One of the paper's three grasp configurations (Fig. 2)."""
-
-    grasp_id: int
-    name: str
-    yaw_offset: float
-    """Turn of the approach direction about the vertical, relative to straight at the handle (rad)."""
-    finger_closure: Float[np.ndarray, "3"]
-    """Finger servo targets (rad) when closed on a cup handle."""
-
-
-GRASP_PITCH = float(np.deg2rad(15.0))
-"""Default downward tilt of the approach axis in a grasp (rad)."""
-
-GRASP_POSES: tuple[GraspPose, ...] = (
-    GraspPose(0, "handle grasped left", float(np.deg2rad(35.0)), np.array([1.05, 1.1, 1.1])),
-    GraspPose(1, "handle grasped centre", 0.0, np.array([1.1, 1.1, 1.1])),
-    GraspPose(2, "handle grasped right", float(np.deg2rad(-35.0)), np.array([1.05, 1.1, 1.1])),
-)
-
-
-def _grasp(grasp_id: int) -> GraspPose:
-    if isinstance(grasp_id, bool) or int(grasp_id) != grasp_id or not 0 <= int(grasp_id) <= 2:
-        raise InputError(f"grasp_id: {grasp_id!r} is not one of 0, 1, 2")
-    return GRASP_POSES[int(grasp_id)]
-
-
-def grasp_orientation(
-    grasp_id: int, *, approach_yaw: float = -np.pi / 2, pitch: float = GRASP_PITCH
-) -> Float[np.ndarray, "3 3"]:
-    """World orientation of the grip site for a grasp: approach axis tilted ``pitch`` down, y up.
-
-    Args:
-        grasp_id: 0 (left), 1 (centre), 2 (right).
-        approach_yaw: direction (rad, about world z) of a straight-on approach to the handle; the
-            default -pi/2 is "away from the robot" (the robot faces -y). ``approach_yaw_to``
-            gives the yaw from the base toward a point.
-        pitch: downward tilt of the approach axis (rad); 15 deg by default: a slightly downward
-            approach, natural for a mug handle, keeps the JACO's bent wrist away from its
-            straight-arm singularity (horizontal, straight-out hand poses close to the base fail).
-
-    Returns:
-        (3, 3) rotation whose columns are the site's x, y, z axes in the world frame.
-    """
-    yaw = float(approach_yaw) + _grasp(grasp_id).yaw_offset
-    z_axis = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), -np.sin(pitch)])
-    up = np.array([0.0, 0.0, 1.0])
-    y_axis = up - z_axis * float(up @ z_axis)
-    y_axis /= np.linalg.norm(y_axis)
-    return np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
-
-
-def approach_yaw_to(point: Float[np.ndarray, "3"]) -> float:
-    """Yaw (rad) of the horizontal direction from the JACO base axis toward ``point``."""
-    values = np.asarray(point, dtype=np.float64)
-    return float(np.arctan2(values[1], values[0]))
-
-
-def grasp_fingers(grasp_id: int) -> Float[np.ndarray, "3"]:
-    """Finger closure (rad, servo targets) of a grasp id."""
-    return _grasp(grasp_id).finger_closure.copy()
 
 
 @lru_cache(maxsize=1)

@@ -1,19 +1,22 @@
-"""The tray-filling scene: table, tray, two cups with handles and a bowl, at poses the JACO reaches.
+"""The tray-filling scene: table, tray, two cups and a bowl with handles, at poses the JACO reaches.
 
 Frame: the world frame is the JACO base frame; the robot stands on the table top, which is the plane
 z = 0. The JACO faces -y (Kinova's convention), so the objects lie at y < 0: the cups and the bowl in
-a row in front of the robot, the tray to its left (x < 0) with one slot per object.
+a row about 0.6 m in front of the robot, the tray to its front left (x < 0), one slot per object.
 
 Objects (body origin = centre of the object's base, resting on z = 0):
-- ``cup_1``, ``cup_2``: mugs, a cylinder (radius 4 cm, 10 cm high, 0.25 kg) with a box handle on
-  the side facing the robot (+y), so that a hand coming from the robot meets the handle; the
-  paper's grasp ids (handle grasped left / centre / right) are approach directions to it
-  (``kinematics.GRASP_POSES``).
-- ``bowl``: a short wide cylinder (radius 6 cm, 5 cm high, 0.2 kg), approximated as solid.
-- ``tray``: a fixed plate (40 x 30 cm) with a low rim; ``TRAY_SLOTS`` are the place positions.
+- ``cup_1``, ``cup_2``: mugs, a cylinder (radius 4 cm, 10 cm high, 0.25 kg) with a box handle
+  (1.6 x 4 x 6 cm) on the side facing the robot (local +y), its centre 6 cm up and
+  ``HANDLE_OFFSET`` (6.2 cm) from the axis; the paper's grasp ids (handle grasped left / centre /
+  right) are approach directions to it (``grasps.py``).
+- ``bowl``: a deep bowl (radius 6 cm, 9 cm high, 0.2 kg) with the same handle, 2.2 cm off its wall.
+  The vessels are solid cylinders (contact geometry only; nothing is poured).
+- ``tray``: a fixed plate (36 x 26 cm) with a low rim; ``TRAY_SLOTS`` are the place positions.
 - ``table``: a fixed slab whose top is z = 0.
 The cups and the bowl have free joints so the execution code can grasp and move them. Friction 1.0
-(sliding) with torsional friction, like a rubber-tipped finger on ceramic.
+(sliding), torsional friction 0.01 (0.05 on the handles, see ``_HANDLE_FRICTION``). Distances were
+chosen from the JACO's reach: hand poses with a horizontal approach closer than ~0.5 m to the
+base axis are out of reach, so the handles sit 0.5-0.6 m out.
 """
 
 from __future__ import annotations
@@ -29,11 +32,15 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "MOVABLE_OBJECTS",
     "SCENE_OBJECTS",
+    "HANDLE_GAP",
+    "HANDLE_HALF",
+    "HANDLE_OFFSET",
     "TABLE_TOP_Z",
     "TRAY_SLOTS",
     "ObjectPose",
     "SceneObject",
     "add_scene",
+    "handle_position",
     "object_pose",
 ]
 
@@ -66,35 +73,43 @@ class ObjectPose(NamedTuple):
 
 CUP_RADIUS = 0.04
 CUP_HEIGHT = 0.10
-HANDLE_OFFSET = CUP_RADIUS + 0.022
-HANDLE_HALF = (0.008, 0.02, 0.03)
 BOWL_RADIUS = 0.06
-BOWL_HEIGHT = 0.05
-TRAY_HALF = (0.20, 0.15, 0.006)
+BOWL_HEIGHT = 0.09
+HANDLE_HALF = (0.008, 0.02, 0.03)
+"""Half sizes of the box handle (m): 1.6 cm thick (tangential), 4 cm deep (radial), 6 cm tall."""
+HANDLE_GAP = 0.022
+"""Handle centre beyond the object's wall (m): the handle spans the wall to 4.4 cm out."""
+HANDLE_OFFSET = CUP_RADIUS + HANDLE_GAP
+"""Handle centre from a cup's axis (m), along the object's local +y (toward the robot)."""
+TRAY_HALF = (0.18, 0.13, 0.006)
 
 SCENE_OBJECTS: dict[str, SceneObject] = {
-    "table": SceneObject("table", np.array([0.0, -0.3, 0.0]), 0.0, False, 0.0, 0.8, 0.04, 0.0),
-    "tray": SceneObject("tray", np.array([-0.42, -0.34, 0.0]), 0.0, False, 0.0, 0.2, 0.012, 0.0),
+    "table": SceneObject("table", np.array([0.0, -0.35, 0.0]), 0.0, False, 0.0, 0.8, 0.04, 0.0),
+    "tray": SceneObject("tray", np.array([-0.40, -0.40, 0.0]), 0.0, False, 0.0, 0.18, 0.012, 0.0),
     "cup_1": SceneObject(
-        "cup_1", np.array([0.30, -0.42, 0.0]), 0.0, True, 0.25, CUP_RADIUS, CUP_HEIGHT, 0.05
+        "cup_1", np.array([0.28, -0.58, 0.0]), 0.0, True, 0.25, CUP_RADIUS, CUP_HEIGHT, 0.06
     ),
     "cup_2": SceneObject(
-        "cup_2", np.array([0.10, -0.50, 0.0]), 0.0, True, 0.25, CUP_RADIUS, CUP_HEIGHT, 0.05
+        "cup_2", np.array([0.06, -0.60, 0.0]), 0.0, True, 0.25, CUP_RADIUS, CUP_HEIGHT, 0.06
     ),
     "bowl": SceneObject(
-        "bowl", np.array([-0.12, -0.48, 0.0]), 0.0, True, 0.2, BOWL_RADIUS, BOWL_HEIGHT, 0.03
+        "bowl", np.array([-0.14, -0.60, 0.0]), 0.0, True, 0.2, BOWL_RADIUS, BOWL_HEIGHT, 0.06
     ),
 }
 MOVABLE_OBJECTS: tuple[str, ...] = ("cup_1", "cup_2", "bowl")
 
 TRAY_SLOTS: dict[str, Float[np.ndarray, "3"]] = {
-    "cup_1": SCENE_OBJECTS["tray"].position + np.array([0.10, 0.07, 2 * TRAY_HALF[2]]),
-    "cup_2": SCENE_OBJECTS["tray"].position + np.array([-0.10, 0.07, 2 * TRAY_HALF[2]]),
-    "bowl": SCENE_OBJECTS["tray"].position + np.array([0.0, -0.06, 2 * TRAY_HALF[2]]),
+    "cup_1": SCENE_OBJECTS["tray"].position + np.array([0.10, -0.06, 2 * TRAY_HALF[2]]),
+    "cup_2": SCENE_OBJECTS["tray"].position + np.array([-0.10, -0.06, 2 * TRAY_HALF[2]]),
+    "bowl": SCENE_OBJECTS["tray"].position + np.array([0.0, 0.04, 2 * TRAY_HALF[2]]),
 }
-"""Where each object's base goes on the tray (the place target)."""
+"""Where each object's base goes on the tray (the place target; objects keep their yaw)."""
 
 _FRICTION = [1.0, 0.01, 0.001]
+# The real handle is a loop the fingers pass through; the box handle has none, so a high torsional
+# friction (5 cm, i.e. a finger pad gripping over the handle's depth) keeps the held object from
+# pivoting about the finger contacts (with 0.01 a carried cup tilts ~10 deg; with 0.05, ~1.6 deg).
+_HANDLE_FRICTION = [1.0, 0.05, 0.001]
 _CERAMIC = [0.92, 0.9, 0.85, 1.0]
 
 
@@ -113,10 +128,11 @@ def _add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos, rgba
     )
 
 
-def _add_cup(world: mujoco.MjsBody, item: SceneObject, rgba: list[float]) -> None:
+def _add_handled_vessel(world: mujoco.MjsBody, item: SceneObject, rgba: list[float]) -> None:
+    """A cylinder vessel with a box handle on its local +y side, on a free joint."""
     body = world.add_body(name=item.name, pos=item.position.tolist(), quat=_yaw_quat(item.yaw))
     body.add_freejoint(name=f"{item.name}_free")
-    # Masses: 4/5 in the cylinder, 1/5 in the handle (density would give a solid, far heavier cup).
+    # 4/5 of the mass in the body, 1/5 in the handle (density would make a solid, far heavier cup).
     body.add_geom(
         name=f"{item.name}_body",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -131,25 +147,10 @@ def _add_cup(world: mujoco.MjsBody, item: SceneObject, rgba: list[float]) -> Non
         body,
         f"{item.name}_handle",
         HANDLE_HALF,
-        [0.0, HANDLE_OFFSET, item.grasp_height],
+        [0.0, item.radius + HANDLE_GAP, item.grasp_height],
         rgba,
         mass=0.2 * item.mass,
-        friction=_FRICTION,
-        condim=4,
-    )
-
-
-def _add_bowl(world: mujoco.MjsBody, item: SceneObject) -> None:
-    body = world.add_body(name=item.name, pos=item.position.tolist(), quat=_yaw_quat(item.yaw))
-    body.add_freejoint(name=f"{item.name}_free")
-    body.add_geom(
-        name=f"{item.name}_body",
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[item.radius, item.height / 2, 0.0],
-        pos=[0.0, 0.0, item.height / 2],
-        mass=item.mass,
-        rgba=[0.85, 0.55, 0.25, 1.0],
-        friction=_FRICTION,
+        friction=_HANDLE_FRICTION,
         condim=4,
     )
 
@@ -181,9 +182,9 @@ def add_scene(spec: mujoco.MjSpec) -> None:
         ]
     ):
         _add_box(plate, f"tray_rim_{i}", half, pos, grey)
-    _add_cup(world, SCENE_OBJECTS["cup_1"], _CERAMIC)
-    _add_cup(world, SCENE_OBJECTS["cup_2"], [0.55, 0.7, 0.9, 1.0])
-    _add_bowl(world, SCENE_OBJECTS["bowl"])
+    _add_handled_vessel(world, SCENE_OBJECTS["cup_1"], _CERAMIC)
+    _add_handled_vessel(world, SCENE_OBJECTS["cup_2"], [0.55, 0.7, 0.9, 1.0])
+    _add_handled_vessel(world, SCENE_OBJECTS["bowl"], [0.85, 0.55, 0.25, 1.0])
     spec.worldbody.add_light(name="top_light", pos=[0.0, -0.3, 2.0], dir=[0.0, 0.0, -1.0])
 
 
@@ -213,3 +214,23 @@ def object_pose(
     c, s = np.cos(item.yaw), np.sin(item.yaw)
     rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return ObjectPose(item.position.copy(), rotation)
+
+
+def handle_position(
+    name: str,
+    *,
+    model: mujoco.MjModel | None = None,
+    data: mujoco.MjData | None = None,
+) -> Float[np.ndarray, "3"]:
+    """World position of the centre of an object's handle (start pose, or current with data).
+
+    Args:
+        name: "cup_1", "cup_2" or "bowl".
+        model, data: a scene model and its state, for the current position.
+    """
+    if name not in MOVABLE_OBJECTS:
+        raise InputError(f"object: {name!r} has no handle; one of {list(MOVABLE_OBJECTS)}")
+    pose = object_pose(name, model=model, data=data)
+    item = SCENE_OBJECTS[name]
+    local = np.array([0.0, item.radius + HANDLE_GAP, item.grasp_height])
+    return pose.position + pose.rotation @ local
