@@ -153,3 +153,25 @@ def test_bad_trajectory_input(arm):
         track_trajectory(model, data, np.arange(3.0), np.zeros((3, 5)))
     with pytest.raises(InputError, match="fingers: shape"):
         track_trajectory(model, data, np.arange(3.0), np.tile(HOME_Q, (3, 1)), fingers=np.ones(4))
+
+
+def test_run_period_tracks_a_sampled_reference_with_acceleration(arm):
+    model, data = arm
+    w = 2 * np.pi * 0.25
+    lags = {}
+    for with_qdd in (False, True):
+        reset_to_home(model, data)
+        servo = JacoServo(model, data)
+        worst = 0.0
+        for i in range(150):  # 100 Hz control, 1.5 s
+            t = i * 0.01
+            q = HOME_Q + 0.1 * (1 - np.cos(w * t))
+            qd = np.full(6, 0.1 * w * np.sin(w * t))
+            qdd = np.full(6, 0.1 * w * w * np.cos(w * t))
+            command = servo.run_period(q, qd, qdd if with_qdd else None, period=0.01)
+            assert with_qdd is False or not command.rate_limited.any()
+            target = HOME_Q + 0.1 * (1 - np.cos(w * (t + 0.01)))
+            worst = max(worst, float(np.abs(data.qpos[:6] - target).max()))
+        lags[with_qdd] = worst
+    assert lags[True] < 3e-4
+    assert lags[False] > 5 * lags[True]
