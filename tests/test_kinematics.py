@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.robot.jaco import HOME_Q, within_limits
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER, HOME_Q, within_limits
 from imfo_runtime.robot.kinematics import (
     GRASP_POSES,
     approach_yaw_to,
@@ -103,3 +103,27 @@ def test_bad_inputs_raise_one_line_errors():
         solve_ik(np.array([np.nan, 0, 0]))
     with pytest.raises(InputError, match="q6: shape"):
         forward_kinematics(np.zeros(5))
+
+
+def test_ik_recovers_poses_made_by_fk_from_random_configurations():
+    rng = np.random.default_rng(7)
+    low = np.maximum(ARM_LOWER, HOME_Q - 1.5)
+    high = np.minimum(ARM_UPPER, HOME_Q + 1.5)
+    for _ in range(25):
+        q = rng.uniform(low, high)
+        pos, rot = forward_kinematics(q)
+        result = solve_ik(pos, target_rot=rot)
+        assert result.converged, q
+        got_pos, got_rot = forward_kinematics(result.q)
+        assert np.linalg.norm(got_pos - pos) < 1e-3
+        assert np.linalg.norm(orientation_error(rot, got_rot)) < 2e-3
+        assert within_limits(result.q)
+
+
+def test_ik_pins_a_joint_at_its_limit_instead_of_crossing_it():
+    # A target tucked in by the base needs joint 3 folded past its lower limit: the active set
+    # holds it exactly at the limit and the other joints still reach the target.
+    result = solve_ik(np.array([0.0, 0.0, 0.1]))
+    assert within_limits(result.q)
+    assert result.q[2] == pytest.approx(ARM_LOWER[2], abs=1e-9)
+    assert result.converged

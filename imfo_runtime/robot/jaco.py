@@ -4,8 +4,13 @@ The geometry comes from the Kinova files that the ``dm_control`` wheel installs
 (``dm_control/third_party/kinova/``: ``jaco_arm.xml``, ``jaco_hand.xml``, ``common.xml``, meshes;
 BSD-3, (c) 2017 Kinova Robotics, modified 2018 by the dm_control authors). Nothing is downloaded.
 The hand is attached at the arm's ``wristsite`` with the prefix ``hand/``. This module adds what the
-XML lacks: position actuators with the real torque limits, an in-range start pose (``qpos0`` and the
-``home`` keyframe), and the joint / speed limit constants that every commanded motion respects.
+XML lacks: position actuators with the real torque limits, an in-range start pose (the ``home``
+keyframe, used by ``reset_to_home``; ``qpos0`` must stay the XML's zero because MuJoCo measures hinge
+angles from it), and the joint / speed limit constants that every commanded motion respects.
+
+Collisions: the arm's mesh geoms collide with each other and with the scene as in dm_control's
+XML (nothing excluded beyond its base/link-1 and hand/finger pairs). IK (kinematics.py) ignores
+collisions; the home pose and the grasp poses of the scene are collision-free.
 
 Frames: the world frame IS the JACO base frame (z up, metres, Kinova's angle convention: the Kinova
 "home" pose puts the grip site at about (0.212, -0.256, 0.507), so the robot faces -y).
