@@ -1,0 +1,99 @@
+"""ARD squared-exponential (RBF) kernel with Gaussian noise: the GPLVM's covariance (the paper's beta).
+
+Parameters are kept in log space so that every optimiser step stays in the valid (positive) region.
+Every GPLVM module imports this one, so float64 is switched on here as well as in the facade
+(`imfo_runtime.learning.gplvm`): whichever module is imported first, the Cholesky runs in float64.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+from jaxtyping import Array, Float  # noqa: E402
+
+__all__ = [
+    "KernelParams",
+    "init_kernel_params",
+    "ard_rbf",
+    "ard_rbf_diag",
+    "scaled_squared_distances",
+    "lengthscales",
+    "signal_variance",
+    "noise_variance",
+]
+
+
+class KernelParams(NamedTuple):
+    """Kernel hyper-parameters beta, in log space.
+
+    Attributes:
+        log_lengthscales: one log lengthscale per latent dimension (ARD), shape (q,).
+        log_signal_variance: log of the RBF amplitude sigma_f^2, shape ().
+        log_noise_variance: log of the Gaussian noise variance sigma_n^2, shape ().
+    """
+
+    log_lengthscales: Float[Array, " q"]
+    log_signal_variance: Float[Array, ""]
+    log_noise_variance: Float[Array, ""]
+
+
+def init_kernel_params(
+    latent_dim: int,
+    *,
+    lengthscale: float = 1.0,
+    signal_variance: float = 1.0,
+    noise_variance: float = 0.1,
+) -> KernelParams:
+    """Kernel parameters with the given starting values (natural units, converted to logs)."""
+    return KernelParams(
+        log_lengthscales=jnp.full((latent_dim,), jnp.log(lengthscale), dtype=jnp.float64),
+        log_signal_variance=jnp.asarray(jnp.log(signal_variance), dtype=jnp.float64),
+        log_noise_variance=jnp.asarray(jnp.log(noise_variance), dtype=jnp.float64),
+    )
+
+
+def lengthscales(params: KernelParams) -> Float[Array, " q"]:
+    """Lengthscales in latent units."""
+    return jnp.exp(params.log_lengthscales)
+
+
+def signal_variance(params: KernelParams) -> Float[Array, ""]:
+    """RBF amplitude sigma_f^2."""
+    return jnp.exp(params.log_signal_variance)
+
+
+def noise_variance(params: KernelParams) -> Float[Array, ""]:
+    """Gaussian noise variance sigma_n^2."""
+    return jnp.exp(params.log_noise_variance)
+
+
+def scaled_squared_distances(
+    x1: Float[Array, "n1 q"], x2: Float[Array, "n2 q"], params: KernelParams
+) -> Float[Array, "n1 n2"]:
+    """Squared distances after dividing each latent axis by its lengthscale.
+
+    Uses |a|^2 + |b|^2 - 2 a.b (one matmul instead of an (n1, n2, q) difference tensor, which
+    keeps the exact model's N x N autodiff cheap); clipped at 0 against round-off.
+    """
+    inverse_scale = jnp.exp(-params.log_lengthscales)
+    a = x1 * inverse_scale
+    b = x2 * inverse_scale
+    squared = jnp.sum(a * a, axis=-1)[:, None] + jnp.sum(b * b, axis=-1)[None, :] - 2.0 * (a @ b.T)
+    return jnp.maximum(squared, 0.0)
+
+
+def ard_rbf(
+    x1: Float[Array, "n1 q"], x2: Float[Array, "n2 q"], params: KernelParams
+) -> Float[Array, "n1 n2"]:
+    """k(x, x') = sigma_f^2 exp(-0.5 sum_k (x_k - x'_k)^2 / l_k^2), noise not included."""
+    return signal_variance(params) * jnp.exp(-0.5 * scaled_squared_distances(x1, x2, params))
+
+
+def ard_rbf_diag(x: Float[Array, "n q"], params: KernelParams) -> Float[Array, " n"]:
+    """The kernel's diagonal k(x_i, x_i) = sigma_f^2."""
+    return jnp.full((x.shape[0],), signal_variance(params), dtype=x.dtype)
