@@ -1,3 +1,95 @@
-"""execution subpackage."""
+"""execution subpackage: time-informed execution of tasks on the simulated JACO (paper Sec. 3.3)
+and the tray-filling service scenario (Sec. 4.2).
 
-__all__: list[str] = []
+Nothing here publishes: the executor hands plain-data events to a callback (or yields them).
+"""
+
+from imfo_runtime.execution.disturbances import (
+    NO_DISTURBANCE,
+    ActionDisturbance,
+    DisturbanceConfig,
+    draw_action_disturbances,
+    draw_object_offsets,
+)
+from imfo_runtime.execution.events import (
+    ActionEnded,
+    ActionStarted,
+    DecisionMade,
+    DisturbanceApplied,
+    Event,
+    GraspChecked,
+    JacoState,
+    LatentTrajectory,
+    TaskDone,
+    TrayDone,
+)
+from imfo_runtime.execution.executor import (
+    ActionRecord,
+    ExecutorConfig,
+    TaskResult,
+    execute_task,
+    task_events,
+)
+from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver, finger_contacts
+from imfo_runtime.execution.player import RealtimePacer
+from imfo_runtime.execution.policy import DURATION_POLICIES, commanded_duration, matching_speed
+from imfo_runtime.execution.reproducer import (
+    LatentReproducer,
+    ReproducedAction,
+    Reproducer,
+    as_reproduced_action,
+)
+from imfo_runtime.execution.sim import GraspPlan, TraySim
+from imfo_runtime.execution.task import (
+    ACTION_KINDS,
+    OBJECTS,
+    ActionStep,
+    Deadline,
+    Task,
+    object_task,
+    tray_task,
+)
+
+__all__ = [
+    "ACTION_KINDS",
+    "DURATION_POLICIES",
+    "NO_DISTURBANCE",
+    "OBJECTS",
+    "ActionDisturbance",
+    "ActionEnded",
+    "ActionRecord",
+    "ActionStarted",
+    "ActionStep",
+    "Deadline",
+    "DecisionMade",
+    "DisturbanceApplied",
+    "DisturbanceConfig",
+    "Event",
+    "ExecutorConfig",
+    "GraspCheck",
+    "GraspChecked",
+    "GraspCriteria",
+    "GraspObserver",
+    "GraspPlan",
+    "JacoState",
+    "LatentReproducer",
+    "LatentTrajectory",
+    "RealtimePacer",
+    "ReproducedAction",
+    "Reproducer",
+    "Task",
+    "TaskDone",
+    "TaskResult",
+    "TraySim",
+    "TrayDone",
+    "as_reproduced_action",
+    "commanded_duration",
+    "draw_action_disturbances",
+    "draw_object_offsets",
+    "execute_task",
+    "finger_contacts",
+    "matching_speed",
+    "object_task",
+    "task_events",
+    "tray_task",
+]

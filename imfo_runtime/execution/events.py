@@ -1,0 +1,203 @@
+"""Plain-data events the executor hands to its ``emit`` callback (it never publishes itself).
+
+Every event is a frozen dataclass with a ``kind`` tag and ``to_dict()`` returning JSON-ready
+builtins (lists, floats, strings), so the runtime can publish it on Zenoh unchanged and a test can
+compare it. Times are simulation seconds: ``t`` is the simulation clock, ``task_time`` the time since
+the task started (what the planner's ``elapsed`` is made of).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ActionEnded",
+    "ActionStarted",
+    "DecisionMade",
+    "DisturbanceApplied",
+    "Event",
+    "GraspChecked",
+    "JacoState",
+    "LatentTrajectory",
+    "TaskDone",
+    "TrayDone",
+    "to_builtin",
+]
+
+
+def to_builtin(value: Any) -> Any:
+    """Turn numpy arrays/scalars, tuples and nested dataclasses into JSON-ready builtins."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_builtin(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if hasattr(value, "to_dict") and callable(value.to_dict):
+        return to_builtin(value.to_dict())
+    if isinstance(value, dict):
+        return {str(k): to_builtin(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_builtin(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class _EventBase:
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict with the event's ``kind`` and every field."""
+        return to_builtin(self)
+
+
+@dataclass(frozen=True)
+class DecisionMade(_EventBase):
+    """The planner's choice for the next action (its full decision record in ``decision``)."""
+
+    task_id: str
+    step: int
+    action: str
+    target: str
+    t: float
+    deadline: float
+    elapsed: float
+    decision: dict[str, Any]
+    kind: str = "decision"
+
+
+@dataclass(frozen=True)
+class LatentTrajectory(_EventBase):
+    """The reproduced action's latent paths (HLS and RLS, ``(T, 2)`` as lists) and confidence."""
+
+    task_id: str
+    step: int
+    action: str
+    target: str
+    times: list[float]
+    hls: list[list[float]]
+    rls: list[list[float]]
+    variance: list[float]
+    requested_duration: float
+    achieved_duration: float
+    kind: str = "latent"
+
+
+@dataclass(frozen=True)
+class ActionStarted(_EventBase):
+    """An action begins: its requested duration, speed class and the one it will really run."""
+
+    task_id: str
+    step: int
+    action: str
+    target: str
+    t: float
+    requested_duration: float
+    commanded_duration: float
+    speed: str
+    kind: str = "action_start"
+
+
+@dataclass(frozen=True)
+class ActionEnded(_EventBase):
+    """An action finished: how long it really took, and the tracking error at its end."""
+
+    task_id: str
+    step: int
+    action: str
+    target: str
+    t: float
+    requested_duration: float
+    actual_duration: float
+    final_error: float
+    kind: str = "action_end"
+
+
+@dataclass(frozen=True)
+class GraspChecked(_EventBase):
+    """The simulated observer's verdict: fingers touching, lift of the object with the hand."""
+
+    task_id: str
+    step: int
+    target: str
+    t: float
+    success: bool
+    fingers_in_contact: int
+    lifted_by: float
+    hand_distance: float
+    reason: str
+    kind: str = "grasp"
+
+
+@dataclass(frozen=True)
+class DisturbanceApplied(_EventBase):
+    """A seeded disturbance hit the execution (late object, long action, bump, early customer)."""
+
+    task_id: str
+    step: int
+    t: float
+    disturbance: str
+    amount: float
+    kind: str = "disturbance"
+
+
+@dataclass(frozen=True)
+class JacoState(_EventBase):
+    """A periodic sample of the JACO: arm joints, fingers, their reference, grip-site position."""
+
+    t: float
+    q: list[float]
+    qd: list[float]
+    q_ref: list[float]
+    fingers: list[float]
+    grip_pos: list[float]
+    kind: str = "jaco_state"
+
+
+@dataclass(frozen=True)
+class TaskDone(_EventBase):
+    """A task ended (successfully or with a failed grasp): deadline vs actual time."""
+
+    task_id: str
+    t: float
+    success: bool
+    deadline: float
+    actual_time: float
+    lateness: float
+    speeds: list[str]
+    requested: list[float]
+    actual: list[float]
+    feasible: bool
+    failure: str = ""
+    kind: str = "task_done"
+
+
+@dataclass(frozen=True)
+class TrayDone(_EventBase):
+    """One tray repetition of the scenario finished (kept, or dropped for a failed grasp)."""
+
+    rep: int
+    attempt: int
+    t: float
+    kept: bool
+    commanded_time: float
+    actual_time: float
+    relative_difference: float
+    retries: int
+    extra: dict[str, Any] = field(default_factory=dict)
+    kind: str = "tray_done"
+
+
+Event = (
+    DecisionMade
+    | LatentTrajectory
+    | ActionStarted
+    | ActionEnded
+    | GraspChecked
+    | DisturbanceApplied
+    | JacoState
+    | TaskDone
+    | TrayDone
+)

@@ -1,0 +1,474 @@
+"""Time-informed execution of one task on the simulated JACO (paper Sec. 3.3, steps d-e).
+
+Before each action the planner is asked for its completion time against the task's deadline
+(re-read from a :class:`Deadline` the caller may move) and the real elapsed simulation time; the
+reproducer gives the learned action at that continuous duration; the trajectory's ends are fitted
+onto the scene (start at the arm's actual pose, end at an IK solution at the object's actual
+pre-grasp / grasp / tray pose, blended with a minimum-jerk weight); the JACO runs it with the
+feed-forward servo; the time it really took feeds the next decision.
+
+Within an action's duration:
+- reach: the arm moves to the pre-grasp pose, fingers open;
+- grasp: the arm moves onto the handle (its motion ends ``grasp_hold`` s before the action does);
+  the fingers start closing ``close_time`` s before the end; at the end the contacts are checked;
+- place: the object is lifted and carried to its tray slot (motion ends ``release_time`` s early);
+  once the hand has risen ``lift_check`` m the simulated observer checks the object rose with it;
+  before release it checks again; then the fingers open.
+A failed check ends the task with ``success=False`` (the scenario drops and repeats it).
+
+Events (:mod:`imfo_runtime.execution.events`) are yielded by :func:`task_events` or handed to
+``emit`` by :func:`execute_task`; nothing here publishes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.execution.disturbances import NO_DISTURBANCE, ActionDisturbance
+from imfo_runtime.execution.events import (
+    ActionEnded,
+    ActionStarted,
+    DecisionMade,
+    DisturbanceApplied,
+    Event,
+    GraspChecked,
+    LatentTrajectory,
+    TaskDone,
+)
+from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver
+from imfo_runtime.execution.player import play_reference
+from imfo_runtime.execution.policy import commanded_duration, matching_speed
+from imfo_runtime.execution.reproducer import ReproducedAction, Reproducer, as_reproduced_action
+from imfo_runtime.execution.retarget import (
+    blend_endpoints,
+    blend_hand_path,
+    peak_speed_ratio,
+    scale_to_duration,
+)
+from imfo_runtime.execution.sim import GraspPlan, TraySim
+from imfo_runtime.execution.task import ActionStep, Deadline, Task
+
+__all__ = ["ActionRecord", "ExecutorConfig", "TaskResult", "execute_task", "task_events"]
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How actions are executed (seconds, metres)."""
+
+    duration_policy: str = "fill"
+    """"fill" (scale the planner's plan onto the deadline) or "planner" (its duration as is)."""
+    close_time: float = 1.3
+    """The fingers start closing this long before a grasp action ends."""
+    grasp_hold: float = 0.4
+    """A grasp's arm motion ends this long before the action (the fingers finish closing)."""
+    release_time: float = 0.6
+    """After a place's arm motion the fingers open for this long (arm still)."""
+    retreat_time: float = 0.8
+    """Then the open hand rises straight up for this long, clear of what is on the tray."""
+    retreat_height: float = 0.10
+    """How far the hand rises after a release (m)."""
+    lift_check: float = 0.03
+    """The lift verdict is taken once the hand has risen this much above the grasp."""
+    place_clearance: float = 0.005
+    """The object is released this far above its tray slot."""
+    state_period: float = 0.1
+    """Simulated seconds between JACO state events."""
+    speed_margin: float = 0.95
+    """A reference faster than this share of the speed limit is slowed to it (reported)."""
+    criteria: GraspCriteria = field(default_factory=GraspCriteria)
+
+
+@dataclass(frozen=True)
+class ActionRecord:
+    """What happened to one action: planned, commanded and real durations, speed, errors."""
+
+    step: int
+    kind: str
+    target: str
+    planner_requested: float
+    planner_speed: str
+    feasible: bool
+    expected_lateness: float
+    requested_duration: float
+    commanded_duration: float
+    actual_duration: float
+    speed: str
+    delay_before: float
+    rate_factor: float
+    ik_error: float
+    final_error: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data."""
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    """The outcome of one task: deadline vs real time, per-action records, grasp verdicts."""
+
+    task_id: str
+    success: bool
+    failure: str
+    initial_deadline: float
+    deadline: float
+    actual_time: float
+    actions: tuple[ActionRecord, ...]
+    grasps: tuple[dict[str, Any], ...]
+    placement_errors: dict[str, float]
+
+    @property
+    def lateness(self) -> float:
+        """actual - deadline (s; negative: early)."""
+        return self.actual_time - self.deadline
+
+    @property
+    def feasible(self) -> bool:
+        """Every decision of the task was feasible."""
+        return all(a.feasible for a in self.actions)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data."""
+        return {
+            "task_id": self.task_id, "success": self.success, "failure": self.failure,
+            "initial_deadline": self.initial_deadline, "deadline": self.deadline,
+            "actual_time": self.actual_time, "lateness": self.lateness, "feasible": self.feasible,
+            "actions": [a.to_dict() for a in self.actions], "grasps": list(self.grasps),
+            "placement_errors": dict(self.placement_errors),
+        }
+
+
+class _TaskState:
+    """Mutable bookkeeping of one running task (private to the generator)."""
+
+    def __init__(self, task: Task, sim: TraySim, deadline: Deadline) -> None:
+        self.task = task
+        self.start = sim.time
+        self.initial_deadline = deadline.value
+        self.records: list[ActionRecord] = []
+        self.grasps: list[dict[str, Any]] = []
+        self.placement: dict[str, float] = {}
+        self.plans: dict[str, GraspPlan] = {}
+        self.observer: GraspObserver | None = None
+        self.failure = ""
+
+
+def _fit_reference(
+    sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, float]:
+    """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
+
+    The reproduced joints give the learned hand path (FK); its ends are blended onto the hand's
+    actual pose and the goal (:func:`blend_hand_path`), and IK along it, warm-started frame to
+    frame from the arm's actual configuration, gives joints that follow it continuously. Where
+    that IK does not converge, the joint-space blend of the reproduction is used instead.
+
+    Returns:
+        (T, 6) joint reference inside the limits, and the IK position error at the goal (m).
+    """
+    from imfo_runtime.robot import clip_to_limits, site_poses, solve_ik, solve_ik_path
+
+    q_start = sim.servo.command.q.copy()
+    joints = rep.joints
+    positions, rotations = site_poses(clip_to_limits(joints))
+    path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
+                                         start=(sim.grip_position, sim.grip_rotation), goal=goal)
+    solved = solve_ik_path(path_pos, target_rot=path_rot, q_init=q_start, tol=5e-4, rot_tol=5e-3)
+    steps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max(axis=1)
+    if bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.01 and \
+            float(steps.max()) < 0.3:
+        return solved.q, float(solved.position_error[-1])
+    # Fallback: blend in joint space onto an IK solution at the goal (same branch as the demo).
+    solution = solve_ik(goal[0], target_rot=goal[1], q_init=clip_to_limits(joints[-1]))
+    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=solution.q,
+                             continuous=sim.continuous)
+    return clip_to_limits(fitted), float(solution.position_error)
+
+
+def _goal(sim: TraySim, state: _TaskState, step: ActionStep, config: ExecutorConfig):
+    if step.kind == "reach":
+        plan = sim.grasp_plan(step.target)
+        state.plans[step.target] = plan
+        return plan.pregrasp_point, plan.rotation
+    if step.kind == "grasp":
+        # The object may have been moved since the reach (or there was no reach): look again.
+        plan = sim.grasp_plan(step.target)
+        state.plans[step.target] = plan
+        return plan.grasp_point, plan.rotation
+    return sim.place_point(step.target, clearance=config.place_clearance)
+
+
+def task_events(
+    task: Task,
+    *,
+    reproducer: Reproducer,
+    durations: Any,
+    sim: TraySim,
+    deadline: Deadline,
+    disturbances: Sequence[ActionDisturbance] = (),
+    config: ExecutorConfig = ExecutorConfig(),
+    pacer: Callable[[float], None] | None = None,
+    planner: Callable[..., Any] | None = None,
+) -> Iterator[Event]:
+    """Run ``task`` and yield its events; the last one is a :class:`TaskDone`.
+
+    Args:
+        task: the steps to run (e.g. ``object_task("cup_1")`` or ``tray_task()``).
+        reproducer: (step, duration) -> trajectory (the latent model by default in the scenario).
+        durations: a :class:`imfo_runtime.timing.DurationTable` (fuzzy durations per kind/speed).
+        sim: the simulated work cell (advanced in place).
+        deadline: seconds from the task's start; re-read before every action.
+        disturbances: one :class:`ActionDisturbance` per step (missing ones: none).
+        config: execution settings.
+        pacer: called with the simulation time every state period (real-time pacing).
+        planner: the planning function (default :func:`imfo_runtime.timing.plan_next_action`).
+
+    The generator's return value (``StopIteration.value``) is the :class:`TaskResult`; the
+    :class:`TaskDone` event carries the same figures.
+    """
+    if planner is None:
+        from imfo_runtime.timing import plan_next_action as planner
+    state = _TaskState(task, sim, deadline)
+    kinds = [s.kind for s in task.steps]
+    for index, step in enumerate(task.steps):
+        disturbance = disturbances[index] if index < len(disturbances) else NO_DISTURBANCE
+        yield from _disturbance_events(task, index, sim, disturbance)
+        if disturbance.delay_before > 0:
+            yield from play_reference(
+                sim, np.array([0.0, disturbance.delay_before]),
+                np.stack([sim.servo.command.q] * 2), fingers=lambda _t: None,
+                state_period=config.state_period, pacer=pacer)
+        remaining = durations.task(kinds[index:])
+        elapsed = sim.time - state.start
+        min_duration = _fastest(reproducer, step)
+        decision = planner(remaining=remaining, deadline=deadline.value, elapsed=elapsed,
+                           action_index=index, min_duration=min_duration)
+        duration = commanded_duration(decision, remaining[0], policy=config.duration_policy,
+                                      min_duration=min_duration)
+        speed = matching_speed(duration, remaining[0])
+        record = decision.to_dict()
+        record.update(commanded_duration=duration, executed_speed=speed,
+                      policy=config.duration_policy)
+        yield DecisionMade(task.task_id, index, step.kind, step.target, sim.time,
+                           deadline.value, elapsed, record)
+        rep = as_reproduced_action(reproducer(step, duration), requested=duration)
+        yield LatentTrajectory(
+            task.task_id, index, step.kind, step.target, rep.times.tolist(), rep.hls.tolist(),
+            rep.rls.tolist(), rep.variance.tolist(), rep.requested_duration,
+            rep.achieved_duration)
+        outcome = yield from _run_action(task, index, step, rep, duration, speed, disturbance,
+                                         sim, state, config, pacer)
+        ik_error, actual, run_duration, final_error = outcome
+        state.records.append(ActionRecord(
+            step=index, kind=step.kind, target=step.target,
+            planner_requested=float(decision.requested_time), planner_speed=str(decision.speed),
+            feasible=bool(decision.feasible), expected_lateness=float(decision.expected_lateness),
+            requested_duration=duration, commanded_duration=run_duration, actual_duration=actual,
+            speed=speed, delay_before=disturbance.delay_before,
+            rate_factor=disturbance.rate_factor, ik_error=ik_error, final_error=final_error))
+        yield ActionEnded(task.task_id, index, step.kind, step.target, sim.time, duration,
+                          actual, final_error)
+        if state.failure:
+            break
+    return (yield from _finish(state, sim, deadline))
+
+
+def _fastest(reproducer: Reproducer, step: ActionStep) -> float | None:
+    fastest = getattr(reproducer, "fastest_duration", None)
+    return None if fastest is None else float(fastest(step))
+
+
+def _disturbance_events(task: Task, index: int, sim: TraySim, disturbance: ActionDisturbance):
+    for name, amount in disturbance.labels:
+        yield DisturbanceApplied(task.task_id, index, sim.time, name, float(amount))
+
+
+def _run_action(task, index, step, rep, duration, speed, disturbance, sim, state, config, pacer):
+    """Fit, then run one action; returns (ik_error, actual, run_duration, final_error)."""
+    from imfo_runtime.robot import FINGER_OPEN
+
+    started = sim.time
+    goal = _goal(sim, state, step, config)
+    fitted, ik_error = _fit_reference(sim, step, rep, goal)
+    hold = {"reach": 0.0, "grasp": config.grasp_hold,
+            "place": config.release_time + config.retreat_time}[step.kind]
+    motion = max(duration - hold, 0.25 * duration)
+    times = scale_to_duration(rep.times, motion)
+    ratio = peak_speed_ratio(times, fitted, speed_limit=sim.speed_limit) / config.speed_margin
+    if ratio > 1.0:
+        # Too fast for the JACO after fitting to the scene: run it as fast as allowed, report it.
+        motion *= ratio
+        times = scale_to_duration(rep.times, motion)
+    run_duration = motion + hold
+    yield ActionStarted(task.task_id, index, step.kind, step.target, sim.time, duration,
+                        run_duration, speed)
+    closure = state.plans[step.target].finger_closure if step.target in state.plans else 1.35
+    rate = disturbance.rate_factor
+    if step.kind == "reach":
+        yield from play_reference(sim, times, fitted, fingers=lambda _t: FINGER_OPEN,
+                                  rate_factor=rate, state_period=config.state_period, pacer=pacer)
+    elif step.kind == "grasp":
+        yield from _grasp_action(task, index, step, times, fitted, hold, closure, disturbance,
+                                 sim, state, config, pacer)
+    else:
+        yield from _place_action(task, index, step, times, fitted, closure, sim, state, config,
+                                 pacer)
+    return ik_error, sim.time - started, run_duration, sim.tracking_error()
+
+
+def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, sim, state,
+                  config, pacer):
+    from imfo_runtime.robot import FINGER_OPEN
+
+    motion = float(times[-1])
+    close_from = motion + hold - config.close_time
+    rate = disturbance.rate_factor
+    bumped = [disturbance.bump is None]
+
+    def fingers(t_ref: float):
+        return closure if t_ref >= close_from else FINGER_OPEN
+
+    def watch(t_ref: float) -> bool:
+        if not bumped[0] and t_ref >= close_from:
+            sim.displace_object(step.target, np.asarray(disturbance.bump))
+            bumped[0] = True
+        return False
+
+    yield from play_reference(sim, times, fitted, fingers=fingers, rate_factor=rate,
+                              state_period=config.state_period, pacer=pacer, watch=watch)
+    if hold > 0:
+        yield from play_reference(sim, np.array([motion, motion + hold]),
+                                  np.stack([fitted[-1]] * 2), fingers=fingers, rate_factor=rate,
+                                  state_period=config.state_period, pacer=pacer, watch=watch)
+    observer = GraspObserver(sim.model, body_id=sim.object_body(step.target),
+                             grip_site=sim.indices.grip_site, criteria=config.criteria)
+    verdict = observer.closed(sim.data)
+    state.observer = observer
+    if not verdict.success:
+        yield _grasp_event(task, index, step, sim, verdict, state)
+
+
+def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: _TaskState) -> GraspChecked:
+    state.grasps.append({"step": index, "target": step.target, **verdict.to_dict()})
+    if not verdict.success and not state.failure:
+        state.failure = f"grasp of {step.target} failed: {verdict.reason}"
+    return GraspChecked(task.task_id, index, step.target, sim.time, verdict.success,
+                        verdict.fingers_in_contact, verdict.lifted_by, verdict.hand_distance,
+                        verdict.reason)
+
+
+def _place_action(task, index, step, times, fitted, closure, sim, state, config, pacer):
+    from imfo_runtime.robot import FINGER_OPEN
+
+    observer = state.observer
+    if observer is None or state.failure:
+        raise InputError(f"place of {step.target}: no grasp of it came before in this task")
+    start_z = sim.grip_position[2]
+    motion = float(times[-1])
+    checked = [False]
+
+    def watch(t_ref: float) -> bool:
+        if checked[0]:
+            return False
+        if sim.data.site_xpos[sim.indices.grip_site][2] - start_z >= config.lift_check or \
+                t_ref >= 0.5 * motion:
+            checked[0] = True
+            verdict = observer.check(sim.data)
+            pending.append(verdict)
+            return not verdict.success
+        return False
+
+    pending: list[GraspCheck] = []
+    for event in play_reference(sim, times, fitted, fingers=lambda _t: closure,
+                                state_period=config.state_period, pacer=pacer, watch=watch):
+        yield event
+        while pending:
+            yield _grasp_event(task, index, step, sim, pending.pop(0), state)
+    while pending:
+        yield _grasp_event(task, index, step, sim, pending.pop(0), state)
+    if state.failure:
+        return
+    final = observer.check(sim.data)
+    if final.fingers_in_contact < config.criteria.min_fingers or final.slip > 2 * config.criteria.max_slip:
+        yield _grasp_event(task, index, step, sim, GraspCheck(
+            False, final.fingers_in_contact, final.lifted_by, final.slip, final.hand_distance,
+            f"object lost before release: {final.reason}"), state)
+        return
+    release = config.release_time
+    yield from play_reference(sim, np.array([motion, motion + release]),
+                              np.stack([fitted[-1]] * 2), fingers=lambda _t: FINGER_OPEN,
+                              state_period=config.state_period, pacer=pacer)
+    yield from _retreat(sim, config, pacer)
+    from imfo_runtime.robot import TRAY_SLOTS
+
+    state.placement[step.target] = float(np.linalg.norm(
+        sim.object_position(step.target)[:2] - np.asarray(TRAY_SLOTS[step.target])[:2]))
+    state.observer = None
+
+
+def _retreat(sim: TraySim, config: ExecutorConfig, pacer):
+    """Lift the open hand straight up (min-jerk in joint space between IK end points)."""
+    from imfo_runtime.execution.retarget import minimum_jerk
+    from imfo_runtime.robot import FINGER_OPEN, solve_ik
+
+    if config.retreat_time <= 0.0:
+        return
+    q_now = sim.servo.command.q.copy()
+    above = sim.grip_position + np.array([0.0, 0.0, config.retreat_height])
+    q_up = solve_ik(above, target_rot=sim.grip_rotation, q_init=q_now, restarts=0).q
+    times = np.linspace(0.0, config.retreat_time, 20)
+    weights = minimum_jerk(times / config.retreat_time)[:, None]
+    yield from play_reference(sim, times, q_now + weights * (q_up - q_now),
+                              fingers=lambda _t: FINGER_OPEN, state_period=config.state_period,
+                              pacer=pacer)
+
+
+def _finish(state: _TaskState, sim: TraySim, deadline: Deadline):
+    actual = sim.time - state.start
+    result = TaskResult(
+        task_id=state.task.task_id, success=not state.failure, failure=state.failure,
+        initial_deadline=state.initial_deadline, deadline=deadline.value, actual_time=actual,
+        actions=tuple(state.records), grasps=tuple(state.grasps),
+        placement_errors=dict(state.placement))
+    yield TaskDone(
+        task_id=result.task_id, t=sim.time, success=result.success, deadline=result.deadline,
+        actual_time=actual, lateness=result.lateness, speeds=[a.speed for a in state.records],
+        requested=[a.requested_duration for a in state.records],
+        actual=[a.actual_duration for a in state.records], feasible=result.feasible,
+        failure=result.failure)
+    return result
+
+
+def execute_task(
+    task: Task,
+    *,
+    reproducer: Reproducer,
+    durations: Any,
+    sim: TraySim,
+    deadline: Deadline | float,
+    emit: Callable[[Event], None] | None = None,
+    disturbances: Sequence[ActionDisturbance] = (),
+    config: ExecutorConfig = ExecutorConfig(),
+    pacer: Callable[[float], None] | None = None,
+    planner: Callable[..., Any] | None = None,
+) -> TaskResult:
+    """Run ``task`` to its end, handing every event to ``emit``; return the :class:`TaskResult`.
+
+    Same arguments as :func:`task_events`; ``deadline`` may be a plain number of seconds.
+    """
+    handle = deadline if isinstance(deadline, Deadline) else Deadline(deadline)
+    events = task_events(task, reproducer=reproducer, durations=durations, sim=sim,
+                         deadline=handle, disturbances=disturbances, config=config, pacer=pacer,
+                         planner=planner)
+    while True:
+        try:
+            event = next(events)
+        except StopIteration as stop:
+            return stop.value
+        if emit is not None:
+            emit(event)

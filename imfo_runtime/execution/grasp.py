@@ -1,0 +1,161 @@
+"""The simulated observer of a grasp: do the fingers hold the object, and does it rise with the hand?
+
+The paper's human observer (Section 3.3 step e) is replaced by the simulation. A grasp holds when
+at least two of the three fingers touch the object (MuJoCo contacts between a finger's links and the
+object's geoms) and, once the hand has lifted, the object has risen with it and stayed where the
+hand holds it. Anything else is a failed grasp, reported with the reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from jaxtyping import Float
+
+__all__ = [
+    "GraspCheck",
+    "GraspCriteria",
+    "GraspObserver",
+    "finger_contacts",
+    "finger_geom_sets",
+]
+
+
+@dataclass(frozen=True)
+class GraspCriteria:
+    """Thresholds of the grasp check (metres)."""
+
+    min_fingers: int = 2
+    min_lift: float = 0.02
+    max_slip: float = 0.04
+
+
+@dataclass(frozen=True)
+class GraspCheck:
+    """One verdict: fingers touching, lift of the object, its slip relative to the hand."""
+
+    success: bool
+    fingers_in_contact: int
+    lifted_by: float
+    slip: float
+    hand_distance: float
+    reason: str
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form."""
+        return {
+            "success": self.success, "fingers_in_contact": self.fingers_in_contact,
+            "lifted_by": self.lifted_by, "slip": self.slip,
+            "hand_distance": self.hand_distance, "reason": self.reason,
+        }
+
+
+def finger_geom_sets(model: mujoco.MjModel) -> tuple[frozenset[int], ...]:
+    """Geom ids of each of the three fingers (proximal and distal links of finger i)."""
+    sets = []
+    for i in (1, 2, 3):
+        bodies = {
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"hand/b_finger_{i}"),
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"hand/b_finger_tip_{i}"),
+        }
+        bodies.discard(-1)
+        sets.append(frozenset(int(g) for g in range(model.ngeom) if int(model.geom_bodyid[g]) in bodies))
+    return tuple(sets)
+
+
+def _object_geoms(model: mujoco.MjModel, body_id: int) -> frozenset[int]:
+    return frozenset(int(g) for g in range(model.ngeom) if int(model.geom_bodyid[g]) == body_id)
+
+
+def finger_contacts(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    *,
+    body_id: int,
+    fingers: tuple[frozenset[int], ...] | None = None,
+) -> tuple[bool, ...]:
+    """For each finger: does it touch the object ``body_id`` now (penetrating or touching)?"""
+    fingers = fingers if fingers is not None else finger_geom_sets(model)
+    object_geoms = _object_geoms(model, body_id)
+    touching = [False] * len(fingers)
+    for k in range(data.ncon):
+        contact = data.contact[k]
+        if contact.dist > 1e-3:
+            continue
+        g1, g2 = int(contact.geom1), int(contact.geom2)
+        other = g2 if g1 in object_geoms else g1 if g2 in object_geoms else None
+        if other is None:
+            continue
+        for i, geoms in enumerate(fingers):
+            if other in geoms:
+                touching[i] = True
+    return tuple(touching)
+
+
+class GraspObserver:
+    """Watches one grasp: remembers the object's rest height and pose in the hand at closing.
+
+    Use: :meth:`closed` when the fingers have closed (before lifting), then :meth:`check` at any
+    later moment (after the hand has lifted, and before release) for the verdict.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *,
+        body_id: int,
+        grip_site: int,
+        criteria: GraspCriteria = GraspCriteria(),
+    ) -> None:
+        self.model = model
+        self.body_id = body_id
+        self.grip_site = grip_site
+        self.criteria = criteria
+        self._fingers = finger_geom_sets(model)
+        self._rest_z: float | None = None
+        self._in_hand: Float[np.ndarray, "3"] | None = None
+
+    def _object_in_hand(self, data: mujoco.MjData) -> np.ndarray:
+        site_rot = data.site_xmat[self.grip_site].reshape(3, 3)
+        return site_rot.T @ (data.xpos[self.body_id] - data.site_xpos[self.grip_site])
+
+    def closed(self, data: mujoco.MjData, *, rest_z: float | None = None) -> GraspCheck:
+        """Record the grasp as the fingers close; return the contact part of the verdict."""
+        self._rest_z = float(data.xpos[self.body_id][2]) if rest_z is None else float(rest_z)
+        self._in_hand = self._object_in_hand(data)
+        touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
+        count = int(sum(touching))
+        ok = count >= self.criteria.min_fingers
+        return GraspCheck(
+            success=ok, fingers_in_contact=count, lifted_by=0.0, slip=0.0,
+            hand_distance=self._hand_distance(data),
+            reason="fingers closed on the object" if ok else
+            f"only {count} finger(s) touch the object (need {self.criteria.min_fingers})",
+        )
+
+    def _hand_distance(self, data: mujoco.MjData) -> float:
+        return float(np.linalg.norm(data.xpos[self.body_id] - data.site_xpos[self.grip_site]))
+
+    def check(self, data: mujoco.MjData) -> GraspCheck:
+        """The verdict now: >= 2 fingers touching, lifted >= min_lift, slipped <= max_slip."""
+        if self._rest_z is None or self._in_hand is None:
+            raise RuntimeError("GraspObserver.check before closed()")
+        touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
+        count = int(sum(touching))
+        lifted = float(data.xpos[self.body_id][2]) - self._rest_z
+        slip = float(np.linalg.norm(self._object_in_hand(data) - self._in_hand))
+        c = self.criteria
+        if count < c.min_fingers:
+            reason = f"only {count} finger(s) touch the object (need {c.min_fingers})"
+        elif lifted < c.min_lift:
+            reason = f"object lifted {lifted * 100:.1f} cm (need {c.min_lift * 100:.1f} cm)"
+        elif slip > c.max_slip:
+            reason = f"object slipped {slip * 100:.1f} cm in the hand (allowed {c.max_slip * 100:.1f} cm)"
+        else:
+            reason = "held and lifted with the hand"
+        return GraspCheck(
+            success=reason == "held and lifted with the hand", fingers_in_contact=count,
+            lifted_by=lifted, slip=slip, hand_distance=self._hand_distance(data), reason=reason,
+        )

@@ -1,0 +1,120 @@
+"""Where the executor's joint trajectories come from: the learned latent model, behind a protocol.
+
+The executor needs one thing of the learning side: "this action, of this kind on this object, at
+exactly this duration". :class:`Reproducer` is that callable; :class:`LatentReproducer` (the
+default) answers it as the paper's Section 3.3 does — the demonstrated human action of that kind
+and object is time-modulated to the requested duration, projected to HLS, mapped to RLS and
+unfolded to RAS by :func:`imfo_runtime.learning.reproduce`. Tests may pass any other callable.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.execution.task import ActionStep
+
+__all__ = [
+    "LatentReproducer",
+    "ReproducedAction",
+    "Reproducer",
+    "as_reproduced_action",
+]
+
+
+@dataclass(frozen=True)
+class ReproducedAction:
+    """A reproduced action: joint trajectory with its timing and (if any) latent paths."""
+
+    times: Float[np.ndarray, " T"]
+    joints: Float[np.ndarray, "T 6"]
+    grasp: Float[np.ndarray, " T"]
+    hls: Float[np.ndarray, "T 2"]
+    rls: Float[np.ndarray, "T 2"]
+    variance: Float[np.ndarray, " T"]
+    requested_duration: float
+    achieved_duration: float
+
+
+class Reproducer(Protocol):
+    """A callable giving the joint trajectory of ``step`` lasting ``duration`` seconds."""
+
+    def __call__(self, step: ActionStep, duration: float) -> Any:  # pragma: no cover - protocol
+        ...
+
+
+def as_reproduced_action(result: Any, *, requested: float) -> ReproducedAction:
+    """Normalise what a reproducer returned (a learning ``Reproduction`` or alike) to plain arrays."""
+    times = np.asarray(result.times, dtype=float)
+    joints = np.asarray(result.joints, dtype=float)
+    count = times.shape[0]
+    empty2 = np.zeros((count, 2))
+
+    def field(name: str, default: np.ndarray) -> np.ndarray:
+        value = getattr(result, name, None)
+        return default if value is None else np.asarray(value, dtype=float)
+
+    achieved = getattr(result, "achieved_duration", None)
+    return ReproducedAction(
+        times=times,
+        joints=joints,
+        grasp=field("grasp", np.zeros(count)),
+        hls=field("hls", empty2),
+        rls=field("rls", empty2),
+        variance=field("variance", np.zeros(count)),
+        requested_duration=float(getattr(result, "requested_duration", None) or requested),
+        achieved_duration=float(achieved if achieved is not None else times[-1] - times[0]),
+    )
+
+
+_FASTEST = re.compile(r"fastest feasible[^0-9]*([0-9]+(?:\.[0-9]+)?)", re.IGNORECASE)
+
+
+class LatentReproducer:
+    """The default reproducer: the trained IMFO model reproducing the demonstrated actions.
+
+    For each (kind, object) it keeps one demonstrated human action (the first of the preferred
+    speed class, else any of that kind and object) and asks the model to reproduce it at the
+    requested duration. A duration the JACO cannot physically do is answered at the fastest
+    feasible one the model names (the executor reports requested vs achieved).
+    """
+
+    def __init__(self, model: Any, demos: Any, *, reference_speed: str = "normal") -> None:
+        self.model = model
+        self._actions: dict[tuple[str, str], Any] = {}
+        for action in demos.actions:
+            key = (action.kind, action.target)
+            current = self._actions.get(key)
+            if current is None or (current.speed != reference_speed and action.speed == reference_speed):
+                self._actions[key] = action
+
+    def reference_action(self, step: ActionStep) -> Any:
+        """The demonstrated human action reproduced for ``step``."""
+        try:
+            return self._actions[(step.kind, step.target)]
+        except KeyError:
+            known = ", ".join(f"{k}/{t}" for k, t in sorted(self._actions))
+            raise InputError(
+                f"no demonstration of {step.kind!r} on {step.target!r}; demonstrated: {known}"
+            ) from None
+
+    def __call__(self, step: ActionStep, duration: float) -> Any:
+        """Reproduce ``step`` at ``duration`` seconds (slower if the JACO cannot go that fast)."""
+        from imfo_runtime.learning import reproduce
+
+        action = self.reference_action(step)
+        try:
+            return reproduce(self.model, action, duration=float(duration))
+        except InputError as exc:
+            match = _FASTEST.search(str(exc))
+            if match is None:
+                raise
+            fastest = float(match.group(1))
+            if fastest <= duration:
+                raise
+            return reproduce(self.model, action, duration=fastest * 1.0001)

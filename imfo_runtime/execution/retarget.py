@@ -1,0 +1,145 @@
+"""Fit a reproduced joint trajectory to the scene the JACO really faces (pure numpy).
+
+The latent model reproduces the learned action with the learned timing, but its end points are
+where the demonstrated objects were, and its start is where the demonstration started. Before the
+JACO runs it, the trajectory's start is moved onto the arm's actual configuration and its end onto
+an IK solution at the object's actual grasp (or tray) pose. The offsets are blended in with a
+minimum-jerk weight, so the shape and timing of the learned motion stay and no jump appears.
+Continuous joints take the shortest way round (offsets wrapped to [-pi, pi]).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from jaxtyping import Bool, Float
+
+from imfo_runtime.errors import InputError
+
+__all__ = [
+    "blend_endpoints",
+    "blend_hand_path",
+    "minimum_jerk",
+    "peak_speed_ratio",
+    "scale_to_duration",
+    "wrap_offset",
+]
+
+
+def minimum_jerk(s: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
+    """The minimum-jerk weight 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1] (clipped outside)."""
+    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def wrap_offset(delta: Float[np.ndarray, "6"], *, continuous: Bool[np.ndarray, "6"]) -> np.ndarray:
+    """Wrap the continuous joints' entries of a joint offset to [-pi, pi] (shortest way round)."""
+    delta = np.asarray(delta, dtype=float).copy()
+    wrapped = (delta + np.pi) % (2.0 * np.pi) - np.pi
+    delta[continuous] = wrapped[continuous]
+    return delta
+
+
+def blend_endpoints(
+    times: Float[np.ndarray, " T"],
+    q_ref: Float[np.ndarray, "T 6"],
+    *,
+    q_start: Float[np.ndarray, "6"],
+    q_goal: Float[np.ndarray, "6"] | None,
+    continuous: Bool[np.ndarray, "6"],
+) -> Float[np.ndarray, "T 6"]:
+    """Move a trajectory's start onto ``q_start`` and its end onto ``q_goal``, keeping its shape.
+
+    q(t) = q_ref(t) + (1 - w(t)) d0 + w(t) d1, with w minimum-jerk over the action,
+    d0 = q_start - q_ref(0) and d1 = q_goal - q_ref(T) (continuous joints wrapped).
+
+    Args:
+        times: (T,) increasing time stamps.
+        q_ref: (T, 6) reproduced joint angles.
+        q_start: the arm's actual configuration when the action starts.
+        q_goal: the configuration the action must end in (None: keep the learned end, moved by
+            the start offset, d1 = d0).
+        continuous: which joints are continuous (their offsets are wrapped).
+
+    Returns:
+        (T, 6) joint trajectory starting exactly at ``q_start`` and ending at ``q_goal``.
+    """
+    times = np.asarray(times, dtype=float)
+    q_ref = np.asarray(q_ref, dtype=float)
+    if q_ref.ndim != 2 or q_ref.shape[1] != 6 or q_ref.shape[0] != times.shape[0]:
+        raise InputError(f"q_ref shape {q_ref.shape} does not match times {times.shape} x 6 joints")
+    if times.shape[0] < 2 or not np.all(np.diff(times) > 0):
+        raise InputError("times must have at least 2 strictly increasing entries")
+    # The start offset is not wrapped: q_start is the arm's real (possibly multi-turn) angle, and
+    # the reference must begin exactly there.
+    d0 = np.asarray(q_start, dtype=float) - q_ref[0]
+    if q_goal is None:
+        d1 = d0
+    else:
+        # Where the shifted reference would end, then the shortest way to the goal's equivalent.
+        end_shifted = q_ref[-1] + d0
+        d1 = d0 + wrap_offset(np.asarray(q_goal, dtype=float) - end_shifted, continuous=continuous)
+    s = (times - times[0]) / (times[-1] - times[0])
+    w = minimum_jerk(s)[:, None]
+    return q_ref + (1.0 - w) * d0 + w * d1
+
+
+def blend_hand_path(
+    times: Float[np.ndarray, " T"],
+    positions: Float[np.ndarray, "T 3"],
+    rotations: Float[np.ndarray, "T 3 3"],
+    *,
+    start: tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]],
+    goal: tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]],
+) -> tuple[Float[np.ndarray, "T 3"], Float[np.ndarray, "T 3 3"]]:
+    """The learned hand path with its start moved onto ``start`` and its end onto ``goal``.
+
+    p(t) = p_ref(t) + (1 - w) dp0 + w dp1 and R(t) = slerp(dR0, dR1; w) R_ref(t), with w the
+    minimum-jerk weight; dp0, dR0 take the path's first pose to ``start``, dp1, dR1 its last to
+    ``goal``. The hand keeps the learned path's shape and timing (the kinesthetic demonstration
+    *is* the hand path), and the offsets never pull it below both of its end points, as a
+    joint-space blend of a large offset can.
+
+    Returns:
+        (T, 3) positions and (T, 3, 3) orientations, exactly ``start`` first and ``goal`` last.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    times = np.asarray(times, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    rotations = np.asarray(rotations, dtype=float)
+    d0 = np.asarray(start[0], dtype=float) - positions[0]
+    d1 = np.asarray(goal[0], dtype=float) - positions[-1]
+    w = minimum_jerk((times - times[0]) / (times[-1] - times[0]))
+    out_pos = positions + (1.0 - w)[:, None] * d0 + w[:, None] * d1
+    r0 = Rotation.from_matrix(np.asarray(start[1], dtype=float) @ rotations[0].T)
+    r1 = Rotation.from_matrix(np.asarray(goal[1], dtype=float) @ rotations[-1].T)
+    offsets = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))(np.clip(w, 0.0, 1.0))
+    out_rot = np.einsum("tij,tjk->tik", offsets.as_matrix(), rotations)
+    return out_pos, out_rot
+
+
+def peak_speed_ratio(
+    times: Float[np.ndarray, " T"],
+    q: Float[np.ndarray, "T 6"],
+    *,
+    speed_limit: Float[np.ndarray, "6"],
+) -> float:
+    """The largest |dq/dt| / speed limit over the trajectory and joints (> 1: too fast)."""
+    dq = np.diff(np.asarray(q, dtype=float), axis=0)
+    dt = np.diff(np.asarray(times, dtype=float))[:, None]
+    return float(np.max(np.abs(dq / dt) / np.asarray(speed_limit, dtype=float)[None, :]))
+
+
+def scale_to_duration(times: Float[np.ndarray, " T"], duration: float) -> Float[np.ndarray, " T"]:
+    """Time stamps shifted to start at 0 and scaled linearly to end at ``duration``.
+
+    The learned action's relative timing is kept; only its length changes (a reproduction that
+    achieved 10.02 s for a requested 10 s is run in exactly 10 s).
+    """
+    times = np.asarray(times, dtype=float)
+    if not duration > 0.0:
+        raise InputError(f"duration {duration!r} s is not > 0")
+    span = times[-1] - times[0]
+    if not span > 0.0:
+        raise InputError(f"times span {span!r} s is not > 0")
+    return (times - times[0]) * (float(duration) / span)

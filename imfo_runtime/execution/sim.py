@@ -1,0 +1,204 @@
+"""The simulated JACO work cell the executor drives (thin stateful shell over MuJoCo).
+
+One ``MjModel``/``MjData`` pair of the tray scene, the robot area's feed-forward servo
+(:class:`imfo_runtime.robot.JacoServo`, commands clipped to the JACO's position and speed limits),
+and the geometry the executor needs from the scene: where each object's handle is now, the hand
+pose that grasps it (the demonstrations' grasp id, stand-off and pre-grasp offsets), where it goes
+on the tray. Simulated time (``data.time``) is the clock everything is measured with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+
+__all__ = ["GraspPlan", "TraySim", "object_yaw"]
+
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """Where the hand goes to grasp one object, computed from the object's current pose."""
+
+    target: str
+    grasp_id: int
+    rotation: Float[np.ndarray, "3 3"]
+    grasp_point: Float[np.ndarray, "3"]
+    pregrasp_point: Float[np.ndarray, "3"]
+    finger_closure: Float[np.ndarray, "3"]
+
+
+def object_yaw(rotation: Float[np.ndarray, "3 3"]) -> float:
+    """Rotation of an object about the vertical (rad) from its body rotation matrix."""
+    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+
+
+class TraySim:
+    """The tray scene in MuJoCo with the JACO's servo; ``reset`` puts everything at its start."""
+
+    def __init__(self, *, grip_standoff: float | None = None, finger_closure: float = 1.35) -> None:
+        from imfo_runtime.demos.targets import GRASP_OF_OBJECT, GRIP_STANDOFF
+        from imfo_runtime.robot import (
+            ARM_SPEED_LIMIT,
+            CONTINUOUS_JOINTS,
+            JacoServo,
+            build_jaco_model,
+            jaco_indices,
+        )
+
+        self.model = build_jaco_model(scene=True)
+        self.data = mujoco.MjData(self.model)
+        self.indices = jaco_indices(self.model)
+        self.speed_limit = np.asarray(ARM_SPEED_LIMIT, dtype=float)
+        self.continuous = np.zeros(6, dtype=bool)
+        self.continuous[list(CONTINUOUS_JOINTS)] = True
+        self.grasp_of_object = dict(GRASP_OF_OBJECT)
+        self.grip_standoff = float(GRIP_STANDOFF if grip_standoff is None else grip_standoff)
+        # Full closure command: the servo stops where the fingers meet the handle and keeps
+        # squeezing with the remaining error (the robot area's per-grasp closures are
+        # visual targets that stop short of a 1.6 cm handle).
+        self.finger_closure = float(finger_closure)
+        self.dt = float(self.model.opt.timestep)
+        self._servo_cls = JacoServo
+        self.servo = JacoServo(self.model, self.data)
+        self.reset()
+
+    # -- state -----------------------------------------------------------------------------
+    def reset(self, *, object_offsets: dict[str, tuple[float, float]] | None = None,
+              settle: float = 0.2) -> None:
+        """Arm home, fingers open, objects at their table places (plus planar offsets)."""
+        from imfo_runtime.robot import reset_to_home
+
+        reset_to_home(self.model, self.data)
+        self.reset_objects(object_offsets=object_offsets, settle=0.0)
+        self.servo = self._servo_cls(self.model, self.data)
+        if settle > 0:
+            self.hold(settle)
+
+    def reset_objects(self, *, object_offsets: dict[str, tuple[float, float]] | None = None,
+                      settle: float = 0.0) -> None:
+        """Put the cups and the bowl back at their table places (a new tray's set)."""
+        from imfo_runtime.robot import SCENE_OBJECTS
+
+        offsets = object_offsets or {}
+        for name, adr in self.indices.object_qpos.items():
+            item = SCENE_OBJECTS[name]
+            dx, dy = offsets.get(name, (0.0, 0.0))
+            self.data.qpos[adr:adr + 3] = item.position + np.array([dx, dy, 0.0])
+            yaw = float(item.yaw)
+            self.data.qpos[adr + 3:adr + 7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            vadr = self.indices.object_qvel[name]
+            self.data.qvel[vadr:vadr + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        if settle > 0:
+            self.hold(settle)
+
+    def displace_object(self, name: str, delta: Float[np.ndarray, "3"]) -> None:
+        """Move an object by ``delta`` (m) at once (a bump), at rest."""
+        adr = self._object_qpos(name)
+        self.data.qpos[adr:adr + 3] += np.asarray(delta, dtype=float)
+        vadr = self.indices.object_qvel[name]
+        self.data.qvel[vadr:vadr + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def _object_qpos(self, name: str) -> int:
+        try:
+            return self.indices.object_qpos[name]
+        except KeyError:
+            raise InputError(f"object {name!r} is not one of {sorted(self.indices.object_qpos)}") from None
+
+    @property
+    def time(self) -> float:
+        """Simulation time (s)."""
+        return float(self.data.time)
+
+    @property
+    def arm_q(self) -> Float[np.ndarray, "6"]:
+        """Measured arm joint angles."""
+        return self.data.qpos[self.indices.arm_qpos].copy()
+
+    @property
+    def arm_qd(self) -> Float[np.ndarray, "6"]:
+        """Measured arm joint speeds."""
+        return self.data.qvel[self.indices.arm_qvel].copy()
+
+    @property
+    def fingers(self) -> Float[np.ndarray, "3"]:
+        """Measured finger angles."""
+        return self.data.qpos[self.indices.finger_qpos].copy()
+
+    @property
+    def grip_position(self) -> Float[np.ndarray, "3"]:
+        """Grip-site position in the world."""
+        return self.data.site_xpos[self.indices.grip_site].copy()
+
+    @property
+    def grip_rotation(self) -> Float[np.ndarray, "3 3"]:
+        """Grip-site orientation in the world."""
+        return self.data.site_xmat[self.indices.grip_site].reshape(3, 3).copy()
+
+    def object_position(self, name: str) -> Float[np.ndarray, "3"]:
+        """Current position of an object's body origin (centre of its base)."""
+        return self.data.xpos[self.indices.object_bodies[name]].copy()
+
+    def object_body(self, name: str) -> int:
+        """Body id of a scene object."""
+        return int(self.indices.object_bodies[name])
+
+    # -- motion ----------------------------------------------------------------------------
+    def step(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray,
+             *, fingers: np.ndarray | float | None) -> None:
+        """One physics step of the servo toward the reference (limits enforced by the servo)."""
+        self.servo.apply(q_ref, qd_ref, qdd_ref, fingers=fingers)
+        mujoco.mj_step(self.model, self.data)
+
+    def hold(self, seconds: float, *, fingers: np.ndarray | float | None = None) -> None:
+        """Keep the last commanded arm pose for ``seconds`` (fingers to ``fingers`` if given)."""
+        q = self.servo.command.q.copy()
+        zeros = np.zeros(6)
+        for _ in range(int(round(seconds / self.dt))):
+            self.step(q, zeros, zeros, fingers=fingers)
+
+    def tracking_error(self) -> float:
+        """Largest |measured - commanded| arm joint angle now (rad)."""
+        return float(np.max(np.abs(self.arm_q - self.servo.command.q)))
+
+    # -- scene geometry --------------------------------------------------------------------
+    def grasp_plan(self, name: str) -> GraspPlan:
+        """The hand pose that grasps ``name`` where it stands now (handle, grasp id, approach)."""
+        from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
+        from imfo_runtime.robot import grasp_orientation, handle_position, object_pose
+
+        pose = object_pose(name, model=self.model, data=self.data)
+        grasp_id = int(self.grasp_of_object[name])
+        rotation = grasp_orientation(grasp_id, approach_yaw=-np.pi / 2 + object_yaw(pose.rotation))
+        handle = handle_position(name, model=self.model, data=self.data)
+        grasp_point = handle - self.grip_standoff * rotation[:, 2]
+        pregrasp = grasp_point - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
+        return GraspPlan(name, grasp_id, rotation, grasp_point, pregrasp,
+                         np.full(3, self.finger_closure))
+
+    def place_point(self, name: str, *, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+        """Grip-site position and orientation that set the held object on its tray slot.
+
+        The object's offset in the hand is measured now (it is held), so a grasp that ended a
+        few millimetres off still puts the object on its slot, ``clearance`` above the tray. The
+        hand turns about the vertical on the way as in the demonstrations (``place_turn``), and
+        the object, upright in the hand, turns with it.
+        """
+        from imfo_runtime.demos.targets import place_turn
+        from imfo_runtime.robot import TRAY_SLOTS
+
+        rotation = self.grip_rotation
+        in_hand = rotation.T @ (self.object_position(name) - self.grip_position)
+        turn = place_turn(name)
+        c, s = np.cos(turn), np.sin(turn)
+        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        target_rotation = yaw @ rotation
+        slot = np.asarray(TRAY_SLOTS[name], dtype=float) + np.array([0.0, 0.0, clearance])
+        return slot - target_rotation @ in_hand, target_rotation
