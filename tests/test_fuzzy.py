@@ -232,11 +232,13 @@ def test_vertical_edge_into_a_slope_gives_a_jump_then_a_slope():
 
 # -- properties (hypothesis) -----------------------------------------------------------------
 coordinate = st.floats(min_value=-100, max_value=100, allow_nan=False, allow_infinity=False)
+# Shared values make coinciding corners and vertical edges (the rounding-prone cases) common.
+corner = st.one_of(coordinate, st.sampled_from([-3.0, 0.0, 0.1, 1.0, 2.5, 7.0]))
 
 
 @st.composite
 def trapezoids(draw, *, normal: bool = True):
-    p, m, n, q = sorted(draw(st.lists(coordinate, min_size=4, max_size=4)))
+    p, m, n, q = sorted(draw(st.lists(corner, min_size=4, max_size=4)))
     height = 1.0 if normal else draw(st.floats(min_value=0.05, max_value=1.0))
     return Trapezoid(p, m, n, q, height)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -217,18 +218,23 @@ class DurationTable:
         """``{speed: Trapezoid}`` for one kind, slowest class first (empty if unknown)."""
         return {speed: trap for (k, speed), trap in self.entries if k == kind}
 
-    def task(self, kinds: Sequence[str]) -> tuple[dict[str, Trapezoid], ...]:
+    def task(self, kinds: Sequence[str]) -> tuple[Mapping[str, Trapezoid], ...]:
         """The planner's ``remaining`` argument for a sequence of action kinds.
 
         Raises:
             TimingError: a kind the table does not know.
         """
         out = []
+        shared: dict[str, Mapping[str, Trapezoid]] = {}
         for i, kind in enumerate(kinds):
-            per_speed = self.speeds(kind)
-            if not per_speed:
-                raise TimingError(f"duration table: task action {i} kind {kind!r}: unknown; "
-                                  f"known kinds: {', '.join(self.kinds) or 'none'}")
+            per_speed = shared.get(kind)
+            if per_speed is None:
+                speeds = self.speeds(kind)
+                if not speeds:
+                    raise TimingError(f"duration table: task action {i} kind {kind!r}: unknown;"
+                                      f" known kinds: {', '.join(self.kinds) or 'none'}")
+                # Read-only and shared by the actions of one kind (the planner converts it once).
+                per_speed = shared[kind] = MappingProxyType(speeds)
             out.append(per_speed)
         return tuple(out)
 

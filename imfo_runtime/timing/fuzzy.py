@@ -75,10 +75,16 @@ class Trapezoid:
     height: float = 1.0
 
     def __post_init__(self) -> None:
-        values = (self.p, self.m, self.n, self.q)
-        if not all(_is_number(v) for v in values) or not _is_number(self.height):
-            raise TimingError(f"trapezoid {_text(values + (self.height,))}: values must be numbers")
-        p, m, n, q, height = (float(v) for v in (*values, self.height))
+        p, m, n, q, height = self.p, self.m, self.n, self.q, self.height
+        # Fast path (arithmetic results): floats in order, finite ends, valid height.
+        if (type(p) is float and type(m) is float and type(n) is float and type(q) is float
+                and type(height) is float and p <= m <= n <= q and 0.0 < height <= 1.0
+                and -math.inf < p and q < math.inf):
+            return
+        values = (p, m, n, q)
+        if not all(_is_number(v) for v in values) or not _is_number(height):
+            raise TimingError(f"trapezoid {_text(values + (height,))}: values must be numbers")
+        p, m, n, q, height = (float(v) for v in (*values, height))
         if not all(math.isfinite(v) for v in (p, m, n, q)):
             raise TimingError(f"trapezoid {_text(values)}: values must be finite")
         if not p <= m <= n <= q:
@@ -380,58 +386,58 @@ def intersection_cuts(a: tuple[float, float, float, float, float],
     """
     pa, ma, na, qa, ha = a
     pb, mb, nb, qb, hb = b
+    bottom_left = pa if pa > pb else pb
+    bottom_right = qa if qa < qb else qb
+    if bottom_right < bottom_left:
+        return None
     top = ha if ha < hb else hb
     sa, sb = (ma - pa) / ha, (mb - pb) / hb  # left boundaries: p + s * alpha
     ra, rb = (qa - na) / ha, (qb - nb) / hb  # right boundaries: q - r * alpha
+    # The cut [max(left lines), min(right lines)] is non-empty while every left line is below
+    # every right line. A number's own two lines meet at or above its height, so only the cross
+    # pairs can end it early: each at one division, with no accumulated rounding.
+    height, binding = top, None
+    for p, s, q, r in ((pa, sa, qb, rb), (pb, sb, qa, ra)):
+        slope = s + r
+        if slope > 0.0:
+            reach = (q - p) / slope  # q >= p: the supports overlap
+            if reach <= height:  # a tie at the top is a one-point core: a crossing too
+                height, binding = reach, (p, s, q, r)
+    if height <= 0.0:  # the supports only touch where both memberships are 0
+        return None
 
     def left_at(alpha: float) -> float:
-        la, lb = pa + sa * alpha, pb + sb * alpha
+        la = ma if alpha == ha else pa + sa * alpha  # exactly m at its own height
+        lb = mb if alpha == hb else pb + sb * alpha
         return la if la > lb else lb
 
     def right_at(alpha: float) -> float:
-        ua, ub = qa - ra * alpha, qb - rb * alpha
+        ua = na if alpha == ha else qa - ra * alpha
+        ub = nb if alpha == hb else qb - rb * alpha
         return ua if ua < ub else ub
 
-    kinks: list[tuple[float, bool]] = []  # (alpha, on the left boundary)
-    if sa != sb:
+    left_top, right_top = left_at(height), right_at(height)
+    if binding is not None or left_top > right_top:
+        # The boundaries cross at the top: one point. Read it off the active line that is
+        # flatter in t per alpha (the steeper membership): the rounding of `height` moves it
+        # least. (left_top > right_top without a binding pair is that crossing, rounded.)
+        la = ma if height == ha else pa + sa * height
+        lb = mb if height == hb else pb + sb * height
+        ua = na if height == ha else qa - ra * height
+        ub = nb if height == hb else qb - rb * height
+        left_slope = sa if la > lb else sb if lb > la else min(sa, sb)
+        right_slope = ra if ua < ub else rb if ub < ua else min(ra, rb)
+        left_top = right_top = left_top if left_slope <= right_slope else right_top
+    left = [(0.0, bottom_left)]
+    right = [(0.0, bottom_right)]
+    if sa != sb:  # the left boundary switches line where the two left lines meet
         k = (pb - pa) / (sa - sb)
-        if _ALPHA_EPS < k < top - _ALPHA_EPS:
-            kinks.append((k, True))
+        if _ALPHA_EPS < k < height - _ALPHA_EPS:
+            left.append((k, left_at(k)))
     if ra != rb:
         k = (qb - qa) / (rb - ra)
-        if _ALPHA_EPS < k < top - _ALPHA_EPS:
-            kinks.append((k, False))
-    if right_at(0.0) - left_at(0.0) < 0.0:
-        return None
-    kinks.sort()
-    # The width R - L is concave and non-increasing in alpha: find where it reaches 0.
-    height = top
-    crossed = right_at(top) - left_at(top) < 0.0
-    if crossed:
-        grid = [0.0, *(k for k, _ in kinks), top]
-        for a0, a1 in zip(grid, grid[1:], strict=False):
-            w0 = right_at(a0) - left_at(a0)
-            w1 = right_at(a1) - left_at(a1)
-            if w1 < 0.0:
-                height = a0 + (a1 - a0) * w0 / (w0 - w1)
-                break
-    if height <= _ALPHA_EPS:
-        return None
-    left = [(0.0, left_at(0.0))]
-    right = [(0.0, right_at(0.0))]
-    for k, on_left in kinks:
-        if k < height - _ALPHA_EPS:
-            if on_left:
-                left.append((k, left_at(k)))
-            else:
-                right.append((k, right_at(k)))
-    left_top, right_top = left_at(height), right_at(height)
-    if crossed:
-        # The boundaries cross: one top point. Read it off the boundary that is flatter in t
-        # per alpha (the steeper membership), whose value the rounding of `height` moves least.
-        left_slope = sa if pa + sa * height >= pb + sb * height else sb
-        right_slope = ra if qa - ra * height <= qb - rb * height else rb
-        left_top = right_top = left_top if left_slope <= right_slope else right_top
+        if _ALPHA_EPS < k < height - _ALPHA_EPS:
+            right.append((k, right_at(k)))
     # Keep the boundaries monotone and ordered despite rounding.
     left_top = min(max(left_top, left[-1][1]), right[-1][1])
     right_top = max(min(right_top, right[-1][1]), left_top)

@@ -131,6 +131,23 @@ def _add(a: _Tuple5, b: _Tuple5) -> _Tuple5:
     return (p, p + h * left, q - h * right, q, h)
 
 
+def _load(later: Sequence[Mapping[str, _Tuple5]], speed: str) -> _Tuple5:
+    """``sum(T_later[speed])``; plain sums while every height is 1 (learned durations)."""
+    p = m = n = q = 0.0
+    for index, action in enumerate(later):
+        trap = action[speed]
+        if trap[4] != 1.0:
+            total: _Tuple5 = (p, m, n, q, 1.0)
+            for rest in later[index:]:
+                total = _add(total, rest[speed])
+            return total
+        p += trap[0]
+        m += trap[1]
+        n += trap[2]
+        q += trap[3]
+    return (p, m, n, q, 1.0)
+
+
 def _gmir(a: _Tuple5) -> float:
     return (a[0] + 2.0 * a[1] + 2.0 * a[2] + a[3]) / 6.0
 
@@ -148,42 +165,58 @@ def _membership(a: _Tuple5, t: float) -> float:
 
 # -- input checks ------------------------------------------------------------------------------
 def _check_time(name: str, value: object) -> float:
-    if (not isinstance(value, numbers.Real) or isinstance(value, bool)
-            or not math.isfinite(value) or value < 0):
+    if type(value) is not float and (not isinstance(value, numbers.Real)
+                                     or isinstance(value, bool)):
+        raise TimingError(f"planner: {name} {value!r}: need a finite number >= 0")
+    if not math.isfinite(value) or value < 0:  # type: ignore[arg-type]
         raise TimingError(f"planner: {name} {format_number(value)}: need a finite number >= 0")
-    return float(value)
+    return float(value)  # type: ignore[arg-type]
+
+
+def _action_table(i: int, action: object) -> dict[str, _Tuple5]:
+    if type(action) is Trapezoid or isinstance(action, Trapezoid):
+        return {SINGLE_CLASS: (action.p, action.m, action.n, action.q, action.height)}
+    if type(action) is not dict and not isinstance(action, Mapping) or not action:
+        raise TimingError(f"planner: remaining[{i}]: {type(action).__name__}: need a "
+                          "non-empty {speed: Trapezoid} mapping or a Trapezoid")
+    table: dict[str, _Tuple5] = {}
+    for speed, trap in action.items():  # type: ignore[attr-defined]
+        if type(trap) is not Trapezoid and not isinstance(trap, Trapezoid) \
+                or not isinstance(speed, str):
+            raise TimingError(f"planner: remaining[{i}][{speed!r}]: {type(trap).__name__}: "
+                              "need str -> Trapezoid")
+        table[speed] = (trap.p, trap.m, trap.n, trap.q, trap.height)
+    return table
 
 
 def _normalise(remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
                ) -> list[dict[str, _Tuple5]]:
-    if isinstance(remaining, Mapping | Trapezoid) or not len(remaining):
+    if (type(remaining) not in (list, tuple) and (isinstance(remaining, Mapping | Trapezoid | str)
+                                                  or not isinstance(remaining, Sequence))
+            or not len(remaining)):
         raise TimingError("planner: remaining: need a non-empty sequence of actions "
                           "(each {speed: Trapezoid} or a Trapezoid), next action first")
     out: list[dict[str, _Tuple5]] = []
-    names: frozenset[str] | None = None
+    # A task repeats the same per-kind tables (reach, grasp, place per object): convert once.
+    converted: dict[int, dict[str, _Tuple5]] = {}
+    names = None
     for i, action in enumerate(remaining):
-        if isinstance(action, Trapezoid):
-            action = {SINGLE_CLASS: action}
-        if not isinstance(action, Mapping) or not action:
-            raise TimingError(f"planner: remaining[{i}]: {type(action).__name__}: need a "
-                              "non-empty {speed: Trapezoid} mapping or a Trapezoid")
-        table: dict[str, _Tuple5] = {}
-        for speed, trap in action.items():
-            if not isinstance(speed, str) or not isinstance(trap, Trapezoid):
-                raise TimingError(f"planner: remaining[{i}][{speed!r}]: {type(trap).__name__}: "
-                                  "need str -> Trapezoid")
-            table[speed] = (trap.p, trap.m, trap.n, trap.q, trap.height)
-        keys = frozenset(table)
-        if names is None:
-            names = keys
-        elif keys != names:
-            raise TimingError(f"planner: remaining[{i}] speeds {sorted(keys)}: need the same "
-                              f"speed classes as the next action {sorted(names)}")
+        table = converted.get(id(action))
+        if table is None:
+            table = converted[id(action)] = _action_table(i, action)
+            if names is None:
+                names = table.keys()
+            elif table.keys() != names:
+                raise TimingError(f"planner: remaining[{i}] speeds {sorted(table)}: need the "
+                                  f"same speed classes as the next action {sorted(names)}")
         out.append(table)
     return out
 
 
 def _slow_to_fast(table: Mapping[str, _Tuple5]) -> list[str]:
+    if len(table) == 1:
+        return list(table)
+
     def rank(name: str) -> tuple[float, int, str]:
         order = SPEED_ORDER.index(name) if name in SPEED_ORDER else len(SPEED_ORDER)
         return (-_gmir(table[name]), order, name)
@@ -193,12 +226,17 @@ def _slow_to_fast(table: Mapping[str, _Tuple5]) -> list[str]:
 
 def _best_matching_class(t: float, table: Mapping[str, _Tuple5], classes: Sequence[str],
                          prefer: str) -> str:
-    def score(name: str) -> tuple[float, float, int]:
+    if len(classes) == 1:
+        return classes[0]
+    best, best_score = prefer, None
+    for name in classes:
         trap = table[name]
-        return (-round(_membership(trap, t), 12), round(abs(_gmir(trap) - t), 12),
-                0 if name == prefer else 1)
-
-    return min(classes, key=score)
+        # Rounded so that equal memberships / distances up to rounding tie.
+        score = (-round(_membership(trap, t), 12), round(abs(_gmir(trap) - t), 12),
+                 0 if name == prefer else 1)
+        if best_score is None or score < best_score:
+            best, best_score = name, score
+    return best
 
 
 # -- the decision ------------------------------------------------------------------------------
@@ -241,9 +279,7 @@ def plan_next_action(*, remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
     chosen = None
     fallback = None
     for speed in classes:
-        load: _Tuple5 = (0.0, 0.0, 0.0, 0.0, 1.0)
-        for action in later:
-            load = _add(load, action[speed])
+        load = _load(later, speed)
         available = _add(window, (-load[3], -load[2], -load[1], -load[0], load[4]))
         cuts = intersection_cuts(available, upcoming[speed])
         if cuts is None:
@@ -261,9 +297,7 @@ def plan_next_action(*, remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
     if chosen is None:
         feasible = False
         speed = classes[-1]
-        load = (0.0, 0.0, 0.0, 0.0, 1.0)
-        for action in later:
-            load = _add(load, action[speed])
+        load = _load(later, speed)
         available = _add(window, (-load[3], -load[2], -load[1], -load[0], load[4]))
         chosen = (speed, load, available, None, fastest, fastest)
 
