@@ -102,6 +102,11 @@ def test_elapsed_past_the_deadline_is_infeasible():
 def test_min_duration_bounds_the_fastest_request():
     decision = plan_next_action(remaining=[ACTION] * 3, deadline=10, elapsed=0, min_duration=4.5)
     assert not decision.feasible and decision.duration == 4.5
+    # Only 4..4.8 s would fit the last action; a robot that needs 5 s cannot make it.
+    assert plan_next_action(remaining=[ACTION], deadline=4.8, elapsed=0).feasible
+    slow_robot = plan_next_action(remaining=[ACTION], deadline=4.8, elapsed=0, min_duration=5)
+    assert not slow_robot.feasible and slow_robot.duration == 5
+    assert slow_robot.expected_lateness == pytest.approx(0.2)
 
 
 def test_more_slack_never_asks_for_more_speed():
@@ -166,6 +171,8 @@ def test_decision_is_plain_data_and_round_trips():
     ({"deadline": math.inf}, "deadline inf"),
     ({"elapsed": float("nan")}, "elapsed nan"),
     ({"min_duration": -2}, "min_duration -2"),
+    ({"action_index": -1}, "action_index -1: need an integer >= 0"),
+    ({"action_index": 1.5}, "action_index 1.5"),
 ])
 def test_bad_input_is_refused(kwargs, match):
     args = {"remaining": [ACTION], "deadline": 20.0, "elapsed": 0.0, **kwargs}

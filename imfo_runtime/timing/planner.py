@@ -18,7 +18,8 @@ deadline ``C_max`` and the time ``elapsed`` since the task started.
    class (slow-down with slack), a tight one a faster class (speed-up). When no class is expected
    on time but some ``I_c`` is non-empty, the fastest such class is taken: the deadline is still
    possible (``feasible``) and the expected lateness is reported.
-4. When every ``I_c`` is empty the deadline is impossible: ``feasible`` is False, the fastest class
+4. When every ``I_c`` is empty (or holds only durations below ``min_duration``, the fastest the
+   robot can execute) the deadline is impossible: ``feasible`` is False, the fastest class
    is chosen and the fastest duration requested (its support start, or ``min_duration`` if larger),
    and the expected lateness is positive. This is a decision, never an exception.
 5. The reported ``speed`` is the class whose fuzzy duration best matches the requested time:
@@ -264,6 +265,10 @@ def plan_next_action(*, remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
     elapsed = _check_time("elapsed", elapsed)
     if min_duration is not None:
         min_duration = _check_time("min_duration", min_duration)
+    if (type(action_index) is not int and (not isinstance(action_index, numbers.Integral)
+                                           or isinstance(action_index, bool))) \
+            or action_index < 0:
+        raise TimingError(f"planner: action_index {action_index!r}: need an integer >= 0")
     actions = _normalise(remaining)
     upcoming, later = actions[0], actions[1:]
     classes = _slow_to_fast(upcoming)
@@ -286,6 +291,8 @@ def plan_next_action(*, remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
             continue
         requested = cuts_gmir(*cuts)
         duration = min(max(requested, fastest), slowest)
+        if duration > cuts[1][0][1] + tolerance:
+            continue  # only durations faster than the robot's fastest would fit
         candidate = (speed, load, available, cuts, requested, duration)
         if elapsed + duration + _gmir(load) <= deadline + tolerance:
             chosen = candidate
