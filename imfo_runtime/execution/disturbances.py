@@ -78,7 +78,7 @@ class DisturbanceConfig:
     bump_probability: float = 0.03
     bump_distance: tuple[float, float] = (0.06, 0.09)
     position_noise: float = 0.004
-    early_customer_advance: tuple[float, float] = (20.0, 35.0)
+    early_customer_advance: tuple[float, float] = (10.0, 20.0)
 
     @classmethod
     def none(cls) -> DisturbanceConfig:

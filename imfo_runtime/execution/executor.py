@@ -316,8 +316,8 @@ def _run_action(task, index, step, rep, duration, speed, disturbance, sim, state
         yield from _grasp_action(task, index, step, times, fitted, hold, closure, disturbance,
                                  sim, state, config, pacer)
     else:
-        yield from _place_action(task, index, step, times, fitted, closure, sim, state, config,
-                                 pacer)
+        yield from _place_action(task, index, step, times, fitted, closure, rate, sim, state,
+                                 config, pacer)
     return ik_error, sim.time - started, run_duration, sim.tracking_error()
 
 
@@ -362,7 +362,7 @@ def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: _TaskState)
                         verdict.reason)
 
 
-def _place_action(task, index, step, times, fitted, closure, sim, state, config, pacer):
+def _place_action(task, index, step, times, fitted, closure, rate, sim, state, config, pacer):
     from imfo_runtime.robot import FINGER_OPEN
 
     observer = state.observer
@@ -384,7 +384,7 @@ def _place_action(task, index, step, times, fitted, closure, sim, state, config,
         return False
 
     pending: list[GraspCheck] = []
-    for event in play_reference(sim, times, fitted, fingers=lambda _t: closure,
+    for event in play_reference(sim, times, fitted, fingers=lambda _t: closure, rate_factor=rate,
                                 state_period=config.state_period, pacer=pacer, watch=watch):
         yield event
         while pending:
@@ -402,8 +402,8 @@ def _place_action(task, index, step, times, fitted, closure, sim, state, config,
     release = config.release_time
     yield from play_reference(sim, np.array([motion, motion + release]),
                               np.stack([fitted[-1]] * 2), fingers=lambda _t: FINGER_OPEN,
-                              state_period=config.state_period, pacer=pacer)
-    yield from _retreat(sim, config, pacer)
+                              rate_factor=rate, state_period=config.state_period, pacer=pacer)
+    yield from _retreat(sim, config, pacer, rate)
     from imfo_runtime.robot import TRAY_SLOTS
 
     state.placement[step.target] = float(np.linalg.norm(
@@ -411,7 +411,7 @@ def _place_action(task, index, step, times, fitted, closure, sim, state, config,
     state.observer = None
 
 
-def _retreat(sim: TraySim, config: ExecutorConfig, pacer):
+def _retreat(sim: TraySim, config: ExecutorConfig, pacer, rate: float):
     """Lift the open hand straight up (min-jerk in joint space between IK end points)."""
     from imfo_runtime.execution.retarget import minimum_jerk
     from imfo_runtime.robot import FINGER_OPEN, solve_ik
@@ -424,8 +424,8 @@ def _retreat(sim: TraySim, config: ExecutorConfig, pacer):
     times = np.linspace(0.0, config.retreat_time, 20)
     weights = minimum_jerk(times / config.retreat_time)[:, None]
     yield from play_reference(sim, times, q_now + weights * (q_up - q_now),
-                              fingers=lambda _t: FINGER_OPEN, state_period=config.state_period,
-                              pacer=pacer)
+                              fingers=lambda _t: FINGER_OPEN, rate_factor=rate,
+                              state_period=config.state_period, pacer=pacer)
 
 
 def _finish(state: _TaskState, sim: TraySim, deadline: Deadline):

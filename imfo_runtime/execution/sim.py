@@ -17,7 +17,53 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 
-__all__ = ["GraspPlan", "TraySim", "object_yaw"]
+__all__ = ["GraspPlan", "PlannedSteps", "TraySim", "object_yaw", "passthrough_commands"]
+
+
+@dataclass(frozen=True)
+class PlannedSteps:
+    """Servo commands for the first ``count`` steps of a reference the limits pass unchanged."""
+
+    count: int
+    q: Float[np.ndarray, "K 6"]
+    qd: Float[np.ndarray, "K 6"]
+    qdd: Float[np.ndarray, "K 6"]
+    step_velocity: Float[np.ndarray, "K 6"]
+
+
+def passthrough_commands(
+    previous_q: Float[np.ndarray, "6"],
+    previous_velocity: Float[np.ndarray, "6"],
+    q_ref: Float[np.ndarray, "K 6"],
+    qd_ref: Float[np.ndarray, "K 6"],
+    qdd_ref: Float[np.ndarray, "K 6"],
+    *,
+    dt: float,
+) -> PlannedSteps:
+    """The robot servo's commands (``robot.control.servo_command``) for a whole reference at once.
+
+    ``servo_command`` passes a reference through unchanged while it stays inside the position
+    limits and moves within the speed and acceleration limits; then the command *is* the
+    reference, and this computes it for all those steps with array operations (the per-step
+    Python call costs more than the physics step). ``count`` is how many leading steps pass;
+    from the first that does not, the caller uses the servo step by step (it chases and reports
+    the lag exactly as the robot area defines).
+    """
+    from imfo_runtime.robot import ARM_ACCEL_LIMIT, ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
+
+    v_max = ARM_SPEED_LIMIT * (1.0 - 1e-9)
+    q_prev = np.vstack([previous_q[None, :], q_ref[:-1]])
+    v_exact = (q_ref - q_prev) / dt
+    v_prev = np.vstack([previous_velocity[None, :], v_exact[:-1]])
+    ok = (np.all(np.abs(v_exact) <= v_max, axis=1)
+          & np.all(np.abs(v_exact - v_prev) <= ARM_ACCEL_LIMIT * dt, axis=1)
+          & np.all((q_ref >= ARM_LOWER) & (q_ref <= ARM_UPPER), axis=1))
+    count = int(np.argmin(ok)) if not np.all(ok) else len(ok)
+    qd = np.clip(qd_ref[:count], -v_max, v_max)
+    q = q_ref[:count]
+    at_limit = ((q <= ARM_LOWER) & (qd < 0)) | ((q >= ARM_UPPER) & (qd > 0))
+    qd = np.where(at_limit, 0.0, qd)
+    return PlannedSteps(count, q, qd, qdd_ref[:count], v_exact[:count])
 
 
 
@@ -41,7 +87,8 @@ def object_yaw(rotation: Float[np.ndarray, "3 3"]) -> float:
 class TraySim:
     """The tray scene in MuJoCo with the JACO's servo; ``reset`` puts everything at its start."""
 
-    def __init__(self, *, grip_standoff: float | None = None, finger_closure: float = 1.35) -> None:
+    def __init__(self, *, grip_standoff: float | None = None, finger_closure: float = 1.35,
+                 sleep: bool = True) -> None:
         from imfo_runtime.demos.targets import GRASP_OF_OBJECT, GRIP_STANDOFF
         from imfo_runtime.robot import (
             ARM_SPEED_LIMIT,
@@ -52,6 +99,11 @@ class TraySim:
         )
 
         self.model = build_jaco_model(scene=True)
+        if sleep:
+            # Objects resting on the table or tray fall asleep (MuJoCo's island sleeping): their
+            # contacts are not solved until something touches them. ~4x faster stepping, same
+            # physics wherever something moves.
+            self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self.data = mujoco.MjData(self.model)
         self.indices = jaco_indices(self.model)
         self.speed_limit = np.asarray(ARM_SPEED_LIMIT, dtype=float)
@@ -64,6 +116,7 @@ class TraySim:
         # visual targets that stop short of a 1.6 cm handle).
         self.finger_closure = float(finger_closure)
         self.dt = float(self.model.opt.timestep)
+        self._no_flags = np.zeros(6, dtype=bool)
         self._servo_cls = JacoServo
         self.servo = JacoServo(self.model, self.data)
         self.reset()
@@ -152,10 +205,50 @@ class TraySim:
 
     # -- motion ----------------------------------------------------------------------------
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray,
-             *, fingers: np.ndarray | float | None) -> None:
-        """One physics step of the servo toward the reference (limits enforced by the servo)."""
-        self.servo.apply(q_ref, qd_ref, qdd_ref, fingers=fingers)
+             *, fingers: np.ndarray | float | None):
+        """One physics step of the servo toward the reference (limits enforced by the servo).
+
+        Returns the servo's ``ServoCommand`` (``rate_limited`` says whether it lagged).
+        """
+        command = self.servo.apply(q_ref, qd_ref, qdd_ref, fingers=fingers)
         mujoco.mj_step(self.model, self.data)
+        return command
+
+    def step_planned(self, planned: PlannedSteps, k: int, *,
+                     fingers: np.ndarray | float | None) -> None:
+        """Physics step ``k`` of pre-computed pass-through commands (same actuator inputs as the
+        servo's ``apply``: ``q + (kv / kp) qd + tau_ff / kp``)."""
+        from imfo_runtime.robot import (
+            ARM_KP,
+            FINGER_LOWER,
+            FINGER_SPEED_LIMIT,
+            FINGER_UPPER,
+            ServoCommand,
+        )
+
+        previous = self.servo.command
+        if fingers is None:
+            finger_cmd = previous.fingers
+        else:
+            target = np.clip(np.broadcast_to(np.asarray(fingers, dtype=float), (3,)),
+                             FINGER_LOWER, FINGER_UPPER)
+            limit = FINGER_SPEED_LIMIT * self.dt
+            finger_cmd = previous.fingers + np.clip(target - previous.fingers, -limit, limit)
+        command = ServoCommand(planned.q[k], planned.qd[k], planned.qdd[k], finger_cmd,
+                               planned.step_velocity[k], self._no_flags, self._no_flags)
+        offset = self.servo._kv_over_kp * command.qd
+        if self.servo.feedforward:
+            offset = offset + self.servo.feedforward_torque(command) / ARM_KP
+        self.data.ctrl[self.indices.arm_actuators] = command.q + offset
+        self.data.ctrl[self.indices.finger_actuators] = command.fingers
+        self.servo.command = command
+        mujoco.mj_step(self.model, self.data)
+
+    def plan_steps(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> PlannedSteps:
+        """Pass-through commands for a reference starting after the servo's last command."""
+        command = self.servo.command
+        return passthrough_commands(command.q, command.step_velocity, q_ref, qd_ref, qdd_ref,
+                                    dt=self.dt)
 
     def hold(self, seconds: float, *, fingers: np.ndarray | float | None = None) -> None:
         """Keep the last commanded arm pose for ``seconds`` (fingers to ``fingers`` if given)."""

@@ -1,0 +1,318 @@
+"""The tray-filling service scenario (paper Sec. 4.2): a queue of customers, one tray each.
+
+Customers arrive about every ``period`` (2.0 min): customer ``k``'s gap ``D_k`` is drawn around it
+(seeded), and one customer (seeded) arrives early, which is announced while their tray is being
+filled (the deadline moves mid-task). Each tray gets the bowl and the two cups placed from the
+table by :func:`imfo_runtime.execution.executor.task_events`, the nine actions planned against
+the tray's deadline ``C_max``, which the timing area's queue helper derives from ``D_k`` and the
+latency carried from earlier trays (late: faster; early: slower, within ``max_credit``).
+
+Disturbances (seeded, :mod:`imfo_runtime.execution.disturbances`): rate noise on every action,
+objects a few millimetres off their places, an object handed late, an action that runs long,
+a bump that makes a grasp fail. A failed grasp drops the repetition: the tray is reset and filled
+again with the same deadline (as in the paper: "cases where grasp failures were encountered were
+dropped out and the experiment was repeated"), counted in ``grasp_retries``.
+
+Per repetition the report compares the commanded filling time (the tray's final deadline) with
+the real one; the summary counts those within 10 % (the paper: 17 of 20) and 5 %.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.execution.disturbances import (
+    DisturbanceConfig,
+    draw_action_disturbances,
+    draw_object_offsets,
+)
+from imfo_runtime.execution.events import ActionEnded, Event, TaskDone, TrayDone
+from imfo_runtime.execution.executor import ExecutorConfig, TaskResult, task_events
+from imfo_runtime.execution.sim import TraySim
+from imfo_runtime.execution.task import Deadline, tray_task
+
+__all__ = ["ScenarioConfig", "ScenarioReport", "TrayRecord", "format_report", "run_tray_scenario"]
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """The serving queue and its disturbances (seconds)."""
+
+    period: float = 120.0
+    """Mean customer arrival period (the paper's 2.0 min)."""
+    request_spread: float = 0.08
+    """Standard deviation of the customers' gaps, as a share of ``period``."""
+    request_limits: tuple[float, float] = (0.8, 1.2)
+    """Gaps are kept within these shares of ``period``."""
+    objects: tuple[str, ...] = ("bowl", "cup_1", "cup_2")
+    """Order in which the tray is filled (bowl first: its grasp comes from the tray's side)."""
+    early_customer: bool = True
+    """One customer (not the first) arrives early; their tray's deadline moves mid-task."""
+    announce_after_step: int = 2
+    """The early arrival is noticed when this action of the tray has ended."""
+    max_credit: float = 30.0
+    """Most earliness carried forward as slack (s)."""
+    max_retries: int = 5
+    """Failed grasps tolerated per tray before the scenario gives up."""
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+
+
+@dataclass(frozen=True)
+class TrayRecord:
+    """One successful tray filling: commanded vs actual, speeds, retries, what disturbed it."""
+
+    rep: int
+    requested: float
+    carried_latency: float
+    initial_deadline: float
+    commanded: float
+    actual: float
+    relative_difference: float
+    grasp_retries: int
+    speeds: list[str]
+    action_requested: list[float]
+    action_actual: list[float]
+    feasible: bool
+    disturbances: list[str]
+    early_by: float
+    placement_errors: dict[str, float]
+    dropped_time: float
+
+    @property
+    def within_5pct(self) -> bool:
+        """|actual - commanded| <= 5 % of commanded."""
+        return abs(self.relative_difference) <= 0.05
+
+    @property
+    def within_10pct(self) -> bool:
+        """|actual - commanded| <= 10 % of commanded (the paper's criterion)."""
+        return abs(self.relative_difference) <= 0.10
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (with the two criteria)."""
+        out = dict(self.__dict__)
+        out.update(within_5pct=self.within_5pct, within_10pct=self.within_10pct)
+        return out
+
+
+@dataclass(frozen=True)
+class ScenarioReport:
+    """All trays of one run and its summary."""
+
+    seed: int
+    policy: str
+    trays: tuple[TrayRecord, ...]
+    runtime_s: float
+    sim_time_s: float
+
+    @property
+    def reps(self) -> int:
+        """Successful tray fillings."""
+        return len(self.trays)
+
+    @property
+    def within_10pct(self) -> int:
+        """Trays within 10 % of the commanded time."""
+        return sum(t.within_10pct for t in self.trays)
+
+    @property
+    def within_5pct(self) -> int:
+        """Trays within 5 % of the commanded time."""
+        return sum(t.within_5pct for t in self.trays)
+
+    @property
+    def grasp_retries(self) -> int:
+        """Repetitions dropped for a failed grasp."""
+        return sum(t.grasp_retries for t in self.trays)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: counts, the per-repetition records and a summary."""
+        diffs = np.array([t.relative_difference for t in self.trays]) if self.trays else np.zeros(1)
+        return {
+            "reps": self.reps,
+            "within_10pct": self.within_10pct,
+            "within_5pct": self.within_5pct,
+            "grasp_retries": self.grasp_retries,
+            "seed": self.seed,
+            "policy": self.policy,
+            "summary": {
+                "mean_abs_relative_difference": float(np.mean(np.abs(diffs))),
+                "max_abs_relative_difference": float(np.max(np.abs(diffs))),
+                "mean_commanded_s": float(np.mean([t.commanded for t in self.trays] or [0.0])),
+                "mean_actual_s": float(np.mean([t.actual for t in self.trays] or [0.0])),
+                "infeasible_trays": sum(not t.feasible for t in self.trays),
+                "runtime_s": self.runtime_s,
+                "sim_time_s": self.sim_time_s,
+                "paper_within_10pct": 17,
+            },
+            "trays": [t.to_dict() for t in self.trays],
+        }
+
+
+def _fastest_tray(durations: Any, kinds: list[str]) -> float:
+    return float(sum(min(t.p for t in durations.speeds(kind).values()) for kind in kinds))
+
+
+def _customer_gaps(config: ScenarioConfig, reps: int, rng: np.random.Generator):
+    lo, hi = config.request_limits
+    gaps = config.period * np.clip(1.0 + config.request_spread * rng.normal(size=reps), lo, hi)
+    early_index = int(rng.integers(1, reps)) if (config.early_customer and reps > 1) else -1
+    advance = float(rng.uniform(*config.disturbances.early_customer_advance))
+    return [float(g) for g in gaps], early_index, advance
+
+
+def run_tray_scenario(
+    *,
+    reps: int,
+    seed: int,
+    reproducer: Callable[..., Any],
+    durations: Any,
+    config: ScenarioConfig = ScenarioConfig(),
+    executor_config: ExecutorConfig = ExecutorConfig(),
+    sim: TraySim | None = None,
+    emit: Callable[[Event], None] | None = None,
+    pacer: Callable[[float], None] | None = None,
+) -> ScenarioReport:
+    """Fill ``reps`` trays for a queue of customers; return the per-tray report.
+
+    Args:
+        reps: successful tray fillings wanted (failed grasps are repeated, not counted).
+        seed: seeds the queue and every disturbance (same seed, same report).
+        reproducer: (step, duration) -> trajectory; the scenario CLI passes the latent model's
+            :class:`imfo_runtime.execution.LatentReproducer`.
+        durations: the planner's :class:`imfo_runtime.timing.DurationTable` (from the demos).
+        config: the queue and its disturbances.
+        executor_config: how actions are executed (duration policy, grasp thresholds, ...).
+        sim: the work cell (a fresh :class:`TraySim` by default).
+        emit: receives every event (decisions, latents, states, grasps, tray results).
+        pacer: called with the simulation time every state period (``--realtime``).
+
+    Raises:
+        InputError: ``reps`` < 1, or a tray kept failing its grasps ``max_retries`` times.
+    """
+    from imfo_runtime.timing import init_queue, task_deadline, update_queue
+
+    if isinstance(reps, bool) or int(reps) != reps or reps < 1:
+        raise InputError(f"reps {reps!r} is not a whole number >= 1")
+    reps = int(reps)
+    rng = np.random.default_rng(seed)
+    sim = sim if sim is not None else TraySim()
+    sim.reset()
+    task = tray_task(config.objects)
+    kinds = [s.kind for s in task.steps]
+    min_deadline = 1.02 * _fastest_tray(durations, kinds)
+    gaps, early_index, advance = _customer_gaps(config, reps, rng)
+    queue = init_queue()
+    trays: list[TrayRecord] = []
+    wall0, sim0 = time.perf_counter(), sim.time
+    for rep in range(reps):
+        requested = gaps[rep]
+        carried = queue.carried_latency
+        c_max = task_deadline(queue, requested=requested, min_deadline=min_deadline)
+        early_by = advance if rep == early_index else 0.0
+        retries, dropped = 0, 0.0
+        while True:
+            attempt = _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
+                                   c_max=c_max, early_by=early_by, min_deadline=min_deadline,
+                                   emit=emit, pacer=pacer, rep=rep, attempt=retries)
+            result, labels = attempt
+            if result.success:
+                break
+            retries += 1
+            dropped += result.actual_time
+            if retries > config.max_retries:
+                raise InputError(f"tray {rep}: grasp failed {retries} times ({result.failure})")
+            sim.reset()
+        record = _record(rep, requested, carried, result, retries, labels, early_by, dropped)
+        trays.append(record)
+        if emit is not None:
+            emit(TrayDone(rep, retries, sim.time, True, record.commanded, record.actual,
+                          record.relative_difference, retries,
+                          {"speeds": record.speeds, "disturbances": record.disturbances}))
+        queue = update_queue(queue, requested=requested - early_by, actual=result.actual_time,
+                             max_credit=config.max_credit, min_deadline=min_deadline)
+    return ScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
+                          trays=tuple(trays), runtime_s=time.perf_counter() - wall0,
+                          sim_time_s=sim.time - sim0)
+
+
+def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations, *, c_max,
+                 early_by, min_deadline, emit, pacer, rep, attempt) -> tuple[TaskResult, list[str]]:
+    """One filling of one tray (objects reset to the table first)."""
+    disturbances = draw_action_disturbances(config.disturbances,
+                                            kinds=tuple(s.kind for s in task.steps), rng=rng)
+    offsets = draw_object_offsets(config.disturbances, objects=tuple(config.objects), rng=rng)
+    sim.reset_objects(object_offsets=offsets, settle=0.0)
+    deadline = Deadline(c_max)
+    labels = [f"{task.steps[i].kind} {task.steps[i].target}: {name} {amount:.2f}"
+              for i, d in enumerate(disturbances) for name, amount in d.labels]
+    events = task_events(task, reproducer=reproducer, durations=durations, sim=sim,
+                         deadline=deadline, disturbances=disturbances, config=executor_config,
+                         pacer=pacer)
+    while True:
+        try:
+            event = next(events)
+        except StopIteration as stop:
+            result = stop.value
+            break
+        if emit is not None:
+            emit(event)
+        if (early_by > 0 and isinstance(event, ActionEnded)
+                and event.step == config.announce_after_step):
+            # The early customer is seen arriving: the tray is due ``early_by`` s sooner.
+            deadline.set(max(deadline.value - early_by, min_deadline))
+            labels.append(f"early customer: {early_by:.2f} s")
+        if isinstance(event, TaskDone) and not event.success and emit is not None:
+            emit(TrayDone(rep, attempt, sim.time, False, event.deadline, event.actual_time,
+                          event.actual_time / event.deadline - 1.0, attempt,
+                          {"failure": event.failure}))
+    return result, labels
+
+
+def _record(rep, requested, carried, result: TaskResult, retries, labels, early_by, dropped):
+    commanded = result.deadline
+    return TrayRecord(
+        rep=rep, requested=float(requested), carried_latency=float(carried),
+        initial_deadline=float(result.initial_deadline), commanded=float(commanded),
+        actual=float(result.actual_time),
+        relative_difference=float((result.actual_time - commanded) / commanded),
+        grasp_retries=int(retries), speeds=[a.speed for a in result.actions],
+        action_requested=[float(a.requested_duration) for a in result.actions],
+        action_actual=[float(a.actual_duration) for a in result.actions],
+        feasible=bool(result.feasible), disturbances=list(labels), early_by=float(early_by),
+        placement_errors={k: float(v) for k, v in result.placement_errors.items()},
+        dropped_time=float(dropped))
+
+
+def format_report(report: ScenarioReport) -> str:
+    """A summary table: one row per tray, then the counts next to the paper's."""
+    lines = [
+        f"Tray-filling scenario: seed {report.seed}, policy {report.policy!r}, "
+        f"{report.reps} successful repetitions",
+        f"{'rep':>3} {'requested':>9} {'commanded':>9} {'actual':>8} {'diff %':>7} "
+        f"{'retries':>7}  speeds (reach/grasp/place per object)  disturbances",
+    ]
+    for t in report.trays:
+        speeds = " ".join(s[0].upper() for s in t.speeds)
+        lines.append(
+            f"{t.rep:>3} {t.requested:>9.1f} {t.commanded:>9.1f} {t.actual:>8.1f} "
+            f"{100 * t.relative_difference:>+7.2f} {t.grasp_retries:>7}  {speeds:<37} "
+            f"{'; '.join(t.disturbances) or '-'}")
+    data = report.to_dict()
+    lines += [
+        "",
+        f"within 10%: {report.within_10pct} / {report.reps}   (paper: 17 / 20)",
+        f"within  5%: {report.within_5pct} / {report.reps}   (goal: all)",
+        f"mean |diff| {100 * data['summary']['mean_abs_relative_difference']:.2f} %, "
+        f"max |diff| {100 * data['summary']['max_abs_relative_difference']:.2f} %, "
+        f"grasp retries {report.grasp_retries}",
+        f"simulated {report.sim_time_s:.0f} s in {report.runtime_s:.1f} s wall "
+        f"({report.sim_time_s / max(report.runtime_s, 1e-9):.1f}x real time)",
+    ]
+    return "\n".join(lines)
