@@ -154,3 +154,15 @@ def test_a_malformed_live_state_is_a_message_not_a_traceback(viewer):
 def test_live_mode_without_a_stream_explains_itself(viewer):
     viewer.mode.value = "live"
     assert "no state stream" in viewer.message.text
+
+
+def test_a_viewer_owns_its_meshcat_server_and_close_stops_it(jaco_scene_model):
+    times, joints, _, _ = _trajectory()
+    viewer = ReplayViewer(times=times, joints=joints, model=jaco_scene_model)
+    server = viewer.scene.visualizer.window.server_proc
+    try:
+        assert server.poll() is None
+        assert 'src="http://127.0.0.1:' in viewer.view.value
+    finally:
+        viewer.close()
+    assert server.poll() is not None

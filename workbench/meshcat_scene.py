@@ -32,6 +32,7 @@ __all__ = [
     "MeshcatScene",
     "body_transforms",
     "geom_geometry",
+    "new_visualizer",
     "scene_visuals",
     "shared_visualizer",
     "stop_visualizer",
@@ -242,17 +243,23 @@ def stop_visualizer(vis: meshcat.Visualizer) -> None:
             _shared.clear()
 
 
+def new_visualizer() -> meshcat.Visualizer:
+    """A Meshcat visualizer with its own server on 127.0.0.1, stopped when the process exits."""
+    _install_sigterm_handler()
+    with contextlib.redirect_stdout(None):  # meshcat prints its URL
+        vis = meshcat.Visualizer()
+    atexit.register(stop_visualizer, vis)
+    return vis
+
+
 def shared_visualizer() -> meshcat.Visualizer:
-    """The process's Meshcat visualizer (server on 127.0.0.1), started on first use."""
+    """The process's shared Meshcat visualizer (server on 127.0.0.1), started on first use."""
     with _shared_lock:
         vis = _shared.get("vis")
         proc = getattr(vis.window, "server_proc", None) if vis is not None else None
         if vis is None or (proc is not None and proc.poll() is not None):
-            _install_sigterm_handler()
-            with contextlib.redirect_stdout(None):  # meshcat prints its URL
-                vis = meshcat.Visualizer()
+            vis = new_visualizer()
             _shared["vis"] = vis
-            atexit.register(stop_visualizer, vis)
         return vis
 
 

@@ -20,7 +20,7 @@ from jaxtyping import Float
 
 from workbench._messages import MessageArea
 from workbench._plots import new_figure, png_bytes
-from workbench.meshcat_scene import MeshcatScene
+from workbench.meshcat_scene import MeshcatScene, new_visualizer, stop_visualizer
 
 __all__ = ["PLAYBACK_SPEEDS", "ReplayViewer"]
 
@@ -54,7 +54,8 @@ class ReplayViewer:
         rls: robot latent trajectory (T, 2), optional.
         fingers: finger closure in rad, (T,) or (T, 3); open fingers when None.
         model: the MuJoCo model; default `build_jaco_model(scene=True)`.
-        visualizer: a Meshcat Visualizer (default the process's shared one).
+        visualizer: a Meshcat Visualizer; default a new one of its own (its server stops with
+            `close()` or when the kernel exits), so two viewers never move each other's arm.
         static_view: embed a static snapshot instead of the live viewer iframe (for pages
             rendered away from the kernel's machine).
         title: a line above the viewer.
@@ -70,7 +71,9 @@ class ReplayViewer:
 
         self.model = model if model is not None else build_jaco_model(scene=True)
         self.indices = jaco_indices(self.model)
-        self.scene = MeshcatScene(self.model, visualizer=visualizer)
+        self._owns_visualizer = visualizer is None
+        self.scene = MeshcatScene(self.model,
+                                  visualizer=new_visualizer() if visualizer is None else visualizer)
         self.message = MessageArea()
         self._lock = threading.Lock()
         self._live: Any = None
@@ -283,6 +286,13 @@ class ReplayViewer:
         elif self._live is None:
             self.message.show("live mode: no state stream; call follow(...) or "
                               "follow_runtime(...) first", level="info")
+
+    def close(self) -> None:
+        """Stop following and stop this viewer's own Meshcat server (if it started one)."""
+        self.stop_following()
+        self.play.playing = False
+        if self._owns_visualizer:
+            stop_visualizer(self.scene.visualizer)
 
     def follow_runtime(self, **connect: Any) -> None:
         """Follow a running runtime's ``jaco/state`` over Zenoh (the runtime's client API)."""

@@ -21,7 +21,7 @@ import numpy as np
 from workbench._messages import MessageArea
 from workbench._plots import SPEED_COLOURS, new_figure, png_bytes
 
-__all__ = ["TRAINERS", "GPLVMTrainer", "TrainSettings", "load_or_train_model"]
+__all__ = ["NOTEBOOK_SETTINGS", "TRAINERS", "GPLVMTrainer", "TrainSettings", "load_or_train_model"]
 
 TRAINERS = ("sparse", "exact", "algorithm1")
 _SPEED_ORDER = ("low", "normal", "high")
@@ -57,6 +57,12 @@ class TrainSettings:
         return {"seed": self.seed, "trainer": self.trainer, "num_steps": self.num_steps,
                 "num_inducing": self.num_inducing, "inverse_samples": self.inverse_samples,
                 "inverse_heldout": self.inverse_heldout}
+
+
+# Small settings for the notebooks (02 trains with them, 04 and 05 reuse or retrain that model):
+# about a minute on two cores. The paper's figures want more steps, inducing points and M = 50.
+NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=60, num_inducing=40,
+                                  inverse_samples=300, inverse_heldout=60, eval_perturbations=2)
 
 
 class _Stopped(Exception):
