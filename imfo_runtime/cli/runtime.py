@@ -1,9 +1,158 @@
-"""`imfo` subcommands for the runtime group (filled in by the issue that owns it)."""
+"""`imfo runtime`, `imfo listen`, `imfo send`: run the Zenoh runtime, watch it, command it.
+
+Handlers only parse and delegate to ``imfo_runtime.runtime``; Zenoh, MuJoCo and the models are
+imported inside them so ``imfo --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+_DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this group's subcommands to ``sub``."""
+    """Add ``runtime``, ``listen`` and ``send`` to ``sub``."""
+    run = sub.add_parser(
+        "runtime", help="run the robot / planner / executor nodes over Zenoh (until SIGINT/SIGTERM)",
+        description="Run the asyncio runtime: JACO states at the control rate, planner decisions, "
+                    "latent trajectories and task events on Zenoh; commands on cmd/<verb>.")
+    run.add_argument("--nodes", default="robot,planner,executor",
+                     help="comma-separated nodes to run here (default: all three)")
+    run.add_argument("--for", dest="run_for", type=float, default=None, metavar="SECONDS",
+                     help="stop after this many simulated seconds (default: run until stopped)")
+    pace = run.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", dest="clock", action="store_const", const="realtime",
+                      help="pace simulated time to the wall clock (default)")
+    pace.add_argument("--fast", dest="clock", action="store_const", const="fast",
+                      help="simulate as fast as possible")
+    run.set_defaults(clock="realtime")
+    run.add_argument("--rate", type=float, default=100.0, metavar="HZ",
+                     help="control and state rate (default 100 Hz)")
+    _bus_arguments(run, listen=True)
+    run.add_argument("--demos", type=Path, default=None,
+                     help="demo file (.npz) whose durations build the planner's fuzzy durations")
+    run.add_argument("--model", type=Path, default=None,
+                     help="trained IMFO model: the executor reproduces actions through its latent "
+                          "spaces (needs --demos for the demonstrated human actions)")
+    run.set_defaults(handler=_run_runtime)
+
+    listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
+    listen.add_argument("keyexpr", nargs="?", default=None,
+                        help="key expression (default: <prefix>/<robot-id>/**)")
+    listen.add_argument("--json", action="store_true", help="one JSON object per line")
+    listen.add_argument("--count", type=int, default=None, metavar="N",
+                        help="exit after N messages")
+    listen.add_argument("--for", dest="listen_for", type=float, default=None, metavar="SECONDS",
+                        help="exit after this many wall-clock seconds")
+    _bus_arguments(listen, listen=False)
+    listen.set_defaults(handler=_run_listen)
+
+    send = sub.add_parser("send", help="send a command (start, stop, deadline, speed, goto, track)",
+                          description="Send cmd/<verb>. Fields come from the JSON argument and/or "
+                                      "the options; schema_version is added.")
+    send.add_argument("verb", help="start | stop | deadline | speed | goto | track")
+    send.add_argument("json", nargs="?", default=None, help="command fields as a JSON object")
+    send.add_argument("--raw", default=None, metavar="TEXT",
+                      help="send TEXT exactly as given, unchecked (to try the runtime's checks)")
+    send.add_argument("--deadline", type=float, default=None, help="seconds from task start")
+    send.add_argument("--object", default=None, help="cup_1 | cup_2 | bowl (start)")
+    send.add_argument("--task-id", default=None, help="task id (start)")
+    send.add_argument("--speed", default=None, help="low | normal | high (start, speed)")
+    send.add_argument("--speed-scale", type=float, default=None,
+                      help="fraction (0, 1] of the joint speed limits (speed)")
+    send.add_argument("--q", type=float, nargs=6, default=None, metavar="RAD",
+                      help="six joint angles (goto)")
+    send.add_argument("--duration", type=float, default=None, help="seconds (goto)")
+    send.add_argument("--wait", type=float, default=0.5, metavar="SECONDS",
+                      help="how long to wait for an error answer (default 0.5)")
+    _bus_arguments(send, listen=False)
+    send.set_defaults(handler=_run_send)
+
+
+def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
+    if listen:
+        parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                            help=f"endpoint to listen on (repeatable; default {_DEFAULT_ENDPOINT}, "
+                                 "or tcp/127.0.0.1:0 with --connect)")
+    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                        help="endpoint to connect to (repeatable)"
+                             + ("" if listen else f"; default {_DEFAULT_ENDPOINT}"))
+    parser.add_argument("--prefix", default="imfo", help="key prefix (default imfo)")
+    parser.add_argument("--robot-id", default="jaco1", help="robot id (default jaco1)")
+    parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                        help="Zenoh JSON5 config passed through (router mode, TLS, access control); "
+                             "multicast scouting stays off")
+
+
+def _run_runtime(args: argparse.Namespace) -> int:
+    from imfo_runtime.runtime.app import RuntimeConfig, run_runtime
+    from imfo_runtime.runtime.nodes import parse_node_list
+    from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
+
+    nodes = parse_node_list(args.nodes)
+    plan, plan_info = planner_from_demos(args.demos) if "planner" in nodes else (None, None)
+    runner, runner_info = (runner_from_model(model_path=args.model, demos_path=args.demos)
+                           if "executor" in nodes else (None, None))
+    config = RuntimeConfig(
+        nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
+        listen=tuple(args.listen) if args.listen else None,
+        connect=tuple(args.connect or ()), zenoh_config=args.zenoh_config, clock=args.clock,
+        rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
+        plan=plan, plan_info=plan_info)
+    return run_runtime(config)
+
+
+def _run_listen(args: argparse.Namespace) -> int:
+    from imfo_runtime.runtime.listen import listen
+
+    if args.count is not None and args.count < 1:
+        raise ValueError(f"--count {args.count}: must be >= 1")
+    return listen(key_expr=args.keyexpr, as_json=args.json, count=args.count,
+                  duration_s=args.listen_for, connect=args.connect, prefix=args.prefix,
+                  robot_id=args.robot_id, zenoh_config=args.zenoh_config, out=sys.stdout)
+
+
+def _run_send(args: argparse.Namespace) -> int:
+    from imfo_runtime.runtime.client import Client
+
+    if args.raw is not None:
+        if args.json is not None:
+            raise ValueError("give either the JSON argument or --raw TEXT, not both")
+        command: object = args.raw
+    else:
+        command = _send_fields(args)
+    try:
+        with Client(connect=args.connect, prefix=args.prefix, robot_id=args.robot_id,
+                    zenoh_config=args.zenoh_config) as client:
+            outcome = client.send(args.verb, command, wait_s=args.wait)  # type: ignore[arg-type]
+    except TimeoutError as exc:
+        print(f"imfo: error: {exc}", file=sys.stderr)
+        return 1
+    if outcome.error is not None:
+        print(f"imfo: error: runtime refused {outcome.key}: {outcome.error}", file=sys.stderr)
+        return 1
+    print(f"sent {outcome.key} (command_id {outcome.command_id})")
+    return 0
+
+
+def _send_fields(args: argparse.Namespace) -> dict[str, object]:
+    fields: dict[str, object] = {}
+    if args.json is not None:
+        try:
+            parsed = json.loads(args.json)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"JSON argument: {exc.msg} at char {exc.pos}; use --raw to send it anyway") from None
+        if not isinstance(parsed, dict):
+            raise ValueError(f"JSON argument: {type(parsed).__name__} is not an object")
+        fields.update(parsed)
+    options = {"deadline": args.deadline, "object": args.object, "task_id": args.task_id,
+               "speed": args.speed, "speed_scale": args.speed_scale, "duration": args.duration,
+               "q": args.q}
+    fields.update({name: value for name, value in options.items() if value is not None})
+    return fields

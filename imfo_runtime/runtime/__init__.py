@@ -1,3 +1,138 @@
-"""runtime subpackage."""
+"""The asyncio runtime over Zenoh: JACO states, planner decisions, latent trajectories, commands.
 
-__all__: list[str] = []
+The only part of the project that touches Zenoh and asyncio. Key space and messages:
+``docs/messages.md``. Modules: :mod:`.keys` (key space), :mod:`.messages` (typed, versioned
+msgspec messages), :mod:`.bus` (Zenoh config + the asyncio bridge), :mod:`.commands` (the
+command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node` (the nodes),
+:mod:`.tasks` (the executor's runner protocol), :mod:`.app` (assembly, clock, signals),
+:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``).
+"""
+
+from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime
+from imfo_runtime.runtime.bus import (
+    DEFAULT_ENDPOINT,
+    BusConfig,
+    BusError,
+    JsonPublisher,
+    Received,
+    SampleQueue,
+    open_session,
+    subscribe_queue,
+    zenoh_config,
+)
+from imfo_runtime.runtime.client import (
+    Client,
+    SendOutcome,
+    build_command,
+    send_deadline,
+    subscribe_states,
+)
+from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
+from imfo_runtime.runtime.keys import (
+    COMMAND_VERBS,
+    DEFAULT_PREFIX,
+    DEFAULT_ROBOT_ID,
+    NODE_NAMES,
+    KeySpace,
+    make_key_space,
+)
+from imfo_runtime.runtime.messages import (
+    ENCODING,
+    MAX_PAYLOAD_BYTES,
+    SCHEMA_VERSION,
+    ActionRef,
+    Command,
+    Decision,
+    ErrorReport,
+    GoTo,
+    JacoState,
+    LatentTrajectory,
+    Message,
+    PlanRequest,
+    SetDeadline,
+    SetSpeed,
+    StartTask,
+    StatusReport,
+    StopTask,
+    TaskEvent,
+    Track,
+    decode_command,
+    decode_message,
+    encode,
+)
+from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sample_motion
+from imfo_runtime.runtime.nodes import (
+    ExecutorNode,
+    PlannerNode,
+    RobotNode,
+    TaskFailure,
+    build_nodes,
+)
+from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
+
+__all__ = [
+    "COMMAND_VERBS",
+    "DEFAULT_ENDPOINT",
+    "DEFAULT_PREFIX",
+    "DEFAULT_ROBOT_ID",
+    "ENCODING",
+    "MAX_PAYLOAD_BYTES",
+    "NODE_NAMES",
+    "SCHEMA_VERSION",
+    "ActionRef",
+    "BusConfig",
+    "BusError",
+    "Client",
+    "Clock",
+    "ClockState",
+    "Command",
+    "Decision",
+    "ErrorReport",
+    "ExecutorNode",
+    "GoTo",
+    "JacoState",
+    "JsonPublisher",
+    "KeySpace",
+    "LatentTrajectory",
+    "Message",
+    "Motion",
+    "PlanRequest",
+    "PlannedTaskRunner",
+    "PlannerNode",
+    "PostureReproducer",
+    "Received",
+    "RobotNode",
+    "Runtime",
+    "RuntimeConfig",
+    "SampleQueue",
+    "SendOutcome",
+    "SetDeadline",
+    "SetSpeed",
+    "StartTask",
+    "StatusReport",
+    "StopTask",
+    "TaskEvent",
+    "TaskFailure",
+    "TaskRunner",
+    "TaskSession",
+    "Track",
+    "advance",
+    "build_command",
+    "build_nodes",
+    "decode_command",
+    "decode_message",
+    "encode",
+    "goto_motion",
+    "init_clock",
+    "limit_target",
+    "make_key_space",
+    "open_session",
+    "pacing_delay",
+    "resolve_bus",
+    "run_runtime",
+    "sample_motion",
+    "send_deadline",
+    "subscribe_queue",
+    "subscribe_states",
+    "zenoh_config",
+]

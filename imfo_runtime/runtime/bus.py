@@ -171,7 +171,7 @@ class SampleQueue:
         self._lock = threading.Lock()
         self._closed = False
         self.dropped = 0
-        self.delivered = 0
+        self.delivered = 0  # records put into the queue (some may be dropped later)
 
     def push_threadsafe(self, item: Any) -> None:
         """Hand ``item`` to the loop from any thread; a closed loop drops it silently."""

@@ -1,0 +1,230 @@
+"""The nodes: motion limits (pure), robot / planner / executor behaviour over loopback Zenoh."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from _fixtures_runtime import send_command, wait_matching, wait_until
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER, HOME_Q
+from imfo_runtime.runtime.keys import KeySpace
+from imfo_runtime.runtime.messages import (
+    ActionRef,
+    Decision,
+    ErrorReport,
+    JacoState,
+    LatentTrajectory,
+    PlanRequest,
+    StartTask,
+    TaskEvent,
+    encode,
+)
+from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sample_motion
+
+KEYS = KeySpace()
+DT = 0.01
+
+
+def consecutive_steps(states: list[JacoState]) -> np.ndarray:
+    """|q_target change| between states one control step apart (the state stream may drop
+    samples under congestion in fast mode; gaps are skipped, not differenced)."""
+    by_seq = {s.seq: np.asarray(s.q_target) for s in states}
+    return np.array([np.abs(by_seq[k + 1] - by_seq[k]) for k in sorted(by_seq) if k + 1 in by_seq])
+
+joint_vectors = st.lists(st.one_of(st.floats(-1e6, 1e6), st.just(float("nan"))), min_size=6, max_size=6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(start=st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6), desired=joint_vectors,
+       scale=st.floats(0.01, 1.0))
+def test_limited_target_never_leaves_position_or_speed_limits(start, desired, scale):
+    previous = ARM_LOWER + np.asarray(start) * (ARM_UPPER - ARM_LOWER)
+    limit = ARM_SPEED_LIMIT * scale
+    target = limit_target(previous, np.asarray(desired), dt=DT, lower=ARM_LOWER, upper=ARM_UPPER,
+                          speed_limit=limit)
+    assert np.all(target.q >= ARM_LOWER) and np.all(target.q <= ARM_UPPER)
+    assert np.all(np.abs(target.q - previous) <= limit * DT + 1e-12)
+    assert np.all(np.abs(target.qd) <= limit + 1e-9)
+    reachable = np.isfinite(desired) & (np.abs(np.nan_to_num(desired) - previous) <= limit * DT) \
+        & (np.asarray(desired) >= ARM_LOWER) & (np.asarray(desired) <= ARM_UPPER)
+    assert np.allclose(target.q[reachable], np.asarray(desired)[reachable])
+
+
+def test_motion_is_sampled_linearly_and_held_at_its_ends():
+    motion = Motion("m", start=2.0, times=np.array([0.0, 1.0]), q=np.array([[0.0] * 6, [1.0] * 6]),
+                    fingers=np.array([0.2, 1.0]))
+    assert np.allclose(sample_motion(motion, 2.5).q, 0.5)
+    assert sample_motion(motion, 2.5).fingers == pytest.approx(0.6)
+    assert not sample_motion(motion, 2.5).finished
+    assert np.allclose(sample_motion(motion, 9.0).q, 1.0) and sample_motion(motion, 3.0).finished
+    assert np.allclose(sample_motion(motion, 0.0).q, 0.0)
+
+
+def test_goto_is_stretched_to_respect_the_speed_limit():
+    goal = HOME_Q + np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.5])
+    motion = goto_motion(track_id="g", start=0.0, q_from=HOME_Q, q_to=goal, duration=0.1,
+                         speed_limit=ARM_SPEED_LIMIT, frames=400)
+    speeds = np.abs(np.diff(motion.q, axis=0)) / np.diff(motion.times)[:, None]
+    assert np.all(speeds <= ARM_SPEED_LIMIT * 1.001)
+    assert motion.duration == pytest.approx(1.875 / np.deg2rad(36.0))
+    assert np.allclose(motion.q[-1], goal)
+
+
+async def test_idle_robot_streams_state_and_holds_its_pose(endpoint, start_runtime, peer, collect):
+    runtime = await start_runtime(endpoint, nodes=("robot",), clock="fast")
+    states = collect(peer(endpoint), KEYS.state)
+    await wait_until(lambda: len(states.of(JacoState)) >= 300, what="300 states")
+    received = states.of(JacoState)
+    seqs = [s.seq for s in received]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert np.allclose(np.diff([s.sim_time for s in received]), DT)
+    q = np.array([s.q for s in received])
+    assert q.shape[1] == 6 and np.max(np.abs(q - HOME_Q)) < 1e-3
+    assert not any(s.tracking for s in received)
+    assert runtime.nodes[0].steps >= 300
+
+
+async def test_goto_moves_within_limits_and_refuses_targets_outside_them(
+        endpoint, start_runtime, peer, collect):
+    await start_runtime(endpoint, nodes=("robot",), clock="fast")
+    session = peer(endpoint)
+    states, events, errors = (collect(session, key) for key in (KEYS.state, KEYS.event, KEYS.error))
+    bad = list(HOME_Q)
+    bad[1] = 0.5  # joint_2 below 0.8203
+    goto = await wait_matching(session, KEYS.command("goto"))
+    goto.put(json.dumps({"schema_version": 1, "q": bad, "command_id": "too-low"}))
+    await wait_until(lambda: errors.of(ErrorReport), what="an error answer")
+    report = errors.of(ErrorReport)[0]
+    assert report.command_id == "too-low" and "joint_2 value 0.5" in report.error
+    goal = HOME_Q + np.array([0.6, -0.3, 0.4, 0.0, 0.8, -0.5])
+    goto.put(json.dumps({"schema_version": 1, "q": goal.tolist(), "command_id": "move"}))
+    await wait_until(lambda: events.events("track_finished"), timeout=20, what="track_finished")
+    moving = [s for s in states.of(JacoState) if s.tracking]
+    targets = np.array([s.q_target for s in moving])
+    assert len(moving) > 50
+    assert np.all(consecutive_steps(moving) <= ARM_SPEED_LIMIT * DT + 1e-9)
+    assert np.all(targets >= ARM_LOWER) and np.all(targets <= ARM_UPPER)
+    finished = events.events("track_finished")[0].detail
+    assert finished["track_id"] == "move" and finished["final_error"] < 0.02
+    assert len(errors.of(ErrorReport)) == 1
+
+
+async def test_a_jumping_trajectory_is_rate_limited_and_speed_scale_applies(
+        endpoint, start_runtime, peer, collect):
+    await start_runtime(endpoint, nodes=("robot",), clock="fast")
+    session = peer(endpoint)
+    states, events = collect(session, KEYS.state), collect(session, KEYS.event)
+    speed = await wait_matching(session, KEYS.command("speed"))
+    speed.put(b'{"schema_version": 1, "speed_scale": 0.5}')
+    await wait_until(lambda: any(s.speed_scale == 0.5 for s in states.of(JacoState)))
+    jump = HOME_Q + 1.0  # asked for in 10 ms: 100 rad/s
+    track = {"schema_version": 1, "track_id": "jump", "times": [0.0, 0.01],
+             "q": [HOME_Q.tolist(), jump.tolist()]}
+    send_command(session, KEYS.command("track"), json.dumps(track))
+    await wait_until(lambda: events.events("track_finished"), timeout=30, what="track_finished")
+    steps = consecutive_steps([s for s in states.of(JacoState) if s.track_id == "jump"])
+    assert np.all(steps <= 0.5 * ARM_SPEED_LIMIT * DT + 1e-9)
+    assert np.max(steps[:, 0]) == pytest.approx(0.5 * ARM_SPEED_LIMIT[0] * DT, rel=1e-6)
+
+
+async def test_planner_answers_requests_faster_when_the_deadline_is_tight(
+        endpoint, start_runtime, peer, collect):
+    await start_runtime(endpoint, nodes=("planner",), clock="fast")
+    session = peer(endpoint)
+    decisions = collect(session, KEYS.decision)
+    request = await wait_matching(session, KEYS.plan_request)
+    remaining = tuple(ActionRef(kind=k, target="cup_1") for k in ("reach", "grasp", "place"))
+    for request_id, deadline, speed in (("slack", 60.0, None), ("tight", 16.0, None),
+                                        ("forced", 60.0, "high")):
+        request.put(encode(PlanRequest(robot_id="jaco1", node="test", seq=0, sim_time=0.0,
+                                       wall_time=0.0, request_id=request_id, task_id="t",
+                                       action_index=0, remaining=remaining, deadline=deadline,
+                                       elapsed=0.0, speed=speed)))
+    await wait_until(lambda: len(decisions.of(Decision)) == 3, what="3 decisions")
+    by_id = {d.request_id: d for d in decisions.of(Decision)}
+    assert by_id["slack"].speed == "low" and by_id["tight"].speed == "high"
+    assert by_id["tight"].duration < by_id["slack"].duration
+    assert by_id["forced"].speed == "high" and by_id["forced"].deadline == 60.0
+    assert by_id["slack"].kind == "reach" and by_id["slack"].feasible
+    assert by_id["slack"].detail["remaining_actions"] == 3
+
+
+class ScriptedRunner:
+    """A task source for the executor protocol: emits plain records, waits to be stopped."""
+
+    def __init__(self) -> None:
+        self.release = asyncio.Event()
+        self.deadlines: list[float] = []
+
+    async def run_task(self, request: StartTask, session) -> None:
+        session.emit({"kind": "decision", "task_id": session.task_id, "step": 0, "action": "reach",
+                      "target": request.object, "deadline": session.deadline, "elapsed": 0.0,
+                      "decision": {"speed": "normal", "duration": 9.5, "feasible": True}})
+        session.emit({"kind": "latent", "task_id": session.task_id, "step": 0, "action": "reach",
+                      "target": request.object, "times": [0.0, 0.5, 1.0],
+                      "hls": [[0, 0], [1, 1], [2, 2]], "rls": [[0, 1], [1, 2], [2, 3]],
+                      "variance": [0.1, 0.2, 0.3], "requested_duration": 1.0,
+                      "achieved_duration": 1.0})
+        session.emit({"kind": "jaco_state", "t": 0.0})
+        session.emit({"kind": "grasp", "task_id": session.task_id, "step": 1, "success": True})
+        await self.release.wait()
+        self.deadlines.append(session.deadline)
+
+
+async def test_executor_publishes_what_its_runner_emits_and_obeys_commands(
+        endpoint, start_runtime, peer, collect):
+    runner = ScriptedRunner()
+    await start_runtime(endpoint, nodes=("executor",), clock="fast", runner=runner)
+    session = peer(endpoint)
+    everything, errors = collect(session, KEYS.everything), collect(session, KEYS.error)
+    start = await wait_matching(session, KEYS.command("start"))
+    send_command(session, KEYS.command("deadline"), b'{"schema_version": 1, "deadline": 5}')
+    await wait_until(lambda: errors.of(ErrorReport), what="refused deadline")
+    assert "no task is running" in errors.of(ErrorReport)[0].error
+    start.put(b'{"schema_version": 1, "object": "bowl", "deadline": 40, "task_id": "s1"}')
+    await wait_until(lambda: everything.events("grasp"), what="the runner's events")
+    decision = everything.of(Decision)[0]
+    assert (decision.task_id, decision.speed, decision.duration, decision.node) == ("s1", "normal", 9.5, "executor")
+    latent = everything.of(LatentTrajectory)[0]
+    assert latent.hls == ((0.0, 0.0), (1.0, 1.0), (2.0, 2.0)) and latent.target == "bowl"
+    assert everything.events("grasp")[0].detail == {"success": True}
+    assert not any(isinstance(m, TaskEvent) and m.event == "jaco_state" for m in everything.messages)
+    start.put(b'{"schema_version": 1, "object": "cup_2", "command_id": "second"}')
+    await wait_until(lambda: len(errors.of(ErrorReport)) == 2, what="refused second start")
+    assert "task 's1' is running" in errors.of(ErrorReport)[1].error
+    send_command(session, KEYS.command("deadline"), b'{"schema_version": 1, "deadline": 22.5}')
+    await wait_until(lambda: everything.events("deadline_changed"), what="deadline_changed")
+    assert everything.events("deadline_changed")[0].detail["deadline"] == 22.5
+    send_command(session, KEYS.command("stop"), b'{"schema_version": 1}')
+    await wait_until(lambda: everything.events("task_stopped"), what="task_stopped")
+    assert runner.deadlines == []  # cancelled while waiting
+
+
+async def test_deadline_changed_mid_task_is_used_at_the_next_action(
+        endpoint, start_runtime, peer, collect):
+    await start_runtime(endpoint, clock="fast")
+    session = peer(endpoint)
+    seen = collect(session, KEYS.everything)
+    start = await wait_matching(session, KEYS.command("start"))
+    start.put(b'{"schema_version": 1, "object": "cup_2", "deadline": 55, "task_id": "d1"}')
+    await wait_until(lambda: seen.of(Decision), timeout=20, what="the first decision")
+    send_command(session, KEYS.command("deadline"), b'{"schema_version": 1, "deadline": 30}')
+    await wait_until(lambda: seen.events("task_done"), timeout=60, what="task_done")
+    decisions = sorted(seen.of(Decision, task_id="d1"), key=lambda d: d.action_index)
+    assert [d.action_index for d in decisions] == [0, 1, 2]
+    assert decisions[0].deadline == 55.0 and decisions[0].speed == "low"
+    assert decisions[1].deadline == 30.0 and decisions[2].deadline == 30.0
+    assert decisions[1].duration < decisions[0].duration and decisions[1].speed != "low"
+    changed = seen.events("deadline_changed")[0]
+    assert changed.detail["previous"] == 55.0 and changed.sim_time < decisions[1].sim_time
+    trajectories = seen.of(LatentTrajectory, task_id="d1")
+    assert [t.kind for t in trajectories] == ["reach", "grasp", "place"]
+    assert all(np.asarray(t.joints).shape == (100, 6) for t in trajectories)
+    done = seen.events("task_done")[0].detail
+    assert done["deadline"] == 30.0 and done["success"] is True
+    assert abs(done["actual_time"] - 30.0) < 1.5
