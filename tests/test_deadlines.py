@@ -108,3 +108,22 @@ def test_single_class_actions_accept_plain_trapezoids():
     tuner = DeadlineTuner(actions=[("X", {"normal": Trapezoid(1, 2, 3, 4)})], deadline=10.0,
                           elapsed=0.0, done=0)
     assert tuner.decision.speed == "normal" and tuner.decision.feasible
+
+
+async def test_send_reaches_a_running_runtime_and_shows_its_answer(start_runtime, endpoint):
+    import asyncio
+
+    await start_runtime(endpoint, nodes=("executor",))
+    tuner = DeadlineTuner(runtime_endpoint=endpoint)
+    tuner.deadline.value = 21.0
+    # The client blocks while it waits for the runtime's answer: keep the runtime's loop free.
+    await asyncio.to_thread(tuner.send)
+    # With no task running the runtime refuses the deadline on its error key: a round trip.
+    assert tuner.message.level == "error"
+    assert "send deadline 21 s" in tuner.message.text and "no task is running" in tuner.message.text
+
+
+def test_send_without_a_runtime_is_a_message(free_tcp_port):
+    tuner = DeadlineTuner(runtime_endpoint=f"tcp/127.0.0.1:{free_tcp_port}")
+    tuner.send_button.click()
+    assert tuner.message.level == "error" and "is `imfo runtime` running?" in tuner.message.text

@@ -166,3 +166,34 @@ def test_a_viewer_owns_its_meshcat_server_and_close_stops_it(jaco_scene_model):
     finally:
         viewer.close()
     assert server.poll() is not None
+
+
+async def test_live_mode_follows_a_running_runtimes_jaco_state(start_runtime, endpoint,
+                                                               jaco_scene_model,
+                                                               recording_visualizer, monkeypatch):
+    import asyncio
+
+    monkeypatch.setattr("workbench.replay._LIVE_PERIOD_S", 0.0)
+    await start_runtime(endpoint, nodes=("robot",))
+    times, joints, _, _ = _trajectory()
+    viewer = ReplayViewer(times=times, joints=joints, model=jaco_scene_model,
+                          visualizer=recording_visualizer)
+    await asyncio.to_thread(viewer.follow_runtime, connect=endpoint)
+    try:
+        for _ in range(100):
+            if viewer.live_states >= 5:
+                break
+            await asyncio.sleep(0.05)
+        assert viewer.live_states >= 5, viewer.message.text
+        assert viewer.mode.value == "live" and "states" in viewer.time_label.value
+        # The runtime holds the arm at home: the drawn hand is where HOME_Q puts it.
+        data = mujoco.MjData(jaco_scene_model)
+        data.qpos[:] = jaco_scene_model.qpos0
+        data.qpos[jaco_indices(jaco_scene_model).arm_qpos] = HOME_Q
+        mujoco.mj_kinematics(jaco_scene_model, data)
+        hand = jaco_scene_model.body("hand/hand").id
+        np.testing.assert_allclose(_sent_pose(recording_visualizer, "hand.hand")[:3, 3],
+                                   data.xpos[hand], atol=0.02)
+    finally:
+        viewer.mode.value = "replay"  # closes the subscription
+    assert viewer._live is None

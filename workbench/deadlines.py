@@ -43,14 +43,15 @@ class DeadlineTuner:
         elapsed: real time the finished actions took, in s.
         done: how many of the actions are finished (the next one is planned).
         send_deadline: called with the deadline when "send" is pressed; default sends
-            ``cmd/deadline`` to a running runtime over Zenoh.
+            ``cmd/deadline`` to a running runtime over Zenoh (the runtime's client API).
+        runtime_endpoint: where that runtime listens (default ``tcp/127.0.0.1:7447``).
         max_time: the sliders' upper end in s (default from the durations and deadline).
     """
 
     def __init__(self, *, actions: Sequence[tuple[str, Mapping[str, Trapezoid]]] = PAPER_EXAMPLE,
                  deadline: float = 20.0, elapsed: float = 7.0, done: int = 1,
                  send_deadline: Callable[[float], Any] | None = None,
-                 max_time: float | None = None) -> None:
+                 runtime_endpoint: str | None = None, max_time: float | None = None) -> None:
         if not actions:
             raise ValueError("actions: empty; need at least one (name, {speed: Trapezoid})")
         self.names = [str(name) for name, _ in actions]
@@ -59,6 +60,7 @@ class DeadlineTuner:
             for speed, trap in table.items()}
         self._speeds = [list(table) for _, table in actions]
         self._send_deadline = send_deadline
+        self._runtime_endpoint = runtime_endpoint
         self.decision: PlannerDecision | None = None
         self.valid = False
         self.sent: list[float] = []
@@ -249,7 +251,12 @@ class DeadlineTuner:
         deadline = float(self.deadline.value)
         sender = self._send_deadline
         if sender is None:
-            from workbench._runtime_link import send_deadline as sender
+            from workbench._runtime_link import send_deadline
+
+            connect = {} if self._runtime_endpoint is None else {"connect": self._runtime_endpoint}
+
+            def sender(value: float) -> Any:
+                return send_deadline(value, **connect)
         try:
             sender(deadline)
         except (ValueError, OSError, RuntimeError, TimeoutError) as exc:
