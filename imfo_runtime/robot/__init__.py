@@ -14,3 +14,38 @@ from imfo_runtime.robot.scene import __all__ as _scene_all
 __all__: list[str] = list(
     dict.fromkeys([*_control_all, *_grasps_all, *_jaco_all, *_kinematics_all, *_scene_all])
 )
+
+# The demonstrator's arm model (owned by the demos area).
+from .human import (  # noqa: E402
+    DEFAULT_HEIGHT,
+    FOREARM_RATIO,
+    HAND_TO_GRIP_OFFSET,
+    UPPER_ARM_RATIO,
+    HumanArm,
+    anthropometric_arm,
+    arm_joint_centres,
+    elbow_positions,
+    grip_to_hand,
+    hand_to_grip,
+    minimum_jerk,
+    minimum_jerk_phase,
+    shoulder_path,
+    swivel_angles,
+)
+
+__all__ += [
+    "DEFAULT_HEIGHT",
+    "FOREARM_RATIO",
+    "HAND_TO_GRIP_OFFSET",
+    "UPPER_ARM_RATIO",
+    "HumanArm",
+    "anthropometric_arm",
+    "arm_joint_centres",
+    "elbow_positions",
+    "grip_to_hand",
+    "hand_to_grip",
+    "minimum_jerk",
+    "minimum_jerk_phase",
+    "shoulder_path",
+    "swivel_angles",
+]
