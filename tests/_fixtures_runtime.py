@@ -88,11 +88,11 @@ async def wait_until(predicate: Callable[[], bool], *, timeout: float = 10.0,
         await asyncio.sleep(0.01)
 
 
-async def run_listener(endpoint: str, key_expr: str, *, count: int,
+async def run_listener(endpoint: str, *key_exprs: str, count: int,
                        timeout: float = 60.0) -> list[dict[str, Any]]:
-    """Run ``imfo listen --json --count N`` in a subprocess; return its parsed lines."""
+    """Run ``imfo listen KEYEXPR... --json --count N`` in a subprocess; return its parsed lines."""
     process = await asyncio.create_subprocess_exec(
-        *IMFO, "listen", key_expr, "--json", "--count", str(count), "--connect", endpoint,
+        *IMFO, "listen", *key_exprs, "--json", "--count", str(count), "--connect", endpoint,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=subprocess_env())
     try:
         out, err = await asyncio.wait_for(process.communicate(), timeout)

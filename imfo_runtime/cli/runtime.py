@@ -43,8 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.set_defaults(handler=_run_runtime)
 
     listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
-    listen.add_argument("keyexpr", nargs="?", default=None,
-                        help="key expression (default: <prefix>/<robot-id>/**)")
+    listen.add_argument("keyexpr", nargs="*", default=None,
+                        help="key expression(s) (default: <prefix>/<robot-id>/**)")
     listen.add_argument("--json", action="store_true", help="one JSON object per line")
     listen.add_argument("--count", type=int, default=None, metavar="N",
                         help="exit after N messages")
@@ -71,6 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     send.add_argument("--duration", type=float, default=None, help="seconds (goto)")
     send.add_argument("--wait", type=float, default=0.5, metavar="SECONDS",
                       help="how long to wait for an error answer (default 0.5)")
+    send.add_argument("--timeout", type=float, default=3.0, metavar="SECONDS",
+                      help="how long to look for a runtime subscribed to the command (default 3)")
     _bus_arguments(send, listen=False)
     send.set_defaults(handler=_run_send)
 
@@ -113,24 +115,25 @@ def _run_listen(args: argparse.Namespace) -> int:
 
     if args.count is not None and args.count < 1:
         raise ValueError(f"--count {args.count}: must be >= 1")
-    return listen(key_expr=args.keyexpr, as_json=args.json, count=args.count,
+    return listen(key_exprs=tuple(args.keyexpr or ()), as_json=args.json, count=args.count,
                   duration_s=args.listen_for, connect=args.connect, prefix=args.prefix,
                   robot_id=args.robot_id, zenoh_config=args.zenoh_config, out=sys.stdout)
 
 
 def _run_send(args: argparse.Namespace) -> int:
-    from imfo_runtime.runtime.client import Client
+    from imfo_runtime.runtime.client import Client, build_command
 
     if args.raw is not None:
         if args.json is not None:
             raise ValueError("give either the JSON argument or --raw TEXT, not both")
         command: object = args.raw
     else:
-        command = _send_fields(args)
+        command = build_command(args.verb, _send_fields(args))  # refuse bad input before connecting
     try:
         with Client(connect=args.connect, prefix=args.prefix, robot_id=args.robot_id,
                     zenoh_config=args.zenoh_config) as client:
-            outcome = client.send(args.verb, command, wait_s=args.wait)  # type: ignore[arg-type]
+            outcome = client.send(args.verb, command, wait_s=args.wait,  # type: ignore[arg-type]
+                                  match_timeout_s=args.timeout)
     except TimeoutError as exc:
         print(f"imfo: error: {exc}", file=sys.stderr)
         return 1

@@ -43,11 +43,14 @@ __all__ = [
     "open_session",
     "put_json",
     "received_from",
+    "subscribe_into",
     "subscribe_queue",
     "zenoh_config",
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DROP_WAIT_US = 20_000
+TX_QUEUE_BATCHES = 8
 QueuePolicy = Literal["drop_oldest", "drop_newest"]
 
 
@@ -91,6 +94,11 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     # Gossip stays as configured: it is unicast over links already open, and lets peers that
     # reach one hub find each other's listen endpoints.
     overrides: list[tuple[str, Any]] = [("scouting/multicast/enabled", False)]
+    if bus.config_file is None:
+        # State streams are sent with congestion control DROP; on a loaded machine Zenoh's TX
+        # task can be late by more than its default 1 ms wait, which dropped states at 500 Hz.
+        overrides += [("transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+                       DROP_WAIT_US), ("transport/link/tx/queue/size/data", TX_QUEUE_BATCHES)]
     mode = bus.mode or ("peer" if bus.config_file is None else None)
     if mode is not None:
         overrides.append(("mode", mode))
@@ -257,7 +265,16 @@ def subscribe_queue(
         The subscription; iterate ``subscription.queue`` with ``async for``.
     """
     queue = SampleQueue(loop=loop, maxsize=maxsize, policy=policy)
+    return QueueSubscription(subscribe_into(session, key_expr, queue, transform=transform), queue)
 
+
+def subscribe_into(session: zenoh.Session, key_expr: str, queue: SampleQueue, *,
+                   transform: Callable[[Received], Any] | None = None) -> Any:
+    """Declare a subscriber feeding an existing :class:`SampleQueue` (several keys, one queue).
+
+    Returns:
+        The Zenoh subscriber (``undeclare()`` it when done).
+    """
     def on_sample(sample: zenoh.Sample) -> None:
         record = received_from(sample)
         if transform is not None:
@@ -267,8 +284,7 @@ def subscribe_queue(
                 return
         queue.push_threadsafe(record)
 
-    subscriber = session.declare_subscriber(key_expr, on_sample)
-    return QueueSubscription(subscriber, queue)
+    return session.declare_subscriber(key_expr, on_sample)
 
 
 class JsonPublisher:

@@ -171,7 +171,9 @@ class ExecutorNode:
                  runner: TaskRunner | None = None, runner_info: Mapping[str, Any] | None = None) -> None:
         self.hub = hub
         self.runner = runner or PlannedTaskRunner()
-        self.runner_info = dict(runner_info or {"runner": type(self.runner).__name__})
+        reproducer = getattr(self.runner, "reproducer", None)
+        self.runner_info = dict(runner_info or {"runner": type(self.runner).__name__,
+                                                "reproducer": getattr(reproducer, "source", None)})
         self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
         self.waiters = _Waiters(loop)
         self.speed: str | None = None

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from imfo_runtime.runtime.bus import Received, subscribe_queue
+from imfo_runtime.runtime.bus import Received, SampleQueue, subscribe_into
 from imfo_runtime.runtime.client import Client
 
 __all__ = ["format_line", "listen"]
@@ -57,17 +57,18 @@ def _short(value: Any) -> str:
     return json.dumps(value) if isinstance(value, str) else str(value)
 
 
-def listen(*, key_expr: str | None = None, as_json: bool = False, count: int | None = None,
+def listen(*, key_exprs: Sequence[str] = (), as_json: bool = False, count: int | None = None,
            duration_s: float | None = None, connect: Sequence[str] | None = None,
            prefix: str = "imfo", robot_id: str = "jaco1", zenoh_config: Path | None = None,
            out: IO[str] = sys.stdout) -> int:
-    """Print messages until ``count`` lines, ``duration_s`` seconds, or SIGINT/SIGTERM; return 0."""
-    return asyncio.run(_listen(key_expr=key_expr, as_json=as_json, count=count,
+    """Print messages of ``key_exprs`` (default: all of the robot's keys) until ``count`` lines,
+    ``duration_s`` seconds, or SIGINT/SIGTERM; return 0."""
+    return asyncio.run(_listen(key_exprs=key_exprs, as_json=as_json, count=count,
                                duration_s=duration_s, connect=connect, prefix=prefix,
                                robot_id=robot_id, zenoh_config=zenoh_config, out=out))
 
 
-async def _listen(*, key_expr: str | None, as_json: bool, count: int | None,
+async def _listen(*, key_exprs: Sequence[str], as_json: bool, count: int | None,
                   duration_s: float | None, connect: Sequence[str] | None, prefix: str,
                   robot_id: str, zenoh_config: Path | None, out: IO[str]) -> int:
     loop = asyncio.get_running_loop()
@@ -75,9 +76,9 @@ async def _listen(*, key_expr: str | None, as_json: bool, count: int | None,
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
     client = Client(connect=connect, prefix=prefix, robot_id=robot_id, zenoh_config=zenoh_config)
-    selector = key_expr or client.keys.everything
-    subscription = subscribe_queue(client.session, selector, loop=loop, maxsize=4096,
-                                   policy="drop_oldest")
+    selectors = tuple(key_exprs) or (client.keys.everything,)
+    queue = SampleQueue(loop=loop, maxsize=4096, policy="drop_oldest")
+    subscribers = [subscribe_into(client.session, selector, queue) for selector in selectors]
     printed = 0
     ends = None if duration_s is None else time.monotonic() + duration_s
     try:
@@ -86,7 +87,7 @@ async def _listen(*, key_expr: str | None, as_json: bool, count: int | None,
             if timeout <= 0:
                 break
             try:
-                record: Received = await asyncio.wait_for(subscription.queue.get(), timeout)
+                record: Received = await asyncio.wait_for(queue.get(), timeout)
             except TimeoutError:
                 continue
             out.write(format_line(record.key, record.payload, as_json=as_json,
@@ -98,11 +99,14 @@ async def _listen(*, key_expr: str | None, as_json: bool, count: int | None,
         with contextlib.suppress(OSError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), out.fileno())
     finally:
-        subscription.close()
+        queue.close()
+        for subscriber in subscribers:
+            with contextlib.suppress(Exception):
+                subscriber.undeclare()
         client.close()
         for signum in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(signum)
-    if subscription.queue.dropped:
-        print(f"imfo listen: dropped {subscription.queue.dropped} samples (output too slow)",
-              file=sys.stderr)
+    if queue.dropped:
+        print(f"imfo listen: dropped {queue.dropped} samples (output too slow)", file=sys.stderr)
     return 0
+

@@ -1,0 +1,260 @@
+"""The assembled runtime in-process, watched and commanded from other processes and sessions."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _fixtures_runtime import (
+    REPO,
+    free_port,
+    run_listener,
+    runtime_cli,
+    send_command,
+    subprocess_env,
+    wait_matching,
+    wait_until,
+)
+
+from imfo_runtime.runtime import BusError, Client, Runtime, RuntimeConfig
+from imfo_runtime.runtime.keys import KeySpace
+from imfo_runtime.runtime.messages import MAX_PAYLOAD_BYTES, ErrorReport, JacoState, StatusReport
+
+KEYS = KeySpace()
+
+
+@pytest.mark.parametrize("rate", [100.0, 500.0])
+async def test_states_reach_a_subscriber_process_at_the_control_rate(endpoint, start_runtime, rate):
+    await start_runtime(endpoint, nodes=("robot",), rate_hz=rate)
+    count = int(rate * 1.5)
+    lines = await run_listener(endpoint, KEYS.state, count=count)
+    states = [line["message"] for line in lines]
+    assert len(states) == count and {line["key"] for line in lines} == {KEYS.state}
+    seqs = [s["seq"] for s in states]
+    assert seqs == list(range(seqs[0], seqs[0] + count)), "a state was lost"
+    assert np.allclose(np.diff([s["sim_time"] for s in states]), 1.0 / rate)
+    span = states[-1]["wall_time"] - states[0]["wall_time"]
+    assert span == pytest.approx((count - 1) / rate, rel=0.1)
+    received = np.array([line["received"] for line in lines])
+    assert (received[-1] - received[0]) == pytest.approx((count - 1) / rate, rel=0.15)
+    first = states[0]
+    assert first["type"] == "jaco_state" and first["schema_version"] == 1
+    assert len(first["q"]) == 6 and len(first["qd"]) == 6 and len(first["fingers"]) == 3
+    assert len(first["grip_pos"]) == 3 and first["tracking"] is False
+
+
+def _docs_example() -> str:
+    text = (REPO / "docs" / "messages.md").read_text()
+    section = text.split("## Reading the stream with plain Zenoh", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+async def test_the_plain_zenoh_example_in_the_docs_reads_the_stream(endpoint, start_runtime, tmp_path):
+    code = _docs_example()
+    assert len(code.strip().splitlines()) <= 11 and "imfo_runtime" not in code
+    assert "tcp/127.0.0.1:7447" in code
+    script = tmp_path / "reader.py"
+    script.write_text(code.replace("tcp/127.0.0.1:7447", endpoint))
+    await start_runtime(endpoint, nodes=("robot",))
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, str(script), stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE, cwd=tmp_path)
+    out, err = await asyncio.wait_for(process.communicate(), 60)
+    assert process.returncode == 0, err.decode()
+    rows = [line.split(" ", 2) for line in out.decode().splitlines()]
+    assert len(rows) == 100
+    seqs = [int(seq) for seq, _, _ in rows]
+    assert seqs == list(range(seqs[0], seqs[0] + 100))
+    assert all(len(json.loads(q)) == 6 for _, _, q in rows)
+
+
+async def test_decisions_trajectories_and_events_reach_another_process(endpoint, start_runtime):
+    runtime = await start_runtime(endpoint, clock="fast")
+    keys = (KEYS.decision, KEYS.trajectory, KEYS.event)
+    listener = asyncio.ensure_future(run_listener(endpoint, *keys, count=20))
+    await wait_until(lambda: runtime.hub.publisher("trajectory")._publisher.matching_status.matching,
+                     timeout=30, what="the listener process")
+    with Client(connect=endpoint) as client:
+        outcome = client.send("start", {"object": "bowl", "deadline": 30, "task_id": "far"})
+    assert outcome.ok
+    lines = await listener
+    by_key: dict[str, list[dict]] = {}
+    for line in lines:
+        by_key.setdefault(line["key"], []).append(line["message"])
+    assert [d["kind"] for d in by_key[KEYS.decision]] == ["reach", "grasp", "place"]
+    assert all(d["task_id"] == "far" and d["deadline"] == 30.0 for d in by_key[KEYS.decision])
+    trajectories = by_key[KEYS.trajectory]
+    assert [t["target"] for t in trajectories] == ["bowl"] * 3
+    assert all(np.asarray(t["joints"]).shape == (len(t["times"]), 6) for t in trajectories)
+    events = [e["event"] for e in by_key[KEYS.event]]
+    assert events[0] == "task_start" and events[-1] == "task_done"
+    assert events.count("action_end") == 3 and events.count("track_finished") == 3
+
+
+def _malformed_payloads(count: int) -> list[tuple[str, bytes]]:
+    garbage = bytes(range(256)) * (3 * MAX_PAYLOAD_BYTES // 256)  # 6 MiB of binary garbage
+    cases = [
+        ("start", b"not json"),
+        ("start", b'{"schema_version": 7}'),
+        ("deadline", b'{"schema_version": 1, "deadline": "tomorrow"}'),
+        ("deadline", b'{"schema_version": 1, "deadline": -5}'),
+        ("speed", b'{"schema_version": 1, "speed_scale": 3}'),
+        ("goto", b'{"schema_version": 1, "q": [0, 0, 0, 0, 0, 0]}'),  # outside joint_2/3 limits
+        ("goto", b'{"schema_version": 1, "q": [1e9, 0, 0, 0, 0, 0]}'),
+        ("track", b'{"schema_version": 1, "track_id": "x", "times": [0], "q": []}'),
+        ("launch", b'{"schema_version": 1}'),
+        ("stop", b'{"schema_version": 1, "extra": true}'),
+    ]
+    payloads = [cases[i % len(cases)] for i in range(count - 3)]
+    payloads += [("start", garbage), ("track", b"[" * (MAX_PAYLOAD_BYTES + 10)), ("goto", garbage[:4096])]
+    return payloads
+
+
+async def test_ten_thousand_malformed_commands_are_answered_and_a_good_one_still_works(
+        endpoint, start_runtime, peer, collect):
+    runtime = await start_runtime(endpoint, clock="fast")
+    session = peer(endpoint)
+    errors, events = collect(session, KEYS.error), collect(session, KEYS.event)
+    await wait_matching(session, KEYS.command("start"))
+    payloads = _malformed_payloads(10_000)
+    steps_before = runtime.nodes[0].steps
+    for verb, payload in payloads:
+        send_command(session, f"{KEYS.base}/cmd/{verb}", payload)
+    await wait_until(lambda: len(errors.raw) >= 10_000, timeout=60, what="10,000 error answers")
+    reports = errors.of(ErrorReport)
+    assert len(reports) == 10_000 and runtime.hub.errors == 10_000
+    assert sorted(r.count for r in reports) == list(range(1, 10_001))
+    assert all("\n" not in r.error for r in reports)
+    assert {r.key.rsplit("/", 1)[1] for r in reports} == {"start", "deadline", "speed", "goto",
+                                                          "track", "launch", "stop"}
+    big = [r for r in reports if r.payload_bytes > MAX_PAYLOAD_BYTES]
+    assert len(big) == 2 and all("exceeds the limit" in r.error for r in big)
+    assert runtime.nodes[0].steps > steps_before  # the control loop kept running
+    send_command(session, KEYS.command("start"), b'{"schema_version": 1, "task_id": "good"}')
+    await wait_until(lambda: events.events("action_start"), timeout=20, what="the good task")
+    assert events.events("task_start")[0].task_id == "good"
+    assert len(errors.of(ErrorReport)) == 10_000
+
+
+async def test_a_subscriber_killed_mid_stream_does_not_disturb_the_runtime(
+        endpoint, start_runtime, peer, collect):
+    runtime = await start_runtime(endpoint, nodes=("robot",))
+    process = await asyncio.create_subprocess_exec(
+        *runtime_cli("listen", KEYS.state, "--json", "--connect", endpoint),
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL, env=subprocess_env())
+    for _ in range(20):  # it is mid-stream
+        assert await asyncio.wait_for(process.stdout.readline(), 30)
+    states = collect(peer(endpoint), KEYS.state)
+    await wait_until(lambda: len(states.of(JacoState)) >= 20, what="states here")
+    process.kill()
+    await process.wait()
+    killed_at, steps_before = time.time(), runtime.nodes[0].steps
+    await asyncio.sleep(1.0)
+    after = [s for s in states.of(JacoState) if s.wall_time > killed_at]
+    seqs = [s.seq for s in states.of(JacoState)]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "states were lost"
+    assert len(after) >= 90  # 100 Hz carried on
+    assert runtime.failure is None and runtime.nodes[0].steps - steps_before >= 90
+
+
+async def test_a_second_runtime_on_the_same_port_gets_a_one_line_error(endpoint, start_runtime):
+    await start_runtime(endpoint, nodes=("robot",))
+    second = Runtime(RuntimeConfig(nodes=("planner",), listen=(endpoint,)))
+    with pytest.raises(BusError, match="address already in use") as info:
+        await second.start()
+    assert "\n" not in str(info.value) and endpoint in str(info.value)
+
+
+async def test_status_queryable_and_liveliness_tokens(endpoint, start_runtime):
+    runtime = await start_runtime(endpoint, clock="fast")
+    with Client(connect=endpoint) as client:
+        await wait_until(lambda: len(client.alive_nodes()) == 3, what="three liveliness tokens")
+        assert client.alive_nodes() == ["executor", "planner", "robot"]
+        client.send("deadline", b"{}")  # refused: counted in status
+        reports = {r.node: r for r in client.status()}
+        assert set(reports) == {"robot", "planner", "executor"}
+        assert all(isinstance(r, StatusReport) and r.clock == "fast" for r in reports.values())
+        assert reports["robot"].detail["plant"]["substeps"] == 5
+        assert reports["executor"].detail["reproducer"] == "posture-min-jerk"
+        assert reports["planner"].errors == 1
+        await runtime.stop()
+        await wait_until(lambda: client.alive_nodes(timeout_s=0.5) == [], what="tokens withdrawn")
+
+
+async def test_run_for_stops_after_simulated_seconds(endpoint):
+    runtime = Runtime(RuntimeConfig(nodes=("robot",), listen=(endpoint,), clock="fast", run_for=2.0))
+    await runtime.start()
+    started = time.monotonic()
+    await asyncio.wait_for(runtime.wait(), 10)
+    await runtime.stop()
+    assert 2.0 <= runtime.clock.sim_time < 2.2
+    assert time.monotonic() - started < 2.0  # unpaced: faster than real time
+
+
+async def test_nodes_in_separate_processes_meet_over_zenoh(endpoint, start_runtime, peer, collect):
+    robot = await asyncio.create_subprocess_exec(
+        *runtime_cli("runtime", "--nodes", "robot", "--fast", "--listen", endpoint),
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE, env=subprocess_env())
+    try:
+        assert b"up on" in await asyncio.wait_for(robot.stderr.readline(), 60)
+        local = f"tcp/127.0.0.1:{free_port()}"
+        runtime = await start_runtime(local, nodes=("planner", "executor"), clock="fast",
+                                      connect=(endpoint,))
+        events = collect(peer(endpoint), KEYS.event)
+        await wait_until(lambda: runtime.nodes[1]._latest_q is not None, timeout=20,
+                         what="states from the robot process")
+        with Client(connect=local) as client:
+            assert client.send("start", {"object": "cup_1", "deadline": 25}).ok
+        await wait_until(lambda: events.events("task_done"), timeout=60, what="task_done")
+        assert len(events.events("track_finished")) == 3
+        assert {e.node for e in events.events("track_finished")} == {"robot"}
+        assert runtime.clock.sim_time > 20.0  # followed the remote robot's simulated time
+    finally:
+        robot.send_signal(signal.SIGTERM)
+        assert await asyncio.wait_for(robot.wait(), 10) == 0
+
+
+def _acl_files(tmp_path: Path, endpoint: str) -> dict[str, Path]:
+    text = (REPO / "docs" / "messages.md").read_text()
+    section = text.split("## Access control: only one user may send commands", 1)[1]
+    acl = re.search(r"```json5\n(.*?)```", section, re.S).group(1)
+    users = tmp_path / "users.txt"
+    users.write_text("operator:op-secret\nviewer:view-secret\n")
+    runtime = tmp_path / "runtime.json5"
+    runtime.write_text(acl.replace("tcp/127.0.0.1:7447", endpoint)
+                       .replace("/etc/imfo/users.txt", str(users)))
+    files = {"runtime": runtime}
+    for user, password in (("operator", "op-secret"), ("viewer", "view-secret")):
+        files[user] = tmp_path / f"{user}.json5"
+        client = {"mode": "peer", "connect": {"endpoints": [endpoint]},
+                  "transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+        files[user].write_text(json.dumps(client))  # JSON is JSON5
+    return files
+
+
+async def test_access_control_example_lets_only_the_operator_send_commands(tmp_path, collect):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    files = _acl_files(tmp_path, endpoint)
+    runtime = Runtime(RuntimeConfig(zenoh_config=files["runtime"], clock="fast"))
+    await runtime.start()
+    try:
+        with Client(zenoh_config=files["viewer"]) as viewer, \
+                Client(zenoh_config=files["operator"]) as operator:
+            states = collect(viewer.session, KEYS.state)
+            events = collect(viewer.session, KEYS.event)
+            await wait_until(lambda: states.of(JacoState), what="states for the viewer")
+            viewer.send("start", {"task_id": "from-viewer"})
+            await asyncio.sleep(0.5)
+            assert runtime.nodes[2].session is None and not events.events("task_start")
+            assert operator.send("start", {"task_id": "from-operator"}).ok
+            await wait_until(lambda: events.events("task_start"), what="the operator's task")
+            assert events.events("task_start")[0].task_id == "from-operator"
+    finally:
+        await runtime.stop()
