@@ -1,3 +1,94 @@
-"""demos subpackage."""
+"""demos subpackage: the HAS/RAS data model, files, speed labels and the demonstration generator."""
 
-__all__: list[str] = []
+from imfo_runtime.demos.io import (
+    CSV_COLUMNS,
+    export_csv_action,
+    import_csv_action,
+    import_csv_actions,
+    load_demos,
+    save_demos,
+)
+from imfo_runtime.demos.labels import (
+    DEFAULT_THRESHOLDS,
+    SpeedThresholds,
+    clear_override,
+    duration_labels,
+    label_speed,
+    make_thresholds,
+    override_speed,
+    relabel,
+    thresholds_of,
+)
+from imfo_runtime.demos.schema import (
+    GRASP_IDS,
+    HAS_COLUMNS,
+    KINDS,
+    OBJECTS,
+    RAS_COLUMNS,
+    SCHEMA_VERSION,
+    SPEEDS,
+    TARGETS,
+    Action,
+    DemoSet,
+    check_schema_version,
+    validate_action,
+    validate_demoset,
+)
+from imfo_runtime.demos.summary import format_summary, summarize_demos
+from imfo_runtime.demos.synth import (
+    DURATION_BANDS,
+    check_joint_path,
+    draw_duration,
+    generate_demos,
+    synthesize_action,
+)
+from imfo_runtime.demos.targets import (
+    GRASP_OF_OBJECT,
+    REST_GRIP,
+    action_endpoints,
+    grasp_site,
+    place_pose,
+)
+
+__all__ = [
+    "CSV_COLUMNS",
+    "DEFAULT_THRESHOLDS",
+    "DURATION_BANDS",
+    "GRASP_IDS",
+    "GRASP_OF_OBJECT",
+    "HAS_COLUMNS",
+    "KINDS",
+    "OBJECTS",
+    "RAS_COLUMNS",
+    "REST_GRIP",
+    "SCHEMA_VERSION",
+    "SPEEDS",
+    "TARGETS",
+    "Action",
+    "DemoSet",
+    "SpeedThresholds",
+    "action_endpoints",
+    "check_joint_path",
+    "check_schema_version",
+    "clear_override",
+    "draw_duration",
+    "duration_labels",
+    "export_csv_action",
+    "format_summary",
+    "generate_demos",
+    "grasp_site",
+    "import_csv_action",
+    "import_csv_actions",
+    "label_speed",
+    "load_demos",
+    "make_thresholds",
+    "override_speed",
+    "place_pose",
+    "relabel",
+    "save_demos",
+    "summarize_demos",
+    "synthesize_action",
+    "thresholds_of",
+    "validate_action",
+    "validate_demoset",
+]

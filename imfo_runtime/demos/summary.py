@@ -1,0 +1,94 @@
+"""A plain-data summary of a demonstration set: counts, durations, limit checks (``imfo demos info``)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.demos.labels import duration_labels, thresholds_of
+from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
+
+__all__ = ["format_summary", "summarize_demos"]
+
+
+def _range(values: list[float]) -> list[float] | None:
+    return [round(min(values), 4), round(max(values), 4)] if values else None
+
+
+def summarize_demos(demos: DemoSet) -> dict[str, Any]:
+    """Counts per speed / kind / target / grasp, duration ranges, and the JACO limit checks.
+
+    Returns:
+        A JSON-ready dict with at least ``actions``, ``frames_per_action`` (an int when all
+        actions have the same count, else ``[min, max]``), ``has_columns`` (11), ``ras_columns``
+        (8), ``per_speed``, ``per_kind``, ``per_target``, ``per_grasp``, ``duration_range``
+        (overall and per speed, s), ``limits_ok`` (joint angles inside the limits and joint
+        speeds under ``ARM_SPEED_LIMIT``), ``max_speed_ratio`` (peak joint speed / limit),
+        ``labels_match_durations``, ``overrides``, ``thresholds``, ``schema_version``, ``seed``.
+    """
+    from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
+
+    frames = sorted({a.frames for a in demos})
+    durations = {speed: [a.duration for a in demos if a.speed == speed] for speed in SPEEDS}
+    ratio = 0.0
+    inside = True
+    for action in demos:
+        joints = action.joints
+        inside &= bool(np.all((joints >= ARM_LOWER) & (joints <= ARM_UPPER)))
+        speed = np.abs(np.gradient(joints, action.times, axis=0))
+        ratio = max(ratio, float(np.max(speed / ARM_SPEED_LIMIT)))
+    auto = duration_labels(demos)
+    mismatched = sorted(a.action_id for a in demos if auto[a.action_id] != a.speed)
+    every = [a.duration for a in demos]
+    return {
+        "actions": len(demos),
+        "frames_per_action": frames[0] if len(frames) == 1 else ([frames[0], frames[-1]] if frames else 0),
+        "frames_total": int(sum(a.frames for a in demos)),
+        "has_columns": len(HAS_COLUMNS),
+        "ras_columns": len(RAS_COLUMNS),
+        "per_speed": {speed: sum(a.speed == speed for a in demos) for speed in SPEEDS},
+        "per_kind": {kind: sum(a.kind == kind for a in demos) for kind in KINDS},
+        "per_target": {t: n for t in TARGETS if (n := sum(a.target == t for a in demos))},
+        "per_grasp": {str(g): n for g, n in sorted(Counter(a.grasp for a in demos).items())},
+        "duration_range": {"all": _range(every),
+                           **{speed: _range(values) for speed, values in durations.items()}},
+        "limits_ok": bool(inside and ratio <= 1.0),
+        "joint_limits_ok": bool(inside),
+        "max_speed_ratio": round(ratio, 4),
+        "labels_match_durations": not mismatched,
+        "label_mismatches": mismatched,
+        "overrides": dict(demos.meta.get("overrides", {})),
+        "thresholds": thresholds_of(demos).to_dict(),
+        "schema_version": demos.meta.get("schema_version"),
+        "seed": demos.meta.get("seed"),
+        "source": demos.meta.get("source"),
+    }
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as a short text table (what ``imfo demos info`` prints without ``--json``)."""
+    lines = [
+        f"actions: {summary['actions']}  frames/action: {summary['frames_per_action']}  "
+        f"HAS columns: {summary['has_columns']}  RAS columns: {summary['ras_columns']}  "
+        f"schema: v{summary['schema_version']}  seed: {summary['seed']}",
+        "",
+        f"{'speed':<8}{'count':>6}{'min s':>9}{'max s':>9}",
+    ]
+    for speed in SPEEDS:
+        span = summary["duration_range"].get(speed)
+        low, high = (f"{span[0]:.2f}", f"{span[1]:.2f}") if span else ("-", "-")
+        lines.append(f"{speed:<8}{summary['per_speed'][speed]:>6}{low:>9}{high:>9}")
+    lines.append("")
+    lines.append("kind    " + "  ".join(f"{k}: {n}" for k, n in summary["per_kind"].items()))
+    lines.append("target  " + "  ".join(f"{k}: {n}" for k, n in summary["per_target"].items()))
+    lines.append("grasp   " + "  ".join(f"{k}: {n}" for k, n in summary["per_grasp"].items()))
+    thresholds = summary["thresholds"]
+    lines.append(f"thresholds: high < {thresholds['high_below']:g} s <= normal < "
+                 f"{thresholds['low_from']:g} s <= low; overrides: {len(summary['overrides'])}; "
+                 f"labels match durations: {'yes' if summary['labels_match_durations'] else 'no'}")
+    lines.append(f"limits: {'OK' if summary['limits_ok'] else 'VIOLATED'} (joint angles inside: "
+                 f"{'yes' if summary['joint_limits_ok'] else 'no'}; peak joint speed "
+                 f"{100 * summary['max_speed_ratio']:.0f}% of the JACO limit)")
+    return "\n".join(lines)

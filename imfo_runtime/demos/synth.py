@@ -1,0 +1,260 @@
+"""The demonstration generator: the paper's 30 primitive actions (Section 4), HAS paired with RAS.
+
+Each action is a reach, grasp or place of one scene object (cup_1, cup_2, bowl; place puts it on
+its tray slot), 100 frames, at a duration like the paper's trained demonstrator: high ~5 s,
+normal 10 +/- 2 s, low ~16 s (each drawn inside its speed class of the 7 s / 14 s thresholds).
+
+Pipeline of one action (all in the robot frame = JACO base frame):
+
+1. Grip-site end points and hand orientations from the scene (:mod:`imfo_runtime.demos.targets`).
+2. The speed-shaped grip path (:mod:`imfo_runtime.demos.motion`).
+3. HAS: the human wrist path is the grip path plus the constant retargeting offset
+   ``HAND_TO_GRIP_OFFSET`` (the demonstrator holds the JACO's hand); shoulder and elbow from the
+   arm model (:func:`imfo_runtime.robot.human.arm_joint_centres`) with seeded postural sway and
+   elbow style.
+4. RAS (the kinesthetic-teaching stand-in): IK of the grip path with the hand orientation of the
+   grasp id, each frame warm-started from the one before, the first from the object's IK branch
+   (``targets.warm_start``). Checked: every frame within :data:`IK_TOLERANCE`, inside the joint
+   limits, no jump (no 2 pi wrap), joint speeds under ``ARM_SPEED_LIMIT``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.demos.labels import label_speed
+from imfo_runtime.demos.motion import draw_variation, motion_style, shaped_hand_path
+from imfo_runtime.demos.schema import KINDS, OBJECTS, SCHEMA_VERSION, SPEEDS, Action, DemoSet
+from imfo_runtime.demos.targets import (
+    GRASP_OF_OBJECT,
+    GRIP_STANDOFF,
+    action_endpoints,
+    action_rotations,
+    warm_start,
+)
+from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import (
+    HAND_TO_GRIP_OFFSET,
+    anthropometric_arm,
+    arm_joint_centres,
+    minimum_jerk_phase,
+)
+
+__all__ = [
+    "DURATION_BANDS",
+    "GRASP_OF_OBJECT",
+    "GRIP_STANDOFF",
+    "IK_TOLERANCE",
+    "check_joint_path",
+    "draw_duration",
+    "generate_demos",
+    "synthesize_action",
+]
+
+IK_TOLERANCE = 1e-3
+"""Largest grip-site position error (m) accepted in a generated RAS frame."""
+
+DURATION_BANDS: dict[str, tuple[float, float, float]] = {
+    "high": (5.4, 5.05, 6.0),
+    "normal": (10.0, 8.3, 11.7),
+    "low": (16.0, 14.6, 18.5),
+}
+"""Per speed: (centre, lowest, highest) duration (s): within 20% of the paper's 5 / 10 / 16 s,
+inside the 7 s / 14 s classes, and slow enough for the JACO's joint speed limits."""
+
+# Mean bend angle per kind (rad from "upward" about the start-end line) and the approach style.
+_BEND = {"reach": 0.6, "grasp": 0.0, "place": 0.0}
+_LIFT = {"reach": 0.0, "grasp": 0.0, "place": 0.10}
+_APPROACH_UP = {"reach": 0.5, "grasp": 0.3, "place": 1.5}
+_OVERSHOOT_UP = {"reach": 0.0, "grasp": 0.8, "place": 0.2}
+# Each speed class repeats all 9 (kind, object) pairs; with 10 per class the tenth is the pair at
+# index 3 * class, chosen so the 3 extras cover every kind and object once (10 of each overall).
+_PAIRS: tuple[tuple[str, str], ...] = (
+    ("reach", "cup_1"), ("reach", "cup_2"), ("reach", "bowl"),
+    ("grasp", "cup_2"), ("grasp", "bowl"), ("grasp", "cup_1"),
+    ("place", "bowl"), ("place", "cup_1"), ("place", "cup_2"),
+)
+
+
+def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise InputError(f"synthesize_action: field '{name}' value {value!r} is not one of "
+                         f"{', '.join(allowed)}")
+
+
+def check_joint_path(
+    q: Float[np.ndarray, "T 6"], times: Float[np.ndarray, " T"], *, label: str = "joint path"
+) -> Float[np.ndarray, "6"]:
+    """Check joint angles for limits, jumps (no 2 pi wraps) and speed limits; return peak speeds.
+
+    Raises:
+        InputError: naming the joint, frame and value that break a limit.
+    """
+    from imfo_runtime.robot.jaco import ARM_JOINT_NAMES, ARM_SPEED_LIMIT, check_arm_configuration
+
+    check_arm_configuration(q, field=label)
+    step = np.abs(np.diff(q, axis=0))
+    if np.any(step > 0.5):
+        frame, joint = (int(i) for i in np.argwhere(step > 0.5)[0])
+        raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} jumps {step[frame, joint]:.3f} rad "
+                         f"between frames {frame} and {frame + 1} (not continuous)")
+    speed = np.abs(np.gradient(q, times, axis=0))
+    peak = speed.max(axis=0)
+    over = peak / ARM_SPEED_LIMIT
+    if np.any(over > 1.0):
+        joint = int(np.argmax(over))
+        raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} speed {peak[joint]:.3f} rad/s is "
+                         f"above the JACO limit {ARM_SPEED_LIMIT[joint]:.3f} rad/s (duration "
+                         f"{times[-1]:.2f} s is too short)")
+    return peak
+
+
+def _sway(rng: np.random.Generator, times: np.ndarray) -> np.ndarray:
+    """Postural sway of the trunk: a few mm of slow (0.1-0.4 Hz) drift, zero at t = 0."""
+    freqs = rng.uniform(0.1, 0.4, size=(2, 3))
+    phases = rng.uniform(0.0, 2.0 * np.pi, size=(2, 3))
+    amps = np.array([0.003, 0.003, 0.0015]) * rng.uniform(0.5, 1.0, size=(2, 3))
+    wave = np.sin(2.0 * np.pi * freqs[None] * times[:, None, None] + phases[None])
+    sway = (amps[None] * wave).sum(axis=1)
+    return sway - sway[0]
+
+
+def synthesize_action(
+    *,
+    kind: str,
+    target: str,
+    duration: float,
+    seed: int,
+    frames: int = 100,
+    grasp_id: int | None = None,
+    action_id: int = 0,
+    speed: str | None = None,
+) -> Action:
+    """One synthetic demonstration, HAS and RAS, of ``kind`` on ``target`` lasting ``duration``.
+
+    The same ``seed`` and target with another duration give the spatially equivalent action at
+    that speed (the path's shape morphs with the duration; see :mod:`imfo_runtime.demos.motion`).
+
+    Args:
+        kind: "reach", "grasp" or "place".
+        target: "cup_1", "cup_2" or "bowl" (a place carries it to its tray slot).
+        duration: execution time (s); too short for the JACO's speed limits is an error.
+        seed: seeds the spatial variation (independent of the duration).
+        frames: number of frames T (>= 2), evenly spaced from 0 to ``duration``.
+        grasp_id: 0 / 1 / 2; default :data:`GRASP_OF_OBJECT`.
+        action_id: the id to give the action.
+        speed: the label; default from the duration (7 s / 14 s thresholds).
+
+    Returns:
+        The validated :class:`Action`.
+    """
+    from imfo_runtime.demos.schema import validate_action
+    from imfo_runtime.robot.kinematics import solve_ik_path
+
+    _check_choice("kind", kind, KINDS)
+    _check_choice("target", target, OBJECTS)
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
+        raise InputError(f"synthesize_action: field 'frames' value {frames!r} is not an integer >= 2")
+    if not isinstance(duration, int | float) or not math.isfinite(duration) or not 1.0 <= duration <= 60.0:
+        raise InputError(f"synthesize_action: field 'duration' value {duration!r} is not in "
+                         "[1, 60] s")
+    grasp_id = GRASP_OF_OBJECT[target] if grasp_id is None else grasp_id
+    if grasp_id not in (0, 1, 2) or isinstance(grasp_id, bool):
+        raise InputError(f"synthesize_action: field 'grasp_id' value {grasp_id!r} is not 0, 1 or 2")
+    speed = label_speed(float(duration)) if speed is None else speed
+    _check_choice("speed", speed, SPEEDS)
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7331]))
+    variation = draw_variation(rng, bend_angle=_BEND[kind])
+    start_jitter = 0.015 * rng.standard_normal(3) if kind == "reach" else np.zeros(3)
+    sway_rng = np.random.default_rng(rng.integers(2**63))
+    swivel_style = 0.08 * rng.standard_normal() + 0.05 * rng.standard_normal() * np.array([0, 1])
+
+    duration = float(duration)
+    times = np.linspace(0.0, duration, frames)
+    start, end = action_endpoints(kind, target, grasp_id)
+    start = start + start_jitter
+    grip = shaped_hand_path(start, end, times=times, duration=duration, variation=variation,
+                            lift=_LIFT[kind], approach_up=_APPROACH_UP[kind],
+                            overshoot_up=_OVERSHOOT_UP[kind])
+
+    turn = minimum_jerk_phase(times / (motion_style(duration).primary_end * duration))
+    rotations = action_rotations(kind, target, grasp_id, turn)
+    solved = solve_ik_path(grip, target_rot=rotations,
+                           q_init=warm_start(kind, target, grasp_id, start))
+    label = f"action {action_id}: field 'ras'"
+    worst = int(np.argmax(solved.position_error))
+    if solved.position_error[worst] > IK_TOLERANCE:
+        raise InputError(f"{label} frame {worst}: grip-site IK error {solved.position_error[worst]:.4f} m "
+                         f"is above {IK_TOLERANCE} m (target out of the JACO's reach)")
+    check_joint_path(solved.q, times, label=label)
+
+    hand = grip + HAND_TO_GRIP_OFFSET
+    swivel = swivel_style[0] + swivel_style[1] * (times / duration)
+    centres = arm_joint_centres(hand, arm=anthropometric_arm(), sway=_sway(sway_rng, times),
+                                swivel_offset=swivel)
+    grasp_column = np.full((frames, 1), float(grasp_id))
+    has = np.hstack([centres, grasp_column, times[:, None]])
+    ras = np.hstack([solved.q, grasp_column, times[:, None]])
+    return validate_action(Action(has, ras, kind, target, speed, action_id))
+
+
+def draw_duration(rng: np.random.Generator, speed: str) -> float:
+    """A demonstrator's duration (s) for a speed class: log-normal around the class centre,
+    redrawn until inside :data:`DURATION_BANDS` (hence inside the class)."""
+    _check_choice("speed", speed, SPEEDS)
+    centre, low, high = DURATION_BANDS[speed]
+    spread = {"high": 0.06, "normal": 0.09, "low": 0.06}[speed]
+    while True:  # rejection keeps the draws smooth inside the band (no pile-up at its edges)
+        value = centre * math.exp(spread * rng.standard_normal())
+        if low <= value <= high:
+            return float(value)
+
+
+def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> DemoSet:
+    """The paper's demonstration set: ``per_speed`` actions per speed class (30 by default).
+
+    Every class holds each (kind, object) pair; with 10 per class the extras make kinds and objects
+    balanced (10 reach / grasp / place, 10 per object). Same seed, same set (and same file bytes).
+
+    Args:
+        seed: master seed (durations and every action's variation derive from it).
+        per_speed: actions per speed class (>= 1).
+        frames: frames per action (>= 2).
+
+    Returns:
+        The validated :class:`DemoSet`, actions ordered high, normal, low; ids 0 .. 3 per_speed - 1.
+    """
+    if isinstance(per_speed, bool) or not isinstance(per_speed, int) or per_speed < 1:
+        raise InputError(f"generate_demos: field 'per_speed' value {per_speed!r} is not an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"generate_demos: field 'seed' value {seed!r} is not an integer >= 0")
+    master = np.random.SeedSequence([seed, 2024])
+    duration_rng = np.random.default_rng(master.spawn(1)[0])
+    action_seeds = np.random.default_rng(master.spawn(2)[1]).integers(0, 2**31 - 1, size=3 * per_speed)
+    actions = []
+    for class_index, speed in enumerate(("high", "normal", "low")):
+        for j in range(per_speed):
+            kind, target = _PAIRS[(j + 3 * class_index) % len(_PAIRS)]
+            action_id = len(actions)
+            actions.append(synthesize_action(
+                kind=kind, target=target, duration=draw_duration(duration_rng, speed),
+                seed=int(action_seeds[action_id]), frames=frames, action_id=action_id, speed=speed,
+            ))
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "source": "synth",
+        "seed": seed,
+        "per_speed": per_speed,
+        "frames": frames,
+        "thresholds": {"high_below": 7.0, "low_from": 14.0},
+        "overrides": {},
+        "hand_to_grip_offset": HAND_TO_GRIP_OFFSET.tolist(),
+        "grasp_of_object": dict(GRASP_OF_OBJECT),
+        "arm": {"upper_arm": anthropometric_arm().upper_arm, "forearm": anthropometric_arm().forearm,
+                "shoulder": anthropometric_arm().shoulder.tolist()},
+    }
+    return DemoSet(tuple(actions), meta)

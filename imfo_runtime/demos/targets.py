@@ -1,0 +1,175 @@
+"""Where the demonstrated actions go: grip-site end points, hand orientations, JACO branches.
+
+All in the robot frame (= JACO base frame = world frame of the scene), from the scene's object
+poses (``imfo_runtime.robot.scene``) and the paper's grasp poses (``kinematics.grasp_orientation``):
+
+- grasp point and hand orientation: the robot area's ``grasps.grasp_target`` (the handle's centre,
+  facing the robot, minus ``GRIP_STANDOFF`` along the grasp's approach axis, tilted 15 deg down);
+- pre-grasp point: :data:`PREGRASP_BACK` back along the approach axis and :data:`PREGRASP_UP` up;
+- rest point :data:`REST_GRIP`: where every reach starts, the hand already turned to the grasp's
+  orientation (the demonstrator pre-shapes the hand before the recording starts);
+- place point: the object's tray slot plus the object-to-grip offset, turned about the vertical by
+  the change of bearing (seen from the base) from the object to its slot: the hand turns with the
+  arm while carrying the upright object (:func:`place_pose`). Carrying a cup to the tray with a
+  fixed hand orientation would need 6-30 s at the JACO's joint speed limits, too slow for the
+  paper's high speed; with the turn every place fits in about 4.5 s.
+
+The JACO reaches the low, near-base grasps on a few IK branches only. :data:`GRASP_ANCHORS` fixes,
+per object, the configuration at the grasp (found once by a search over IK solutions from 40
+seeded starts for the one whose straight reach and place chains need the lowest joint speeds while
+keeping >= 0.5 rad from the joint_2 / joint_3 limits; continuous joints within pi of home); :func:`warm_start` walks from it along straight paths
+(backwards for the reach and grasp) so that every action of an object lands on that branch.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.demos.schema import KINDS, OBJECTS
+from imfo_runtime.errors import InputError
+from imfo_runtime.robot.grasps import GRIP_STANDOFF
+
+__all__ = [
+    "GRASP_ANCHORS",
+    "GRASP_OF_OBJECT",
+    "GRIP_STANDOFF",
+    "place_pose",
+    "PREGRASP_BACK",
+    "PREGRASP_UP",
+    "REST_GRIP",
+    "action_endpoints",
+    "action_rotations",
+    "grasp_site",
+    "place_turn",
+    "warm_start",
+]
+
+PREGRASP_BACK = 0.06
+PREGRASP_UP = 0.08
+REST_GRIP: Float[np.ndarray, "3"] = np.array([0.10, -0.45, 0.30])
+"""Grip-site position where every reach starts (m): above the table in front of the robot."""
+GRASP_OF_OBJECT: dict[str, int] = {"cup_1": 1, "cup_2": 0, "bowl": 2}
+"""Grasp id (paper Fig. 2) used for each object; all three ids occur."""
+GRASP_ANCHORS: dict[str, Float[np.ndarray, "6"]] = {
+    "cup_1": np.array([3.82, 4.37, 1.41, 5.74, -1.41, 0.56]),
+    "cup_2": np.array([1.92, 1.91, 5.03, 6.79, 1.54, 2.67]),
+    "bowl": np.array([7.64, 1.90, 5.19, 2.86, 4.59, 0.40]),
+}
+"""Approximate JACO joint angles (rad) at each object's grasp (refined by IK; module docstring)."""
+
+_STRAIGHT_FRAMES = 25
+
+
+def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise InputError(f"targets: field '{name}' value {value!r} is not one of {', '.join(allowed)}")
+
+
+def grasp_site(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]]:
+    """Grip-site position and hand orientation that grasp ``target`` at its start pose.
+
+    The robot area's ``grasps.grasp_target`` (handle centre minus ``GRIP_STANDOFF`` along the
+    approach axis, which is tilted 15 deg down).
+    """
+    from imfo_runtime.robot.grasps import grasp_target
+
+    _check("target", target, OBJECTS)
+    pose = grasp_target(target, grasp_id)
+    return pose.position, pose.rotation
+
+
+def _yaw(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def place_turn(target: str) -> float:
+    """The hand's turn about the vertical (rad) while carrying ``target`` to its tray slot."""
+    from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
+
+    _check("target", target, OBJECTS)
+    start, slot = SCENE_OBJECTS[target].position, TRAY_SLOTS[target]
+    turn = math.atan2(slot[1], slot[0]) - math.atan2(start[1], start[0])
+    return (turn + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def action_endpoints(kind: str, target: str, grasp_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal grip-site start and end points (3,) of an action (module docstring)."""
+
+    _check("kind", kind, KINDS)
+    grip, rotation = grasp_site(target, grasp_id)
+    pregrasp = grip - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
+    if kind == "reach":
+        return REST_GRIP.copy(), pregrasp
+    if kind == "grasp":
+        return pregrasp, grip
+    return grip, place_pose(target, grasp_id)[0]
+
+
+def place_pose(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]]:
+    """Grip-site position and hand orientation at the end of a demonstrated place.
+
+    The object's tray slot plus the object-to-grip offset, both turned about the vertical by
+    :func:`place_turn` (the object lands on its slot turned by the same angle).
+    """
+    from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
+
+    grip, rotation = grasp_site(target, grasp_id)
+    turn = _yaw(place_turn(target))
+    offset = grip - SCENE_OBJECTS[target].position
+    return TRAY_SLOTS[target] + turn @ offset, turn @ rotation
+
+
+def action_rotations(kind: str, target: str, grasp_id: int,
+                     turn_progress: Float[np.ndarray, " T"]) -> Float[np.ndarray, "T 3 3"]:
+    """The hand orientation of every frame: the grasp's, turned during a place by its progress (0..1)."""
+    rotation = grasp_site(target, grasp_id)[1]
+    progress = np.asarray(turn_progress, dtype=np.float64)
+    if kind != "place":
+        return np.broadcast_to(rotation, (len(progress), 3, 3)).copy()
+    turn = place_turn(target)
+    return np.stack([_yaw(turn * float(p)) @ rotation for p in progress])
+
+
+@lru_cache(maxsize=16)
+def _anchor(target: str, grasp_id: int) -> tuple[float, ...]:
+    from imfo_runtime.robot.kinematics import solve_ik
+
+    grip, rotation = grasp_site(target, grasp_id)
+    start = GRASP_ANCHORS[target]
+    result = solve_ik(grip, target_rot=rotation, q_init=start, restarts=0)
+    if not result.converged:
+        raise InputError(f"targets: the JACO cannot grasp {target!r} with grasp id {grasp_id} near "
+                         f"its anchor configuration (IK error {result.position_error:.4f} m)")
+    return tuple(float(v) for v in result.q)
+
+
+def _walk(q: np.ndarray, start: np.ndarray, end: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    from imfo_runtime.robot.kinematics import solve_ik_path
+
+    weights = np.linspace(0.0, 1.0, _STRAIGHT_FRAMES)[:, None]
+    return solve_ik_path(start + weights * (end - start), target_rot=rotation, q_init=q).q[-1]
+
+
+def warm_start(kind: str, target: str, grasp_id: int, start: Float[np.ndarray, "3"]) -> np.ndarray:
+    """JACO joint angles at an action's first grip point ``start``, on the object's branch.
+
+    Walks from the grasp anchor along straight lines: back to the pre-grasp (grasp), on to
+    ``start`` (reach); a place starts at the anchor itself. Each call is deterministic.
+    """
+    _check("kind", kind, KINDS)
+    rotation = grasp_site(target, grasp_id)[1]
+    q = np.array(_anchor(target, grasp_id))
+    if kind == "place":
+        return q
+    grip = grasp_site(target, grasp_id)[0]
+    pregrasp = action_endpoints("grasp", target, grasp_id)[0]
+    q = _walk(q, grip, pregrasp, rotation)
+    if kind == "grasp":
+        return _walk(q, pregrasp, np.asarray(start, dtype=np.float64), rotation)
+    q = _walk(q, pregrasp, REST_GRIP, rotation)
+    return _walk(q, REST_GRIP, np.asarray(start, dtype=np.float64), rotation)
