@@ -214,3 +214,15 @@ def test_grasp_site_uses_the_robot_grasp_pose():
         np.testing.assert_allclose(position, expected.position)
         np.testing.assert_allclose(rotation, expected.rotation)
     assert sorted(GRASP_OF_OBJECT.values()) == [0, 1, 2]
+
+
+def test_shipped_sample_is_the_generator_output(generated_demos):
+    from pathlib import Path
+
+    from imfo_runtime.demos.io import load_demos
+
+    shipped = load_demos(Path(__file__).resolve().parents[1] / "data" / "demos.npz")
+    assert dict(shipped.meta) == dict(generated_demos.meta)
+    np.testing.assert_allclose(shipped.has_matrix(), generated_demos.has_matrix(), atol=1e-9)
+    np.testing.assert_allclose(shipped.ras_matrix(), generated_demos.ras_matrix(), atol=1e-9)
+    assert [a.speed for a in shipped] == [a.speed for a in generated_demos]

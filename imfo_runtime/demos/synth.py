@@ -171,7 +171,7 @@ def synthesize_action(
     variation = draw_variation(rng, bend_angle=_BEND[kind])
     start_jitter = 0.015 * rng.standard_normal(3) if kind == "reach" else np.zeros(3)
     sway_rng = np.random.default_rng(rng.integers(2**63))
-    swivel_style = 0.08 * rng.standard_normal() + 0.05 * rng.standard_normal() * np.array([0, 1])
+    swivel_rest, swivel_drift = 0.08 * rng.standard_normal(), 0.05 * rng.standard_normal()
 
     duration = float(duration)
     times = np.linspace(0.0, duration, frames)
@@ -193,7 +193,8 @@ def synthesize_action(
     check_joint_path(solved.q, times, label=label)
 
     hand = grip + HAND_TO_GRIP_OFFSET
-    swivel = swivel_style[0] + swivel_style[1] * (times / duration)
+    # The demonstrator's own elbow style: an offset plus a slow drift over the movement.
+    swivel = swivel_rest + swivel_drift * minimum_jerk_phase(times / duration)
     centres = arm_joint_centres(hand, arm=anthropometric_arm(), sway=_sway(sway_rng, times),
                                 swivel_offset=swivel)
     grasp_column = np.full((frames, 1), float(grasp_id))
