@@ -1,9 +1,111 @@
-"""`imfo` subcommands for the scenario group (filled in by the issue that owns it)."""
+"""``imfo scenario tray``: the tray-filling service scenario (paper Sec. 4.2).
+
+Example::
+
+    imfo scenario tray --reps 20 --seed 0 --model out/model.npz --json --plot out/tray.png
+
+Runs ``--reps`` successful tray fillings headless (faster than real time; ``--realtime`` paces
+the simulation to the wall clock for watching) and prints, per repetition, the commanded vs
+actual filling time, their relative difference, the speeds used and the grasp retries, then how
+many trays were within 10 % (the paper: 17 of 20) and 5 %.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+
+__all__ = ["register"]
+
+_EPILOG = """\
+The JACO's trajectories come from the trained IMFO model (--model, from `imfo train`); without
+--model one is trained from --demos first (seeded by --seed; takes a while). The planner's fuzzy
+durations are learned from the same demonstrations. JSON keys: reps, within_10pct, within_5pct,
+grasp_retries, seed, policy, summary {...}, trays [{rep, requested, commanded, actual,
+relative_difference, speeds, grasp_retries, disturbances, ...}].
+"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this group's subcommands to ``sub``."""
+    """Add ``imfo scenario`` (with its ``tray`` subcommand) to ``sub``."""
+    parser = sub.add_parser("scenario", help="run the tray-filling service scenario",
+                            description="Service scenarios of the paper (Sec. 4.2).")
+    scenarios = parser.add_subparsers(dest="scenario", metavar="SCENARIO", required=True)
+    tray = scenarios.add_parser(
+        "tray", help="fill trays for a queue of customers against their deadlines",
+        description="Fill trays (bowl, two cups) for a queue of customers arriving about every "
+                    "2.0 min; report commanded vs actual filling time per tray.",
+        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    tray.add_argument("--reps", type=int, default=20, help="successful tray fillings (default 20)")
+    tray.add_argument("--seed", type=int, default=0,
+                      help="seeds the customer queue and the disturbances (default 0)")
+    tray.add_argument("--model", metavar="MODEL", help="trained IMFO model (from `imfo train`)")
+    tray.add_argument("--demos", default="data/demos.npz", metavar="FILE",
+                      help="demonstrations (fuzzy durations; training without --model)")
+    tray.add_argument("--period", type=float, default=120.0, metavar="SECONDS",
+                      help="mean customer arrival period (default 120 s, the paper's 2.0 min)")
+    tray.add_argument("--policy", choices=("fill", "planner"), default="fill",
+                      help="fill: scale the planner's plan onto the deadline (default); "
+                           "planner: the planner's requested durations as they are")
+    tray.add_argument("--no-disturbances", action="store_true",
+                      help="an ideal line: no noise, no late objects, no early customer")
+    tray.add_argument("--json", action="store_true", help="print the report as JSON")
+    tray.add_argument("--plot", metavar="PNG", help="write commanded vs actual per tray (PNG)")
+    tray.add_argument("--realtime", action="store_true",
+                      help="pace the simulation to the wall clock (for watching)")
+    tray.add_argument("--realtime-factor", type=float, default=1.0, metavar="X",
+                      help="with --realtime: simulated seconds per wall second (default 1)")
+    tray.set_defaults(handler=_run_tray)
+
+
+def _run_tray(args: argparse.Namespace) -> int:
+    from imfo_runtime.errors import InputError
+
+    if args.reps < 1:
+        raise InputError(f"--reps {args.reps}: need a whole number >= 1")
+    if not args.period > 0:
+        raise InputError(f"--period {args.period}: need a number of seconds > 0")
+    if not args.realtime_factor > 0:
+        raise InputError(f"--realtime-factor {args.realtime_factor}: need a number > 0")
+
+    from imfo_runtime.demos import load_demos
+    from imfo_runtime.execution import (
+        DisturbanceConfig,
+        ExecutorConfig,
+        RealtimePacer,
+        ScenarioConfig,
+        format_report,
+        latent_setup,
+        run_tray_scenario,
+    )
+
+    demos = load_demos(args.demos)
+    if args.model:
+        from imfo_runtime.learning import load_model
+
+        model = load_model(args.model)
+    else:
+        from imfo_runtime.learning import train_imfo
+
+        print(f"imfo: no --model given: training one from {args.demos} (seed {args.seed})",
+              file=sys.stderr)
+        model = train_imfo(demos, seed=args.seed)
+    reproducer, durations = latent_setup(model, demos)
+    config = ScenarioConfig(period=args.period)
+    if args.no_disturbances:
+        config = ScenarioConfig(period=args.period, early_customer=False,
+                                disturbances=DisturbanceConfig.none())
+    pacer = RealtimePacer(speed=args.realtime_factor) if args.realtime else None
+    report = run_tray_scenario(
+        reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,
+        config=config, executor_config=ExecutorConfig(duration_policy=args.policy), pacer=pacer)
+    if args.plot:
+        from imfo_runtime.figures_scenario import plot_scenario
+
+        plot_scenario(report, args.plot)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2, sort_keys=True))
+    else:
+        print(format_report(report))
+    return 0

@@ -39,6 +39,14 @@ from imfo_runtime.execution.reproducer import (
     Reproducer,
     as_reproduced_action,
 )
+from imfo_runtime.execution.scenario import (
+    ScenarioConfig,
+    ScenarioReport,
+    TrayRecord,
+    format_report,
+    latent_setup,
+    run_tray_scenario,
+)
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import (
     ACTION_KINDS,
@@ -75,6 +83,8 @@ __all__ = [
     "LatentReproducer",
     "LatentTrajectory",
     "RealtimePacer",
+    "ScenarioConfig",
+    "ScenarioReport",
     "ReproducedAction",
     "Reproducer",
     "Task",
@@ -82,14 +92,18 @@ __all__ = [
     "TaskResult",
     "TraySim",
     "TrayDone",
+    "TrayRecord",
     "as_reproduced_action",
     "commanded_duration",
     "draw_action_disturbances",
     "draw_object_offsets",
     "execute_task",
     "finger_contacts",
+    "format_report",
+    "latent_setup",
     "matching_speed",
     "object_task",
+    "run_tray_scenario",
     "task_events",
     "tray_task",
 ]

@@ -47,8 +47,9 @@ from imfo_runtime.execution.reproducer import ReproducedAction, Reproducer, as_r
 from imfo_runtime.execution.retarget import (
     blend_endpoints,
     blend_hand_path,
-    peak_speed_ratio,
+    dynamic_ratio,
     scale_to_duration,
+    wrap_offset,
 )
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
@@ -80,6 +81,10 @@ class ExecutorConfig:
     """Simulated seconds between JACO state events."""
     speed_margin: float = 0.95
     """A reference faster than this share of the speed limit is slowed to it (reported)."""
+    settle_tolerance: float = 0.02
+    """After an action, the arm is let catch up until within this of its command (rad)."""
+    settle_max: float = 1.0
+    """... for at most this long (s); the time counts in the action's real duration."""
     criteria: GraspCriteria = field(default_factory=GraspCriteria)
 
 
@@ -102,6 +107,10 @@ class ActionRecord:
     rate_factor: float
     ik_error: float
     final_error: float
+    fit: str
+    """How the reproduction was fitted to the scene: "hand_path" or "joint_blend"."""
+    settle_time: float
+    """Seconds spent after the commanded duration waiting for the arm to catch up."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data."""
@@ -160,46 +169,63 @@ class _TaskState:
 
 def _fit_reference(
     sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray]
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, str]:
     """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
 
-    The reproduced joints give the learned hand path (FK); its ends are blended onto the hand's
-    actual pose and the goal (:func:`blend_hand_path`), and IK along it, warm-started frame to
-    frame from the arm's actual configuration, gives joints that follow it continuously. Where
-    that IK does not converge, the joint-space blend of the reproduction is used instead.
+    Two fits, the first that works is used:
+
+    1. hand path: the reproduced joints give the learned hand path (FK); its ends are blended
+       onto the hand's actual pose and the goal (:func:`blend_hand_path`), and IK along it,
+       warm-started frame to frame from the arm's actual configuration, follows it. Used when
+       that IK converges without jumps and ends on the demonstration's IK branch (the same
+       configuration as IK at the goal warm-started from the learned end);
+    2. joint blend: the reproduced joints, start moved onto the arm and end onto that IK
+       solution (:func:`blend_endpoints`). This is what changes branch when the previous object
+       left the arm on another one (the demonstrations grasp each object on its own branch).
 
     Returns:
-        (T, 6) joint reference inside the limits, and the IK position error at the goal (m).
+        (T, 6) joint reference inside the limits, the IK position error at the goal (m), and
+        which fit was used ("hand_path" or "joint_blend").
     """
     from imfo_runtime.robot import clip_to_limits, site_poses, solve_ik, solve_ik_path
 
     q_start = sim.servo.command.q.copy()
-    joints = rep.joints
-    positions, rotations = site_poses(clip_to_limits(joints))
+    joints = clip_to_limits(rep.joints)
+    branch_goal = solve_ik(goal[0], target_rot=goal[1], q_init=joints[-1])
+    positions, rotations = site_poses(joints)
     path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
                                          start=(sim.grip_position, sim.grip_rotation), goal=goal)
     solved = solve_ik_path(path_pos, target_rot=path_rot, q_init=q_start, tol=5e-4, rot_tol=5e-3)
-    steps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max(axis=1)
-    if bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.01 and \
-            float(steps.max()) < 0.3:
-        return solved.q, float(solved.position_error[-1])
-    # Fallback: blend in joint space onto an IK solution at the goal (same branch as the demo).
-    solution = solve_ik(goal[0], target_rot=goal[1], q_init=clip_to_limits(joints[-1]))
-    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=solution.q,
+    jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
+    off_branch = np.abs(wrap_offset(solved.q[-1] - branch_goal.q, continuous=sim.continuous)).max()
+    if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
+            and jumps < 0.15 and off_branch < 0.3):
+        return solved.q, float(solved.position_error[-1]), "hand_path"
+    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
                              continuous=sim.continuous)
-    return clip_to_limits(fitted), float(solution.position_error)
+    return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
 
 
-def _goal(sim: TraySim, state: _TaskState, step: ActionStep, config: ExecutorConfig):
-    if step.kind == "reach":
-        plan = sim.grasp_plan(step.target)
+def _grasp_id(rep: ReproducedAction, default: int) -> int:
+    """The grasp id the reproduction carries (median of its grasp column), else ``default``."""
+    if rep.grasp.size:
+        value = int(np.rint(np.median(rep.grasp)))
+        if value in (0, 1, 2):
+            return value
+    return int(default)
+
+
+def _goal(sim: TraySim, state: _TaskState, step: ActionStep, rep: ReproducedAction,
+          config: ExecutorConfig):
+    if step.kind in ("reach", "grasp"):
+        # The object may have moved since the last look: plan from where it stands now. The
+        # grasp id is the one the reproduced action carries (the paper's RAS grasp column).
+        known = state.plans.get(step.target)
+        default = known.grasp_id if known is not None else sim.grasp_of_object[step.target]
+        plan = sim.grasp_plan(step.target, grasp_id=_grasp_id(rep, default))
         state.plans[step.target] = plan
-        return plan.pregrasp_point, plan.rotation
-    if step.kind == "grasp":
-        # The object may have been moved since the reach (or there was no reach): look again.
-        plan = sim.grasp_plan(step.target)
-        state.plans[step.target] = plan
-        return plan.grasp_point, plan.rotation
+        point = plan.pregrasp_point if step.kind == "reach" else plan.grasp_point
+        return point, plan.rotation
     return sim.place_point(step.target, clearance=config.place_clearance)
 
 
@@ -263,14 +289,15 @@ def task_events(
             rep.achieved_duration)
         outcome = yield from _run_action(task, index, step, rep, duration, speed, disturbance,
                                          sim, state, config, pacer)
-        ik_error, actual, run_duration, final_error = outcome
+        ik_error, actual, run_duration, final_error, fit, settle = outcome
         state.records.append(ActionRecord(
             step=index, kind=step.kind, target=step.target,
             planner_requested=float(decision.requested_time), planner_speed=str(decision.speed),
             feasible=bool(decision.feasible), expected_lateness=float(decision.expected_lateness),
             requested_duration=duration, commanded_duration=run_duration, actual_duration=actual,
             speed=speed, delay_before=disturbance.delay_before,
-            rate_factor=disturbance.rate_factor, ik_error=ik_error, final_error=final_error))
+            rate_factor=disturbance.rate_factor, ik_error=ik_error, final_error=final_error,
+            fit=fit, settle_time=settle))
         yield ActionEnded(task.task_id, index, step.kind, step.target, sim.time, duration,
                           actual, final_error)
         if state.failure:
@@ -293,13 +320,14 @@ def _run_action(task, index, step, rep, duration, speed, disturbance, sim, state
     from imfo_runtime.robot import FINGER_OPEN
 
     started = sim.time
-    goal = _goal(sim, state, step, config)
-    fitted, ik_error = _fit_reference(sim, step, rep, goal)
+    goal = _goal(sim, state, step, rep, config)
+    fitted, ik_error, fit = _fit_reference(sim, step, rep, goal)
     hold = {"reach": 0.0, "grasp": config.grasp_hold,
             "place": config.release_time + config.retreat_time}[step.kind]
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)
-    ratio = peak_speed_ratio(times, fitted, speed_limit=sim.speed_limit) / config.speed_margin
+    ratio = dynamic_ratio(times, fitted, speed_limit=sim.speed_limit,
+                          accel_limit=sim.accel_limit) / config.speed_margin
     if ratio > 1.0:
         # Too fast for the JACO after fitting to the scene: run it as fast as allowed, report it.
         motion *= ratio
@@ -318,7 +346,24 @@ def _run_action(task, index, step, rep, duration, speed, disturbance, sim, state
     else:
         yield from _place_action(task, index, step, times, fitted, closure, rate, sim, state,
                                  config, pacer)
-    return ik_error, sim.time - started, run_duration, sim.tracking_error()
+    settle = 0.0
+    if not state.failure and sim.tracking_error() > config.settle_tolerance:
+        before = sim.time
+        yield from _settle(sim, config, pacer)
+        settle = sim.time - before
+    return ik_error, sim.time - started, run_duration, sim.tracking_error(), fit, settle
+
+
+def _settle(sim: TraySim, config: ExecutorConfig, pacer):
+    """Hold the last command until the arm is within ``settle_tolerance`` (at most settle_max)."""
+    q = sim.servo.command.q.copy()
+    steps = max(int(round(0.05 / sim.dt)), 1)
+    waited = 0.0
+    while sim.tracking_error() > config.settle_tolerance and waited < config.settle_max:
+        yield from play_reference(sim, np.array([0.0, steps * sim.dt]), np.stack([q, q]),
+                                  fingers=lambda _t: None, state_period=config.state_period,
+                                  pacer=pacer)
+        waited += steps * sim.dt
 
 
 def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, sim, state,

@@ -86,6 +86,7 @@ class LatentReproducer:
 
     def __init__(self, model: Any, demos: Any, *, reference_speed: str = "normal") -> None:
         self.model = model
+        self._fastest: dict[tuple[str, str], float] = {}
         self._actions: dict[tuple[str, str], Any] = {}
         for action in demos.actions:
             key = (action.kind, action.target)
@@ -103,9 +104,22 @@ class LatentReproducer:
                 f"no demonstration of {step.kind!r} on {step.target!r}; demonstrated: {known}"
             ) from None
 
+    def fastest_duration(self, step: ActionStep) -> float:
+        """The fastest duration (s) the JACO can reproduce ``step`` at (cached per step).
+
+        The executor hands it to the planner as ``min_duration``.
+        """
+        key = (step.kind, step.target)
+        if key not in self._fastest:
+            from imfo_runtime.learning.reproduce import MIN_DURATION, fastest_feasible_duration
+
+            self._fastest[key] = float(fastest_feasible_duration(
+                self.model, self.reference_action(step), start=float(MIN_DURATION)))
+        return self._fastest[key]
+
     def __call__(self, step: ActionStep, duration: float) -> Any:
         """Reproduce ``step`` at ``duration`` seconds (slower if the JACO cannot go that fast)."""
-        from imfo_runtime.learning import reproduce
+        from imfo_runtime.learning.reproduce import reproduce
 
         action = self.reference_action(step)
         try:

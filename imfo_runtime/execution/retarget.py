@@ -18,6 +18,7 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "blend_endpoints",
     "blend_hand_path",
+    "dynamic_ratio",
     "minimum_jerk",
     "peak_speed_ratio",
     "scale_to_duration",
@@ -128,6 +129,30 @@ def peak_speed_ratio(
     dq = np.diff(np.asarray(q, dtype=float), axis=0)
     dt = np.diff(np.asarray(times, dtype=float))[:, None]
     return float(np.max(np.abs(dq / dt) / np.asarray(speed_limit, dtype=float)[None, :]))
+
+
+def dynamic_ratio(
+    times: Float[np.ndarray, " T"],
+    q: Float[np.ndarray, "T 6"],
+    *,
+    speed_limit: Float[np.ndarray, "6"],
+    accel_limit: Float[np.ndarray, "6"],
+) -> float:
+    """How much slower the trajectory must run to respect both speed and acceleration limits.
+
+    Running it k times slower divides speeds by k and accelerations by k^2, so the answer is
+    max(peak speed / limit, sqrt(peak acceleration / limit)); <= 1 means it fits as it is.
+    """
+    times = np.asarray(times, dtype=float)
+    q = np.asarray(q, dtype=float)
+    dt = np.diff(times)[:, None]
+    velocity = np.diff(q, axis=0) / dt
+    speed = float(np.max(np.abs(velocity) / np.asarray(speed_limit, dtype=float)[None, :]))
+    if len(times) < 3:
+        return speed
+    mid_dt = 0.5 * (dt[1:] + dt[:-1])
+    accel = np.abs(np.diff(velocity, axis=0) / mid_dt) / np.asarray(accel_limit, dtype=float)[None, :]
+    return max(speed, float(np.sqrt(np.max(accel))))
 
 
 def scale_to_duration(times: Float[np.ndarray, " T"], duration: float) -> Float[np.ndarray, " T"]:

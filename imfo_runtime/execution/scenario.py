@@ -28,6 +28,7 @@ import numpy as np
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.disturbances import (
+    ActionDisturbance,
     DisturbanceConfig,
     draw_action_disturbances,
     draw_object_offsets,
@@ -37,7 +38,14 @@ from imfo_runtime.execution.executor import ExecutorConfig, TaskResult, task_eve
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import Deadline, tray_task
 
-__all__ = ["ScenarioConfig", "ScenarioReport", "TrayRecord", "format_report", "run_tray_scenario"]
+__all__ = [
+    "ScenarioConfig",
+    "ScenarioReport",
+    "TrayRecord",
+    "format_report",
+    "latent_setup",
+    "run_tray_scenario",
+]
 
 
 @dataclass(frozen=True)
@@ -61,6 +69,8 @@ class ScenarioConfig:
     max_retries: int = 5
     """Failed grasps tolerated per tray before the scenario gives up."""
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    injected: tuple[tuple[int, int, int, ActionDisturbance], ...] = ()
+    """Disturbances forced on top of the drawn ones: (rep, attempt, step, disturbance)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +93,8 @@ class TrayRecord:
     early_by: float
     placement_errors: dict[str, float]
     dropped_time: float
+    failures: list[str]
+    """Why each dropped repetition of this tray failed (and what disturbed it)."""
 
     @property
     def within_5pct(self) -> bool:
@@ -155,6 +167,18 @@ class ScenarioReport:
         }
 
 
+def latent_setup(model: Any, demos: Any) -> tuple[Any, Any]:
+    """The scenario's default inputs: the latent model as reproducer, fuzzy durations from demos.
+
+    Returns:
+        ``(LatentReproducer(model, demos), DurationTable.from_actions(demos))``.
+    """
+    from imfo_runtime.execution.reproducer import LatentReproducer
+    from imfo_runtime.timing import DurationTable
+
+    return LatentReproducer(model, demos), DurationTable.from_actions(demos)
+
+
 def _fastest_tray(durations: Any, kinds: list[str]) -> float:
     return float(sum(min(t.p for t in durations.speeds(kind).values()) for kind in kinds))
 
@@ -210,26 +234,29 @@ def run_tray_scenario(
     gaps, early_index, advance = _customer_gaps(config, reps, rng)
     queue = init_queue()
     trays: list[TrayRecord] = []
-    wall0, sim0 = time.perf_counter(), sim.time
+    wall0, sim_time = time.perf_counter(), 0.0
     for rep in range(reps):
         requested = gaps[rep]
         carried = queue.carried_latency
         c_max = task_deadline(queue, requested=requested, min_deadline=min_deadline)
         early_by = advance if rep == early_index else 0.0
-        retries, dropped = 0, 0.0
+        retries, dropped, failures = 0, 0.0, []
         while True:
             attempt = _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
                                    c_max=c_max, early_by=early_by, min_deadline=min_deadline,
                                    emit=emit, pacer=pacer, rep=rep, attempt=retries)
             result, labels = attempt
+            sim_time += result.actual_time
             if result.success:
                 break
             retries += 1
             dropped += result.actual_time
+            failures.append(f"{result.failure} [{'; '.join(labels) or 'no disturbance'}]")
             if retries > config.max_retries:
                 raise InputError(f"tray {rep}: grasp failed {retries} times ({result.failure})")
             sim.reset()
-        record = _record(rep, requested, carried, result, retries, labels, early_by, dropped)
+        record = _record(rep, requested, carried, result, retries, labels, early_by, dropped,
+                         failures)
         trays.append(record)
         if emit is not None:
             emit(TrayDone(rep, retries, sim.time, True, record.commanded, record.actual,
@@ -239,7 +266,7 @@ def run_tray_scenario(
                              max_credit=config.max_credit, min_deadline=min_deadline)
     return ScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
                           trays=tuple(trays), runtime_s=time.perf_counter() - wall0,
-                          sim_time_s=sim.time - sim0)
+                          sim_time_s=sim_time)
 
 
 def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations, *, c_max,
@@ -248,6 +275,8 @@ def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
     disturbances = draw_action_disturbances(config.disturbances,
                                             kinds=tuple(s.kind for s in task.steps), rng=rng)
     offsets = draw_object_offsets(config.disturbances, objects=tuple(config.objects), rng=rng)
+    forced = {step: d for r, a, step, d in config.injected if (r, a) == (rep, attempt)}
+    disturbances = tuple(forced.get(i, d) for i, d in enumerate(disturbances))
     sim.reset_objects(object_offsets=offsets, settle=0.0)
     deadline = Deadline(c_max)
     labels = [f"{task.steps[i].kind} {task.steps[i].target}: {name} {amount:.2f}"
@@ -275,7 +304,8 @@ def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
     return result, labels
 
 
-def _record(rep, requested, carried, result: TaskResult, retries, labels, early_by, dropped):
+def _record(rep, requested, carried, result: TaskResult, retries, labels, early_by, dropped,
+            failures):
     commanded = result.deadline
     return TrayRecord(
         rep=rep, requested=float(requested), carried_latency=float(carried),
@@ -287,7 +317,7 @@ def _record(rep, requested, carried, result: TaskResult, retries, labels, early_
         action_actual=[float(a.actual_duration) for a in result.actions],
         feasible=bool(result.feasible), disturbances=list(labels), early_by=float(early_by),
         placement_errors={k: float(v) for k, v in result.placement_errors.items()},
-        dropped_time=float(dropped))
+        dropped_time=float(dropped), failures=list(failures))
 
 
 def format_report(report: ScenarioReport) -> str:
@@ -312,6 +342,10 @@ def format_report(report: ScenarioReport) -> str:
         f"mean |diff| {100 * data['summary']['mean_abs_relative_difference']:.2f} %, "
         f"max |diff| {100 * data['summary']['max_abs_relative_difference']:.2f} %, "
         f"grasp retries {report.grasp_retries}",
+    ]
+    for t in report.trays:
+        lines += [f"dropped repetition of tray {t.rep}: {why}" for why in t.failures]
+    lines += [
         f"simulated {report.sim_time_s:.0f} s in {report.runtime_s:.1f} s wall "
         f"({report.sim_time_s / max(report.runtime_s, 1e-9):.1f}x real time)",
     ]

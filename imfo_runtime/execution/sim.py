@@ -91,6 +91,7 @@ class TraySim:
                  sleep: bool = True) -> None:
         from imfo_runtime.demos.targets import GRASP_OF_OBJECT, GRIP_STANDOFF
         from imfo_runtime.robot import (
+            ARM_ACCEL_LIMIT,
             ARM_SPEED_LIMIT,
             CONTINUOUS_JOINTS,
             JacoServo,
@@ -107,6 +108,7 @@ class TraySim:
         self.data = mujoco.MjData(self.model)
         self.indices = jaco_indices(self.model)
         self.speed_limit = np.asarray(ARM_SPEED_LIMIT, dtype=float)
+        self.accel_limit = np.asarray(ARM_ACCEL_LIMIT, dtype=float)
         self.continuous = np.zeros(6, dtype=bool)
         self.continuous[list(CONTINUOUS_JOINTS)] = True
         self.grasp_of_object = dict(GRASP_OF_OBJECT)
@@ -262,18 +264,21 @@ class TraySim:
         return float(np.max(np.abs(self.arm_q - self.servo.command.q)))
 
     # -- scene geometry --------------------------------------------------------------------
-    def grasp_plan(self, name: str) -> GraspPlan:
-        """The hand pose that grasps ``name`` where it stands now (handle, grasp id, approach)."""
-        from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
-        from imfo_runtime.robot import grasp_orientation, handle_position, object_pose
+    def grasp_plan(self, name: str, *, grasp_id: int | None = None) -> GraspPlan:
+        """The hand pose that grasps ``name`` where it stands now (handle, grasp id, approach).
 
-        pose = object_pose(name, model=self.model, data=self.data)
-        grasp_id = int(self.grasp_of_object[name])
-        rotation = grasp_orientation(grasp_id, approach_yaw=-np.pi / 2 + object_yaw(pose.rotation))
-        handle = handle_position(name, model=self.model, data=self.data)
-        grasp_point = handle - self.grip_standoff * rotation[:, 2]
-        pregrasp = grasp_point - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
-        return GraspPlan(name, grasp_id, rotation, grasp_point, pregrasp,
+        ``grasp_id`` defaults to the one the demonstrations use for the object.
+        """
+        from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
+        from imfo_runtime.robot import grasp_target
+
+        grasp_id = int(self.grasp_of_object[name] if grasp_id is None else grasp_id)
+        target = grasp_target(name, grasp_id, model=self.model, data=self.data,
+                              standoff=self.grip_standoff)
+        rotation = target.rotation
+        pregrasp = (target.position - PREGRASP_BACK * rotation[:, 2]
+                    + np.array([0.0, 0.0, PREGRASP_UP]))
+        return GraspPlan(name, grasp_id, rotation, target.position, pregrasp,
                          np.full(3, self.finger_closure))
 
     def place_point(self, name: str, *, clearance: float) -> tuple[np.ndarray, np.ndarray]:

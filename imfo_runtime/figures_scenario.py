@@ -1,0 +1,72 @@
+"""Figure of the tray-filling scenario: commanded vs actual filling time per tray (PNG)."""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+from imfo_runtime.atomic import atomic_write_bytes
+
+__all__ = ["plot_scenario", "scenario_figure_bytes"]
+
+
+def scenario_figure_bytes(report: Any) -> bytes:
+    """PNG bytes: top, commanded and actual time per tray; bottom, the relative difference.
+
+    Args:
+        report: a :class:`imfo_runtime.execution.ScenarioReport` (or its ``to_dict()``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    data = report.to_dict() if hasattr(report, "to_dict") else report
+    trays = data["trays"]
+    reps = np.arange(1, len(trays) + 1)
+    commanded = np.array([t["commanded"] for t in trays])
+    actual = np.array([t["actual"] for t in trays])
+    requested = np.array([t["requested"] for t in trays])
+    diff = 100.0 * np.array([t["relative_difference"] for t in trays])
+    retries = [t["grasp_retries"] for t in trays]
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True,
+                                      gridspec_kw={"height_ratios": [2, 1]})
+    width = 0.38
+    top.bar(reps - width / 2, commanded, width, label="commanded (deadline)", color="#4c72b0")
+    top.bar(reps + width / 2, actual, width, label="actual", color="#dd8452")
+    top.plot(reps, requested, "k.", label="customer gap (requested)")
+    for rep, count in zip(reps, retries, strict=True):
+        if count:
+            top.annotate(f"{count} retry" + ("" if count == 1 else "s"), (rep, actual[rep - 1]),
+                         textcoords="offset points", xytext=(0, 4), ha="center", fontsize=7)
+    top.set_ylabel("tray filling time (s)")
+    top.set_title(f"Tray filling: seed {data.get('seed')}, {data['within_5pct']}/{data['reps']} "
+                  f"within 5 %, {data['within_10pct']}/{data['reps']} within 10 % (paper 17/20)")
+    top.legend(loc="lower right", fontsize=8)
+    low = min(commanded.min(), actual.min()) if len(trays) else 0.0
+    top.set_ylim(bottom=max(0.0, 0.8 * low))
+    bottom.axhspan(-10, 10, color="#f2d7d5", label="10 %")
+    bottom.axhspan(-5, 5, color="#d5f5e3", label="5 %")
+    bottom.axhline(0.0, color="k", lw=0.8)
+    bottom.plot(reps, diff, "o-", color="#333333", ms=4)
+    span = max(12.0, float(np.max(np.abs(diff))) * 1.2 if len(trays) else 12.0)
+    bottom.set_ylim(-span, span)
+    bottom.set_ylabel("(actual - commanded) / commanded (%)")
+    bottom.set_xlabel("repetition")
+    bottom.set_xticks(reps)
+    bottom.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    # No timestamps in the metadata: same report, same bytes.
+    fig.savefig(buffer, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def plot_scenario(report: Any, path: str | os.PathLike[str]) -> Path:
+    """Write the scenario figure to ``path`` (PNG, atomically) and return the path."""
+    return atomic_write_bytes(path, scenario_figure_bytes(report))

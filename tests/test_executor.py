@@ -1,0 +1,304 @@
+"""Time-informed execution: fitting, duration policy, servo equivalence, whole tasks in MuJoCo."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from _fixtures_execution import reference_sequence
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.execution import (
+    ActionDisturbance,
+    Deadline,
+    ExecutorConfig,
+    commanded_duration,
+    execute_task,
+    matching_speed,
+    object_task,
+    task_events,
+)
+from imfo_runtime.execution.retarget import (
+    blend_endpoints,
+    blend_hand_path,
+    dynamic_ratio,
+    minimum_jerk,
+    scale_to_duration,
+    wrap_offset,
+)
+from imfo_runtime.execution.sim import passthrough_commands
+from imfo_runtime.timing import Trapezoid, plan_next_action
+
+CONTINUOUS = np.array([True, False, False, True, True, True])
+
+
+# -- fitting the reproduction to the scene (pure) ------------------------------------------------
+def test_blend_endpoints_hits_both_ends_and_keeps_the_middle_shape():
+    times = np.linspace(0.0, 10.0, 50)
+    q_ref = np.outer(np.sin(np.linspace(0, np.pi, 50)), np.ones(6)) + 3.0
+    start, goal = q_ref[0] + 0.1, q_ref[-1] - 0.2
+    fitted = blend_endpoints(times, q_ref, q_start=start, q_goal=goal, continuous=CONTINUOUS)
+    np.testing.assert_allclose(fitted[0], start, atol=1e-12)
+    np.testing.assert_allclose(fitted[-1], goal, atol=1e-12)
+    # the offset varies smoothly between +0.1 and -0.2: the learned bump is kept
+    offset = fitted - q_ref
+    assert np.all(offset <= 0.1 + 1e-12) and np.all(offset >= -0.2 - 1e-12)
+    assert np.all(np.diff(offset[:, 0]) <= 1e-12)
+
+
+def test_blend_takes_the_short_way_round_on_continuous_joints():
+    times = np.linspace(0.0, 1.0, 10)
+    q_ref = np.zeros((10, 6)) + 1.0
+    goal = q_ref[-1].copy()
+    goal[0] += 2 * np.pi - 0.1  # the same angle as 1.0 - 0.1 on a continuous joint
+    goal[1] += 0.5
+    fitted = blend_endpoints(times, q_ref, q_start=q_ref[0], q_goal=goal, continuous=CONTINUOUS)
+    assert fitted[-1, 0] == pytest.approx(0.9)
+    assert fitted[-1, 1] == pytest.approx(1.5)
+    wrapped = wrap_offset(np.full(6, 3 * np.pi - 0.5), continuous=CONTINUOUS)
+    assert wrapped[0] == pytest.approx(np.pi - 0.5)
+    assert wrapped[1] == pytest.approx(3 * np.pi - 0.5)  # limited joint: untouched
+
+
+def test_blend_rejects_mismatched_shapes():
+    with pytest.raises(InputError, match=r"q_ref shape \(5, 6\) does not match times \(4,\)"):
+        blend_endpoints(np.arange(4.0), np.zeros((5, 6)), q_start=np.zeros(6), q_goal=None,
+                        continuous=CONTINUOUS)
+
+
+def test_blend_hand_path_ends_on_start_and_goal_poses():
+    from scipy.spatial.transform import Rotation
+
+    times = np.linspace(0, 5, 40)
+    pos = np.column_stack([np.linspace(0, 0.3, 40), np.zeros(40), 0.2 + 0.1 * np.sin(np.linspace(0, np.pi, 40))])
+    rot = np.broadcast_to(np.eye(3), (40, 3, 3))
+    start_rot = Rotation.from_euler("z", 0.3).as_matrix()
+    goal_rot = Rotation.from_euler("x", -0.4).as_matrix()
+    out_pos, out_rot = blend_hand_path(times, pos, rot, start=(np.array([0.0, 0.05, 0.25]), start_rot),
+                                       goal=(np.array([0.32, -0.02, 0.18]), goal_rot))
+    np.testing.assert_allclose(out_pos[0], [0.0, 0.05, 0.25], atol=1e-12)
+    np.testing.assert_allclose(out_pos[-1], [0.32, -0.02, 0.18], atol=1e-12)
+    np.testing.assert_allclose(out_rot[0], start_rot, atol=1e-9)
+    np.testing.assert_allclose(out_rot[-1], goal_rot, atol=1e-9)
+    # the learned arc (10 cm up in the middle) survives the offsets
+    assert out_pos[20, 2] > max(out_pos[0, 2], out_pos[-1, 2]) + 0.05
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(1.2, 5.0))
+def test_dynamic_ratio_falls_with_slower_timing(factor):
+    times = np.linspace(0.0, 2.0, 60)
+    q = np.outer(minimum_jerk(times / 2.0), np.full(6, 1.2))
+    limits = dict(speed_limit=np.full(6, 0.6), accel_limit=np.full(6, 2.0))
+    fast = dynamic_ratio(times, q, **limits)
+    slow = dynamic_ratio(times * factor, q, **limits)
+    # speeds scale with 1/k, accelerations with 1/k^2 -> the ratio by at least 1/k
+    assert slow == pytest.approx(fast / factor, rel=1e-9)
+
+
+def test_scale_to_duration_keeps_relative_timing():
+    times = np.array([2.0, 2.5, 4.0, 6.0])
+    np.testing.assert_allclose(scale_to_duration(times, 8.0), [0.0, 1.0, 4.0, 8.0])
+    with pytest.raises(InputError, match="duration -1.0 s is not > 0"):
+        scale_to_duration(times, -1.0)
+
+
+# -- from decision to duration --------------------------------------------------------------------
+REACH = {"low": Trapezoid(14, 15, 17, 18), "normal": Trapezoid(8, 9, 11, 12),
+         "high": Trapezoid(4, 4.5, 5.5, 6)}
+
+
+def test_fill_policy_gives_the_last_action_exactly_the_time_left():
+    decision = plan_next_action(remaining=[REACH], deadline=40.0, elapsed=30.0)
+    assert commanded_duration(decision, REACH, policy="fill") == pytest.approx(10.0)
+    # the planner's own rule lands on a typical duration of the class instead
+    assert commanded_duration(decision, REACH, policy="planner") == pytest.approx(decision.duration)
+
+
+def test_fill_policy_stretches_with_slack_and_squeezes_when_late():
+    remaining = [REACH] * 3
+    slack = plan_next_action(remaining=remaining, deadline=40.0, elapsed=0.0)
+    late = plan_next_action(remaining=remaining, deadline=20.0, elapsed=0.0)
+    # 40 s for three actions: the normal plan (~30 s) is scaled up to meet the deadline
+    assert commanded_duration(slack, REACH) > slack.duration
+    assert commanded_duration(slack, REACH) == pytest.approx(40.0 / 3.0, rel=0.02)
+    # 20 s: the fastest class (~15 s) is not scaled below the learned range, but above it
+    assert 4.0 <= commanded_duration(late, REACH) <= 18.0
+
+
+def test_infeasible_decision_keeps_the_fastest_duration():
+    decision = plan_next_action(remaining=[REACH] * 3, deadline=5.0, elapsed=0.0)
+    assert decision.feasible is False
+    assert commanded_duration(decision, REACH) == pytest.approx(decision.duration)
+    assert commanded_duration(decision, REACH) == pytest.approx(4.0)
+
+
+def test_unknown_policy_is_refused():
+    decision = plan_next_action(remaining=[REACH], deadline=40.0, elapsed=30.0)
+    with pytest.raises(InputError, match="duration policy 'fastest' is not one of fill, planner"):
+        commanded_duration(decision, REACH, policy="fastest")
+
+
+def test_matching_speed_by_membership_then_gmir():
+    assert matching_speed(10.0, REACH) == "normal"
+    assert matching_speed(7.0, REACH) == "high"  # between classes: nearest GMIR (5 vs 10)
+    assert matching_speed(16.5, REACH) == "low"
+
+
+def test_deadline_handle_moves_and_refuses_bad_values():
+    deadline = Deadline(120.0)
+    deadline.set(100.0)
+    assert deadline.value == 100.0
+    with pytest.raises(InputError, match=r"deadline -3 s is not a finite positive number"):
+        deadline.set(-3)
+    with pytest.raises(InputError, match=r"deadline nan s"):
+        Deadline(float("nan"))
+
+
+# -- the servo, in bulk ---------------------------------------------------------------------------
+def test_passthrough_commands_give_the_servos_actuator_inputs(tray_sim):
+    """Bulk commands must drive MuJoCo exactly as the robot area's per-step servo does."""
+    from imfo_runtime.robot import JacoServo
+
+    dt = tray_sim.dt
+    q_ref = reference_sequence(300, dt=dt)
+    q_ref[200:, 2] += 0.02  # a jump: the servo takes over from here on
+    qd = np.gradient(q_ref, dt, axis=0)
+    qdd = np.gradient(qd, dt, axis=0)
+    start = tray_sim.data.qpos.copy()
+
+    # per-step servo
+    tray_sim.data.qpos[:] = start
+    mujoco.mj_forward(tray_sim.model, tray_sim.data)
+    servo = JacoServo(tray_sim.model, tray_sim.data)
+    ctrl_servo = []
+    for k in range(len(q_ref)):
+        servo.apply(q_ref[k], qd[k], qdd[k], fingers=0.5)
+        ctrl_servo.append(tray_sim.data.ctrl.copy())
+        mujoco.mj_step(tray_sim.model, tray_sim.data)
+    end_servo = tray_sim.data.qpos.copy()
+
+    # bulk commands (same start)
+    mujoco.mj_resetData(tray_sim.model, tray_sim.data)
+    tray_sim.data.qpos[:] = start
+    mujoco.mj_forward(tray_sim.model, tray_sim.data)
+    tray_sim.servo = JacoServo(tray_sim.model, tray_sim.data)
+    planned = tray_sim.plan_steps(q_ref, qd, qdd)
+    assert planned.count == 200
+    ctrl_bulk = []
+    for k in range(len(q_ref)):
+        if k < planned.count:
+            tray_sim.step_planned(planned, k, fingers=0.5)
+            ctrl_bulk.append(tray_sim.data.ctrl.copy())
+        else:
+            # the first step that breaks a limit goes to the servo itself
+            tray_sim.servo.apply(q_ref[k], qd[k], qdd[k], fingers=0.5)
+            ctrl_bulk.append(tray_sim.data.ctrl.copy())
+            mujoco.mj_step(tray_sim.model, tray_sim.data)
+    # equal up to float rounding (the servo adds v * dt back onto the previous command)
+    np.testing.assert_allclose(np.array(ctrl_bulk), np.array(ctrl_servo), rtol=0, atol=1e-9)
+    arm = tray_sim.indices.arm_qpos
+    np.testing.assert_allclose(tray_sim.data.qpos[arm], end_servo[arm], rtol=0, atol=1e-7)
+
+
+def test_passthrough_stops_at_the_first_step_over_a_limit():
+    from imfo_runtime.robot import ARM_SPEED_LIMIT
+
+    dt = 0.002
+    velocity = 0.5 * ARM_SPEED_LIMIT
+    q_ref = 3.0 + np.arange(1, 50)[:, None] * dt * velocity[None, :]
+    q_ref[29:, 0] += 0.05  # a jump: far over the speed limit
+    zeros = np.zeros((49, 6))
+    planned = passthrough_commands(np.full(6, 3.0), velocity, q_ref, zeros, zeros, dt=dt)
+    assert planned.count == 29
+    np.testing.assert_allclose(planned.step_velocity, np.broadcast_to(velocity, (29, 6)))
+    # from rest, the same ramp breaks the acceleration limit at once
+    assert passthrough_commands(np.full(6, 3.0), np.zeros(6), q_ref, zeros, zeros, dt=dt).count == 0
+
+
+# -- whole tasks on the simulated JACO --------------------------------------------------------------
+def _run(task, sim, reproducer, table, deadline, **kwargs):
+    events = []
+    result = execute_task(task, reproducer=reproducer, durations=table, sim=sim,
+                          deadline=deadline, emit=events.append, **kwargs)
+    return result, events
+
+
+def test_object_task_meets_its_deadline_and_places_the_cup(tray_sim, scaled_reproducer,
+                                                           duration_table):
+    result, events = _run(object_task("cup_1"), tray_sim, scaled_reproducer, duration_table, 27.0)
+    assert result.success, result.failure
+    assert result.actual_time == pytest.approx(27.0, rel=0.01)
+    assert result.placement_errors["cup_1"] < 0.02
+    kinds = [e.kind for e in events if e.kind != "jaco_state"]
+    assert kinds[:4] == ["decision", "latent", "action_start", "action_end"]
+    assert kinds[-1] == "task_done" and "grasp" in kinds
+    grasp = next(e for e in events if e.kind == "grasp")
+    assert grasp.success and grasp.fingers_in_contact >= 2 and grasp.lifted_by >= 0.02
+    states = [e for e in events if e.kind == "jaco_state"]
+    assert len(states) >= 0.9 * 27.0 / ExecutorConfig().state_period
+    # every event is plain data
+    json.dumps([e.to_dict() for e in events])
+    # the last action was asked for exactly the time left
+    last = [e for e in events if e.kind == "decision"][-1]
+    assert last.decision["commanded_duration"] == pytest.approx(27.0 - last.elapsed)
+
+
+def test_delay_is_compensated_by_faster_later_actions(generated_demos, duration_table):
+    from _fixtures_execution import ScaledDemoReproducer
+
+    from imfo_runtime.execution import TraySim
+
+    task = object_task("cup_2")
+    plain, _ = _run(task, TraySim(), ScaledDemoReproducer(generated_demos), duration_table, 33.0)
+    late = ActionDisturbance(delay_before=6.0)  # the cup is handed late, before the grasp
+    delayed, events = _run(task, TraySim(), ScaledDemoReproducer(generated_demos), duration_table,
+                           33.0, disturbances=(ActionDisturbance(), late))
+    assert plain.success and delayed.success
+    assert any(e.kind == "disturbance" and e.disturbance == "object_handed_late" for e in events)
+    # the grasp and the place were asked faster after the delay ...
+    for index in (1, 2):
+        assert delayed.actions[index].requested_duration < plain.actions[index].requested_duration - 2.0
+    # ... so the task still ends on time
+    assert delayed.actual_time == pytest.approx(33.0, rel=0.02)
+    assert delayed.actions[1].delay_before == 6.0
+
+
+def test_impossible_deadline_is_flagged_not_raised(tray_sim, scaled_reproducer, duration_table):
+    result, events = _run(object_task("cup_1"), tray_sim, scaled_reproducer, duration_table, 6.0)
+    decisions = [e.decision for e in events if e.kind == "decision"]
+    assert decisions and not any(d["feasible"] for d in decisions)
+    assert result.feasible is False
+    assert result.lateness > 5.0
+    done = events[-1]
+    assert done.kind == "task_done" and done.feasible is False
+
+
+def test_deadline_moved_mid_task_is_used_by_the_next_decision(tray_sim, scaled_reproducer,
+                                                              duration_table):
+    deadline = Deadline(40.0)
+    seen = []
+    for event in task_events(object_task("cup_1"), reproducer=scaled_reproducer,
+                             durations=duration_table, sim=tray_sim, deadline=deadline):
+        if event.kind == "decision":
+            seen.append(event.deadline)
+            if event.step == 1:
+                deadline.set(30.0)
+    assert seen == [40.0, 40.0, 30.0]
+
+
+def test_grasp_of_a_bumped_object_fails_and_ends_the_task(tray_sim, scaled_reproducer,
+                                                          duration_table):
+    bump = ActionDisturbance(bump=(0.0, -0.09, 0.0))  # knocked away as the hand closes
+    result, events = _run(object_task("cup_1"), tray_sim, scaled_reproducer, duration_table, 27.0,
+                          disturbances=(ActionDisturbance(), bump))
+    assert not result.success
+    assert "grasp of cup_1 failed" in result.failure
+    assert [a.kind for a in result.actions] == ["reach", "grasp"]
+    grasp = [e for e in events if e.kind == "grasp"]
+    assert len(grasp) == 1 and not grasp[0].success
+    assert events[-1].kind == "task_done" and events[-1].success is False
