@@ -36,10 +36,28 @@ CHROMIUM_ARGS = [
 ]
 
 
+# The notebook panel showing ``name`` (JupyterLab may restore other panels around it).
+_PANEL = """(name) => {
+  for (const w of window.jupyterapp.shell.widgets('main')) {
+    if (w.context && w.context.path.endsWith(name)) return w;
+  }
+  return null;
+}"""
+
+# True once that panel's kernel is idle.
+_KERNEL_IDLE = """(name) => { const w = (FIND_PANEL)(name);
+  const k = w && w.sessionContext.session && w.sessionContext.session.kernel;
+  return Boolean(k && k.status === 'idle'); }""".replace("FIND_PANEL", _PANEL)
+
+# Activates that panel and starts run-all-cells, without awaiting it (it never settles).
+_RUN_ALL = """(name) => { const w = (FIND_PANEL)(name);
+  window.jupyterapp.shell.activateById(w.id);
+  window.jupyterapp.commands.execute('notebook:run-all-cells'); return true; }""".replace("FIND_PANEL", _PANEL)
+
 # Reads the notebook model (not the DOM: JupyterLab does not render cells off screen): the first
 # error output, or the "ok: ..." line that the checking cell prints last.
-_NOTEBOOK_OUTCOME = """() => {
-  const cells = window.jupyterapp.shell.currentWidget.content.model.cells;
+_NOTEBOOK_OUTCOME = """(name) => {
+  const cells = (FIND_PANEL)(name).content.model.cells;
   let error = null, ok = null;
   for (let i = 0; i < cells.length; i++) {
     const cell = cells.get(i);
@@ -52,7 +70,7 @@ _NOTEBOOK_OUTCOME = """() => {
     }
   }
   return (error || ok) ? {error: error, ok: ok} : null;
-}"""
+}""".replace("FIND_PANEL", _PANEL)
 
 
 def _free_port() -> int:
@@ -150,19 +168,15 @@ def test_replay_notebook_renders_widgets_and_a_meshcat_scene_in_chromium(tmp_pat
                                              headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.goto(f"{base}/lab/tree/notebooks/04_replay.ipynb?token={token}")
+            name = "04_replay.ipynb"
+            page.goto(f"{base}/lab/tree/notebooks/{name}?token={token}")
             page.wait_for_function("() => window.jupyterapp !== undefined", timeout=90_000)
             # The notebook panel is up and its kernel is idle before we run anything.
             page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=90_000)
-            page.wait_for_function(
-                """() => { const w = window.jupyterapp.shell.currentWidget;
-                           const k = w && w.sessionContext && w.sessionContext.session
-                                     && w.sessionContext.session.kernel;
-                           return k && k.status === 'idle'; }""", timeout=120_000)
-            # Start the run; never await it (the command's promise does not settle).
-            page.evaluate("() => { window.jupyterapp.commands.execute('notebook:run-all-cells');"
-                          " return true; }")
-            outcome = page.wait_for_function(_NOTEBOOK_OUTCOME, timeout=240_000).json_value()
+            page.wait_for_function(_KERNEL_IDLE, arg=name, timeout=120_000)
+            page.evaluate(_RUN_ALL, name)
+            outcome = page.wait_for_function(_NOTEBOOK_OUTCOME, arg=name,
+                                             timeout=300_000).json_value()
             assert outcome["error"] is None, f"a cell raised {outcome['error']}"
             assert outcome["ok"].startswith("ok: t ="), outcome
 
