@@ -49,7 +49,6 @@ __all__ = [
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-DROP_WAIT_US = 20_000
 TX_QUEUE_BATCHES = 8
 QueuePolicy = Literal["drop_oldest", "drop_newest"]
 
@@ -95,10 +94,9 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     # reach one hub find each other's listen endpoints.
     overrides: list[tuple[str, Any]] = [("scouting/multicast/enabled", False)]
     if bus.config_file is None:
-        # State streams are sent with congestion control DROP; on a loaded machine Zenoh's TX
-        # task can be late by more than its default 1 ms wait, which dropped states at 500 Hz.
-        overrides += [("transport/link/tx/queue/congestion_control/drop/wait_before_drop",
-                       DROP_WAIT_US), ("transport/link/tx/queue/size/data", TX_QUEUE_BATCHES)]
+        # A deeper data queue absorbs bursts while Zenoh's TX task is starved on a loaded
+        # machine, so publishers block less often.
+        overrides.append(("transport/link/tx/queue/size/data", TX_QUEUE_BATCHES))
     mode = bus.mode or ("peer" if bus.config_file is None else None)
     if mode is not None:
         overrides.append(("mode", mode))
@@ -293,17 +291,19 @@ class JsonPublisher:
     Args:
         session: an open session.
         key_expr: the key.
-        drop_when_congested: True for high-rate streams (a slow network never stalls the control
-            loop); False blocks until sent (events, decisions, errors must not be lost).
+        drop_when_congested: True drops a message Zenoh cannot queue in time; False (what the
+            runtime uses) blocks until it is queued, so nothing is lost.
+        express: send at once instead of batching (lower latency for small, frequent messages).
     """
 
-    def __init__(self, session: zenoh.Session, key_expr: str, *, drop_when_congested: bool) -> None:
+    def __init__(self, session: zenoh.Session, key_expr: str, *, drop_when_congested: bool,
+                 express: bool = False) -> None:
         control = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
         self._publisher = session.declare_publisher(
             key_expr,
             encoding=zenoh.Encoding.APPLICATION_JSON,
             congestion_control=control,
-            express=drop_when_congested,
+            express=express,
         )
         self.key_expr = key_expr
         self.published = 0

@@ -31,8 +31,12 @@ from imfo_runtime.runtime.messages import (
 
 __all__ = ["Hub"]
 
-# High-rate streams drop under congestion so a slow link never stalls the control loop.
-_DROPPING_KEYS = ("state",)
+# Every stream blocks rather than drops under congestion: on a loaded machine Zenoh's TX task
+# can be starved for 100+ ms, and dropping then lost bursts of states. A subscriber that stops
+# reading stalls the publisher until Zenoh closes its link (block/wait_before_close, 5 s); the
+# paced clock then catches up. Express (no batching) keeps the state stream's latency low.
+_DROPPING_KEYS: tuple[str, ...] = ()
+_EXPRESS_KEYS = ("state",)
 
 
 class Hub:
@@ -65,7 +69,8 @@ class Hub:
         with self._lock:
             if name not in self._publishers:
                 self._publishers[name] = JsonPublisher(
-                    self.session, getattr(self.keys, name), drop_when_congested=name in _DROPPING_KEYS)
+                    self.session, getattr(self.keys, name),
+                    drop_when_congested=name in _DROPPING_KEYS, express=name in _EXPRESS_KEYS)
                 self._seqs[name] = itertools.count()
             return self._publishers[name]
 

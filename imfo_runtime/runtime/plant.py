@@ -44,6 +44,9 @@ class JacoPlant:
         period = 1.0 / rate_hz
         self.substeps = max(1, math.ceil(period / self.model.opt.timestep - 1e-9))
         self.model.opt.timestep = period / self.substeps
+        # Objects at rest sleep (no contact solving for a cup standing on the table) and wake
+        # when the hand touches them: ~5x cheaper idle steps, the same motion when touched.
+        self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self.period = period
         self.data = mujoco.MjData(self.model)
         jaco.reset_to_home(self.model, self.data)
@@ -55,16 +58,37 @@ class JacoPlant:
         self.finger_upper = float(np.max(jaco.FINGER_UPPER))
         self.finger_speed = float(np.min(jaco.FINGER_SPEED_LIMIT))
         self.servo = control.JacoServo(self.model, self.data)
+        self._control = control
+        self._command = self.servo.command
+        self._kv_over_kp = np.asarray(jaco.ARM_KV, dtype=np.float64) / np.asarray(jaco.ARM_KP)
+        self._kp = np.asarray(jaco.ARM_KP, dtype=np.float64)
 
     def step(self, q_from: Float[np.ndarray, "6"], q_to: Float[np.ndarray, "6"],
              fingers: float) -> None:
         """Move the servo reference from ``q_from`` to ``q_to`` (both inside the limits) over one
-        control period, interpolated per physics step, then advance MuJoCo that period."""
+        control period and advance MuJoCo that period.
+
+        The robot area's limited command (``control.servo_command``: position, speed and
+        acceleration limits) and its inverse-dynamics feed-forward are computed once per control
+        period; the actuator input is interpolated across the physics substeps
+        (``ctrl = q_cmd + (kv/kp) qd_cmd + tau_ff / kp``, as ``JacoServo.apply`` writes it).
+        """
+        control, ids = self._control, self.indices
         velocity = (q_to - q_from) / self.period
+        previous = self._command
+        command = control.servo_command(previous, q_to, dt=self.period, qd_ref=velocity,
+                                        fingers=fingers)
+        offset = self._kv_over_kp * command.qd + self.servo.feedforward_torque(command) / self._kp
+        step_q = command.q - previous.q
+        step_fingers = command.fingers - previous.fingers
+        ctrl = self.data.ctrl
         for substep in range(1, self.substeps + 1):
-            q_ref = q_from + (substep / self.substeps) * (q_to - q_from)
-            self.servo.apply(q_ref, velocity, fingers=fingers)
+            share = substep / self.substeps
+            ctrl[ids.arm_actuators] = previous.q + share * step_q + offset
+            ctrl[ids.finger_actuators] = previous.fingers + share * step_fingers
             self._mujoco.mj_step(self.model, self.data)
+        self._command = command
+        self.servo.command = command
 
     def reading(self) -> PlantReading:
         """The arm's joint positions, velocities, finger angles and grip-site position."""
@@ -83,6 +107,7 @@ class JacoPlant:
             "nq": int(self.model.nq),
             "physics_timestep_s": float(self.model.opt.timestep),
             "substeps": self.substeps,
-            "servo": "robot.control.JacoServo (limits, velocity + inverse-dynamics feed-forward)",
+            "sleeping_bodies": True,
+            "servo": "robot.control.servo_command + JacoServo feed-forward, once per control step",
         }
 

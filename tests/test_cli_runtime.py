@@ -1,0 +1,127 @@
+"""`imfo runtime`, `imfo listen`, `imfo send` as separate processes."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+
+import pytest
+from _fixtures_runtime import free_port, runtime_cli, subprocess_env
+
+from imfo_runtime.cli import build_parser, main
+from imfo_runtime.runtime import Client
+
+
+def _start(*args: str) -> subprocess.Popen:
+    process = subprocess.Popen(runtime_cli("runtime", *args), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, env=subprocess_env())
+    line = process.stderr.readline()
+    if "up on" not in line:
+        process.kill()
+        raise AssertionError(f"imfo runtime did not come up: {line}{process.stderr.read()}")
+    return process
+
+
+def _imfo(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(runtime_cli(*args), capture_output=True, text=True, timeout=timeout,
+                          env=subprocess_env())
+
+
+@pytest.fixture(scope="module")
+def running():
+    """One `imfo runtime --fast` subprocess for the send/listen cases of this module."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = _start("--fast", "--listen", endpoint)
+    yield endpoint
+    process.send_signal(signal.SIGTERM)
+    process.wait(10)
+
+
+def test_parser_has_the_documented_options():
+    parser = build_parser()
+    args = parser.parse_args(["runtime", "--nodes", "robot", "--for", "2", "--fast", "--rate", "500",
+                              "--listen", "tcp/127.0.0.1:1", "--prefix", "lab", "--robot-id", "j2"])
+    assert (args.nodes, args.run_for, args.clock, args.rate, args.listen, args.prefix,
+            args.robot_id) == ("robot", 2.0, "fast", 500.0, ["tcp/127.0.0.1:1"], "lab", "j2")
+    assert parser.parse_args(["runtime"]).clock == "realtime"
+    listen = parser.parse_args(["listen", "a/b", "c/**", "--json", "--count", "3"])
+    assert listen.keyexpr == ["a/b", "c/**"] and listen.json and listen.count == 3
+    with pytest.raises(SystemExit):
+        parser.parse_args(["runtime", "--fast", "--realtime"])
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_the_runtime_cleanly_within_one_second(signum):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = _start("--listen", endpoint)
+    with Client(connect=endpoint) as client:
+        deadline = time.monotonic() + 10
+        while len(client.alive_nodes(timeout_s=0.5)) < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert client.alive_nodes() == ["executor", "planner", "robot"]
+        sent = time.monotonic()
+        process.send_signal(signum)
+        status = process.wait(5)
+        took = time.monotonic() - sent
+        assert status == 0, process.stderr.read()
+        assert took < 1.0, f"exit took {took:.2f} s"
+        assert client.alive_nodes(timeout_s=0.5) == []
+    assert "Traceback" not in process.stderr.read()
+
+
+def test_a_second_runtime_on_a_taken_port_prints_one_line(running):
+    result = _imfo("runtime", "--listen", running, "--for", "1")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("imfo: error: cannot listen on " + running)
+    assert "address already in use" in lines[0]
+
+
+def test_run_for_exits_by_itself():
+    result = _imfo("runtime", "--nodes", "robot", "--fast", "--for", "3",
+                   "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert result.returncode == 0, result.stderr
+    assert "up on" in result.stderr
+
+
+def test_listen_prints_pretty_lines_and_json_lines(running):
+    pretty = _imfo("listen", "imfo/jaco1/jaco/state", "--count", "3", "--connect", running)
+    assert pretty.returncode == 0, pretty.stderr
+    lines = pretty.stdout.splitlines()
+    assert len(lines) == 3 and all(line.startswith("imfo/jaco1/jaco/state  jaco_state seq=") for line in lines)
+    assert "q=[" in lines[0] and "grip_pos=[" in lines[0]
+    as_json = _imfo("listen", "--json", "--count", "2", "--connect", running)
+    records = [json.loads(line) for line in as_json.stdout.splitlines()]
+    assert len(records) == 2 and all(r["key"].startswith("imfo/jaco1/") for r in records)
+
+
+def test_send_starts_a_task_and_reports_refusals(running):
+    ok = _imfo("send", "start", '{"object": "cup_2"}', "--deadline", "25", "--connect", running)
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.startswith("sent imfo/jaco1/cmd/start (command_id send-")
+    again = _imfo("send", "start", "--connect", running)
+    assert again.returncode == 1 and "task 'task-1' is running" in again.stderr
+    raw = _imfo("send", "goto", "--raw", "{definitely not json", "--connect", running)
+    assert raw.returncode == 1 and "JSON is malformed" in raw.stderr
+    limits = _imfo("send", "goto", "--q", "0", "0", "0", "0", "0", "0", "--connect", running)
+    assert limits.returncode == 1 and "joint_2 value 0" in limits.stderr
+    stop = _imfo("send", "stop", "--connect", running)
+    assert stop.returncode == 0, stop.stderr
+
+
+def test_send_refuses_bad_fields_before_connecting(capsys):
+    assert main(["send", "deadline", "--deadline", "-1", "--connect", "tcp/127.0.0.1:1"]) == 2
+    assert "deadline" in capsys.readouterr().err
+    assert main(["send", "start", "[1, 2]"]) == 2
+    assert "is not an object" in capsys.readouterr().err
+
+
+def test_send_without_a_runtime_fails_quickly_with_one_line():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    result = _imfo("send", "stop", "--connect", endpoint, "--timeout", "0.5")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        f"imfo: error: no runtime subscribes to imfo/jaco1/cmd/stop at {endpoint} (waited 0.5 s); "
+        "is `imfo runtime` running?"]
