@@ -258,3 +258,21 @@ async def test_access_control_example_lets_only_the_operator_send_commands(tmp_p
             assert events.events("task_start")[0].task_id == "from-operator"
     finally:
         await runtime.stop()
+
+
+async def test_the_notebook_client_api_follows_states_and_sends_deadlines(endpoint, start_runtime):
+    from imfo_runtime.errors import InputError
+    from imfo_runtime.runtime import send_deadline, subscribe_states
+
+    await start_runtime(endpoint, clock="fast")
+    states: list[JacoState] = []
+    handle = subscribe_states(states.append, connect=endpoint)
+    try:
+        await wait_until(lambda: len(states) >= 10, what="states through subscribe_states")
+        assert all(isinstance(s, JacoState) and len(s.q) == 6 for s in states[:10])
+        with pytest.raises(InputError, match="no task is running"):
+            await asyncio.to_thread(send_deadline, 12.0, connect=endpoint)
+        with pytest.raises(InputError, match="deadline -1"):
+            send_deadline(-1.0, connect=endpoint)
+    finally:
+        handle.close()

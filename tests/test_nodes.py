@@ -228,3 +228,32 @@ async def test_deadline_changed_mid_task_is_used_at_the_next_action(
     done = seen.events("task_done")[0].detail
     assert done["deadline"] == 30.0 and done["success"] is True
     assert abs(done["actual_time"] - 30.0) < 1.5
+
+
+async def test_the_execution_executor_runs_in_the_runtime_and_its_arm_is_mirrored(
+        endpoint, start_runtime, peer, collect):
+    from imfo_runtime.runtime.execution_runner import ExecutionTaskRunner
+
+    await start_runtime(endpoint, clock="fast", runner=ExecutionTaskRunner())
+    session = peer(endpoint)
+    seen = collect(session, KEYS.everything)
+    start = await wait_matching(session, KEYS.command("start"))
+    start.put(b'{"schema_version": 1, "object": "cup_1", "deadline": 40, "task_id": "ex"}')
+    await wait_until(lambda: seen.of(Decision, task_id="ex"), timeout=30, what="a decision")
+    send_command(session, KEYS.command("deadline"), b'{"schema_version": 1, "deadline": 26}')
+    await wait_until(lambda: seen.events("task_done"), timeout=90, what="task_done")
+    decisions = seen.of(Decision, task_id="ex")
+    assert [d.kind for d in decisions] == ["reach", "grasp", "place"][:len(decisions)]
+    assert decisions[0].deadline == 40.0 and all(d.deadline == 26.0 for d in decisions[1:])
+    assert all(d.node == "executor" for d in decisions)
+    trajectories = seen.of(LatentTrajectory, task_id="ex")
+    assert trajectories and all(t.source == "posture-min-jerk" for t in trajectories)
+    assert seen.events("grasp") and "fingers_in_contact" in seen.events("grasp")[0].detail
+    assert seen.events("task_done")[0].detail["deadline"] == 26.0
+    mirrored = [s for s in seen.of(JacoState) if s.track_id == "ex-arm"]
+    assert len(mirrored) > 100
+    q = np.array([s.q for s in mirrored])
+    assert np.max(np.ptp(q, axis=0)) > 0.3  # the robot node's arm followed the task
+    assert len(seen.events("track_started")) == 1  # followed silently, not one motion per state
+    await wait_until(lambda: seen.events("track_finished"), what="the end of the mirror stream")
+    assert seen.events("track_finished")[0].detail["track_id"] == "ex-arm"

@@ -40,6 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--model", type=Path, default=None,
                      help="trained IMFO model: the executor reproduces actions through its latent "
                           "spaces (needs --demos for the demonstrated human actions)")
+    run.add_argument("--executor", default="auto", choices=("auto", "builtin", "execution"),
+                     help="task runner: imfo_runtime.execution's executor (grasp checks, own work "
+                          "cell mirrored on the robot node) or the built-in one (planner node + "
+                          "robot node); auto = execution with --model, else builtin")
     run.set_defaults(handler=_run_runtime)
 
     listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
@@ -99,7 +103,8 @@ def _run_runtime(args: argparse.Namespace) -> int:
 
     nodes = parse_node_list(args.nodes)
     plan, plan_info = planner_from_demos(args.demos) if "planner" in nodes else (None, None)
-    runner, runner_info = (runner_from_model(model_path=args.model, demos_path=args.demos)
+    runner, runner_info = (runner_from_model(model_path=args.model, demos_path=args.demos,
+                                             executor=args.executor)
                            if "executor" in nodes else (None, None))
     config = RuntimeConfig(
         nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,

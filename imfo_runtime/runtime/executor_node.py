@@ -126,24 +126,29 @@ class _Session:
 
     async def track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
                     fingers: np.ndarray | None = None) -> Mapping[str, Any]:
-        from imfo_runtime.robot.jaco import FINGER_LOWER, FINGER_UPPER, clip_to_limits
-
         node = self._node
         future = node.waiters.expect(track_id)
-        command = Track(
-            schema_version=SCHEMA_VERSION, command_id=track_id, track_id=track_id,
-            times=tuple(np.asarray(times, dtype=np.float64).tolist()),
-            q=tuple(tuple(row) for row in clip_to_limits(q).tolist()),
-            fingers=() if fingers is None else tuple(np.clip(
-                np.asarray(fingers, dtype=np.float64).reshape(-1), float(np.min(FINGER_LOWER)),
-                float(np.max(FINGER_UPPER))).tolist()))
-        put_json(node.hub.session, node.hub.keys.command("track"), command)
+        self.send_track(track_id=track_id, times=times, q=q, fingers=fingers)
         try:
             return await asyncio.wait_for(future, float(times[-1]) + TRACK_MARGIN_S)
         except TimeoutError:
             raise TaskFailure(f"robot node did not finish {track_id} in time (is one running?)") from None
         finally:
             node.waiters.forget(track_id)
+
+    def send_track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
+                   fingers: np.ndarray | None = None, stream: bool = False) -> None:
+        from imfo_runtime.robot.jaco import FINGER_LOWER, FINGER_UPPER, clip_to_limits
+
+        node = self._node
+        command = Track(
+            schema_version=SCHEMA_VERSION, command_id=track_id, track_id=track_id,
+            times=tuple(np.asarray(times, dtype=np.float64).tolist()),
+            q=tuple(tuple(row) for row in clip_to_limits(q).tolist()),
+            fingers=() if fingers is None else tuple(np.clip(
+                np.asarray(fingers, dtype=np.float64).reshape(-1), float(np.min(FINGER_LOWER)),
+                float(np.max(FINGER_UPPER))).tolist()), stream=stream)
+        put_json(node.hub.session, node.hub.keys.command("track"), command)
 
     def set_deadline(self, seconds: float) -> float:
         previous, self._deadline = self._deadline, float(seconds)

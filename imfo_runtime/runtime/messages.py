@@ -218,12 +218,17 @@ class GoTo(Command):
 
 
 class Track(Command):
-    """``cmd/track``: follow a joint trajectory (times in s from now, q in rad)."""
+    """``cmd/track``: follow a joint trajectory (times in s from now, q in rad).
+
+    ``stream``: part of a stream of updates under one ``track_id``: each replaces the motion
+    silently and the arm holds the last frame until a non-stream track with that id ends it.
+    """
 
     track_id: Identifier
     times: Annotated[tuple[Seconds, ...], msgspec.Meta(min_length=1, max_length=MAX_FRAMES)]
     q: Annotated[tuple[Vector6, ...], msgspec.Meta(min_length=1, max_length=MAX_FRAMES)]
     fingers: Annotated[tuple[Angle, ...], msgspec.Meta(max_length=MAX_FRAMES)] = ()
+    stream: bool = False
 
 
 COMMAND_TYPES: dict[str, type[Command]] = {

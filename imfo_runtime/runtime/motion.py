@@ -70,6 +70,8 @@ class Motion(NamedTuple):
     times: Float[np.ndarray, " T"]
     q: Float[np.ndarray, "T 6"]
     fingers: Float[np.ndarray, " T"] | None
+    stream: bool = False
+    """A streamed motion never finishes by itself (it holds its last frame)."""
 
     @property
     def duration(self) -> float:
@@ -91,7 +93,7 @@ def sample_motion(motion: Motion, sim_time: float) -> MotionSample:
     times = motion.times
     q = np.array([np.interp(t, times, motion.q[:, j]) for j in range(6)])
     fingers = None if motion.fingers is None else float(np.interp(t, times, motion.fingers))
-    return MotionSample(q, fingers, finished=t >= motion.duration)
+    return MotionSample(q, fingers, finished=t >= motion.duration and not motion.stream)
 
 
 def minimum_jerk_profile(s: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:

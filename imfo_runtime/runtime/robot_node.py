@@ -51,6 +51,7 @@ class RobotNode:
         self.target = reading.q.copy()
         self.finger_target = float(np.mean(reading.fingers))
         self.motion: Motion | None = None
+        self._stream_origin: float | None = None
         self.speed_scale = 1.0
         self.steps = 0
         self.late_steps = 0
@@ -115,13 +116,21 @@ class RobotNode:
             fingers = np.asarray(command.fingers, dtype=np.float64) if command.fingers else None
             motion = Motion(track_id=command.track_id, start=now,
                             times=np.asarray(command.times, dtype=np.float64),
-                            q=np.asarray(command.q, dtype=np.float64), fingers=fingers)
+                            q=np.asarray(command.q, dtype=np.float64), fingers=fingers,
+                            stream=command.stream)
             self._begin(motion)
 
     def _speed_limit(self) -> np.ndarray:
         return self.plant.speed_limit * self.speed_scale
 
     def _begin(self, motion: Motion) -> None:
+        current = self.motion
+        if current is not None and current.track_id == motion.track_id and current.stream:
+            # A stream update: same id, no events; the stream's first start is kept for the end.
+            if self._stream_origin is None:
+                self._stream_origin = current.start
+            self.motion = motion
+            return
         self._end_motion("track_replaced", detail={"by": motion.track_id})
         self.motion = motion
         self.hub.publish_event(node=self.name, event="track_started",
@@ -133,11 +142,13 @@ class RobotNode:
         if motion is None:
             return
         self.motion = None
+        started = motion.start if self._stream_origin is None else self._stream_origin
+        self._stream_origin = None
         reading = self.plant.reading()
         self.hub.publish_event(node=self.name, event=event, detail={
             "track_id": motion.track_id,
-            "started": motion.start,
-            "elapsed": self.hub.clock.sim_time - motion.start,
+            "started": started,
+            "elapsed": self.hub.clock.sim_time - started,
             "final_error": float(np.max(np.abs(reading.q - motion.q[-1]))),
             **detail,
         })

@@ -69,6 +69,11 @@ class TaskSession(Protocol):
         """Have the robot node follow a trajectory; returns its ``track_finished`` detail."""
         ...
 
+    def send_track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
+                   fingers: np.ndarray | None = None, stream: bool = False) -> None:
+        """Send a trajectory to the robot node without waiting (``stream``: see ``Track``)."""
+        ...
+
     def emit(self, record: Any) -> None:
         """Publish a plain record (``kind`` tag: ``decision``, ``latent``, anything else -> event)."""
         ...

@@ -1,10 +1,11 @@
 """What the runtime plugs into its nodes: the planner's durations and the executor's reproducer.
 
 - Planner: fuzzy durations from a demo file's durations (``--demos``), else nominal ones.
-- Executor: with an IMFO model (``--model`` + ``--demos``) actions are reproduced through the
-  latent spaces (``imfo_runtime.execution.reproducer.LatentReproducer``: HAS -> HLS -> RLS ->
-  RAS at the planner's duration), the start moved onto the arm's actual pose; without one, the
-  built-in posture reproduction (no latent paths).
+- Executor: ``imfo_runtime.execution``'s executor (``--executor execution``; the default with
+  ``--model``) or the built-in runner. With an IMFO model (``--model`` + ``--demos``) actions are
+  reproduced through the latent spaces (``execution.reproducer.LatentReproducer``: HAS -> HLS ->
+  RLS -> RAS at the planned duration); without one, a joint-space posture reproduction (no
+  latent paths).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.planner_node import PlanFunction, demo_duration_table, timing_planner
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, Reproduction
 
-__all__ = ["LatentModelReproducer", "planner_from_demos", "runner_from_model"]
+__all__ = ["EXECUTORS", "LatentModelReproducer", "planner_from_demos", "runner_from_model"]
 
 _FINGER_SCHEDULE = {"reach": (0.15, 0.15), "grasp": (0.15, 1.0), "place": (1.0, 0.15)}
 
@@ -77,25 +78,59 @@ class LatentModelReproducer:
         }
 
 
-def runner_from_model(*, model_path: Path | None, demos_path: Path | None
-                      ) -> tuple[PlannedTaskRunner, dict[str, Any]]:
-    """The executor's task runner and its description for status replies.
+EXECUTORS = ("auto", "builtin", "execution")
+
+
+def runner_from_model(*, model_path: Path | None, demos_path: Path | None,
+                      executor: str = "auto") -> tuple[Any, dict[str, Any]]:
+    """The executor node's task runner and its description for status replies.
+
+    Args:
+        model_path: a trained IMFO model (None: no latent model).
+        demos_path: the demonstrations (their human actions are reproduced; their durations
+            build the fuzzy durations).
+        executor: ``"builtin"`` (:class:`PlannedTaskRunner`: the planner node decides, the robot
+            node tracks), ``"execution"`` (``imfo_runtime.execution``'s executor on its own work
+            cell with grasp checks, mirrored onto the robot node), or ``"auto"``: execution when
+            a model is given, else builtin.
 
     Raises:
-        InputError: a model without ``--demos`` (the human actions to reproduce come from them).
+        InputError: a model without ``--demos``, or an unknown executor.
     """
-    if model_path is None:
-        return (PlannedTaskRunner(reproducer=PostureReproducer()),
-                {"runner": "PlannedTaskRunner", "reproducer": PostureReproducer.source,
-                 "model": None})
-    if demos_path is None:
+    if executor not in EXECUTORS:
+        raise InputError(f"--executor {executor!r}: choose one of {', '.join(EXECUTORS)}")
+    if model_path is not None and demos_path is None:
         raise InputError(f"--model {model_path}: also give --demos (the demonstrated actions "
                          "the model reproduces)")
-    from imfo_runtime.demos.io import load_demos
-    from imfo_runtime.learning import load_model
+    chosen = executor if executor != "auto" else ("execution" if model_path else "builtin")
+    model = demos = None
+    if demos_path is not None:
+        from imfo_runtime.demos.io import load_demos
 
-    model = load_model(model_path)
-    demos = load_demos(demos_path)
-    info = {"runner": "PlannedTaskRunner", "reproducer": LatentModelReproducer.source,
-            "model": str(model_path), "demos": str(demos_path)}
-    return PlannedTaskRunner(reproducer=LatentModelReproducer(model, demos)), info
+        demos = load_demos(demos_path)
+    if model_path is not None:
+        from imfo_runtime.learning import load_model
+
+        model = load_model(model_path)
+    info: dict[str, Any] = {"model": None if model_path is None else str(model_path),
+                            "demos": None if demos_path is None else str(demos_path)}
+    if chosen == "builtin":
+        reproducer = LatentModelReproducer(model, demos) if model is not None else PostureReproducer()
+        info.update(runner="PlannedTaskRunner", reproducer=reproducer.source)
+        return PlannedTaskRunner(reproducer=reproducer), info
+    from imfo_runtime.runtime.execution_runner import ExecutionTaskRunner, StraightReproducer
+
+    durations = None
+    if demos is not None:
+        from imfo_runtime.timing import DurationTable
+
+        durations = DurationTable.from_actions(demos.actions)
+    if model is not None:
+        from imfo_runtime.execution.reproducer import LatentReproducer
+
+        runner = ExecutionTaskRunner(reproducer=LatentReproducer(model, demos), durations=durations,
+                                     source=LatentModelReproducer.source)
+    else:
+        runner = ExecutionTaskRunner(reproducer=StraightReproducer(), durations=durations)
+    info.update(runner="ExecutionTaskRunner (imfo_runtime.execution)", reproducer=runner.source)
+    return runner, info
