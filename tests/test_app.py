@@ -276,3 +276,35 @@ async def test_the_notebook_client_api_follows_states_and_sends_deadlines(endpoi
             send_deadline(-1.0, connect=endpoint)
     finally:
         handle.close()
+
+
+@pytest.mark.slow
+async def test_a_trained_latent_model_drives_the_executor(endpoint, start_runtime, peer, collect,
+                                                          tmp_path):
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.synth import generate_demos
+    from imfo_runtime.learning.model import save_model, train_imfo
+    from imfo_runtime.runtime.messages import LatentTrajectory
+    from imfo_runtime.runtime.wiring import runner_from_model
+
+    demos = generate_demos(seed=0, per_speed=3, frames=30)
+    model = train_imfo(demos, seed=0, num_steps=30, num_inducing=20, inverse_samples=200,
+                       inverse_heldout=50)
+    demos_path, model_path = tmp_path / "demos.npz", tmp_path / "model.npz"
+    save_demos(demos, demos_path)
+    save_model(model, model_path)
+    runner, info = runner_from_model(model_path=model_path, demos_path=demos_path,
+                                     executor="builtin")
+    assert info["reproducer"] == "imfo-latent"
+    await start_runtime(endpoint, clock="fast", runner=runner, runner_info=info)
+    seen = collect(peer(endpoint), KEYS.everything)
+    start = await wait_matching(peer(endpoint), KEYS.command("start"))
+    start.put(b'{"schema_version": 1, "object": "cup_1", "deadline": 30}')
+    await wait_until(lambda: seen.events("task_done"), timeout=300, what="task_done")
+    trajectories = seen.of(LatentTrajectory)
+    assert [t.kind for t in trajectories] == ["reach", "grasp", "place"]
+    for trajectory in trajectories:
+        assert trajectory.source == "imfo-latent"
+        hls = np.asarray(trajectory.hls)
+        assert hls.shape == (len(trajectory.times), 2) and np.ptp(hls, axis=0).max() > 0
+        assert np.asarray(trajectory.rls).shape == hls.shape

@@ -80,7 +80,7 @@ def test_a_second_runtime_on_a_taken_port_prints_one_line(running):
 
 
 def test_run_for_exits_by_itself():
-    result = _imfo("runtime", "--nodes", "robot", "--fast", "--for", "3",
+    result = _imfo("runtime", "--nodes", "robot", "--fast", "--for", "1",
                    "--listen", f"tcp/127.0.0.1:{free_port()}")
     assert result.returncode == 0, result.stderr
     assert "up on" in result.stderr
@@ -125,3 +125,13 @@ def test_send_without_a_runtime_fails_quickly_with_one_line():
     assert result.stderr.strip().splitlines() == [
         f"imfo: error: no runtime subscribes to imfo/jaco1/cmd/stop at {endpoint} (waited 0.5 s); "
         "is `imfo runtime` running?"]
+
+
+def test_listen_stops_cleanly_on_sigterm(running):
+    process = subprocess.Popen(runtime_cli("listen", "imfo/jaco1/jaco/state", "--connect", running),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=subprocess_env())
+    assert process.stdout.readline().startswith("imfo/jaco1/jaco/state")
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(5) == 0
+    assert "Traceback" not in process.stderr.read()

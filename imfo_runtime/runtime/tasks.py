@@ -13,6 +13,7 @@ reproduces the action at the decided duration, and has the robot node track it.
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
@@ -163,7 +164,9 @@ class PlannedTaskRunner:
             feasible = feasible and decision.feasible
             duration = float(decision.duration)
             q_start = session.current_q()
-            reproduction = self.reproducer(kind, target, duration, q_start)
+            # In a thread: a latent reproduction (JAX) can take seconds the first time, and the
+            # robot node must keep its control rate meanwhile.
+            reproduction = await asyncio.to_thread(self.reproducer, kind, target, duration, q_start)
             times = np.asarray(reproduction["times"], dtype=np.float64)
             times = times - times[0]
             started = session.elapsed()

@@ -109,7 +109,7 @@ def runner_from_model(*, model_path: Path | None, demos_path: Path | None,
 
         demos = load_demos(demos_path)
     if model_path is not None:
-        from imfo_runtime.learning import load_model
+        from imfo_runtime.learning.model import load_model
 
         model = load_model(model_path)
     info: dict[str, Any] = {"model": None if model_path is None else str(model_path),
