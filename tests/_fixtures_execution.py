@@ -24,6 +24,9 @@ class ScaledDemoReproducer:
                 self.actions[key] = action
         self.calls: list[tuple[str, str, float]] = []
 
+    def reference_joints(self, step):
+        return self.actions[(step.kind, step.target)].ras[:, :6].copy()
+
     def __call__(self, step, duration: float):
         action = self.actions[(step.kind, step.target)]
         self.calls.append((step.kind, step.target, float(duration)))

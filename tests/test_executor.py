@@ -254,17 +254,17 @@ def test_delay_is_compensated_by_faster_later_actions(generated_demos, duration_
     from imfo_runtime.execution import TraySim
 
     task = object_task("cup_2")
-    plain, _ = _run(task, TraySim(), ScaledDemoReproducer(generated_demos), duration_table, 33.0)
+    plain, _ = _run(task, TraySim(), ScaledDemoReproducer(generated_demos), duration_table, 40.0)
     late = ActionDisturbance(delay_before=6.0)  # the cup is handed late, before the grasp
     delayed, events = _run(task, TraySim(), ScaledDemoReproducer(generated_demos), duration_table,
-                           33.0, disturbances=(ActionDisturbance(), late))
+                           40.0, disturbances=(ActionDisturbance(), late))
     assert plain.success and delayed.success
     assert any(e.kind == "disturbance" and e.disturbance == "object_handed_late" for e in events)
     # the grasp and the place were asked faster after the delay ...
     for index in (1, 2):
         assert delayed.actions[index].requested_duration < plain.actions[index].requested_duration - 2.0
     # ... so the task still ends on time
-    assert delayed.actual_time == pytest.approx(33.0, rel=0.02)
+    assert delayed.actual_time == pytest.approx(40.0, rel=0.02)
     assert delayed.actions[1].delay_before == 6.0
 
 

@@ -40,6 +40,7 @@ from imfo_runtime.execution.events import (
     LatentTrajectory,
     TaskDone,
 )
+from imfo_runtime.execution.feasibility import floored_durations, motion_floor
 from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.policy import commanded_duration, matching_speed
@@ -54,7 +55,14 @@ from imfo_runtime.execution.retarget import (
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
 
-__all__ = ["ActionRecord", "ExecutorConfig", "TaskResult", "execute_task", "task_events"]
+__all__ = [
+    "ActionRecord",
+    "ExecutorConfig",
+    "TaskResult",
+    "duration_floors",
+    "execute_task",
+    "task_events",
+]
 
 
 @dataclass(frozen=True)
@@ -63,10 +71,12 @@ class ExecutorConfig:
 
     duration_policy: str = "fill"
     """"fill" (scale the planner's plan onto the deadline) or "planner" (its duration as is)."""
-    close_time: float = 1.3
+    close_time: float = 1.6
     """The fingers start closing this long before a grasp action ends."""
-    grasp_hold: float = 0.4
+    grasp_hold: float = 0.5
     """A grasp's arm motion ends this long before the action (the fingers finish closing)."""
+    contact_window: float = 0.3
+    """Finger contacts during this last part of a grasp count for the closing verdict."""
     release_time: float = 0.6
     """After a place's arm motion the fingers open for this long (arm still)."""
     retreat_time: float = 0.8
@@ -269,9 +279,11 @@ def task_events(
                 sim, np.array([0.0, disturbance.delay_before]),
                 np.stack([sim.servo.command.q] * 2), fingers=lambda _t: None,
                 state_period=config.state_period, pacer=pacer)
-        remaining = durations.task(kinds[index:])
+        floors = duration_floors(reproducer, task.steps[index:], sim, config)
+        remaining = floored_durations(durations.task(kinds[index:]), floors)
         elapsed = sim.time - state.start
-        min_duration = _fastest(reproducer, step)
+        fastest = _fastest(reproducer, step)
+        min_duration = max(fastest or 0.0, floors[0]) or None
         decision = planner(remaining=remaining, deadline=deadline.value, elapsed=elapsed,
                            action_index=index, min_duration=min_duration)
         duration = commanded_duration(decision, remaining[0], policy=config.duration_policy,
@@ -305,6 +317,38 @@ def task_events(
     return (yield from _finish(state, sim, deadline))
 
 
+def _hold_time(kind: str, config: ExecutorConfig) -> float:
+    return {"reach": 0.0, "grasp": config.grasp_hold,
+            "place": config.release_time + config.retreat_time}[kind]
+
+
+def duration_floors(reproducer: Reproducer, steps: Sequence[ActionStep], sim: TraySim,
+                    config: ExecutorConfig = ExecutorConfig()) -> list[float]:
+    """Physical lower bounds (s) of the durations of ``steps``, run from the arm's pose now.
+
+    Each is the minimum-jerk bound (:func:`motion_floor`) of the larger of the joint motion the
+    demonstration makes and the one from where the arm will be (the previous step's
+    demonstrated end; the arm's command for the first), plus the action's finger phases.
+    Zeros when the reproducer has no ``reference_joints``.
+    """
+    reference = getattr(reproducer, "reference_joints", None)
+    if reference is None:
+        return [0.0] * len(steps)
+    q_prev = sim.servo.command.q.copy()
+    floors = []
+    for step in steps:
+        joints = np.asarray(reference(step), dtype=float)
+        motion = max(motion_floor(q_prev, joints[-1], speed_limit=sim.speed_limit,
+                                  accel_limit=sim.accel_limit, continuous=sim.continuous,
+                                  margin=config.speed_margin),
+                     motion_floor(joints[0], joints[-1], speed_limit=sim.speed_limit,
+                                  accel_limit=sim.accel_limit, continuous=sim.continuous,
+                                  margin=config.speed_margin))
+        floors.append(motion + _hold_time(step.kind, config))
+        q_prev = joints[-1]
+    return floors
+
+
 def _fastest(reproducer: Reproducer, step: ActionStep) -> float | None:
     fastest = getattr(reproducer, "fastest_duration", None)
     return None if fastest is None else float(fastest(step))
@@ -322,8 +366,7 @@ def _run_action(task, index, step, rep, duration, speed, disturbance, sim, state
     started = sim.time
     goal = _goal(sim, state, step, rep, config)
     fitted, ik_error, fit = _fit_reference(sim, step, rep, goal)
-    hold = {"reach": 0.0, "grasp": config.grasp_hold,
-            "place": config.release_time + config.retreat_time}[step.kind]
+    hold = _hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)
     ratio = dynamic_ratio(times, fitted, speed_limit=sim.speed_limit,
@@ -372,8 +415,11 @@ def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, 
 
     motion = float(times[-1])
     close_from = motion + hold - config.close_time
+    window_from = motion + hold - config.contact_window
     rate = disturbance.rate_factor
     bumped = [disturbance.bump is None]
+    observer = GraspObserver(sim.model, body_id=sim.object_body(step.target),
+                             grip_site=sim.indices.grip_site, criteria=config.criteria)
 
     def fingers(t_ref: float):
         return closure if t_ref >= close_from else FINGER_OPEN
@@ -382,6 +428,8 @@ def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, 
         if not bumped[0] and t_ref >= close_from:
             sim.displace_object(step.target, np.asarray(disturbance.bump))
             bumped[0] = True
+        if t_ref >= window_from:
+            observer.watch(sim.data)
         return False
 
     yield from play_reference(sim, times, fitted, fingers=fingers, rate_factor=rate,
@@ -390,8 +438,6 @@ def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, 
         yield from play_reference(sim, np.array([motion, motion + hold]),
                                   np.stack([fitted[-1]] * 2), fingers=fingers, rate_factor=rate,
                                   state_period=config.state_period, pacer=pacer, watch=watch)
-    observer = GraspObserver(sim.model, body_id=sim.object_body(step.target),
-                             grip_site=sim.indices.grip_site, criteria=config.criteria)
     verdict = observer.closed(sim.data)
     state.observer = observer
     if not verdict.success:

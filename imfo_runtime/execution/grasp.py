@@ -97,8 +97,10 @@ def finger_contacts(
 class GraspObserver:
     """Watches one grasp: remembers the object's rest height and pose in the hand at closing.
 
-    Use: :meth:`closed` when the fingers have closed (before lifting), then :meth:`check` at any
-    later moment (after the hand has lifted, and before release) for the verdict.
+    Use: :meth:`watch` at each physics step of the last moments of the closing (a finger that
+    touched the object then counts: contacts flicker while a pushed object settles between the
+    fingers), :meth:`closed` when the fingers have closed (before lifting), then :meth:`check` at
+    any later moment (after the hand has lifted, and before release) for the verdict.
     """
 
     def __init__(
@@ -116,17 +118,26 @@ class GraspObserver:
         self._fingers = finger_geom_sets(model)
         self._rest_z: float | None = None
         self._in_hand: Float[np.ndarray, "3"] | None = None
+        self._touched = [False, False, False]
+
+    def watch(self, data: mujoco.MjData) -> None:
+        """Remember which fingers touch the object now (call during the closing)."""
+        touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
+        self._touched = [a or b for a, b in zip(self._touched, touching, strict=True)]
 
     def _object_in_hand(self, data: mujoco.MjData) -> np.ndarray:
         site_rot = data.site_xmat[self.grip_site].reshape(3, 3)
         return site_rot.T @ (data.xpos[self.body_id] - data.site_xpos[self.grip_site])
 
     def closed(self, data: mujoco.MjData, *, rest_z: float | None = None) -> GraspCheck:
-        """Record the grasp as the fingers close; return the contact part of the verdict."""
+        """Record the grasp as the fingers close; return the contact part of the verdict.
+
+        A finger counts when it touches the object now or touched it since :meth:`watch` began.
+        """
         self._rest_z = float(data.xpos[self.body_id][2]) if rest_z is None else float(rest_z)
         self._in_hand = self._object_in_hand(data)
-        touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
-        count = int(sum(touching))
+        self.watch(data)
+        count = int(sum(self._touched))
         ok = count >= self.criteria.min_fingers
         return GraspCheck(
             success=ok, fingers_in_contact=count, lifted_by=0.0, slip=0.0,

@@ -42,7 +42,12 @@ class ReproducedAction:
 
 
 class Reproducer(Protocol):
-    """A callable giving the joint trajectory of ``step`` lasting ``duration`` seconds."""
+    """A callable giving the joint trajectory of ``step`` lasting ``duration`` seconds.
+
+    Optional methods the executor uses when present: ``fastest_duration(step)`` (seconds; the
+    planner's ``min_duration``) and ``reference_joints(step)`` ((T, 6) demonstrated joints; the
+    feasibility floors of :mod:`imfo_runtime.execution.feasibility`).
+    """
 
     def __call__(self, step: ActionStep, duration: float) -> Any:  # pragma: no cover - protocol
         ...
@@ -103,6 +108,10 @@ class LatentReproducer:
             raise InputError(
                 f"no demonstration of {step.kind!r} on {step.target!r}; demonstrated: {known}"
             ) from None
+
+    def reference_joints(self, step: ActionStep) -> np.ndarray:
+        """(T, 6) demonstrated JACO joints of ``step`` (for the executor's feasibility floors)."""
+        return np.asarray(self.reference_action(step).ras[:, :6], dtype=float)
 
     def fastest_duration(self, step: ActionStep) -> float:
         """The fastest duration (s) the JACO can reproduce ``step`` at (cached per step).

@@ -34,7 +34,12 @@ from imfo_runtime.execution.disturbances import (
     draw_object_offsets,
 )
 from imfo_runtime.execution.events import ActionEnded, Event, TaskDone, TrayDone
-from imfo_runtime.execution.executor import ExecutorConfig, TaskResult, task_events
+from imfo_runtime.execution.executor import (
+    ExecutorConfig,
+    TaskResult,
+    duration_floors,
+    task_events,
+)
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import Deadline, tray_task
 
@@ -179,8 +184,12 @@ def latent_setup(model: Any, demos: Any) -> tuple[Any, Any]:
     return LatentReproducer(model, demos), DurationTable.from_actions(demos)
 
 
-def _fastest_tray(durations: Any, kinds: list[str]) -> float:
-    return float(sum(min(t.p for t in durations.speeds(kind).values()) for kind in kinds))
+def _fastest_tray(durations: Any, reproducer: Any, task: Any, sim: TraySim,
+                  executor_config: ExecutorConfig) -> float:
+    """The fastest the tray can be filled from here: learned fastest or physical floor, per step."""
+    floors = duration_floors(reproducer, task.steps, sim, executor_config)
+    return float(sum(max(min(t.p for t in durations.speeds(step.kind).values()), floor)
+                     for step, floor in zip(task.steps, floors, strict=True)))
 
 
 def _customer_gaps(config: ScenarioConfig, reps: int, rng: np.random.Generator):
@@ -229,8 +238,6 @@ def run_tray_scenario(
     sim = sim if sim is not None else TraySim()
     sim.reset()
     task = tray_task(config.objects)
-    kinds = [s.kind for s in task.steps]
-    min_deadline = 1.02 * _fastest_tray(durations, kinds)
     gaps, early_index, advance = _customer_gaps(config, reps, rng)
     queue = init_queue()
     trays: list[TrayRecord] = []
@@ -238,6 +245,8 @@ def run_tray_scenario(
     for rep in range(reps):
         requested = gaps[rep]
         carried = queue.carried_latency
+        # A queue far behind asks at most the fastest this tray can physically be filled.
+        min_deadline = 1.02 * _fastest_tray(durations, reproducer, task, sim, executor_config)
         c_max = task_deadline(queue, requested=requested, min_deadline=min_deadline)
         early_by = advance if rep == early_index else 0.0
         retries, dropped, failures = 0, 0.0, []
