@@ -61,8 +61,8 @@ class TrainSettings:
 
 # Small settings for the notebooks (02 trains with them, 04 and 05 reuse or retrain that model):
 # about a minute on two cores. The paper's figures want more steps, inducing points and M = 50.
-NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=60, num_inducing=40,
-                                  inverse_samples=300, inverse_heldout=60, eval_perturbations=2)
+NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=150, num_inducing=60,
+                                  inverse_samples=500, inverse_heldout=100, eval_perturbations=2)
 
 
 class _Stopped(Exception):
