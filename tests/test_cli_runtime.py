@@ -31,9 +31,9 @@ def _imfo(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def running():
-    """One `imfo runtime --fast` subprocess for the send/listen cases of this module."""
+    """One `imfo runtime` subprocess (paced: a task outlasts the CLI calls) for this module."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    process = _start("--fast", "--listen", endpoint)
+    process = _start("--listen", endpoint)
     yield endpoint
     process.send_signal(signal.SIGTERM)
     process.wait(10)

@@ -257,3 +257,31 @@ async def test_the_execution_executor_runs_in_the_runtime_and_its_arm_is_mirrore
     assert len(seen.events("track_started")) == 1  # followed silently, not one motion per state
     await wait_until(lambda: seen.events("track_finished"), what="the end of the mirror stream")
     assert seen.events("track_finished")[0].detail["track_id"] == "ex-arm"
+
+
+async def test_a_full_command_queue_drops_the_newest_command_and_answers_it(endpoint, peer, collect):
+    from imfo_runtime.runtime.bus import BusConfig, open_session
+    from imfo_runtime.runtime.clock import Clock
+    from imfo_runtime.runtime.commands import CommandGate
+    from imfo_runtime.runtime.hub import Hub
+    from imfo_runtime.runtime.messages import StopTask
+
+    session = open_session(BusConfig(listen=(endpoint,), connect=()))
+    hub = Hub(session=session, keys=KEYS, clock=Clock(mode="fast"), nodes_in_process=("robot",))
+    try:
+        gate = CommandGate(hub=hub, gate_node="robot")
+        queue = gate.add_route(node="robot", verbs=("stop",), loop=asyncio.get_running_loop(),
+                               maxsize=2)
+        errors = collect(peer(endpoint), KEYS.error)
+        await wait_until(lambda: hub.publisher("error")._publisher.matching_status.matching)
+        for index in range(5):
+            gate.handle(KEYS.command("stop"), encode(StopTask(schema_version=1, command_id=f"c{index}")))
+        await wait_until(lambda: len(errors.of(ErrorReport)) == 3, what="3 answers")
+        assert [queue.get_nowait().command_id for _ in range(2)] == ["c0", "c1"]
+        reports = errors.of(ErrorReport)
+        assert sorted(r.command_id for r in reports) == ["c2", "c3", "c4"]
+        assert all("command queue full (2); command dropped" in r.error for r in reports)
+        assert hub.dropped == 3 and hub.errors == 3 and gate.accepted == 5
+    finally:
+        hub.close()
+        session.close()

@@ -101,5 +101,8 @@ class Clock:
 
     async def pace(self) -> None:
         """Wait until the wall clock reaches the current simulated time (realtime), else yield."""
+        if self.mode == "fast":
+            await asyncio.sleep(0)
+            return
         delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
         await asyncio.sleep(delay)

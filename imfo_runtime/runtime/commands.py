@@ -65,7 +65,8 @@ class CommandGate:
                                    error=f"{node}: command queue full ({maxsize}); command dropped",
                                    command_id=command.command_id)
 
-        queue = SampleQueue(loop=loop, maxsize=maxsize, policy="drop_newest", on_drop=on_full)
+        queue = self._hub.watch_queue(
+            SampleQueue(loop=loop, maxsize=maxsize, policy="drop_newest", on_drop=on_full))
         self._routes.append(CommandRoute(node, frozenset(verbs), queue, check or (lambda c: None)))
         return queue
 

@@ -57,12 +57,22 @@ class Hub:
         self.nodes_in_process = nodes_in_process
         self.started_wall = time.monotonic()
         self.errors = 0
-        self.dropped = 0
+        self._queues: list[Any] = []
         self._lock = threading.Lock()
         self._publishers: dict[str, JsonPublisher] = {}
         self._seqs: dict[str, itertools.count[int]] = {}
         self._declared: list[Any] = []
         self._error_publisher = self.publisher("error")
+
+    def watch_queue(self, queue: Any) -> Any:
+        """Count a bridge queue's drops in :attr:`dropped` (status replies)."""
+        self._queues.append(queue)
+        return queue
+
+    @property
+    def dropped(self) -> int:
+        """Samples dropped by this process's full bridge queues."""
+        return sum(queue.dropped for queue in self._queues)
 
     def publisher(self, name: str) -> JsonPublisher:
         """The (shared) publisher of one key of the key space, e.g. ``"state"`` or ``"event"``."""

@@ -52,13 +52,15 @@ def limit_target(
         The new target (inside ``[lower, upper]``, at most ``speed_limit * dt`` from ``previous``)
         and the reference velocity ``(q - previous) / dt``.
     """
-    previous = np.clip(np.asarray(previous, dtype=np.float64), lower, upper)
+    # minimum/maximum rather than np.clip: the same result, several times cheaper on (6,) arrays
+    # (this runs every control step).
+    previous = np.minimum(np.maximum(np.asarray(previous, dtype=np.float64), lower), upper)
     wanted = np.asarray(desired, dtype=np.float64)
     wanted = np.where(np.isfinite(wanted), wanted, previous)
-    wanted = np.clip(wanted, lower, upper)
+    wanted = np.minimum(np.maximum(wanted, lower), upper)
     max_step = np.asarray(speed_limit, dtype=np.float64) * dt
-    step = np.clip(wanted - previous, -max_step, max_step)
-    target = np.clip(previous + step, lower, upper)
+    step = np.minimum(np.maximum(wanted - previous, -max_step), max_step)
+    target = np.minimum(np.maximum(previous + step, lower), upper)
     return LimitedTarget(target, (target - previous) / dt)
 
 

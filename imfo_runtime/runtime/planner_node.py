@@ -104,6 +104,7 @@ class PlannerNode:
         self._requests = hub.keep(subscribe_queue(
             hub.session, hub.keys.plan_request, loop=loop, maxsize=64, policy="drop_oldest",
             transform=lambda received: decode_message(received.payload)))
+        hub.watch_queue(self._requests.queue)
         self.decisions = 0
         self.failures = 0
         self.hub.publisher("decision")
@@ -114,7 +115,6 @@ class PlannerNode:
         while True:
             request = await queue.get()
             if isinstance(request, PlanRequest):
-                self.hub.dropped = max(self.hub.dropped, queue.dropped)
                 self.answer(request)
 
     def answer(self, request: PlanRequest) -> Decision:

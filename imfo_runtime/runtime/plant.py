@@ -60,6 +60,7 @@ class JacoPlant:
         self.servo = control.JacoServo(self.model, self.data)
         self._control = control
         self._command = self.servo.command
+        self._offset: np.ndarray | None = None
         self._kv_over_kp = np.asarray(jaco.ARM_KV, dtype=np.float64) / np.asarray(jaco.ARM_KP)
         self._kp = np.asarray(jaco.ARM_KP, dtype=np.float64)
 
@@ -74,11 +75,15 @@ class JacoPlant:
         (``ctrl = q_cmd + (kv/kp) qd_cmd + tau_ff / kp``, as ``JacoServo.apply`` writes it).
         """
         control, ids = self._control, self.indices
-        velocity = (q_to - q_from) / self.period
         previous = self._command
-        command = control.servo_command(previous, q_to, dt=self.period, qd_ref=velocity,
-                                        fingers=fingers)
-        offset = self._kv_over_kp * command.qd + self.servo.feedforward_torque(command) / self._kp
+        if self._holding(previous, q_from, q_to, fingers):
+            # At rest on the same target: the command and its feed-forward are unchanged.
+            command, offset = previous, self._offset
+        else:
+            velocity = (q_to - q_from) / self.period
+            command = control.servo_command(previous, q_to, dt=self.period, qd_ref=velocity,
+                                            fingers=fingers)
+            offset = self._kv_over_kp * command.qd + self.servo.feedforward_torque(command) / self._kp
         step_q = command.q - previous.q
         step_fingers = command.fingers - previous.fingers
         ctrl = self.data.ctrl
@@ -88,7 +93,14 @@ class JacoPlant:
             ctrl[ids.finger_actuators] = previous.fingers + share * step_fingers
             self._mujoco.mj_step(self.model, self.data)
         self._command = command
+        self._offset = offset
         self.servo.command = command
+
+    def _holding(self, previous: Any, q_from: np.ndarray, q_to: np.ndarray, fingers: float) -> bool:
+        # ndarray methods, not np.any / np.array_equal: this runs every control step.
+        return bool(self._offset is not None and not previous.step_velocity.any()
+                    and not previous.qd.any() and not (q_to - q_from).any()
+                    and not (q_to - previous.q).any() and not (previous.fingers - fingers).any())
 
     def reading(self) -> PlantReading:
         """The arm's joint positions, velocities, finger angles and grip-site position."""
