@@ -1,4 +1,8 @@
-"""The tray-filling scenario: short queues (100 s customers) with injected disturbances."""
+"""The tray-filling scenario: short queues with injected disturbances.
+
+To keep the suite fast these trays hold two cups (six actions) and customers come every 75 s;
+the 20-repetition run with the bowl too is the CLI's (`imfo scenario tray --reps 20`).
+"""
 
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ from imfo_runtime.execution import (
 )
 
 QUIET = DisturbanceConfig.none()
+CUPS = ("cup_1", "cup_2")
 
 
 def _run(reproducer, table, *, reps, seed, config, emit=None):
@@ -26,11 +31,11 @@ def _run(reproducer, table, *, reps, seed, config, emit=None):
 def test_delay_is_absorbed_and_a_failed_grasp_is_repeated(generated_demos, duration_table):
     from _fixtures_execution import ScaledDemoReproducer
 
-    base = ScenarioConfig(period=100.0, early_customer=False, disturbances=QUIET)
-    late_cup = ActionDisturbance(delay_before=5.0)  # cup_1 handed 5 s late (tray 0, step 3)
-    bump = ActionDisturbance(bump=(0.0, -0.09, 0.0))  # cup_1 knocked away in tray 1's grasp
-    injected = ScenarioConfig(period=100.0, early_customer=False, disturbances=QUIET,
-                              injected=((0, 0, 3, late_cup), (1, 0, 4, bump)))
+    base = ScenarioConfig(period=75.0, objects=CUPS, early_customer=False, disturbances=QUIET)
+    late_cup = ActionDisturbance(delay_before=5.0)  # cup_2 handed 5 s late (tray 0, step 3)
+    bump = ActionDisturbance(bump=(0.0, -0.09, 0.0))  # cup_2 knocked away in tray 1's grasp
+    injected = ScenarioConfig(period=75.0, objects=CUPS, early_customer=False,
+                              disturbances=QUIET, injected=((0, 0, 3, late_cup), (1, 0, 4, bump)))
     plain = _run(ScaledDemoReproducer(generated_demos), duration_table, reps=1, seed=3,
                  config=base)
     events = []
@@ -40,7 +45,7 @@ def test_delay_is_absorbed_and_a_failed_grasp_is_repeated(generated_demos, durat
     first, first_plain = disturbed.trays[0], plain.trays[0]
     assert first.commanded == pytest.approx(first_plain.commanded)
     # after the late cup, every later action of the tray was asked faster than without it ...
-    for step in range(3, 9):
+    for step in range(3, 6):
         assert first.action_requested[step] < first_plain.action_requested[step]
     # ... and the tray was still filled on time
     assert abs(first.relative_difference) < 0.02
@@ -48,7 +53,7 @@ def test_delay_is_absorbed_and_a_failed_grasp_is_repeated(generated_demos, durat
 
     second = disturbed.trays[1]
     assert second.grasp_retries == 1 and disturbed.grasp_retries == 1
-    assert "grasp of cup_1 failed" in second.failures[0]
+    assert "grasp of cup_2 failed" in second.failures[0]
     assert second.dropped_time > 0
     dropped = [e for e in events if e.kind == "tray_done" and not e.kept]
     assert len(dropped) == 1 and dropped[0].rep == 1
@@ -56,7 +61,7 @@ def test_delay_is_absorbed_and_a_failed_grasp_is_repeated(generated_demos, durat
 
 
 def test_seeded_queue_with_an_early_customer_is_reproducible(scaled_reproducer, duration_table):
-    config = ScenarioConfig(period=100.0, disturbances=DisturbanceConfig(
+    config = ScenarioConfig(period=75.0, objects=CUPS, disturbances=DisturbanceConfig(
         early_customer_advance=(5.0, 8.0)))
     one = _run(scaled_reproducer, duration_table, reps=2, seed=11, config=config)
     two = _run(scaled_reproducer, duration_table, reps=2, seed=11, config=config)

@@ -282,8 +282,7 @@ def task_events(
         floors = duration_floors(reproducer, task.steps[index:], sim, config)
         remaining = floored_durations(durations.task(kinds[index:]), floors)
         elapsed = sim.time - state.start
-        fastest = _fastest(reproducer, step)
-        min_duration = max(fastest or 0.0, floors[0]) or None
+        min_duration = floors[0] or None
         decision = planner(remaining=remaining, deadline=deadline.value, elapsed=elapsed,
                            action_index=index, min_duration=min_duration)
         duration = commanded_duration(decision, remaining[0], policy=config.duration_policy,
@@ -328,12 +327,13 @@ def duration_floors(reproducer: Reproducer, steps: Sequence[ActionStep], sim: Tr
 
     Each is the minimum-jerk bound (:func:`motion_floor`) of the larger of the joint motion the
     demonstration makes and the one from where the arm will be (the previous step's
-    demonstrated end; the arm's command for the first), plus the action's finger phases.
-    Zeros when the reproducer has no ``reference_joints``.
+    demonstrated end; the arm's command for the first), plus the action's finger phases; and at
+    least the reproducer's ``fastest_duration`` when it has one. Without ``reference_joints``
+    only the latter (or 0).
     """
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
-        return [0.0] * len(steps)
+        return [_fastest(reproducer, step) or 0.0 for step in steps]
     q_prev = sim.servo.command.q.copy()
     floors = []
     for step in steps:
@@ -344,7 +344,7 @@ def duration_floors(reproducer: Reproducer, steps: Sequence[ActionStep], sim: Tr
                      motion_floor(joints[0], joints[-1], speed_limit=sim.speed_limit,
                                   accel_limit=sim.accel_limit, continuous=sim.continuous,
                                   margin=config.speed_margin))
-        floors.append(motion + _hold_time(step.kind, config))
+        floors.append(max(motion + _hold_time(step.kind, config), _fastest(reproducer, step) or 0.0))
         q_prev = joints[-1]
     return floors
 

@@ -93,7 +93,10 @@ class LatentReproducer:
         self.model = model
         self._fastest: dict[tuple[str, str], float] = {}
         self._actions: dict[tuple[str, str], Any] = {}
+        self._shortest: dict[str, float] = {}
         for action in demos.actions:
+            shortest = self._shortest.get(action.kind, float("inf"))
+            self._shortest[action.kind] = min(shortest, float(action.duration))
             key = (action.kind, action.target)
             current = self._actions.get(key)
             if current is None or (current.speed != reference_speed and action.speed == reference_speed):
@@ -116,14 +119,17 @@ class LatentReproducer:
     def fastest_duration(self, step: ActionStep) -> float:
         """The fastest duration (s) the JACO can reproduce ``step`` at (cached per step).
 
-        The executor hands it to the planner as ``min_duration``.
+        The executor hands it to the planner as ``min_duration``. The search starts at the
+        shortest demonstrated duration of the kind: far below it the reproduction extrapolates
+        and the model's upward search would overshoot.
         """
         key = (step.kind, step.target)
         if key not in self._fastest:
             from imfo_runtime.learning.reproduce import MIN_DURATION, fastest_feasible_duration
 
+            start = max(float(MIN_DURATION), self._shortest.get(step.kind, float(MIN_DURATION)))
             self._fastest[key] = float(fastest_feasible_duration(
-                self.model, self.reference_action(step), start=float(MIN_DURATION)))
+                self.model, self.reference_action(step), start=start))
         return self._fastest[key]
 
     def __call__(self, step: ActionStep, duration: float) -> Any:

@@ -1,0 +1,90 @@
+"""`imfo scenario tray`: argument errors, JSON/table/plot output, and (slow) the latent model."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from imfo_runtime.cli import main
+
+
+def test_bad_reps_exit_2_with_one_line(capsys):
+    assert main(["scenario", "tray", "--reps", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["imfo: error: --reps 0: need a whole number >= 1"]
+
+
+def test_bad_period_and_missing_files_exit_2(capsys, tmp_path):
+    assert main(["scenario", "tray", "--period", "-5"]) == 2
+    assert "--period -5.0: need a number of seconds > 0" in capsys.readouterr().err
+    missing = tmp_path / "nope.npz"
+    assert main(["scenario", "tray", "--demos", str(missing), "--reps", "1"]) == 2
+    assert capsys.readouterr().err.startswith("imfo: error: ")
+
+
+def test_bad_model_file_exit_2(capsys, tmp_path):
+    broken = tmp_path / "model.npz"
+    broken.write_bytes(b"not a model")
+    assert main(["scenario", "tray", "--model", str(broken), "--reps", "1"]) == 2
+    assert capsys.readouterr().err.startswith("imfo: error: ")
+
+
+@pytest.fixture
+def stand_in_model(monkeypatch, generated_demos):
+    """The CLI with the stand-in reproducer instead of a trained model (plumbing only)."""
+    from _fixtures_execution import ScaledDemoReproducer
+
+    import imfo_runtime.execution as execution
+    import imfo_runtime.learning as learning
+    from imfo_runtime.timing import DurationTable
+
+    def fake_setup(model, demos):
+        assert model == "stand-in"
+        return ScaledDemoReproducer(demos), DurationTable.from_actions(demos)
+
+    monkeypatch.setattr(execution, "latent_setup", fake_setup)
+    monkeypatch.setattr(learning, "load_model", lambda path: "stand-in", raising=False)
+
+
+def test_json_and_plot(stand_in_model, capsys, tmp_path):
+    plot = tmp_path / "figs" / "tray.png"
+    status = main(["scenario", "tray", "--reps", "1", "--seed", "2", "--period", "100",
+                   "--model", "stand-in.npz", "--json", "--plot", str(plot)])
+    assert status == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["reps"] == 1 and len(data["trays"]) == 1
+    assert {"within_10pct", "within_5pct", "grasp_retries", "summary", "seed"} <= set(data)
+    tray = data["trays"][0]
+    assert tray["actual"] > 0 and tray["commanded"] > 0 and len(tray["speeds"]) == 9
+    assert tray["relative_difference"] == pytest.approx(
+        (tray["actual"] - tray["commanded"]) / tray["commanded"])
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+    assert not list(plot.parent.glob(".tray.png.*"))  # written atomically, no leftovers
+
+
+def test_table_without_json(stand_in_model, capsys):
+    status = main(["scenario", "tray", "--reps", "1", "--seed", "2", "--period", "100",
+                   "--model", "stand-in.npz", "--no-disturbances"])
+    assert status == 0
+    out = capsys.readouterr().out
+    assert "within 10%: " in out and "(paper: 17 / 20)" in out
+    assert "rep requested commanded" in out
+
+
+@pytest.mark.slow
+def test_latent_model_end_to_end(tmp_path, capsys, generated_demos):
+    """The real pipeline: a (small) trained IMFO model reproduces every action."""
+    from imfo_runtime.demos import save_demos
+    from imfo_runtime.learning import save_model, train_imfo
+
+    demos_path = save_demos(generated_demos, tmp_path / "demos.npz")
+    model = train_imfo(generated_demos, seed=0, num_steps=80, num_inducing=40,
+                       inverse_samples=300, inverse_heldout=60)
+    model_path = save_model(model, tmp_path / "model.npz")
+    status = main(["scenario", "tray", "--reps", "2", "--seed", "0", "--demos", str(demos_path),
+                   "--model", str(model_path), "--json"])
+    assert status == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["reps"] == 2
+    assert data["within_10pct"] == 2
