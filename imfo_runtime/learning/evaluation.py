@@ -1,0 +1,235 @@
+"""The paper's evaluation protocol (Section 4.1) and Table I: novel actions, perturbations, metrics.
+
+Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
+
+1. Novel actions: for each (kind, object) pair, a normal-speed action synthesised with a seed
+   derived from ``seed`` (never one of the training set's), and its "artificially generated"
+   low- and high-speed versions — the same synthesis seed at a low / high duration, i.e. the
+   spatially equivalent action at another speed. Durations are drawn from the demonstrator's
+   bands (:func:`imfo_runtime.demos.synth.draw_duration`).
+2. M perturbed versions of each (action, speed): smooth random offsets of the nine joint-centre
+   coordinates (Gaussian-filtered white noise, each joint centre's offset scaled to
+   ``perturbation_rms`` metres RMS), timestamps and grasp id untouched.
+3. Each perturbed action is reproduced with :func:`~imfo_runtime.learning.reproduce.reproduce`
+   (no requested duration: the robot's execution time is the decoded one). The speed-limit
+   check is off here (a metric needs every reproduction); the fraction of reproductions whose
+   joint speeds would exceed the JACO's limits is reported in ``details``.
+4. E_HLS, E_RLS, E_EF, E_t per speed (see :mod:`imfo_runtime.learning.metrics`).
+5. Speed separation: a k-NN classifier on the training HLS points (their speed labels) labels
+   every frame of the unperturbed novel actions; an action's label is its frames' majority.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial import cKDTree
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.metrics import (
+    PAPER_TABLE_I,
+    SPEED_KEYS,
+    cluster_covariances,
+    end_effector_error,
+    latent_consistency_error,
+    summarise,
+    timing_error,
+)
+from imfo_runtime.learning.model import IMFOModel
+from imfo_runtime.learning.reproduce import reproduce
+
+__all__ = [
+    "METRIC_NAMES",
+    "evaluate_model",
+    "format_table",
+    "knn_speed_labels",
+    "novel_actions",
+    "perturb_has",
+]
+
+METRIC_NAMES = ("E_HLS", "E_RLS", "E_EF", "E_t")
+_SPEEDS = ("low", "normal", "high")
+
+
+def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None,
+                  frames: int = 100) -> list[dict[str, Any]]:
+    """Novel normal-speed actions and their artificial low/high versions.
+
+    Args:
+        seed: seeds the synthesis seeds and the durations.
+        pairs: (kind, object) pairs; default every kind with every object (9 actions).
+        frames: frames per action.
+
+    Returns:
+        One dict per pair: ``{"kind", "target", "seed", "low": Action, "normal": ..., "high": ...}``.
+    """
+    from imfo_runtime.demos.schema import KINDS, OBJECTS
+    from imfo_runtime.demos.synth import draw_duration, synthesize_action
+
+    if pairs is None:
+        pairs = tuple((kind, target) for kind in KINDS for target in OBJECTS)
+    master = np.random.SeedSequence([int(seed), 31337])
+    duration_rng = np.random.default_rng(master.spawn(1)[0])
+    synth_seeds = np.random.default_rng(master.spawn(2)[1]).integers(2**31, 2**32, len(pairs))
+    result = []
+    for index, (kind, target) in enumerate(pairs):
+        entry: dict[str, Any] = {"kind": kind, "target": target, "seed": int(synth_seeds[index])}
+        for speed in _SPEEDS:
+            entry[speed] = synthesize_action(kind=kind, target=target,
+                                             duration=draw_duration(duration_rng, speed),
+                                             seed=int(synth_seeds[index]), frames=frames,
+                                             action_id=index, speed=speed)
+        result.append(entry)
+    return result
+
+
+def perturb_has(has: np.ndarray, *, rng: np.random.Generator, rms: float = 0.01,
+                smoothness: float = 0.1) -> np.ndarray:
+    """A smooth spatial perturbation of a HAS trajectory (time and grasp untouched).
+
+    Args:
+        has: (T, 11) HAS rows.
+        rng: the random generator.
+        rms: RMS offset of each joint centre (m).
+        smoothness: Gaussian filter width as a fraction of T.
+
+    Returns:
+        (T, 11) perturbed copy.
+    """
+    has = np.array(has, dtype=np.float64, copy=True)
+    frames = has.shape[0]
+    noise = gaussian_filter1d(rng.standard_normal((frames, 9)), sigma=max(smoothness * frames, 1e-3),
+                              axis=0, mode="nearest")
+    for joint in range(3):
+        block = noise[:, 3 * joint:3 * joint + 3]
+        block *= rms / np.sqrt(np.mean(np.sum(block**2, axis=1)))
+    has[:, :9] += noise
+    return has
+
+
+def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
+                     query: np.ndarray, *, k: int = 7) -> np.ndarray:
+    """k-NN speed label (majority of the k nearest training latent points) of each query point."""
+    tree = cKDTree(np.asarray(train_latent))
+    _, index = tree.query(np.asarray(query), k=k)
+    labels = np.asarray(train_speeds)[np.atleast_2d(index)]
+    return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s))) for row in labels])
+
+
+def _majority(labels: np.ndarray) -> str:
+    return max(_SPEEDS, key=lambda s: int(np.sum(labels == s)))
+
+
+def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
+                   pairs: tuple[tuple[str, str], ...] | None = None,
+                   perturbation_rms: float = 0.01, frames: int = 100,
+                   knn_k: int = 7) -> dict[str, Any]:
+    """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
+
+    Args:
+        model: the trained model.
+        seed: seeds the novel actions, their durations and the perturbations.
+        M: perturbed versions per action and speed (the paper's 50).
+        pairs: (kind, object) pairs to use (default all 9).
+        perturbation_rms: RMS offset of each joint centre (m).
+        frames: frames per novel action.
+        knn_k: neighbours of the speed classifier.
+
+    Returns:
+        ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
+        "speed_accuracy": fraction, "details": {...}}`` (metric values in %).
+    """
+    from imfo_runtime.robot.human import hand_to_grip
+    from imfo_runtime.robot.kinematics import grip_path
+
+    if isinstance(M, bool) or not isinstance(M, int) or M < 2:
+        raise InputError(f"M: value {M!r} is not an integer >= 2")
+    started = time.perf_counter()
+    cov_hls = cluster_covariances(model.hls, model.train_speeds)
+    cov_rls = cluster_covariances(model.rls, model.train_speeds)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
+    actions = novel_actions(seed=seed, pairs=pairs, frames=frames)
+    values: dict[str, dict[str, list[np.ndarray]]] = {m: {s: [] for s in _SPEEDS}
+                                                      for m in METRIC_NAMES}
+    ef_rms_mm: dict[str, list[float]] = {s: [] for s in _SPEEDS}
+    t_abs: dict[str, list[float]] = {s: [] for s in _SPEEDS}
+    frame_hits, action_hits, action_total, frame_total = 0, 0, 0, 0
+    reproduce_seconds: list[float] = []
+    over_limit = 0
+    for entry in actions:
+        for speed in _SPEEDS:
+            base = entry[speed]
+            clean = reproduce(model, base, check_speed=False)
+            predicted = knn_speed_labels(model.hls, model.train_speeds, clean.hls, k=knn_k)
+            frame_hits += int(np.sum(predicted == speed))
+            frame_total += len(predicted)
+            action_hits += int(_majority(predicted) == speed)
+            action_total += 1
+            hls, rls, human, robot, human_t, robot_t = [], [], [], [], [], []
+            for _ in range(M):
+                has = perturb_has(base.has, rng=rng, rms=perturbation_rms)
+                tic = time.perf_counter()
+                rep = reproduce(model, has, check_speed=False)
+                reproduce_seconds.append(time.perf_counter() - tic)
+                over_limit += int(rep.peak_speed_ratio > 1.0)
+                hls.append(rep.hls)
+                rls.append(rep.rls)
+                human.append(hand_to_grip(has[:, 6:9]))
+                robot.append(grip_path(rep.joints))
+                human_t.append(has[-1, 10] - has[0, 10])
+                robot_t.append(rep.decoded_duration)
+            human_arr, robot_arr = np.asarray(human), np.asarray(robot)
+            values["E_HLS"][speed].append(latent_consistency_error(np.asarray(hls), cov_hls[speed]))
+            values["E_RLS"][speed].append(latent_consistency_error(np.asarray(rls), cov_rls[speed]))
+            values["E_EF"][speed].append(end_effector_error(human_arr, robot_arr,
+                                                            spread=model.hand_spread))
+            values["E_t"][speed].append(timing_error(np.asarray(human_t), np.asarray(robot_t)))
+            ef_rms_mm[speed].append(1000 * float(np.sqrt(np.mean(np.sum((human_arr - robot_arr)**2,
+                                                                          axis=-1)))))
+            t_abs[speed].extend(np.abs(np.asarray(robot_t) / np.asarray(human_t) - 1) * 100)
+    record: dict[str, Any] = {
+        metric: {SPEED_KEYS[s]: summarise(np.concatenate(values[metric][s])).to_dict()
+                 for s in _SPEEDS}
+        for metric in METRIC_NAMES
+    }
+    record["speed_accuracy"] = action_hits / action_total
+    record["details"] = {
+        "seed": int(seed), "M": M, "actions": len(actions), "perturbation_rms_m": perturbation_rms,
+        "pairs": [[e["kind"], e["target"]] for e in actions],
+        "speed_accuracy_frames": frame_hits / frame_total, "knn_k": knn_k,
+        "E_EF_rms_mm": {SPEED_KEYS[s]: float(np.mean(ef_rms_mm[s])) for s in _SPEEDS},
+        "E_t_mean_abs_percent": {SPEED_KEYS[s]: float(np.mean(t_abs[s])) for s in _SPEEDS},
+        "inverse_method": model.inverse.method,
+        "association_reflected": bool(model.association.reflected),
+        "reproduce_ms_median": 1000 * float(np.median(reproduce_seconds)),
+        "speed_limit_exceeded_fraction": over_limit / len(reproduce_seconds),
+        "seconds": time.perf_counter() - started,
+    }
+    return record
+
+
+def format_table(record: dict[str, Any]) -> str:
+    """Table I, ours beside the paper's (mean +/- std, %), plus the speed accuracy."""
+    lines = [f"{'metric':<7}{'speed':<7}{'ours mean':>10}{'ours std':>10}"
+             f"{'paper mean':>12}{'paper std':>11}{'<= half':>9}"]
+    for metric in METRIC_NAMES:
+        for key in ("L", "N", "H"):
+            ours, paper = record[metric][key], PAPER_TABLE_I[metric][key]
+            ok = "yes" if ours["mean"] <= paper["mean"] / 2 else "no"
+            lines.append(f"{metric:<7}{key:<7}{ours['mean']:>10.3f}{ours['std']:>10.3f}"
+                         f"{paper['mean']:>12.1f}{paper['std']:>11.1f}{ok:>9}")
+    details = record.get("details", {})
+    lines.append(f"speed accuracy (k-NN on HLS, per action): {record['speed_accuracy']:.3f}"
+                 + (f"; per frame {details['speed_accuracy_frames']:.3f}"
+                    if "speed_accuracy_frames" in details else ""))
+    if "E_EF_rms_mm" in details:
+        rms = details["E_EF_rms_mm"]
+        lines.append("E_EF as RMS distance (mm): " + ", ".join(f"{k} {v:.1f}" for k, v in rms.items()))
+    if "E_t_mean_abs_percent" in details:
+        rel = details["E_t_mean_abs_percent"]
+        lines.append("E_t as mean |relative error| (%): "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in rel.items()))
+    return "\n".join(lines)

@@ -1,0 +1,386 @@
+"""The IMFO model bundle: both GPLVMs, G_T, INV_Tr and the normalisers; train, save, load.
+
+Learning (paper Section 3.1, Fig. 1): the human GPLVM (HAS -> HLS) and the robot GPLVM
+(RAS -> RLS) are fitted on the paired demonstrations, G_T is fitted between the corresponding
+latent points (Procrustes, Eq. 1), and INV_Tr (RLS -> RAS) is built and chosen on held-out error.
+
+How the two latent spaces are laid out (``rls_latent``; measured on the shipped demonstrations,
+see docs/metrics.md and the model report):
+
+- "joint" (default): one GPLVM on the paired rows [HAS | RAS] (the shared GPLVM of Shon et al.,
+  NIPS 2005, for human-to-robot imitation), split into the human and the robot GPLVM: same
+  latents and kernel, each with its own normaliser and decoder. Kinesthetic teaching gives the
+  frame-by-frame correspondence, so HLS and RLS coincide and G_T comes out as the identity
+  (residual ~0); novel actions are reproduced to ~2 cm.
+- "hls": the robot GPLVM is fitted on RAS starting from the human latents; G_T's residual is
+  ~0.06-0.1 latent units, which the robot decoder's short lengthscales turn into 0.1-0.3 rad.
+- "pca": the paper's two independent PCA-initialised fits; the spaces differ by far more than a
+  rigid motion here (residual ~1.6, i.e. the size of the space), so reproduction fails.
+The bundle also keeps what evaluation and reproduction need: the speed label of every training
+frame (cluster covariances, k-NN speed classifier), the per-speed duration statistics and the
+hand-position spread (E_EF's normaliser).
+
+File format (:func:`save_model` / :func:`load_model`): one ``.npz`` without pickle — arrays
+``hls.*``, ``rls.*`` (the GPLVMs' own array form), ``assoc.*``, ``inverse.*``, ``train.*`` — and
+a JSON header with ``format`` "imfo-model", ``schema_version`` :data:`MODEL_SCHEMA_VERSION`, the
+sha256 of the arrays, and the scalar fields and training report.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.association import Association, fit_association
+from imfo_runtime.learning.gplvm import (
+    GPLVM,
+    fit_gplvm,
+    gplvm_from_arrays,
+    gplvm_to_arrays,
+    project_to_latent,
+    reconstruction_rmse,
+)
+from imfo_runtime.learning.gplvm_model import build_gplvm
+from imfo_runtime.learning.gplvm_objectives import GPLVMParams
+from imfo_runtime.learning.inverse import InverseMap, fit_inverse_map
+from imfo_runtime.learning.reproduce import Reproduction, reproduce
+from imfo_runtime.learning.serialization import read_archive, write_archive
+from imfo_runtime.learning.trajectory_projection import (
+    TrajectoryBank,
+    build_trajectory_bank,
+    project_trajectory,
+)
+
+__all__ = [
+    "MODEL_FORMAT",
+    "MODEL_SCHEMA_VERSION",
+    "LATENT_LAYOUTS",
+    "IMFOModel",
+    "ProjectionConfig",
+    "Reproduction",
+    "TrainProgress",
+    "load_model",
+    "reproduce",
+    "save_model",
+    "train_imfo",
+]
+
+MODEL_FORMAT = "imfo-model"
+MODEL_SCHEMA_VERSION = 1
+SPEED_ORDER = ("low", "normal", "high")
+LATENT_LAYOUTS = ("joint", "hls", "pca")
+
+
+class ProjectionConfig(NamedTuple):
+    """How a human action is projected into HLS (see :mod:`.trajectory_projection`).
+
+    Attributes:
+        method: "trajectory" (whole action, nearest-action start, per-column measurement noise)
+            or "frames" (``gplvm.project_to_latent``, frame by frame).
+        joint_noise: assumed accuracy (m, standard deviation) of a new action's joint-centre
+            coordinates; shoulder columns vary by only 5-17 mm in the demonstrations, so without
+            it a centimetre of measurement noise would outweigh the whole wrist path.
+        time_noise: the same for the timestamp column (s).
+        smoothness: weight of the start trajectory's shape prior.
+        iterations: L-BFGS iterations of the refinement.
+        candidates: nearest training actions tried as starts.
+        frame_smooth: Whittaker smoothing for method "frames".
+    """
+
+    method: str = "trajectory"
+    joint_noise: float = 0.02
+    time_noise: float = 0.1
+    smoothness: float = 1.0
+    iterations: int = 20
+    candidates: int = 3
+    frame_smooth: float = 0.0
+
+    def column_noise(self, data_std: np.ndarray) -> np.ndarray:
+        """Per-column measurement noise variance of HAS in the GPLVM's standardised units."""
+        std = np.asarray(data_std, dtype=np.float64)
+        noise = np.zeros(std.shape[0])
+        noise[:9] = (self.joint_noise / std[:9]) ** 2
+        noise[10] = (self.time_noise / std[10]) ** 2
+        return noise
+
+TrainProgress = Callable[[str, int, int, float], None]
+"""``callback(stage, steps_done, steps_total, loss)``; stage is "hls" or "rls"."""
+
+
+@dataclass(frozen=True, eq=False)
+class IMFOModel:
+    """The learned IMFO model (paper Fig. 1).
+
+    Attributes:
+        hls_model: the human GPLVM (HAS -> HLS), with its data normaliser.
+        rls_model: the robot GPLVM (RAS -> RLS), with its data normaliser.
+        association: G_T, HLS -> RLS.
+        inverse: INV_Tr, RLS -> RAS (method chosen on held-out error).
+        train_speeds: (N,) speed label of every training frame.
+        train_action_ids: (N,) action id of every training frame.
+        hand_spread: total variance (m^2) of the training hand positions (E_EF's normaliser).
+        durations: per speed, (mean, min, max) training duration (s).
+        projection: how :func:`reproduce` projects a human action into HLS.
+        hls_loss_history, rls_loss_history: the two fits' objective per step.
+        report: JSON-able training report (trainer, seed, losses, choices); saved.
+        timings: wall-clock seconds of the training stages (not saved: a file depends only on
+            the demonstrations and the seed, byte for byte).
+    """
+
+    hls_model: GPLVM
+    rls_model: GPLVM
+    association: Association
+    inverse: InverseMap
+    train_speeds: np.ndarray
+    train_action_ids: np.ndarray
+    hand_spread: float
+    durations: dict[str, tuple[float, float, float]]
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    hls_loss_history: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rls_loss_history: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    report: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+    _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
+                                              compare=False)
+
+    def trajectory_bank(self, frames: int) -> TrajectoryBank:
+        """The training actions resampled to ``frames`` phases (cached per frame count)."""
+        if frames not in self._banks:
+            self._banks[frames] = build_trajectory_bank(self.hls_model, self.train_action_ids,
+                                                        frames=frames)
+        return self._banks[frames]
+
+    def project_human(self, has: np.ndarray) -> np.ndarray:
+        """HAS (T, 11) -> HLS (T, q) with the model's :class:`ProjectionConfig`."""
+        config = self.projection
+        if config.method not in ("trajectory", "frames"):
+            raise InputError(f"projection.method: {config.method!r} is not trajectory or frames")
+        if config.method == "frames":
+            return project_to_latent(self.hls_model, has, smooth=config.frame_smooth)
+        return project_trajectory(
+            self.hls_model, self.trajectory_bank(int(np.shape(has)[0])), has,
+            smoothness=config.smoothness, iterations=config.iterations,
+            candidates=config.candidates,
+            column_noise=config.column_noise(np.asarray(self.hls_model.data_std)))
+
+    @property
+    def hls(self) -> np.ndarray:
+        """(N, q) training latents of the human GPLVM."""
+        return np.asarray(self.hls_model.latent)
+
+    @property
+    def rls(self) -> np.ndarray:
+        """(N, q) training latents of the robot GPLVM."""
+        return np.asarray(self.rls_model.latent)
+
+    def reproduce(self, human_action: Any, *, duration: float | None = None) -> Reproduction:
+        """Shorthand for :func:`reproduce`."""
+        return reproduce(self, human_action, duration=duration)
+
+
+def _frame_labels(demos: Any) -> tuple[np.ndarray, np.ndarray]:
+    speeds, ids = [], []
+    for action in demos.actions:
+        speeds.extend([action.speed] * action.frames)
+        ids.extend([action.action_id] * action.frames)
+    return np.asarray(speeds, dtype=str), np.asarray(ids, dtype=np.int64)
+
+
+def _durations(demos: Any) -> dict[str, tuple[float, float, float]]:
+    result: dict[str, tuple[float, float, float]] = {}
+    for speed in SPEED_ORDER:
+        values = [a.duration for a in demos.actions if a.speed == speed]
+        if values:
+            result[speed] = (float(np.mean(values)), float(np.min(values)), float(np.max(values)))
+    return result
+
+
+def _normalised(data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    mean, std = data.mean(axis=0), data.std(axis=0)
+    std = np.where(std > 1e-12, std, 1.0)
+    return (data - mean) / std, mean, std
+
+
+def _gplvm_on(params: GPLVMParams, data: np.ndarray) -> GPLVM:
+    """A GPLVM with the given latents and kernel over ``data`` (its own normaliser, decoder)."""
+    standardised, mean, std = _normalised(data)
+    return build_gplvm(params, jnp.asarray(standardised), data_mean=mean, data_std=std)
+
+
+def _split_joint(model: GPLVM, has: np.ndarray, ras: np.ndarray) -> tuple[GPLVM, GPLVM]:
+    params = GPLVMParams(model.latent, model.kernel, model.inducing)
+    return _gplvm_on(params, has), _gplvm_on(params, ras)
+
+
+def train_imfo(demos: Any, *, seed: int = 0,
+               trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
+               num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
+               rls_latent: Literal["joint", "hls", "pca"] = "joint",
+               inverse_samples: int = 2000, inverse_heldout: int = 500,
+               inverse_method: Literal["auto", "rbf", "decoder"] = "auto",
+               projection: ProjectionConfig | None = None,
+               callback: TrainProgress | None = None) -> IMFOModel:
+    """Learn the IMFO model from paired demonstrations (paper Section 3.1).
+
+    Args:
+        demos: a ``DemoSet`` (``actions`` with ``has``/``ras``/``speed``/``action_id``,
+            ``has_matrix()``, ``ras_matrix()``).
+        seed: seeds the GPLVM fits and the inverse map's configuration sampling.
+        trainer: GPLVM trainer ("sparse", "exact" or "algorithm1").
+        num_steps: optimiser steps per GPLVM fit (the trainer's default when None).
+        num_inducing: inducing points of a sparse fit.
+        latent_dim: q (the paper's 2).
+        rls_latent: latent layout, "joint", "hls" or "pca" (module docstring).
+        inverse_samples, inverse_heldout: sampled configurations for INV_Tr's fit and its choice.
+        inverse_method: "auto" (held-out error decides), "rbf" or "decoder".
+        projection: how :func:`reproduce` projects human actions (default
+            :class:`ProjectionConfig`).
+        callback: ``callback(stage, steps_done, steps_total, loss)`` during the fits; stage is
+            "joint", "hls" or "rls".
+
+    Returns:
+        The trained :class:`IMFOModel`.
+    """
+    from imfo_runtime.learning.gplvm import DEFAULT_STEPS
+
+    if rls_latent not in LATENT_LAYOUTS:
+        raise InputError(f"rls_latent: {rls_latent!r} is not one of {', '.join(LATENT_LAYOUTS)}")
+    if trainer not in DEFAULT_STEPS:
+        raise InputError(f"trainer: {trainer!r} is not one of {', '.join(DEFAULT_STEPS)}")
+    if not getattr(demos, "actions", None):
+        raise InputError("demos: no actions to learn from")
+    has, ras = np.asarray(demos.has_matrix()), np.asarray(demos.ras_matrix())
+    speeds, ids = _frame_labels(demos)
+    total = DEFAULT_STEPS[trainer] if num_steps is None else int(num_steps)
+    started = time.perf_counter()
+
+    def fit(stage: str, data: np.ndarray, stage_seed: int, init_model: GPLVM | None = None):
+        def on_chunk(steps: int, loss: float) -> None:
+            if callback is not None:
+                callback(stage, steps, total, loss)
+        return fit_gplvm(data, latent_dim=latent_dim, trainer=trainer, num_steps=num_steps,
+                         num_inducing=num_inducing, seed=stage_seed, init_model=init_model,
+                         callback=on_chunk)
+
+    fits: dict[str, Any] = {}
+    if rls_latent == "joint":
+        fits["joint"] = fit("joint", np.hstack([has, ras]), seed)
+        hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
+        hls_history = rls_history = np.asarray(fits["joint"].loss_history)
+    else:
+        fits["hls"] = fit("hls", has, seed)
+        hls_model = fits["hls"].model
+        start = None
+        if rls_latent == "hls":
+            start = _gplvm_on(GPLVMParams(hls_model.latent, hls_model.kernel, hls_model.inducing),
+                              ras)
+        fits["rls"] = fit("rls", ras, seed + 1, start)
+        rls_model = fits["rls"].model
+        hls_history = np.asarray(fits["hls"].loss_history)
+        rls_history = np.asarray(fits["rls"].loss_history)
+    association = fit_association(np.asarray(hls_model.latent), np.asarray(rls_model.latent))
+    inverse_started = time.perf_counter()
+    inverse = fit_inverse_map(rls_model, ras, seed=seed, samples=inverse_samples,
+                              heldout=inverse_heldout, method=inverse_method)
+    timings = {f"fit_{stage}": float(f.seconds) for stage, f in fits.items()}
+    timings["inverse"] = float(time.perf_counter() - inverse_started)
+    timings["total"] = float(time.perf_counter() - started)
+    report = {
+        "trainer": trainer, "seed": int(seed), "num_steps": total, "rls_latent": rls_latent,
+        "num_inducing": int(num_inducing), "latent_dim": int(latent_dim),
+        "frames": int(has.shape[0]), "actions": len(demos.actions),
+        "final_loss": {stage: float(f.final_loss) for stage, f in fits.items()},
+        "hls_rmse_standardised": reconstruction_rmse(hls_model),
+        "rls_rmse_standardised": reconstruction_rmse(rls_model),
+        "association_reflected": bool(association.reflected),
+        "association_residual_rms": float(association.residual_rms),
+        "inverse_method": inverse.method,
+        "inverse_heldout_rbf_percent": inverse.heldout_rbf,
+        "inverse_heldout_decoder_percent": inverse.heldout_decoder,
+        "inverse_rbf_smoothing": inverse.smoothing,
+    }
+    return IMFOModel(
+        hls_model=hls_model, rls_model=rls_model, association=association,
+        inverse=inverse, train_speeds=speeds, train_action_ids=ids,
+        hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
+        projection=projection or ProjectionConfig(),
+        hls_loss_history=hls_history, rls_loss_history=rls_history, report=report,
+        timings=timings)
+
+
+def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
+    """Write the model to one ``.npz`` file (no pickle; JSON header, schema version, sha256)."""
+    arrays: dict[str, np.ndarray] = {}
+    for prefix, gplvm in (("hls", model.hls_model), ("rls", model.rls_model)):
+        arrays.update({f"{prefix}.{k}": v for k, v in gplvm_to_arrays(gplvm).items()})
+    arrays["assoc.rotation"] = np.asarray(model.association.rotation, dtype=np.float64)
+    arrays["assoc.translation"] = np.asarray(model.association.translation, dtype=np.float64)
+    arrays["inverse.centres"] = np.asarray(model.inverse.centres, dtype=np.float64)
+    arrays["inverse.values"] = np.asarray(model.inverse.values, dtype=np.float64)
+    arrays["inverse.joint_range"] = np.asarray(model.inverse.joint_range, dtype=np.float64)
+    speed_codes = np.array([SPEED_ORDER.index(s) if s in SPEED_ORDER else -1
+                            for s in model.train_speeds], dtype=np.int8)
+    arrays["train.speed_codes"] = speed_codes
+    arrays["train.action_ids"] = np.asarray(model.train_action_ids, dtype=np.int64)
+    arrays["train.hls_loss_history"] = np.asarray(model.hls_loss_history, dtype=np.float64)
+    arrays["train.rls_loss_history"] = np.asarray(model.rls_loss_history, dtype=np.float64)
+    meta = {
+        "association": {"reflected": bool(model.association.reflected),
+                        "residual_rms": float(model.association.residual_rms),
+                        "scale": float(model.association.scale)},
+        "inverse": {"method": model.inverse.method, "kernel": model.inverse.kernel,
+                    "smoothing": float(model.inverse.smoothing),
+                    "heldout_rbf": float(model.inverse.heldout_rbf),
+                    "heldout_decoder": float(model.inverse.heldout_decoder)},
+        "speed_order": list(SPEED_ORDER),
+        "hand_spread": float(model.hand_spread),
+        "durations": {k: list(v) for k, v in model.durations.items()},
+        "projection": model.projection._asdict(),
+        "report": model.report,
+    }
+    return write_archive(path, arrays, file_format=MODEL_FORMAT,
+                         schema_version=MODEL_SCHEMA_VERSION, meta=meta)
+
+
+def _sub(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {k[len(prefix) + 1:]: v for k, v in arrays.items() if k.startswith(prefix + ".")}
+
+
+def load_model(path: str | os.PathLike[str]) -> IMFOModel:
+    """Read a model written by :func:`save_model`; a wrong or corrupt file raises InputError."""
+    arrays, header = read_archive(path, file_format=MODEL_FORMAT,
+                                  schema_version=MODEL_SCHEMA_VERSION)
+    meta = header.get("meta", {})
+    try:
+        hls_model = gplvm_from_arrays(_sub(arrays, "hls"))
+        rls_model = gplvm_from_arrays(_sub(arrays, "rls"))
+        assoc_meta, inverse_meta = meta["association"], meta["inverse"]
+        association = Association(arrays["assoc.rotation"], arrays["assoc.translation"],
+                                  bool(assoc_meta["reflected"]), float(assoc_meta["residual_rms"]),
+                                  float(assoc_meta["scale"]))
+        inverse = InverseMap(str(inverse_meta["method"]), arrays["inverse.centres"],
+                             arrays["inverse.values"], str(inverse_meta["kernel"]),
+                             float(inverse_meta["smoothing"]), float(inverse_meta["heldout_rbf"]),
+                             float(inverse_meta["heldout_decoder"]), arrays["inverse.joint_range"])
+        order = list(meta["speed_order"])
+        speeds = np.asarray([order[c] for c in arrays["train.speed_codes"]], dtype=str)
+        return IMFOModel(
+            hls_model=hls_model, rls_model=rls_model, association=association, inverse=inverse,
+            train_speeds=speeds, train_action_ids=arrays["train.action_ids"],
+            hand_spread=float(meta["hand_spread"]),
+            durations={k: tuple(float(x) for x in v) for k, v in meta["durations"].items()},
+            projection=ProjectionConfig(**meta["projection"]),
+            hls_loss_history=arrays["train.hls_loss_history"],
+            rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]))
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise InputError(f"model file '{path}': content incomplete or inconsistent "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+                         ) from None

@@ -1,0 +1,242 @@
+"""Speed-adapted reproduction of a human action by the JACO (paper Section 3.3, steps a-c).
+
+``reproduce(model, action, duration=d)``:
+
+1. time modulation: the human action's timestamp column is rescaled to span ``d`` (the spatial
+   columns are kept; trained with the timestamp, the latent space places the action among the
+   speed it resembles);
+2. HAS -> HLS with the human GPLVM (the whole action at once, see
+   :mod:`imfo_runtime.learning.trajectory_projection`);
+3. HLS -> RLS with G_T (Eq. 1);
+4. RLS -> RAS with INV_Tr; the decoded timestamp column is the robot's timing. The decoded
+   joints and timestamps are smoothed along the trajectory (Whittaker, second differences): the
+   latent trajectory crosses between the GPLVM's strands, which leaves frame-to-frame jitter of
+   a few hundredths of a radian and of ~0.05 s that finite differences would turn into joint-speed
+   spikes several times the real motion's (measured: median peak speed at 4 s 2.6x the limit
+   unsmoothed, 0.5x smoothed, with the hand-path error going down, not up);
+5. timing rectification: the smoothed timestamps are made strictly increasing (each step at
+   least ``MIN_STEP_FRACTION`` of the mean step; a GP decoder can flatten or fold back where
+   the latent trajectory slows down) and rescaled affinely to start at 0 and end at ``d``; the
+   decoded span before the rescale is reported as ``decoded_duration`` (the latent model's own
+   estimate of the execution time, which E_t measures) next to ``requested_duration`` and
+   ``achieved_duration`` (the span of ``times``);
+6. joints clipped to the JACO's limits, joint speeds checked against ``ARM_SPEED_LIMIT``: a
+   duration the JACO cannot do is refused with the fastest feasible duration in the message.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.association import apply_association
+from imfo_runtime.learning.gplvm import decode_latent
+from imfo_runtime.learning.inverse import inverse_map
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
+
+if TYPE_CHECKING:
+    from imfo_runtime.demos.schema import Action
+    from imfo_runtime.learning.model import IMFOModel
+
+__all__ = [
+    "MAX_DURATION",
+    "MIN_DURATION",
+    "MIN_STEP_FRACTION",
+    "Reproduction",
+    "fastest_feasible_duration",
+    "peak_speed_ratio",
+    "rectify_timing",
+    "reproduce",
+    "smooth_along",
+    "time_modulate",
+]
+
+MIN_DURATION, MAX_DURATION = 1.0, 60.0
+"""Durations (s) reproduce() accepts at all; the JACO's speed limits usually bind first."""
+MIN_STEP_FRACTION = 0.25
+"""Smallest time step of a rectified timeline, as a fraction of its mean step."""
+JOINT_SMOOTHING = 300.0
+"""Whittaker weight (second differences) for the decoded joints, per 100 frames."""
+TIME_SMOOTHING = 1000.0
+"""Whittaker weight (second differences) for the decoded timestamps, per 100 frames."""
+_HAS_TIME, _RAS_TIME, _RAS_GRASP = 10, 7, 6
+_JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+
+
+class Reproduction(NamedTuple):
+    """A reproduced JACO action.
+
+    Attributes:
+        times: (T,) commanded times (s), strictly increasing, 0 to ``achieved_duration``.
+        joints: (T, 6) joint angles (rad), inside the JACO's limits.
+        grasp: (T,) grasp id (0 / 1 / 2): the action's decoded grasp (most frequent rounded value).
+        hls: (T, q) the human action's latent trajectory.
+        rls: (T, q) its image in the robot latent space (G_T).
+        variance: (T,) the robot GPLVM's posterior variance at each RLS point (confidence).
+        requested_duration: the duration asked for (the human action's own when None was given).
+        achieved_duration: ``times[-1] - times[0]``.
+        decoded_duration: span of the decoded timestamps before the rescale.
+        peak_speed_ratio: largest joint speed over its limit (<= 1 means feasible).
+        clipped_frames: frames where a decoded joint angle was clipped to a limit.
+        rectified_steps: time steps raised to the minimum step by the rectification.
+        inverse_method: "rbf" or "decoder".
+    """
+
+    times: np.ndarray
+    joints: np.ndarray
+    grasp: np.ndarray
+    hls: np.ndarray
+    rls: np.ndarray
+    variance: np.ndarray
+    requested_duration: float
+    achieved_duration: float
+    decoded_duration: float
+    peak_speed_ratio: float
+    clipped_frames: int
+    rectified_steps: int
+    inverse_method: str
+
+
+def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
+    has = getattr(human_action, "has", human_action)
+    has = np.asarray(has, dtype=np.float64)
+    if has.ndim != 2 or has.shape[1] != 11 or has.shape[0] < 2:
+        raise InputError(f"human_action: HAS shape {has.shape} is not (T, 11) with T >= 2")
+    if not np.all(np.isfinite(has)):
+        raise InputError("human_action: HAS has NaN or inf")
+    steps = np.diff(has[:, _HAS_TIME])
+    if np.any(steps <= 0):
+        frame = int(np.argmax(steps <= 0)) + 1
+        raise InputError(f"human_action: timestamp at frame {frame} is not after the one before")
+    return has
+
+
+@lru_cache(maxsize=16)
+def _smoother(frames: int, weight: float) -> np.ndarray:
+    second = np.diff(np.eye(frames), n=2, axis=0)
+    return np.linalg.inv(np.eye(frames) + weight * second.T @ second)
+
+
+def smooth_along(values: Float[np.ndarray, "T ..."], weight_per_100: float) -> np.ndarray:
+    """Whittaker smoothing along axis 0: argmin |z - y|^2 + w |D2 z|^2, w scaled as (T/100)^4
+    so that the same weight smooths over the same fraction of the action at any frame count."""
+    values = np.asarray(values, dtype=np.float64)
+    frames = values.shape[0]
+    if frames < 3 or weight_per_100 <= 0:
+        return values
+    weight = float(weight_per_100) * (frames / 100.0) ** 4
+    return _smoother(frames, weight) @ values
+
+
+def time_modulate(has: Float[np.ndarray, "T 11"], duration: float) -> np.ndarray:
+    """The same HAS frames with the timestamp column rescaled to run from 0 to ``duration``."""
+    has = np.array(has, dtype=np.float64, copy=True)
+    times = has[:, _HAS_TIME] - has[0, _HAS_TIME]
+    has[:, _HAS_TIME] = times * (duration / times[-1])
+    return has
+
+
+def rectify_timing(decoded: Float[np.ndarray, " T"], duration: float, *,
+                   min_step_fraction: float = MIN_STEP_FRACTION) -> tuple[np.ndarray, float, int]:
+    """Strictly increasing times spanning [0, duration] from a decoded timestamp column.
+
+    Every step is raised to at least ``min_step_fraction`` of the mean step of the decoded span
+    (a fold-back or plateau becomes a short forward step), then the timeline is rescaled affinely.
+
+    Returns:
+        (times, decoded span in s, number of steps raised).
+    """
+    decoded = np.asarray(decoded, dtype=np.float64)
+    span = float(decoded[-1] - decoded[0])
+    count = len(decoded) - 1
+    floor = min_step_fraction * (span if span > 0 else duration) / count
+    steps = np.diff(decoded)
+    raised = int(np.sum(steps < floor))
+    steps = np.maximum(steps, floor)
+    times = np.concatenate([[0.0], np.cumsum(steps)])
+    times *= duration / times[-1]
+    return times, span, raised
+
+
+def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
+                     ) -> tuple[float, int]:
+    """Largest |dq/dt| / limit over frames and joints (finite differences), and its joint."""
+    speeds = np.abs(np.diff(joints, axis=0)) / np.diff(times)[:, None]
+    ratios = speeds.max(axis=0) / ARM_SPEED_LIMIT
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint
+
+
+def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float) -> Reproduction:
+    modulated = time_modulate(has, duration)
+    hls = model.project_human(modulated)
+    rls = apply_association(model.association, hls)
+    ras = inverse_map(model.inverse, model.rls_model, rls)
+    variance = decode_latent(model.rls_model, rls)[1]
+    times, decoded_span, raised = rectify_timing(smooth_along(ras[:, _RAS_TIME], TIME_SMOOTHING),
+                                                 duration)
+    smoothed = smooth_along(ras[:, :6], JOINT_SMOOTHING)
+    joints = np.clip(smoothed, ARM_LOWER, ARM_UPPER)
+    clipped = int(np.sum(np.any(joints != smoothed, axis=1)))
+    rounded = np.clip(np.rint(ras[:, _RAS_GRASP]), 0, 2).astype(np.int64)
+    grasp = np.full(len(times), int(np.bincount(rounded, minlength=3).argmax()), dtype=np.int64)
+    ratio, _ = peak_speed_ratio(times, joints)
+    return Reproduction(times, joints, grasp, hls, rls, variance, float(duration),
+                        float(times[-1] - times[0]), decoded_span, ratio, clipped, raised,
+                        model.inverse.method)
+
+
+def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
+                              start: float, resolution: float = 0.1,
+                              max_rounds: int = 8) -> float:
+    """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
+    speed limits, searched upward from ``start`` (speeds scale about as 1 / duration)."""
+    has = _human_frames(human_action)
+    duration = max(float(start), MIN_DURATION)
+    for _ in range(max_rounds):
+        ratio = _reproduce_unchecked(model, has, duration).peak_speed_ratio
+        if ratio <= 1.0:
+            return math.ceil(duration / resolution - 1e-9) * resolution
+        duration = min(MAX_DURATION, math.ceil(duration * ratio * 1.02 / resolution) * resolution)
+    return duration
+
+
+def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"], *,
+              duration: float | None = None, check_speed: bool = True) -> Reproduction:
+    """Reproduce a human action on the JACO at a requested duration (Section 3.3 a-c).
+
+    Args:
+        model: the trained :class:`~imfo_runtime.learning.model.IMFOModel`.
+        human_action: an ``Action`` or its (T, 11) HAS array.
+        duration: requested execution time (s); None keeps the human action's own.
+        check_speed: refuse a reproduction faster than the JACO's joint speed limits (False
+            returns it anyway, with ``peak_speed_ratio`` > 1: for offline evaluation only).
+
+    Returns:
+        The :class:`Reproduction` (times span exactly the requested duration).
+
+    Raises:
+        InputError: bad input, or a duration too fast for the JACO's joint speed limits (the
+            message names the fastest feasible duration).
+    """
+    has = _human_frames(human_action)
+    human_duration = float(has[-1, _HAS_TIME] - has[0, _HAS_TIME])
+    target = human_duration if duration is None else duration
+    if isinstance(target, bool) or not isinstance(target, int | float | np.floating) or \
+            not math.isfinite(target) or not MIN_DURATION <= target <= MAX_DURATION:
+        raise InputError(f"duration: value {duration!r} is not a number of seconds in "
+                         f"[{MIN_DURATION:g}, {MAX_DURATION:g}]")
+    result = _reproduce_unchecked(model, has, float(target))
+    if check_speed and result.peak_speed_ratio > 1.0:
+        ratio, joint = peak_speed_ratio(result.times, result.joints)
+        fastest = fastest_feasible_duration(model, has, start=float(target) * ratio)
+        raise InputError(
+            f"duration: {float(target):.2f} s is too fast for the JACO ({_JOINT_NAMES[joint]} "
+            f"would move at {ratio:.2f} x its speed limit); fastest feasible duration is "
+            f"{fastest:.1f} s")
+    return result

@@ -1,0 +1,43 @@
+"""Shared learning fixtures: one small IMFO model trained once per session on the shipped demos.
+
+Cheap on purpose (a sparse joint GPLVM with few steps and inducing points, a small INV_Tr sample):
+a few seconds on two cores. Other areas (execution, runtime, notebooks) reuse
+``small_imfo_model`` / ``small_imfo_model_path``; the accuracy figures of a fully trained model
+come from ``imfo evaluate``, not from this fixture.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+SMALL_MODEL_KWARGS = {"seed": 0, "trainer": "sparse", "num_steps": 60, "num_inducing": 40,
+                      "inverse_samples": 300, "inverse_heldout": 100}
+"""Training arguments of the session model (train_imfo keywords)."""
+
+DEMOS_PATH = Path(__file__).resolve().parents[1] / "data" / "demos.npz"
+
+
+@pytest.fixture(scope="session")
+def learning_demos():
+    """The shipped demonstration set (data/demos.npz, seed 0)."""
+    from imfo_runtime.demos.io import load_demos
+
+    return load_demos(DEMOS_PATH)
+
+
+@pytest.fixture(scope="session")
+def small_imfo_model(learning_demos):
+    """A small trained :class:`~imfo_runtime.learning.model.IMFOModel` (session-scoped)."""
+    from imfo_runtime.learning.model import train_imfo
+
+    return train_imfo(learning_demos, **SMALL_MODEL_KWARGS)
+
+
+@pytest.fixture(scope="session")
+def small_imfo_model_path(small_imfo_model, tmp_path_factory) -> Path:
+    """The session model saved to a file (``imfo evaluate --model`` / ``load_model``)."""
+    from imfo_runtime.learning.model import save_model
+
+    return save_model(small_imfo_model, tmp_path_factory.mktemp("imfo_model") / "model.npz")

@@ -1,0 +1,140 @@
+"""Eqs. 2-5 (E_HLS, E_RLS, E_EF, E_t) and the Table I protocol's sanity checks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.metrics import (
+    PAPER_TABLE_I,
+    cluster_covariances,
+    end_effector_error,
+    latent_consistency_error,
+    mahalanobis_squared,
+    summarise,
+    timing_error,
+)
+
+
+def test_latent_error_is_zero_for_identical_trajectories():
+    traj = np.random.default_rng(0).normal(size=(1, 20, 2)).repeat(5, axis=0)
+    np.testing.assert_allclose(latent_consistency_error(traj, np.eye(2)), np.zeros(5), atol=1e-24)
+
+
+def test_latent_error_known_value():
+    base = np.zeros((2, 10, 2))
+    base[0, :, 0], base[1, :, 0] = 0.3, -0.3  # mean is 0; each point 0.3 away along x
+    covariance = np.diag([0.09, 4.0])  # x std 0.3: each point is 1 Mahalanobis unit away
+    np.testing.assert_allclose(latent_consistency_error(base, covariance), [50.0, 50.0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(scale=st.floats(0.01, 100.0), seed=st.integers(0, 1000))
+def test_mahalanobis_is_invariant_to_rescaling_the_space(scale, seed):
+    rng = np.random.default_rng(seed)
+    traj = rng.normal(size=(6, 15, 2))
+    cov = np.cov(rng.normal(size=(200, 2)), rowvar=False)
+    np.testing.assert_allclose(latent_consistency_error(scale * traj, scale**2 * cov),
+                               latent_consistency_error(traj, cov), rtol=1e-9)
+
+
+def test_mahalanobis_matches_explicit_formula():
+    rng = np.random.default_rng(2)
+    diff = rng.normal(size=(7, 2))
+    cov = np.array([[2.0, 0.3], [0.3, 0.5]])
+    expected = np.einsum("ij,jk,ik->i", diff, np.linalg.inv(cov), diff)
+    np.testing.assert_allclose(mahalanobis_squared(diff, cov), expected)
+
+
+def test_cluster_covariances_per_speed():
+    rng = np.random.default_rng(4)
+    latent = np.r_[rng.normal(0, 1, (100, 2)), rng.normal(5, 0.1, (100, 2))]
+    speeds = np.array(["low"] * 100 + ["high"] * 100)
+    covs = cluster_covariances(latent, speeds)
+    np.testing.assert_allclose(covs["low"], np.cov(latent[:100], rowvar=False), rtol=1e-6)
+    assert covs["high"][0, 0] < 0.05
+    with pytest.raises(InputError, match="at least 3"):
+        cluster_covariances(latent[:2], speeds[:2])
+
+
+def test_end_effector_and_timing_known_values():
+    human = np.zeros((2, 4, 3))
+    robot = human.copy()
+    robot[..., 2] = 0.1  # 10 cm everywhere: squared 0.01
+    np.testing.assert_allclose(end_effector_error(human, robot, spread=0.04), [25.0, 25.0])
+    np.testing.assert_allclose(timing_error(np.array([10.0, 5.0]), np.array([11.0, 5.0])),
+                               [1.0, 0.0])
+    with pytest.raises(InputError, match="spread"):
+        end_effector_error(human, robot, spread=0.0)
+    with pytest.raises(InputError, match="durations"):
+        timing_error(np.array([0.0]), np.array([1.0]))
+
+
+def test_summarise_and_paper_table():
+    s = summarise(np.array([1.0, 3.0]))
+    assert s.to_dict() == {"mean": 2.0, "std": 1.0}
+    assert PAPER_TABLE_I["E_RLS"]["H"]["mean"] == 5.1
+    with pytest.raises(InputError, match="no metric values"):
+        summarise(np.array([]))
+
+
+# ---- the protocol on the session model (small M, two actions) ---------------------------------
+
+_PAIRS = (("grasp", "cup_2"), ("place", "cup_1"))
+
+
+@pytest.fixture(scope="module")
+def small_record(small_imfo_model):
+    from imfo_runtime.learning.evaluation import evaluate_model
+
+    return evaluate_model(small_imfo_model, seed=11, M=3, pairs=_PAIRS)
+
+
+def test_table_record_shape(small_record):
+    for metric in ("E_HLS", "E_RLS", "E_EF", "E_t"):
+        for key in ("L", "N", "H"):
+            cell = small_record[metric][key]
+            assert set(cell) == {"mean", "std"} and cell["mean"] >= 0 and cell["std"] >= 0
+    assert 0.0 <= small_record["speed_accuracy"] <= 1.0
+    assert small_record["details"]["M"] == 3
+
+
+def test_unperturbed_reproduction_scores_near_zero(small_imfo_model):
+    from imfo_runtime.learning.evaluation import evaluate_model
+
+    record = evaluate_model(small_imfo_model, seed=11, M=2, pairs=_PAIRS[:1],
+                            perturbation_rms=0.0)
+    for metric in ("E_HLS", "E_RLS"):
+        for key in ("L", "N", "H"):
+            assert record[metric][key]["mean"] == pytest.approx(0.0, abs=1e-9)
+    for key in ("L", "N", "H"):
+        assert record["E_EF"][key]["mean"] < 3.0
+        assert record["E_t"][key]["mean"] < 3.0
+
+
+def test_wrong_rotation_gives_a_large_error(small_imfo_model, small_record):
+    from imfo_runtime.learning.evaluation import evaluate_model
+
+    assoc = small_imfo_model.association
+    turned = assoc._replace(rotation=np.array([[0.0, -1.0], [1.0, 0.0]]) @ assoc.rotation)
+    broken = dataclasses.replace(small_imfo_model, association=turned)
+    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1])
+    worst = max(record["E_EF"][k]["mean"] for k in ("L", "N", "H"))
+    assert worst >= 30.0
+    assert worst > 10 * max(small_record["E_EF"][k]["mean"] for k in ("L", "N", "H"))
+
+
+def test_shuffled_latents_give_a_large_error(small_imfo_model):
+    from imfo_runtime.learning.evaluation import evaluate_model
+
+    model = small_imfo_model
+    order = np.random.default_rng(0).permutation(len(model.hls))
+    hls_model = model.hls_model._replace(latent=model.hls_model.latent[order])
+    broken = dataclasses.replace(model, hls_model=hls_model)
+    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1])
+    assert max(record["E_EF"][k]["mean"] for k in ("L", "N", "H")) >= 30.0
