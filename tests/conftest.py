@@ -11,7 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 # Each area keeps its shared fixtures in its own module (tests/_fixtures_<area>.py).
-pytest_plugins: list[str] = ["_fixtures_workbench", "_fixtures_runtime", "_fixtures_demos", "_fixtures_execution"]
+pytest_plugins: list[str] = ["_fixtures_workbench", "_fixtures_runtime", "_fixtures_demos", "_fixtures_execution", "_fixtures_learning"]
 
 
 @pytest.fixture
