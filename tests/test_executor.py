@@ -302,3 +302,15 @@ def test_grasp_of_a_bumped_object_fails_and_ends_the_task(tray_sim, scaled_repro
     grasp = [e for e in events if e.kind == "grasp"]
     assert len(grasp) == 1 and not grasp[0].success
     assert events[-1].kind == "task_done" and events[-1].success is False
+
+
+def test_realtime_pacer_keeps_simulated_time_behind_the_wall_clock():
+    import time
+
+    from imfo_runtime.execution import RealtimePacer
+
+    pacer = RealtimePacer(speed=20.0)
+    start = time.monotonic()
+    for k in range(6):
+        pacer(10.0 + 0.2 * k)  # one simulated second in all
+    assert time.monotonic() - start >= 1.0 / 20.0 - 1e-3

@@ -18,6 +18,7 @@ from imfo_runtime.execution import (
     format_report,
     run_tray_scenario,
 )
+from imfo_runtime.figures_scenario import scenario_figure_bytes
 
 QUIET = DisturbanceConfig.none()
 CUPS = ("cup_1", "cup_2")
@@ -66,9 +67,8 @@ def test_seeded_queue_with_an_early_customer_is_reproducible(scaled_reproducer, 
     one = _run(scaled_reproducer, duration_table, reps=2, seed=11, config=config)
     two = _run(scaled_reproducer, duration_table, reps=2, seed=11, config=config)
     a, b = one.to_dict(), two.to_dict()
-    for data in (a, b):
-        data["summary"].pop("runtime_s")
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert scenario_figure_bytes(one) == scenario_figure_bytes(two)  # same seed, same PNG bytes
     early = one.trays[1]  # with two customers, the early one is the second
     assert early.early_by > 0
     assert early.commanded == pytest.approx(early.initial_deadline - early.early_by)

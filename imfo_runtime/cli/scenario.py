@@ -106,6 +106,8 @@ def _run_tray(args: argparse.Namespace) -> int:
         plot_scenario(report, args.plot)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2, sort_keys=True))
+        print(f"imfo: {report.reps} trays, {report.sim_time_s:.0f} s simulated in "
+              f"{report.runtime_s:.1f} s", file=sys.stderr)
     else:
         print(format_report(report))
     return 0

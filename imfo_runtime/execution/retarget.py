@@ -20,7 +20,6 @@ __all__ = [
     "blend_hand_path",
     "dynamic_ratio",
     "minimum_jerk",
-    "peak_speed_ratio",
     "scale_to_duration",
     "wrap_offset",
 ]
@@ -117,18 +116,6 @@ def blend_hand_path(
     offsets = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))(np.clip(w, 0.0, 1.0))
     out_rot = np.einsum("tij,tjk->tik", offsets.as_matrix(), rotations)
     return out_pos, out_rot
-
-
-def peak_speed_ratio(
-    times: Float[np.ndarray, " T"],
-    q: Float[np.ndarray, "T 6"],
-    *,
-    speed_limit: Float[np.ndarray, "6"],
-) -> float:
-    """The largest |dq/dt| / speed limit over the trajectory and joints (> 1: too fast)."""
-    dq = np.diff(np.asarray(q, dtype=float), axis=0)
-    dt = np.diff(np.asarray(times, dtype=float))[:, None]
-    return float(np.max(np.abs(dq / dt) / np.asarray(speed_limit, dtype=float)[None, :]))
 
 
 def dynamic_ratio(

@@ -149,7 +149,10 @@ class ScenarioReport:
         return sum(t.grasp_retries for t in self.trays)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: counts, the per-repetition records and a summary."""
+        """JSON-ready: counts, the per-repetition records and a summary.
+
+        Deterministic for a seed (the wall-clock ``runtime_s`` is left out; it is an attribute).
+        """
         diffs = np.array([t.relative_difference for t in self.trays]) if self.trays else np.zeros(1)
         return {
             "reps": self.reps,
@@ -164,7 +167,6 @@ class ScenarioReport:
                 "mean_commanded_s": float(np.mean([t.commanded for t in self.trays] or [0.0])),
                 "mean_actual_s": float(np.mean([t.actual for t in self.trays] or [0.0])),
                 "infeasible_trays": sum(not t.feasible for t in self.trays),
-                "runtime_s": self.runtime_s,
                 "sim_time_s": self.sim_time_s,
                 "paper_within_10pct": 17,
             },

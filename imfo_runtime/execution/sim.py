@@ -17,7 +17,7 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 
-__all__ = ["GraspPlan", "PlannedSteps", "TraySim", "object_yaw", "passthrough_commands"]
+__all__ = ["GraspPlan", "PlannedSteps", "TraySim", "passthrough_commands"]
 
 
 @dataclass(frozen=True)
@@ -77,11 +77,6 @@ class GraspPlan:
     grasp_point: Float[np.ndarray, "3"]
     pregrasp_point: Float[np.ndarray, "3"]
     finger_closure: Float[np.ndarray, "3"]
-
-
-def object_yaw(rotation: Float[np.ndarray, "3 3"]) -> float:
-    """Rotation of an object about the vertical (rad) from its body rotation matrix."""
-    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
 
 
 class TraySim:

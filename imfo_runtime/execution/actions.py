@@ -1,0 +1,279 @@
+"""One action on the simulated JACO: fit the reproduction to the scene, run it, watch the grasp.
+
+Within an action's duration:
+- reach: the arm moves to the pre-grasp pose, fingers open;
+- grasp: the arm moves onto the handle (its motion ends ``grasp_hold`` s before the action does);
+  the fingers start closing ``close_time`` s before the end; contacts during the last
+  ``contact_window`` s give the closing verdict;
+- place: the object is lifted and carried to its tray slot; once the hand has risen
+  ``lift_check`` m the simulated observer checks the object rose with it; before release it
+  checks again; then the fingers open and the open hand rises clear (``retreat_time``).
+A failed check sets the task's failure (the executor ends the task).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.execution.config import ExecutorConfig, hold_time
+from imfo_runtime.execution.disturbances import ActionDisturbance
+from imfo_runtime.execution.events import ActionStarted, DisturbanceApplied, GraspChecked
+from imfo_runtime.execution.grasp import GraspCheck, GraspObserver
+from imfo_runtime.execution.player import play_reference
+from imfo_runtime.execution.reproducer import ReproducedAction
+from imfo_runtime.execution.retarget import (
+    blend_endpoints,
+    blend_hand_path,
+    dynamic_ratio,
+    minimum_jerk,
+    scale_to_duration,
+    wrap_offset,
+)
+from imfo_runtime.execution.sim import GraspPlan, TraySim
+from imfo_runtime.execution.task import ActionStep, Deadline, Task
+
+__all__ = ["TaskState", "disturbance_events", "fit_reference", "run_action"]
+
+
+class TaskState:
+    """Mutable bookkeeping of one running task (the executor's generator owns it)."""
+
+    def __init__(self, task: Task, sim: TraySim, deadline: Deadline) -> None:
+        self.task = task
+        self.start = sim.time
+        self.initial_deadline = deadline.value
+        self.records: list[Any] = []  # the executor's ActionRecords
+        self.grasps: list[dict[str, Any]] = []
+        self.placement: dict[str, float] = {}
+        self.plans: dict[str, GraspPlan] = {}
+        self.observer: GraspObserver | None = None
+        self.failure = ""
+
+
+def fit_reference(
+    sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, float, str]:
+    """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
+
+    Two fits, the first that works is used:
+
+    1. hand path: the reproduced joints give the learned hand path (FK); its ends are blended
+       onto the hand's actual pose and the goal (:func:`blend_hand_path`), and IK along it,
+       warm-started frame to frame from the arm's actual configuration, follows it. Used when
+       that IK converges without jumps and ends on the demonstration's IK branch (the same
+       configuration as IK at the goal warm-started from the learned end);
+    2. joint blend: the reproduced joints, start moved onto the arm and end onto that IK
+       solution (:func:`blend_endpoints`). This is what changes branch when the previous object
+       left the arm on another one (the demonstrations grasp each object on its own branch).
+
+    Returns:
+        (T, 6) joint reference inside the limits, the IK position error at the goal (m), and
+        which fit was used ("hand_path" or "joint_blend").
+    """
+    from imfo_runtime.robot import clip_to_limits, site_poses, solve_ik, solve_ik_path
+
+    q_start = sim.servo.command.q.copy()
+    joints = clip_to_limits(rep.joints)
+    branch_goal = solve_ik(goal[0], target_rot=goal[1], q_init=joints[-1])
+    positions, rotations = site_poses(joints)
+    path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
+                                         start=(sim.grip_position, sim.grip_rotation), goal=goal)
+    solved = solve_ik_path(path_pos, target_rot=path_rot, q_init=q_start, tol=5e-4, rot_tol=5e-3)
+    jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
+    off_branch = np.abs(wrap_offset(solved.q[-1] - branch_goal.q, continuous=sim.continuous)).max()
+    if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
+            and jumps < 0.15 and off_branch < 0.3):
+        return solved.q, float(solved.position_error[-1]), "hand_path"
+    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
+                             continuous=sim.continuous)
+    return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
+
+
+def _grasp_id(rep: ReproducedAction, default: int) -> int:
+    """The grasp id the reproduction carries (median of its grasp column), else ``default``."""
+    if rep.grasp.size:
+        value = int(np.rint(np.median(rep.grasp)))
+        if value in (0, 1, 2):
+            return value
+    return int(default)
+
+
+def _goal(sim: TraySim, state: TaskState, step: ActionStep, rep: ReproducedAction,
+          config: ExecutorConfig):
+    if step.kind in ("reach", "grasp"):
+        # The object may have moved since the last look: plan from where it stands now. The
+        # grasp id is the one the reproduced action carries (the paper's RAS grasp column).
+        known = state.plans.get(step.target)
+        default = known.grasp_id if known is not None else sim.grasp_of_object[step.target]
+        plan = sim.grasp_plan(step.target, grasp_id=_grasp_id(rep, default))
+        state.plans[step.target] = plan
+        point = plan.pregrasp_point if step.kind == "reach" else plan.grasp_point
+        return point, plan.rotation
+    return sim.place_point(step.target, clearance=config.place_clearance)
+
+
+def disturbance_events(task: Task, index: int, sim: TraySim, disturbance: ActionDisturbance):
+    for name, amount in disturbance.labels:
+        yield DisturbanceApplied(task.task_id, index, sim.time, name, float(amount))
+
+
+def run_action(task, index, step, rep, duration, speed, disturbance, sim, state, config, pacer):
+    """Fit, then run one action; returns (ik_error, actual, run_duration, final_error)."""
+    from imfo_runtime.robot import FINGER_OPEN
+
+    started = sim.time
+    goal = _goal(sim, state, step, rep, config)
+    fitted, ik_error, fit = fit_reference(sim, step, rep, goal)
+    hold = hold_time(step.kind, config)
+    motion = max(duration - hold, 0.25 * duration)
+    times = scale_to_duration(rep.times, motion)
+    ratio = dynamic_ratio(times, fitted, speed_limit=sim.speed_limit,
+                          accel_limit=sim.accel_limit) / config.speed_margin
+    if ratio > 1.0:
+        # Too fast for the JACO after fitting to the scene: run it as fast as allowed, report it.
+        motion *= ratio
+        times = scale_to_duration(rep.times, motion)
+    run_duration = motion + hold
+    yield ActionStarted(task.task_id, index, step.kind, step.target, sim.time, duration,
+                        run_duration, speed)
+    closure = state.plans[step.target].finger_closure if step.target in state.plans else 1.35
+    rate = disturbance.rate_factor
+    if step.kind == "reach":
+        yield from play_reference(sim, times, fitted, fingers=lambda _t: FINGER_OPEN,
+                                  rate_factor=rate, state_period=config.state_period, pacer=pacer)
+    elif step.kind == "grasp":
+        yield from _grasp_action(task, index, step, times, fitted, hold, closure, disturbance,
+                                 sim, state, config, pacer)
+    else:
+        yield from _place_action(task, index, step, times, fitted, closure, rate, sim, state,
+                                 config, pacer)
+    settle = 0.0
+    if not state.failure and sim.tracking_error() > config.settle_tolerance:
+        before = sim.time
+        yield from _settle(sim, config, pacer)
+        settle = sim.time - before
+    return ik_error, sim.time - started, run_duration, sim.tracking_error(), fit, settle
+
+
+def _settle(sim: TraySim, config: ExecutorConfig, pacer):
+    """Hold the last command until the arm is within ``settle_tolerance`` (at most settle_max)."""
+    q = sim.servo.command.q.copy()
+    steps = max(int(round(0.05 / sim.dt)), 1)
+    waited = 0.0
+    while sim.tracking_error() > config.settle_tolerance and waited < config.settle_max:
+        yield from play_reference(sim, np.array([0.0, steps * sim.dt]), np.stack([q, q]),
+                                  fingers=lambda _t: None, state_period=config.state_period,
+                                  pacer=pacer)
+        waited += steps * sim.dt
+
+
+def _grasp_action(task, index, step, times, fitted, hold, closure, disturbance, sim, state,
+                  config, pacer):
+    from imfo_runtime.robot import FINGER_OPEN
+
+    motion = float(times[-1])
+    close_from = motion + hold - config.close_time
+    window_from = motion + hold - config.contact_window
+    rate = disturbance.rate_factor
+    bumped = [disturbance.bump is None]
+    observer = GraspObserver(sim.model, body_id=sim.object_body(step.target),
+                             grip_site=sim.indices.grip_site, criteria=config.criteria)
+
+    def fingers(t_ref: float):
+        return closure if t_ref >= close_from else FINGER_OPEN
+
+    def watch(t_ref: float) -> bool:
+        if not bumped[0] and t_ref >= close_from:
+            sim.displace_object(step.target, np.asarray(disturbance.bump))
+            bumped[0] = True
+        if t_ref >= window_from:
+            observer.watch(sim.data)
+        return False
+
+    yield from play_reference(sim, times, fitted, fingers=fingers, rate_factor=rate,
+                              state_period=config.state_period, pacer=pacer, watch=watch)
+    if hold > 0:
+        yield from play_reference(sim, np.array([motion, motion + hold]),
+                                  np.stack([fitted[-1]] * 2), fingers=fingers, rate_factor=rate,
+                                  state_period=config.state_period, pacer=pacer, watch=watch)
+    verdict = observer.closed(sim.data)
+    state.observer = observer
+    if not verdict.success:
+        yield _grasp_event(task, index, step, sim, verdict, state)
+
+
+def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: TaskState) -> GraspChecked:
+    state.grasps.append({"step": index, "target": step.target, **verdict.to_dict()})
+    if not verdict.success and not state.failure:
+        state.failure = f"grasp of {step.target} failed: {verdict.reason}"
+    return GraspChecked(task.task_id, index, step.target, sim.time, verdict.success,
+                        verdict.fingers_in_contact, verdict.lifted_by, verdict.hand_distance,
+                        verdict.reason)
+
+
+def _place_action(task, index, step, times, fitted, closure, rate, sim, state, config, pacer):
+    from imfo_runtime.robot import FINGER_OPEN
+
+    observer = state.observer
+    if observer is None or state.failure:
+        raise InputError(f"place of {step.target}: no grasp of it came before in this task")
+    start_z = sim.grip_position[2]
+    motion = float(times[-1])
+    checked = [False]
+
+    def watch(t_ref: float) -> bool:
+        if checked[0]:
+            return False
+        if sim.data.site_xpos[sim.indices.grip_site][2] - start_z >= config.lift_check or \
+                t_ref >= 0.5 * motion:
+            checked[0] = True
+            verdict = observer.check(sim.data)
+            pending.append(verdict)
+            return not verdict.success
+        return False
+
+    pending: list[GraspCheck] = []
+    for event in play_reference(sim, times, fitted, fingers=lambda _t: closure, rate_factor=rate,
+                                state_period=config.state_period, pacer=pacer, watch=watch):
+        yield event
+        while pending:
+            yield _grasp_event(task, index, step, sim, pending.pop(0), state)
+    while pending:
+        yield _grasp_event(task, index, step, sim, pending.pop(0), state)
+    if state.failure:
+        return
+    final = observer.check(sim.data)
+    if final.fingers_in_contact < config.criteria.min_fingers or final.slip > 2 * config.criteria.max_slip:
+        yield _grasp_event(task, index, step, sim, GraspCheck(
+            False, final.fingers_in_contact, final.lifted_by, final.slip, final.hand_distance,
+            f"object lost before release: {final.reason}"), state)
+        return
+    release = config.release_time
+    yield from play_reference(sim, np.array([motion, motion + release]),
+                              np.stack([fitted[-1]] * 2), fingers=lambda _t: FINGER_OPEN,
+                              rate_factor=rate, state_period=config.state_period, pacer=pacer)
+    yield from _retreat(sim, config, pacer, rate)
+    from imfo_runtime.robot import TRAY_SLOTS
+
+    state.placement[step.target] = float(np.linalg.norm(
+        sim.object_position(step.target)[:2] - np.asarray(TRAY_SLOTS[step.target])[:2]))
+    state.observer = None
+
+
+def _retreat(sim: TraySim, config: ExecutorConfig, pacer, rate: float):
+    """Lift the open hand straight up (min-jerk in joint space between IK end points)."""
+    from imfo_runtime.robot import FINGER_OPEN, solve_ik
+
+    if config.retreat_time <= 0.0:
+        return
+    q_now = sim.servo.command.q.copy()
+    above = sim.grip_position + np.array([0.0, 0.0, config.retreat_height])
+    q_up = solve_ik(above, target_rot=sim.grip_rotation, q_init=q_now, restarts=0).q
+    times = np.linspace(0.0, config.retreat_time, 20)
+    weights = minimum_jerk(times / config.retreat_time)[:, None]
+    yield from play_reference(sim, times, q_now + weights * (q_up - q_now),
+                              fingers=lambda _t: FINGER_OPEN, rate_factor=rate,
+                              state_period=config.state_period, pacer=pacer)

@@ -1,0 +1,48 @@
+"""How the executor runs actions on the simulated JACO (plain settings, seconds and metres)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from imfo_runtime.execution.grasp import GraspCriteria
+
+__all__ = ["ExecutorConfig", "hold_time"]
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How actions are executed (seconds, metres)."""
+
+    duration_policy: str = "fill"
+    """"fill" (scale the planner's plan onto the deadline) or "planner" (its duration as is)."""
+    close_time: float = 1.6
+    """The fingers start closing this long before a grasp action ends."""
+    grasp_hold: float = 0.5
+    """A grasp's arm motion ends this long before the action (the fingers finish closing)."""
+    contact_window: float = 0.3
+    """Finger contacts during this last part of a grasp count for the closing verdict."""
+    release_time: float = 0.6
+    """After a place's arm motion the fingers open for this long (arm still)."""
+    retreat_time: float = 0.8
+    """Then the open hand rises straight up for this long, clear of what is on the tray."""
+    retreat_height: float = 0.10
+    """How far the hand rises after a release (m)."""
+    lift_check: float = 0.03
+    """The lift verdict is taken once the hand has risen this much above the grasp."""
+    place_clearance: float = 0.005
+    """The object is released this far above its tray slot."""
+    state_period: float = 0.1
+    """Simulated seconds between JACO state events."""
+    speed_margin: float = 0.95
+    """A reference faster than this share of the speed limit is slowed to it (reported)."""
+    settle_tolerance: float = 0.02
+    """After an action, the arm is let catch up until within this of its command (rad)."""
+    settle_max: float = 1.0
+    """... for at most this long (s); the time counts in the action's real duration."""
+    criteria: GraspCriteria = field(default_factory=GraspCriteria)
+
+
+def hold_time(kind: str, config: ExecutorConfig) -> float:
+    """Seconds at the end of an action of ``kind`` in which the arm stands (fingers move)."""
+    return {"reach": 0.0, "grasp": config.grasp_hold,
+            "place": config.release_time + config.retreat_time}[kind]
