@@ -332,3 +332,12 @@ def test_alpha_cuts_are_nested(a, b, u, v):
         inner = shape.alpha_cut(hi_level)
         assert outer[0] <= inner[0] + 1e-9 and inner[1] <= outer[1] + 1e-9
         assert inner[0] <= inner[1] + 1e-9
+
+
+def test_unequal_height_sum_with_tiny_spreads_stays_ordered():
+    # Found by hypothesis: rounding inverted the core of an unequal-height sum.
+    a = Trapezoid(0.0, 0.0, 0.0, 0.0, 1.0)
+    b = Trapezoid(0.0, 1.725770814978093e-65, 1.175494351e-38, 1.0, 0.5)
+    total = a + b
+    assert total.p <= total.m <= total.n <= total.q
+    assert total == b + a

@@ -219,7 +219,12 @@ def _add(a: Trapezoid, b: Trapezoid) -> Trapezoid:
     left = (a.m - a.p) / a.height + (b.m - b.p) / b.height
     right = (a.q - a.n) / a.height + (b.q - b.n) / b.height
     p, q = a.p + b.p, a.q + b.q
-    return Trapezoid(p, p + h * left, q - h * right, q, h)
+    m, n = p + h * left, q - h * right
+    # The exact cut at h is never inverted; rounding on tiny spreads can invert it by an ulp.
+    m, n = min(max(m, p), q), max(min(n, q), p)
+    if m > n:
+        m = n = 0.5 * (m + n)
+    return Trapezoid(p, m, n, q, h)
 
 
 def crisp(x: float) -> Trapezoid:
