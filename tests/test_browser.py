@@ -181,17 +181,18 @@ def test_replay_notebook_renders_widgets_and_a_meshcat_scene_in_chromium(tmp_pat
             assert outcome["ok"].startswith("ok: t ="), outcome
 
             # The widgets rendered as widgets (not as a "Loading widget..." placeholder).
-            assert page.locator(".widget-play").count() == 1
-            assert page.locator(".widget-slider").count() >= 2
-            assert page.locator(".widget-toggle-buttons").count() == 1
+            # Notebook 04 shows two replay viewers: a demonstration and a reproduction.
+            assert page.locator(".widget-play").count() == 2
+            assert page.locator(".widget-slider").count() >= 4
+            assert page.locator(".widget-toggle-buttons").count() == 2
             assert page.locator(".jp-OutputArea-output img").count() >= 1  # the latent plot
             assert page.get_by_text("Error displaying widget").count() == 0
 
             # The Meshcat iframe draws the scene: the table (brown) and the arm (near black)
             # cover a good part of it, which the sky-blue empty viewer never has.
-            frame = page.locator(".imfo-meshcat iframe")
+            frame = page.locator(".imfo-meshcat iframe").first
             frame.scroll_into_view_if_needed()
-            page.frame_locator(".imfo-meshcat iframe").locator("canvas").wait_for(
+            page.frame_locator(".imfo-meshcat iframe").first.locator("canvas").wait_for(
                 timeout=60_000)
             pixels = None
             table_share = arm_share = 0.0
