@@ -1,4 +1,4 @@
-"""Shared fixtures for the runtime tests: free endpoints, in-process runtimes, peer sessions,
+"""Shared fixtures for the runtime tests: free endpoints, in-process runtimes, zenoh_peer sessions,
 and subprocess subscribers. Every Zenoh config here has multicast scouting off (built by
 ``imfo_runtime.runtime.bus``) and explicit loopback endpoints."""
 
@@ -28,7 +28,7 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def endpoint() -> str:
+def runtime_endpoint() -> str:
     """A fresh loopback endpoint for one test's runtime."""
     return f"tcp/127.0.0.1:{free_port()}"
 
@@ -44,14 +44,14 @@ def subprocess_env() -> dict[str, str]:
 
 @pytest.fixture
 async def start_runtime() -> AsyncIterator[Callable[..., Any]]:
-    """``await start_runtime(endpoint, **RuntimeConfig fields)`` -> a started ``Runtime``; all
+    """``await start_runtime(runtime_endpoint, **RuntimeConfig fields)`` -> a started ``Runtime``; all
     runtimes started through it are stopped at the end of the test."""
     from imfo_runtime.runtime import Runtime, RuntimeConfig
 
     started: list[Any] = []
 
-    async def start(endpoint: str, **fields: Any) -> Any:
-        runtime = Runtime(RuntimeConfig(listen=(endpoint,), **fields))
+    async def start(runtime_endpoint: str, **fields: Any) -> Any:
+        runtime = Runtime(RuntimeConfig(listen=(runtime_endpoint,), **fields))
         await runtime.start()
         started.append(runtime)
         return runtime
@@ -62,14 +62,14 @@ async def start_runtime() -> AsyncIterator[Callable[..., Any]]:
 
 
 @pytest.fixture
-def peer() -> Any:
-    """``peer(endpoint)`` -> an open Zenoh session connected to ``endpoint`` (closed after)."""
+def zenoh_peer() -> Any:
+    """``zenoh_peer(runtime_endpoint)`` -> an open Zenoh session connected to ``runtime_endpoint`` (closed after)."""
     from imfo_runtime.runtime import BusConfig, open_session
 
     sessions: list[Any] = []
 
-    def connect(endpoint: str) -> Any:
-        session = open_session(BusConfig(listen=(), connect=(endpoint,)))
+    def connect(runtime_endpoint: str) -> Any:
+        session = open_session(BusConfig(listen=(), connect=(runtime_endpoint,)))
         sessions.append(session)
         return session
 
@@ -88,11 +88,11 @@ async def wait_until(predicate: Callable[[], bool], *, timeout: float = 10.0,
         await asyncio.sleep(0.01)
 
 
-async def run_listener(endpoint: str, *key_exprs: str, count: int,
+async def run_listener(runtime_endpoint: str, *key_exprs: str, count: int,
                        timeout: float = 60.0) -> list[dict[str, Any]]:
     """Run ``imfo listen KEYEXPR... --json --count N`` in a subprocess; return its parsed lines."""
     process = await asyncio.create_subprocess_exec(
-        *IMFO, "listen", *key_exprs, "--json", "--count", str(count), "--connect", endpoint,
+        *IMFO, "listen", *key_exprs, "--json", "--count", str(count), "--connect", runtime_endpoint,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=subprocess_env())
     try:
         out, err = await asyncio.wait_for(process.communicate(), timeout)
@@ -141,8 +141,8 @@ class Collector:
 
 
 @pytest.fixture
-def collect() -> Any:
-    """``collect(session, key_expr)`` -> a :class:`Collector`."""
+def collect_messages() -> Any:
+    """``collect_messages(session, key_expr)`` -> a :class:`Collector`."""
     return Collector
 
 

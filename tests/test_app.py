@@ -31,10 +31,10 @@ KEYS = KeySpace()
 
 
 @pytest.mark.parametrize("rate", [100.0, 500.0])
-async def test_states_reach_a_subscriber_process_at_the_control_rate(endpoint, start_runtime, rate):
-    await start_runtime(endpoint, nodes=("robot",), rate_hz=rate)
+async def test_states_reach_a_subscriber_process_at_the_control_rate(runtime_endpoint, start_runtime, rate):
+    await start_runtime(runtime_endpoint, nodes=("robot",), rate_hz=rate)
     count = int(rate * 1.5)
-    lines = await run_listener(endpoint, KEYS.state, count=count)
+    lines = await run_listener(runtime_endpoint, KEYS.state, count=count)
     states = [line["message"] for line in lines]
     assert len(states) == count and {line["key"] for line in lines} == {KEYS.state}
     seqs = [s["seq"] for s in states]
@@ -56,13 +56,13 @@ def _docs_example() -> str:
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
-async def test_the_plain_zenoh_example_in_the_docs_reads_the_stream(endpoint, start_runtime, tmp_path):
+async def test_the_plain_zenoh_example_in_the_docs_reads_the_stream(runtime_endpoint, start_runtime, tmp_path):
     code = _docs_example()
     assert len(code.strip().splitlines()) <= 11 and "imfo_runtime" not in code
     assert "tcp/127.0.0.1:7447" in code
     script = tmp_path / "reader.py"
-    script.write_text(code.replace("tcp/127.0.0.1:7447", endpoint))
-    await start_runtime(endpoint, nodes=("robot",))
+    script.write_text(code.replace("tcp/127.0.0.1:7447", runtime_endpoint))
+    await start_runtime(runtime_endpoint, nodes=("robot",))
     process = await asyncio.create_subprocess_exec(
         sys.executable, str(script), stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.PIPE, cwd=tmp_path)
@@ -75,13 +75,13 @@ async def test_the_plain_zenoh_example_in_the_docs_reads_the_stream(endpoint, st
     assert all(len(json.loads(q)) == 6 for _, _, q in rows)
 
 
-async def test_decisions_trajectories_and_events_reach_another_process(endpoint, start_runtime):
-    runtime = await start_runtime(endpoint, clock="fast")
+async def test_decisions_trajectories_and_events_reach_another_process(runtime_endpoint, start_runtime):
+    runtime = await start_runtime(runtime_endpoint, clock="fast")
     keys = (KEYS.decision, KEYS.trajectory, KEYS.event)
-    listener = asyncio.ensure_future(run_listener(endpoint, *keys, count=20))
+    listener = asyncio.ensure_future(run_listener(runtime_endpoint, *keys, count=20))
     await wait_until(lambda: runtime.hub.publisher("trajectory")._publisher.matching_status.matching,
                      timeout=30, what="the listener process")
-    with Client(connect=endpoint) as client:
+    with Client(connect=runtime_endpoint) as client:
         outcome = client.send("start", {"object": "bowl", "deadline": 30, "task_id": "far"})
     assert outcome.ok
     lines = await listener
@@ -118,10 +118,10 @@ def _malformed_payloads(count: int) -> list[tuple[str, bytes]]:
 
 
 async def test_ten_thousand_malformed_commands_are_answered_and_a_good_one_still_works(
-        endpoint, start_runtime, peer, collect):
-    runtime = await start_runtime(endpoint, clock="fast")
-    session = peer(endpoint)
-    errors, events = collect(session, KEYS.error), collect(session, KEYS.event)
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    runtime = await start_runtime(runtime_endpoint, clock="fast")
+    session = zenoh_peer(runtime_endpoint)
+    errors, events = collect_messages(session, KEYS.error), collect_messages(session, KEYS.event)
     await wait_matching(session, KEYS.command("start"))
     payloads = _malformed_payloads(10_000)
     steps_before = runtime.nodes[0].steps
@@ -144,14 +144,14 @@ async def test_ten_thousand_malformed_commands_are_answered_and_a_good_one_still
 
 
 async def test_a_subscriber_killed_mid_stream_does_not_disturb_the_runtime(
-        endpoint, start_runtime, peer, collect):
-    runtime = await start_runtime(endpoint, nodes=("robot",))
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",))
     process = await asyncio.create_subprocess_exec(
-        *runtime_cli("listen", KEYS.state, "--json", "--connect", endpoint),
+        *runtime_cli("listen", KEYS.state, "--json", "--connect", runtime_endpoint),
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL, env=subprocess_env())
     for _ in range(20):  # it is mid-stream
         assert await asyncio.wait_for(process.stdout.readline(), 30)
-    states = collect(peer(endpoint), KEYS.state)
+    states = collect_messages(zenoh_peer(runtime_endpoint), KEYS.state)
     await wait_until(lambda: len(states.of(JacoState)) >= 20, what="states here")
     process.kill()
     await process.wait()
@@ -164,17 +164,17 @@ async def test_a_subscriber_killed_mid_stream_does_not_disturb_the_runtime(
     assert runtime.failure is None and runtime.nodes[0].steps - steps_before >= 90
 
 
-async def test_a_second_runtime_on_the_same_port_gets_a_one_line_error(endpoint, start_runtime):
-    await start_runtime(endpoint, nodes=("robot",))
-    second = Runtime(RuntimeConfig(nodes=("planner",), listen=(endpoint,)))
+async def test_a_second_runtime_on_the_same_port_gets_a_one_line_error(runtime_endpoint, start_runtime):
+    await start_runtime(runtime_endpoint, nodes=("robot",))
+    second = Runtime(RuntimeConfig(nodes=("planner",), listen=(runtime_endpoint,)))
     with pytest.raises(BusError, match="address already in use") as info:
         await second.start()
-    assert "\n" not in str(info.value) and endpoint in str(info.value)
+    assert "\n" not in str(info.value) and runtime_endpoint in str(info.value)
 
 
-async def test_status_queryable_and_liveliness_tokens(endpoint, start_runtime):
-    runtime = await start_runtime(endpoint, clock="fast")
-    with Client(connect=endpoint) as client:
+async def test_status_queryable_and_liveliness_tokens(runtime_endpoint, start_runtime):
+    runtime = await start_runtime(runtime_endpoint, clock="fast")
+    with Client(connect=runtime_endpoint) as client:
         await wait_until(lambda: len(client.alive_nodes()) == 3, what="three liveliness tokens")
         assert client.alive_nodes() == ["executor", "planner", "robot"]
         client.send("deadline", b"{}")  # refused: counted in status
@@ -188,8 +188,8 @@ async def test_status_queryable_and_liveliness_tokens(endpoint, start_runtime):
         await wait_until(lambda: client.alive_nodes(timeout_s=0.5) == [], what="tokens withdrawn")
 
 
-async def test_run_for_stops_after_simulated_seconds(endpoint):
-    runtime = Runtime(RuntimeConfig(nodes=("robot",), listen=(endpoint,), clock="fast", run_for=2.0))
+async def test_run_for_stops_after_simulated_seconds(runtime_endpoint):
+    runtime = Runtime(RuntimeConfig(nodes=("robot",), listen=(runtime_endpoint,), clock="fast", run_for=2.0))
     await runtime.start()
     started = time.monotonic()
     await asyncio.wait_for(runtime.wait(), 10)
@@ -198,16 +198,16 @@ async def test_run_for_stops_after_simulated_seconds(endpoint):
     assert time.monotonic() - started < 2.0  # unpaced: faster than real time
 
 
-async def test_nodes_in_separate_processes_meet_over_zenoh(endpoint, start_runtime, peer, collect):
+async def test_nodes_in_separate_processes_meet_over_zenoh(runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
     robot = await asyncio.create_subprocess_exec(
-        *runtime_cli("runtime", "--nodes", "robot", "--fast", "--listen", endpoint),
+        *runtime_cli("runtime", "--nodes", "robot", "--fast", "--listen", runtime_endpoint),
         stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE, env=subprocess_env())
     try:
         assert b"up on" in await asyncio.wait_for(robot.stderr.readline(), 60)
         local = f"tcp/127.0.0.1:{free_port()}"
         runtime = await start_runtime(local, nodes=("planner", "executor"), clock="fast",
-                                      connect=(endpoint,))
-        events = collect(peer(endpoint), KEYS.event)
+                                      connect=(runtime_endpoint,))
+        events = collect_messages(zenoh_peer(runtime_endpoint), KEYS.event)
         await wait_until(lambda: runtime.nodes[1]._latest_q is not None, timeout=20,
                          what="states from the robot process")
         with Client(connect=local) as client:
@@ -221,34 +221,34 @@ async def test_nodes_in_separate_processes_meet_over_zenoh(endpoint, start_runti
         assert await asyncio.wait_for(robot.wait(), 10) == 0
 
 
-def _acl_files(tmp_path: Path, endpoint: str) -> dict[str, Path]:
+def _acl_files(tmp_path: Path, runtime_endpoint: str) -> dict[str, Path]:
     text = (REPO / "docs" / "messages.md").read_text()
     section = text.split("## Access control: only one user may send commands", 1)[1]
     acl = re.search(r"```json5\n(.*?)```", section, re.S).group(1)
     users = tmp_path / "users.txt"
     users.write_text("operator:op-secret\nviewer:view-secret\n")
     runtime = tmp_path / "runtime.json5"
-    runtime.write_text(acl.replace("tcp/127.0.0.1:7447", endpoint)
+    runtime.write_text(acl.replace("tcp/127.0.0.1:7447", runtime_endpoint)
                        .replace("/etc/imfo/users.txt", str(users)))
     files = {"runtime": runtime}
     for user, password in (("operator", "op-secret"), ("viewer", "view-secret")):
         files[user] = tmp_path / f"{user}.json5"
-        client = {"mode": "peer", "connect": {"endpoints": [endpoint]},
+        client = {"mode": "peer", "connect": {"endpoints": [runtime_endpoint]},
                   "transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
         files[user].write_text(json.dumps(client))  # JSON is JSON5
     return files
 
 
-async def test_access_control_example_lets_only_the_operator_send_commands(tmp_path, collect):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    files = _acl_files(tmp_path, endpoint)
+async def test_access_control_example_lets_only_the_operator_send_commands(tmp_path, collect_messages):
+    runtime_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    files = _acl_files(tmp_path, runtime_endpoint)
     runtime = Runtime(RuntimeConfig(zenoh_config=files["runtime"], clock="fast"))
     await runtime.start()
     try:
         with Client(zenoh_config=files["viewer"]) as viewer, \
                 Client(zenoh_config=files["operator"]) as operator:
-            states = collect(viewer.session, KEYS.state)
-            events = collect(viewer.session, KEYS.event)
+            states = collect_messages(viewer.session, KEYS.state)
+            events = collect_messages(viewer.session, KEYS.event)
             await wait_until(lambda: states.of(JacoState), what="states for the viewer")
             viewer.send("start", {"task_id": "from-viewer"})
             await asyncio.sleep(0.5)
@@ -260,26 +260,26 @@ async def test_access_control_example_lets_only_the_operator_send_commands(tmp_p
         await runtime.stop()
 
 
-async def test_the_notebook_client_api_follows_states_and_sends_deadlines(endpoint, start_runtime):
+async def test_the_notebook_client_api_follows_states_and_sends_deadlines(runtime_endpoint, start_runtime):
     from imfo_runtime.errors import InputError
     from imfo_runtime.runtime import send_deadline, subscribe_states
 
-    await start_runtime(endpoint, clock="fast")
+    await start_runtime(runtime_endpoint, clock="fast")
     states: list[JacoState] = []
-    handle = subscribe_states(states.append, connect=endpoint)
+    handle = subscribe_states(states.append, connect=runtime_endpoint)
     try:
         await wait_until(lambda: len(states) >= 10, what="states through subscribe_states")
         assert all(isinstance(s, JacoState) and len(s.q) == 6 for s in states[:10])
         with pytest.raises(InputError, match="no task is running"):
-            await asyncio.to_thread(send_deadline, 12.0, connect=endpoint)
+            await asyncio.to_thread(send_deadline, 12.0, connect=runtime_endpoint)
         with pytest.raises(InputError, match="deadline -1"):
-            send_deadline(-1.0, connect=endpoint)
+            send_deadline(-1.0, connect=runtime_endpoint)
     finally:
         handle.close()
 
 
 @pytest.mark.slow
-async def test_a_trained_latent_model_drives_the_executor(endpoint, start_runtime, peer, collect,
+async def test_a_trained_latent_model_drives_the_executor(runtime_endpoint, start_runtime, zenoh_peer, collect_messages,
                                                           tmp_path):
     from imfo_runtime.demos.io import save_demos
     from imfo_runtime.demos.synth import generate_demos
@@ -296,9 +296,9 @@ async def test_a_trained_latent_model_drives_the_executor(endpoint, start_runtim
     runner, info = runner_from_model(model_path=model_path, demos_path=demos_path,
                                      executor="builtin")
     assert info["reproducer"] == "imfo-latent"
-    await start_runtime(endpoint, clock="fast", runner=runner, runner_info=info)
-    seen = collect(peer(endpoint), KEYS.everything)
-    start = await wait_matching(peer(endpoint), KEYS.command("start"))
+    await start_runtime(runtime_endpoint, clock="fast", runner=runner, runner_info=info)
+    seen = collect_messages(zenoh_peer(runtime_endpoint), KEYS.everything)
+    start = await wait_matching(zenoh_peer(runtime_endpoint), KEYS.command("start"))
     start.put(b'{"schema_version": 1, "object": "cup_1", "deadline": 30}')
     await wait_until(lambda: seen.events("task_done"), timeout=300, what="task_done")
     trajectories = seen.of(LatentTrajectory)

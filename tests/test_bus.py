@@ -59,12 +59,12 @@ def test_bad_config_files_and_endpoints_give_one_line_errors(tmp_path):
 
 
 def test_port_in_use_is_a_one_line_error():
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    first = open_session(BusConfig(listen=(endpoint,), connect=()))
+    runtime_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    first = open_session(BusConfig(listen=(runtime_endpoint,), connect=()))
     try:
         with pytest.raises(BusError, match="address already in use") as info:
-            open_session(BusConfig(listen=(endpoint,), connect=()))
-        assert "\n" not in str(info.value) and endpoint in str(info.value)
+            open_session(BusConfig(listen=(runtime_endpoint,), connect=()))
+        assert "\n" not in str(info.value) and runtime_endpoint in str(info.value)
     finally:
         first.close()
 
@@ -109,10 +109,10 @@ def test_a_closed_loop_does_not_break_zenoh_threads():
     queue.push_threadsafe(2)
 
 
-async def test_loopback_bridge_delivers_every_sample_in_order(endpoint):
+async def test_loopback_bridge_delivers_every_sample_in_order(runtime_endpoint):
     loop = asyncio.get_running_loop()
-    server = open_session(BusConfig(listen=(endpoint,), connect=()))
-    client = open_session(BusConfig(listen=(), connect=(endpoint,)))
+    server = open_session(BusConfig(listen=(runtime_endpoint,), connect=()))
+    client = open_session(BusConfig(listen=(), connect=(runtime_endpoint,)))
     try:
         subscription = subscribe_queue(client, "test/bridge/*", loop=loop, maxsize=1024,
                                        transform=lambda r: (r.key, decode_message(r.payload)))
@@ -131,10 +131,10 @@ async def test_loopback_bridge_delivers_every_sample_in_order(endpoint):
         server.close()
 
 
-async def test_slow_consumer_drops_oldest_samples_not_the_session(endpoint):
+async def test_slow_consumer_drops_oldest_samples_not_the_session(runtime_endpoint):
     loop = asyncio.get_running_loop()
-    server = open_session(BusConfig(listen=(endpoint,), connect=()))
-    client = open_session(BusConfig(listen=(), connect=(endpoint,)))
+    server = open_session(BusConfig(listen=(runtime_endpoint,), connect=()))
+    client = open_session(BusConfig(listen=(), connect=(runtime_endpoint,)))
     try:
         subscription = subscribe_queue(client, "test/slow", loop=loop, maxsize=8)
         publisher = JsonPublisher(server, "test/slow", drop_when_congested=False)

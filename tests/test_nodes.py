@@ -75,9 +75,9 @@ def test_goto_is_stretched_to_respect_the_speed_limit():
     assert np.allclose(motion.q[-1], goal)
 
 
-async def test_idle_robot_streams_state_and_holds_its_pose(endpoint, start_runtime, peer, collect):
-    runtime = await start_runtime(endpoint, nodes=("robot",), clock="fast")
-    states = collect(peer(endpoint), KEYS.state)
+async def test_idle_robot_streams_state_and_holds_its_pose(runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="fast")
+    states = collect_messages(zenoh_peer(runtime_endpoint), KEYS.state)
     await wait_until(lambda: len(states.of(JacoState)) >= 300, what="300 states")
     received = states.of(JacoState)
     seqs = [s.seq for s in received]
@@ -90,10 +90,10 @@ async def test_idle_robot_streams_state_and_holds_its_pose(endpoint, start_runti
 
 
 async def test_goto_moves_within_limits_and_refuses_targets_outside_them(
-        endpoint, start_runtime, peer, collect):
-    await start_runtime(endpoint, nodes=("robot",), clock="fast")
-    session = peer(endpoint)
-    states, events, errors = (collect(session, key) for key in (KEYS.state, KEYS.event, KEYS.error))
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    await start_runtime(runtime_endpoint, nodes=("robot",), clock="fast")
+    session = zenoh_peer(runtime_endpoint)
+    states, events, errors = (collect_messages(session, key) for key in (KEYS.state, KEYS.event, KEYS.error))
     bad = list(HOME_Q)
     bad[1] = 0.5  # joint_2 below 0.8203
     goto = await wait_matching(session, KEYS.command("goto"))
@@ -115,10 +115,10 @@ async def test_goto_moves_within_limits_and_refuses_targets_outside_them(
 
 
 async def test_a_jumping_trajectory_is_rate_limited_and_speed_scale_applies(
-        endpoint, start_runtime, peer, collect):
-    await start_runtime(endpoint, nodes=("robot",), clock="fast")
-    session = peer(endpoint)
-    states, events = collect(session, KEYS.state), collect(session, KEYS.event)
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    await start_runtime(runtime_endpoint, nodes=("robot",), clock="fast")
+    session = zenoh_peer(runtime_endpoint)
+    states, events = collect_messages(session, KEYS.state), collect_messages(session, KEYS.event)
     speed = await wait_matching(session, KEYS.command("speed"))
     speed.put(b'{"schema_version": 1, "speed_scale": 0.5}')
     await wait_until(lambda: any(s.speed_scale == 0.5 for s in states.of(JacoState)))
@@ -133,10 +133,10 @@ async def test_a_jumping_trajectory_is_rate_limited_and_speed_scale_applies(
 
 
 async def test_planner_answers_requests_faster_when_the_deadline_is_tight(
-        endpoint, start_runtime, peer, collect):
-    await start_runtime(endpoint, nodes=("planner",), clock="fast")
-    session = peer(endpoint)
-    decisions = collect(session, KEYS.decision)
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    await start_runtime(runtime_endpoint, nodes=("planner",), clock="fast")
+    session = zenoh_peer(runtime_endpoint)
+    decisions = collect_messages(session, KEYS.decision)
     request = await wait_matching(session, KEYS.plan_request)
     remaining = tuple(ActionRef(kind=k, target="cup_1") for k in ("reach", "grasp", "place"))
     for request_id, deadline, speed in (("slack", 60.0, None), ("tight", 16.0, None),
@@ -177,11 +177,11 @@ class ScriptedRunner:
 
 
 async def test_executor_publishes_what_its_runner_emits_and_obeys_commands(
-        endpoint, start_runtime, peer, collect):
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
     runner = ScriptedRunner()
-    await start_runtime(endpoint, nodes=("executor",), clock="fast", runner=runner)
-    session = peer(endpoint)
-    everything, errors = collect(session, KEYS.everything), collect(session, KEYS.error)
+    await start_runtime(runtime_endpoint, nodes=("executor",), clock="fast", runner=runner)
+    session = zenoh_peer(runtime_endpoint)
+    everything, errors = collect_messages(session, KEYS.everything), collect_messages(session, KEYS.error)
     start = await wait_matching(session, KEYS.command("start"))
     send_command(session, KEYS.command("deadline"), b'{"schema_version": 1, "deadline": 5}')
     await wait_until(lambda: errors.of(ErrorReport), what="refused deadline")
@@ -206,10 +206,10 @@ async def test_executor_publishes_what_its_runner_emits_and_obeys_commands(
 
 
 async def test_deadline_changed_mid_task_is_used_at_the_next_action(
-        endpoint, start_runtime, peer, collect):
-    await start_runtime(endpoint, clock="fast")
-    session = peer(endpoint)
-    seen = collect(session, KEYS.everything)
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
+    await start_runtime(runtime_endpoint, clock="fast")
+    session = zenoh_peer(runtime_endpoint)
+    seen = collect_messages(session, KEYS.everything)
     start = await wait_matching(session, KEYS.command("start"))
     start.put(b'{"schema_version": 1, "object": "cup_2", "deadline": 55, "task_id": "d1"}')
     await wait_until(lambda: seen.of(Decision), timeout=20, what="the first decision")
@@ -231,12 +231,12 @@ async def test_deadline_changed_mid_task_is_used_at_the_next_action(
 
 
 async def test_the_execution_executor_runs_in_the_runtime_and_its_arm_is_mirrored(
-        endpoint, start_runtime, peer, collect):
+        runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
     from imfo_runtime.runtime.execution_runner import ExecutionTaskRunner
 
-    await start_runtime(endpoint, clock="fast", runner=ExecutionTaskRunner())
-    session = peer(endpoint)
-    seen = collect(session, KEYS.everything)
+    await start_runtime(runtime_endpoint, clock="fast", runner=ExecutionTaskRunner())
+    session = zenoh_peer(runtime_endpoint)
+    seen = collect_messages(session, KEYS.everything)
     start = await wait_matching(session, KEYS.command("start"))
     start.put(b'{"schema_version": 1, "object": "cup_1", "deadline": 40, "task_id": "ex"}')
     await wait_until(lambda: seen.of(Decision, task_id="ex"), timeout=30, what="a decision")
@@ -259,20 +259,20 @@ async def test_the_execution_executor_runs_in_the_runtime_and_its_arm_is_mirrore
     assert seen.events("track_finished")[0].detail["track_id"] == "ex-arm"
 
 
-async def test_a_full_command_queue_drops_the_newest_command_and_answers_it(endpoint, peer, collect):
+async def test_a_full_command_queue_drops_the_newest_command_and_answers_it(runtime_endpoint, zenoh_peer, collect_messages):
     from imfo_runtime.runtime.bus import BusConfig, open_session
     from imfo_runtime.runtime.clock import Clock
     from imfo_runtime.runtime.commands import CommandGate
     from imfo_runtime.runtime.hub import Hub
     from imfo_runtime.runtime.messages import StopTask
 
-    session = open_session(BusConfig(listen=(endpoint,), connect=()))
+    session = open_session(BusConfig(listen=(runtime_endpoint,), connect=()))
     hub = Hub(session=session, keys=KEYS, clock=Clock(mode="fast"), nodes_in_process=("robot",))
     try:
         gate = CommandGate(hub=hub, gate_node="robot")
         queue = gate.add_route(node="robot", verbs=("stop",), loop=asyncio.get_running_loop(),
                                maxsize=2)
-        errors = collect(peer(endpoint), KEYS.error)
+        errors = collect_messages(zenoh_peer(runtime_endpoint), KEYS.error)
         await wait_until(lambda: hub.publisher("error")._publisher.matching_status.matching)
         for index in range(5):
             gate.handle(KEYS.command("stop"), encode(StopTask(schema_version=1, command_id=f"c{index}")))

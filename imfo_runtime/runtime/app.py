@@ -13,7 +13,7 @@ import contextlib
 import signal
 import sys
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -63,7 +63,6 @@ class RuntimeConfig:
     runner_info: Mapping[str, Any] | None = None
     plan: PlanFunction | None = None
     plan_info: Mapping[str, Any] | None = None
-    extra: Mapping[str, Any] = field(default_factory=dict)
 
 
 def resolve_bus(config: RuntimeConfig) -> BusConfig:
