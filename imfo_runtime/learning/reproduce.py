@@ -145,8 +145,8 @@ def rectify_timing(decoded: Float[np.ndarray, " T"], duration: float, *,
                    min_step_fraction: float = MIN_STEP_FRACTION) -> tuple[np.ndarray, float, int]:
     """Strictly increasing times spanning [0, duration] from a decoded timestamp column.
 
-    Every step is raised to at least ``min_step_fraction`` of the mean step of the decoded span
-    (a fold-back or plateau becomes a short forward step), then the timeline is rescaled affinely.
+    Every step is raised to at least ``min_step_fraction`` of the mean decoded step (a fold-back
+    or plateau becomes a short forward step), then the timeline is rescaled affinely.
 
     Returns:
         (times, decoded span in s, number of steps raised).
@@ -154,8 +154,11 @@ def rectify_timing(decoded: Float[np.ndarray, " T"], duration: float, *,
     decoded = np.asarray(decoded, dtype=np.float64)
     span = float(decoded[-1] - decoded[0])
     count = len(decoded) - 1
-    floor = min_step_fraction * (span if span > 0 else duration) / count
     steps = np.diff(decoded)
+    # The floor scales with the decoded progression (never with a span that round-off or a
+    # fold-back has shrunk to ~0), so the rescaled steps stay far above float resolution.
+    progression = max(span, float(np.sum(np.maximum(steps, 0.0))))
+    floor = min_step_fraction * (progression if progression > 0 else duration) / count
     raised = int(np.sum(steps < floor))
     steps = np.maximum(steps, floor)
     times = np.concatenate([[0.0], np.cumsum(steps)])

@@ -41,7 +41,7 @@ def payload_sha256(arrays: Mapping[str, np.ndarray]) -> str:
     """sha256 over every array's name, dtype, shape and C-order bytes, in sorted name order."""
     digest = hashlib.sha256()
     for name in sorted(arrays):
-        array = np.ascontiguousarray(arrays[name])
+        array = np.asarray(arrays[name])
         digest.update(name.encode("utf-8") + b"\0")
         digest.update(array.dtype.str.encode("ascii") + b"\0")
         digest.update(repr(tuple(array.shape)).encode("ascii") + b"\0")
@@ -68,7 +68,7 @@ def write_archive(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]
         for name, array in [(HEADER_KEY, header_bytes), *sorted(arrays.items())]:
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             with archive.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.ascontiguousarray(array),
+                np.lib.format.write_array(member, np.asarray(array),
                                           allow_pickle=False)
     target = Path(path)
     with atomic_path(target, suffix=".npz") as tmp:

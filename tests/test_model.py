@@ -1,0 +1,144 @@
+"""The IMFO model bundle: training report, determinism, one-file save/load, bad files refused."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.model import (
+    MODEL_FORMAT,
+    MODEL_SCHEMA_VERSION,
+    ProjectionConfig,
+    load_model,
+    save_model,
+    train_imfo,
+)
+from imfo_runtime.learning.serialization import HEADER_KEY, read_archive, write_archive
+
+
+def test_training_report_and_joint_layout(small_imfo_model):
+    model = small_imfo_model
+    report = model.report
+    assert report["rls_latent"] == "joint" and report["frames"] == 3000
+    # One shared latent: G_T is the identity, not a reflection.
+    np.testing.assert_allclose(model.association.rotation, np.eye(2), atol=1e-9)
+    assert report["association_residual_rms"] < 1e-9 and not report["association_reflected"]
+    assert report["inverse_method"] in ("rbf", "decoder")
+    chosen = min(("rbf", report["inverse_heldout_rbf_percent"]),
+                 ("decoder", report["inverse_heldout_decoder_percent"]), key=lambda x: x[1])[0]
+    assert report["inverse_method"] == chosen
+    assert set(model.durations) == {"low", "normal", "high"}
+    assert model.durations["high"][0] < model.durations["normal"][0] < model.durations["low"][0]
+    assert model.hand_spread > 0 and len(model.train_speeds) == 3000
+
+
+def test_same_seed_gives_the_same_file_bytes(small_imfo_model, small_imfo_model_path,
+                                             learning_demos, tmp_path):
+    from _fixtures_learning import SMALL_MODEL_KWARGS
+
+    again = train_imfo(learning_demos, **SMALL_MODEL_KWARGS)
+    path = save_model(again, tmp_path / "again.npz")
+    assert path.read_bytes() == small_imfo_model_path.read_bytes()
+
+
+def test_save_load_round_trip(small_imfo_model, small_imfo_model_path, learning_demos):
+    loaded = load_model(small_imfo_model_path)
+    for name in ("latent", "data_mean", "data_std", "decode_weights", "inducing"):
+        np.testing.assert_array_equal(np.asarray(getattr(loaded.hls_model, name)),
+                                      np.asarray(getattr(small_imfo_model.hls_model, name)))
+        np.testing.assert_array_equal(np.asarray(getattr(loaded.rls_model, name)),
+                                      np.asarray(getattr(small_imfo_model.rls_model, name)))
+    np.testing.assert_array_equal(loaded.train_speeds, small_imfo_model.train_speeds)
+    assert loaded.projection == small_imfo_model.projection
+    assert loaded.report == small_imfo_model.report
+    action = learning_demos.actions[4]
+    a = small_imfo_model.reproduce(action, duration=8.0)
+    b = loaded.reproduce(action, duration=8.0)
+    np.testing.assert_array_equal(a.joints, b.joints)
+    np.testing.assert_array_equal(a.times, b.times)
+
+
+def _write_raw(target, header: dict, arrays: dict) -> None:
+    """A model-like npz with exactly this header (no checksum recomputed)."""
+    with zipfile.ZipFile(target, "w") as archive:
+        items = [(HEADER_KEY, np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)),
+                 *arrays.items()]
+        for name, array in items:
+            with archive.open(f"{name}.npy", "w") as member:
+                np.lib.format.write_array(member, np.asarray(array))
+
+
+def _contents(path):
+    return read_archive(path, file_format=MODEL_FORMAT, schema_version=MODEL_SCHEMA_VERSION)
+
+
+def test_wrong_schema_version_is_refused(small_imfo_model_path, tmp_path):
+    target = tmp_path / "v99.npz"
+    arrays, header = _contents(small_imfo_model_path)
+    _write_raw(target, {**header, "schema_version": 99}, arrays)
+    with pytest.raises(InputError, match="schema_version 99 is not supported"):
+        load_model(target)
+
+
+def test_flipped_byte_is_a_checksum_error(small_imfo_model_path, tmp_path):
+    data = bytearray(small_imfo_model_path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    target = tmp_path / "flipped.npz"
+    target.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="checksum mismatch"):
+        load_model(target)
+
+
+def test_edited_array_with_old_checksum_is_refused(small_imfo_model_path, tmp_path):
+    target = tmp_path / "edited.npz"
+    arrays, header = _contents(small_imfo_model_path)
+    arrays["assoc.translation"] = arrays["assoc.translation"] + 1.0
+    _write_raw(target, header, arrays)
+    with pytest.raises(InputError, match=r"checksum mismatch \(sha256"):
+        load_model(target)
+
+
+def test_truncated_and_foreign_files_are_refused(small_imfo_model_path, tmp_path):
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(small_imfo_model_path.read_bytes()[:5000])
+    with pytest.raises(InputError, match="truncated or damaged"):
+        load_model(truncated)
+    text = tmp_path / "notes.npz"
+    text.write_text("hello")
+    with pytest.raises(InputError, match="not an npz archive"):
+        load_model(text)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(InputError, match="no __header__"):
+        load_model(other)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        load_model(tmp_path / "missing.npz")
+    with pytest.raises(InputError) as info:
+        load_model(truncated)
+    assert "\n" not in str(info.value)
+
+
+def test_wrong_format_is_refused(tmp_path):
+    path = tmp_path / "demo-like.npz"
+    write_archive(path, {"x": np.zeros(2)}, file_format="imfo-demos", schema_version=1, meta={})
+    with pytest.raises(InputError, match="format 'imfo-demos' is not 'imfo-model'"):
+        load_model(path)
+
+
+def test_bad_training_arguments(learning_demos):
+    with pytest.raises(InputError, match="rls_latent"):
+        train_imfo(learning_demos, rls_latent="mirror")
+    with pytest.raises(InputError, match="trainer"):
+        train_imfo(learning_demos, trainer="newton")
+
+
+def test_projection_config_noise_in_standardised_units():
+    config = ProjectionConfig(joint_noise=0.02, time_noise=0.1)
+    std = np.array([0.01] * 9 + [1.0, 2.0])
+    noise = config.column_noise(std)
+    np.testing.assert_allclose(noise[:9], 4.0)
+    assert noise[9] == 0.0 and noise[10] == pytest.approx(0.0025)
