@@ -84,3 +84,27 @@ def make_small_demos(durations=(4.5, 5.0, 6.0, 9.0, 10.0, 12.5, 15.0, 16.0, 18.0
 def small_demos():
     """Nine demonstrations, three per speed class under the default thresholds."""
     return make_small_demos()
+
+
+@pytest.fixture
+async def runtime_at():
+    """``await runtime_at(nodes=(...))`` -> the endpoint of a started in-process runtime that
+    listens on a fresh loopback port; every runtime started is stopped after the test."""
+    import socket
+
+    from imfo_runtime.runtime import Runtime, RuntimeConfig
+
+    started = []
+
+    async def start(*, nodes):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.bind(("127.0.0.1", 0))
+            endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+        runtime = Runtime(RuntimeConfig(nodes=tuple(nodes), listen=(endpoint,)))
+        await runtime.start()
+        started.append(runtime)
+        return endpoint
+
+    yield start
+    for runtime in reversed(started):
+        await runtime.stop()

@@ -110,10 +110,10 @@ def test_single_class_actions_accept_plain_trapezoids():
     assert tuner.decision.speed == "normal" and tuner.decision.feasible
 
 
-async def test_send_reaches_a_running_runtime_and_shows_its_answer(start_runtime, endpoint):
+async def test_send_reaches_a_running_runtime_and_shows_its_answer(runtime_at):
     import asyncio
 
-    await start_runtime(endpoint, nodes=("executor",))
+    endpoint = await runtime_at(nodes=("executor",))
     tuner = DeadlineTuner(runtime_endpoint=endpoint)
     tuner.deadline.value = 21.0
     # The client blocks while it waits for the runtime's answer: keep the runtime's loop free.

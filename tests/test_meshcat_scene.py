@@ -10,7 +10,6 @@ import subprocess
 import sys
 import time
 
-import meshcat.geometry as mg
 import mujoco
 import numpy as np
 import pytest
@@ -19,6 +18,7 @@ import umsgpack
 from workbench.meshcat_scene import (
     MeshcatScene,
     body_transforms,
+    mg,  # meshcat.geometry, imported without its warning
     scene_visuals,
     shared_visualizer,
     stop_visualizer,

@@ -168,13 +168,12 @@ def test_a_viewer_owns_its_meshcat_server_and_close_stops_it(jaco_scene_model):
     assert server.poll() is not None
 
 
-async def test_live_mode_follows_a_running_runtimes_jaco_state(start_runtime, endpoint,
-                                                               jaco_scene_model,
+async def test_live_mode_follows_a_running_runtimes_jaco_state(runtime_at, jaco_scene_model,
                                                                recording_visualizer, monkeypatch):
     import asyncio
 
     monkeypatch.setattr("workbench.replay._LIVE_PERIOD_S", 0.0)
-    await start_runtime(endpoint, nodes=("robot",))
+    endpoint = await runtime_at(nodes=("robot",))
     times, joints, _, _ = _trajectory()
     viewer = ReplayViewer(times=times, joints=joints, model=jaco_scene_model,
                           visualizer=recording_visualizer)

@@ -18,10 +18,13 @@ import html
 import signal
 import sys
 import threading
+import warnings
 from typing import Any, NamedTuple
 
-import meshcat
-import meshcat.geometry as mg
+with warnings.catch_warnings():  # meshcat 0.3.2 imports pyzmq's deprecated zmq.eventloop.ioloop
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import meshcat
+    import meshcat.geometry as mg
 import mujoco
 import numpy as np
 from jaxtyping import Float
