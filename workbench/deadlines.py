@@ -225,7 +225,7 @@ class DeadlineTuner:
         axis.set_xlabel("time [s]")
         axis.set_ylabel("membership")
         axis.set_title(f"next action: {name}")
-        axis.legend(fontsize=7, loc="upper right")
+        axis.legend(fontsize=7, loc="center left")
         fig.tight_layout()
         self.plot.value = png_bytes(fig)
         total = ", ".join(f"{v:.2f}" for v in decision.total)

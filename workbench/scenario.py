@@ -188,14 +188,15 @@ class TrayScenarioView:
             f"<p><b>{report.within_10pct}</b> of {n} trays within 10 % "
             f"(the paper: 17 of 20)</p><p><b>{report.within_5pct}</b> of {n} within 5 %</p>"
             f"<p>grasp retries: {report.grasp_retries}</p>")
-        head = "".join(f"<th>{h}</th>" for h in ("tray", "commanded [s]", "actual [s]",
+        pad = "style='padding:2px 10px'"
+        head = "".join(f"<th {pad}>{h}</th>" for h in ("tray", "commanded [s]", "actual [s]",
                                                  "difference", "speeds", "retries",
                                                  "disturbances"))
         rows = "".join(
-            f"<tr><td>{t.rep + 1}</td><td>{t.commanded:.1f}</td><td>{t.actual:.1f}</td>"
-            f"<td>{100 * t.relative_difference:+.1f} %</td>"
-            f"<td>{html.escape(', '.join(t.speeds))}</td><td>{t.grasp_retries}</td>"
-            f"<td>{html.escape('; '.join(t.disturbances)) or '-'}</td></tr>" for t in trays)
+            f"<tr><td {pad}>{t.rep + 1}</td><td {pad}>{t.commanded:.1f}</td>"
+            f"<td {pad}>{t.actual:.1f}</td><td {pad}>{100 * t.relative_difference:+.1f} %</td>"
+            f"<td {pad}>{html.escape(', '.join(t.speeds))}</td><td {pad}>{t.grasp_retries}</td>"
+            f"<td {pad}>{html.escape('; '.join(t.disturbances)) or '-'}</td></tr>" for t in trays)
         self.table.value = f"<table class='imfo-trays'><tr>{head}</tr>{rows}</table>"
 
     def show_tray(self, rep: int | None) -> None:

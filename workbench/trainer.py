@@ -328,18 +328,19 @@ class GPLVMTrainer:
             from imfo_runtime.learning.metrics import PAPER_TABLE_I
         except ImportError:
             PAPER_TABLE_I = {}
-        head = "".join(f"<th>{k}</th>" for k in ("metric", "L", "N", "H", "paper L / N / H"))
+        pad = "style='padding:2px 12px;text-align:right'"
+        head = "".join(f"<th {pad}>{k}</th>" for k in ("metric", "L", "N", "H", "paper L / N / H"))
         rows = []
         for metric in _METRICS:
             cells = []
             for speed in _SPEED_ORDER:
                 entry = record[metric][_SPEED_KEYS[speed]]
-                cells.append(f"<td>{entry['mean']:.2f} &plusmn; {entry['std']:.2f}</td>")
+                cells.append(f"<td {pad}>{entry['mean']:.2f} &plusmn; {entry['std']:.2f}</td>")
             paper = PAPER_TABLE_I.get(metric, {})
             paper_text = " / ".join(f"{paper[k]['mean']:.1f}" for k in ("L", "N", "H")
                                     if k in paper)
-            rows.append(f"<tr><td>{html.escape(metric)}</td>{''.join(cells)}"
-                        f"<td>{paper_text}</td></tr>")
+            rows.append(f"<tr><td {pad}>{html.escape(metric)}</td>{''.join(cells)}"
+                        f"<td {pad}>{paper_text}</td></tr>")
         accuracy = record.get("speed_accuracy")
         tail = ("" if accuracy is None else
                 f"<p>speed accuracy (k-NN on HLS): <b>{100 * accuracy:.1f} %</b></p>")
