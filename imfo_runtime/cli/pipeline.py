@@ -1,9 +1,89 @@
-"""`imfo` subcommands for the pipeline group (filled in by the issue that owns it)."""
+"""`imfo run`: the main job, one pipeline of the other subcommands.
+
+demonstrations (generate, validate, summary, hand-path figure) -> train the IMFO model ->
+evaluate (Table I, Fig. 5) -> the tray-filling scenario. Each stage is the same subcommand a user
+would type, so the pipeline holds no logic of its own and its output matches theirs.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
+
+__all__ = ["pipeline_stages", "register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this group's subcommands to ``sub``."""
+    """Add ``imfo run`` to ``sub``."""
+    run = sub.add_parser("run", help="the main job: demos -> train -> Table I -> tray scenario")
+    run.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
+    run.add_argument("--seed", type=int, default=0, help="seed of the demonstrations (default 0)")
+    run.add_argument("--eval-seed", type=int, default=1,
+                     help="seed of the novel evaluation actions (default 1)")
+    run.add_argument("--reps", type=int, default=20, help="tray fillings (default 20)")
+    run.add_argument("--steps", type=int, default=None, help="optimiser steps per GPLVM fit")
+    run.add_argument("--stages", default="demos,train,evaluate,scenario",
+                     help="comma-separated subset of demos,train,evaluate,scenario")
+    run.set_defaults(handler=_run)
+
+
+_STAGES = ("demos", "train", "evaluate", "scenario")
+
+
+def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: int | None,
+                    stages: tuple[str, ...] = _STAGES) -> list[tuple[str, list[str]]]:
+    """The ``imfo`` argument lists the main job runs, in order.
+
+    Args:
+        out: output folder.
+        seed: seed of the generated demonstrations.
+        eval_seed: seed of the novel actions and perturbations of the evaluation.
+        reps: number of successful tray fillings.
+        steps: optimiser steps per GPLVM fit (``None``: the trainer's default).
+        stages: which stages to run.
+
+    Returns:
+        ``(stage name, argv)`` pairs.
+    """
+    unknown = [s for s in stages if s not in _STAGES]
+    if unknown:
+        from imfo_runtime.errors import InputError
+
+        raise InputError(f"--stages: value {unknown[0]!r}: allowed {', '.join(_STAGES)}")
+    demos, model = out / "demos.npz", out / "model.npz"
+    train = ["train", "--demos", str(demos), "--out", str(model), "--seed", str(seed)]
+    if steps is not None:
+        train += ["--steps", str(steps)]
+    plan = {
+        "demos": [["demos", "generate", "--seed", str(seed), "--out", str(demos),
+                   "--figure", str(out / "hand_paths.png")],
+                  ["demos", "info", str(demos)]],
+        "train": [train],
+        "evaluate": [["evaluate", "--model", str(model), "--seed", str(eval_seed),
+                      "--figures", str(out / "figures")]],
+        "scenario": [["scenario", "tray", "--reps", str(reps), "--seed", str(seed),
+                      "--model", str(model), "--demos", str(demos),
+                      "--plot", str(out / "tray_scenario.png")]],
+    }
+    return [(name, argv) for name in _STAGES if name in stages for argv in plan[name]]
+
+
+def _run(args: argparse.Namespace) -> int:
+    from imfo_runtime.cli import main
+
+    if args.reps < 1:
+        from imfo_runtime.errors import InputError
+
+        raise InputError(f"--reps: value {args.reps}: need at least 1")
+    stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+    started = time.perf_counter()
+    for name, argv in pipeline_stages(out=args.out, seed=args.seed, eval_seed=args.eval_seed,
+                                      reps=args.reps, steps=args.steps, stages=stages):
+        print(f"\n== {name}: imfo {' '.join(argv)}", flush=True)
+        status = main(argv)
+        if status != 0:
+            print(f"imfo run: stage {name!r} failed with status {status}")
+            return status
+    print(f"\nimfo run: done in {time.perf_counter() - started:.1f} s; outputs in {args.out}/")
+    return 0

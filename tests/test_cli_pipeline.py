@@ -1,0 +1,46 @@
+"""`imfo run`: the main job is the other subcommands, in order."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from imfo_runtime.cli import main
+from imfo_runtime.cli.pipeline import pipeline_stages
+
+
+def test_stages_chain_outputs_into_inputs(tmp_path):
+    stages = pipeline_stages(out=tmp_path, seed=3, eval_seed=4, reps=20, steps=None)
+    names = [name for name, _ in stages]
+    assert names == ["demos", "demos", "train", "evaluate", "scenario"]
+    argv = dict((name, a) for name, a in stages if name != "demos")
+    demos = str(tmp_path / "demos.npz")
+    model = str(tmp_path / "model.npz")
+    assert stages[0][1][:2] == ["demos", "generate"] and demos in stages[0][1]
+    assert argv["train"][argv["train"].index("--demos") + 1] == demos
+    assert argv["train"][argv["train"].index("--out") + 1] == model
+    assert argv["evaluate"][argv["evaluate"].index("--model") + 1] == model
+    assert argv["evaluate"][argv["evaluate"].index("--seed") + 1] == "4"
+    assert argv["scenario"][argv["scenario"].index("--model") + 1] == model
+    assert argv["scenario"][argv["scenario"].index("--reps") + 1] == "20"
+
+
+def test_every_stage_argv_parses_with_the_real_parser(tmp_path):
+    from imfo_runtime.cli import build_parser
+
+    parser = build_parser()
+    for _, argv in pipeline_stages(out=tmp_path, seed=0, eval_seed=1, reps=2, steps=5):
+        assert callable(parser.parse_args(argv).handler)
+
+
+def test_unknown_stage_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--stages", "demos,fly"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "imfo: error: --stages: value 'fly': allowed demos, train, evaluate, scenario"
+
+
+def test_demos_stage_writes_demos_summary_and_figure(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path), "--stages", "demos"]) == 0
+    out = capsys.readouterr().out
+    assert (tmp_path / "demos.npz").stat().st_size > 10_000
+    assert Path(tmp_path / "hand_paths.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "30" in out and "imfo run: done" in out
