@@ -72,19 +72,29 @@ def test_table_without_json(stand_in_model, capsys):
     assert "rep requested commanded" in out
 
 
-@pytest.mark.slow
-def test_latent_model_end_to_end(tmp_path, capsys, generated_demos):
-    """The real pipeline: a (small) trained IMFO model reproduces every action."""
-    from imfo_runtime.demos import save_demos
-    from imfo_runtime.learning import save_model, train_imfo
+def test_latent_model_end_to_end(small_imfo_model_path, capsys):
+    """The real pipeline: the (small) trained IMFO model reproduces every action of a tray."""
+    from _fixtures_learning import DEMOS_PATH
 
-    demos_path = save_demos(generated_demos, tmp_path / "demos.npz")
-    model = train_imfo(generated_demos, seed=0, num_steps=80, num_inducing=40,
-                       inverse_samples=300, inverse_heldout=60)
-    model_path = save_model(model, tmp_path / "model.npz")
-    status = main(["scenario", "tray", "--reps", "2", "--seed", "0", "--demos", str(demos_path),
-                   "--model", str(model_path), "--json"])
-    assert status == 0
-    data = json.loads(capsys.readouterr().out)
-    assert data["reps"] == 2
-    assert data["within_10pct"] == 2
+    status = main(["scenario", "tray", "--reps", "1", "--seed", "0", "--period", "100",
+                   "--demos", str(DEMOS_PATH), "--model", str(small_imfo_model_path), "--json"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    data = json.loads(captured.out)
+    assert data["reps"] == 1
+    tray = data["trays"][0]
+    assert abs(tray["relative_difference"]) < 0.10
+    assert len(tray["action_requested"]) == 9
+
+
+@pytest.mark.slow
+def test_latent_model_three_seeds_within_ten_percent(small_imfo_model_path, capsys):
+    """Five trays per seed with the latent model: every one within the paper's 10 %."""
+    from _fixtures_learning import DEMOS_PATH
+
+    for seed in (0, 1, 2):
+        status = main(["scenario", "tray", "--reps", "5", "--seed", str(seed), "--demos",
+                       str(DEMOS_PATH), "--model", str(small_imfo_model_path), "--json"])
+        assert status == 0
+        data = json.loads(capsys.readouterr().out)
+        assert data["reps"] == 5 and data["within_10pct"] == 5

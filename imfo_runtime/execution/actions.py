@@ -28,8 +28,10 @@ from imfo_runtime.execution.retarget import (
     blend_endpoints,
     blend_hand_path,
     dynamic_ratio,
+    lift_first,
     minimum_jerk,
     scale_to_duration,
+    smooth_joints,
     wrap_offset,
 )
 from imfo_runtime.execution.sim import GraspPlan, TraySim
@@ -54,7 +56,8 @@ class TaskState:
 
 
 def fit_reference(
-    sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray]
+    sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray],
+    *, lift: float | None = None, smoothing: float = 0.0,
 ) -> tuple[np.ndarray, float, str]:
     """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
 
@@ -69,6 +72,10 @@ def fit_reference(
        solution (:func:`blend_endpoints`). This is what changes branch when the previous object
        left the arm on another one (the demonstrations grasp each object on its own branch).
 
+    ``lift`` (m; places) shapes the hand path so the object rises that much before it moves
+    sideways (:func:`lift_first`); ``smoothing`` (frames) low-passes the joints, ends kept
+    (:func:`smooth_joints`).
+
     Returns:
         (T, 6) joint reference inside the limits, the IK position error at the goal (m), and
         which fit was used ("hand_path" or "joint_blend").
@@ -81,14 +88,18 @@ def fit_reference(
     positions, rotations = site_poses(joints)
     path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
                                          start=(sim.grip_position, sim.grip_rotation), goal=goal)
+    if lift is not None:
+        path_pos = lift_first(path_pos, height=lift)
     solved = solve_ik_path(path_pos, target_rot=path_rot, q_init=q_start, tol=5e-4, rot_tol=5e-3)
     jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
     off_branch = np.abs(wrap_offset(solved.q[-1] - branch_goal.q, continuous=sim.continuous)).max()
     if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
             and jumps < 0.15 and off_branch < 0.3):
-        return solved.q, float(solved.position_error[-1]), "hand_path"
+        fitted = smooth_joints(solved.q, sigma=smoothing)
+        return clip_to_limits(fitted), float(solved.position_error[-1]), "hand_path"
     fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
                              continuous=sim.continuous)
+    fitted = smooth_joints(fitted, sigma=smoothing)
     return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
 
 
@@ -126,7 +137,9 @@ def run_action(task, index, step, rep, duration, speed, disturbance, sim, state,
 
     started = sim.time
     goal = _goal(sim, state, step, rep, config)
-    fitted, ik_error, fit = fit_reference(sim, step, rep, goal)
+    lift = config.place_lift if step.kind == "place" else None
+    fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
+                                          smoothing=config.smoothing)
     hold = hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)

@@ -27,7 +27,11 @@ class ExecutorConfig:
     """Then the open hand rises straight up for this long, clear of what is on the tray."""
     retreat_height: float = 0.10
     """How far the hand rises after a release (m)."""
-    lift_check: float = 0.03
+    smoothing: float = 2.0
+    """Gaussian low-pass of the fitted joints, in frames of the reproduction (0: none)."""
+    place_lift: float = 0.05
+    """A place lifts the object this much before it moves sideways (m)."""
+    lift_check: float = 0.045
     """The lift verdict is taken once the hand has risen this much above the grasp."""
     place_clearance: float = 0.005
     """The object is released this far above its tray slot."""

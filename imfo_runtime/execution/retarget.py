@@ -18,6 +18,8 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "blend_endpoints",
     "blend_hand_path",
+    "lift_first",
+    "smooth_joints",
     "dynamic_ratio",
     "minimum_jerk",
     "scale_to_duration",
@@ -116,6 +118,52 @@ def blend_hand_path(
     offsets = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))(np.clip(w, 0.0, 1.0))
     out_rot = np.einsum("tij,tjk->tik", offsets.as_matrix(), rotations)
     return out_pos, out_rot
+
+
+def lift_first(positions: Float[np.ndarray, "T 3"], *, height: float,
+               slack: float = 0.01) -> Float[np.ndarray, "T 3"]:
+    """A carrying path shaped so the held object rises clear before it moves far sideways.
+
+    Until the path has risen ``height`` above its start, its sideways displacement is kept
+    within ``slack`` plus the rise so far (the running maximum: a 45 degree cone over the start),
+    and it never dips below the start height. A demonstration-like place, which lifts first,
+    is left unchanged; a reproduction that drags or dips at the start of the place would pull
+    the object out of the fingers or push it into the table.
+
+    Returns:
+        (T, 3) positions with the same start and end.
+    """
+    positions = np.asarray(positions, dtype=float)
+    out = positions.copy()
+    z0 = positions[0, 2]
+    rise = np.maximum.accumulate(np.maximum(positions[:, 2] - z0, 0.0))
+    lifting = rise < float(height)
+    sideways = positions[:, :2] - positions[0, :2]
+    distance = np.linalg.norm(sideways, axis=1)
+    allowed = np.where(lifting, slack + rise, np.inf)
+    scale = np.where(distance > allowed, allowed / np.maximum(distance, 1e-12), 1.0)
+    out[:, :2] = positions[0, :2] + scale[:, None] * sideways
+    out[lifting, 2] = np.maximum(positions[lifting, 2], z0)
+    out[-1] = positions[-1]
+    return out
+
+
+def smooth_joints(q: Float[np.ndarray, "T 6"], *, sigma: float) -> Float[np.ndarray, "T 6"]:
+    """A joint trajectory low-passed (Gaussian, ``sigma`` frames) with its two ends kept exactly.
+
+    A decoded reproduction carries frame-to-frame noise, and shaping or IK can leave kinks; the
+    servo would chase them with accelerations far above the JACO's, which makes a trajectory
+    look slower than it is. The end offsets the filter leaves are blended back out
+    (minimum-jerk weight), so the start and the goal configuration are unchanged.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    q = np.asarray(q, dtype=float)
+    if sigma <= 0 or len(q) < 3:
+        return q.copy()
+    smooth = gaussian_filter1d(q, sigma=float(sigma), axis=0, mode="nearest")
+    w = minimum_jerk(np.linspace(0.0, 1.0, len(q)))[:, None]
+    return smooth + (1.0 - w) * (q[0] - smooth[0]) + w * (q[-1] - smooth[-1])
 
 
 def dynamic_ratio(
