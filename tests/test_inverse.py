@@ -49,7 +49,7 @@ def test_rbf_interpolates_its_nodes(small_imfo_model):
     ras = inverse_map(inverse, small_imfo_model.rls_model, inverse.centres[:50], method="rbf")
     error = joint_error_percent(ras, inverse.values[:50], inverse.joint_range)
     # Smoothing lets it miss its own nodes a little, never by more than the held-out error.
-    assert error <= inverse.heldout_rbf
+    assert error <= inverse.sampled_rbf
 
 
 def test_both_inverses_recover_training_configurations(small_imfo_model, learning_demos):
@@ -73,3 +73,24 @@ def test_choice_follows_heldout_error(small_imfo_model, learning_demos):
                         method="nearest")
     with pytest.raises(InputError, match="rls: shape"):
         inverse_map(inverse, small_imfo_model.rls_model, np.zeros((3, 3)))
+
+
+def test_choose_inverse_scores_the_reproduction_path(small_imfo_model, learning_demos):
+    from imfo_runtime.learning.inverse import choose_inverse
+
+    model = small_imfo_model
+    action = learning_demos.actions[3]
+    rls = model.rls[model.train_action_ids == action.action_id]
+    chosen = choose_inverse(model.inverse, model.rls_model, rls, action.ras)
+    expected = {name: joint_error_percent(inverse_map(model.inverse, model.rls_model, rls,
+                                                      method=name), action.ras,
+                                          model.inverse.joint_range)
+                for name in ("rbf", "decoder")}
+    assert chosen.heldout_rbf == pytest.approx(expected["rbf"])
+    assert chosen.heldout_decoder == pytest.approx(expected["decoder"])
+    assert chosen.method == min(expected, key=expected.__getitem__)
+    # on its own training latents the GP decoder is the better inverse
+    assert chosen.method == "decoder"
+    assert chosen.sampled_rbf == model.inverse.sampled_rbf
+    forced = choose_inverse(model.inverse, model.rls_model, rls, action.ras, method="rbf")
+    assert forced.method == "rbf"

@@ -87,8 +87,11 @@ def _train(args: argparse.Namespace) -> int:
               f"layout {report['rls_latent']}, loss {report['final_loss']}")
         print(f"G_T: reflected {report['association_reflected']}, residual "
               f"{report['association_residual_rms']:.3g}; INV_Tr: {report['inverse_method']} "
-              f"(held-out joint error: RBF {report['inverse_heldout_rbf_percent']:.2f} %, "
-              f"decoder {report['inverse_heldout_decoder_percent']:.2f} % of joint range)")
+              f"(joint error on the perturbed demonstrations' reproduction path: RBF "
+              f"{report['inverse_heldout_rbf_percent']:.2f} %, decoder "
+              f"{report['inverse_heldout_decoder_percent']:.2f} % of joint range; on sampled "
+              f"configurations: RBF {report['inverse_sampled_rbf_percent']:.2f} %, decoder "
+              f"{report['inverse_sampled_decoder_percent']:.2f} %)")
     return 0
 
 

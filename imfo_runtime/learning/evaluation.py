@@ -25,7 +25,6 @@ import time
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from imfo_runtime.errors import InputError
@@ -39,6 +38,7 @@ from imfo_runtime.learning.metrics import (
     timing_error,
 )
 from imfo_runtime.learning.model import IMFOModel
+from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.reproduce import reproduce
 
 __all__ = [
@@ -84,30 +84,6 @@ def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None
                                              action_id=index, speed=speed)
         result.append(entry)
     return result
-
-
-def perturb_has(has: np.ndarray, *, rng: np.random.Generator, rms: float = 0.01,
-                smoothness: float = 0.1) -> np.ndarray:
-    """A smooth spatial perturbation of a HAS trajectory (time and grasp untouched).
-
-    Args:
-        has: (T, 11) HAS rows.
-        rng: the random generator.
-        rms: RMS offset of each joint centre (m).
-        smoothness: Gaussian filter width as a fraction of T.
-
-    Returns:
-        (T, 11) perturbed copy.
-    """
-    has = np.array(has, dtype=np.float64, copy=True)
-    frames = has.shape[0]
-    noise = gaussian_filter1d(rng.standard_normal((frames, 9)), sigma=max(smoothness * frames, 1e-3),
-                              axis=0, mode="nearest")
-    for joint in range(3):
-        block = noise[:, 3 * joint:3 * joint + 3]
-        block *= rms / np.sqrt(np.mean(np.sum(block**2, axis=1)))
-    has[:, :9] += noise
-    return has
 
 
 def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,

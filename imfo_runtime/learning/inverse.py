@@ -12,8 +12,16 @@ Two candidates, chosen by held-out error at training time (:func:`fit_inverse_ma
 - "decoder": the robot GPLVM's own posterior mean (the GP regression from latent to data, which is
   what the GPLVM learned; no interpolation layer).
 
-Held-out error: sampled configurations not used for the RBF fit are projected to RLS and mapped
-back by each candidate; the RMS joint error in % of each joint's demonstrated range decides.
+Held-out errors (RMS joint error in % of each joint's demonstrated range):
+
+- sampled: configurations not used for the RBF fit, projected to RLS and mapped back by each
+  candidate (also picks the RBF's smoothing);
+- pipeline (:func:`choose_inverse`, what decides): the demonstrated actions, each perturbed
+  (1 cm, as in the evaluation) so that no input is a training frame, taken through the whole
+  reproduction path (human action -> HLS -> G_T -> RLS -> candidate) and compared with their
+  robot joints. The sampled error alone is a poor judge: both candidates score alike on it (the
+  projection of an off-manifold configuration dominates), and on a model with 300 inducing
+  points it picked an RBF that missed the actual reproduction path by 76 mm (decoder: 28 mm).
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 __all__ = [
     "INVERSE_METHODS",
     "InverseMap",
+    "choose_inverse",
     "fit_inverse_map",
     "inverse_map",
     "joint_error_percent",
@@ -50,9 +59,12 @@ class InverseMap(NamedTuple):
         values: (n, 8) the sampled RAS configurations.
         kernel: the RBF kernel (scipy name).
         smoothing: the RBF smoothing parameter (on standardised values).
-        heldout_rbf: held-out RMS joint error of the RBF, % of the demonstrated joint range.
+        heldout_rbf: the deciding held-out RMS joint error of the RBF, % of the demonstrated
+            joint range (the pipeline error once :func:`choose_inverse` ran, else the sampled).
         heldout_decoder: the same for the GP decoder.
         joint_range: (6,) demonstrated range of each joint (rad), the errors' normaliser.
+        sampled_rbf: the RBF's error on held-out sampled configurations.
+        sampled_decoder: the decoder's error on them.
     """
 
     method: str
@@ -63,6 +75,8 @@ class InverseMap(NamedTuple):
     heldout_rbf: float
     heldout_decoder: float
     joint_range: np.ndarray
+    sampled_rbf: float = float("nan")
+    sampled_decoder: float = float("nan")
 
 
 def joint_error_percent(predicted: Float[np.ndarray, "n 6"], truth: Float[np.ndarray, "n 6"],
@@ -177,4 +191,30 @@ def fit_inverse_map(rls_model: GPLVM, ras: Float[np.ndarray, "N 8"], *, seed: in
                                         joint_range)
     chosen = method if method != "auto" else ("rbf" if best_error < decoder_error else "decoder")
     return InverseMap(chosen, fit_latent, fit_values, kernel, float(best_smoothing),
-                      float(best_error), float(decoder_error), joint_range)
+                      float(best_error), float(decoder_error), joint_range,
+                      float(best_error), float(decoder_error))
+
+
+def choose_inverse(inverse: InverseMap, rls_model: GPLVM, rls: Float[np.ndarray, "n q"],
+                   ras: Float[np.ndarray, "n 8"], *,
+                   method: Literal["auto", "rbf", "decoder"] = "auto") -> InverseMap:
+    """Score both candidates on RLS points of the reproduction path and keep the better one.
+
+    Args:
+        inverse: the map from :func:`fit_inverse_map`.
+        rls_model: the robot GPLVM.
+        rls: (n, q) RLS points reached from (perturbed) demonstrated human actions.
+        ras: (n, 8) the demonstrated robot rows they should give.
+        method: "auto" (lower error wins) or force one.
+
+    Returns:
+        The map with ``heldout_*`` set to these errors and ``method`` chosen.
+    """
+    if method not in ("auto", *INVERSE_METHODS):
+        raise InputError(f"method: {method!r} is not one of auto, rbf, decoder")
+    errors = {name: joint_error_percent(inverse_map(inverse, rls_model, rls, method=name), ras,
+                                        inverse.joint_range)
+              for name in INVERSE_METHODS}
+    chosen = method if method != "auto" else min(errors, key=errors.__getitem__)
+    return inverse._replace(method=chosen, heldout_rbf=errors["rbf"],
+                            heldout_decoder=errors["decoder"])

@@ -28,6 +28,7 @@ sha256 of the arrays, and the scalar fields and training report.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable
@@ -39,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.association import Association, fit_association
+from imfo_runtime.learning.association import Association, apply_association, fit_association
 from imfo_runtime.learning.gplvm import (
     GPLVM,
     fit_gplvm,
@@ -50,7 +51,8 @@ from imfo_runtime.learning.gplvm import (
 )
 from imfo_runtime.learning.gplvm_model import build_gplvm
 from imfo_runtime.learning.gplvm_objectives import GPLVMParams
-from imfo_runtime.learning.inverse import InverseMap, fit_inverse_map
+from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
+from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.reproduce import Reproduction, reproduce
 from imfo_runtime.learning.serialization import read_archive, write_archive
 from imfo_runtime.learning.trajectory_projection import (
@@ -91,7 +93,9 @@ class ProjectionConfig(NamedTuple):
         time_noise: the same for the timestamp column (s).
         smoothness: weight of the start trajectory's shape prior.
         iterations: L-BFGS iterations of the refinement.
-        candidates: nearest training actions tried as starts.
+        candidates: nearest training actions tried as starts (1: the nearest only; with more,
+            a start from a neighbouring speed's strand can fit the frames equally well off the
+            strand, which lost the speed class of 2 of 27 held-out actions; measured seeds 1, 7).
         frame_smooth: Whittaker smoothing for method "frames".
     """
 
@@ -100,7 +104,7 @@ class ProjectionConfig(NamedTuple):
     time_noise: float = 0.1
     smoothness: float = 1.0
     iterations: int = 20
-    candidates: int = 3
+    candidates: int = 1
     frame_smooth: float = 0.0
 
     def column_noise(self, data_std: np.ndarray) -> np.ndarray:
@@ -172,6 +176,16 @@ class IMFOModel:
             column_noise=config.column_noise(np.asarray(self.hls_model.data_std)))
 
     @property
+    def human(self) -> GPLVM:
+        """The human GPLVM (alias of ``hls_model``, as docs/notation.md names it)."""
+        return self.hls_model
+
+    @property
+    def robot(self) -> GPLVM:
+        """The robot GPLVM (alias of ``rls_model``)."""
+        return self.rls_model
+
+    @property
     def hls(self) -> np.ndarray:
         """(N, q) training latents of the human GPLVM."""
         return np.asarray(self.hls_model.latent)
@@ -220,6 +234,19 @@ def _split_joint(model: GPLVM, has: np.ndarray, ras: np.ndarray) -> tuple[GPLVM,
     return _gplvm_on(params, has), _gplvm_on(params, ras)
 
 
+def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
+                       rms: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """RLS points of every demonstrated action, perturbed (so no input is a training frame) and
+    projected like a reproduction, with the robot rows they should decode to."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 5150]))
+    points, targets = [], []
+    for action in demos.actions:
+        hls = model.project_human(perturb_has(action.has, rng=rng, rms=rms))
+        points.append(apply_association(model.association, hls))
+        targets.append(np.asarray(action.ras))
+    return np.concatenate(points), np.concatenate(targets)
+
+
 def train_imfo(demos: Any, *, seed: int = 0,
                trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
                num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
@@ -239,8 +266,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
         num_inducing: inducing points of a sparse fit.
         latent_dim: q (the paper's 2).
         rls_latent: latent layout, "joint", "hls" or "pca" (module docstring).
-        inverse_samples, inverse_heldout: sampled configurations for INV_Tr's fit and its choice.
-        inverse_method: "auto" (held-out error decides), "rbf" or "decoder".
+        inverse_samples, inverse_heldout: sampled configurations for INV_Tr's RBF and its
+            smoothing choice.
+        inverse_method: "auto" (the error on the perturbed demonstrations' reproduction path
+            decides, see :func:`~imfo_runtime.learning.inverse.choose_inverse`), "rbf" or
+            "decoder".
         projection: how :func:`reproduce` projects human actions (default
             :class:`ProjectionConfig`).
         callback: ``callback(stage, steps_done, steps_total, loss)`` during the fits; stage is
@@ -290,6 +320,14 @@ def train_imfo(demos: Any, *, seed: int = 0,
     inverse_started = time.perf_counter()
     inverse = fit_inverse_map(rls_model, ras, seed=seed, samples=inverse_samples,
                               heldout=inverse_heldout, method=inverse_method)
+    model = IMFOModel(
+        hls_model=hls_model, rls_model=rls_model, association=association,
+        inverse=inverse, train_speeds=speeds, train_action_ids=ids,
+        hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
+        projection=projection or ProjectionConfig(),
+        hls_loss_history=hls_history, rls_loss_history=rls_history)
+    rls_points, ras_targets = _reproduction_path(model, demos, seed=seed)
+    inverse = choose_inverse(inverse, rls_model, rls_points, ras_targets, method=inverse_method)
     timings = {f"fit_{stage}": float(f.seconds) for stage, f in fits.items()}
     timings["inverse"] = float(time.perf_counter() - inverse_started)
     timings["total"] = float(time.perf_counter() - started)
@@ -305,15 +343,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
         "inverse_method": inverse.method,
         "inverse_heldout_rbf_percent": inverse.heldout_rbf,
         "inverse_heldout_decoder_percent": inverse.heldout_decoder,
+        "inverse_sampled_rbf_percent": inverse.sampled_rbf,
+        "inverse_sampled_decoder_percent": inverse.sampled_decoder,
         "inverse_rbf_smoothing": inverse.smoothing,
     }
-    return IMFOModel(
-        hls_model=hls_model, rls_model=rls_model, association=association,
-        inverse=inverse, train_speeds=speeds, train_action_ids=ids,
-        hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
-        projection=projection or ProjectionConfig(),
-        hls_loss_history=hls_history, rls_loss_history=rls_history, report=report,
-        timings=timings)
+    return dataclasses.replace(model, inverse=inverse, report=report, timings=timings)
 
 
 def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
@@ -339,7 +373,9 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
         "inverse": {"method": model.inverse.method, "kernel": model.inverse.kernel,
                     "smoothing": float(model.inverse.smoothing),
                     "heldout_rbf": float(model.inverse.heldout_rbf),
-                    "heldout_decoder": float(model.inverse.heldout_decoder)},
+                    "heldout_decoder": float(model.inverse.heldout_decoder),
+                    "sampled_rbf": float(model.inverse.sampled_rbf),
+                    "sampled_decoder": float(model.inverse.sampled_decoder)},
         "speed_order": list(SPEED_ORDER),
         "hand_spread": float(model.hand_spread),
         "durations": {k: list(v) for k, v in model.durations.items()},
@@ -369,7 +405,9 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
         inverse = InverseMap(str(inverse_meta["method"]), arrays["inverse.centres"],
                              arrays["inverse.values"], str(inverse_meta["kernel"]),
                              float(inverse_meta["smoothing"]), float(inverse_meta["heldout_rbf"]),
-                             float(inverse_meta["heldout_decoder"]), arrays["inverse.joint_range"])
+                             float(inverse_meta["heldout_decoder"]), arrays["inverse.joint_range"],
+                             float(inverse_meta["sampled_rbf"]),
+                             float(inverse_meta["sampled_decoder"]))
         order = list(meta["speed_order"])
         speeds = np.asarray([order[c] for c in arrays["train.speed_codes"]], dtype=str)
         return IMFOModel(
