@@ -314,3 +314,62 @@ def test_realtime_pacer_keeps_simulated_time_behind_the_wall_clock():
     for k in range(6):
         pacer(10.0 + 0.2 * k)  # one simulated second in all
     assert time.monotonic() - start >= 1.0 / 20.0 - 1e-3
+
+
+# -- shaping, smoothing, physical floors (pure) -------------------------------------------------
+def test_lift_first_keeps_a_lifting_path_and_fixes_a_dragging_one():
+    from imfo_runtime.execution.retarget import lift_first
+
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    lifting = np.hstack([0.2 * t**2, np.zeros_like(t), 0.1 + 0.15 * np.sin(np.pi * t)])
+    np.testing.assert_allclose(lift_first(lifting, height=0.05), lifting, atol=1e-12)
+    dragging = np.hstack([0.2 * t, np.zeros_like(t), 0.1 - 0.02 * np.sin(np.pi * t)])
+    dragging[-1, 2] = 0.1
+    shaped = lift_first(dragging, height=0.05)
+    rise = np.maximum.accumulate(shaped[:, 2] - 0.1)
+    assert np.all(shaped[:, 2] >= 0.1 - 1e-12)  # no dip into the table
+    assert np.all(np.abs(shaped[:-1, 0]) <= 0.01 + rise[:-1] + 1e-12)  # no drag before lifting
+    np.testing.assert_allclose(shaped[[0, -1]], dragging[[0, -1]])
+
+
+def test_smooth_joints_removes_noise_and_keeps_the_ends():
+    from imfo_runtime.execution.retarget import smooth_joints
+
+    rng = np.random.default_rng(0)
+    clean = np.outer(minimum_jerk(np.linspace(0, 1, 100)), np.linspace(0.5, 1.0, 6)) + 2.0
+    noisy = clean + 0.01 * rng.standard_normal(clean.shape)
+    noisy[0], noisy[-1] = clean[0], clean[-1]
+    smooth = smooth_joints(noisy, sigma=2.0)
+    np.testing.assert_allclose(smooth[[0, -1]], clean[[0, -1]], atol=1e-12)
+    assert np.abs(smooth - clean).max() < 0.5 * np.abs(noisy - clean).max()
+    times = np.linspace(0, 5, 100)
+    limits = dict(speed_limit=np.full(6, 0.6), accel_limit=np.full(6, 2.0))
+    assert dynamic_ratio(times, smooth, **limits) < 0.5 * dynamic_ratio(times, noisy, **limits)
+
+
+def test_motion_floor_matches_the_minimum_jerk_bounds():
+    from imfo_runtime.execution.feasibility import motion_floor, raise_to_floor
+
+    limits = dict(speed_limit=np.full(6, 0.5), accel_limit=np.full(6, 2.0), continuous=CONTINUOUS,
+                  margin=1.0)
+    q0 = np.zeros(6)
+    far = q0.copy()
+    far[1] = 2.0  # limited joint: 1.875 * 2 / 0.5 = 7.5 s (speed) > sqrt(5.77 * 2 / 2) = 2.4 s
+    assert motion_floor(q0, far, **limits) == pytest.approx(7.5)
+    turn = q0.copy()
+    turn[0] = 2 * np.pi - 0.2  # continuous joint: the short way is 0.2 rad
+    assert motion_floor(q0, turn, **limits) == pytest.approx(max(0.75, np.sqrt(5.7735 * 0.1)))
+    raised = raise_to_floor(REACH, 10.0)
+    assert raised["low"] is REACH["low"]
+    assert raised["high"].as_tuple() == (10.0, 10.0, 10.0, 10.0)
+    assert raised["normal"].as_tuple() == (10.0, 10.0, 11.0, 12.0)
+
+
+def test_duration_floors_see_a_branch_changing_reach(tray_sim, scaled_reproducer):
+    from imfo_runtime.execution import duration_floors, tray_task
+
+    floors = duration_floors(scaled_reproducer, tray_task().steps, tray_sim)
+    # home -> bowl changes IK branch (joint_3 turns ~4 rad): far above the demonstrated ~5 s
+    assert floors[0] > 10.0
+    # grasps and places stay on their object's branch: the demonstrations' own motions
+    assert all(f < 8.0 for f in floors[1:3])

@@ -27,6 +27,7 @@ from imfo_runtime.execution.executor import (
     ActionRecord,
     ExecutorConfig,
     TaskResult,
+    duration_floors,
     execute_task,
     task_events,
 )
@@ -51,6 +52,7 @@ from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import (
     ACTION_KINDS,
     OBJECTS,
+    TRAY_ORDER,
     ActionStep,
     Deadline,
     Task,
@@ -63,6 +65,7 @@ __all__ = [
     "DURATION_POLICIES",
     "NO_DISTURBANCE",
     "OBJECTS",
+    "TRAY_ORDER",
     "ActionDisturbance",
     "ActionEnded",
     "ActionRecord",
@@ -97,6 +100,7 @@ __all__ = [
     "commanded_duration",
     "draw_action_disturbances",
     "draw_object_offsets",
+    "duration_floors",
     "execute_task",
     "finger_contacts",
     "format_report",

@@ -41,7 +41,7 @@ from imfo_runtime.execution.executor import (
     task_events,
 )
 from imfo_runtime.execution.sim import TraySim
-from imfo_runtime.execution.task import Deadline, tray_task
+from imfo_runtime.execution.task import TRAY_ORDER, Deadline, tray_task
 
 __all__ = [
     "ScenarioConfig",
@@ -63,7 +63,7 @@ class ScenarioConfig:
     """Standard deviation of the customers' gaps, as a share of ``period``."""
     request_limits: tuple[float, float] = (0.8, 1.2)
     """Gaps are kept within these shares of ``period``."""
-    objects: tuple[str, ...] = ("bowl", "cup_1", "cup_2")
+    objects: tuple[str, ...] = TRAY_ORDER
     """Order in which the tray is filled (bowl first: its grasp comes from the tray's side)."""
     early_customer: bool = True
     """One customer (not the first) arrives early; their tray's deadline moves mid-task."""

@@ -17,6 +17,7 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "ACTION_KINDS",
     "OBJECTS",
+    "TRAY_ORDER",
     "ActionStep",
     "Deadline",
     "Task",
@@ -26,6 +27,9 @@ __all__ = [
 
 ACTION_KINDS = ("reach", "grasp", "place")
 OBJECTS = ("cup_1", "cup_2", "bowl")
+TRAY_ORDER = ("bowl", "cup_1", "cup_2")
+"""The order a tray is filled in: the bowl's grasp comes from the tray's side of the table, so
+it goes first, before any cup stands on the tray where the forearm passes."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,7 @@ def object_task(target: str, *, task_id: str | None = None) -> Task:
     return Task(task_id or f"place_{target}", steps)
 
 
-def tray_task(objects: Sequence[str] = OBJECTS, *, task_id: str = "tray") -> Task:
+def tray_task(objects: Sequence[str] = TRAY_ORDER, *, task_id: str = "tray") -> Task:
     """A tray filling: one object task per object, in order, as one task under one deadline."""
     steps = tuple(step for obj in objects for step in object_task(obj).steps)
     return Task(task_id, steps)
