@@ -41,21 +41,22 @@ def scenario_figure_bytes(report: Any) -> bytes:
     top.plot(reps, requested, "k.", label="customer gap (requested)")
     for rep, count in zip(reps, retries, strict=True):
         if count:
-            top.annotate(f"{count} retry" + ("" if count == 1 else "s"), (rep, actual[rep - 1]),
+            top.annotate(f"{count} retr" + ("y" if count == 1 else "ies"), (rep, actual[rep - 1]),
                          textcoords="offset points", xytext=(0, 4), ha="center", fontsize=7)
     top.set_ylabel("tray filling time (s)")
     top.set_title(f"Tray filling: seed {data.get('seed')}, {data['within_5pct']}/{data['reps']} "
                   f"within 5 %, {data['within_10pct']}/{data['reps']} within 10 % (paper 17/20)")
-    top.legend(loc="lower right", fontsize=8)
     low = min(commanded.min(), actual.min()) if len(trays) else 0.0
-    top.set_ylim(bottom=max(0.0, 0.8 * low))
+    high = max(commanded.max(), actual.max(), requested.max()) if len(trays) else 1.0
+    top.set_ylim(max(0.0, 0.8 * low), 1.12 * high)
+    top.legend(loc="upper center", ncol=3, fontsize=8)
     bottom.axhspan(-10, 10, color="#f2d7d5", label="10 %")
     bottom.axhspan(-5, 5, color="#d5f5e3", label="5 %")
     bottom.axhline(0.0, color="k", lw=0.8)
     bottom.plot(reps, diff, "o-", color="#333333", ms=4)
     span = max(12.0, float(np.max(np.abs(diff))) * 1.2 if len(trays) else 12.0)
     bottom.set_ylim(-span, span)
-    bottom.set_ylabel("(actual - commanded) / commanded (%)")
+    bottom.set_ylabel("actual vs commanded (%)")
     bottom.set_xlabel("repetition")
     bottom.set_xticks(reps)
     bottom.legend(loc="upper right", fontsize=7)
