@@ -1,9 +1,16 @@
 """Speed adaptation at unseen durations: DMP baselines vs the IMFO latent reproduction.
 
-For novel actions (seeded, not in the training set) the ground truth at an unseen duration d is
-the synthesiser's spatially equivalent action at d (its shape morphs with speed, as a human's
-does). Methods, all producing the JACO joint trajectory at d, compared frame by frame at equal
-times, error = RMS joint error in % of each joint's demonstrated range, averaged over joints:
+Nine actions (one per kind x object, seeded) are synthesised at low, normal and high speed; the
+ground truth at an unseen duration d is the synthesiser's spatially equivalent action at d (its
+shape morphs with speed, as a human's does). Two protocols, side by side in one run:
+
+- "same_data": every method learns from these 27 demonstrations (our model is trained on them
+  here, ~1 min), and is tested on the same actions at unseen durations;
+- "novel": our model is the one given with --model (trained on data/demos.npz, which does not
+  hold these actions), the DMPs still learn from the actions' own robot trajectories.
+
+Methods, all producing the JACO joint trajectory at d, compared frame by frame at equal times,
+error = RMS joint error in % of each joint's demonstrated range, averaged over joints:
 
 - dmp_time_scaled: movement_primitives' DMP learned on the normal-speed robot trajectory of the
   action, its execution time set to d (the classic temporal scaling);
@@ -16,7 +23,7 @@ times, error = RMS joint error in % of each joint's demonstrated range, averaged
 DMPs are integrated with the Euler step (the default RK4 step of movement_primitives 0.9 runs one
 time step ahead). Prints JSON, then a table.
 
-    .venv/bin/python bench/speed_baselines.py --model MODEL [--seed 3] [--durations 4.8 7.5 ...]
+    .venv/bin/python bench/speed_baselines.py [--model MODEL] [--seed 3] [--durations 4.8 ...]
 """
 
 from __future__ import annotations
@@ -80,35 +87,19 @@ def _on_uniform_times(times: np.ndarray, joints: np.ndarray, duration: float) ->
     return np.stack([np.interp(target, times, joints[:, j]) for j in range(6)], axis=1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=None,
-                        help="trained model (default: train one on data/demos.npz, slow)")
-    parser.add_argument("--seed", type=int, default=3, help="seeds the novel actions")
-    parser.add_argument("--durations", type=float, nargs="+", default=list(DEFAULT_DURATIONS))
-    args = parser.parse_args(argv)
-
+def _compare(model, entries, durations, joint_range) -> dict:
     from imfo_runtime.demos.synth import synthesize_action
-    from imfo_runtime.learning import load_model, reproduce, train_imfo
-    from imfo_runtime.learning.evaluation import novel_actions
+    from imfo_runtime.learning import reproduce
 
-    if args.model is None:
-        from imfo_runtime.demos import load_demos
-
-        model = train_imfo(load_demos(Path(__file__).resolve().parents[1] / "data" / "demos.npz"),
-                           seed=0)
-    else:
-        model = load_model(args.model)
-    joint_range = np.asarray(model.inverse.joint_range)
     methods = ("dmp_time_scaled", "dmp_interpolated", "imfo", "imfo_human_at_d")
     errors: dict[str, dict[str, list[float]]] = {m: {} for m in methods}
     seconds: dict[str, list[float]] = {m: [] for m in methods}
     skipped = []
-    for entry in novel_actions(seed=args.seed):
+    for entry in entries:
         versions = {s: entry[s] for s in ("low", "normal", "high")}
         normal = versions["normal"]
         frames = normal.frames
-        for duration in args.durations:
+        for duration in durations:
             key = f"{duration:g}"
             try:
                 truth_action = synthesize_action(kind=entry["kind"], target=entry["target"],
@@ -132,21 +123,68 @@ def main(argv: list[str] | None = None) -> int:
                 results[method] = _on_uniform_times(rep.times, rep.joints, duration)
             for method, joints in results.items():
                 errors[method].setdefault(key, []).append(_error(joints, truth, joint_range))
-    summary = {
-        "seed": args.seed, "durations": args.durations, "unit": "% of demonstrated joint range",
-        "actions": len(next(iter(errors["imfo"].values()), [])),
+    return {
+        "actions": len(entries),
         "per_duration": {m: {k: float(np.mean(v)) for k, v in errors[m].items()} for m in methods},
         "mean": {m: float(np.mean([x for v in errors[m].values() for x in v])) for m in methods},
         "ms_per_call": {m: 1000 * float(np.median(seconds[m])) for m in methods},
         "skipped": skipped,
     }
+
+
+def _same_data_model(entries, seed: int):
+    from imfo_runtime.demos.schema import Action, DemoSet
+    from imfo_runtime.learning import train_imfo
+
+    actions = []
+    for entry in entries:
+        for speed in ("low", "normal", "high"):
+            a = entry[speed]
+            actions.append(Action(a.has, a.ras, a.kind, a.target, a.speed, len(actions)))
+    return train_imfo(DemoSet(tuple(actions), {"source": "bench"}), seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, default=None,
+                        help="trained model for the 'novel' protocol (default: train one on "
+                             "data/demos.npz)")
+    parser.add_argument("--seed", type=int, default=3, help="seeds the actions")
+    parser.add_argument("--durations", type=float, nargs="+", default=list(DEFAULT_DURATIONS))
+    args = parser.parse_args(argv)
+
+    from imfo_runtime.learning import load_model, train_imfo
+    from imfo_runtime.learning.evaluation import novel_actions
+
+    if args.model is None:
+        from imfo_runtime.demos import load_demos
+
+        novel_model = train_imfo(load_demos(Path(__file__).resolve().parents[1] / "data"
+                                            / "demos.npz"), seed=0)
+    else:
+        novel_model = load_model(args.model)
+    entries = novel_actions(seed=args.seed)
+    tic = time.perf_counter()
+    same_model = _same_data_model(entries, args.seed)
+    train_seconds = time.perf_counter() - tic
+    joint_range = np.asarray(novel_model.inverse.joint_range)
+    summary = {
+        "seed": args.seed, "durations": args.durations, "unit": "% of demonstrated joint range",
+        "joint_range_rad": joint_range.tolist(),
+        "same_data": {**_compare(same_model, entries, args.durations, joint_range),
+                      "train_seconds": train_seconds},
+        "novel": _compare(novel_model, entries, args.durations, joint_range),
+    }
     print(json.dumps(summary, indent=2))
-    header = f"{'method':<18}" + "".join(f"{k + ' s':>9}" for k in summary["per_duration"]["imfo"])
-    print("\n" + header + f"{'mean':>9}{'ms/call':>9}")
-    for method in methods:
-        row = summary["per_duration"][method]
-        print(f"{method:<18}" + "".join(f"{row[k]:>9.2f}" for k in row)
-              + f"{summary['mean'][method]:>9.2f}{summary['ms_per_call'][method]:>9.1f}")
+    for protocol in ("same_data", "novel"):
+        block = summary[protocol]
+        keys = list(block["per_duration"]["imfo"])
+        print(f"\n[{protocol}] error, % of joint range (mean over {block['actions']} actions)")
+        print(f"{'method':<18}" + "".join(f"{k + ' s':>9}" for k in keys)
+              + f"{'mean':>9}{'ms/call':>9}")
+        for method, row in block["per_duration"].items():
+            print(f"{method:<18}" + "".join(f"{row[k]:>9.2f}" for k in keys)
+                  + f"{block['mean'][method]:>9.2f}{block['ms_per_call'][method]:>9.1f}")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Shared learning fixtures: one small IMFO model trained once per session on the shipped demos.
 
-Cheap on purpose (a sparse joint GPLVM with few steps and inducing points, a small INV_Tr sample):
-a few seconds on two cores. Other areas (execution, runtime, notebooks) reuse
+Cheap on purpose (a sparse joint GPLVM with 60 steps and 40 inducing points, a small INV_Tr
+sample): ~15 s on two quiet cores, most of it compiling the trainer. Other areas (execution, runtime, notebooks) reuse
 ``small_imfo_model`` / ``small_imfo_model_path``; the accuracy figures of a fully trained model
 come from ``imfo evaluate``, not from this fixture.
 """
