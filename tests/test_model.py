@@ -142,3 +142,20 @@ def test_projection_config_noise_in_standardised_units():
     noise = config.column_noise(std)
     np.testing.assert_allclose(noise[:9], 4.0)
     assert noise[9] == 0.0 and noise[10] == pytest.approx(0.0025)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["hls", "pca"])
+def test_separate_latent_layouts_train_and_report_g_t(learning_demos, layout):
+    from imfo_runtime.demos.schema import DemoSet
+
+    subset = DemoSet(learning_demos.actions[::3], dict(learning_demos.meta))
+    model = train_imfo(subset, seed=1, num_steps=30, num_inducing=30, rls_latent=layout,
+                       inverse_samples=100, inverse_heldout=30)
+    assert model.report["rls_latent"] == layout
+    assert model.association.reflected == model.report["association_reflected"]
+    assert np.linalg.det(model.association.rotation) == pytest.approx(
+        -1.0 if model.association.reflected else 1.0)
+    # two separately fitted latent spaces only agree up to a residual
+    assert model.report["association_residual_rms"] > 1e-6
+    assert not np.array_equal(model.hls, model.rls)
