@@ -317,19 +317,22 @@ def test_realtime_pacer_keeps_simulated_time_behind_the_wall_clock():
 
 
 # -- shaping, smoothing, physical floors (pure) -------------------------------------------------
-def test_lift_first_keeps_a_lifting_path_and_fixes_a_dragging_one():
-    from imfo_runtime.execution.retarget import lift_first
+def test_lift_off_starts_a_carry_straight_up_and_keeps_the_end():
+    from imfo_runtime.execution.retarget import lift_off
 
-    t = np.linspace(0.0, 1.0, 50)[:, None]
-    lifting = np.hstack([0.2 * t**2, np.zeros_like(t), 0.1 + 0.15 * np.sin(np.pi * t)])
-    np.testing.assert_allclose(lift_first(lifting, height=0.05), lifting, atol=1e-12)
-    dragging = np.hstack([0.2 * t, np.zeros_like(t), 0.1 - 0.02 * np.sin(np.pi * t)])
-    dragging[-1, 2] = 0.1
-    shaped = lift_first(dragging, height=0.05)
-    rise = np.maximum.accumulate(shaped[:, 2] - 0.1)
-    assert np.all(shaped[:, 2] >= 0.1 - 1e-12)  # no dip into the table
-    assert np.all(np.abs(shaped[:-1, 0]) <= 0.01 + rise[:-1] + 1e-12)  # no drag before lifting
-    np.testing.assert_allclose(shaped[[0, -1]], dragging[[0, -1]])
+    times = np.linspace(0.0, 10.0, 101)
+    t = (times / 10.0)[:, None]
+    # a bad reproduction: drags sideways and dips 3 cm at the start of the place
+    dragging = np.hstack([0.3 * t, 0.1 * t, 0.1 - 0.03 * np.sin(np.pi * t)])
+    shaped = lift_off(times, dragging, height=0.05)
+    early = times <= 1.5
+    np.testing.assert_allclose(shaped[early, :2], np.broadcast_to(dragging[0, :2], (early.sum(), 2)),
+                               atol=1e-12)  # straight up
+    assert shaped[early, 2][-1] == pytest.approx(0.15)
+    assert np.all(np.diff(shaped[early, 2]) >= 0)
+    assert np.all(shaped[:, 2] >= 0.1 - 1e-12)  # never into the table
+    np.testing.assert_allclose(shaped[[0, -1]], dragging[[0, -1]], atol=1e-12)
+    assert np.abs(np.diff(shaped, axis=0)).max() < 0.02  # no jump anywhere
 
 
 def test_smooth_joints_removes_noise_and_keeps_the_ends():

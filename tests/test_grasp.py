@@ -55,12 +55,14 @@ def test_real_grasp_holds_and_lifts_the_cup(tray_sim):
     body = tray_sim.object_body("cup_1")
     observer = GraspObserver(tray_sim.model, body_id=body, grip_site=tray_sim.indices.grip_site)
     rest_z = tray_sim.object_position("cup_1")[2]
+    grip_z = tray_sim.grip_position[2]
     closed, lifted = _close_and_lift(tray_sim, plan, q_grasp, observer)
     assert closed.success and closed.fingers_in_contact >= 2
     assert lifted.success, lifted.reason
-    assert lifted.lifted_by >= 0.05
-    # lifted_by is measured from the height at closing (the cup barely moves while closing)
-    assert tray_sim.object_position("cup_1")[2] - rest_z == pytest.approx(lifted.lifted_by, abs=2e-3)
+    # the handle rose with the hand (8 cm), the cup with it, and it stayed in the fingers
+    assert lifted.lifted_by == pytest.approx(tray_sim.grip_position[2] - grip_z, abs=0.01)
+    assert tray_sim.object_position("cup_1")[2] - rest_z > 0.05
+    assert lifted.slip < 0.01
     assert sum(finger_contacts(tray_sim.model, tray_sim.data, body_id=body)) >= 2
 
 

@@ -28,7 +28,7 @@ from imfo_runtime.execution.retarget import (
     blend_endpoints,
     blend_hand_path,
     dynamic_ratio,
-    lift_first,
+    lift_off,
     minimum_jerk,
     scale_to_duration,
     smooth_joints,
@@ -66,14 +66,14 @@ def fit_reference(
     1. hand path: the reproduced joints give the learned hand path (FK); its ends are blended
        onto the hand's actual pose and the goal (:func:`blend_hand_path`), and IK along it,
        warm-started frame to frame from the arm's actual configuration, follows it. Used when
-       that IK converges without jumps and ends on the demonstration's IK branch (the same
-       configuration as IK at the goal warm-started from the learned end);
+       that IK converges without jumps and, for a reach, ends on the demonstration's IK branch
+       (the same configuration as IK at the goal warm-started from the learned end);
     2. joint blend: the reproduced joints, start moved onto the arm and end onto that IK
        solution (:func:`blend_endpoints`). This is what changes branch when the previous object
        left the arm on another one (the demonstrations grasp each object on its own branch).
 
     ``lift`` (m; places) shapes the hand path so the object rises that much before it moves
-    sideways (:func:`lift_first`); ``smoothing`` (frames) low-passes the joints, ends kept
+    sideways (:func:`lift_off`); ``smoothing`` (frames) low-passes the joints, ends kept
     (:func:`smooth_joints`).
 
     Returns:
@@ -89,12 +89,15 @@ def fit_reference(
     path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
                                          start=(sim.grip_position, sim.grip_rotation), goal=goal)
     if lift is not None:
-        path_pos = lift_first(path_pos, height=lift)
+        path_pos = lift_off(rep.times, path_pos, height=lift)
     solved = solve_ik_path(path_pos, target_rot=path_rot, q_init=q_start, tol=5e-4, rot_tol=5e-3)
     jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
     off_branch = np.abs(wrap_offset(solved.q[-1] - branch_goal.q, continuous=sim.continuous)).max()
+    # Only a reach must land on the demonstration's branch (the grasp that follows was
+    # demonstrated there); grasps and places follow the hand path from wherever the arm is.
+    on_branch = off_branch < 0.3 or step.kind != "reach"
     if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
-            and jumps < 0.15 and off_branch < 0.3):
+            and jumps < 0.15 and on_branch):
         fitted = smooth_joints(solved.q, sigma=smoothing)
         return clip_to_limits(fitted), float(solved.position_error[-1]), "hand_path"
     fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,

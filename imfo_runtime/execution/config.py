@@ -30,7 +30,7 @@ class ExecutorConfig:
     smoothing: float = 2.0
     """Gaussian low-pass of the fitted joints, in frames of the reproduction (0: none)."""
     place_lift: float = 0.05
-    """A place lifts the object this much before it moves sideways (m)."""
+    """A place first lifts the object straight up this much (m; in 15 % of its motion)."""
     lift_check: float = 0.045
     """The lift verdict is taken once the hand has risen this much above the grasp."""
     place_clearance: float = 0.005
@@ -39,8 +39,10 @@ class ExecutorConfig:
     """Simulated seconds between JACO state events."""
     speed_margin: float = 0.95
     """A reference faster than this share of the speed limit is slowed to it (reported)."""
-    settle_tolerance: float = 0.02
-    """After an action, the arm is let catch up until within this of its command (rad)."""
+    settle_tolerance: float = 0.1
+    """After an action, an arm lagging more than this behind its command (rad; a reference the
+    limits slowed down) is let catch up before the next one. Smaller lags carry over: the next
+    action starts from the command, not the measured pose, so nothing jumps."""
     settle_max: float = 1.0
     """... for at most this long (s); the time counts in the action's real duration."""
     criteria: GraspCriteria = field(default_factory=GraspCriteria)

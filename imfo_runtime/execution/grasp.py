@@ -2,8 +2,11 @@
 
 The paper's human observer (Section 3.3 step e) is replaced by the simulation. A grasp holds when
 at least two of the three fingers touch the object (MuJoCo contacts between a finger's links and the
-object's geoms) and, once the hand has lifted, the object has risen with it and stayed where the
-hand holds it. Anything else is a failed grasp, reported with the reason.
+object's geoms) and, once the hand has lifted, the grasped part of the object has risen with it
+and stayed in the hand. The grasped part is the point of the object under the grip site when the
+fingers closed, followed in the object's frame: an object held by its handle may tilt (its base
+rises less than the hand), but the handle rises with the hand; one that slipped out stays put.
+Anything else is a failed grasp, reported with the reason.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class GraspCriteria:
 
 @dataclass(frozen=True)
 class GraspCheck:
-    """One verdict: fingers touching, lift of the object, its slip relative to the hand."""
+    """One verdict: fingers touching, lift of the grasped point, its slip away from the hand."""
 
     success: bool
     fingers_in_contact: int
@@ -95,7 +98,7 @@ def finger_contacts(
 
 
 class GraspObserver:
-    """Watches one grasp: remembers the object's rest height and pose in the hand at closing.
+    """Watches one grasp: remembers where the hand held the object when the fingers closed.
 
     Use: :meth:`watch` at each physics step of the last moments of the closing (a finger that
     touched the object then counts: contacts flicker while a pushed object settles between the
@@ -117,7 +120,7 @@ class GraspObserver:
         self.criteria = criteria
         self._fingers = finger_geom_sets(model)
         self._rest_z: float | None = None
-        self._in_hand: Float[np.ndarray, "3"] | None = None
+        self._held_point: Float[np.ndarray, "3"] | None = None
         self._touched = [False, False, False]
 
     def watch(self, data: mujoco.MjData) -> None:
@@ -125,17 +128,20 @@ class GraspObserver:
         touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
         self._touched = [a or b for a, b in zip(self._touched, touching, strict=True)]
 
-    def _object_in_hand(self, data: mujoco.MjData) -> np.ndarray:
-        site_rot = data.site_xmat[self.grip_site].reshape(3, 3)
-        return site_rot.T @ (data.xpos[self.body_id] - data.site_xpos[self.grip_site])
+    def _held_point_now(self, data: mujoco.MjData) -> np.ndarray:
+        """World position of the grasped point (fixed in the object's frame)."""
+        rotation = data.xmat[self.body_id].reshape(3, 3)
+        return data.xpos[self.body_id] + rotation @ self._held_point
 
-    def closed(self, data: mujoco.MjData, *, rest_z: float | None = None) -> GraspCheck:
+    def closed(self, data: mujoco.MjData) -> GraspCheck:
         """Record the grasp as the fingers close; return the contact part of the verdict.
 
         A finger counts when it touches the object now or touched it since :meth:`watch` began.
         """
-        self._rest_z = float(data.xpos[self.body_id][2]) if rest_z is None else float(rest_z)
-        self._in_hand = self._object_in_hand(data)
+        rotation = data.xmat[self.body_id].reshape(3, 3)
+        grip = data.site_xpos[self.grip_site]
+        self._held_point = rotation.T @ (grip - data.xpos[self.body_id])
+        self._rest_z = float(grip[2])
         self.watch(data)
         count = int(sum(self._touched))
         ok = count >= self.criteria.min_fingers
@@ -150,13 +156,15 @@ class GraspObserver:
         return float(np.linalg.norm(data.xpos[self.body_id] - data.site_xpos[self.grip_site]))
 
     def check(self, data: mujoco.MjData) -> GraspCheck:
-        """The verdict now: >= 2 fingers touching, lifted >= min_lift, slipped <= max_slip."""
-        if self._rest_z is None or self._in_hand is None:
+        """The verdict now: >= 2 fingers touching, the grasped point lifted >= min_lift and
+        still within max_slip of the grip site."""
+        if self._rest_z is None or self._held_point is None:
             raise RuntimeError("GraspObserver.check before closed()")
         touching = finger_contacts(self.model, data, body_id=self.body_id, fingers=self._fingers)
         count = int(sum(touching))
-        lifted = float(data.xpos[self.body_id][2]) - self._rest_z
-        slip = float(np.linalg.norm(self._object_in_hand(data) - self._in_hand))
+        held = self._held_point_now(data)
+        lifted = float(held[2]) - self._rest_z
+        slip = float(np.linalg.norm(held - data.site_xpos[self.grip_site]))
         c = self.criteria
         if count < c.min_fingers:
             reason = f"only {count} finger(s) touch the object (need {c.min_fingers})"

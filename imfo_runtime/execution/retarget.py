@@ -18,7 +18,7 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "blend_endpoints",
     "blend_hand_path",
-    "lift_first",
+    "lift_off",
     "smooth_joints",
     "dynamic_ratio",
     "minimum_jerk",
@@ -120,31 +120,42 @@ def blend_hand_path(
     return out_pos, out_rot
 
 
-def lift_first(positions: Float[np.ndarray, "T 3"], *, height: float,
-               slack: float = 0.01) -> Float[np.ndarray, "T 3"]:
-    """A carrying path shaped so the held object rises clear before it moves far sideways.
+def lift_off(
+    times: Float[np.ndarray, " T"],
+    positions: Float[np.ndarray, "T 3"],
+    *,
+    height: float,
+    fraction: float = 0.15,
+) -> Float[np.ndarray, "T 3"]:
+    """A carrying path that starts by lifting the held object straight up.
 
-    Until the path has risen ``height`` above its start, its sideways displacement is kept
-    within ``slack`` plus the rise so far (the running maximum: a 45 degree cone over the start),
-    and it never dips below the start height. A demonstration-like place, which lifts first,
-    is left unchanged; a reproduction that drags or dips at the start of the place would pull
-    the object out of the fingers or push it into the table.
+    For the first ``fraction`` of the time the hand rises ``height`` vertically (minimum-jerk);
+    from there the learned path continues, offset so that it starts at the lift-off point, the
+    offset fading out (minimum-jerk) by the end, which is unchanged, and never lower than both
+    ends. A demonstrated place lifts
+    first anyway and is barely changed; a reproduction that drags or dips at the start would
+    pull the object out of the fingers or push it into the table.
 
     Returns:
         (T, 3) positions with the same start and end.
     """
+    times = np.asarray(times, dtype=float)
     positions = np.asarray(positions, dtype=float)
+    span = times[-1] - times[0]
+    s = (times - times[0]) / span
+    k = int(np.searchsorted(s, float(fraction)))
+    if k < 1 or k >= len(times) - 1 or height <= 0:
+        return positions.copy()
     out = positions.copy()
-    z0 = positions[0, 2]
-    rise = np.maximum.accumulate(np.maximum(positions[:, 2] - z0, 0.0))
-    lifting = rise < float(height)
-    sideways = positions[:, :2] - positions[0, :2]
-    distance = np.linalg.norm(sideways, axis=1)
-    allowed = np.where(lifting, slack + rise, np.inf)
-    scale = np.where(distance > allowed, allowed / np.maximum(distance, 1e-12), 1.0)
-    out[:, :2] = positions[0, :2] + scale[:, None] * sideways
-    out[lifting, 2] = np.maximum(positions[lifting, 2], z0)
-    out[-1] = positions[-1]
+    start = positions[0]
+    up = minimum_jerk(s[: k + 1] / s[k])
+    out[: k + 1] = start
+    out[: k + 1, 2] = start[2] + height * up
+    offset = out[k] - positions[k]
+    fade = minimum_jerk((s[k:] - s[k]) / (1.0 - s[k]))[:, None]
+    out[k:] = positions[k:] + (1.0 - fade) * offset
+    # Never lower than both ends: a carried object does not dip toward the table on the way.
+    out[:, 2] = np.maximum(out[:, 2], min(positions[0, 2], positions[-1, 2]))
     return out
 
 

@@ -92,6 +92,9 @@ class TrayRecord:
     grasp_retries: int
     speeds: list[str]
     action_requested: list[float]
+    """Per action, the duration the planner (and the fill policy) asked for."""
+    action_commanded: list[float]
+    """Per action, the duration it was run at (longer where the JACO's limits required it)."""
     action_actual: list[float]
     feasible: bool
     disturbances: list[str]
@@ -325,6 +328,7 @@ def _record(rep, requested, carried, result: TaskResult, retries, labels, early_
         relative_difference=float((result.actual_time - commanded) / commanded),
         grasp_retries=int(retries), speeds=[a.speed for a in result.actions],
         action_requested=[float(a.requested_duration) for a in result.actions],
+        action_commanded=[float(a.commanded_duration) for a in result.actions],
         action_actual=[float(a.actual_duration) for a in result.actions],
         feasible=bool(result.feasible), disturbances=list(labels), early_by=float(early_by),
         placement_errors={k: float(v) for k, v in result.placement_errors.items()},
