@@ -5,9 +5,10 @@ Within an action's duration:
 - grasp: the arm moves onto the handle (its motion ends ``grasp_hold`` s before the action does);
   the fingers start closing ``close_time`` s before the end; contacts during the last
   ``contact_window`` s give the closing verdict;
-- place: the object is lifted and carried to its tray slot; once the hand has risen
-  ``lift_check`` m the simulated observer checks the object rose with it; before release it
-  checks again; then the fingers open and the open hand rises clear (``retreat_time``).
+- place: the object is lifted straight up (``place_lift``), then carried along the learned path
+  to its tray slot; once the hand has risen ``lift_check`` m the simulated observer checks the
+  grasped point rose with it; before release it checks again; then the fingers open
+  (``release_time``) and the open hand rises clear (``retreat_time``).
 A failed check sets the task's failure (the executor ends the task).
 """
 
