@@ -6,9 +6,15 @@ import os
 import socket
 
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+# Property tests: derandomised (same examples every run, as CI needs) and no per-example
+# deadline (the 2-core CI machine is slow and shared).
+settings.register_profile("imfo", derandomize=True, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "imfo"))
 
 # Each area keeps its shared fixtures in its own module (tests/_fixtures_<area>.py).
 pytest_plugins: list[str] = ["_fixtures_workbench", "_fixtures_runtime", "_fixtures_demos", "_fixtures_execution", "_fixtures_learning"]
