@@ -376,3 +376,17 @@ def test_duration_floors_see_a_branch_changing_reach(tray_sim, scaled_reproducer
     assert floors[0] > 10.0
     # grasps and places stay on their object's branch: the demonstrations' own motions
     assert all(f < 8.0 for f in floors[1:3])
+
+
+def test_blend_end_stays_in_range_by_turning_the_other_way():
+    times = np.linspace(0.0, 1.0, 10)
+    q_ref = np.full((10, 6), 2.0)
+    start = q_ref[0].copy()
+    start[3] = 9.0  # a continuous joint far round from its demonstrated angle
+    goal = q_ref[-1].copy()  # 2.0: the short way from 9.0 is up to 2.0 + 2 pi = 8.28 ...
+    lower, upper = np.full(6, -1.0), np.full(6, 8.0)  # ... which lies outside this range
+    fitted = blend_endpoints(times, q_ref, q_start=start, q_goal=goal, continuous=CONTINUOUS,
+                             lower=lower, upper=upper)
+    assert fitted[-1, 3] == pytest.approx(2.0)  # same pose, a full turn back, inside the range
+    unbounded = blend_endpoints(times, q_ref, q_start=start, q_goal=goal, continuous=CONTINUOUS)
+    assert unbounded[-1, 3] == pytest.approx(2.0 + 2 * np.pi)

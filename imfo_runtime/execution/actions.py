@@ -59,6 +59,7 @@ class TaskState:
 def fit_reference(
     sim: TraySim, step: ActionStep, rep: ReproducedAction, goal: tuple[np.ndarray, np.ndarray],
     *, lift: float | None = None, smoothing: float = 0.0,
+    reference_end: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, str]:
     """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
 
@@ -75,17 +76,29 @@ def fit_reference(
 
     ``lift`` (m; places) shapes the hand path so the object rises that much before it moves
     sideways (:func:`lift_off`); ``smoothing`` (frames) low-passes the joints, ends kept
-    (:func:`smooth_joints`).
+    (:func:`smooth_joints`). The goal's IK starts from the reproduction's last frame, and when
+    that does not converge, from ``reference_end`` (the demonstration's last frame).
 
     Returns:
         (T, 6) joint reference inside the limits, the IK position error at the goal (m), and
         which fit was used ("hand_path" or "joint_blend").
     """
-    from imfo_runtime.robot import clip_to_limits, site_poses, solve_ik, solve_ik_path
+    from imfo_runtime.robot import (
+        ARM_LOWER,
+        ARM_UPPER,
+        clip_to_limits,
+        site_poses,
+        solve_ik,
+        solve_ik_path,
+    )
 
     q_start = sim.servo.command.q.copy()
     joints = clip_to_limits(rep.joints)
     branch_goal = solve_ik(goal[0], target_rot=goal[1], q_init=joints[-1])
+    if not branch_goal.converged and reference_end is not None:
+        retry = solve_ik(goal[0], target_rot=goal[1], q_init=clip_to_limits(reference_end))
+        if retry.converged or retry.position_error < branch_goal.position_error:
+            branch_goal = retry
     positions, rotations = site_poses(joints)
     path_pos, path_rot = blend_hand_path(rep.times, positions, rotations,
                                          start=(sim.grip_position, sim.grip_rotation), goal=goal)
@@ -102,9 +115,14 @@ def fit_reference(
         fitted = smooth_joints(solved.q, sigma=smoothing)
         return clip_to_limits(fitted), float(solved.position_error[-1]), "hand_path"
     fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
-                             continuous=sim.continuous)
+                             continuous=sim.continuous, lower=ARM_LOWER, upper=ARM_UPPER)
     fitted = smooth_joints(fitted, sigma=smoothing)
     return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
+
+
+def _reference_end(reproducer: Any, step: ActionStep) -> np.ndarray | None:
+    reference = getattr(reproducer, "reference_joints", None)
+    return None if reference is None else np.asarray(reference(step), dtype=float)[-1]
 
 
 def _grasp_id(rep: ReproducedAction, default: int) -> int:
@@ -135,15 +153,22 @@ def disturbance_events(task: Task, index: int, sim: TraySim, disturbance: Action
         yield DisturbanceApplied(task.task_id, index, sim.time, name, float(amount))
 
 
-def run_action(task, index, step, rep, duration, speed, disturbance, sim, state, config, pacer):
-    """Fit, then run one action; returns (ik_error, actual, run_duration, final_error)."""
+def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, *,
+               duration: float, speed: str, disturbance: ActionDisturbance, sim: TraySim,
+               state: TaskState, config: ExecutorConfig, pacer: Any, reproducer: Any):
+    """Fit, then run one action (a generator of its events).
+
+    Returns:
+        (ik_error, actual duration, run duration, final tracking error, fit, settle time).
+    """
     from imfo_runtime.robot import FINGER_OPEN
 
     started = sim.time
     goal = _goal(sim, state, step, rep, config)
     lift = config.place_lift if step.kind == "place" else None
     fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
-                                          smoothing=config.smoothing)
+                                          smoothing=config.smoothing,
+                                          reference_end=_reference_end(reproducer, step))
     hold = hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)

@@ -175,8 +175,9 @@ def task_events(
             task.task_id, index, step.kind, step.target, rep.times.tolist(), rep.hls.tolist(),
             rep.rls.tolist(), rep.variance.tolist(), rep.requested_duration,
             rep.achieved_duration)
-        outcome = yield from run_action(task, index, step, rep, duration, speed, disturbance,
-                                         sim, state, config, pacer)
+        outcome = yield from run_action(
+            task, index, step, rep, duration=duration, speed=speed, disturbance=disturbance,
+            sim=sim, state=state, config=config, pacer=pacer, reproducer=reproducer)
         ik_error, actual, run_duration, final_error, fit, settle = outcome
         state.records.append(ActionRecord(
             step=index, kind=step.kind, target=step.target,

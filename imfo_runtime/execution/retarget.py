@@ -48,6 +48,8 @@ def blend_endpoints(
     q_start: Float[np.ndarray, "6"],
     q_goal: Float[np.ndarray, "6"] | None,
     continuous: Bool[np.ndarray, "6"],
+    lower: Float[np.ndarray, "6"] | None = None,
+    upper: Float[np.ndarray, "6"] | None = None,
 ) -> Float[np.ndarray, "T 6"]:
     """Move a trajectory's start onto ``q_start`` and its end onto ``q_goal``, keeping its shape.
 
@@ -61,6 +63,9 @@ def blend_endpoints(
         q_goal: the configuration the action must end in (None: keep the learned end, moved by
             the start offset, d1 = d0).
         continuous: which joints are continuous (their offsets are wrapped).
+        lower, upper: joint range the end must lie in: a continuous joint whose short way
+            round would end outside it goes the other way round (a full turn less or more),
+            so that clipping to the range never changes the end pose.
 
     Returns:
         (T, 6) joint trajectory starting exactly at ``q_start`` and ending at ``q_goal``.
@@ -80,6 +85,10 @@ def blend_endpoints(
         # Where the shifted reference would end, then the shortest way to the goal's equivalent.
         end_shifted = q_ref[-1] + d0
         d1 = d0 + wrap_offset(np.asarray(q_goal, dtype=float) - end_shifted, continuous=continuous)
+        if lower is not None and upper is not None:
+            end = q_ref[-1] + d1
+            turn = 2.0 * np.pi * np.asarray(continuous, dtype=float)
+            d1 = np.where(end > upper, d1 - turn, np.where(end < lower, d1 + turn, d1))
     s = (times - times[0]) / (times[-1] - times[0])
     w = minimum_jerk(s)[:, None]
     return q_ref + (1.0 - w) * d0 + w * d1
