@@ -17,7 +17,7 @@ settings.register_profile("imfo", derandomize=True, deadline=None, print_blob=Tr
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "imfo"))
 
 # Each area keeps its shared fixtures in its own module (tests/_fixtures_<area>.py).
-pytest_plugins: list[str] = ["_fixtures_workbench", "_fixtures_runtime", "_fixtures_demos", "_fixtures_execution", "_fixtures_learning"]
+pytest_plugins: list[str] = ["_fixtures_workbench", "_fixtures_runtime", "_fixtures_demos", "_fixtures_execution", "_fixtures_gplvm", "_fixtures_learning"]
 
 
 @pytest.fixture

@@ -43,7 +43,11 @@ from imfo_runtime.learning.gplvm_project import (  # noqa: E402
     predict_standardised,
     project_standardised,
 )
-from imfo_runtime.learning.gplvm_trainers import TRAINER_NAMES, make_trainer  # noqa: E402
+from imfo_runtime.learning.gplvm_trainers import (  # noqa: E402
+    OPTIMISER_NAMES,
+    TRAINER_NAMES,
+    make_trainer,
+)  # noqa: E402
 
 __all__ = [
     "GPLVM",
@@ -181,7 +185,7 @@ def _check_warm_start(init_model: GPLVM, data: np.ndarray, latent_dim: int) -> N
 
 
 def _run(trainer, params, targets, *, num_steps, callback):
-    state = trainer.init(params)
+    state = trainer.init(params, targets)
     history: list[np.ndarray] = []
     evaluations = 0
     steps = 0
@@ -197,8 +201,9 @@ def _run(trainer, params, targets, *, num_steps, callback):
             stopped = True
             break
     final = trainer.params_of(state)
+    final_value = trainer.value_of(state)
     loss_history = np.concatenate(history) if history else np.zeros((0,))
-    return final, loss_history, steps, evaluations, stopped
+    return final, final_value, loss_history, steps, evaluations, stopped
 
 
 def fit_gplvm(
@@ -212,6 +217,7 @@ def fit_gplvm(
     init_model: GPLVM | None = None,
     callback: ProgressCallback | None = None,
     warmup_steps: int = EXACT_WARMUP_STEPS,
+    optimiser: Literal["lbfgs", "optax_lbfgs", "adam"] = "lbfgs",
 ) -> GPLVMFit:
     """Fit a GPLVM to data rows (each column standardised inside; the model keeps the normaliser).
 
@@ -227,11 +233,15 @@ def fit_gplvm(
         init_model: a model fitted on the same data to start from (warm start).
         callback: called as `callback(steps_done, last_loss)` after every chunk; returning True stops.
         warmup_steps: sparse steps before an exact fit that has no `init_model`.
+        optimiser: "lbfgs" (compact L-BFGS, the fastest measured), "optax_lbfgs" or "adam"
+            (cosine-decayed) for the sparse and exact trainers; Algorithm 1 has its own updates.
 
     Returns:
         GPLVMFit with the model and its loss history.
     """
     _validate_choice(latent_dim, trainer, num_steps, num_inducing)
+    if optimiser not in OPTIMISER_NAMES:
+        raise InputError(f"optimiser: {optimiser!r} is not one of {', '.join(OPTIMISER_NAMES)}")
     raw = _validate_data(y, latent_dim=latent_dim)
     started = time.perf_counter()
     mean = raw.mean(axis=0)
@@ -263,13 +273,13 @@ def fit_gplvm(
         init_model=init_model,
     )
     steps_wanted = DEFAULT_STEPS[trainer] if num_steps is None else int(num_steps)
-    runner = make_trainer(trainer, seed=seed)
+    runner = make_trainer(trainer, optimiser=optimiser, seed=seed, total_steps=steps_wanted)
     targets = jnp.asarray(data)
-    final, history, steps, evaluations, stopped = _run(
+    final, final_value, history, steps, evaluations, stopped = _run(
         runner, params, targets, num_steps=steps_wanted, callback=callback
     )
     model = build_gplvm(final, targets, data_mean=mean, data_std=std)
-    final_loss = gplvm_nll(model)
+    final_loss = gplvm_nll(model) if final_value is None else float(final_value)
     return GPLVMFit(
         model=model,
         loss_history=history,

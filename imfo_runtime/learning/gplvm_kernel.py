@@ -16,7 +16,10 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 from jaxtyping import Array, Float  # noqa: E402
 
+SQUARED_DISTANCE_CUTOFF = 138.0  # exp(-69) ~ 1e-30
+
 __all__ = [
+    "SQUARED_DISTANCE_CUTOFF",
     "KernelParams",
     "init_kernel_params",
     "ard_rbf",
@@ -90,8 +93,16 @@ def scaled_squared_distances(
 def ard_rbf(
     x1: Float[Array, "n1 q"], x2: Float[Array, "n2 q"], params: KernelParams
 ) -> Float[Array, "n1 n2"]:
-    """k(x, x') = sigma_f^2 exp(-0.5 sum_k (x_k - x'_k)^2 / l_k^2), noise not included."""
-    return signal_variance(params) * jnp.exp(-0.5 * scaled_squared_distances(x1, x2, params))
+    """k(x, x') = sigma_f^2 exp(-0.5 sum_k (x_k - x'_k)^2 / l_k^2), noise not included.
+
+    Values below exp(-0.5 * SQUARED_DISTANCE_CUTOFF) (about 1e-30) are set to exactly 0: once the
+    lengthscales shrink, most entries would otherwise be subnormal floats, and the GEMMs and
+    Cholesky factorisations over them run 10-20x slower on x86 CPUs.
+    """
+    squared = scaled_squared_distances(x1, x2, params)
+    near = squared < SQUARED_DISTANCE_CUTOFF
+    value = jnp.exp(-0.5 * jnp.minimum(squared, SQUARED_DISTANCE_CUTOFF))
+    return signal_variance(params) * jnp.where(near, value, 0.0)
 
 
 def ard_rbf_diag(x: Float[Array, "n q"], params: KernelParams) -> Float[Array, " n"]:

@@ -36,7 +36,7 @@ __all__ = [
     "gplvm_from_arrays",
 ]
 
-LOCAL_VARIANCE_NEIGHBOURS = 48
+LOCAL_VARIANCE_NEIGHBOURS = 96
 
 
 class GPLVM(NamedTuple):

@@ -46,7 +46,8 @@ __all__ = [
 
 LOG_2PI = math.log(2.0 * math.pi)
 EXACT_JITTER = 1e-8  # added to the noise variance on the diagonal, as GPy's exact inference does
-INDUCING_JITTER = 1e-6  # relative to sigma_f^2 on K_mm: inducing points may meet during training
+# on K_mm, absolute, as GPy's VarDTC; a failed Cholesky gives NaN and the line search backs off
+INDUCING_JITTER = 1e-8
 
 
 class GPLVMParams(NamedTuple):
@@ -134,17 +135,37 @@ def _nll_value(logdet, alpha, targets):
     return 0.5 * (count * outputs * LOG_2PI + outputs * logdet + jnp.sum(alpha * targets))
 
 
+HOST_LAPACK_MIN_SIZE = 1024  # from this N on, LAPACK on the host beats XLA's in-graph Cholesky
+
+
+def _device_logdet_alpha(covariance, targets):
+    chol = jnp.linalg.cholesky(covariance)
+    logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol)))
+    return logdet, jax.scipy.linalg.cho_solve((chol, True), targets), chol
+
+
 @jax.custom_vjp
 def exact_nll_from_covariance(
     covariance: Float[Array, "N N"], targets: Float[Array, "N D"]
 ) -> Float[Array, ""]:
-    """-log N(Y | 0, K) summed over the D independent columns (all constants included)."""
-    logdet, alpha = _logdet_alpha(covariance, targets)
+    """-log N(Y | 0, K) summed over the D independent columns (all constants included).
+
+    Small problems (Algorithm 1's subsets, tests) factorise in-graph; large ones on the host.
+    """
+    if covariance.shape[0] < HOST_LAPACK_MIN_SIZE:
+        logdet, alpha, _ = _device_logdet_alpha(covariance, targets)
+    else:
+        logdet, alpha = _logdet_alpha(covariance, targets)
     return _nll_value(logdet, alpha, targets)
 
 
 def _exact_nll_forward(covariance, targets):
-    logdet, alpha, inverse = _logdet_alpha_inverse(covariance, targets)
+    if covariance.shape[0] < HOST_LAPACK_MIN_SIZE:
+        logdet, alpha, chol = _device_logdet_alpha(covariance, targets)
+        eye = jnp.eye(covariance.shape[0], dtype=covariance.dtype)
+        inverse = jax.scipy.linalg.cho_solve((chol, True), eye)
+    else:
+        logdet, alpha, inverse = _logdet_alpha_inverse(covariance, targets)
     return _nll_value(logdet, alpha, targets), (alpha, inverse)
 
 
@@ -169,29 +190,38 @@ class SparseFactors(NamedTuple):
     """Intermediate factors of the Titsias bound, reused by the decoder."""
 
     chol_inducing: Float[Array, "M M"]  # L_m, K_mm = L_m L_m^T
-    scaled_projection: Float[Array, "M N"]  # A = L_m^-1 K_mn / sigma_n
-    chol_b: Float[Array, "M M"]  # L_B, B = I + A A^T
+    chol_b: Float[Array, "M M"]  # L_B, B = I + A A^T, A = L_m^-1 K_mn / sigma_n
     projected_targets: Float[Array, "M D"]  # c = L_B^-1 A Y / sigma_n
+    trace_projection: Float[Array, ""]  # tr(A A^T) = tr(Q_nn) / sigma_n^2
 
 
 def inducing_covariance(inducing: Float[Array, "M q"], kernel: KernelParams) -> Float[Array, "M M"]:
-    """K_mm with its relative jitter."""
+    """K_mm plus GPy's jitter."""
     count = inducing.shape[0]
-    jitter = INDUCING_JITTER * signal_variance(kernel)
-    return ard_rbf(inducing, inducing, kernel) + jitter * jnp.eye(count, dtype=inducing.dtype)
+    return ard_rbf(inducing, inducing, kernel) + INDUCING_JITTER * jnp.eye(
+        count, dtype=inducing.dtype
+    )
 
 
 def sparse_factors(params: GPLVMParams, targets: Float[Array, "N D"]) -> SparseFactors:
-    """L_m, A, L_B and c of the bound, O(N M^2)."""
-    sigma = jnp.sqrt(noise_variance(params.kernel))
+    """L_m, L_B, c and tr(A A^T) of the bound.
+
+    Only two products touch all N points, Phi = K_mn K_nm (one M x N x M GEMM, GPy's psi2) and
+    K_mn Y; everything after is M x M. This avoids the (M x M) \\ (M x N) triangular solve of the
+    textbook form, which XLA runs far slower than a GEMM (and autodiff doubles).
+    """
+    noise = noise_variance(params.kernel)
     chol_inducing = jnp.linalg.cholesky(inducing_covariance(params.inducing, params.kernel))
     cross = ard_rbf(params.inducing, params.latent, params.kernel)
-    scaled_projection = solve_triangular(chol_inducing, cross, lower=True) / sigma
+    psi2 = cross @ cross.T
+    left = solve_triangular(chol_inducing, psi2, lower=True)
+    whitened = solve_triangular(chol_inducing, left.T, lower=True)  # L_m^-1 Phi L_m^-T
+    whitened = 0.5 * (whitened + whitened.T)
     count = params.inducing.shape[0]
-    b_matrix = jnp.eye(count, dtype=cross.dtype) + scaled_projection @ scaled_projection.T
-    chol_b = jnp.linalg.cholesky(b_matrix)
-    projected_targets = solve_triangular(chol_b, scaled_projection @ targets, lower=True) / sigma
-    return SparseFactors(chol_inducing, scaled_projection, chol_b, projected_targets)
+    chol_b = jnp.linalg.cholesky(jnp.eye(count, dtype=cross.dtype) + whitened / noise)
+    projected = solve_triangular(chol_inducing, cross @ targets, lower=True)
+    projected_targets = solve_triangular(chol_b, projected, lower=True) / noise
+    return SparseFactors(chol_inducing, chol_b, projected_targets, jnp.trace(whitened) / noise)
 
 
 def sparse_negative_bound(params: GPLVMParams, targets: Float[Array, "N D"]) -> Float[Array, ""]:
@@ -206,6 +236,6 @@ def sparse_negative_bound(params: GPLVMParams, targets: Float[Array, "N D"]) -> 
         - 0.5 * jnp.sum(targets * targets) / noise
         + 0.5 * jnp.sum(factors.projected_targets**2)
         - 0.5 * outputs * trace_knn / noise
-        + 0.5 * outputs * jnp.sum(factors.scaled_projection**2)
+        + 0.5 * outputs * factors.trace_projection
     )
     return -bound

@@ -13,12 +13,19 @@ differences), the minimiser of |X_s - X|^2 + smooth |D X_s|^2.
 from __future__ import annotations
 
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jax.scipy.linalg import solve_triangular
+from jaxtyping import Array, Float, Int
 
-from imfo_runtime.learning.gplvm_kernel import ard_rbf, noise_variance, signal_variance
+from imfo_runtime.learning.gplvm_kernel import (
+    ard_rbf,
+    noise_variance,
+    scaled_squared_distances,
+    signal_variance,
+)
 from imfo_runtime.learning.gplvm_model import GPLVM, LOCAL_VARIANCE_NEIGHBOURS
 
 __all__ = [
@@ -39,41 +46,64 @@ PROJECTION_TRACES = {"count": 0}
 
 
 def _local_neighbours(model: GPLVM, points: Float[Array, "T q"]) -> Array:
-    """Indices (T, m) of the m training latents nearest to each point."""
+    """Indices (T, m) of the m training latents most correlated with each point.
+
+    Nearest in the kernel's own metric (each axis divided by its ARD lengthscale): plain Euclidean
+    neighbours miss the points that matter along a short-lengthscale axis.
+    """
     count = model.latent.shape[0]
     neighbours = min(LOCAL_VARIANCE_NEIGHBOURS, count)
-    squared = (
-        jnp.sum(points**2, axis=1)[:, None]
-        + jnp.sum(model.latent**2, axis=1)[None, :]
-        - 2.0 * points @ model.latent.T
-    )
+    squared = scaled_squared_distances(points, model.latent, model.kernel)
     _, index = jax.lax.top_k(-squared, neighbours)
     return index
 
 
-def _local_variance(model: GPLVM, point: Float[Array, " q"], neighbours: Array) -> Array:
-    """Posterior variance of f at one point conditioned on the given training neighbours."""
-    local = model.latent[neighbours]
-    covariance = ard_rbf(local, local, model.kernel)
-    covariance = covariance + noise_variance(model.kernel) * jnp.eye(
-        local.shape[0], dtype=local.dtype
-    )
-    cross = ard_rbf(point[None, :], local, model.kernel)[0]
-    chol = jnp.linalg.cholesky(covariance)
-    half = jax.scipy.linalg.solve_triangular(chol, cross, lower=True)
+class LocalFactor(NamedTuple):
+    """Training latents near a point and the inverse Cholesky factor of their noisy covariance."""
+
+    points: Float[Array, "m q"]
+    inverse_chol: Float[Array, "m m"]  # L^-1 with L L^T = K_local + sigma_n^2 I
+
+
+def _local_factors(model: GPLVM, neighbours: Int[Array, "T m"]) -> LocalFactor:
+    """One factor per row of neighbour indices.
+
+    `lax.map`, not `vmap`: batched LAPACK calls (jaxlib's ParallelBatchMap) deadlock on a
+    two-thread CPU pool when XLA runs two of them concurrently; one matrix at a time they cannot,
+    and the matrices are small (m x m). Storing L^-1 turns every later solve into a matmul.
+    """
+
+    def one(index: Array) -> LocalFactor:
+        local = model.latent[index]
+        covariance = ard_rbf(local, local, model.kernel)
+        eye = jnp.eye(local.shape[0], dtype=local.dtype)
+        chol = jnp.linalg.cholesky(covariance + noise_variance(model.kernel) * eye)
+        return LocalFactor(local, solve_triangular(chol, eye, lower=True))
+
+    return jax.lax.map(one, neighbours)
+
+
+def _local_variance(model: GPLVM, point: Float[Array, " q"], factor: LocalFactor) -> Array:
+    """Posterior variance of f at a point conditioned on the factor's training neighbours."""
+    cross = ard_rbf(point[None, :], factor.points, model.kernel)[0]
+    half = factor.inverse_chol @ cross
     return signal_variance(model.kernel) - jnp.sum(half * half)
 
 
-def _mean_and_variance(model: GPLVM, point: Float[Array, " q"], neighbours: Array | None):
+def _mean(model: GPLVM, point: Float[Array, " q"]) -> Float[Array, " D"]:
+    basis = model.latent if model.inducing is None else model.inducing
+    return ard_rbf(point[None, :], basis, model.kernel)[0] @ model.decode_weights
+
+
+def _mean_and_variance(model: GPLVM, point: Float[Array, " q"], factor: LocalFactor | None):
     """Standardised predictive mean (D,) and function variance () at one latent point."""
     if model.inducing is not None:
         cross = ard_rbf(point[None, :], model.inducing, model.kernel)[0]
         mean = cross @ model.decode_weights
         variance = signal_variance(model.kernel) - cross @ model.decode_variance @ cross
     else:
-        cross = ard_rbf(point[None, :], model.latent, model.kernel)[0]
-        mean = cross @ model.decode_weights
-        variance = _local_variance(model, point, neighbours)
+        mean = _mean(model, point)
+        variance = _local_variance(model, point, factor)
     return mean, jnp.maximum(variance, VARIANCE_FLOOR)
 
 
@@ -88,10 +118,10 @@ def predict_standardised(
             (cross @ model.decode_variance) * cross, 1
         )
         return mean, jnp.maximum(variance, VARIANCE_FLOOR)
-    neighbours = _local_neighbours(model, points)
     cross = ard_rbf(points, model.latent, model.kernel)
     mean = cross @ model.decode_weights
-    variance = jax.vmap(lambda p, n: _local_variance(model, p, n))(points, neighbours)
+    factors = _local_factors(model, _local_neighbours(model, points))
+    variance = jax.vmap(lambda p, f: _local_variance(model, p, f))(points, factors)
     return mean, jnp.maximum(variance, VARIANCE_FLOOR)
 
 
@@ -102,29 +132,54 @@ def decode_standardised(model: GPLVM, points: Float[Array, "T q"]):
     return mean * model.data_std + model.data_mean, variance
 
 
-def _frame_objective(model: GPLVM, target: Array, point: Array, neighbours: Array | None) -> Array:
-    mean, variance = _mean_and_variance(model, point, neighbours)
+def _frame_objective(
+    model: GPLVM, target: Array, point: Array, factor: LocalFactor | None
+) -> Array:
+    mean, variance = _mean_and_variance(model, point, factor)
     total = variance + noise_variance(model.kernel)
     outputs = target.shape[0]
     return 0.5 * outputs * jnp.log(total) + 0.5 * jnp.sum((target - mean) ** 2) / total
 
 
+def _solve_positive_definite(matrix: Array, vector: Array) -> Array:
+    """Solve a small SPD system by an unrolled Cholesky (q x q, q tiny; no LAPACK call)."""
+    size = matrix.shape[0]
+    lower = [[None] * size for _ in range(size)]
+    for i in range(size):
+        for j in range(i + 1):
+            total = matrix[i, j] - sum(lower[i][k] * lower[j][k] for k in range(j))
+            lower[i][j] = jnp.sqrt(total) if i == j else total / lower[j][j]
+    forward = []
+    for i in range(size):
+        forward.append((vector[i] - sum(lower[i][k] * forward[k] for k in range(i))) / lower[i][i])
+    solution = [None] * size
+    for i in reversed(range(size)):
+        rest = sum(lower[k][i] * solution[k] for k in range(i + 1, size))
+        solution[i] = (forward[i] - rest) / lower[i][i]
+    return jnp.stack(solution)
+
+
 def _damped_newton(objective, start: Array, iterations: int) -> Array:
-    """Levenberg-Marquardt-damped Newton steps that only accept decreases of the objective."""
+    """Levenberg-Marquardt-damped Newton steps that only accept decreases of the objective.
+
+    The Hessian is shifted by its Gershgorin bound (positive definite whatever its sign) plus a
+    damping term that shrinks after accepted steps and grows after rejected ones.
+    """
     gradient = jax.grad(objective)
     hessian = jax.hessian(objective)
-    dimension = start.shape[0]
-    eye = jnp.eye(dimension, dtype=start.dtype)
+    eye = jnp.eye(start.shape[0], dtype=start.dtype)
 
     def body(_: int, carry):
         point, value, damping = carry
         grad = gradient(point)
         curvature = hessian(point)
         curvature = 0.5 * (curvature + curvature.T)
-        smallest = jnp.linalg.eigvalsh(curvature)[0]
-        scale = jnp.max(jnp.abs(jnp.diag(curvature))) + 1e-12
-        shift = jnp.maximum(-smallest, 0.0) * 1.01 + damping * scale
-        step = -jnp.linalg.solve(curvature + shift * eye, grad)
+        diagonal = jnp.diag(curvature)
+        off_diagonal = jnp.sum(jnp.abs(curvature), axis=1) - jnp.abs(diagonal)
+        indefinite = jnp.maximum(jnp.max(off_diagonal - diagonal), 0.0)
+        scale = jnp.max(jnp.abs(diagonal)) + 1e-12
+        shift = indefinite + damping * scale
+        step = -_solve_positive_definite(curvature + shift * eye, grad)
         candidate = point + step
         candidate_value = objective(candidate)
         accept = jnp.isfinite(candidate_value) & (candidate_value < value)
@@ -168,21 +223,28 @@ def project_standardised(
     _, nearest = jax.lax.top_k(-squared, candidates)  # (T, c) nearest frames in data space
     starts = model.latent[nearest]  # (T, c, q)
 
-    def one_frame(target: Array, frame_starts: Array) -> Array:
-        if model.inducing is None:
-            neighbour_sets = _local_neighbours(model, frame_starts)
-            values = jax.vmap(lambda p, n: _frame_objective(model, target, p, n))(
-                frame_starts, neighbour_sets
-            )
-            best = jnp.argmin(values)
-            neighbours = neighbour_sets[best]
-        else:
+    if model.inducing is None:
+        # pick each start by its data fit, then factor its neighbourhood once: the neighbour set
+        # stays fixed during the few Newton steps, so each evaluation costs O(m^2)
+        def best_start(target: Array, frame_starts: Array) -> Array:
+            misfit = jax.vmap(lambda p: jnp.sum((target - _mean(model, p)) ** 2))(frame_starts)
+            return frame_starts[jnp.argmin(misfit)]
+
+        start = jax.vmap(best_start)(targets, starts)
+        factors = _local_factors(model, _local_neighbours(model, start))
+    else:
+
+        def best_start(target: Array, frame_starts: Array) -> Array:
             values = jax.vmap(lambda p: _frame_objective(model, target, p, None))(frame_starts)
-            best = jnp.argmin(values)
-            neighbours = None
+            return frame_starts[jnp.argmin(values)]
+
+        start = jax.vmap(best_start)(targets, starts)
+        factors = None
+
+    def one_frame(target: Array, frame_start: Array, factor: LocalFactor | None) -> Array:
         return _damped_newton(
-            lambda p: _frame_objective(model, target, p, neighbours), frame_starts[best], iterations
+            lambda p: _frame_objective(model, target, p, factor), frame_start, iterations
         )
 
-    latent = jax.vmap(one_frame)(targets, starts)
+    latent = jax.vmap(one_frame)(targets, start, factors)
     return jax.lax.cond(smooth > 0.0, lambda x: whittaker_smooth(x, smooth), lambda x: x, latent)

@@ -67,7 +67,7 @@ def toy_has_matrix(
             arc = (0.03 + 0.015 * (2 - speed_index)) * np.sin(np.pi * progress)
             wrist = start + progress[:, None] * (goal - start)
             wrist[:, 2] += arc
-            sway = 0.01 * np.sin(np.pi * progress)[:, None] * np.array([1.0, 0.5, 0.0])
+            sway = 0.01 * np.sin(np.pi * progress)[:, None] * np.array([1.0, 0.5, 0.4])
             shoulder = shoulder_base + sway
             elbow = _elbow(shoulder, wrist)
             grasp = np.full((frames, 1), float(kind))

@@ -2,16 +2,20 @@
 
 Three trainers share the `Trainer` record:
 
-- "exact": optax L-BFGS (zoom line search) on the exact negative log marginal likelihood, whose
-  gradient is the hand-written VJP of `gplvm_objectives`;
-- "sparse": optax L-BFGS on the negative Titsias bound, latents, kernel and inducing inputs jointly;
+- "exact": L-BFGS on the exact negative log marginal likelihood, whose gradient is the
+  hand-written VJP of `gplvm_objectives`;
+- "sparse": L-BFGS on the negative Titsias bound, latents, kernel and inducing inputs jointly;
 - "algorithm1": the paper's Algorithm 1 (Sec. 3.1.2): each step draws random centres, takes them
   with their latent-space neighbours as the active subset, and moves X and beta by momentum updates
   along the subset's exact log-likelihood gradient (steps 4-10).
 
+The exact and sparse objectives take one of three optimisers: "lbfgs" (the compact L-BFGS of
+`gplvm_lbfgs`, the default), "optax_lbfgs" (optax.lbfgs with its zoom line search) or "adam"
+(optax.adam on a cosine-decay schedule); `bench/gplvm.py --compare-optimisers` compares them.
+
 `run_chunk(state, targets)` advances `chunk` steps inside one jitted `lax.scan`, so the Python shell
 only runs once per chunk (progress callbacks, stop requests). Each step returns the objective value
-it started from; L-BFGS states also count objective evaluations (line-search trials included).
+it started from and the objective evaluations it used (line-search trials included).
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, Int
 
 from imfo_runtime.learning.gplvm_kernel import KernelParams
+from imfo_runtime.learning.gplvm_lbfgs import LbfgsState, lbfgs_init, lbfgs_update
 from imfo_runtime.learning.gplvm_objectives import (
     GPLVMParams,
     exact_negative_log_likelihood,
@@ -34,14 +40,15 @@ from imfo_runtime.learning.gplvm_objectives import (
 
 __all__ = [
     "Trainer",
-    "LbfgsState",
     "Algorithm1Config",
     "Algorithm1State",
     "TRAINER_NAMES",
+    "OPTIMISER_NAMES",
     "make_trainer",
 ]
 
 TRAINER_NAMES = ("sparse", "exact", "algorithm1")
+OPTIMISER_NAMES = ("lbfgs", "optax_lbfgs", "adam")
 
 _OBJECTIVES: dict[str, Callable[[GPLVMParams, Array], Array]] = {
     "exact": exact_negative_log_likelihood,
@@ -50,68 +57,152 @@ _OBJECTIVES: dict[str, Callable[[GPLVMParams, Array], Array]] = {
 
 
 class Trainer(NamedTuple):
-    """One trainer: `state = init(params)`, `state, losses, evaluations = run_chunk(state, targets)`."""
+    """One trainer: `init(params, targets)` -> state; `run_chunk(state, targets)` -> (state,
+    losses (chunk,), evaluations (chunk,)); `params_of(state)` -> the current parameters;
+    `value_of(state)` -> the objective there when the optimiser tracks it, else None."""
 
     name: str
     chunk: int
-    init: Callable[[GPLVMParams], Any]
+    init: Callable[[GPLVMParams, Float[Array, "N D"]], Any]
     run_chunk: Callable[[Any, Float[Array, "N D"]], tuple[Any, Array, Array]]
     params_of: Callable[[Any], GPLVMParams]
+    value_of: Callable[[Any], Array | None] = lambda state: None
 
 
-class LbfgsState(NamedTuple):
-    """L-BFGS trainer state: parameters and optax's state (memory, line-search value and grad)."""
+class FlatLbfgsState(NamedTuple):
+    """Compact L-BFGS state over the flattened parameters, with a template for unflattening."""
+
+    lbfgs: LbfgsState
+    template: GPLVMParams
+
+
+def _flat_objective(objective_name: str, template: GPLVMParams, targets: Array):
+    objective = _OBJECTIVES[objective_name]
+    _, unravel = ravel_pytree(template)
+
+    def value_and_grad(position: Array):
+        value, grad = jax.value_and_grad(objective)(unravel(position), targets)
+        return value, ravel_pytree(grad)[0]
+
+    return value_and_grad, unravel
+
+
+@partial(jax.jit, static_argnames=("objective_name", "memory_size"))
+def _lbfgs_start(
+    params: GPLVMParams, targets: Array, *, objective_name: str, memory_size: int
+) -> FlatLbfgsState:
+    value_and_grad, _ = _flat_objective(objective_name, params, targets)
+    position, _ = ravel_pytree(params)
+    return FlatLbfgsState(lbfgs_init(value_and_grad, position, memory_size=memory_size), params)
+
+
+@partial(jax.jit, static_argnames=("objective_name", "chunk"))
+def _lbfgs_chunk(
+    state: FlatLbfgsState, targets: Array, *, objective_name: str, chunk: int
+) -> tuple[FlatLbfgsState, Float[Array, " chunk"], Int[Array, " chunk"]]:
+    value_and_grad, _ = _flat_objective(objective_name, state.template, targets)
+
+    def step(carry: LbfgsState, _: None):
+        new, trials = lbfgs_update(value_and_grad, carry)
+        return new, (carry.value, trials)
+
+    lbfgs, (values, trials) = jax.lax.scan(step, state.lbfgs, None, length=chunk)
+    return FlatLbfgsState(lbfgs, state.template), values, trials
+
+
+def _lbfgs_trainer(objective_name: str, *, chunk: int, memory_size: int = 10) -> Trainer:
+    def init(params: GPLVMParams, targets: Array) -> FlatLbfgsState:
+        return _lbfgs_start(params, targets, objective_name=objective_name, memory_size=memory_size)
+
+    def run_chunk(state: FlatLbfgsState, targets: Array):
+        return _lbfgs_chunk(state, targets, objective_name=objective_name, chunk=chunk)
+
+    def params_of(state: FlatLbfgsState) -> GPLVMParams:
+        _, unravel = ravel_pytree(state.template)
+        return unravel(state.lbfgs.position)
+
+    return Trainer(objective_name, chunk, init, run_chunk, params_of, lambda s: s.lbfgs.value)
+
+
+class OptaxState(NamedTuple):
+    """Parameters and an optax optimiser state."""
 
     params: GPLVMParams
     opt_state: Any
 
 
-def _lbfgs_optimizer(memory_size: int) -> optax.GradientTransformationExtraArgs:
-    linesearch = optax.scale_by_zoom_linesearch(
-        max_linesearch_steps=20, initial_guess_strategy="one"
-    )
-    return optax.lbfgs(memory_size=memory_size, linesearch=linesearch)
+def _optax_optimizer(name: str, total_steps: int, learning_rate: float):
+    if name == "optax_lbfgs":
+        linesearch = optax.scale_by_zoom_linesearch(
+            max_linesearch_steps=20, initial_guess_strategy="one"
+        )
+        return optax.lbfgs(memory_size=10, linesearch=linesearch)
+    schedule = optax.cosine_decay_schedule(learning_rate, max(total_steps, 1), alpha=0.02)
+    return optax.adam(schedule)
 
 
-@partial(jax.jit, static_argnames=("objective_name", "chunk", "memory_size"))
-def _lbfgs_chunk(
-    state: LbfgsState,
-    targets: Float[Array, "N D"],
+@partial(
+    jax.jit,
+    static_argnames=("objective_name", "optimiser", "chunk", "total_steps", "learning_rate"),
+)
+def _optax_chunk(
+    state: OptaxState,
+    targets: Array,
     *,
     objective_name: str,
+    optimiser: str,
     chunk: int,
-    memory_size: int,
-) -> tuple[LbfgsState, Float[Array, " chunk"], Int[Array, " chunk"]]:
+    total_steps: int,
+    learning_rate: float,
+):
     objective = _OBJECTIVES[objective_name]
-    optimizer = _lbfgs_optimizer(memory_size)
+    optimizer = _optax_optimizer(optimiser, total_steps, learning_rate)
 
     def loss(params: GPLVMParams) -> Array:
         return objective(params, targets)
 
-    value_and_grad = optax.value_and_grad_from_state(loss)
+    if optimiser == "optax_lbfgs":
+        value_and_grad = optax.value_and_grad_from_state(loss)
+    else:
 
-    def step(carry: LbfgsState, _: None):
+        def value_and_grad(params, state):
+            del state
+            return jax.value_and_grad(loss)(params)
+
+    def step(carry: OptaxState, _: None):
         value, grad = value_and_grad(carry.params, state=carry.opt_state)
         updates, opt_state = optimizer.update(
             grad, carry.opt_state, carry.params, value=value, grad=grad, value_fn=loss
         )
         params = optax.apply_updates(carry.params, updates)
-        trials = optax.tree.get(opt_state, "num_linesearch_steps")
-        return LbfgsState(params, opt_state), (value, trials)
+        if optimiser == "optax_lbfgs":
+            trials = optax.tree.get(opt_state, "num_linesearch_steps")
+        else:
+            trials = jnp.asarray(1, jnp.int32)
+        return OptaxState(params, opt_state), (value, trials)
 
     state, (values, trials) = jax.lax.scan(step, state, None, length=chunk)
     return state, values, trials
 
 
-def _lbfgs_trainer(objective_name: str, *, chunk: int, memory_size: int = 10) -> Trainer:
-    optimizer = _lbfgs_optimizer(memory_size)
+def _optax_trainer(
+    objective_name: str, *, optimiser: str, chunk: int, total_steps: int, learning_rate: float
+) -> Trainer:
+    optimizer = _optax_optimizer(optimiser, total_steps, learning_rate)
 
-    def init(params: GPLVMParams) -> LbfgsState:
-        return LbfgsState(params, optimizer.init(params))
+    def init(params: GPLVMParams, targets: Array) -> OptaxState:
+        del targets
+        return OptaxState(params, optimizer.init(params))
 
-    def run_chunk(state: LbfgsState, targets: Array):
-        return _lbfgs_chunk(
-            state, targets, objective_name=objective_name, chunk=chunk, memory_size=memory_size
+    def run_chunk(state: OptaxState, targets: Array):
+        return _optax_chunk(
+            state,
+            targets,
+            objective_name=objective_name,
+            optimiser=optimiser,
+            chunk=chunk,
+            total_steps=total_steps,
+            learning_rate=learning_rate,
         )
 
     return Trainer(objective_name, chunk, init, run_chunk, lambda state: state.params)
@@ -121,15 +212,23 @@ class Algorithm1Config(NamedTuple):
     """Step sizes of Algorithm 1 (momentum mu, rate n for X and for beta) and the subset size.
 
     Gradients are normalised per output column (X) and per subset entry (beta) so that the rates do
-    not depend on D or on the subset size.
+    not depend on D or on the subset size, and clipped (per latent point, and for beta as a whole)
+    at `clip`: with a small noise variance a raw GPLVM gradient grows like 1/sigma_n^2 and plain
+    momentum steps would throw points across the latent space.
     """
 
     centres: int = 16
     subset_size: int = 256
     momentum_latent: float = 0.9
-    rate_latent: float = 0.02
+    rate_latent: float = 0.002
     momentum_kernel: float = 0.9
-    rate_kernel: float = 0.01
+    rate_kernel: float = 0.002
+    clip: float = 1.0
+
+
+def _clip_rows(gradient: Array, limit: float) -> Array:
+    norms = jnp.linalg.norm(gradient, axis=-1, keepdims=True)
+    return gradient * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-30))
 
 
 class Algorithm1State(NamedTuple):
@@ -181,14 +280,13 @@ def _algorithm1_chunk(
             carry.params.latent[subset], carry.params.kernel
         )
         # steps 7-10: Delta_t = mu Delta_{t-1} + n dL/dtheta, with L the log-likelihood (= -NLL)
+        grad_latent = _clip_rows(grad_latent / outputs, config.clip)
+        flat_kernel, unravel_kernel = ravel_pytree(grad_kernel)
+        grad_kernel = unravel_kernel(_clip_rows(flat_kernel / (subset_size * outputs), config.clip))
         velocity_latent = config.momentum_latent * carry.velocity_latent
-        velocity_latent = velocity_latent.at[subset].add(
-            -config.rate_latent * grad_latent / outputs
-        )
+        velocity_latent = velocity_latent.at[subset].add(-config.rate_latent * grad_latent)
         velocity_kernel = jax.tree.map(
-            lambda v, g: (
-                config.momentum_kernel * v - config.rate_kernel * g / (subset_size * outputs)
-            ),
+            lambda v, g: config.momentum_kernel * v - config.rate_kernel * g,
             carry.velocity_kernel,
             grad_kernel,
         )
@@ -204,7 +302,8 @@ def _algorithm1_chunk(
 
 
 def _algorithm1_trainer(*, chunk: int, seed: int, config: Algorithm1Config) -> Trainer:
-    def init(params: GPLVMParams) -> Algorithm1State:
+    def init(params: GPLVMParams, targets: Array) -> Algorithm1State:
+        del targets
         params = GPLVMParams(params.latent, params.kernel, None)
         return Algorithm1State(
             params,
@@ -222,24 +321,39 @@ def _algorithm1_trainer(*, chunk: int, seed: int, config: Algorithm1Config) -> T
 def make_trainer(
     name: str,
     *,
+    optimiser: str = "lbfgs",
     chunk: int | None = None,
     seed: int = 0,
+    total_steps: int = 1000,
+    learning_rate: float = 0.05,
     algorithm1: Algorithm1Config | None = None,
 ) -> Trainer:
     """The trainer called `name` ("sparse", "exact" or "algorithm1").
 
     Args:
         name: which trainer.
+        optimiser: "lbfgs", "optax_lbfgs" or "adam" for the sparse and exact objectives.
         chunk: steps per jitted chunk (callback granularity); a per-trainer default when None.
         seed: seeds Algorithm 1's subset draws.
+        total_steps: planned steps (the length of Adam's decay schedule).
+        learning_rate: Adam's initial step size.
         algorithm1: Algorithm 1's step sizes.
     """
-    if name == "sparse":
-        return _lbfgs_trainer("sparse", chunk=chunk or 25)
-    if name == "exact":
-        return _lbfgs_trainer("exact", chunk=chunk or 2)
+    if name not in TRAINER_NAMES:
+        raise ValueError(f"trainer: {name!r} is not one of {', '.join(TRAINER_NAMES)}")
+    if optimiser not in OPTIMISER_NAMES:
+        raise ValueError(f"optimiser: {optimiser!r} is not one of {', '.join(OPTIMISER_NAMES)}")
     if name == "algorithm1":
         return _algorithm1_trainer(
             chunk=chunk or 50, seed=seed, config=algorithm1 or Algorithm1Config()
         )
-    raise ValueError(f"trainer: {name!r} is not one of {', '.join(TRAINER_NAMES)}")
+    chunk = chunk or (25 if name == "sparse" else 2)
+    if optimiser == "lbfgs":
+        return _lbfgs_trainer(name, chunk=chunk)
+    return _optax_trainer(
+        name,
+        optimiser=optimiser,
+        chunk=chunk,
+        total_steps=total_steps,
+        learning_rate=learning_rate,
+    )
