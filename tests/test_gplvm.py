@@ -17,6 +17,7 @@ from imfo_runtime.learning.gplvm import (
     gplvm_nll,
     gplvm_to_arrays,
     pca_latent,
+    planned_steps,
     project_to_latent,
     reconstruction_rmse,
 )
@@ -82,6 +83,32 @@ def test_exact_trainer_without_init_model_runs_a_sparse_warmup(gplvm_data):
     assert fit.warmup is not None and fit.warmup.trainer == "sparse"
     assert fit.warmup.steps == 25 and fit.steps == 2
     assert fit.final_loss < gplvm_nll(fit.warmup.model, objective="exact")
+
+
+def test_sparse_fit_runs_coarse_to_fine_on_large_data(gplvm_data, monkeypatch):
+    from imfo_runtime.learning import gplvm_fit
+
+    monkeypatch.setattr(gplvm_fit, "COARSE_MIN_FRAMES", 200)
+    monkeypatch.setattr(gplvm_fit, "COARSE_FRAMES", 100)
+    seen = []
+    fit = fit_gplvm(
+        gplvm_data,
+        trainer="sparse",
+        num_steps=25,
+        warmup_steps=50,
+        num_inducing=30,
+        callback=lambda step, loss: seen.append(step),
+    )
+    coarse = fit.warmup
+    assert coarse is not None and coarse.model.latent.shape == (100, 2)
+    assert fit.model.latent.shape == (300, 2)
+    # every third frame keeps its coarse latent as the start of the full fit
+    assert seen == [25, 50, 75] == [25, 50, 50 + fit.steps]
+    assert planned_steps(300, trainer="sparse", num_steps=25, warmup_steps=50) == 75
+    pca_start = fit_gplvm(
+        gplvm_data, trainer="sparse", num_steps=0, warmup_steps=0, num_inducing=30
+    )
+    assert fit.loss_history[0] < gplvm_nll(pca_start.model) - 100.0
 
 
 def test_algorithm1_reduces_the_exact_objective(gplvm_data):

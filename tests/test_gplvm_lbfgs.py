@@ -15,11 +15,11 @@ def _minimise(function, start, steps):
 
     @jax.jit
     def run(position):
-        state = lbfgs_init(value_and_grad, position)
+        state = lbfgs_init(position)
 
         def step(carry, _):
             new, trials = lbfgs_update(value_and_grad, carry)
-            return new, (carry.value, trials)
+            return new, (new.value, trials)
 
         return jax.lax.scan(step, state, None, length=steps)
 
@@ -31,6 +31,7 @@ def test_rosenbrock_reaches_its_minimum():
         return jnp.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
 
     state, (values, trials) = _minimise(rosenbrock, jnp.asarray([-1.2, 1.0, -0.5, 0.8]), 150)
+    assert float(values[0]) == float(rosenbrock(jnp.asarray([-1.2, 1.0, -0.5, 0.8])))
     np.testing.assert_allclose(np.asarray(state.position), 1.0, atol=1e-6)
     assert np.all(np.diff(np.asarray(values)) <= 1e-12)  # monotone: Armijo steps only
     assert int(np.sum(trials)) < 150 * 3
@@ -47,7 +48,7 @@ def test_matches_scipy_lbfgs_on_an_ill_conditioned_quadratic():
     def quadratic(x):
         return 0.5 * (x - optimum) @ matrix @ (x - optimum)
 
-    state, _ = _minimise(quadratic, jnp.zeros(30), 80)
+    state, _ = _minimise(quadratic, jnp.zeros(30), 81)  # the first step only evaluates
     scipy_result = minimize(
         quadratic,
         np.zeros(30),

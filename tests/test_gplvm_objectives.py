@@ -115,6 +115,23 @@ def test_sparse_bound_is_tight_when_inducing_inputs_are_the_latents():
     assert bound >= exact - 1e-6
 
 
+def test_kernel_hand_written_gradient_matches_autodiff():
+    from imfo_runtime.learning.gplvm_kernel import ard_rbf_reverse
+
+    params, _ = _problem(5)
+    rng = np.random.default_rng(5)
+    cotangent = jnp.asarray(rng.normal(size=(40, 8)))
+
+    def contract(function):
+        return lambda x, z, kernel: jnp.sum(function(x, z, kernel) * cotangent)
+
+    arguments = (params.latent, params.inducing, params.kernel)
+    ours = jax.grad(contract(ard_rbf_reverse), argnums=(0, 1, 2))(*arguments)
+    reference = jax.grad(contract(ard_rbf), argnums=(0, 1, 2))(*arguments)
+    for got, want in zip(jax.tree.leaves(ours), jax.tree.leaves(reference), strict=True):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-10, atol=1e-12)
+
+
 def test_kernel_is_symmetric_and_flushes_tiny_values_to_zero():
     kernel = init_kernel_params(2, lengthscale=0.1, signal_variance=2.0)
     points = jnp.asarray([[0.0, 0.0], [0.05, 0.0], [10.0, 10.0]])

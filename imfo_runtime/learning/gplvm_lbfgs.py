@@ -39,16 +39,18 @@ class LbfgsState(NamedTuple):
     count: Int[Array, ""]  # pairs stored (<= m)
 
 
-def lbfgs_init(
-    value_and_grad: ValueAndGrad, position: Array, *, memory_size: int = 10
-) -> LbfgsState:
-    """Evaluate the objective at the start and allocate an empty memory."""
-    value, gradient = value_and_grad(position)
+def lbfgs_init(position: Array, *, memory_size: int = 10) -> LbfgsState:
+    """A state at `position` with an empty memory and no evaluation yet (value = +inf).
+
+    The first `lbfgs_update` then only evaluates the objective there (its search direction is 0
+    and any finite value is accepted), so the objective is traced once, inside the update, and a
+    jitted loop compiles it once.
+    """
     size = position.shape[0]
     return LbfgsState(
         position=position,
-        value=value,
-        gradient=gradient,
+        value=jnp.asarray(jnp.inf, position.dtype),
+        gradient=jnp.zeros_like(position),
         s_memory=jnp.zeros((memory_size, size), position.dtype),
         y_memory=jnp.zeros((memory_size, size), position.dtype),
         rho_memory=jnp.zeros((memory_size,), position.dtype),

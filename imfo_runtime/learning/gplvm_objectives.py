@@ -27,9 +27,10 @@ from jax.scipy.linalg import solve_triangular
 from jaxtyping import Array, Float
 from scipy.linalg import lapack
 
+from imfo_runtime.learning.gplvm_blas import all_cores, blas_threads
 from imfo_runtime.learning.gplvm_kernel import (
     KernelParams,
-    ard_rbf,
+    ard_rbf_reverse,
     noise_variance,
     signal_variance,
 )
@@ -45,6 +46,8 @@ __all__ = [
 ]
 
 LOG_2PI = math.log(2.0 * math.pi)
+# the N x N host factorisation is the one BLAS call big enough to profit from every core
+HOST_BLAS_THREADS = all_cores()
 EXACT_JITTER = 1e-8  # added to the noise variance on the diagonal, as GPy's exact inference does
 # on K_mm, absolute, as GPy's VarDTC; a failed Cholesky gives NaN and the line search backs off
 INDUCING_JITTER = 1e-8
@@ -62,7 +65,7 @@ def exact_covariance(latent: Float[Array, "N q"], kernel: KernelParams) -> Float
     """K = K_f(X, X) + (sigma_n^2 + jitter) I."""
     count = latent.shape[0]
     diagonal = noise_variance(kernel) + EXACT_JITTER
-    return ard_rbf(latent, latent, kernel) + diagonal * jnp.eye(count, dtype=latent.dtype)
+    return ard_rbf_reverse(latent, latent, kernel) + diagonal * jnp.eye(count, dtype=latent.dtype)
 
 
 def _cholesky_with_retry(covariance: np.ndarray) -> np.ndarray | None:
@@ -81,6 +84,7 @@ def _cholesky_with_retry(covariance: np.ndarray) -> np.ndarray | None:
     return None
 
 
+@blas_threads(HOST_BLAS_THREADS)
 def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray):
     """log|K| and alpha = K^-1 Y on the host (NaN when K is not positive definite)."""
     covariance = np.asarray(covariance, dtype=np.float64)
@@ -93,6 +97,7 @@ def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray):
     return np.float64(logdet), alpha
 
 
+@blas_threads(HOST_BLAS_THREADS)
 def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray):
     """log|K|, alpha = K^-1 Y and K^-1 (potri: inverse from the Cholesky factor, N^3 in all)."""
     covariance = np.asarray(covariance, dtype=np.float64)
@@ -198,7 +203,7 @@ class SparseFactors(NamedTuple):
 def inducing_covariance(inducing: Float[Array, "M q"], kernel: KernelParams) -> Float[Array, "M M"]:
     """K_mm plus GPy's jitter."""
     count = inducing.shape[0]
-    return ard_rbf(inducing, inducing, kernel) + INDUCING_JITTER * jnp.eye(
+    return ard_rbf_reverse(inducing, inducing, kernel) + INDUCING_JITTER * jnp.eye(
         count, dtype=inducing.dtype
     )
 
@@ -212,7 +217,7 @@ def sparse_factors(params: GPLVMParams, targets: Float[Array, "N D"]) -> SparseF
     """
     noise = noise_variance(params.kernel)
     chol_inducing = jnp.linalg.cholesky(inducing_covariance(params.inducing, params.kernel))
-    cross = ard_rbf(params.inducing, params.latent, params.kernel)
+    cross = ard_rbf_reverse(params.inducing, params.latent, params.kernel)
     psi2 = cross @ cross.T
     left = solve_triangular(chol_inducing, psi2, lower=True)
     whitened = solve_triangular(chol_inducing, left.T, lower=True)  # L_m^-1 Phi L_m^-T

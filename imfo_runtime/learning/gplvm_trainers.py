@@ -14,8 +14,9 @@ The exact and sparse objectives take one of three optimisers: "lbfgs" (the compa
 (optax.adam on a cosine-decay schedule); `bench/gplvm.py --compare-optimisers` compares them.
 
 `run_chunk(state, targets)` advances `chunk` steps inside one jitted `lax.scan`, so the Python shell
-only runs once per chunk (progress callbacks, stop requests). Each step returns the objective value
-it started from and the objective evaluations it used (line-search trials included).
+only runs once per chunk (progress callbacks, stop requests). Each step returns an objective value
+and the objective evaluations it used (line-search trials included): for "lbfgs" the value after
+the step (its first step only evaluates the start), for the others the value it started from.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ __all__ = [
 ]
 
 TRAINER_NAMES = ("sparse", "exact", "algorithm1")
+LBFGS_MEMORY = 10
 OPTIMISER_NAMES = ("lbfgs", "optax_lbfgs", "adam")
 
 _OBJECTIVES: dict[str, Callable[[GPLVMParams, Array], Array]] = {
@@ -87,15 +89,6 @@ def _flat_objective(objective_name: str, template: GPLVMParams, targets: Array):
     return value_and_grad, unravel
 
 
-@partial(jax.jit, static_argnames=("objective_name", "memory_size"))
-def _lbfgs_start(
-    params: GPLVMParams, targets: Array, *, objective_name: str, memory_size: int
-) -> FlatLbfgsState:
-    value_and_grad, _ = _flat_objective(objective_name, params, targets)
-    position, _ = ravel_pytree(params)
-    return FlatLbfgsState(lbfgs_init(value_and_grad, position, memory_size=memory_size), params)
-
-
 @partial(jax.jit, static_argnames=("objective_name", "chunk"))
 def _lbfgs_chunk(
     state: FlatLbfgsState, targets: Array, *, objective_name: str, chunk: int
@@ -104,15 +97,17 @@ def _lbfgs_chunk(
 
     def step(carry: LbfgsState, _: None):
         new, trials = lbfgs_update(value_and_grad, carry)
-        return new, (carry.value, trials)
+        return new, (new.value, trials)
 
     lbfgs, (values, trials) = jax.lax.scan(step, state.lbfgs, None, length=chunk)
     return FlatLbfgsState(lbfgs, state.template), values, trials
 
 
-def _lbfgs_trainer(objective_name: str, *, chunk: int, memory_size: int = 10) -> Trainer:
+def _lbfgs_trainer(objective_name: str, *, chunk: int, memory_size: int = LBFGS_MEMORY) -> Trainer:
     def init(params: GPLVMParams, targets: Array) -> FlatLbfgsState:
-        return _lbfgs_start(params, targets, objective_name=objective_name, memory_size=memory_size)
+        del targets  # the first step evaluates (see lbfgs_init)
+        position, _ = ravel_pytree(params)
+        return FlatLbfgsState(lbfgs_init(position, memory_size=memory_size), params)
 
     def run_chunk(state: FlatLbfgsState, targets: Array):
         return _lbfgs_chunk(state, targets, objective_name=objective_name, chunk=chunk)

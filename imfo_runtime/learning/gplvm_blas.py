@@ -1,0 +1,64 @@
+"""Scoped control of scipy's OpenBLAS thread count (which jaxlib's CPU LAPACK kernels call into).
+
+Measured here (2 cores): the VJP of a 100 x 100 Cholesky inside a jitted function takes 16 ms with
+OpenBLAS's default two threads and 0.5 ms with one, and the sparse GPLVM's value-and-grad drops
+from 110 ms to 10 ms: XLA already runs on both cores, and OpenBLAS's own worker threads fight its
+pool for them on every small call. The exact objective's N x N factorisation on the host, by
+contrast, wants every core. `blas_threads(n)` sets the count for a block and restores it after;
+where scipy's OpenBLAS cannot be found (another BLAS), it does nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+from collections.abc import Iterator
+from functools import cache
+
+__all__ = ["blas_threads", "all_cores"]
+
+
+@cache
+def _openblas() -> ctypes.CDLL | None:
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS)
+
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            paths = {line.split()[-1] for line in maps if "libscipy_openblas" in line}
+    except OSError:
+        return None
+    for path in sorted(paths):
+        if "openblas64" in os.path.basename(path):
+            continue  # numpy's copy; jaxlib's LAPACK goes through scipy's
+        try:
+            library = ctypes.CDLL(path)
+            library.scipy_openblas_get_num_threads.restype = ctypes.c_int
+            library.scipy_openblas_set_num_threads.argtypes = [ctypes.c_int]
+        except (OSError, AttributeError):
+            continue
+        return library
+    return None
+
+
+def all_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def blas_threads(count: int) -> Iterator[None]:
+    """Run the block with scipy's OpenBLAS limited to `count` threads."""
+    library = _openblas()
+    if library is None:
+        yield
+        return
+    previous = library.scipy_openblas_get_num_threads()
+    library.scipy_openblas_set_num_threads(count)
+    try:
+        yield
+    finally:
+        library.scipy_openblas_set_num_threads(previous)

@@ -1,0 +1,369 @@
+"""Fitting a GPLVM: validation, standardisation, PCA start, warm-up stages, the trainer loop.
+
+Stages (each a plain trainer run, paper Sec. 3.1.2 / Algorithm 1 step 2 for the PCA start):
+- "sparse" on N >= COARSE_MIN_FRAMES frames first fits every k-th frame (about COARSE_FRAMES of
+  them, `warmup_steps` steps), projects the other frames into that latent space with the coarse
+  model, and then optimises all frames from there (`num_steps`). Coarse-to-fine: the global layout
+  of the latent space is settled at a quarter of the cost per step, and the full fit only refines
+  (measured on the 3000 x 11 demos: bound -31263 after 300 + 400 steps, against -30019 after 1000
+  full steps from PCA).
+- "exact" without `init_model` starts from a default sparse fit (itself coarse-to-fine).
+- "algorithm1" starts from PCA, as the paper does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.gplvm_blas import blas_threads
+from imfo_runtime.learning.gplvm_evaluate import gplvm_nll
+from imfo_runtime.learning.gplvm_kernel import init_kernel_params
+from imfo_runtime.learning.gplvm_model import GPLVM, build_gplvm, gplvm_params
+from imfo_runtime.learning.gplvm_objectives import GPLVMParams
+from imfo_runtime.learning.gplvm_project import project_standardised
+from imfo_runtime.learning.gplvm_trainers import OPTIMISER_NAMES, TRAINER_NAMES, make_trainer
+
+__all__ = [
+    "GPLVMFit",
+    "fit_gplvm",
+    "planned_steps",
+    "pca_latent",
+    "DEFAULT_STEPS",
+    "DEFAULT_WARMUP_STEPS",
+    "COARSE_MIN_FRAMES",
+    "COARSE_FRAMES",
+]
+
+DEFAULT_STEPS = {"sparse": 200, "exact": 30, "algorithm1": 2000}
+DEFAULT_WARMUP_STEPS = {"sparse": 300, "exact": DEFAULT_STEPS["sparse"], "algorithm1": 0}
+COARSE_MIN_FRAMES = 1500
+COARSE_FRAMES = 750
+
+ProgressCallback = Callable[[int, float], bool | None]
+
+
+@dataclass(frozen=True)
+class GPLVMFit:
+    """Result of `fit_gplvm`.
+
+    Attributes:
+        model: the fitted GPLVM (decode factors cached).
+        loss_history: objective per step of this stage (negative log-likelihood for "exact", the
+            negative Titsias bound for "sparse", both after the step, the first entry at the start;
+            for "algorithm1" the subset NLL scaled to N points at the start of each step).
+        trainer: which trainer ran.
+        seconds: wall time, compilation and warm-up stages included.
+        steps: optimiser steps of this stage.
+        evaluations: objective evaluations of this stage (line-search trials included).
+        final_loss: the objective of the returned model (as `gplvm_nll(model)`).
+        stopped_early: whether the callback asked to stop.
+        warmup: the fit this one started from (the coarse fit for "sparse", the sparse fit for
+            "exact"), or None.
+    """
+
+    model: GPLVM
+    loss_history: np.ndarray
+    trainer: str
+    seconds: float
+    steps: int
+    evaluations: int
+    final_loss: float
+    stopped_early: bool
+    warmup: GPLVMFit | None = None
+
+
+def _validate_data(y: np.ndarray, *, latent_dim: int) -> np.ndarray:
+    array = np.asarray(y, dtype=np.float64)
+    if array.ndim != 2:
+        raise InputError(f"y: shape {array.shape} is not 2-D; expected (N, D) rows of frames")
+    count, columns = array.shape
+    if count < latent_dim + 2 or columns < 1:
+        raise InputError(
+            f"y: shape {array.shape} has too few rows; need at least {latent_dim + 2} frames"
+        )
+    bad = np.argwhere(~np.isfinite(array))
+    if bad.size:
+        row, column = bad[0]
+        raise InputError(
+            f"y: value {array[row, column]} at row {row} column {column} is not finite"
+        )
+    return array
+
+
+def _check_count(name: str, value, *, minimum: int, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        kind = "positive" if minimum == 1 else "non-negative"
+        raise InputError(f"{name}: {value!r} is not a {kind} integer")
+
+
+def _validate_choices(*, latent_dim, trainer, num_steps, num_inducing, warmup_steps, optimiser):
+    _check_count("latent_dim", latent_dim, minimum=1)
+    if trainer not in TRAINER_NAMES:
+        raise InputError(f"trainer: {trainer!r} is not one of {', '.join(TRAINER_NAMES)}")
+    _check_count("num_steps", num_steps, minimum=0, allow_none=True)
+    _check_count("num_inducing", num_inducing, minimum=1)
+    _check_count("warmup_steps", warmup_steps, minimum=0, allow_none=True)
+    if optimiser not in OPTIMISER_NAMES:
+        raise InputError(f"optimiser: {optimiser!r} is not one of {', '.join(OPTIMISER_NAMES)}")
+
+
+def pca_latent(data: Float[np.ndarray, "N D"], latent_dim: int) -> Float[np.ndarray, "N q"]:
+    """PCA scores of centred data, each column scaled to unit variance (GPy's initialisation).
+
+    The sign of each component is fixed (largest-magnitude loading positive) for determinism.
+    """
+    centred = data - data.mean(axis=0)
+    _, _, components = np.linalg.svd(centred, full_matrices=False)
+    components = components[:latent_dim]
+    signs = np.sign(components[np.arange(components.shape[0]), np.argmax(np.abs(components), 1)])
+    scores = centred @ (components * signs[:, None]).T
+    if scores.shape[1] < latent_dim:
+        scores = np.hstack([scores, np.zeros((scores.shape[0], latent_dim - scores.shape[1]))])
+    std = scores.std(axis=0)
+    return scores / np.where(std > 0, std, 1.0)
+
+
+def _start_params(
+    data: np.ndarray,
+    *,
+    latent_dim: int,
+    sparse: bool,
+    num_inducing: int,
+    seed: int,
+    init: GPLVMParams | None,
+) -> GPLVMParams:
+    if init is None:
+        latent = jnp.asarray(pca_latent(data, latent_dim))
+        kernel = init_kernel_params(latent_dim, noise_variance=0.1)
+        inducing = None
+    else:
+        latent, kernel, inducing = jnp.asarray(init.latent), init.kernel, init.inducing
+    if sparse and inducing is None:
+        rng = np.random.default_rng(seed)
+        count = latent.shape[0]
+        chosen = np.sort(rng.choice(count, size=min(num_inducing, count), replace=False))
+        inducing = latent[chosen]
+    return GPLVMParams(latent, kernel, inducing if sparse else None)
+
+
+def _check_warm_start(init_model: GPLVM, data: np.ndarray, latent_dim: int) -> None:
+    if tuple(init_model.data.shape) != data.shape:
+        raise InputError(
+            f"init_model: trained on data of shape {tuple(init_model.data.shape)}, "
+            f"not the given {data.shape}; a warm start needs the same frames"
+        )
+    if init_model.latent.shape[1] != latent_dim:
+        raise InputError(
+            f"init_model: latent_dim {init_model.latent.shape[1]} differs from {latent_dim}"
+        )
+
+
+def _run(trainer, params, targets, *, num_steps, callback, offset):
+    state = trainer.init(params, targets)
+    history: list[np.ndarray] = []
+    evaluations = steps = 0
+    stopped = False
+    while steps < num_steps:
+        state, values, trials = trainer.run_chunk(state, targets)
+        take = min(trainer.chunk, num_steps - steps)
+        values = np.asarray(values)[:take]
+        history.append(values)
+        evaluations += int(np.sum(np.asarray(trials)[:take]))
+        steps += take
+        if callback is not None and callback(offset + steps, float(values[-1])):
+            stopped = True
+            break
+    loss_history = np.concatenate(history) if history else np.zeros((0,))
+    return (
+        trainer.params_of(state),
+        trainer.value_of(state),
+        loss_history,
+        steps,
+        evaluations,
+        stopped,
+    )
+
+
+def _coarse_subset(count: int) -> np.ndarray | None:
+    if count < COARSE_MIN_FRAMES:
+        return None
+    return np.arange(0, count, math.ceil(count / COARSE_FRAMES))
+
+
+def planned_steps(
+    num_frames: int,
+    *,
+    trainer: str = "sparse",
+    num_steps: int | None = None,
+    warmup_steps: int | None = None,
+) -> int:
+    """Total steps `fit_gplvm` will report to its callback (warm-up stages included)."""
+    steps = DEFAULT_STEPS[trainer] if num_steps is None else num_steps
+    warmup = DEFAULT_WARMUP_STEPS[trainer] if warmup_steps is None else warmup_steps
+    if trainer == "sparse":
+        return steps + (warmup if _coarse_subset(num_frames) is not None else 0)
+    if trainer == "exact" and warmup:
+        return steps + planned_steps(num_frames, trainer="sparse", num_steps=warmup)
+    return steps
+
+
+def _fit(
+    raw: np.ndarray,
+    *,
+    latent_dim: int,
+    trainer: str,
+    num_steps: int | None,
+    num_inducing: int,
+    seed: int,
+    init: GPLVMParams | None,
+    callback: ProgressCallback | None,
+    warmup_steps: int | None,
+    optimiser: str,
+    offset: int,
+) -> GPLVMFit:
+    started = time.perf_counter()
+    mean = raw.mean(axis=0)
+    std = raw.std(axis=0)
+    std = np.where(std > 1e-12, std, 1.0)
+    data = (raw - mean) / std
+    targets = jnp.asarray(data)
+    warmup_wanted = DEFAULT_WARMUP_STEPS[trainer] if warmup_steps is None else warmup_steps
+    common = dict(latent_dim=latent_dim, num_inducing=num_inducing, seed=seed, optimiser=optimiser)
+    warmup = None
+    subset = _coarse_subset(raw.shape[0])
+    if init is None and warmup_wanted > 0 and trainer == "sparse" and subset is not None:
+        warmup = _fit(
+            raw[subset],
+            trainer="sparse",
+            num_steps=warmup_wanted,
+            init=None,
+            callback=callback,
+            warmup_steps=0,
+            offset=offset,
+            **common,
+        )
+        offset += warmup.steps
+        coarse = warmup.model
+        latent = np.empty((raw.shape[0], latent_dim))
+        latent[subset] = np.asarray(coarse.latent)
+        rest = np.setdiff1d(np.arange(raw.shape[0]), subset)
+        rest_data = (raw[rest] - np.asarray(coarse.data_mean)) / np.asarray(coarse.data_std)
+        latent[rest] = np.asarray(project_standardised(coarse, jnp.asarray(rest_data), 0.0))
+        init = GPLVMParams(jnp.asarray(latent), coarse.kernel, coarse.inducing)
+    elif init is None and warmup_wanted > 0 and trainer == "exact":
+        warmup = _fit(
+            raw,
+            trainer="sparse",
+            num_steps=warmup_wanted,
+            init=None,
+            callback=callback,
+            warmup_steps=None,
+            offset=offset,
+            **common,
+        )
+        offset += planned_steps(raw.shape[0], trainer="sparse", num_steps=warmup_wanted)
+        init = gplvm_params(warmup.model)
+    if warmup is not None and warmup.stopped_early:
+        num_steps = 0
+    params = _start_params(
+        data,
+        latent_dim=latent_dim,
+        sparse=trainer == "sparse",
+        num_inducing=num_inducing,
+        seed=seed,
+        init=init,
+    )
+    steps_wanted = DEFAULT_STEPS[trainer] if num_steps is None else int(num_steps)
+    runner = make_trainer(trainer, optimiser=optimiser, seed=seed, total_steps=steps_wanted)
+    final, value, history, steps, evaluations, stopped = _run(
+        runner, params, targets, num_steps=steps_wanted, callback=callback, offset=offset
+    )
+    model = build_gplvm(final, targets, data_mean=mean, data_std=std)
+    final_loss = gplvm_nll(model) if value is None or steps == 0 else float(value)
+    return GPLVMFit(
+        model=model,
+        loss_history=history,
+        trainer=trainer,
+        seconds=time.perf_counter() - started,
+        steps=steps,
+        evaluations=evaluations,
+        final_loss=final_loss,
+        stopped_early=stopped or (warmup is not None and warmup.stopped_early),
+        warmup=warmup,
+    )
+
+
+@blas_threads(1)
+def fit_gplvm(
+    y: Float[np.ndarray, "N D"],
+    *,
+    latent_dim: int = 2,
+    trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
+    num_steps: int | None = None,
+    num_inducing: int = 100,
+    seed: int = 0,
+    init_model: GPLVM | None = None,
+    callback: ProgressCallback | None = None,
+    warmup_steps: int | None = None,
+    optimiser: Literal["lbfgs", "optax_lbfgs", "adam"] = "lbfgs",
+) -> GPLVMFit:
+    """Fit a GPLVM to data rows (each column standardised inside; the model keeps the normaliser).
+
+    Args:
+        y: (N, D) data, e.g. stacked HAS rows (timestamp column included: it separates speeds).
+        latent_dim: q, the latent dimension (the paper's 2).
+        trainer: "sparse" (Titsias bound, L-BFGS), "exact" (exact marginal likelihood, L-BFGS),
+            or "algorithm1" (the paper's subset + momentum updates). See the module docstring
+            for the warm-up stages.
+        num_steps: optimiser steps of the main stage (`DEFAULT_STEPS[trainer]` when None).
+        num_inducing: M, inducing points of the sparse model.
+        seed: seeds the inducing-point choice and Algorithm 1's subsets; same seed, same model.
+        init_model: a model fitted on the same data to start from (no warm-up stage then).
+        callback: called as `callback(steps_done, loss)` after every chunk of steps, steps counted
+            across stages (`planned_steps` gives the total); returning True stops (a stop in a
+            warm-up stage skips the later stages).
+        warmup_steps: steps of the warm-up stage (`DEFAULT_WARMUP_STEPS[trainer]` when None; 0:
+            none, i.e. plain PCA start).
+        optimiser: "lbfgs" (compact L-BFGS, the fastest measured), "optax_lbfgs" or "adam"
+            (cosine-decayed) for the sparse and exact trainers.
+
+    Returns:
+        GPLVMFit with the model and its loss history.
+    """
+    _validate_choices(
+        latent_dim=latent_dim,
+        trainer=trainer,
+        num_steps=num_steps,
+        num_inducing=num_inducing,
+        warmup_steps=warmup_steps,
+        optimiser=optimiser,
+    )
+    raw = _validate_data(y, latent_dim=latent_dim)
+    init = None
+    if init_model is not None:
+        _check_warm_start(init_model, raw, latent_dim)
+        init = gplvm_params(init_model)
+    return _fit(
+        raw,
+        latent_dim=latent_dim,
+        trainer=trainer,
+        num_steps=num_steps,
+        num_inducing=num_inducing,
+        seed=seed,
+        init=init,
+        callback=callback,
+        warmup_steps=warmup_steps,
+        optimiser=optimiser,
+        offset=0,
+    )
