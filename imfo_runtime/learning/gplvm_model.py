@@ -5,9 +5,11 @@ Decoding never refactorises the training covariance:
   var(x) = sigma_f^2 - k(x, Z) V k(Z, x) with V = K_mm^-1 - Sigma, Sigma = (K_mm + sigma^-2 K_mn K_nm)^-1
   (Titsias' predictive);
 - exact model: mean(x) = k(x, X) alpha, alpha = K^-1 Y (one Cholesky at build time); the variance is
-  conditioned on the `LOCAL_VARIANCE_NEIGHBOURS` training points nearest to x in latent space, a tight
-  upper bound of the exact variance for an RBF kernel (conditioning on fewer points never lowers it),
-  O(m^3) per query instead of O(N^2).
+  conditioned on m = `LOCAL_VARIANCE_NEIGHBOURS` training points near x, an upper bound of the exact
+  variance (conditioning on fewer points never lowers it) that is tight for an RBF kernel, O(m^3)
+  per query instead of O(N^2). The neighbours are those of x's nearest training latent, from a
+  table built once (N x m indices, nearest in the kernel's lengthscale-scaled metric): an argmin
+  per query instead of a top-k over N.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import solve_triangular
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from imfo_runtime.learning.gplvm_kernel import KernelParams
 from imfo_runtime.learning.gplvm_objectives import (
@@ -32,6 +34,7 @@ __all__ = [
     "GPLVM",
     "LOCAL_VARIANCE_NEIGHBOURS",
     "build_gplvm",
+    "neighbour_table",
     "gplvm_params",
     "gplvm_to_arrays",
     "gplvm_from_arrays",
@@ -52,6 +55,8 @@ class GPLVM(NamedTuple):
         data: the training data standardised, (N, D).
         decode_weights: W (M, D) for sparse models, alpha = K^-1 Y (N, D) for exact ones.
         decode_variance: V = K_mm^-1 - Sigma (M, M) for sparse models, None for exact ones.
+        neighbour_table: for exact models, the m training latents nearest to each training latent
+            (N, m), nearest first; None for sparse ones.
     """
 
     latent: Float[Array, "N q"]
@@ -62,6 +67,7 @@ class GPLVM(NamedTuple):
     data: Float[Array, "N D"]
     decode_weights: Float[Array, "K D"]
     decode_variance: Float[Array, "M M"] | None
+    neighbour_table: Int[Array, "N m"] | None = None
 
     @property
     def is_sparse(self) -> bool:
@@ -74,7 +80,16 @@ def gplvm_params(model: GPLVM) -> GPLVMParams:
     return GPLVMParams(model.latent, model.kernel, model.inducing)
 
 
-@jax.jit
+def neighbour_table(params: GPLVMParams, *, neighbours: int) -> np.ndarray:
+    """(N, m) indices of each training latent's nearest training latents (lengthscale-scaled)."""
+    scaled = np.asarray(params.latent) * np.exp(-np.asarray(params.kernel.log_lengthscales))
+    squared = np.sum(scaled**2, 1)[:, None] + np.sum(scaled**2, 1)[None, :] - 2 * scaled @ scaled.T
+    count = min(neighbours, scaled.shape[0])
+    nearest = np.argpartition(squared, count - 1, axis=1)[:, :count]
+    order = np.argsort(np.take_along_axis(squared, nearest, axis=1), axis=1, kind="stable")
+    return np.take_along_axis(nearest, order, axis=1).astype(np.int32)
+
+
 def build_gplvm(
     params: GPLVMParams,
     data: Float[Array, "N D"],
@@ -82,8 +97,23 @@ def build_gplvm(
     data_mean: Float[Array, " D"],
     data_std: Float[Array, " D"],
 ) -> GPLVM:
-    """Assemble a model from trained parameters and cache its decode factors (one jitted call:
-    op-by-op it spent ~2 s compiling a dozen small kernels)."""
+    """Assemble a model from trained parameters and cache its decode factors."""
+    model = _build_factors(params, data, data_mean=data_mean, data_std=data_std)
+    if params.inducing is None:
+        table = neighbour_table(params, neighbours=LOCAL_VARIANCE_NEIGHBOURS)
+        model = model._replace(neighbour_table=jnp.asarray(table))
+    return model
+
+
+@jax.jit
+def _build_factors(
+    params: GPLVMParams,
+    data: Float[Array, "N D"],
+    *,
+    data_mean: Float[Array, " D"],
+    data_std: Float[Array, " D"],
+) -> GPLVM:
+    """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:
         _, alpha = _logdet_alpha(exact_covariance(params.latent, params.kernel), data)
         weights, variance = alpha, None
@@ -123,6 +153,7 @@ _ARRAY_FIELDS = (
     "data",
     "decode_weights",
     "decode_variance",
+    "neighbour_table",
 )
 _KERNEL_FIELDS = KernelParams._fields
 

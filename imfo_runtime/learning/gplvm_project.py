@@ -23,10 +23,9 @@ from jaxtyping import Array, Float, Int
 from imfo_runtime.learning.gplvm_kernel import (
     ard_rbf,
     noise_variance,
-    scaled_squared_distances,
     signal_variance,
 )
-from imfo_runtime.learning.gplvm_model import GPLVM, LOCAL_VARIANCE_NEIGHBOURS
+from imfo_runtime.learning.gplvm_model import GPLVM
 
 __all__ = [
     "predict_standardised",
@@ -45,17 +44,35 @@ VARIANCE_FLOOR = 1e-10
 PROJECTION_TRACES = {"count": 0}
 
 
-def _local_neighbours(model: GPLVM, points: Float[Array, "T q"]) -> Array:
-    """Indices (T, m) of the m training latents most correlated with each point.
+def _nearest_rows(points: Array, reference: Array, count: int) -> Int[Array, "T c"]:
+    """Indices of the `count` rows of `reference` nearest to each point, nearest first.
 
-    Nearest in the kernel's own metric (each axis divided by its ARD lengthscale): plain Euclidean
-    neighbours miss the points that matter along a short-lengthscale axis.
+    `count` rounds of argmin with masking: for a handful of candidates this is far cheaper on
+    CPU than `lax.top_k`, which sorts each row (58 ms for 100 x 3000).
     """
-    count = model.latent.shape[0]
-    neighbours = min(LOCAL_VARIANCE_NEIGHBOURS, count)
-    squared = scaled_squared_distances(points, model.latent, model.kernel)
-    _, index = jax.lax.top_k(-squared, neighbours)
-    return index
+    squared = (
+        jnp.sum(points**2, axis=1)[:, None]
+        + jnp.sum(reference**2, axis=1)[None, :]
+        - 2.0 * points @ reference.T
+    )
+    chosen = []
+    for _ in range(count):
+        index = jnp.argmin(squared, axis=1)
+        chosen.append(index)
+        squared = squared.at[jnp.arange(points.shape[0]), index].set(jnp.inf)
+    return jnp.stack(chosen, axis=1)
+
+
+def _local_neighbours(model: GPLVM, points: Float[Array, "T q"]) -> Array:
+    """Indices (T, m) of training latents strongly correlated with each point.
+
+    The neighbour-table row of the nearest training latent in the kernel's own metric (each axis
+    divided by its ARD lengthscale: Euclidean neighbours miss the points that matter along a
+    short-lengthscale axis).
+    """
+    inverse_scale = jnp.exp(-model.kernel.log_lengthscales)
+    nearest = _nearest_rows(points * inverse_scale, model.latent * inverse_scale, 1)[:, 0]
+    return model.neighbour_table[nearest]
 
 
 class LocalFactor(NamedTuple):
@@ -215,12 +232,7 @@ def project_standardised(
     """Latents of standardised frames (see module docstring); one compilation per shape."""
     PROJECTION_TRACES["count"] += 1
     candidates = min(candidates, model.data.shape[0])
-    squared = (
-        jnp.sum(targets**2, axis=1)[:, None]
-        + jnp.sum(model.data**2, axis=1)[None, :]
-        - 2.0 * targets @ model.data.T
-    )
-    _, nearest = jax.lax.top_k(-squared, candidates)  # (T, c) nearest frames in data space
+    nearest = _nearest_rows(targets, model.data, candidates)  # (T, c) nearest frames in data space
     starts = model.latent[nearest]  # (T, c, q)
 
     if model.inducing is None:
