@@ -21,7 +21,12 @@ def test_train_writes_a_loadable_model_with_progress(tmp_path, capsys):
     assert status == 0
     report = json.loads(captured.out)
     assert report["model"] == str(out) and report["rls_latent"] == "joint"
-    assert "GPLVM joint" in captured.err and "60/60" in captured.err  # the tqdm bar
+    from imfo_runtime.demos import load_demos
+    from imfo_runtime.learning.gplvm import planned_steps
+
+    frames = len(load_demos(DEMOS_PATH).has_matrix())
+    bar_total = planned_steps(frames, trainer="sparse", num_steps=60)  # warm-up stages included
+    assert "GPLVM joint" in captured.err and f"{bar_total}/{bar_total}" in captured.err  # tqdm
     assert load_model(out).report["num_steps"] == 60
 
 

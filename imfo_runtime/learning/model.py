@@ -46,6 +46,7 @@ from imfo_runtime.learning.gplvm import (
     fit_gplvm,
     gplvm_from_arrays,
     gplvm_to_arrays,
+    planned_steps,
     project_to_latent,
     reconstruction_rmse,
 )
@@ -293,9 +294,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
     started = time.perf_counter()
 
     def fit(stage: str, data: np.ndarray, stage_seed: int, init_model: GPLVM | None = None):
-        def on_chunk(steps: int, loss: float) -> None:
-            if callback is not None:
-                callback(stage, steps, total, loss)
+        stage_total = planned_steps(len(data), trainer=trainer, num_steps=num_steps)
+
+        def on_chunk(steps: int, loss: float) -> bool:
+            # Forward the callback's answer: True stops the fit (the notebook's Stop button).
+            return bool(callback(stage, steps, stage_total, loss)) if callback is not None else False
         return fit_gplvm(data, latent_dim=latent_dim, trainer=trainer, num_steps=num_steps,
                          num_inducing=num_inducing, seed=stage_seed, init_model=init_model,
                          callback=on_chunk)
