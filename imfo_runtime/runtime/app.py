@@ -132,8 +132,11 @@ class Runtime:
             self._stop.set()
 
     async def _stop_after(self, sim_seconds: float) -> None:
+        # Unpaced, simulated time runs far ahead of wall time: check once per event-loop turn
+        # (each control step yields), not per 5 ms of wall time, or a loaded machine overshoots.
+        poll = 0.0 if self.config.clock == "fast" else 0.005
         while self.clock.sim_time < sim_seconds:
-            await asyncio.sleep(0.005)
+            await asyncio.sleep(poll)
         self._stop.set()
 
     def request_stop(self) -> None:
