@@ -136,6 +136,27 @@ def timed_ms(function, *, repeats: int) -> float:
     return statistics.median(times)
 
 
+class Timeline:
+    """Progress callback recording (seconds since start, steps, loss) after every chunk."""
+
+    def __init__(self) -> None:
+        self.started = time.perf_counter()
+        self.points: list[tuple[float, int, float]] = []
+
+    def __call__(self, step: int, loss: float) -> bool:
+        self.points.append((time.perf_counter() - self.started, step, loss))
+        return False
+
+    def seconds_to_reach(self, target: float | None, *, offset: float = 0.0) -> float | None:
+        """First time the loss was at or below `target` (None if never or no target)."""
+        if target is None:
+            return None
+        for seconds, _, loss in self.points:
+            if loss <= target:
+                return offset + seconds
+        return None
+
+
 def record_of(fit) -> dict:
     return {
         "seconds": fit.seconds,
@@ -146,13 +167,38 @@ def record_of(fit) -> dict:
     }
 
 
-def run_ours(y: np.ndarray, held_out: np.ndarray, *, check_gpy: bool, seed: int) -> dict:
+def run_ours(
+    y: np.ndarray,
+    held_out: np.ndarray,
+    *,
+    check_gpy: bool,
+    seed: int,
+    exact_steps: int | None,
+    gpy: dict,
+) -> dict:
     results = {}
-    sparse = fit_gplvm(y, trainer="sparse", seed=seed)
+    sparse_timeline = Timeline()
+    sparse = fit_gplvm(y, trainer="sparse", seed=seed, callback=sparse_timeline)
     results["ours_sparse"] = record_of(sparse)
-    exact = fit_gplvm(y, trainer="exact", seed=seed, init_model=sparse.model)
+    # the callback also sees the coarse stage, whose (subset) bound never gets that low
+    gpy_sparse = gpy.get("gpy_sparse", {}).get("nll")
+    results["ours_sparse"]["seconds_to_gpy_sparse_nll"] = sparse_timeline.seconds_to_reach(
+        gpy_sparse
+    )
+    exact_timeline = Timeline()
+    exact = fit_gplvm(
+        y,
+        trainer="exact",
+        seed=seed,
+        init_model=sparse.model,
+        num_steps=exact_steps,
+        callback=exact_timeline,
+    )
     results["ours_exact"] = record_of(exact)
     results["ours_exact"]["seconds_with_sparse_warmup"] = exact.seconds + sparse.seconds
+    results["ours_exact"]["seconds_to_gpy_full_nll_with_warmup"] = exact_timeline.seconds_to_reach(
+        gpy.get("gpy_full", {}).get("nll"), offset=sparse.seconds
+    )
     algorithm1 = fit_gplvm(y, trainer="algorithm1", seed=seed)
     results["ours_algorithm1"] = record_of(algorithm1)
     if check_gpy:
@@ -175,17 +221,19 @@ def run_ours(y: np.ndarray, held_out: np.ndarray, *, check_gpy: bool, seed: int)
 
 
 def compare_optimisers(y: np.ndarray, *, steps: int, seed: int) -> dict:
-    """The sparse trainer under each optimiser for the same number of steps."""
+    """The sparse trainer from PCA (no coarse stage) under each optimiser, same step count."""
     results = {}
     for optimiser in ("lbfgs", "optax_lbfgs", "adam"):
-        fit = fit_gplvm(y, trainer="sparse", num_steps=steps, optimiser=optimiser, seed=seed)
+        fit = fit_gplvm(
+            y, trainer="sparse", num_steps=steps, warmup_steps=0, optimiser=optimiser, seed=seed
+        )
         results[f"sparse_{optimiser}_{steps}"] = record_of(fit)
     return results
 
 
 def print_table(report: dict) -> None:
     print(f"\ndata: {report['data']}  shape {report['shape']}")
-    header = f"{'run':18s} {'seconds':>9s} {'evals':>6s} {'NLL':>11s} {'RMSE':>7s} {'proj ms':>8s} {'dec ms':>7s}"
+    header = f"{'run':24s} {'seconds':>9s} {'evals':>6s} {'NLL':>11s} {'RMSE':>7s} {'proj ms':>8s} {'dec ms':>7s}"
     print(header)
     print("-" * len(header))
     for name, record in report["runs"].items():
@@ -193,7 +241,7 @@ def print_table(report: dict) -> None:
             "project_100_ms", record.get("project_100_seconds", float("nan")) * 1e3
         )
         print(
-            f"{name:18s} {record['seconds']:9.2f} {record['evaluations']:6d} {record['nll']:11.2f}"
+            f"{name:24s} {record['seconds']:9.2f} {record['evaluations']:6d} {record['nll']:11.2f}"
             f" {record['rmse']:7.4f} {project:8.2f} {record.get('decode_100_ms', float('nan')):7.3f}"
         )
     print(f"targets: {json.dumps(TARGETS)}")
@@ -213,6 +261,9 @@ def main(argv: list[str] | None = None) -> int:
         metavar="STEPS",
         help="also run the sparse trainer with each optimiser for STEPS steps",
     )
+    parser.add_argument(
+        "--exact-steps", type=int, default=None, help="steps of our exact fit (default: library's)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     y, held_out, source = load_has()
@@ -226,7 +277,17 @@ def main(argv: list[str] | None = None) -> int:
             run_gpy(y_std, full_evals=full_evals, sparse_evals=sparse_evals, seed=args.seed)
         )
     if not args.skip_ours:
-        runs.update(run_ours(y, held_out, check_gpy=not args.skip_gpy, seed=args.seed))
+        gpy_runs = dict(runs)
+        runs.update(
+            run_ours(
+                y,
+                held_out,
+                check_gpy=not args.skip_gpy,
+                seed=args.seed,
+                exact_steps=args.exact_steps,
+                gpy=gpy_runs,
+            )
+        )
     if args.compare_optimisers:
         runs.update(compare_optimisers(y, steps=args.compare_optimisers, seed=args.seed))
     report = {"data": source, "shape": list(y.shape), "targets": TARGETS, "runs": runs}

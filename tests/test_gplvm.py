@@ -105,6 +105,7 @@ def test_sparse_fit_runs_coarse_to_fine_on_large_data(gplvm_data, monkeypatch):
     # every third frame keeps its coarse latent as the start of the full fit
     assert seen == [25, 50, 75] == [25, 50, 50 + fit.steps]
     assert planned_steps(300, trainer="sparse", num_steps=25, warmup_steps=50) == 75
+    assert planned_steps(300, trainer="sparse", num_steps=25, warm_start=True) == 25
     pca_start = fit_gplvm(
         gplvm_data, trainer="sparse", num_steps=0, warmup_steps=0, num_inducing=30
     )
@@ -279,3 +280,23 @@ def test_bad_projection_and_decoding_inputs(gplvm_data, sparse_fit):
         fit_gplvm(gplvm_data[:100], num_steps=0, init_model=model)
     with pytest.raises(InputError, match=r"objective: 'sparse' needs a model with inducing"):
         gplvm_nll(model._replace(inducing=None, decode_variance=None), objective="sparse")
+
+
+@pytest.mark.parametrize("optimiser", ["optax_lbfgs", "adam"])
+def test_alternative_optimisers_reduce_the_bound(gplvm_data, optimiser):
+    fit = fit_gplvm(
+        gplvm_data, trainer="sparse", num_steps=25, num_inducing=30, optimiser=optimiser
+    )
+    assert fit.loss_history.shape == (25,)
+    assert fit.final_loss < fit.loss_history[0] - 50.0
+
+
+def test_blas_thread_limit_is_scoped():
+    from imfo_runtime.learning.gplvm_blas import _openblas, blas_threads
+
+    library = _openblas()
+    assert library is not None  # the venv's scipy ships OpenBLAS
+    before = library.scipy_openblas_get_num_threads()
+    with blas_threads(1):
+        assert library.scipy_openblas_get_num_threads() == 1
+    assert library.scipy_openblas_get_num_threads() == before

@@ -43,7 +43,7 @@ __all__ = [
     "COARSE_FRAMES",
 ]
 
-DEFAULT_STEPS = {"sparse": 200, "exact": 30, "algorithm1": 2000}
+DEFAULT_STEPS = {"sparse": 200, "exact": 150, "algorithm1": 2000}
 DEFAULT_WARMUP_STEPS = {"sparse": 300, "exact": DEFAULT_STEPS["sparse"], "algorithm1": 0}
 COARSE_MIN_FRAMES = 1500
 COARSE_FRAMES = 750
@@ -207,10 +207,16 @@ def planned_steps(
     trainer: str = "sparse",
     num_steps: int | None = None,
     warmup_steps: int | None = None,
+    warm_start: bool = False,
 ) -> int:
-    """Total steps `fit_gplvm` will report to its callback (warm-up stages included)."""
+    """Total steps `fit_gplvm` will report to its callback (warm-up stages included).
+
+    `warm_start=True` for a fit given an `init_model` (it runs no warm-up stage).
+    """
     steps = DEFAULT_STEPS[trainer] if num_steps is None else num_steps
     warmup = DEFAULT_WARMUP_STEPS[trainer] if warmup_steps is None else warmup_steps
+    if warm_start:
+        warmup = 0
     if trainer == "sparse":
         return steps + (warmup if _coarse_subset(num_frames) is not None else 0)
     if trainer == "exact" and warmup:
