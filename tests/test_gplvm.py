@@ -43,10 +43,17 @@ def test_sparse_fit_shapes_and_normaliser(gplvm_data, sparse_fit):
 def test_loss_decreases_and_final_loss_is_the_models_objective(sparse_fit):
     history = sparse_fit.loss_history
     assert history[-1] < history[0] - 100.0
-    assert np.all(np.diff(history) <= 1e-9 * np.abs(history[:-1]))  # L-BFGS with Armijo steps
+    assert np.mean(history[-10:]) < np.mean(history[:10])
     # same objective; the in-loop value and a fresh evaluation differ only by round-off
     assert sparse_fit.final_loss == pytest.approx(gplvm_nll(sparse_fit.model), rel=1e-6)
-    assert sparse_fit.final_loss <= history[-1]
+
+
+def test_lbfgs_history_is_monotone_and_ends_at_the_final_loss(gplvm_data):
+    fit = fit_gplvm(gplvm_data, trainer="sparse", num_steps=50, num_inducing=30, optimiser="lbfgs")
+    history = fit.loss_history
+    assert np.all(np.diff(history) <= 1e-9 * np.abs(history[:-1]))  # Armijo steps only
+    assert fit.final_loss == history[-1]
+    assert fit.final_loss == pytest.approx(gplvm_nll(fit.model), rel=1e-6)
 
 
 def test_same_seed_same_model_other_seed_other_inducing(gplvm_data, sparse_fit):
@@ -282,7 +289,7 @@ def test_bad_projection_and_decoding_inputs(gplvm_data, sparse_fit):
         gplvm_nll(model._replace(inducing=None, decode_variance=None), objective="sparse")
 
 
-@pytest.mark.parametrize("optimiser", ["optax_lbfgs", "adam"])
+@pytest.mark.parametrize("optimiser", ["optax_lbfgs", "lbfgs"])
 def test_alternative_optimisers_reduce_the_bound(gplvm_data, optimiser):
     fit = fit_gplvm(
         gplvm_data, trainer="sparse", num_steps=25, num_inducing=30, optimiser=optimiser

@@ -31,6 +31,7 @@ from imfo_runtime.errors import InputError  # noqa: E402
 from imfo_runtime.learning.gplvm_blas import blas_threads  # noqa: E402
 from imfo_runtime.learning.gplvm_evaluate import gplvm_nll, reconstruction_rmse  # noqa: E402
 from imfo_runtime.learning.gplvm_fit import (  # noqa: E402
+    DEFAULT_OPTIMISER,
     DEFAULT_STEPS,
     DEFAULT_WARMUP_STEPS,
     GPLVMFit,
@@ -64,6 +65,7 @@ __all__ = [
     "gplvm_from_arrays",
     "DEFAULT_STEPS",
     "DEFAULT_WARMUP_STEPS",
+    "DEFAULT_OPTIMISER",
 ]
 
 

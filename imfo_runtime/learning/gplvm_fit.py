@@ -1,13 +1,16 @@
 """Fitting a GPLVM: validation, standardisation, PCA start, warm-up stages, the trainer loop.
 
-Stages (each a plain trainer run, paper Sec. 3.1.2 / Algorithm 1 step 2 for the PCA start):
-- "sparse" on N >= COARSE_MIN_FRAMES frames first fits every k-th frame (about COARSE_FRAMES of
-  them, `warmup_steps` steps), projects the other frames into that latent space with the coarse
-  model, and then optimises all frames from there (`num_steps`). Coarse-to-fine: the global layout
-  of the latent space is settled at a quarter of the cost per step, and the full fit only refines
-  (measured on the 3000 x 11 demos: bound -31263 after 300 + 400 steps, against -30019 after 1000
-  full steps from PCA).
-- "exact" without `init_model` starts from a default sparse fit (itself coarse-to-fine).
+Defaults, measured on the 3000 x 11 demos (bench/gplvm.py; GPy sparse: bound -30111 after 1000
+evaluations in 168 s):
+- "sparse": Adam (lr 0.1, cosine decay) for 300 steps from PCA (paper Algorithm 1 step 2): bound
+  -31775 .. -33437 over seeds 0-3 in about 3 s warm, 7 s with compilation. Same step budget:
+  L-BFGS -28376, optax L-BFGS -28595, Adam -31775 (lr 0.05). Adam's noisy early steps move the
+  latents globally; L-BFGS refines locally and settles in a poorer layout.
+- optional coarse-to-fine warm-up (`warmup_steps` > 0 on N >= COARSE_MIN_FRAMES frames): fit
+  every k-th frame (about COARSE_FRAMES), project the others into that latent space, then fit all
+  (L-BFGS: -30645 after 300 + 200 steps, against -30019 after 1000 plain steps).
+- "exact" without `init_model` starts from a default sparse fit and runs L-BFGS: each evaluation
+  factorises the N x N covariance, so the optimiser with the fewest evaluations wins.
 - "algorithm1" starts from PCA, as the paper does.
 """
 
@@ -39,12 +42,14 @@ __all__ = [
     "pca_latent",
     "DEFAULT_STEPS",
     "DEFAULT_WARMUP_STEPS",
+    "DEFAULT_OPTIMISER",
     "COARSE_MIN_FRAMES",
     "COARSE_FRAMES",
 ]
 
-DEFAULT_STEPS = {"sparse": 200, "exact": 150, "algorithm1": 2000}
-DEFAULT_WARMUP_STEPS = {"sparse": 300, "exact": DEFAULT_STEPS["sparse"], "algorithm1": 0}
+DEFAULT_STEPS = {"sparse": 300, "exact": 150, "algorithm1": 2000}
+DEFAULT_WARMUP_STEPS = {"sparse": 0, "exact": DEFAULT_STEPS["sparse"], "algorithm1": 0}
+DEFAULT_OPTIMISER = {"sparse": "adam", "exact": "lbfgs", "algorithm1": "lbfgs"}
 COARSE_MIN_FRAMES = 1500
 COARSE_FRAMES = 750
 
@@ -114,7 +119,7 @@ def _validate_choices(*, latent_dim, trainer, num_steps, num_inducing, warmup_st
     _check_count("num_steps", num_steps, minimum=0, allow_none=True)
     _check_count("num_inducing", num_inducing, minimum=1)
     _check_count("warmup_steps", warmup_steps, minimum=0, allow_none=True)
-    if optimiser not in OPTIMISER_NAMES:
+    if optimiser is not None and optimiser not in OPTIMISER_NAMES:
         raise InputError(f"optimiser: {optimiser!r} is not one of {', '.join(OPTIMISER_NAMES)}")
 
 
@@ -235,7 +240,7 @@ def _fit(
     init: GPLVMParams | None,
     callback: ProgressCallback | None,
     warmup_steps: int | None,
-    optimiser: str,
+    optimiser: str | None,
     offset: int,
 ) -> GPLVMFit:
     started = time.perf_counter()
@@ -291,7 +296,12 @@ def _fit(
         init=init,
     )
     steps_wanted = DEFAULT_STEPS[trainer] if num_steps is None else int(num_steps)
-    runner = make_trainer(trainer, optimiser=optimiser, seed=seed, total_steps=steps_wanted)
+    runner = make_trainer(
+        trainer,
+        optimiser=DEFAULT_OPTIMISER[trainer] if optimiser is None else optimiser,
+        seed=seed,
+        total_steps=steps_wanted,
+    )
     final, value, history, steps, evaluations, stopped = _run(
         runner, params, targets, num_steps=steps_wanted, callback=callback, offset=offset
     )
@@ -322,7 +332,7 @@ def fit_gplvm(
     init_model: GPLVM | None = None,
     callback: ProgressCallback | None = None,
     warmup_steps: int | None = None,
-    optimiser: Literal["lbfgs", "optax_lbfgs", "adam"] = "lbfgs",
+    optimiser: Literal["lbfgs", "optax_lbfgs", "adam"] | None = None,
 ) -> GPLVMFit:
     """Fit a GPLVM to data rows (each column standardised inside; the model keeps the normaliser).
 
@@ -341,8 +351,9 @@ def fit_gplvm(
             warm-up stage skips the later stages).
         warmup_steps: steps of the warm-up stage (`DEFAULT_WARMUP_STEPS[trainer]` when None; 0:
             none, i.e. plain PCA start).
-        optimiser: "lbfgs" (compact L-BFGS, the fastest measured), "optax_lbfgs" or "adam"
-            (cosine-decayed) for the sparse and exact trainers.
+        optimiser: "adam" (cosine-decayed), "lbfgs" (compact L-BFGS) or "optax_lbfgs", for the
+            sparse and exact trainers and their warm-up stages; None: `DEFAULT_OPTIMISER`, the
+            fastest measured (Adam for the cheap sparse bound, L-BFGS for the exact objective).
 
     Returns:
         GPLVMFit with the model and its loss history.

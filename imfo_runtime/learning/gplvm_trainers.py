@@ -50,6 +50,7 @@ __all__ = [
 
 TRAINER_NAMES = ("sparse", "exact", "algorithm1")
 LBFGS_MEMORY = 10
+ADAM_LEARNING_RATE = 0.1  # cosine-decayed to 2% over the run
 OPTIMISER_NAMES = ("lbfgs", "optax_lbfgs", "adam")
 
 _OBJECTIVES: dict[str, Callable[[GPLVMParams, Array], Array]] = {
@@ -320,7 +321,7 @@ def make_trainer(
     chunk: int | None = None,
     seed: int = 0,
     total_steps: int = 1000,
-    learning_rate: float = 0.05,
+    learning_rate: float = ADAM_LEARNING_RATE,
     algorithm1: Algorithm1Config | None = None,
 ) -> Trainer:
     """The trainer called `name` ("sparse", "exact" or "algorithm1").
