@@ -1,6 +1,6 @@
 """Shared learning fixtures: one small IMFO model trained once per session on the shipped demos.
 
-Cheap on purpose (a sparse joint GPLVM with 60 steps and 40 inducing points, a small INV_Tr
+Cheap on purpose (a sparse joint GPLVM with 150 steps and 100 inducing points, a small INV_Tr
 sample): ~15 s on two quiet cores, most of it compiling the trainer. Other areas (execution, runtime, notebooks) reuse
 ``small_imfo_model`` / ``small_imfo_model_path``; the accuracy figures of a fully trained model
 come from ``imfo evaluate``, not from this fixture.
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-SMALL_MODEL_KWARGS = {"seed": 0, "trainer": "sparse", "num_steps": 60, "num_inducing": 40,
+SMALL_MODEL_KWARGS = {"seed": 0, "trainer": "sparse", "num_steps": 150, "num_inducing": 100,
                       "inverse_samples": 300, "inverse_heldout": 100}
 """Training arguments of the session model (train_imfo keywords)."""
 

@@ -138,3 +138,31 @@ def test_shuffled_latents_give_a_large_error(small_imfo_model):
     broken = dataclasses.replace(model, hls_model=hls_model)
     record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1])
     assert max(record["E_EF"][k]["mean"] for k in ("L", "N", "H")) >= 30.0
+
+
+def test_speed_separation_counts_every_held_out_action(small_imfo_model):
+    from imfo_runtime.learning.evaluation import speed_separation
+
+    result = speed_separation(small_imfo_model, seed=11, sets=2, pairs=_PAIRS)
+    assert result["actions"] == 2 * 3 * len(_PAIRS)
+    assert result["frames"] == 100 * result["actions"]
+    assert sum(sum(row.values()) for row in result["confusion"].values()) == result["actions"]
+    assert len(result["missed"]) == round((1 - result["per_action"]) * result["actions"])
+    # the duration column puts every frame among its own speed, even a small model's
+    assert result["per_action"] >= 0.9 and result["per_frame"] >= 0.9
+
+
+def test_speed_separation_of_shuffled_labels_is_near_chance(small_imfo_model):
+    from imfo_runtime.learning.evaluation import speed_separation
+
+    speeds = np.random.default_rng(0).permutation(small_imfo_model.train_speeds)
+    broken = dataclasses.replace(small_imfo_model, train_speeds=speeds)
+    result = speed_separation(broken, seed=11, sets=1, pairs=_PAIRS)
+    assert result["per_frame"] < 0.6
+
+
+def test_speed_separation_refuses_bad_sets(small_imfo_model):
+    from imfo_runtime.learning.evaluation import speed_separation
+
+    with pytest.raises(InputError, match="sets: value 0 is not an integer >= 1"):
+        speed_separation(small_imfo_model, seed=1, sets=0)

@@ -13,6 +13,7 @@ from imfo_runtime.learning.model import (
     MODEL_FORMAT,
     MODEL_SCHEMA_VERSION,
     ProjectionConfig,
+    human_features,
     load_model,
     save_model,
     train_imfo,
@@ -136,12 +137,37 @@ def test_bad_training_arguments(learning_demos):
         train_imfo(learning_demos, trainer="newton")
 
 
+    with pytest.raises(InputError, match="duration_columns: value -1 is not an integer in"):
+        train_imfo(learning_demos, duration_columns=-1)
+
+
 def test_projection_config_noise_in_standardised_units():
-    config = ProjectionConfig(joint_noise=0.02, time_noise=0.1)
-    std = np.array([0.01] * 9 + [1.0, 2.0])
+    config = ProjectionConfig(joint_noise=0.02, time_noise=0.1, duration_noise=1.0)
+    std = np.array([0.01] * 9 + [1.0, 2.0, 4.0])
     noise = config.column_noise(std)
     np.testing.assert_allclose(noise[:9], 4.0)
     assert noise[9] == 0.0 and noise[10] == pytest.approx(0.0025)
+    assert noise[11] == pytest.approx(1.0 / 16.0)
+
+
+def test_human_features_append_the_action_duration(learning_demos):
+    action = learning_demos.actions[0]
+    rows = human_features(action.has, duration_columns=2)
+    assert rows.shape == (action.frames, 13)
+    np.testing.assert_array_equal(rows[:, :11], action.has)
+    np.testing.assert_allclose(rows[:, 11:], action.duration)
+    assert human_features(action.has, duration_columns=0).shape == (action.frames, 11)
+
+
+def test_the_human_gplvm_carries_the_duration_column(small_imfo_model, learning_demos):
+    model = small_imfo_model
+    assert model.duration_columns == 1 and model.report["duration_columns"] == 1
+    assert np.shape(model.hls_model.data_mean) == (12,)
+    # its training column is each frame's action duration
+    durations = np.concatenate([np.full(a.frames, a.duration) for a in learning_demos.actions])
+    column = np.asarray(model.hls_model.data)[:, 11] * model.hls_model.data_std[11] \
+        + model.hls_model.data_mean[11]
+    np.testing.assert_allclose(column, durations, atol=1e-9)
 
 
 @pytest.mark.slow

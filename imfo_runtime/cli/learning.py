@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--inducing", type=int, default=100, help="inducing points (sparse)")
     train.add_argument("--latent", choices=("joint", "hls", "pca"), default="joint",
                        help="latent layout: joint GPLVM (default), RLS from HLS, or independent")
+    train.add_argument("--duration-columns", type=int, default=None, metavar="K",
+                       help="duration columns appended to HAS for the human GPLVM "
+                            "(0..8; default 1; 0: timestamp only)")
     train.add_argument("--inverse", choices=("auto", "rbf", "decoder"), default="auto",
                        help="INV_Tr: chosen on held-out error (auto), or forced")
     train.add_argument("--inverse-samples", type=int, default=2000,
@@ -53,7 +56,7 @@ def _train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from imfo_runtime.demos import load_demos
-    from imfo_runtime.learning import save_model, train_imfo
+    from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
 
     demos = load_demos(args.demos)
     bars: dict[str, tqdm] = {}
@@ -73,6 +76,8 @@ def _train(args: argparse.Namespace) -> int:
                            num_inducing=args.inducing, rls_latent=args.latent,
                            inverse_method=args.inverse, inverse_samples=args.inverse_samples,
                            inverse_heldout=max(20, args.inverse_samples // 4),
+                           duration_columns=(DURATION_COLUMNS if args.duration_columns is None
+                                             else args.duration_columns),
                            callback=progress)
     finally:
         for bar in bars.values():

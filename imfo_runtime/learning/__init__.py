@@ -26,8 +26,10 @@ from imfo_runtime.learning.metrics import (
     timing_error,
 )
 from imfo_runtime.learning.model import (
+    DURATION_COLUMNS,
     IMFOModel,
     ProjectionConfig,
+    human_features,
     load_model,
     save_model,
     train_imfo,
@@ -40,6 +42,7 @@ from imfo_runtime.learning.reproduce import (
 )
 
 __all__ = [
+    "DURATION_COLUMNS",
     "GPLVM",
     "GPLVMFit",
     "PAPER_TABLE_I",
@@ -58,6 +61,7 @@ __all__ = [
     "fit_gplvm",
     "fit_inverse_map",
     "format_table",
+    "human_features",
     "invert_association",
     "inverse_map",
     "latent_consistency_error",

@@ -15,8 +15,11 @@ Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
    check is off here (a metric needs every reproduction); the fraction of reproductions whose
    joint speeds would exceed the JACO's limits is reported in ``details``.
 4. E_HLS, E_RLS, E_EF, E_t per speed (see :mod:`imfo_runtime.learning.metrics`).
-5. Speed separation: a k-NN classifier on the training HLS points (their speed labels) labels
-   every frame of the unperturbed novel actions; an action's label is its frames' majority.
+5. Speed separation (:func:`speed_separation`): a k-NN classifier on the training HLS points
+   (their speed labels) labels every frame of unperturbed held-out actions projected into HLS;
+   an action's label is its frames' majority. Measured on ``speed_sets`` sets of 27 held-out
+   actions (the Table I actions, then sets with seeds derived from ``seed``), so that one miss
+   moves the per-action accuracy by under 1 %.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ __all__ = [
     "knn_speed_labels",
     "novel_actions",
     "perturb_has",
+    "speed_separation",
 ]
 
 METRIC_NAMES = ("E_HLS", "E_RLS", "E_EF", "E_t")
@@ -99,10 +103,52 @@ def _majority(labels: np.ndarray) -> str:
     return max(_SPEEDS, key=lambda s: int(np.sum(labels == s)))
 
 
+def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int = 7,
+                     pairs: tuple[tuple[str, str], ...] | None = None,
+                     frames: int = 100) -> dict[str, Any]:
+    """How well HLS separates speeds: k-NN speed labels of held-out actions' latent points.
+
+    Args:
+        model: the trained model.
+        seed: the first set is ``novel_actions(seed=seed)`` (Table I's actions); set i > 0 uses
+            a seed derived from (seed, i).
+        sets: number of held-out sets (each: every (kind, object) pair at low, normal, high).
+        knn_k: neighbours of the classifier (training HLS points and their speed labels).
+        pairs, frames: as for :func:`novel_actions`.
+
+    Returns:
+        ``{"per_action": fraction, "per_frame": fraction, "actions": n, "frames": n,
+        "confusion": {true: {predicted: count}}, "missed": [[set, kind, object, speed,
+        predicted], ...]}`` (per action: the majority label of its frames).
+    """
+    if isinstance(sets, bool) or not isinstance(sets, int) or sets < 1:
+        raise InputError(f"sets: value {sets!r} is not an integer >= 1")
+    confusion = {s: dict.fromkeys(_SPEEDS, 0) for s in _SPEEDS}
+    frame_hits = frame_total = 0
+    missed = []
+    for index in range(sets):
+        set_seed = int(seed) if index == 0 else int(
+            np.random.SeedSequence([int(seed), 2718, index]).generate_state(1)[0])
+        for entry in novel_actions(seed=set_seed, pairs=pairs, frames=frames):
+            for speed in _SPEEDS:
+                predicted = knn_speed_labels(model.hls, model.train_speeds,
+                                             model.project_human(entry[speed].has), k=knn_k)
+                frame_hits += int(np.sum(predicted == speed))
+                frame_total += len(predicted)
+                label = _majority(predicted)
+                confusion[speed][label] += 1
+                if label != speed:
+                    missed.append([index, entry["kind"], entry["target"], speed, label])
+    actions = sum(sum(row.values()) for row in confusion.values())
+    return {"per_action": sum(confusion[s][s] for s in _SPEEDS) / actions,
+            "per_frame": frame_hits / frame_total, "actions": actions, "frames": frame_total,
+            "knn_k": knn_k, "confusion": confusion, "missed": missed}
+
+
 def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    pairs: tuple[tuple[str, str], ...] | None = None,
                    perturbation_rms: float = 0.01, frames: int = 100,
-                   knn_k: int = 7) -> dict[str, Any]:
+                   knn_k: int = 7, speed_sets: int = 4) -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -113,6 +159,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         perturbation_rms: RMS offset of each joint centre (m).
         frames: frames per novel action.
         knn_k: neighbours of the speed classifier.
+        speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
@@ -132,18 +179,11 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                                                       for m in METRIC_NAMES}
     ef_rms_mm: dict[str, list[float]] = {s: [] for s in _SPEEDS}
     t_abs: dict[str, list[float]] = {s: [] for s in _SPEEDS}
-    frame_hits, action_hits, action_total, frame_total = 0, 0, 0, 0
     reproduce_seconds: list[float] = []
     over_limit = 0
     for entry in actions:
         for speed in _SPEEDS:
             base = entry[speed]
-            clean = reproduce(model, base, check_speed=False)
-            predicted = knn_speed_labels(model.hls, model.train_speeds, clean.hls, k=knn_k)
-            frame_hits += int(np.sum(predicted == speed))
-            frame_total += len(predicted)
-            action_hits += int(_majority(predicted) == speed)
-            action_total += 1
             hls, rls, human, robot, human_t, robot_t = [], [], [], [], [], []
             for _ in range(M):
                 has = perturb_has(base.has, rng=rng, rms=perturbation_rms)
@@ -171,11 +211,15 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                  for s in _SPEEDS}
         for metric in METRIC_NAMES
     }
-    record["speed_accuracy"] = action_hits / action_total
+    separation = speed_separation(model, seed=seed, sets=speed_sets, knn_k=knn_k, pairs=pairs,
+                                  frames=frames)
+    record["speed_accuracy"] = separation["per_action"]
     record["details"] = {
         "seed": int(seed), "M": M, "actions": len(actions), "perturbation_rms_m": perturbation_rms,
         "pairs": [[e["kind"], e["target"]] for e in actions],
-        "speed_accuracy_frames": frame_hits / frame_total, "knn_k": knn_k,
+        "speed_accuracy_frames": separation["per_frame"], "knn_k": knn_k,
+        "speed_actions": separation["actions"], "speed_confusion": separation["confusion"],
+        "speed_missed": separation["missed"],
         "E_EF_rms_mm": {SPEED_KEYS[s]: float(np.mean(ef_rms_mm[s])) for s in _SPEEDS},
         "E_t_mean_abs_percent": {SPEED_KEYS[s]: float(np.mean(t_abs[s])) for s in _SPEEDS},
         "inverse_method": model.inverse.method,
@@ -199,6 +243,8 @@ def format_table(record: dict[str, Any]) -> str:
                          f"{paper['mean']:>12.1f}{paper['std']:>11.1f}{ok:>9}")
     details = record.get("details", {})
     lines.append(f"speed accuracy (k-NN on HLS, per action): {record['speed_accuracy']:.3f}"
+                 + (f" of {details['speed_actions']} held-out actions"
+                    if "speed_actions" in details else "")
                  + (f"; per frame {details['speed_accuracy_frames']:.3f}"
                     if "speed_accuracy_frames" in details else ""))
     if "E_EF_rms_mm" in details:

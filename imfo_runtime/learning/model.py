@@ -3,6 +3,8 @@
 Learning (paper Section 3.1, Fig. 1): the human GPLVM (HAS -> HLS) and the robot GPLVM
 (RAS -> RLS) are fitted on the paired demonstrations, G_T is fitted between the corresponding
 latent points (Procrustes, Eq. 1), and INV_Tr (RLS -> RAS) is built and chosen on held-out error.
+The human GPLVM's rows are HAS plus the action's duration (:func:`human_features`), so that HLS
+separates speeds on every frame, not only where the timestamps differ.
 
 How the two latent spaces are laid out (``rls_latent``; measured on the shipped demonstrations,
 see docs/metrics.md and the model report):
@@ -38,6 +40,7 @@ from typing import Any, Literal, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import Association, apply_association, fit_association
@@ -66,6 +69,8 @@ __all__ = [
     "MODEL_FORMAT",
     "MODEL_SCHEMA_VERSION",
     "LATENT_LAYOUTS",
+    "DURATION_COLUMNS",
+    "human_features",
     "IMFOModel",
     "ProjectionConfig",
     "Reproduction",
@@ -77,9 +82,12 @@ __all__ = [
 ]
 
 MODEL_FORMAT = "imfo-model"
-MODEL_SCHEMA_VERSION = 1
+MODEL_SCHEMA_VERSION = 2
 SPEED_ORDER = ("low", "normal", "high")
 LATENT_LAYOUTS = ("joint", "hls", "pca")
+DURATION_COLUMNS = 1
+"""Default number of duration columns appended to HAS for the human GPLVM (:func:`human_features`)."""
+_HAS_TIME = 10
 
 
 class ProjectionConfig(NamedTuple):
@@ -92,6 +100,9 @@ class ProjectionConfig(NamedTuple):
             coordinates; shoulder columns vary by only 5-17 mm in the demonstrations, so without
             it a centimetre of measurement noise would outweigh the whole wrist path.
         time_noise: the same for the timestamp column (s).
+        duration_noise: the same for the duration columns (s). Wider than the demonstrator's
+            spread within a speed class (about 1 s), so the columns choose the speed's strands
+            without picking single training actions by their exact duration.
         smoothness: weight of the start trajectory's shape prior.
         iterations: L-BFGS iterations of the refinement.
         candidates: nearest training actions tried as starts (1: the nearest only; with more,
@@ -103,18 +114,35 @@ class ProjectionConfig(NamedTuple):
     method: str = "trajectory"
     joint_noise: float = 0.02
     time_noise: float = 0.1
+    duration_noise: float = 1.0
     smoothness: float = 1.0
     iterations: int = 20
     candidates: int = 1
     frame_smooth: float = 0.0
 
     def column_noise(self, data_std: np.ndarray) -> np.ndarray:
-        """Per-column measurement noise variance of HAS in the GPLVM's standardised units."""
+        """Per-column measurement noise variance of the human features (HAS, then the duration
+        columns of :func:`human_features`, if any) in the GPLVM's standardised units."""
         std = np.asarray(data_std, dtype=np.float64)
         noise = np.zeros(std.shape[0])
         noise[:9] = (self.joint_noise / std[:9]) ** 2
         noise[10] = (self.time_noise / std[10]) ** 2
+        noise[11:] = (self.duration_noise / std[11:]) ** 2
         return noise
+
+
+def human_features(has: Float[np.ndarray, "T 11"], *, duration_columns: int) -> np.ndarray:
+    """The human GPLVM's data rows of one action: HAS, then its duration (s) in
+    ``duration_columns`` constant columns.
+
+    The timestamp alone cannot tell speeds apart where actions start (t = 0 at every speed) and
+    where slow and fast strands cross; the duration column does on every frame, so every frame's
+    latent point lies among its own speed (k-NN speed accuracy per frame, docs/metrics.md).
+    Repeating the column weights it in the GPLVM's likelihood like a larger variance would.
+    """
+    has = np.asarray(has, dtype=np.float64)
+    duration = float(has[-1, _HAS_TIME] - has[0, _HAS_TIME])
+    return np.hstack([has, np.full((has.shape[0], int(duration_columns)), duration)])
 
 TrainProgress = Callable[[str, int, int, float], None]
 """``callback(stage, steps_done, steps_total, loss)``; stage is "hls" or "rls"."""
@@ -163,15 +191,21 @@ class IMFOModel:
                                                         frames=frames)
         return self._banks[frames]
 
+    @property
+    def duration_columns(self) -> int:
+        """How many duration columns the human GPLVM's rows carry after HAS (:func:`human_features`)."""
+        return int(np.shape(self.hls_model.data_mean)[0]) - 11
+
     def project_human(self, has: np.ndarray) -> np.ndarray:
         """HAS (T, 11) -> HLS (T, q) with the model's :class:`ProjectionConfig`."""
         config = self.projection
         if config.method not in ("trajectory", "frames"):
             raise InputError(f"projection.method: {config.method!r} is not trajectory or frames")
+        features = human_features(has, duration_columns=self.duration_columns)
         if config.method == "frames":
-            return project_to_latent(self.hls_model, has, smooth=config.frame_smooth)
+            return project_to_latent(self.hls_model, features, smooth=config.frame_smooth)
         return project_trajectory(
-            self.hls_model, self.trajectory_bank(int(np.shape(has)[0])), has,
+            self.hls_model, self.trajectory_bank(int(np.shape(has)[0])), features,
             smoothness=config.smoothness, iterations=config.iterations,
             candidates=config.candidates,
             column_noise=config.column_noise(np.asarray(self.hls_model.data_std)))
@@ -255,6 +289,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
                inverse_samples: int = 2000, inverse_heldout: int = 500,
                inverse_method: Literal["auto", "rbf", "decoder"] = "auto",
                projection: ProjectionConfig | None = None,
+               duration_columns: int = DURATION_COLUMNS,
                callback: TrainProgress | None = None) -> IMFOModel:
     """Learn the IMFO model from paired demonstrations (paper Section 3.1).
 
@@ -274,6 +309,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
             "decoder".
         projection: how :func:`reproduce` projects human actions (default
             :class:`ProjectionConfig`).
+        duration_columns: duration columns appended to HAS for the human GPLVM (0: HAS only;
+            see :func:`human_features`).
         callback: ``callback(stage, steps_done, steps_total, loss)`` during the fits; stage is
             "joint", "hls" or "rls".
 
@@ -288,7 +325,12 @@ def train_imfo(demos: Any, *, seed: int = 0,
         raise InputError(f"trainer: {trainer!r} is not one of {', '.join(DEFAULT_STEPS)}")
     if not getattr(demos, "actions", None):
         raise InputError("demos: no actions to learn from")
-    has, ras = np.asarray(demos.has_matrix()), np.asarray(demos.ras_matrix())
+    if isinstance(duration_columns, bool) or not isinstance(duration_columns, int) or \
+            not 0 <= duration_columns <= 8:
+        raise InputError(f"duration_columns: value {duration_columns!r} is not an integer in [0, 8]")
+    has = np.concatenate([human_features(a.has, duration_columns=duration_columns)
+                          for a in demos.actions])
+    ras = np.asarray(demos.ras_matrix())
     speeds, ids = _frame_labels(demos)
     total = DEFAULT_STEPS[trainer] if num_steps is None else int(num_steps)
     started = time.perf_counter()
@@ -337,6 +379,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
     report = {
         "trainer": trainer, "seed": int(seed), "num_steps": total, "rls_latent": rls_latent,
         "num_inducing": int(num_inducing), "latent_dim": int(latent_dim),
+        "duration_columns": int(duration_columns),
         "frames": int(has.shape[0]), "actions": len(demos.actions),
         "final_loss": {stage: float(f.final_loss) for stage, f in fits.items()},
         "hls_rmse_standardised": reconstruction_rmse(hls_model),
