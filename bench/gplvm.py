@@ -185,19 +185,15 @@ def run_ours(
     results["ours_sparse"]["seconds_to_gpy_sparse_nll"] = sparse_timeline.seconds_to_reach(
         gpy_sparse
     )
+    # the library's own exact fit: its sparse warm-up (EXACT_WARMUP_INDUCING points) is timed too;
+    # a sparse bound is never below the exact NLL, so the warm-up cannot reach GPy's NLL early
     exact_timeline = Timeline()
-    exact = fit_gplvm(
-        y,
-        trainer="exact",
-        seed=seed,
-        init_model=sparse.model,
-        num_steps=exact_steps,
-        callback=exact_timeline,
-    )
+    exact = fit_gplvm(y, trainer="exact", seed=seed, num_steps=exact_steps, callback=exact_timeline)
     results["ours_exact"] = record_of(exact)
-    results["ours_exact"]["seconds_with_sparse_warmup"] = exact.seconds + sparse.seconds
+    results["ours_exact"]["seconds_with_sparse_warmup"] = exact.seconds
+    results["ours_exact"]["warmup_seconds"] = exact.warmup.seconds if exact.warmup else 0.0
     results["ours_exact"]["seconds_to_gpy_full_nll_with_warmup"] = exact_timeline.seconds_to_reach(
-        gpy.get("gpy_full", {}).get("nll"), offset=sparse.seconds
+        gpy.get("gpy_full", {}).get("nll")
     )
     algorithm1 = fit_gplvm(y, trainer="algorithm1", seed=seed)
     results["ours_algorithm1"] = record_of(algorithm1)

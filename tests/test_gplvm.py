@@ -90,6 +90,11 @@ def test_exact_trainer_without_init_model_runs_a_sparse_warmup(gplvm_data):
     assert fit.warmup is not None and fit.warmup.trainer == "sparse"
     assert fit.warmup.steps == 25 and fit.steps == 2
     assert fit.final_loss < gplvm_nll(fit.warmup.model, objective="exact")
+    # the warm-up gets at least EXACT_WARMUP_INDUCING inducing points (here: every frame)
+    from imfo_runtime.learning.gplvm_fit import EXACT_WARMUP_INDUCING
+
+    expected = min(EXACT_WARMUP_INDUCING, len(gplvm_data))
+    assert np.shape(fit.warmup.model.inducing) == (expected, 2)
 
 
 def test_sparse_fit_runs_coarse_to_fine_on_large_data(gplvm_data, monkeypatch):

@@ -15,6 +15,7 @@ from imfo_runtime.learning.reproduce import (
     peak_speed_ratio,
     rectify_timing,
     reproduce,
+    shape_duration,
     smooth_along,
     time_modulate,
 )
@@ -81,6 +82,23 @@ def test_reproduction_follows_the_demonstrated_joints(small_imfo_model, learning
     error = np.sqrt(np.mean((rep.joints - action.ras[:, :6]) ** 2))
     assert error < 0.1  # rad; the shuffled-latent model misses by ~1 rad (test_metrics)
     assert abs(rep.decoded_duration - action.duration) < 0.1 * action.duration
+
+
+def test_beyond_the_demonstrated_durations_only_time_stretches(small_imfo_model,
+                                                               learning_demos):
+    longest = max(a.duration for a in learning_demos.actions)
+    shortest = min(a.duration for a in learning_demos.actions)
+    assert shape_duration(small_imfo_model, 30.0) == pytest.approx(longest)
+    assert shape_duration(small_imfo_model, 2.0) == pytest.approx(shortest)
+    assert shape_duration(small_imfo_model, 9.0) == 9.0
+    action = learning_demos.actions[20]
+    at_edge = reproduce(small_imfo_model, action, duration=longest)
+    beyond = reproduce(small_imfo_model, action, duration=30.0)
+    assert beyond.shape_duration == pytest.approx(longest) and at_edge.shape_duration == longest
+    np.testing.assert_allclose(beyond.joints, at_edge.joints, atol=1e-9)
+    np.testing.assert_allclose(beyond.times, at_edge.times * 30.0 / longest, rtol=1e-12)
+    assert beyond.achieved_duration == pytest.approx(30.0)
+    assert beyond.decoded_duration == pytest.approx(at_edge.decoded_duration * 30.0 / longest)
 
 
 def test_too_fast_is_refused_with_the_fastest_feasible_duration(small_imfo_model,

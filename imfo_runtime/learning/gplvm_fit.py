@@ -9,8 +9,11 @@ evaluations in 168 s):
 - optional coarse-to-fine warm-up (`warmup_steps` > 0 on N >= COARSE_MIN_FRAMES frames): fit
   every k-th frame (about COARSE_FRAMES), project the others into that latent space, then fit all
   (L-BFGS: -30645 after 300 + 200 steps, against -30019 after 1000 plain steps).
-- "exact" without `init_model` starts from a default sparse fit and runs L-BFGS: each evaluation
-  factorises the N x N covariance, so the optimiser with the fewest evaluations wins.
+- "exact" without `init_model` starts from a sparse fit with EXACT_WARMUP_INDUCING (300) inducing
+  points and runs L-BFGS: each evaluation factorises the N x N covariance, so the optimiser with
+  the fewest evaluations wins, and the closer the start the fewer it needs. GPy's full GPLVM
+  (200 evaluations, 475 s, NLL -91776) was reached after 78 s from a 100-point warm-up and after
+  41 s from a 300-point one (warm-up included; final NLL -112139 after 70 exact steps).
 - "algorithm1" starts from PCA, as the paper does.
 """
 
@@ -44,12 +47,14 @@ __all__ = [
     "DEFAULT_WARMUP_STEPS",
     "DEFAULT_OPTIMISER",
     "COARSE_MIN_FRAMES",
+    "EXACT_WARMUP_INDUCING",
     "COARSE_FRAMES",
 ]
 
 DEFAULT_STEPS = {"sparse": 300, "exact": 150, "algorithm1": 2000}
 DEFAULT_WARMUP_STEPS = {"sparse": 0, "exact": DEFAULT_STEPS["sparse"], "algorithm1": 0}
 DEFAULT_OPTIMISER = {"sparse": "adam", "exact": "lbfgs", "algorithm1": "lbfgs"}
+EXACT_WARMUP_INDUCING = 300
 COARSE_MIN_FRAMES = 1500
 COARSE_FRAMES = 750
 
@@ -281,7 +286,7 @@ def _fit(
             callback=callback,
             warmup_steps=None,
             offset=offset,
-            **common,
+            **{**common, "num_inducing": max(num_inducing, EXACT_WARMUP_INDUCING)},
         )
         offset += planned_steps(raw.shape[0], trainer="sparse", num_steps=warmup_wanted)
         init = gplvm_params(warmup.model)
@@ -343,7 +348,8 @@ def fit_gplvm(
             or "algorithm1" (the paper's subset + momentum updates). See the module docstring
             for the warm-up stages.
         num_steps: optimiser steps of the main stage (`DEFAULT_STEPS[trainer]` when None).
-        num_inducing: M, inducing points of the sparse model.
+        num_inducing: M, inducing points of the sparse model (the exact trainer's sparse warm-up
+            uses at least EXACT_WARMUP_INDUCING).
         seed: seeds the inducing-point choice and Algorithm 1's subsets; same seed, same model.
         init_model: a model fitted on the same data to start from (no warm-up stage then).
         callback: called as `callback(steps_done, loss)` after every chunk of steps, steps counted

@@ -3,8 +3,11 @@
 ``reproduce(model, action, duration=d)``:
 
 1. time modulation: the human action's timestamp column is rescaled to span ``d`` (the spatial
-   columns are kept; trained with the timestamp, the latent space places the action among the
-   speed it resembles);
+   columns are kept; trained with the timestamp and the duration, the latent space places the
+   action among the speed it resembles). Beyond the demonstrated durations the latent model has
+   no data and its GP decoder reverts towards its mean, so the shape is taken at the nearest
+   demonstrated duration (:func:`shape_duration`) and only the time axis is stretched to ``d``
+   in step 5 (measured on bench/speed_baselines.py's actions at 19.5 s, demonstrated up to ~18 s);
 2. HAS -> HLS with the human GPLVM (the whole action at once, see
    :mod:`imfo_runtime.learning.trajectory_projection`);
 3. HLS -> RLS with G_T (Eq. 1);
@@ -52,6 +55,7 @@ __all__ = [
     "peak_speed_ratio",
     "rectify_timing",
     "reproduce",
+    "shape_duration",
     "smooth_along",
     "time_modulate",
 ]
@@ -85,6 +89,8 @@ class Reproduction(NamedTuple):
         clipped_frames: frames where a decoded joint angle was clipped to a limit.
         rectified_steps: time steps raised to the minimum step by the rectification.
         inverse_method: "rbf" or "decoder".
+        shape_duration: the duration whose shape the latent model gave (the requested one
+            clipped to the demonstrated durations, :func:`shape_duration`).
     """
 
     times: np.ndarray
@@ -100,6 +106,7 @@ class Reproduction(NamedTuple):
     clipped_frames: int
     rectified_steps: int
     inverse_method: str
+    shape_duration: float
 
 
 def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
@@ -175,8 +182,17 @@ def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "
     return float(ratios[joint]), joint
 
 
+def shape_duration(model: IMFOModel, duration: float) -> float:
+    """The requested duration clipped to the shortest and longest demonstrated ones."""
+    spans = list(getattr(model, "durations", {}).values())
+    if not spans:
+        return float(duration)
+    return float(np.clip(duration, min(s[1] for s in spans), max(s[2] for s in spans)))
+
+
 def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float) -> Reproduction:
-    modulated = time_modulate(has, duration)
+    shaped = shape_duration(model, duration)
+    modulated = time_modulate(has, shaped)
     hls = model.project_human(modulated)
     rls = apply_association(model.association, hls)
     ras = inverse_map(model.inverse, model.rls_model, rls)
@@ -189,9 +205,11 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float) -> 
     rounded = np.clip(np.rint(ras[:, _RAS_GRASP]), 0, 2).astype(np.int64)
     grasp = np.full(len(times), int(np.bincount(rounded, minlength=3).argmax()), dtype=np.int64)
     ratio, _ = peak_speed_ratio(times, joints)
+    # the decoded span is the model's estimate for the shape's duration; the stretch is exact
+    decoded_span *= float(duration) / shaped
     return Reproduction(times, joints, grasp, hls, rls, variance, float(duration),
                         float(times[-1] - times[0]), decoded_span, ratio, clipped, raised,
-                        model.inverse.method)
+                        model.inverse.method, shaped)
 
 
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
