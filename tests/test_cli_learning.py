@@ -73,3 +73,14 @@ def test_bad_model_file_exits_2_with_one_line(tmp_path, capsys):
     assert err.startswith("imfo: error: model file") and "not an npz archive" in err
     assert err.count("\n") == 1
     assert main(["train", "--demos", str(tmp_path / "none.npz"), "--out", str(bad)]) == 2
+
+
+def test_bad_duration_columns_exit_2_and_write_nothing(tmp_path, capsys):
+    from _fixtures_learning import DEMOS_PATH
+
+    out = tmp_path / "model.npz"
+    status = main(["train", "--demos", str(DEMOS_PATH), "--out", str(out),
+                   "--duration-columns", "9", "--no-progress"])
+    err = capsys.readouterr().err
+    assert status == 2 and not out.exists()
+    assert err == "imfo: error: duration_columns: value 9 is not an integer in [0, 8]\n"
