@@ -61,7 +61,9 @@ class TrainSettings:
 
 # Small settings for the notebooks (02 trains with them, 04 and 05 reuse or retrain that model):
 # about a minute on two cores. The paper's figures want more steps, inducing points and M = 50.
-NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=150, num_inducing=60,
+# 100 inducing points, not fewer: with the duration column, 40-60 points gave models whose
+# reproductions missed the tray scenario's grasps (measured with 150-300 steps).
+NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=150, num_inducing=100,
                                   inverse_samples=500, inverse_heldout=100, eval_perturbations=2)
 
 
