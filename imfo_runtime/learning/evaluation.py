@@ -105,7 +105,8 @@ def _majority(labels: np.ndarray) -> str:
 
 def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int = 7,
                      pairs: tuple[tuple[str, str], ...] | None = None,
-                     frames: int = 100) -> dict[str, Any]:
+                     frames: int = 100,
+                     first_set: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """How well HLS separates speeds: k-NN speed labels of held-out actions' latent points.
 
     Args:
@@ -115,6 +116,8 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
         sets: number of held-out sets (each: every (kind, object) pair at low, normal, high).
         knn_k: neighbours of the classifier (training HLS points and their speed labels).
         pairs, frames: as for :func:`novel_actions`.
+        first_set: ``novel_actions(seed=seed, pairs=pairs, frames=frames)`` when the caller has
+            already synthesised it (:func:`evaluate_model`), else None.
 
     Returns:
         ``{"per_action": fraction, "per_frame": fraction, "actions": n, "frames": n,
@@ -129,7 +132,9 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
     for index in range(sets):
         set_seed = int(seed) if index == 0 else int(
             np.random.SeedSequence([int(seed), 2718, index]).generate_state(1)[0])
-        for entry in novel_actions(seed=set_seed, pairs=pairs, frames=frames):
+        held_out = first_set if index == 0 and first_set is not None else novel_actions(
+            seed=set_seed, pairs=pairs, frames=frames)
+        for entry in held_out:
             for speed in _SPEEDS:
                 predicted = knn_speed_labels(model.hls, model.train_speeds,
                                              model.project_human(entry[speed].has), k=knn_k)
@@ -212,7 +217,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         for metric in METRIC_NAMES
     }
     separation = speed_separation(model, seed=seed, sets=speed_sets, knn_k=knn_k, pairs=pairs,
-                                  frames=frames)
+                                  frames=frames, first_set=actions)
     record["speed_accuracy"] = separation["per_action"]
     record["details"] = {
         "seed": int(seed), "M": M, "actions": len(actions), "perturbation_rms_m": perturbation_rms,

@@ -35,6 +35,7 @@ from imfo_runtime.learning.gplvm_fit import (  # noqa: E402
     DEFAULT_STEPS,
     DEFAULT_WARMUP_STEPS,
     GPLVMFit,
+    check_finite_rows,
     fit_gplvm,
     pca_latent,
     planned_steps,
@@ -73,12 +74,7 @@ def _validate_frames(model: GPLVM, array: np.ndarray, *, name: str, columns: int
     values = np.asarray(array, dtype=np.float64)
     if values.ndim != 2 or values.shape[1] != columns or values.shape[0] < 1:
         raise InputError(f"{name}: shape {values.shape} is not (T, {columns}) with T >= 1")
-    bad = np.argwhere(~np.isfinite(values))
-    if bad.size:
-        row, column = bad[0]
-        raise InputError(
-            f"{name}: value {values[row, column]} at row {row} column {column} is not finite"
-        )
+    check_finite_rows(values, name=name)
     return values
 
 

@@ -48,6 +48,7 @@ __all__ = [
     "DEFAULT_OPTIMISER",
     "COARSE_MIN_FRAMES",
     "EXACT_WARMUP_INDUCING",
+    "check_finite_rows",
     "COARSE_FRAMES",
 ]
 
@@ -100,13 +101,18 @@ def _validate_data(y: np.ndarray, *, latent_dim: int) -> np.ndarray:
         raise InputError(
             f"y: shape {array.shape} has too few rows; need at least {latent_dim + 2} frames"
         )
-    bad = np.argwhere(~np.isfinite(array))
+    check_finite_rows(array, name="y")
+    return array
+
+
+def check_finite_rows(values: np.ndarray, *, name: str) -> None:
+    """Raise InputError naming the first non-finite entry (row, column) of a 2-D array."""
+    bad = np.argwhere(~np.isfinite(values))
     if bad.size:
         row, column = bad[0]
         raise InputError(
-            f"y: value {array[row, column]} at row {row} column {column} is not finite"
+            f"{name}: value {values[row, column]} at row {row} column {column} is not finite"
         )
-    return array
 
 
 def _check_count(name: str, value, *, minimum: int, allow_none: bool = False) -> None:

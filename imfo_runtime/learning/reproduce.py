@@ -184,7 +184,7 @@ def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "
 
 def shape_duration(model: IMFOModel, duration: float) -> float:
     """The requested duration clipped to the shortest and longest demonstrated ones."""
-    spans = list(getattr(model, "durations", {}).values())
+    spans = list(model.durations.values())
     if not spans:
         return float(duration)
     return float(np.clip(duration, min(s[1] for s in spans), max(s[2] for s in spans)))
