@@ -17,7 +17,10 @@ error = RMS joint error in % of each joint's demonstrated range, averaged over j
 - dmp_interpolated: DMPs learned on the low-, normal- and high-speed versions of the action, the
   forcing-term weights interpolated linearly in duration between the two bracketing versions;
 - imfo: ours, ``reproduce(model, normal human action, duration=d)`` (the human action is time
-  modulated; the latent model decides the shape);
+  modulated; the latent space recognises the action's demonstrations at each speed and they are
+  blended in log-duration, :mod:`imfo_runtime.learning.speed_blend`);
+- imfo_decoder: the same with ``shaping="decoder"`` (the paper's path: the GP decoder's output
+  along the projected latent trajectory gives the shape);
 - imfo_human_at_d (reference): ours given the human demonstrating at d.
 
 DMPs are integrated with the Euler step (the default RK4 step of movement_primitives 0.9 runs one
@@ -91,7 +94,7 @@ def _compare(model, entries, durations, joint_range) -> dict:
     from imfo_runtime.demos.synth import synthesize_action
     from imfo_runtime.learning import reproduce
 
-    methods = ("dmp_time_scaled", "dmp_interpolated", "imfo", "imfo_human_at_d")
+    methods = ("dmp_time_scaled", "dmp_interpolated", "imfo", "imfo_decoder", "imfo_human_at_d")
     errors: dict[str, dict[str, list[float]]] = {m: {} for m in methods}
     seconds: dict[str, list[float]] = {m: [] for m in methods}
     skipped = []
@@ -116,9 +119,12 @@ def _compare(model, entries, durations, joint_range) -> dict:
             tic = time.perf_counter()
             results["dmp_interpolated"] = _interpolated(versions, duration, frames)
             seconds["dmp_interpolated"].append(time.perf_counter() - tic)
-            for method, human in (("imfo", normal), ("imfo_human_at_d", truth_action)):
+            for method, human, shaping in (("imfo", normal, "blend"),
+                                           ("imfo_decoder", normal, "decoder"),
+                                           ("imfo_human_at_d", truth_action, "blend")):
                 tic = time.perf_counter()
-                rep = reproduce(model, human, duration=duration, check_speed=False)
+                rep = reproduce(model, human, duration=duration, check_speed=False,
+                                shaping=shaping)
                 seconds[method].append(time.perf_counter() - tic)
                 results[method] = _on_uniform_times(rep.times, rep.joints, duration)
             for method, joints in results.items():

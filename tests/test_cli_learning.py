@@ -84,3 +84,17 @@ def test_bad_duration_columns_exit_2_and_write_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert status == 2 and not out.exists()
     assert err == "imfo: error: duration_columns: value 9 is not an integer in [0, 8]\n"
+
+
+def test_evaluate_with_the_decoder_shaping(small_imfo_model_path, capsys):
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5", "--M", "2",
+                   "--shaping", "decoder", "--json"])
+    record = json.loads(capsys.readouterr().out)
+    assert status == 0 and record["details"]["shaping"] == "decoder"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+              "--shaping", "dmp"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and err.count("\n") == 1
+    assert err.startswith("imfo evaluate: error: argument --shaping: invalid choice")
+    assert "--shaping" in err and "'dmp'" in err and "'blend'" in err

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning import trajectory_projection
 from imfo_runtime.learning.reproduce import (
+    SHAPINGS,
     peak_speed_ratio,
     rectify_timing,
     reproduce,
@@ -84,21 +85,29 @@ def test_reproduction_follows_the_demonstrated_joints(small_imfo_model, learning
     assert abs(rep.decoded_duration - action.duration) < 0.1 * action.duration
 
 
+@pytest.mark.parametrize("shaping", SHAPINGS)
 def test_beyond_the_demonstrated_durations_only_time_stretches(small_imfo_model,
-                                                               learning_demos):
+                                                               learning_demos, shaping):
     longest = max(a.duration for a in learning_demos.actions)
     shortest = min(a.duration for a in learning_demos.actions)
     assert shape_duration(small_imfo_model, 30.0) == pytest.approx(longest)
     assert shape_duration(small_imfo_model, 2.0) == pytest.approx(shortest)
     assert shape_duration(small_imfo_model, 9.0) == 9.0
     action = learning_demos.actions[20]
-    at_edge = reproduce(small_imfo_model, action, duration=longest)
-    beyond = reproduce(small_imfo_model, action, duration=30.0)
-    assert beyond.shape_duration == pytest.approx(longest) and at_edge.shape_duration == longest
+    beyond = reproduce(small_imfo_model, action, duration=30.0, shaping=shaping)
+    edge = beyond.shape_duration
+    if shaping == "decoder":
+        assert edge == pytest.approx(longest)
+    else:  # the longest of the blended demonstrations
+        assert edge == pytest.approx(max(learning_demos.actions[i].duration
+                                         for i in beyond.blend_actions))
+    at_edge = reproduce(small_imfo_model, action, duration=edge, shaping=shaping)
+    assert at_edge.shape_duration == pytest.approx(edge)
     np.testing.assert_allclose(beyond.joints, at_edge.joints, atol=1e-9)
-    np.testing.assert_allclose(beyond.times, at_edge.times * 30.0 / longest, rtol=1e-12)
+    np.testing.assert_allclose(beyond.times, at_edge.times * 30.0 / edge, rtol=1e-12)
     assert beyond.achieved_duration == pytest.approx(30.0)
-    assert beyond.decoded_duration == pytest.approx(at_edge.decoded_duration * 30.0 / longest)
+    if shaping == "decoder":
+        assert beyond.decoded_duration == pytest.approx(at_edge.decoded_duration * 30.0 / edge)
 
 
 def test_too_fast_is_refused_with_the_fastest_feasible_duration(small_imfo_model,

@@ -3,7 +3,7 @@
 Each ``imfo_runtime.cli.<group>`` module has ``register(subparsers)``, adding its subcommands with
 ``set_defaults(handler=...)``. A handler returns the exit status. Bad input (``ValueError``,
 including :class:`imfo_runtime.errors.InputError`, and missing files) prints one line on stderr
-and exits 2, as argparse does for malformed arguments.
+and exits 2; malformed arguments do the same (argparse's message, without its usage block).
 """
 
 from __future__ import annotations
@@ -19,9 +19,17 @@ __all__ = ["build_parser", "main"]
 _GROUPS = ("demos", "plan", "learning", "scenario", "runtime", "pipeline")
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with its error on one line (``imfo train: error: ...``), exit status 2; the
+    subcommands' parsers inherit it (``add_subparsers`` uses the parent's class)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the full ``imfo`` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="imfo",
         description="IMFO Workbench: speed-adaptive learning from demonstration for the JACO.",
     )

@@ -42,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--seed", type=int, required=True,
                           help="seeds the novel actions and their perturbations")
     evaluate.add_argument("--M", type=int, default=50, help="perturbations per action (50)")
+    evaluate.add_argument("--shaping", choices=("blend", "decoder"), default="blend",
+                          help="where reproduced joints come from: the recognised demonstrations "
+                               "blended in log-duration (blend, default) or the GP decoder "
+                               "(decoder, the paper's path)")
     evaluate.add_argument("--json", action="store_true", help="print Table I as JSON")
     evaluate.add_argument("--figures", type=Path, default=None,
                           help="folder for the latent-space figure (Fig. 5)")
@@ -104,7 +108,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from imfo_runtime.learning import evaluate_model, format_table, load_model
 
     model = load_model(args.model)
-    record = evaluate_model(model, seed=args.seed, M=args.M)
+    record = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping)
     if args.figures is not None:
         from imfo_runtime.figures_latent import plot_latent_spaces
         from imfo_runtime.learning.evaluation import novel_actions
@@ -113,7 +117,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
         paths = []
         for speed in ("low", "normal", "high"):
-            rep = reproduce(model, entry[speed])
+            rep = reproduce(model, entry[speed], shaping=args.shaping)
             paths.append((f"novel reach cup_1, {speed}", rep.hls, rep.rls))
         figure = plot_latent_spaces(model, path=Path(args.figures) / "latent_spaces.png",
                                     trajectories=paths)

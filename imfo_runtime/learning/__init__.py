@@ -40,6 +40,7 @@ from imfo_runtime.learning.reproduce import (
     reproduce,
     time_modulate,
 )
+from imfo_runtime.learning.speed_blend import SpeedBlend, blend_demonstrations
 
 __all__ = [
     "DURATION_COLUMNS",
@@ -51,7 +52,9 @@ __all__ = [
     "InverseMap",
     "ProjectionConfig",
     "Reproduction",
+    "SpeedBlend",
     "apply_association",
+    "blend_demonstrations",
     "decode_latent",
     "end_effector_error",
     "evaluate_model",

@@ -25,7 +25,7 @@ Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -42,7 +42,7 @@ from imfo_runtime.learning.metrics import (
 )
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduce import reproduce
+from imfo_runtime.learning.reproduce import SHAPINGS, reproduce
 
 __all__ = [
     "METRIC_NAMES",
@@ -153,7 +153,8 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
 def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    pairs: tuple[tuple[str, str], ...] | None = None,
                    perturbation_rms: float = 0.01, frames: int = 100,
-                   knn_k: int = 7, speed_sets: int = 4) -> dict[str, Any]:
+                   knn_k: int = 7, speed_sets: int = 4,
+                   shaping: Literal["blend", "decoder"] = "blend") -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -165,6 +166,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         frames: frames per novel action.
         knn_k: neighbours of the speed classifier.
         speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
+        shaping: how :func:`~imfo_runtime.learning.reproduce.reproduce` forms the joints
+            ("blend", the default, or "decoder", the paper's path).
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
@@ -175,6 +178,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
 
     if isinstance(M, bool) or not isinstance(M, int) or M < 2:
         raise InputError(f"M: value {M!r} is not an integer >= 2")
+    if shaping not in SHAPINGS:
+        raise InputError(f"shaping: {shaping!r} is not one of {', '.join(SHAPINGS)}")
     started = time.perf_counter()
     cov_hls = cluster_covariances(model.hls, model.train_speeds)
     cov_rls = cluster_covariances(model.rls, model.train_speeds)
@@ -193,7 +198,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
             for _ in range(M):
                 has = perturb_has(base.has, rng=rng, rms=perturbation_rms)
                 tic = time.perf_counter()
-                rep = reproduce(model, has, check_speed=False)
+                rep = reproduce(model, has, check_speed=False, shaping=shaping)
                 reproduce_seconds.append(time.perf_counter() - tic)
                 over_limit += int(rep.peak_speed_ratio > 1.0)
                 hls.append(rep.hls)
@@ -227,7 +232,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "speed_missed": separation["missed"],
         "E_EF_rms_mm": {SPEED_KEYS[s]: float(np.mean(ef_rms_mm[s])) for s in _SPEEDS},
         "E_t_mean_abs_percent": {SPEED_KEYS[s]: float(np.mean(t_abs[s])) for s in _SPEEDS},
-        "inverse_method": model.inverse.method,
+        "inverse_method": model.inverse.method, "shaping": shaping,
         "association_reflected": bool(model.association.reflected),
         "reproduce_ms_median": 1000 * float(np.median(reproduce_seconds)),
         "speed_limit_exceeded_fraction": over_limit / len(reproduce_seconds),

@@ -230,9 +230,10 @@ class IMFOModel:
         """(N, q) training latents of the robot GPLVM."""
         return np.asarray(self.rls_model.latent)
 
-    def reproduce(self, human_action: Any, *, duration: float | None = None) -> Reproduction:
+    def reproduce(self, human_action: Any, *, duration: float | None = None,
+                  shaping: Literal["blend", "decoder"] = "blend") -> Reproduction:
         """Shorthand for :func:`reproduce`."""
-        return reproduce(self, human_action, duration=duration)
+        return reproduce(self, human_action, duration=duration, shaping=shaping)
 
 
 def _frame_labels(demos: Any) -> tuple[np.ndarray, np.ndarray]:

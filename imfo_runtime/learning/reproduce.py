@@ -25,13 +25,22 @@
    ``achieved_duration`` (the span of ``times``);
 6. joints clipped to the JACO's limits, joint speeds checked against ``ARM_SPEED_LIMIT``: a
    duration the JACO cannot do is refused with the fastest feasible duration in the message.
+
+``shaping`` picks where the commanded joints come from. "decoder" is the paper's path above
+(steps 4-5 give the joints and their timing). "blend" (the default) keeps steps 1-4 for the latent
+trajectories, their confidence and the decoded duration, and takes the joints and their timing
+from :mod:`imfo_runtime.learning.speed_blend`: the demonstrations the latent space recognises at
+each demonstrated speed, blended in log-duration at the shape duration (their timestamps,
+rectified and rescaled as in step 5, are the timing). On the speed baselines' data it errs 0.23 %
+of the joint range against the decoder's 0.71 % and a DMP with interpolated weights' 0.28 %
+(docs/metrics.md, "Speed baselines").
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 from jaxtyping import Float
@@ -40,6 +49,7 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.inverse import inverse_map
+from imfo_runtime.learning.speed_blend import blend_demonstrations
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
 if TYPE_CHECKING:
@@ -51,6 +61,7 @@ __all__ = [
     "MIN_DURATION",
     "MIN_STEP_FRACTION",
     "Reproduction",
+    "SHAPINGS",
     "fastest_feasible_duration",
     "peak_speed_ratio",
     "rectify_timing",
@@ -68,6 +79,8 @@ JOINT_SMOOTHING = 300.0
 """Whittaker weight (second differences) for the decoded joints, per 100 frames."""
 TIME_SMOOTHING = 1000.0
 """Whittaker weight (second differences) for the decoded timestamps, per 100 frames."""
+SHAPINGS = ("blend", "decoder")
+"""Where a reproduction's joints come from (see the module docstring)."""
 _HAS_TIME, _RAS_TIME, _RAS_GRASP = 10, 7, 6
 _JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
 
@@ -89,8 +102,13 @@ class Reproduction(NamedTuple):
         clipped_frames: frames where a decoded joint angle was clipped to a limit.
         rectified_steps: time steps raised to the minimum step by the rectification.
         inverse_method: "rbf" or "decoder".
-        shape_duration: the duration whose shape the latent model gave (the requested one
-            clipped to the demonstrated durations, :func:`shape_duration`).
+        shape_duration: the duration whose shape the joints have: the requested one clipped to
+            the demonstrated durations (:func:`shape_duration`) with "decoder", to the blended
+            demonstrations' durations with "blend".
+        shaping: "blend" or "decoder" (module docstring).
+        blend_actions: with "blend", the training action ids blended (one per demonstrated
+            speed class); empty with "decoder".
+        blend_weights: their weights (sum 1); empty with "decoder".
     """
 
     times: np.ndarray
@@ -107,6 +125,9 @@ class Reproduction(NamedTuple):
     rectified_steps: int
     inverse_method: str
     shape_duration: float
+    shaping: str = "decoder"
+    blend_actions: tuple[int, ...] = ()
+    blend_weights: tuple[float, ...] = ()
 
 
 def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
@@ -190,37 +211,51 @@ def shape_duration(model: IMFOModel, duration: float) -> float:
     return float(np.clip(duration, min(s[1] for s in spans), max(s[2] for s in spans)))
 
 
-def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float) -> Reproduction:
+def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
+                         shaping: str = "blend") -> Reproduction:
     shaped = shape_duration(model, duration)
     modulated = time_modulate(has, shaped)
     hls = model.project_human(modulated)
     rls = apply_association(model.association, hls)
     ras = inverse_map(model.inverse, model.rls_model, rls)
     variance = decode_latent(model.rls_model, rls)[1]
-    times, decoded_span, raised = rectify_timing(smooth_along(ras[:, _RAS_TIME], TIME_SMOOTHING),
-                                                 duration)
-    smoothed = smooth_along(ras[:, :6], JOINT_SMOOTHING)
-    joints = np.clip(smoothed, ARM_LOWER, ARM_UPPER)
-    clipped = int(np.sum(np.any(joints != smoothed, axis=1)))
-    rounded = np.clip(np.rint(ras[:, _RAS_GRASP]), 0, 2).astype(np.int64)
+    decoded_times = smooth_along(ras[:, _RAS_TIME], TIME_SMOOTHING)
+    times, decoded_span, raised = rectify_timing(decoded_times, duration)
+    blend_actions: tuple[int, ...] = ()
+    blend_weights: tuple[float, ...] = ()
+    if shaping == "blend":
+        blend = blend_demonstrations(model, has, duration=duration)
+        # demonstrations are sampled evenly in time: their blend needs no smoothing
+        times, _, raised = rectify_timing(blend.ras[:, _RAS_TIME], duration)
+        shaped_joints, grasp_column = blend.ras[:, :6], blend.ras[:, _RAS_GRASP]
+        blend_actions = tuple(int(a) for a in blend.action_ids)
+        blend_weights = tuple(float(w) for w in blend.weights)
+        joints_shape = blend.shape_duration
+    else:
+        shaped_joints, grasp_column = smooth_along(ras[:, :6], JOINT_SMOOTHING), ras[:, _RAS_GRASP]
+        joints_shape = shaped
+    joints = np.clip(shaped_joints, ARM_LOWER, ARM_UPPER)
+    clipped = int(np.sum(np.any(joints != shaped_joints, axis=1)))
+    rounded = np.clip(np.rint(grasp_column), 0, 2).astype(np.int64)
     grasp = np.full(len(times), int(np.bincount(rounded, minlength=3).argmax()), dtype=np.int64)
     ratio, _ = peak_speed_ratio(times, joints)
     # the decoded span is the model's estimate for the shape's duration; the stretch is exact
     decoded_span *= float(duration) / shaped
     return Reproduction(times, joints, grasp, hls, rls, variance, float(duration),
                         float(times[-1] - times[0]), decoded_span, ratio, clipped, raised,
-                        model.inverse.method, shaped)
+                        model.inverse.method, joints_shape, shaping, blend_actions,
+                        blend_weights)
 
 
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
                               start: float, resolution: float = 0.1,
-                              max_rounds: int = 8) -> float:
+                              max_rounds: int = 8, shaping: str = "blend") -> float:
     """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
     speed limits, searched upward from ``start`` (speeds scale about as 1 / duration)."""
     has = _human_frames(human_action)
     duration = max(float(start), MIN_DURATION)
     for _ in range(max_rounds):
-        ratio = _reproduce_unchecked(model, has, duration).peak_speed_ratio
+        ratio = _reproduce_unchecked(model, has, duration, shaping=shaping).peak_speed_ratio
         if ratio <= 1.0:
             return math.ceil(duration / resolution - 1e-9) * resolution
         duration = min(MAX_DURATION, math.ceil(duration * ratio * 1.02 / resolution) * resolution)
@@ -228,7 +263,8 @@ def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarra
 
 
 def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"], *,
-              duration: float | None = None, check_speed: bool = True) -> Reproduction:
+              duration: float | None = None, check_speed: bool = True,
+              shaping: Literal["blend", "decoder"] = "blend") -> Reproduction:
     """Reproduce a human action on the JACO at a requested duration (Section 3.3 a-c).
 
     Args:
@@ -237,6 +273,8 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         duration: requested execution time (s); None keeps the human action's own.
         check_speed: refuse a reproduction faster than the JACO's joint speed limits (False
             returns it anyway, with ``peak_speed_ratio`` > 1: for offline evaluation only).
+        shaping: "blend" (default: the recognised demonstrations blended in log-duration) or
+            "decoder" (the paper's INV_Tr output), see the module docstring.
 
     Returns:
         The :class:`Reproduction` (times span exactly the requested duration).
@@ -245,6 +283,8 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         InputError: bad input, or a duration too fast for the JACO's joint speed limits (the
             message names the fastest feasible duration).
     """
+    if shaping not in SHAPINGS:
+        raise InputError(f"shaping: {shaping!r} is not one of {', '.join(SHAPINGS)}")
     has = _human_frames(human_action)
     human_duration = float(has[-1, _HAS_TIME] - has[0, _HAS_TIME])
     target = human_duration if duration is None else duration
@@ -252,10 +292,11 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
             not math.isfinite(target) or not MIN_DURATION <= target <= MAX_DURATION:
         raise InputError(f"duration: value {duration!r} is not a number of seconds in "
                          f"[{MIN_DURATION:g}, {MAX_DURATION:g}]")
-    result = _reproduce_unchecked(model, has, float(target))
+    result = _reproduce_unchecked(model, has, float(target), shaping=shaping)
     if check_speed and result.peak_speed_ratio > 1.0:
         ratio, joint = peak_speed_ratio(result.times, result.joints)
-        fastest = fastest_feasible_duration(model, has, start=float(target) * ratio)
+        fastest = fastest_feasible_duration(model, has, start=float(target) * ratio,
+                                            shaping=shaping)
         raise InputError(
             f"duration: {float(target):.2f} s is too fast for the JACO ({_JOINT_NAMES[joint]} "
             f"would move at {ratio:.2f} x its speed limit); fastest feasible duration is "

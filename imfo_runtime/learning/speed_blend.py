@@ -1,0 +1,186 @@
+"""Speed shaping by the demonstrations the latent space recognises (beyond paper Sec. 3.3 c).
+
+The paper unfolds the latent trajectory of the time-modulated human action to RAS with INV_Tr,
+so the shape at a new duration is whatever the decoder returns between the speed strands. On
+bench/speed_baselines.py's data that is worse than replaying the normal-speed trajectory: the
+speed-dependent change of shape is small in joint space (0.2-0.4 % of the joint range) and the
+2-D GP decoder's own error is as large (0.2-0.4 % on its training actions), more between strands.
+
+Here the latent space does what it is good at, recognition, and the demonstrations give the shape:
+
+1. for each demonstrated speed class c, the human action is time-modulated to that class's mean
+   duration, projected into HLS (:meth:`IMFOModel.project_human`) and mapped to RLS with G_T
+   (Eq. 1); among the training actions of class c, the one whose robot latent trajectory lies
+   nearest (mean distance at equal phase) is the action's demonstration at that speed. Projected
+   at the class's duration, the action lands on the strand of its own demonstration at that speed
+   (measured: on 27 demonstrations, every class's pick was the same action's own version). The
+   match is made in RLS, after G_T, so a wrong association or a broken latent space picks wrong
+   demonstrations (the sanity checks of docs/metrics.md still fail such a model);
+2. the picked demonstrations' robot rows (RAS at equal phase, timestamps included) are blended
+   with Lagrange weights in log-duration (quadratic through three speeds): the weights reproduce
+   any shape that varies as a quadratic in ln D exactly, and a demonstration exactly at the
+   requested duration is returned unchanged.
+
+What it gains and costs, measured, is in docs/metrics.md ("Speed baselines");
+``reproduce(..., shaping="decoder")`` keeps the paper's path.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.association import apply_association
+from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
+
+if TYPE_CHECKING:
+    from imfo_runtime.learning.model import IMFOModel
+
+__all__ = [
+    "DemonstrationBank",
+    "SpeedBlend",
+    "blend_demonstrations",
+    "demonstration_bank",
+    "log_duration_weights",
+    "recognise_demonstrations",
+]
+
+_RAS_TIME = 7
+_SPEED_ORDER = ("high", "normal", "low")
+_BANKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class DemonstrationBank(NamedTuple):
+    """The training actions at equal phase, one row per action.
+
+    Attributes:
+        latent: (A, T, q) robot latent (RLS) trajectories.
+        ras: (A, T, 8) robot rows in original units (joints, grasp, timestamp).
+        durations: (A,) demonstrated durations (s).
+        speeds: (A,) speed labels.
+        action_ids: (A,) training action ids.
+    """
+
+    latent: np.ndarray
+    ras: np.ndarray
+    durations: np.ndarray
+    speeds: np.ndarray
+    action_ids: np.ndarray
+
+
+class SpeedBlend(NamedTuple):
+    """A robot trajectory blended from recognised demonstrations.
+
+    Attributes:
+        ras: (T, 8) blended RAS rows (joints, grasp, timestamp), equal phase.
+        action_ids: (K,) the training actions blended, one per demonstrated speed class.
+        durations: (K,) their durations (s).
+        weights: (K,) their Lagrange weights (sum 1).
+        distances: (K,) mean RLS distance between the projected action and each pick.
+        shape_duration: the duration (s) the weights were taken at (the requested one clipped
+            to ``durations``).
+    """
+
+    ras: np.ndarray
+    action_ids: np.ndarray
+    durations: np.ndarray
+    weights: np.ndarray
+    distances: np.ndarray
+    shape_duration: float
+
+
+def demonstration_bank(model: IMFOModel, *, frames: int) -> DemonstrationBank:
+    """The model's training actions resampled to ``frames`` phases (cached per model and T)."""
+    cached = _BANKS.setdefault(model, {})
+    if frames not in cached:
+        ids = np.asarray(model.train_action_ids)
+        robot = build_trajectory_bank(model.rls_model, ids, frames=frames)
+        ras = robot.data * np.asarray(model.rls_model.data_std) + np.asarray(
+            model.rls_model.data_mean)
+        _, first = np.unique(ids, return_index=True)
+        first = np.sort(first)  # the banks' order: actions as they appear in the training rows
+        durations = ras[:, -1, _RAS_TIME] - ras[:, 0, _RAS_TIME]
+        cached[frames] = DemonstrationBank(robot.latent, ras, durations,
+                                           np.asarray(model.train_speeds)[first], ids[first])
+    return cached[frames]
+
+
+def log_duration_weights(durations: Float[np.ndarray, " K"], duration: float) -> np.ndarray:
+    """Lagrange weights in ln D: sum_k w_k f(D_k) is exact for any f quadratic (K = 3) in ln D.
+
+    Args:
+        durations: (K,) distinct node durations (s), K >= 1.
+        duration: where to interpolate (s).
+
+    Returns:
+        (K,) weights, summing to 1; one-hot where ``duration`` is a node.
+    """
+    seconds = np.asarray(durations, dtype=np.float64)
+    if seconds.ndim != 1 or seconds.size == 0 or not np.all(np.isfinite(seconds)) or \
+            np.any(seconds <= 0):
+        raise InputError(f"durations: {durations!r} are not positive finite seconds")
+    nodes = np.log(seconds)
+    gaps = np.abs(nodes[:, None] - nodes[None, :]) + np.eye(nodes.size)
+    if np.any(gaps < 1e-9):
+        raise InputError(f"durations: {durations!r} are not distinct")
+    x = np.log(float(duration))
+    weights = np.ones(nodes.size)
+    for i in range(nodes.size):
+        for j in range(nodes.size):
+            if i != j:
+                weights[i] *= (x - nodes[j]) / (nodes[i] - nodes[j])
+    return weights
+
+
+def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """Per demonstrated speed class, the bank row of the training action nearest in RLS.
+
+    Returns:
+        (K,) bank rows (classes in high, normal, low order) and (K,) mean latent distances.
+    """
+    from imfo_runtime.learning.reproduce import time_modulate
+
+    bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
+    rows, distances = [], []
+    for speed in _SPEED_ORDER:
+        members = np.flatnonzero(bank.speeds == speed)
+        if speed not in model.durations or members.size == 0:
+            continue
+        hls = model.project_human(time_modulate(has, model.durations[speed][0]))
+        latent = apply_association(model.association, hls)
+        distance = np.linalg.norm(bank.latent[members] - latent[None], axis=2).mean(axis=1)
+        best = int(np.argmin(distance))
+        rows.append(int(members[best]))
+        distances.append(float(distance[best]))
+    return np.asarray(rows, dtype=np.int64), np.asarray(distances)
+
+
+def blend_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
+                         duration: float) -> SpeedBlend:
+    """The robot trajectory at ``duration`` blended from the recognised demonstrations.
+
+    Args:
+        model: the trained model.
+        has: (T, 11) the human action (any timing: it is time-modulated to each class).
+        duration: the duration (s) whose shape is wanted; it is clipped to the recognised
+            demonstrations' durations (a quadratic extrapolates badly: measured on the novel
+            actions of bench/speed_baselines.py, up to 25 % beyond them raised the error at
+            4.8 s from 1.10 % to 1.28 %), so beyond them only the caller's time axis stretches.
+
+    Returns:
+        The :class:`SpeedBlend` (timestamps span the shape duration, not ``duration``).
+    """
+    rows, distances = recognise_demonstrations(model, has)
+    if rows.size == 0:
+        raise InputError("model: it holds no demonstrated speed class to blend")
+    bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
+    durations = bank.durations[rows]
+    shaped = float(np.clip(duration, durations.min(), durations.max()))
+    weights = log_duration_weights(durations, shaped)
+    ras = np.tensordot(weights, bank.ras[rows], axes=1)
+    return SpeedBlend(ras, bank.action_ids[rows], durations, weights, distances, shaped)
