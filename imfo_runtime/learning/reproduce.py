@@ -251,7 +251,8 @@ def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarra
                               start: float, resolution: float = 0.1,
                               max_rounds: int = 8, shaping: str = "blend") -> float:
     """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
-    speed limits, searched upward from ``start`` (speeds scale about as 1 / duration)."""
+    speed limits, searched upward from ``start`` (speeds scale about as 1 / duration), with the
+    reproduction's ``shaping`` (:func:`reproduce`)."""
     has = _human_frames(human_action)
     duration = max(float(start), MIN_DURATION)
     for _ in range(max_rounds):
