@@ -13,7 +13,9 @@ Here the latent space does what it is good at, recognition, and the demonstratio
    (Eq. 1); among the training actions of class c, the one whose robot latent trajectory lies
    nearest (mean distance at equal phase) is the action's demonstration at that speed. Projected
    at the class's duration, the action lands on the strand of its own demonstration at that speed
-   (measured: on 27 demonstrations, every class's pick was the same action's own version). The
+   (measured: on 27 demonstrations, every class's pick was the same action's own version; the
+   projection's start, among the training actions nearest in data space, already decides it
+   there, the refinement changed no pick: docs/metrics.md). The
    match is made in RLS, after G_T, so a wrong association or a broken latent space picks wrong
    demonstrations (the sanity checks of docs/metrics.md still fail such a model);
 2. the picked demonstrations' robot rows (RAS at equal phase, timestamps included) are blended
