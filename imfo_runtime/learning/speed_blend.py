@@ -52,7 +52,6 @@ __all__ = [
 ]
 
 _RAS_TIME = 7
-_SPEED_ORDER = ("high", "normal", "low")
 _BANKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -143,15 +142,16 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
     """Per demonstrated speed class, the bank row of the training action nearest in RLS.
 
     Returns:
-        (K,) bank rows (classes in high, normal, low order) and (K,) mean latent distances.
+        (K,) bank rows (classes by increasing mean duration: high, normal, low) and (K,) mean
+        RLS distances.
     """
     from imfo_runtime.learning.reproduce import time_modulate
 
     bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
     rows, distances = [], []
-    for speed in _SPEED_ORDER:
+    for speed in sorted(model.durations, key=lambda name: model.durations[name][0]):
         members = np.flatnonzero(bank.speeds == speed)
-        if speed not in model.durations or members.size == 0:
+        if members.size == 0:
             continue
         hls = model.project_human(time_modulate(has, model.durations[speed][0]))
         latent = apply_association(model.association, hls)
