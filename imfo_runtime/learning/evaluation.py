@@ -42,7 +42,7 @@ from imfo_runtime.learning.metrics import (
 )
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduce import SHAPINGS, reproduce
+from imfo_runtime.learning.reproduce import reproduce
 
 __all__ = [
     "METRIC_NAMES",
@@ -167,7 +167,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         knn_k: neighbours of the speed classifier.
         speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
         shaping: how :func:`~imfo_runtime.learning.reproduce.reproduce` forms the joints
-            ("blend", the default, or "decoder", the paper's path).
+            ("blend", the default, or "decoder", the paper's path; reproduce() refuses others).
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
@@ -178,8 +178,6 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
 
     if isinstance(M, bool) or not isinstance(M, int) or M < 2:
         raise InputError(f"M: value {M!r} is not an integer >= 2")
-    if shaping not in SHAPINGS:
-        raise InputError(f"shaping: {shaping!r} is not one of {', '.join(SHAPINGS)}")
     started = time.perf_counter()
     cov_hls = cluster_covariances(model.hls, model.train_speeds)
     cov_rls = cluster_covariances(model.rls, model.train_speeds)
