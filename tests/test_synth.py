@@ -226,3 +226,51 @@ def test_shipped_sample_is_the_generator_output(generated_demos):
     np.testing.assert_allclose(shipped.has_matrix(), generated_demos.has_matrix(), atol=1e-9)
     np.testing.assert_allclose(shipped.ras_matrix(), generated_demos.ras_matrix(), atol=1e-9)
     assert [a.speed for a in shipped] == [a.speed for a in generated_demos]
+
+
+def test_target_offset_moves_the_target_and_keeps_the_rest():
+    from imfo_runtime.robot.kinematics import grip_path
+
+    offset = np.array([0.05, -0.03, 0.0])
+    for kind in ("reach", "grasp", "place"):
+        base = synthesize_action(kind=kind, target="cup_2", duration=9.0, seed=11)
+        moved = synthesize_action(kind=kind, target="cup_2", duration=9.0, seed=11,
+                                  target_offset=offset)
+        np.testing.assert_allclose(grip_path(moved.joints)[-1] - grip_path(base.joints)[-1],
+                                   offset, atol=1e-3)
+        start_shift = np.linalg.norm(grip_path(moved.joints)[0] - grip_path(base.joints)[0])
+        # a grasp starts at the moved pre-grasp; a reach at rest and a place at the object
+        assert start_shift == (pytest.approx(np.linalg.norm(offset), abs=1e-3)
+                               if kind == "grasp" else pytest.approx(0.0, abs=1e-3))
+        np.testing.assert_array_equal(moved.times, base.times)
+
+
+def test_no_target_offset_is_the_demonstrated_action_byte_for_byte():
+    base = synthesize_action(kind="grasp", target="bowl", duration=6.0, seed=4)
+    same = synthesize_action(kind="grasp", target="bowl", duration=6.0, seed=4,
+                             target_offset=np.zeros(3))
+    assert base.has.tobytes() == same.has.tobytes() and base.ras.tobytes() == same.ras.tobytes()
+
+
+def test_truth_beyond_the_speed_limits_only_without_the_check():
+    from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
+
+    with pytest.raises(InputError, match="too short"):
+        synthesize_action(kind="place", target="cup_1", duration=2.0, seed=3)
+    fast = synthesize_action(kind="place", target="cup_1", duration=2.0, seed=3,
+                             check_speed=False)
+    speed = np.abs(np.gradient(fast.joints, fast.times, axis=0)).max(axis=0)
+    assert np.any(speed > ARM_SPEED_LIMIT)
+
+
+@pytest.mark.parametrize("offset", [[0.1, 0.0], [np.nan, 0.0, 0.0], [0.6, 0.0, 0.0], "far"])
+def test_bad_target_offset_is_refused(offset):
+    with pytest.raises(InputError, match="field 'target_offset'"):
+        synthesize_action(kind="reach", target="cup_1", duration=9.0, seed=1,
+                          target_offset=offset)
+
+
+def test_unreachable_offset_names_the_reach():
+    with pytest.raises(InputError, match="out of the JACO's reach"):
+        synthesize_action(kind="grasp", target="bowl", duration=9.0, seed=1,
+                          target_offset=np.array([0.0, 0.2, 0.0]))

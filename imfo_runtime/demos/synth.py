@@ -33,6 +33,7 @@ from imfo_runtime.demos.targets import (
     GRIP_STANDOFF,
     action_endpoints,
     action_rotations,
+    check_target_offset,
     warm_start,
 )
 from imfo_runtime.errors import InputError
@@ -51,6 +52,7 @@ __all__ = [
     "check_joint_path",
     "draw_duration",
     "generate_demos",
+    "solve_action_joints",
     "synthesize_action",
 ]
 
@@ -86,9 +88,12 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
 
 
 def check_joint_path(
-    q: Float[np.ndarray, "T 6"], times: Float[np.ndarray, " T"], *, label: str = "joint path"
+    q: Float[np.ndarray, "T 6"], times: Float[np.ndarray, " T"], *, label: str = "joint path",
+    limit_speed: bool = True,
 ) -> Float[np.ndarray, "6"]:
     """Check joint angles for limits, jumps (no 2 pi wraps) and speed limits; return peak speeds.
+
+    ``limit_speed=False`` skips the speed limits (the peak speeds are still returned).
 
     Raises:
         InputError: naming the joint, frame and value that break a limit.
@@ -104,12 +109,60 @@ def check_joint_path(
     speed = np.abs(np.gradient(q, times, axis=0))
     peak = speed.max(axis=0)
     over = peak / ARM_SPEED_LIMIT
-    if np.any(over > 1.0):
+    if limit_speed and np.any(over > 1.0):
         joint = int(np.argmax(over))
         raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} speed {peak[joint]:.3f} rad/s is "
                          f"above the JACO limit {ARM_SPEED_LIMIT[joint]:.3f} rad/s (duration "
                          f"{times[-1]:.2f} s is too short)")
     return peak
+
+
+def solve_action_joints(
+    *,
+    kind: str,
+    target: str,
+    grasp_id: int,
+    grip: Float[np.ndarray, "T 3"],
+    times: Float[np.ndarray, " T"],
+    target_offset: Float[np.ndarray, "3"] | None = None,
+    label: str = "joint path",
+) -> Float[np.ndarray, "T 6"]:
+    """The JACO's joints along a grip-site path, by the demonstrations' own IK (module step 4).
+
+    The hand keeps the orientation of ``grasp_id`` (turned during a place by the path's
+    progress), each frame warm-started from the one before, the first from the object's IK
+    branch walked to the (displaced) target.
+
+    Args:
+        kind, target, grasp_id: the action (they fix the orientation and the IK branch).
+        grip: (T, 3) grip-site positions (m, robot frame).
+        times: (T,) their times (s, from 0): a place's hand turn follows its duration.
+        target_offset: the target's displacement (m) the branch is walked to; None: none.
+        label: names the path in errors.
+
+    Returns:
+        (T, 6) joint angles, inside the joint limits and without jumps.
+
+    Raises:
+        InputError: a frame's IK error above :data:`IK_TOLERANCE` (out of reach), a joint limit
+            or a jump.
+    """
+    from imfo_runtime.robot.kinematics import solve_ik_path
+
+    grip = np.asarray(grip, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64)
+    duration = float(times[-1] - times[0])
+    turn = minimum_jerk_phase((times - times[0]) / (motion_style(duration).primary_end * duration))
+    rotations = action_rotations(kind, target, grasp_id, turn)
+    solved = solve_ik_path(grip, target_rot=rotations,
+                           q_init=warm_start(kind, target, grasp_id, grip[0],
+                                             target_offset=target_offset))
+    worst = int(np.argmax(solved.position_error))
+    if solved.position_error[worst] > IK_TOLERANCE:
+        raise InputError(f"{label} frame {worst}: grip-site IK error {solved.position_error[worst]:.4f} m "
+                         f"is above {IK_TOLERANCE} m (target out of the JACO's reach)")
+    check_joint_path(solved.q, times, label=label, limit_speed=False)
+    return solved.q
 
 
 def _sway(rng: np.random.Generator, times: np.ndarray) -> np.ndarray:
@@ -132,6 +185,8 @@ def synthesize_action(
     grasp_id: int | None = None,
     action_id: int = 0,
     speed: str | None = None,
+    target_offset: Float[np.ndarray, "3"] | None = None,
+    check_speed: bool = True,
 ) -> Action:
     """One synthetic demonstration, HAS and RAS, of ``kind`` on ``target`` lasting ``duration``.
 
@@ -147,12 +202,23 @@ def synthesize_action(
         grasp_id: 0 / 1 / 2; default :data:`GRASP_OF_OBJECT`.
         action_id: the id to give the action.
         speed: the label; default from the duration (7 s / 14 s thresholds).
+        target_offset: displacement (m, 3-D) of the action's target from the demonstrated scene
+            (:func:`~imfo_runtime.demos.targets.action_endpoints`: the object for a reach or a
+            grasp, the place point for a place); the human moves there and the JACO's rows are
+            its own IK along the same grip path. For evaluation ground truth; None: the
+            demonstrated scene (the same action, byte for byte, as without the argument).
+        check_speed: refuse a duration whose joint path is faster than the JACO's speed limits
+            (False returns it: the ground truth of a request the JACO cannot do; joint limits,
+            jumps and the IK tolerance are still checked).
 
     Returns:
         The validated :class:`Action`.
+
+    Raises:
+        InputError: bad arguments, a target the JACO cannot reach (IK error above
+            :data:`IK_TOLERANCE`), or a path that breaks the JACO's limits.
     """
     from imfo_runtime.demos.schema import validate_action
-    from imfo_runtime.robot.kinematics import solve_ik_path
 
     _check_choice("kind", kind, KINDS)
     _check_choice("target", target, OBJECTS)
@@ -175,22 +241,18 @@ def synthesize_action(
 
     duration = float(duration)
     times = np.linspace(0.0, duration, frames)
-    start, end = action_endpoints(kind, target, grasp_id)
+    offset = check_target_offset(target_offset)
+    start, end = action_endpoints(kind, target, grasp_id, target_offset=offset)
     start = start + start_jitter
     grip = shaped_hand_path(start, end, times=times, duration=duration, variation=variation,
                             lift=_LIFT[kind], approach_up=_APPROACH_UP[kind],
                             overshoot_up=_OVERSHOOT_UP[kind])
 
-    turn = minimum_jerk_phase(times / (motion_style(duration).primary_end * duration))
-    rotations = action_rotations(kind, target, grasp_id, turn)
-    solved = solve_ik_path(grip, target_rot=rotations,
-                           q_init=warm_start(kind, target, grasp_id, start))
     label = f"action {action_id}: field 'ras'"
-    worst = int(np.argmax(solved.position_error))
-    if solved.position_error[worst] > IK_TOLERANCE:
-        raise InputError(f"{label} frame {worst}: grip-site IK error {solved.position_error[worst]:.4f} m "
-                         f"is above {IK_TOLERANCE} m (target out of the JACO's reach)")
-    check_joint_path(solved.q, times, label=label)
+    joints = solve_action_joints(kind=kind, target=target, grasp_id=grasp_id, grip=grip,
+                                 times=times, target_offset=offset, label=label)
+    if check_speed:
+        check_joint_path(joints, times, label=label)
 
     hand = grip + HAND_TO_GRIP_OFFSET
     # The demonstrator's own elbow style: an offset plus a slow drift over the movement.
@@ -199,7 +261,7 @@ def synthesize_action(
                                 swivel_offset=swivel)
     grasp_column = np.full((frames, 1), float(grasp_id))
     has = np.hstack([centres, grasp_column, times[:, None]])
-    ras = np.hstack([solved.q, grasp_column, times[:, None]])
+    ras = np.hstack([joints, grasp_column, times[:, None]])
     return validate_action(Action(has, ras, kind, target, speed, action_id))
 
 

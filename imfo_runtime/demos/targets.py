@@ -41,7 +41,9 @@ __all__ = [
     "PREGRASP_BACK",
     "PREGRASP_UP",
     "REST_GRIP",
+    "MAX_TARGET_OFFSET",
     "action_endpoints",
+    "check_target_offset",
     "action_rotations",
     "grasp_site",
     "place_turn",
@@ -62,6 +64,8 @@ GRASP_ANCHORS: dict[str, Float[np.ndarray, "6"]] = {
 """Approximate JACO joint angles (rad) at each object's grasp (refined by IK; module docstring)."""
 
 _STRAIGHT_FRAMES = 25
+MAX_TARGET_OFFSET = 0.5
+"""Longest target displacement (m) :func:`action_endpoints` accepts."""
 
 
 def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -97,17 +101,45 @@ def place_turn(target: str) -> float:
     return (turn + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def action_endpoints(kind: str, target: str, grasp_id: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nominal grip-site start and end points (3,) of an action (module docstring)."""
+def check_target_offset(target_offset: object) -> Float[np.ndarray, "3"]:
+    """A target displacement as a (3,) array (m); None is no displacement.
 
+    Raises:
+        InputError: not three finite numbers, or longer than :data:`MAX_TARGET_OFFSET`.
+    """
+    if target_offset is None:
+        return np.zeros(3)
+    try:
+        offset = np.asarray(target_offset, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        offset = np.full(1, np.nan)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)) or \
+            float(np.linalg.norm(offset)) > MAX_TARGET_OFFSET:
+        raise InputError(f"targets: field 'target_offset' value {target_offset!r} is not three "
+                         f"finite numbers (m) at most {MAX_TARGET_OFFSET} m long")
+    return offset
+
+
+def action_endpoints(kind: str, target: str, grasp_id: int, *,
+                     target_offset: object = None) -> tuple[np.ndarray, np.ndarray]:
+    """Grip-site start and end points (3,) of an action (module docstring).
+
+    Args:
+        kind, target, grasp_id: the action.
+        target_offset: displacement (m) of the action's target from the demonstrated scene:
+            of the object for a reach or a grasp (both of a grasp's points move), of the place
+            point for a place (the object starts where it was demonstrated and is set down
+            displaced). None: the demonstrated scene.
+    """
     _check("kind", kind, KINDS)
+    offset = check_target_offset(target_offset)
     grip, rotation = grasp_site(target, grasp_id)
     pregrasp = grip - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
     if kind == "reach":
-        return REST_GRIP.copy(), pregrasp
+        return REST_GRIP.copy(), pregrasp + offset
     if kind == "grasp":
-        return pregrasp, grip
-    return grip, place_pose(target, grasp_id)[0]
+        return pregrasp + offset, grip + offset
+    return grip, place_pose(target, grasp_id)[0] + offset
 
 
 def place_pose(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]]:
@@ -155,19 +187,26 @@ def _walk(q: np.ndarray, start: np.ndarray, end: np.ndarray, rotation: np.ndarra
     return solve_ik_path(start + weights * (end - start), target_rot=rotation, q_init=q).q[-1]
 
 
-def warm_start(kind: str, target: str, grasp_id: int, start: Float[np.ndarray, "3"]) -> np.ndarray:
+def warm_start(kind: str, target: str, grasp_id: int, start: Float[np.ndarray, "3"], *,
+               target_offset: object = None) -> np.ndarray:
     """JACO joint angles at an action's first grip point ``start``, on the object's branch.
 
-    Walks from the grasp anchor along straight lines: back to the pre-grasp (grasp), on to
-    ``start`` (reach); a place starts at the anchor itself. Each call is deterministic.
+    Walks from the grasp anchor along straight lines: to the displaced grasp (a reach or grasp
+    with ``target_offset``), back to the pre-grasp (grasp), on to ``start`` (reach); a place
+    starts at the anchor itself (its object is where it was demonstrated). Each call is
+    deterministic.
     """
     _check("kind", kind, KINDS)
     rotation = grasp_site(target, grasp_id)[1]
     q = np.array(_anchor(target, grasp_id))
     if kind == "place":
         return q
+    offset = check_target_offset(target_offset)
     grip = grasp_site(target, grasp_id)[0]
-    pregrasp = action_endpoints("grasp", target, grasp_id)[0]
+    if np.any(offset != 0.0):
+        q = _walk(q, grip, grip + offset, rotation)
+        grip = grip + offset
+    pregrasp = action_endpoints("grasp", target, grasp_id, target_offset=offset)[0]
     q = _walk(q, grip, pregrasp, rotation)
     if kind == "grasp":
         return _walk(q, pregrasp, np.asarray(start, dtype=np.float64), rotation)
