@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import types
 
 import numpy as np
 import pytest
@@ -14,9 +15,12 @@ from imfo_runtime.learning.metrics import (
     PAPER_TABLE_I,
     cluster_covariances,
     end_effector_error,
+    end_effector_rms,
     latent_consistency_error,
+    latent_rms_mahalanobis,
     mahalanobis_squared,
     summarise,
+    timing_abs_errors,
     timing_error,
 )
 
@@ -75,6 +79,67 @@ def test_end_effector_and_timing_known_values():
         timing_error(np.array([0.0]), np.array([1.0]))
 
 
+def test_end_effector_rms_is_the_hand_computed_rms_distance():
+    human = np.zeros((1, 4, 3))
+    robot = human.copy()
+    robot[0, :2, 0] = 0.03  # 3 cm on two frames
+    robot[0, 2:, 1] = 0.04  # 4 cm on the other two
+    expected = np.sqrt((0.03**2 + 0.03**2 + 0.04**2 + 0.04**2) / 4)  # 35.36 mm
+    assert end_effector_rms(human, robot) == pytest.approx(expected, rel=1e-12)
+    squared = end_effector_error(human, robot, spread=0.05)
+    # unsquaring the cell: sqrt(E_EF / 100 * spread) is the RMS distance
+    assert np.sqrt(squared.mean() / 100 * 0.05) == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(InputError, match=r"must both be \(M, T, 3\)"):
+        end_effector_rms(human, robot[..., :2])
+
+
+def test_latent_rms_mahalanobis_unsquares_the_latent_error():
+    base = np.zeros((2, 10, 2))
+    base[0, :, 0], base[1, :, 0] = 0.3, -0.3
+    covariance = np.diag([0.09, 4.0])  # every point one cluster sd from the mean trajectory
+    assert latent_rms_mahalanobis(base, covariance) == pytest.approx(1.0)
+    value = latent_consistency_error(base, covariance).mean()
+    assert np.sqrt(2 * value / 100) == pytest.approx(latent_rms_mahalanobis(base, covariance))
+    with pytest.raises(InputError, match=r"is not \(M, T, q\)"):
+        latent_rms_mahalanobis(base[0], covariance)
+
+
+def test_timing_abs_errors_of_a_single_action_unsquare_e_t():
+    human, robot = np.array([10.0]), np.array([11.5])
+    rel, diff = timing_abs_errors(human, robot)
+    np.testing.assert_allclose(rel, [15.0])
+    np.testing.assert_allclose(diff, [1.5])
+    e_t = timing_error(human, robot)
+    np.testing.assert_allclose(e_t, 100 * 0.15**2)  # E_t % = 100 * rel^2
+    np.testing.assert_allclose(np.sqrt(e_t / 100) * 100, rel)  # sqrt(E_t / 100) = |rel|
+    with pytest.raises(InputError, match="durations"):
+        timing_abs_errors(np.array([0.0]), np.array([1.0]))
+
+
+def test_physical_pools_the_actions_of_a_speed():
+    from imfo_runtime.learning.evaluation import table_one
+
+    speeds = ("low", "normal", "high")
+    model = types.SimpleNamespace(hand_spread=0.04)
+    human = np.zeros((2, 5, 3))
+    near, far = human.copy(), human.copy()
+    near[..., 2], far[..., 2] = 0.01, 0.03  # two actions: 1 cm and 3 cm everywhere
+    paths = {s: [(human, near), (human, far)] for s in speeds}
+    latent = {m: {s: [1.0, 3.0] for s in speeds} for m in ("E_HLS", "E_RLS")}
+    human_s = {s: np.array([10.0, 10.0, 5.0, 5.0]) for s in speeds}
+    robot_s = {s: np.array([11.0, 9.0, 5.5, 5.0]) for s in speeds}
+    result = table_one._physical(model, latent, paths, human_s, robot_s)
+    ef = result["E_EF"]["N"]
+    assert ef["rms_mm"] == pytest.approx(1000 * np.sqrt((0.01**2 + 0.03**2) / 2))  # 22.4, not 20
+    assert ef["rms_percent_of_spread"] == pytest.approx(ef["rms_mm"] / 1000 / 0.2 * 100)
+    assert result["E_HLS"]["L"]["rms_mahalanobis"] == pytest.approx(np.sqrt(5.0))
+    t = result["E_t"]["H"]
+    assert t["mean_abs_rel_percent"] == pytest.approx((10 + 10 + 10 + 0) / 4)
+    assert t["mean_abs_s"] == pytest.approx((1 + 1 + 0.5 + 0) / 4)
+    assert t["rms_rel_percent"] == pytest.approx(np.sqrt(300 / 4))
+    assert t["mean_human_s"] == pytest.approx(7.5)
+
+
 def test_summarise_and_paper_table():
     s = summarise(np.array([1.0, 3.0]))
     assert s.to_dict() == {"mean": 2.0, "std": 1.0}
@@ -102,6 +167,65 @@ def test_table_record_shape(small_record):
             assert set(cell) == {"mean", "std"} and cell["mean"] >= 0 and cell["std"] >= 0
     assert 0.0 <= small_record["speed_accuracy"] <= 1.0
     assert small_record["details"]["M"] == 3
+    for part in ("normaliser", "physical"):
+        assert set(small_record[part]) == {"E_HLS", "E_RLS", "E_EF", "E_t"}
+    for entry in small_record["normaliser"].values():
+        assert set(entry) == {"text", "short", "unit", "value"}
+        assert set(entry["value"]) == {"L", "N", "H"}
+    for metric, keys in (("E_HLS", {"rms_mahalanobis"}), ("E_RLS", {"rms_mahalanobis"}),
+                         ("E_EF", {"rms_mm", "rms_percent_of_spread"}),
+                         ("E_t", {"mean_abs_rel_percent", "rms_rel_percent", "mean_abs_s",
+                                  "mean_human_s"})):
+        for key in ("L", "N", "H"):
+            assert set(small_record["physical"][metric][key]) == keys
+
+
+def test_normalisers_are_the_ones_divided_by(small_imfo_model, small_record):
+    norm = small_record["normaliser"]
+    q = small_imfo_model.hls.shape[1]
+    for key in ("L", "N", "H"):
+        assert norm["E_EF"]["value"][key] == small_imfo_model.hand_spread
+        assert norm["E_HLS"]["value"][key] == norm["E_RLS"]["value"][key] == q
+        human_s = small_record["physical"]["E_t"][key]["mean_human_s"]
+        # mean of t^2 >= (mean t)^2, and the human durations are 4-19 s
+        assert human_s**2 <= norm["E_t"]["value"][key] + 1e-9 and 16 < norm["E_t"]["value"][key] < 361
+    assert norm["E_EF"]["unit"] == "m^2" and norm["E_t"]["unit"] == "s^2"
+    assert "total variance of the training hand positions" in norm["E_EF"]["text"]
+
+
+def test_physical_figures_unsquare_the_cells(small_imfo_model, small_record):
+    spread = small_imfo_model.hand_spread
+    q = small_imfo_model.hls.shape[1]
+    phys = small_record["physical"]
+    for key in ("L", "N", "H"):
+        ef = small_record["E_EF"][key]["mean"]
+        assert phys["E_EF"][key]["rms_mm"] == pytest.approx(1000 * np.sqrt(ef / 100 * spread))
+        assert phys["E_EF"][key]["rms_percent_of_spread"] == pytest.approx(np.sqrt(ef / 100) * 100)
+        assert small_record["details"]["E_EF_rms_mm"][key] == phys["E_EF"][key]["rms_mm"]
+        e_t = small_record["E_t"][key]["mean"]
+        t = phys["E_t"][key]
+        assert t["rms_rel_percent"] == pytest.approx(np.sqrt(e_t / 100) * 100)
+        assert t["mean_abs_rel_percent"] <= t["rms_rel_percent"] + 1e-9
+        # |t_H - t_R| = |rel| * t_H, human durations under 20 s
+        assert 0 <= t["mean_abs_s"] <= t["mean_abs_rel_percent"] / 100 * 20
+        for metric in ("E_HLS", "E_RLS"):
+            e = small_record[metric][key]["mean"]
+            assert phys[metric][key]["rms_mahalanobis"] == pytest.approx(np.sqrt(q * e / 100))
+
+
+def test_format_table_states_what_is_not_comparable(small_record):
+    from imfo_runtime.learning.evaluation import format_table
+
+    text = format_table(small_record)
+    assert "half" not in text
+    assert "not comparable" in text and "training actions" in text
+    assert "hand var" in text and "mm RMS" in text and "q = 2" in text and "s mean" in text
+    assert "paper mean" in text and "E_RLS  H" in text and "5.1 +/- 0.2" in text
+    assert "speed accuracy" in text
+    # a record from before the normaliser / physical fields still prints
+    old = {m: small_record[m] for m in ("E_HLS", "E_RLS", "E_EF", "E_t")}
+    old["speed_accuracy"] = 1.0
+    assert "not comparable" in format_table(old)
 
 
 def test_unperturbed_reproduction_scores_near_zero(small_imfo_model):

@@ -14,7 +14,9 @@ Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
    (no requested duration: the robot's execution time is the decoded one). The speed-limit
    check is off here (a metric needs every reproduction); the fraction of reproductions whose
    joint speeds would exceed the JACO's limits is reported in ``details``.
-4. E_HLS, E_RLS, E_EF, E_t per speed (see :mod:`imfo_runtime.learning.metrics`).
+4. E_HLS, E_RLS, E_EF, E_t per speed (see :mod:`imfo_runtime.learning.metrics`), each with
+   its normaliser (``record["normaliser"]``) and its unsquared physical figures
+   (``record["physical"]``): docs/metrics.md describes the JSON.
 5. Speed separation (:func:`speed_separation`): a k-NN classifier on the training HLS points
    (their speed labels) labels every frame of unperturbed held-out actions projected into HLS;
    an action's label is its frames' majority. Measured on ``speed_sets`` sets of 27 held-out
@@ -36,8 +38,11 @@ from imfo_runtime.learning.metrics import (
     SPEED_KEYS,
     cluster_covariances,
     end_effector_error,
+    end_effector_rms,
     latent_consistency_error,
+    latent_rms_mahalanobis,
     summarise,
+    timing_abs_errors,
     timing_error,
 )
 from imfo_runtime.learning.model import IMFOModel
@@ -48,6 +53,7 @@ __all__ = [
     "METRIC_NAMES",
     "evaluate_model",
     "format_table",
+    "heldout_set_seed",
     "knn_speed_labels",
     "novel_actions",
     "perturb_has",
@@ -90,6 +96,12 @@ def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None
     return result
 
 
+def heldout_set_seed(seed: int, index: int) -> int:
+    """The seed of held-out set ``index`` of :func:`speed_separation` (set 0: ``seed`` itself)."""
+    return int(seed) if index == 0 else int(
+        np.random.SeedSequence([int(seed), 2718, index]).generate_state(1)[0])
+
+
 def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
                      query: np.ndarray, *, k: int = 7) -> np.ndarray:
     """k-NN speed label (majority of the k nearest training latent points) of each query point."""
@@ -130,8 +142,7 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
     frame_hits = frame_total = 0
     missed = []
     for index in range(sets):
-        set_seed = int(seed) if index == 0 else int(
-            np.random.SeedSequence([int(seed), 2718, index]).generate_state(1)[0])
+        set_seed = heldout_set_seed(seed, index)
         held_out = first_set if index == 0 and first_set is not None else novel_actions(
             seed=set_seed, pairs=pairs, frames=frames)
         for entry in held_out:
@@ -148,6 +159,53 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
     return {"per_action": sum(confusion[s][s] for s in _SPEEDS) / actions,
             "per_frame": frame_hits / frame_total, "actions": actions, "frames": frame_total,
             "knn_k": knn_k, "confusion": confusion, "missed": missed}
+
+
+def _normalisers(model: IMFOModel, human_s: dict[str, np.ndarray]) -> dict[str, Any]:
+    """What each metric's squared quantity was divided by, per Table I speed key."""
+    q = float(model.hls.shape[1])
+    q_rls = float(model.rls.shape[1])
+    spread = float(model.hand_spread)
+    return {
+        "E_HLS": {"text": f"q = {q:g} (latent dimension), with S = covariance of the speed's "
+                          "training cluster in HLS", "short": f"q = {q:g}", "unit": "1",
+                  "value": dict.fromkeys(SPEED_KEYS.values(), q)},
+        "E_RLS": {"text": f"q = {q_rls:g} (latent dimension), with S = covariance of the speed's "
+                          "training cluster in RLS", "short": f"q = {q_rls:g}", "unit": "1",
+                  "value": dict.fromkeys(SPEED_KEYS.values(), q_rls)},
+        "E_EF": {"text": "total variance of the training hand positions (model.hand_spread)",
+                 "short": f"{spread:.4f} m^2 hand var", "unit": "m^2",
+                 "value": dict.fromkeys(SPEED_KEYS.values(), spread)},
+        "E_t": {"text": "human duration squared, t_HAS^2, per copy (value: its mean over the "
+                        "speed's copies)", "short": "t_HAS^2", "unit": "s^2",
+                "value": {SPEED_KEYS[s]: float(np.mean(human_s[s] ** 2)) for s in _SPEEDS}},
+    }
+
+
+def _physical(model: IMFOModel, latent_rms: dict[str, dict[str, list[float]]],
+              ef_paths: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+              human_s: dict[str, np.ndarray], robot_s: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The unsquared figures, in physical units, of every Table I cell (pooled over its copies)."""
+    result: dict[str, Any] = {
+        metric: {SPEED_KEYS[s]: {"rms_mahalanobis": float(np.sqrt(np.mean(
+            np.square(latent_rms[metric][s]))))} for s in _SPEEDS}
+        for metric in ("E_HLS", "E_RLS")
+    }
+    result["E_EF"] = {}
+    result["E_t"] = {}
+    for s in _SPEEDS:
+        rms_m = end_effector_rms(np.concatenate([h for h, _ in ef_paths[s]]),
+                                 np.concatenate([r for _, r in ef_paths[s]]))
+        result["E_EF"][SPEED_KEYS[s]] = {
+            "rms_mm": 1000.0 * rms_m,
+            "rms_percent_of_spread": 100.0 * rms_m / float(np.sqrt(model.hand_spread))}
+        rel, diff = timing_abs_errors(human_s[s], robot_s[s])
+        result["E_t"][SPEED_KEYS[s]] = {
+            "mean_abs_rel_percent": float(np.mean(rel)),
+            "rms_rel_percent": float(np.sqrt(np.mean(rel ** 2))),
+            "mean_abs_s": float(np.mean(diff)),
+            "mean_human_s": float(np.mean(human_s[s]))}
+    return result
 
 
 def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
@@ -171,7 +229,10 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
-        "speed_accuracy": fraction, "details": {...}}`` (metric values in %).
+        "normaliser": {metric: {"text", "short", "unit", "value": {"L", "N", "H"}}},
+        "physical": {metric: {"L": {...}, "N": .., "H": ..}}, "speed_accuracy": fraction,
+        "details": {...}}`` (metric values in %; the physical figures' keys name their units,
+        see docs/metrics.md).
     """
     from imfo_runtime.robot.human import hand_to_grip
     from imfo_runtime.robot.kinematics import grip_path
@@ -185,8 +246,12 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     actions = novel_actions(seed=seed, pairs=pairs, frames=frames)
     values: dict[str, dict[str, list[np.ndarray]]] = {m: {s: [] for s in _SPEEDS}
                                                       for m in METRIC_NAMES}
-    ef_rms_mm: dict[str, list[float]] = {s: [] for s in _SPEEDS}
-    t_abs: dict[str, list[float]] = {s: [] for s in _SPEEDS}
+    # unsquared figures: per action (equal M x T weights, so pooled RMS = sqrt(mean of squares))
+    latent_rms: dict[str, dict[str, list[float]]] = {m: {s: [] for s in _SPEEDS}
+                                                     for m in ("E_HLS", "E_RLS")}
+    ef_paths: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in _SPEEDS}
+    t_human: dict[str, list[np.ndarray]] = {s: [] for s in _SPEEDS}
+    t_robot: dict[str, list[np.ndarray]] = {s: [] for s in _SPEEDS}
     reproduce_seconds: list[float] = []
     over_limit = 0
     for entry in actions:
@@ -206,19 +271,26 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                 human_t.append(has[-1, 10] - has[0, 10])
                 robot_t.append(rep.decoded_duration)
             human_arr, robot_arr = np.asarray(human), np.asarray(robot)
-            values["E_HLS"][speed].append(latent_consistency_error(np.asarray(hls), cov_hls[speed]))
-            values["E_RLS"][speed].append(latent_consistency_error(np.asarray(rls), cov_rls[speed]))
+            hls_arr, rls_arr = np.asarray(hls), np.asarray(rls)
+            values["E_HLS"][speed].append(latent_consistency_error(hls_arr, cov_hls[speed]))
+            values["E_RLS"][speed].append(latent_consistency_error(rls_arr, cov_rls[speed]))
             values["E_EF"][speed].append(end_effector_error(human_arr, robot_arr,
                                                             spread=model.hand_spread))
             values["E_t"][speed].append(timing_error(np.asarray(human_t), np.asarray(robot_t)))
-            ef_rms_mm[speed].append(1000 * float(np.sqrt(np.mean(np.sum((human_arr - robot_arr)**2,
-                                                                          axis=-1)))))
-            t_abs[speed].extend(np.abs(np.asarray(robot_t) / np.asarray(human_t) - 1) * 100)
+            latent_rms["E_HLS"][speed].append(latent_rms_mahalanobis(hls_arr, cov_hls[speed]))
+            latent_rms["E_RLS"][speed].append(latent_rms_mahalanobis(rls_arr, cov_rls[speed]))
+            ef_paths[speed].append((human_arr, robot_arr))
+            t_human[speed].append(np.asarray(human_t, dtype=np.float64))
+            t_robot[speed].append(np.asarray(robot_t, dtype=np.float64))
     record: dict[str, Any] = {
         metric: {SPEED_KEYS[s]: summarise(np.concatenate(values[metric][s])).to_dict()
                  for s in _SPEEDS}
         for metric in METRIC_NAMES
     }
+    human_s = {s: np.concatenate(t_human[s]) for s in _SPEEDS}
+    robot_s = {s: np.concatenate(t_robot[s]) for s in _SPEEDS}
+    record["normaliser"] = _normalisers(model, human_s)
+    record["physical"] = _physical(model, latent_rms, ef_paths, human_s, robot_s)
     separation = speed_separation(model, seed=seed, sets=speed_sets, knn_k=knn_k, pairs=pairs,
                                   frames=frames, first_set=actions)
     record["speed_accuracy"] = separation["per_action"]
@@ -228,8 +300,10 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "speed_accuracy_frames": separation["per_frame"], "knn_k": knn_k,
         "speed_actions": separation["actions"], "speed_confusion": separation["confusion"],
         "speed_missed": separation["missed"],
-        "E_EF_rms_mm": {SPEED_KEYS[s]: float(np.mean(ef_rms_mm[s])) for s in _SPEEDS},
-        "E_t_mean_abs_percent": {SPEED_KEYS[s]: float(np.mean(t_abs[s])) for s in _SPEEDS},
+        # kept for older readers: the same numbers as record["physical"]
+        "E_EF_rms_mm": {k: v["rms_mm"] for k, v in record["physical"]["E_EF"].items()},
+        "E_t_mean_abs_percent": {k: v["mean_abs_rel_percent"]
+                                 for k, v in record["physical"]["E_t"].items()},
         "inverse_method": model.inverse.method, "shaping": shaping,
         "association_reflected": bool(model.association.reflected),
         "reproduce_ms_median": 1000 * float(np.median(reproduce_seconds)),
@@ -239,27 +313,57 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     return record
 
 
+_FOOTER = (
+    "paper: its Table I was measured on its own 30 training actions, with normalisers it does "
+    "not state.",
+    "ours: Eqs. 2-5 on held-out novel actions, divided by the normalisers shown. The two columns "
+    "are not comparable numbers; at most their orders of magnitude can be read side by side.",
+    "E_HLS / E_RLS measure only the copies' scatter around their own mean: they cannot fail "
+    "(0.000 for a projection that copies a training trajectory; E_HLS ignores G_T).",
+)
+
+
+def _cell_physical(metric: str, cell: dict[str, float] | None) -> str:
+    if not cell:
+        return "-"
+    if metric in ("E_HLS", "E_RLS"):
+        return f"{cell['rms_mahalanobis']:.3f} sd RMS Mahalanobis"
+    if metric == "E_EF":
+        return f"{cell['rms_mm']:.1f} mm RMS = {cell['rms_percent_of_spread']:.1f} % of spread"
+    return f"|rel| {cell['mean_abs_rel_percent']:.2f} %, {cell['mean_abs_s']:.3f} s mean"
+
+
+def _cell_normaliser(metric: str, entry: dict[str, Any] | None, key: str) -> str:
+    if not entry:
+        return "-"
+    if metric == "E_t":
+        return f"mean t_HAS^2 {entry['value'][key]:.1f} s^2"
+    return str(entry["short"])
+
+
 def format_table(record: dict[str, Any]) -> str:
-    """Table I, ours beside the paper's (mean +/- std, %), plus the speed accuracy."""
-    lines = [f"{'metric':<7}{'speed':<7}{'ours mean':>10}{'ours std':>10}"
-             f"{'paper mean':>12}{'paper std':>11}{'<= half':>9}"]
+    """Table I: ours (mean +/- std, %) with its normaliser and unsquared figure, the paper's beside.
+
+    The paper's cells are printed for reference only: they are not comparable numbers (footer).
+    """
+    normalisers = record.get("normaliser", {})
+    physical = record.get("physical", {})
+    lines = [f"{'metric':<7}{'speed':<7}{'ours mean +/- std (%)':>22}  {'divided by':<23}"
+             f"{'unsquared':<35}{'paper mean +/- std (%)':>22}"]
     for metric in METRIC_NAMES:
         for key in ("L", "N", "H"):
             ours, paper = record[metric][key], PAPER_TABLE_I[metric][key]
-            ok = "yes" if ours["mean"] <= paper["mean"] / 2 else "no"
-            lines.append(f"{metric:<7}{key:<7}{ours['mean']:>10.3f}{ours['std']:>10.3f}"
-                         f"{paper['mean']:>12.1f}{paper['std']:>11.1f}{ok:>9}")
+            ours_text = f"{ours['mean']:.3f} +/- {ours['std']:.3f}"
+            paper_text = f"{paper['mean']:.1f} +/- {paper['std']:.1f}"
+            norm_text = _cell_normaliser(metric, normalisers.get(metric), key)
+            phys_text = _cell_physical(metric, physical.get(metric, {}).get(key))
+            lines.append(f"{metric:<7}{key:<7}{ours_text:>22}  {norm_text:<23}{phys_text:<35}"
+                         f"{paper_text:>22}")
+    lines.extend(_FOOTER)
     details = record.get("details", {})
     lines.append(f"speed accuracy (k-NN on HLS, per action): {record['speed_accuracy']:.3f}"
                  + (f" of {details['speed_actions']} held-out actions"
                     if "speed_actions" in details else "")
                  + (f"; per frame {details['speed_accuracy_frames']:.3f}"
                     if "speed_accuracy_frames" in details else ""))
-    if "E_EF_rms_mm" in details:
-        rms = details["E_EF_rms_mm"]
-        lines.append("E_EF as RMS distance (mm): " + ", ".join(f"{k} {v:.1f}" for k, v in rms.items()))
-    if "E_t_mean_abs_percent" in details:
-        rel = details["E_t_mean_abs_percent"]
-        lines.append("E_t as mean |relative error| (%): "
-                     + ", ".join(f"{k} {v:.2f}" for k, v in rel.items()))
     return "\n".join(lines)

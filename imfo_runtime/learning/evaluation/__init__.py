@@ -1,0 +1,82 @@
+"""Evaluation: the paper's Table I, held-out sets unlike training, baselines, generalisation rows.
+
+- :mod:`.table_one`: the paper's protocol (Section 4.1, Eqs. 2-5) on novel actions.
+- :mod:`.heldout`: held-out sets that differ from training (same targets, displaced targets,
+  new durations, both), with the JACO's own ground truth from the generator.
+- :mod:`.methods`: reproduction methods by name (ours and the no-learning / DMP / ProMP
+  baselines), all given the training demonstrations and the test's human action only.
+- :mod:`.generalisation`: every method on every held-out case, physical figures per row.
+- :mod:`.checks`: the protocol's pass/fail checks (they fail broken models and baselines).
+"""
+
+from imfo_runtime.learning.evaluation.checks import (
+    copied_projection,
+    protocol_checks,
+    rotated_association,
+    shuffled_latents,
+)
+from imfo_runtime.learning.evaluation.generalisation import (
+    check_training_demos,
+    evaluate_generalisation,
+    format_generalisation,
+    score_trajectory,
+)
+from imfo_runtime.learning.evaluation.heldout import (
+    SET_NAMES,
+    HeldOutCase,
+    HeldOutSets,
+    build_heldout_sets,
+)
+from imfo_runtime.learning.evaluation.methods import (
+    DEFAULT_METHOD,
+    METHOD_NAMES,
+    MethodRequest,
+    MethodResult,
+    Trajectory,
+    make_method,
+    run_method,
+)
+from imfo_runtime.learning.evaluation.speed_recognition import (
+    format_speed_recognition,
+    speed_recognition,
+)
+from imfo_runtime.learning.evaluation.table_one import (
+    METRIC_NAMES,
+    evaluate_model,
+    format_table,
+    knn_speed_labels,
+    novel_actions,
+    perturb_has,
+    speed_separation,
+)
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "METHOD_NAMES",
+    "METRIC_NAMES",
+    "SET_NAMES",
+    "HeldOutCase",
+    "HeldOutSets",
+    "MethodRequest",
+    "MethodResult",
+    "Trajectory",
+    "build_heldout_sets",
+    "check_training_demos",
+    "copied_projection",
+    "evaluate_generalisation",
+    "format_generalisation",
+    "format_speed_recognition",
+    "make_method",
+    "protocol_checks",
+    "rotated_association",
+    "run_method",
+    "score_trajectory",
+    "shuffled_latents",
+    "speed_recognition",
+    "evaluate_model",
+    "format_table",
+    "knn_speed_labels",
+    "novel_actions",
+    "perturb_has",
+    "speed_separation",
+]

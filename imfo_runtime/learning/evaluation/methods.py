@@ -1,0 +1,183 @@
+"""Reproduction methods by name, as the generalisation protocol runs them.
+
+Every method answers the same request — the test's human action (HAS, with its kind, object and
+grasp id, as the demonstrations are labelled) and a requested duration — from the same
+information: the trained model and/or the training demonstrations. None sees the test action's
+robot trajectory (the ground truth). The harness, not the method, applies one feasibility rule
+to all of them (:func:`run_method`): a trajectory faster than the JACO's joint speed limits is a
+refusal, and the fastest feasible duration is searched by asking the method again at longer
+durations, the way :func:`~imfo_runtime.learning.reproduce.fastest_feasible_duration` does.
+
+Methods (:data:`METHOD_NAMES`):
+
+- ``blend``, ``decoder``: ours, :func:`~imfo_runtime.learning.reproduce.reproduce` with that
+  shaping (``blend`` is the default of ``reproduce()``);
+- ``replay``, ``retarget``, ``dmp``, ``promp``: the baselines of
+  :mod:`imfo_runtime.learning.evaluation.baselines`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+
+if TYPE_CHECKING:
+    from imfo_runtime.demos.schema import DemoSet
+    from imfo_runtime.learning.model import IMFOModel
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "METHOD_NAMES",
+    "MethodRequest",
+    "MethodResult",
+    "Trajectory",
+    "check_method_names",
+    "make_method",
+    "run_method",
+]
+
+METHOD_NAMES = ("blend", "decoder", "replay", "retarget", "dmp", "promp")
+"""Every method the protocol knows, ours first."""
+DEFAULT_METHOD = "blend"
+"""The method ``reproduce()`` uses by default (the rows' ``default`` flag)."""
+_FASTEST_ROUNDS = 8
+_RESOLUTION = 0.1
+_MAX_DURATION = 60.0
+
+
+class MethodRequest(NamedTuple):
+    """What every method is given about one test case.
+
+    Attributes:
+        has: (T, 11) the human action (joint centres, grasp id, timestamps from 0).
+        kind: "reach", "grasp" or "place" (the demonstration's label).
+        target: "cup_1", "cup_2" or "bowl".
+        grasp_id: 0 / 1 / 2.
+        duration: the requested execution time (s).
+    """
+
+    has: Float[np.ndarray, "T 11"]
+    kind: str
+    target: str
+    grasp_id: int
+    duration: float
+
+
+class Trajectory(NamedTuple):
+    """A method's JACO trajectory: (T,) times from 0 and (T, 6) joint angles (rad)."""
+
+    times: Float[np.ndarray, " T"]
+    joints: Float[np.ndarray, "T 6"]
+
+
+class MethodResult(NamedTuple):
+    """A method's answer after the harness's feasibility rule.
+
+    Attributes:
+        trajectory: the trajectory at the requested duration (also when refused: the one that
+            broke the limits), or None when the method raised.
+        refused: True when the trajectory breaks the JACO's joint speed limits or the method
+            itself refused.
+        fastest_feasible_s: with a refusal, the shortest duration (s, 0.1 s steps) at which the
+            method's trajectory keeps the limits; None when none was found up to 60 s.
+        peak_speed_ratio: the trajectory's largest joint speed over its limit.
+        reason: the method's own message when it raised, else "".
+    """
+
+    trajectory: Trajectory | None
+    refused: bool
+    fastest_feasible_s: float | None
+    peak_speed_ratio: float
+    reason: str = ""
+
+
+Method = Callable[[MethodRequest], Trajectory]
+
+
+def check_method_names(names: object) -> tuple[str, ...]:
+    """The method names as a tuple, each one of :data:`METHOD_NAMES`.
+
+    Raises:
+        InputError: a name that is not a method, or no name at all.
+    """
+    values = tuple(names) if isinstance(names, list | tuple) else (names,)
+    if not values:
+        raise InputError(f"methods: value [] is empty; allowed {', '.join(METHOD_NAMES)}")
+    for name in values:
+        if name not in METHOD_NAMES:
+            raise InputError(f"methods: value {name!r} is not one of {', '.join(METHOD_NAMES)}")
+    return values
+
+
+def _ours(model: IMFOModel, shaping: str) -> Method:
+    from imfo_runtime.learning.reproduce import reproduce
+
+    def method(request: MethodRequest) -> Trajectory:
+        result = reproduce(model, request.has, duration=request.duration, check_speed=False,
+                           shaping=shaping)
+        return Trajectory(result.times, result.joints)
+
+    return method
+
+
+def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> Method:
+    """The method called ``name``, built from the model and/or the training demonstrations.
+
+    Args:
+        name: one of :data:`METHOD_NAMES`.
+        model: the trained model (needed by ``blend`` and ``decoder``).
+        train_demos: the model's training demonstrations (the baselines learn from these).
+
+    Returns:
+        A callable: :class:`MethodRequest` -> :class:`Trajectory` (no feasibility rule yet).
+    """
+    check_method_names(name)
+    if name in ("blend", "decoder"):
+        if model is None:
+            raise InputError(f"methods: {name!r} needs a model")
+        return _ours(model, name)
+    from imfo_runtime.learning.evaluation import baselines
+
+    factory = {"replay": baselines.replay_method, "retarget": baselines.retarget_method,
+               "dmp": baselines.dmp_method, "promp": baselines.promp_method}[name]
+    return factory(train_demos)
+
+
+def _peak_ratio(trajectory: Trajectory) -> float:
+    from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
+
+    steps = np.diff(np.asarray(trajectory.times, dtype=np.float64))
+    speeds = np.abs(np.diff(np.asarray(trajectory.joints, dtype=np.float64), axis=0))
+    return float(((speeds / steps[:, None]).max(axis=0) / ARM_SPEED_LIMIT).max())
+
+
+def run_method(method: Method, request: MethodRequest) -> MethodResult:
+    """Ask ``method`` for ``request`` and apply the protocol's feasibility rule (module docstring)."""
+    try:
+        trajectory = method(request)
+    except InputError as exc:
+        return MethodResult(None, True, None, math.nan, str(exc))
+    ratio = _peak_ratio(trajectory)
+    if ratio <= 1.0:
+        return MethodResult(trajectory, False, None, ratio)
+    duration, fastest = float(request.duration), None
+    for _ in range(_FASTEST_ROUNDS):
+        duration = min(_MAX_DURATION,
+                       math.ceil(duration * max(ratio, 1.01) * 1.02 / _RESOLUTION) * _RESOLUTION)
+        try:
+            ratio = _peak_ratio(method(request._replace(duration=duration)))
+        except InputError:
+            break
+        if ratio <= 1.0:
+            fastest = round(duration, 1)
+            break
+        if duration >= _MAX_DURATION:
+            break
+    return MethodResult(trajectory, True, fastest, _peak_ratio(trajectory))
+

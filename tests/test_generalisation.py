@@ -1,0 +1,126 @@
+"""The generalisation protocol: figures in physical units, rows, every method given the same data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.evaluation import (
+    build_heldout_sets,
+    check_training_demos,
+    evaluate_generalisation,
+    format_generalisation,
+    score_trajectory,
+)
+from imfo_runtime.learning.evaluation.generalisation import joint_ranges
+from imfo_runtime.learning.evaluation.methods import (
+    MethodRequest,
+    Trajectory,
+    check_method_names,
+    run_method,
+)
+
+
+@pytest.fixture(scope="module")
+def small_report(small_imfo_model, learning_demos):
+    sets = build_heldout_sets(seed=5, pairs=(("reach", "cup_1"), ("grasp", "cup_2")),
+                              displacements=(0.1,), durations=(4.0, 16.0), directions=2)
+    report = evaluate_generalisation(small_imfo_model, list(sets.cases),
+                                     train_demos=learning_demos,
+                                     methods=("blend", "decoder", "replay", "retarget"))
+    return sets, report
+
+
+def test_a_trajectory_scores_zero_against_itself_and_millimetres_when_moved(learning_demos):
+    from imfo_runtime.robot.kinematics import grip_path
+
+    action = learning_demos[4]
+    ranges = joint_ranges(learning_demos)
+    same = score_trajectory(action.times, action.joints, truth_joints=action.joints,
+                            requested=action.duration, displacement_m=0.0, ranges=ranges)
+    assert same["end_error_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert same["path_rms_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert same["follow"] is None and same["duration_error_pct"] == pytest.approx(0.0)
+    turned = action.joints + np.array([0.02, 0, 0, 0, 0, 0])  # joint_1 turns the whole arm
+    moved = score_trajectory(2 * action.times, turned, truth_joints=action.joints,
+                             requested=action.duration, displacement_m=0.1, ranges=ranges)
+    distance = 1000 * np.linalg.norm(grip_path(turned) - grip_path(action.joints), axis=1)
+    assert moved["path_rms_mm"] == pytest.approx(np.sqrt(np.mean(distance**2)))
+    assert moved["end_error_mm"] == pytest.approx(distance[-1])
+    assert moved["follow"] == pytest.approx(1 - distance[-1] / 100.0)
+    assert moved["joint_rms_pct"] == pytest.approx(100 * 0.02 / ranges[0] / np.sqrt(6))
+    assert moved["duration_error_pct"] == pytest.approx(100.0)
+
+
+def test_continuous_joints_are_compared_the_short_way_round(learning_demos):
+    action = learning_demos[0]
+    wrapped = action.joints + np.array([0, 0, 0, 2 * np.pi, 0, 0])
+    score = score_trajectory(action.times, wrapped, truth_joints=action.joints,
+                             requested=action.duration, displacement_m=0.0,
+                             ranges=joint_ranges(learning_demos))
+    assert score["joint_rms_pct"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_rows_cover_every_method_set_and_cell(small_report):
+    sets, report = small_report
+    rows = report["rows"]
+    keys = {(r["method"], r["set"], r["displacement_m"], r["duration_s"]) for r in rows}
+    assert ("blend", "same", 0.0, None) in keys and ("replay", "combined", 0.1, 16.0) in keys
+    assert len(keys) == len(rows) == 4 * (1 + 1 + 2 + 2)
+    for row in rows:
+        assert row["default"] == (row["method"] == "blend")
+        assert row["answered"] + row["refused_n"] == row["n"]
+        assert (row["follow"] is None) == (row["displacement_m"] == 0.0 or row["answered"] == 0)
+        if row["answered"]:
+            assert row["end_error_mm_max"] >= row["end_error_mm"] >= 0.0
+            assert row["peak_speed_ratio"] <= 1.0  # answered = within the JACO's limits
+
+
+def test_retarget_is_the_truth_at_the_own_duration_and_replay_does_not_follow(small_report):
+    rows = {(r["method"], r["set"]): r for r in small_report[1]["rows"]
+            if r["duration_s"] is None}
+    assert rows[("retarget", "same")]["path_rms_mm"] < 1.0
+    assert rows[("retarget", "displaced")]["follow"] > 0.99
+    assert rows[("replay", "displaced")]["follow"] < 0.2
+    assert rows[("replay", "displaced")]["end_error_mm"] > 80.0
+
+
+def test_latent_rows_compare_the_projection_with_a_copy(small_report):
+    latent = {r["set"]: r for r in small_report[1]["latent"]}
+    assert set(latent) == {"same", "displaced"}
+    for row in latent.values():
+        assert row["hls_reconstruction_mm"] > 0 and row["nearest_training_mm"] > 0
+    assert latent["displaced"]["nearest_training_mm"] > 4 * latent["same"]["nearest_training_mm"]
+
+
+def test_the_table_names_every_method(small_report):
+    text = format_generalisation(small_report[1]["rows"])
+    assert "blend *" in text and "retarget" in text and "combined" in text
+    assert "path RMS / end error (mm)" in text
+
+
+def test_training_demos_must_be_the_models(small_imfo_model, learning_demos):
+    check_training_demos(small_imfo_model, learning_demos, source="data/demos.npz")
+    subset = learning_demos.replace_actions(list(learning_demos)[:29])
+    with pytest.raises(InputError, match="train-demos: x.npz is not the model's training set"):
+        check_training_demos(small_imfo_model, subset, source="x.npz")
+
+
+def test_methods_are_checked_by_name():
+    assert check_method_names(["blend", "dmp"]) == ("blend", "dmp")
+    with pytest.raises(InputError, match="methods: value 'gmm' is not one of blend"):
+        check_method_names(["gmm"])
+
+
+def test_the_harness_refuses_a_too_fast_answer_and_names_the_fastest():
+    def stretched(request: MethodRequest) -> Trajectory:
+        times = np.linspace(0.0, request.duration, 50)
+        return Trajectory(times, np.outer(np.linspace(0, 1, 50), np.full(6, 3.0)))
+
+    request = MethodRequest(np.zeros((50, 11)), "reach", "cup_1", 1, 2.0)
+    result = run_method(stretched, request)
+    assert result.refused and result.peak_speed_ratio > 1.0
+    # 3 rad over the duration at 36 deg/s (0.628 rad/s) needs 4.8 s at least
+    assert 4.8 <= result.fastest_feasible_s <= 5.3
+    assert not run_method(stretched, request._replace(duration=6.0)).refused
