@@ -39,13 +39,14 @@ def evaluate_json(small_imfo_model_path, tmp_path_factory):
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer):
         status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
-                       "--M", "2", "--json", "--figures", str(figures)])
+                       "--M", "2", "--json", "--figures", str(figures), "--sets"])
     return status, json.loads(buffer.getvalue()), figures
 
 
 def test_evaluate_json_is_table_one(evaluate_json):
-    status, record, figures = evaluate_json
-    assert status == 0
+    status, report, figures = evaluate_json
+    record = report["table"]
+    assert status == 0 and "generalisation" not in report
     for metric in ("E_HLS", "E_RLS", "E_EF", "E_t"):
         assert set(record[metric]) == {"L", "N", "H"}
         for cell in record[metric].values():
@@ -57,7 +58,8 @@ def test_evaluate_json_is_table_one(evaluate_json):
 
 
 def test_evaluate_table_shows_the_paper_side_by_side(small_imfo_model_path, capsys):
-    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5", "--M", "2"])
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5", "--M", "2",
+                   "--sets"])
     out = capsys.readouterr().out
     assert status == 0
     assert "paper mean" in out and "E_RLS  H" in out and "5.1" in out
@@ -88,8 +90,8 @@ def test_bad_duration_columns_exit_2_and_write_nothing(tmp_path, capsys):
 
 def test_evaluate_with_the_decoder_shaping(small_imfo_model_path, capsys):
     status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5", "--M", "2",
-                   "--shaping", "decoder", "--json"])
-    record = json.loads(capsys.readouterr().out)
+                   "--shaping", "decoder", "--json", "--sets"])
+    record = json.loads(capsys.readouterr().out)["table"]
     assert status == 0 and record["details"]["shaping"] == "decoder"
     with pytest.raises(SystemExit) as exit_info:
         main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
@@ -98,3 +100,71 @@ def test_evaluate_with_the_decoder_shaping(small_imfo_model_path, capsys):
     assert exit_info.value.code == 2 and err.count("\n") == 1
     assert err.startswith("imfo evaluate: error: argument --shaping: invalid choice")
     assert "--shaping" in err and "'dmp'" in err and "'blend'" in err
+
+
+_GRID = ["--sets", "same", "displaced", "durations", "combined", "--displacements", "0.1",
+         "--durations", "4", "16", "--directions", "1", "--methods", "blend", "replay",
+         "retarget", "--no-table", "--speed-sets", "1", "--json"]
+
+
+def test_evaluate_generalisation_rows_follow_the_interface(small_imfo_model_path, capsys):
+    from _fixtures_learning import DEMOS_PATH
+
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+                   "--train-demos", str(DEMOS_PATH), *_GRID])
+    report = json.loads(capsys.readouterr().out)
+    assert status == 0 and "table" not in report
+    rows = report["generalisation"]
+    assert {r["method"] for r in rows} == {"blend", "replay", "retarget"}
+    assert {(r["set"], r["displacement_m"], r["duration_s"]) for r in rows} == {
+        ("same", 0.0, None), ("displaced", 0.1, None), ("durations", 0.0, 4.0),
+        ("durations", 0.0, 16.0), ("combined", 0.1, 4.0), ("combined", 0.1, 16.0)}
+    for row in rows:
+        for key in ("method", "default", "set", "displacement_m", "duration_s", "n",
+                    "end_error_mm", "path_rms_mm", "joint_rms_pct", "follow",
+                    "duration_error_pct", "peak_speed_ratio", "refused", "end_error_mm_max",
+                    "path_rms_mm_max"):
+            assert key in row, key
+    assert [r["default"] for r in rows if r["method"] == "blend"] == [True] * 6
+    assert {c["check"] for c in report["checks"]} == {
+        "latent_reconstruction", "robot_decoding", "same_path", "displaced_follow"}
+    assert report["speed_recognition"]["actions"] == 27
+
+
+def test_evaluate_check_exits_1_when_a_check_fails(small_imfo_model_path, capsys):
+    from _fixtures_learning import DEMOS_PATH
+
+    grid = [a for a in _GRID if a != "--json"]
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+                   "--train-demos", str(DEMOS_PATH), *grid, "--check", "--check-method",
+                   "replay"])
+    out = capsys.readouterr().out
+    assert status == 1
+    assert "check displaced_follow: FAIL" in out and "replay follows" in out
+    assert "path RMS / end error (mm)" in out and "blend *" in out
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--displacements", "0.9"], "imfo: error: displacements: value 0.9 is not in [0.001, 0.5] m"),
+    (["--durations", "0"], "imfo: error: durations: value 0 is not in [1, 60] s"),
+    (["--directions", "0"], "imfo: error: directions: value 0 is not an integer >= 1"),
+])
+def test_evaluate_bad_grid_exits_2_with_one_line(small_imfo_model_path, capsys, args, message):
+    from _fixtures_learning import DEMOS_PATH
+
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+                   "--train-demos", str(DEMOS_PATH), "--no-table", *args])
+    err = capsys.readouterr().err
+    assert status == 2 and err == message + "\n"
+
+
+def test_evaluate_refuses_demos_that_are_not_the_training_set(small_imfo_model_path, tmp_path,
+                                                               capsys):
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.synth import generate_demos
+
+    other = save_demos(generate_demos(seed=3, per_speed=2), tmp_path / "other.npz")
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+                   "--train-demos", str(other), "--no-table"])
+    err = capsys.readouterr().err
+    assert status == 2 and "is not the model's training set" in err and err.count("\n") == 1

@@ -20,6 +20,8 @@ def test_stages_chain_outputs_into_inputs(tmp_path):
     assert argv["train"][argv["train"].index("--out") + 1] == model
     assert argv["evaluate"][argv["evaluate"].index("--model") + 1] == model
     assert argv["evaluate"][argv["evaluate"].index("--seed") + 1] == "4"
+    assert argv["evaluate"][argv["evaluate"].index("--train-demos") + 1] == demos
+    assert "combined" in argv["evaluate"] and "--displacements" in argv["evaluate"]
     assert argv["scenario"][argv["scenario"].index("--model") + 1] == model
     assert argv["scenario"][argv["scenario"].index("--reps") + 1] == "20"
 

@@ -346,9 +346,13 @@ class GPLVMTrainer:
         accuracy = record.get("speed_accuracy")
         tail = ("" if accuracy is None else
                 f"<p>speed accuracy (k-NN on HLS): <b>{100 * accuracy:.1f} %</b></p>")
+        # the paper measured its training actions with normalisers it does not state
+        caveat = ("<p><i>The paper's column is for orientation only: its Table I was measured "
+                  "on its training actions with undisclosed normalisers; ours are Eqs. 2-5 on "
+                  "held-out actions (docs/metrics.md). The numbers are not comparable.</i></p>")
         self.table.value = (f"<b>Table I</b> (values in %, mean &plusmn; std)"
                             f"<table class='imfo-table1'><tr>{head}</tr>{''.join(rows)}</table>"
-                            f"{tail}")
+                            f"{tail}{caveat}")
 
     # -- saving ------------------------------------------------------------------------------
 

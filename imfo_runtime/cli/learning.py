@@ -13,6 +13,10 @@ from pathlib import Path
 
 from imfo_runtime.errors import InputError
 
+# Spelled out here: importing them would load JAX before argparse runs (tested equal).
+_SET_NAMES = ("same", "displaced", "durations", "combined")
+_METHOD_NAMES = ("blend", "decoder", "replay", "retarget", "dmp", "promp")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``evaluate`` subcommands to ``sub``."""
@@ -37,16 +41,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=_train)
 
-    evaluate = sub.add_parser("evaluate", help="Table I (E_HLS, E_RLS, E_EF, E_t) of a model")
+    evaluate = sub.add_parser(
+        "evaluate", help="Table I and the generalisation protocol (held-out sets, baselines)")
     evaluate.add_argument("--model", type=Path, required=True, help="model file (.npz)")
     evaluate.add_argument("--seed", type=int, required=True,
-                          help="seeds the novel actions and their perturbations")
+                          help="seeds the novel actions, the held-out sets and the perturbations")
     evaluate.add_argument("--M", type=int, default=50, help="perturbations per action (50)")
     evaluate.add_argument("--shaping", choices=("blend", "decoder"), default="blend",
-                          help="where reproduced joints come from: the recognised demonstrations "
+                          help="Table I's reproduction: the recognised demonstrations "
                                "blended in log-duration (blend, default) or the GP decoder "
                                "(decoder, the paper's path)")
-    evaluate.add_argument("--json", action="store_true", help="print Table I as JSON")
+    evaluate.add_argument("--sets", nargs="*", choices=_SET_NAMES, default=list(_SET_NAMES),
+                          metavar="SET",
+                          help="held-out sets: same displaced durations combined (default all; "
+                               "none: Table I only)")
+    evaluate.add_argument("--displacements", nargs="+", type=float, default=[0.05, 0.1, 0.2],
+                          metavar="M", help="target displacements (m; default 0.05 0.1 0.2)")
+    evaluate.add_argument("--durations", nargs="+", type=float,
+                          default=[4.0, 6.0, 10.0, 16.0, 20.0, 24.0], metavar="S",
+                          help="requested durations (s; default 4 6 10 16 20 24)")
+    evaluate.add_argument("--directions", type=int, default=8,
+                          help="horizontal directions per displacement (default 8)")
+    evaluate.add_argument("--methods", nargs="+", choices=_METHOD_NAMES,
+                          default=list(_METHOD_NAMES), metavar="METHOD",
+                          help=f"methods to compare (default all: {' '.join(_METHOD_NAMES)})")
+    evaluate.add_argument("--train-demos", type=Path, default=Path("data/demos.npz"),
+                          help="the model's training demonstrations, the baselines' data "
+                               "(default data/demos.npz; checked against the model)")
+    evaluate.add_argument("--check", action="store_true",
+                          help="exit 1 when a protocol check fails (docs/metrics.md)")
+    evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="blend",
+                          help="the method --check checks (default blend, the default method)")
+    evaluate.add_argument("--speed-sets", type=int, default=4,
+                          help="sets of 27 held-out actions for the speed recognition (4)")
+    evaluate.add_argument("--no-table", action="store_true", help="skip Table I")
+    evaluate.add_argument("--json", action="store_true", help="print the report as JSON")
     evaluate.add_argument("--figures", type=Path, default=None,
                           help="folder for the latent-space figure (Fig. 5)")
     evaluate.set_defaults(handler=_evaluate)
@@ -105,10 +134,14 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from imfo_runtime.learning import evaluate_model, format_table, load_model
+    from imfo_runtime.learning import evaluate_model, load_model
 
     model = load_model(args.model)
-    record = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping)
+    report: dict = {}
+    if not args.no_table:
+        report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping)
+    if args.sets:
+        report.update(_generalisation(model, args))
     if args.figures is not None:
         from imfo_runtime.figures_latent import plot_latent_spaces
         from imfo_runtime.learning.evaluation import novel_actions
@@ -119,13 +152,73 @@ def _evaluate(args: argparse.Namespace) -> int:
         for speed in ("low", "normal", "high"):
             rep = reproduce(model, entry[speed], shaping=args.shaping)
             paths.append((f"novel reach cup_1, {speed}", rep.hls, rep.rls))
-        figure = plot_latent_spaces(model, path=Path(args.figures) / "latent_spaces.png",
-                                    trajectories=paths)
-        record.setdefault("details", {})["figure"] = str(figure)
+        report["figure"] = str(plot_latent_spaces(
+            model, path=Path(args.figures) / "latent_spaces.png", trajectories=paths))
     if args.json:
-        print(json.dumps(record, indent=2))
+        print(json.dumps(report, indent=2))
     else:
-        print(format_table(record))
-        if args.figures is not None:
-            print(f"wrote {record['details']['figure']}")
-    return 0
+        _print_report(report)
+    failed = [c for c in report.get("checks", []) if not c["passed"]]
+    return 1 if args.check and failed else 0
+
+
+def _generalisation(model, args: argparse.Namespace) -> dict:
+    from imfo_runtime.demos.io import load_demos
+    from imfo_runtime.learning.evaluation import (
+        build_heldout_sets,
+        check_training_demos,
+        evaluate_generalisation,
+        protocol_checks,
+        speed_recognition,
+    )
+
+    train_demos = load_demos(args.train_demos)
+    check_training_demos(model, train_demos, source=str(args.train_demos))
+    heldout = build_heldout_sets(seed=args.seed, sets=tuple(args.sets),
+                                 displacements=tuple(args.displacements),
+                                 durations=tuple(args.durations), directions=args.directions)
+    methods = tuple(args.methods)
+    if args.check:  # the checks compare with replay and judge the checked method
+        methods += tuple(m for m in ("replay", args.check_method) if m not in methods)
+    result = evaluate_generalisation(model, list(heldout.cases), train_demos=train_demos,
+                                     methods=methods)
+    report = {"generalisation": result["rows"], "latent": result["latent"],
+              "dropped": list(heldout.dropped),
+              "grid": {"sets": list(args.sets), "displacements_m": list(args.displacements),
+                       "durations_s": list(args.durations), "directions": args.directions,
+                       "methods": list(methods), "cases": len(heldout.cases)},
+              "seconds": result["seconds"],
+              "speed_recognition": speed_recognition(model, seed=args.seed, sets=args.speed_sets,
+                                                     train_demos=train_demos)}
+    report["checks"] = protocol_checks(report, method=args.check_method)
+    return report
+
+
+def _print_report(report: dict) -> None:
+    from imfo_runtime.learning import format_table
+    from imfo_runtime.learning.evaluation import (
+        format_generalisation,
+        format_speed_recognition,
+    )
+
+    if "table" in report:
+        print(format_table(report["table"]))
+    if "generalisation" in report:
+        print()
+        print(format_generalisation(report["generalisation"]))
+        dropped = report["dropped"]
+        if dropped:
+            print(f"dropped (the JACO cannot reach the placement): {len(dropped)} cases")
+        for row in report["latent"]:
+            print(f"latent, {row['set']} {100 * row['displacement_m']:.0f} cm: human GPLVM "
+                  f"reconstruction {row['hls_reconstruction_mm']:.1f} mm RMS (nearest training "
+                  f"action {row['nearest_training_mm']:.1f} mm); robot decoding of G_T(HLS) "
+                  f"{row['rls_path_mm']:.1f} mm from the truth")
+        print()
+        print(format_speed_recognition(report["speed_recognition"]))
+        print()
+        for check in report["checks"]:
+            print(f"check {check['check']}: {'pass' if check['passed'] else 'FAIL'} "
+                  f"({check['detail']})")
+    if "figure" in report:
+        print(f"wrote {report['figure']}")

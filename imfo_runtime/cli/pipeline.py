@@ -1,7 +1,8 @@
 """`imfo run`: the main job, one pipeline of the other subcommands.
 
 demonstrations (generate, validate, summary, hand-path figure) -> train the IMFO model ->
-evaluate (Table I, Fig. 5) -> the tray-filling scenario. Each stage is the same subcommand a user
+evaluate (Table I, Fig. 5, the generalisation protocol on a reduced grid) -> the tray-filling
+scenario. Each stage is the same subcommand a user
 would type, so the pipeline holds no logic of its own and its output matches theirs.
 """
 
@@ -11,7 +12,7 @@ import argparse
 import time
 from pathlib import Path
 
-__all__ = ["pipeline_stages", "register"]
+__all__ = ["REDUCED_GRID", "pipeline_stages", "register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 _STAGES = ("demos", "train", "evaluate", "scenario")
+REDUCED_GRID = ("--sets", "same", "displaced", "durations", "combined", "--displacements", "0.1",
+                "--durations", "4", "16", "24", "--directions", "4")
+"""The generalisation grid of the main job (bench/generalisation.py runs the full one)."""
 
 
 def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: int | None,
@@ -61,7 +65,8 @@ def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: i
                   ["demos", "info", str(demos)]],
         "train": [train],
         "evaluate": [["evaluate", "--model", str(model), "--seed", str(eval_seed),
-                      "--figures", str(out / "figures")]],
+                      "--figures", str(out / "figures"), "--train-demos", str(demos),
+                      *REDUCED_GRID]],
         "scenario": [["scenario", "tray", "--reps", str(reps), "--seed", str(seed),
                       "--model", str(model), "--demos", str(demos),
                       "--plot", str(out / "tray_scenario.png")]],
