@@ -86,7 +86,8 @@ def score_trajectory(times: np.ndarray, joints: np.ndarray, *, truth_joints: np.
     Returns:
         ``{figure: value}`` for every name in :data:`FIGURES`.
     """
-    from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT, CONTINUOUS_JOINTS
+    from imfo_runtime.learning.reproduce import peak_speed_ratio
+    from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
     from imfo_runtime.robot.kinematics import grip_path
 
     times = np.asarray(times, dtype=np.float64)
@@ -99,14 +100,13 @@ def score_trajectory(times: np.ndarray, joints: np.ndarray, *, truth_joints: np.
     continuous = list(CONTINUOUS_JOINTS)
     delta[:, continuous] = (delta[:, continuous] + np.pi) % (2.0 * np.pi) - np.pi
     end_mm = 1000.0 * float(distance[-1])
-    speeds = np.abs(np.diff(joints, axis=0)) / np.diff(times)[:, None]
     return {
         "end_error_mm": end_mm,
         "path_rms_mm": 1000.0 * float(np.sqrt(np.mean(distance**2))),
         "joint_rms_pct": 100.0 * float(np.sqrt(np.mean((delta / ranges) ** 2))),
         "follow": None if displacement_m <= 0 else 1.0 - end_mm / (1000.0 * displacement_m),
         "duration_error_pct": 100.0 * abs(float(times[-1] - times[0]) - requested) / requested,
-        "peak_speed_ratio": float((speeds.max(axis=0) / ARM_SPEED_LIMIT).max()),
+        "peak_speed_ratio": peak_speed_ratio(times, joints)[0],
     }
 
 

@@ -109,6 +109,7 @@ def _check_grid(name: str, values: tuple[float, ...], low: float, high: float, u
 
 
 def _peak_ratio(action: Action) -> float:
+    # central differences, as the generator's own speed check (synth.check_joint_path)
     from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
 
     speed = np.abs(np.gradient(action.joints, action.times, axis=0)).max(axis=0)

@@ -150,11 +150,10 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
 
 
 def _peak_ratio(trajectory: Trajectory) -> float:
-    from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
+    from imfo_runtime.learning.reproduce import peak_speed_ratio
 
-    steps = np.diff(np.asarray(trajectory.times, dtype=np.float64))
-    speeds = np.abs(np.diff(np.asarray(trajectory.joints, dtype=np.float64), axis=0))
-    return float(((speeds / steps[:, None]).max(axis=0) / ARM_SPEED_LIMIT).max())
+    return peak_speed_ratio(np.asarray(trajectory.times, dtype=np.float64),
+                            np.asarray(trajectory.joints, dtype=np.float64))[0]
 
 
 def run_method(method: Method, request: MethodRequest) -> MethodResult:
@@ -163,7 +162,7 @@ def run_method(method: Method, request: MethodRequest) -> MethodResult:
         trajectory = method(request)
     except InputError as exc:
         return MethodResult(None, True, None, math.nan, str(exc))
-    ratio = _peak_ratio(trajectory)
+    ratio = first_ratio = _peak_ratio(trajectory)
     if ratio <= 1.0:
         return MethodResult(trajectory, False, None, ratio)
     duration, fastest = float(request.duration), None
@@ -179,5 +178,5 @@ def run_method(method: Method, request: MethodRequest) -> MethodResult:
             break
         if duration >= _MAX_DURATION:
             break
-    return MethodResult(trajectory, True, fastest, _peak_ratio(trajectory))
+    return MethodResult(trajectory, True, fastest, first_ratio)
 
