@@ -59,9 +59,9 @@ def load_has() -> tuple[np.ndarray, np.ndarray | None, str]:
         from imfo_runtime.demos.io import load_demos
 
         return load_demos(demos_file).has_matrix(), None, str(demos_file)
-    from imfo_runtime.learning.gplvm_toydata import toy_has_matrix
+    from imfo_runtime.learning.gplvm.toydata import toy_has_matrix
 
-    return toy_has_matrix(seed=0), None, "gplvm_toydata.toy_has_matrix(seed=0) (stand-in)"
+    return toy_has_matrix(seed=0), None, "gplvm.toydata.toy_has_matrix(seed=0) (stand-in)"
 
 
 def standardise(y: np.ndarray) -> np.ndarray:

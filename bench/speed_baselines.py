@@ -18,7 +18,7 @@ error = RMS joint error in % of each joint's demonstrated range, averaged over j
   forcing-term weights interpolated linearly in duration between the two bracketing versions;
 - imfo: ours, ``reproduce(model, normal human action, duration=d)`` (the human action is time
   modulated; the latent space recognises the action's demonstrations at each speed and they are
-  blended in log-duration, :mod:`imfo_runtime.learning.speed_blend`);
+  blended in log-duration, :mod:`imfo_runtime.learning.reproduction.speed_blend`);
 - imfo_decoder: the same with ``shaping="decoder"`` (the paper's path: the GP decoder's output
   along the projected latent trajectory gives the shape);
 - imfo_human_at_d (reference): ours given the human demonstrating at d.

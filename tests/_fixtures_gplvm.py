@@ -14,7 +14,7 @@ SMALL_STEPS = 100
 @pytest.fixture(scope="session")
 def gplvm_data() -> np.ndarray:
     """300 frames: two actions per speed group, 50 frames each, two grasp ids."""
-    from imfo_runtime.learning.gplvm_toydata import toy_has_matrix
+    from imfo_runtime.learning.gplvm.toydata import toy_has_matrix
 
     return toy_has_matrix(seed=3, actions_per_speed=2, frames=50)
 

@@ -8,7 +8,6 @@ import pytest
 from _fixtures_gplvm import SMALL_STEPS
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning import gplvm_project
 from imfo_runtime.learning.gplvm import (
     GPLVM,
     decode_latent,
@@ -21,6 +20,7 @@ from imfo_runtime.learning.gplvm import (
     project_to_latent,
     reconstruction_rmse,
 )
+from imfo_runtime.learning.gplvm import project as projection
 
 
 def test_import_switches_on_float64():
@@ -91,17 +91,17 @@ def test_exact_trainer_without_init_model_runs_a_sparse_warmup(gplvm_data):
     assert fit.warmup.steps == 25 and fit.steps == 2
     assert fit.final_loss < gplvm_nll(fit.warmup.model, objective="exact")
     # the warm-up gets at least EXACT_WARMUP_INDUCING inducing points (here: every frame)
-    from imfo_runtime.learning.gplvm_fit import EXACT_WARMUP_INDUCING
+    from imfo_runtime.learning.gplvm.fit import EXACT_WARMUP_INDUCING
 
     expected = min(EXACT_WARMUP_INDUCING, len(gplvm_data))
     assert np.shape(fit.warmup.model.inducing) == (expected, 2)
 
 
 def test_sparse_fit_runs_coarse_to_fine_on_large_data(gplvm_data, monkeypatch):
-    from imfo_runtime.learning import gplvm_fit
+    from imfo_runtime.learning.gplvm import fit as fit_module
 
-    monkeypatch.setattr(gplvm_fit, "COARSE_MIN_FRAMES", 200)
-    monkeypatch.setattr(gplvm_fit, "COARSE_FRAMES", 100)
+    monkeypatch.setattr(fit_module, "COARSE_MIN_FRAMES", 200)
+    monkeypatch.setattr(fit_module, "COARSE_FRAMES", 100)
     seen = []
     fit = fit_gplvm(
         gplvm_data,
@@ -166,7 +166,7 @@ def test_projection_does_not_worsen_the_predictive_likelihood(gplvm_data, sparse
     projected = project_to_latent(model, frames)
 
     def objective(points):
-        mean, variance = gplvm_project.predict_standardised(model, jnp.asarray(points))
+        mean, variance = projection.predict_standardised(model, jnp.asarray(points))
         total = np.asarray(variance) + float(np.exp(model.kernel.log_noise_variance))
         return 5.5 * np.log(total) + 0.5 * np.sum((standardised - np.asarray(mean)) ** 2, 1) / total
 
@@ -187,12 +187,12 @@ def test_projection_of_perturbed_frames_stays_close(gplvm_data, sparse_fit):
 def test_projection_compiles_once_per_shape(gplvm_data, sparse_fit):
     model = sparse_fit.model
     project_to_latent(model, gplvm_data[:40])
-    traces = gplvm_project.PROJECTION_TRACES["count"]
+    traces = projection.PROJECTION_TRACES["count"]
     project_to_latent(model, gplvm_data[40:80] + 0.001)
     project_to_latent(model, gplvm_data[80:120], smooth=3.0)
-    assert gplvm_project.PROJECTION_TRACES["count"] == traces
+    assert projection.PROJECTION_TRACES["count"] == traces
     project_to_latent(model, gplvm_data[:41])
-    assert gplvm_project.PROJECTION_TRACES["count"] == traces + 1
+    assert projection.PROJECTION_TRACES["count"] == traces + 1
 
 
 def test_smoothing_shortens_the_latent_trajectory(gplvm_data, sparse_fit):
@@ -221,7 +221,7 @@ def test_decoding_training_latents_reconstructs_the_data(gplvm_data, sparse_fit,
 
 
 def test_exact_model_local_variance_is_a_tight_upper_bound(exact_fit):
-    from imfo_runtime.learning.gplvm_kernel import ard_rbf
+    from imfo_runtime.learning.gplvm.kernel import ard_rbf
 
     model = exact_fit.model
     rng = np.random.default_rng(2)
@@ -304,7 +304,7 @@ def test_alternative_optimisers_reduce_the_bound(gplvm_data, optimiser):
 
 
 def test_blas_thread_limit_is_scoped():
-    from imfo_runtime.learning.gplvm_blas import _openblas, blas_threads
+    from imfo_runtime.learning.gplvm.blas import _openblas, blas_threads
 
     library = _openblas()
     assert library is not None  # the venv's scipy ships OpenBLAS

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import imfo_runtime.learning.gplvm  # noqa: F401  (switches on float64)
-from imfo_runtime.learning.gplvm_lbfgs import lbfgs_init, lbfgs_update
+from imfo_runtime.learning.gplvm.lbfgs import lbfgs_init, lbfgs_update
 
 
 def _minimise(function, start, steps):

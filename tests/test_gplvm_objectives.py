@@ -11,13 +11,13 @@ from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 import imfo_runtime.learning.gplvm  # noqa: F401  (switches on float64)
-from imfo_runtime.learning.gplvm_kernel import (
+from imfo_runtime.learning.gplvm.kernel import (
     SQUARED_DISTANCE_CUTOFF,
     KernelParams,
     ard_rbf,
     init_kernel_params,
 )
-from imfo_runtime.learning.gplvm_objectives import (
+from imfo_runtime.learning.gplvm.objectives import (
     EXACT_JITTER,
     INDUCING_JITTER,
     GPLVMParams,
@@ -116,7 +116,7 @@ def test_sparse_bound_is_tight_when_inducing_inputs_are_the_latents():
 
 
 def test_kernel_hand_written_gradient_matches_autodiff():
-    from imfo_runtime.learning.gplvm_kernel import ard_rbf_reverse
+    from imfo_runtime.learning.gplvm.kernel import ard_rbf_reverse
 
     params, _ = _problem(5)
     rng = np.random.default_rng(5)
@@ -144,7 +144,7 @@ def test_kernel_is_symmetric_and_flushes_tiny_values_to_zero():
 
 
 def test_exact_nll_is_nan_not_crash_for_an_indefinite_covariance():
-    from imfo_runtime.learning.gplvm_objectives import exact_nll_from_covariance
+    from imfo_runtime.learning.gplvm.objectives import exact_nll_from_covariance
 
     bad = -jnp.eye(5)
     assert np.isnan(float(exact_nll_from_covariance(bad, jnp.ones((5, 2)))))

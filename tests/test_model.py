@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -18,6 +21,7 @@ from imfo_runtime.learning.model import (
     save_model,
     train_imfo,
 )
+from imfo_runtime.learning.reproduction import reproduce
 from imfo_runtime.learning.serialization import HEADER_KEY, read_archive, write_archive
 
 
@@ -57,8 +61,8 @@ def test_save_load_round_trip(small_imfo_model, small_imfo_model_path, learning_
     assert loaded.projection == small_imfo_model.projection
     assert loaded.report == small_imfo_model.report
     action = learning_demos.actions[4]
-    a = small_imfo_model.reproduce(action, duration=8.0)
-    b = loaded.reproduce(action, duration=8.0)
+    a = reproduce(small_imfo_model, action, duration=8.0)
+    b = reproduce(loaded, action, duration=8.0)
     np.testing.assert_array_equal(a.joints, b.joints)
     np.testing.assert_array_equal(a.times, b.times)
 
@@ -185,3 +189,27 @@ def test_separate_latent_layouts_train_and_report_g_t(learning_demos, layout):
     # two separately fitted latent spaces only agree up to a residual
     assert model.report["association_residual_rms"] > 1e-6
     assert not np.array_equal(model.hls, model.rls)
+
+
+def test_importing_the_model_does_not_load_reproduction():
+    # one direction only: reproduction imports the model (for types), never the other way round
+    code = ("import sys, imfo_runtime.learning.model; "
+            "loaded = sorted(m for m in sys.modules "
+            "if m.startswith('imfo_runtime.learning.reproduction')); "
+            "assert not loaded, loaded")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize("name", ["blas", "evaluate", "fit", "kernel", "lbfgs", "model",
+                                  "objectives", "project", "toydata", "trainers"])
+def test_gplvm_modules_live_only_in_the_gplvm_package(name):
+    assert importlib.util.find_spec(f"imfo_runtime.learning.gplvm_{name}") is None
+    assert importlib.util.find_spec(f"imfo_runtime.learning.gplvm.{name}") is not None
+
+
+@pytest.mark.parametrize("name", ["reproduce", "speed_blend"])
+def test_reproduction_modules_live_only_in_the_reproduction_package(name):
+    assert importlib.util.find_spec(f"imfo_runtime.learning.{name}") is None
+    assert importlib.util.find_spec(f"imfo_runtime.learning.reproduction.{name}") is not None

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning import trajectory_projection
-from imfo_runtime.learning.reproduce import (
+from imfo_runtime.learning.reproduction import (
     SHAPINGS,
     peak_speed_ratio,
     rectify_timing,

@@ -9,11 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.reproduce import reproduce
-from imfo_runtime.learning.speed_blend import (
+from imfo_runtime.learning.reproduction import (
     blend_demonstrations,
     demonstration_bank,
     log_duration_weights,
+    reproduce,
 )
 
 
@@ -102,7 +102,7 @@ def test_between_speeds_the_joints_are_the_weighted_demonstrations(small_imfo_mo
 def test_the_decoder_shaping_is_the_papers_path(small_imfo_model, learning_demos):
     action = learning_demos.actions[12]
     blended = reproduce(small_imfo_model, action, duration=7.5)
-    decoded = small_imfo_model.reproduce(action, duration=7.5, shaping="decoder")
+    decoded = reproduce(small_imfo_model, action, duration=7.5, shaping="decoder")
     assert decoded.shaping == "decoder" and decoded.blend_actions == ()
     np.testing.assert_array_equal(decoded.hls, blended.hls)  # same latent trajectory
     assert decoded.decoded_duration == blended.decoded_duration

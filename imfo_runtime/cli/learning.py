@@ -145,7 +145,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.figures is not None:
         from imfo_runtime.figures_latent import plot_latent_spaces
         from imfo_runtime.learning.evaluation import novel_actions
-        from imfo_runtime.learning.reproduce import reproduce
+        from imfo_runtime.learning.reproduction import reproduce
 
         entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
         paths = []

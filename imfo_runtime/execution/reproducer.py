@@ -4,7 +4,8 @@ The executor needs one thing of the learning side: "this action, of this kind on
 exactly this duration". :class:`Reproducer` is that callable; :class:`LatentReproducer` (the
 default) answers it as the paper's Section 3.3 does — the demonstrated human action of that kind
 and object is time-modulated to the requested duration, projected to HLS, mapped to RLS and
-unfolded to RAS by :func:`imfo_runtime.learning.reproduce`. Tests may pass any other callable.
+unfolded to RAS by :func:`imfo_runtime.learning.reproduction.reproduce`. Tests may pass any other
+callable.
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ class LatentReproducer:
         """
         key = (step.kind, step.target)
         if key not in self._fastest:
-            from imfo_runtime.learning.reproduce import MIN_DURATION, fastest_feasible_duration
+            from imfo_runtime.learning.reproduction import MIN_DURATION, fastest_feasible_duration
 
             start = max(float(MIN_DURATION), self._shortest.get(step.kind, float(MIN_DURATION)))
             self._fastest[key] = float(fastest_feasible_duration(
@@ -134,7 +135,7 @@ class LatentReproducer:
 
     def __call__(self, step: ActionStep, duration: float) -> Any:
         """Reproduce ``step`` at ``duration`` seconds (slower if the JACO cannot go that fast)."""
-        from imfo_runtime.learning.reproduce import reproduce
+        from imfo_runtime.learning.reproduction import reproduce
 
         action = self.reference_action(step)
         try:

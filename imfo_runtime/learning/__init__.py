@@ -1,6 +1,12 @@
 """Learning: GPLVMs (HAS -> HLS, RAS -> RLS), G_T, INV_Tr, the IMFO model, reproduction, Table I.
 
-Importing this package switches JAX to float64 (``imfo_runtime.learning.gplvm`` is imported first).
+Importing this package switches JAX to float64 (the ``imfo_runtime.learning.gplvm`` package is
+imported first).
+
+The names from :mod:`imfo_runtime.learning.reproduction` and :mod:`imfo_runtime.learning.evaluation`
+(which imports reproduction) are re-exported lazily, on first access: every import of
+``imfo_runtime.learning.model`` runs this package first, and the model must not load
+reproduction (reproduction depends on the model, never the other way round).
 """
 
 from imfo_runtime.learning.gplvm import (  # noqa: I001  (gplvm first: it enables jax x64)
@@ -10,6 +16,10 @@ from imfo_runtime.learning.gplvm import (  # noqa: I001  (gplvm first: it enable
     fit_gplvm,
     project_to_latent,
 )
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from imfo_runtime.learning.association import (
     Association,
     apply_association,
@@ -17,7 +27,6 @@ from imfo_runtime.learning.association import (
     fit_association_icp,
     invert_association,
 )
-from imfo_runtime.learning.evaluation import evaluate_model, format_table, novel_actions
 from imfo_runtime.learning.inverse import InverseMap, fit_inverse_map, inverse_map
 from imfo_runtime.learning.metrics import (
     PAPER_TABLE_I,
@@ -34,13 +43,25 @@ from imfo_runtime.learning.model import (
     save_model,
     train_imfo,
 )
-from imfo_runtime.learning.reproduce import (
-    Reproduction,
-    fastest_feasible_duration,
-    reproduce,
-    time_modulate,
-)
-from imfo_runtime.learning.speed_blend import SpeedBlend, blend_demonstrations
+
+if TYPE_CHECKING:
+    from imfo_runtime.learning.evaluation import evaluate_model, format_table, novel_actions
+    from imfo_runtime.learning.reproduction import (
+        Reproduction,
+        SpeedBlend,
+        blend_demonstrations,
+        fastest_feasible_duration,
+        reproduce,
+        time_modulate,
+    )
+
+_LAZY = {
+    **dict.fromkeys(("evaluate_model", "format_table", "novel_actions"),
+                    "imfo_runtime.learning.evaluation"),
+    **dict.fromkeys(("Reproduction", "SpeedBlend", "blend_demonstrations",
+                     "fastest_feasible_duration", "reproduce", "time_modulate"),
+                    "imfo_runtime.learning.reproduction"),
+}
 
 __all__ = [
     "DURATION_COLUMNS",
@@ -77,3 +98,17 @@ __all__ = [
     "timing_error",
     "train_imfo",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    if name in ("evaluation", "reproduction"):
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

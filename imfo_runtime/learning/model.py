@@ -46,6 +46,8 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import Association, apply_association, fit_association
 from imfo_runtime.learning.gplvm import (
     GPLVM,
+    GPLVMParams,
+    build_gplvm,
     fit_gplvm,
     gplvm_from_arrays,
     gplvm_to_arrays,
@@ -53,11 +55,8 @@ from imfo_runtime.learning.gplvm import (
     project_to_latent,
     reconstruction_rmse,
 )
-from imfo_runtime.learning.gplvm_model import build_gplvm
-from imfo_runtime.learning.gplvm_objectives import GPLVMParams
 from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduce import Reproduction, reproduce
 from imfo_runtime.learning.serialization import read_archive, write_archive
 from imfo_runtime.learning.trajectory_projection import (
     TrajectoryBank,
@@ -73,10 +72,8 @@ __all__ = [
     "human_features",
     "IMFOModel",
     "ProjectionConfig",
-    "Reproduction",
     "TrainProgress",
     "load_model",
-    "reproduce",
     "save_model",
     "train_imfo",
 ]
@@ -161,7 +158,8 @@ class IMFOModel:
         train_action_ids: (N,) action id of every training frame.
         hand_spread: total variance (m^2) of the training hand positions (E_EF's normaliser).
         durations: per speed, (mean, min, max) training duration (s).
-        projection: how :func:`reproduce` projects a human action into HLS.
+        projection: how :func:`~imfo_runtime.learning.reproduction.reproduce` projects a human
+            action into HLS.
         hls_loss_history, rls_loss_history: the two fits' objective per step.
         report: JSON-able training report (trainer, seed, losses, choices); saved.
         timings: wall-clock seconds of the training stages (not saved: a file depends only on
@@ -229,11 +227,6 @@ class IMFOModel:
     def rls(self) -> np.ndarray:
         """(N, q) training latents of the robot GPLVM."""
         return np.asarray(self.rls_model.latent)
-
-    def reproduce(self, human_action: Any, *, duration: float | None = None,
-                  shaping: Literal["blend", "decoder"] = "blend") -> Reproduction:
-        """Shorthand for :func:`reproduce`."""
-        return reproduce(self, human_action, duration=duration, shaping=shaping)
 
 
 def _frame_labels(demos: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -308,8 +301,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
         inverse_method: "auto" (the error on the perturbed demonstrations' reproduction path
             decides, see :func:`~imfo_runtime.learning.inverse.choose_inverse`), "rbf" or
             "decoder".
-        projection: how :func:`reproduce` projects human actions (default
-            :class:`ProjectionConfig`).
+        projection: how :func:`~imfo_runtime.learning.reproduction.reproduce` projects human
+            actions (default :class:`ProjectionConfig`).
         duration_columns: duration columns appended to HAS for the human GPLVM (0: HAS only;
             see :func:`human_features`).
         callback: ``callback(stage, steps_done, steps_total, loss)`` during the fits; stage is

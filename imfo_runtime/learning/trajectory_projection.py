@@ -32,9 +32,7 @@ import optax
 from jaxtyping import Array, Float
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.gplvm import GPLVM
-from imfo_runtime.learning.gplvm_kernel import noise_variance
-from imfo_runtime.learning.gplvm_project import predict_standardised
+from imfo_runtime.learning.gplvm import GPLVM, noise_variance, predict_standardised
 
 __all__ = [
     "PROJECTION_TRACES",

@@ -123,8 +123,7 @@ def protocol_checks(report: dict[str, Any], *, method: str) -> list[dict[str, An
 def _rebuilt(gplvm: Any, latent: np.ndarray) -> Any:
     import jax.numpy as jnp
 
-    from imfo_runtime.learning.gplvm_model import build_gplvm
-    from imfo_runtime.learning.gplvm_objectives import GPLVMParams
+    from imfo_runtime.learning.gplvm import GPLVMParams, build_gplvm
 
     params = GPLVMParams(jnp.asarray(latent), gplvm.kernel, gplvm.inducing)
     return build_gplvm(params, gplvm.data, data_mean=gplvm.data_mean, data_std=gplvm.data_std)

@@ -86,7 +86,7 @@ def score_trajectory(times: np.ndarray, joints: np.ndarray, *, truth_joints: np.
     Returns:
         ``{figure: value}`` for every name in :data:`FIGURES`.
     """
-    from imfo_runtime.learning.reproduce import peak_speed_ratio
+    from imfo_runtime.learning.reproduction import peak_speed_ratio
     from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
     from imfo_runtime.robot.kinematics import grip_path
 

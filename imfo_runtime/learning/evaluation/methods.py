@@ -6,11 +6,11 @@ information: the trained model and/or the training demonstrations. None sees the
 robot trajectory (the ground truth). The harness, not the method, applies one feasibility rule
 to all of them (:func:`run_method`): a trajectory faster than the JACO's joint speed limits is a
 refusal, and the fastest feasible duration is searched by asking the method again at longer
-durations, the way :func:`~imfo_runtime.learning.reproduce.fastest_feasible_duration` does.
+durations, the way :func:`~imfo_runtime.learning.reproduction.fastest_feasible_duration` does.
 
 Methods (:data:`METHOD_NAMES`):
 
-- ``blend``, ``decoder``: ours, :func:`~imfo_runtime.learning.reproduce.reproduce` with that
+- ``blend``, ``decoder``: ours, :func:`~imfo_runtime.learning.reproduction.reproduce` with that
   shaping (``blend`` is the default of ``reproduce()``);
 - ``replay``, ``retarget``, ``dmp``, ``promp``: the baselines of
   :mod:`imfo_runtime.learning.evaluation.baselines`.
@@ -116,7 +116,7 @@ def check_method_names(names: object) -> tuple[str, ...]:
 
 
 def _ours(model: IMFOModel, shaping: str) -> Method:
-    from imfo_runtime.learning.reproduce import reproduce
+    from imfo_runtime.learning.reproduction import reproduce
 
     def method(request: MethodRequest) -> Trajectory:
         result = reproduce(model, request.has, duration=request.duration, check_speed=False,
@@ -150,7 +150,7 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
 
 
 def _peak_ratio(trajectory: Trajectory) -> float:
-    from imfo_runtime.learning.reproduce import peak_speed_ratio
+    from imfo_runtime.learning.reproduction import peak_speed_ratio
 
     return peak_speed_ratio(np.asarray(trajectory.times, dtype=np.float64),
                             np.asarray(trajectory.joints, dtype=np.float64))[0]

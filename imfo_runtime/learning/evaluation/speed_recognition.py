@@ -40,8 +40,7 @@ from imfo_runtime.learning.evaluation.table_one import (
     novel_actions,
     speed_separation,
 )
-from imfo_runtime.learning.gplvm import GPLVM, project_to_latent
-from imfo_runtime.learning.gplvm_kernel import noise_variance
+from imfo_runtime.learning.gplvm import GPLVM, noise_variance, project_to_latent
 from imfo_runtime.learning.model import IMFOModel
 
 __all__ = ["format_speed_recognition", "speed_recognition"]

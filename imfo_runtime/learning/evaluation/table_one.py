@@ -10,7 +10,7 @@ Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
 2. M perturbed versions of each (action, speed): smooth random offsets of the nine joint-centre
    coordinates (Gaussian-filtered white noise, each joint centre's offset scaled to
    ``perturbation_rms`` metres RMS), timestamps and grasp id untouched.
-3. Each perturbed action is reproduced with :func:`~imfo_runtime.learning.reproduce.reproduce`
+3. Each perturbed action is reproduced with :func:`~imfo_runtime.learning.reproduction.reproduce`
    (no requested duration: the robot's execution time is the decoded one). The speed-limit
    check is off here (a metric needs every reproduction); the fraction of reproductions whose
    joint speeds would exceed the JACO's limits is reported in ``details``.
@@ -47,7 +47,7 @@ from imfo_runtime.learning.metrics import (
 )
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduce import reproduce
+from imfo_runtime.learning.reproduction import reproduce
 
 __all__ = [
     "METRIC_NAMES",
@@ -224,7 +224,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         frames: frames per novel action.
         knn_k: neighbours of the speed classifier.
         speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
-        shaping: how :func:`~imfo_runtime.learning.reproduce.reproduce` forms the joints
+        shaping: how :func:`~imfo_runtime.learning.reproduction.reproduce` forms the joints
             ("blend", the default, or "decoder", the paper's path; reproduce() refuses others).
 
     Returns:

@@ -1,20 +1,20 @@
 """GPLVM public API: fit, project (data -> latent), decode (latent -> data), objective values.
 
-Importing this module switches JAX to float64 (`jax_enable_x64`): the exact model's Cholesky of an
-N x N covariance with a small noise variance needs it, and it must hold before any array is made,
-whoever imports first.
+Importing this package (or any of its modules: the package runs first) switches JAX to float64
+(`jax_enable_x64`): the exact model's Cholesky of an N x N covariance with a small noise variance
+needs it, and it must hold before any array is made, whoever imports first.
 
-The public functions run with scipy's OpenBLAS limited to one thread (see `gplvm_blas`: its
+The public functions run with scipy's OpenBLAS limited to one thread (see `blas`: its
 worker threads otherwise fight XLA's for the two cores, 10x slower), except the exact model's
 host-side N x N factorisation, which uses every core.
 
-Paper Sec. 3.1.2 and Algorithm 1. Modules: `gplvm_kernel` (ARD RBF), `gplvm_objectives` (exact
+Paper Sec. 3.1.2 and Algorithm 1. Modules: `kernel` (ARD RBF), `objectives` (exact
 marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions and constants),
-`gplvm_lbfgs` (compact L-BFGS), `gplvm_trainers` (exact / sparse / Algorithm 1), `gplvm_fit`
-(stages and the loop), `gplvm_model` (the pytree and its cached decode factors), `gplvm_project`
-(projection and decoding), `gplvm_evaluate` (objective values), `gplvm_blas` (BLAS threads).
+`lbfgs` (compact L-BFGS), `trainers` (exact / sparse / Algorithm 1), `fit`
+(stages and the loop), `model` (the pytree and its cached decode factors), `project`
+(projection and decoding), `evaluate` (objective values), `blas` (BLAS threads), `toydata`
+(stand-in data for tests and benchmarks).
 """
-
 from __future__ import annotations
 
 import jax
@@ -28,9 +28,9 @@ import numpy as np  # noqa: E402
 from jaxtyping import Float  # noqa: E402
 
 from imfo_runtime.errors import InputError  # noqa: E402
-from imfo_runtime.learning.gplvm_blas import blas_threads  # noqa: E402
-from imfo_runtime.learning.gplvm_evaluate import gplvm_nll, reconstruction_rmse  # noqa: E402
-from imfo_runtime.learning.gplvm_fit import (  # noqa: E402
+from imfo_runtime.learning.gplvm.blas import blas_threads  # noqa: E402
+from imfo_runtime.learning.gplvm.evaluate import gplvm_nll, reconstruction_rmse  # noqa: E402
+from imfo_runtime.learning.gplvm.fit import (  # noqa: E402
     DEFAULT_OPTIMISER,
     DEFAULT_STEPS,
     DEFAULT_WARMUP_STEPS,
@@ -40,14 +40,17 @@ from imfo_runtime.learning.gplvm_fit import (  # noqa: E402
     pca_latent,
     planned_steps,
 )
-from imfo_runtime.learning.gplvm_kernel import KernelParams  # noqa: E402
-from imfo_runtime.learning.gplvm_model import (  # noqa: E402
+from imfo_runtime.learning.gplvm.kernel import KernelParams, noise_variance  # noqa: E402
+from imfo_runtime.learning.gplvm.model import (  # noqa: E402
     GPLVM,
+    build_gplvm,
     gplvm_from_arrays,
     gplvm_to_arrays,
 )
-from imfo_runtime.learning.gplvm_project import (  # noqa: E402
+from imfo_runtime.learning.gplvm.objectives import GPLVMParams  # noqa: E402
+from imfo_runtime.learning.gplvm.project import (  # noqa: E402
     decode_standardised,
+    predict_standardised,
     project_standardised,
 )
 
@@ -64,6 +67,10 @@ __all__ = [
     "pca_latent",
     "gplvm_to_arrays",
     "gplvm_from_arrays",
+    "GPLVMParams",
+    "build_gplvm",
+    "noise_variance",
+    "predict_standardised",
     "DEFAULT_STEPS",
     "DEFAULT_WARMUP_STEPS",
     "DEFAULT_OPTIMISER",
@@ -112,7 +119,7 @@ def decode_latent(
     """GP posterior mean (original units) and variance of f (standardised units) at latent points.
 
     The variance is the model's confidence in a decoded frame (shared by all columns); for exact
-    models it is conditioned on the nearest training latents (see `gplvm_model`).
+    models it is conditioned on the nearest training latents (see `model`).
     """
     points = _validate_frames(model, x, name="x", columns=int(model.latent.shape[1]))
     mean, variance = decode_standardised(model, jnp.asarray(points))

@@ -22,8 +22,8 @@ import numpy as np
 from jax.scipy.linalg import solve_triangular
 from jaxtyping import Array, Float, Int
 
-from imfo_runtime.learning.gplvm_kernel import KernelParams
-from imfo_runtime.learning.gplvm_objectives import (
+from imfo_runtime.learning.gplvm.kernel import KernelParams
+from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
     _logdet_alpha,
     exact_covariance,

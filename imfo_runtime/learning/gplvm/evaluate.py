@@ -7,14 +7,14 @@ from typing import Literal
 import jax.numpy as jnp
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.gplvm_blas import blas_threads
-from imfo_runtime.learning.gplvm_model import GPLVM, gplvm_params
-from imfo_runtime.learning.gplvm_objectives import (
+from imfo_runtime.learning.gplvm.blas import blas_threads
+from imfo_runtime.learning.gplvm.model import GPLVM, gplvm_params
+from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
     exact_negative_log_likelihood,
     sparse_negative_bound,
 )
-from imfo_runtime.learning.gplvm_project import predict_standardised
+from imfo_runtime.learning.gplvm.project import predict_standardised
 
 __all__ = ["gplvm_nll", "reconstruction_rmse"]
 

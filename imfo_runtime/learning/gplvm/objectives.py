@@ -27,8 +27,8 @@ from jax.scipy.linalg import solve_triangular
 from jaxtyping import Array, Float
 from scipy.linalg import lapack
 
-from imfo_runtime.learning.gplvm_blas import all_cores, blas_threads
-from imfo_runtime.learning.gplvm_kernel import (
+from imfo_runtime.learning.gplvm.blas import all_cores, blas_threads
+from imfo_runtime.learning.gplvm.kernel import (
     KernelParams,
     ard_rbf_reverse,
     noise_variance,

@@ -20,12 +20,12 @@ import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 from jaxtyping import Array, Float, Int
 
-from imfo_runtime.learning.gplvm_kernel import (
+from imfo_runtime.learning.gplvm.kernel import (
     ard_rbf,
     noise_variance,
     signal_variance,
 )
-from imfo_runtime.learning.gplvm_model import GPLVM
+from imfo_runtime.learning.gplvm.model import GPLVM
 
 __all__ = [
     "predict_standardised",

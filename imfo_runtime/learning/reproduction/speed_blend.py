@@ -37,6 +37,7 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import apply_association
+from imfo_runtime.learning.reproduction.timing import time_modulate
 from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
 
 if TYPE_CHECKING:
@@ -145,8 +146,6 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
         (K,) bank rows (classes by increasing mean duration: high, normal, low) and (K,) mean
         RLS distances.
     """
-    from imfo_runtime.learning.reproduce import time_modulate
-
     bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
     rows, distances = [], []
     for speed in sorted(model.durations, key=lambda name: model.durations[name][0]):

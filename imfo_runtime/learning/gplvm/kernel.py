@@ -1,8 +1,9 @@
 """ARD squared-exponential (RBF) kernel with Gaussian noise: the GPLVM's covariance (the paper's beta).
 
 Parameters are kept in log space so that every optimiser step stays in the valid (positive) region.
-Every GPLVM module imports this one, so float64 is switched on here as well as in the facade
-(`imfo_runtime.learning.gplvm`): whichever module is imported first, the Cholesky runs in float64.
+Every GPLVM module imports this one, so float64 is switched on here as well as in the package
+(`imfo_runtime.learning.gplvm`, whose `__init__` runs before any of its modules): the Cholesky
+runs in float64 whichever module is imported first.
 """
 
 from __future__ import annotations

@@ -29,9 +29,9 @@
 ``shaping`` picks where the commanded joints come from. "decoder" is the paper's path above
 (steps 4-5 give the joints and their timing). "blend" (the default) keeps steps 1-4 for the latent
 trajectories, their confidence and the decoded duration, and takes the joints and their timing
-from :mod:`imfo_runtime.learning.speed_blend`: the demonstrations the latent space recognises at
-each demonstrated speed, blended in log-duration at the shape duration (their timestamps,
-rectified and rescaled as in step 5, are the timing). On the speed baselines' data it errs 0.23 %
+from :mod:`imfo_runtime.learning.reproduction.speed_blend`: the demonstrations the latent space
+recognises at each demonstrated speed, blended in log-duration at the shape duration (their
+timestamps, rectified and rescaled as in step 5, are the timing). On the speed baselines' data it errs 0.23 %
 of the joint range against the decoder's 0.71 % and a DMP with interpolated weights' 0.28 %
 (docs/metrics.md, "Speed baselines").
 """
@@ -39,7 +39,6 @@ of the joint range against the decoder's 0.71 % and a DMP with interpolated weig
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
@@ -49,36 +48,31 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.inverse import inverse_map
-from imfo_runtime.learning.speed_blend import blend_demonstrations
-from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
+from imfo_runtime.learning.reproduction.speed_blend import blend_demonstrations
+from imfo_runtime.learning.reproduction.timing import (
+    JOINT_SMOOTHING,
+    MAX_DURATION,
+    MIN_DURATION,
+    TIME_SMOOTHING,
+    peak_speed_ratio,
+    rectify_timing,
+    smooth_along,
+    time_modulate,
+)
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import Action
     from imfo_runtime.learning.model import IMFOModel
 
 __all__ = [
-    "MAX_DURATION",
-    "MIN_DURATION",
-    "MIN_STEP_FRACTION",
     "Reproduction",
     "SHAPINGS",
     "fastest_feasible_duration",
-    "peak_speed_ratio",
-    "rectify_timing",
     "reproduce",
     "shape_duration",
-    "smooth_along",
-    "time_modulate",
 ]
 
-MIN_DURATION, MAX_DURATION = 1.0, 60.0
-"""Durations (s) reproduce() accepts at all; the JACO's speed limits usually bind first."""
-MIN_STEP_FRACTION = 0.25
-"""Smallest time step of a rectified timeline, as a fraction of its mean step."""
-JOINT_SMOOTHING = 300.0
-"""Whittaker weight (second differences) for the decoded joints, per 100 frames."""
-TIME_SMOOTHING = 1000.0
-"""Whittaker weight (second differences) for the decoded timestamps, per 100 frames."""
 SHAPINGS = ("blend", "decoder")
 """Where a reproduction's joints come from (see the module docstring)."""
 _HAS_TIME, _RAS_TIME, _RAS_GRASP = 10, 7, 6
@@ -142,65 +136,6 @@ def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
         frame = int(np.argmax(steps <= 0)) + 1
         raise InputError(f"human_action: timestamp at frame {frame} is not after the one before")
     return has
-
-
-@lru_cache(maxsize=16)
-def _smoother(frames: int, weight: float) -> np.ndarray:
-    second = np.diff(np.eye(frames), n=2, axis=0)
-    return np.linalg.inv(np.eye(frames) + weight * second.T @ second)
-
-
-def smooth_along(values: Float[np.ndarray, "T ..."], weight_per_100: float) -> np.ndarray:
-    """Whittaker smoothing along axis 0: argmin |z - y|^2 + w |D2 z|^2, w scaled as (T/100)^4
-    so that the same weight smooths over the same fraction of the action at any frame count."""
-    values = np.asarray(values, dtype=np.float64)
-    frames = values.shape[0]
-    if frames < 3 or weight_per_100 <= 0:
-        return values
-    weight = float(weight_per_100) * (frames / 100.0) ** 4
-    return _smoother(frames, weight) @ values
-
-
-def time_modulate(has: Float[np.ndarray, "T 11"], duration: float) -> np.ndarray:
-    """The same HAS frames with the timestamp column rescaled to run from 0 to ``duration``."""
-    has = np.array(has, dtype=np.float64, copy=True)
-    times = has[:, _HAS_TIME] - has[0, _HAS_TIME]
-    has[:, _HAS_TIME] = times * (duration / times[-1])
-    return has
-
-
-def rectify_timing(decoded: Float[np.ndarray, " T"], duration: float, *,
-                   min_step_fraction: float = MIN_STEP_FRACTION) -> tuple[np.ndarray, float, int]:
-    """Strictly increasing times spanning [0, duration] from a decoded timestamp column.
-
-    Every step is raised to at least ``min_step_fraction`` of the mean decoded step (a fold-back
-    or plateau becomes a short forward step), then the timeline is rescaled affinely.
-
-    Returns:
-        (times, decoded span in s, number of steps raised).
-    """
-    decoded = np.asarray(decoded, dtype=np.float64)
-    span = float(decoded[-1] - decoded[0])
-    count = len(decoded) - 1
-    steps = np.diff(decoded)
-    # The floor scales with the decoded progression (never with a span that round-off or a
-    # fold-back has shrunk to ~0), so the rescaled steps stay far above float resolution.
-    progression = max(span, float(np.sum(np.maximum(steps, 0.0))))
-    floor = min_step_fraction * (progression if progression > 0 else duration) / count
-    raised = int(np.sum(steps < floor))
-    steps = np.maximum(steps, floor)
-    times = np.concatenate([[0.0], np.cumsum(steps)])
-    times *= duration / times[-1]
-    return times, span, raised
-
-
-def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
-                     ) -> tuple[float, int]:
-    """Largest |dq/dt| / limit over frames and joints (finite differences), and its joint."""
-    speeds = np.abs(np.diff(joints, axis=0)) / np.diff(times)[:, None]
-    ratios = speeds.max(axis=0) / ARM_SPEED_LIMIT
-    joint = int(np.argmax(ratios))
-    return float(ratios[joint]), joint
 
 
 def shape_duration(model: IMFOModel, duration: float) -> float:

@@ -30,13 +30,13 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.gplvm_blas import blas_threads
-from imfo_runtime.learning.gplvm_evaluate import gplvm_nll
-from imfo_runtime.learning.gplvm_kernel import init_kernel_params
-from imfo_runtime.learning.gplvm_model import GPLVM, build_gplvm, gplvm_params
-from imfo_runtime.learning.gplvm_objectives import GPLVMParams
-from imfo_runtime.learning.gplvm_project import project_standardised
-from imfo_runtime.learning.gplvm_trainers import OPTIMISER_NAMES, TRAINER_NAMES, make_trainer
+from imfo_runtime.learning.gplvm.blas import blas_threads
+from imfo_runtime.learning.gplvm.evaluate import gplvm_nll
+from imfo_runtime.learning.gplvm.kernel import init_kernel_params
+from imfo_runtime.learning.gplvm.model import GPLVM, build_gplvm, gplvm_params
+from imfo_runtime.learning.gplvm.objectives import GPLVMParams
+from imfo_runtime.learning.gplvm.project import project_standardised
+from imfo_runtime.learning.gplvm.trainers import OPTIMISER_NAMES, TRAINER_NAMES, make_trainer
 
 __all__ = [
     "GPLVMFit",

@@ -3,14 +3,14 @@
 Three trainers share the `Trainer` record:
 
 - "exact": L-BFGS on the exact negative log marginal likelihood, whose gradient is the
-  hand-written VJP of `gplvm_objectives`;
+  hand-written VJP of `objectives`;
 - "sparse": L-BFGS on the negative Titsias bound, latents, kernel and inducing inputs jointly;
 - "algorithm1": the paper's Algorithm 1 (Sec. 3.1.2): each step draws random centres, takes them
   with their latent-space neighbours as the active subset, and moves X and beta by momentum updates
   along the subset's exact log-likelihood gradient (steps 4-10).
 
 The exact and sparse objectives take one of three optimisers: "lbfgs" (the compact L-BFGS of
-`gplvm_lbfgs`, the default), "optax_lbfgs" (optax.lbfgs with its zoom line search) or "adam"
+`lbfgs`, the default), "optax_lbfgs" (optax.lbfgs with its zoom line search) or "adam"
 (optax.adam on a cosine-decay schedule); `bench/gplvm.py --compare-optimisers` compares them.
 
 `run_chunk(state, targets)` advances `chunk` steps inside one jitted `lax.scan`, so the Python shell
@@ -31,9 +31,9 @@ import optax
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, Int
 
-from imfo_runtime.learning.gplvm_kernel import KernelParams
-from imfo_runtime.learning.gplvm_lbfgs import LbfgsState, lbfgs_init, lbfgs_update
-from imfo_runtime.learning.gplvm_objectives import (
+from imfo_runtime.learning.gplvm.kernel import KernelParams
+from imfo_runtime.learning.gplvm.lbfgs import LbfgsState, lbfgs_init, lbfgs_update
+from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
     exact_negative_log_likelihood,
     sparse_negative_bound,

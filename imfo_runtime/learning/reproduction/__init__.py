@@ -1,0 +1,60 @@
+"""Reproduction of a human action on the JACO at a requested duration (paper Section 3.3).
+
+Modules, in dependency order (each imports only those before it, and the trained
+:class:`~imfo_runtime.learning.model.IMFOModel` only for type checking):
+
+- :mod:`~imfo_runtime.learning.reproduction.timing`: time modulation, smoothing along a
+  trajectory, timing rectification, joint speeds against the JACO's limits;
+- :mod:`~imfo_runtime.learning.reproduction.speed_blend`: the demonstrations the latent space
+  recognises, blended in log-duration (the default shaping);
+- :mod:`~imfo_runtime.learning.reproduction.reproduce`: :func:`reproduce` and
+  :func:`fastest_feasible_duration`.
+
+:mod:`imfo_runtime.learning.model` never imports this package.
+"""
+
+from imfo_runtime.learning.reproduction.timing import (  # noqa: I001  (dependency order)
+    MAX_DURATION,
+    MIN_DURATION,
+    MIN_STEP_FRACTION,
+    peak_speed_ratio,
+    rectify_timing,
+    smooth_along,
+    time_modulate,
+)
+from imfo_runtime.learning.reproduction.speed_blend import (
+    DemonstrationBank,
+    SpeedBlend,
+    blend_demonstrations,
+    demonstration_bank,
+    log_duration_weights,
+    recognise_demonstrations,
+)
+from imfo_runtime.learning.reproduction.reproduce import (
+    SHAPINGS,
+    Reproduction,
+    fastest_feasible_duration,
+    reproduce,
+    shape_duration,
+)
+
+__all__ = [
+    "MAX_DURATION",
+    "MIN_DURATION",
+    "MIN_STEP_FRACTION",
+    "SHAPINGS",
+    "DemonstrationBank",
+    "Reproduction",
+    "SpeedBlend",
+    "blend_demonstrations",
+    "demonstration_bank",
+    "fastest_feasible_duration",
+    "log_duration_weights",
+    "peak_speed_ratio",
+    "recognise_demonstrations",
+    "rectify_timing",
+    "reproduce",
+    "shape_duration",
+    "smooth_along",
+    "time_modulate",
+]
