@@ -274,3 +274,23 @@ def test_unreachable_offset_names_the_reach():
     with pytest.raises(InputError, match="out of the JACO's reach"):
         synthesize_action(kind="grasp", target="bowl", duration=9.0, seed=1,
                           target_offset=np.array([0.0, 0.2, 0.0]))
+
+
+def test_a_place_can_start_where_a_displaced_object_was_picked_up():
+    from imfo_runtime.demos.targets import GRASP_OF_OBJECT, action_endpoints
+    from imfo_runtime.robot.human import hand_to_grip
+    from imfo_runtime.robot.kinematics import grip_path
+
+    offset = np.array([0.05, -0.08, 0.0])
+    grasp_id = GRASP_OF_OBJECT["cup_2"]
+    start, end = action_endpoints("place", "cup_2", grasp_id)
+    moved_start, moved_end = action_endpoints("place", "cup_2", grasp_id, pick_offset=offset)
+    np.testing.assert_allclose(moved_start - start, offset)
+    np.testing.assert_allclose(moved_end, end)
+    with pytest.raises(InputError, match="'pick_offset' is for a place, not a grasp"):
+        action_endpoints("grasp", "cup_2", grasp_id, pick_offset=offset)
+    action = synthesize_action(kind="place", target="cup_2", duration=10.0, seed=3,
+                               pick_offset=offset)
+    hand = hand_to_grip(action.has[:, 6:9])
+    assert np.linalg.norm(hand[0] - moved_start) < 0.02
+    np.testing.assert_allclose(grip_path(action.joints), hand, atol=1e-3)

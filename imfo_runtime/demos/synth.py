@@ -125,6 +125,7 @@ def solve_action_joints(
     grip: Float[np.ndarray, "T 3"],
     times: Float[np.ndarray, " T"],
     target_offset: Float[np.ndarray, "3"] | None = None,
+    pick_offset: Float[np.ndarray, "3"] | None = None,
     label: str = "joint path",
 ) -> Float[np.ndarray, "T 6"]:
     """The JACO's joints along a grip-site path, by the demonstrations' own IK (module step 4).
@@ -138,6 +139,7 @@ def solve_action_joints(
         grip: (T, 3) grip-site positions (m, robot frame).
         times: (T,) their times (s, from 0): a place's hand turn follows its duration.
         target_offset: the target's displacement (m) the branch is walked to; None: none.
+        pick_offset: a place's pick-up displacement (m) the branch is walked to; None: none.
         label: names the path in errors.
 
     Returns:
@@ -156,7 +158,8 @@ def solve_action_joints(
     rotations = action_rotations(kind, target, grasp_id, turn)
     solved = solve_ik_path(grip, target_rot=rotations,
                            q_init=warm_start(kind, target, grasp_id, grip[0],
-                                             target_offset=target_offset))
+                                             target_offset=target_offset,
+                                             pick_offset=pick_offset))
     worst = int(np.argmax(solved.position_error))
     if solved.position_error[worst] > IK_TOLERANCE:
         raise InputError(f"{label} frame {worst}: grip-site IK error {solved.position_error[worst]:.4f} m "
@@ -186,6 +189,7 @@ def synthesize_action(
     action_id: int = 0,
     speed: str | None = None,
     target_offset: Float[np.ndarray, "3"] | None = None,
+    pick_offset: Float[np.ndarray, "3"] | None = None,
     check_speed: bool = True,
 ) -> Action:
     """One synthetic demonstration, HAS and RAS, of ``kind`` on ``target`` lasting ``duration``.
@@ -207,6 +211,8 @@ def synthesize_action(
             grasp, the place point for a place); the human moves there and the JACO's rows are
             its own IK along the same grip path. For evaluation ground truth; None: the
             demonstrated scene (the same action, byte for byte, as without the argument).
+        pick_offset: a place only: displacement (m) of the spot the object was picked up from
+            (a place after a displaced grasp starts there); None: where it was demonstrated.
         check_speed: refuse a duration whose joint path is faster than the JACO's speed limits
             (False returns it: the ground truth of a request the JACO cannot do; joint limits,
             jumps and the IK tolerance are still checked).
@@ -242,7 +248,9 @@ def synthesize_action(
     duration = float(duration)
     times = np.linspace(0.0, duration, frames)
     offset = check_target_offset(target_offset)
-    start, end = action_endpoints(kind, target, grasp_id, target_offset=offset)
+    picked = None if pick_offset is None else check_target_offset(pick_offset)
+    start, end = action_endpoints(kind, target, grasp_id, target_offset=offset,
+                                  pick_offset=picked)
     start = start + start_jitter
     grip = shaped_hand_path(start, end, times=times, duration=duration, variation=variation,
                             lift=_LIFT[kind], approach_up=_APPROACH_UP[kind],
@@ -250,7 +258,8 @@ def synthesize_action(
 
     label = f"action {action_id}: field 'ras'"
     joints = solve_action_joints(kind=kind, target=target, grasp_id=grasp_id, grip=grip,
-                                 times=times, target_offset=offset, label=label)
+                                 times=times, target_offset=offset, pick_offset=picked,
+                                 label=label)
     if check_speed:
         check_joint_path(joints, times, label=label)
 

@@ -121,25 +121,40 @@ def check_target_offset(target_offset: object) -> Float[np.ndarray, "3"]:
 
 
 def action_endpoints(kind: str, target: str, grasp_id: int, *,
-                     target_offset: object = None) -> tuple[np.ndarray, np.ndarray]:
+                     target_offset: object = None,
+                     pick_offset: object = None) -> tuple[np.ndarray, np.ndarray]:
     """Grip-site start and end points (3,) of an action (module docstring).
 
     Args:
         kind, target, grasp_id: the action.
         target_offset: displacement (m) of the action's target from the demonstrated scene:
             of the object for a reach or a grasp (both of a grasp's points move), of the place
-            point for a place (the object starts where it was demonstrated and is set down
-            displaced). None: the demonstrated scene.
+            point for a place (the object is set down displaced). None: the demonstrated scene.
+        pick_offset: a place only: displacement (m) of the spot the object was picked up from
+            (the place starts there). None: where it was demonstrated.
+
+    Raises:
+        InputError: a bad offset, or ``pick_offset`` given for a reach or a grasp.
     """
     _check("kind", kind, KINDS)
     offset = check_target_offset(target_offset)
+    picked = _pick_offset(kind, pick_offset)
     grip, rotation = grasp_site(target, grasp_id)
     pregrasp = grip - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
     if kind == "reach":
         return REST_GRIP.copy(), pregrasp + offset
     if kind == "grasp":
         return pregrasp + offset, grip + offset
-    return grip, place_pose(target, grasp_id)[0] + offset
+    return grip + picked, place_pose(target, grasp_id)[0] + offset
+
+
+def _pick_offset(kind: str, pick_offset: object) -> np.ndarray:
+    if pick_offset is None:
+        return np.zeros(3)
+    if kind != "place":
+        raise InputError(f"targets: field 'pick_offset' is for a place, not a {kind} (a reach or "
+                         "grasp moves with 'target_offset')")
+    return check_target_offset(pick_offset)
 
 
 def place_pose(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]]:
@@ -188,18 +203,22 @@ def _walk(q: np.ndarray, start: np.ndarray, end: np.ndarray, rotation: np.ndarra
 
 
 def warm_start(kind: str, target: str, grasp_id: int, start: Float[np.ndarray, "3"], *,
-               target_offset: object = None) -> np.ndarray:
+               target_offset: object = None, pick_offset: object = None) -> np.ndarray:
     """JACO joint angles at an action's first grip point ``start``, on the object's branch.
 
     Walks from the grasp anchor along straight lines: to the displaced grasp (a reach or grasp
     with ``target_offset``), back to the pre-grasp (grasp), on to ``start`` (reach); a place
-    starts at the anchor itself (its object is where it was demonstrated). Each call is
-    deterministic.
+    starts at the anchor itself, walked to ``pick_offset`` when the object was picked up
+    displaced. Each call is deterministic.
     """
     _check("kind", kind, KINDS)
     rotation = grasp_site(target, grasp_id)[1]
     q = np.array(_anchor(target, grasp_id))
     if kind == "place":
+        picked = _pick_offset(kind, pick_offset)
+        if np.any(picked != 0.0):
+            grip = grasp_site(target, grasp_id)[0]
+            q = _walk(q, grip, grip + picked, rotation)
         return q
     offset = check_target_offset(target_offset)
     grip = grasp_site(target, grasp_id)[0]
