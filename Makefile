@@ -44,6 +44,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/planner.py
 	$(PY) bench/gplvm.py
 	$(PY) bench/speed_baselines.py
+	$(PY) bench/reproduce.py
 	$(PY) bench/generalisation.py
 	$(PY) bench/runtime.py
 

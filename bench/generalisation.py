@@ -28,6 +28,59 @@ def _model(path: Path | None, train_demos):
     return train_imfo(train_demos, seed=0)
 
 
+def _cells(rows, method, set_name):
+    return {(r["displacement_m"], r["duration_s"]): r for r in rows
+            if r["method"] == method and r["set"] == set_name}
+
+
+def issue_targets(rows, *, ours: str = "warp") -> list[dict]:
+    """The reproduction targets (issue 13), each with the measured figures and pass / fail."""
+    out = []
+
+    def target(name, passed, detail):
+        out.append({"target": name, "passed": bool(passed), "detail": detail})
+
+    def below(set_name, others, *, margin=0.0):
+        mine = _cells(rows, ours, set_name)
+        for key, row in sorted(mine.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0.0)):
+            for other in others:
+                theirs = _cells(rows, other, set_name).get(key)
+                if row["path_rms_mm"] is None or theirs is None or theirs["path_rms_mm"] is None:
+                    continue
+                where = f"{set_name} {key[0]:g} m {key[1] or 'own'} s"
+                if margin:
+                    target(f"{where}: within {margin:g} mm RMS of {other}",
+                           row["path_rms_mm"] <= theirs["path_rms_mm"] + margin,
+                           f"{row['path_rms_mm']:.1f} vs {theirs['path_rms_mm']:.1f} mm")
+                else:
+                    target(f"{where}: path below {other}",
+                           row["path_rms_mm"] < theirs["path_rms_mm"],
+                           f"{row['path_rms_mm']:.1f} vs {theirs['path_rms_mm']:.1f} mm")
+
+    for key, row in sorted(_cells(rows, ours, "displaced").items()):
+        target(f"displaced {key[0]:g} m: end <= 10 mm mean, <= 25 mm max, follow >= 0.95",
+               row["end_error_mm"] is not None and row["end_error_mm"] <= 10.0
+               and row["end_error_mm_max"] <= 25.0 and row["follow"] >= 0.95,
+               f"end {row['end_error_mm']:.1f} mm (max {row['end_error_mm_max']:.1f}), "
+               f"follow {row['follow']:.3f}")
+    below("displaced", ("replay", "dmp", "promp"))
+    below("displaced", ("retarget",), margin=5.0)
+    below("durations", ("replay", "retarget", "dmp", "promp"))
+    below("combined", ("replay", "retarget", "dmp", "promp"))
+    for set_name in ("durations", "combined"):
+        worst = max((r["peak_speed_ratio_max"] for r in _cells(rows, ours, set_name).values()
+                     if r.get("peak_speed_ratio_max") is not None), default=None)
+        target(f"{set_name}: answered cases inside the speed limits",
+               worst is not None and worst <= 1.0, f"largest peak speed / limit {worst}")
+    mine, blend = _cells(rows, ours, "same"), _cells(rows, "blend", "same")
+    for key, row in mine.items():
+        if key in blend and row["path_rms_mm"] is not None:
+            target("same: path within 10 % of blend",
+                   row["path_rms_mm"] <= 1.1 * blend[key]["path_rms_mm"],
+                   f"{row['path_rms_mm']:.1f} vs {blend[key]['path_rms_mm']:.1f} mm")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None,
@@ -67,19 +120,20 @@ def main(argv: list[str] | None = None) -> int:
     result = evaluate_generalisation(model, list(heldout.cases), train_demos=train_demos,
                                      methods=METHOD_NAMES)
     report = {"generalisation": result["rows"], "latent": result["latent"]}
-    checks = {"model (blend)": protocol_checks(report, method="blend"),
+    checks = {"model (warp, the default)": protocol_checks(report, method="warp"),
+              "model (blend)": protocol_checks(report, method="blend"),
               "replay posing as the model": protocol_checks(report, method="replay")}
-    # the broken models run on the two sets the checks read, with ours and replay only
-    check_cases = [c for c in heldout.cases if c.set in ("same", "displaced")]
+    # the broken models run on the sets the checks read, with ours and the two it is held to
+    check_cases = [c for c in heldout.cases if c.set in ("same", "displaced", "durations")]
     broken = {"latents shuffled": shuffled_latents(model, seed=0),
               "G_T turned 90 deg": rotated_association(model, degrees=90.0),
               "projection copies a training trajectory": copied_projection(model)}
     for name, broken_model in broken.items():
         broken_result = evaluate_generalisation(broken_model, check_cases,
                                                 train_demos=train_demos,
-                                                methods=("blend", "replay"))
+                                                methods=("warp", "replay", "retarget"))
         checks[name] = protocol_checks({"generalisation": broken_result["rows"],
-                                        "latent": broken_result["latent"]}, method="blend")
+                                        "latent": broken_result["latent"]}, method="warp")
     record = {
         "seed": args.seed, "cases": len(heldout.cases), "dropped": len(heldout.dropped),
         "dropped_cases": list(heldout.dropped),
@@ -87,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
                  "directions": directions},
         "generalisation": result["rows"], "latent": result["latent"],
         "method_seconds": result["seconds"], "build_seconds": build_seconds,
-        "checks": checks, "seconds": time.perf_counter() - started,
+        "checks": checks, "targets": issue_targets(result["rows"]),
+        "seconds": time.perf_counter() - started,
     }
     print(json.dumps(record, indent=2))
     print()

@@ -35,6 +35,30 @@ def test_the_model_passes_the_model_checks(small_imfo_model, check_cases, learni
     assert not verdicts["displaced_follow"]
 
 
+def test_warp_follows_the_moved_target(small_imfo_model, check_cases, learning_demos):
+    verdicts = _verdicts(small_imfo_model, check_cases, learning_demos, method="warp",
+                         methods=("warp", "replay"))
+    assert verdicts["same_path"] and verdicts["displaced_follow"]
+
+
+def _durations_rows(ours, theirs):
+    return [{"method": method, "set": "durations", "duration_s": d, "path_rms_mm": v}
+            for method, values in (("warp", ours), ("retarget", theirs))
+            for d, v in zip((4.0, 16.0), values, strict=True)]
+
+
+def test_speed_shape_passes_only_below_the_time_scaled_human_path():
+    def verdict(ours, theirs):
+        checks = protocol_checks({"generalisation": _durations_rows(ours, theirs),
+                                  "latent": []}, method="warp")
+        return next(c for c in checks if c["check"] == "speed_shape")
+
+    assert verdict((10.0, 12.0), (20.0, 14.0))["passed"]
+    failed = verdict((16.0, 12.0), (12.0, 14.0))
+    assert not failed["passed"] and "retarget (time-scaled) 13.0 mm" in failed["detail"]
+    assert not verdict((None, None), (12.0, 14.0))["passed"]
+
+
 def test_retarget_passes_follow_and_replay_posing_as_the_model_fails(small_imfo_model,
                                                                       check_cases,
                                                                       learning_demos):
@@ -59,5 +83,5 @@ def test_broken_models_fail(small_imfo_model, check_cases, learning_demos, break
 
 def test_a_report_without_the_sets_fails_every_check():
     checks = protocol_checks({"generalisation": [], "latent": []}, method="blend")
-    assert [c["passed"] for c in checks] == [False] * 4
+    assert [c["passed"] for c in checks] == [False] * 5
     assert "no displaced set" in checks[0]["detail"]

@@ -247,10 +247,13 @@ def test_wrong_rotation_gives_a_large_error(small_imfo_model, small_record):
     assoc = small_imfo_model.association
     turned = assoc._replace(rotation=np.array([[0.0, -1.0], [1.0, 0.0]]) @ assoc.rotation)
     broken = dataclasses.replace(small_imfo_model, association=turned)
-    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1])
+    # blend: its joints come through the latent spaces (warp's follow the human's own path, so
+    # its E_EF cannot see a broken G_T; the protocol's checks do: docs/metrics.md)
+    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1], shaping="blend")
     worst = max(record["E_EF"][k]["mean"] for k in ("L", "N", "H"))
     assert worst >= 30.0
-    assert worst > 10 * max(small_record["E_EF"][k]["mean"] for k in ("L", "N", "H"))
+    plain = evaluate_model(small_imfo_model, seed=11, M=2, pairs=_PAIRS[:1], shaping="blend")
+    assert worst > 10 * max(plain["E_EF"][k]["mean"] for k in ("L", "N", "H"))
 
 
 def test_shuffled_latents_give_a_large_error(small_imfo_model):
@@ -260,7 +263,7 @@ def test_shuffled_latents_give_a_large_error(small_imfo_model):
     order = np.random.default_rng(0).permutation(len(model.hls))
     hls_model = model.hls_model._replace(latent=model.hls_model.latent[order])
     broken = dataclasses.replace(model, hls_model=hls_model)
-    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1])
+    record = evaluate_model(broken, seed=11, M=2, pairs=_PAIRS[:1], shaping="blend")
     assert max(record["E_EF"][k]["mean"] for k in ("L", "N", "H")) >= 30.0
 
 

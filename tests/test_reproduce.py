@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning import trajectory_projection
 from imfo_runtime.learning.reproduction import (
-    SHAPINGS,
     peak_speed_ratio,
     rectify_timing,
     reproduce,
@@ -85,7 +84,7 @@ def test_reproduction_follows_the_demonstrated_joints(small_imfo_model, learning
     assert abs(rep.decoded_duration - action.duration) < 0.1 * action.duration
 
 
-@pytest.mark.parametrize("shaping", SHAPINGS)
+@pytest.mark.parametrize("shaping", ("blend", "decoder"))
 def test_beyond_the_demonstrated_durations_only_time_stretches(small_imfo_model,
                                                                learning_demos, shaping):
     longest = max(a.duration for a in learning_demos.actions)

@@ -69,7 +69,7 @@ def test_a_demonstrated_action_at_its_own_duration_is_its_demonstration(small_im
                                                                          learning_demos):
     own = 0
     for action in learning_demos.actions:
-        rep = reproduce(small_imfo_model, action, check_speed=False)
+        rep = reproduce(small_imfo_model, action, check_speed=False, shaping="blend")
         assert rep.shaping == "blend" and len(rep.blend_actions) == 3
         speeds = [learning_demos.actions[i].speed for i in rep.blend_actions]
         assert speeds == ["high", "normal", "low"]
@@ -92,7 +92,7 @@ def test_between_speeds_the_joints_are_the_weighted_demonstrations(small_imfo_mo
     expected = sum(w * by_id[int(i)].ras for w, i in zip(blend.weights, blend.action_ids,
                                                          strict=True))
     np.testing.assert_allclose(blend.ras, expected, atol=1e-9)
-    rep = reproduce(small_imfo_model, action, duration=7.5)
+    rep = reproduce(small_imfo_model, action, duration=7.5, shaping="blend")
     np.testing.assert_allclose(rep.joints, expected[:, :6], atol=1e-9)
     assert rep.blend_actions == tuple(int(i) for i in blend.action_ids)
     beyond = blend_demonstrations(small_imfo_model, action.has, duration=40.0)
@@ -101,11 +101,11 @@ def test_between_speeds_the_joints_are_the_weighted_demonstrations(small_imfo_mo
 
 def test_the_decoder_shaping_is_the_papers_path(small_imfo_model, learning_demos):
     action = learning_demos.actions[12]
-    blended = reproduce(small_imfo_model, action, duration=7.5)
+    blended = reproduce(small_imfo_model, action, duration=7.5, shaping="blend")
     decoded = reproduce(small_imfo_model, action, duration=7.5, shaping="decoder")
     assert decoded.shaping == "decoder" and decoded.blend_actions == ()
     np.testing.assert_array_equal(decoded.hls, blended.hls)  # same latent trajectory
     assert decoded.decoded_duration == blended.decoded_duration
     assert np.max(np.abs(decoded.joints - blended.joints)) > 1e-3
-    with pytest.raises(InputError, match="shaping: 'dmp' is not one of blend, decoder"):
+    with pytest.raises(InputError, match="shaping: 'dmp' is not one of warp, blend, decoder"):
         reproduce(small_imfo_model, action, shaping="dmp")

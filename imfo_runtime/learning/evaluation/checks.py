@@ -18,6 +18,10 @@ method unless ``--check-method`` names another) and the model:
 - ``displaced_follow`` (method): on ``displaced``, the mean ``follow`` at least
   :data:`FOLLOW_MIN` at every displacement (``replay`` — and every method that goes where the
   object was demonstrated — fails).
+- ``speed_shape`` (method): on ``durations``, the method's path RMS averaged over the requested
+  durations (cells both answered) below the time-scaled ``retarget``'s: the human's own path
+  played faster or slower is the no-learning answer to a new speed, so a method whose change of
+  shape with the speed is no better than none fails.
 
 The builders :func:`shuffled_latents`, :func:`rotated_association` and :func:`copied_projection`
 make the broken models the tests (and bench/generalisation.py) check the checks with.
@@ -38,6 +42,7 @@ __all__ = [
     "RECONSTRUCTION_GAIN",
     "RLS_PATH_LIMIT_MM",
     "SAME_PATH_RATIO",
+    "SPEED_SHAPE_METHOD",
     "copied_projection",
     "protocol_checks",
     "rotated_association",
@@ -52,6 +57,8 @@ SAME_PATH_RATIO = 1.25
 """Largest path RMS on ``same`` relative to ``replay``'s."""
 FOLLOW_MIN = 0.5
 """Smallest mean share of a target's displacement a method must follow."""
+SPEED_SHAPE_METHOD = "retarget"
+"""The no-learning method ``speed_shape`` compares with (the human's path, time-scaled)."""
 
 
 def _check(name: str, passed: bool, detail: str) -> dict[str, Any]:
@@ -117,7 +124,25 @@ def protocol_checks(report: dict[str, Any], *, method: str) -> list[dict[str, An
             f"displacement (at least {FOLLOW_MIN:g})"))
     else:
         results.append(_check("displaced_follow", False, f"no displaced rows for {method}"))
+    results.append(_speed_shape(rows, method))
     return results
+
+
+def _speed_shape(rows: list[dict], method: str) -> dict[str, Any]:
+    def cells(name: str) -> dict[float, float]:
+        return {r["duration_s"]: r["path_rms_mm"] for r in rows
+                if r["method"] == name and r["set"] == "durations" and r["path_rms_mm"] is not None}
+
+    ours, plain = cells(method), cells(SPEED_SHAPE_METHOD)
+    common = sorted(set(ours) & set(plain))
+    if not common or method == SPEED_SHAPE_METHOD:
+        return _check("speed_shape", False,
+                      f"no answered durations rows for {method} and {SPEED_SHAPE_METHOD}")
+    mine = float(np.mean([ours[d] for d in common]))
+    theirs = float(np.mean([plain[d] for d in common]))
+    return _check("speed_shape", mine < theirs,
+                  f"durations {', '.join(f'{d:g}' for d in common)} s: {method} path RMS "
+                  f"{mine:.1f} mm on average, {SPEED_SHAPE_METHOD} (time-scaled) {theirs:.1f} mm")
 
 
 def _rebuilt(gplvm: Any, latent: np.ndarray) -> Any:

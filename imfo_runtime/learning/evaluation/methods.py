@@ -10,8 +10,8 @@ durations, the way :func:`~imfo_runtime.learning.reproduction.fastest_feasible_d
 
 Methods (:data:`METHOD_NAMES`):
 
-- ``blend``, ``decoder``: ours, :func:`~imfo_runtime.learning.reproduction.reproduce` with that
-  shaping (``blend`` is the default of ``reproduce()``);
+- ``warp``, ``blend``, ``decoder``: ours, :func:`~imfo_runtime.learning.reproduction.reproduce`
+  with that shaping (``warp`` is the default of ``reproduce()``);
 - ``replay``, ``retarget``, ``dmp``, ``promp``: the baselines of
   :mod:`imfo_runtime.learning.evaluation.baselines`.
 """
@@ -42,9 +42,9 @@ __all__ = [
     "run_method",
 ]
 
-METHOD_NAMES = ("blend", "decoder", "replay", "retarget", "dmp", "promp")
+METHOD_NAMES = ("warp", "blend", "decoder", "replay", "retarget", "dmp", "promp")
 """Every method the protocol knows, ours first."""
-DEFAULT_METHOD = "blend"
+DEFAULT_METHOD = "warp"
 """The method ``reproduce()`` uses by default (the rows' ``default`` flag)."""
 _FASTEST_ROUNDS = 8
 _RESOLUTION = 0.1
@@ -131,14 +131,14 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
 
     Args:
         name: one of :data:`METHOD_NAMES`.
-        model: the trained model (needed by ``blend`` and ``decoder``).
+        model: the trained model (needed by ``warp``, ``blend`` and ``decoder``).
         train_demos: the model's training demonstrations (the baselines learn from these).
 
     Returns:
         A callable: :class:`MethodRequest` -> :class:`Trajectory` (no feasibility rule yet).
     """
     check_method_names(name)
-    if name in ("blend", "decoder"):
+    if name in ("warp", "blend", "decoder"):
         if model is None:
             raise InputError(f"methods: {name!r} needs a model")
         return _ours(model, name)

@@ -212,7 +212,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    pairs: tuple[tuple[str, str], ...] | None = None,
                    perturbation_rms: float = 0.01, frames: int = 100,
                    knn_k: int = 7, speed_sets: int = 4,
-                   shaping: Literal["blend", "decoder"] = "blend") -> dict[str, Any]:
+                   shaping: Literal["warp", "blend", "decoder"] = "warp") -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -225,7 +225,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         knn_k: neighbours of the speed classifier.
         speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
         shaping: how :func:`~imfo_runtime.learning.reproduction.reproduce` forms the joints
-            ("blend", the default, or "decoder", the paper's path; reproduce() refuses others).
+            ("warp", the default, "blend" or "decoder", the paper's path; reproduce() refuses
+            others).
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,

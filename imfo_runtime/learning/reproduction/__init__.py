@@ -6,7 +6,9 @@ Modules, in dependency order (each imports only those before it, and the trained
 - :mod:`~imfo_runtime.learning.reproduction.timing`: time modulation, smoothing along a
   trajectory, timing rectification, joint speeds against the JACO's limits;
 - :mod:`~imfo_runtime.learning.reproduction.speed_blend`: the demonstrations the latent space
-  recognises, blended in log-duration (the default shaping);
+  recognises, blended in log-duration (shaping "blend");
+- :mod:`~imfo_runtime.learning.reproduction.speed_warp`: the human's retargeted path re-shaped
+  for the requested speed by the recognised demonstrations, then IK (the default, "warp");
 - :mod:`~imfo_runtime.learning.reproduction.reproduce`: :func:`reproduce` and
   :func:`fastest_feasible_duration`.
 
@@ -17,6 +19,7 @@ from imfo_runtime.learning.reproduction.timing import (  # noqa: I001  (dependen
     MAX_DURATION,
     MIN_DURATION,
     MIN_STEP_FRACTION,
+    peak_accel_ratio,
     peak_speed_ratio,
     rectify_timing,
     smooth_along,
@@ -37,8 +40,19 @@ from imfo_runtime.learning.reproduction.reproduce import (
     reproduce,
     shape_duration,
 )
+from imfo_runtime.learning.reproduction.speed_warp import (
+    EXTRAPOLATION_GAIN,
+    SpeedWarp,
+    chord_frame,
+    from_chord,
+    shape_at_duration,
+    to_chord,
+    warp_human_path,
+    warp_joints,
+)
 
 __all__ = [
+    "EXTRAPOLATION_GAIN",
     "MAX_DURATION",
     "MIN_DURATION",
     "MIN_STEP_FRACTION",
@@ -46,10 +60,18 @@ __all__ = [
     "DemonstrationBank",
     "Reproduction",
     "SpeedBlend",
+    "SpeedWarp",
+    "chord_frame",
+    "from_chord",
+    "shape_at_duration",
+    "to_chord",
+    "warp_human_path",
+    "warp_joints",
     "blend_demonstrations",
     "demonstration_bank",
     "fastest_feasible_duration",
     "log_duration_weights",
+    "peak_accel_ratio",
     "peak_speed_ratio",
     "recognise_demonstrations",
     "rectify_timing",

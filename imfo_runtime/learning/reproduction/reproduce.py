@@ -26,14 +26,20 @@
 6. joints clipped to the JACO's limits, joint speeds checked against ``ARM_SPEED_LIMIT``: a
    duration the JACO cannot do is refused with the fastest feasible duration in the message.
 
-``shaping`` picks where the commanded joints come from. "decoder" is the paper's path above
-(steps 4-5 give the joints and their timing). "blend" (the default) keeps steps 1-4 for the latent
-trajectories, their confidence and the decoded duration, and takes the joints and their timing
-from :mod:`imfo_runtime.learning.reproduction.speed_blend`: the demonstrations the latent space
-recognises at each demonstrated speed, blended in log-duration at the shape duration (their
-timestamps, rectified and rescaled as in step 5, are the timing). On the speed baselines' data it errs 0.23 %
-of the joint range against the decoder's 0.71 % and a DMP with interpolated weights' 0.28 %
-(docs/metrics.md, "Speed baselines").
+``shaping`` picks where the commanded joints come from (all three keep steps 1-3 for the latent
+trajectories and their confidence, ``variance``):
+
+- "warp" (the default): :mod:`imfo_runtime.learning.reproduction.speed_warp`. The human's own
+  retargeted hand path says where; the demonstrations the latent spaces recognise at each
+  demonstrated speed say how the path's shape changes from the human's speed to the requested
+  one (blended in log-duration, continued at half the trend beyond them); IK along the warped
+  path gives the joints, evenly timed over ``d``. It follows a moved target (end error
+  ~0 mm where the human went) and re-shapes for the speed (docs/metrics.md,
+  "Generalisation protocol");
+- "blend": the recognised demonstrations' robot rows blended in log-duration at the shape
+  duration (:mod:`~imfo_runtime.learning.reproduction.speed_blend`; their timestamps, rectified
+  and rescaled as in step 5, are the timing): a demonstrated motion, wherever the human went;
+- "decoder": the paper's path (steps 4-5 give the joints and their timing).
 """
 
 from __future__ import annotations
@@ -49,11 +55,13 @@ from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.inverse import inverse_map
 from imfo_runtime.learning.reproduction.speed_blend import blend_demonstrations
+from imfo_runtime.learning.reproduction.speed_warp import warp_human_path, warp_joints
 from imfo_runtime.learning.reproduction.timing import (
     JOINT_SMOOTHING,
     MAX_DURATION,
     MIN_DURATION,
     TIME_SMOOTHING,
+    peak_accel_ratio,
     peak_speed_ratio,
     rectify_timing,
     smooth_along,
@@ -73,9 +81,9 @@ __all__ = [
     "shape_duration",
 ]
 
-SHAPINGS = ("blend", "decoder")
+SHAPINGS = ("warp", "blend", "decoder")
 """Where a reproduction's joints come from (see the module docstring)."""
-_HAS_TIME, _RAS_TIME, _RAS_GRASP = 10, 7, 6
+_HAS_GRASP, _HAS_TIME, _RAS_TIME, _RAS_GRASP = 9, 10, 7, 6
 _JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
 
 
@@ -98,11 +106,17 @@ class Reproduction(NamedTuple):
         inverse_method: "rbf" or "decoder".
         shape_duration: the duration whose shape the joints have: the requested one clipped to
             the demonstrated durations (:func:`shape_duration`) with "decoder", to the blended
-            demonstrations' durations with "blend".
-        shaping: "blend" or "decoder" (module docstring).
-        blend_actions: with "blend", the training action ids blended (one per demonstrated
-            speed class); empty with "decoder".
-        blend_weights: their weights (sum 1); empty with "decoder".
+            demonstrations' durations with "blend", the requested one with "warp" (beyond the
+            recognised durations the shape's trend is continued, ``extrapolation``).
+        shaping: "warp", "blend" or "decoder" (module docstring).
+        blend_actions: with "warp" and "blend", the training action ids recognised (one per
+            demonstrated speed class); empty with "decoder".
+        blend_weights: their weights (sum 1) at the (clipped) shape duration.
+        extrapolation: with "warp", ln(requested / nearest recognised duration): 0 inside the
+            recognised durations (the shape is interpolated), else how far beyond it is guessed.
+        path_shift_mm: with "warp", the largest change of the grip path (mm) from the human's
+            retargeted path (the speed's change of shape); 0 otherwise.
+        peak_accel_ratio: largest joint acceleration over ``ARM_ACCEL_LIMIT`` (<= 1 feasible).
     """
 
     times: np.ndarray
@@ -122,6 +136,9 @@ class Reproduction(NamedTuple):
     shaping: str = "decoder"
     blend_actions: tuple[int, ...] = ()
     blend_weights: tuple[float, ...] = ()
+    extrapolation: float = 0.0
+    path_shift_mm: float = 0.0
+    peak_accel_ratio: float = 0.0
 
 
 def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
@@ -147,7 +164,7 @@ def shape_duration(model: IMFOModel, duration: float) -> float:
 
 
 def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
-                         shaping: str = "blend") -> Reproduction:
+                         shaping: str = "warp") -> Reproduction:
     shaped = shape_duration(model, duration)
     modulated = time_modulate(has, shaped)
     hls = model.project_human(modulated)
@@ -158,7 +175,18 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     times, decoded_span, raised = rectify_timing(decoded_times, duration)
     blend_actions: tuple[int, ...] = ()
     blend_weights: tuple[float, ...] = ()
-    if shaping == "blend":
+    extrapolation = shift_mm = 0.0
+    if shaping == "warp":
+        warp = warp_human_path(model, has, duration=duration)
+        # equal phase = equal time: the demonstrations (and the truth) are sampled evenly
+        times, raised = np.linspace(0.0, float(duration), len(has)), 0
+        shaped_joints = warp_joints(warp)
+        grasp_column = has[:, _HAS_GRASP]
+        blend_actions = tuple(int(a) for a in warp.action_ids)
+        blend_weights = tuple(float(w) for w in warp.weights)
+        joints_shape, extrapolation = float(duration), warp.extrapolation
+        shift_mm = 1000.0 * float(np.linalg.norm(warp.shift, axis=1).max())
+    elif shaping == "blend":
         blend = blend_demonstrations(model, has, duration=duration)
         # demonstrations are sampled evenly in time: their blend needs no smoothing
         times, _, raised = rectify_timing(blend.ras[:, _RAS_TIME], duration)
@@ -174,24 +202,32 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     rounded = np.clip(np.rint(grasp_column), 0, 2).astype(np.int64)
     grasp = np.full(len(times), int(np.bincount(rounded, minlength=3).argmax()), dtype=np.int64)
     ratio, _ = peak_speed_ratio(times, joints)
+    accel, _ = peak_accel_ratio(times, joints)
     # the decoded span is the model's estimate for the shape's duration; the stretch is exact
     decoded_span *= float(duration) / shaped
     return Reproduction(times, joints, grasp, hls, rls, variance, float(duration),
                         float(times[-1] - times[0]), decoded_span, ratio, clipped, raised,
                         model.inverse.method, joints_shape, shaping, blend_actions,
-                        blend_weights)
+                        blend_weights, extrapolation, shift_mm, accel)
+
+
+def _limit_factor(result: Reproduction) -> float:
+    """How much longer the motion must last to keep the limits: speeds scale as 1 / duration,
+    accelerations as 1 / duration^2."""
+    return max(result.peak_speed_ratio, math.sqrt(max(result.peak_accel_ratio, 0.0)))
 
 
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
                               start: float, resolution: float = 0.1,
-                              max_rounds: int = 8, shaping: str = "blend") -> float:
+                              max_rounds: int = 8, shaping: str = "warp") -> float:
     """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
-    speed limits, searched upward from ``start`` (speeds scale about as 1 / duration), with the
+    speed and acceleration limits, searched upward from ``start`` (speeds scale about as
+    1 / duration, accelerations as 1 / duration^2), with the
     reproduction's ``shaping`` (:func:`reproduce`)."""
     has = _human_frames(human_action)
     duration = max(float(start), MIN_DURATION)
     for _ in range(max_rounds):
-        ratio = _reproduce_unchecked(model, has, duration, shaping=shaping).peak_speed_ratio
+        ratio = _limit_factor(_reproduce_unchecked(model, has, duration, shaping=shaping))
         if ratio <= 1.0:
             return math.ceil(duration / resolution - 1e-9) * resolution
         duration = min(MAX_DURATION, math.ceil(duration * ratio * 1.02 / resolution) * resolution)
@@ -200,24 +236,27 @@ def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarra
 
 def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"], *,
               duration: float | None = None, check_speed: bool = True,
-              shaping: Literal["blend", "decoder"] = "blend") -> Reproduction:
+              shaping: Literal["warp", "blend", "decoder"] = "warp") -> Reproduction:
     """Reproduce a human action on the JACO at a requested duration (Section 3.3 a-c).
 
     Args:
         model: the trained :class:`~imfo_runtime.learning.model.IMFOModel`.
         human_action: an ``Action`` or its (T, 11) HAS array.
         duration: requested execution time (s); None keeps the human action's own.
-        check_speed: refuse a reproduction faster than the JACO's joint speed limits (False
-            returns it anyway, with ``peak_speed_ratio`` > 1: for offline evaluation only).
-        shaping: "blend" (default: the recognised demonstrations blended in log-duration) or
-            "decoder" (the paper's INV_Tr output), see the module docstring.
+        check_speed: refuse a reproduction faster than the JACO's joint speed or acceleration
+            limits (False returns it anyway, with ``peak_speed_ratio`` or ``peak_accel_ratio``
+            > 1: for offline evaluation only).
+        shaping: "warp" (default: the human's path re-shaped for the speed), "blend" (the
+            recognised demonstrations blended in log-duration) or "decoder" (the paper's INV_Tr
+            output), see the module docstring.
 
     Returns:
         The :class:`Reproduction` (times span exactly the requested duration).
 
     Raises:
-        InputError: bad input, or a duration too fast for the JACO's joint speed limits (the
-            message names the fastest feasible duration).
+        InputError: bad input, a path out of the JACO's reach ("warp"), or a duration too fast
+            for the JACO's joint speed or acceleration limits (the message names the fastest
+            feasible duration).
     """
     if shaping not in SHAPINGS:
         raise InputError(f"shaping: {shaping!r} is not one of {', '.join(SHAPINGS)}")
@@ -229,12 +268,16 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         raise InputError(f"duration: value {duration!r} is not a number of seconds in "
                          f"[{MIN_DURATION:g}, {MAX_DURATION:g}]")
     result = _reproduce_unchecked(model, has, float(target), shaping=shaping)
-    if check_speed and result.peak_speed_ratio > 1.0:
-        ratio, joint = peak_speed_ratio(result.times, result.joints)
-        fastest = fastest_feasible_duration(model, has, start=float(target) * ratio,
+    if check_speed and _limit_factor(result) > 1.0:
+        fastest = fastest_feasible_duration(model, has, start=float(target) * _limit_factor(result),
                                             shaping=shaping)
+        if result.peak_speed_ratio > 1.0:
+            ratio, joint = peak_speed_ratio(result.times, result.joints)
+            what = f"would move at {ratio:.2f} x its speed limit"
+        else:
+            ratio, joint = peak_accel_ratio(result.times, result.joints)
+            what = f"would accelerate at {ratio:.2f} x its acceleration limit"
         raise InputError(
             f"duration: {float(target):.2f} s is too fast for the JACO ({_JOINT_NAMES[joint]} "
-            f"would move at {ratio:.2f} x its speed limit); fastest feasible duration is "
-            f"{fastest:.1f} s")
+            f"{what}); fastest feasible duration is {fastest:.1f} s")
     return result

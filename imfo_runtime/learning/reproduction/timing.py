@@ -19,6 +19,7 @@ __all__ = [
     "MAX_DURATION",
     "MIN_DURATION",
     "MIN_STEP_FRACTION",
+    "peak_accel_ratio",
     "peak_speed_ratio",
     "rectify_timing",
     "smooth_along",
@@ -91,5 +92,22 @@ def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "
     """Largest |dq/dt| / limit over frames and joints (finite differences), and its joint."""
     speeds = np.abs(np.diff(joints, axis=0)) / np.diff(times)[:, None]
     ratios = speeds.max(axis=0) / ARM_SPEED_LIMIT
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint
+
+
+def peak_accel_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
+                     ) -> tuple[float, int]:
+    """Largest |d2q/dt2| / ``ARM_ACCEL_LIMIT`` (second differences on the time grid) and its joint."""
+    from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
+
+    times = np.asarray(times, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.float64)
+    if len(times) < 3:
+        return 0.0, 0
+    speeds = np.diff(joints, axis=0) / np.diff(times)[:, None]
+    middle = 0.5 * (times[2:] - times[:-2])
+    accels = np.abs(np.diff(speeds, axis=0)) / middle[:, None]
+    ratios = accels.max(axis=0) / ARM_ACCEL_LIMIT
     joint = int(np.argmax(ratios))
     return float(ratios[joint]), joint

@@ -1,0 +1,230 @@
+"""The speed shape warped onto the human's path: the default reproduction (beyond paper Sec. 3.3 c).
+
+The paper unfolds the human action's latent trajectory to RAS with INV_Tr; ``blend`` replaces the
+decoder's output with the demonstrations the latent space recognises. Both give back a
+*demonstrated* motion: the JACO goes where the object was demonstrated, whatever the human did
+(docs/metrics.md, "Generalisation protocol": follow 0.00 on displaced targets). Here the human's
+own hand path says *where*, and the latent spaces say *how the shape changes with the speed*:
+
+1. where: the human's retargeted hand path ``g_h`` (the wrist less the retargeting offset,
+   :func:`~imfo_runtime.robot.human.hand_to_grip`), at the human's own duration ``T_h``;
+2. recognition (the latent spaces): per demonstrated speed class, the training action whose robot
+   latent trajectory lies nearest the human action's (projected into HLS at that class's
+   duration, mapped to RLS with G_T, Eq. 1; :func:`~.speed_blend.recognise_demonstrations`).
+   These are this action's demonstrations at each speed; measured, a hard pick beats weighting
+   every member of a class by its latent distance (7.9 vs 11.7 mm at 6 s, docs/metrics.md);
+3. speed shape: each recognised demonstration's grip path is written in its own chord frame
+   (origin at its start, axes along the start-end chord, "up" and "side", lengths over the chord
+   length: :func:`to_chord`), so shapes of movements of other lengths and directions compare;
+   the shape at a duration ``S(D)`` is their Lagrange blend in ln D (as ``blend``), and beyond the
+   recognised durations the linear trend of the three in ln D continues at
+   :data:`EXTRAPOLATION_GAIN` of its slope (the demonstrations say nothing there; half the trend
+   is the measured compromise between freezing the shape and trusting a line);
+4. warp: the commanded grip path is ``g_h + F_h(S(D) - S(T_h))``, the human's path plus the
+   change of shape from the human's speed to the requested one, carried from chord coordinates
+   into the human's chord frame ``F_h`` (scaled by its length). At the human's own duration the
+   change is zero: the JACO does what the human did, where the human did it;
+5. the JACO's joints: IK along that path (:func:`~imfo_runtime.robot.kinematics.solve_ik_path`),
+   each frame warm-started from the one before, the first from the recognised demonstrations'
+   blended joints, the hand orientation of those blended joints at each phase (so the grasp's
+   and the place's hand turn come from the demonstrations, not from labels).
+
+A grip path out of the JACO's reach is refused (IK error above :data:`WARP_IK_TOLERANCE`, also
+with the position alone).
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.reproduction.speed_blend import (
+    demonstration_bank,
+    log_duration_weights,
+    recognise_demonstrations,
+)
+
+if TYPE_CHECKING:
+    from imfo_runtime.learning.model import IMFOModel
+
+__all__ = [
+    "EXTRAPOLATION_GAIN",
+    "WARP_IK_TOLERANCE",
+    "SpeedWarp",
+    "chord_frame",
+    "from_chord",
+    "shape_at_duration",
+    "to_chord",
+    "warp_human_path",
+    "warp_joints",
+]
+
+EXTRAPOLATION_GAIN = 0.5
+"""Share of the recognised shapes' ln-duration trend continued beyond their durations."""
+WARP_IK_TOLERANCE = 1e-3
+"""Largest grip-site IK error (m) accepted along the warped path (the demonstrations' own)."""
+_UP = np.array([0.0, 0.0, 1.0])
+_HAS_TIME, _RAS_TIME = 10, 7
+_PATHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class SpeedWarp(NamedTuple):
+    """A human action's grip path re-shaped for a requested duration.
+
+    Attributes:
+        grip: (T, 3) the commanded grip-site path (m, robot frame), at equal phase.
+        human_grip: (T, 3) the human's retargeted path (where the human did it).
+        shift: (T, 3) ``grip - human_grip``: the change of shape for the new speed (m).
+        rotations: (T, 3, 3) hand orientations (of the recognised demonstrations' blend).
+        warm: (6,) joints to start the IK from (the blend's first frame).
+        action_ids: (K,) the recognised training actions, one per demonstrated speed class.
+        durations: (K,) their durations (s).
+        weights: (K,) their Lagrange weights at the requested duration (clipped to the range).
+        human_duration: the human action's own duration (s).
+        extrapolation: ln(requested / nearest recognised duration), 0 inside their range.
+    """
+
+    grip: np.ndarray
+    human_grip: np.ndarray
+    shift: np.ndarray
+    rotations: np.ndarray
+    warm: np.ndarray
+    action_ids: np.ndarray
+    durations: np.ndarray
+    weights: np.ndarray
+    human_duration: float
+    extrapolation: float
+
+
+def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Origin (3,), axes (3, 3: columns along, up, side) and length of a path's start-end chord.
+
+    Raises:
+        InputError: a path whose start and end coincide (no chord to measure shape against).
+    """
+    path = np.asarray(path, dtype=np.float64)
+    chord = path[-1] - path[0]
+    length = float(np.linalg.norm(chord))
+    if length < 1e-4:
+        raise InputError(f"human_action: hand path start and end are {1000 * length:.2f} mm "
+                         "apart (a movement of at least 0.1 mm is needed)")
+    along = chord / length
+    up = _UP - (_UP @ along) * along
+    if np.linalg.norm(up) < 1e-6:  # a vertical movement: "up" is taken along x
+        up = np.array([1.0, 0.0, 0.0]) - along[0] * along
+    up /= np.linalg.norm(up)
+    return path[0], np.stack([along, up, np.cross(along, up)], axis=1), length
+
+
+def to_chord(path: Float[np.ndarray, "T 3"]) -> Float[np.ndarray, "T 3"]:
+    """A path in its own chord frame, lengths over the chord length (starts at 0, ends at x=1)."""
+    origin, axes, length = chord_frame(path)
+    return (np.asarray(path, dtype=np.float64) - origin) @ axes / length
+
+
+def from_chord(shape: Float[np.ndarray, "T 3"], path: Float[np.ndarray, "T 3"]
+               ) -> Float[np.ndarray, "T 3"]:
+    """Chord coordinates (or their differences) carried into ``path``'s chord frame, in metres
+    and without its origin (so a difference of shapes becomes a displacement)."""
+    _, axes, length = chord_frame(path)
+    return np.asarray(shape, dtype=np.float64) @ axes.T * length
+
+
+def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.ndarray, " K"],
+                      duration: float, *, gain: float = EXTRAPOLATION_GAIN
+                      ) -> Float[np.ndarray, "T 3"]:
+    """The speed shape at ``duration`` from K shapes at their durations (module step 3).
+
+    Inside [min, max] of ``durations``: the Lagrange blend in ln D (exact for shapes quadratic in
+    ln D). Beyond: the blend at the nearest end plus ``gain`` times the least-squares slope of
+    the shapes in ln D times the distance in ln D.
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    durations = np.asarray(durations, dtype=np.float64)
+    clipped = float(np.clip(duration, durations.min(), durations.max()))
+    shape = np.tensordot(log_duration_weights(durations, clipped), shapes, axes=1)
+    beyond = float(np.log(duration) - np.log(clipped))
+    if beyond != 0.0 and durations.size > 1 and gain != 0.0:
+        x = np.log(durations) - np.log(durations).mean()
+        slope = np.tensordot(x / float(x @ x), shapes, axes=1)
+        shape = shape + gain * beyond * slope
+    return shape
+
+
+def _bank_paths(model: IMFOModel, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """The training actions' grip paths in chord coordinates (A, T, 3), cached per model and T,
+    with the bank's joints (A, T, 6)."""
+    from imfo_runtime.robot.kinematics import grip_path
+
+    cached = _PATHS.setdefault(model, {})
+    if frames not in cached:
+        bank = demonstration_bank(model, frames=frames)
+        joints = np.asarray(bank.ras[:, :, :6])
+        cached[frames] = (np.stack([to_chord(grip_path(q)) for q in joints]), joints)
+    return cached[frames]
+
+
+def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
+                    duration: float) -> SpeedWarp:
+    """The human's grip path re-shaped for ``duration`` (module steps 1-4).
+
+    Args:
+        model: the trained model (its latent spaces recognise the demonstrations).
+        has: (T, 11) the human action (its timestamps give its own duration).
+        duration: the requested duration (s).
+
+    Returns:
+        The :class:`SpeedWarp`.
+    """
+    from imfo_runtime.robot.human import hand_to_grip
+    from imfo_runtime.robot.kinematics import forward_kinematics
+
+    has = np.asarray(has, dtype=np.float64)
+    frames = int(has.shape[0])
+    human_grip = hand_to_grip(has[:, 6:9])
+    human_duration = float(has[-1, _HAS_TIME] - has[0, _HAS_TIME])
+    rows, _ = recognise_demonstrations(model, has)
+    if rows.size == 0:
+        raise InputError("model: it holds no demonstrated speed class to shape from")
+    bank = demonstration_bank(model, frames=frames)
+    shapes, joints = _bank_paths(model, frames)
+    durations = bank.durations[rows]
+    change = (shape_at_duration(shapes[rows], durations, float(duration))
+              - shape_at_duration(shapes[rows], durations, human_duration))
+    shift = from_chord(change, human_grip)
+    clipped = float(np.clip(duration, durations.min(), durations.max()))
+    weights = log_duration_weights(durations, clipped)
+    blended = np.tensordot(weights, joints[rows], axes=1)
+    rotations = np.stack([forward_kinematics(q)[1] for q in blended])
+    return SpeedWarp(human_grip + shift, human_grip, shift, rotations, blended[0],
+                     bank.action_ids[rows], durations, weights, human_duration,
+                     float(np.log(duration) - np.log(clipped)))
+
+
+def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:
+    """The JACO's joints along the warped path (module step 5).
+
+    Where the recognised hand orientation cannot be kept along the whole path (measured: with
+    wrongly recognised demonstrations, e.g. a model with shuffled latents), the path is solved
+    again for the position alone.
+
+    Raises:
+        InputError: a frame whose grip-site IK error is above :data:`WARP_IK_TOLERANCE`.
+    """
+    from imfo_runtime.robot.kinematics import solve_ik_path
+
+    solved = solve_ik_path(warp.grip, target_rot=warp.rotations, q_init=warp.warm)
+    if np.max(solved.position_error) > WARP_IK_TOLERANCE:
+        # the recognised hand orientation cannot be kept there: the position comes first
+        solved = solve_ik_path(warp.grip, q_init=warp.warm)
+    worst = int(np.argmax(solved.position_error))
+    if solved.position_error[worst] > WARP_IK_TOLERANCE:
+        point = np.round(warp.grip[worst], 3).tolist()
+        raise InputError(f"human_action: frame {worst} grip point {point} m is out of the JACO's "
+                         f"reach (IK error {1000 * solved.position_error[worst]:.1f} mm, allowed "
+                         f"{1000 * WARP_IK_TOLERANCE:.0f} mm)")
+    return solved.q
