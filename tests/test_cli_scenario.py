@@ -15,6 +15,13 @@ def test_bad_reps_exit_2_with_one_line(capsys):
     assert err == ["imfo: error: --reps 0: need a whole number >= 1"]
 
 
+@pytest.mark.parametrize("value", ["-1", "0.6"])
+def test_bad_displace_exit_2_with_one_line(capsys, value):
+    assert main(["scenario", "tray", "--displace", value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"imfo: error: --displace {float(value)}: need a distance in [0, 0.5] m"]
+
+
 def test_bad_period_and_missing_files_exit_2(capsys, tmp_path):
     assert main(["scenario", "tray", "--period", "-5"]) == 2
     assert "--period -5.0: need a number of seconds > 0" in capsys.readouterr().err

@@ -8,6 +8,11 @@ Runs ``--reps`` successful tray fillings headless (faster than real time; ``--re
 the simulation to the wall clock for watching) and prints, per repetition, the commanded vs
 actual filling time, their relative difference, the speeds used and the grasp retries, then how
 many trays were within 10 % (the paper: 17 of 20) and 5 %.
+
+``--displace R`` (metres, in [0, 0.5]) moves each object's start spot R m in a direction drawn
+from ``--seed`` (same seed, same placements) and shows the JACO the human demonstrations toward
+the displaced objects (``imfo_runtime.execution.placement``); 0 (the default) is the plain
+scenario, with the same report.
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ The JACO's trajectories come from the trained IMFO model (--model, from `imfo tr
 --model one is trained from --demos first (seeded by --seed; takes a while). The planner's fuzzy
 durations are learned from the same demonstrations. JSON keys: reps, within_10pct, within_5pct,
 grasp_retries, seed, policy, summary {...}, trays [{rep, requested, commanded, actual,
-relative_difference, speeds, grasp_retries, disturbances, ...}].
+relative_difference, speeds, grasp_retries, disturbances, ...}]; with --displace also
+displacement {displace, object_offsets {object: [dx, dy]}, draws}.
 """
 
 
@@ -48,6 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     tray.add_argument("--policy", choices=("fill", "planner"), default="fill",
                       help="fill: scale the planner's plan onto the deadline (default); "
                            "planner: the planner's requested durations as they are")
+    tray.add_argument("--displace", type=float, default=0.0, metavar="METRES",
+                      help="move each object's start spot this far (0 to 0.5 m) in a direction "
+                           "drawn from --seed; the JACO is shown the human demonstrations "
+                           "toward the moved objects (default 0: the demonstrated spots)")
     tray.add_argument("--no-disturbances", action="store_true",
                       help="an ideal line: no noise, no late objects, no early customer")
     tray.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -68,6 +78,8 @@ def _run_tray(args: argparse.Namespace) -> int:
         raise InputError(f"--period {args.period}: need a number of seconds > 0")
     if not args.realtime_factor > 0:
         raise InputError(f"--realtime-factor {args.realtime_factor}: need a number > 0")
+    if not 0.0 <= args.displace <= 0.5:  # also refuses nan
+        raise InputError(f"--displace {args.displace}: need a distance in [0, 0.5] m")
 
     from imfo_runtime.demos import load_demos
     from imfo_runtime.execution import (
@@ -92,10 +104,10 @@ def _run_tray(args: argparse.Namespace) -> int:
               file=sys.stderr)
         model = train_imfo(demos, seed=args.seed)
     reproducer, durations = latent_setup(model, demos)
-    config = ScenarioConfig(period=args.period)
+    config = ScenarioConfig(period=args.period, displace=args.displace)
     if args.no_disturbances:
         config = ScenarioConfig(period=args.period, early_customer=False,
-                                disturbances=DisturbanceConfig.none())
+                                disturbances=DisturbanceConfig.none(), displace=args.displace)
     pacer = RealtimePacer(speed=args.realtime_factor) if args.realtime else None
     report = run_tray_scenario(
         reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,

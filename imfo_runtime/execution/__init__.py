@@ -32,6 +32,7 @@ from imfo_runtime.execution.executor import (
     task_events,
 )
 from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver, finger_contacts
+from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.player import RealtimePacer
 from imfo_runtime.execution.policy import DURATION_POLICIES, commanded_duration, matching_speed
 from imfo_runtime.execution.reproducer import (
@@ -65,6 +66,7 @@ __all__ = [
     "DURATION_POLICIES",
     "NO_DISTURBANCE",
     "OBJECTS",
+    "Placements",
     "TRAY_ORDER",
     "ActionDisturbance",
     "ActionEnded",
@@ -97,9 +99,11 @@ __all__ = [
     "TrayDone",
     "TrayRecord",
     "as_reproduced_action",
+    "check_displace",
     "commanded_duration",
     "draw_action_disturbances",
     "draw_object_offsets",
+    "draw_placements",
     "duration_floors",
     "execute_task",
     "finger_contacts",

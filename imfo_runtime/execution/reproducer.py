@@ -10,7 +10,9 @@ callable.
 
 from __future__ import annotations
 
+import copy
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -47,7 +49,9 @@ class Reproducer(Protocol):
 
     Optional methods the executor uses when present: ``fastest_duration(step)`` (seconds; the
     planner's ``min_duration``) and ``reference_joints(step)`` ((T, 6) demonstrated joints; the
-    feasibility floors of :mod:`imfo_runtime.execution.feasibility`).
+    feasibility floors of :mod:`imfo_runtime.execution.feasibility`). A displaced tray scenario
+    (``ScenarioConfig.displace`` > 0) also needs ``with_human_actions({(kind, object): Action})``:
+    the same reproducer answering those steps from the given human actions.
     """
 
     def __call__(self, step: ActionStep, duration: float) -> Any:  # pragma: no cover - protocol
@@ -88,10 +92,23 @@ class LatentReproducer:
     speed class, else any of that kind and object) and asks the model to reproduce it at the
     requested duration. A duration the JACO cannot physically do is answered at the fastest
     feasible one the model names (the executor reports requested vs achieved).
+
+    Args:
+        model: the trained IMFO model.
+        demos: the demonstrations (their actions are the default human actions).
+        reference_speed: the speed class preferred among the demonstrations of a (kind, object).
+        human_actions: {(kind, object): Action} overriding the demonstrations' pick for those
+            keys (e.g. human demonstrations toward objects placed somewhere new, see
+            :mod:`imfo_runtime.execution.placement`); the others keep the demonstrations'.
+        shaping: passed to :func:`imfo_runtime.learning.reproduction.reproduce` (and its
+            fastest-duration search); None keeps that function's default.
     """
 
-    def __init__(self, model: Any, demos: Any, *, reference_speed: str = "normal") -> None:
+    def __init__(self, model: Any, demos: Any, *, reference_speed: str = "normal",
+                 human_actions: Mapping[tuple[str, str], Any] | None = None,
+                 shaping: str | None = None) -> None:
         self.model = model
+        self.shaping = shaping
         self._fastest: dict[tuple[str, str], float] = {}
         self._actions: dict[tuple[str, str], Any] = {}
         self._shortest: dict[str, float] = {}
@@ -102,6 +119,27 @@ class LatentReproducer:
             current = self._actions.get(key)
             if current is None or (current.speed != reference_speed and action.speed == reference_speed):
                 self._actions[key] = action
+        self._actions.update(_checked_actions(human_actions))
+
+    @property
+    def human_actions(self) -> dict[tuple[str, str], Any]:
+        """The human action reproduced for each (kind, object) (a copy)."""
+        return dict(self._actions)
+
+    def with_human_actions(self, human_actions: Mapping[tuple[str, str], Any]) -> LatentReproducer:
+        """A reproducer like this one whose human actions for the given keys are replaced.
+
+        The model, the shaping and the kinds' shortest demonstrated durations are shared; the
+        fastest durations already found are kept for the keys not replaced.
+        """
+        other = copy.copy(self)
+        replaced = _checked_actions(human_actions)
+        other._actions = {**self._actions, **replaced}
+        other._fastest = {k: v for k, v in self._fastest.items() if k not in replaced}
+        return other
+
+    def _shaping(self) -> dict[str, str]:
+        return {} if self.shaping is None else {"shaping": self.shaping}
 
     def reference_action(self, step: ActionStep) -> Any:
         """The demonstrated human action reproduced for ``step``."""
@@ -130,7 +168,7 @@ class LatentReproducer:
 
             start = max(float(MIN_DURATION), self._shortest.get(step.kind, float(MIN_DURATION)))
             self._fastest[key] = float(fastest_feasible_duration(
-                self.model, self.reference_action(step), start=start))
+                self.model, self.reference_action(step), start=start, **self._shaping()))
         return self._fastest[key]
 
     def __call__(self, step: ActionStep, duration: float) -> Any:
@@ -139,7 +177,7 @@ class LatentReproducer:
 
         action = self.reference_action(step)
         try:
-            return reproduce(self.model, action, duration=float(duration))
+            return reproduce(self.model, action, duration=float(duration), **self._shaping())
         except InputError as exc:
             match = _FASTEST.search(str(exc))
             if match is None:
@@ -147,4 +185,17 @@ class LatentReproducer:
             fastest = float(match.group(1))
             if fastest <= duration:
                 raise
-            return reproduce(self.model, action, duration=fastest * 1.0001)
+            return reproduce(self.model, action, duration=fastest * 1.0001, **self._shaping())
+
+
+def _checked_actions(human_actions: Mapping[tuple[str, str], Any] | None
+                     ) -> dict[tuple[str, str], Any]:
+    """``human_actions`` as a dict, each key matching its action's kind and target."""
+    out: dict[tuple[str, str], Any] = {}
+    for key, action in (human_actions or {}).items():
+        kind, target = key
+        if (getattr(action, "kind", kind), getattr(action, "target", target)) != (kind, target):
+            raise InputError(f"human_actions: the action for {kind}/{target} is a "
+                             f"{action.kind}/{action.target}")
+        out[(str(kind), str(target))] = action
+    return out

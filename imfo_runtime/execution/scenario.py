@@ -13,6 +13,13 @@ a bump that makes a grasp fail. A failed grasp drops the repetition: the tray is
 again with the same deadline (as in the paper: "cases where grasp failures were encountered were
 dropped out and the experiment was repeated"), counted in ``grasp_retries``.
 
+Displaced objects (``ScenarioConfig.displace`` = R m, ``imfo scenario tray --displace R``): each
+object's start spot on the table is moved R m in a direction drawn from the scenario seed (its own
+stream: the queue and the disturbances stay those of the undisplaced run), the scene puts the
+objects there for every tray, and the reproducer is given the human demonstrations toward the
+displaced objects (reach and grasp synthesized toward them; the tray stays, so the demonstrated
+place is kept), see :mod:`imfo_runtime.execution.placement`. R = 0 is the plain scenario.
+
 Per repetition the report compares the commanded filling time (the tray's final deadline) with
 the real one; the summary counts those within 10 % (the paper: 17 of 20) and 5 %.
 """
@@ -40,8 +47,9 @@ from imfo_runtime.execution.executor import (
     duration_floors,
     task_events,
 )
+from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.sim import TraySim
-from imfo_runtime.execution.task import TRAY_ORDER, Deadline, tray_task
+from imfo_runtime.execution.task import TRAY_ORDER, ActionStep, Deadline, tray_task
 
 __all__ = [
     "ScenarioConfig",
@@ -76,6 +84,8 @@ class ScenarioConfig:
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     injected: tuple[tuple[int, int, int, ActionDisturbance], ...] = ()
     """Disturbances forced on top of the drawn ones: (rep, attempt, step, disturbance)."""
+    displace: float = 0.0
+    """Metres each object's start spot is moved (seeded direction); 0: the demonstrated spots."""
 
 
 @dataclass(frozen=True)
@@ -130,6 +140,8 @@ class ScenarioReport:
     trays: tuple[TrayRecord, ...]
     runtime_s: float
     sim_time_s: float
+    placements: Placements | None = None
+    """Where the objects were moved (``ScenarioConfig.displace`` > 0), else None."""
 
     @property
     def reps(self) -> int:
@@ -155,9 +167,11 @@ class ScenarioReport:
         """JSON-ready: counts, the per-repetition records and a summary.
 
         Deterministic for a seed (the wall-clock ``runtime_s`` is left out; it is an attribute).
+        A displaced run adds ``displacement`` {displace, object_offsets {object: [dx, dy]},
+        draws}; without displacement the keys are those of the plain scenario.
         """
         diffs = np.array([t.relative_difference for t in self.trays]) if self.trays else np.zeros(1)
-        return {
+        out = {
             "reps": self.reps,
             "within_10pct": self.within_10pct,
             "within_5pct": self.within_5pct,
@@ -175,6 +189,9 @@ class ScenarioReport:
             },
             "trays": [t.to_dict() for t in self.trays],
         }
+        if self.placements is not None:
+            out["displacement"] = self.placements.to_dict()
+        return out
 
 
 def latent_setup(model: Any, demos: Any) -> tuple[Any, Any]:
@@ -187,6 +204,29 @@ def latent_setup(model: Any, demos: Any) -> tuple[Any, Any]:
     from imfo_runtime.timing import DurationTable
 
     return LatentReproducer(model, demos), DurationTable.from_actions(demos)
+
+
+def _displaced_reproducer(reproducer: Any, placements: Placements) -> Any:
+    """``reproducer`` answering the displaced objects' steps from the demonstrations toward them."""
+    swap = getattr(reproducer, "with_human_actions", None)
+    if swap is None:
+        raise InputError(f"scenario: field 'displace' value {placements.displace!r}: the "
+                         f"reproducer {type(reproducer).__name__} has no with_human_actions(), so "
+                         "it cannot be shown the demonstrations toward the displaced objects")
+    return swap(placements.human_actions)
+
+
+def _reference_of(reproducer: Any):
+    """(kind, object) -> (duration, speed) of the reproducer's demonstration, if it says."""
+    reference = getattr(reproducer, "reference_action", None)
+    if reference is None:
+        return None
+
+    def of(kind: str, target: str) -> tuple[float, str]:
+        action = reference(ActionStep(kind, target))
+        return float(action.duration), str(action.speed)
+
+    return of
 
 
 def _fastest_tray(durations: Any, reproducer: Any, task: Any, sim: TraySim,
@@ -228,17 +268,26 @@ def run_tray_scenario(
         config: the queue and its disturbances.
         executor_config: how actions are executed (duration policy, grasp thresholds, ...).
         sim: the work cell (a fresh :class:`TraySim` by default).
+            With ``config.displace`` > 0 the objects are put at their displaced spots in it, and
+            ``reproducer`` must have ``with_human_actions`` (it is given the demonstrations
+            toward them; :class:`~imfo_runtime.execution.LatentReproducer` has).
         emit: receives every event (decisions, latents, states, grasps, tray results).
         pacer: called with the simulation time every state period (``--realtime``).
 
     Raises:
-        InputError: ``reps`` < 1, or a tray kept failing its grasps ``max_retries`` times.
+        InputError: ``reps`` < 1, a tray kept failing its grasps ``max_retries`` times, a
+            ``displace`` outside [0, 0.5] m or one no seeded direction makes workable.
     """
     from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
     if isinstance(reps, bool) or int(reps) != reps or reps < 1:
         raise InputError(f"reps {reps!r} is not a whole number >= 1")
     reps = int(reps)
+    placements = None
+    if check_displace(config.displace) > 0.0:
+        placements = draw_placements(config.displace, objects=config.objects, seed=seed,
+                                     reference=_reference_of(reproducer))
+        reproducer = _displaced_reproducer(reproducer, placements)
     rng = np.random.default_rng(seed)
     sim = sim if sim is not None else TraySim()
     sim.reset()
@@ -258,7 +307,8 @@ def run_tray_scenario(
         while True:
             attempt = _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
                                    c_max=c_max, early_by=early_by, min_deadline=min_deadline,
-                                   emit=emit, pacer=pacer, rep=rep, attempt=retries)
+                                   emit=emit, pacer=pacer, rep=rep, attempt=retries,
+                                   placements=placements)
             result, labels = attempt
             sim_time += result.actual_time
             if result.success:
@@ -280,15 +330,20 @@ def run_tray_scenario(
                              max_credit=config.max_credit, min_deadline=min_deadline)
     return ScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
                           trays=tuple(trays), runtime_s=time.perf_counter() - wall0,
-                          sim_time_s=sim_time)
+                          sim_time_s=sim_time, placements=placements)
 
 
 def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations, *, c_max,
-                 early_by, min_deadline, emit, pacer, rep, attempt) -> tuple[TaskResult, list[str]]:
-    """One filling of one tray (objects reset to the table first)."""
+                 early_by, min_deadline, emit, pacer, rep, attempt,
+                 placements=None) -> tuple[TaskResult, list[str]]:
+    """One filling of one tray (objects reset to the table first, at their displaced spots)."""
     disturbances = draw_action_disturbances(config.disturbances,
                                             kinds=tuple(s.kind for s in task.steps), rng=rng)
     offsets = draw_object_offsets(config.disturbances, objects=tuple(config.objects), rng=rng)
+    if placements is not None:
+        for name, (dx, dy) in placements.offsets.items():
+            noise = offsets.get(name, (0.0, 0.0))
+            offsets[name] = (dx + noise[0], dy + noise[1])
     forced = {step: d for r, a, step, d in config.injected if (r, a) == (rep, attempt)}
     disturbances = tuple(forced.get(i, d) for i, d in enumerate(disturbances))
     sim.reset_objects(object_offsets=offsets, settle=0.0)
@@ -358,6 +413,10 @@ def format_report(report: ScenarioReport) -> str:
         f"max |diff| {100 * data['summary']['max_abs_relative_difference']:.2f} %, "
         f"grasp retries {report.grasp_retries}",
     ]
+    if report.placements is not None:
+        moved = ", ".join(f"{name} ({dx:+.3f}, {dy:+.3f})"
+                          for name, (dx, dy) in report.placements.offsets.items())
+        lines.append(f"objects displaced {report.placements.displace:.3f} m (dx, dy m): {moved}")
     for t in report.trays:
         lines += [f"dropped repetition of tray {t.rep}: {why}" for why in t.failures]
     lines += [
