@@ -169,3 +169,60 @@ def test_evaluate_refuses_demos_that_are_not_the_training_set(small_imfo_model_p
                    "--train-demos", str(other), "--no-table"])
     err = capsys.readouterr().err
     assert status == 2 and "is not the model's training set" in err and err.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def one_class_model(tmp_path_factory, learning_demos):
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.schema import DemoSet
+    from imfo_runtime.learning import save_model, train_imfo
+
+    folder = tmp_path_factory.mktemp("one_class")
+    high = DemoSet(tuple(a for a in learning_demos.actions if a.speed == "high")[:4],
+                   dict(learning_demos.meta))
+    save_demos(high, folder / "high.npz")
+    model = train_imfo(high, seed=0, num_steps=60, num_inducing=40, inverse_samples=200)
+    return save_model(model, folder / "model.npz"), folder / "high.npz"
+
+
+def _held_out_file(tmp_path):
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.schema import DemoSet
+    from imfo_runtime.demos.synth import synthesize_action
+
+    actions = (synthesize_action(kind="reach", target="cup_1", duration=10.0, seed=2**31 + 3,
+                                 action_id=0),
+               synthesize_action(kind="grasp", target="bowl", duration=5.5, seed=2**31 + 4,
+                                 action_id=1))
+    path = tmp_path / "held_out.npz"
+    save_demos(DemoSet(actions, {"schema_version": 1, "source": "test"}), path)
+    return path
+
+
+def test_one_speed_class_says_what_it_cannot_measure(one_class_model, tmp_path, capsys):
+    model_path, train_path = one_class_model
+    status = main(["evaluate", "--model", str(model_path), "--seed", "2", "--M", "2",
+                   "--train-demos", str(train_path), "--demos", str(_held_out_file(tmp_path)),
+                   "--methods", "warp", "retarget", "--json"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    report = json.loads(captured.out)
+    table = report["table"]
+    assert table["speed_accuracy"] is None and "one speed class" in str(table["missing"])
+    assert table["E_HLS"]["N"] is None and "no 'normal' training cluster" in \
+        table["missing"]["E_HLS"]["N"]
+    assert table["E_EF"]["N"] is not None and table["E_EF"]["H"] is not None
+    assert table["E_EF"]["L"] is None and "no 'low' action" in table["missing"]["E_EF"]["L"]
+    rows = {r["method"]: r for r in report["generalisation"]}
+    assert set(rows) == {"warp", "retarget"} and rows["warp"]["set"] == "demos"
+    assert rows["warp"]["n"] == 2 and rows["retarget"]["path_rms_mm"] < 1.0
+
+
+def test_held_out_demos_must_not_be_training_actions(small_imfo_model_path, capsys):
+    from _fixtures_learning import DEMOS_PATH
+
+    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "2",
+                   "--train-demos", str(DEMOS_PATH), "--demos", str(DEMOS_PATH), "--no-table"])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1
+    assert "action 0 is training action 0" in err

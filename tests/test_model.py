@@ -58,6 +58,7 @@ def test_save_load_round_trip(small_imfo_model, small_imfo_model_path, learning_
         np.testing.assert_array_equal(np.asarray(getattr(loaded.rls_model, name)),
                                       np.asarray(getattr(small_imfo_model.rls_model, name)))
     np.testing.assert_array_equal(loaded.train_speeds, small_imfo_model.train_speeds)
+    np.testing.assert_array_equal(loaded.train_kinds, small_imfo_model.train_kinds)
     assert loaded.projection == small_imfo_model.projection
     assert loaded.report == small_imfo_model.report
     action = learning_demos.actions[4]

@@ -109,3 +109,29 @@ def test_the_decoder_shaping_is_the_papers_path(small_imfo_model, learning_demos
     assert np.max(np.abs(decoded.joints - blended.joints)) > 1e-3
     with pytest.raises(InputError, match="shaping: 'dmp' is not one of warp, blend, decoder"):
         reproduce(small_imfo_model, action, shaping="dmp")
+
+
+def test_recognition_keeps_to_one_kind(small_imfo_model, learning_demos):
+    import dataclasses
+
+    from imfo_runtime.learning.reproduction import recognise_demonstrations
+
+    model = small_imfo_model
+    kinds = {a.action_id: a.kind for a in learning_demos.actions}
+    assert [str(k) for k in model.train_kinds] == [kinds[int(i)] for i in model.train_action_ids]
+    human = next(a for a in learning_demos.actions if a.kind == "reach" and a.speed == "normal")
+    bank = demonstration_bank(model, frames=human.frames)
+    rows, _ = recognise_demonstrations(model, human.has)
+    assert {str(bank.kinds[r]) for r in rows} == {"reach"}
+    # call the high-speed reaches "place": the high pick must then come from elsewhere
+    picked_high = int(bank.action_ids[rows[0]])
+    relabelled = np.where((model.train_speeds == "high") & (model.train_kinds == "reach"),
+                          "place", model.train_kinds)
+    other = dataclasses.replace(model, train_kinds=relabelled)
+    other_rows, _ = recognise_demonstrations(other, human.has)
+    other_bank = demonstration_bank(other, frames=human.frames)
+    assert {str(other_bank.kinds[r]) for r in other_rows} == {"reach"}
+    assert picked_high not in {int(other_bank.action_ids[r]) for r in other_rows}
+    assert len(other_rows) == 2  # no high-speed reach is left to pick
+    untyped = dataclasses.replace(model, train_kinds=None)
+    assert recognise_demonstrations(untyped, human.has)[0].tolist() == rows.tolist()

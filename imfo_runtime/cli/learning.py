@@ -69,6 +69,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--train-demos", type=Path, default=Path("data/demos.npz"),
                           help="the model's training demonstrations, the baselines' data "
                                "(default data/demos.npz; checked against the model)")
+    evaluate.add_argument("--demos", type=Path, default=None, metavar="HELD_OUT",
+                          help="held-out demonstrations (e.g. imported recordings): Table I and "
+                               "the generalisation rows on them instead of the generator's sets")
     evaluate.add_argument("--check", action="store_true",
                           help="exit 1 when a protocol check fails (docs/metrics.md)")
     evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="warp",
@@ -139,9 +142,18 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     model = load_model(args.model)
     report: dict = {}
+    held_out = None
+    if args.demos is not None:
+        from imfo_runtime.demos.io import load_demos
+
+        held_out = load_demos(args.demos)
+        _check_not_training(held_out, load_demos(args.train_demos), source=str(args.demos))
     if not args.no_table:
-        report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping)
-    if args.sets:
+        report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping,
+                                         held_out=None if held_out is None else tuple(held_out))
+    if held_out is not None:
+        report.update(_held_out_rows(model, held_out, args))
+    elif args.sets:
         report.update(_generalisation(model, args))
     if args.figures is not None:
         from imfo_runtime.figures_latent import plot_latent_spaces
@@ -161,6 +173,39 @@ def _evaluate(args: argparse.Namespace) -> int:
         _print_report(report)
     failed = [c for c in report.get("checks", []) if not c["passed"]]
     return 1 if args.check and failed else 0
+
+
+def _check_not_training(held_out, train_demos, *, source: str) -> None:
+    import numpy as np
+
+    from imfo_runtime.errors import InputError
+
+    for action in held_out:
+        for trained in train_demos:
+            if action.has.shape == trained.has.shape and np.array_equal(action.has, trained.has):
+                raise InputError(f"{source}: action {action.action_id} is training action "
+                                 f"{trained.action_id} of --train-demos (held-out demonstrations "
+                                 "must not be training ones)")
+
+
+def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
+    from imfo_runtime.demos.io import load_demos
+    from imfo_runtime.learning.evaluation import check_training_demos, evaluate_generalisation
+    from imfo_runtime.learning.evaluation.heldout import cases_from_demos
+
+    train_demos = load_demos(args.train_demos)
+    check_training_demos(model, train_demos, source=str(args.train_demos))
+    cases = cases_from_demos(held_out)
+    result = evaluate_generalisation(model, cases, train_demos=train_demos,
+                                     methods=tuple(args.methods))
+    retargeted = list(held_out.meta.get("retargeted", []))
+    return {"generalisation": result["rows"], "latent": result["latent"], "dropped": [],
+            "grid": {"sets": ["demos"], "demos": str(args.demos), "cases": len(cases),
+                     "methods": list(args.methods), "truth_retargeted": retargeted},
+            "seconds": result["seconds"],
+            "checks": [{"check": "protocol", "passed": False,
+                        "detail": "the protocol's checks need the generator's held-out sets "
+                                  "(run without --demos)"}] if args.check else []}
 
 
 def _generalisation(model, args: argparse.Namespace) -> dict:
@@ -215,8 +260,9 @@ def _print_report(report: dict) -> None:
                   f"reconstruction {row['hls_reconstruction_mm']:.1f} mm RMS (nearest training "
                   f"action {row['nearest_training_mm']:.1f} mm); robot decoding of G_T(HLS) "
                   f"{row['rls_path_mm']:.1f} mm from the truth")
-        print()
-        print(format_speed_recognition(report["speed_recognition"]))
+        if "speed_recognition" in report:
+            print()
+            print(format_speed_recognition(report["speed_recognition"]))
         print()
         for check in report["checks"]:
             print(f"check {check['check']}: {'pass' if check['passed'] else 'FAIL'} "

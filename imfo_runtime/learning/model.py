@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.schema import KINDS
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import Association, apply_association, fit_association
 from imfo_runtime.learning.gplvm import (
@@ -156,6 +157,8 @@ class IMFOModel:
         inverse: INV_Tr, RLS -> RAS (method chosen on held-out error).
         train_speeds: (N,) speed label of every training frame.
         train_action_ids: (N,) action id of every training frame.
+        train_kinds: (N,) kind (reach / grasp / place) of every training frame; None in files
+            written before it was kept (then recognition may pick any kind).
         hand_spread: total variance (m^2) of the training hand positions (E_EF's normaliser).
         durations: per speed, (mean, min, max) training duration (s).
         projection: how :func:`~imfo_runtime.learning.reproduction.reproduce` projects a human
@@ -178,6 +181,7 @@ class IMFOModel:
     hls_loss_history: np.ndarray = field(default_factory=lambda: np.zeros(0))
     rls_loss_history: np.ndarray = field(default_factory=lambda: np.zeros(0))
     report: dict[str, Any] = field(default_factory=dict)
+    train_kinds: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
@@ -362,6 +366,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
     model = IMFOModel(
         hls_model=hls_model, rls_model=rls_model, association=association,
         inverse=inverse, train_speeds=speeds, train_action_ids=ids,
+        train_kinds=np.asarray([a.kind for a in demos.actions for _ in range(a.frames)], dtype=str),
         hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
         projection=projection or ProjectionConfig(),
         hls_loss_history=hls_history, rls_loss_history=rls_history)
@@ -404,6 +409,9 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
                             for s in model.train_speeds], dtype=np.int8)
     arrays["train.speed_codes"] = speed_codes
     arrays["train.action_ids"] = np.asarray(model.train_action_ids, dtype=np.int64)
+    if model.train_kinds is not None:
+        arrays["train.kind_codes"] = np.array([KINDS.index(k) for k in model.train_kinds],
+                                              dtype=np.int8)
     arrays["train.hls_loss_history"] = np.asarray(model.hls_loss_history, dtype=np.float64)
     arrays["train.rls_loss_history"] = np.asarray(model.rls_loss_history, dtype=np.float64)
     meta = {
@@ -450,6 +458,8 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
                              float(inverse_meta["sampled_decoder"]))
         order = list(meta["speed_order"])
         speeds = np.asarray([order[c] for c in arrays["train.speed_codes"]], dtype=str)
+        kinds = (np.asarray([KINDS[c] for c in arrays["train.kind_codes"]], dtype=str)
+                 if "train.kind_codes" in arrays else None)
         return IMFOModel(
             hls_model=hls_model, rls_model=rls_model, association=association, inverse=inverse,
             train_speeds=speeds, train_action_ids=arrays["train.action_ids"],
@@ -457,7 +467,8 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
             durations={k: tuple(float(x) for x in v) for k, v in meta["durations"].items()},
             projection=ProjectionConfig(**meta["projection"]),
             hls_loss_history=arrays["train.hls_loss_history"],
-            rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]))
+            rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]),
+            train_kinds=kinds)
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise InputError(f"model file '{path}': content incomplete or inconsistent "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"

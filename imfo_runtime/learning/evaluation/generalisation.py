@@ -172,10 +172,12 @@ def latent_rows(model: IMFOModel, cases: list[HeldOutCase],
         decoded = decode_latent(model.hls_model, hls)[0]
         wrist = has[:, 6:9]
         reconstruction = float(np.sqrt(np.mean(np.sum((decoded[:, 6:9] - wrist) ** 2, 1))))
+        # of the same kind and object; of any kind where training has none (imported sets)
+        pool = [a for a in train_demos if a.kind == case.kind and a.target == case.target]
         nearest = min(
             float(np.sqrt(np.mean(np.sum((_at_phase(a.times, a.has[:, 6:9], len(wrist))
                                            - wrist) ** 2, 1))))
-            for a in train_demos if a.kind == case.kind and a.target == case.target)
+            for a in (pool or list(train_demos)))
         ras = decode_latent(model.rls_model, apply_association(model.association, hls))[0]
         rls_path = float(np.sqrt(np.mean(np.sum(
             (grip_path(ras[:, :6]) - grip_path(case.truth.joints)) ** 2, 1))))

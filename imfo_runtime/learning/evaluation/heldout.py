@@ -37,6 +37,7 @@ __all__ = [
     "HeldOutCase",
     "HeldOutSets",
     "build_heldout_sets",
+    "cases_from_demos",
     "horizontal_offsets",
 ]
 
@@ -207,3 +208,21 @@ def build_heldout_sets(
     order = {name: index for index, name in enumerate(SET_NAMES)}
     cases.sort(key=lambda c: order[c.set])  # stable: within a set, the build order
     return HeldOutSets(tuple(cases), tuple(dropped))
+
+
+def cases_from_demos(demos, *, set_name: str = "demos") -> list[HeldOutCase]:
+    """Held-out demonstrations (e.g. imported recordings) as cases at their own duration.
+
+    The truth of each is its own robot rows: recorded ones, or for human-only demonstrations the
+    retargeted ones (``demos.meta["retargeted"]`` lists them) — then ``retarget`` matches it by
+    construction and the figures say how far each method is from the human's own path.
+
+    Raises:
+        InputError: an empty set.
+    """
+    actions = tuple(demos)
+    if not actions:
+        raise InputError("demos: the held-out set holds no action")
+    zero = np.zeros(3)
+    return [HeldOutCase(set_name, a.kind, a.target, a.grasp, int(a.action_id), a.speed, -1, zero,
+                        0.0, None, a, a, _peak_ratio(a)) for a in actions]

@@ -27,7 +27,8 @@ Protocol of :func:`evaluate_model` (``seed`` seeds everything below):
 from __future__ import annotations
 
 import time
-from typing import Any, Literal
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -48,6 +49,9 @@ from imfo_runtime.learning.metrics import (
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.reproduction import reproduce
+
+if TYPE_CHECKING:
+    from imfo_runtime.demos.schema import Action
 
 __all__ = [
     "METRIC_NAMES",
@@ -178,7 +182,8 @@ def _normalisers(model: IMFOModel, human_s: dict[str, np.ndarray]) -> dict[str, 
                  "value": dict.fromkeys(SPEED_KEYS.values(), spread)},
         "E_t": {"text": "human duration squared, t_HAS^2, per copy (value: its mean over the "
                         "speed's copies)", "short": "t_HAS^2", "unit": "s^2",
-                "value": {SPEED_KEYS[s]: float(np.mean(human_s[s] ** 2)) for s in _SPEEDS}},
+                "value": {SPEED_KEYS[s]: float(np.mean(human_s[s] ** 2)) if human_s[s].size
+                          else None for s in _SPEEDS}},
     }
 
 
@@ -188,12 +193,16 @@ def _physical(model: IMFOModel, latent_rms: dict[str, dict[str, list[float]]],
     """The unsquared figures, in physical units, of every Table I cell (pooled over its copies)."""
     result: dict[str, Any] = {
         metric: {SPEED_KEYS[s]: {"rms_mahalanobis": float(np.sqrt(np.mean(
-            np.square(latent_rms[metric][s]))))} for s in _SPEEDS}
+            np.square(latent_rms[metric][s]))))} if latent_rms[metric][s] else None
+            for s in _SPEEDS}
         for metric in ("E_HLS", "E_RLS")
     }
     result["E_EF"] = {}
     result["E_t"] = {}
     for s in _SPEEDS:
+        if not ef_paths[s]:
+            result["E_EF"][SPEED_KEYS[s]] = result["E_t"][SPEED_KEYS[s]] = None
+            continue
         rms_m = end_effector_rms(np.concatenate([h for h, _ in ef_paths[s]]),
                                  np.concatenate([r for _, r in ef_paths[s]]))
         result["E_EF"][SPEED_KEYS[s]] = {
@@ -212,7 +221,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    pairs: tuple[tuple[str, str], ...] | None = None,
                    perturbation_rms: float = 0.01, frames: int = 100,
                    knn_k: int = 7, speed_sets: int = 4,
-                   shaping: Literal["warp", "blend", "decoder"] = "warp") -> dict[str, Any]:
+                   shaping: Literal["warp", "blend", "decoder"] = "warp",
+                   held_out: Sequence[Action] | None = None) -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -224,6 +234,10 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         frames: frames per novel action.
         knn_k: neighbours of the speed classifier.
         speed_sets: held-out sets of actions for the speed separation (:func:`speed_separation`).
+        held_out: held-out demonstrations (e.g. real recordings, ``imfo evaluate --demos``) to
+            use instead of the generator's novel actions: each counts under its own speed label.
+            A speed with no action, or one the model has no training cluster of (E_HLS / E_RLS
+            need it), gets None cells and a reason in ``record["missing"]``.
         shaping: how :func:`~imfo_runtime.learning.reproduction.reproduce` forms the joints
             ("warp", the default, "blend" or "decoder", the paper's path; reproduce() refuses
             others).
@@ -244,7 +258,15 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     cov_hls = cluster_covariances(model.hls, model.train_speeds)
     cov_rls = cluster_covariances(model.rls, model.train_speeds)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
-    actions = novel_actions(seed=seed, pairs=pairs, frames=frames)
+    if held_out is None:
+        actions = novel_actions(seed=seed, pairs=pairs, frames=frames)
+        items = [(speed, entry[speed]) for entry in actions for speed in _SPEEDS]
+    else:
+        actions = [{"kind": a.kind, "target": a.target, "seed": None, a.speed: a}
+                   for a in held_out]
+        items = [(a.speed, a) for a in held_out]
+        if not items:
+            raise InputError("held_out: no demonstration to evaluate on")
     values: dict[str, dict[str, list[np.ndarray]]] = {m: {s: [] for s in _SPEEDS}
                                                       for m in METRIC_NAMES}
     # unsquared figures: per action (equal M x T weights, so pooled RMS = sqrt(mean of squares))
@@ -255,9 +277,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     t_robot: dict[str, list[np.ndarray]] = {s: [] for s in _SPEEDS}
     reproduce_seconds: list[float] = []
     over_limit = 0
-    for entry in actions:
-        for speed in _SPEEDS:
-            base = entry[speed]
+    for speed, base in items:
+        if True:  # one block per (speed, action), as Table I's cells pool them
             hls, rls, human, robot, human_t, robot_t = [], [], [], [], [], []
             for _ in range(M):
                 has = perturb_has(base.has, rng=rng, rms=perturbation_rms)
@@ -273,37 +294,45 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                 robot_t.append(rep.decoded_duration)
             human_arr, robot_arr = np.asarray(human), np.asarray(robot)
             hls_arr, rls_arr = np.asarray(hls), np.asarray(rls)
-            values["E_HLS"][speed].append(latent_consistency_error(hls_arr, cov_hls[speed]))
-            values["E_RLS"][speed].append(latent_consistency_error(rls_arr, cov_rls[speed]))
+            if speed in cov_hls and speed in cov_rls:
+                values["E_HLS"][speed].append(latent_consistency_error(hls_arr, cov_hls[speed]))
+                values["E_RLS"][speed].append(latent_consistency_error(rls_arr, cov_rls[speed]))
+                latent_rms["E_HLS"][speed].append(latent_rms_mahalanobis(hls_arr, cov_hls[speed]))
+                latent_rms["E_RLS"][speed].append(latent_rms_mahalanobis(rls_arr, cov_rls[speed]))
             values["E_EF"][speed].append(end_effector_error(human_arr, robot_arr,
                                                             spread=model.hand_spread))
             values["E_t"][speed].append(timing_error(np.asarray(human_t), np.asarray(robot_t)))
-            latent_rms["E_HLS"][speed].append(latent_rms_mahalanobis(hls_arr, cov_hls[speed]))
-            latent_rms["E_RLS"][speed].append(latent_rms_mahalanobis(rls_arr, cov_rls[speed]))
             ef_paths[speed].append((human_arr, robot_arr))
             t_human[speed].append(np.asarray(human_t, dtype=np.float64))
             t_robot[speed].append(np.asarray(robot_t, dtype=np.float64))
     record: dict[str, Any] = {
         metric: {SPEED_KEYS[s]: summarise(np.concatenate(values[metric][s])).to_dict()
-                 for s in _SPEEDS}
+                 if values[metric][s] else None for s in _SPEEDS}
         for metric in METRIC_NAMES
     }
-    human_s = {s: np.concatenate(t_human[s]) for s in _SPEEDS}
-    robot_s = {s: np.concatenate(t_robot[s]) for s in _SPEEDS}
+    record["missing"] = _missing_cells(values, cov_hls, cov_rls)
+    human_s = {s: np.concatenate(t_human[s]) if t_human[s] else np.zeros(0) for s in _SPEEDS}
+    robot_s = {s: np.concatenate(t_robot[s]) if t_robot[s] else np.zeros(0) for s in _SPEEDS}
     record["normaliser"] = _normalisers(model, human_s)
     record["physical"] = _physical(model, latent_rms, ef_paths, human_s, robot_s)
-    separation = speed_separation(model, seed=seed, sets=speed_sets, knn_k=knn_k, pairs=pairs,
-                                  frames=frames, first_set=actions)
+    separation = (speed_separation(model, seed=seed, sets=speed_sets, knn_k=knn_k, pairs=pairs,
+                                   frames=frames, first_set=actions) if held_out is None
+                  else _held_out_speed_accuracy(model, held_out, knn_k=knn_k))
     record["speed_accuracy"] = separation["per_action"]
+    if len(np.unique(model.train_speeds)) < 2:
+        record["speed_accuracy"] = None
+        record["missing"]["speed_accuracy"] = {
+            "all": "the model was trained on one speed class: there is no speed to tell apart"}
     record["details"] = {
         "seed": int(seed), "M": M, "actions": len(actions), "perturbation_rms_m": perturbation_rms,
         "pairs": [[e["kind"], e["target"]] for e in actions],
+        "held_out": None if held_out is None else [int(a.action_id) for a in held_out],
         "speed_accuracy_frames": separation["per_frame"], "knn_k": knn_k,
         "speed_actions": separation["actions"], "speed_confusion": separation["confusion"],
         "speed_missed": separation["missed"],
         # kept for older readers: the same numbers as record["physical"]
-        "E_EF_rms_mm": {k: v["rms_mm"] for k, v in record["physical"]["E_EF"].items()},
-        "E_t_mean_abs_percent": {k: v["mean_abs_rel_percent"]
+        "E_EF_rms_mm": {k: v and v["rms_mm"] for k, v in record["physical"]["E_EF"].items()},
+        "E_t_mean_abs_percent": {k: v and v["mean_abs_rel_percent"]
                                  for k, v in record["physical"]["E_t"].items()},
         "inverse_method": model.inverse.method, "shaping": shaping,
         "association_reflected": bool(model.association.reflected),
@@ -312,6 +341,43 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "seconds": time.perf_counter() - started,
     }
     return record
+
+
+def _missing_cells(values: dict[str, dict[str, list]], cov_hls: dict, cov_rls: dict
+                   ) -> dict[str, dict[str, str]]:
+    """Why a Table I cell is None: no action of that speed, or no training cluster of it."""
+    missing: dict[str, dict[str, str]] = {}
+    for metric, per_speed in values.items():
+        for speed, cell in per_speed.items():
+            if cell:
+                continue
+            if metric in ("E_HLS", "E_RLS") and not (speed in cov_hls and speed in cov_rls):
+                reason = f"the model has no {speed!r} training cluster (S of Eqs. 2-3)"
+            else:
+                reason = f"no {speed!r} action to evaluate"
+            missing.setdefault(metric, {})[SPEED_KEYS[speed]] = reason
+    return missing
+
+
+def _held_out_speed_accuracy(model: IMFOModel, held_out: Sequence[Action], *,
+                             knn_k: int) -> dict[str, Any]:
+    """k-NN speed labels of given held-out actions (per action: the majority of its frames)."""
+    confusion = {s: dict.fromkeys(_SPEEDS, 0) for s in _SPEEDS}
+    frame_hits = frame_total = 0
+    missed = []
+    for action in held_out:
+        predicted = knn_speed_labels(model.hls, model.train_speeds,
+                                     model.project_human(action.has), k=knn_k)
+        frame_hits += int(np.sum(predicted == action.speed))
+        frame_total += len(predicted)
+        label = _majority(predicted)
+        confusion[action.speed][label] += 1
+        if label != action.speed:
+            missed.append([0, action.kind, action.target, action.speed, label])
+    hits = sum(confusion[s][s] for s in _SPEEDS)
+    return {"per_action": hits / len(held_out), "per_frame": frame_hits / frame_total,
+            "actions": len(held_out), "frames": frame_total, "confusion": confusion,
+            "missed": missed}
 
 
 _FOOTER = (
@@ -338,7 +404,8 @@ def _cell_normaliser(metric: str, entry: dict[str, Any] | None, key: str) -> str
     if not entry:
         return "-"
     if metric == "E_t":
-        return f"mean t_HAS^2 {entry['value'][key]:.1f} s^2"
+        value = entry["value"][key]
+        return "-" if value is None else f"mean t_HAS^2 {value:.1f} s^2"
     return str(entry["short"])
 
 
@@ -354,14 +421,20 @@ def format_table(record: dict[str, Any]) -> str:
     for metric in METRIC_NAMES:
         for key in ("L", "N", "H"):
             ours, paper = record[metric][key], PAPER_TABLE_I[metric][key]
-            ours_text = f"{ours['mean']:.3f} +/- {ours['std']:.3f}"
+            ours_text = ("n/a" if ours is None else f"{ours['mean']:.3f} +/- {ours['std']:.3f}")
             paper_text = f"{paper['mean']:.1f} +/- {paper['std']:.1f}"
             norm_text = _cell_normaliser(metric, normalisers.get(metric), key)
             phys_text = _cell_physical(metric, physical.get(metric, {}).get(key))
             lines.append(f"{metric:<7}{key:<7}{ours_text:>22}  {norm_text:<23}{phys_text:<35}"
                          f"{paper_text:>22}")
+    lines.extend(f"{metric} {key}: n/a, {reason}"
+                 for metric, cells in record.get("missing", {}).items()
+                 for key, reason in cells.items() if metric != "speed_accuracy")
     lines.extend(_FOOTER)
     details = record.get("details", {})
+    if record["speed_accuracy"] is None:
+        lines.append("speed accuracy: n/a (the model was trained on one speed class)")
+        return "\n".join(lines)
     lines.append(f"speed accuracy (k-NN on HLS, per action): {record['speed_accuracy']:.3f}"
                  + (f" of {details['speed_actions']} held-out actions"
                     if "speed_actions" in details else "")

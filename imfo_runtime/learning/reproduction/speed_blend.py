@@ -65,6 +65,7 @@ class DemonstrationBank(NamedTuple):
         durations: (A,) demonstrated durations (s).
         speeds: (A,) speed labels.
         action_ids: (A,) training action ids.
+        kinds: (A,) kinds (reach / grasp / place), or None for a model file without them.
     """
 
     latent: np.ndarray
@@ -72,6 +73,7 @@ class DemonstrationBank(NamedTuple):
     durations: np.ndarray
     speeds: np.ndarray
     action_ids: np.ndarray
+    kinds: np.ndarray | None = None
 
 
 class SpeedBlend(NamedTuple):
@@ -106,8 +108,9 @@ def demonstration_bank(model: IMFOModel, *, frames: int) -> DemonstrationBank:
         _, first = np.unique(ids, return_index=True)
         first = np.sort(first)  # the banks' order: actions as they appear in the training rows
         durations = ras[:, -1, _RAS_TIME] - ras[:, 0, _RAS_TIME]
+        kinds = None if model.train_kinds is None else np.asarray(model.train_kinds)[first]
         cached[frames] = DemonstrationBank(robot.latent, ras, durations,
-                                           np.asarray(model.train_speeds)[first], ids[first])
+                                           np.asarray(model.train_speeds)[first], ids[first], kinds)
     return cached[frames]
 
 
@@ -142,12 +145,16 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
                              ) -> tuple[np.ndarray, np.ndarray]:
     """Per demonstrated speed class, the bank row of the training action nearest in RLS.
 
+    Where the model keeps the training actions' kinds, every pick is of the kind of the nearest
+    action over all classes: a reach is never shaped by a place (measured on 30 synthetic + 8
+    imported reaches before this rule: a real reach blended with a synthetic place).
+
     Returns:
         (K,) bank rows (classes by increasing mean duration: high, normal, low) and (K,) mean
         RLS distances.
     """
     bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
-    rows, distances = [], []
+    per_class = []
     for speed in sorted(model.durations, key=lambda name: model.durations[name][0]):
         members = np.flatnonzero(bank.speeds == speed)
         if members.size == 0:
@@ -155,6 +162,15 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
         hls = model.project_human(time_modulate(has, model.durations[speed][0]))
         latent = apply_association(model.association, hls)
         distance = np.linalg.norm(bank.latent[members] - latent[None], axis=2).mean(axis=1)
+        per_class.append((members, distance))
+    if bank.kinds is not None and per_class:
+        members, distance = min(per_class, key=lambda item: float(item[1].min()))
+        kind = bank.kinds[members[int(np.argmin(distance))]]
+        per_class = [(m[bank.kinds[m] == kind], d[bank.kinds[m] == kind]) for m, d in per_class]
+    rows, distances = [], []
+    for members, distance in per_class:
+        if members.size == 0:
+            continue
         best = int(np.argmin(distance))
         rows.append(int(members[best]))
         distances.append(float(distance[best]))
