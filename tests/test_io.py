@@ -222,3 +222,129 @@ def test_import_many_records_hand_labels_as_overrides(tmp_path, action_factory):
     assert demos.meta["files"] == ["fast.csv", "slow.csv"]
     with pytest.raises(InputError, match=r"field 'paths' is empty"):
         import_csv_actions([])
+
+
+# --- CSV robustness: encodings, separators, units, line numbers -------------------------------
+
+
+def _csv_text(action, sep=",", decimal="."):
+    table = np.hstack([action.has[:, 10:11], action.has[:, :9], action.has[:, 9:10],
+                       action.ras[:, :6]])
+    rows = [sep.join(repr(float(v)).replace(".", decimal) for v in row) for row in table]
+    return "\n".join([sep.join(CSV_COLUMNS), *rows]) + "\n"
+
+
+def test_csv_with_a_byte_order_mark(tmp_path, action_factory):
+    action = action_factory()
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + _csv_text(action).encode())
+    loaded = import_csv_action(path, kind="reach", target="cup_1")
+    np.testing.assert_array_equal(loaded.has, action.has)
+
+
+@pytest.mark.parametrize(("sep", "decimal"), [(";", "."), (";", ","), ("\t", ",")])
+def test_csv_with_semicolons_tabs_and_decimal_commas(tmp_path, action_factory, sep, decimal):
+    action = action_factory()
+    path = tmp_path / "excel.csv"
+    path.write_text(_csv_text(action, sep, decimal))
+    loaded = import_csv_action(path, kind="reach", target="cup_1")
+    np.testing.assert_allclose(loaded.has, action.has, atol=1e-12)
+
+
+def test_csv_in_latin1_is_read_with_a_note(tmp_path, action_factory):
+    action = action_factory()
+    text = "# Aufnahme: Jürgen, Raum Süd\n" + _csv_text(action)
+    path = tmp_path / "latin.csv"
+    path.write_bytes(text.encode("latin-1"))
+    notes: list[str] = []
+    loaded = import_csv_action(path, kind="reach", target="cup_1", notes=notes)
+    np.testing.assert_array_equal(loaded.has, action.has)
+    assert notes == [f"csv '{path}': line 1 is not UTF-8 (byte 0xfc); the file was read as "
+                     "Latin-1"]
+    demos = import_csv_actions([path], kind="reach", target="cup_1")
+    assert demos.meta["notes"] == notes
+
+
+def test_csv_latin1_bad_value_names_file_and_line(tmp_path, action_factory):
+    lines = _csv_text(action_factory()).splitlines()
+    lines[3] = lines[3].replace(lines[3].split(",")[1], "0.1°", 1)
+    path = tmp_path / "deg.csv"
+    path.write_bytes(("\n".join(lines) + "\n").encode("latin-1"))
+    with pytest.raises(InputError, match=r"csv '.*deg.csv': line 4 column 'shoulder_x' value "
+                                         r"'0.1°' is not a number"):
+        import_csv_action(path, kind="reach", target="cup_1")
+
+
+@pytest.mark.parametrize(("scale", "units"), [(1000.0, "mm"), (100.0, "cm")])
+def test_csv_in_mm_or_cm_is_refused_unless_units_are_given(tmp_path, action_factory, scale,
+                                                           units):
+    action = action_factory()
+    has = action.has.copy()
+    has[:, :9] *= scale
+    path = tmp_path / "big.csv"
+    path.write_text(_csv_text(type(action)(has, action.ras, action.kind, action.target,
+                                           action.speed)))
+    with pytest.raises(InputError, match=rf"csv '.*big.csv': line \d+ column '\w+' value "
+                                         rf"[-0-9.]+ is not a position in metres .*looks like "
+                                         rf"{units}: convert with --units {units}"):
+        import_csv_action(path, kind="reach", target="cup_1")
+    notes: list[str] = []
+    loaded = import_csv_action(path, kind="reach", target="cup_1", units=units, notes=notes)
+    np.testing.assert_allclose(loaded.has, action.has, atol=1e-12)
+    assert notes == [f"csv '{path}': positions converted from {units} to m"]
+    with pytest.raises(InputError, match=r"field 'units' value 'inch' is not one of m, cm, mm"):
+        import_csv_action(path, kind="reach", target="cup_1", units="inch")
+
+
+def test_csv_with_millisecond_timestamps_is_converted(tmp_path, action_factory):
+    action = action_factory(duration=8.0)
+    has, ras = action.has.copy(), action.ras.copy()
+    has[:, 10] *= 1000.0
+    ras[:, 7] *= 1000.0
+    path = tmp_path / "ms.csv"
+    path.write_text(_csv_text(type(action)(has, ras, "reach", "cup_1", "normal")))
+    notes: list[str] = []
+    loaded = import_csv_action(path, kind="reach", target="cup_1", notes=notes)
+    assert loaded.duration == pytest.approx(8.0) and loaded.speed == "normal"
+    assert notes == [f"csv '{path}': column 't' spans 8000 (milliseconds: converted to 8 s)"]
+
+
+def test_csv_y_up_is_turned_to_z_up(tmp_path, action_factory):
+    action = action_factory()
+    has = action.has.copy()
+    for base in (0, 3, 6):  # z-up -> y-up: (x, y, z) -> (x, z, -y)
+        y, z = has[:, base + 1].copy(), has[:, base + 2].copy()
+        has[:, base + 1], has[:, base + 2] = z, -y
+    path = tmp_path / "yup.csv"
+    path.write_text(_csv_text(type(action)(has, action.ras, "reach", "cup_1", "normal")))
+    loaded = import_csv_action(path, kind="reach", target="cup_1", up_axis="y")
+    np.testing.assert_allclose(loaded.has, action.has, atol=1e-12)
+    with pytest.raises(InputError, match=r"field 'up_axis' value 'x' is not one of z, y"):
+        import_csv_action(path, kind="reach", target="cup_1", up_axis="x")
+
+
+def test_csv_validation_errors_name_the_line(tmp_path, action_factory):
+    lines = _csv_text(action_factory(frames=6)).splitlines()
+    cells = lines[4].split(",")
+    cells[0] = "0.5"  # frame 3's timestamp before frame 2's
+    lines[4] = ",".join(cells)
+    path = tmp_path / "order.csv"
+    path.write_text("# comment\n" + "\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"csv '.*order.csv': line 6: action 0: field 'has' "
+                                         r"column 10 \(t\): value 0.5 at frame 3 is not >"):
+        import_csv_action(path, kind="reach", target="cup_1")
+    lines[4] = ",".join(cells[:-1])
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"csv '.*order.csv': line 5 has 16 values, the header 17"):
+        import_csv_action(path, kind="reach", target="cup_1")
+
+
+def test_csv_empty_and_broken_quoting_are_one_line(tmp_path):
+    empty = tmp_path / "empty.csv"
+    empty.write_bytes(b"\xef\xbb\xbf\n\n")
+    with pytest.raises(InputError, match=r"csv '.*empty.csv': empty file \(line 1: header"):
+        import_csv_action(empty, kind="reach", target="cup_1")
+    nul = tmp_path / "nul.csv"
+    nul.write_bytes(b",".join(c.encode() for c in CSV_COLUMNS) + b"\n0,\x00\n")
+    with pytest.raises(InputError, match=r"csv '.*nul.csv': line 2"):
+        import_csv_action(nul, kind="reach", target="cup_1")

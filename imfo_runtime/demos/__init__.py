@@ -1,5 +1,17 @@
-"""demos subpackage: the HAS/RAS data model, files, speed labels and the demonstration generator."""
+"""demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator, and
+motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
 
+from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
+from imfo_runtime.demos.c3d_reader import read_c3d
+from imfo_runtime.demos.human_retarget import (
+    RetargetResult,
+    SpeedLabels,
+    common_time_scale,
+    feasible_time_scale,
+    relative_speed_labels,
+    retarget_human_action,
+)
+from imfo_runtime.demos.import_recording import ImportResult, import_recording
 from imfo_runtime.demos.io import (
     CSV_COLUMNS,
     export_csv_action,
@@ -19,6 +31,8 @@ from imfo_runtime.demos.labels import (
     relabel,
     thresholds_of,
 )
+from imfo_runtime.demos.placement import Calibration, body_frame, place_in_robot_frame
+from imfo_runtime.demos.recording import ArmRecording, check_recording
 from imfo_runtime.demos.schema import (
     GRASP_IDS,
     HAS_COLUMNS,
@@ -33,6 +47,14 @@ from imfo_runtime.demos.schema import (
     check_schema_version,
     validate_action,
     validate_demoset,
+)
+from imfo_runtime.demos.segment import Segment, SegmentLabel, label_segment, segment_actions
+from imfo_runtime.demos.skeleton import (
+    BVH_JOINT_NAMES,
+    C3D_MARKER_NAMES,
+    parse_mapping_text,
+    read_mapping_file,
+    resolve_mapping,
 )
 from imfo_runtime.demos.summary import format_summary, summarize_demos
 from imfo_runtime.demos.synth import (
@@ -51,6 +73,32 @@ from imfo_runtime.demos.targets import (
 )
 
 __all__ = [
+    "BVH_JOINT_NAMES",
+    "C3D_MARKER_NAMES",
+    "CMU_JOINT_NAMES",
+    "ArmRecording",
+    "Calibration",
+    "ImportResult",
+    "RetargetResult",
+    "Segment",
+    "SegmentLabel",
+    "SpeedLabels",
+    "body_frame",
+    "check_recording",
+    "common_time_scale",
+    "feasible_time_scale",
+    "import_recording",
+    "label_segment",
+    "parse_mapping_text",
+    "place_in_robot_frame",
+    "read_bvh",
+    "read_c3d",
+    "read_mapping_file",
+    "relative_speed_labels",
+    "resolve_mapping",
+    "retarget_human_action",
+    "segment_actions",
+    "write_bvh",
     "CSV_COLUMNS",
     "DEFAULT_THRESHOLDS",
     "DURATION_BANDS",

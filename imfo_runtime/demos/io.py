@@ -13,8 +13,10 @@ is an ordinary ``.npz``: ``np.load(path, allow_pickle=False)`` reads it.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
+import re
 import zipfile
 import zlib
 from collections.abc import Iterable, Mapping
@@ -171,29 +173,135 @@ def _sidecar(path: Path) -> dict[str, Any]:
     return data
 
 
-def _read_csv_rows(path: Path) -> np.ndarray:
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = [row for row in csv.reader(fh) if row and not row[0].lstrip().startswith("#")]
+_POSITION_COLUMNS = CSV_COLUMNS[1:10]
+_UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+_UP_AXES = ("z", "y")
+_MAX_METRES = 5.0
+"""A joint-centre coordinate beyond this (m) is no person's arm next to the JACO: the file's
+positions are in cm or mm."""
+_MS_SPAN = 600.0
+"""A single action whose timestamps span more than this (s) but under 60 s once divided by 1000
+was logged in milliseconds (the protocol's durations are 1..60 s)."""
+
+
+def _decode_csv(path: Path, notes: list[str]) -> str:
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        notes.append(f"csv '{path}': line {line} is not UTF-8 (byte {data[exc.start]:#04x}); "
+                     "the file was read as Latin-1")
+        return data.decode("latin-1")
+
+
+def _delimiter(header_line: str) -> str:
+    counts = {sep: header_line.count(sep) for sep in (",", ";", "\t")}
+    return max(counts, key=lambda sep: counts[sep]) if any(counts.values()) else ","
+
+
+def _read_csv_rows(path: Path, notes: list[str] | None = None
+                   ) -> tuple[np.ndarray, list[int]]:
+    """The :data:`CSV_COLUMNS` values of every data row and each row's line number in the file.
+
+    Accepts a UTF-8 byte-order mark, ``,`` ``;`` or tab separators (with ``;`` or tab a decimal
+    comma is read as a point) and Latin-1 bytes (read as Latin-1, with a note in ``notes``).
+    """
+    notes = [] if notes is None else notes
+    text = _decode_csv(path, notes)
+    first = next((line for line in text.splitlines()
+                  if line.strip() and not line.lstrip().startswith("#")), "")
+    sep = _delimiter(first)
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=sep)
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    try:
+        for row in reader:
+            if not any(cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
+                continue
+            rows.append(row)
+            lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise InputError(f"csv '{path}': line {reader.line_num} is not valid CSV ({exc})") from None
     if not rows:
-        raise InputError(f"csv '{path}': empty file (header row {', '.join(CSV_COLUMNS)} expected)")
+        raise InputError(f"csv '{path}': empty file (line 1: header row "
+                         f"{', '.join(CSV_COLUMNS)} expected)")
     header = [name.strip() for name in rows[0]]
     missing = [name for name in CSV_COLUMNS if name not in header]
     if missing:
-        raise InputError(f"csv '{path}': column '{missing[0]}' is missing (columns: "
-                         f"{', '.join(CSV_COLUMNS)})")
+        raise InputError(f"csv '{path}': column '{missing[0]}' is missing from the header on "
+                         f"line {lines[0]} (columns: {', '.join(CSV_COLUMNS)}; separator "
+                         f"{sep!r})")
     where = [header.index(name) for name in CSV_COLUMNS]
     values = np.empty((len(rows) - 1, len(CSV_COLUMNS)))
-    for line, row in enumerate(rows[1:], start=2):
+    for index, row in enumerate(rows[1:]):
+        line = lines[index + 1]
         if len(row) != len(header):
             raise InputError(f"csv '{path}': line {line} has {len(row)} values, the header "
                              f"{len(header)}")
         for out, col in enumerate(where):
+            cell = row[col].strip()
+            if sep != ",":
+                cell = cell.replace(",", ".")
             try:
-                values[line - 2, out] = float(row[col])
+                values[index, out] = float(cell)
             except ValueError:
                 raise InputError(f"csv '{path}': line {line} column '{CSV_COLUMNS[out]}' value "
                                  f"{row[col]!r} is not a number") from None
+    return values, lines[1:]
+
+
+def _check_choice(path: Path, name: str, value: str | None, allowed: tuple[str, ...]) -> None:
+    if value is not None and value not in allowed:
+        raise InputError(f"csv '{path}': field '{name}' value {value!r} is not one of "
+                         f"{', '.join(allowed)}")
+
+
+def _convert_units(path: Path, values: np.ndarray, lines: list[int], units: str | None,
+                   up_axis: str | None, notes: list[str]) -> np.ndarray:
+    """Positions to metres (refusing cm/mm unless ``units`` says so), y-up to z-up, ms to s."""
+    values = values.copy()
+    positions = values[:, 1:10]
+    if units is None:
+        finite = np.where(np.isfinite(positions), np.abs(positions), 0.0)
+        if finite.size and finite.max() > _MAX_METRES:
+            row, col = (int(i) for i in np.unravel_index(np.argmax(finite), finite.shape))
+            guess = "mm" if finite.max() > 300.0 else "cm"
+            raise InputError(f"csv '{path}': line {lines[row]} column '{_POSITION_COLUMNS[col]}' "
+                             f"value {positions[row, col]:g} is not a position in metres "
+                             f"(|value| > {_MAX_METRES:g} m; looks like {guess}: convert with "
+                             f"--units {guess})")
+    elif units != "m":
+        positions *= _UNIT_SCALE[units]
+        notes.append(f"csv '{path}': positions converted from {units} to m")
+    if up_axis == "y":
+        # y up -> z up: a +90 degree turn about x, (x, y, z) -> (x, -z, y), for each joint centre.
+        for base in (0, 3, 6):
+            y, z = positions[:, base + 1].copy(), positions[:, base + 2].copy()
+            positions[:, base + 1], positions[:, base + 2] = -z, y
+        notes.append(f"csv '{path}': y-up positions turned to z-up")
+    values[:, 1:10] = positions
+    times = values[:, 0]
+    if times.size >= 2 and np.all(np.isfinite(times)):
+        span = float(times[-1] - times[0])
+        if span > _MS_SPAN and span / 1000.0 <= 60.0:
+            values[:, 0] = times / 1000.0
+            notes.append(f"csv '{path}': column 't' spans {span:g} (milliseconds: converted to "
+                         f"{span / 1000.0:g} s)")
     return values
+
+
+def _validated(path: Path, action: Action, lines: list[int]) -> Action:
+    """:func:`validate_action`, its error prefixed with the file and the frame's line."""
+    try:
+        return validate_action(action)
+    except InputError as exc:
+        message = str(exc)
+        found = re.search(r"at frame (\d+)", message)
+        if found and int(found.group(1)) < len(lines):
+            raise InputError(f"csv '{path}': line {lines[int(found.group(1))]}: {message}") \
+                from None
+        raise InputError(f"csv '{path}': {message}") from None
 
 
 def import_csv_action(
@@ -205,6 +313,9 @@ def import_csv_action(
     action_id: int | None = None,
     high_below: float = 7.0,
     low_from: float = 14.0,
+    units: str | None = None,
+    up_axis: str | None = None,
+    notes: list[str] | None = None,
 ) -> Action:
     """Read one recorded action from a CSV file (columns :data:`CSV_COLUMNS`, header first).
 
@@ -213,14 +324,28 @@ def import_csv_action(
     duration with the thresholds. Timestamps are shifted so the first one is 0 (recorders log
     clock time); everything else is checked by :func:`validate_action`.
 
+    The reader takes a UTF-8 byte-order mark, ``,`` ``;`` or tab separators (a decimal comma
+    with ``;`` / tab), and Latin-1 bytes (with a note). Positions must be metres: a coordinate
+    beyond 5 m is refused as cm/mm unless ``units`` ("m", "cm", "mm") says what the file holds
+    (then converted); ``up_axis="y"`` turns y-up positions to z-up. Timestamps logged in
+    milliseconds (a span over 600 that is under 60 s once divided by 1000) are converted, with
+    a note. Every error names the file and, where there is one, the line.
+
+    Args:
+        notes: a list that receives one line per conversion made (decoding, units, time).
+
     Returns:
         The validated action.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"csv '{path}' does not exist")
+    _check_choice(path, "units", units, tuple(_UNIT_SCALE))
+    _check_choice(path, "up_axis", up_axis, _UP_AXES)
+    notes = [] if notes is None else notes
     side = _sidecar(path)
-    values = _read_csv_rows(path)
+    values, lines = _read_csv_rows(path, notes)
+    values = _convert_units(path, values, lines, units, up_axis, notes)
     kind = kind if kind is not None else side.get("kind")
     target = target if target is not None else side.get("target")
     action_id = action_id if action_id is not None else side.get("action_id", 0)
@@ -239,7 +364,7 @@ def import_csv_action(
         duration = float(times[-1]) if times.size >= 2 and np.isfinite(times[-1]) else float("nan")
         speed = label_speed(duration, high_below=high_below, low_from=low_from) \
             if duration > 0 else "normal"  # an invalid time column is reported by validation
-    return validate_action(Action(has, ras, kind, target, speed, action_id))
+    return _validated(path, Action(has, ras, kind, target, speed, action_id), lines)
 
 
 def import_csv_actions(
@@ -250,19 +375,25 @@ def import_csv_actions(
     speed: str | None = None,
     high_below: float = 7.0,
     low_from: float = 14.0,
+    units: str | None = None,
+    up_axis: str | None = None,
+    first_action_id: int = 0,
 ) -> DemoSet:
-    """Read one CSV file per action into a set; ids are 0, 1, ... in the order given.
+    """Read one CSV file per action into a set; ids are ``first_action_id``, +1, ... in order.
 
     Labels given (argument or sidecar) that differ from the duration's label are recorded as
-    hand overrides in ``meta["overrides"]``, so a later relabel keeps them.
+    hand overrides in ``meta["overrides"]``, so a later relabel keeps them. ``units`` and
+    ``up_axis`` as in :func:`import_csv_action`; its notes are kept in ``meta["notes"]``.
     """
     limits = make_thresholds(high_below=high_below, low_from=low_from)
     actions: list[Action] = []
     overrides: dict[str, str] = {}
     files: list[str] = []
-    for index, path in enumerate(paths):
+    notes: list[str] = []
+    for index, path in enumerate(paths, start=first_action_id):
         action = import_csv_action(path, kind=kind, target=target, speed=speed, action_id=index,
-                                   high_below=limits.high_below, low_from=limits.low_from)
+                                   high_below=limits.high_below, low_from=limits.low_from,
+                                   units=units, up_axis=up_axis, notes=notes)
         auto = label_speed(action.duration, high_below=limits.high_below, low_from=limits.low_from)
         if action.speed != auto:
             overrides[str(index)] = action.speed
@@ -272,7 +403,8 @@ def import_csv_actions(
         raise InputError("import_csv_actions: field 'paths' is empty (one CSV file per action)")
     return DemoSet(tuple(actions), {"schema_version": SCHEMA_VERSION, "source": "csv",
                                     "files": files, "seed": None,
-                                    "thresholds": limits.to_dict(), "overrides": overrides})
+                                    "thresholds": limits.to_dict(), "overrides": overrides,
+                                    "notes": notes})
 
 
 def export_csv_action(action: Action, path: str | os.PathLike[str], *,

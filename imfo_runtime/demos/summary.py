@@ -10,7 +10,7 @@ import numpy as np
 from imfo_runtime.demos.labels import duration_labels, thresholds_of
 from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
 
-__all__ = ["format_summary", "summarize_demos"]
+__all__ = ["format_summary", "format_violation", "summarize_demos"]
 
 
 def _range(values: list[float]) -> list[float] | None:
@@ -26,7 +26,9 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         (8), ``per_speed``, ``per_kind``, ``per_target``, ``per_grasp``, ``duration_range``
         (overall and per speed, s), ``limits_ok`` (joint angles inside the limits and joint
         speeds under ``ARM_SPEED_LIMIT``), ``max_speed_ratio`` (peak joint speed / limit),
-        ``labels_match_durations``, ``overrides``, ``thresholds``, ``schema_version``, ``seed``.
+        ``labels_match_durations``, ``overrides``, ``thresholds``, ``schema_version``, ``seed``,
+        and ``violations``: one entry per action over a limit, worst first (``action``,
+        ``joint`` "j1".."j6", ``frame``, ``peak_speed_pct`` of the limit, ``angle_ok``).
     """
     from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
@@ -34,11 +36,23 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
     durations = {speed: [a.duration for a in demos if a.speed == speed] for speed in SPEEDS}
     ratio = 0.0
     inside = True
+    violations: list[dict[str, Any]] = []
     for action in demos:
         joints = action.joints
-        inside &= bool(np.all((joints >= ARM_LOWER) & (joints <= ARM_UPPER)))
-        speed = np.abs(np.gradient(joints, action.times, axis=0))
-        ratio = max(ratio, float(np.max(speed / ARM_SPEED_LIMIT)))
+        angle_ok = bool(np.all((joints >= ARM_LOWER) & (joints <= ARM_UPPER)))
+        inside &= angle_ok
+        ratios = np.abs(np.gradient(joints, action.times, axis=0)) / ARM_SPEED_LIMIT
+        frame, joint = (int(i) for i in np.unravel_index(np.argmax(ratios), ratios.shape))
+        peak = float(ratios[frame, joint])
+        ratio = max(ratio, peak)
+        if peak > 1.0 or not angle_ok:
+            if not angle_ok and peak <= 1.0:
+                bad = (joints < ARM_LOWER) | (joints > ARM_UPPER)
+                frame, joint = (int(i) for i in np.argwhere(bad)[0])
+            violations.append({"action": action.action_id, "joint": f"j{joint + 1}",
+                               "frame": frame, "peak_speed_pct": round(100.0 * peak, 1),
+                               "angle_ok": angle_ok})
+    violations.sort(key=lambda v: (v["angle_ok"], -v["peak_speed_pct"]))
     auto = duration_labels(demos)
     mismatched = sorted(a.action_id for a in demos if auto[a.action_id] != a.speed)
     every = [a.duration for a in demos]
@@ -57,6 +71,7 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "limits_ok": bool(inside and ratio <= 1.0),
         "joint_limits_ok": bool(inside),
         "max_speed_ratio": round(ratio, 4),
+        "violations": violations,
         "labels_match_durations": not mismatched,
         "label_mismatches": mismatched,
         "overrides": dict(demos.meta.get("overrides", {})),
@@ -91,4 +106,20 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(f"limits: {'OK' if summary['limits_ok'] else 'VIOLATED'} (joint angles inside: "
                  f"{'yes' if summary['joint_limits_ok'] else 'no'}; peak joint speed "
                  f"{100 * summary['max_speed_ratio']:.0f}% of the JACO limit)")
+    violations = summary.get("violations", [])
+    for entry in violations[:_LISTED_VIOLATIONS]:
+        lines.append(format_violation(entry))
+    if len(violations) > _LISTED_VIOLATIONS:
+        lines.append(f"  ... and {len(violations) - _LISTED_VIOLATIONS} more action(s) over a "
+                     "limit")
     return "\n".join(lines)
+
+
+_LISTED_VIOLATIONS = 10
+
+
+def format_violation(entry: dict[str, Any]) -> str:
+    """One violation of :func:`summarize_demos` as a line: action, joint, peak speed %."""
+    where = "" if entry["angle_ok"] else "; joint angle outside the JACO limits"
+    return (f"  VIOLATED: action {entry['action']} joint {entry['joint']} peak speed "
+            f"{entry['peak_speed_pct']:.0f}% of the JACO limit at frame {entry['frame']}{where}")

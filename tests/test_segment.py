@@ -1,0 +1,148 @@
+"""Segmentation and labelling: three generated actions, joined by pauses, are found and named."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from imfo_runtime.demos.recording import ArmRecording
+from imfo_runtime.demos.segment import (
+    UNKNOWN_TARGET,
+    Segment,
+    SegmentLabel,
+    label_segment,
+    segment_actions,
+    wrist_speed,
+)
+from imfo_runtime.demos.synth import synthesize_action
+from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import minimum_jerk_phase
+
+SEQUENCE = (("reach", 5.5), ("grasp", 5.2), ("place", 6.0))
+FRAME_RATE = 100.0
+
+
+def continuous_recording(
+    *, target: str = "cup_2", seed: int = 3, speedup: float = 2.5, pause: float = 1.0,
+    lead: float = 0.8, noise: float = 2e-4, sequence=SEQUENCE,
+) -> tuple[ArmRecording, list[tuple[float, float]]]:
+    """Generated actions played one after another at ``FRAME_RATE`` in the robot frame.
+
+    Each action's HAS is played ``speedup`` times faster (a person's 2 s reach), the pauses
+    blend the joint centres from one action's end to the next one's start, and Gaussian noise
+    of ``noise`` m is added to every track. Returns the recording and the true (start, stop)
+    time of every action.
+    """
+    actions = [synthesize_action(kind=kind, target=target, duration=duration, seed=seed + i)
+               for i, (kind, duration) in enumerate(sequence)]
+    pieces: list[np.ndarray] = []
+    truth: list[tuple[float, float]] = []
+    clock = 0.0
+
+    def hold(start: np.ndarray, end: np.ndarray, seconds: float) -> None:
+        nonlocal clock
+        n = int(round(seconds * FRAME_RATE))
+        phase = minimum_jerk_phase(np.arange(n) / n)[:, None]
+        pieces.append(start + phase * (end - start))
+        clock += n / FRAME_RATE
+
+    previous = actions[0].has[0, :9]
+    for action in actions:
+        has = np.asarray(action.has)
+        hold(previous, has[0, :9], lead if not truth else pause)
+        span = action.duration / speedup
+        n = int(round(span * FRAME_RATE))
+        spline = CubicSpline(has[:, 10] / speedup, has[:, :9], axis=0)
+        pieces.append(spline(np.linspace(0.0, span, n + 1)[:-1]))
+        truth.append((clock, clock + span))
+        clock += n / FRAME_RATE
+        previous = has[-1, :9]
+    hold(previous, previous, lead)
+    pieces.append(previous[None])
+    tracks = np.vstack(pieces)
+    tracks = tracks + np.random.default_rng(seed).normal(0.0, noise, tracks.shape)
+    times = np.arange(len(tracks)) / FRAME_RATE
+    shoulder = tracks[:, 0:3]
+    rest = shoulder.mean(axis=0)
+    recording = ArmRecording(
+        times=times, shoulder=shoulder, elbow=tracks[:, 3:6], wrist=tracks[:, 6:9],
+        pelvis=np.tile(rest + np.array([-0.18, -0.05, -0.50]), (len(times), 1)),
+        left_shoulder=shoulder - np.array([0.36, 0.0, 0.0]), source="session.bvh", units="m",
+        up_axis="z", frame_rate=FRAME_RATE,
+        joint_names={"shoulder": "RightArm", "elbow": "RightForeArm", "wrist": "RightHand",
+                     "pelvis": "Hips", "left_shoulder": "LeftArm"})
+    return recording, truth
+
+
+@pytest.fixture(scope="module")
+def joined() -> tuple[ArmRecording, list[tuple[float, float]]]:
+    return continuous_recording()
+
+
+@pytest.mark.parametrize(("target", "seed", "speedup", "noise"), [
+    ("cup_2", 3, 2.5, 2e-4),  # a person's 2 s movements, 0.2 mm joint-centre noise
+    ("bowl", 11, 2.5, 2e-4),
+    ("cup_1", 5, 1.0, 5e-5),  # the generator's own 5-6 s: its flat minimum-jerk ends need less noise
+])
+def test_three_segments_within_a_fifth_of_a_second(target, seed, speedup, noise):
+    recording, truth = continuous_recording(target=target, seed=seed, speedup=speedup, noise=noise)
+    segments = segment_actions(recording)
+    assert len(segments) == 3
+    for segment, (start, stop) in zip(segments, truth, strict=True):
+        assert abs(segment.start - start) < 0.2, (segment, start)
+        assert abs(segment.stop - stop) < 0.2, (segment, stop)
+        assert segment.threshold == pytest.approx(0.15 * wrist_speed(recording).max())
+        assert segment.peak_speed > segment.threshold
+        assert recording.times[segment.start_frame] == segment.start
+        assert recording.times[segment.stop_frame] == segment.stop
+        assert 0 < segment.rest_speed < segment.threshold
+
+
+def test_labels_of_reach_grasp_place(joined):
+    recording, _ = joined
+    labels = [label_segment(recording, s) for s in segment_actions(recording)]
+    assert [(lab.kind, lab.target, lab.grasp_id) for lab in labels] == \
+        [("reach", "cup_2", 0), ("grasp", "cup_2", 0), ("place", "cup_2", 0)]
+    assert all(lab.distance < 0.02 for lab in labels)
+
+
+def test_labels_of_another_object():
+    recording, _ = continuous_recording(target="bowl", seed=11)
+    labels = [label_segment(recording, s) for s in segment_actions(recording)]
+    assert [(lab.kind, lab.target, lab.grasp_id) for lab in labels] == \
+        [("reach", "bowl", 2), ("grasp", "bowl", 2), ("place", "bowl", 2)]
+
+
+def test_nothing_near_is_unknown(joined):
+    recording, _ = joined
+    away = recording._replace(wrist=recording.wrist + np.array([0.0, 0.3, 0.2]))
+    label = label_segment(away, segment_actions(away)[0])
+    assert label == SegmentLabel("reach", UNKNOWN_TARGET, 0, label.distance)
+    assert label.distance > 0.05
+
+
+def test_thresholds_move_the_cut(joined):
+    recording, _ = joined
+    # A huge min_gap merges everything into one movement; a tiny recording-wide cut too.
+    merged = segment_actions(recording, min_gap=5.0)
+    assert len(merged) == 1
+    lower = segment_actions(recording, speed_threshold=0.05)
+    default = segment_actions(recording)
+    assert lower[0].threshold < default[0].threshold
+    assert isinstance(default[0], Segment) and default[0].duration > 0
+    assert segment_actions(recording, min_duration=30.0) == ()
+
+
+def test_still_recording_has_no_segment(joined):
+    recording, _ = joined
+    still = recording._replace(wrist=np.tile(recording.wrist[0], (recording.frames, 1)))
+    assert segment_actions(still) == ()
+
+
+@pytest.mark.parametrize("options", [{"speed_threshold": 1.5}, {"min_gap": 0.0},
+                                     {"smoothing": -1.0}, {"min_duration": float("nan")}])
+def test_bad_options(joined, options):
+    recording, _ = joined
+    with pytest.raises(InputError, match=f"field '{next(iter(options))}'"):
+        segment_actions(recording, **options)
