@@ -1,0 +1,154 @@
+"""`imfo reproduce`: one demonstration's human action at a requested duration, ours and baselines."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from imfo_runtime.cli import main
+
+_KEYS = {"action", "method", "duration_s", "frames", "refused", "fastest_feasible_s",
+         "end_error_mm", "path_rms_mm", "peak_speed_ratio"}
+
+
+def _run(capsys, *args):
+    status = main(["reproduce", *map(str, args)])
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+@pytest.fixture(scope="module")
+def common(small_imfo_model_path):
+    from _fixtures_learning import DEMOS_PATH
+
+    return ["--model", small_imfo_model_path, "--demos", DEMOS_PATH]
+
+
+def test_warp_at_the_human_duration_follows_the_human_path(common, learning_demos, tmp_path,
+                                                           capsys):
+    action = learning_demos.by_id(4)
+    out = tmp_path / "rep" / "r.npz"
+    status, printed, _ = _run(capsys, *common, "--action", 4, "--duration",
+                              round(action.duration, 2), "--out", out, "--json")
+    record = json.loads(printed)
+    assert status == 0 and _KEYS <= set(record)
+    assert record["action"] == 4 and record["method"] == "warp" and record["refused"] is False
+    assert record["frames"] > 10 and record["fastest_feasible_s"] is None
+    assert 0.0 <= record["end_error_mm"] < 30.0 and 0.0 <= record["path_rms_mm"] < 30.0
+    assert 0.0 < record["peak_speed_ratio"] <= 1.0
+    assert record["out"] == str(out)
+    with np.load(out, allow_pickle=False) as saved:
+        assert set(saved.files) == {"times", "joints", "grasp"}
+        assert saved["joints"].shape == (record["frames"], 6)
+        assert saved["times"][-1] == pytest.approx(round(action.duration, 2))
+        assert set(saved["grasp"].tolist()) == {action.grasp}
+    assert [p.name for p in out.parent.iterdir()] == ["r.npz"]
+
+
+def test_text_output(common, capsys):
+    status, printed, _ = _run(capsys, *common, "--action", 0, "--duration", 12)
+    assert status == 0
+    assert "action 0 (" in printed and "by warp at 12 s" in printed and "path RMS" in printed
+
+
+def test_too_fast_is_refused_with_the_fastest_duration(common, tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    status, printed, _ = _run(capsys, *common, "--action", 20, "--duration", 1, "--out", out,
+                              "--json")
+    record = json.loads(printed)
+    assert status == 0 and record["refused"] is True and record["frames"] == 0
+    assert record["fastest_feasible_s"] > 1.0 and record["peak_speed_ratio"] > 1.0
+    assert "too fast for the JACO" in record["reason"] and record["out"] is None
+    assert not out.exists()
+    status, printed, _ = _run(capsys, *common, "--action", 20, "--duration", 1)
+    assert status == 1
+    assert "REFUSED" in printed and f"{record['fastest_feasible_s']:.1f} s" in printed
+
+
+@pytest.mark.parametrize("method", ["replay", "retarget", "dmp", "promp"])
+def test_baselines(common, learning_demos, capsys, method):
+    action = learning_demos.by_id(7)
+    status, printed, _ = _run(capsys, *common, "--action", 7, "--duration",
+                              round(action.duration, 1), "--method", method, "--json")
+    record = json.loads(printed)
+    assert status == 0 and record["method"] == method and _KEYS <= set(record)
+    assert record["refused"] is False and record["frames"] == action.frames
+    assert record["end_error_mm"] < 60.0
+
+
+def test_a_baseline_too_fast_is_refused(common, capsys):
+    status, printed, _ = _run(capsys, *common, "--action", 20, "--duration", 1, "--method",
+                              "replay", "--json")
+    record = json.loads(printed)
+    assert status == 0 and record["refused"] is True and record["peak_speed_ratio"] > 1.0
+    assert record["fastest_feasible_s"] is None or record["fastest_feasible_s"] > 1.0
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--action", "99", "--duration", "5"], "imfo: error: --action: value 99 is not an action id "
+                                           "of '{demos}' (ids 0..29)"),
+    (["--action", "1", "--duration", "0.5"], "imfo: error: --duration: value 0.5 is not in "
+                                            "[1, 60] s"),
+    (["--action", "1", "--duration", "61"], "imfo: error: --duration: value 61 is not in [1, 60] s"),
+    (["--action", "1", "--duration", "nan"], "imfo: error: --duration: value nan is not in "
+                                            "[1, 60] s"),
+])
+def test_bad_input_exits_2_with_one_line(common, capsys, args, message):
+    status, printed, err = _run(capsys, *common, *args, "--json")
+    assert status == 2 and printed == ""
+    assert err == message.format(demos=common[3]) + "\n"
+
+
+def test_unknown_method_and_missing_files_exit_2(common, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", *map(str, common), "--action", "1", "--duration", "5",
+              "--method", "gmm"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and err.count("\n") == 1
+    assert "argument --method: invalid choice: 'gmm'" in err and "'promp'" in err
+    status, _, err = _run(capsys, "--model", tmp_path / "none.npz", "--demos", common[3],
+                          "--action", 1, "--duration", 5)
+    assert status == 2 and err == f"imfo: error: model file '{tmp_path / 'none.npz'}' does not " \
+                                  "exist\n"
+
+
+def test_baselines_refuse_demos_that_are_not_the_training_set(common, tmp_path, capsys):
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.synth import generate_demos
+
+    other = save_demos(generate_demos(seed=3, per_speed=1), tmp_path / "other.npz")
+    status, _, err = _run(capsys, *common, "--action", 1, "--duration", 8, "--method", "replay",
+                          "--train-demos", other)
+    assert status == 2 and "is not the model's training set" in err and err.count("\n") == 1
+
+
+def test_parsing_does_not_import_jax():
+    code = ("import sys; from imfo_runtime.cli import build_parser; "
+            "build_parser().parse_args(['reproduce', '--model', 'm', '--demos', 'd', "
+            "'--action', '1', '--duration', '5']); print('jax' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True)
+    assert result.stdout.strip() == "False"
+
+
+def test_method_names_match_the_protocol():
+    from imfo_runtime.cli.reproduce import BASELINES, OURS
+    from imfo_runtime.learning.evaluation.methods import METHOD_NAMES
+    from imfo_runtime.learning.reproduction import SHAPINGS
+
+    assert (*OURS, *BASELINES) == METHOD_NAMES and set(OURS) == set(SHAPINGS)
+
+
+@pytest.mark.parametrize("method", ["blend", "decoder"])
+def test_our_other_shapings(common, learning_demos, capsys, method):
+    action = learning_demos.by_id(12)
+    status, printed, _ = _run(capsys, *common, "--action", 12, "--duration",
+                              round(action.duration, 1), "--method", method, "--json")
+    record = json.loads(printed)
+    assert status == 0 and record["method"] == method and _KEYS <= set(record)
+    assert record["refused"] is False and record["frames"] > 10
+    assert record["end_error_mm"] >= 0.0 and record["peak_speed_ratio"] <= 1.0
