@@ -18,7 +18,7 @@ from nbclient.exceptions import CellExecutionError
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted(p.name for p in (ROOT / "notebooks").glob("0*.ipynb"))
 EXPECTED = ["01_label_speeds.ipynb", "02_train_gplvm.ipynb", "03_fuzzy_deadlines.ipynb",
-            "04_replay.ipynb", "05_tray_scenario.ipynb"]
+            "04_replay.ipynb", "05_tray_scenario.ipynb", "06_import_recording.ipynb"]
 
 
 @pytest.fixture(scope="module")

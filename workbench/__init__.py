@@ -22,6 +22,12 @@ _EXPORTS = {
     "scene_visuals": "workbench.meshcat_scene",
     "shared_visualizer": "workbench.meshcat_scene",
     "stop_visualizer": "workbench.meshcat_scene",
+    "CalibrationWidget": "workbench.recording",
+    "SegmentationWidget": "workbench.recording",
+    "synthetic_recording_file": "workbench.recording",
+    "import_table": "workbench.recording",
+    "train_on_import": "workbench.recording",
+    "reproduce_imported": "workbench.recording",
 }
 
 __all__ = sorted(_EXPORTS)
