@@ -12,17 +12,21 @@ from imfo_runtime.demos.schema import Action
 
 def build_action(*, frames: int = 6, duration: float = 10.0, action_id: int = 0, grasp: int = 1,
                  kind: str = "reach", target: str = "cup_1", speed: str = "normal") -> Action:
-    """A valid action without IK: a straight hand path, the JACO resting at home."""
+    """A valid action without IK: the JACO moving slightly from home, the human's wrist where its
+    grip site puts it (kinesthetic teaching: the retargeting offset), a schematic elbow."""
+    from imfo_runtime.robot.human import grip_to_hand
     from imfo_runtime.robot.jaco import HOME_Q
+    from imfo_runtime.robot.kinematics import grip_path
 
     times = np.linspace(0.0, duration, frames)
     s = np.linspace(0.0, 1.0, frames)[:, None]
+    joints = np.tile(HOME_Q, (frames, 1)) + 0.01 * s
     shoulder = np.tile([-0.15, -0.75, 0.40], (frames, 1))
-    wrist = np.array([0.1, -0.45, 0.3]) + s * np.array([0.1, -0.05, -0.1])
+    wrist = grip_to_hand(grip_path(joints))
     elbow = 0.5 * (shoulder + wrist) + np.array([0.0, 0.0, -0.1])
     grasp_col = np.full((frames, 1), float(grasp))
     has = np.hstack([shoulder, elbow, wrist, grasp_col, times[:, None]])
-    ras = np.hstack([np.tile(HOME_Q, (frames, 1)) + 0.01 * s, grasp_col, times[:, None]])
+    ras = np.hstack([joints, grasp_col, times[:, None]])
     return Action(has, ras, kind, target, speed, action_id)
 
 

@@ -504,7 +504,6 @@ def test_import_several_recordings_labels_speeds_on_all_of_them(fake_importers, 
 
 
 def test_import_a_written_bvh_end_to_end(tmp_path, capsys):
-    pytest.importorskip("imfo_runtime.demos.import_recording")
     from test_segment import continuous_recording
 
     from imfo_runtime.demos.bvh import write_bvh
@@ -533,3 +532,26 @@ def test_import_a_written_bvh_end_to_end(tmp_path, capsys):
     assert "session.bvh: 1 action(s) (ids 0..0)" in printed
     assert "session.bvh: 1 action(s) (ids 1..1)" in printed
     assert load_demos(twice).action_ids == (0, 1)
+
+
+def test_files_imported_together_share_one_slow_down(tmp_path, capsys):
+    from test_segment import continuous_recording
+
+    from imfo_runtime.demos.bvh import write_bvh
+
+    paths = []
+    for name, speedup in (("fast", 4.0), ("slow", 2.0)):
+        recording, _ = continuous_recording(speedup=speedup)
+        paths.append(write_bvh(tmp_path / f"{name}.bvh", shoulder=recording.shoulder,
+                               elbow=recording.elbow, wrist=recording.wrist,
+                               pelvis=recording.pelvis, left_shoulder=recording.left_shoulder,
+                               frame_time=float(recording.times[1] - recording.times[0])))
+    out = tmp_path / "both.npz"
+    assert main(["demos", "import", *map(str, paths), "--out", str(out), "--json"]) == 0
+    fast, slow = json.loads(capsys.readouterr().out)["report"]
+    assert fast["time_scale"] == slow["time_scale"] == fast["own_time_scale"]
+    assert slow["own_time_scale"] < slow["time_scale"]
+    demos = load_demos(out)
+    durations = {i: a.duration for i, a in zip(demos.action_ids, demos, strict=True)}
+    # the person's own speeds survive: every fast movement stays shorter than its slow twin
+    assert all(durations[i] < durations[i + 3] for i in range(3))

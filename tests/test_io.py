@@ -348,3 +348,18 @@ def test_csv_empty_and_broken_quoting_are_one_line(tmp_path):
     nul.write_bytes(b",".join(c.encode() for c in CSV_COLUMNS) + b"\n0,\x00\n")
     with pytest.raises(InputError, match=r"csv '.*nul.csv': line 2"):
         import_csv_action(nul, kind="reach", target="cup_1")
+
+
+def test_a_wrist_away_from_the_robot_rows_grip_site_is_noted(action_factory, tmp_path):
+    action = action_factory(frames=6)
+    has = np.array(action.has)
+    has[3, 6:9] += np.array([0.0, 0.12, 0.0])  # one frame's wrist 12 cm off
+    moved = type(action)(has, action.ras, action.kind, action.target, action.speed, 0)
+    path = export_csv_action(moved, tmp_path / "off.csv")
+    notes: list[str] = []
+    import_csv_action(path, notes=notes)
+    assert len(notes) == 1 and "line 5: field 'wrist' is 120 mm from the JACO's grip site" in \
+        notes[0]
+    clean: list[str] = []
+    import_csv_action(export_csv_action(action, tmp_path / "on.csv"), notes=clean)
+    assert clean == []

@@ -11,33 +11,36 @@ from hypothesis import strategies as st
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.reproduction import (
     blend_demonstrations,
+    bracketing_weights,
     demonstration_bank,
-    log_duration_weights,
     reproduce,
 )
 
 
 @settings(max_examples=200, deadline=None)
-@given(nodes=st.lists(st.floats(3.0, 25.0), min_size=3, max_size=3,
+@given(nodes=st.lists(st.floats(3.0, 25.0), min_size=1, max_size=4,
                       unique_by=lambda x: round(x, 2)),
-       query=st.floats(3.0, 25.0), coefficients=st.tuples(*[st.floats(-2, 2)] * 3))
-def test_weights_are_exact_for_quadratics_in_log_duration(nodes, query, coefficients):
-    a, b, c = coefficients
+       query=st.floats(2.0, 30.0), coefficients=st.tuples(st.floats(-2, 2), st.floats(-2, 2)))
+def test_weights_stay_in_the_unit_interval_and_are_exact_for_lines_in_log_duration(
+        nodes, query, coefficients):
+    a, b = coefficients
     nodes = np.asarray(nodes)
-    weights = log_duration_weights(nodes, query)
-    shape = a + b * np.log(nodes) + c * np.log(nodes) ** 2
-    expected = a + b * np.log(query) + c * np.log(query) ** 2
-    assert np.sum(weights) == pytest.approx(1.0, abs=1e-8)
-    assert weights @ shape == pytest.approx(expected, abs=1e-6 * (1 + np.abs(weights).sum()))
+    weights = bracketing_weights(nodes, query)
+    assert np.all(weights >= 0.0) and np.all(weights <= 1.0)
+    assert np.sum(weights) == pytest.approx(1.0, abs=1e-12) and np.count_nonzero(weights) <= 2
+    inside = float(np.clip(query, nodes.min(), nodes.max()))
+    assert weights @ (a + b * np.log(nodes)) == pytest.approx(a + b * np.log(inside), abs=1e-9)
 
 
-def test_weights_are_one_hot_at_a_node_and_linear_for_two():
-    np.testing.assert_array_equal(log_duration_weights(np.array([5.0, 10.0, 16.0]), 10.0),
+def test_weights_are_one_hot_at_a_node_and_beyond_and_linear_between_two():
+    np.testing.assert_array_equal(bracketing_weights(np.array([5.0, 10.0, 16.0]), 10.0),
                                   [0.0, 1.0, 0.0])
     share = np.log(7.0 / 5.0) / np.log(10.0 / 5.0)
-    np.testing.assert_allclose(log_duration_weights(np.array([5.0, 10.0]), 7.0),
-                               [1 - share, share])
-    np.testing.assert_array_equal(log_duration_weights(np.array([9.0]), 3.0), [1.0])
+    np.testing.assert_allclose(bracketing_weights(np.array([16.0, 5.0, 10.0]), 7.0),
+                               [0.0, 1 - share, share])
+    np.testing.assert_array_equal(bracketing_weights(np.array([9.0]), 3.0), [1.0])
+    np.testing.assert_array_equal(bracketing_weights(np.array([5.0, 10.0, 16.0]), 30.0),
+                                  [0.0, 0.0, 1.0])
 
 
 @pytest.mark.parametrize(("nodes", "message"), [
@@ -47,7 +50,7 @@ def test_weights_are_one_hot_at_a_node_and_linear_for_two():
 ])
 def test_bad_node_durations_are_refused(nodes, message):
     with pytest.raises(InputError, match=message):
-        log_duration_weights(np.asarray(nodes), 7.0)
+        bracketing_weights(np.asarray(nodes), 7.0)
 
 
 def test_the_bank_holds_every_demonstration_as_recorded(small_imfo_model, learning_demos):
@@ -88,7 +91,7 @@ def test_between_speeds_the_joints_are_the_weighted_demonstrations(small_imfo_mo
     assert blend.shape_duration == 7.5 and np.all(blend.distances >= 0)
     by_id = {a.action_id: a for a in learning_demos.actions}
     durations = [by_id[int(i)].duration for i in blend.action_ids]
-    np.testing.assert_allclose(blend.weights, log_duration_weights(np.array(durations), 7.5))
+    np.testing.assert_allclose(blend.weights, bracketing_weights(np.array(durations), 7.5))
     expected = sum(w * by_id[int(i)].ras for w, i in zip(blend.weights, blend.action_ids,
                                                          strict=True))
     np.testing.assert_allclose(blend.ras, expected, atol=1e-9)

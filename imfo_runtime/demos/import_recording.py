@@ -128,6 +128,7 @@ def import_recording(
     first_action_id: int = 0,
     frames: int = 100,
     smoothing: float = 0.05,
+    time_scale: float | None = None,
 ) -> ImportResult:
     """Turn a recording into validated actions (module steps 1-8).
 
@@ -135,6 +136,10 @@ def import_recording(
         recording: a reader's recording (metres, z up, the file's world frame).
         calibration: where the person sits relative to the JACO; None: the generator's place.
         segment: cut into movements (False: the whole recording is one action).
+        time_scale: the slow-down factor to apply (several files imported as one set share the
+            largest of their own); None: this recording's own (the smallest that keeps every
+            action inside the JACO's speed and acceleration limits). A given factor below that
+            is refused.
         speed_threshold: segmentation threshold, fraction of the peak wrist speed; None: 0.15.
         labels: per-segment overrides ``(kind, target, grasp_id)`` (a sequence by segment index,
             ``None`` entries keep the automatic label, or a mapping index -> override).
@@ -203,6 +208,12 @@ def import_recording(
         raise InputError(f"{source}: field 'segments' has no importable movement ({reasons})")
 
     factor = common_time_scale((has[:, 10], result.joints) for _, _, has, result in kept)
+    if time_scale is not None:
+        if not isinstance(time_scale, int | float) or not time_scale >= factor:
+            raise InputError(f"{source}: field 'time_scale' value {time_scale!r} is below "
+                             f"{factor:.4f}, the slow-down this recording needs for the JACO's "
+                             "limits")
+        factor = float(time_scale)
     durations = [float(has[-1, 10]) * factor for _, _, has, _ in kept]
     speeds = relative_speed_labels(durations, thresholds=thresholds)
     actions: list[Action] = []

@@ -291,10 +291,36 @@ def _convert_units(path: Path, values: np.ndarray, lines: list[int], units: str 
     return values
 
 
-def _validated(path: Path, action: Action, lines: list[int]) -> Action:
-    """:func:`validate_action`, its error prefixed with the file and the frame's line."""
+WRIST_FK_TOLERANCE = 0.05
+"""Largest distance (m) between a recorded wrist and the JACO's grip site (its forward kinematics
+of the same row) plus the retargeting offset: kinesthetic teaching holds the two together."""
+
+
+def _check_wrist_against_joints(path: Path, action: Action, lines: list[int],
+                                notes: list[str] | None) -> None:
+    """Where a row has both, the wrist should sit where the robot row's grip site puts it: a
+    note (not a refusal: a person's wrist centre is not the robot's grip) names the worst line."""
+    from imfo_runtime.robot.human import hand_to_grip
+    from imfo_runtime.robot.kinematics import grip_path
+
+    gap = np.linalg.norm(grip_path(action.joints) - hand_to_grip(action.has[:, 6:9]), axis=1)
+    worst = int(np.argmax(gap))
+    if gap[worst] > WRIST_FK_TOLERANCE and notes is not None:
+        line = lines[worst] if worst < len(lines) else "?"
+        notes.append(f"csv '{path}': line {line}: field 'wrist' is {1000 * gap[worst]:.0f} mm "
+                     f"from the JACO's grip site of j1..j6 plus the retargeting offset (more "
+                     f"than {1000 * WRIST_FK_TOLERANCE:.0f} mm: wrong units, axes or joint "
+                     "columns?)")
+
+
+def _validated(path: Path, action: Action, lines: list[int],
+               notes: list[str] | None = None) -> Action:
+    """:func:`validate_action`, its error prefixed with the file and the frame's line; then the
+    wrist against the robot row's forward kinematics (a note)."""
     try:
-        return validate_action(action)
+        checked = validate_action(action)
+        _check_wrist_against_joints(path, checked, lines, notes)
+        return checked
     except InputError as exc:
         message = str(exc)
         found = re.search(r"at frame (\d+)", message)
@@ -364,7 +390,7 @@ def import_csv_action(
         duration = float(times[-1]) if times.size >= 2 and np.isfinite(times[-1]) else float("nan")
         speed = label_speed(duration, high_below=high_below, low_from=low_from) \
             if duration > 0 else "normal"  # an invalid time column is reported by validation
-    return _validated(path, Action(has, ras, kind, target, speed, action_id), lines)
+    return _validated(path, Action(has, ras, kind, target, speed, action_id), lines, notes)
 
 
 def import_csv_actions(

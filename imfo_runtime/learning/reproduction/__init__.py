@@ -29,8 +29,8 @@ from imfo_runtime.learning.reproduction.speed_blend import (
     DemonstrationBank,
     SpeedBlend,
     blend_demonstrations,
+    bracketing_weights,
     demonstration_bank,
-    log_duration_weights,
     recognise_demonstrations,
 )
 from imfo_runtime.learning.reproduction.reproduce import (
@@ -68,9 +68,9 @@ __all__ = [
     "warp_human_path",
     "warp_joints",
     "blend_demonstrations",
+    "bracketing_weights",
     "demonstration_bank",
     "fastest_feasible_duration",
-    "log_duration_weights",
     "peak_accel_ratio",
     "peak_speed_ratio",
     "recognise_demonstrations",

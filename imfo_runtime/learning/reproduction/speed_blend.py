@@ -19,9 +19,10 @@ Here the latent space does what it is good at, recognition, and the demonstratio
    match is made in RLS, after G_T, so a wrong association or a broken latent space picks wrong
    demonstrations (the sanity checks of docs/metrics.md still fail such a model);
 2. the picked demonstrations' robot rows (RAS at equal phase, timestamps included) are blended
-   with Lagrange weights in log-duration (quadratic through three speeds): the weights reproduce
-   any shape that varies as a quadratic in ln D exactly, and a demonstration exactly at the
-   requested duration is returned unchanged.
+   linearly in log-duration between the two that bracket the requested duration
+   (:func:`bracketing_weights`, every weight in [0, 1]; quadratic Lagrange weights through three
+   speeds, used before, leave [0, 1] between them), and a demonstration exactly at the requested
+   duration is returned unchanged.
 
 What it gains and costs, measured, is in docs/metrics.md ("Speed baselines");
 ``reproduce(..., shaping="decoder")`` keeps the paper's path.
@@ -48,7 +49,7 @@ __all__ = [
     "SpeedBlend",
     "blend_demonstrations",
     "demonstration_bank",
-    "log_duration_weights",
+    "bracketing_weights",
     "recognise_demonstrations",
 ]
 
@@ -83,7 +84,7 @@ class SpeedBlend(NamedTuple):
         ras: (T, 8) blended RAS rows (joints, grasp, timestamp), equal phase.
         action_ids: (K,) the training actions blended, one per demonstrated speed class.
         durations: (K,) their durations (s).
-        weights: (K,) their Lagrange weights (sum 1).
+        weights: (K,) their weights (:func:`bracketing_weights`: in [0, 1], sum 1).
         distances: (K,) mean RLS distance between the projected action and each pick.
         shape_duration: the duration (s) the weights were taken at (the requested one clipped
             to ``durations``).
@@ -114,32 +115,42 @@ def demonstration_bank(model: IMFOModel, *, frames: int) -> DemonstrationBank:
     return cached[frames]
 
 
-def log_duration_weights(durations: Float[np.ndarray, " K"], duration: float) -> np.ndarray:
-    """Lagrange weights in ln D: sum_k w_k f(D_k) is exact for any f quadratic (K = 3) in ln D.
+def bracketing_weights(durations: Float[np.ndarray, " K"], duration: float) -> np.ndarray:
+    """Weights in [0, 1] of the two nodes bracketing ``duration``, linear in ln D.
+
+    Beyond the nodes the nearest one gets weight 1 (no extrapolation: the caller says when it
+    extrapolates). Measured against quadratic (Lagrange) weights through three speeds, whose
+    weights leave [0, 1] between the nodes: ``warp`` errs 0.4 mm more at 6 and 10 s and 0.3 mm
+    less at 16 s on the durations set (docs/metrics.md).
 
     Args:
         durations: (K,) distinct node durations (s), K >= 1.
         duration: where to interpolate (s).
 
     Returns:
-        (K,) weights, summing to 1; one-hot where ``duration`` is a node.
+        (K,) weights, summing to 1, at most two non-zero; one-hot at a node.
     """
     seconds = np.asarray(durations, dtype=np.float64)
     if seconds.ndim != 1 or seconds.size == 0 or not np.all(np.isfinite(seconds)) or \
             np.any(seconds <= 0):
         raise InputError(f"durations: {durations!r} are not positive finite seconds")
     nodes = np.log(seconds)
-    gaps = np.abs(nodes[:, None] - nodes[None, :]) + np.eye(nodes.size)
-    if np.any(gaps < 1e-9):
+    if np.any(np.abs(nodes[:, None] - nodes[None, :]) + np.eye(nodes.size) < 1e-9):
         raise InputError(f"durations: {durations!r} are not distinct")
-    x = np.log(float(duration))
-    weights = np.ones(nodes.size)
-    for i in range(nodes.size):
-        for j in range(nodes.size):
-            if i != j:
-                weights[i] *= (x - nodes[j]) / (nodes[i] - nodes[j])
+    x = float(np.log(float(duration)))
+    order = np.argsort(nodes)
+    weights = np.zeros(nodes.size)
+    if x <= nodes[order[0]] or nodes.size == 1:
+        weights[order[0] if x <= nodes[order[0]] else order[-1]] = 1.0
+        return weights
+    if x >= nodes[order[-1]]:
+        weights[order[-1]] = 1.0
+        return weights
+    upper = int(np.searchsorted(nodes[order], x))
+    low, high = order[upper - 1], order[upper]
+    share = (x - nodes[low]) / (nodes[high] - nodes[low])
+    weights[low], weights[high] = 1.0 - share, share
     return weights
-
 
 def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
                              ) -> tuple[np.ndarray, np.ndarray]:
@@ -198,6 +209,6 @@ def blend_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
     durations = bank.durations[rows]
     shaped = float(np.clip(duration, durations.min(), durations.max()))
-    weights = log_duration_weights(durations, shaped)
+    weights = bracketing_weights(durations, shaped)
     ras = np.tensordot(weights, bank.ras[rows], axes=1)
     return SpeedBlend(ras, bank.action_ids[rows], durations, weights, distances, shaped)
