@@ -30,7 +30,9 @@ from imfo_runtime.learning.reproduction.speed_blend import (
     SpeedBlend,
     blend_demonstrations,
     bracketing_weights,
+    Recognition,
     demonstration_bank,
+    recognise,
     recognise_demonstrations,
 )
 from imfo_runtime.learning.reproduction.reproduce import (
@@ -73,6 +75,8 @@ __all__ = [
     "fastest_feasible_duration",
     "peak_accel_ratio",
     "peak_speed_ratio",
+    "Recognition",
+    "recognise",
     "recognise_demonstrations",
     "rectify_timing",
     "reproduce",

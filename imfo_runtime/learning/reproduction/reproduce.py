@@ -8,6 +8,8 @@
    no data and its GP decoder reverts towards its mean, so the shape is taken at the nearest
    demonstrated duration (:func:`shape_duration`) and only the time axis is stretched to ``d``
    in step 5 (measured on bench/speed_baselines.py's actions at 19.5 s, demonstrated up to ~18 s);
+   with "warp" the latent trajectory reported is recognition's own projection at the
+   demonstrated speed class nearest the request (its mean duration), not a fourth projection;
 2. HAS -> HLS with the human GPLVM (the whole action at once, see
    :mod:`imfo_runtime.learning.trajectory_projection`);
 3. HLS -> RLS with G_T (Eq. 1);
@@ -165,9 +167,12 @@ def shape_duration(model: IMFOModel, duration: float) -> float:
 
 def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
                          shaping: str = "warp") -> Reproduction:
-    shaped = shape_duration(model, duration)
-    modulated = time_modulate(has, shaped)
-    hls = model.project_human(modulated)
+    warp = warp_human_path(model, has, duration=duration) if shaping == "warp" else None
+    if warp is not None:  # recognition's projection at the nearest speed class: no fourth one
+        shaped, hls = warp.hls_duration, warp.hls
+    else:
+        shaped = shape_duration(model, duration)
+        hls = model.project_human(time_modulate(has, shaped))
     rls = apply_association(model.association, hls)
     ras = inverse_map(model.inverse, model.rls_model, rls)
     variance = decode_latent(model.rls_model, rls)[1]
@@ -176,8 +181,7 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     blend_actions: tuple[int, ...] = ()
     blend_weights: tuple[float, ...] = ()
     extrapolation = shift_mm = 0.0
-    if shaping == "warp":
-        warp = warp_human_path(model, has, duration=duration)
+    if warp is not None:
         # equal phase = equal time: the demonstrations (and the truth) are sampled evenly
         times, raised = np.linspace(0.0, float(duration), len(has)), 0
         shaped_joints = warp_joints(warp)

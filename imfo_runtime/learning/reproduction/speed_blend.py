@@ -50,6 +50,8 @@ __all__ = [
     "blend_demonstrations",
     "demonstration_bank",
     "bracketing_weights",
+    "Recognition",
+    "recognise",
     "recognise_demonstrations",
 ]
 
@@ -152,8 +154,29 @@ def bracketing_weights(durations: Float[np.ndarray, " K"], duration: float) -> n
     weights[low], weights[high] = 1.0 - share, share
     return weights
 
+class Recognition(NamedTuple):
+    """What recognition found (:func:`recognise`).
+
+    Attributes:
+        rows: (K,) bank rows, one per demonstrated speed class (by increasing mean duration).
+        distances: (K,) their mean RLS distances to the projected action.
+        hls: per speed class, the human action's HLS trajectory time-modulated to the class's
+            mean duration (reused by the caller instead of projecting again).
+    """
+
+    rows: np.ndarray
+    distances: np.ndarray
+    hls: dict[str, np.ndarray]
+
+
 def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
                              ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`recognise`'s rows and distances."""
+    found = recognise(model, has)
+    return found.rows, found.distances
+
+
+def recognise(model: IMFOModel, has: Float[np.ndarray, "T 11"]) -> Recognition:
     """Per demonstrated speed class, the bank row of the training action nearest in RLS.
 
     Where the model keeps the training actions' kinds, every pick is of the kind of the nearest
@@ -161,16 +184,17 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
     imported reaches before this rule: a real reach blended with a synthetic place).
 
     Returns:
-        (K,) bank rows (classes by increasing mean duration: high, normal, low) and (K,) mean
-        RLS distances.
+        The :class:`Recognition` (classes by increasing mean duration: high, normal, low).
     """
     bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
     per_class = []
+    projections: dict[str, np.ndarray] = {}
     for speed in sorted(model.durations, key=lambda name: model.durations[name][0]):
         members = np.flatnonzero(bank.speeds == speed)
         if members.size == 0:
             continue
-        hls = model.project_human(time_modulate(has, model.durations[speed][0]))
+        hls = projections[speed] = model.project_human(
+            time_modulate(has, model.durations[speed][0]))
         latent = apply_association(model.association, hls)
         distance = np.linalg.norm(bank.latent[members] - latent[None], axis=2).mean(axis=1)
         per_class.append((members, distance))
@@ -185,7 +209,7 @@ def recognise_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"]
         best = int(np.argmin(distance))
         rows.append(int(members[best]))
         distances.append(float(distance[best]))
-    return np.asarray(rows, dtype=np.int64), np.asarray(distances)
+    return Recognition(np.asarray(rows, dtype=np.int64), np.asarray(distances), projections)
 
 
 def blend_demonstrations(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,

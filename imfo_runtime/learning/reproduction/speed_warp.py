@@ -46,7 +46,7 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.reproduction.speed_blend import (
     bracketing_weights,
     demonstration_bank,
-    recognise_demonstrations,
+    recognise,
 )
 
 if TYPE_CHECKING:
@@ -87,6 +87,9 @@ class SpeedWarp(NamedTuple):
         weights: (K,) their weights at the requested duration clipped to their range (in [0, 1]).
         human_duration: the human action's own duration (s).
         extrapolation: ln(requested / nearest recognised duration), 0 inside their range.
+        hls: (T, q) the human action's HLS trajectory at ``hls_duration`` (recognition's own
+            projection at the demonstrated speed class nearest the request, in ln D).
+        hls_duration: that class's mean duration (s).
     """
 
     grip: np.ndarray
@@ -99,6 +102,8 @@ class SpeedWarp(NamedTuple):
     weights: np.ndarray
     human_duration: float
     extrapolation: float
+    hls: np.ndarray
+    hls_duration: float
 
 
 def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
@@ -188,7 +193,8 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     frames = int(has.shape[0])
     human_grip = hand_to_grip(has[:, 6:9])
     human_duration = float(has[-1, _HAS_TIME] - has[0, _HAS_TIME])
-    rows, _ = recognise_demonstrations(model, has)
+    found = recognise(model, has)
+    rows = found.rows
     if rows.size == 0:
         raise InputError("model: it holds no demonstrated speed class to shape from")
     bank = demonstration_bank(model, frames=frames)
@@ -201,9 +207,11 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     weights = bracketing_weights(durations, clipped)
     blended = np.tensordot(weights, joints[rows], axes=1)
     rotations = np.stack([forward_kinematics(q)[1] for q in blended])
+    nearest = min(found.hls, key=lambda speed: abs(np.log(model.durations[speed][0] / clipped)))
     return SpeedWarp(human_grip + shift, human_grip, shift, rotations, blended[0],
                      bank.action_ids[rows], durations, weights, human_duration,
-                     float(np.log(duration) - np.log(clipped)))
+                     float(np.log(duration) - np.log(clipped)), found.hls[nearest],
+                     float(model.durations[nearest][0]))
 
 
 def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:
