@@ -13,6 +13,7 @@ from imfo_runtime.learning.reproduction import (
     blend_demonstrations,
     bracketing_weights,
     demonstration_bank,
+    log_duration_weights,
     reproduce,
 )
 
@@ -30,6 +31,21 @@ def test_weights_stay_in_the_unit_interval_and_are_exact_for_lines_in_log_durati
     assert np.sum(weights) == pytest.approx(1.0, abs=1e-12) and np.count_nonzero(weights) <= 2
     inside = float(np.clip(query, nodes.min(), nodes.max()))
     assert weights @ (a + b * np.log(nodes)) == pytest.approx(a + b * np.log(inside), abs=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(nodes=st.lists(st.floats(3.0, 25.0), min_size=3, max_size=3,
+                      unique_by=lambda x: round(x, 2)),
+       query=st.floats(3.0, 25.0), coefficients=st.tuples(*[st.floats(-2, 2)] * 3))
+def test_warps_lagrange_weights_are_exact_for_quadratics_in_log_duration(nodes, query,
+                                                                         coefficients):
+    a, b, c = coefficients
+    nodes = np.asarray(nodes)
+    weights = log_duration_weights(nodes, query)
+    shape = a + b * np.log(nodes) + c * np.log(nodes) ** 2
+    expected = a + b * np.log(query) + c * np.log(query) ** 2
+    assert np.sum(weights) == pytest.approx(1.0, abs=1e-8)
+    assert weights @ shape == pytest.approx(expected, abs=1e-6 * (1 + np.abs(weights).sum()))
 
 
 def test_weights_are_one_hot_at_a_node_and_beyond_and_linear_between_two():

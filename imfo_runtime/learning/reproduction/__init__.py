@@ -32,6 +32,7 @@ from imfo_runtime.learning.reproduction.speed_blend import (
     bracketing_weights,
     Recognition,
     demonstration_bank,
+    log_duration_weights,
     recognise,
     recognise_demonstrations,
 )
@@ -73,6 +74,7 @@ __all__ = [
     "bracketing_weights",
     "demonstration_bank",
     "fastest_feasible_duration",
+    "log_duration_weights",
     "peak_accel_ratio",
     "peak_speed_ratio",
     "Recognition",

@@ -113,7 +113,9 @@ class Reproduction(NamedTuple):
         shaping: "warp", "blend" or "decoder" (module docstring).
         blend_actions: with "warp" and "blend", the training action ids recognised (one per
             demonstrated speed class); empty with "decoder".
-        blend_weights: their weights (sum 1) at the (clipped) shape duration.
+        blend_weights: their weights (sum 1) at the (clipped) shape duration: in [0, 1] with
+            "blend"; with "warp" Lagrange weights, which can leave [0, 1] between the recognised
+            durations (quadratic interpolation of the speed shapes).
         extrapolation: with "warp", ln(requested / nearest recognised duration): 0 inside the
             recognised durations (the shape is interpolated), else how far beyond it is guessed.
         path_shift_mm: with "warp", the largest change of the grip path (mm) from the human's

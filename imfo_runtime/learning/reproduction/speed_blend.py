@@ -50,6 +50,7 @@ __all__ = [
     "blend_demonstrations",
     "demonstration_bank",
     "bracketing_weights",
+    "log_duration_weights",
     "Recognition",
     "recognise",
     "recognise_demonstrations",
@@ -117,13 +118,44 @@ def demonstration_bank(model: IMFOModel, *, frames: int) -> DemonstrationBank:
     return cached[frames]
 
 
+def log_duration_weights(durations: Float[np.ndarray, " K"], duration: float) -> np.ndarray:
+    """Lagrange weights in ln D: sum_k w_k f(D_k) is exact for any f quadratic (K = 3) in ln D.
+
+    Between the nodes they can leave [0, 1] (quadratic interpolation); ``warp`` uses them for its
+    speed shapes and says so (``Reproduction.blend_weights``); ``blend`` uses
+    :func:`bracketing_weights`.
+
+    Args:
+        durations: (K,) distinct node durations (s), K >= 1.
+        duration: where to interpolate (s).
+
+    Returns:
+        (K,) weights, summing to 1; one-hot where ``duration`` is a node.
+    """
+    seconds = np.asarray(durations, dtype=np.float64)
+    if seconds.ndim != 1 or seconds.size == 0 or not np.all(np.isfinite(seconds)) or \
+            np.any(seconds <= 0):
+        raise InputError(f"durations: {durations!r} are not positive finite seconds")
+    nodes = np.log(seconds)
+    gaps = np.abs(nodes[:, None] - nodes[None, :]) + np.eye(nodes.size)
+    if np.any(gaps < 1e-9):
+        raise InputError(f"durations: {durations!r} are not distinct")
+    x = np.log(float(duration))
+    weights = np.ones(nodes.size)
+    for i in range(nodes.size):
+        for j in range(nodes.size):
+            if i != j:
+                weights[i] *= (x - nodes[j]) / (nodes[i] - nodes[j])
+    return weights
+
+
 def bracketing_weights(durations: Float[np.ndarray, " K"], duration: float) -> np.ndarray:
     """Weights in [0, 1] of the two nodes bracketing ``duration``, linear in ln D.
 
     Beyond the nodes the nearest one gets weight 1 (no extrapolation: the caller says when it
-    extrapolates). Measured against quadratic (Lagrange) weights through three speeds, whose
-    weights leave [0, 1] between the nodes: ``warp`` errs 0.4 mm more at 6 and 10 s and 0.3 mm
-    less at 16 s on the durations set (docs/metrics.md).
+    extrapolates). ``blend`` uses them; ``warp`` keeps :func:`log_duration_weights` (measured
+    with these: 0.4 mm more path error at 6 and 10 s, and cup_2 set down more than 20 mm off its
+    tray slot in 9 of 20 trays instead of 0: docs/metrics.md).
 
     Args:
         durations: (K,) distinct node durations (s), K >= 1.

@@ -16,8 +16,10 @@ own hand path says *where*, and the latent spaces say *how the shape changes wit
 3. speed shape: each recognised demonstration's grip path is written in its own chord frame
    (origin at its start, axes along the start-end chord, "up" and "side", lengths over the chord
    length: :func:`to_chord`), so shapes of movements of other lengths and directions compare;
-   the shape at a duration ``S(D)`` is their blend, linear in ln D between the two recognised
-   durations that bracket it (weights in [0, 1], as ``blend``), and beyond the
+   the shape at a duration ``S(D)`` is their Lagrange blend in ln D (quadratic through three
+   speeds; its weights can leave [0, 1] between them, which ``blend_weights`` shows: measured,
+   linear weights in [0, 1] set cup_2 down more than 20 mm off its tray slot in 9 of 20 trays
+   instead of 0, docs/metrics.md), and beyond the
    recognised durations the linear trend of the three in ln D continues at
    :data:`EXTRAPOLATION_GAIN` of its slope (the demonstrations say nothing there; half the trend
    is the measured compromise between freezing the shape and trusting a line);
@@ -44,8 +46,8 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.reproduction.speed_blend import (
-    bracketing_weights,
     demonstration_bank,
+    log_duration_weights,
     recognise,
 )
 
@@ -84,7 +86,8 @@ class SpeedWarp(NamedTuple):
         warm: (6,) joints to start the IK from (the blend's first frame).
         action_ids: (K,) the recognised training actions, one per demonstrated speed class.
         durations: (K,) their durations (s).
-        weights: (K,) their weights at the requested duration clipped to their range (in [0, 1]).
+        weights: (K,) their Lagrange weights at the requested duration clipped to their range
+            (they can leave [0, 1] between the recognised durations: quadratic interpolation).
         human_duration: the human action's own duration (s).
         extrapolation: ln(requested / nearest recognised duration), 0 inside their range.
         hls: (T, q) the human action's HLS trajectory at ``hls_duration`` (recognition's own
@@ -145,14 +148,15 @@ def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.nd
                       ) -> Float[np.ndarray, "T 3"]:
     """The speed shape at ``duration`` from K shapes at their durations (module step 3).
 
-    Inside [min, max] of ``durations``: the blend of the two bracketing shapes, linear in ln D
-    (:func:`~.speed_blend.bracketing_weights`). Beyond: the blend at the nearest end plus ``gain`` times the least-squares slope of
+    Inside [min, max] of ``durations``: the Lagrange blend in ln D
+    (:func:`~.speed_blend.log_duration_weights`, exact for shapes quadratic in ln D). Beyond:
+    the blend at the nearest end plus ``gain`` times the least-squares slope of
     the shapes in ln D times the distance in ln D.
     """
     shapes = np.asarray(shapes, dtype=np.float64)
     durations = np.asarray(durations, dtype=np.float64)
     clipped = float(np.clip(duration, durations.min(), durations.max()))
-    shape = np.tensordot(bracketing_weights(durations, clipped), shapes, axes=1)
+    shape = np.tensordot(log_duration_weights(durations, clipped), shapes, axes=1)
     beyond = float(np.log(duration) - np.log(clipped))
     if beyond != 0.0 and durations.size > 1 and gain != 0.0:
         x = np.log(durations) - np.log(durations).mean()
@@ -204,7 +208,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
               - shape_at_duration(shapes[rows], durations, human_duration))
     shift = from_chord(change, human_grip)
     clipped = float(np.clip(duration, durations.min(), durations.max()))
-    weights = bracketing_weights(durations, clipped)
+    weights = log_duration_weights(durations, clipped)
     blended = np.tensordot(weights, joints[rows], axes=1)
     rotations = np.stack([forward_kinematics(q)[1] for q in blended])
     nearest = min(found.hls, key=lambda speed: abs(np.log(model.durations[speed][0] / clipped)))
