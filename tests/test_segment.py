@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.interpolate import CubicSpline
 
 from imfo_runtime.demos.recording import ArmRecording
 from imfo_runtime.demos.segment import (
@@ -15,9 +14,8 @@ from imfo_runtime.demos.segment import (
     segment_actions,
     wrist_speed,
 )
-from imfo_runtime.demos.synth import synthesize_action
 from imfo_runtime.errors import InputError
-from imfo_runtime.robot.human import minimum_jerk_phase
+from workbench.recording import synthetic_tracks
 
 SEQUENCE = (("reach", 5.5), ("grasp", 5.2), ("place", 6.0))
 FRAME_RATE = 100.0
@@ -27,49 +25,16 @@ def continuous_recording(
     *, target: str = "cup_2", seed: int = 3, speedup: float = 2.5, pause: float = 1.0,
     lead: float = 0.8, noise: float = 2e-4, sequence=SEQUENCE,
 ) -> tuple[ArmRecording, list[tuple[float, float]]]:
-    """Generated actions played one after another at ``FRAME_RATE`` in the robot frame.
-
-    Each action's HAS is played ``speedup`` times faster (a person's 2 s reach), the pauses
-    blend the joint centres from one action's end to the next one's start, and Gaussian noise
-    of ``noise`` m is added to every track. Returns the recording and the true (start, stop)
-    time of every action.
-    """
-    actions = [synthesize_action(kind=kind, target=target, duration=duration, seed=seed + i)
-               for i, (kind, duration) in enumerate(sequence)]
-    pieces: list[np.ndarray] = []
-    truth: list[tuple[float, float]] = []
-    clock = 0.0
-
-    def hold(start: np.ndarray, end: np.ndarray, seconds: float) -> None:
-        nonlocal clock
-        n = int(round(seconds * FRAME_RATE))
-        phase = minimum_jerk_phase(np.arange(n) / n)[:, None]
-        pieces.append(start + phase * (end - start))
-        clock += n / FRAME_RATE
-
-    previous = actions[0].has[0, :9]
-    for action in actions:
-        has = np.asarray(action.has)
-        hold(previous, has[0, :9], lead if not truth else pause)
-        span = action.duration / speedup
-        n = int(round(span * FRAME_RATE))
-        spline = CubicSpline(has[:, 10] / speedup, has[:, :9], axis=0)
-        pieces.append(spline(np.linspace(0.0, span, n + 1)[:-1]))
-        truth.append((clock, clock + span))
-        clock += n / FRAME_RATE
-        previous = has[-1, :9]
-    hold(previous, previous, lead)
-    pieces.append(previous[None])
-    tracks = np.vstack(pieces)
-    tracks = tracks + np.random.default_rng(seed).normal(0.0, noise, tracks.shape)
-    times = np.arange(len(tracks)) / FRAME_RATE
-    shoulder = tracks[:, 0:3]
-    rest = shoulder.mean(axis=0)
+    """Generated actions played one after another at ``FRAME_RATE`` in the robot frame (the
+    workbench's synthetic session without walking), with the true (start, stop) of each."""
+    tracks, frame_time, truth = synthetic_tracks(target=target, seed=seed, speedup=speedup,
+                                                 pause=pause, lead=lead, noise=noise,
+                                                 walk=False, sequence=sequence)
+    assert frame_time == pytest.approx(1.0 / FRAME_RATE)
+    times = np.arange(len(tracks["wrist"])) / FRAME_RATE
     recording = ArmRecording(
-        times=times, shoulder=shoulder, elbow=tracks[:, 3:6], wrist=tracks[:, 6:9],
-        pelvis=np.tile(rest + np.array([-0.18, -0.05, -0.50]), (len(times), 1)),
-        left_shoulder=shoulder - np.array([0.36, 0.0, 0.0]), source="session.bvh", units="m",
-        up_axis="z", frame_rate=FRAME_RATE,
+        times=times, **tracks, source="session.bvh", units="m", up_axis="z",
+        frame_rate=FRAME_RATE,
         joint_names={"shoulder": "RightArm", "elbow": "RightForeArm", "wrist": "RightHand",
                      "pelvis": "Hips", "left_shoulder": "LeftArm"})
     return recording, truth
