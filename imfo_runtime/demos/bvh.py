@@ -28,16 +28,11 @@ from imfo_runtime.demos.recording import ARM_ROLES, ArmRecording, check_recordin
 from imfo_runtime.demos.skeleton import (
     BVH_JOINT_NAMES,
     UNIT_SCALE,
-    UP_AXES,
     JointChoice,
-    check_arm_lengths,
     choice_label,
-    detect_units,
-    detect_up_axis,
     from_z_up,
     resolve_mapping,
-    to_metres,
-    to_z_up,
+    tracks_in_metres,
 )
 from imfo_runtime.errors import InputError
 
@@ -200,17 +195,9 @@ def read_bvh(
     raw = {role: np.mean([world[name] for name in ((choice,) if isinstance(choice, str)
                                                     else choice)], axis=0)
            for role, choice in chosen.items()}
-    if units is None:
-        units = detect_units(np.linalg.norm(raw["elbow"] - raw["shoulder"], axis=1), source=source)
-    elif units not in UNIT_SCALE:
-        raise InputError(f"{source}: option 'units' value {units!r} is not m, cm or mm")
-    if up_axis is None:
-        up_axis = detect_up_axis(raw["pelvis"], (raw["shoulder"] + raw["left_shoulder"]) / 2,
-                                 default="y")
-    elif up_axis not in UP_AXES:
-        raise InputError(f"{source}: option 'up_axis' value {up_axis!r} is not y or z")
-    tracks = {role: to_z_up(to_metres(raw[role], units), up_axis) for role in ARM_ROLES}
-    check_arm_lengths(tracks["shoulder"], tracks["elbow"], tracks["wrist"], source=source)
+    tracks, units, up_axis = tracks_in_metres(
+        {role: raw[role] for role in ARM_ROLES}, units=units, up_axis=up_axis, file_units=None,
+        default_up="y", source=source)
     return check_recording(ArmRecording(
         times=np.arange(frames) * frame_time, **tracks, source=source, units=units,
         up_axis=up_axis, frame_rate=1.0 / frame_time,

@@ -335,3 +335,32 @@ def check_arm_lengths(
             raise InputError(f"{source}: {bone} length {lengths[frame]:.4g} m at frame {frame} is "
                              f"{100 * deviation[frame]:.0f} % off its median {median:.4g} m (allowed "
                              f"< {100 * BONE_VARIATION:.0f} %): probably a wrong joint mapping")
+
+
+def tracks_in_metres(raw: dict[str, np.ndarray], *, units: str | None, up_axis: str | None,
+                     file_units: str | None, default_up: str, source: str
+                     ) -> tuple[dict[str, np.ndarray], str, str]:
+    """The role tracks in metres and z up, arm lengths checked (what both readers end with).
+
+    Args:
+        raw: role -> (T, 3) positions in the file's units and axes.
+        units, up_axis: the caller's choice; None: the file's (``file_units`` when it states one)
+            or detected (:func:`detect_units`, :func:`detect_up_axis` with ``default_up``).
+        source: the file, named in errors.
+
+    Returns:
+        (tracks, units used, up axis used).
+    """
+    if units is None:
+        units = file_units if file_units in UNIT_SCALE else detect_units(
+            np.linalg.norm(raw["elbow"] - raw["shoulder"], axis=1), source=source)
+    elif units not in UNIT_SCALE:
+        raise InputError(f"{source}: option 'units' value {units!r} is not m, cm or mm")
+    if up_axis is None:
+        up_axis = detect_up_axis(raw["pelvis"], (raw["shoulder"] + raw["left_shoulder"]) / 2,
+                                 default=default_up)
+    elif up_axis not in UP_AXES:
+        raise InputError(f"{source}: option 'up_axis' value {up_axis!r} is not y or z")
+    tracks = {role: to_z_up(to_metres(track, units), up_axis) for role, track in raw.items()}
+    check_arm_lengths(tracks["shoulder"], tracks["elbow"], tracks["wrist"], source=source)
+    return tracks, units, up_axis
