@@ -307,48 +307,19 @@ def _import_csv_files(args: argparse.Namespace, limits) -> tuple[Any, list[dict[
     return demos, reports
 
 
-def _reimported(args, reader, import_recording, mapping, segment, limits, common, reports):
-    """Every file imported again with the set's common slow-down ``common``."""
+def _import_pass(args, reader, import_recording, mapping, segment, limits, *,
+                 time_scale: float | None):
+    """Every file read and imported, ids running on; ``time_scale`` None: each file's own."""
     actions: list[Any] = []
     metas: list[dict[str, Any]] = []
-    redone: list[dict[str, Any]] = []
-    next_id = 0
-    for path, first in zip(args.files, reports, strict=True):
-        recording = reader(path, mapping=mapping, units=args.units, up_axis=args.up)
-        options: dict[str, Any] = {"segment": segment, "speed_threshold": args.speed_threshold,
-                                   "thresholds": limits, "first_action_id": next_id,
-                                   "time_scale": common}
-        if args.frames is not None:
-            options["frames"] = args.frames
-        result = import_recording(recording, **options)
-        found = list(result.demos)
-        actions.extend(found)
-        metas.append(dict(result.demos.meta))
-        ids = [a.action_id for a in found]
-        redone.append({"file": first["file"], "action_ids": ids, **_plain(result.report),
-                       "own_time_scale": first.get("time_scale")})
-        next_id = max([next_id - 1, *ids]) + 1
-    return actions, metas, redone
-
-
-def _import_recordings(args: argparse.Namespace, fmt: str,
-                       limits) -> tuple[Any, list[dict[str, Any]]]:
-    """Each file read and imported (ids running on); with no --thresholds the speed labels are
-    the tertiles of all the files' durations together (one set, one rule)."""
-    from imfo_runtime.demos import DemoSet
-
-    mapping = _import_mapping(args.map)
-    reader = _importer(fmt)
-    import_recording = _importer("import_recording")
-    actions: list[Any] = []
     reports: list[dict[str, Any]] = []
-    metas: list[dict[str, Any]] = []
     next_id = 0
-    segment = True if args.segment is None else bool(args.segment)
     for path in args.files:
         recording = reader(path, mapping=mapping, units=args.units, up_axis=args.up)
         options: dict[str, Any] = {"segment": segment, "speed_threshold": args.speed_threshold,
                                    "thresholds": limits, "first_action_id": next_id}
+        if time_scale is not None:
+            options["time_scale"] = time_scale
         if args.frames is not None:
             options["frames"] = args.frames
         result = import_recording(recording, **options)
@@ -363,11 +334,29 @@ def _import_recordings(args: argparse.Namespace, fmt: str,
         metas.append(dict(result.demos.meta))
         reports.append({"file": str(path), "action_ids": ids, **_plain(result.report)})
         next_id = max([next_id - 1, *ids]) + 1
+    return actions, metas, reports
+
+
+def _import_recordings(args: argparse.Namespace, fmt: str,
+                       limits) -> tuple[Any, list[dict[str, Any]]]:
+    """Each file read and imported (ids running on); several files share the largest of their
+    slow-downs; with no --thresholds the speed labels are the tertiles of all the files'
+    durations together (one set, one rule)."""
+    from imfo_runtime.demos import DemoSet
+
+    mapping = _import_mapping(args.map)
+    reader = _importer(fmt)
+    import_recording = _importer("import_recording")
+    segment = True if args.segment is None else bool(args.segment)
+    actions, metas, reports = _import_pass(args, reader, import_recording, mapping, segment,
+                                           limits, time_scale=None)
     common = max((float(m.get("time_scale", 1.0)) for m in metas), default=1.0)
     if len(args.files) > 1 and any(float(m.get("time_scale", 1.0)) < common for m in metas):
         # one set, one slow-down: the files keep their speeds relative to each other
-        actions, metas, reports = _reimported(args, reader, import_recording, mapping, segment,
-                                              limits, common, reports)
+        own = [r.get("time_scale") for r in reports]
+        actions, metas, reports = _import_pass(args, reader, import_recording, mapping,
+                                               segment, limits, time_scale=common)
+        reports = [{**r, "own_time_scale": o} for r, o in zip(reports, own, strict=True)]
     thresholds = dict(metas[0].get("thresholds", {})) if metas else {}
     if limits is None and len(args.files) > 1 and actions:
         from imfo_runtime.demos.human_retarget import relative_speed_labels
