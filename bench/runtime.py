@@ -3,13 +3,33 @@
 ``--robots`` (default 2) runtime processes (``imfo runtime --robot jacoK``, all three nodes, each
 on its own loopback port, a task started on each so the arms move) publish ``jaco/state`` at
 ``--rate`` Hz; at the same time, the same number of raw Zenoh publisher processes send JSON
-payloads of the same size (the median size of robot 1's states) at the same rate with the same QoS (reliable, express, congestion control
-BLOCK): the transport's floor under the same machine load. One subscriber process per side
-(plain Zenoh, connected to its side's publishers) stamps each sample on arrival; one-way latency
-= arrival wall time - the message's ``wall_time`` (one machine clock). Only samples sent in the
-measured window count (after a warm-up); lost = per-publisher sequence numbers of the window
-that never arrived. Ratios are runtime / raw. Then one robot node runs unpaced (``--fast``) for
+payloads of the same size (the median size of robot 1's states) at the same rate with the same
+QoS (reliable, express, congestion control BLOCK): the *raw harness*, the transport's floor under
+the same machine load and the same measurement. One subscriber process per side (plain Zenoh,
+connected to its side's publishers) stamps each sample on arrival; one-way latency = arrival wall
+time - the message's ``wall_time`` (one machine clock). Only samples sent in the measured window
+count (after a warm-up); lost = per-publisher sequence numbers of the window that never arrived.
+Ratios are runtime / raw harness. Then one robot node runs unpaced (``--fast``) for
 ``--sim-seconds`` and reports the real-time factor (0 skips it).
+
+The *ping-pong floor* (``bench/zenoh_floor.py``) is Zenoh measured the way its ``z_ping``/``z_pong``
+examples do: two processes, express + BLOCK, a pong callback that only echoes, round trip / 2 on
+one ``perf_counter``, no JSON. It runs twice in the same invocation: paced at ``--rate`` at the
+state payload size *during* the harness window (same load: ``floor_under_load``), and after the
+harness with the runtime processes stopped (``floor``: the state size and 64 B, each back to back
+as in zenoh's example and paced at ``--rate``). ``versus_floor`` compares runtime and raw harness
+with each floor row of the state size.
+
+Why the raw harness sits above zenoh's back-to-back floor, and which row isolates each cause:
+(1) pacing - a 100 Hz sample starts from sleeping threads (the publisher's put, Zenoh's TX/RX
+tasks, the subscriber's GIL hand-off), which a back-to-back loop never lets sleep: compare the
+``back-to-back`` and ``100 Hz`` floor rows (on 2 shared cores at load ~4, p50 ~0.09 vs ~0.22 ms,
+most of the gap); (2) load - the harness shares the cores with the runtime processes and their
+subscriber: ``floor_under_load`` vs the paced ``floor`` row; (3) per-sample work - the harness
+publisher builds its JSON after reading the clock, the subscriber copies payload and key per
+sample, and 2 publishers feed one subscriber: raw harness vs ``floor_under_load``; (4) one-way
+wall clocks vs RTT / 2 - one host clock, so no offset, but a stall in one direction counts in
+full one way and half in RTT / 2, so the harness p99 sits above the ping-pong p99.
 
     .venv/bin/python bench/runtime.py                              # 2 robots, 60 s window
     .venv/bin/python bench/runtime.py --seconds 10 --sim-seconds 10  # shorter
@@ -34,10 +54,15 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _path in (ROOT, ROOT / "bench"):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
-TARGETS = {"ratio_p50": 1.2, "ratio_p99": 1.2, "lost": 0, "realtime_factor": 10.0}
+from zenoh_floor import floor_cases, ping_pong, print_table  # noqa: E402
+
+# ratio_p50: runtime p50 / raw-harness p50; p99_minus_raw_ms: runtime p99 - raw-harness p99 (ms)
+TARGETS = {"ratio_p50": 1.2, "p99_minus_raw_ms": 1.0, "lost": 0, "realtime_factor": 10.0}
+SMALL_PAYLOAD = 64  # bytes: the ping-pong floor's small case
 WARMUP_S = 2.0
 
 # Plain Zenoh subscriber: reads "START END" (wall times) on stdin, keeps the samples sent in that
@@ -211,10 +236,15 @@ def streams(*, robots: int, rate: float, seconds: float) -> dict[str, Any]:
             process.stdin.write(window)
             process.stdin.flush()
         load_start = os.getloadavg()[0]
+        under_load: dict[str, Any] = {}
+        floor_thread = threading.Thread(target=_floor_during, daemon=True,
+                                        args=(under_load, size, rate, seconds + WARMUP_S / 2))
+        floor_thread.start()
         results = {}
         for name, process in subscribers.items():
             out, _ = process.communicate(timeout=seconds + WARMUP_S + 60)
             results[name] = summarize(json.loads(out.strip().splitlines()[-1]))
+        floor_thread.join(timeout=60)
     finally:
         for process in started:
             if process.poll() is None:
@@ -227,13 +257,54 @@ def streams(*, robots: int, rate: float, seconds: float) -> dict[str, Any]:
             except subprocess.TimeoutExpired:
                 process.kill()
     runtime, raw = results["runtime"], results["raw_zenoh"]
+    if "error" in under_load or "row" not in under_load:
+        raise RuntimeError(f"ping-pong floor under load failed: {under_load.get('error', 'timeout')}")
     return {
         "robots": robots, "rate_hz": rate, "seconds": seconds, "tasks_started": tasks,
-        "runtime": runtime, "raw_zenoh": raw,
+        "state_bytes": size, "runtime": runtime, "raw_zenoh": raw,
+        "floor_under_load": under_load["row"],
         "ratio_p50": round(runtime["p50_ms"] / raw["p50_ms"], 3),
         "ratio_p99": round(runtime["p99_ms"] / raw["p99_ms"], 3),
+        "p99_minus_raw_ms": round(runtime["p99_ms"] - raw["p99_ms"], 4),
         "load_avg_1min_start": load_start,
     }
+
+
+def _floor_during(into: dict[str, Any], size: int, rate: float, seconds: float) -> None:
+    """Paced ping-pong at the state size while the harness measures; a short warm-up so it is
+    paced by the time the window opens.
+
+    Args:
+        into: receives ``row`` (a :func:`ping_pong` row) or ``error`` (one line).
+        size: payload bytes.
+        rate: pings per second.
+        seconds: how long to ping (s).
+    """
+    try:
+        into["row"] = ping_pong([(size, 1.0 / rate, max(1, round(rate * seconds)))],
+                                warmup_s=0.2)[0]
+    except Exception as error:  # reported by streams(), which owns the processes' clean-up
+        into["error"] = f"{type(error).__name__}: {error}"
+
+
+def versus_floor(report: dict[str, Any]) -> dict[str, Any]:
+    """Runtime and raw harness against the ping-pong floor (same payload size, paced at the rate).
+
+    Args:
+        report: a report with ``runtime``, ``raw_zenoh``, ``floor_under_load`` and ``floor`` rows.
+
+    Returns:
+        ``{name: {"ratio_p50", "p99_minus_ms"}}`` for runtime and raw harness vs each floor row
+        of the state payload size (``alone_back_to_back``, ``alone_paced``, ``under_load_paced``).
+    """
+    size = report["floor_under_load"]["payload_bytes"]
+    floors = {"under_load_paced": report["floor_under_load"]}
+    for row in report["floor"]:
+        if row["payload_bytes"] == size:
+            floors["alone_paced" if row["paced_hz"] else "alone_back_to_back"] = row
+    return {f"{side}_vs_{name}": {"ratio_p50": round(report[side]["p50_ms"] / row["p50_ms"], 2),
+                                  "p99_minus_ms": round(report[side]["p99_ms"] - row["p99_ms"], 4)}
+            for side in ("runtime", "raw_zenoh") for name, row in floors.items()}
 
 
 async def unpaced(rate: float, sim_seconds: float) -> dict[str, float]:
@@ -252,6 +323,23 @@ async def unpaced(rate: float, sim_seconds: float) -> dict[str, float]:
             "realtime_factor": round(sim / wall, 2)}
 
 
+def targets_met(report: dict[str, Any]) -> dict[str, bool]:
+    """Check the report against :data:`TARGETS`.
+
+    Args:
+        report: a report with ``ratio_p50``, ``p99_minus_raw_ms``, ``runtime`` (and ``unpaced``).
+
+    Returns:
+        ``{target: met}`` for each target the report has figures for.
+    """
+    met = {"ratio_p50": report["ratio_p50"] <= TARGETS["ratio_p50"],
+           "p99_minus_raw_ms": report["p99_minus_raw_ms"] <= TARGETS["p99_minus_raw_ms"],
+           "lost": report["runtime"]["lost"] <= TARGETS["lost"]}
+    if "unpaced" in report:
+        met["realtime_factor"] = report["unpaced"]["realtime_factor"] >= TARGETS["realtime_factor"]
+    return met
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -260,25 +348,46 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0, help="measured window (s)")
     parser.add_argument("--sim-seconds", type=float, default=30.0,
                         help="unpaced simulated seconds (0 skips)")
+    parser.add_argument("--floor-seconds", type=float, default=5.0,
+                        help="ping-pong floor after the harness: length of each paced case (s)")
     args = parser.parse_args()
-    if args.robots < 1 or args.rate <= 0 or args.seconds <= 0 or args.sim_seconds < 0:
-        parser.error("--robots >= 1, --rate > 0, --seconds > 0, --sim-seconds >= 0")
+    if (args.robots < 1 or args.rate <= 0 or args.seconds <= 0 or args.sim_seconds < 0
+            or args.floor_seconds <= 0):
+        parser.error("--robots >= 1, --rate > 0, --seconds > 0, --sim-seconds >= 0, "
+                     "--floor-seconds > 0")
     report: dict[str, Any] = {"bench": "runtime", "targets": TARGETS, "cpu_count": os.cpu_count(),
                               **streams(robots=args.robots, rate=args.rate, seconds=args.seconds)}
+    size = report["state_bytes"]
+    report["load_avg_1min_floor"] = os.getloadavg()[0]
+    report["floor"] = ping_pong(floor_cases(sorted({size, SMALL_PAYLOAD}), args.rate,
+                                            args.floor_seconds))
+    report["versus_floor"] = versus_floor(report)
     if args.sim_seconds > 0:
         report["unpaced"] = asyncio.run(unpaced(args.rate, args.sim_seconds))
+    report["targets_met"] = targets_met(report)
     report["load_avg_1min_end"] = os.getloadavg()[0]
     print(json.dumps(report, indent=2))
     print()
-    print(f"{args.robots} robots x {args.rate:g} Hz, {args.seconds:g} s window, "
-          f"{report['runtime']['payload_bytes']}-byte JSON, subscriber in another process")
-    print(f"{'source':<10} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'lost':>5} {'received':>9}")
+    print(f"{args.robots} robots x {args.rate:g} Hz, {args.seconds:g} s window, {size}-byte JSON, "
+          f"subscriber in another process, load {report['load_avg_1min_start']:.2f} (1 min)")
+    print(f"{'source':<22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'lost':>5} {'received':>9}")
     for name in ("runtime", "raw_zenoh"):
         row = report[name]
-        print(f"{name:<10} {row['p50_ms']:8.3f} {row['p99_ms']:8.3f} {row['max_ms']:8.3f} "
+        print(f"{name:<22} {row['p50_ms']:8.3f} {row['p99_ms']:8.3f} {row['max_ms']:8.3f} "
               f"{row['lost']:5d} {row['received']:9d}")
-    print(f"{'ratio':<10} {report['ratio_p50']:8.3f} {report['ratio_p99']:8.3f}   "
-          f"(target <= {TARGETS['ratio_p50']})")
+    row = report["floor_under_load"]
+    print(f"{'ping-pong under load':<22} {row['p50_ms']:8.3f} {row['p99_ms']:8.3f} "
+          f"{row['max_ms']:8.3f} {'':>5} {row['samples']:9d}")
+    met = report["targets_met"]
+    print(f"runtime / raw: p50 x{report['ratio_p50']:.3f} (target <= {TARGETS['ratio_p50']}, "
+          f"{'met' if met['ratio_p50'] else 'NOT met'}), p99 {report['p99_minus_raw_ms']:+.3f} ms "
+          f"(target <= +{TARGETS['p99_minus_raw_ms']:g}, "
+          f"{'met' if met['p99_minus_raw_ms'] else 'NOT met'})")
+    print(f"\nping-pong floor, runtime processes stopped (load {report['load_avg_1min_floor']:.2f}),"
+          " one way = RTT / 2:")
+    print_table(report["floor"])
+    for name, versus in report["versus_floor"].items():
+        print(f"  {name:<34} p50 x{versus['ratio_p50']:<7.2f} p99 {versus['p99_minus_ms']:+.3f} ms")
     if "unpaced" in report:
         print(f"unpaced robot node: {report['unpaced']['realtime_factor']:.1f}x real time "
               f"(target >= {TARGETS['realtime_factor']:g}x)")
