@@ -5,6 +5,7 @@ Example::
     imfo fleet --robots 2 --deadline 40                 # planner and robots in this process
     imfo fleet --robots 2 --deadline 40 --processes     # one process each
     imfo fleet --robots 2 --processes --kill r1@12      # kill robot r1 at tray time 12 s
+    imfo fleet --robots 2 --processes --secret-file F   # sign with the secret in F
 
 The handler only parses and delegates to ``imfo_runtime.runtime.fleet_launch``; Zenoh is imported
 inside it so ``imfo --help`` stays fast. Also runnable as ``python -m imfo_runtime.cli.fleet``.
@@ -14,9 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from imfo_runtime.errors import InputError
 
@@ -26,7 +30,9 @@ _EPILOG = """\
 Every member listens on a free tcp/127.0.0.1 port and connects to the others (multicast
 scouting and shared memory off). Robots run in their own key spaces imfo/<robot>/...; the
 planner's keys are imfo/fleet/... . A robot whose liveliness drops has its objects reassigned;
-a restarted planner resumes from the robots' statuses. Keys, events, failures: docs/fleet.md.
+a restarted planner resumes from the robots' statuses. Every fleet message is signed (HMAC) with
+the --secret-file's secret, or a random one made for this run, and taken only when signed so.
+Keys, events, failures, signing: docs/fleet.md.
 """
 
 
@@ -50,6 +56,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     fleet.add_argument("--task-id", default="tray")
     fleet.add_argument("--timeout", type=float, default=120.0,
                        help="wall seconds to wait for the tray (default 120)")
+    fleet.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
+                       help="the fleet's shared secret (>= 16 bytes), for members started "
+                            "elsewhere too (default: a random one for this run, kept in a 0600 "
+                            "temporary file while it runs)")
+    fleet.add_argument("--unsigned", action="store_true",
+                       help="sign nothing and take unsigned messages (anyone on the bus can "
+                            "then forge fleet messages; for comparison only)")
     fleet.add_argument("--json", action="store_true", help="print the result as JSON only")
     fleet.set_defaults(handler=_run_fleet)
 
@@ -79,8 +92,11 @@ def run(args: argparse.Namespace) -> dict:
     spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,
                                time_scale=args.time_scale)
     kills = _kills(args.kill, robots)
+    if args.unsigned and args.secret_file is not None:
+        raise InputError("--unsigned cannot go with --secret-file: give one of them")
     done = []
-    with FleetLaunch(spec, processes=args.processes) as launch:
+    with FleetLaunch(spec, processes=args.processes, secret_file=args.secret_file,
+                     unsigned=args.unsigned) as launch:
         started = launch.wait_event("task_started", timeout=min(args.timeout, 60.0))
         if started is None:
             raise InputError(f"fleet: the planner did not start the task within "
@@ -95,8 +111,9 @@ def run(args: argparse.Namespace) -> dict:
         finished = launch.wait_event("task_finished", timeout=args.timeout)
         if finished is None:
             raise InputError(f"fleet: the tray was not full within --timeout {args.timeout:g} s")
+        observer = {"observer_refused": launch.refused, "observer_stale": launch.stale}
     result = dict(finished[2]["detail"])
-    result.update(robots=list(robots), processes=bool(args.processes), kills=done)
+    result.update(robots=list(robots), processes=bool(args.processes), kills=done, **observer)
     return result
 
 
@@ -105,6 +122,10 @@ def _table(result: dict) -> str:
              f"({'processes' if result['processes'] else 'in-process'}), deadline "
              f"{result['deadline']:.1f} s, full at {result['makespan']:.2f} s "
              f"({result['error_pct']:+.2f} %), zone overlaps {result['zone_overlaps']}",
+             ("signed" if result.get("signed") else "UNSIGNED")
+             + f"; messages refused unsigned or forged: planner {result.get('refused', 0)}, "
+               f"observer {result.get('observer_refused', 0)}; as replays: planner "
+               f"{result.get('stale', 0)}, observer {result.get('observer_stale', 0)}",
              f"{'object':<8} {'robot':<6} {'placed at (s)':>13}"]
     for obj, (robot, at) in sorted(result["placed"].items(), key=lambda kv: kv[1][1]):
         lines.append(f"{obj:<8} {robot:<6} {at:>13.2f}")
@@ -117,7 +138,16 @@ def _table(result: dict) -> str:
 
 
 def _run_fleet(args: argparse.Namespace) -> int:
-    result = run(args)
+    def on_sigterm(signum, frame):  # noqa: ARG001
+        sys.exit(128 + signum)  # unwinds through FleetLaunch.close: members stopped, secret removed
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, on_sigterm) if main_thread else None
+    try:
+        result = run(args)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     print(json.dumps(result) if args.json else _table(result))
     return 0 if result["within_5pct"] else 1
 

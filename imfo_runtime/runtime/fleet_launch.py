@@ -7,24 +7,43 @@ robots' progress. ``processes=True`` runs each member as ``python -m
 imfo_runtime.runtime.fleet_robot`` / ``fleet_planner``; ``processes=False`` runs the same
 classes in threads of this process, each on its own session (``kill`` then closes that session
 abruptly, as a crash would).
+
+Signing: the members and the observer share one secret and sign every put and status reply
+with it; they take fleet messages only when signed with it. The secret is the ``secret_file``'s,
+or ``secret``, or else a random one made here (32 bytes, hex); process members read it from a
+file: ``secret_file`` itself, or one written 0600 into a private temporary folder (0700) that
+:meth:`close` removes. ``unsigned=True`` runs without one (a one-line warning; anyone on the
+bus can then forge fleet messages).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
+import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import FLEET_ID, fleet_bus, fleet_keys
+from imfo_runtime.runtime.fleet_messages import (
+    FLEET_ID,
+    FleetWire,
+    fleet_bus,
+    fleet_keys,
+    unsigned_warning,
+)
 from imfo_runtime.runtime.fleet_state import FleetTaskSpec
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 
@@ -77,10 +96,39 @@ class FleetLaunch:
         processes: one OS process per member (else threads of this process).
         prefix: key prefix.
         startup_timeout: the planner's wait for the robots (wall s).
+        secret_file: the fleet's shared secret in a file (``--secret-file``; read here, and by
+            every process member).
+        secret: the secret itself (when no ``secret_file``); neither: a random one.
+        unsigned: no secret at all (``secret`` and ``secret_file`` must then be None).
+
+    Raises:
+        InputError: a bad ``secret_file`` (missing, fewer than 16 bytes) or ``secret``, or a
+            secret given with ``unsigned``.
     """
 
     def __init__(self, spec: FleetTaskSpec, *, processes: bool = True,
-                 prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0) -> None:
+                 prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
+                 secret_file: Path | None = None, secret: bytes | None = None,
+                 unsigned: bool = False) -> None:
+        from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, read_secret
+
+        if unsigned and (secret is not None or secret_file is not None):
+            raise InputError("fleet: unsigned cannot go with a secret or --secret-file")
+        if secret_file is not None:
+            secret = read_secret(Path(secret_file))
+        elif secret is not None and (not isinstance(secret, bytes)
+                                     or len(secret.strip()) < MIN_SECRET_BYTES
+                                     or secret != secret.strip()):
+            what = f"{len(secret)} bytes" if isinstance(secret, bytes) else type(secret).__name__
+            raise InputError(f"fleet: secret value of {what}: give bytes, at least "
+                             f"{MIN_SECRET_BYTES}, without surrounding whitespace")
+        elif not unsigned:
+            secret = secrets.token_hex(32).encode()
+        self.secret: bytes | None = secret
+        self.secret_file: Path | None = (None if secret_file is None
+                                         else Path(secret_file).absolute())
+        self._secret_dir: Path | None = None
+        self._cleanup: weakref.finalize | None = None
         self.spec = spec
         self.processes = processes
         self.prefix = prefix
@@ -93,7 +141,40 @@ class FleetLaunch:
         self.events: list[tuple[float, str, dict]] = []
         self._lock = threading.Condition()
         self._observer = None
+        self._wire: FleetWire | None = None
         self._subs: list = []
+
+    @property
+    def signed(self) -> bool:
+        """The fleet signs its messages (``unsigned`` not asked)."""
+        return self.secret is not None
+
+    @property
+    def refused(self) -> int:
+        """Fleet messages the launcher's observer dropped for a missing or wrong signature."""
+        return 0 if self._wire is None else self._wire.refused
+
+    @property
+    def stale(self) -> int:
+        """Signed fleet messages the launcher's observer dropped as replays."""
+        return 0 if self._wire is None else self._wire.stale
+
+    def _member_secret_file(self) -> Path | None:
+        """The file process members read the secret from (written on first use)."""
+        if self.secret is None:
+            return None
+        if self.secret_file is not None:
+            return self.secret_file
+        if self._secret_dir is None:
+            folder = Path(tempfile.mkdtemp(prefix="imfo-fleet-"))  # 0700
+            self._secret_dir = folder
+            self._cleanup = weakref.finalize(self, shutil.rmtree, str(folder), True)
+            partial = folder / "secret.tmp"
+            fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "wb") as out:
+                out.write(self.secret + b"\n")
+            os.replace(partial, folder / "secret")
+        return self._secret_dir / "secret"
 
     # -- members ----------------------------------------------------------------------------
     def _peers(self, name: str) -> tuple[int, ...]:
@@ -105,14 +186,17 @@ class FleetLaunch:
         peers = [a for p in self._peers(name) for a in ("--peer", str(p))]
         if name == FLEET_ID:
             spec = self.spec
-            return [sys.executable, "-m", "imfo_runtime.runtime.fleet_planner",
-                    "--port", str(member.port), *peers, "--robots", ",".join(spec.robots),
-                    "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
-                    "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
-                    "--handover", repr(spec.handover), "--prefix", self.prefix,
-                    "--startup-timeout", repr(self.startup_timeout)]
-        return [sys.executable, "-m", "imfo_runtime.runtime.fleet_robot", "--robot", name,
-                "--port", str(member.port), *peers, "--prefix", self.prefix]
+            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_planner",
+                       "--port", str(member.port), *peers, "--robots", ",".join(spec.robots),
+                       "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
+                       "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
+                       "--handover", repr(spec.handover), "--prefix", self.prefix,
+                       "--startup-timeout", repr(self.startup_timeout)]
+        else:
+            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_robot", "--robot", name,
+                       "--port", str(member.port), *peers, "--prefix", self.prefix]
+        secret_file = self._member_secret_file()
+        return command + ([] if secret_file is None else ["--secret-file", str(secret_file)])
 
     def start_member(self, name: str) -> None:
         """Start (or restart) member ``name`` (a robot, or ``fleet`` for the planner)."""
@@ -131,9 +215,10 @@ class FleetLaunch:
         member.session = open_session(fleet_bus(member.port, self._peers(name)))
         if name == FLEET_ID:
             member.node = FleetPlanner(self.spec, member.session, prefix=self.prefix,
-                                       startup_timeout=self.startup_timeout)
+                                       startup_timeout=self.startup_timeout, secret=self.secret)
         else:
-            member.node = FleetRobot(name, member.session, prefix=self.prefix)
+            member.node = FleetRobot(name, member.session, prefix=self.prefix,
+                                     secret=self.secret)
         member.thread = threading.Thread(target=_guarded, args=(member,), daemon=True,
                                          name=f"fleet-{name}")
         member.thread.start()
@@ -155,11 +240,14 @@ class FleetLaunch:
         return when
 
     def start(self) -> FleetLaunch:
-        """The observer, the robots, then the planner."""
+        """The observer, the robots, then the planner (a one-line warning when unsigned)."""
         from imfo_runtime.runtime.bus import open_session
 
+        if self.secret is None:
+            print(unsigned_warning("imfo fleet"), file=sys.stderr, flush=True)
         self._observer = open_session(fleet_bus(self.observer_port,
                                                 tuple(m.port for m in self.members.values())))
+        self._wire = FleetWire(self._observer, self.secret)
         for key in (self.keys.event, self.keys.plan, self.keys.progress_all):
             self._subs.append(self._observer.declare_subscriber(key, self._on_sample))
         for name in self.spec.robots:
@@ -168,9 +256,14 @@ class FleetLaunch:
         return self
 
     def _on_sample(self, sample) -> None:
+        if not self._wire.accepts(sample):
+            return
         try:
             record = json.loads(sample.payload.to_bytes())
         except ValueError:
+            return
+        if not isinstance(record, dict) or not self._wire.fresh(str(sample.key_expr),
+                                                                record.get("wall_time")):
             return
         with self._lock:
             self.events.append((time.time(), str(sample.key_expr), record))
@@ -227,6 +320,9 @@ class FleetLaunch:
             with contextlib.suppress(Exception):
                 self._observer.close()
             self._observer = None
+        if self._cleanup is not None:
+            self._cleanup()  # the generated secret's folder
+            self._cleanup, self._secret_dir = None, None
 
     def __enter__(self) -> FleetLaunch:
         return self.start()

@@ -6,10 +6,15 @@ robot name). Messages are msgspec Structs sent as ``application/json``; readers 
 they do not know. Times called ``tray time`` are seconds since the tray's start, on the clock
 every process derives from ``tray_start_wall`` (Unix time) and ``time_scale`` (simulated
 seconds per wall second): ``tray = (time.time() - tray_start_wall) * time_scale``.
+
+Signing: with a shared secret every put and every status reply carries an HMAC-SHA256 of its
+key and payload as Zenoh attachment (``runtime.bus.sign``), and a member takes fleet messages
+only when they carry a valid one (:class:`FleetWire`); see ``docs/fleet.md``, "Signing".
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Annotated, Any, Literal, NamedTuple
 
@@ -26,12 +31,14 @@ __all__ = [
     "FleetEvent",
     "FleetKeys",
     "FleetProgress",
+    "FleetWire",
     "RobotStatus",
     "StepOrder",
     "TrayClock",
     "decode_as",
     "fleet_bus",
     "fleet_keys",
+    "unsigned_warning",
 ]
 
 FLEET_ID = "fleet"
@@ -40,6 +47,8 @@ ROBOT_NODE = "fleet_robot"
 """Node name of a fleet robot in its key space (``<prefix>/<robot>/alive/fleet_robot``)."""
 STEP_KINDS = ("reach", "grasp", "place")
 MAX_PAYLOAD_BYTES = 1024 * 1024
+MAX_AGE_S = 60.0
+"""A signed fleet message stamped further than this from the receiver's wall clock is stale."""
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$")]
 Kind = Literal["reach", "grasp", "place"]
@@ -197,6 +206,12 @@ class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
     """Placements by other robots this process saw (object -> (robot, tray time))."""
     plant: str = "timed"
     wall_time: float = 0.0
+    signed: bool = False
+    """This robot signs its messages and takes only signed ones."""
+    refused: int = 0
+    """Fleet messages this robot dropped for a missing or wrong signature."""
+    stale: int = 0
+    """Signed fleet messages this robot dropped as replays (``FleetWire``)."""
 
 
 class FleetEvent(msgspec.Struct, frozen=True, tag="fleet_event"):
@@ -224,6 +239,102 @@ def decode_as(kind: type, payload: bytes) -> Any:
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         text = str(exc).strip().splitlines()
         raise InputError(f"fleet message: {text[0] if text else type(exc).__name__}") from None
+
+
+class FleetWire:
+    """How one fleet member signs what it sends and checks what it takes.
+
+    With a secret, a message is taken only when signed with it and *fresh*: its wall stamp
+    (``sent_wall`` or ``wall_time``, the sender's clock) within ``max_age`` s of this clock and
+    later than that of the last message taken on the same key (each key has one sender), so a
+    recorded signed message replayed later is dropped too.
+
+    Args:
+        session: the member's open Zenoh session (None when only :meth:`take` is used).
+        secret: the fleet's shared secret (``--secret-file``); None sends unsigned and takes
+            unsigned messages (any peer on the bus can then forge them).
+        max_age: the freshness window (wall s).
+    """
+
+    def __init__(self, session: Any, secret: bytes | None, *,
+                 max_age: float = MAX_AGE_S) -> None:
+        self.session = session
+        self.secret = secret
+        self.max_age = float(max_age)
+        self.refused = 0
+        """Samples and replies dropped for a missing or wrong signature."""
+        self.stale = 0
+        """Signed messages dropped as replays: older than the last one on their key, or
+        outside the freshness window."""
+        self._last: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def signed(self) -> bool:
+        """True when this member signs and checks."""
+        return self.secret is not None
+
+    def put(self, key: str, message: msgspec.Struct) -> None:
+        """Send ``message`` on ``key`` (signed with the secret, blocking if congested)."""
+        from imfo_runtime.runtime.bus import put_json
+
+        put_json(self.session, key, message, secret=self.secret)
+
+    def reply(self, query: Any, key: str, message: msgspec.Struct) -> None:
+        """Answer ``query`` with ``message`` on ``key`` (signed with the secret)."""
+        from imfo_runtime.runtime.bus import sign
+        from imfo_runtime.runtime.messages import ENCODING, encode
+
+        payload = encode(message)
+        attachment = None if self.secret is None else sign(self.secret, key, payload)
+        query.reply(key, payload, encoding=ENCODING, attachment=attachment)
+
+    def accepts(self, sample: Any) -> bool:
+        """True when ``sample`` (a subscriber's or a reply's) may be taken: signed by the
+        secret, or any sample when there is none. Refusals are counted in :attr:`refused`."""
+        from imfo_runtime.runtime.bus import is_signed_by
+
+        if self.secret is None or is_signed_by(self.secret, sample):
+            return True
+        with self._lock:
+            self.refused += 1
+        return False
+
+    def take(self, kind: type, sample: Any) -> Any:
+        """``sample`` decoded as ``kind`` when :meth:`accepts` it, else None (also for a
+        malformed payload)."""
+        if not self.accepts(sample):
+            return None
+        try:
+            message = decode_as(kind, sample.payload.to_bytes())
+        except InputError:
+            return None
+        stamp = getattr(message, "sent_wall", 0.0) or getattr(message, "wall_time", 0.0)
+        if not self.fresh(str(sample.key_expr), stamp):
+            return None
+        return message
+
+    def fresh(self, key: str, stamp: Any) -> bool:
+        """True when a message on ``key`` stamped ``stamp`` (sender's wall s) is no replay
+        (always without a secret); a stale one is counted in :attr:`stale`."""
+        if self.secret is None:
+            return True
+        try:
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            stamp = 0.0
+        with self._lock:
+            if abs(time.time() - stamp) > self.max_age or stamp <= self._last.get(key, -1.0):
+                self.stale += 1
+                return False
+            self._last[key] = stamp
+        return True
+
+
+def unsigned_warning(member: str) -> str:
+    """The one-line warning of a fleet member running without a secret."""
+    return (f"{member}: warning: fleet messages from other processes are accepted unsigned: any "
+            "peer on the bus could forge them; give every fleet process the same --secret-file")
 
 
 class TrayClock(NamedTuple):

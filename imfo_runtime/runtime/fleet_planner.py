@@ -18,6 +18,11 @@ Failures (see ``docs/fleet.md``):
   state from them, re-plans from the tray time now and goes on (``planner_resumed``). The robots
   keep working through their assignments meanwhile.
 
+With the fleet's secret (``--secret-file``) every put and status reply is signed, and the robots'
+progress and status replies are taken only when signed with it (others are counted in
+``refused``, reported in ``task_finished``); without one a one-line warning says that anyone on
+the bus can forge them.
+
 State tracking is in :class:`FleetTaskState` (plain data, no bus); :class:`FleetPlanner` is the
 bus shell around it. Run one with ``python -m imfo_runtime.runtime.fleet_planner``.
 """
@@ -30,6 +35,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import zenoh
 
@@ -37,15 +43,15 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.fleet_messages import (
     FleetEvent,
     FleetProgress,
+    FleetWire,
     RobotStatus,
     TrayClock,
-    decode_as,
     fleet_bus,
     fleet_keys,
+    unsigned_warning,
 )
 from imfo_runtime.runtime.fleet_state import FleetTaskSpec, FleetTaskState
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
-from imfo_runtime.runtime.messages import ENCODING, encode
 
 __all__ = ["FleetPlanner", "main"]
 
@@ -59,14 +65,17 @@ class FleetPlanner:
         prefix: key prefix.
         startup_timeout: wall seconds to wait for the spec's robots before starting with those up.
         exit_when_done: :meth:`run` returns once the tray is full.
+        secret: the fleet's shared secret: sign everything, take only signed messages
+            (None: unsigned both ways).
     """
 
     def __init__(self, spec: FleetTaskSpec, session: zenoh.Session, *,
                  prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
-                 exit_when_done: bool = True) -> None:
+                 exit_when_done: bool = True, secret: bytes | None = None) -> None:
         self.keys = fleet_keys(prefix=prefix, robots=spec.robots)
         self.spec = spec
         self.session = session
+        self.wire = FleetWire(session, secret)
         self.startup_timeout = float(startup_timeout)
         self.exit_when_done = exit_when_done
         self.state: FleetTaskState | None = None
@@ -84,10 +93,10 @@ class FleetPlanner:
 
     # -- bus callbacks (Zenoh threads): queued for the planner's thread -------------------------
     def _on_progress(self, sample: zenoh.Sample) -> None:
-        try:
-            self._inbox.put(("progress", decode_as(FleetProgress, sample.payload.to_bytes())))
-        except InputError:
-            pass
+        message = self.wire.take(FleetProgress, sample)
+        # a robot speaks only in its own key space
+        if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
+            self._inbox.put(("progress", message))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -97,16 +106,16 @@ class FleetPlanner:
     def _on_status(self, query: zenoh.Query) -> None:
         state = self.state
         detail = state.snapshot() if state is not None else {"task": None}
+        detail.update(signed=self.wire.signed, refused=self.wire.refused, stale=self.wire.stale)
         message = FleetEvent(event="status", task_id=self.spec.task_id,
                              plan_seq=state.plan_seq if state else -1,
                              tray_time=state.clock.now() if state else 0.0,
                              wall_time=time.time(), detail=detail)
-        query.reply(self.keys.planner_status, encode(message), encoding=ENCODING)
+        self.wire.reply(query, self.keys.planner_status, message)
 
     # -- bus output -----------------------------------------------------------------------------
     def _put(self, key: str, message) -> None:
-        self.session.put(key, encode(message), encoding=ENCODING,
-                         congestion_control=zenoh.CongestionControl.BLOCK)
+        self.wire.put(key, message)
 
     def _event(self, event: str, **detail) -> None:
         state = self.state
@@ -128,10 +137,9 @@ class FleetPlanner:
         for reply in self.session.get(selector, timeout=timeout):
             if reply.ok is None:
                 continue
-            try:
-                out.append(decode_as(RobotStatus, reply.ok.payload.to_bytes()))
-            except InputError:
-                continue
+            status = self.wire.take(RobotStatus, reply.ok)
+            if status is not None and status.robot == self.keys.robot_of(str(reply.ok.key_expr)):
+                out.append(status)
         return out
 
     # -- startup --------------------------------------------------------------------------------
@@ -160,6 +168,8 @@ class FleetPlanner:
                     break
         statuses = [s for s in self._statuses(self.keys.robot_status_all)
                     if s.robot in self.alive]
+        if self.wire.signed:  # a token carries no signature: a member is one that answers signed
+            self.alive &= {s.robot for s in statuses}
         if not statuses:
             self._event("task_failed", reason="no fleet robot answered",
                         robots=list(self.spec.robots))
@@ -200,8 +210,13 @@ class FleetPlanner:
         if up:
             if robot in self.alive:
                 return
-            self.alive.add(robot)
             found = self._statuses(self.keys.robot_status(robot), timeout=1.0)
+            if not found and self.wire.signed:
+                # a liveliness token carries no signature: a member is one that answers signed
+                self._event("robot_refused", robot=robot,
+                            reason="no signed status reply within 1 s")
+                return
+            self.alive.add(robot)
             if found:
                 self.floors[robot] = found[0].floors
             self._event("robot_joined", robot=robot)
@@ -238,7 +253,8 @@ class FleetPlanner:
             if item is not None:
                 self._handle(item)
             if self.result is None and self.state.finished():
-                self.result = self.state.result()
+                self.result = {**self.state.result(), "signed": self.wire.signed,
+                               "refused": self.wire.refused, "stale": self.wire.stale}
                 self._event("task_finished", **self.result)
                 if self.exit_when_done:
                     break
@@ -254,10 +270,14 @@ class FleetPlanner:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m imfo_runtime.runtime.fleet_planner``: plan one tray, exit when it is full."""
+    """``python -m imfo_runtime.runtime.fleet_planner``: plan one tray, exit when it is full.
+
+    Returns:
+        0 when the tray is full; 1 when it was not (stopped, or no robot); 2 for bad input.
+    """
     import json
 
-    from imfo_runtime.runtime.bus import open_session
+    from imfo_runtime.runtime.bus import open_session, read_secret
     from imfo_runtime.runtime.fleet_robot import wait_for_signal
 
     parser = argparse.ArgumentParser(prog="fleet_planner", description=__doc__.splitlines()[0])
@@ -271,8 +291,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--handover", type=float, default=2.0)
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--startup-timeout", type=float, default=15.0)
+    parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
+                        help="the fleet's shared secret (>= 16 bytes): sign every message, "
+                             "take only signed ones")
     args = parser.parse_args(argv)
+    session = None
     try:
+        secret = None if args.secret_file is None else read_secret(args.secret_file)
         spec = FleetTaskSpec.build(
             task_id=args.task_id, deadline=args.deadline, time_scale=args.time_scale,
             robots=tuple(r for r in args.robots.split(",") if r),
@@ -280,10 +305,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             handover=args.handover)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         planner = FleetPlanner(spec, session, prefix=args.prefix,
-                               startup_timeout=args.startup_timeout)
+                               startup_timeout=args.startup_timeout, secret=secret)
     except InputError as exc:
-        print(f"fleet_planner: error: {exc}", file=sys.stderr)
+        if session is not None:
+            session.close()
+        print(f"fleet_planner: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    if secret is None:
+        print(unsigned_warning("fleet_planner"), file=sys.stderr, flush=True)
     stop = threading.Event()
     wait_for_signal(stop)
     try:

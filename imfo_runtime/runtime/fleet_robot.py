@@ -23,7 +23,12 @@ It answers status queries (``<prefix>/<robot>/fleet/status``) with its copy of t
 own record of finished steps: what a restarted planner resumes from. A killed robot process
 keeps nothing; restarted, it announces ``ready`` and waits for a new assignment.
 
-Run one with ``python -m imfo_runtime.runtime.fleet_robot --robot r0 --port P --peer Q ...``.
+With the fleet's secret (``--secret-file``) it signs every put and status reply and takes
+assignments and other robots' progress only when signed with it (others are counted in
+``refused``); without one it prints a one-line warning and takes anything.
+
+Run one with ``python -m imfo_runtime.runtime.fleet_robot --robot r0 --port P --peer Q ...
+--secret-file F``.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import msgspec
 import zenoh
@@ -42,15 +48,15 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.fleet_messages import (
     FleetAssignment,
     FleetProgress,
+    FleetWire,
     RobotStatus,
     StepOrder,
     TrayClock,
-    decode_as,
     fleet_bus,
     fleet_keys,
+    unsigned_warning,
 )
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
-from imfo_runtime.runtime.messages import ENCODING, encode
 
 __all__ = ["FleetRobot", "main", "table_floors", "wait_for_signal"]
 
@@ -79,15 +85,18 @@ class FleetRobot:
         session: an open Zenoh session.
         prefix: key prefix.
         floor_scale: this arm's floors relative to the duration table's fastest (>= 1).
+        secret: the fleet's shared secret: sign everything, take only signed messages
+            (None: unsigned both ways).
     """
 
     def __init__(self, robot: str, session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX,
-                 floor_scale: float = 1.0) -> None:
+                 floor_scale: float = 1.0, secret: bytes | None = None) -> None:
         from imfo_runtime.runtime.planner_node import nominal_duration_table
 
         self.keys = fleet_keys(prefix=prefix, robots=(robot,))
         self.robot = robot
         self.session = session
+        self.wire = FleetWire(session, secret)
         self.floors = table_floors(nominal_duration_table(), floor_scale=floor_scale)
         self.assignment: FleetAssignment | None = None
         self.done: list[tuple[str, str, float, float]] = []
@@ -108,11 +117,8 @@ class FleetRobot:
 
     # -- bus callbacks (Zenoh threads) ---------------------------------------------------------
     def _on_assignment(self, sample: zenoh.Sample) -> None:
-        try:
-            message = decode_as(FleetAssignment, sample.payload.to_bytes())
-        except InputError:
-            return
-        if message.robot != self.robot:
+        message = self.wire.take(FleetAssignment, sample)
+        if message is None or message.robot != self.robot:
             return
         with self._cond:
             old = self.assignment
@@ -123,11 +129,10 @@ class FleetRobot:
                 self._cond.notify_all()
 
     def _on_progress(self, sample: zenoh.Sample) -> None:
-        try:
-            message = decode_as(FleetProgress, sample.payload.to_bytes())
-        except InputError:
-            return
-        if message.robot == self.robot:
+        message = self.wire.take(FleetProgress, sample)
+        # a robot speaks only in its own key space
+        if message is None or message.robot == self.robot \
+                or message.robot != self.keys.robot_of(str(sample.key_expr)):
             return
         with self._cond:
             task = self.assignment.task_id if self.assignment is not None else None
@@ -160,15 +165,15 @@ class FleetRobot:
             return RobotStatus(robot=self.robot, floors=self.floors, assignment=self.assignment,
                                done=tuple(self.done), current=self.current, plant="timed",
                                seen_placed=dict(self.seen_placed),
-                               wall_time=time.time())
+                               wall_time=time.time(), signed=self.wire.signed,
+                               refused=self.wire.refused, stale=self.wire.stale)
 
     def _on_status(self, query: zenoh.Query) -> None:
-        query.reply(self.keys.robot_status(self.robot), encode(self.status()), encoding=ENCODING)
+        self.wire.reply(query, self.keys.robot_status(self.robot), self.status())
 
     def _publish(self, event: str, **fields) -> None:
         message = FleetProgress(robot=self.robot, event=event, wall_time=time.time(), **fields)
-        self.session.put(self.keys.progress(self.robot), encode(message), encoding=ENCODING,
-                         congestion_control=zenoh.CongestionControl.BLOCK)
+        self.wire.put(self.keys.progress(self.robot), message)
 
     # -- the work loop --------------------------------------------------------------------------
     def _next_step(self) -> tuple[int, StepOrder] | None:
@@ -293,8 +298,12 @@ def wait_for_signal(stop: threading.Event) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m imfo_runtime.runtime.fleet_robot``: one robot process until SIGTERM/SIGINT."""
-    from imfo_runtime.runtime.bus import open_session
+    """``python -m imfo_runtime.runtime.fleet_robot``: one robot process until SIGTERM/SIGINT.
+
+    Returns:
+        0 after a stop by signal; 2 for bad input (one line on stderr).
+    """
+    from imfo_runtime.runtime.bus import open_session, read_secret
 
     parser = argparse.ArgumentParser(prog="fleet_robot", description=__doc__.splitlines()[0])
     parser.add_argument("--robot", required=True)
@@ -303,16 +312,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="another fleet process's port (repeatable)")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--floor-scale", type=float, default=1.0)
+    parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
+                        help="the fleet's shared secret (>= 16 bytes): sign every message, "
+                             "take only signed ones")
     args = parser.parse_args(argv)
+    session = None
     try:
+        secret = None if args.secret_file is None else read_secret(args.secret_file)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
-        robot = FleetRobot(args.robot, session, prefix=args.prefix, floor_scale=args.floor_scale)
+        robot = FleetRobot(args.robot, session, prefix=args.prefix, floor_scale=args.floor_scale,
+                           secret=secret)
     except (InputError, msgspec.ValidationError) as exc:
-        print(f"fleet_robot: error: {exc}", file=sys.stderr)
+        if session is not None:
+            session.close()
+        print(f"fleet_robot: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    if secret is None:
+        print(unsigned_warning(f"fleet_robot {args.robot}"), file=sys.stderr, flush=True)
     stop = threading.Event()
     wait_for_signal(stop)
-    print(f"fleet robot {args.robot} up on tcp/127.0.0.1:{args.port}", flush=True)
+    print(f"fleet robot {args.robot} up on tcp/127.0.0.1:{args.port} "
+          f"({'signed' if secret is not None else 'unsigned'})", flush=True)
     try:
         robot.run(stop)
     finally:
