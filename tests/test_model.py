@@ -214,3 +214,39 @@ def test_gplvm_modules_live_only_in_the_gplvm_package(name):
 def test_reproduction_modules_live_only_in_the_reproduction_package(name):
     assert importlib.util.find_spec(f"imfo_runtime.learning.{name}") is None
     assert importlib.util.find_spec(f"imfo_runtime.learning.reproduction.{name}") is not None
+
+
+def test_project_human_keeps_recent_projections(small_imfo_model, learning_demos, monkeypatch):
+    """A repeated human action is projected once; results equal, copies independent, LRU bound."""
+    import dataclasses
+
+    import imfo_runtime.learning.model as model_module
+
+    model = dataclasses.replace(small_imfo_model)  # a fresh memo, not the shared fixture's
+    calls = []
+    real = model_module.project_trajectory
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(model_module, "project_trajectory", counted)
+    first_has, second_has = learning_demos[0].has, learning_demos[1].has
+    first = model.project_human(first_has)
+    again = model.project_human(first_has.copy())
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first, again)
+    again[:] = 0.0  # the caller's copy: the memo keeps its own
+    np.testing.assert_array_equal(model.project_human(first_has), first)
+    assert len(calls) == 1
+    nudged = first_has.copy()
+    nudged[0, 0] += 1e-9  # any change of the input is a new projection
+    model.project_human(nudged)
+    assert len(calls) == 2
+    monkeypatch.setattr(model_module, "PROJECTION_MEMO", 1)
+    model.project_human(second_has)
+    model.project_human(first_has)
+    assert len(calls) == 4  # the bound of one entry dropped first_has
+    fresh = dataclasses.replace(model, projection=model.projection._replace(iterations=0))
+    fresh.project_human(first_has)
+    assert len(calls) == 5  # another projection config: another memo

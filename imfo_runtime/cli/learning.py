@@ -72,6 +72,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--demos", type=Path, default=None, metavar="HELD_OUT",
                           help="held-out demonstrations (e.g. imported recordings): Table I and "
                                "the generalisation rows on them instead of the generator's sets")
+    evaluate.add_argument("--workers", type=int, default=None, metavar="N",
+                          help="threads reproducing side by side (default: one per core, at "
+                               "most 2; the figures do not depend on it)")
     evaluate.add_argument("--check", action="store_true",
                           help="exit 1 when a protocol check fails (docs/metrics.md)")
     evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="warp",
@@ -140,6 +143,10 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from imfo_runtime.learning import evaluate_model, load_model
 
+    if args.workers is not None and args.workers < 1:
+        from imfo_runtime.errors import InputError
+
+        raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
     model = load_model(args.model)
     report: dict = {}
     held_out = None
@@ -150,7 +157,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         _check_not_training(held_out, load_demos(args.train_demos), source=str(args.demos))
     if not args.no_table:
         report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping,
-                                         held_out=None if held_out is None else tuple(held_out))
+                                         held_out=None if held_out is None else tuple(held_out),
+                                         workers=args.workers)
     if held_out is not None:
         report.update(_held_out_rows(model, held_out, args))
     elif args.sets:
@@ -197,7 +205,7 @@ def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
     check_training_demos(model, train_demos, source=str(args.train_demos))
     cases = cases_from_demos(held_out)
     result = evaluate_generalisation(model, cases, train_demos=train_demos,
-                                     methods=tuple(args.methods))
+                                     methods=tuple(args.methods), workers=args.workers)
     retargeted = list(held_out.meta.get("retargeted", []))
     return {"generalisation": result["rows"], "latent": result["latent"], "dropped": [],
             "grid": {"sets": ["demos"], "demos": str(args.demos), "cases": len(cases),
@@ -227,7 +235,7 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
     if args.check:  # the checks compare with replay and judge the checked method
         methods += tuple(m for m in ("replay", args.check_method) if m not in methods)
     result = evaluate_generalisation(model, list(heldout.cases), train_demos=train_demos,
-                                     methods=methods)
+                                     methods=methods, workers=args.workers)
     report = {"generalisation": result["rows"], "latent": result["latent"],
               "dropped": list(heldout.dropped),
               "grid": {"sets": list(args.sets), "displacements_m": list(args.displacements),

@@ -30,9 +30,12 @@ sha256 of the arrays, and the scalar fields and training report.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import os
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,6 +88,8 @@ MODEL_SCHEMA_VERSION = 2
 SPEED_ORDER = ("low", "normal", "high")
 LATENT_LAYOUTS = ("joint", "hls", "pca")
 DURATION_COLUMNS = 1
+PROJECTION_MEMO = 256
+"""How many human actions' projections an :class:`IMFOModel` keeps (``project_human``)."""
 """Default number of duration columns appended to HAS for the human GPLVM (:func:`human_features`)."""
 _HAS_TIME = 10
 
@@ -188,6 +193,8 @@ class IMFOModel:
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
+    _projections: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict,
+                                                         init=False, repr=False, compare=False)
 
     def trajectory_bank(self, frames: int) -> TrajectoryBank:
         """The training actions resampled to ``frames`` phases (cached per frame count)."""
@@ -202,18 +209,37 @@ class IMFOModel:
         return int(np.shape(self.hls_model.data_mean)[0]) - 11
 
     def project_human(self, has: np.ndarray) -> np.ndarray:
-        """HAS (T, 11) -> HLS (T, q) with the model's :class:`ProjectionConfig`."""
+        """HAS (T, 11) -> HLS (T, q) with the model's :class:`ProjectionConfig`.
+
+        The projection is deterministic, so the last :data:`PROJECTION_MEMO` results are kept,
+        keyed by the exact bytes of ``has``: an evaluation reproduces each human action by
+        several methods, and each reproduction projects it at every speed class's duration.
+        """
         config = self.projection
         if config.method not in ("trajectory", "frames"):
             raise InputError(f"projection.method: {config.method!r} is not trajectory or frames")
-        features = human_features(has, duration_columns=self.duration_columns)
+        values = np.ascontiguousarray(has, dtype=np.float64)
+        key = (values.shape, hashlib.blake2b(values.tobytes(), digest_size=20).digest())
+        kept = self._projections.get(key)
+        if kept is not None:
+            with contextlib.suppress(KeyError):  # another thread may have just dropped it
+                self._projections.move_to_end(key)
+            return kept.copy()
+        features = human_features(values, duration_columns=self.duration_columns)
         if config.method == "frames":
-            return project_to_latent(self.hls_model, features, smooth=config.frame_smooth)
-        return project_trajectory(
-            self.hls_model, self.trajectory_bank(int(np.shape(has)[0])), features,
-            smoothness=config.smoothness, iterations=config.iterations,
-            candidates=config.candidates,
-            column_noise=config.column_noise(np.asarray(self.hls_model.data_std)))
+            latent = project_to_latent(self.hls_model, features, smooth=config.frame_smooth)
+        else:
+            latent = project_trajectory(
+                self.hls_model, self.trajectory_bank(int(values.shape[0])), features,
+                smoothness=config.smoothness, iterations=config.iterations,
+                candidates=config.candidates,
+                column_noise=config.column_noise(np.asarray(self.hls_model.data_std)))
+        latent = np.asarray(latent)
+        self._projections[key] = latent.copy()
+        if len(self._projections) > PROJECTION_MEMO:
+            with contextlib.suppress(KeyError):
+                self._projections.popitem(last=False)
+        return latent
 
     @property
     def human(self) -> GPLVM:

@@ -10,6 +10,7 @@ live in ``grasps.py`` and are re-exported here.
 
 from __future__ import annotations
 
+import math
 import threading
 from functools import lru_cache
 from typing import NamedTuple
@@ -173,6 +174,12 @@ def grip_path(
     return site_poses(q_traj, site=site)[0]
 
 
+_EYES = {size: np.eye(size) for size in (3, 6)}
+_EYES[3].flags.writeable = _EYES[6].flags.writeable = False
+_ROTATION_TOLERANCE = 1e-6 + 1e-5 * _EYES[3]
+"""``np.allclose``'s ``atol + rtol * |I|`` with atol 1e-6 and its default rtol 1e-5."""
+
+
 def orientation_error(
     target_rot: Float[np.ndarray, "3 3"], rot: Float[np.ndarray, "3 3"]
 ) -> Float[np.ndarray, "3"]:
@@ -182,7 +189,8 @@ def orientation_error(
     mujoco.mju_mat2Quat(quat, relative.reshape(9))
     if quat[0] < 0.0:
         quat = -quat
-    sin_half = np.linalg.norm(quat[1:])
+    vector = quat[1:]
+    sin_half = math.sqrt(float(vector @ vector))
     if sin_half < 1e-12:
         return 2.0 * quat[1:]
     angle = 2.0 * np.arctan2(sin_half, quat[0])
@@ -208,6 +216,14 @@ def _jacobians(model: mujoco.MjModel, data: mujoco.MjData, site_id: int):
     return jacp[:, :6], jacr[:, :6]
 
 
+def _jacobians_into(model: mujoco.MjModel, data: mujoco.MjData, site_id: int,
+                    jacp: np.ndarray, jacr: np.ndarray) -> None:
+    """:func:`_jacobians` into caller-owned (3, nv) buffers (the IK loop reuses them)."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_jacSite(model, data, jacp, jacr, site_id)
+
+
 def _solve_from(
     q_start: np.ndarray,
     target_pos: np.ndarray,
@@ -223,23 +239,32 @@ def _solve_from(
     rest_gain: float,
 ) -> IKResult:
     model, data = _arm_model(), _arm_data()
+    # the loop runs ~10^5 times in an evaluation: buffers and views made once per solve
+    # (same arithmetic as before, so the same solutions bit for bit)
+    jac_full_p = np.zeros((3, model.nv))
+    jac_full_r = np.zeros((3, model.nv))
+    jacp, jacr = jac_full_p[:, :6], jac_full_r[:, :6]
+    site_pos = data.site_xpos[site_id]
+    site_mat = data.site_xmat[site_id].reshape(3, 3)
+    rows = 3 if target_rot is None else 6
+    identity = _EYES[rows]
     q = np.clip(q_start, ARM_LOWER, ARM_UPPER)
     best = None
     stall = 0
     for iteration in range(max_iters + 1):
         data.qpos[:6] = q
-        jacp, jacr = _jacobians(model, data, site_id)
-        pos_err = target_pos - data.site_xpos[site_id]
-        p_norm = float(np.linalg.norm(pos_err))
+        _jacobians_into(model, data, site_id, jac_full_p, jac_full_r)
+        pos_err = target_pos - site_pos
+        p_norm = math.sqrt(float(pos_err @ pos_err))
         if target_rot is not None:
-            rot_err = orientation_error(target_rot, data.site_xmat[site_id].reshape(3, 3))
-            r_norm = float(np.linalg.norm(rot_err))
+            rot_err = orientation_error(target_rot, site_mat)
+            r_norm = math.sqrt(float(rot_err @ rot_err))
             error = np.concatenate([pos_err, rot_weight * rot_err])
             jac = np.vstack([jacp, rot_weight * jacr])
         else:
             r_norm = 0.0
             error = pos_err
-            jac = jacp
+            jac = jacp.copy()
         cost = p_norm + rot_weight * r_norm
         if best is None or cost < best[0] - 1e-9:
             stall = 0 if best is None or cost < 0.999 * best[0] else stall + 1
@@ -255,13 +280,13 @@ def _solve_from(
         free = np.ones(6, dtype=bool)
         for _ in range(3):
             jac_free = jac * free
-            gram = jac_free @ jac_free.T + damping * np.eye(len(error))
+            gram = jac_free @ jac_free.T + damping * identity
             weights = np.linalg.solve(gram, error)
             step = jac_free.T @ weights
             if target_rot is None and rest_gain > 0.0:
                 # Null-space pull toward the warm start: keeps a redundant solution near it.
-                pinv = jac_free.T @ np.linalg.solve(gram, np.eye(len(error)))
-                null = (np.eye(6) - pinv @ jac_free) * free
+                pinv = jac_free.T @ np.linalg.solve(gram, identity)
+                null = (_EYES[6] - pinv @ jac_free) * free
                 step = step + null @ (rest_gain * (q_rest - q))
             pushing = ((q <= ARM_LOWER + 1e-9) & (step < 0)) | (
                 (q >= ARM_UPPER - 1e-9) & (step > 0)
@@ -327,7 +352,8 @@ def solve_ik(
         rot = np.asarray(target_rot, dtype=np.float64)
         if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
             raise InputError(f"target_rot: shape {rot.shape} is not a finite (3, 3) rotation")
-        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
+        # np.allclose(R^T R, I, atol=1e-6) without its overhead (it ran per frame of every path)
+        if not bool(np.all(np.abs(rot.T @ rot - _EYES[3]) <= _ROTATION_TOLERANCE)):
             raise InputError("target_rot: matrix is not a rotation (R^T R != I)")
     start = HOME_Q if q_init is None else _arm_q(q_init, "q_init")
     site_id = _site_id(site)

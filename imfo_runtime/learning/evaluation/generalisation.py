@@ -37,6 +37,7 @@ from imfo_runtime.learning.evaluation.methods import (
     make_method,
     run_method,
 )
+from imfo_runtime.learning.evaluation.parallel import map_in_threads
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import DemoSet
@@ -195,7 +196,8 @@ def latent_rows(model: IMFOModel, cases: list[HeldOutCase],
 
 def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *,
                             train_demos: DemoSet, methods: tuple[str, ...],
-                            method_overrides: dict | None = None) -> dict[str, Any]:
+                            method_overrides: dict | None = None,
+                            workers: int | None = None) -> dict[str, Any]:
     """Run ``methods`` on ``cases`` and return the rows, the latent rows and the timings.
 
     Args:
@@ -204,6 +206,9 @@ def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *
         train_demos: the model's training demonstrations (every baseline's data).
         methods: method names (:data:`~.methods.METHOD_NAMES`).
         method_overrides: ``{name: callable}`` replacing a built method (a check's stand-in).
+        workers: threads running the cases side by side (None: one per core, at most
+            :data:`~.parallel.MAX_WORKERS`; 1: in this thread); the rows do not depend on it
+            (``seconds`` is each method's wall time over its cases).
 
     Returns:
         ``{"rows": [...], "latent": [...], "seconds": {method: s}}``.
@@ -215,15 +220,18 @@ def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *
         method = (method_overrides or {}).get(name) or make_method(name, model=model,
                                                                    train_demos=train_demos)
         started = time.perf_counter()
-        scored = []
-        for case in cases:
+
+        def scored_case(case: HeldOutCase, method=method):
             result = run_method(method, _request(case))
             figures = None
             if not result.refused and result.trajectory is not None:
                 figures = score_trajectory(*result.trajectory, truth_joints=case.truth.joints,
                                            requested=case.requested_duration,
                                            displacement_m=case.displacement_m, ranges=ranges)
-            scored.append((case, result, figures))
+            return case, result, figures
+
+        with map_in_threads(workers) as mapper:
+            scored = mapper(scored_case, list(cases))
         seconds[name] = time.perf_counter() - started
         rows.extend(rows_of(name, scored))
     latent = latent_rows(model, list(cases), train_demos) if model is not None else []

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.evaluation.parallel import map_in_threads
 from imfo_runtime.learning.metrics import (
     PAPER_TABLE_I,
     SPEED_KEYS,
@@ -222,7 +223,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    perturbation_rms: float = 0.01, frames: int = 100,
                    knn_k: int = 7, speed_sets: int = 4,
                    shaping: Literal["warp", "blend", "decoder"] = "warp",
-                   held_out: Sequence[Action] | None = None) -> dict[str, Any]:
+                   held_out: Sequence[Action] | None = None,
+                   workers: int | None = None) -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -241,6 +243,9 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         shaping: how :func:`~imfo_runtime.learning.reproduction.reproduce` forms the joints
             ("warp", the default, "blend" or "decoder", the paper's path; reproduce() refuses
             others).
+        workers: threads reproducing the perturbed copies side by side (None: one per core,
+            at most :data:`~.parallel.MAX_WORKERS`; 1: in this thread). The figures do not
+            depend on it.
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
@@ -278,19 +283,30 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     reproduce_seconds: list[float] = []
     over_limit = out_of_reach = 0
     unreachable_actions: list[int] = []
-    for speed, base in items:
+    # every perturbation drawn first, in the order the loop below used to draw them (same rng
+    # stream, same copies), so the reproductions can run side by side
+    perturbed = [[perturb_has(base.has, rng=rng, rms=perturbation_rms) for _ in range(M)]
+                 for _, base in items]
+
+    def reproduce_timed(has: np.ndarray):
+        tic = time.perf_counter()
+        try:
+            rep = reproduce(model, has, check_speed=False, shaping=shaping)
+        except InputError:
+            return None, 0.0  # a perturbed hand path past the JACO's reach (real reaches)
+        return rep, time.perf_counter() - tic
+
+    with map_in_threads(workers) as mapper:
+        reproduced = mapper(reproduce_timed, [has for copies in perturbed for has in copies])
+    for index, (speed, base) in enumerate(items):
         if True:  # one block per (speed, action), as Table I's cells pool them
             hls, rls, human, robot, human_t, robot_t = [], [], [], [], [], []
-            for _ in range(M):
-                has = perturb_has(base.has, rng=rng, rms=perturbation_rms)
-                tic = time.perf_counter()
-                try:
-                    rep = reproduce(model, has, check_speed=False, shaping=shaping)
-                except InputError:
-                    # a perturbed hand path past the JACO's reach (real reaches near its edge)
+            for copy, has in enumerate(perturbed[index]):
+                rep, seconds = reproduced[index * M + copy]
+                if rep is None:
                     out_of_reach += 1
                     continue
-                reproduce_seconds.append(time.perf_counter() - tic)
+                reproduce_seconds.append(seconds)
                 over_limit += int(rep.peak_speed_ratio > 1.0)
                 hls.append(rep.hls)
                 rls.append(rep.rls)
