@@ -48,3 +48,27 @@ def test_demos_stage_writes_demos_summary_and_figure(tmp_path, capsys):
     assert Path(tmp_path / "hand_paths.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "30" in out and "imfo run: done" in out
     assert re.search(r"^== demos: done in \d+\.\d s \(\d+\.\d s so far\)$", out, re.M), out
+
+
+def test_default_reps_are_quick_and_full_keeps_twenty(tmp_path, monkeypatch, capsys):
+    import imfo_runtime.cli as cli
+    from imfo_runtime.cli.pipeline import FULL_REPS, QUICK_REPS
+
+    seen: list[list[str]] = []
+    real_main = cli.main
+
+    def record(argv=None):
+        if argv and argv[0] == "scenario":
+            seen.append(list(argv))
+            return 0
+        return real_main(argv)
+
+    monkeypatch.setattr(cli, "main", record)
+    for extra, reps in (([], QUICK_REPS), (["--full"], FULL_REPS), (["--reps", "3"], 3),
+                        (["--full", "--reps", "2"], 2)):
+        assert real_main(["run", "--out", str(tmp_path), "--stages", "scenario", *extra]) == 0
+        assert seen[-1][seen[-1].index("--reps") + 1] == str(reps)
+    assert QUICK_REPS < FULL_REPS == 20
+    assert f"{QUICK_REPS} tray fillings" in capsys.readouterr().out
+    assert real_main(["run", "--out", str(tmp_path), "--reps", "0"]) == 2
+    assert "--reps: value 0: need at least 1" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import argparse
 import time
 from pathlib import Path
 
-__all__ = ["REDUCED_GRID", "pipeline_stages", "register"]
+__all__ = ["FULL_REPS", "QUICK_REPS", "REDUCED_GRID", "pipeline_stages", "register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--seed", type=int, default=0, help="seed of the demonstrations (default 0)")
     run.add_argument("--eval-seed", type=int, default=1,
                      help="seed of the novel evaluation actions (default 1)")
-    run.add_argument("--reps", type=int, default=20, help="tray fillings (default 20)")
+    run.add_argument("--reps", type=int, default=None,
+                     help=f"tray fillings (default {QUICK_REPS}; {FULL_REPS} with --full)")
+    run.add_argument("--full", action="store_true",
+                     help=f"the full main job: {FULL_REPS} tray fillings (about 4 minutes more "
+                          "on 2 cores)")
     run.add_argument("--steps", type=int, default=None, help="optimiser steps per GPLVM fit")
     run.add_argument("--stages", default="demos,train,evaluate,scenario",
                      help="comma-separated subset of demos,train,evaluate,scenario")
@@ -30,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 _STAGES = ("demos", "train", "evaluate", "scenario")
+QUICK_REPS = 5
+"""Tray fillings of the default main job (a newcomer's first result within ~3 minutes)."""
+FULL_REPS = 20
+"""Tray fillings of ``imfo run --full`` (the main job before issue 17; the README's figures)."""
 REDUCED_GRID = ("--sets", "same", "displaced", "durations", "combined", "--displacements", "0.1",
                 "--durations", "4", "16", "24", "--directions", "4")
 """The generalisation grid of the main job (bench/generalisation.py runs the full one)."""
@@ -77,14 +85,18 @@ def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: i
 def _run(args: argparse.Namespace) -> int:
     from imfo_runtime.cli import main
 
-    if args.reps < 1:
+    reps = args.reps if args.reps is not None else FULL_REPS if args.full else QUICK_REPS
+    if reps < 1:
         from imfo_runtime.errors import InputError
 
-        raise InputError(f"--reps: value {args.reps}: need at least 1")
+        raise InputError(f"--reps: value {reps}: need at least 1")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+    if "scenario" in stages and args.reps is None and not args.full:
+        print(f"imfo run: {reps} tray fillings (imfo run --full or --reps N for more; "
+              f"--full runs {FULL_REPS})", flush=True)
     started = time.perf_counter()
     for name, argv in pipeline_stages(out=args.out, seed=args.seed, eval_seed=args.eval_seed,
-                                      reps=args.reps, steps=args.steps, stages=stages):
+                                      reps=reps, steps=args.steps, stages=stages):
         print(f"\n== {name}: imfo {' '.join(argv)}", flush=True)
         step_started = time.perf_counter()
         status = main(argv)
