@@ -7,6 +7,13 @@ the same report (the scenario is deterministic for a seed) and prints JSON and a
 ``--warmup`` trays (default 1) run first, unmeasured: JAX compiles the reproduction on first use
 (``imfo scenario tray`` pays that once per process; its ``warmup`` wall time is in the JSON).
 
+Both runs report wall and process CPU time and a real-time factor for each (``cpu_s``,
+``real_time_factor_cpu``): on a machine shared with other work the wall figure mostly measures
+the neighbours, the CPU figure what this process spent. The profile is timed with the wall
+clock (``--clock wall``, the default: cProfile's own, cheap to read); ``--clock cpu`` times it
+with process CPU time instead, which ignores the neighbours but costs a system call per event
+(the profile overhead roughly doubles and lands on the functions called most often).
+
 Buckets (entry functions):
 
 - ``reproduction``: ``imfo_runtime/learning/reproduction/*`` and ``execution/reproducer.py``;
@@ -40,6 +47,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import os
 import pstats
 import re
 import sys
@@ -184,9 +192,14 @@ def _model(path: Path | None, seed: int):
 def _run(reps: int, seed: int, reproducer, durations):
     from imfo_runtime.execution import run_tray_scenario
 
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     report = run_tray_scenario(reps=reps, seed=seed, reproducer=reproducer, durations=durations)
-    return report, time.perf_counter() - tic
+    return report, time.perf_counter() - tic, time.process_time() - cpu
+
+
+def _times(sim_s: float, wall_s: float, cpu_s: float) -> dict[str, float]:
+    return {"wall_s": wall_s, "cpu_s": cpu_s, "sim_s": sim_s,
+            "real_time_factor": sim_s / wall_s, "real_time_factor_cpu": sim_s / cpu_s}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,8 +222,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="trays run first and not measured (JAX compilation; default 1)")
     parser.add_argument("--no-plain", action="store_true",
                         help="skip the unprofiled run (the real-time factor is then profiled)")
+    parser.add_argument("--clock", default="wall",
+                        help="the profile's clock: wall (default) or cpu (process time)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
+    if args.clock not in ("cpu", "wall"):
+        raise InputError(f"--clock {args.clock!r}: need cpu or wall")
     if args.reps < 1:
         raise InputError(f"--reps {args.reps}: need a whole number >= 1")
     if args.warmup < 0:
@@ -224,18 +241,20 @@ def main(argv: list[str] | None = None) -> int:
     reproducer, durations = latent_setup(model, demos)
     result: dict[str, object] = {"reps": args.reps, "seed": args.seed, "model_seconds": model_s,
                                  "model": str(args.model or f"small, seed {args.seed}"),
-                                 "target_real_time_factor": TARGET_RTF}
+                                 "target_real_time_factor": TARGET_RTF, "clock": args.clock,
+                                 "load_average": list(os.getloadavg())}
     if args.warmup:
-        warm, warm_wall = _run(args.warmup, args.seed, reproducer, durations)
-        result["warmup"] = {"reps": args.warmup, "wall_s": warm_wall, "sim_s": warm.sim_time_s}
+        warm, warm_wall, warm_cpu = _run(args.warmup, args.seed, reproducer, durations)
+        result["warmup"] = {"reps": args.warmup, "wall_s": warm_wall, "cpu_s": warm_cpu,
+                            "sim_s": warm.sim_time_s}
     plain = None
     if not args.no_plain:
-        plain, plain_wall = _run(args.reps, args.seed, reproducer, durations)
-        result["plain"] = {"wall_s": plain_wall, "sim_s": plain.sim_time_s,
-                           "real_time_factor": plain.sim_time_s / plain_wall}
-    profiler = cProfile.Profile()
+        plain, plain_wall, plain_cpu = _run(args.reps, args.seed, reproducer, durations)
+        result["plain"] = _times(plain.sim_time_s, plain_wall, plain_cpu)
+    profiler = (cProfile.Profile(time.process_time) if args.clock == "cpu"
+                else cProfile.Profile())
     profiler.enable()
-    profiled, prof_wall = _run(args.reps, args.seed, reproducer, durations)
+    profiled, prof_wall, prof_cpu = _run(args.reps, args.seed, reproducer, durations)
     profiler.disable()
     stats = pstats.Stats(profiler)
     buckets = attribute(stats)
@@ -246,13 +265,13 @@ def main(argv: list[str] | None = None) -> int:
         inc = entry["inclusive_s"]
         entry["inclusive_share"] = None if inc is None else inc / total
     same = plain is None or plain.to_dict() == profiled.to_dict()
-    result["profiled"] = {"wall_s": prof_wall, "sim_s": profiled.sim_time_s,
-                          "real_time_factor": profiled.sim_time_s / prof_wall,
+    result["profiled"] = {**_times(profiled.sim_time_s, prof_wall, prof_cpu),
                           "profiled_self_time_s": total}
     result.update(buckets=buckets, top_tottime=top_tottime(stats, context), same_report=same,
                   within_10pct=profiled.within_10pct, grasp_retries=profiled.grasp_retries)
     if plain is not None:
-        result["profile_overhead"] = prof_wall / result["plain"]["wall_s"]
+        result["profile_overhead"] = prof_cpu / result["plain"]["cpu_s"]
+    result["load_average_after"] = list(os.getloadavg())
     text = json.dumps(result, indent=2, default=float)
     print(text)
     if args.out is not None:
@@ -265,12 +284,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _table(result: dict) -> None:
     run = result.get("plain", result["profiled"])
+    load = "/".join(f"{x:.1f}" for x in result["load_average"])
     print(f"\ntray scenario, {result['reps']} trays, seed {result['seed']}: {run['sim_s']:.0f} s "
-          f"simulated in {run['wall_s']:.1f} s wall = {run['real_time_factor']:.1f}x real time "
-          f"(target {TARGET_RTF:.0f}x; profiled run {result['profiled']['wall_s']:.1f} s"
+          f"simulated in {run['wall_s']:.1f} s wall = {run['real_time_factor']:.1f}x real time, "
+          f"{run['cpu_s']:.1f} s CPU = {run['real_time_factor_cpu']:.1f}x (target "
+          f"{TARGET_RTF:.0f}x; load {load}; profiled run {result['profiled']['cpu_s']:.1f} s CPU"
           + (f", overhead x{result['profile_overhead']:.2f}" if "profile_overhead" in result
              else "") + f"; same report: {result['same_report']})")
-    print(f"{'bucket':<14}{'exclusive s':>12}{'share':>8}{'inclusive s':>13}{'share':>8}")
+    print(f"{'bucket (' + result['clock'] + ')':<14}{'exclusive s':>12}{'share':>8}"
+          f"{'inclusive s':>13}{'share':>8}")
     for name, entry in result["buckets"].items():
         inc = entry["inclusive_s"]
         inc_txt = (f"{inc:>13.2f}{100 * entry['inclusive_share']:>7.1f}%" if inc is not None

@@ -110,18 +110,23 @@ def play_reference(
     else:
         qdd_all = np.zeros_like(q_all)
     next_state = sim.time + state_period
+    due = next_state - 1e-9
     planned, offset = sim.plan_steps(q_all, qd_all, qdd_all), 0
-    for k in range(steps):
-        t_ref = float(ref_t[k])
-        if k - offset < planned.count:
-            sim.step_planned(planned, k - offset, fingers=fingers(t_ref))
+    # The per-step loop runs ~500 times per simulated second: bound methods and plain floats
+    # are looked up once here (the same values and calls, in the same order, as per step).
+    step_planned, count = sim.step_planned, planned.count
+    for k, t_ref in enumerate(ref_t.tolist()):
+        if k - offset < count:
+            step_planned(planned, k - offset, fingers=fingers(t_ref))
         else:
             command = sim.step(q_all[k], qd_all[k], qdd_all[k], fingers=fingers(t_ref))
             if not command.rate_limited.any() and k + 1 < steps:
                 # The servo has caught up with the reference: pass-through again from here.
                 planned, offset = sim.plan_steps(q_all[k + 1:], qd_all[k + 1:], qdd_all[k + 1:]), k + 1
-        if sim.time >= next_state - 1e-9:
+                count = planned.count
+        if sim.time >= due:
             next_state += state_period
+            due = next_state - 1e-9
             if pacer is not None:
                 pacer(sim.time)
             yield state_event(sim)

@@ -16,6 +16,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.control import finger_command
 
 __all__ = ["GraspPlan", "PlannedSteps", "TraySim", "passthrough_commands"]
 
@@ -64,21 +65,6 @@ def passthrough_commands(
     at_limit = ((q <= ARM_LOWER) & (qd < 0)) | ((q >= ARM_UPPER) & (qd > 0))
     qd = np.where(at_limit, 0.0, qd)
     return PlannedSteps(count, q, qd, qdd_ref[:count], v_exact[:count])
-
-
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """``index`` as the equal slice where it is a contiguous ascending run (cheaper to assign).
-
-    Args:
-        index: (N,) integer indices (actuators of the arm or the fingers).
-
-    Returns:
-        ``slice(first, first + N)`` when ``index`` is ``first, first + 1, ...``, else ``index``.
-    """
-    index = np.asarray(index)
-    if index.ndim == 1 and index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
-        return slice(int(index[0]), int(index[0]) + index.size)
-    return index
 
 
 @dataclass(frozen=True)
@@ -228,49 +214,49 @@ class TraySim:
 
     def _planned_constants(self) -> None:
         """What ``step_planned`` needs on every physics step, looked up once (it runs ~500 times
-        per simulated second, so per-step imports, ``np.clip`` / ``np.broadcast_to`` wrappers
-        and fancy indexing cost more than the arithmetic)."""
-        from imfo_runtime.robot import (
-            ARM_KP,
-            FINGER_LOWER,
-            FINGER_SPEED_LIMIT,
-            FINGER_UPPER,
-            ServoCommand,
-        )
+        per simulated second, so per-step imports, attribute chains and small-array wrappers
+        cost more than the arithmetic)."""
+        from imfo_runtime.robot import ServoCommand
 
         self._command_cls = ServoCommand
-        self._arm_kp = ARM_KP
-        self._finger_lower = np.asarray(FINGER_LOWER, dtype=float)
-        self._finger_upper = np.asarray(FINGER_UPPER, dtype=float)
-        limit = FINGER_SPEED_LIMIT * self.dt
-        self._finger_limit, self._finger_limit_neg = limit, -limit
-        self._arm_ctrl = _as_slice(self.indices.arm_actuators)
-        self._finger_ctrl = _as_slice(self.indices.finger_actuators)
+        self._mj_step = mujoco.mj_step
+        # (plan, servo, (kv / kp) qd of the plan, the servo's ctrl writer) of the running plan
+        self._plan_run: tuple[object, object, np.ndarray, object] | None = None
+        self._finger_hold: tuple[object, np.ndarray] | None = None
+
+    def _finger_command(self, previous: np.ndarray, fingers: np.ndarray | float | None
+                        ) -> np.ndarray:
+        """``robot.control.finger_command`` of this step, remembered once the fingers have
+        reached a target (the same target again then gives the same command: ``previous``)."""
+        if fingers is None:
+            return previous
+        key = fingers.tobytes() if type(fingers) is np.ndarray else fingers
+        hold = self._finger_hold
+        if hold is not None and hold[1] is previous and type(key) is type(hold[0]) \
+                and key == hold[0]:
+            return previous
+        command = finger_command(previous, fingers, dt=self.dt)
+        if type(key) in (bytes, float) and command.tobytes() == previous.tobytes():
+            self._finger_hold = (key, previous)
+            return previous
+        return command
 
     def step_planned(self, planned: PlannedSteps, k: int, *,
                      fingers: np.ndarray | float | None) -> None:
         """Physics step ``k`` of pre-computed pass-through commands (same actuator inputs as the
-        servo's ``apply``: ``q + (kv / kp) qd + tau_ff / kp``)."""
+        servo's ``apply``: ``q + (kv / kp) qd + tau_ff / kp``; ``(kv / kp) qd`` is formed for the
+        whole plan at once, the same products)."""
         servo = self.servo
-        previous = servo.command
-        if fingers is None:
-            finger_cmd = previous.fingers
-        else:
-            # np.clip(broadcast_to(fingers, (3,)), lo, hi) is minimum(maximum(., lo), hi): the
-            # same numbers, without the wrappers (broadcasting does the (3,)).
-            target = np.minimum(np.maximum(fingers, self._finger_lower), self._finger_upper)
-            finger_cmd = previous.fingers + np.minimum(
-                np.maximum(target - previous.fingers, self._finger_limit_neg), self._finger_limit)
-        command = self._command_cls(planned.q[k], planned.qd[k], planned.qdd[k], finger_cmd,
-                                    planned.step_velocity[k], self._no_flags, self._no_flags)
-        offset = servo._kv_over_kp * command.qd
-        if servo.feedforward:
-            offset = offset + servo.feedforward_torque(command) / self._arm_kp
-        data = self.data
-        data.ctrl[self._arm_ctrl] = command.q + offset
-        data.ctrl[self._finger_ctrl] = finger_cmd
-        servo.command = command
-        mujoco.mj_step(self.model, data)
+        run = self._plan_run
+        if run is None or run[0] is not planned or run[1] is not servo:
+            run = self._plan_run = (planned, servo, servo._kv_over_kp * planned.qd,
+                                    servo.ctrl_writer())
+        finger_cmd = self._finger_command(servo.command.fingers, fingers)
+        q, qd, qdd = planned.q[k], planned.qd[k], planned.qdd[k]
+        servo.command = self._command_cls(q, qd, qdd, finger_cmd, planned.step_velocity[k],
+                                          self._no_flags, self._no_flags)
+        run[3](q, qd, qdd, run[2][k], finger_cmd)
+        self._mj_step(self.model, self.data)
 
     def plan_steps(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> PlannedSteps:
         """Pass-through commands for a reference starting after the servo's last command."""

@@ -15,10 +15,15 @@ Per physics step the controller
 ``ctrl`` is thus an actuator input, not a commanded position: the commanded positions are
 ``ServoCommand.q`` (always inside the limits). The plain servo lags 0.05-0.09 rad on a 0.25 Hz
 sine; with both feed-forward terms it tracks to ~1e-4 rad (field notes).
+
+Step 1 lives in :mod:`imfo_runtime.robot.commands` (re-exported here); steps 2-3 write through
+views of the MuJoCo arrays looked up once (``JacoServo.write_ctrl``, ``ctrl_writer``): they run
+~500 times per simulated second.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
@@ -27,16 +32,15 @@ from jaxtyping import Float
 from scipy.interpolate import make_interp_spline
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.commands import (
+    ServoCommand,
+    finger_command,
+    initial_command,
+    servo_command,
+)
 from imfo_runtime.robot.jaco import (
-    ARM_ACCEL_LIMIT,
     ARM_KP,
     ARM_KV,
-    ARM_LOWER,
-    ARM_SPEED_LIMIT,
-    ARM_UPPER,
-    FINGER_LOWER,
-    FINGER_SPEED_LIMIT,
-    FINGER_UPPER,
     build_jaco_model,
     jaco_indices,
 )
@@ -45,107 +49,53 @@ __all__ = [
     "JacoServo",
     "ServoCommand",
     "TrackingResult",
+    "finger_command",
     "initial_command",
     "servo_command",
     "track_trajectory",
 ]
 
-# Rate limiting with a hair of margin: float round-off must never report 36.0000001 deg/s.
-_SPEED_MARGIN = 1.0 - 1e-9
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as the equal slice when it is a contiguous ascending run (a view, no copy)."""
+    index = np.asarray(index)
+    if index.ndim == 1 and index.size and np.array_equal(
+            index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
-class ServoCommand(NamedTuple):
-    """What the servo is told at one physics step (all inside the JACO's limits)."""
+class _ServoBuffers:
+    """Views of the servo's MuJoCo arrays, looked up once (each ``data.qpos`` access makes a new
+    array object, and fancy indexing copies): the arm-only model's inputs and output, the
+    scene's finger angles and actuator inputs."""
 
-    q: Float[np.ndarray, "6"]
-    """Commanded joint angles (rad), inside ``[ARM_LOWER, ARM_UPPER]``."""
-    qd: Float[np.ndarray, "6"]
-    """Commanded speed (rad/s) for the servo's damping / feed-forward, ``|qd| <= ARM_SPEED_LIMIT``."""
-    qdd: Float[np.ndarray, "6"]
-    fingers: Float[np.ndarray, "3"]
-    step_velocity: Float[np.ndarray, "6"]
-    """(q - previous q) / dt: the speed the command actually moved at (rad/s)."""
-    rate_limited: np.ndarray
-    """(6,) bool: the reference broke the speed or acceleration limit on this step (command lags)."""
-    position_clipped: np.ndarray
-    """(6,) bool: the reference lay outside the position limits on this step."""
+    def __init__(self, data: mujoco.MjData, inverse: mujoco.MjData, indices) -> None:
+        self.data = data
+        self.inverse = inverse
+        self.qpos = data.qpos
+        self.finger_qpos = _as_slice(indices.finger_qpos)
+        self.ctrl = data.ctrl
+        self.arm_actuators = _as_slice(indices.arm_actuators)
+        self.finger_actuators = _as_slice(indices.finger_actuators)
+        self.arm_ctrl = (self.ctrl[self.arm_actuators]
+                         if isinstance(self.arm_actuators, slice) else None)
+        self.inverse_q = inverse.qpos[:6]
+        self.inverse_fingers = inverse.qpos[6:9]
+        self.inverse_qd = inverse.qvel[:6]
+        self.inverse_qdd = inverse.qacc[:6]
+        # The fingers are at rest in the inverse model: mj_inverse reads qvel / qacc and never
+        # writes them, so these zeros stay.
+        inverse.qvel[6:9] = 0.0
+        inverse.qacc[6:9] = 0.0
+        self.torque = inverse.qfrc_inverse[:6]
+        self.offset = np.empty(6)
 
-
-def initial_command(q: Float[np.ndarray, "6"], fingers: Float[np.ndarray, "3"]) -> ServoCommand:
-    """A command at rest at the given (measured) pose, clipped into the limits."""
-    return ServoCommand(
-        np.clip(np.asarray(q, dtype=np.float64), ARM_LOWER, ARM_UPPER),
-        np.zeros(6),
-        np.zeros(6),
-        np.clip(np.asarray(fingers, dtype=np.float64), FINGER_LOWER, FINGER_UPPER),
-        np.zeros(6),
-        np.zeros(6, dtype=bool),
-        np.zeros(6, dtype=bool),
-    )
-
-
-def servo_command(
-    previous: ServoCommand,
-    q_ref: Float[np.ndarray, "6"],
-    *,
-    dt: float,
-    qd_ref: Float[np.ndarray, "6"] | None = None,
-    qdd_ref: Float[np.ndarray, "6"] | None = None,
-    fingers: Float[np.ndarray, "3"] | float | None = None,
-) -> ServoCommand:
-    """The next limited command from the previous one and the reference (pure).
-
-    A reference that moves within ``ARM_SPEED_LIMIT`` and ``ARM_ACCEL_LIMIT`` is passed through
-    exactly. Otherwise the command chases it as fast as the limits allow, braking in time
-    (speed toward the target at most ``sqrt(2 a_max |error|)``), and the joint is flagged
-    ``rate_limited``. Positions are finally clipped into ``[ARM_LOWER, ARM_UPPER]``.
-
-    Args:
-        previous: the command of the step before (``initial_command`` to start).
-        q_ref: reference joint angles (rad).
-        dt: time since the previous command (s), the physics step.
-        qd_ref, qdd_ref: reference speed and acceleration (zeros when omitted).
-        fingers: finger closure target (rad), scalar or (3,); None keeps the previous one.
-
-    Returns:
-        A ``ServoCommand`` with ``q`` inside the limits, each joint moved at most
-        ``ARM_SPEED_LIMIT * dt`` from ``previous.q``, and ``|qd| <= ARM_SPEED_LIMIT``.
-    """
-    q_ref = np.asarray(q_ref, dtype=np.float64)
-    qd_ref = np.zeros(6) if qd_ref is None else np.asarray(qd_ref, dtype=np.float64)
-    qdd_ref = np.zeros(6) if qdd_ref is None else np.asarray(qdd_ref, dtype=np.float64)
-    if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
-        raise InputError(f"q_ref: {q_ref.tolist()} (or qd_ref) has NaN or inf")
-    if not dt > 0:
-        raise InputError(f"dt: {dt} is not > 0")
-    v_max = ARM_SPEED_LIMIT * _SPEED_MARGIN
-    dv_max = ARM_ACCEL_LIMIT * dt
-    target = np.clip(q_ref, ARM_LOWER, ARM_UPPER)
-    clipped = target != q_ref
-    error = target - previous.q
-    v_exact = error / dt
-    follows = (np.abs(v_exact) <= v_max) & (np.abs(v_exact - previous.step_velocity) <= dv_max)
-    qd_ref_limited = np.clip(np.where(clipped, 0.0, qd_ref), -v_max, v_max)
-    # Chase: reference speed plus a braking-curve approach, then speed and acceleration limits.
-    v_chase = qd_ref_limited + np.sign(error) * np.sqrt(2.0 * ARM_ACCEL_LIMIT * np.abs(error))
-    v_chase = np.clip(v_chase, -v_max, v_max)
-    v_chase = previous.step_velocity + np.clip(v_chase - previous.step_velocity, -dv_max, dv_max)
-    velocity = np.where(follows, v_exact, v_chase)
-    q = np.clip(previous.q + velocity * dt, ARM_LOWER, ARM_UPPER)
-    velocity = (q - previous.q) / dt
-    qd = np.where(follows, qd_ref_limited, velocity)
-    qdd = np.where(follows & ~clipped, qdd_ref, 0.0)
-    at_limit = ((q <= ARM_LOWER) & (qd < 0)) | ((q >= ARM_UPPER) & (qd > 0))
-    qd = np.where(at_limit, 0.0, qd)
-    if fingers is None:
-        finger_cmd = previous.fingers
-    else:
-        finger_target = np.clip(
-            np.broadcast_to(np.asarray(fingers, dtype=np.float64), (3,)), FINGER_LOWER, FINGER_UPPER
-        )
-        step = FINGER_SPEED_LIMIT * dt
-        finger_cmd = previous.fingers + np.clip(finger_target - previous.fingers, -step, step)
-    return ServoCommand(q, qd, qdd, finger_cmd, velocity, ~follows, clipped)
+    def load_inverse(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """The arm-only model's state: the commanded arm motion, the scene's measured fingers."""
+        self.inverse_q[:] = q
+        self.inverse_fingers[:] = self.qpos[self.finger_qpos]
+        self.inverse_qd[:] = qd
+        self.inverse_qdd[:] = qdd
 
 
 class JacoServo:
@@ -175,17 +125,95 @@ class JacoServo:
             self.data.qpos[self.indices.arm_qpos], self.data.qpos[self.indices.finger_qpos]
         )
 
+    def _buffers(self) -> _ServoBuffers:
+        """The views the per-step path writes through, made on first use (and again when
+        ``data`` or the inverse model's data was replaced); a servo built field by field (the
+        fleet's) gets them too."""
+        buffers = self.__dict__.get("_servo_buffers")
+        if (buffers is None or buffers.data is not self.data
+                or buffers.inverse is not self._inverse_data):
+            buffers = _ServoBuffers(self.data, self._inverse_data, self.indices)
+            self._servo_buffers = buffers
+        return buffers
+
     def feedforward_torque(self, command: ServoCommand) -> Float[np.ndarray, "6"]:
         """Inverse-dynamics torque (N m) of the commanded motion on the arm-only model."""
-        inverse = self._inverse_data
-        inverse.qpos[:6] = command.q
-        inverse.qpos[6:9] = self.data.qpos[self.indices.finger_qpos]
-        inverse.qvel[:6] = command.qd
-        inverse.qvel[6:9] = 0.0
-        inverse.qacc[:6] = command.qdd
-        inverse.qacc[6:9] = 0.0
-        mujoco.mj_inverse(self._inverse_model, inverse)
-        return inverse.qfrc_inverse[:6].copy()
+        buffers = self._buffers()
+        buffers.load_inverse(command.q, command.qd, command.qdd)
+        mujoco.mj_inverse(self._inverse_model, self._inverse_data)
+        return buffers.torque.copy()
+
+    def write_ctrl(
+        self,
+        q: Float[np.ndarray, "6"],
+        qd: Float[np.ndarray, "6"],
+        qdd: Float[np.ndarray, "6"],
+        fingers: Float[np.ndarray, "3"],
+        *,
+        kv_qd: Float[np.ndarray, "6"] | None = None,
+    ) -> None:
+        """Write ``data.ctrl`` for a (limited) command: ``q + ((kv / kp) qd + tau_ff / kp)``, fingers.
+
+        The per-step core of ``apply`` (callers holding commands that the limits pass, like
+        ``TraySim.step_planned``, use it directly); no arrays are allocated.
+
+        Args:
+            q, qd, qdd: the commanded position (rad), speed (rad/s), acceleration (rad/s^2).
+            fingers: the (3,) finger command (rad).
+            kv_qd: ``(kv / kp) * qd`` when the caller has it already (e.g. for a whole plan).
+        """
+        buffers = self._buffers()
+        if kv_qd is None:
+            kv_qd = self._kv_over_kp * qd
+        if self.feedforward:
+            buffers.load_inverse(q, qd, qdd)
+            mujoco.mj_inverse(self._inverse_model, self._inverse_data)
+            offset = buffers.offset
+            np.divide(buffers.torque, ARM_KP, out=offset)
+            np.add(kv_qd, offset, out=offset)
+        else:
+            offset = kv_qd
+        if buffers.arm_ctrl is not None:
+            np.add(q, offset, out=buffers.arm_ctrl)
+        else:
+            buffers.ctrl[buffers.arm_actuators] = q + offset
+        buffers.ctrl[buffers.finger_actuators] = fingers
+
+    def ctrl_writer(self) -> Callable[..., None]:
+        """``write_ctrl`` with every view bound once, for a caller writing many steps in a row.
+
+        Returns:
+            ``write(q, qd, qdd, kv_qd, fingers)``: the same actuator inputs as
+            ``write_ctrl(q, qd, qdd, fingers, kv_qd=kv_qd)``, for this servo's current ``data``
+            and ``feedforward`` (ask again after changing either).
+        """
+        b = self._buffers()
+        if b.arm_ctrl is None:  # arm actuators not one contiguous run: the general path
+            return lambda q, qd, qdd, kv_qd, fingers: self.write_ctrl(q, qd, qdd, fingers,
+                                                                      kv_qd=kv_qd)
+        inverse_q, inverse_fingers = b.inverse_q, b.inverse_fingers
+        inverse_qd, inverse_qdd = b.inverse_qd, b.inverse_qdd
+        qpos, finger_qpos, torque, offset = b.qpos, b.finger_qpos, b.torque, b.offset
+        arm_ctrl, ctrl, finger_actuators = b.arm_ctrl, b.ctrl, b.finger_actuators
+        model, data, inverse, kp = self._inverse_model, self._inverse_data, mujoco.mj_inverse, ARM_KP
+        divide, add = np.divide, np.add
+        if not self.feedforward:
+            def write_plain(q, qd, qdd, kv_qd, fingers) -> None:
+                add(q, kv_qd, out=arm_ctrl)
+                ctrl[finger_actuators] = fingers
+            return write_plain
+
+        def write(q, qd, qdd, kv_qd, fingers) -> None:
+            inverse_q[:] = q
+            inverse_fingers[:] = qpos[finger_qpos]
+            inverse_qd[:] = qd
+            inverse_qdd[:] = qdd
+            inverse(model, data)
+            divide(torque, kp, out=offset)
+            add(kv_qd, offset, out=offset)
+            add(q, offset, out=arm_ctrl)
+            ctrl[finger_actuators] = fingers
+        return write
 
     def apply(
         self,
@@ -204,11 +232,7 @@ class JacoServo:
             qdd_ref=qdd_ref,
             fingers=fingers,
         )
-        offset = self._kv_over_kp * command.qd
-        if self.feedforward:
-            offset = offset + self.feedforward_torque(command) / ARM_KP
-        self.data.ctrl[self.indices.arm_actuators] = command.q + offset
-        self.data.ctrl[self.indices.finger_actuators] = command.fingers
+        self.write_ctrl(command.q, command.qd, command.qdd, command.fingers)
         self.command = command
         return command
 
