@@ -4,6 +4,9 @@ Importing this package (or any of its modules: the package runs first) switches 
 (`jax_enable_x64`): the exact model's Cholesky of an N x N covariance with a small noise variance
 needs it, and it must hold before any array is made, whoever imports first.
 
+It also switches on JAX's persistent compilation cache (`configure_compilation_cache`: the
+user's cache directory, `IMFO_JAX_CACHE=0` opts out).
+
 The public functions run with scipy's OpenBLAS limited to one thread (see `blas`: its
 worker threads otherwise fight XLA's for the two cores, 10x slower), except the exact model's
 host-side N x N factorisation, which uses every core.
@@ -22,6 +25,8 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import math  # noqa: E402
+import os  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -55,6 +60,8 @@ from imfo_runtime.learning.gplvm.project import (  # noqa: E402
 )
 
 __all__ = [
+    "configure_compilation_cache",
+    "default_cache_dir",
     "GPLVM",
     "GPLVMFit",
     "KernelParams",
@@ -75,6 +82,49 @@ __all__ = [
     "DEFAULT_WARMUP_STEPS",
     "DEFAULT_OPTIMISER",
 ]
+
+
+CACHE_ENV = "IMFO_JAX_CACHE"  # "0" / "off" / "false" / "no": no persistent compilation cache
+CACHE_DIR_ENV = "IMFO_JAX_CACHE_DIR"  # where it goes (default: the user's cache dir)
+CACHE_MIN_COMPILE_SECONDS = 0.2  # compilations faster than this are not written
+
+
+def default_cache_dir() -> Path:
+    """`$XDG_CACHE_HOME/imfo/jax`, else `~/.cache/imfo/jax` (never inside the repository)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "imfo" / "jax"
+
+
+def configure_compilation_cache() -> str | None:
+    """Switch on JAX's persistent compilation cache for this process, unless opted out.
+
+    A fresh process then reads the GPLVM fit's compiled programs from disk instead of compiling
+    them again (the sparse fit's main loop, its decode factors and its final bound: ~2-4 s of a
+    cold fit on two cores). Runs once at import; a directory the user gave JAX itself
+    (`JAX_COMPILATION_CACHE_DIR` or `jax.config`) is kept. Opt out with `IMFO_JAX_CACHE=0`;
+    `IMFO_JAX_CACHE_DIR` picks the directory. Only compilations of at least
+    CACHE_MIN_COMPILE_SECONDS are written (a few MB per fitted size; JAX caps the directory's
+    size only with the `filelock` package, not a dependency here, so it is left uncapped).
+
+    Returns:
+        The cache directory in use, or None when the cache is off.
+    """
+    if os.environ.get(CACHE_ENV, "1").strip().lower() in ("0", "off", "false", "no"):
+        return None
+    if jax.config.jax_compilation_cache_dir:
+        return str(jax.config.jax_compilation_cache_dir)
+    path = Path(os.environ.get(CACHE_DIR_ENV) or default_cache_dir())
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:  # read-only home etc.: run without the cache
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_SECONDS)
+    return str(path)
+
+
+configure_compilation_cache()
 
 
 def _validate_frames(model: GPLVM, array: np.ndarray, *, name: str, columns: int) -> np.ndarray:

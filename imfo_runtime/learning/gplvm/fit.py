@@ -15,17 +15,25 @@ evaluations in 168 s):
   (200 evaluations, 475 s, NLL -91776) was reached after 78 s from a 100-point warm-up and after
   41 s from a 300-point one (warm-up included; final NLL -112139 after 70 exact steps).
 - "algorithm1" starts from PCA, as the paper does.
+
+Large data (issue 17; bench/gplvm_scaling.py): from LARGE_DATA_FRAMES frames on, the sparse
+trainer pads N to `bucket_size` (<= 12.5 % more rows, masked: a padded row adds exactly nothing to
+the bound and gets a zero gradient) so that every N of a bucket shares one compiled program, and
+the bound's O(N) part goes through `objectives.psi_statistics` (hand-written VJP). Below it the
+original graph runs unchanged, bit for bit (the default ~3000-frame data: their Adam run is
+chaotic, and a last-bit change of the gradient moves the final bound by 0.2-5 %). The final bound
+is one jitted call (op by op it compiled ~60 small kernels, ~4.5 s of a 3000-frame fit).
 """
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
@@ -35,9 +43,20 @@ from imfo_runtime.learning.gplvm.blas import blas_threads
 from imfo_runtime.learning.gplvm.evaluate import gplvm_nll
 from imfo_runtime.learning.gplvm.kernel import init_kernel_params
 from imfo_runtime.learning.gplvm.model import GPLVM, build_gplvm, gplvm_params
-from imfo_runtime.learning.gplvm.objectives import GPLVMParams
+from imfo_runtime.learning.gplvm.objectives import (
+    GPLVMParams,
+    PaddedTargets,
+    padded_targets,
+    sparse_negative_bound,
+)
 from imfo_runtime.learning.gplvm.project import project_standardised
-from imfo_runtime.learning.gplvm.trainers import OPTIMISER_NAMES, TRAINER_NAMES, make_trainer
+from imfo_runtime.learning.gplvm.trainers import (
+    OPTIMISER_NAMES,
+    TRAINER_NAMES,
+    accepts_losses,
+    make_trainer,
+    run_chunks,
+)
 
 __all__ = [
     "GPLVMFit",
@@ -52,6 +71,8 @@ __all__ = [
     "EXACT_WARMUP_INDUCING",
     "check_finite_rows",
     "COARSE_FRAMES",
+    "LARGE_DATA_FRAMES",
+    "bucket_size",
 ]
 
 DEFAULT_STEPS = {"sparse": 300, "exact": 150, "algorithm1": 2000}
@@ -60,32 +81,15 @@ DEFAULT_OPTIMISER = {"sparse": "adam", "exact": "lbfgs", "algorithm1": "lbfgs"}
 EXACT_WARMUP_INDUCING = 300
 COARSE_MIN_FRAMES = 1500
 COARSE_FRAMES = 750
+# From this many frames on, the sparse trainer pads N up to `bucket_size` (a masked bound: padded
+# rows add exactly nothing) and uses the hand-written psi-statistics VJP. Below it the original
+# graph runs unchanged: the default data (~3000 frames) give the same model bit for bit.
+LARGE_DATA_FRAMES = 8192
+BUCKET_STEPS = 8  # buckets per doubling of N: at most 1/8 = 12.5 % padding
 
 ProgressCallback = Callable[..., bool | None]
 """``callback(steps_done, loss)`` after every chunk of steps; a callback that also takes a keyword
 ``losses`` (or ``**kwargs``) gets the chunk's per-step losses as ``losses=`` (see `fit_gplvm`)."""
-
-
-def accepts_losses(callback: Callable[..., object] | None) -> bool:
-    """Whether ``callback`` takes a ``losses`` keyword (by name, or through ``**kwargs``).
-
-    Args:
-        callback: a progress callback, or None.
-
-    Returns:
-        True when it can be called as ``callback(..., losses=array)``; False for None and for
-        callables whose signature cannot be read (they get the positional arguments only).
-    """
-    if callback is None:
-        return False
-    try:
-        parameters = inspect.signature(callback).parameters.values()
-    except (TypeError, ValueError):
-        return False
-    return any(p.kind is inspect.Parameter.VAR_KEYWORD
-               or (p.name == "losses" and p.kind in (inspect.Parameter.KEYWORD_ONLY,
-                                                     inspect.Parameter.POSITIONAL_OR_KEYWORD))
-               for p in parameters)
 
 
 @dataclass(frozen=True)
@@ -211,42 +215,37 @@ def _check_warm_start(init_model: GPLVM, data: np.ndarray, latent_dim: int) -> N
         )
 
 
-def _run(trainer, params, targets, *, num_steps, callback, offset):
-    """Run ``num_steps`` trainer steps chunk by chunk, reporting each chunk to ``callback``:
-    ``callback(steps_done, last_loss)``, plus ``losses=`` (the chunk's (take,) per-step
-    losses, a read-only copy) when the callback takes that keyword."""
-    state = trainer.init(params, targets)
-    history: list[np.ndarray] = []
-    evaluations = steps = 0
-    stopped = False
-    with_losses = accepts_losses(callback)
-    while steps < num_steps:
-        state, values, trials = trainer.run_chunk(state, targets)
-        take = min(trainer.chunk, num_steps - steps)
-        values = np.asarray(values)[:take]
-        history.append(values)
-        evaluations += int(np.sum(np.asarray(trials)[:take]))
-        steps += take
-        if callback is None:
-            continue
-        if with_losses:
-            chunk = np.array(values, dtype=np.float64)
-            chunk.flags.writeable = False
-            answer = callback(offset + steps, float(values[-1]), losses=chunk)
-        else:
-            answer = callback(offset + steps, float(values[-1]))
-        if answer:
-            stopped = True
-            break
-    loss_history = np.concatenate(history) if history else np.zeros((0,))
-    return (
-        trainer.params_of(state),
-        trainer.value_of(state),
-        loss_history,
-        steps,
-        evaluations,
-        stopped,
-    )
+def bucket_size(count: int) -> int:
+    """Rows the sparse trainer pads `count` frames to (`count` itself below LARGE_DATA_FRAMES).
+
+    From LARGE_DATA_FRAMES on: the next multiple of 2^(floor(log2 count) - 3), i.e. eight
+    buckets per doubling, at most 12.5 % padding; every N in a bucket shares one compilation.
+
+    Args:
+        count: frames.
+
+    Returns:
+        The padded row count (>= count).
+    """
+    if count < LARGE_DATA_FRAMES:
+        return count
+    grain = 1 << max(0, count.bit_length() - 1 - int(math.log2(BUCKET_STEPS)))
+    return -(-count // grain) * grain
+
+
+@jax.jit
+def _sparse_value(
+    params: GPLVMParams, targets: Float[jax.Array, "N D"] | PaddedTargets
+) -> Float[jax.Array, ""]:
+    """The negative Titsias bound, one compiled call (op by op it compiled ~60 small kernels)."""
+    return sparse_negative_bound(params, targets)
+
+
+def _pad_params(params: GPLVMParams, size: int) -> GPLVMParams:
+    """Latents padded with zero rows to `size` (their kernel columns are masked out)."""
+    latent = np.zeros((size, params.latent.shape[1]))
+    latent[: params.latent.shape[0]] = np.asarray(params.latent)
+    return params._replace(latent=jnp.asarray(latent))
 
 
 def _coarse_subset(count: int) -> np.ndarray | None:
@@ -351,11 +350,21 @@ def _fit(
         seed=seed,
         total_steps=steps_wanted,
     )
-    final, value, history, steps, evaluations, stopped = _run(
-        runner, params, targets, num_steps=steps_wanted, callback=callback, offset=offset
+    train_targets = targets
+    if trainer == "sparse" and raw.shape[0] >= LARGE_DATA_FRAMES:
+        size = bucket_size(raw.shape[0])
+        train_targets = padded_targets(data, size)
+        params = _pad_params(params, size)
+    final, value, history, steps, evaluations, stopped = run_chunks(
+        runner, params, train_targets, num_steps=steps_wanted, callback=callback, offset=offset
     )
-    model = build_gplvm(final, targets, data_mean=mean, data_std=std)
-    final_loss = gplvm_nll(model) if value is None or steps == 0 else float(value)
+    model = _build_model(final, train_targets, targets, data_mean=mean, data_std=std)
+    if value is not None and steps > 0:
+        final_loss = float(value)
+    elif trainer == "sparse":
+        final_loss = float(_sparse_value(final, train_targets))
+    else:
+        final_loss = gplvm_nll(model)
     return GPLVMFit(
         model=model,
         loss_history=history,
@@ -367,6 +376,35 @@ def _fit(
         stopped_early=stopped or (warmup is not None and warmup.stopped_early),
         warmup=warmup,
     )
+
+
+def _build_model(
+    final: GPLVMParams,
+    train_targets: Float[jax.Array, "P D"] | PaddedTargets,
+    targets: Float[jax.Array, "N D"],
+    *,
+    data_mean: Float[np.ndarray, " D"],
+    data_std: Float[np.ndarray, " D"],
+) -> GPLVM:
+    """The model of the trained parameters.
+
+    A padded fit is built padded (one compilation per bucket; the decode factors see only the
+    real rows), then cut back to its real rows on the host (no per-N slice kernel).
+
+    Args:
+        final: trained parameters (latents padded like `train_targets`).
+        train_targets: what the trainer saw: `targets` itself or their `PaddedTargets`.
+        targets: (N, D) standardised data.
+        data_mean, data_std: the normaliser.
+
+    Returns:
+        The model over the N real rows.
+    """
+    model = build_gplvm(final, train_targets, data_mean=data_mean, data_std=data_std)
+    if isinstance(train_targets, PaddedTargets):
+        latent = np.asarray(final.latent)[: targets.shape[0]]
+        model = model._replace(latent=jnp.asarray(latent), data=targets)
+    return model
 
 
 @blas_threads(1)

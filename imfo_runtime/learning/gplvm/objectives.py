@@ -12,7 +12,9 @@ compare like with like on the same standardised data:
 The exact objective carries a hand-written VJP: dNLL/dK = 1/2 (D K^-1 - alpha alpha^T) with K^-1
 from the Cholesky factor (LAPACK potrf + potri on the host through `jax.pure_callback`, about half
 the flops of a JAX cho_solve against the identity), and autodiff only through the cheap O(N^2 q)
-kernel construction. The sparse bound costs O(N M^2) and is differentiated by autodiff.
+kernel construction. The sparse bound costs O(N M^2); on plain targets it is differentiated by
+autodiff (the original graph, kept for the default data), on `PaddedTargets` (bucketed large N)
+its O(N) part, `psi_statistics`, has a hand-written VJP and masks the padded rows.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from scipy.linalg import lapack
 
 from imfo_runtime.learning.gplvm.blas import all_cores, blas_threads
 from imfo_runtime.learning.gplvm.kernel import (
+    SQUARED_DISTANCE_CUTOFF,
     KernelParams,
     ard_rbf_reverse,
     noise_variance,
@@ -42,6 +45,10 @@ __all__ = [
     "exact_nll_from_covariance",
     "exact_negative_log_likelihood",
     "sparse_negative_bound",
+    "psi_statistics",
+    "psi_kernel",
+    "PaddedTargets",
+    "padded_targets",
     "exact_covariance",
 ]
 
@@ -208,37 +215,187 @@ def inducing_covariance(inducing: Float[Array, "M q"], kernel: KernelParams) -> 
     )
 
 
-def sparse_factors(params: GPLVMParams, targets: Float[Array, "N D"]) -> SparseFactors:
+class PaddedTargets(NamedTuple):
+    """Targets padded to a bucket size, with the mask saying which rows are real.
+
+    `values_t` is `values` transposed, made once on the host: the VJP's G_P Y^T product with an
+    in-graph transpose ran 2x slower on XLA's CPU backend.
+    """
+
+    values: Float[Array, "N D"]  # padded rows zero
+    values_t: Float[Array, "D N"]
+    mask: Float[Array, " N"]  # 1.0 real, 0.0 padding
+
+    @property
+    def dtype(self):
+        """The values' dtype (`model._build_factors` reads `data.dtype`)."""
+        return self.values.dtype
+
+
+def padded_targets(targets: Float[np.ndarray, "N D"], size: int) -> PaddedTargets:
+    """`targets` padded with zero rows to `size` rows, with its mask.
+
+    Args:
+        targets: (N, D) standardised rows.
+        size: padded row count, >= N.
+
+    Returns:
+        The padded targets (float64 device arrays).
+    """
+    rows = np.asarray(targets, dtype=np.float64)
+    if size < rows.shape[0]:
+        raise ValueError(f"size: {size} is below the {rows.shape[0]} rows to pad")
+    values = np.zeros((size, rows.shape[1]))
+    values[: rows.shape[0]] = rows
+    mask = np.zeros((size,))
+    mask[: rows.shape[0]] = 1.0
+    return PaddedTargets(jnp.asarray(values), jnp.asarray(np.ascontiguousarray(values.T)),
+                         jnp.asarray(mask))
+
+
+def psi_kernel(
+    inducing: Float[Array, "M q"], latent: Float[Array, "N q"], kernel: KernelParams
+) -> Float[Array, "M N"]:
+    """`ard_rbf(inducing, latent, kernel)` with the squared distances summed from broadcast
+    differences, one term per latent axis: XLA fuses them with the exp into one pass over the
+    M x N values (4.7 vs 17 ms for the distances at 100 x 30720; the q = 2 matmul of the
+    |a|^2 + |b|^2 - 2 a.b form runs slowly on its CPU backend), and they are exact, not a
+    difference of large terms. Same cut-off to exact zeros as `ard_rbf`."""
+    inverse_scale = jnp.exp(-kernel.log_lengthscales)
+    a = inducing * inverse_scale
+    b = latent * inverse_scale
+    squared = sum((a[:, k, None] - b[None, :, k]) ** 2 for k in range(a.shape[1]))
+    near = squared < SQUARED_DISTANCE_CUTOFF
+    value = jnp.exp(-0.5 * jnp.minimum(squared, SQUARED_DISTANCE_CUTOFF))
+    return signal_variance(kernel) * jnp.where(near, value, 0.0)
+
+
+@jax.custom_vjp
+def psi_statistics(
+    inducing: Float[Array, "M q"],
+    latent: Float[Array, "N q"],
+    kernel: KernelParams,
+    targets_t: Float[Array, "D N"],
+    mask: Float[Array, " N"],
+) -> tuple[Float[Array, "M M"], Float[Array, "M D"]]:
+    """Phi = K_mn diag(mask) K_nm (GPy's psi2) and P = K_mn diag(mask) Y, the only O(N) parts.
+
+    A row with mask 0 (bucket padding) contributes exactly nothing: its kernel column is
+    multiplied by 0 before either product, so its latent gets an exactly zero gradient.
+    The hand-written VJP forms d K = (G + G^T) K m + G_P Y^T with one M x M x N GEMM and the
+    kernel's gradient from W = d K o K with row and column sums as matrix products (XLA's CPU
+    reduction over the long axis of an M x N array took 27 ms at N = 30000, a dot 0.6 ms).
+    """
+    cross = psi_kernel(inducing, latent, kernel) * mask[None, :]
+    return cross @ cross.T, cross @ targets_t.T
+
+
+def _psi_forward(inducing, latent, kernel, targets_t, mask):
+    values = psi_kernel(inducing, latent, kernel)
+    cross = values * mask[None, :]
+    outputs = (cross @ cross.T, cross @ targets_t.T)
+    return outputs, (inducing, latent, kernel, targets_t, mask, values)
+
+
+def _psi_backward(residuals, cotangents):
+    inducing, latent, kernel, targets_t, mask, values = residuals
+    d_psi2, d_psi1y = cotangents
+    cross = values * mask[None, :]
+    d_cross = (d_psi2 + d_psi2.T) @ cross + d_psi1y @ targets_t
+    weights = d_cross * cross  # = d K o K, zero on padded columns
+    dim = latent.shape[1]
+    ones_n = jnp.ones((latent.shape[0], 1), latent.dtype)
+    ones_m = jnp.ones((inducing.shape[0], 1), latent.dtype)
+    by_latent = weights @ jnp.concatenate([latent, ones_n], axis=1)  # (M, q+1): W X | rows
+    by_inducing = jnp.concatenate([inducing, ones_m], axis=1).T @ weights  # (q+1, N): Z^T W | cols
+    weights_x, rows = by_latent[:, :dim], by_latent[:, dim]
+    weights_z, columns = by_inducing[:dim].T, by_inducing[dim]
+    inverse_square = jnp.exp(-2.0 * kernel.log_lengthscales)
+    d_inducing = (weights_x - rows[:, None] * inducing) * inverse_square
+    d_latent = (weights_z - columns[:, None] * latent) * inverse_square
+    spread = (rows @ (inducing * inducing) + columns @ (latent * latent)
+              - 2.0 * jnp.sum(inducing * weights_x, axis=0))
+    d_kernel = KernelParams(
+        log_lengthscales=spread * inverse_square,
+        log_signal_variance=jnp.sum(rows),
+        log_noise_variance=jnp.zeros_like(kernel.log_noise_variance),
+    )
+    d_targets_t = d_psi1y.T @ cross
+    d_mask = ones_m[:, 0] @ (d_cross * values)
+    return d_inducing, d_latent, d_kernel, d_targets_t, d_mask
+
+
+psi_statistics.defvjp(_psi_forward, _psi_backward)
+
+
+def sparse_factors(
+    params: GPLVMParams, targets: Float[Array, "N D"] | PaddedTargets
+) -> SparseFactors:
     """L_m, L_B, c and tr(A A^T) of the bound.
 
     Only two products touch all N points, Phi = K_mn K_nm (one M x N x M GEMM, GPy's psi2) and
-    K_mn Y; everything after is M x M. This avoids the (M x M) \\ (M x N) triangular solve of the
-    textbook form, which XLA runs far slower than a GEMM (and autodiff doubles).
+    K_mn Y; everything after is M x M. This avoids the (M x M) \\ (M x N) triangular solve of
+    the textbook form, which XLA runs far slower than a GEMM (and autodiff doubles).
+
+    Without a mask the products are autodiffed through `ard_rbf_reverse`, exactly the graph the
+    default fits (N ~ 3000) were made with: their Adam runs are chaotic, and a gradient that
+    differs in the last bits (the same maths, summed in another order) moves the final bound by
+    0.2-5 %. With a mask (the bucketed large-data path of `fit`) they go through
+    `psi_statistics` and its cheaper hand-written VJP.
+
+    Args:
+        params: latents, kernel and inducing inputs.
+        targets: (N, D) standardised data, or `PaddedTargets` (rows padded, with their mask).
+
+    Returns:
+        The factors.
     """
     noise = noise_variance(params.kernel)
     chol_inducing = jnp.linalg.cholesky(inducing_covariance(params.inducing, params.kernel))
-    cross = ard_rbf_reverse(params.inducing, params.latent, params.kernel)
-    psi2 = cross @ cross.T
+    if isinstance(targets, PaddedTargets):
+        psi2, psi1y = psi_statistics(
+            params.inducing, params.latent, params.kernel, targets.values_t, targets.mask
+        )
+    else:  # the original graph, kept op for op (see the docstring)
+        cross = ard_rbf_reverse(params.inducing, params.latent, params.kernel)
+        psi2, psi1y = cross @ cross.T, cross @ targets
     left = solve_triangular(chol_inducing, psi2, lower=True)
     whitened = solve_triangular(chol_inducing, left.T, lower=True)  # L_m^-1 Phi L_m^-T
     whitened = 0.5 * (whitened + whitened.T)
     count = params.inducing.shape[0]
-    chol_b = jnp.linalg.cholesky(jnp.eye(count, dtype=cross.dtype) + whitened / noise)
-    projected = solve_triangular(chol_inducing, cross @ targets, lower=True)
+    chol_b = jnp.linalg.cholesky(jnp.eye(count, dtype=psi2.dtype) + whitened / noise)
+    projected = solve_triangular(chol_inducing, psi1y, lower=True)
     projected_targets = solve_triangular(chol_b, projected, lower=True) / noise
     return SparseFactors(chol_inducing, chol_b, projected_targets, jnp.trace(whitened) / noise)
 
 
-def sparse_negative_bound(params: GPLVMParams, targets: Float[Array, "N D"]) -> Float[Array, ""]:
-    """Negative Titsias bound, an upper bound on the exact NLL at the same (X, beta)."""
+def sparse_negative_bound(
+    params: GPLVMParams, targets: Float[Array, "N D"] | PaddedTargets
+) -> Float[Array, ""]:
+    """Negative Titsias bound, an upper bound on the exact NLL at the same (X, beta).
+
+    Args:
+        params: latents, kernel and inducing inputs.
+        targets: (N, D) standardised data, or `PaddedTargets`: then only the real rows count
+            (a padded row adds exactly nothing; its latent is not used).
+
+    Returns:
+        The negative bound.
+    """
     factors = sparse_factors(params, targets)
-    count, outputs = targets.shape
+    if isinstance(targets, PaddedTargets):
+        outputs = targets.values.shape[1]
+        count = jnp.sum(targets.mask)
+        squares = jnp.sum(targets.values * targets.values)
+    else:
+        count, outputs = targets.shape
+        squares = jnp.sum(targets * targets)
     noise = noise_variance(params.kernel)
     trace_knn = count * signal_variance(params.kernel)
     bound = (
         -0.5 * count * outputs * (LOG_2PI + jnp.log(noise))
         - outputs * jnp.sum(jnp.log(jnp.diag(factors.chol_b)))
-        - 0.5 * jnp.sum(targets * targets) / noise
+        - 0.5 * squares / noise
         + 0.5 * jnp.sum(factors.projected_targets**2)
         - 0.5 * outputs * trace_knn / noise
         + 0.5 * outputs * factors.trace_projection

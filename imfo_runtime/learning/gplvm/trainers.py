@@ -21,12 +21,14 @@ the step (its first step only evaluates the start), for the others the value it 
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from functools import partial
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, Int
@@ -46,6 +48,8 @@ __all__ = [
     "TRAINER_NAMES",
     "OPTIMISER_NAMES",
     "make_trainer",
+    "accepts_losses",
+    "run_chunks",
 ]
 
 TRAINER_NAMES = ("sparse", "exact", "algorithm1")
@@ -352,4 +356,79 @@ def make_trainer(
         chunk=chunk,
         total_steps=total_steps,
         learning_rate=learning_rate,
+    )
+
+
+def accepts_losses(callback: Callable[..., object] | None) -> bool:
+    """Whether ``callback`` takes a ``losses`` keyword (by name, or through ``**kwargs``).
+
+    Args:
+        callback: a progress callback, or None.
+
+    Returns:
+        True when it can be called as ``callback(..., losses=array)``; False for None and for
+        callables whose signature cannot be read (they get the positional arguments only).
+    """
+    if callback is None:
+        return False
+    try:
+        parameters = inspect.signature(callback).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.kind is inspect.Parameter.VAR_KEYWORD
+               or (p.name == "losses" and p.kind in (inspect.Parameter.KEYWORD_ONLY,
+                                                     inspect.Parameter.POSITIONAL_OR_KEYWORD))
+               for p in parameters)
+
+
+def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int,
+               callback: Callable[..., bool | None] | None, offset: int):
+    """Run ``num_steps`` trainer steps chunk by chunk, reporting each chunk to ``callback``.
+
+    The callback is called as ``callback(steps_done, last_loss)``, plus ``losses=`` (the chunk's
+    (take,) per-step losses, a read-only copy) when it takes that keyword; the only host round
+    trip is once per chunk.
+
+    Args:
+        trainer: from `make_trainer`.
+        params: the start.
+        targets: (N, D) standardised data or `PaddedTargets`.
+        num_steps: steps to run (the last chunk's extra steps are discarded).
+        callback: progress callback, or None; returning True stops.
+        offset: steps done in earlier stages (added to ``steps_done``).
+
+    Returns:
+        (params, tracked value or None, per-step losses, steps, evaluations, stopped).
+    """
+    state = trainer.init(params, targets)
+    history: list[np.ndarray] = []
+    evaluations = steps = 0
+    stopped = False
+    with_losses = accepts_losses(callback)
+    while steps < num_steps:
+        state, values, trials = trainer.run_chunk(state, targets)
+        take = min(trainer.chunk, num_steps - steps)
+        values = np.asarray(values)[:take]
+        history.append(values)
+        evaluations += int(np.sum(np.asarray(trials)[:take]))
+        steps += take
+        if callback is None:
+            continue
+        if with_losses:
+            chunk = np.array(values, dtype=np.float64)
+            chunk.flags.writeable = False
+            answer = callback(offset + steps, float(values[-1]), losses=chunk)
+        else:
+            answer = callback(offset + steps, float(values[-1]))
+        if answer:
+            stopped = True
+            break
+    loss_history = np.concatenate(history) if history else np.zeros((0,))
+    return (
+        trainer.params_of(state),
+        trainer.value_of(state),
+        loss_history,
+        steps,
+        evaluations,
+        stopped,
     )
