@@ -43,6 +43,7 @@ browser-deps:
 bench: $(BENCH_STAMP)
 	$(PY) bench/planner.py
 	$(PY) bench/gplvm.py
+	$(PY) bench/gplvm_scaling.py
 	$(PY) bench/speed_baselines.py
 	$(PY) bench/reproduce.py
 	$(PY) bench/generalisation.py

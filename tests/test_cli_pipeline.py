@@ -72,3 +72,62 @@ def test_default_reps_are_quick_and_full_keeps_twenty(tmp_path, monkeypatch, cap
     assert f"{QUICK_REPS} tray fillings" in capsys.readouterr().out
     assert real_main(["run", "--out", str(tmp_path), "--reps", "0"]) == 2
     assert "--reps: value 0: need at least 1" in capsys.readouterr().err
+
+
+def test_a_stage_beside_runs_in_a_child_and_its_output_follows(tmp_path, capsys):
+    import time
+
+    from imfo_runtime.cli.pipeline import _Beside
+
+    demos = tmp_path / "demos.npz"
+    assert main(["demos", "generate", "--seed", "0", "--out", str(demos)]) == 0
+    capsys.readouterr()
+    started = time.perf_counter()
+    beside = _Beside("scenario", ["demos", "info", str(demos)])
+    assert beside.finish(started) == 0
+    out = capsys.readouterr().out
+    assert "== scenario: imfo demos info" in out and "30" in out
+    assert re.search(r"^== scenario: done in \d+\.\d s, beside evaluate", out, re.M), out
+    failing = _Beside("scenario", ["demos", "info", str(tmp_path / "missing.npz")])
+    assert failing.finish(started) == 2
+    out = capsys.readouterr().out
+    assert "imfo run: stage 'scenario' failed with status 2" in out and "missing.npz" in out
+
+
+def test_scenario_runs_beside_evaluate_unless_sequential(tmp_path, monkeypatch, capsys):
+    import imfo_runtime.cli as cli
+    import imfo_runtime.cli.pipeline as pipeline
+
+    called: list[str] = []
+    started: list[list[str]] = []
+
+    class Recorder:
+        def __init__(self, name, argv):
+            started.append(argv)
+
+        def finish(self, pipeline_started):
+            called.append("finish")
+            return 0
+
+        def stop(self):
+            called.append("stop")
+
+    def fake_main(argv=None):
+        called.append(argv[0])
+        return 3 if argv[0] == "evaluate" and "/fail/" in " ".join(argv) else 0
+
+    monkeypatch.setattr(pipeline, "_Beside", Recorder)
+    monkeypatch.setattr(cli, "main", fake_main)
+    assert pipeline._run(cli.build_parser().parse_args(
+        ["run", "--out", str(tmp_path), "--stages", "evaluate,scenario"])) == 0
+    assert called == ["evaluate", "finish"] and started[0][0] == "scenario"
+    called.clear()
+    started.clear()
+    assert pipeline._run(cli.build_parser().parse_args(
+        ["run", "--out", str(tmp_path), "--stages", "evaluate,scenario", "--sequential"])) == 0
+    assert called == ["evaluate", "scenario"] and not started
+    fail = tmp_path / "fail"
+    called.clear()
+    assert pipeline._run(cli.build_parser().parse_args(
+        ["run", "--out", str(fail), "--stages", "evaluate,scenario"])) == 3
+    assert called == ["evaluate", "stop"]

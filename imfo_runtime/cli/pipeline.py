@@ -9,6 +9,7 @@ would type, so the pipeline holds no logic of its own and its output matches the
 from __future__ import annotations
 
 import argparse
+import threading
 import time
 from pathlib import Path
 
@@ -30,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--steps", type=int, default=None, help="optimiser steps per GPLVM fit")
     run.add_argument("--stages", default="demos,train,evaluate,scenario",
                      help="comma-separated subset of demos,train,evaluate,scenario")
+    run.add_argument("--sequential", action="store_true",
+                     help="run the scenario after the evaluation, not beside it")
     run.set_defaults(handler=_run)
 
 
@@ -94,19 +97,87 @@ def _run(args: argparse.Namespace) -> int:
     if "scenario" in stages and args.reps is None and not args.full:
         print(f"imfo run: {reps} tray fillings (imfo run --full or --reps N for more; "
               f"--full runs {FULL_REPS})", flush=True)
+    plan = pipeline_stages(out=args.out, seed=args.seed, eval_seed=args.eval_seed, reps=reps,
+                           steps=args.steps, stages=stages)
+    names = [name for name, _ in plan]
+    # the evaluation keeps ~1.4 of 2 cores busy (GIL-bound IK and synthesis between its JAX
+    # projections) and the scenario needs one: side by side they share the idle capacity
+    beside_argv = (dict(plan)["scenario"] if not args.sequential and "evaluate" in names
+                   and "scenario" in names else None)
     started = time.perf_counter()
-    for name, argv in pipeline_stages(out=args.out, seed=args.seed, eval_seed=args.eval_seed,
-                                      reps=reps, steps=args.steps, stages=stages):
+    beside: _Beside | None = None
+    for name, argv in plan:
+        if name == "scenario" and beside is not None:
+            status = beside.finish(started)
+            if status != 0:
+                return status
+            continue
         print(f"\n== {name}: imfo {' '.join(argv)}", flush=True)
+        if name == "evaluate" and beside_argv is not None:
+            beside = _Beside("scenario", beside_argv)
         step_started = time.perf_counter()
         status = main(argv)
         now = time.perf_counter()
         if status != 0:
             print(f"imfo run: stage {name!r} failed with status {status} after "
                   f"{now - step_started:.1f} s")
+            if beside is not None:
+                beside.stop()
             return status
         # a line per stage with its own time: where a newcomer's wait goes
         print(f"== {name}: done in {now - step_started:.1f} s ({now - started:.1f} s so far)",
               flush=True)
     print(f"\nimfo run: done in {time.perf_counter() - started:.1f} s; outputs in {args.out}/")
     return 0
+
+
+class _Beside:
+    """A stage run in a child process next to the current one; its output is shown after."""
+
+    def __init__(self, name: str, argv: list[str]) -> None:
+        import subprocess
+        import sys
+        import tempfile
+
+        self.name, self.argv = name, argv
+        self.log = tempfile.TemporaryFile()
+        self.started = time.perf_counter()
+        print(f"   (beside it, in a second process: imfo {' '.join(argv)}; its output follows)",
+              flush=True)
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from imfo_runtime.cli import main; "
+             "sys.exit(main(sys.argv[1:]))", *argv],
+            stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.ended: float | None = None
+        self.watcher = threading.Thread(target=self._watch, daemon=True)
+        self.watcher.start()
+
+    def _watch(self) -> None:
+        self.process.wait()
+        self.ended = time.perf_counter()  # its own time, even when it ends before evaluate
+
+    def finish(self, pipeline_started: float) -> int:
+        """Wait for the child, print its output and its stage line; its exit status."""
+        import sys
+
+        status = self.process.wait()
+        self.watcher.join()
+        ended = self.ended if self.ended is not None else time.perf_counter()
+        self.log.seek(0)
+        print(f"\n== {self.name}: imfo {' '.join(self.argv)}", flush=True)
+        sys.stdout.write(self.log.read().decode("utf-8", "replace"))
+        self.log.close()
+        now = time.perf_counter()
+        if status != 0:
+            print(f"imfo run: stage {self.name!r} failed with status {status} after "
+                  f"{ended - self.started:.1f} s")
+            return status
+        print(f"== {self.name}: done in {ended - self.started:.1f} s, beside evaluate "
+              f"({now - pipeline_started:.1f} s so far)", flush=True)
+        return 0
+
+    def stop(self) -> None:
+        """Stop the child (the stage it runs beside failed)."""
+        self.process.terminate()
+        self.process.wait()
+        self.log.close()
