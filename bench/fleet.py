@@ -1,13 +1,17 @@
 """Two JACOs vs one on the same tray at the same deadline slack (issue 15 item 2), side by side.
 
-Run: ``.venv/bin/python bench/fleet.py [--model M] [--reps 20] [--slack 1.15] [--seed 0]``.
-For one and for two robots (``robot.fleet_layout``, ``--layout sides`` by default: ``r0`` is the
-one-arm robot in both runs, ``r1`` works on the tray's far end; ``fleet_plan.fleet_setup``) in
-the same run: the planner's fastest tray
+Run: ``.venv/bin/python bench/fleet.py [--model M] [--reps 20] [--slack 1.15] [--seed 0]
+[--objects 3|4|3,4|NAMES]``. For one and for two robots (``robot.fleet_layout``, ``--layout
+sides`` by default: ``r0`` is the one-arm robot in both runs, ``r1`` works on the tray's far
+end; ``fleet_plan.fleet_setup``) in the same run, on the SAME tray: the planner's fastest tray
 (``fleet_run.plan_tray``), a deadline of ``slack`` x that, then ``--reps`` trays filled
-(objects jittered a few mm, seeded) in the fleet cell with the shared-zone reservation. Prints
-one JSON object, then a short table. Targets: two robots' tray time <= 0.6 x one robot's;
-every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
+(objects jittered a few mm, seeded) in the fleet cell with the shared-zone reservation.
+``--objects 4``: the 4-object tray (``robot.fleet_extras``: ``cup_3``, a copy of ``cup_2`` on a
+slot 11 cm west of ``cup_2``'s, handed at the robot's ``cup_2`` spot once that is free);
+``3,4``: both trays, one after the other. Per tray and fleet: placement error when each place
+ended and at the tray's end (``knocked``: an object moved > 1 cm after its place, or tilted
+> 0.2 rad). Prints one JSON object, then a short table. Targets: two robots' tray time
+<= 0.6 x one robot's; every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
 
 Without ``--model`` a small latent model is trained from data/demos.npz first (seeded).
 """
@@ -46,18 +50,20 @@ def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...
     splits, of the busiest robot's sum of fastest step durations (s)."""
     import itertools
 
-    from imfo_runtime.execution.fleet_plan import in_order, in_sequence, robot_work
+    from imfo_runtime.execution.fleet_plan import robot_work, sequence_rules
 
     reach = options.get("reach")
-    allowed = (in_order if options.get("contiguous", True) else in_sequence)(objects)
+    orders = options.get("orders")
+    rules = sequence_rules(objects, options.get("contiguous", True), orders)
     robots = list(cell.arms)
     best = float("inf")
     for combo in itertools.product(robots, repeat=len(objects)):
-        split = {r: tuple(o for o, who in zip(objects, combo, strict=True) if who == r)
-                 for r in robots}
+        order = {r: tuple((orders or {}).get(r, objects)) for r in robots}
+        split = {r: tuple(o for o in order[r] if combo[objects.index(o)] == r) for r in robots}
         if reach is not None and any(o not in reach[r] for r, objs in split.items() for o in objs):
             continue
-        if not all(allowed(objs) for objs in split.values() if objs):
+        if not all((rules[r] if isinstance(rules, dict) else rules)(objs)
+                   for r, objs in split.items() if objs):
             continue
         busiest = max(sum(s.fastest for s in robot_work(
             cell.arms[r], objs, reproducer=reproducer, durations=durations,
@@ -80,10 +86,13 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
                      **options)
     rng = np.random.default_rng(seed)
     trays, wall0 = [], time.perf_counter()
+    from imfo_runtime.robot import MOVABLE_OBJECTS
     for rep in range(reps):
         cell.reset()
+        # the one-arm scene's three first (the same draws as a 3-object tray), then the extras
         jitter = {name: tuple(float(v) for v in rng.uniform(-0.004, 0.004, 2))
-                  for name in objects}
+                  for name in [o for o in objects if o in MOVABLE_OBJECTS]
+                  + [o for o in objects if o not in MOVABLE_OBJECTS]}
         cell.reset_objects(spots=tray_spots(cell, plan.assignment), object_offsets=jitter)
         result = fill_tray(cell, objects, deadline=deadline, reproducer=reproducer,
                            durations=durations, plan=plan, reset=False, **options)
@@ -99,7 +108,12 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
                       "zone_events": [(round(e["t"], 2), e["robot"], e["what"])
                                       for e in result.zone["events"]],
                       "max_placement_error_m": max(errors.values(), default=float("nan")),
-                      "placement_errors_m": errors})
+                      "placement_errors_m": errors, "served": result.served,
+                      "final": result.final,
+                      "max_final_error_m": max((f["error"] for f in result.final.values()),
+                                               default=float("nan")),
+                      "knocked": sorted(o for o, f in result.final.items()
+                                        if f["moved"] > 0.01 or f["tilt"] > 0.2)})
     actual = [t["actual"] for t in trays]
     return {
         "robots": robots, "layout": layout,
@@ -121,52 +135,86 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
         "zone_intrusions": sum(t["zone_intrusions"] for t in trays),
         "unplanned_zone_enters": sum(t["unplanned_zone_enters"] for t in trays),
         "max_placement_error_m": float(max(t["max_placement_error_m"] for t in trays)),
+        "max_final_error_m": float(max(t["max_final_error_m"] for t in trays)),
+        "knocked": sum(len(t["knocked"]) for t in trays),
+        "orders": {r: list(o) for r, o in options.get("orders", {}).items()},
         "wall_s": time.perf_counter() - wall0, "trays": trays,
     }
 
 
+def _object_sets(text: str) -> list[tuple[str, ...]]:
+    """``--objects``: counts (``3``, ``4``, ``3,4``) or one comma list of object names."""
+    from imfo_runtime.robot.fleet_extras import tray_objects
+
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if parts and all(p.isdigit() for p in parts):
+        return [tray_objects(int(p)) for p in parts]
+    return [tuple(parts)]
+
+
+def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, reproducer,
+            durations, layout: str) -> dict:
+    """One and two robots on one tray of ``objects``: both runs, the ratio and the bound."""
+    runs = {n: run_fleet(n, reps=reps, slack=slack, seed=seed, reproducer=reproducer,
+                         durations=durations, objects=objects, layout=layout) for n in (1, 2)}
+    ratio = runs[2]["mean_actual_s"] / runs[1]["mean_actual_s"]
+    total = sum(r["reps"] for r in runs.values())
+    within = sum(r["within_5pct"] for r in runs.values())
+    contacts = sum(r["arm_contacts"] for r in runs.values())
+    return {"objects": list(objects), "ratio_two_over_one": ratio,
+            "ratio_bound_no_zone": runs[2]["no_zone_bound_s"] / runs[1]["no_zone_bound_s"],
+            "within_5pct": within, "trays": total, "arm_contacts": contacts,
+            "met": {"ratio_two_over_one": ratio <= TARGETS["ratio_two_over_one"],
+                    "within_5pct": within == total, "arm_contacts": contacts == 0},
+            "fleets": {str(n): r for n, r in runs.items()}}
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run both fleets, print JSON and a table."""
+    """Run both fleets on each tray, print JSON and a table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None, help="trained model (imfo train)")
     parser.add_argument("--reps", type=int, default=20, help="trays per fleet (default 20)")
     parser.add_argument("--slack", type=float, default=1.15,
                         help="deadline = slack x the fleet's fastest tray (default 1.15)")
     parser.add_argument("--seed", type=int, default=0, help="seeds training and the jitter")
-    parser.add_argument("--objects", default="bowl,cup_1,cup_2", help="the tray's objects")
+    parser.add_argument("--objects", default="3",
+                        help="the tray: 3, 4 (with cup_3), 3,4 (both, one after the other) or "
+                             "a comma list of object names (default 3: bowl,cup_1,cup_2)")
     parser.add_argument("--layout", default="sides", choices=("sides", "ring"),
                         help="fleet layout (robot.fleet_layout; default sides)")
     args = parser.parse_args(argv)
     if args.reps < 1 or not args.slack >= 1.0:
         parser.error(f"--reps {args.reps} / --slack {args.slack}: need reps >= 1, slack >= 1")
-    objects = tuple(args.objects.split(","))
+    try:
+        sets = _object_sets(args.objects)
+    except Exception as exc:  # InputError: one line naming the value
+        parser.error(f"--objects {args.objects!r}: {exc}")
     reproducer, durations = _setup(args.model, args.seed)
-    runs = {n: run_fleet(n, reps=args.reps, slack=args.slack, seed=args.seed,
-                         reproducer=reproducer, durations=durations, objects=objects,
-                         layout=args.layout)
-            for n in (1, 2)}
-    ratio = runs[2]["mean_actual_s"] / runs[1]["mean_actual_s"]
-    total = sum(r["reps"] for r in runs.values())
-    within = sum(r["within_5pct"] for r in runs.values())
-    contacts = sum(r["arm_contacts"] for r in runs.values())
-    bound_ratio = runs[2]["no_zone_bound_s"] / runs[1]["no_zone_bound_s"]
-    out = {"objects": list(objects), "slack": args.slack, "seed": args.seed,
-           "layout": args.layout, "model": str(args.model) if args.model else "small, trained",
-           "ratio_two_over_one": ratio,
-           "ratio_bound_no_zone": bound_ratio, "within_5pct": within, "trays": total,
-           "arm_contacts": contacts, "targets": TARGETS,
-           "met": {"ratio_two_over_one": ratio <= TARGETS["ratio_two_over_one"],
-                   "within_5pct": within == total, "arm_contacts": contacts == 0},
-           "fleets": {str(n): r for n, r in runs.items()}}
+    results = [compare(objects, reps=args.reps, slack=args.slack, seed=args.seed,
+                       reproducer=reproducer, durations=durations, layout=args.layout)
+               for objects in sets]
+    out = {"slack": args.slack, "seed": args.seed, "layout": args.layout,
+           "model": str(args.model) if args.model else "small, trained", "targets": TARGETS}
+    if len(results) == 1:
+        out.update(results[0])
+    else:
+        out["trays_by_objects"] = {str(len(r["objects"])): r for r in results}
     print(json.dumps(out, indent=2))
-    print(f"{'robots':>6} {'fastest s':>9} {'deadline s':>10} {'mean actual s':>13} "
-          f"{'within 5%':>9} {'contacts':>8} {'zone overlaps':>13}  assignment")
-    for n, r in runs.items():
-        print(f"{n:>6} {r['fastest_s']:>9.1f} {r['deadline_s']:>10.1f} {r['mean_actual_s']:>13.1f} "
-              f"{r['within_5pct']:>4}/{r['reps']:<4} {r['arm_contacts']:>8} "
-              f"{r['zone_overlap_steps']:>13}  {r['assignment']}")
-    print(f"two / one robot tray time: {ratio:.3f} (target <= {TARGETS['ratio_two_over_one']}; "
-          f"best any allowed split could do without a zone: {bound_ratio:.3f})")
+    print(f"{'objects':>7} {'robots':>6} {'fastest s':>9} {'deadline s':>10} {'mean actual s':>13} "
+          f"{'within 5%':>9} {'contacts':>8} {'zone overlaps':>13} {'worst place mm':>14} "
+          f"{'worst final mm':>14} {'knocked':>7}  assignment")
+    for res in results:
+        for n, r in res["fleets"].items():
+            print(f"{len(res['objects']):>7} {n:>6} {r['fastest_s']:>9.1f} {r['deadline_s']:>10.1f} "
+                  f"{r['mean_actual_s']:>13.1f} {r['within_5pct']:>4}/{r['reps']:<4} "
+                  f"{r['arm_contacts']:>8} {r['zone_overlap_steps']:>13} "
+                  f"{1000 * r['max_placement_error_m']:>14.1f} "
+                  f"{1000 * r['max_final_error_m']:>14.1f} {r['knocked']:>7}  {r['assignment']}")
+    for res in results:
+        print(f"{len(res['objects'])} objects: two / one robot tray time "
+              f"{res['ratio_two_over_one']:.3f} (target <= {TARGETS['ratio_two_over_one']}; "
+              f"best any allowed split could do without a zone: "
+              f"{res['ratio_bound_no_zone']:.3f})")
     return 0
 
 

@@ -68,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="with --robots > 1: where the arms stand (ring: around the tray, any "
                            "arm any object; sides: r1 opposite r0 across cup_2's slot, the "
                            "faster split, r1 takes cup_2 only; docs/fleet.md; default ring)")
+    tray.add_argument("--objects", type=int, default=3, metavar="N",
+                      help="with --robots > 1: objects on the tray (3, or 4: and cup_3, a copy "
+                           "of cup_2 on a slot of its own; docs/fleet.md; default 3)")
     tray.add_argument("--drop", metavar="ROBOT:K",
                       help="with --robots > 1: ROBOT drops out of the first tray after placing "
                            "K objects; its other objects are reassigned")
@@ -100,6 +103,9 @@ def _run_tray(args: argparse.Namespace) -> int:
 
     if args.layout not in FLEET_LAYOUTS:
         raise InputError(f"--layout {args.layout!r}: need one of {', '.join(FLEET_LAYOUTS)}")
+    if args.objects not in (3, 4) or (args.objects != 3 and args.robots < 2):
+        raise InputError(f"--objects {args.objects}: need 3, or 4 with --robots >= 2 (the "
+                         "one-arm scene has three objects)")
     if args.robots > 1 and (args.displace > 0 or args.realtime):
         raise InputError(f"--robots {args.robots}: --displace and --realtime are one-arm only")
 
@@ -133,12 +139,13 @@ def _run_tray(args: argparse.Namespace) -> int:
     pacer = RealtimePacer(speed=args.realtime_factor) if args.realtime else None
     if args.robots > 1:
         from imfo_runtime.execution.fleet_scenario import run_fleet_scenario
+        from imfo_runtime.robot.fleet_extras import tray_objects
 
         report = run_fleet_scenario(
             reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,
             robots=args.robots, config=config,
             executor_config=ExecutorConfig(duration_policy=args.policy), drop=drop,
-            layout=args.layout)
+            layout=args.layout, objects=tray_objects(args.objects))
     else:
         report = run_tray_scenario(
             reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,

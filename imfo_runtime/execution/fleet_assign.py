@@ -23,7 +23,7 @@ from imfo_runtime.execution.fleet import (
     schedule_fleet,
 )
 
-__all__ = ["SequenceFn", "WorkFn", "assign_objects", "reassign"]
+__all__ = ["SequenceFn", "SequenceRules", "WorkFn", "assign_objects", "reassign"]
 
 
 WorkFn = Callable[[str, tuple[str, ...]], RobotWork]
@@ -33,12 +33,29 @@ WorkFn = Callable[[str, tuple[str, ...]], RobotWork]
 SequenceFn = Callable[[tuple[str, ...]], bool]
 """Whether one robot may handle these objects one after the other (in this order)."""
 
+SequenceRules = SequenceFn | Mapping[str, SequenceFn]
+"""One rule for every robot, or one per robot."""
+
 
 def _best_split(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn,
                 reach: Mapping[str, frozenset[str]] | None, now: float,
                 options: Mapping[str, Any], earliest: float = 0.0,
-                allowed: SequenceFn | None = None):
-    """The split of ``moved`` over ``robots`` whose fastest schedule ends soonest."""
+                allowed: SequenceRules | None = None,
+                orders: Mapping[str, Sequence[str]] | None = None):
+    """The split of ``moved`` over ``robots`` whose fastest schedule ends soonest (each
+    robot's share in its order of ``orders``, default ``moved``'s)."""
+    rank = {r: {o: k for k, o in enumerate((orders or {}).get(r, moved))} for r in robots}
+    for r in robots:
+        missing = [o for o in moved if o not in rank[r]]
+        if missing:
+            raise InputError(f"fleet: field 'orders' value for robot {r!r} lacks {missing}")
+
+    def may(robot: str, objs: tuple[str, ...]) -> bool:
+        if allowed is None:
+            return True
+        rule = allowed.get(robot) if isinstance(allowed, Mapping) else allowed
+        return rule is None or rule(objs)
+
     choices = []
     for name in moved:
         able = [r for r in robots if reach is None or name in reach.get(r, frozenset())]
@@ -48,9 +65,9 @@ def _best_split(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn
         choices.append(able)
     best = None
     for combo in itertools.product(*choices):
-        extra = {r: tuple(o for o, who in zip(moved, combo, strict=True) if who == r)
-                 for r in robots}
-        if allowed is not None and not all(allowed(objs) for objs in extra.values() if objs):
+        extra = {r: tuple(sorted((o for o, who in zip(moved, combo, strict=True) if who == r),
+                                 key=rank[r].__getitem__)) for r in robots}
+        if not all(may(r, objs) for r, objs in extra.items() if objs):
             continue
         work = [_not_before(work_for(r, extra[r]), extra[r], earliest) for r in robots]
         times, _ = schedule_fleet(work, **options)
@@ -84,8 +101,9 @@ def assign_objects(
     zone_free: Mapping[str, float] | None = None,
     exit_share: float = 0.3,
     park_time: float | Mapping[str, float] = 2.0,
-    allowed: SequenceFn | None = None,
+    allowed: SequenceRules | None = None,
     landing: Sequence[str] = (),
+    orders: Mapping[str, Sequence[str]] | None = None,
 ) -> FleetPlan:
     """Give each object to a robot and time everything (module docstring).
 
@@ -95,7 +113,9 @@ def assign_objects(
         work_for: a robot's work when given these objects (durations from its pose).
         deadline, now, zone_free, exit_share, park_time, landing: as :func:`plan_fleet`.
         reach: robot -> the objects it can take (default: every object).
-        allowed: whether a robot can handle a sequence of objects (default: any).
+        allowed: whether a robot can handle a sequence of objects (default: any); one rule,
+            or robot -> its rule.
+        orders: robot -> the order it handles objects in (default ``objects``'s).
 
     Returns:
         The :class:`FleetPlan` of the split whose tray is full soonest.
@@ -108,7 +128,7 @@ def assign_objects(
     options = dict(zone_free=zone_free, exit_share=exit_share, park_time=park_time,
                    landing=tuple(landing))
     extra, work = _best_split(objects, robots, work_for=work_for, reach=reach, now=now,
-                              options=options, allowed=allowed)
+                              options=options, allowed=allowed, orders=orders)
     return plan_fleet(work, deadline=deadline, now=now, assignment=extra, **options)
 
 
@@ -124,8 +144,9 @@ def reassign(
     zone_free: Mapping[str, float] | None = None,
     exit_share: float = 0.3,
     park_time: float | Mapping[str, float] = 2.0,
-    allowed: SequenceFn | None = None,
+    allowed: SequenceRules | None = None,
     landing: Sequence[str] = (),
+    orders: Mapping[str, Sequence[str]] | None = None,
 ) -> FleetPlan:
     """The plan after robot ``failed`` dropped out: ``moved`` (its objects not started) go to
     the survivors, each after a survivor's own objects, where the tray is full soonest.
@@ -138,8 +159,9 @@ def reassign(
         now: tray time of the re-plan.
         earliest: tray time a handed-over object stands at its new robot's station (its reach
             cannot start before).
-        reach, zone_free, exit_share, park_time, allowed: as :func:`assign_objects`
-            (``allowed`` judges the objects handed to one survivor, a batch of their own).
+        reach, zone_free, exit_share, park_time, allowed, orders: as :func:`assign_objects`
+            (``allowed`` judges the objects handed to one survivor, a batch of their own, in
+            its order of ``orders``).
 
     Returns:
         A plan over the survivors; ``handovers`` maps each moved object to its new robot.
@@ -153,7 +175,7 @@ def reassign(
     options = dict(zone_free=zone_free, exit_share=exit_share, park_time=park_time,
                    landing=tuple(landing))
     extra, work = _best_split(tuple(moved), survivors, work_for=work_for, reach=reach, now=now,
-                              options=options, earliest=earliest, allowed=allowed)
+                              options=options, earliest=earliest, allowed=allowed, orders=orders)
     assignment = {r: tuple(plan.assignment.get(r, ())) + extra[r] for r in survivors}
     assignment[failed] = tuple(o for o in plan.assignment.get(failed, ()) if o not in moved)
     handovers = {o: r for r, objs in extra.items() for o in objs}

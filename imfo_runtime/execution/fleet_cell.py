@@ -62,7 +62,13 @@ class ArmCell:
         self.accel_limit = np.asarray(ARM_ACCEL_LIMIT, dtype=float)
         self.continuous = np.zeros(6, dtype=bool)
         self.continuous[list(CONTINUOUS_JOINTS)] = True
-        self.grasp_of_object = dict(GRASP_OF_OBJECT)
+        from imfo_runtime.robot.fleet_extras import object_role
+
+        self.grasp_of_object = {name: GRASP_OF_OBJECT[object_role(name)]
+                                for name in (*GRASP_OF_OBJECT, *fleet.extra)}
+        self.roles: dict[str, str] = {}
+        """Executor name -> the body it means now (``{"cup_2": "cup_3"}``: an extra object runs
+        under its role's name); empty: every name is its own body."""
         self.grip_standoff = float(grip_standoff)
         self.finger_closure = float(finger_closure)
         self.dt = float(fleet.model.opt.timestep)
@@ -108,18 +114,22 @@ class ArmCell:
         """Grip-site orientation in this robot's frame."""
         return self._rotation.T @ self.data.site_xmat[self.indices.grip_site].reshape(3, 3)
 
+    def body_of(self, name: str) -> str:
+        """The body an executor name means now (:attr:`roles`)."""
+        return self.roles.get(name, name)
+
     def object_position(self, name: str) -> Float[np.ndarray, "3"]:
         """An object's body origin in the WORLD frame (the executor compares it with the
-        world's tray slots)."""
-        return self.data.xpos[self.indices.object_bodies[name]].copy()
+        world's tray slots); ``name`` as the executor says it (:attr:`roles`)."""
+        return self.data.xpos[self.indices.object_bodies[self.body_of(name)]].copy()
 
     def object_body(self, name: str) -> int:
-        """Body id of a scene object."""
-        return int(self.indices.object_bodies[name])
+        """Body id of a scene object (``name`` as the executor says it)."""
+        return int(self.indices.object_bodies[self.body_of(name)])
 
     def displace_object(self, name: str, delta: Float[np.ndarray, "3"]) -> None:
         """Move an object by ``delta`` (m, world frame) at once (a bump), at rest."""
-        self.fleet.displace_object(name, delta)
+        self.fleet.displace_object(self.body_of(name), delta)
 
     def tracking_error(self) -> float:
         """Largest |measured - commanded| arm joint angle now (rad)."""
@@ -217,11 +227,11 @@ class ArmCell:
     def grasp_plan(self, name: str, *, grasp_id: int | None = None) -> GraspPlan:
         """The hand pose that grasps ``name`` where it stands now, in this robot's frame."""
         from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
-        from imfo_runtime.robot import grasp_target
+        from imfo_runtime.robot.fleet_extras import fleet_grasp_target
 
         grasp_id = int(self.grasp_of_object[name] if grasp_id is None else grasp_id)
-        target = grasp_target(name, grasp_id, model=self.fleet.model, data=self.data,
-                              standoff=self.grip_standoff)
+        target = fleet_grasp_target(self.fleet.model, self.data, self.body_of(name), grasp_id,
+                                    standoff=self.grip_standoff)
         rotation = self._rotation.T @ target.rotation
         position = self.base.to_robot(target.position)
         pregrasp = position - PREGRASP_BACK * rotation[:, 2] + np.array([0.0, 0.0, PREGRASP_UP])
@@ -235,12 +245,10 @@ class ArmCell:
         turns about the vertical by the change of bearing, seen from THIS robot's base, from
         the object to its slot (the demonstrations' ``place_turn`` for the one-arm robot).
         """
-        from imfo_runtime.robot import TRAY_SLOTS
-
         rotation = self.grip_rotation
         held = self.base.to_robot(self.object_position(name))
         in_hand = rotation.T @ (held - self.grip_position)
-        slot = self.base.to_robot(np.asarray(TRAY_SLOTS[name], dtype=float))
+        slot = self.base.to_robot(self.fleet.slots[self.body_of(name)])
         turn = float(np.arctan2(slot[1], slot[0]) - np.arctan2(held[1], held[0]))
         turn = (turn + np.pi) % (2.0 * np.pi) - np.pi
         c, s = np.cos(turn), np.sin(turn)
@@ -278,26 +286,29 @@ class FleetCell:
         grip_standoff, finger_closure: as ``TraySim``'s.
         sleep: MuJoCo island sleeping for objects at rest (as ``TraySim``).
         rest: robot -> the arm joints it starts from and parks at (default ``HOME_Q``).
+        extra: ``robot.fleet_scene.EXTRA_OBJECTS`` in the model (the tray lengthened, a serving
+            shelf they start on); none: the three-object fleet model.
     """
 
     def __init__(self, bases: Sequence, *, object_spots: dict[str, tuple[float, ...]] | None = None,
                  grip_standoff: float | None = None, finger_closure: float = 1.35,
-                 sleep: bool = True, rest: dict[str, np.ndarray] | None = None) -> None:
+                 sleep: bool = True, rest: dict[str, np.ndarray] | None = None,
+                 extra: Sequence[str] = ()) -> None:
         from imfo_runtime.demos.targets import GRIP_STANDOFF
-        from imfo_runtime.robot import (
-            MOVABLE_OBJECTS,
-            SCENE_OBJECTS,
-            build_fleet_spec,
-            check_bases,
-            check_spots,
-        )
+        from imfo_runtime.robot import MOVABLE_OBJECTS, SCENE_OBJECTS, build_fleet_spec, check_bases
+        from imfo_runtime.robot.fleet_scene import check_extras, check_spots, shelf_spot, tray_slot
 
         self.bases = check_bases(bases)
+        self.extra = check_extras(extra)
         self.object_spots = {name: (*SCENE_OBJECTS[name].position[:2], SCENE_OBJECTS[name].yaw)
                              for name in MOVABLE_OBJECTS}
+        self.object_spots.update({name: shelf_spot(name, self.extra) for name in self.extra})
         self.object_spots.update(check_spots(object_spots))
+        self.slots = {name: tray_slot(name) for name in (*MOVABLE_OBJECTS, *self.extra)}
+        """World tray slot of every object of the model."""
         self._sleep = sleep
-        self.model = self._compile(build_fleet_spec(self.bases, object_spots=self.object_spots))
+        self.model = self._compile(build_fleet_spec(self.bases, object_spots=self.object_spots,
+                                                    extra=self.extra))
         self.data = mujoco.MjData(self.model)
         self._named: dict[str, mujoco.MjModel] = {}
         standoff = float(GRIP_STANDOFF if grip_standoff is None else grip_standoff)
@@ -332,7 +343,7 @@ class FleetCell:
             from imfo_runtime.robot import build_fleet_spec
 
             model = self._compile(build_fleet_spec(self.bases, object_spots=self.object_spots,
-                                                   bare=name))
+                                                   bare=name, extra=self.extra))
             same = (model.ngeom == self.model.ngeom and model.nbody == self.model.nbody
                     and np.array_equal(model.geom_bodyid, self.model.geom_bodyid)
                     and np.array_equal(model.body_parentid, self.model.body_parentid))
@@ -340,6 +351,12 @@ class FleetCell:
                 raise RuntimeError(f"fleet: the bare-named model of {name!r} differs in structure")
             self._named[name] = model
         return self._named[name]
+
+    def serving_spot(self, name: str) -> tuple[float, float, float]:
+        """World (x, y, yaw) of ``name``'s place on the serving shelf (``fleet_extras``)."""
+        from imfo_runtime.robot.fleet_extras import shelf_spot
+
+        return shelf_spot(name, self.extra)
 
     # -- state -------------------------------------------------------------------------------
     def reset(self, *, spots: dict[str, tuple[float, ...]] | None = None,

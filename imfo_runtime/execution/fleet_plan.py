@@ -15,6 +15,10 @@ over the tray) gives the zone back at its estimated exit plus ``exit_margin`` of
 (``StepTimes.zone_exit``). Without ``reference_joints`` every reach and place is a zone step
 (:func:`into_tray`). At run time the release is geometric (the hand out and its planned path
 staying out, :mod:`imfo_runtime.execution.fleet_zones`); the estimate only times the plan.
+
+Extra objects (``robot.fleet_extras``: ``cup_3``) are planned under their role's name and
+named in the plan; objects sharing a station spot are handled far slot first
+(:mod:`imfo_runtime.execution.fleet_serving`, names re-exported here).
 """
 
 from __future__ import annotations
@@ -29,12 +33,17 @@ from imfo_runtime.execution.executor import duration_floors
 from imfo_runtime.execution.feasibility import floored_durations, motion_floor
 from imfo_runtime.execution.fleet import TRAY_ZONE, FleetPlan, RobotWork, StepTimes, assign_objects
 from imfo_runtime.execution.fleet_cell import ArmCell, FleetCell
+from imfo_runtime.execution.fleet_serving import (
+    ServingLine,
+    executor_steps,
+    robot_orders,
+    serving_queue,
+)
 from imfo_runtime.execution.fleet_zones import DEFAULT_ZONE_RADIUS, hand_points
-from imfo_runtime.execution.task import tray_task
 
-__all__ = ["fleet_setup", "in_order", "in_sequence", "into_tray", "park_estimate", "plan_tray",
-           "ready_poses",
-           "robot_work", "tray_spots", "zone_steps"]
+__all__ = ["batch_zones", "executor_steps", "fleet_setup", "in_order", "in_sequence", "into_tray",
+           "park_estimate", "plan_tray", "ready_poses", "robot_orders", "robot_work",
+           "sequence_rules", "serving_queue", "ServingLine", "tray_spots", "zone_steps"]
 
 EXIT_MARGIN = 0.1
 """Share of a leaving step's duration added to its estimated zone exit."""
@@ -113,17 +122,37 @@ def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, duratio
     """
     if not objects:
         return RobotWork(arm.name, (), float(ready_at))
-    steps = tray_task(tuple(objects)).steps
+    task, names = executor_steps(objects)
+    steps = task.steps
     floors = duration_floors(reproducer, steps, arm, config, q_from=q_from)
     remaining = floored_durations(durations.task([s.kind for s in steps]), floors)
     times = []
     zoned = zone_steps(arm, steps, reproducer=reproducer, q_from=q_from)
-    for step, per_speed, (into, exit_share) in zip(steps, remaining, zoned, strict=True):
+    for step, name, per_speed, (into, exit_share) in zip(steps, names, remaining, zoned,
+                                                         strict=True):
         fastest = min(float(t.p) for t in per_speed.values())
         slowest = max(float(t.q) for t in per_speed.values())
-        times.append(StepTimes(step.kind, step.target, per_speed, fastest, slowest,
+        times.append(StepTimes(step.kind, name, per_speed, fastest, slowest,
                                TRAY_ZONE if into else None, float(earliest), float(exit_share)))
     return RobotWork(arm.name, tuple(times), float(ready_at))
+
+
+def batch_zones(plan: FleetPlan, robot: str, steps, names, arm: ArmCell,
+                 reproducer: Any) -> tuple[list[bool], list[float]]:
+    """Per step of a batch (executor steps and the object each acts on): whether it is a zone
+    step and its ``zone_exit``, as the plan has it (the same estimate, :func:`zone_steps`,
+    where the plan does not know the steps).
+
+    Returns:
+        ``(zoned, exits)``, one entry per step each.
+    """
+    planned = {(p.kind, p.target): p for p in plan.steps.get(robot, ())}
+    keys = [(s.kind, n) for s, n in zip(steps, names, strict=True)]
+    if all(k in planned for k in keys):
+        chosen = [planned[k] for k in keys]
+        return [p.zone is not None for p in chosen], [float(p.zone_exit) for p in chosen]
+    estimated = zone_steps(arm, steps, reproducer=reproducer)
+    return [into for into, _ in estimated], [exit_share for _, exit_share in estimated]
 
 
 def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, reproducer: Any,
@@ -131,7 +160,8 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
               robots: Sequence[str] | None = None,
               reach: Mapping[str, frozenset[str]] | None = None,
               landing: Sequence[str] | None = None,
-              contiguous: bool = True) -> FleetPlan:
+              contiguous: bool = True,
+              orders: Mapping[str, Sequence[str]] | None = None) -> FleetPlan:
     """Assign ``objects`` to the fleet's robots (each at its rest pose) and time them for
     ``deadline``.
 
@@ -146,6 +176,8 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             empty: any order; each robot still handles its own objects in ``objects``'s order).
         contiguous: each robot gets an unbroken run of ``objects`` (:func:`in_order`; False:
             any subsequence in ``objects``'s order, :func:`in_sequence`).
+        orders: robot -> the order it handles objects in (default ``objects``'s;
+            :func:`robot_orders`).
 
     Returns:
         The :class:`FleetPlan` (:func:`~imfo_runtime.execution.fleet.assign_objects`).
@@ -160,9 +192,19 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
                                                 or o in reach.get(r, frozenset())] or objects,
                              robots=[r]) for r in robots}
     return assign_objects(tuple(objects), robots, work_for=work_for, deadline=float(deadline),
-                          park_time=park,
-                          allowed=(in_order if contiguous else in_sequence)(objects),
-                          landing=tuple(objects if landing is None else landing), reach=reach)
+                          park_time=park, allowed=sequence_rules(objects, contiguous, orders),
+                          landing=tuple(objects if landing is None else landing), reach=reach,
+                          orders=orders)
+
+
+def sequence_rules(objects: Sequence[str], contiguous: bool,
+                   orders: Mapping[str, Sequence[str]] | None = None):
+    """The sequences each robot may be given: :func:`in_order` (``contiguous``) or
+    :func:`in_sequence` of ``objects``, or with ``orders`` of each robot's order (a dict)."""
+    rule = in_order if contiguous else in_sequence
+    if orders is None:
+        return rule(objects)
+    return {robot: rule(order) for robot, order in orders.items()}
 
 
 def in_order(objects: Sequence[str]) -> Callable[[tuple[str, ...]], bool]:
@@ -203,6 +245,7 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
     (the whole park when the hand never leaves); ``min_time`` without
     ``reproducer.reference_joints``."""
     from imfo_runtime.execution.task import ActionStep
+    from imfo_runtime.robot.fleet_scene import object_role
 
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
@@ -212,7 +255,7 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
     for robot in (robots if robots is not None else list(cell.arms)):
         arm = cell.arms[robot]
         for name in objects:
-            q0 = np.asarray(reference(ActionStep("place", name)), dtype=float)[-1]
+            q0 = np.asarray(reference(ActionStep("place", object_role(name))), dtype=float)[-1]
             delta = arm.rest_q - q0
             delta = np.where(arm.continuous, (delta + np.pi) % (2.0 * np.pi) - np.pi, delta)
             seconds = max(float(min_time), motion_floor(
@@ -235,6 +278,7 @@ def ready_poses(reproducer: Any, reach: Mapping[str, frozenset[str]],
     order), so that their first reach is the demonstration's path instead of a swing from home
     (which crosses the tray). The others keep home. Empty without ``reference_joints``."""
     from imfo_runtime.execution.task import ActionStep
+    from imfo_runtime.robot.fleet_scene import object_role
 
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
@@ -243,21 +287,23 @@ def ready_poses(reproducer: Any, reach: Mapping[str, frozenset[str]],
     for robot, able in reach.items():
         mine = [o for o in objects if o in able]
         if mine and len(mine) < len(objects):
-            out[robot] = np.asarray(reference(ActionStep("reach", mine[0])), dtype=float)[0]
+            out[robot] = np.asarray(reference(ActionStep("reach", object_role(mine[0]))),
+                                    dtype=float)[0]
     return out
 
 
 def tray_spots(cell: FleetCell, assignment: Mapping[str, Sequence[str]]) -> dict[str, tuple]:
-    """World spots of the objects: each at the station of the robot it is assigned to."""
+    """World spots of the objects: each at the station of the robot it is assigned to; one that
+    waits for another's place (:func:`serving_queue`) on the serving shelf."""
     from imfo_runtime.robot import station_spots
 
+    waits = serving_queue(assignment)
     spots = {}
     for robot, objects in assignment.items():
-        station = station_spots(cell.arms[robot].base)
-        spots.update({name: station[name] for name in objects})
+        station = station_spots(cell.arms[robot].base, objects=tuple(objects))
+        spots.update({name: cell.serving_spot(name) if name in waits else station[name]
+                      for name in objects})
     return spots
-
-
 
 
 def fleet_setup(robots: int, layout: str, *, reproducer: Any,
@@ -269,6 +315,10 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
     takes only the objects whose slot it sees where the one-arm robot does
     (``robot.slot_reach``), a side robot rests at the demonstrated start of its reach
     (:func:`ready_poses`), any landing order (each robot keeps ``objects``'s order for its own).
+    With an extra object (``cup_3``) the cell has it (``FleetCell(extra=...)``), a robot takes
+    it only where it sees its slot within ``slot_reach``'s ``displaced`` of its role's (ring:
+    ``r0`` only), and handles objects in its :func:`robot_orders` order (ring: they land in
+    ``r0``'s).
 
     Args:
         robots: how many JACOs.
@@ -280,10 +330,20 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
         ``(cell, options)``; pass ``options`` to :func:`plan_tray` and ``fill_tray``.
     """
     from imfo_runtime.robot import fleet_layout, slot_reach
+    from imfo_runtime.robot.fleet_scene import EXTRA_OBJECTS
 
     bases = fleet_layout(robots, layout)
-    if layout == "ring":
+    extra = tuple(o for o in objects if o in EXTRA_OBJECTS)
+    if layout == "ring" and not extra:
         return FleetCell(bases), {}
-    reach = slot_reach(bases)
-    return (FleetCell(bases, rest=ready_poses(reproducer, reach, objects)),
-            {"reach": reach, "landing": (), "contiguous": False})
+    reach = slot_reach(bases, objects=tuple(objects))
+    if layout == "ring":  # any robot the one-arm scene's objects; an extra one where it fits
+        reach = {r: able | {o for o in objects if o not in extra} for r, able in reach.items()}
+        cell = FleetCell(bases, extra=extra)
+        orders = robot_orders(cell, objects)
+        return cell, {"reach": reach, "orders": orders, "landing": orders[bases[0].name]}
+    cell = FleetCell(bases, rest=ready_poses(reproducer, reach, objects), extra=extra)
+    options = {"reach": reach, "landing": (), "contiguous": False}
+    if extra:
+        options["orders"] = robot_orders(cell, objects)
+    return cell, options

@@ -21,6 +21,7 @@ survivor's deadline handle is moved to its new planned end.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,17 +36,19 @@ from imfo_runtime.execution.feasibility import motion_floor
 from imfo_runtime.execution.fleet import FleetPlan, RobotWork, reassign
 from imfo_runtime.execution.fleet_cell import ArmCell, FleetCell
 from imfo_runtime.execution.fleet_plan import (
+    batch_zones,
     in_order,
     in_sequence,
     into_tray,
     park_estimate,
     plan_tray,
     robot_work,
+    sequence_rules,
     tray_spots,
-    zone_steps,
 )
+from imfo_runtime.execution.fleet_serving import ServingLine, executor_steps
 from imfo_runtime.execution.fleet_zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
-from imfo_runtime.execution.task import Deadline, tray_task
+from imfo_runtime.execution.task import Deadline
 
 __all__ = ["FleetTrayResult", "fill_tray", "in_order", "in_sequence", "into_tray", "park_arm",
            "plan_tray", "robot_work", "tray_spots"]
@@ -112,6 +115,13 @@ class FleetTrayResult:
     contact_episodes: int = 0
     timeline: list[dict[str, Any]] = field(default_factory=list)
     """Per action: robot, kind, target, start, end (tray time) as executed."""
+    served: dict[str, float] = field(default_factory=dict)
+    """Object -> tray time it was handed from the serving shelf to its spot."""
+    placement: dict[str, float] = field(default_factory=dict)
+    """Object -> distance (m) from its own tray slot when its place ended."""
+    final: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Object -> at the tray's end: ``error`` (m from its slot), ``moved`` (m since its place
+    ended: knocked by a later motion), ``tilt`` (rad from upright)."""
 
     @property
     def plan(self) -> FleetPlan:
@@ -119,9 +129,9 @@ class FleetTrayResult:
         return self.plans[-1]
 
     def placement_errors(self) -> dict[str, float]:
-        """Object -> distance (m) from its tray slot where it was set down."""
-        return {k: float(v) for runs in self.results.values() for r in runs
-                for k, v in r.placement_errors.items()}
+        """Object -> distance (m) from its tray slot where it was set down (measured when its
+        place ended; also for a robot that dropped out after it)."""
+        return dict(self.placement)
 
     @property
     def relative_difference(self) -> float:
@@ -142,6 +152,7 @@ class _Robot:
         self.index = 0
         self.batch_start = 0.0
         self.remaining: list[tuple[str, str]] = []  # (kind, target) not yet ended, running first
+        self.steps: tuple[tuple[str, str], ...] = ()  # the batch's (kind, object) per step
         self.dropped = False
         self.done = False
         self.idle = False
@@ -165,6 +176,7 @@ def fill_tray(
     reach: Mapping[str, frozenset[str]] | None = None,
     landing: Sequence[str] | None = None,
     contiguous: bool = True,
+    orders: Mapping[str, Sequence[str]] | None = None,
 ) -> FleetTrayResult:
     """Fill one tray with the fleet in ``cell`` (module docstring).
 
@@ -180,8 +192,14 @@ def fill_tray(
         emit: receives (robot, event) for every executor event.
         plan: a plan to follow instead of :func:`plan_tray`'s.
         reset: put the objects at their stations first (False: they already stand there).
-        reach, landing, contiguous: as :func:`plan_tray`'s (also for a re-plan after a
+        reach, landing, contiguous, orders: as :func:`plan_tray`'s (also for a re-plan after a
             drop-out).
+
+    An object that shares its station spot with one before it (``cup_3`` after ``cup_2``)
+    waits on the serving shelf and is handed to the spot once that one has been placed
+    (:class:`~imfo_runtime.execution.fleet_serving.ServingLine`); its steps run under its role's
+    name (``fleet_serving.executor_steps``), the events and results name it. Placement errors are
+    measured here, each object against its own slot, when its place ends.
 
     Returns:
         A :class:`FleetTrayResult` (tray time = the last object's landing).
@@ -199,9 +217,11 @@ def fill_tray(
     if plan is None:
         plan = plan_tray(cell, objects, deadline=handle.value, reproducer=reproducer,
                          durations=durations, config=config, reach=reach, landing=landing,
-                         contiguous=contiguous)
+                         contiguous=contiguous, orders=orders)
     if reset:
         cell.reset_objects(spots=tray_spots(cell, plan.assignment))
+    serving = ServingLine(cell, plan.assignment)
+    landed: dict[str, np.ndarray] = {}
     t0, told = cell.time, [handle.value]
     park = {r: park_estimate(cell, reproducer, objects, robots=[r]) for r in cell.arms}
     zone = ZoneBoard(centre=cell.object_position("tray")[:2])
@@ -259,13 +279,13 @@ def fill_tray(
         plan_now = result.plan
         ratio = handle.value / plan_now.deadline
         planned = {(p.kind, p.target): p for p in plan_now.steps.get(robot.name, ())}
-        steps = robot.task.steps
-        mine = planned.get((steps[robot.index].kind, steps[robot.index].target))
+        steps = robot.steps
+        mine = planned.get(steps[robot.index])
         if mine is None:
             return
         now = cell.time - t0
-        rest = sum(planned[k].end - planned[k].start for k in
-                   ((s.kind, s.target) for s in steps[robot.index + 1:]) if k in planned)
+        rest = sum(planned[k].end - planned[k].start for k in steps[robot.index + 1:]
+                   if k in planned)
         target = max(ratio * mine.due - now, 1e-3)
         robot.handle.set(max(now - robot.batch_start + target + ratio * rest, 1e-3))
 
@@ -275,7 +295,6 @@ def fill_tray(
         if not moved:
             return
         live = [r for r in robots.values() if not r.dropped]
-        from imfo_runtime.robot import station_spots
 
         def work_for(name: str, extra: tuple[str, ...]) -> RobotWork:
             robot = robots[name]
@@ -288,14 +307,16 @@ def fill_tray(
 
         new = reassign(result.plan, failed=failed.name, moved=moved, work_for=work_for, now=now,
                        earliest=now + handover_time, reach=reach,
-                       allowed=(in_order if contiguous else in_sequence)(objects),
-                       landing=tuple(objects if landing is None else landing), park_time=park)
+                       allowed=sequence_rules(objects, contiguous, orders),
+                       landing=tuple(objects if landing is None else landing), park_time=park,
+                       orders=orders)
         result.plans.append(new)
         zone.set_order(_zone_order(new, holder=zone.holder))
         for name, target in new.handovers.items():
             if name in moved:
                 result.reassigned[name] = target
-                cell.place_object(name, station_spots(cell.arms[target].base)[name])
+                before = [t for _, t in robots[target].remaining] + robots[target].queue
+                serving.wait_for(name, target, before)
                 robots[target].queue.append(name)
                 robots[target].earliest = max(robots[target].earliest, now + handover_time)
         for robot in live:
@@ -332,9 +353,11 @@ def fill_tray(
         batch = tuple(robot.queue)
         robot.queue.clear()
         robot.batch_start = cell.time - t0
-        task = tray_task(batch, task_id=f"tray_{robot.name}_{len(robot.results)}")
-        robot.remaining = [(s.kind, s.target) for s in task.steps]
-        zoned, exits = _batch_zones(result.plan, robot.name, task.steps, arm, reproducer)
+        task, names = executor_steps(batch, task_id=f"tray_{robot.name}_{len(robot.results)}")
+        robot.steps = tuple((s.kind, n) for s, n in zip(task.steps, names, strict=True))
+        robot.remaining = list(robot.steps)
+        zoned, exits = batch_zones(result.plan, robot.name, task.steps, names, arm, reproducer)
+        _ready(arm, task.steps[0], names[0])
         if zoned[0]:  # the batch's first step reaches into the zone already
             while not zone.try_enter(robot.name, cell.time - t0):
                 arm.idle()
@@ -353,15 +376,18 @@ def fill_tray(
                              disturbances=(disturbances or {}).get(robot.name, ()) if first
                              else ())
         batch_no = len(robot.results)
+        measured: dict[str, float] = {}
         while True:
             try:
                 event = next(events)
             except StopIteration as stop:
-                robot.results.append(stop.value)
-                result.results[robot.name].append(stop.value)
-                if not stop.value.success:
+                arm.roles = {}
+                done = dataclasses.replace(stop.value, placement_errors=dict(measured))
+                robot.results.append(done)
+                result.results[robot.name].append(done)
+                if not done.success:
                     result.success = False
-                    result.failure = result.failure or f"{robot.name}: {stop.value.failure}"
+                    result.failure = result.failure or f"{robot.name}: {done.failure}"
                     robot.queue.clear()
                 robot.remaining = []
                 zone.done(robot.name)  # given back once the park has taken the hand out
@@ -369,6 +395,10 @@ def fill_tray(
                 park_arm(arm)
                 robot.parked = True
                 return
+            step_no = getattr(event, "step", None)
+            if isinstance(step_no, int) and 0 <= step_no < len(names) \
+                    and getattr(event, "target", names[step_no]) != names[step_no]:
+                event = dataclasses.replace(event, target=names[step_no])  # cup_3, not cup_2
             if emit is not None:
                 emit(robot.name, event)
             now = cell.time - t0
@@ -376,21 +406,29 @@ def fill_tray(
                 starts.setdefault((robot.name, batch_no, event.step), now)
             if not isinstance(event, ActionEnded):
                 continue
-            step = task.steps[event.step]
+            kind, target = robot.steps[event.step]
             robot.remaining = robot.remaining[1:]
             nxt = event.step + 1
             if zoned[event.step] and exits[event.step] >= 1.0 and nxt < len(zoned) \
                     and not zoned[nxt]:
                 zone.done(robot.name)  # the last step of a zone run: give it back
-            result.timeline.append(dict(robot=robot.name, kind=step.kind, target=step.target,
+            result.timeline.append(dict(robot=robot.name, kind=kind, target=target,
                                         start=starts.get((robot.name, batch_no, event.step), now),
                                         end=now))
-            if step.kind == "place":
-                robot.placed.append(step.target)
-                result.placed[robot.name].append(step.target)
+            if kind == "place":
+                measured[target] = float(np.linalg.norm(
+                    cell.object_position(target)[:2] - cell.slots[target][:2]))
+                result.placement[target] = measured[target]
+                landed[target] = cell.object_position(target)
+                robot.placed.append(target)
+                result.placed[robot.name].append(target)
                 result.actual = max(result.actual, now)
+                failure = serving.after_place(target, now)
+                if failure and result.success:
+                    result.success, result.failure = False, f"{robot.name}: {failure}"
                 if drop.get(robot.name) == len(robot.placed):
                     events.close()
+                    arm.roles = {}
                     robot.dropped = True
                     result.dropped.append(robot.name)
                     replan(robot, now)
@@ -398,6 +436,8 @@ def fill_tray(
                     robot.parked = True
                     zone.drop(robot.name, cell.time - t0)
                     return
+            if nxt < len(task.steps):
+                _ready(arm, task.steps[nxt], names[nxt])
             if nxt < len(zoned) and zoned[nxt] and not zoned[event.step]:
                 while not zone.try_enter(robot.name, cell.time - t0):
                     arm.idle()
@@ -409,6 +449,13 @@ def fill_tray(
             if nxt < len(task.steps):
                 robot.index = nxt
                 steer(robot)
+
+    def _ready(arm: ArmCell, step, name: str) -> None:
+        """Before a step: the executor's name means ``name``'s body; an object still on the
+        serving shelf is waited for, holding the pose."""
+        arm.roles = {} if step.target == name else {step.target: name}
+        while serving.pending(name):
+            arm.idle()
 
     cell.watchers.append(watch)
     for arm in cell.arms.values():
@@ -423,6 +470,13 @@ def fill_tray(
     result.zone = zone.to_dict()
     result.contact_steps = cell.contacts.steps - contacts0[0]
     result.contact_episodes = cell.contacts.episodes - contacts0[1]
+    result.served = dict(serving.served)
+    for name, where in landed.items():
+        z_axis = cell.data.body(name).xmat.reshape(3, 3)[:, 2]
+        result.final[name] = {
+            "error": float(np.linalg.norm(cell.object_position(name)[:2] - cell.slots[name][:2])),
+            "moved": float(np.linalg.norm(cell.object_position(name) - where)),
+            "tilt": float(np.arccos(np.clip(z_axis[2], -1.0, 1.0)))}
     missing = [o for o in objects if not any(o in p for p in result.placed.values())]
     if missing and result.success:
         result.success, result.failure = False, f"not placed: {', '.join(missing)}"
@@ -434,18 +488,6 @@ def _zone_order(plan: FleetPlan, *, holder: str | None = None) -> list[str]:
     (its reservation from its step 0, the running one) holds it already and is left out."""
     return [u.robot for u in sorted(plan.reservations, key=lambda u: (u.start, u.robot))
             if not (u.robot == holder and u.step == 0)]
-
-
-def _batch_zones(plan: FleetPlan, robot: str, steps, arm: ArmCell,
-                 reproducer: Any) -> tuple[list[bool], list[float]]:
-    """Per step of a batch: whether it is a zone step and its ``zone_exit``, as the plan has it
-    (the same estimate, :func:`zone_steps`, where the plan does not know the steps)."""
-    planned = {(p.kind, p.target): p for p in plan.steps.get(robot, ())}
-    if all((s.kind, s.target) in planned for s in steps):
-        chosen = [planned[(s.kind, s.target)] for s in steps]
-        return [p.zone is not None for p in chosen], [float(p.zone_exit) for p in chosen]
-    estimated = zone_steps(arm, steps, reproducer=reproducer)
-    return [into for into, _ in estimated], [exit_share for _, exit_share in estimated]
 
 
 def _robot_due(plan: FleetPlan, robot: str, *, default: float | None = None) -> float:

@@ -78,6 +78,7 @@ def run_fleet_scenario(
     drop: Mapping[int, Mapping[str, int]] | None = None,
     bases: Sequence[Any] | None = None,
     layout: str = "ring",
+    objects: Sequence[str] | None = None,
 ) -> FleetScenarioReport:
     """Fill ``reps`` trays with ``robots`` JACOs for the seeded queue of customers.
 
@@ -92,6 +93,8 @@ def run_fleet_scenario(
         bases: explicit ``robot.RobotBase`` poses (any robot any object; ``layout`` unused).
         layout: ``robot.FLEET_LAYOUTS`` name (``fleet_plan.fleet_setup``); ``sides``: a drop-out's
             objects go only to a robot that sees their slots right.
+        objects: the tray's objects (default ``config.objects``); e.g.
+            ``robot.fleet_extras.tray_objects(4)``: the 4-object tray with ``cup_3``.
 
     Returns:
         A :class:`FleetScenarioReport`.
@@ -108,7 +111,7 @@ def run_fleet_scenario(
     if isinstance(reps, bool) or int(reps) != reps or reps < 1:
         raise InputError(f"reps {reps!r} is not a whole number >= 1")
     reps = int(reps)
-    objects = tuple(config.objects)
+    objects = tuple(config.objects if objects is None else objects)
     if bases is not None:
         cell, options = FleetCell(tuple(bases)), {}
     else:
@@ -163,8 +166,7 @@ def run_fleet_scenario(
 def _record(rep, requested, carried, c_max, result, retries, labels, early_by, dropped,
             failures) -> FleetTrayRecord:
     actions = [a for results in result.results.values() for r in results for a in r.actions]
-    errors = {k: float(v) for results in result.results.values() for r in results
-              for k, v in r.placement_errors.items()}
+    errors = result.placement_errors()
     return FleetTrayRecord(
         rep=rep, requested=float(requested), carried_latency=float(carried),
         initial_deadline=float(c_max), commanded=float(result.deadline),

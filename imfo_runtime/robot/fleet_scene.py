@@ -4,6 +4,9 @@ Base poses (:class:`RobotBase`), the default layouts (:func:`fleet_bases`, :func
 each robot's station and the slots it sees right (:func:`station_spots`, :func:`slot_reach`), the
 fleet model (:func:`build_fleet_spec`), one arm's indices and geoms in it, and the contacts
 between two arms (:func:`arm_arm_contacts`). Re-exported by :mod:`imfo_runtime.robot.scene`.
+
+A fleet model may hold extra objects (``build_fleet_spec(extra=...)``: ``cup_3``, a copy of
+``cup_2`` on a slot of its own, :mod:`imfo_runtime.robot.fleet_extras`, names re-exported here).
 """
 
 from __future__ import annotations
@@ -15,6 +18,18 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.fleet_extras import (
+    EXTRA_OBJECTS,
+    SERVING_SPOT,
+    TRAY_EXTENSION,
+    ExtraObject,
+    add_extras,
+    check_extras,
+    object_role,
+    shelf_spot,
+    tray_objects,
+    tray_slot,
+)
 from imfo_runtime.robot.scene import (
     MOVABLE_OBJECTS,
     SCENE_OBJECTS,
@@ -23,7 +38,11 @@ from imfo_runtime.robot.scene import (
     add_scene,
 )
 
-__all__ = ["ArmContact", "FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "RobotBase", "SIDES_SLOT", "arm_arm_contacts", "arm_geoms", "arm_indices", "build_fleet_spec", "check_bases", "check_spots", "fleet_bases", "fleet_layout", "slot_reach", "station_spots"]
+__all__ = ["EXTRA_OBJECTS", "FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "SERVING_SPOT", "SIDES_SLOT",
+           "TRAY_EXTENSION", "ArmContact", "ExtraObject", "RobotBase", "arm_arm_contacts",
+           "arm_geoms", "arm_indices", "build_fleet_spec", "check_bases", "check_extras",
+           "check_spots", "fleet_bases", "fleet_layout", "object_role", "shelf_spot",
+           "slot_reach", "station_spots", "tray_objects", "tray_slot"]
 
 
 class RobotBase(NamedTuple):
@@ -131,24 +150,39 @@ def fleet_layout(count: int, layout: str = "ring") -> tuple[RobotBase, ...]:
 
 
 def slot_reach(bases: tuple[RobotBase, ...] | list[RobotBase], *,
-               tolerance: float = 0.01) -> dict[str, frozenset[str]]:
+               tolerance: float = 0.01, objects: tuple[str, ...] | list[str] = MOVABLE_OBJECTS,
+               displaced: float = 0.12) -> dict[str, frozenset[str]]:
     """Robot -> the objects whose tray slot it sees within ``tolerance`` (m) of where the one-arm
-    robot sees it (the demonstrated place fits without a change of shape)."""
+    robot sees it (the demonstrated place fits without a change of shape); an extra object
+    (:data:`EXTRA_OBJECTS`) within ``displaced`` (m) of where the one-arm robot sees its role's
+    slot (a displaced place: the reproduction's warp follows a 10 cm displacement, issue 13).
+
+    Args:
+        bases: the fleet's bases.
+        tolerance: for the one-arm scene's objects (m).
+        objects: the objects to judge (default: the one-arm scene's three).
+        displaced: for the extra objects (m).
+    """
     out = {}
     for base in check_bases(bases):
-        out[base.name] = frozenset(
-            name for name in MOVABLE_OBJECTS
-            if np.linalg.norm(base.to_robot(TRAY_SLOTS[name])[:2] - TRAY_SLOTS[name][:2])
-            <= tolerance)
+        able = set()
+        for name in objects:
+            role = object_role(name)
+            seen = base.to_robot(tray_slot(name))[:2] - TRAY_SLOTS[role][:2]
+            if np.linalg.norm(seen) <= (tolerance if name == role else displaced):
+                able.add(name)
+        out[base.name] = frozenset(able)
     return out
 
 
-def station_spots(base: RobotBase) -> dict[str, tuple[float, float, float]]:
+def station_spots(base: RobotBase, *, objects: tuple[str, ...] | list[str] = MOVABLE_OBJECTS
+                  ) -> dict[str, tuple[float, float, float]]:
     """World (x, y, yaw) of each object's spot at ``base``'s station: the one-arm scene's
-    spots carried into this robot's frame (handles toward the robot)."""
+    spots carried into this robot's frame (handles toward the robot); an extra object's is its
+    role's (it is handed there once that spot is free)."""
     spots = {}
-    for name in MOVABLE_OBJECTS:
-        item = SCENE_OBJECTS[name]
+    for name in objects:
+        item = SCENE_OBJECTS[object_role(name)]
         x, y, _ = base.to_world(item.position)
         spots[name] = (float(x), float(y), float(item.yaw + base.yaw))
     return spots
@@ -186,6 +220,7 @@ def build_fleet_spec(
     *,
     object_spots: dict[str, tuple[float, ...]] | None = None,
     bare: str | None = None,
+    extra: tuple[str, ...] | list[str] = (),
 ) -> mujoco.MjSpec:
     """N JACOs (arm + hand + servos, from ``jaco.build_jaco_spec``) on the one tray scene.
 
@@ -201,6 +236,8 @@ def build_fleet_spec(
         bare: the name of one arm whose BODIES keep their one-arm names (``hand/b_finger_1``,
             not ``r1/hand/b_finger_1``); every id is the same as without it, so code that looks
             one arm's links up by their one-arm names (the grasp observer) can use the model.
+        extra: :data:`EXTRA_OBJECTS` to add (the tray lengthened, the serving shelf; they
+            start on the shelf unless ``object_spots`` says otherwise); none: unchanged.
 
     Returns:
         A spec with one keyframe ``home``: every arm at ``HOME_Q``, fingers open, objects at
@@ -209,7 +246,12 @@ def build_fleet_spec(
     from imfo_runtime.robot.jaco import build_jaco_spec
 
     bases = check_bases(bases)
+    extra = check_extras(extra)
     spots = check_spots(object_spots)
+    missing = sorted(set(spots) - set(MOVABLE_OBJECTS) - set(extra))
+    if missing:
+        raise InputError(f"fleet: field 'object_spots' names {missing} not in field 'extra' "
+                         f"value {list(extra)}")
     spec = mujoco.MjSpec()
     spec.modelname = "jaco_fleet"
     # as the one-arm model (jaco.build_jaco_spec): implicit servo damping, 2 ms steps
@@ -219,6 +261,8 @@ def build_fleet_spec(
         frame = spec.worldbody.add_frame(pos=base.position.tolist(), quat=_yaw_quat(base.yaw))
         spec.attach(build_jaco_spec(scene=False), prefix=base.prefix, frame=frame)
     add_scene(spec)
+    if extra:
+        add_extras(spec, extra)
     _widen_table(spec, bases)
     for name, (x, y, yaw) in spots.items():
         spec.body(name).pos = [x, y, 0.0]
@@ -256,12 +300,13 @@ def _strip_body_prefix(spec: mujoco.MjSpec, prefix: str) -> None:
 
 
 def check_spots(object_spots: dict[str, tuple[float, ...]] | None) -> dict[str, tuple]:
-    """Object start spots as ``{name: (x, y, yaw)}`` (a missing yaw is 0); else ``InputError``."""
+    """Object start spots as ``{name: (x, y, yaw)}`` (a missing yaw is 0); else ``InputError``.
+    Names: the movable objects and :data:`EXTRA_OBJECTS`."""
     spots: dict[str, tuple] = {}
     for name, spot in (object_spots or {}).items():
-        if name not in MOVABLE_OBJECTS:
+        if name not in MOVABLE_OBJECTS and name not in EXTRA_OBJECTS:
             raise InputError(f"fleet: field 'object_spots' key {name!r} is not one of "
-                             f"{list(MOVABLE_OBJECTS)}")
+                             f"{list(MOVABLE_OBJECTS) + list(EXTRA_OBJECTS)}")
         try:
             values = np.asarray(spot, dtype=float).reshape(-1)
         except (TypeError, ValueError):
@@ -331,9 +376,18 @@ def arm_indices(model: mujoco.MjModel, prefix: str):
 
 
 def _object_addresses(model: mujoco.MjModel):
+    """``jaco.object_addresses`` plus the extra objects the model has."""
     from imfo_runtime.robot.jaco import object_addresses
 
-    return object_addresses(model)
+    bodies, qpos, qvel = object_addresses(model)
+    for name in EXTRA_OBJECTS:
+        body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if body_id >= 0:
+            joint_id = int(model.body_jntadr[body_id])
+            bodies[name] = body_id
+            qpos[name] = int(model.jnt_qposadr[joint_id])
+            qvel[name] = int(model.jnt_dofadr[joint_id])
+    return bodies, qpos, qvel
 
 
 def arm_geoms(model: mujoco.MjModel, prefix: str) -> frozenset[int]:
