@@ -26,9 +26,11 @@ setup: $(STAMP)
 run: setup
 	$(VENV)/bin/imfo run --out out
 
-## The CI test suite (slow cases excluded; see test-all).
+## The CI test suite (slow cases excluded; see test-all), one worker per core (pytest-xdist;
+## whole files per worker so module fixtures are built once): 378 s on 2 cores vs 765 s in one.
+TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 ## Everything, including slow and browser-driven cases.
 test-all: setup browser-deps
