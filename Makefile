@@ -26,11 +26,11 @@ setup: $(STAMP)
 run: setup
 	$(VENV)/bin/imfo run --out out
 
-## The CI test suite (slow cases excluded; see test-all), one worker per core (pytest-xdist;
-## whole files per worker so module fixtures are built once): 378 s on 2 cores vs 765 s in one.
+## The CI test suite (slow cases excluded; see test-all) in two pytest-xdist workers that steal
+## work from each other: 316 s on 2 cores (whole files per worker 340 s; one process 765 s).
 TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 ## Everything, including slow and browser-driven cases.
 test-all: setup browser-deps
