@@ -46,6 +46,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/planner.py
 	$(PY) bench/gplvm.py
 	$(PY) bench/gplvm_scaling.py
+	$(PY) bench/gplvm_exact_eval.py
 	$(PY) bench/speed_baselines.py
 	$(PY) bench/reproduce.py
 	$(PY) bench/generalisation.py
