@@ -7,6 +7,7 @@
   baselines), all given the training demonstrations and the test's human action only.
 - :mod:`.generalisation`: every method on every held-out case, physical figures per row.
 - :mod:`.checks`: the protocol's pass/fail checks (they fail broken models and baselines).
+- :mod:`.folds`: k-fold and cross-speed rows against any demonstrations file's own robot rows.
 """
 
 from imfo_runtime.learning.evaluation.checks import (
@@ -14,6 +15,15 @@ from imfo_runtime.learning.evaluation.checks import (
     protocol_checks,
     rotated_association,
     shuffled_latents,
+)
+from imfo_runtime.learning.evaluation.folds import (
+    FOLD_SETS,
+    FoldCase,
+    FoldPlan,
+    check_fold_demos,
+    evaluate_folds,
+    format_folds,
+    split_folds,
 )
 from imfo_runtime.learning.evaluation.generalisation import (
     check_training_demos,
@@ -52,6 +62,9 @@ from imfo_runtime.learning.evaluation.table_one import (
 
 __all__ = [
     "DEFAULT_METHOD",
+    "FOLD_SETS",
+    "FoldCase",
+    "FoldPlan",
     "METHOD_NAMES",
     "METRIC_NAMES",
     "SET_NAMES",
@@ -61,9 +74,12 @@ __all__ = [
     "MethodResult",
     "Trajectory",
     "build_heldout_sets",
+    "check_fold_demos",
     "check_training_demos",
     "copied_projection",
+    "evaluate_folds",
     "evaluate_generalisation",
+    "format_folds",
     "format_generalisation",
     "format_speed_recognition",
     "make_method",
@@ -73,6 +89,7 @@ __all__ = [
     "score_trajectory",
     "shuffled_latents",
     "speed_recognition",
+    "split_folds",
     "evaluate_model",
     "format_table",
     "knn_speed_labels",
