@@ -42,10 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.set_defaults(handler=_train)
 
     evaluate = sub.add_parser(
-        "evaluate", help="Table I and the generalisation protocol (held-out sets, baselines)")
-    evaluate.add_argument("--model", type=Path, required=True, help="model file (.npz)")
-    evaluate.add_argument("--seed", type=int, required=True,
-                          help="seeds the novel actions, the held-out sets and the perturbations")
+        "evaluate", help="Table I and the generalisation protocol (held-out sets, baselines); "
+                         "--demos D --folds K: k-fold against D's own robot rows")
+    evaluate.add_argument("--model", type=Path, default=None,
+                          help="model file (.npz; required unless --folds)")
+    evaluate.add_argument("--seed", type=int, default=None,
+                          help="seeds the novel actions, the held-out sets and the perturbations "
+                               "(required unless --folds); with --folds the split and every "
+                               "fold's training (default 0)")
     evaluate.add_argument("--M", type=int, default=50, help="perturbations per action (50)")
     evaluate.add_argument("--shaping", choices=("warp", "blend", "decoder"), default="warp",
                           help="Table I's reproduction: the human's path re-shaped for the "
@@ -71,7 +75,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                                "(default data/demos.npz; checked against the model)")
     evaluate.add_argument("--demos", type=Path, default=None, metavar="HELD_OUT",
                           help="held-out demonstrations (e.g. imported recordings): Table I and "
-                               "the generalisation rows on them instead of the generator's sets")
+                               "the generalisation rows on them instead of the generator's sets; "
+                               "with --folds: the demonstrations to split")
+    evaluate.add_argument("--folds", type=int, default=None, metavar="K",
+                          help="k-fold over the paired actions of --demos (2..actions, or ..spatial "
+                               "groups): each fold trains its own model (no --model), every method "
+                               "reproduces each held-out action (and, for spatial groups, at each "
+                               "twin's duration) scored against the recorded robot rows; only "
+                               "--demos, --methods, --seed, --steps, --workers, --json apply")
+    evaluate.add_argument("--steps", type=int, default=None, metavar="N",
+                          help="with --folds: optimiser steps per GPLVM fit of each fold's model "
+                               "(default the trainer's)")
     evaluate.add_argument("--workers", type=int, default=None, metavar="N",
                           help="threads reproducing side by side (default: one per core, at "
                                "most 2; the figures do not depend on it)")
@@ -144,9 +158,16 @@ def _evaluate(args: argparse.Namespace) -> int:
     from imfo_runtime.learning import evaluate_model, load_model
 
     if args.workers is not None and args.workers < 1:
-        from imfo_runtime.errors import InputError
-
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
+    if args.folds is not None:
+        return _folds(args)
+    for name, value in (("--model", args.model), ("--seed", args.seed)):
+        if value is None:
+            raise InputError(f"evaluate: {name} is required (unless --demos D --folds K, where "
+                             "each fold trains its own model)")
+    if args.steps is not None:
+        raise InputError(f"--steps: value {args.steps} applies only with --folds (the model "
+                         "given is already trained)")
     model = load_model(args.model)
     report: dict = {}
     held_out = None
@@ -181,6 +202,40 @@ def _evaluate(args: argparse.Namespace) -> int:
         _print_report(report)
     failed = [c for c in report.get("checks", []) if not c["passed"]]
     return 1 if args.check and failed else 0
+
+
+def _folds(args: argparse.Namespace) -> int:
+    """``--demos D --folds K``: k-fold and cross-speed rows against D's own robot rows."""
+    if args.demos is None:
+        raise InputError(f"--folds: value {args.folds} needs --demos FILE (the demonstrations "
+                         "to split)")
+    if args.steps is not None and args.steps < 1:
+        raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
+    if args.check:
+        raise InputError("--check: the protocol's checks need the generator's held-out sets "
+                         "(run without --folds)")
+    from imfo_runtime.demos.io import load_demos
+    from imfo_runtime.learning.evaluation import evaluate_folds, format_folds
+
+    demos = load_demos(args.demos)
+    seed = 0 if args.seed is None else args.seed
+    train = {} if args.steps is None else {"num_steps": args.steps}
+
+    def progress(fold: int, folds: int, entry: dict) -> None:
+        print(f"fold {fold + 1}/{folds}: train {entry['train_s']:.1f} s, evaluate "
+              f"{entry['evaluate_s']:.1f} s", file=sys.stderr, flush=True)
+
+    result = evaluate_folds(demos, folds=args.folds, seed=seed, methods=tuple(args.methods),
+                            train=train, workers=args.workers, source=str(args.demos),
+                            progress=progress)
+    if args.json:
+        print(json.dumps({"generalisation": result["rows"],
+                          "folds": {"demos": str(args.demos), "train": train,
+                                    **{k: v for k, v in result.items() if k != "rows"}}},
+                         indent=2))
+    else:
+        print(format_folds(result))
+    return 0
 
 
 def _check_not_training(held_out, train_demos, *, source: str) -> None:
