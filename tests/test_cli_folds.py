@@ -78,6 +78,10 @@ def test_missing_and_misplaced_options_exit_2(grouped_path, tmp_path, capsys):
                              "--steps", "0"], "--steps: value 0 is not an integer >= 1")
     _one_line_error(capsys, ["evaluate", "--demos", str(grouped_path), "--folds", "2",
                              "--check"], "--check: the protocol's checks need the generator's")
+    _one_line_error(capsys, ["evaluate", "--demos", str(grouped_path), "--folds", "2",
+                             "--model", "m.npz"], "--model: value 'm.npz' is not used with --folds")
+    _one_line_error(capsys, ["evaluate", "--model", "m.npz", "--seed", "1", "--steps", "5"],
+                    "--steps: value 5 applies only with --folds")
     _one_line_error(capsys, ["evaluate", "--demos", str(tmp_path / "none.npz"), "--folds", "2"],
                     "none.npz")
 

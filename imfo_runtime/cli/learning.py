@@ -211,6 +211,9 @@ def _folds(args: argparse.Namespace) -> int:
                          "to split)")
     if args.steps is not None and args.steps < 1:
         raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
+    if args.model is not None:
+        raise InputError(f"--model: value '{args.model}' is not used with --folds (each fold "
+                         "trains its own model on the other folds)")
     if args.check:
         raise InputError("--check: the protocol's checks need the generator's held-out sets "
                          "(run without --folds)")
