@@ -585,3 +585,59 @@ def test_files_imported_together_share_one_slow_down(tmp_path, capsys):
     durations = {i: a.duration for i, a in zip(demos.action_ids, demos, strict=True)}
     # the person's own speeds survive: every fast movement stays shorter than its slow twin
     assert all(durations[i] < durations[i + 3] for i in range(3))
+
+
+def test_generate_with_a_teacher_and_triplets_and_info_shows_them(tmp_path, capsys):
+    out = tmp_path / "taught.npz"
+    assert main(["demos", "generate", "--seed", "3", "--per-speed", "1", "--teacher",
+                 "grip_offset", "--triplets", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "teacher grip_offset, 1 spatial actions x 3 speeds" in printed
+    demos = load_demos(out)
+    assert demos.meta["teacher"] == "grip_offset"
+    assert demos.meta["spatial_groups"] == [[0, 1, 2]]
+    assert main(["demos", "info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["teacher"] == "grip_offset" and info["robot_rows"] == "demonstrated"
+    low, high = info["departure_rms_mm"]["range"]
+    assert 15.0 < low <= info["departure_rms_mm"]["set"] <= high < 60.0
+    assert main(["demos", "info", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert (f"teacher: grip_offset; robot grip path from plain retargeting: "
+            f"{info['departure_rms_mm']['set']:.1f} mm RMS") in table
+
+
+def test_info_of_a_default_file_says_retarget_and_about_0_mm(demos_file, capsys):
+    assert main(["demos", "info", str(demos_file), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["teacher"] == "retarget" and info["departure_rms_mm"]["set"] < 0.2
+    assert info["robot_rows"] == "demonstrated" and info["retargeted_actions"] == []
+
+
+def test_info_says_when_robot_rows_were_retargeted(demos_file, tmp_path, capsys):
+    from imfo_runtime.demos import DemoSet, save_demos
+
+    demos = load_demos(demos_file)
+    out = save_demos(DemoSet(demos.actions, {**dict(demos.meta), "retargeted": [0, 1]}),
+                     tmp_path / "imported.npz")
+    assert main(["demos", "info", str(out)]) == 0
+    assert ("robot rows: 2 of 30 action(s) retargeted from a human-only recording"
+            in capsys.readouterr().out)
+    assert main(["demos", "info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["robot_rows"] == "mixed" and info["retargeted_actions"] == [0, 1]
+
+
+def test_unknown_teacher_is_one_line_and_exit_2(tmp_path, capsys):
+    out = tmp_path / "never.npz"
+    assert main(["demos", "generate", "--teacher", "mimic", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--teacher: value 'mimic' is not one of retarget," in err[0]
+    assert not out.exists()
+
+
+def test_cli_teacher_names_are_the_generators():
+    from imfo_runtime.cli.demos import TEACHER_NAMES
+    from imfo_runtime.demos.teachers import TEACHERS
+
+    assert TEACHER_NAMES == TEACHERS

@@ -21,6 +21,10 @@ from typing import Any
 from imfo_runtime.cli.demos_import import add_import_parser
 from imfo_runtime.errors import InputError
 
+# Spelled out here so that `imfo --help` needs no import of the generator (tested equal to
+# imfo_runtime.demos.teachers.TEACHERS).
+TEACHER_NAMES = ("retarget", "approach_above", "wrist_tilt", "trailing", "grip_offset", "combined")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demos`` group to ``sub``."""
@@ -33,6 +37,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--per-speed", type=int, default=10, help="actions per speed class")
     gen.add_argument("--frames", type=int, default=100, help="frames per action")
     gen.add_argument("--figure", type=Path, default=None, help="also write the hand-path PNG")
+    gen.add_argument("--teacher", default=TEACHER_NAMES[0], metavar="NAME",
+                     help="the robot rows' correspondence to the human's hand path: "
+                          f"{', '.join(TEACHER_NAMES)} (default {TEACHER_NAMES[0]}: plain retargeting; "
+                          "docs/teachers.md)")
+    gen.add_argument("--triplets", action="store_true",
+                     help="each spatial action at a high, a normal and a low duration "
+                          "(meta spatial_groups; --per-speed spatial actions)")
     gen.set_defaults(handler=_generate)
 
     info = demos_sub.add_parser("info", help="counts, durations and limit checks of a demos file")
@@ -101,15 +112,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    if args.teacher not in TEACHER_NAMES:
+        raise InputError(f"--teacher: value {args.teacher!r} is not one of {', '.join(TEACHER_NAMES)}")
     from imfo_runtime.demos import generate_demos, save_demos
 
     started = time.perf_counter()
-    demos = generate_demos(seed=args.seed, per_speed=args.per_speed, frames=args.frames)
+    demos = generate_demos(seed=args.seed, per_speed=args.per_speed, frames=args.frames,
+                           teacher=args.teacher, triplets=args.triplets)
     elapsed = time.perf_counter() - started
     path = save_demos(demos, args.out)
     counts = ", ".join(f"{sum(a.speed == s for a in demos)} {s}" for s in ("low", "normal", "high"))
+    extra = "" if args.teacher == TEACHER_NAMES[0] else f", teacher {args.teacher}"
+    if args.triplets:
+        extra += f", {len(demos.meta['spatial_groups'])} spatial actions x 3 speeds"
     print(f"wrote {path}: {len(demos)} actions ({counts}), {path.stat().st_size / 1024:.0f} KiB, "
-          f"generated in {elapsed:.2f} s")
+          f"generated in {elapsed:.2f} s{extra}")
     if args.figure is not None:
         from imfo_runtime.figures_demos import plot_hand_paths
 

@@ -28,8 +28,15 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         speeds under ``ARM_SPEED_LIMIT``), ``max_speed_ratio`` (peak joint speed / limit),
         ``labels_match_durations``, ``overrides``, ``thresholds``, ``schema_version``, ``seed``,
         and ``violations``: one entry per action over a limit, worst first (``action``,
-        ``joint`` "j1".."j6", ``frame``, ``peak_speed_pct`` of the limit, ``angle_ok``).
+        ``joint`` "j1".."j6", ``frame``, ``peak_speed_pct`` of the limit, ``angle_ok``);
+        ``teacher`` (the robot rows' correspondence from the file's meta, "retarget" when it
+        names none), ``departure_rms_mm`` (the robot grip path's RMS from plain retargeting:
+        ``set``, per-action ``range``; :func:`~imfo_runtime.demos.teachers.departure_rms`),
+        ``retargeted_actions`` (ids whose robot rows were made by retargeting a human-only
+        recording, ``meta["retargeted"]``) and ``robot_rows`` ("demonstrated", "retargeted" or
+        "mixed").
     """
+    from imfo_runtime.demos.teachers import DEFAULT_TEACHER, departure_rms
     from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
     frames = sorted({a.frames for a in demos})
@@ -56,6 +63,10 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
     auto = duration_labels(demos)
     mismatched = sorted(a.action_id for a in demos if auto[a.action_id] != a.speed)
     every = [a.duration for a in demos]
+    departure = departure_rms(demos)
+    retargeted = sorted(int(i) for i in demos.meta.get("retargeted", []))
+    robot_rows = ("demonstrated" if not retargeted else
+                  "retargeted" if set(retargeted) >= set(demos.action_ids) else "mixed")
     return {
         "actions": len(demos),
         "frames_per_action": frames[0] if len(frames) == 1 else ([frames[0], frames[-1]] if frames else 0),
@@ -79,6 +90,10 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "schema_version": demos.meta.get("schema_version"),
         "seed": demos.meta.get("seed"),
         "source": demos.meta.get("source"),
+        "teacher": str(demos.meta.get("teacher", DEFAULT_TEACHER)),
+        "departure_rms_mm": {"set": departure["set_mm"], "range": departure["range_mm"]},
+        "retargeted_actions": retargeted,
+        "robot_rows": robot_rows,
     }
 
 
@@ -106,6 +121,16 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(f"limits: {'OK' if summary['limits_ok'] else 'VIOLATED'} (joint angles inside: "
                  f"{'yes' if summary['joint_limits_ok'] else 'no'}; peak joint speed "
                  f"{100 * summary['max_speed_ratio']:.0f}% of the JACO limit)")
+    departure = summary.get("departure_rms_mm")
+    if departure is not None:
+        span = departure["range"]
+        lines.append(f"teacher: {summary['teacher']}; robot grip path from plain retargeting: "
+                     f"{departure['set']:.1f} mm RMS" + (f" (per action {span[0]:.1f}-{span[1]:.1f} mm)"
+                                                         if span else ""))
+    if summary.get("robot_rows") in ("retargeted", "mixed"):
+        count = len(summary["retargeted_actions"])
+        lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "
+                     "human-only recording (no demonstrated robot motion: correspondence none)")
     violations = summary.get("violations", [])
     for entry in violations[:_LISTED_VIOLATIONS]:
         lines.append(format_violation(entry))

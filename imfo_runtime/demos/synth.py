@@ -26,15 +26,20 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.demos.labels import label_speed
-from imfo_runtime.demos.motion import draw_variation, motion_style, shaped_hand_path
+from imfo_runtime.demos.motion import draw_variation, shaped_hand_path
 from imfo_runtime.demos.schema import KINDS, OBJECTS, SCHEMA_VERSION, SPEEDS, Action, DemoSet
 from imfo_runtime.demos.targets import (
     GRASP_OF_OBJECT,
     GRIP_STANDOFF,
     action_endpoints,
-    action_rotations,
     check_target_offset,
     warm_start,
+)
+from imfo_runtime.demos.teachers import (
+    DEFAULT_TEACHER,
+    check_teacher,
+    grasp_rotations,
+    teacher_path,
 )
 from imfo_runtime.errors import InputError
 from imfo_runtime.robot.human import (
@@ -52,6 +57,7 @@ __all__ = [
     "check_joint_path",
     "draw_duration",
     "generate_demos",
+    "peak_accel_ratio",
     "solve_action_joints",
     "synthesize_action",
 ]
@@ -87,13 +93,35 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
                          f"{', '.join(allowed)}")
 
 
+def peak_accel_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
+                     ) -> tuple[float, int]:
+    """Largest |d2q/dt2| / ``ARM_ACCEL_LIMIT`` (second differences on the time grid) and its joint.
+
+    The same rule as the reproduction's check (``learning.reproduction.timing``), here so that
+    the generator (which may not import ``learning``) checks its teachers against it.
+    """
+    from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
+
+    times = np.asarray(times, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.float64)
+    if len(times) < 3:
+        return 0.0, 0
+    speeds = np.diff(joints, axis=0) / np.diff(times)[:, None]
+    middle = 0.5 * (times[2:] - times[:-2])
+    ratios = (np.abs(np.diff(speeds, axis=0)) / middle[:, None]).max(axis=0) / ARM_ACCEL_LIMIT
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint
+
+
 def check_joint_path(
     q: Float[np.ndarray, "T 6"], times: Float[np.ndarray, " T"], *, label: str = "joint path",
-    limit_speed: bool = True,
+    limit_speed: bool = True, limit_accel: bool = False,
 ) -> Float[np.ndarray, "6"]:
     """Check joint angles for limits, jumps (no 2 pi wraps) and speed limits; return peak speeds.
 
-    ``limit_speed=False`` skips the speed limits (the peak speeds are still returned).
+    ``limit_speed=False`` skips the speed limits (the peak speeds are still returned);
+    ``limit_accel=True`` also refuses accelerations above ``ARM_ACCEL_LIMIT``
+    (:func:`peak_accel_ratio`).
 
     Raises:
         InputError: naming the joint, frame and value that break a limit.
@@ -114,6 +142,15 @@ def check_joint_path(
         raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} speed {peak[joint]:.3f} rad/s is "
                          f"above the JACO limit {ARM_SPEED_LIMIT[joint]:.3f} rad/s (duration "
                          f"{times[-1]:.2f} s is too short)")
+    if limit_accel:
+        from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
+
+        ratio, joint = peak_accel_ratio(times, q)
+        if ratio > 1.0:
+            raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} acceleration "
+                             f"{ratio * ARM_ACCEL_LIMIT[joint]:.3f} rad/s^2 is above the limit "
+                             f"{ARM_ACCEL_LIMIT[joint]:.3f} rad/s^2 (duration {times[-1]:.2f} s "
+                             "is too short)")
     return peak
 
 
@@ -127,6 +164,7 @@ def solve_action_joints(
     target_offset: Float[np.ndarray, "3"] | None = None,
     pick_offset: Float[np.ndarray, "3"] | None = None,
     label: str = "joint path",
+    tilt: Float[np.ndarray, "T 3 3"] | None = None,
 ) -> Float[np.ndarray, "T 6"]:
     """The JACO's joints along a grip-site path, by the demonstrations' own IK (module step 4).
 
@@ -141,6 +179,8 @@ def solve_action_joints(
         target_offset: the target's displacement (m) the branch is walked to; None: none.
         pick_offset: a place's pick-up displacement (m) the branch is walked to; None: none.
         label: names the path in errors.
+        tilt: (T, 3, 3) rotations applied on the left of the grasp's hand orientation (a
+            teacher's, :class:`~imfo_runtime.demos.teachers.TeacherPath`); None: none.
 
     Returns:
         (T, 6) joint angles, inside the joint limits and without jumps.
@@ -153,9 +193,9 @@ def solve_action_joints(
 
     grip = np.asarray(grip, dtype=np.float64)
     times = np.asarray(times, dtype=np.float64)
-    duration = float(times[-1] - times[0])
-    turn = minimum_jerk_phase((times - times[0]) / (motion_style(duration).primary_end * duration))
-    rotations = action_rotations(kind, target, grasp_id, turn)
+    rotations = grasp_rotations(kind, target, grasp_id, times)
+    if tilt is not None:  # a teacher's hand held differently: the extra rotation, world frame
+        rotations = np.einsum("tij,tjk->tik", np.asarray(tilt, dtype=np.float64), rotations)
     solved = solve_ik_path(grip, target_rot=rotations,
                            q_init=warm_start(kind, target, grasp_id, grip[0],
                                              target_offset=target_offset,
@@ -191,6 +231,7 @@ def synthesize_action(
     target_offset: Float[np.ndarray, "3"] | None = None,
     pick_offset: Float[np.ndarray, "3"] | None = None,
     check_speed: bool = True,
+    teacher: str = DEFAULT_TEACHER,
 ) -> Action:
     """One synthetic demonstration, HAS and RAS, of ``kind`` on ``target`` lasting ``duration``.
 
@@ -216,6 +257,10 @@ def synthesize_action(
         check_speed: refuse a duration whose joint path is faster than the JACO's speed limits
             (False returns it: the ground truth of a request the JACO cannot do; joint limits,
             jumps and the IK tolerance are still checked).
+        teacher: the correspondence that gives the robot rows from the human's retargeted grip
+            path (:data:`~imfo_runtime.demos.teachers.TEACHERS`; default "retarget", plain
+            retargeting); the HAS does not depend on it. With ``check_speed`` a non-default
+            teacher's joints are also held to ``ARM_ACCEL_LIMIT``.
 
     Returns:
         The validated :class:`Action`.
@@ -228,6 +273,7 @@ def synthesize_action(
 
     _check_choice("kind", kind, KINDS)
     _check_choice("target", target, OBJECTS)
+    check_teacher(teacher, field="synthesize_action: field 'teacher'")
     if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
         raise InputError(f"synthesize_action: field 'frames' value {frames!r} is not an integer >= 2")
     if not isinstance(duration, int | float) or not math.isfinite(duration) or not 1.0 <= duration <= 60.0:
@@ -257,11 +303,13 @@ def synthesize_action(
                             overshoot_up=_OVERSHOOT_UP[kind])
 
     label = f"action {action_id}: field 'ras'"
-    joints = solve_action_joints(kind=kind, target=target, grasp_id=grasp_id, grip=grip,
+    robot = teacher_path(teacher, kind=kind, target=target, grasp_id=grasp_id, grip=grip,
+                         times=times)
+    joints = solve_action_joints(kind=kind, target=target, grasp_id=grasp_id, grip=robot.grip,
                                  times=times, target_offset=offset, pick_offset=picked,
-                                 label=label)
+                                 label=label, tilt=robot.tilt)
     if check_speed:
-        check_joint_path(joints, times, label=label)
+        check_joint_path(joints, times, label=label, limit_accel=teacher != DEFAULT_TEACHER)
 
     hand = grip + HAND_TO_GRIP_OFFSET
     # The demonstrator's own elbow style: an offset plus a slow drift over the movement.
@@ -286,7 +334,8 @@ def draw_duration(rng: np.random.Generator, speed: str) -> float:
             return float(value)
 
 
-def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> DemoSet:
+def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100,
+                   teacher: str = DEFAULT_TEACHER, triplets: bool = False) -> DemoSet:
     """The paper's demonstration set: ``per_speed`` actions per speed class (30 by default).
 
     Every class holds each (kind, object) pair; with 10 per class the extras make kinds and objects
@@ -296,6 +345,13 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> Demo
         seed: master seed (durations and every action's variation derive from it).
         per_speed: actions per speed class (>= 1).
         frames: frames per action (>= 2).
+        teacher: the robot rows' correspondence (:mod:`imfo_runtime.demos.teachers`); a
+            non-default one is recorded as ``meta["teacher"]`` (absent: "retarget").
+        triplets: the paper's "spatially equivalent actions at the three speeds" (Section 4):
+            ``per_speed`` spatial actions (kind, object and synthesis seed; the pairs cycle as
+            :data:`_PAIRS`), each at a high, a normal and a low duration. The ids stay ordered
+            high, normal, low (spatial action j is ids j, per_speed + j, 2 per_speed + j) and
+            ``meta["spatial_groups"]`` lists them: ``[[high id, normal id, low id], ...]``.
 
     Returns:
         The validated :class:`DemoSet`, actions ordered high, normal, low; ids 0 .. 3 per_speed - 1.
@@ -304,17 +360,23 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> Demo
         raise InputError(f"generate_demos: field 'per_speed' value {per_speed!r} is not an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError(f"generate_demos: field 'seed' value {seed!r} is not an integer >= 0")
+    check_teacher(teacher, field="generate_demos: field 'teacher'")
+    if not isinstance(triplets, bool):
+        raise InputError(f"generate_demos: field 'triplets' value {triplets!r} is not True or False")
     master = np.random.SeedSequence([seed, 2024])
     duration_rng = np.random.default_rng(master.spawn(1)[0])
     action_seeds = np.random.default_rng(master.spawn(2)[1]).integers(0, 2**31 - 1, size=3 * per_speed)
     actions = []
     for class_index, speed in enumerate(("high", "normal", "low")):
         for j in range(per_speed):
-            kind, target = _PAIRS[(j + 3 * class_index) % len(_PAIRS)]
             action_id = len(actions)
+            # triplets: spatial action j (its pair and seed) again in every class
+            kind, target = _PAIRS[(j if triplets else j + 3 * class_index) % len(_PAIRS)]
+            action_seed = int(action_seeds[j if triplets else action_id])
             actions.append(synthesize_action(
                 kind=kind, target=target, duration=draw_duration(duration_rng, speed),
-                seed=int(action_seeds[action_id]), frames=frames, action_id=action_id, speed=speed,
+                seed=action_seed, frames=frames, action_id=action_id, speed=speed,
+                teacher=teacher,
             ))
     meta = {
         "schema_version": SCHEMA_VERSION,
@@ -329,4 +391,9 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> Demo
         "arm": {"upper_arm": anthropometric_arm().upper_arm, "forearm": anthropometric_arm().forearm,
                 "shoulder": anthropometric_arm().shoulder.tolist()},
     }
+    # only beside the default: today's files stay byte for byte what they were
+    if teacher != DEFAULT_TEACHER:
+        meta["teacher"] = teacher
+    if triplets:
+        meta["spatial_groups"] = [[j, per_speed + j, 2 * per_speed + j] for j in range(per_speed)]
     return DemoSet(tuple(actions), meta)
