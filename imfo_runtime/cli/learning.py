@@ -72,6 +72,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--demos", type=Path, default=None, metavar="HELD_OUT",
                           help="held-out demonstrations (e.g. imported recordings): Table I and "
                                "the generalisation rows on them instead of the generator's sets")
+    evaluate.add_argument("--teacher", default=None, metavar="NAME",
+                          help="the correspondence the held-out truths follow (default: the "
+                               "model's training teacher; docs/teachers.md)")
     evaluate.add_argument("--workers", type=int, default=None, metavar="N",
                           help="threads reproducing side by side (default: one per core, at "
                                "most 2; the figures do not depend on it)")
@@ -147,7 +150,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         from imfo_runtime.errors import InputError
 
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
+    from imfo_runtime.demos.teachers import check_teacher
+
+    if args.teacher is not None:  # refused before the model is read
+        check_teacher(args.teacher, field="--teacher")
     model = load_model(args.model)
+    args.teacher = model.teacher if args.teacher is None else args.teacher
     report: dict = {}
     held_out = None
     if args.demos is not None:
@@ -158,7 +166,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not args.no_table:
         report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping,
                                          held_out=None if held_out is None else tuple(held_out),
-                                         workers=args.workers)
+                                         workers=args.workers, teacher=args.teacher)
     if held_out is not None:
         report.update(_held_out_rows(model, held_out, args))
     elif args.sets:
@@ -230,7 +238,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
     check_training_demos(model, train_demos, source=str(args.train_demos))
     heldout = build_heldout_sets(seed=args.seed, sets=tuple(args.sets),
                                  displacements=tuple(args.displacements),
-                                 durations=tuple(args.durations), directions=args.directions)
+                                 durations=tuple(args.durations), directions=args.directions,
+                                 teacher=args.teacher)
     methods = tuple(args.methods)
     if args.check:  # the checks compare with replay and judge the checked method
         methods += tuple(m for m in ("replay", args.check_method) if m not in methods)
@@ -240,7 +249,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
               "dropped": list(heldout.dropped),
               "grid": {"sets": list(args.sets), "displacements_m": list(args.displacements),
                        "durations_s": list(args.durations), "directions": args.directions,
-                       "methods": list(methods), "cases": len(heldout.cases)},
+                       "methods": list(methods), "cases": len(heldout.cases),
+                       "teacher": args.teacher},
               "seconds": result["seconds"],
               "speed_recognition": speed_recognition(model, seed=args.seed, sets=args.speed_sets,
                                                      train_demos=train_demos)}

@@ -1,5 +1,5 @@
-"""demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator, and
-motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
+"""demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator and
+its teachers (the robot rows' correspondence), and motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
 
 from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
 from imfo_runtime.demos.c3d_reader import read_c3d
@@ -64,6 +64,7 @@ from imfo_runtime.demos.synth import (
     check_joint_path,
     draw_duration,
     generate_demos,
+    peak_accel_ratio,
     synthesize_action,
 )
 from imfo_runtime.demos.targets import (
@@ -72,6 +73,15 @@ from imfo_runtime.demos.targets import (
     action_endpoints,
     grasp_site,
     place_pose,
+)
+from imfo_runtime.demos.teachers import (
+    DEFAULT_TEACHER,
+    TEACHERS,
+    TeacherPath,
+    check_teacher,
+    departure_rms,
+    measured_departure,
+    teacher_path,
 )
 
 __all__ = [
@@ -101,6 +111,14 @@ __all__ = [
     "retarget_human_action",
     "segment_actions",
     "write_bvh",
+    "DEFAULT_TEACHER",
+    "TEACHERS",
+    "TeacherPath",
+    "check_teacher",
+    "departure_rms",
+    "measured_departure",
+    "peak_accel_ratio",
+    "teacher_path",
     "CSV_COLUMNS",
     "DEFAULT_THRESHOLDS",
     "DURATION_BANDS",

@@ -12,10 +12,13 @@ Pipeline of one action (all in the robot frame = JACO base frame):
    ``HAND_TO_GRIP_OFFSET`` (the demonstrator holds the JACO's hand); shoulder and elbow from the
    arm model (:func:`imfo_runtime.robot.human.arm_joint_centres`) with seeded postural sway and
    elbow style.
-4. RAS (the kinesthetic-teaching stand-in): IK of the grip path with the hand orientation of the
-   grasp id, each frame warm-started from the one before, the first from the object's IK branch
+4. RAS (the kinesthetic-teaching stand-in): IK of the teacher's grip path
+   (:mod:`imfo_runtime.demos.teachers`; the default ``retarget`` is the human's grip path
+   itself) with the hand orientation of the grasp id (tilted where the teacher says so), each
+   frame warm-started from the one before, the first from the object's IK branch
    (``targets.warm_start``). Checked: every frame within :data:`IK_TOLERANCE`, inside the joint
-   limits, no jump (no 2 pi wrap), joint speeds under ``ARM_SPEED_LIMIT``.
+   limits, no jump (no 2 pi wrap), joint speeds under ``ARM_SPEED_LIMIT`` (and, for a
+   non-default teacher, accelerations under ``ARM_ACCEL_LIMIT``).
 """
 
 from __future__ import annotations
@@ -348,8 +351,9 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100,
         teacher: the robot rows' correspondence (:mod:`imfo_runtime.demos.teachers`); a
             non-default one is recorded as ``meta["teacher"]`` (absent: "retarget").
         triplets: the paper's "spatially equivalent actions at the three speeds" (Section 4):
-            ``per_speed`` spatial actions (kind, object and synthesis seed; the pairs cycle as
-            :data:`_PAIRS`), each at a high, a normal and a low duration. The ids stay ordered
+            ``per_speed`` spatial actions (kind, object and synthesis seed; the (kind, object)
+            pairs in their fixed order, cycling after nine), each at a high, a normal and a low
+            duration. The ids stay ordered
             high, normal, low (spatial action j is ids j, per_speed + j, 2 per_speed + j) and
             ``meta["spatial_groups"]`` lists them: ``[[high id, normal id, low id], ...]``.
 

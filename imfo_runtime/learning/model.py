@@ -172,7 +172,8 @@ class IMFOModel:
         projection: how :func:`~imfo_runtime.learning.reproduction.reproduce` projects a human
             action into HLS.
         hls_loss_history, rls_loss_history: the two fits' objective per step.
-        report: JSON-able training report (trainer, seed, losses, choices); saved.
+        report: JSON-able training report (trainer, seed, losses, choices; the training
+            demonstrations' ``teacher`` and ``spatial_groups`` where they name them); saved.
         timings: wall-clock seconds of the training stages (not saved: a file depends only on
             the demonstrations and the seed, byte for byte).
     """
@@ -202,6 +203,19 @@ class IMFOModel:
             self._banks[frames] = build_trajectory_bank(self.hls_model, self.train_action_ids,
                                                         frames=frames)
         return self._banks[frames]
+
+    @property
+    def teacher(self) -> str:
+        """The training demonstrations' teacher (``meta["teacher"]``, :mod:`imfo_runtime.demos.teachers`):
+        the correspondence held-out truths follow; "retarget" when the demonstrations named none
+        (and for model files written before it was kept)."""
+        return str(self.report.get("teacher", "retarget"))
+
+    @property
+    def spatial_groups(self) -> tuple[tuple[int, ...], ...]:
+        """The training demonstrations' ``meta["spatial_groups"]`` (ids of one spatial action at
+        several speeds); empty when they had none."""
+        return tuple(tuple(int(i) for i in group) for group in self.report.get("spatial_groups", ()))
 
     @property
     def duration_columns(self) -> int:
@@ -429,6 +443,14 @@ def train_imfo(demos: Any, *, seed: int = 0,
         "inverse_sampled_decoder_percent": inverse.sampled_decoder,
         "inverse_rbf_smoothing": inverse.smoothing,
     }
+    # The training demonstrations' teacher and spatial groups, only where the file names them:
+    # a model of default demonstrations keeps today's bytes (no key means "retarget").
+    demos_meta = dict(getattr(demos, "meta", {}) or {})
+    if demos_meta.get("teacher", "retarget") != "retarget":
+        report["teacher"] = str(demos_meta["teacher"])
+    if "spatial_groups" in demos_meta:
+        report["spatial_groups"] = [[int(i) for i in group]
+                                    for group in demos_meta["spatial_groups"]]
     return dataclasses.replace(model, inverse=inverse, report=report, timings=timings)
 
 

@@ -15,7 +15,8 @@ below 2^31 - 1), one per (kind, object):
 
 The ground truth of a case is the generator's JACO execution of the same (kind, object, seed,
 placement) at the requested duration: the demonstrations' own IK along the grip path whose shape
-the generator gives that duration. It is used to score, never given to a method. A truth faster
+the generator gives that duration, departed from by the ``teacher``'s rule (the model's training
+teacher, :mod:`imfo_runtime.demos.teachers`; "retarget": plain retargeting). It is used to score, never given to a method. A truth faster
 than the JACO's speed limits is kept (``check_speed=False``) and flagged: a method should refuse
 it. A placement the JACO cannot reach (IK error above 1 mm) is dropped and reported.
 """
@@ -126,6 +127,7 @@ def build_heldout_sets(
     directions: int = DEFAULT_DIRECTIONS,
     pairs: tuple[tuple[str, str], ...] | None = None,
     frames: int = 100,
+    teacher: str = "retarget",
 ) -> HeldOutSets:
     """The held-out cases of ``sets`` (module docstring), seeded by ``seed``.
 
@@ -137,13 +139,20 @@ def build_heldout_sets(
         directions: horizontal directions per displacement (>= 1).
         pairs: (kind, object) pairs (default all nine).
         frames: frames per action.
+        teacher: the correspondence the truths' robot rows follow (``IMFOModel.teacher``:
+            the model's training teacher); the human actions do not depend on it.
 
     Returns:
         :class:`HeldOutSets`, cases in the order set, action, displacement, direction, duration.
+
+    Raises:
+        InputError: an unknown set, grid value or teacher.
     """
     from imfo_runtime.demos.synth import synthesize_action
+    from imfo_runtime.demos.teachers import check_teacher
     from imfo_runtime.learning.evaluation.table_one import novel_actions
 
+    check_teacher(teacher)
     for name in sets:
         if name not in SET_NAMES:
             raise InputError(f"sets: value {name!r} is not one of {', '.join(SET_NAMES)}")
@@ -160,7 +169,7 @@ def build_heldout_sets(
         try:
             truth = human if duration is None else synthesize_action(
                 kind=kind, target=target, duration=duration, seed=entry["seed"], frames=frames,
-                target_offset=offset, check_speed=False)
+                target_offset=offset, check_speed=False, teacher=teacher)
         except InputError as exc:
             dropped.append({"set": set_name, "kind": kind, "target": target,
                             "displacement_m": float(np.linalg.norm(offset)),
@@ -171,7 +180,7 @@ def build_heldout_sets(
                                  truth, _peak_ratio(truth)))
 
     zero = np.zeros(3)
-    for entry in novel_actions(seed=seed, pairs=pairs, frames=frames):
+    for entry in novel_actions(seed=seed, pairs=pairs, frames=frames, teacher=teacher):
         if "same" in sets:
             for speed in ("low", "normal", "high"):
                 make(entry, entry[speed], set_name="same", direction=-1, offset=zero,
@@ -189,7 +198,7 @@ def build_heldout_sets(
                     human = synthesize_action(kind=entry["kind"], target=entry["target"],
                                               duration=normal.duration, seed=entry["seed"],
                                               frames=frames, target_offset=offset,
-                                              speed="normal")
+                                              speed="normal", teacher=teacher)
                 except InputError as exc:
                     lost = [("displaced", None)] * ("displaced" in sets) + [
                         ("combined", d) for d in durations if "combined" in sets]

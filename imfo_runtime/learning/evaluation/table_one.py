@@ -70,13 +70,15 @@ _SPEEDS = ("low", "normal", "high")
 
 
 def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None,
-                  frames: int = 100) -> list[dict[str, Any]]:
+                  frames: int = 100, teacher: str = "retarget") -> list[dict[str, Any]]:
     """Novel normal-speed actions and their artificial low/high versions.
 
     Args:
         seed: seeds the synthesis seeds and the durations.
         pairs: (kind, object) pairs; default every kind with every object (9 actions).
         frames: frames per action.
+        teacher: the robot rows' correspondence (:data:`~imfo_runtime.demos.teachers.TEACHERS`;
+            the model's training teacher, ``IMFOModel.teacher``); the HAS does not depend on it.
 
     Returns:
         One dict per pair: ``{"kind", "target", "seed", "low": Action, "normal": ..., "high": ...}``.
@@ -96,7 +98,7 @@ def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None
             entry[speed] = synthesize_action(kind=kind, target=target,
                                              duration=draw_duration(duration_rng, speed),
                                              seed=int(synth_seeds[index]), frames=frames,
-                                             action_id=index, speed=speed)
+                                             action_id=index, speed=speed, teacher=teacher)
         result.append(entry)
     return result
 
@@ -224,7 +226,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    knn_k: int = 7, speed_sets: int = 4,
                    shaping: Literal["warp", "blend", "decoder"] = "warp",
                    held_out: Sequence[Action] | None = None,
-                   workers: int | None = None) -> dict[str, Any]:
+                   workers: int | None = None, teacher: str = "retarget") -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
 
     Args:
@@ -246,6 +248,9 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         workers: threads reproducing the perturbed copies side by side (None: one per core,
             at most :data:`~.parallel.MAX_WORKERS`; 1: in this thread). The figures do not
             depend on it.
+        teacher: the novel actions' robot rows' correspondence (the model's training teacher);
+            Table I's metrics use their human side only, so the figures do not depend on it.
+            A non-default one is named in ``details["teacher"]``.
 
     Returns:
         ``{"E_HLS": {"L": {"mean", "std"}, "N": .., "H": ..}, "E_RLS": .., "E_EF": .., "E_t": ..,
@@ -264,7 +269,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     cov_rls = cluster_covariances(model.rls, model.train_speeds)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
     if held_out is None:
-        actions = novel_actions(seed=seed, pairs=pairs, frames=frames)
+        actions = novel_actions(seed=seed, pairs=pairs, frames=frames, teacher=teacher)
         items = [(speed, entry[speed]) for entry in actions for speed in _SPEEDS]
     else:
         actions = [{"kind": a.kind, "target": a.target, "seed": None, a.speed: a}
@@ -370,6 +375,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "actions_out_of_reach": unreachable_actions,
         "seconds": time.perf_counter() - started,
     }
+    if teacher != "retarget":  # beside the default only: today's records unchanged
+        record["details"]["teacher"] = teacher
     return record
 
 
