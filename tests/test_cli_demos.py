@@ -641,3 +641,26 @@ def test_cli_teacher_names_are_the_generators():
     from imfo_runtime.demos.teachers import TEACHERS
 
     assert TEACHER_NAMES == TEACHERS
+
+
+def test_merge_and_split_keep_spatial_groups_and_one_teacher(tmp_path, capsys):
+    from imfo_runtime.demos import generate_demos, save_demos
+    from imfo_runtime.demos.schema import DemoSet
+
+    trip = generate_demos(seed=4, per_speed=2, frames=20, triplets=True)  # groups [0,2,4] [1,3,5]
+    plain = generate_demos(seed=5, per_speed=1, frames=20)
+    first = save_demos(trip, tmp_path / "trip.npz")
+    second = save_demos(plain, tmp_path / "plain.npz")
+    merged = tmp_path / "merged.npz"
+    assert main(["demos", "merge", str(second), str(first), "--out", str(merged)]) == 0
+    assert load_demos(merged).meta["spatial_groups"] == [[3, 5, 7], [4, 6, 8]]
+    train, test = tmp_path / "train.npz", tmp_path / "test.npz"
+    assert main(["demos", "split", str(first), "--holdout", "4", "--train", str(train),
+                 "--test", str(test)]) == 0
+    assert load_demos(train).meta["spatial_groups"] == [[0, 2], [1, 3, 5]]
+    assert load_demos(test).meta["spatial_groups"] == []
+    taught = save_demos(DemoSet(plain.actions, {**dict(plain.meta), "teacher": "trailing"}),
+                        tmp_path / "taught.npz")
+    capsys.readouterr()
+    assert main(["demos", "merge", str(second), str(taught), "--out", str(merged)]) == 2
+    assert "field 'teacher' value 'trailing' differs from 'retarget'" in capsys.readouterr().err

@@ -176,8 +176,12 @@ def _id_ranges(mapping: dict[int, int]) -> str:
 def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list[dict[int, int]]]:
     """One set from several: ids renumbered 0.. in order, overrides carried, sources listed.
 
+    ``meta["spatial_groups"]`` (one spatial action at several speeds) are renumbered with the
+    ids; the sets must share one teacher (``meta["teacher"]``, absent: "retarget"), since a
+    model learns one correspondence from a file.
+
     Raises:
-        InputError: the sets differ in schema version, frames per action or thresholds.
+        InputError: the sets differ in schema version, frames per action, thresholds or teacher.
     """
     from imfo_runtime.demos import Action, DemoSet
     from imfo_runtime.demos.labels import thresholds_of
@@ -206,7 +210,12 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
                              f"{limits.high_below:g}/{limits.low_from:g} s differs from "
                              f"{base_limits.high_below:g}/{base_limits.low_from:g} s in "
                              f"'{first_name}' (imfo demos relabel one of them first)")
-    actions, maps, overrides, sources = [], [], {}, []
+        teacher, base_teacher = (d.meta.get("teacher", TEACHER_NAMES[0]) for d in (demos, first))
+        if teacher != base_teacher:
+            raise InputError(f"demos merge: '{name}' field 'teacher' value {teacher!r} differs "
+                             f"from {base_teacher!r} in '{first_name}' (a model learns one "
+                             "correspondence from a file)")
+    actions, maps, overrides, sources, groups = [], [], {}, [], []
     for demos, name in zip(sets, names, strict=True):
         mapping: dict[int, int] = {}
         for action in demos:
@@ -218,12 +227,17 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
             if int(old) in mapping:
                 overrides[str(mapping[int(old)])] = speed
         maps.append(mapping)
+        groups.extend([mapping[int(i)] for i in group if int(i) in mapping]
+                      for group in demos.meta.get("spatial_groups", []))
         sources.append({"file": name, "source": demos.meta.get("source"),
                         "seed": demos.meta.get("seed"), "actions": len(demos),
                         "ids": {str(k): v for k, v in mapping.items()}})
     seeds = {demos.meta.get("seed") for demos in sets}
     meta = {**dict(first.meta), "source": "merge", "sources": sources, "overrides": overrides,
             "seed": seeds.pop() if len(seeds) == 1 else None}
+    meta.pop("spatial_groups", None)
+    if any("spatial_groups" in demos.meta for demos in sets):
+        meta["spatial_groups"] = [group for group in groups if len(group) >= 2]
     return DemoSet(tuple(actions), meta), maps
 
 
@@ -265,8 +279,13 @@ def split_demoset(demos: Any, holdout: Sequence[int], *, source: str) -> tuple[A
         ids = {a.action_id for a in chosen}
         overrides = {k: v for k, v in dict(demos.meta.get("overrides", {})).items()
                      if int(k) in ids}
+        extra = {}
+        if "spatial_groups" in demos.meta:  # the groups' members in this part (2 or more)
+            kept = ([int(i) for i in group if int(i) in ids]
+                    for group in demos.meta["spatial_groups"])
+            extra["spatial_groups"] = [group for group in kept if len(group) >= 2]
         parts.append(demos.replace_actions(chosen, overrides=overrides, split={
-            "from": source, "part": part, "holdout": sorted(held)}))
+            "from": source, "part": part, "holdout": sorted(held)}, **extra))
     return parts[0], parts[1]
 
 
