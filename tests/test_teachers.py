@@ -1,4 +1,4 @@
-"""Teachers: the robot rows' correspondence to the human's retargeted hand path (demos/teachers.py)."""
+"""Teachers: the robot rows' correspondence to the human's retargeted hand path."""
 
 from __future__ import annotations
 

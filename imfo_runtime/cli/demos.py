@@ -39,8 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--figure", type=Path, default=None, help="also write the hand-path PNG")
     gen.add_argument("--teacher", default=TEACHER_NAMES[0], metavar="NAME",
                      help="the robot rows' correspondence to the human's hand path: "
-                          f"{', '.join(TEACHER_NAMES)} (default {TEACHER_NAMES[0]}: plain retargeting; "
-                          "docs/teachers.md)")
+                          f"{', '.join(TEACHER_NAMES)} (default {TEACHER_NAMES[0]}: plain "
+                          "retargeting; docs/teachers.md)")
     gen.add_argument("--triplets", action="store_true",
                      help="each spatial action at a high, a normal and a low duration "
                           "(meta spatial_groups; --per-speed spatial actions)")
@@ -113,7 +113,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _generate(args: argparse.Namespace) -> int:
     if args.teacher not in TEACHER_NAMES:
-        raise InputError(f"--teacher: value {args.teacher!r} is not one of {', '.join(TEACHER_NAMES)}")
+        raise InputError(f"--teacher: value {args.teacher!r} is not one of "
+                         f"{', '.join(TEACHER_NAMES)}")
     from imfo_runtime.demos import generate_demos, save_demos
 
     started = time.perf_counter()

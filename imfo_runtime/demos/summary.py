@@ -124,9 +124,9 @@ def format_summary(summary: dict[str, Any]) -> str:
     departure = summary.get("departure_rms_mm")
     if departure is not None:
         span = departure["range"]
+        per_action = f" (per action {span[0]:.1f}-{span[1]:.1f} mm)" if span else ""
         lines.append(f"teacher: {summary['teacher']}; robot grip path from plain retargeting: "
-                     f"{departure['set']:.1f} mm RMS" + (f" (per action {span[0]:.1f}-{span[1]:.1f} mm)"
-                                                         if span else ""))
+                     f"{departure['set']:.1f} mm RMS{per_action}")
     if summary.get("robot_rows") in ("retargeted", "mixed"):
         count = len(summary["retargeted_actions"])
         lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "

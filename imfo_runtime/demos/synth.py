@@ -366,7 +366,8 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100,
         raise InputError(f"generate_demos: field 'seed' value {seed!r} is not an integer >= 0")
     check_teacher(teacher, field="generate_demos: field 'teacher'")
     if not isinstance(triplets, bool):
-        raise InputError(f"generate_demos: field 'triplets' value {triplets!r} is not True or False")
+        raise InputError(f"generate_demos: field 'triplets' value {triplets!r} is not True or "
+                         "False")
     master = np.random.SeedSequence([seed, 2024])
     duration_rng = np.random.default_rng(master.spawn(1)[0])
     action_seeds = np.random.default_rng(master.spawn(2)[1]).integers(0, 2**31 - 1, size=3 * per_speed)

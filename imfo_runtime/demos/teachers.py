@@ -1,4 +1,4 @@
-"""Teachers: how the JACO's motion departs from the human's retargeted hand path (kinesthetic teaching).
+"""Teachers: how the JACO's motion departs from the human's retargeted hand path.
 
 In kinesthetic teaching the person steers the JACO by hand, so the robot's motion is the
 teacher's, not a copy of the person's hand: it departs from plain retargeting (the human wrist

@@ -206,16 +206,21 @@ class IMFOModel:
 
     @property
     def teacher(self) -> str:
-        """The training demonstrations' teacher (``meta["teacher"]``, :mod:`imfo_runtime.demos.teachers`):
-        the correspondence held-out truths follow; "retarget" when the demonstrations named none
-        (and for model files written before it was kept)."""
+        """The training demonstrations' teacher (their ``meta["teacher"]``).
+
+        The correspondence (:mod:`imfo_runtime.demos.teachers`) held-out truths follow;
+        "retarget" when the demonstrations named none (and in files written before it was kept).
+        """
         return str(self.report.get("teacher", "retarget"))
 
     @property
     def spatial_groups(self) -> tuple[tuple[int, ...], ...]:
-        """The training demonstrations' ``meta["spatial_groups"]`` (ids of one spatial action at
-        several speeds); empty when they had none."""
-        return tuple(tuple(int(i) for i in group) for group in self.report.get("spatial_groups", ()))
+        """The training demonstrations' ``meta["spatial_groups"]``; empty when they had none.
+
+        Each group: the action ids of one spatial action at several speeds.
+        """
+        groups = self.report.get("spatial_groups", ())
+        return tuple(tuple(int(i) for i in group) for group in groups)
 
     @property
     def duration_columns(self) -> int:

@@ -16,9 +16,9 @@ below 2^31 - 1), one per (kind, object):
 The ground truth of a case is the generator's JACO execution of the same (kind, object, seed,
 placement) at the requested duration: the demonstrations' own IK along the grip path whose shape
 the generator gives that duration, departed from by the ``teacher``'s rule (the model's training
-teacher, :mod:`imfo_runtime.demos.teachers`; "retarget": plain retargeting). It is used to score, never given to a method. A truth faster
-than the JACO's speed limits is kept (``check_speed=False``) and flagged: a method should refuse
-it. A placement the JACO cannot reach (IK error above 1 mm) is dropped and reported.
+teacher, :mod:`imfo_runtime.demos.teachers`; "retarget": plain retargeting). It is used to
+score, never given to a method. A truth faster than the JACO's speed limits is kept
+(``check_speed=False``) and flagged: a method should refuse it. A placement the JACO cannot reach (IK error above 1 mm) is dropped and reported.
 """
 
 from __future__ import annotations
