@@ -21,6 +21,10 @@ from typing import Any
 from imfo_runtime.cli.demos_import import add_import_parser
 from imfo_runtime.errors import InputError
 
+# Spelled out here so that `imfo --help` needs no import of the generator (tested equal to
+# imfo_runtime.demos.teachers.TEACHERS).
+TEACHER_NAMES = ("retarget", "approach_above", "wrist_tilt", "trailing", "grip_offset", "combined")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demos`` group to ``sub``."""
@@ -33,6 +37,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--per-speed", type=int, default=10, help="actions per speed class")
     gen.add_argument("--frames", type=int, default=100, help="frames per action")
     gen.add_argument("--figure", type=Path, default=None, help="also write the hand-path PNG")
+    gen.add_argument("--teacher", default=TEACHER_NAMES[0], metavar="NAME",
+                     help="the robot rows' correspondence to the human's hand path: "
+                          f"{', '.join(TEACHER_NAMES)} (default {TEACHER_NAMES[0]}: plain "
+                          "retargeting; docs/teachers.md)")
+    gen.add_argument("--triplets", action="store_true",
+                     help="each spatial action at a high, a normal and a low duration "
+                          "(meta spatial_groups; --per-speed spatial actions)")
     gen.set_defaults(handler=_generate)
 
     info = demos_sub.add_parser("info", help="counts, durations and limit checks of a demos file")
@@ -101,15 +112,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    if args.teacher not in TEACHER_NAMES:
+        raise InputError(f"--teacher: value {args.teacher!r} is not one of "
+                         f"{', '.join(TEACHER_NAMES)}")
     from imfo_runtime.demos import generate_demos, save_demos
 
     started = time.perf_counter()
-    demos = generate_demos(seed=args.seed, per_speed=args.per_speed, frames=args.frames)
+    demos = generate_demos(seed=args.seed, per_speed=args.per_speed, frames=args.frames,
+                           teacher=args.teacher, triplets=args.triplets)
     elapsed = time.perf_counter() - started
     path = save_demos(demos, args.out)
     counts = ", ".join(f"{sum(a.speed == s for a in demos)} {s}" for s in ("low", "normal", "high"))
+    extra = "" if args.teacher == TEACHER_NAMES[0] else f", teacher {args.teacher}"
+    if args.triplets:
+        extra += f", {len(demos.meta['spatial_groups'])} spatial actions x 3 speeds"
     print(f"wrote {path}: {len(demos)} actions ({counts}), {path.stat().st_size / 1024:.0f} KiB, "
-          f"generated in {elapsed:.2f} s")
+          f"generated in {elapsed:.2f} s{extra}")
     if args.figure is not None:
         from imfo_runtime.figures_demos import plot_hand_paths
 
@@ -159,8 +177,12 @@ def _id_ranges(mapping: dict[int, int]) -> str:
 def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list[dict[int, int]]]:
     """One set from several: ids renumbered 0.. in order, overrides carried, sources listed.
 
+    ``meta["spatial_groups"]`` (one spatial action at several speeds) are renumbered with the
+    ids; the sets must share one teacher (``meta["teacher"]``, absent: "retarget"), since a
+    model learns one correspondence from a file.
+
     Raises:
-        InputError: the sets differ in schema version, frames per action or thresholds.
+        InputError: the sets differ in schema version, frames per action, thresholds or teacher.
     """
     from imfo_runtime.demos import Action, DemoSet
     from imfo_runtime.demos.labels import thresholds_of
@@ -189,7 +211,12 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
                              f"{limits.high_below:g}/{limits.low_from:g} s differs from "
                              f"{base_limits.high_below:g}/{base_limits.low_from:g} s in "
                              f"'{first_name}' (imfo demos relabel one of them first)")
-    actions, maps, overrides, sources = [], [], {}, []
+        teacher, base_teacher = (d.meta.get("teacher", TEACHER_NAMES[0]) for d in (demos, first))
+        if teacher != base_teacher:
+            raise InputError(f"demos merge: '{name}' field 'teacher' value {teacher!r} differs "
+                             f"from {base_teacher!r} in '{first_name}' (a model learns one "
+                             "correspondence from a file)")
+    actions, maps, overrides, sources, groups = [], [], {}, [], []
     for demos, name in zip(sets, names, strict=True):
         mapping: dict[int, int] = {}
         for action in demos:
@@ -201,12 +228,17 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
             if int(old) in mapping:
                 overrides[str(mapping[int(old)])] = speed
         maps.append(mapping)
+        groups.extend([mapping[int(i)] for i in group if int(i) in mapping]
+                      for group in demos.meta.get("spatial_groups", []))
         sources.append({"file": name, "source": demos.meta.get("source"),
                         "seed": demos.meta.get("seed"), "actions": len(demos),
                         "ids": {str(k): v for k, v in mapping.items()}})
     seeds = {demos.meta.get("seed") for demos in sets}
     meta = {**dict(first.meta), "source": "merge", "sources": sources, "overrides": overrides,
             "seed": seeds.pop() if len(seeds) == 1 else None}
+    meta.pop("spatial_groups", None)
+    if any("spatial_groups" in demos.meta for demos in sets):
+        meta["spatial_groups"] = [group for group in groups if len(group) >= 2]
     return DemoSet(tuple(actions), meta), maps
 
 
@@ -248,8 +280,13 @@ def split_demoset(demos: Any, holdout: Sequence[int], *, source: str) -> tuple[A
         ids = {a.action_id for a in chosen}
         overrides = {k: v for k, v in dict(demos.meta.get("overrides", {})).items()
                      if int(k) in ids}
+        extra = {}
+        if "spatial_groups" in demos.meta:  # the groups' members in this part (2 or more)
+            kept = ([int(i) for i in group if int(i) in ids]
+                    for group in demos.meta["spatial_groups"])
+            extra["spatial_groups"] = [group for group in kept if len(group) >= 2]
         parts.append(demos.replace_actions(chosen, overrides=overrides, split={
-            "from": source, "part": part, "holdout": sorted(held)}))
+            "from": source, "part": part, "holdout": sorted(held)}, **extra))
     return parts[0], parts[1]
 
 

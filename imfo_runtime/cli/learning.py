@@ -86,6 +86,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--steps", type=int, default=None, metavar="N",
                           help="with --folds: optimiser steps per GPLVM fit of each fold's model "
                                "(default the trainer's)")
+    evaluate.add_argument("--teacher", default=None, metavar="NAME",
+                          help="the correspondence the held-out truths follow (default: the "
+                               "model's training teacher; docs/teachers.md)")
     evaluate.add_argument("--workers", type=int, default=None, metavar="N",
                           help="threads reproducing side by side (default: one per core, at "
                                "most 2; the figures do not depend on it)")
@@ -159,6 +162,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
+    from imfo_runtime.demos.teachers import check_teacher
+
+    if args.teacher is not None:  # refused before the model is read
+        check_teacher(args.teacher, field="--teacher")
     if args.folds is not None:
         return _folds(args)
     for name, value in (("--model", args.model), ("--seed", args.seed)):
@@ -169,6 +176,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise InputError(f"--steps: value {args.steps} applies only with --folds (the model "
                          "given is already trained)")
     model = load_model(args.model)
+    args.teacher = model.teacher if args.teacher is None else args.teacher
     report: dict = {}
     held_out = None
     if args.demos is not None:
@@ -179,7 +187,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not args.no_table:
         report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping,
                                          held_out=None if held_out is None else tuple(held_out),
-                                         workers=args.workers)
+                                         workers=args.workers, teacher=args.teacher)
     if held_out is not None:
         report.update(_held_out_rows(model, held_out, args))
     elif args.sets:
@@ -288,7 +296,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
     check_training_demos(model, train_demos, source=str(args.train_demos))
     heldout = build_heldout_sets(seed=args.seed, sets=tuple(args.sets),
                                  displacements=tuple(args.displacements),
-                                 durations=tuple(args.durations), directions=args.directions)
+                                 durations=tuple(args.durations), directions=args.directions,
+                                 teacher=args.teacher)
     methods = tuple(args.methods)
     if args.check:  # the checks compare with replay and judge the checked method
         methods += tuple(m for m in ("replay", args.check_method) if m not in methods)
@@ -298,7 +307,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
               "dropped": list(heldout.dropped),
               "grid": {"sets": list(args.sets), "displacements_m": list(args.displacements),
                        "durations_s": list(args.durations), "directions": args.directions,
-                       "methods": list(methods), "cases": len(heldout.cases)},
+                       "methods": list(methods), "cases": len(heldout.cases),
+                       "teacher": args.teacher},
               "seconds": result["seconds"],
               "speed_recognition": speed_recognition(model, seed=args.seed, sets=args.speed_sets,
                                                      train_demos=train_demos)}
