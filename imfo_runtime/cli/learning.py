@@ -15,7 +15,8 @@ from imfo_runtime.errors import InputError
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 _SET_NAMES = ("same", "displaced", "durations", "combined")
-_METHOD_NAMES = ("warp", "blend", "decoder", "replay", "retarget", "dmp", "promp")
+_METHOD_NAMES = ("correspond", "warp", "blend", "decoder", "replay", "retarget", "dmp", "promp",
+                 "residual_linear", "direct_gp")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,9 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--seed", type=int, required=True,
                           help="seeds the novel actions, the held-out sets and the perturbations")
     evaluate.add_argument("--M", type=int, default=50, help="perturbations per action (50)")
-    evaluate.add_argument("--shaping", choices=("warp", "blend", "decoder"), default="warp",
+    evaluate.add_argument("--shaping", choices=("correspond", "warp", "blend", "decoder"),
+                          default="correspond",
                           help="Table I's reproduction: the human's path re-shaped for the "
-                               "speed (warp, default), the recognised demonstrations blended "
+                               "speed plus the departure the pairs teach (correspond, "
+                               "default), re-shaped only (warp), the recognised demonstrations blended "
                                "in log-duration (blend) or the GP decoder (decoder, the "
                                "paper's path)")
     evaluate.add_argument("--sets", nargs="*", choices=_SET_NAMES, default=list(_SET_NAMES),
@@ -77,8 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                "most 2; the figures do not depend on it)")
     evaluate.add_argument("--check", action="store_true",
                           help="exit 1 when a protocol check fails (docs/metrics.md)")
-    evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="warp",
-                          help="the method --check checks (default warp, the default method)")
+    evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="correspond",
+                          help="the method --check checks (default correspond, the default "
+                               "method)")
     evaluate.add_argument("--speed-sets", type=int, default=4,
                           help="sets of 27 held-out actions for the speed recognition (4)")
     evaluate.add_argument("--no-table", action="store_true", help="skip Table I")

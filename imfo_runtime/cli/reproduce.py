@@ -30,8 +30,8 @@ from typing import Any
 from imfo_runtime.errors import InputError
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
-OURS = ("warp", "blend", "decoder")
-BASELINES = ("replay", "retarget", "dmp", "promp")
+OURS = ("correspond", "warp", "blend", "decoder")
+BASELINES = ("replay", "retarget", "dmp", "promp", "residual_linear", "direct_gp")
 _MIN_DURATION, _MAX_DURATION = 1.0, 60.0
 _FASTEST = re.compile(r"fastest feasible duration is ([0-9]+(?:\.[0-9]+)?) s")
 
@@ -49,9 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--action", type=int, required=True, metavar="ID", help="the action's id")
     rep.add_argument("--duration", type=float, required=True, metavar="S",
                      help=f"requested duration (s, {_MIN_DURATION:g}..{_MAX_DURATION:g})")
-    rep.add_argument("--method", choices=(*OURS, *BASELINES), default="warp",
-                     help="warp (default), blend, decoder (ours) or a baseline: replay, "
-                          "retarget, dmp, promp")
+    rep.add_argument("--method", choices=(*OURS, *BASELINES), default="correspond",
+                     help="correspond (default), warp, blend, decoder (ours) or a baseline: "
+                          "replay, retarget, dmp, promp, residual_linear, direct_gp")
     rep.add_argument("--train-demos", type=Path, default=None,
                      help="baselines: the model's training demonstrations (default --demos; "
                           "checked against the model)")
@@ -120,7 +120,9 @@ def _ours(model: Any, action: Any, duration: float, method: str) -> dict[str, An
     grasp = np.asarray(result.grasp, dtype=np.int64)
     return {"refused": False, "times": np.asarray(result.times), "joints":
             np.asarray(result.joints), "grasp": grasp,
-            "peak_speed_ratio": float(result.peak_speed_ratio)}
+            "peak_speed_ratio": float(result.peak_speed_ratio),
+            "correspondence": result.correspondence,
+            "departure_mm": round(float(result.departure_mm), 3)}
 
 
 def _baseline(model: Any, action: Any, duration: float, method: str,
@@ -186,7 +188,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         "fastest_feasible_s": answer.get("fastest_feasible_s"), "end_error_mm": None,
         "path_rms_mm": None, "peak_speed_ratio": None if answer["peak_speed_ratio"] is None
         else round(answer["peak_speed_ratio"], 4), "reason": answer.get("reason", ""),
-        "out": None,
+        "out": None, "correspondence": answer.get("correspondence"),
+        "departure_mm": answer.get("departure_mm"),
     }
     if not answer["refused"]:
         record["frames"] = len(answer["times"])
@@ -213,5 +216,10 @@ def _print(record: dict[str, Any]) -> None:
     print(f"{head}: {record['frames']} frames; end error {record['end_error_mm']:.1f} mm, path "
           f"RMS {record['path_rms_mm']:.1f} mm from the human's retargeted hand path; peak "
           f"joint speed {100 * record['peak_speed_ratio']:.0f}% of the limit")
+    if record["correspondence"] == "learned":
+        print(f"correspondence: learned from the training pairs (the robot departs up to "
+              f"{record['departure_mm']:.1f} mm from the human's path)")
+    elif record["correspondence"] == "none":
+        print("correspondence: none learned (plain retargeting of the human's path)")
     if record["out"]:
         print(f"wrote {record['out']}")

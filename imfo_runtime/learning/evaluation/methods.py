@@ -42,9 +42,10 @@ __all__ = [
     "run_method",
 ]
 
-METHOD_NAMES = ("warp", "blend", "decoder", "replay", "retarget", "dmp", "promp")
+METHOD_NAMES = ("correspond", "warp", "blend", "decoder", "replay", "retarget", "dmp", "promp",
+                "residual_linear", "direct_gp")
 """Every method the protocol knows, ours first."""
-DEFAULT_METHOD = "warp"
+DEFAULT_METHOD = "correspond"
 """The method ``reproduce()`` uses by default (the rows' ``default`` flag)."""
 _FASTEST_ROUNDS = 8
 _RESOLUTION = 0.1
@@ -138,14 +139,16 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
         A callable: :class:`MethodRequest` -> :class:`Trajectory` (no feasibility rule yet).
     """
     check_method_names(name)
-    if name in ("warp", "blend", "decoder"):
+    if name in ("correspond", "warp", "blend", "decoder"):
         if model is None:
             raise InputError(f"methods: {name!r} needs a model")
         return _ours(model, name)
-    from imfo_runtime.learning.evaluation import baselines
+    from imfo_runtime.learning.evaluation import baselines, pair_baselines
 
     factory = {"replay": baselines.replay_method, "retarget": baselines.retarget_method,
-               "dmp": baselines.dmp_method, "promp": baselines.promp_method}[name]
+               "dmp": baselines.dmp_method, "promp": baselines.promp_method,
+               "residual_linear": pair_baselines.residual_linear_method,
+               "direct_gp": pair_baselines.direct_gp_method}[name]
     return factory(train_demos)
 
 

@@ -222,7 +222,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
                    pairs: tuple[tuple[str, str], ...] | None = None,
                    perturbation_rms: float = 0.01, frames: int = 100,
                    knn_k: int = 7, speed_sets: int = 4,
-                   shaping: Literal["warp", "blend", "decoder"] = "warp",
+                   shaping: Literal["correspond", "warp", "blend", "decoder"] = "correspond",
                    held_out: Sequence[Action] | None = None,
                    workers: int | None = None) -> dict[str, Any]:
     """Table I for a model (paper Section 4.1, Eqs. 2-5) plus the speed-separation accuracy.
@@ -241,7 +241,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
             A speed with no action, or one the model has no training cluster of (E_HLS / E_RLS
             need it), gets None cells and a reason in ``record["missing"]``.
         shaping: how :func:`~imfo_runtime.learning.reproduction.reproduce` forms the joints
-            ("warp", the default, "blend" or "decoder", the paper's path; reproduce() refuses
+            ("correspond", the default, "warp", "blend" or "decoder", the paper's path; reproduce() refuses
             others).
         workers: threads reproducing the perturbed copies side by side (None: one per core,
             at most :data:`~.parallel.MAX_WORKERS`; 1: in this thread). The figures do not

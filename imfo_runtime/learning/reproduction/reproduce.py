@@ -56,6 +56,7 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.inverse import inverse_map
+from imfo_runtime.learning.reproduction.correspondence import predict_departure
 from imfo_runtime.learning.reproduction.speed_blend import blend_demonstrations
 from imfo_runtime.learning.reproduction.speed_warp import warp_human_path, warp_joints
 from imfo_runtime.learning.reproduction.timing import (
@@ -83,7 +84,7 @@ __all__ = [
     "shape_duration",
 ]
 
-SHAPINGS = ("warp", "blend", "decoder")
+SHAPINGS = ("correspond", "warp", "blend", "decoder")
 """Where a reproduction's joints come from (see the module docstring)."""
 _HAS_GRASP, _HAS_TIME, _RAS_TIME, _RAS_GRASP = 9, 10, 7, 6
 _JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
@@ -124,6 +125,14 @@ class Reproduction(NamedTuple):
         shape_used: with "warp", False where the recognised demonstrations are different
             movements (not one at several speeds): the human's path is only re-timed.
         peak_accel_ratio: largest joint acceleration over ``ARM_ACCEL_LIMIT`` (<= 1 feasible).
+        departure_mm: with "correspond", the largest learned departure (mm) of the robot's path
+            from the human's speed-shaped retargeted path (what the pairs teach); 0 otherwise.
+        departure_variance: with "correspond", (T,) the departure's variance (m^2): the
+            recognised demonstrations' spread near them, the pairs' mean square far from every
+            demonstration (:mod:`~imfo_runtime.learning.reproduction.correspondence`).
+        correspondence: "learned" where a departure was applied, "none" where none was learned
+            (plain retargeting: an action with no grasp, a target far from every demonstration,
+            or pairs whose robot paths are the human's retargeted ones).
     """
 
     times: np.ndarray
@@ -147,6 +156,9 @@ class Reproduction(NamedTuple):
     path_shift_mm: float = 0.0
     peak_accel_ratio: float = 0.0
     shape_used: bool = True
+    departure_mm: float = 0.0
+    departure_variance: np.ndarray | None = None
+    correspondence: str = "none"
 
 
 def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
@@ -172,8 +184,18 @@ def shape_duration(model: IMFOModel, duration: float) -> float:
 
 
 def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
-                         shaping: str = "warp") -> Reproduction:
-    warp = warp_human_path(model, has, duration=duration) if shaping == "warp" else None
+                         shaping: str = "correspond") -> Reproduction:
+    warp = None
+    departure = None
+    if shaping == "warp":
+        warp = warp_human_path(model, has, duration=duration)
+    elif shaping == "correspond":
+        # the human's own speed shape, then the robot's departure the pairs teach (not the
+        # robot paths' shape, which would count the departure's change with speed twice)
+        warp = warp_human_path(model, has, duration=duration, shape_source="human")
+        departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
+                                      duration=duration, has_grasp=warp.hold_orientation)
+        warp = warp._replace(grip=warp.grip + departure.shift, shift=warp.shift + departure.shift)
     if warp is not None:  # recognition's projection at the nearest speed class: no fourth one
         shaped, hls = warp.hls_duration, warp.hls
     else:
@@ -218,10 +240,14 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     accel, _ = peak_accel_ratio(times, joints)
     # the decoded span is the model's estimate for the shape's duration; the stretch is exact
     decoded_span *= float(duration) / shaped
+    departure_mm = 0.0 if departure is None else \
+        1000.0 * float(np.linalg.norm(departure.shift, axis=1).max())
     return Reproduction(times, joints, grasp, hls, rls, variance, float(duration),
                         float(times[-1] - times[0]), decoded_span, ratio, clipped, raised,
                         model.inverse.method, joints_shape, shaping, blend_actions,
-                        blend_weights, extrapolation, shift_mm, accel, shape_used)
+                        blend_weights, extrapolation, shift_mm, accel, shape_used,
+                        departure_mm, None if departure is None else departure.variance,
+                        "learned" if departure is not None and departure.learned else "none")
 
 
 def _limit_factor(result: Reproduction) -> float:
@@ -232,7 +258,7 @@ def _limit_factor(result: Reproduction) -> float:
 
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
                               start: float, resolution: float = 0.1,
-                              max_rounds: int = 8, shaping: str = "warp") -> float:
+                              max_rounds: int = 8, shaping: str = "correspond") -> float:
     """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
     speed and acceleration limits, searched upward from ``start`` (speeds scale about as
     1 / duration, accelerations as 1 / duration^2), with the
@@ -249,7 +275,8 @@ def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarra
 
 def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"], *,
               duration: float | None = None, check_speed: bool = True,
-              shaping: Literal["warp", "blend", "decoder"] = "warp") -> Reproduction:
+              shaping: Literal["correspond", "warp", "blend", "decoder"] = "correspond"
+              ) -> Reproduction:
     """Reproduce a human action on the JACO at a requested duration (Section 3.3 a-c).
 
     Args:
@@ -259,9 +286,11 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         check_speed: refuse a reproduction faster than the JACO's joint speed or acceleration
             limits (False returns it anyway, with ``peak_speed_ratio`` or ``peak_accel_ratio``
             > 1: for offline evaluation only).
-        shaping: "warp" (default: the human's path re-shaped for the speed), "blend" (the
-            recognised demonstrations blended in log-duration) or "decoder" (the paper's INV_Tr
-            output), see the module docstring.
+        shaping: "correspond" (default: the human's path re-shaped for the speed plus the
+            robot's departure the training pairs teach), "warp" (the human's path re-shaped by
+            the robot demonstrations' speed shape), "blend" (the recognised demonstrations
+            blended in log-duration) or "decoder" (the paper's INV_Tr output), see the module
+            docstring.
 
     Returns:
         The :class:`Reproduction` (times span exactly the requested duration).

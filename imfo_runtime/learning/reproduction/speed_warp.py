@@ -64,6 +64,7 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATION_GAIN",
     "SHAPE_AGREEMENT",
+    "SHAPE_SOURCES",
     "WARP_IK_TOLERANCE",
     "SpeedWarp",
     "chord_frame",
@@ -110,6 +111,7 @@ class SpeedWarp(NamedTuple):
         shape_spread: RMS spread of the recognised demonstrations' chord shapes (chord lengths).
         shape_used: whether the speed shape was applied (``shape_spread`` at most
             :data:`SHAPE_AGREEMENT`); False: the human's path re-timed, ``shift`` zero.
+        rows: (K,) the recognised demonstrations' rows in the demonstration bank.
     """
 
     grip: np.ndarray
@@ -127,6 +129,7 @@ class SpeedWarp(NamedTuple):
     hold_orientation: bool = True
     shape_spread: float = 0.0
     shape_used: bool = True
+    rows: np.ndarray | None = None
 
 
 def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
@@ -185,27 +188,42 @@ def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.nd
     return shape
 
 
-def _bank_paths(model: IMFOModel, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The training actions' grip paths in chord coordinates (A, T, 3), cached per model and T,
-    with the bank's joints (A, T, 6)."""
+SHAPE_SOURCES = ("robot", "human")
+"""Whose grip paths give the speed shape: the recognised demonstrations' robot paths (``warp``)
+or their humans' retargeted paths (``correspond``, which adds the robot's departure itself)."""
+
+
+def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The training actions' grip paths in chord coordinates (A, T, 3), cached per model, T and
+    source (the robot's grip paths or the humans' retargeted ones), with the bank's joints
+    (A, T, 6)."""
+    from imfo_runtime.robot.human import hand_to_grip
     from imfo_runtime.robot.kinematics import grip_path
 
     cached = _PATHS.setdefault(model, {})
-    if frames not in cached:
+    if (frames, source) not in cached:
         bank = demonstration_bank(model, frames=frames)
         joints = np.asarray(bank.ras[:, :, :6])
-        cached[frames] = (np.stack([to_chord(grip_path(q)) for q in joints]), joints)
-    return cached[frames]
+        if source == "robot":
+            paths = [grip_path(q) for q in joints]
+        else:
+            human = model.trajectory_bank(frames).data * np.asarray(model.hls_model.data_std) \
+                + np.asarray(model.hls_model.data_mean)
+            paths = [hand_to_grip(h[:, 6:9]) for h in human]
+        cached[(frames, source)] = (np.stack([to_chord(p) for p in paths]), joints)
+    return cached[(frames, source)]
 
 
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
-                    duration: float) -> SpeedWarp:
+                    duration: float, shape_source: str = "robot") -> SpeedWarp:
     """The human's grip path re-shaped for ``duration`` (module steps 1-4).
 
     Args:
         model: the trained model (its latent spaces recognise the demonstrations).
         has: (T, 11) the human action (its timestamps give its own duration).
         duration: the requested duration (s).
+        shape_source: one of :data:`SHAPE_SOURCES`: whose paths give the speed shape.
 
     Returns:
         The :class:`SpeedWarp`.
@@ -222,7 +240,10 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     if rows.size == 0:
         raise InputError("model: it holds no demonstrated speed class to shape from")
     bank = demonstration_bank(model, frames=frames)
-    shapes, joints = _bank_paths(model, frames)
+    if shape_source not in SHAPE_SOURCES:
+        raise InputError(f"shape_source: value {shape_source!r} is not one of "
+                         f"{', '.join(SHAPE_SOURCES)}")
+    shapes, joints = _bank_paths(model, frames, shape_source)
     durations = bank.durations[rows]
     spread = float(np.sqrt(np.mean(np.sum((shapes[rows] - shapes[rows].mean(axis=0)) ** 2,
                                           axis=-1))))
@@ -241,7 +262,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                      float(np.log(duration) - np.log(clipped)), found.hls[nearest],
                      float(model.durations[nearest][0]),
                      hold_orientation=bool(np.all(has[:, _HAS_GRASP] >= 0)),
-                     shape_spread=spread, shape_used=shape_used)
+                     shape_spread=spread, shape_used=shape_used, rows=rows)
 
 
 def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:

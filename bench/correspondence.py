@@ -1,0 +1,215 @@
+"""The learned correspondence per teacher: every method on the generalisation grid, the folds, cross-speed.
+
+For each teacher (the generator's robot side, ``imfo demos generate --teacher NAME``):
+
+1. the shipped-size set (30 actions, seed 0) with that teacher's robot rows; a model trained on it
+   (``imfo train`` settings, seed ``--train-seed``);
+2. the generalisation grid (``same``, ``displaced``, ``durations``, ``combined``) with the truth
+   made by the same teacher, every method side by side (ours: correspond (default), warp, blend,
+   decoder; baselines: replay, retarget, dmp, promp, residual_linear, direct_gp);
+3. the default on the same model with its training latents shuffled (what the default owes to
+   the latent spaces), cell by cell;
+4. with ``--folds K``: the teacher's triplet set (10 spatial actions x 3 speeds) evaluated by
+   k-fold against its recorded robot rows, and cross-speed (a held-out action reproduced at its
+   twin's duration, scored against the twin's robot rows).
+
+The verdicts are issue 23's: the default lowest (or within 1 mm of the best) in every cell; path
+RMS <= 10 mm on same / displaced and <= 15 mm on durations / combined; end error <= 10 mm; for
+``retarget`` the default within 1 mm of ``warp`` in every cell. Prints the JSON, then a table per
+teacher and a summary.
+
+    .venv/bin/python bench/correspondence.py [--teachers all] [--directions 2] [--folds 5]
+        [--out out/correspondence.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+BEST_MARGIN_MM = 1.0
+PATH_LIMIT_MM = {"same": 10.0, "displaced": 10.0, "durations": 15.0, "combined": 15.0,
+                 "folds": 10.0, "cross_speed": 15.0}
+END_LIMIT_MM = 10.0
+SHUFFLE_LOSS = 0.2
+
+
+def _key(row: dict) -> tuple:
+    return (row["set"], row["displacement_m"], row["duration_s"])
+
+
+def verdicts(rows: list[dict], *, teacher: str, default: str) -> list[dict]:
+    """Issue 23's verdict per cell (module docstring) of one teacher's rows."""
+    cells: dict[tuple, dict[str, dict]] = {}
+    for row in rows:
+        cells.setdefault(_key(row), {})[row["method"]] = row
+    out = []
+    for key, by_method in cells.items():
+        ours = by_method.get(default)
+        if ours is None or ours["path_rms_mm"] is None:
+            out.append({"cell": list(key), "passed": False, "detail": "default refused or absent"})
+            continue
+        others = {m: r["path_rms_mm"] for m, r in by_method.items()
+                  if m != default and r["path_rms_mm"] is not None}
+        best_name = min(others, key=others.get) if others else None
+        best = others[best_name] if best_name else float("inf")
+        record = {"cell": list(key), "default_path_mm": ours["path_rms_mm"],
+                  "default_end_mm": ours["end_error_mm"], "best_other": best_name,
+                  "best_other_path_mm": best if best_name else None}
+        if teacher == "retarget":
+            warp = by_method.get("warp")
+            gap = None if warp is None or warp["path_rms_mm"] is None else \
+                abs(ours["path_rms_mm"] - warp["path_rms_mm"])
+            record["gap_to_warp_mm"] = gap
+            record["passed"] = gap is not None and gap <= BEST_MARGIN_MM
+        else:
+            limit = PATH_LIMIT_MM.get(key[0], 15.0)
+            record["lowest_or_within_1mm"] = ours["path_rms_mm"] <= best + BEST_MARGIN_MM
+            record["path_within_limit"] = ours["path_rms_mm"] <= limit
+            record["end_within_limit"] = (ours["end_error_mm"] or 0.0) <= END_LIMIT_MM
+            record["passed"] = bool(record["lowest_or_within_1mm"] and record["path_within_limit"]
+                                    and record["end_within_limit"])
+        out.append(record)
+    return out
+
+
+def _shuffle_rows(rows: list[dict], shuffled: list[dict], default: str) -> list[dict]:
+    mine = {_key(r): r for r in rows if r["method"] == default}
+    out = []
+    for row in shuffled:
+        ours = mine.get(_key(row))
+        if ours is None or ours["path_rms_mm"] in (None, 0) or row["path_rms_mm"] is None:
+            continue
+        loss = row["path_rms_mm"] / ours["path_rms_mm"] - 1.0
+        out.append({"cell": list(_key(row)), "default_path_mm": ours["path_rms_mm"],
+                    "shuffled_path_mm": row["path_rms_mm"], "loss": loss})
+    return out
+
+
+def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
+    """Every figure of one teacher (module steps 1-4)."""
+    from imfo_runtime.demos.synth import generate_demos
+    from imfo_runtime.learning import train_imfo
+    from imfo_runtime.learning.evaluation import (
+        DEFAULT_METHOD,
+        METHOD_NAMES,
+        evaluate_generalisation,
+        shuffled_latents,
+    )
+    from imfo_runtime.learning.evaluation.heldout import (
+        DEFAULT_DISPLACEMENTS,
+        DEFAULT_DURATIONS,
+        build_heldout_sets,
+    )
+
+    started = time.perf_counter()
+    demos = generate_demos(seed=0, teacher=teacher)
+    tic = time.perf_counter()
+    model = train_imfo(demos, seed=args.train_seed)
+    train_seconds = time.perf_counter() - tic
+    heldout = build_heldout_sets(seed=args.seed, displacements=DEFAULT_DISPLACEMENTS,
+                                 durations=DEFAULT_DURATIONS, directions=args.directions,
+                                 teacher=teacher)
+    methods = tuple(args.methods or METHOD_NAMES)
+    result = evaluate_generalisation(model, list(heldout.cases), train_demos=demos,
+                                     methods=methods)
+    rows = result["rows"]
+    shuffled = evaluate_generalisation(shuffled_latents(model, seed=0), list(heldout.cases),
+                                       train_demos=demos, methods=(DEFAULT_METHOD,))
+    record = {"teacher": teacher, "train_seconds": train_seconds, "cases": len(heldout.cases),
+              "dropped": len(heldout.dropped), "rows": rows,
+              "method_seconds": result["seconds"],
+              "shuffled": _shuffle_rows(rows, shuffled["rows"], DEFAULT_METHOD)}
+    if args.folds:
+        from imfo_runtime.learning.evaluation.folds import evaluate_folds
+
+        triplets = generate_demos(seed=0, teacher=teacher, triplets=True)
+        folds = evaluate_folds(triplets, folds=args.folds, seed=args.seed, methods=methods,
+                               train_settings={"num_steps": args.fold_steps}
+                               if args.fold_steps else None)
+        record["fold_rows"] = folds["rows"]
+        rows = rows + folds["rows"]
+    record["verdicts"] = verdicts(rows, teacher=teacher, default=DEFAULT_METHOD)
+    record["seconds"] = time.perf_counter() - started
+    return record
+
+
+def _table(record: dict, default: str) -> str:
+    from imfo_runtime.learning.evaluation import format_generalisation
+
+    lines = [f"== teacher {record['teacher']} ({record['cases']} cases, model trained in "
+             f"{record['train_seconds']:.0f} s, {record['seconds']:.0f} s in all)",
+             format_generalisation(record["rows"] + record.get("fold_rows", []))]
+    failed = [v for v in record["verdicts"] if not v["passed"]]
+    lines.append(f"verdict: {len(record['verdicts']) - len(failed)}/{len(record['verdicts'])} "
+                 "cells pass")
+    for v in failed:
+        lines.append(f"  FAIL {v['cell']}: {default} {v.get('default_path_mm')} mm path, "
+                     f"{v.get('default_end_mm')} mm end; best other {v.get('best_other')} "
+                     f"{v.get('best_other_path_mm')} mm" +
+                     (f"; gap to warp {v['gap_to_warp_mm']}" if "gap_to_warp_mm" in v else ""))
+    if record["shuffled"]:
+        worst = max(record["shuffled"], key=lambda r: r["loss"])
+        lines.append(f"latents shuffled: largest loss {100 * worst['loss']:+.0f} % path RMS at "
+                     f"{worst['cell']} ({worst['default_path_mm']:.1f} -> "
+                     f"{worst['shuffled_path_mm']:.1f} mm)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from imfo_runtime.demos.teachers import TEACHERS
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--teachers", nargs="+", default=["all"],
+                        help=f"teachers ({', '.join(TEACHERS)}) or all")
+    parser.add_argument("--seed", type=int, default=1, help="held-out sets' seed (1)")
+    parser.add_argument("--train-seed", type=int, default=0, help="training seed (0)")
+    parser.add_argument("--directions", type=int, default=2,
+                        help="displacement directions per cell (2; the protocol's full 8 "
+                             "quadruple the time, the cells are the same)")
+    parser.add_argument("--methods", nargs="+", default=None, help="methods (default all)")
+    parser.add_argument("--folds", type=int, default=0, help="k-fold and cross-speed (0: off)")
+    parser.add_argument("--fold-steps", type=int, default=None,
+                        help="optimiser steps of each fold's model (default imfo train's)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    args = parser.parse_args(argv)
+    teachers = list(TEACHERS) if args.teachers == ["all"] else args.teachers
+    for name in teachers:
+        if name not in TEACHERS:
+            print(f"bench/correspondence.py: --teachers value {name!r} is not one of "
+                  f"{', '.join(TEACHERS)}", file=sys.stderr)
+            return 2
+    from imfo_runtime.learning.evaluation import DEFAULT_METHOD
+
+    records = [run_teacher(name, args) for name in teachers]
+    summary = [{"teacher": r["teacher"],
+                "cells_passed": sum(v["passed"] for v in r["verdicts"]),
+                "cells": len(r["verdicts"]),
+                "largest_shuffle_loss": max((s["loss"] for s in r["shuffled"]), default=None)}
+               for r in records]
+    payload = {"default": DEFAULT_METHOD, "directions": args.directions, "seed": args.seed,
+               "teachers": records, "summary": summary}
+    text = json.dumps(payload, indent=2)
+    if args.out is not None:
+        from imfo_runtime.atomic import atomic_write_text
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.out, text + "\n")
+    print(text)
+    print()
+    for record in records:
+        print(_table(record, DEFAULT_METHOD))
+        print()
+    print("summary: " + "; ".join(
+        f"{s['teacher']} {s['cells_passed']}/{s['cells']} cells"
+        + ("" if s["largest_shuffle_loss"] is None
+           else f", shuffled latents up to {100 * s['largest_shuffle_loss']:+.0f} %")
+        for s in summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""What the pairs teach about human -> robot: the robot's departure from the human's retargeted path.
+
+In kinesthetic teaching (paper Sec. 3.1.1) the JACO's motion is the teacher's, not the human's
+hand path: each training pair holds the human's retargeted grip path ``g_h`` (the wrist less the
+retargeting offset, :func:`~imfo_runtime.robot.human.hand_to_grip`) and the robot's own grip path
+``g_r`` (forward kinematics of its recorded joints). Their difference at equal phase,
+
+    r_a(s) = g_r,a(s) - g_h,a(s),   s = t / D_a in [0, 1],
+
+is the *departure* the pair teaches: where the action is in its course (s), which action and
+object (a), how fast (D_a). This module keeps the departures of the model's training pairs
+(:func:`pair_departures`, from the model's own training rows, cached per model and frame count)
+and predicts the departure of a new human action from the demonstrations recognised for it
+(:func:`predict_departure`):
+
+1. the recognised demonstrations (one per demonstrated speed class, found in the latent spaces:
+   :func:`~imfo_runtime.learning.reproduction.speed_blend.recognise`) give K departures at their
+   durations D_k;
+2. at the requested duration D the departure is their Lagrange blend in ln D (exact for a departure
+   quadratic in ln D through three speeds); beyond the recognised durations the least-squares
+   trend in ln D continues at :data:`DEPARTURE_EXTRAPOLATION_GAIN` of its slope;
+3. the departure is carried in the robot frame (world axes): the held-out targets move by
+   translation, and a departure tied to the object (an approach from above, a grip point on the
+   handle) stays with it;
+4. far from every demonstration the departure fades to zero (plain retargeting): its weight is 1
+   while the human's end point lies within :data:`FADE_START` of the recognised demonstrations'
+   end points, falls as a raised cosine and is 0 beyond :data:`FADE_END`. The reported
+   ``variance`` (m^2, per frame) is ``w * spread^2 + (1 - w) * prior``: the spread of the
+   recognised departures about their blend where the pairs speak, the training departures' mean
+   square where they do not.
+
+A human action with no grasp (an imported movement toward no object, grasp id -1) gets no
+departure: such recordings carry no robot rows of their own (their robot rows were retargeted),
+and a departure learned from other sources' pairs is not theirs (``learned`` False).
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from jaxtyping import Float
+
+from imfo_runtime.learning.reproduction.speed_warp import shape_at_duration
+from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
+
+if TYPE_CHECKING:
+    from imfo_runtime.learning.model import IMFOModel
+
+__all__ = [
+    "DEPARTURE_EXTRAPOLATION_GAIN",
+    "DEPARTURE_NONE_MM",
+    "FADE_END",
+    "FADE_START",
+    "Departure",
+    "PairDepartures",
+    "departure_at_duration",
+    "fade_weight",
+    "pair_departures",
+    "predict_departure",
+]
+
+DEPARTURE_EXTRAPOLATION_GAIN = 1.0
+"""Share of the recognised departures' ln-duration trend continued beyond their durations."""
+FADE_START = 0.25
+"""Distance (m) between the human's end point and the recognised demonstrations' within which
+the learned departure applies in full (the held-out sets move targets by at most 0.2 m)."""
+FADE_END = 0.5
+"""Distance (m) beyond which the learned departure is zero (plain retargeting)."""
+DEPARTURE_NONE_MM = 1.0
+"""A learned departure below this (mm, largest over the frames) is reported as none learned:
+the pairs' robot paths are the human's retargeted paths to within the IK tolerance."""
+_HAS_WRIST = slice(6, 9)
+_RAS_TIME = 7
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class PairDepartures(NamedTuple):
+    """The model's training pairs at equal phase, one row per action (bank order).
+
+    Attributes:
+        departure: (A, T, 3) robot grip path less the human's retargeted grip path (m).
+        human_grip: (A, T, 3) the human's retargeted grip paths (m, robot frame).
+        robot_grip: (A, T, 3) the robot's grip paths (forward kinematics, m).
+        durations: (A,) the robot rows' durations (s).
+        prior_variance: mean squared departure over every frame (m^2): the variance reported
+            where no demonstration speaks.
+    """
+
+    departure: np.ndarray
+    human_grip: np.ndarray
+    robot_grip: np.ndarray
+    durations: np.ndarray
+    prior_variance: float
+
+
+class Departure(NamedTuple):
+    """The predicted departure of a new human action at a requested duration.
+
+    Attributes:
+        shift: (T, 3) the departure to add to the human's (speed-shaped) grip path (m).
+        variance: (T,) its variance (m^2, module step 4).
+        weight: the fade weight in [0, 1] (1: the recognised demonstrations' departure in full).
+        distance_m: the human's end point's distance to the recognised demonstrations' (m).
+        learned: False where no departure is applied or it is below :data:`DEPARTURE_NONE_MM`.
+    """
+
+    shift: np.ndarray
+    variance: np.ndarray
+    weight: float
+    distance_m: float
+    learned: bool
+
+
+def pair_departures(model: IMFOModel, *, frames: int) -> PairDepartures:
+    """The departures of the model's training pairs at ``frames`` phases (cached per model and T).
+
+    Args:
+        model: the trained model (its GPLVMs keep the training rows: HAS and RAS).
+        frames: phases per action.
+
+    Returns:
+        The :class:`PairDepartures`, in the robot trajectory bank's action order.
+    """
+    from imfo_runtime.robot.human import hand_to_grip
+    from imfo_runtime.robot.kinematics import grip_path
+
+    cached = _CACHE.setdefault(model, {})
+    if frames not in cached:
+        ids = np.asarray(model.train_action_ids)
+        human = build_trajectory_bank(model.hls_model, ids, frames=frames).data
+        robot = build_trajectory_bank(model.rls_model, ids, frames=frames).data
+        human = human * np.asarray(model.hls_model.data_std) + np.asarray(model.hls_model.data_mean)
+        robot = robot * np.asarray(model.rls_model.data_std) + np.asarray(model.rls_model.data_mean)
+        human_grip = np.stack([hand_to_grip(h[:, _HAS_WRIST]) for h in human])
+        robot_grip = np.stack([grip_path(r[:, :6]) for r in robot])
+        departure = robot_grip - human_grip
+        durations = robot[:, -1, _RAS_TIME] - robot[:, 0, _RAS_TIME]
+        prior = float(np.mean(np.sum(departure ** 2, axis=-1)))
+        cached[frames] = PairDepartures(departure, human_grip, robot_grip, durations, prior)
+    return cached[frames]
+
+
+def fade_weight(distance_m: float, *, start: float = FADE_START, end: float = FADE_END) -> float:
+    """1 within ``start`` (m), 0 beyond ``end``, a raised cosine between (module step 4)."""
+    if distance_m <= start:
+        return 1.0
+    if distance_m >= end:
+        return 0.0
+    return float(0.5 * (1.0 + np.cos(np.pi * (distance_m - start) / (end - start))))
+
+
+def departure_at_duration(departures: Float[np.ndarray, "K T 3"],
+                          durations: Float[np.ndarray, " K"], duration: float, *,
+                          gain: float = DEPARTURE_EXTRAPOLATION_GAIN) -> Float[np.ndarray, "T 3"]:
+    """The departure at ``duration`` from K departures at their durations (module step 2).
+
+    Inside the durations' range: the Lagrange blend in ln D; beyond: the blend at the nearest end
+    plus ``gain`` times the least-squares slope in ln D times the distance in ln D.
+    """
+    return shape_at_duration(departures, durations, duration, gain=gain)
+
+
+def predict_departure(model: IMFOModel, rows: np.ndarray, *,
+                      human_grip: Float[np.ndarray, "T 3"], duration: float,
+                      has_grasp: bool = True) -> Departure:
+    """The departure of a new human action at ``duration`` (module steps 1-4).
+
+    Args:
+        model: the trained model.
+        rows: (K,) bank rows of the recognised demonstrations (one per speed class).
+        human_grip: (T, 3) the human's retargeted grip path (m).
+        duration: the requested duration (s).
+        has_grasp: False for a human action with no grasp (no departure, module docstring).
+
+    Returns:
+        The :class:`Departure`.
+    """
+    frames = int(np.shape(human_grip)[0])
+    pairs = pair_departures(model, frames=frames)
+    rows = np.asarray(rows, dtype=np.int64)
+    if not has_grasp or rows.size == 0:
+        return Departure(np.zeros((frames, 3)), np.full(frames, pairs.prior_variance), 0.0,
+                         float("inf"), False)
+    ends = pairs.human_grip[rows, -1]
+    distance = float(np.linalg.norm(np.asarray(human_grip)[-1] - ends.mean(axis=0)))
+    weight = fade_weight(distance)
+    blended = departure_at_duration(pairs.departure[rows], pairs.durations[rows], float(duration))
+    spread = np.mean(np.sum((pairs.departure[rows] - blended[None]) ** 2, axis=-1), axis=0)
+    shift = weight * blended
+    variance = weight * spread + (1.0 - weight) * pairs.prior_variance
+    learned = bool(1000.0 * np.max(np.linalg.norm(shift, axis=1)) >= DEPARTURE_NONE_MM)
+    return Departure(shift, variance, weight, distance, learned)

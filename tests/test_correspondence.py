@@ -1,0 +1,127 @@
+"""The learned correspondence (reproduce's default "correspond") and the baselines that learn from pairs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _fixtures_learning import SMALL_MODEL_KWARGS
+
+from imfo_runtime.learning.reproduction.correspondence import (
+    DEPARTURE_NONE_MM,
+    FADE_END,
+    FADE_START,
+    fade_weight,
+    pair_departures,
+    predict_departure,
+)
+
+TAUGHT_TEACHER = "grip_offset"
+
+
+@pytest.fixture(scope="module")
+def taught_demos():
+    """The shipped set's 30 actions with robot rows taught by a teacher that is not retargeting."""
+    from imfo_runtime.demos.synth import generate_demos
+
+    return generate_demos(seed=0, teacher=TAUGHT_TEACHER)
+
+
+@pytest.fixture(scope="module")
+def taught_model(taught_demos):
+    from imfo_runtime.learning.model import train_imfo
+
+    return train_imfo(taught_demos, **SMALL_MODEL_KWARGS)
+
+
+def _path_rms_mm(joints_a: np.ndarray, joints_b: np.ndarray) -> float:
+    from imfo_runtime.robot.kinematics import grip_path
+
+    return 1000.0 * float(np.sqrt(np.mean(np.sum((grip_path(joints_a) - grip_path(joints_b)) ** 2,
+                                                 axis=1))))
+
+
+def test_fade_weight_is_full_inside_zero_outside_and_half_between():
+    assert fade_weight(0.0) == 1.0
+    assert fade_weight(FADE_START) == 1.0
+    assert fade_weight(FADE_START + 1e-6) < 1.0
+    assert fade_weight(0.5 * (FADE_START + FADE_END)) == pytest.approx(0.5)
+    assert fade_weight(FADE_END) == 0.0
+    assert fade_weight(FADE_END - 1e-6) > 0.0
+    weights = [fade_weight(d) for d in np.linspace(0.0, 1.0, 101)]
+    assert all(a >= b for a, b in zip(weights, weights[1:], strict=False))
+
+
+def test_retargeted_pairs_teach_no_departure(small_imfo_model, learning_demos):
+    # the shipped set's robot rows are the IK of the human's retargeted path (1 mm tolerance)
+    pairs = pair_departures(small_imfo_model, frames=100)
+    assert 1000.0 * np.max(np.linalg.norm(pairs.departure, axis=-1)) < DEPARTURE_NONE_MM
+    from imfo_runtime.learning.reproduction import reproduce
+
+    action = learning_demos.by_id(12)
+    ours = reproduce(small_imfo_model, action, duration=action.duration * 1.3, check_speed=False)
+    warp = reproduce(small_imfo_model, action, duration=action.duration * 1.3, check_speed=False,
+                     shaping="warp")
+    assert ours.shaping == "correspond" and ours.correspondence == "none"
+    assert _path_rms_mm(ours.joints, warp.joints) < 1.0
+
+
+def test_taught_pairs_depart_and_correspond_reproduces_the_teacher(taught_model, taught_demos):
+    from imfo_runtime.learning.reproduction import reproduce
+
+    pairs = pair_departures(taught_model, frames=100)
+    assert 1000.0 * np.sqrt(pairs.prior_variance) > 10.0  # the teacher's departure is there
+    errors = {"correspond": [], "warp": []}
+    for action in list(taught_demos)[::5]:
+        for shaping in errors:
+            result = reproduce(taught_model, action, check_speed=False, shaping=shaping)
+            errors[shaping].append(_path_rms_mm(result.joints, action.joints))
+    # warp copies the human's path at its own duration, so it errs by the whole departure
+    assert np.mean(errors["warp"]) > 10.0
+    assert np.mean(errors["correspond"]) < 0.3 * np.mean(errors["warp"])
+    result = reproduce(taught_model, taught_demos.by_id(3), check_speed=False)
+    assert result.correspondence == "learned" and result.departure_mm > 5.0
+    assert result.departure_variance is not None and result.departure_variance.shape == (100,)
+
+
+def test_departure_fades_to_plain_retargeting_far_from_every_demonstration(taught_model):
+    pairs = pair_departures(taught_model, frames=100)
+    human = pairs.human_grip[0]
+    rows = np.array([0])
+    near = predict_departure(taught_model, rows, human_grip=human, duration=float(pairs.durations[0]))
+    assert near.weight == 1.0 and near.learned
+    np.testing.assert_allclose(near.shift, pairs.departure[0], atol=1e-9)  # its own departure
+    far = predict_departure(taught_model, rows, human_grip=human + [FADE_END + 0.01, 0.0, 0.0],
+                            duration=float(pairs.durations[0]))
+    assert far.weight == 0.0 and not far.learned
+    assert np.all(far.shift == 0.0)
+    np.testing.assert_allclose(far.variance, pairs.prior_variance)
+    half = predict_departure(taught_model, rows,
+                             human_grip=human + [0.5 * (FADE_START + FADE_END), 0.0, 0.0],
+                             duration=float(pairs.durations[0]))
+    np.testing.assert_allclose(half.shift, 0.5 * pairs.departure[0], atol=1e-9)
+
+
+def test_an_action_without_a_grasp_gets_no_learned_departure(taught_model):
+    pairs = pair_departures(taught_model, frames=100)
+    none = predict_departure(taught_model, np.array([0, 1]), human_grip=pairs.human_grip[0],
+                             duration=10.0, has_grasp=False)
+    assert not none.learned and np.all(none.shift == 0.0)
+
+
+def test_residual_linear_learns_the_departure_and_direct_gp_keeps_limits(taught_demos):
+    from imfo_runtime.learning.evaluation.methods import MethodRequest, make_method
+    from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
+
+    action = taught_demos.by_id(7)
+    request = MethodRequest(np.asarray(action.has), action.kind, action.target, action.grasp,
+                            action.duration)
+    learned = make_method("residual_linear", model=None, train_demos=taught_demos)(request)
+    plain = make_method("retarget", model=None, train_demos=taught_demos)(request)
+    assert _path_rms_mm(plain.joints, action.joints) > 10.0
+    assert _path_rms_mm(learned.joints, action.joints) < 0.5 * _path_rms_mm(plain.joints,
+                                                                            action.joints)
+    direct = make_method("direct_gp", model=None, train_demos=taught_demos)(request)
+    assert direct.joints.shape == (100, 6)
+    assert np.all(direct.joints >= ARM_LOWER - 1e-12) and np.all(direct.joints <= ARM_UPPER + 1e-12)
+    assert direct.times[-1] == pytest.approx(action.duration)
+    assert _path_rms_mm(direct.joints, action.joints) < 20.0  # a training action: interpolated
