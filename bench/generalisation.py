@@ -33,7 +33,7 @@ def _cells(rows, method, set_name):
             if r["method"] == method and r["set"] == set_name}
 
 
-def issue_targets(rows, *, ours: str = "warp") -> list[dict]:
+def issue_targets(rows, *, ours: str) -> list[dict]:
     """The reproduction targets (issue 13), each with the measured figures and pass / fail."""
     out = []
 
@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from imfo_runtime.demos.io import load_demos
     from imfo_runtime.learning.evaluation import (
+        DEFAULT_METHOD,
         METHOD_NAMES,
         build_heldout_sets,
         check_training_demos,
@@ -120,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     result = evaluate_generalisation(model, list(heldout.cases), train_demos=train_demos,
                                      methods=METHOD_NAMES)
     report = {"generalisation": result["rows"], "latent": result["latent"]}
-    checks = {"model (warp, the default)": protocol_checks(report, method="warp"),
+    checks = {f"model ({DEFAULT_METHOD}, the default)": protocol_checks(report,
+                                                                         method=DEFAULT_METHOD),
+              "model (warp)": protocol_checks(report, method="warp"),
               "model (blend)": protocol_checks(report, method="blend"),
               "replay posing as the model": protocol_checks(report, method="replay")}
     # the broken models run on the sets the checks read, with ours and the two it is held to
@@ -131,9 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, broken_model in broken.items():
         broken_result = evaluate_generalisation(broken_model, check_cases,
                                                 train_demos=train_demos,
-                                                methods=("warp", "replay", "retarget"))
+                                                methods=(DEFAULT_METHOD, "replay",
+                                                         "retarget"))
         checks[name] = protocol_checks({"generalisation": broken_result["rows"],
-                                        "latent": broken_result["latent"]}, method="warp")
+                                        "latent": broken_result["latent"]},
+                                       method=DEFAULT_METHOD)
     record = {
         "seed": args.seed, "cases": len(heldout.cases), "dropped": len(heldout.dropped),
         "dropped_cases": list(heldout.dropped),
@@ -141,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                  "directions": directions},
         "generalisation": result["rows"], "latent": result["latent"],
         "method_seconds": result["seconds"], "build_seconds": build_seconds,
-        "checks": checks, "targets": issue_targets(result["rows"]),
+        "checks": checks, "targets": issue_targets(result["rows"], ours=DEFAULT_METHOD),
         "seconds": time.perf_counter() - started,
     }
     print(json.dumps(record, indent=2))

@@ -66,7 +66,7 @@ def test_at_the_humans_own_duration_the_jaco_follows_the_humans_path(small_imfo_
     human = learning_demos.actions[13]
     warp = warp_human_path(small_imfo_model, human.has, duration=human.duration)
     np.testing.assert_allclose(warp.shift, 0.0, atol=1e-12)
-    result = reproduce(small_imfo_model, human)
+    result = reproduce(small_imfo_model, human, shaping="warp")
     assert result.shaping == "warp" and result.path_shift_mm == pytest.approx(0.0, abs=1e-9)
     assert len(result.blend_actions) == 3
     gap = np.linalg.norm(grip_path(result.joints) - hand_to_grip(human.has[:, 6:9]), axis=1)

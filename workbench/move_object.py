@@ -7,7 +7,7 @@ the 3-D view at once) and picks an action and a duration. Then:
 - the human action toward the moved object is synthesized as the demonstrations were
   (`synthesize_action` with ``target_offset``; a place starts where the moved object was picked
   up, ``pick_offset``), at the duration of the normal-speed demonstration of that action;
-- the default method (`reproduce`'s "warp") and one baseline ("replay" by default: the nearest
+- the default method (`reproduce`'s "correspond") and one baseline ("replay" by default: the nearest
   training trajectory, which knows nothing of the move) answer it at the requested duration,
   under the protocol's one feasibility rule (`run_method`: faster than the JACO's joint speed
   limits is a refusal);
@@ -30,6 +30,7 @@ import ipywidgets as widgets
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.learning.evaluation.methods import DEFAULT_METHOD
 from workbench._messages import MessageArea
 from workbench.progress import ProgressPanel, Stage
 
@@ -184,7 +185,7 @@ def _figure(value: float | None, unit: str = "") -> str:
     return "&ndash;" if value is None else f"{value:.1f}{unit}"
 
 
-def outcome_rows(outcomes: list[MethodOutcome], *, default: str = "warp") -> str:
+def outcome_rows(outcomes: list[MethodOutcome], *, default: str = DEFAULT_METHOD) -> str:
     """The figures as an HTML table, one row per method (the default marked)."""
     pad = "style='padding:2px 10px;text-align:right'"
     head = "".join(f"<th {pad}>{h}</th>" for h in (
@@ -337,7 +338,7 @@ class MoveObjectView:
         self.figures.value = (f"<i>computing {html.escape(request.kind)} of "
                               f"{html.escape(request.target)} moved ({request.dx:+.2f}, "
                               f"{request.dy:+.2f}) m in {request.duration:.1f} s...</i>")
-        methods = ("warp", self.baseline.value)
+        methods = (DEFAULT_METHOD, self.baseline.value)
         self.panel.begin([Stage("human", "the human action toward the moved object"),
                           Stage("truth", "the JACO's ground truth (for scoring only)"),
                           Stage("methods", f"{methods[0]} and {methods[1]}", total=2,
@@ -398,7 +399,7 @@ class MoveObjectView:
         start = moved_pose(request.target, request.dx, request.dy)
         for viewer, outcome in zip(self.viewers, outcomes, strict=True):
             trajectory = outcome.result.trajectory
-            label = outcome.name + (" (default)" if outcome.name == "warp" else " (baseline)")
+            label = outcome.name + (" (default)" if outcome.name == DEFAULT_METHOD else " (baseline)")
             if trajectory is None:
                 times, joints = self._home_trajectory()
                 note = f"{label} refused: {outcome.result.reason}"

@@ -192,7 +192,8 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     elif shaping == "correspond":
         # the human's own speed shape, then the robot's departure the pairs teach (not the
         # robot paths' shape, which would count the departure's change with speed twice)
-        warp = warp_human_path(model, has, duration=duration, shape_source="human")
+        warp = warp_human_path(model, has, duration=duration, shape_source="human",
+                               shape_model="kind")
         departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
                                       duration=duration, has_grasp=warp.hold_orientation)
         warp = warp._replace(grip=warp.grip + departure.shift, shift=warp.shift + departure.shift)

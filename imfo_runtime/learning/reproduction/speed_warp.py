@@ -64,11 +64,13 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATION_GAIN",
     "SHAPE_AGREEMENT",
+    "SHAPE_MODELS",
     "SHAPE_SOURCES",
     "WARP_IK_TOLERANCE",
     "SpeedWarp",
     "chord_frame",
     "from_chord",
+    "kind_shape_at_duration",
     "shape_at_duration",
     "to_chord",
     "warp_human_path",
@@ -193,6 +195,49 @@ SHAPE_SOURCES = ("robot", "human")
 or their humans' retargeted paths (``correspond``, which adds the robot's departure itself)."""
 
 
+def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
+                           duration: float, *, gain: float = EXTRAPOLATION_GAIN
+                           ) -> Float[np.ndarray, "T 3"]:
+    """The speed shape at ``duration`` regressed over every demonstration of one kind.
+
+    At each phase, a least-squares polynomial in ln D (quadratic with three or more distinct
+    durations, else of lower degree) through all A shapes: one action's own variation averages
+    out instead of being read as the speed's (measured on the ``durations`` set, issue 23's
+    teachers: 4-24 s path RMS 11.7 / 7.3 / 5.3 / 10.2 / 14.1 mm against 13.7 / 8.0 / 6.7 / 13.0 /
+    15.6 mm for the Lagrange blend of the three recognised ones). Beyond the demonstrated
+    durations the polynomial's slope at the nearest end continues at ``gain``.
+
+    Args:
+        shapes: (A, T, 3) chord shapes of the kind's demonstrations.
+        durations: (A,) their durations (s).
+        duration: where to evaluate (s).
+        gain: share of the end slope continued beyond the durations.
+
+    Returns:
+        (T, 3) the shape at ``duration``.
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    x = np.log(np.asarray(durations, dtype=np.float64))
+    degree = min(2, np.unique(np.round(x, 9)).size - 1)
+    flat = shapes.reshape(len(x), -1)
+    if degree <= 0:
+        return flat.mean(axis=0).reshape(shapes.shape[1:])
+    centre = float(x.mean())
+    coefficients = np.linalg.lstsq(np.vander(x - centre, degree + 1), flat, rcond=None)[0]
+    at = float(np.log(duration))
+    clipped = float(np.clip(at, x.min(), x.max()))
+    value = np.vander([clipped - centre], degree + 1) @ coefficients
+    if at != clipped and gain != 0.0:
+        powers = np.arange(degree, -1, -1)
+        slope = (powers * (clipped - centre) ** np.maximum(powers - 1, 0))[None] @ coefficients
+        value = value + gain * (at - clipped) * slope
+    return value.reshape(shapes.shape[1:])
+
+
+SHAPE_MODELS = ("recognised", "kind")
+"""How the speed shape is read off the demonstrations (:func:`warp_human_path`)."""
+
+
 def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The training actions' grip paths in chord coordinates (A, T, 3), cached per model, T and
@@ -216,7 +261,8 @@ def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
 
 
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
-                    duration: float, shape_source: str = "robot") -> SpeedWarp:
+                    duration: float, shape_source: str = "robot",
+                    shape_model: str = "recognised") -> SpeedWarp:
     """The human's grip path re-shaped for ``duration`` (module steps 1-4).
 
     Args:
@@ -224,6 +270,9 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
         has: (T, 11) the human action (its timestamps give its own duration).
         duration: the requested duration (s).
         shape_source: one of :data:`SHAPE_SOURCES`: whose paths give the speed shape.
+        shape_model: one of :data:`SHAPE_MODELS`: the recognised demonstrations' Lagrange blend
+            (:func:`shape_at_duration`) or the regression over every demonstration of their
+            kind (:func:`kind_shape_at_duration`).
 
     Returns:
         The :class:`SpeedWarp`.
@@ -248,9 +297,19 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     spread = float(np.sqrt(np.mean(np.sum((shapes[rows] - shapes[rows].mean(axis=0)) ** 2,
                                           axis=-1))))
     shape_used = spread <= SHAPE_AGREEMENT
-    change = (shape_at_duration(shapes[rows], durations, float(duration))
-              - shape_at_duration(shapes[rows], durations, human_duration)) if shape_used \
-        else np.zeros_like(shapes[rows[0]])
+    if shape_model not in SHAPE_MODELS:
+        raise InputError(f"shape_model: value {shape_model!r} is not one of "
+                         f"{', '.join(SHAPE_MODELS)}")
+    if not shape_used:
+        change = np.zeros_like(shapes[rows[0]])
+    elif shape_model == "kind" and bank.kinds is not None:
+        members = np.flatnonzero(bank.kinds == bank.kinds[rows[0]])
+        change = (kind_shape_at_duration(shapes[members], bank.durations[members], float(duration))
+                  - kind_shape_at_duration(shapes[members], bank.durations[members],
+                                           human_duration))
+    else:
+        change = (shape_at_duration(shapes[rows], durations, float(duration))
+                  - shape_at_duration(shapes[rows], durations, human_duration))
     shift = from_chord(change, human_grip)
     clipped = float(np.clip(duration, durations.min(), durations.max()))
     weights = log_duration_weights(durations, clipped)
