@@ -126,10 +126,11 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
     if args.folds:
         from imfo_runtime.learning.evaluation.folds import evaluate_folds
 
-        triplets = generate_demos(seed=0, teacher=teacher, triplets=True)
+        # two spatial actions per (kind, object): a held-out triplet leaves the other one
+        triplets = generate_demos(seed=0, teacher=teacher, triplets=True,
+                                  per_speed=args.triplet_actions)
         folds = evaluate_folds(triplets, folds=args.folds, seed=args.seed, methods=methods,
-                               train_settings={"num_steps": args.fold_steps}
-                               if args.fold_steps else None)
+                               train={"num_steps": args.fold_steps} if args.fold_steps else None)
         record["fold_rows"] = folds["rows"]
         rows = rows + folds["rows"]
     record["verdicts"] = verdicts(rows, teacher=teacher, default=DEFAULT_METHOD)
@@ -174,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--folds", type=int, default=0, help="k-fold and cross-speed (0: off)")
     parser.add_argument("--fold-steps", type=int, default=None,
                         help="optimiser steps of each fold's model (default imfo train's)")
+    parser.add_argument("--triplet-actions", type=int, default=18,
+                        help="spatial actions of the triplet set (18: two per kind and object, "
+                             "each at three speeds)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     teachers = list(TEACHERS) if args.teachers == ["all"] else args.teachers

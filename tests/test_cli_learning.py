@@ -103,7 +103,7 @@ def test_evaluate_with_the_decoder_shaping(small_imfo_model_path, capsys):
 
 
 _GRID = ["--sets", "same", "displaced", "durations", "combined", "--displacements", "0.1",
-         "--durations", "4", "16", "--directions", "1", "--methods", "warp", "replay",
+         "--durations", "4", "16", "--directions", "1", "--methods", "correspond", "replay",
          "retarget", "--no-table", "--speed-sets", "1", "--json"]
 
 
@@ -115,7 +115,7 @@ def test_evaluate_generalisation_rows_follow_the_interface(small_imfo_model_path
     report = json.loads(capsys.readouterr().out)
     assert status == 0 and "table" not in report
     rows = report["generalisation"]
-    assert {r["method"] for r in rows} == {"warp", "replay", "retarget"}
+    assert {r["method"] for r in rows} == {"correspond", "replay", "retarget"}
     assert {(r["set"], r["displacement_m"], r["duration_s"]) for r in rows} == {
         ("same", 0.0, None), ("displaced", 0.1, None), ("durations", 0.0, 4.0),
         ("durations", 0.0, 16.0), ("combined", 0.1, 4.0), ("combined", 0.1, 16.0)}
@@ -125,7 +125,7 @@ def test_evaluate_generalisation_rows_follow_the_interface(small_imfo_model_path
                     "duration_error_pct", "peak_speed_ratio", "refused", "end_error_mm_max",
                     "path_rms_mm_max"):
             assert key in row, key
-    assert [r["default"] for r in rows if r["method"] == "warp"] == [True] * 6
+    assert [r["default"] for r in rows if r["method"] == "correspond"] == [True] * 6
     assert {c["check"] for c in report["checks"]} == {
         "latent_reconstruction", "robot_decoding", "same_path", "displaced_follow", "speed_shape"}
     assert all(c["passed"] for c in report["checks"]), report["checks"]
@@ -142,7 +142,7 @@ def test_evaluate_check_exits_1_when_a_check_fails(small_imfo_model_path, capsys
     out = capsys.readouterr().out
     assert status == 1
     assert "check displaced_follow: FAIL" in out and "replay follows" in out
-    assert "path RMS / end error (mm)" in out and "warp *" in out
+    assert "path RMS / end error (mm)" in out and "correspond *" in out
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -28,7 +28,7 @@ def common(small_imfo_model_path):
     return ["--model", small_imfo_model_path, "--demos", DEMOS_PATH]
 
 
-def test_warp_at_the_human_duration_follows_the_human_path(common, learning_demos, tmp_path,
+def test_the_default_at_the_human_duration_follows_the_human_path(common, learning_demos, tmp_path,
                                                            capsys):
     action = learning_demos.by_id(4)
     out = tmp_path / "rep" / "r.npz"
@@ -36,7 +36,7 @@ def test_warp_at_the_human_duration_follows_the_human_path(common, learning_demo
                               round(action.duration, 2), "--out", out, "--json")
     record = json.loads(printed)
     assert status == 0 and _KEYS <= set(record)
-    assert record["action"] == 4 and record["method"] == "warp" and record["refused"] is False
+    assert record["action"] == 4 and record["method"] == "correspond" and record["refused"] is False
     assert record["frames"] > 10 and record["fastest_feasible_s"] is None
     assert 0.0 <= record["end_error_mm"] < 30.0 and 0.0 <= record["path_rms_mm"] < 30.0
     assert 0.0 < record["peak_speed_ratio"] <= 1.0
@@ -52,7 +52,9 @@ def test_warp_at_the_human_duration_follows_the_human_path(common, learning_demo
 def test_text_output(common, capsys):
     status, printed, _ = _run(capsys, *common, "--action", 0, "--duration", 12)
     assert status == 0
-    assert "action 0 (" in printed and "by warp at 12 s" in printed and "path RMS" in printed
+    assert "action 0 (" in printed and "by correspond at 12 s" in printed and "path RMS" in printed
+    # the shipped pairs' robot rows are the human's path retargeted: nothing to learn there
+    assert "correspondence: none learned" in printed
 
 
 def test_too_fast_is_refused_with_the_fastest_duration(common, tmp_path, capsys):

@@ -28,7 +28,7 @@ def small_report(small_imfo_model, learning_demos):
                               displacements=(0.1,), durations=(4.0, 16.0), directions=2)
     report = evaluate_generalisation(small_imfo_model, list(sets.cases),
                                      train_demos=learning_demos,
-                                     methods=("warp", "blend", "replay", "retarget"))
+                                     methods=("correspond", "blend", "replay", "retarget"))
     return sets, report
 
 
@@ -66,10 +66,10 @@ def test_rows_cover_every_method_set_and_cell(small_report):
     sets, report = small_report
     rows = report["rows"]
     keys = {(r["method"], r["set"], r["displacement_m"], r["duration_s"]) for r in rows}
-    assert ("warp", "same", 0.0, None) in keys and ("replay", "combined", 0.1, 16.0) in keys
+    assert ("correspond", "same", 0.0, None) in keys and ("replay", "combined", 0.1, 16.0) in keys
     assert len(keys) == len(rows) == 4 * (1 + 1 + 2 + 2)
     for row in rows:
-        assert row["default"] == (row["method"] == "warp")
+        assert row["default"] == (row["method"] == "correspond")
         assert row["answered"] + row["refused_n"] == row["n"]
         assert (row["follow"] is None) == (row["displacement_m"] == 0.0 or row["answered"] == 0)
         if row["answered"]:
@@ -96,7 +96,7 @@ def test_latent_rows_compare_the_projection_with_a_copy(small_report):
 
 def test_the_table_names_every_method(small_report):
     text = format_generalisation(small_report[1]["rows"])
-    assert "warp *" in text and "blend" in text and "retarget" in text and "combined" in text
+    assert "correspond *" in text and "blend" in text and "retarget" in text and "combined" in text
     assert "path RMS / end error (mm)" in text
 
 
@@ -109,7 +109,7 @@ def test_training_demos_must_be_the_models(small_imfo_model, learning_demos):
 
 def test_methods_are_checked_by_name():
     assert check_method_names(["warp", "dmp"]) == ("warp", "dmp")
-    with pytest.raises(InputError, match="methods: value 'gmm' is not one of warp, blend"):
+    with pytest.raises(InputError, match="methods: value 'gmm' is not one of correspond, warp, blend"):
         check_method_names(["gmm"])
 
 

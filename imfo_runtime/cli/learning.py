@@ -204,7 +204,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         _print_report(report)
-    failed = [c for c in report.get("checks", []) if not c["passed"]]
+    failed = [c for c in report.get("checks", []) if not c["passed"] and c.get("gating", True)]
     return 1 if args.check and failed else 0
 
 
@@ -284,7 +284,9 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
         build_heldout_sets,
         check_training_demos,
         evaluate_generalisation,
+        latent_use_check,
         protocol_checks,
+        shuffled_latents,
         speed_recognition,
     )
 
@@ -307,6 +309,13 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
               "speed_recognition": speed_recognition(model, seed=args.seed, sets=args.speed_sets,
                                                      train_demos=train_demos)}
     report["checks"] = protocol_checks(report, method=args.check_method)
+    same = [c for c in heldout.cases if c.set == "same"]
+    if args.check and same:  # what the checked method owes the latent spaces
+        shuffled = evaluate_generalisation(shuffled_latents(model, seed=args.seed), same,
+                                           train_demos=train_demos, methods=(args.check_method,),
+                                           workers=args.workers)
+        report["checks"].append(latent_use_check(result["rows"], shuffled["rows"],
+                                                 method=args.check_method))
     return report
 
 
@@ -335,7 +344,8 @@ def _print_report(report: dict) -> None:
             print(format_speed_recognition(report["speed_recognition"]))
         print()
         for check in report["checks"]:
-            print(f"check {check['check']}: {'pass' if check['passed'] else 'FAIL'} "
-                  f"({check['detail']})")
+            verdict = "pass" if check["passed"] else (
+                "FAIL" if check.get("gating", True) else "fails (reported, not gated)")
+            print(f"check {check['check']}: {verdict} ({check['detail']})")
     if "figure" in report:
         print(f"wrote {report['figure']}")

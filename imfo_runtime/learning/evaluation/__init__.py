@@ -11,7 +11,9 @@
 """
 
 from imfo_runtime.learning.evaluation.checks import (
+    LATENT_FREE_METHODS,
     copied_projection,
+    latent_use_check,
     protocol_checks,
     rotated_association,
     shuffled_latents,
@@ -83,6 +85,8 @@ __all__ = [
     "format_generalisation",
     "format_speed_recognition",
     "make_method",
+    "LATENT_FREE_METHODS",
+    "latent_use_check",
     "protocol_checks",
     "rotated_association",
     "run_method",

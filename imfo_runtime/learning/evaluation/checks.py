@@ -23,6 +23,15 @@ method unless ``--check-method`` names another) and the model:
   played faster or slower is the no-learning answer to a new speed, so a method whose change of
   shape with the speed is no better than none fails.
 
+``latent_use`` (:func:`latent_use_check`, joined by ``imfo evaluate --check``): the checked
+method on a copy of the model with its training latents shuffled must lose at least
+:data:`LATENT_USE_LOSS` of its path RMS on some cell of the ``same`` set. It gates the exit code
+only for a method that claims to use the latent spaces; for those listed in
+:data:`LATENT_FREE_METHODS` it is reported, not gated: measured, a model with shuffled latents
+makes the same recognition picks (45 of 45 held-out actions, bench/reproduce.py), because the
+projection starts from the training action nearest in data space, so those methods owe the
+latent spaces nothing measurable (README, first screen).
+
 The builders :func:`shuffled_latents`, :func:`rotated_association` and :func:`copied_projection`
 make the broken models the tests (and bench/generalisation.py) check the checks with.
 """
@@ -39,11 +48,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FOLLOW_MIN",
+    "LATENT_FREE_METHODS",
+    "LATENT_USE_LOSS",
     "RECONSTRUCTION_GAIN",
     "RLS_PATH_LIMIT_MM",
     "SAME_PATH_RATIO",
     "SPEED_SHAPE_METHOD",
     "copied_projection",
+    "latent_use_check",
     "protocol_checks",
     "rotated_association",
     "shuffled_latents",
@@ -57,12 +69,46 @@ SAME_PATH_RATIO = 1.25
 """Largest path RMS on ``same`` relative to ``replay``'s."""
 FOLLOW_MIN = 0.5
 """Smallest mean share of a target's displacement a method must follow."""
+LATENT_USE_LOSS = 0.2
+"""Smallest share of path RMS a model with shuffled latents must lose (``latent_use``)."""
+LATENT_FREE_METHODS = ("correspond", "warp", "blend", "replay", "retarget", "dmp", "promp",
+                       "residual_linear", "direct_gp")
+"""Methods that do not measurably use the latent spaces: ``latent_use`` reports, not gates."""
 SPEED_SHAPE_METHOD = "retarget"
 """The no-learning method ``speed_shape`` compares with (the human's path, time-scaled)."""
 
 
 def _check(name: str, passed: bool, detail: str) -> dict[str, Any]:
     return {"check": name, "passed": bool(passed), "detail": detail}
+
+
+def latent_use_check(rows: list[dict], shuffled_rows: list[dict], *, method: str
+                     ) -> dict[str, Any]:
+    """``latent_use`` (module docstring): ``method``'s rows beside its rows on a shuffled model.
+
+    Returns:
+        ``{"check", "passed", "detail", "gating"}``; ``gating`` False for a method of
+        :data:`LATENT_FREE_METHODS` (``passed`` is then still the measured verdict).
+    """
+    mine = {(r["set"], r["displacement_m"], r["duration_s"]): r["path_rms_mm"] for r in rows
+            if r["method"] == method and r["path_rms_mm"] is not None}
+    losses = []
+    for row in shuffled_rows:
+        key = (row["set"], row["displacement_m"], row["duration_s"])
+        if row["method"] == method and row["path_rms_mm"] is not None and mine.get(key):
+            losses.append((row["path_rms_mm"] / mine[key] - 1.0, key, mine[key],
+                           row["path_rms_mm"]))
+    gating = method not in LATENT_FREE_METHODS
+    if not losses:
+        result = _check("latent_use", False, f"no answered cells for {method} on both models")
+        return {**result, "gating": gating}
+    loss, key, ours, shuffled = max(losses)
+    detail = (f"{method} on a model with shuffled latents: largest loss {100 * loss:+.0f} % path "
+              f"RMS ({key[0]}: {ours:.1f} -> {shuffled:.1f} mm; needs "
+              f"{100 * LATENT_USE_LOSS:.0f} %)" + ("" if gating else
+                                                   "; reported only: it does not claim to use "
+                                                   "the latent spaces"))
+    return {**_check("latent_use", loss >= LATENT_USE_LOSS, detail), "gating": gating}
 
 
 def _row(rows: list[dict], **match: Any) -> dict | None:
