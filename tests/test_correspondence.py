@@ -58,11 +58,14 @@ def test_retargeted_pairs_teach_no_departure(small_imfo_model, learning_demos):
     from imfo_runtime.learning.reproduction import reproduce
 
     action = learning_demos.by_id(12)
-    ours = reproduce(small_imfo_model, action, duration=action.duration * 1.3, check_speed=False)
-    warp = reproduce(small_imfo_model, action, duration=action.duration * 1.3, check_speed=False,
-                     shaping="warp")
+    # at the human's own duration neither changes the shape: the same path, the same IK
+    ours = reproduce(small_imfo_model, action, check_speed=False)
+    warp = reproduce(small_imfo_model, action, check_speed=False, shaping="warp")
     assert ours.shaping == "correspond" and ours.correspondence == "none"
+    assert ours.departure_mm < DEPARTURE_NONE_MM
     assert _path_rms_mm(ours.joints, warp.joints) < 1.0
+    slower = reproduce(small_imfo_model, action, duration=action.duration * 1.3, check_speed=False)
+    assert slower.correspondence == "none" and slower.departure_mm < DEPARTURE_NONE_MM
 
 
 def test_taught_pairs_depart_and_correspond_reproduces_the_teacher(taught_model, taught_demos):

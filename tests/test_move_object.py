@@ -76,11 +76,11 @@ def test_the_default_method_follows_the_move_and_the_replay_baseline_does_not(
     assert view.reproduce()
     assert view.state == "done", view.message.text
     warp, replay = view.outcomes
-    assert (warp.name, replay.name) == ("warp", "replay")
+    assert (warp.name, replay.name) == ("correspond", "replay")
     assert not warp.result.refused and warp.figures["end_error_mm"] < 10.0
     assert warp.figures["follow"] > 0.9
     assert replay.figures["end_error_mm"] > 50.0 and replay.figures["follow"] < 0.3
-    assert "warp (default)" in view.figures.value and "replay (baseline)" in view.figures.value
+    assert "correspond (default)" in view.figures.value and "replay (baseline)" in view.figures.value
     assert "end error [mm]" in view.figures.value and "refused" in view.figures.value
     # the human's path, the method's and the truth's are drawn in the 3-D view
     assert {"human", "truth", "method"} <= view.viewers[0].scene.overlays
