@@ -15,7 +15,8 @@ from imfo_runtime.errors import InputError
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 _SET_NAMES = ("same", "displaced", "durations", "combined")
-_METHOD_NAMES = ("warp", "blend", "decoder", "replay", "retarget", "dmp", "promp")
+_METHOD_NAMES = ("correspond", "warp", "blend", "decoder", "replay", "retarget", "dmp", "promp",
+                 "residual_linear", "direct_gp")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,9 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                "(required unless --folds); with --folds the split and every "
                                "fold's training (default 0)")
     evaluate.add_argument("--M", type=int, default=50, help="perturbations per action (50)")
-    evaluate.add_argument("--shaping", choices=("warp", "blend", "decoder"), default="warp",
+    evaluate.add_argument("--shaping", choices=("correspond", "warp", "blend", "decoder"),
+                          default="correspond",
                           help="Table I's reproduction: the human's path re-shaped for the "
-                               "speed (warp, default), the recognised demonstrations blended "
+                               "speed plus the departure the pairs teach (correspond, "
+                               "default), re-shaped only (warp), the recognised demonstrations blended "
                                "in log-duration (blend) or the GP decoder (decoder, the "
                                "paper's path)")
     evaluate.add_argument("--sets", nargs="*", choices=_SET_NAMES, default=list(_SET_NAMES),
@@ -94,8 +97,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                "most 2; the figures do not depend on it)")
     evaluate.add_argument("--check", action="store_true",
                           help="exit 1 when a protocol check fails (docs/metrics.md)")
-    evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="warp",
-                          help="the method --check checks (default warp, the default method)")
+    evaluate.add_argument("--check-method", choices=_METHOD_NAMES, default="correspond",
+                          help="the method --check checks (default correspond, the default "
+                               "method)")
     evaluate.add_argument("--speed-sets", type=int, default=4,
                           help="sets of 27 held-out actions for the speed recognition (4)")
     evaluate.add_argument("--no-table", action="store_true", help="skip Table I")
@@ -208,7 +212,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         _print_report(report)
-    failed = [c for c in report.get("checks", []) if not c["passed"]]
+    failed = [c for c in report.get("checks", []) if not c["passed"] and c.get("gating", True)]
     return 1 if args.check and failed else 0
 
 
@@ -288,7 +292,9 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
         build_heldout_sets,
         check_training_demos,
         evaluate_generalisation,
+        latent_use_check,
         protocol_checks,
+        shuffled_latents,
         speed_recognition,
     )
 
@@ -313,6 +319,13 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
               "speed_recognition": speed_recognition(model, seed=args.seed, sets=args.speed_sets,
                                                      train_demos=train_demos)}
     report["checks"] = protocol_checks(report, method=args.check_method)
+    same = [c for c in heldout.cases if c.set == "same"]
+    if args.check and same:  # what the checked method owes the latent spaces
+        shuffled = evaluate_generalisation(shuffled_latents(model, seed=args.seed), same,
+                                           train_demos=train_demos, methods=(args.check_method,),
+                                           workers=args.workers)
+        report["checks"].append(latent_use_check(result["rows"], shuffled["rows"],
+                                                 method=args.check_method))
     return report
 
 
@@ -341,7 +354,8 @@ def _print_report(report: dict) -> None:
             print(format_speed_recognition(report["speed_recognition"]))
         print()
         for check in report["checks"]:
-            print(f"check {check['check']}: {'pass' if check['passed'] else 'FAIL'} "
-                  f"({check['detail']})")
+            verdict = "pass" if check["passed"] else (
+                "FAIL" if check.get("gating", True) else "fails (reported, not gated)")
+            print(f"check {check['check']}: {verdict} ({check['detail']})")
     if "figure" in report:
         print(f"wrote {report['figure']}")

@@ -64,10 +64,13 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATION_GAIN",
     "SHAPE_AGREEMENT",
+    "SHAPE_MODELS",
+    "SHAPE_SOURCES",
     "WARP_IK_TOLERANCE",
     "SpeedWarp",
     "chord_frame",
     "from_chord",
+    "kind_shape_at_duration",
     "shape_at_duration",
     "to_chord",
     "warp_human_path",
@@ -110,6 +113,7 @@ class SpeedWarp(NamedTuple):
         shape_spread: RMS spread of the recognised demonstrations' chord shapes (chord lengths).
         shape_used: whether the speed shape was applied (``shape_spread`` at most
             :data:`SHAPE_AGREEMENT`); False: the human's path re-timed, ``shift`` zero.
+        rows: (K,) the recognised demonstrations' rows in the demonstration bank.
     """
 
     grip: np.ndarray
@@ -127,6 +131,7 @@ class SpeedWarp(NamedTuple):
     hold_orientation: bool = True
     shape_spread: float = 0.0
     shape_used: bool = True
+    rows: np.ndarray | None = None
 
 
 def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
@@ -185,27 +190,89 @@ def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.nd
     return shape
 
 
-def _bank_paths(model: IMFOModel, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The training actions' grip paths in chord coordinates (A, T, 3), cached per model and T,
-    with the bank's joints (A, T, 6)."""
+SHAPE_SOURCES = ("robot", "human")
+"""Whose grip paths give the speed shape: the recognised demonstrations' robot paths (``warp``)
+or their humans' retargeted paths (``correspond``, which adds the robot's departure itself)."""
+
+
+def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
+                           duration: float, *, gain: float = EXTRAPOLATION_GAIN
+                           ) -> Float[np.ndarray, "T 3"]:
+    """The speed shape at ``duration`` regressed over every demonstration of one kind.
+
+    At each phase, a least-squares polynomial in ln D (quadratic with three or more distinct
+    durations, else of lower degree) through all A shapes: one action's own variation averages
+    out instead of being read as the speed's (measured on the ``durations`` set, issue 23's
+    teachers: 4-24 s path RMS 11.7 / 7.3 / 5.3 / 10.2 / 14.1 mm against 13.7 / 8.0 / 6.7 / 13.0 /
+    15.6 mm for the Lagrange blend of the three recognised ones). Beyond the demonstrated
+    durations the polynomial's slope at the nearest end continues at ``gain``.
+
+    Args:
+        shapes: (A, T, 3) chord shapes of the kind's demonstrations.
+        durations: (A,) their durations (s).
+        duration: where to evaluate (s).
+        gain: share of the end slope continued beyond the durations.
+
+    Returns:
+        (T, 3) the shape at ``duration``.
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    x = np.log(np.asarray(durations, dtype=np.float64))
+    degree = min(2, np.unique(np.round(x, 9)).size - 1)
+    flat = shapes.reshape(len(x), -1)
+    if degree <= 0:
+        return flat.mean(axis=0).reshape(shapes.shape[1:])
+    centre = float(x.mean())
+    coefficients = np.linalg.lstsq(np.vander(x - centre, degree + 1), flat, rcond=None)[0]
+    at = float(np.log(duration))
+    clipped = float(np.clip(at, x.min(), x.max()))
+    value = np.vander([clipped - centre], degree + 1) @ coefficients
+    if at != clipped and gain != 0.0:
+        powers = np.arange(degree, -1, -1)
+        slope = (powers * (clipped - centre) ** np.maximum(powers - 1, 0))[None] @ coefficients
+        value = value + gain * (at - clipped) * slope
+    return value.reshape(shapes.shape[1:])
+
+
+SHAPE_MODELS = ("recognised", "kind")
+"""How the speed shape is read off the demonstrations (:func:`warp_human_path`)."""
+
+
+def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The training actions' grip paths in chord coordinates (A, T, 3), cached per model, T and
+    source (the robot's grip paths or the humans' retargeted ones), with the bank's joints
+    (A, T, 6)."""
+    from imfo_runtime.robot.human import hand_to_grip
     from imfo_runtime.robot.kinematics import grip_path
 
     cached = _PATHS.setdefault(model, {})
-    if frames not in cached:
+    if (frames, source) not in cached:
         bank = demonstration_bank(model, frames=frames)
         joints = np.asarray(bank.ras[:, :, :6])
-        cached[frames] = (np.stack([to_chord(grip_path(q)) for q in joints]), joints)
-    return cached[frames]
+        if source == "robot":
+            paths = [grip_path(q) for q in joints]
+        else:
+            human = model.trajectory_bank(frames).data * np.asarray(model.hls_model.data_std) \
+                + np.asarray(model.hls_model.data_mean)
+            paths = [hand_to_grip(h[:, 6:9]) for h in human]
+        cached[(frames, source)] = (np.stack([to_chord(p) for p in paths]), joints)
+    return cached[(frames, source)]
 
 
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
-                    duration: float) -> SpeedWarp:
+                    duration: float, shape_source: str = "robot",
+                    shape_model: str = "recognised") -> SpeedWarp:
     """The human's grip path re-shaped for ``duration`` (module steps 1-4).
 
     Args:
         model: the trained model (its latent spaces recognise the demonstrations).
         has: (T, 11) the human action (its timestamps give its own duration).
         duration: the requested duration (s).
+        shape_source: one of :data:`SHAPE_SOURCES`: whose paths give the speed shape.
+        shape_model: one of :data:`SHAPE_MODELS`: the recognised demonstrations' Lagrange blend
+            (:func:`shape_at_duration`) or the regression over every demonstration of their
+            kind (:func:`kind_shape_at_duration`).
 
     Returns:
         The :class:`SpeedWarp`.
@@ -222,14 +289,27 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     if rows.size == 0:
         raise InputError("model: it holds no demonstrated speed class to shape from")
     bank = demonstration_bank(model, frames=frames)
-    shapes, joints = _bank_paths(model, frames)
+    if shape_source not in SHAPE_SOURCES:
+        raise InputError(f"shape_source: value {shape_source!r} is not one of "
+                         f"{', '.join(SHAPE_SOURCES)}")
+    shapes, joints = _bank_paths(model, frames, shape_source)
     durations = bank.durations[rows]
     spread = float(np.sqrt(np.mean(np.sum((shapes[rows] - shapes[rows].mean(axis=0)) ** 2,
                                           axis=-1))))
     shape_used = spread <= SHAPE_AGREEMENT
-    change = (shape_at_duration(shapes[rows], durations, float(duration))
-              - shape_at_duration(shapes[rows], durations, human_duration)) if shape_used \
-        else np.zeros_like(shapes[rows[0]])
+    if shape_model not in SHAPE_MODELS:
+        raise InputError(f"shape_model: value {shape_model!r} is not one of "
+                         f"{', '.join(SHAPE_MODELS)}")
+    if not shape_used:
+        change = np.zeros_like(shapes[rows[0]])
+    elif shape_model == "kind" and bank.kinds is not None:
+        members = np.flatnonzero(bank.kinds == bank.kinds[rows[0]])
+        change = (kind_shape_at_duration(shapes[members], bank.durations[members], float(duration))
+                  - kind_shape_at_duration(shapes[members], bank.durations[members],
+                                           human_duration))
+    else:
+        change = (shape_at_duration(shapes[rows], durations, float(duration))
+                  - shape_at_duration(shapes[rows], durations, human_duration))
     shift = from_chord(change, human_grip)
     clipped = float(np.clip(duration, durations.min(), durations.max()))
     weights = log_duration_weights(durations, clipped)
@@ -241,7 +321,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                      float(np.log(duration) - np.log(clipped)), found.hls[nearest],
                      float(model.durations[nearest][0]),
                      hold_orientation=bool(np.all(has[:, _HAS_GRASP] >= 0)),
-                     shape_spread=spread, shape_used=shape_used)
+                     shape_spread=spread, shape_used=shape_used, rows=rows)
 
 
 def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:
