@@ -1,12 +1,13 @@
 """Two JACOs vs one on the same tray at the same deadline slack (issue 15 item 2), side by side.
 
 Run: ``.venv/bin/python bench/fleet.py [--model M] [--reps 20] [--slack 1.15] [--seed 0]
-[--objects 3|4|3,4|NAMES]``. For one and for two robots (``robot.fleet_layout``, ``--layout
-sides`` by default: ``r0`` is the one-arm robot in both runs, ``r1`` works on the tray's far
-end; ``fleet_plan.fleet_setup``) in the same run, on the SAME tray: the planner's fastest tray
-(``fleet_run.plan_tray``), a deadline of ``slack`` x that, then ``--reps`` trays filled
-(objects jittered a few mm, seeded) in the fleet cell with the shared-zone reservation.
-``--objects 4``: the 4-object tray (``robot.fleet_extras``: ``cup_3``, a copy of ``cup_2`` on a
+[--objects 3|4|3,4|NAMES]``. For one and for two robots (``fleet.scene.fleet_layout``,
+``--layout sides`` by default: ``r0`` is the one-arm robot in both runs, ``r1`` works on the
+tray's far end; ``fleet.plan.fleet_setup``) in the same run, on the SAME tray: the planner's
+fastest tray (``fleet.plan.plan_tray``), a deadline of ``slack`` x that, then ``--reps`` trays
+filled (objects jittered a few mm, seeded) by ``fleet.TrayRun`` in the fleet cell with the
+shared-zone reservation.
+``--objects 4``: the 4-object tray (``fleet.extras``: ``cup_3``, a copy of ``cup_2`` on a
 slot 11 cm west of ``cup_2``'s, handed at the robot's ``cup_2`` spot once that is free);
 ``3,4``: both trays, one after the other. Per tray and fleet: placement error when each place
 ended and at the tray's end (``knocked``: an object moved > 1 cm after its place, or tilted
@@ -50,7 +51,7 @@ def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...
     splits, of the busiest robot's sum of fastest step durations (s)."""
     import itertools
 
-    from imfo_runtime.execution.fleet_plan import robot_work, sequence_rules
+    from imfo_runtime.fleet.plan import robot_work, sequence_rules
 
     reach = options.get("reach")
     orders = options.get("orders")
@@ -75,8 +76,7 @@ def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...
 def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, durations,
               objects: tuple[str, ...], layout: str = "sides") -> dict:
     """``reps`` trays with ``robots`` JACOs at ``slack`` x their fastest tray; plain figures."""
-    from imfo_runtime.execution.fleet_plan import fleet_setup
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray, tray_spots
+    from imfo_runtime.fleet import TrayRun, fleet_setup, plan_tray, tray_spots
 
     cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
     fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
@@ -94,8 +94,8 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
                   for name in [o for o in objects if o in MOVABLE_OBJECTS]
                   + [o for o in objects if o not in MOVABLE_OBJECTS]}
         cell.reset_objects(spots=tray_spots(cell, plan.assignment), object_offsets=jitter)
-        result = fill_tray(cell, objects, deadline=deadline, reproducer=reproducer,
-                           durations=durations, plan=plan, reset=False, **options)
+        result = TrayRun(cell, objects, deadline=deadline, reproducer=reproducer,
+                         durations=durations, plan=plan, reset=False, **options).run()
         errors = result.placement_errors()
         trays.append({"rep": rep, "success": result.success, "failure": result.failure,
                       "commanded": result.deadline, "actual": result.actual,
@@ -144,7 +144,7 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
 
 def _object_sets(text: str) -> list[tuple[str, ...]]:
     """``--objects``: counts (``3``, ``4``, ``3,4``) or one comma list of object names."""
-    from imfo_runtime.robot.fleet_extras import tray_objects
+    from imfo_runtime.fleet.extras import tray_objects
 
     parts = [p.strip() for p in text.split(",") if p.strip()]
     if parts and all(p.isdigit() for p in parts):
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="the tray: 3, 4 (with cup_3), 3,4 (both, one after the other) or "
                              "a comma list of object names (default 3: bowl,cup_1,cup_2)")
     parser.add_argument("--layout", default="sides", choices=("sides", "ring"),
-                        help="fleet layout (robot.fleet_layout; default sides)")
+                        help="fleet layout (fleet.scene.fleet_layout; default sides)")
     args = parser.parse_args(argv)
     if args.reps < 1 or not args.slack >= 1.0:
         parser.error(f"--reps {args.reps} / --slack {args.slack}: need reps >= 1, slack >= 1")

@@ -2,7 +2,7 @@
 and restarted; each against an undisturbed tray of the same run.
 
 Every trial starts a fresh fleet (one planner process + ``--robots`` robot processes on loopback
-Zenoh, ``imfo_runtime.runtime.fleet_launch``) filling one tray against ``--deadline`` (simulated
+Zenoh, ``imfo_runtime.fleet.nodes.launch``) filling one tray against ``--deadline`` (simulated
 s, run ``--time-scale`` x faster than real time), and is one of:
 
 - ``baseline``: nothing happens;
@@ -38,8 +38,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from imfo_runtime.atomic import atomic_write_text  # noqa: E402
-from imfo_runtime.runtime.fleet_launch import FleetLaunch, robot_names  # noqa: E402
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec  # noqa: E402
+from imfo_runtime.fleet.nodes.launch import FleetLaunch, robot_names  # noqa: E402
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec  # noqa: E402
 
 WINDOWS = {"robot_kill": (0.20, 0.45), "planner_restart": (0.05, 0.25)}
 

@@ -24,7 +24,7 @@ EXPECTED = ["01_label_speeds.ipynb", "02_train_gplvm.ipynb", "03_fuzzy_deadlines
             "04_replay.ipynb", "05_tray_scenario.ipynb", "06_import_recording.ipynb",
             "07_fleet.ipynb"]
 # notebooks run by a test file of their own (with a trained model handed in)
-OWN_TESTS = {"07_fleet.ipynb": "tests/test_fleet_notebook.py"}
+OWN_TESTS = {"07_fleet.ipynb": "tests/fleet/test_fleet_notebook.py"}
 PARAMETERS = {"05_tray_scenario.ipynb": "REPS = 1  # make test: one tray (the notebook has two)"}
 
 

@@ -1,6 +1,6 @@
 """The fleet in the workbench: N JACOs in Meshcat, live, and the planner's timeline beside them.
 
-:class:`FleetLiveView` mirrors a :class:`~imfo_runtime.execution.fleet_cell.FleetCell` in
+:class:`FleetLiveView` mirrors a :class:`~imfo_runtime.fleet.cell.FleetCell` in
 Meshcat while it runs (every arm, the cups and the bowl; a frame every ``every`` simulated
 seconds); :func:`timeline_figure` draws the planner's timeline per robot (planned actions, the
 tray-zone reservations) with what each robot really did over it. :func:`run_fleet_tray` is what
@@ -64,8 +64,8 @@ def timeline_figure(plan: Any, result: Any = None):
     tray-zone reservations (hatched) and, with ``result``, the actions as run (solid, lower).
 
     Args:
-        plan: a :class:`~imfo_runtime.execution.fleet.FleetPlan`.
-        result: a :class:`~imfo_runtime.execution.fleet_run.FleetTrayResult` or None.
+        plan: a :class:`~imfo_runtime.fleet.planner.FleetPlan`.
+        result: a :class:`~imfo_runtime.fleet.tray_run.FleetTrayResult` or None.
 
     Returns:
         A matplotlib Figure.
@@ -125,16 +125,16 @@ class FleetTrayRun:
         """Fill the tray as planned (live in Meshcat with a view); redraw the timeline.
 
         Returns:
-            The :class:`~imfo_runtime.execution.fleet_run.FleetTrayResult`.
+            The :class:`~imfo_runtime.fleet.tray_run.FleetTrayResult`.
         """
-        from imfo_runtime.execution.fleet_run import fill_tray
+        from imfo_runtime.fleet import TrayRun
 
         if self.view is not None:
             self.view.attach()
         try:
-            self.result = fill_tray(self.cell, self.objects, deadline=self.plan.deadline,
-                                    reproducer=self.reproducer, durations=self.durations,
-                                    plan=self.plan, reset=False)
+            self.result = TrayRun(self.cell, self.objects, deadline=self.plan.deadline,
+                                  reproducer=self.reproducer, durations=self.durations,
+                                  plan=self.plan, reset=False).run()
         finally:
             if self.view is not None:
                 self.view.detach()
@@ -165,16 +165,14 @@ def run_fleet_tray(
         reach: robot -> objects it may take (default: any).
         live: mirror the cell in Meshcat (both arms), from now on.
         visualizer: the Meshcat visualizer (default: the shared one).
-        layout: where the arms stand, one of ``robot.FLEET_LAYOUTS`` ("ring": around the tray,
+        layout: where the arms stand, one of ``fleet.FLEET_LAYOUTS`` ("ring": around the tray,
             any arm any object; "sides": r1 across cup_2's slot, takes cup_2 only; docs/fleet.md).
 
     Returns:
         A :class:`FleetTrayRun`: the plan, its timeline figure; call ``run()`` to fill it.
     """
     from imfo_runtime.errors import InputError
-    from imfo_runtime.execution.fleet_plan import fleet_setup
-    from imfo_runtime.execution.fleet_run import plan_tray, tray_spots
-    from imfo_runtime.robot.fleet_scene import FLEET_LAYOUTS
+    from imfo_runtime.fleet import FLEET_LAYOUTS, fleet_setup, plan_tray, tray_spots
 
     if not slack >= 1.0:
         raise InputError(f"fleet: slack {slack!r} is not a number >= 1")

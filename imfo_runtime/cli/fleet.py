@@ -7,7 +7,7 @@ Example::
     imfo fleet --robots 2 --processes --kill r1@12      # kill robot r1 at tray time 12 s
     imfo fleet --robots 2 --processes --secret-file F   # sign with the secret in F
 
-The handler only parses and delegates to ``imfo_runtime.runtime.fleet_launch``; Zenoh is imported
+The handler only parses and delegates to ``imfo_runtime.fleet.nodes.launch``; Zenoh is imported
 inside it so ``imfo --help`` stays fast. Also runnable as ``python -m imfo_runtime.cli.fleet``.
 """
 
@@ -85,8 +85,9 @@ def _kills(items: Sequence[str], robots: tuple[str, ...]) -> list[tuple[float, s
 def run(args: argparse.Namespace) -> dict:
     """Run the fleet as ``args`` says; return the planner's result (with ``robots`` and the
     member kills), or raise InputError when the tray did not finish in time."""
-    from imfo_runtime.runtime.fleet_launch import FleetLaunch, robot_names
-    from imfo_runtime.runtime.fleet_state import FleetTaskSpec
+    # here, not at the top: keeps zenoh (the fleet's processes) off `imfo`'s start-up path
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch, robot_names
+    from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     robots = robot_names(args.robots)
     spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,

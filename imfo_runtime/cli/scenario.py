@@ -30,7 +30,7 @@ durations are learned from the same demonstrations. JSON keys: reps, within_10pc
 grasp_retries, seed, policy, summary {...}, trays [{rep, requested, commanded, actual,
 relative_difference, speeds, grasp_retries, disturbances, ...}]; with --displace also
 displacement {displace, object_offsets {object: [dx, dy]}, draws}. With --robots N > 1 (a
-fleet of N JACOs around the one tray, imfo_runtime.execution.fleet_run) also robots,
+fleet of N JACOs around the one tray, imfo_runtime.fleet.tray_run) also robots,
 arm_contacts (contact episodes between two arms, MuJoCo), arm_contact_steps, reassigned
 (objects handed over after --drop), zone_overlap_steps, zone_intrusions, and per tray
 assignment, arm_contacts, reassigned, zone.
@@ -99,7 +99,7 @@ def _run_tray(args: argparse.Namespace) -> int:
     if not 1 <= args.robots <= 3:
         raise InputError(f"--robots {args.robots}: need a whole number in [1, 3]")
     drop = _parse_drop(args.drop, args.robots)
-    from imfo_runtime.robot.fleet_scene import FLEET_LAYOUTS
+    from imfo_runtime.fleet.scene import FLEET_LAYOUTS
 
     if args.layout not in FLEET_LAYOUTS:
         raise InputError(f"--layout {args.layout!r}: need one of {', '.join(FLEET_LAYOUTS)}")
@@ -138,8 +138,8 @@ def _run_tray(args: argparse.Namespace) -> int:
                                 disturbances=DisturbanceConfig.none(), displace=args.displace)
     pacer = RealtimePacer(speed=args.realtime_factor) if args.realtime else None
     if args.robots > 1:
-        from imfo_runtime.execution.fleet_scenario import run_fleet_scenario
-        from imfo_runtime.robot.fleet_extras import tray_objects
+        from imfo_runtime.fleet.extras import tray_objects
+        from imfo_runtime.fleet.scenario import run_fleet_scenario
 
         report = run_fleet_scenario(
             reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,

@@ -36,15 +36,6 @@ from imfo_runtime.execution.executor import (
     execute_task,
     task_events,
 )
-from imfo_runtime.execution.fleet_run import (
-    FleetTrayResult,
-    fill_tray,
-    park_arm,
-    plan_tray,
-    robot_work,
-    tray_spots,
-)
-from imfo_runtime.execution.fleet_scenario import FleetScenarioReport, run_fleet_scenario
 from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver, finger_contacts
 from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.player import RealtimePacer
@@ -102,8 +93,6 @@ __all__ = [
     "DisturbanceConfig",
     "Event",
     "ExecutorConfig",
-    "FleetScenarioReport",
-    "FleetTrayResult",
     "GraspCheck",
     "GraspChecked",
     "GraspCriteria",
@@ -139,20 +128,14 @@ __all__ = [
     "draw_placements",
     "duration_floors",
     "execute_task",
-    "fill_tray",
     "finger_contacts",
     "format_report",
     "latent_setup",
     "matching_speed",
     "object_task",
-    "park_arm",
-    "plan_tray",
     "retime_remainder",
-    "robot_work",
-    "run_fleet_scenario",
     "run_tray_scenario",
     "stretch_remainder",
     "task_events",
-    "tray_spots",
     "tray_task",
 ]

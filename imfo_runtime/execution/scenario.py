@@ -55,6 +55,7 @@ __all__ = [
     "ScenarioConfig",
     "ScenarioReport",
     "TrayRecord",
+    "customer_gaps",
     "format_report",
     "latent_setup",
     "run_tray_scenario",
@@ -237,7 +238,20 @@ def _fastest_tray(durations: Any, reproducer: Any, task: Any, sim: TraySim,
                      for step, floor in zip(task.steps, floors, strict=True)))
 
 
-def _customer_gaps(config: ScenarioConfig, reps: int, rng: np.random.Generator):
+def customer_gaps(config: ScenarioConfig, reps: int,
+                  rng: np.random.Generator) -> tuple[list[float], int, float]:
+    """The seeded customer queue: request gaps, the early customer and its advance.
+
+    Args:
+        config: the queue's settings (``period``, ``request_spread``, ``request_limits``,
+            ``early_customer``, ``disturbances.early_customer_advance``).
+        reps: customers (trays).
+        rng: the scenario's generator (drawn from in this order: gaps, early index, advance).
+
+    Returns:
+        ``(gaps, early_index, advance)``: one gap (s) per tray, the tray whose customer comes
+        early (-1: none), and by how many seconds.
+    """
     lo, hi = config.request_limits
     gaps = config.period * np.clip(1.0 + config.request_spread * rng.normal(size=reps), lo, hi)
     early_index = int(rng.integers(1, reps)) if (config.early_customer and reps > 1) else -1
@@ -295,7 +309,7 @@ def run_tray_scenario(
     sim = sim if sim is not None else TraySim()
     sim.reset()
     task = tray_task(config.objects)
-    gaps, early_index, advance = _customer_gaps(config, reps, rng)
+    gaps, early_index, advance = customer_gaps(config, reps, rng)
     queue = init_queue()
     trays: list[TrayRecord] = []
     wall0, sim_time = time.perf_counter(), 0.0

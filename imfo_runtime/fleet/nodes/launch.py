@@ -4,7 +4,7 @@ Every member gets a free loopback port, listens on it and connects to all the ot
 mesh: a member restarted later dials the others itself). The launcher's own observer session
 does the same and records, with their arrival wall time, the planner's events and plans and the
 robots' progress. ``processes=True`` runs each member as ``python -m
-imfo_runtime.runtime.fleet_robot`` / ``fleet_planner``; ``processes=False`` runs the same
+imfo_runtime.fleet.nodes.robot_process`` / ``fleet_planner``; ``processes=False`` runs the same
 classes in threads of this process, each on its own session (``kill`` then closes that session
 abruptly, as a crash would).
 
@@ -37,14 +37,17 @@ from pathlib import Path
 from typing import Any
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     FLEET_ID,
     FleetWire,
     fleet_bus,
     fleet_keys,
     unsigned_warning,
 )
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec
+from imfo_runtime.fleet.nodes.planner_process import FleetPlanner
+from imfo_runtime.fleet.nodes.robot_process import FleetRobot
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec
+from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 
 __all__ = ["FleetLaunch", "free_ports", "robot_names"]
@@ -110,8 +113,6 @@ class FleetLaunch:
                  prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
                  secret_file: Path | None = None, secret: bytes | None = None,
                  unsigned: bool = False) -> None:
-        from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, read_secret
-
         if unsigned and (secret is not None or secret_file is not None):
             raise InputError("fleet: unsigned cannot go with a secret or --secret-file")
         if secret_file is not None:
@@ -186,14 +187,14 @@ class FleetLaunch:
         peers = [a for p in self._peers(name) for a in ("--peer", str(p))]
         if name == FLEET_ID:
             spec = self.spec
-            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_planner",
+            command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.planner_process",
                        "--port", str(member.port), *peers, "--robots", ",".join(spec.robots),
                        "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
                        "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
                        "--handover", repr(spec.handover), "--prefix", self.prefix,
                        "--startup-timeout", repr(self.startup_timeout)]
         else:
-            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_robot", "--robot", name,
+            command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
                        "--port", str(member.port), *peers, "--prefix", self.prefix]
         secret_file = self._member_secret_file()
         return command + ([] if secret_file is None else ["--secret-file", str(secret_file)])
@@ -207,10 +208,6 @@ class FleetLaunch:
             threading.Thread(target=_drain, args=(member.process, member.log),
                              daemon=True).start()
             return
-        from imfo_runtime.runtime.bus import open_session
-        from imfo_runtime.runtime.fleet_planner import FleetPlanner
-        from imfo_runtime.runtime.fleet_robot import FleetRobot
-
         member.stop = threading.Event()
         member.session = open_session(fleet_bus(member.port, self._peers(name)))
         if name == FLEET_ID:
@@ -241,8 +238,6 @@ class FleetLaunch:
 
     def start(self) -> FleetLaunch:
         """The observer, the robots, then the planner (a one-line warning when unsigned)."""
-        from imfo_runtime.runtime.bus import open_session
-
         if self.secret is None:
             print(unsigned_warning("imfo fleet"), file=sys.stderr, flush=True)
         self._observer = open_session(fleet_bus(self.observer_port,

@@ -1,7 +1,7 @@
 """The fleet planner process: assigns the tray's objects to the robot processes and times them.
 
-It runs :mod:`imfo_runtime.execution.fleet` (``assign_objects``, ``reassign``) over what the
-robots report, and publishes one :class:`~imfo_runtime.runtime.fleet_messages.FleetAssignment`
+It runs :mod:`imfo_runtime.fleet.planner` (``assign_objects``, ``reassign``) over what the
+robots report, and publishes one :class:`~imfo_runtime.fleet.nodes.messages.FleetAssignment`
 per robot on ``<prefix>/<robot>/fleet/assignment`` after every (re)plan, with events on
 ``<prefix>/fleet/event`` and the whole plan on ``<prefix>/fleet/plan``.
 
@@ -24,12 +24,13 @@ progress and status replies are taken only when signed with it (others are count
 the bus can forge them.
 
 State tracking is in :class:`FleetTaskState` (plain data, no bus); :class:`FleetPlanner` is the
-bus shell around it. Run one with ``python -m imfo_runtime.runtime.fleet_planner``.
+bus shell around it. Run one with ``python -m imfo_runtime.fleet.nodes.planner_process``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import queue
 import sys
 import threading
@@ -40,7 +41,7 @@ from pathlib import Path
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     FleetEvent,
     FleetProgress,
     FleetWire,
@@ -50,7 +51,9 @@ from imfo_runtime.runtime.fleet_messages import (
     fleet_keys,
     unsigned_warning,
 )
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec, FleetTaskState
+from imfo_runtime.fleet.nodes.robot_process import wait_for_signal
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
+from imfo_runtime.runtime.bus import open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 
 __all__ = ["FleetPlanner", "main"]
@@ -270,16 +273,11 @@ class FleetPlanner:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m imfo_runtime.runtime.fleet_planner``: plan one tray, exit when it is full.
+    """``python -m imfo_runtime.fleet.nodes.planner_process``: plan one tray, exit when it is full.
 
     Returns:
         0 when the tray is full; 1 when it was not (stopped, or no robot); 2 for bad input.
     """
-    import json
-
-    from imfo_runtime.runtime.bus import open_session, read_secret
-    from imfo_runtime.runtime.fleet_robot import wait_for_signal
-
     parser = argparse.ArgumentParser(prog="fleet_planner", description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, required=True, help="loopback port to listen on")
     parser.add_argument("--peer", type=int, action="append", default=[])

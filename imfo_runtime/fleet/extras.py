@@ -18,6 +18,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.grasps import GripTarget, grasp_fingers, grasp_orientation, grasp_target
 from imfo_runtime.robot.scene import (
     HANDLE_GAP,
     MOVABLE_OBJECTS,
@@ -25,8 +26,8 @@ from imfo_runtime.robot.scene import (
     TRAY_HALF,
     TRAY_SLOTS,
     SceneObject,
-    _add_box,
-    _add_handled_vessel,
+    add_box,
+    add_handled_vessel,
 )
 
 __all__ = ["EXTRA_OBJECTS", "SERVING_SPOT", "TRAY_EXTENSION", "ExtraObject", "add_extras",
@@ -106,14 +107,14 @@ def add_extras(spec: mujoco.MjSpec, extra: tuple[str, ...]) -> None:
     names = MOVABLE_OBJECTS + extra
     shelf = spec.worldbody.add_body(name="serving_shelf", pos=[SERVING_SPOT[0], SERVING_SPOT[1],
                                                                0.0])
-    _add_box(shelf, "serving_shelf_top", (0.06 * len(names) + 0.02, 0.08, 0.02),
+    add_box(shelf, "serving_shelf_top", (0.06 * len(names) + 0.02, 0.08, 0.02),
              [0.06 * (len(names) - 1), 0.0, -0.02], [0.5, 0.5, 0.5, 1.0],
              friction=[1.0, 0.01, 0.001])
     for name in extra:
         extra_object = EXTRA_OBJECTS[name]
         like = SCENE_OBJECTS[extra_object.role]
         x, y, yaw = shelf_spot(name, extra)
-        _add_handled_vessel(spec.worldbody, SceneObject(name, np.array([x, y, 0.0]), yaw, True,
+        add_handled_vessel(spec.worldbody, SceneObject(name, np.array([x, y, 0.0]), yaw, True,
                                                         like.mass, like.radius, like.height,
                                                         like.grasp_height),
                             list(extra_object.rgba))
@@ -156,12 +157,8 @@ def fleet_grasp_target(model: mujoco.MjModel, data: mujoco.MjData, body: str, gr
     Returns:
         ``grasps.GripTarget`` in the world frame.
     """
-    from imfo_runtime.robot.grasps import grasp_target
-
     if body in MOVABLE_OBJECTS:
         return grasp_target(body, grasp_id, model=model, data=data, standoff=standoff)
-    from imfo_runtime.robot.grasps import GripTarget, grasp_fingers, grasp_orientation
-
     item = SCENE_OBJECTS[object_role(body)]
     frame = data.body(body)
     rotation_obj = frame.xmat.reshape(3, 3)

@@ -1,6 +1,6 @@
 """A fleet robot process: one JACO in its own key space ``<prefix>/<robot>/...`` on the fleet bus.
 
-The robot takes the planner's :class:`~imfo_runtime.runtime.fleet_messages.FleetAssignment`
+The robot takes the planner's :class:`~imfo_runtime.fleet.nodes.messages.FleetAssignment`
 (its steps in the plan in force, with the whole task: objects, placements, the tray clock) and
 works through it on its own, so it keeps going while the planner is down:
 
@@ -27,7 +27,7 @@ With the fleet's secret (``--secret-file``) it signs every put and status reply 
 assignments and other robots' progress only when signed with it (others are counted in
 ``refused``); without one it prints a one-line warning and takes anything.
 
-Run one with ``python -m imfo_runtime.runtime.fleet_robot --robot r0 --port P --peer Q ...
+Run one with ``python -m imfo_runtime.fleet.nodes.robot_process --robot r0 --port P --peer Q ...
 --secret-file F``.
 """
 
@@ -45,7 +45,7 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     FleetAssignment,
     FleetProgress,
     FleetWire,
@@ -56,7 +56,10 @@ from imfo_runtime.runtime.fleet_messages import (
     fleet_keys,
     unsigned_warning,
 )
+from imfo_runtime.runtime.bus import open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.planner_node import nominal_duration_table
+from imfo_runtime.timing import Trapezoid, plan_next_action
 
 __all__ = ["FleetRobot", "main", "table_floors", "wait_for_signal"]
 
@@ -91,8 +94,6 @@ class FleetRobot:
 
     def __init__(self, robot: str, session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX,
                  floor_scale: float = 1.0, secret: bytes | None = None) -> None:
-        from imfo_runtime.runtime.planner_node import nominal_duration_table
-
         self.keys = fleet_keys(prefix=prefix, robots=(robot,))
         self.robot = robot
         self.session = session
@@ -215,8 +216,6 @@ class FleetRobot:
         return False
 
     def _decide(self, step: StepOrder, now: float) -> tuple[float, str, bool]:
-        from imfo_runtime.timing import Trapezoid, plan_next_action
-
         def traps(table: dict) -> dict:
             return {speed: Trapezoid(*corners) for speed, corners in table.items()}
 
@@ -298,13 +297,11 @@ def wait_for_signal(stop: threading.Event) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m imfo_runtime.runtime.fleet_robot``: one robot process until SIGTERM/SIGINT.
+    """``python -m imfo_runtime.fleet.nodes.robot_process``: one robot process until SIGTERM/SIGINT.
 
     Returns:
         0 after a stop by signal; 2 for bad input (one line on stderr).
     """
-    from imfo_runtime.runtime.bus import open_session, read_secret
-
     parser = argparse.ArgumentParser(prog="fleet_robot", description=__doc__.splitlines()[0])
     parser.add_argument("--robot", required=True)
     parser.add_argument("--port", type=int, required=True, help="loopback port to listen on")

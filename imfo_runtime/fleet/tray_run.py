@@ -1,22 +1,29 @@
 """One tray filled by a fleet in one MuJoCo model: plan, assign, run every arm, reserve the tray.
 
-:func:`fill_tray` is the in-process fleet. It asks the planner (:mod:`imfo_runtime.execution.fleet`)
-which robot places which object and when (:func:`plan_tray`: each robot's work from its own pose,
+:class:`TrayRun` is the in-process fleet. It asks the planner (:mod:`imfo_runtime.fleet.planner`)
+which robot places which object and when (:func:`~imfo_runtime.fleet.plan.plan_tray`: each
+robot's work from its own pose,
 the fuzzy durations raised to the JACO's physical floors), puts each object at the station of the
 robot it was given to, and runs every robot's share concurrently in the fleet cell
-(:class:`~imfo_runtime.execution.fleet_cell.FleetCell`): each robot is the project's executor
+(:class:`~imfo_runtime.fleet.cell.FleetCell`): each robot is the project's executor
 (:func:`~imfo_runtime.execution.executor.task_events`) on its own arm, against its own deadline
 handle (the tray time the plan says it is done), so the fuzzy planner times every action.
 
 Shared zone. Before a place (the hand over the tray) a robot waits, holding its pose, until the
-:class:`~imfo_runtime.execution.fleet_zones.ZoneBoard` grants it the tray in the plan's order;
+:class:`~imfo_runtime.fleet.zones.ZoneBoard` grants it the tray in the plan's order;
 the zone is released once its hand has left. After its last place a robot parks at home.
 MuJoCo's contacts between the arms are counted every physics step (``FleetCell.contacts``).
 
 Drop-outs. ``drop={robot: k}`` makes a robot drop out once it has placed ``k`` objects (a robot
 process lost): it parks, its objects not started are carried to the survivors' stations
-(``handover_time`` s) and :func:`~imfo_runtime.execution.fleet.reassign` gives them out; each
+(``handover_time`` s) and :func:`~imfo_runtime.fleet.planner.reassign` gives them out; each
 survivor's deadline handle is moved to its new planned end.
+
+What a tray run knows is the attributes of its :class:`TrayRun` (its keyword-only settings, fixed
+when it is made, and the tray's live state: the zone board, the serving line, each robot's
+progress), and what it does per physics step or per arm is one method each (the zone gate
+``_gate``, the step watcher ``_watch``, an arm's ``_program`` and ``_run_batch``, the re-plan
+``_replan``); :meth:`TrayRun.run` fills the tray once.
 """
 
 from __future__ import annotations
@@ -30,28 +37,27 @@ import numpy as np
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
+from imfo_runtime.execution.disturbances import ActionDisturbance
 from imfo_runtime.execution.events import ActionEnded, DecisionMade, Event
 from imfo_runtime.execution.executor import TaskResult, task_events
 from imfo_runtime.execution.feasibility import motion_floor
-from imfo_runtime.execution.fleet import FleetPlan, RobotWork, reassign
-from imfo_runtime.execution.fleet_cell import ArmCell, FleetCell
-from imfo_runtime.execution.fleet_plan import (
+from imfo_runtime.execution.reproducer import Reproducer
+from imfo_runtime.execution.task import ActionStep, Deadline
+from imfo_runtime.fleet.cell import ArmCell, FleetCell
+from imfo_runtime.fleet.plan import (
     batch_zones,
-    in_order,
-    in_sequence,
-    into_tray,
     park_estimate,
     plan_tray,
     robot_work,
     sequence_rules,
     tray_spots,
 )
-from imfo_runtime.execution.fleet_serving import ServingLine, executor_steps
-from imfo_runtime.execution.fleet_zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
-from imfo_runtime.execution.task import Deadline
+from imfo_runtime.fleet.planner import FleetPlan, RobotWork, reassign
+from imfo_runtime.fleet.serving import ServingLine, executor_steps
+from imfo_runtime.fleet.zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
+from imfo_runtime.robot import FINGER_OPEN, HOME_Q
 
-__all__ = ["FleetTrayResult", "fill_tray", "in_order", "in_sequence", "into_tray", "park_arm",
-           "plan_tray", "robot_work", "tray_spots"]
+__all__ = ["FleetTrayResult", "TrayRun", "park_arm"]
 
 
 def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> float:
@@ -66,13 +72,9 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     Returns:
         The park's duration (s).
     """
-    from imfo_runtime.robot import FINGER_OPEN
-
     q0 = arm.servo.command.q.copy()
     delta = getattr(arm, "rest_q", None)
     if delta is None:
-        from imfo_runtime.robot import HOME_Q
-
         delta = HOME_Q
     delta = delta - q0
     wrapped = (delta + np.pi) % (2.0 * np.pi) - np.pi
@@ -84,7 +86,7 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     grid = np.arange(1, n + 1) / n
     arm.expect_path(q0 + (10 * grid**3 - 15 * grid**4 + 6 * grid**5)[:, None] * delta)
     for k in range(1, n + 1):
-        arm._path_k = k  # the look-ahead's place on the recorded path
+        arm.path_k = k  # the look-ahead's place on the recorded path
         s = k / n
         shape = 10 * s**3 - 15 * s**4 + 6 * s**5
         rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / seconds
@@ -140,6 +142,8 @@ class FleetTrayResult:
 
 
 class _Robot:
+    """One robot's progress through its share of the tray (a :class:`TrayRun`'s state)."""
+
     def __init__(self, name: str, objects: Sequence[str], due: float) -> None:
         self.name = name
         self.queue = list(objects)
@@ -159,87 +163,155 @@ class _Robot:
         self.parked = True
 
 
-def fill_tray(
-    cell: FleetCell,
-    objects: Sequence[str],
-    *,
-    deadline: Deadline | float,
-    reproducer: Any,
-    durations: Any,
-    config: ExecutorConfig = ExecutorConfig(),
-    disturbances: Mapping[str, Sequence[Any]] | None = None,
-    drop: Mapping[str, int] | None = None,
-    handover_time: float = 3.0,
-    emit: Callable[[str, Event], None] | None = None,
-    plan: FleetPlan | None = None,
-    reset: bool = True,
-    reach: Mapping[str, frozenset[str]] | None = None,
-    landing: Sequence[str] | None = None,
-    contiguous: bool = True,
-    orders: Mapping[str, Sequence[str]] | None = None,
-) -> FleetTrayResult:
-    """Fill one tray with the fleet in ``cell`` (module docstring).
+class TrayRun:
+    """One tray filled by the fleet in ``cell`` (module docstring); :meth:`run` fills it.
 
     Args:
         cell: the fleet cell (every arm home; objects are put at their robots' stations).
         objects: the tray's objects.
-        deadline: the tray's deadline (s from now); a :class:`Deadline` may be moved while the
-            tray runs: every robot's due time is scaled by new / old (the same slack).
-        reproducer, durations, config: as :func:`task_events`'s.
+        deadline: the tray's deadline (s from the start); a :class:`Deadline` may be moved while
+            the tray runs: every robot's due time is scaled by new / old (the same slack).
+        reproducer, durations, config: as :func:`~imfo_runtime.execution.executor.task_events`'s.
         disturbances: per robot, one ``ActionDisturbance`` per step of its first batch.
         drop: robot -> objects placed after which it drops out (its rest is reassigned).
         handover_time: seconds to carry a dropped robot's objects to a survivor's station.
         emit: receives (robot, event) for every executor event.
-        plan: a plan to follow instead of :func:`plan_tray`'s.
+        plan: a plan to follow instead of :func:`~imfo_runtime.fleet.plan.plan_tray`'s.
         reset: put the objects at their stations first (False: they already stand there).
-        reach, landing, contiguous, orders: as :func:`plan_tray`'s (also for a re-plan after a
-            drop-out).
+        reach, landing, contiguous, orders: as :func:`~imfo_runtime.fleet.plan.plan_tray`'s
+            (also for a re-plan after a drop-out).
 
     An object that shares its station spot with one before it (``cup_3`` after ``cup_2``)
     waits on the serving shelf and is handed to the spot once that one has been placed
-    (:class:`~imfo_runtime.execution.fleet_serving.ServingLine`); its steps run under its role's
-    name (``fleet_serving.executor_steps``), the events and results name it. Placement errors are
-    measured here, each object against its own slot, when its place ends.
-
-    Returns:
-        A :class:`FleetTrayResult` (tray time = the last object's landing).
+    (:class:`~imfo_runtime.fleet.serving.ServingLine`); its steps run under its role's name
+    (:func:`~imfo_runtime.fleet.serving.executor_steps`), the events and results name it.
+    Placement errors are measured here, each object against its own slot, when its place ends.
 
     Raises:
         InputError: ``drop`` names an unknown robot or a negative count.
     """
-    handle = deadline if isinstance(deadline, Deadline) else Deadline(deadline)
-    drop = dict(drop or {})
-    for name, count in drop.items():
-        if name not in cell.arms or isinstance(count, bool) or not isinstance(count, int) \
-                or count < 0:
-            raise InputError(f"fleet: drop {name!r}: {count!r} is not a robot of "
-                             f"{sorted(cell.arms)} with a whole number >= 0 of objects")
-    if plan is None:
-        plan = plan_tray(cell, objects, deadline=handle.value, reproducer=reproducer,
-                         durations=durations, config=config, reach=reach, landing=landing,
-                         contiguous=contiguous, orders=orders)
-    if reset:
-        cell.reset_objects(spots=tray_spots(cell, plan.assignment))
-    serving = ServingLine(cell, plan.assignment)
-    landed: dict[str, np.ndarray] = {}
-    t0, told = cell.time, [handle.value]
-    park = {r: park_estimate(cell, reproducer, objects, robots=[r]) for r in cell.arms}
-    zone = ZoneBoard(centre=cell.object_position("tray")[:2])
-    zone.set_order(_zone_order(plan))
-    robots = {r: _Robot(r, plan.assignment.get(r, ()), _robot_due(plan, r)) for r in cell.arms}
-    result = FleetTrayResult(handle.value, 0.0, True, "", [plan], {r: [] for r in robots},
-                             {r: [] for r in robots})
-    sites = {r: (a.indices.grip_site, a.indices.wrist_site) for r, a in cell.arms.items()}
-    starts: dict[tuple[str, int, int], float] = {}
-    contacts0 = (cell.contacts.steps, cell.contacts.episodes)
 
-    next_check: dict[str, int] = {}
+    def __init__(
+        self,
+        cell: FleetCell,
+        objects: Sequence[str],
+        *,
+        deadline: Deadline | float,
+        reproducer: Reproducer,
+        durations: Any,
+        config: ExecutorConfig = ExecutorConfig(),
+        disturbances: Mapping[str, Sequence[ActionDisturbance]] | None = None,
+        drop: Mapping[str, int] | None = None,
+        handover_time: float = 3.0,
+        emit: Callable[[str, Event], None] | None = None,
+        plan: FleetPlan | None = None,
+        reset: bool = True,
+        reach: Mapping[str, frozenset[str]] | None = None,
+        landing: Sequence[str] | None = None,
+        contiguous: bool = True,
+        orders: Mapping[str, Sequence[str]] | None = None,
+    ) -> None:
+        self.cell = cell
+        self.objects = tuple(objects)
+        self.handle = deadline if isinstance(deadline, Deadline) else Deadline(deadline)
+        self.reproducer = reproducer
+        self.durations = durations
+        self.config = config
+        self.disturbances = dict(disturbances or {})
+        self.drop = dict(drop or {})
+        for name, count in self.drop.items():
+            if name not in cell.arms or isinstance(count, bool) or not isinstance(count, int) \
+                    or count < 0:
+                raise InputError(f"fleet: drop {name!r}: {count!r} is not a robot of "
+                                 f"{sorted(cell.arms)} with a whole number >= 0 of objects")
+        self.handover_time = float(handover_time)
+        self.emit = emit
+        self.plan = plan
+        self.reset = bool(reset)
+        self.reach = reach
+        self.landing = landing
+        self.contiguous = bool(contiguous)
+        self.orders = orders
+        self.result: FleetTrayResult | None = None
+        """The tray's result, filled in while :meth:`run` runs (None before)."""
 
-    def stays_out(name: str) -> bool:
+    # -- the run ----------------------------------------------------------------------------------
+    def run(self) -> FleetTrayResult:
+        """Plan (unless a plan was given), set the objects out and run every arm until the tray
+        is full or every robot has stopped.
+
+        Returns:
+            A :class:`FleetTrayResult` (tray time = the last object's landing).
+
+        Raises:
+            InputError: the run has been made once already (make a new ``TrayRun``).
+        """
+        if self.result is not None:
+            raise InputError("fleet: this TrayRun has filled its tray already; make a new one")
+        cell, handle = self.cell, self.handle
+        if self.plan is None:
+            self.plan = plan_tray(cell, self.objects, deadline=handle.value,
+                                  reproducer=self.reproducer, durations=self.durations,
+                                  config=self.config, reach=self.reach, landing=self.landing,
+                                  contiguous=self.contiguous, orders=self.orders)
+        plan = self.plan
+        if self.reset:
+            cell.reset_objects(spots=tray_spots(cell, plan.assignment))
+        self.serving = ServingLine(cell, plan.assignment)
+        self.landed: dict[str, np.ndarray] = {}
+        self.t0, self.told = cell.time, handle.value
+        self.park = {r: park_estimate(cell, self.reproducer, self.objects, robots=[r])
+                     for r in cell.arms}
+        self.zone = ZoneBoard(centre=cell.object_position("tray")[:2])
+        self.zone.set_order(_zone_order(plan))
+        self.robots = {r: _Robot(r, plan.assignment.get(r, ()), _robot_due(plan, r))
+                       for r in cell.arms}
+        result = FleetTrayResult(handle.value, 0.0, True, "", [plan],
+                                 {r: [] for r in self.robots}, {r: [] for r in self.robots})
+        self.result = result
+        self.sites = {r: (a.indices.grip_site, a.indices.wrist_site) for r, a in cell.arms.items()}
+        self.starts: dict[tuple[str, int, int], float] = {}
+        contacts0 = (cell.contacts.steps, cell.contacts.episodes)
+        self.next_check: dict[str, int] = {}
+
+        cell.watchers.append(self._watch)
+        for arm in cell.arms.values():
+            arm.before_motion = self._gate
+        try:
+            cell.run({name: self._program for name in cell.arms},
+                     max_time=max(10 * handle.value, 600.0))
+        finally:
+            cell.watchers.remove(self._watch)
+            for arm in cell.arms.values():
+                arm.before_motion = None
+        result.deadline = handle.value
+        result.zone = self.zone.to_dict()
+        result.contact_steps = cell.contacts.steps - contacts0[0]
+        result.contact_episodes = cell.contacts.episodes - contacts0[1]
+        result.served = dict(self.serving.served)
+        for name, where in self.landed.items():
+            z_axis = cell.data.body(name).xmat.reshape(3, 3)[:, 2]
+            result.final[name] = {
+                "error": float(np.linalg.norm(cell.object_position(name)[:2]
+                                              - cell.slots[name][:2])),
+                "moved": float(np.linalg.norm(cell.object_position(name) - where)),
+                "tilt": float(np.arccos(np.clip(z_axis[2], -1.0, 1.0)))}
+        missing = [o for o in self.objects if not any(o in p for p in result.placed.values())]
+        if missing and result.success:
+            result.success, result.failure = False, f"not placed: {', '.join(missing)}"
+        return result
+
+    def _now(self) -> float:
+        """Tray time (s since the run started)."""
+        return self.cell.time - self.t0
+
+    # -- the shared zone ------------------------------------------------------------------------
+    def _stays_out(self, name: str) -> bool:
         """Look-ahead: the rest of ``name``'s recorded path keeps its hand out of the zone."""
-        if zone.steps < next_check.get(name, 0):
+        zone = self.zone
+        if zone.steps < self.next_check.get(name, 0):
             return False
-        arm = cell.arms[name]
+        arm = self.cell.arms[name]
         path = arm.remaining_path()
         if path is None:
             return False
@@ -247,99 +319,107 @@ def fill_tray(
         out = not zone.inside(hand_points(arm, sample).reshape(-1, 3),
                               margin=zone.release_margin)
         if not out:  # it comes back in: look again a little later
-            next_check[name] = zone.steps + 5 * LOOKAHEAD_STRIDE
+            self.next_check[name] = zone.steps + 5 * LOOKAHEAD_STRIDE
         return out
 
-    def gate(arm: ArmCell, q_path: np.ndarray) -> None:
+    def _gate(self, arm: ArmCell, q_path: np.ndarray) -> None:
         """A motion the plan did not mark as a zone step whose path enters the zone waits, at
         rest, until the zone is free (counted: ``unplanned_enters``)."""
-        name = arm.name
-        if zone.holder == name or robots[name].dropped \
+        name, zone = arm.name, self.zone
+        if zone.holder == name or self.robots[name].dropped \
                 or np.max(np.abs(arm.servo.command.qd)) > 1e-3:  # moving: it cannot stop here
             return
         sample = np.vstack([q_path[::LOOKAHEAD_STRIDE], q_path[-1:]])
         if not zone.inside(hand_points(arm, sample).reshape(-1, 3)):
             return
-        while not zone.try_enter(name, cell.time - t0, unplanned=True):
+        while not zone.try_enter(name, self._now(), unplanned=True):
             arm.idle()
         zone.done(name)  # given back once the path has taken the hand out again
 
-    def watch(_cell: FleetCell) -> None:
-        zone.update(cell.time - t0, {r: cell.data.site_xpos[list(s)] for r, s in sites.items()},
-                    stays_out=stays_out)
-        if handle.value != told[0]:  # the tray's deadline moved: same slack for every robot
-            told[0] = handle.value
-            for robot in robots.values():
+    def _watch(self, _cell: FleetCell) -> None:
+        """After each physics step: the zone's bookkeeping; a moved deadline re-steers every
+        robot (the same slack for all)."""
+        self.zone.update(self._now(),
+                         {r: self.cell.data.site_xpos[list(s)] for r, s in self.sites.items()},
+                         stays_out=self._stays_out)
+        if self.handle.value != self.told:  # the tray's deadline moved
+            self.told = self.handle.value
+            for robot in self.robots.values():
                 if robot.handle is not None and robot.task is not None:
-                    steer(robot)
+                    self._steer(robot)
 
-    def steer(robot: _Robot) -> None:
+    def _steer(self, robot: _Robot) -> None:
         """Set the robot's deadline handle so that its next (or running) step ends when the
         plan says (its segment's due), the steps after it at their planned durations."""
-        plan_now = result.plan
-        ratio = handle.value / plan_now.deadline
+        plan_now = self.result.plan
+        ratio = self.handle.value / plan_now.deadline
         planned = {(p.kind, p.target): p for p in plan_now.steps.get(robot.name, ())}
         steps = robot.steps
         mine = planned.get(steps[robot.index])
         if mine is None:
             return
-        now = cell.time - t0
+        now = self._now()
         rest = sum(planned[k].end - planned[k].start for k in steps[robot.index + 1:]
                    if k in planned)
         target = max(ratio * mine.due - now, 1e-3)
         robot.handle.set(max(now - robot.batch_start + target + ratio * rest, 1e-3))
 
-    def replan(failed: _Robot, now: float) -> None:
+    # -- a drop-out -------------------------------------------------------------------------------
+    def _replan(self, failed: _Robot, now: float) -> None:
+        """Give ``failed``'s objects not yet started to the survivors and re-steer them."""
         moved = tuple(failed.queue) + tuple(dict.fromkeys(t for _, t in failed.remaining))
         failed.queue, failed.remaining = [], []
         if not moved:
             return
+        robots, result = self.robots, self.result
         live = [r for r in robots.values() if not r.dropped]
 
         def work_for(name: str, extra: tuple[str, ...]) -> RobotWork:
             robot = robots[name]
             running = list(dict.fromkeys(t for _, t in robot.remaining))
-            work = robot_work(cell.arms[name], tuple(running + robot.queue) + extra,
-                              reproducer=reproducer, durations=durations, config=config,
-                              ready_at=now)
+            work = robot_work(self.cell.arms[name], tuple(running + robot.queue) + extra,
+                              reproducer=self.reproducer, durations=self.durations,
+                              config=self.config, ready_at=now)
             # the running object's steps that have already ended are no work left
             return RobotWork(name, work.steps[3 * len(running) - len(robot.remaining):], now)
 
+        landing = self.objects if self.landing is None else self.landing
         new = reassign(result.plan, failed=failed.name, moved=moved, work_for=work_for, now=now,
-                       earliest=now + handover_time, reach=reach,
-                       allowed=sequence_rules(objects, contiguous, orders),
-                       landing=tuple(objects if landing is None else landing), park_time=park,
-                       orders=orders)
+                       earliest=now + self.handover_time, reach=self.reach,
+                       allowed=sequence_rules(self.objects, self.contiguous, self.orders),
+                       landing=tuple(landing), park_time=self.park, orders=self.orders)
         result.plans.append(new)
-        zone.set_order(_zone_order(new, holder=zone.holder))
+        self.zone.set_order(_zone_order(new, holder=self.zone.holder))
         for name, target in new.handovers.items():
             if name in moved:
                 result.reassigned[name] = target
                 before = [t for _, t in robots[target].remaining] + robots[target].queue
-                serving.wait_for(name, target, before)
+                self.serving.wait_for(name, target, before)
                 robots[target].queue.append(name)
-                robots[target].earliest = max(robots[target].earliest, now + handover_time)
+                robots[target].earliest = max(robots[target].earliest, now + self.handover_time)
         for robot in live:
             robot.due = _robot_due(new, robot.name, default=robot.due)
             if robot.handle is not None and robot.remaining and robot.task is not None:
-                steer(robot)
+                self._steer(robot)
 
-    def program(arm: ArmCell) -> None:
-        robot = robots[arm.name]
+    # -- one arm's program ------------------------------------------------------------------------
+    def _program(self, arm: ArmCell) -> None:
+        """An arm's whole tray: its batches, parking between them, until every robot is idle."""
+        robot = self.robots[arm.name]
         while not robot.dropped:
             if robot.queue:
                 robot.idle = False
                 if not robot.parked:  # every batch starts from home
                     park_arm(arm)
-                while cell.time - t0 < robot.earliest:
+                while self._now() < robot.earliest:
                     arm.idle()
-                _run_batch(arm, robot)
+                self._run_batch(arm, robot)
                 continue
             if not robot.parked:  # nothing to do now: out of the way, at home
                 park_arm(arm)
                 robot.parked = True
             robot.idle = True
-            others = [r for r in robots.values() if r is not robot and not r.dropped]
+            others = [r for r in self.robots.values() if r is not robot and not r.dropped]
             if all(r.idle for r in others):
                 break
             arm.idle()
@@ -347,34 +427,36 @@ def fill_tray(
         if not robot.parked:
             park_arm(arm)
             robot.parked = True
-        zone.drop(robot.name, cell.time - t0)
+        self.zone.drop(robot.name, self._now())
 
-    def _run_batch(arm: ArmCell, robot: _Robot) -> None:
+    def _run_batch(self, arm: ArmCell, robot: _Robot) -> None:
+        """Run the robot's queued objects as one executor task, the zone reserved per plan."""
+        cell, zone, result = self.cell, self.zone, self.result
         batch = tuple(robot.queue)
         robot.queue.clear()
-        robot.batch_start = cell.time - t0
+        robot.batch_start = self._now()
         task, names = executor_steps(batch, task_id=f"tray_{robot.name}_{len(robot.results)}")
         robot.steps = tuple((s.kind, n) for s, n in zip(task.steps, names, strict=True))
         robot.remaining = list(robot.steps)
-        zoned, exits = batch_zones(result.plan, robot.name, task.steps, names, arm, reproducer)
-        _ready(arm, task.steps[0], names[0])
+        zoned, exits = batch_zones(result.plan, robot.name, task.steps, names, arm,
+                                   self.reproducer)
+        self._ready(arm, task.steps[0], names[0])
         if zoned[0]:  # the batch's first step reaches into the zone already
-            while not zone.try_enter(robot.name, cell.time - t0):
+            while not zone.try_enter(robot.name, self._now()):
                 arm.idle()
             if exits[0] < 1.0:
                 zone.done(robot.name)
                 arm.expect_path(None)
         # the executor's task starts at its first step: now (the generator runs lazily)
-        robot.batch_start = cell.time - t0
+        robot.batch_start = self._now()
         robot.parked = False
         robot.handle = Deadline(max(robot.due - robot.batch_start, 1e-3))
         robot.task, robot.index = task, 0
-        steer(robot)
+        self._steer(robot)
         first = not robot.results
-        events = task_events(task, reproducer=reproducer, durations=durations, sim=arm,
-                             deadline=robot.handle, config=config,
-                             disturbances=(disturbances or {}).get(robot.name, ()) if first
-                             else ())
+        events = task_events(task, reproducer=self.reproducer, durations=self.durations, sim=arm,
+                             deadline=robot.handle, config=self.config,
+                             disturbances=self.disturbances.get(robot.name, ()) if first else ())
         batch_no = len(robot.results)
         measured: dict[str, float] = {}
         while True:
@@ -399,11 +481,11 @@ def fill_tray(
             if isinstance(step_no, int) and 0 <= step_no < len(names) \
                     and getattr(event, "target", names[step_no]) != names[step_no]:
                 event = dataclasses.replace(event, target=names[step_no])  # cup_3, not cup_2
-            if emit is not None:
-                emit(robot.name, event)
-            now = cell.time - t0
+            if self.emit is not None:
+                self.emit(robot.name, event)
+            now = self._now()
             if isinstance(event, DecisionMade) and not event.decision.get("replan"):
-                starts.setdefault((robot.name, batch_no, event.step), now)
+                self.starts.setdefault((robot.name, batch_no, event.step), now)
             if not isinstance(event, ActionEnded):
                 continue
             kind, target = robot.steps[event.step]
@@ -412,34 +494,34 @@ def fill_tray(
             if zoned[event.step] and exits[event.step] >= 1.0 and nxt < len(zoned) \
                     and not zoned[nxt]:
                 zone.done(robot.name)  # the last step of a zone run: give it back
-            result.timeline.append(dict(robot=robot.name, kind=kind, target=target,
-                                        start=starts.get((robot.name, batch_no, event.step), now),
-                                        end=now))
+            result.timeline.append(dict(
+                robot=robot.name, kind=kind, target=target,
+                start=self.starts.get((robot.name, batch_no, event.step), now), end=now))
             if kind == "place":
                 measured[target] = float(np.linalg.norm(
                     cell.object_position(target)[:2] - cell.slots[target][:2]))
                 result.placement[target] = measured[target]
-                landed[target] = cell.object_position(target)
+                self.landed[target] = cell.object_position(target)
                 robot.placed.append(target)
                 result.placed[robot.name].append(target)
                 result.actual = max(result.actual, now)
-                failure = serving.after_place(target, now)
+                failure = self.serving.after_place(target, now)
                 if failure and result.success:
                     result.success, result.failure = False, f"{robot.name}: {failure}"
-                if drop.get(robot.name) == len(robot.placed):
+                if self.drop.get(robot.name) == len(robot.placed):
                     events.close()
                     arm.roles = {}
                     robot.dropped = True
                     result.dropped.append(robot.name)
-                    replan(robot, now)
+                    self._replan(robot, now)
                     park_arm(arm)
                     robot.parked = True
-                    zone.drop(robot.name, cell.time - t0)
+                    zone.drop(robot.name, self._now())
                     return
             if nxt < len(task.steps):
-                _ready(arm, task.steps[nxt], names[nxt])
+                self._ready(arm, task.steps[nxt], names[nxt])
             if nxt < len(zoned) and zoned[nxt] and not zoned[event.step]:
-                while not zone.try_enter(robot.name, cell.time - t0):
+                while not zone.try_enter(robot.name, self._now()):
                     arm.idle()
             if nxt < len(zoned) and zoned[nxt] and exits[nxt] < 1.0:
                 # a step that sets off from over the tray: the zone is given back as soon as
@@ -448,39 +530,14 @@ def fill_tray(
                 arm.expect_path(None)
             if nxt < len(task.steps):
                 robot.index = nxt
-                steer(robot)
+                self._steer(robot)
 
-    def _ready(arm: ArmCell, step, name: str) -> None:
+    def _ready(self, arm: ArmCell, step: ActionStep, name: str) -> None:
         """Before a step: the executor's name means ``name``'s body; an object still on the
         serving shelf is waited for, holding the pose."""
         arm.roles = {} if step.target == name else {step.target: name}
-        while serving.pending(name):
+        while self.serving.pending(name):
             arm.idle()
-
-    cell.watchers.append(watch)
-    for arm in cell.arms.values():
-        arm.before_motion = gate
-    try:
-        cell.run({name: program for name in cell.arms}, max_time=max(10 * handle.value, 600.0))
-    finally:
-        cell.watchers.remove(watch)
-        for arm in cell.arms.values():
-            arm.before_motion = None
-    result.deadline = handle.value
-    result.zone = zone.to_dict()
-    result.contact_steps = cell.contacts.steps - contacts0[0]
-    result.contact_episodes = cell.contacts.episodes - contacts0[1]
-    result.served = dict(serving.served)
-    for name, where in landed.items():
-        z_axis = cell.data.body(name).xmat.reshape(3, 3)[:, 2]
-        result.final[name] = {
-            "error": float(np.linalg.norm(cell.object_position(name)[:2] - cell.slots[name][:2])),
-            "moved": float(np.linalg.norm(cell.object_position(name) - where)),
-            "tilt": float(np.arccos(np.clip(z_axis[2], -1.0, 1.0)))}
-    missing = [o for o in objects if not any(o in p for p in result.placed.values())]
-    if missing and result.success:
-        result.success, result.failure = False, f"not placed: {', '.join(missing)}"
-    return result
 
 
 def _zone_order(plan: FleetPlan, *, holder: str | None = None) -> list[str]:

@@ -2,7 +2,7 @@
 
 Customers arrive as in :func:`imfo_runtime.execution.run_tray_scenario` (same seeded gaps, same
 early customer, the deadline ``C_max`` from the queue), and each tray is filled by
-:func:`imfo_runtime.execution.fleet_run.fill_tray` in one :class:`FleetCell`. An early customer
+:class:`imfo_runtime.fleet.tray_run.TrayRun` in one :class:`FleetCell`. An early customer
 moves the tray's deadline once ``announce_after_step`` actions have ended (any robot's): every
 robot's due time is scaled by the same ratio (the same slack). The one-arm scenario's drawn
 disturbances (rate noise, late objects, bumps) are not applied to a fleet (its per-action
@@ -27,8 +27,17 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
 from imfo_runtime.execution.events import ActionEnded
-from imfo_runtime.execution.scenario import ScenarioConfig, ScenarioReport, TrayRecord
+from imfo_runtime.execution.scenario import (
+    ScenarioConfig,
+    ScenarioReport,
+    TrayRecord,
+    customer_gaps,
+)
 from imfo_runtime.execution.task import Deadline
+from imfo_runtime.fleet.cell import FleetCell
+from imfo_runtime.fleet.plan import fleet_setup, plan_tray
+from imfo_runtime.fleet.tray_run import TrayRun
+from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
 __all__ = ["FleetScenarioReport", "FleetTrayRecord", "run_fleet_scenario"]
 
@@ -86,15 +95,15 @@ def run_fleet_scenario(
         reps: successful trays wanted (a failed grasp repeats the tray, as the one-arm scenario).
         seed: seeds the queue (gaps, the early customer).
         reproducer, durations: as the one-arm scenario's.
-        robots: JACOs in the default layout (``robot.fleet_bases``); ignored with ``bases``.
+        robots: JACOs in the default layout (``fleet.scene.fleet_bases``); ignored with ``bases``.
         config: the queue (``disturbances`` are not applied to a fleet).
         executor_config: how actions are executed.
         drop: tray -> {robot: objects placed before it drops out} (its rest is reassigned).
-        bases: explicit ``robot.RobotBase`` poses (any robot any object; ``layout`` unused).
-        layout: ``robot.FLEET_LAYOUTS`` name (``fleet_plan.fleet_setup``); ``sides``: a drop-out's
+        bases: explicit ``fleet.scene.RobotBase`` poses (any robot any object; ``layout`` unused).
+        layout: ``fleet.scene.FLEET_LAYOUTS`` name (``fleet.plan.fleet_setup``); ``sides``: a drop-out's
             objects go only to a robot that sees their slots right.
         objects: the tray's objects (default ``config.objects``); e.g.
-            ``robot.fleet_extras.tray_objects(4)``: the 4-object tray with ``cup_3``.
+            ``fleet.extras.tray_objects(4)``: the 4-object tray with ``cup_3``.
 
     Returns:
         A :class:`FleetScenarioReport`.
@@ -102,12 +111,6 @@ def run_fleet_scenario(
     Raises:
         InputError: ``reps`` < 1, or a tray kept failing ``max_retries`` times.
     """
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_plan import fleet_setup
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray
-    from imfo_runtime.execution.scenario import _customer_gaps
-    from imfo_runtime.timing import init_queue, task_deadline, update_queue
-
     if isinstance(reps, bool) or int(reps) != reps or reps < 1:
         raise InputError(f"reps {reps!r} is not a whole number >= 1")
     reps = int(reps)
@@ -117,7 +120,7 @@ def run_fleet_scenario(
     else:
         cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
     rng = np.random.default_rng(seed)
-    gaps, early_index, advance = _customer_gaps(config, reps, rng)
+    gaps, early_index, advance = customer_gaps(config, reps, rng)
     fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer, durations=durations,
                         config=executor_config, **options).fastest_makespan
     min_deadline = 1.02 * fastest
@@ -143,9 +146,9 @@ def run_fleet_scenario(
 
             cell.reset()
             start = cell.time
-            result = fill_tray(cell, objects, deadline=deadline, reproducer=reproducer,
-                               durations=durations, config=executor_config, emit=emit,
-                               drop=(drop or {}).get(rep), **options)
+            result = TrayRun(cell, objects, deadline=deadline, reproducer=reproducer,
+                             durations=durations, config=executor_config, emit=emit,
+                             drop=(drop or {}).get(rep), **options).run()
             sim_time += cell.time - start
             if result.success:
                 break

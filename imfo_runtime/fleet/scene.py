@@ -1,12 +1,12 @@
-"""A fleet on the tray scene: N JACOs on the one table sharing the tray (:mod:`.scene`'s parts).
+"""A fleet on the tray scene: N JACOs on the one table sharing the tray (``robot.scene``'s parts).
 
 Base poses (:class:`RobotBase`), the default layouts (:func:`fleet_bases`, :func:`fleet_layout`),
 each robot's station and the slots it sees right (:func:`station_spots`, :func:`slot_reach`), the
 fleet model (:func:`build_fleet_spec`), one arm's indices and geoms in it, and the contacts
-between two arms (:func:`arm_arm_contacts`). Re-exported by :mod:`imfo_runtime.robot.scene`.
+between two arms (:func:`arm_arm_contacts`).
 
 A fleet model may hold extra objects (``build_fleet_spec(extra=...)``: ``cup_3``, a copy of
-``cup_2`` on a slot of its own, :mod:`imfo_runtime.robot.fleet_extras`, names re-exported here).
+``cup_2`` on a slot of its own, :mod:`imfo_runtime.fleet.extras`).
 """
 
 from __future__ import annotations
@@ -18,31 +18,33 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.robot.fleet_extras import (
+from imfo_runtime.fleet.extras import (
     EXTRA_OBJECTS,
-    SERVING_SPOT,
-    TRAY_EXTENSION,
-    ExtraObject,
     add_extras,
     check_extras,
     object_role,
-    shelf_spot,
-    tray_objects,
     tray_slot,
 )
-from imfo_runtime.robot.scene import (
-    MOVABLE_OBJECTS,
-    SCENE_OBJECTS,
-    TRAY_SLOTS,
-    _yaw_quat,
-    add_scene,
+from imfo_runtime.robot import jaco
+from imfo_runtime.robot.jaco import (
+    ARM_ACTUATOR_NAMES,
+    ARM_JOINT_NAMES,
+    FINGER_ACTUATOR_NAMES,
+    FINGER_JOINT_NAMES,
+    FINGER_OPEN,
+    GRIP_SITE,
+    HOME_Q,
+    PINCH_SITE,
+    WRIST_SITE,
+    JacoIndices,
+    build_jaco_spec,
+    object_addresses,
 )
+from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS, TRAY_SLOTS, add_scene, yaw_quat
 
-__all__ = ["EXTRA_OBJECTS", "FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "SERVING_SPOT", "SIDES_SLOT",
-           "TRAY_EXTENSION", "ArmContact", "ExtraObject", "RobotBase", "arm_arm_contacts",
-           "arm_geoms", "arm_indices", "build_fleet_spec", "check_bases", "check_extras",
-           "check_spots", "fleet_bases", "fleet_layout", "object_role", "shelf_spot",
-           "slot_reach", "station_spots", "tray_objects", "tray_slot"]
+__all__ = ["FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "SIDES_SLOT", "ArmContact", "RobotBase",
+           "arm_arm_contacts", "arm_geoms", "arm_indices", "build_fleet_spec", "check_bases",
+           "check_spots", "fleet_bases", "fleet_layout", "slot_reach", "station_spots"]
 
 
 class RobotBase(NamedTuple):
@@ -243,8 +245,6 @@ def build_fleet_spec(
         A spec with one keyframe ``home``: every arm at ``HOME_Q``, fingers open, objects at
         their spots.
     """
-    from imfo_runtime.robot.jaco import build_jaco_spec
-
     bases = check_bases(bases)
     extra = check_extras(extra)
     spots = check_spots(object_spots)
@@ -258,7 +258,7 @@ def build_fleet_spec(
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.timestep = 0.002
     for base in bases:
-        frame = spec.worldbody.add_frame(pos=base.position.tolist(), quat=_yaw_quat(base.yaw))
+        frame = spec.worldbody.add_frame(pos=base.position.tolist(), quat=yaw_quat(base.yaw))
         spec.attach(build_jaco_spec(scene=False), prefix=base.prefix, frame=frame)
     add_scene(spec)
     if extra:
@@ -266,7 +266,7 @@ def build_fleet_spec(
     _widen_table(spec, bases)
     for name, (x, y, yaw) in spots.items():
         spec.body(name).pos = [x, y, 0.0]
-        spec.body(name).quat = _yaw_quat(yaw)
+        spec.body(name).quat = yaw_quat(yaw)
     for key in list(spec.keys):
         spec.delete(key)
     if bare is not None:
@@ -320,8 +320,6 @@ def check_spots(object_spots: dict[str, tuple[float, ...]] | None) -> dict[str, 
 
 
 def _fleet_home_qpos(model: mujoco.MjModel, bases: tuple[RobotBase, ...]) -> np.ndarray:
-    from imfo_runtime.robot.jaco import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, FINGER_OPEN, HOME_Q
-
     qpos = model.qpos0.copy()
     for base in bases:
         for name, value in zip(ARM_JOINT_NAMES, HOME_Q, strict=True):
@@ -336,17 +334,6 @@ def arm_indices(model: mujoco.MjModel, prefix: str):
 
     The object addresses are the scene's (shared by every arm).
     """
-    from imfo_runtime.robot.jaco import (
-        ARM_ACTUATOR_NAMES,
-        ARM_JOINT_NAMES,
-        FINGER_ACTUATOR_NAMES,
-        FINGER_JOINT_NAMES,
-        GRIP_SITE,
-        PINCH_SITE,
-        WRIST_SITE,
-        JacoIndices,
-    )
-
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, prefix + ARM_JOINT_NAMES[0]) < 0:
         raise InputError(f"fleet: prefix {prefix!r} names no arm of model {model.names[:16]!r}")
 
@@ -356,8 +343,6 @@ def arm_indices(model: mujoco.MjModel, prefix: str):
 
     def actuators(names: tuple[str, ...]) -> np.ndarray:
         return np.array([model.actuator(prefix + n).id for n in names], dtype=np.int64)
-
-    from imfo_runtime.robot import jaco
 
     bodies, qpos, qvel = _object_addresses(model)
     fields = dict(
@@ -377,8 +362,6 @@ def arm_indices(model: mujoco.MjModel, prefix: str):
 
 def _object_addresses(model: mujoco.MjModel):
     """``jaco.object_addresses`` plus the extra objects the model has."""
-    from imfo_runtime.robot.jaco import object_addresses
-
     bodies, qpos, qvel = object_addresses(model)
     for name in EXTRA_OBJECTS:
         body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)

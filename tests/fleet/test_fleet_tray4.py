@@ -10,16 +10,17 @@ from imfo_runtime.errors import InputError
 
 
 def _sides(robots: int, reproducer):
-    from imfo_runtime.execution.fleet_plan import fleet_setup
-    from imfo_runtime.robot.fleet_extras import tray_objects
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import fleet_setup
 
     return fleet_setup(robots, "sides", reproducer=reproducer, objects=tray_objects(4))
 
 
 def test_four_object_scene_builds_and_the_three_object_one_is_unchanged():
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.robot import SCENE_OBJECTS, fleet_layout
-    from imfo_runtime.robot.fleet_extras import TRAY_EXTENSION, tray_objects
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.extras import TRAY_EXTENSION, tray_objects
+    from imfo_runtime.fleet.scene import fleet_layout
+    from imfo_runtime.robot import SCENE_OBJECTS
 
     bases = fleet_layout(2, "sides")
     plain, four = FleetCell(bases), FleetCell(bases, extra=("cup_3",))
@@ -44,8 +45,9 @@ def test_four_object_scene_builds_and_the_three_object_one_is_unchanged():
 
 
 def test_cup_3_slot_and_spot_are_where_the_design_says():
-    from imfo_runtime.robot import TRAY_SLOTS, fleet_layout, slot_reach, station_spots
-    from imfo_runtime.robot.fleet_extras import TRAY_EXTENSION, object_role, tray_slot
+    from imfo_runtime.fleet.extras import TRAY_EXTENSION, object_role, tray_slot
+    from imfo_runtime.fleet.scene import fleet_layout, slot_reach, station_spots
+    from imfo_runtime.robot import TRAY_SLOTS
 
     slot, cup_2 = tray_slot("cup_3"), TRAY_SLOTS["cup_2"]
     assert object_role("cup_3") == "cup_2" and object_role("bowl") == "bowl"
@@ -70,8 +72,9 @@ def test_cup_3_slot_and_spot_are_where_the_design_says():
 
 def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
                                                               duration_table):
-    from imfo_runtime.execution.fleet_plan import plan_tray, serving_queue, tray_spots
-    from imfo_runtime.robot.fleet_extras import tray_objects
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import plan_tray, tray_spots
+    from imfo_runtime.fleet.serving import serving_queue
 
     objects = tray_objects(4)
     one, one_options = _sides(1, scaled_reproducer)
@@ -95,10 +98,10 @@ def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
 
 
 def test_arm_runs_cup_3_under_cup_2_s_name_and_the_serving_line_hands_it():
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_serving import ServingLine, executor_steps
-    from imfo_runtime.robot import fleet_layout, station_spots
-    from imfo_runtime.robot.fleet_extras import tray_slot
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.extras import tray_slot
+    from imfo_runtime.fleet.scene import fleet_layout, station_spots
+    from imfo_runtime.fleet.serving import ServingLine, executor_steps
 
     task, names = executor_steps(("cup_2", "cup_3"))
     assert [s.target for s in task.steps] == ["cup_2"] * 6
@@ -133,15 +136,16 @@ def test_arm_runs_cup_3_under_cup_2_s_name_and_the_serving_line_hands_it():
 
 
 def _fill(robots: int, reproducer, durations):
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray
-    from imfo_runtime.robot.fleet_extras import tray_objects
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import plan_tray
+    from imfo_runtime.fleet.tray_run import TrayRun
 
     objects = tray_objects(4)
     cell, options = _sides(robots, reproducer)
     fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
                         durations=durations, **options).fastest_makespan
-    result = fill_tray(cell, objects, deadline=1.15 * fastest, reproducer=reproducer,
-                       durations=durations, **options)
+    result = TrayRun(cell, objects, deadline=1.15 * fastest, reproducer=reproducer,
+                     durations=durations, **options).run()
     return cell, result
 
 
@@ -187,8 +191,8 @@ def test_cli_objects_4_needs_a_fleet(capsys, argv):
 
 
 def test_ring_layout_gives_cup_3_only_to_the_robot_that_sees_its_slot():
-    from imfo_runtime.execution.fleet_plan import fleet_setup
-    from imfo_runtime.robot.fleet_extras import tray_objects
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import fleet_setup
 
     cell, options = fleet_setup(2, "ring", reproducer=None, objects=tray_objects(4))
     assert cell.extra == ("cup_3",)

@@ -18,9 +18,8 @@ import time
 import pytest
 import zenoh
 
-from imfo_runtime.runtime.bus import sign
-from imfo_runtime.runtime.fleet_launch import FleetLaunch
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.launch import FleetLaunch
+from imfo_runtime.fleet.nodes.messages import (
     FleetAssignment,
     FleetEvent,
     FleetProgress,
@@ -28,7 +27,8 @@ from imfo_runtime.runtime.fleet_messages import (
     RobotStatus,
     fleet_keys,
 )
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec
+from imfo_runtime.runtime.bus import sign
 from imfo_runtime.runtime.messages import encode
 
 KEYS = fleet_keys()
@@ -331,8 +331,8 @@ def test_wire_refuses_another_secret_and_counts():
 @pytest.mark.parametrize("content", [None, b"", b"   \n", b"short"])
 def test_bad_secret_file_is_one_line_and_exit_2(tmp_path, capsys, content):
     from imfo_runtime.cli.fleet import main as fleet_cli
-    from imfo_runtime.runtime.fleet_planner import main as planner_main
-    from imfo_runtime.runtime.fleet_robot import main as robot_main
+    from imfo_runtime.fleet.nodes.planner_process import main as planner_main
+    from imfo_runtime.fleet.nodes.robot_process import main as robot_main
 
     path = tmp_path / "secret"
     if content is not None:
@@ -390,13 +390,13 @@ def test_members_without_a_secret_say_so_in_one_line():
     import subprocess
     import sys
 
-    from imfo_runtime.runtime.fleet_launch import free_ports
+    from imfo_runtime.fleet.nodes.launch import free_ports
 
     robot_port, planner_port = free_ports(2)
-    robot = subprocess.Popen([sys.executable, "-m", "imfo_runtime.runtime.fleet_robot",
+    robot = subprocess.Popen([sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process",
                               "--robot", "r0", "--port", str(robot_port)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    planner = subprocess.run([sys.executable, "-m", "imfo_runtime.runtime.fleet_planner",
+    planner = subprocess.run([sys.executable, "-m", "imfo_runtime.fleet.nodes.planner_process",
                               "--port", str(planner_port), "--robots", "r0", "--deadline", "30",
                               "--startup-timeout", "0.2"], capture_output=True, text=True,
                              timeout=60)

@@ -1,6 +1,6 @@
 """The fleet's serving line and the executor's view of extra objects.
 
-An extra object (``robot.fleet_extras``: ``cup_3``, a copy of ``cup_2``) is planned and run
+An extra object (``fleet.extras``: ``cup_3``, a copy of ``cup_2``) is planned and run
 under its role's name: :func:`executor_steps` gives the executor's task (``cup_3``'s reach is the
 demonstrated reach to ``cup_2``) and the object each step acts on, which the fleet reports and
 the arm cell maps the name to (``ArmCell.roles``). Objects that share a station spot (one role)
@@ -19,6 +19,9 @@ import numpy as np
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.task import tray_task
+from imfo_runtime.fleet.extras import object_role
+from imfo_runtime.fleet.scene import station_spots
+from imfo_runtime.robot import SCENE_OBJECTS
 
 __all__ = ["ServingLine", "executor_steps", "robot_orders", "serving_queue"]
 
@@ -34,8 +37,6 @@ def executor_steps(objects: Sequence[str], *, task_id: str = "tray"):
     Returns:
         ``(task, names)``: ``tray_task`` of the roles and one object name per step.
     """
-    from imfo_runtime.robot.fleet_scene import object_role
-
     objects = tuple(objects)
     task = tray_task(tuple(object_role(o) for o in objects), task_id=task_id)
     names = tuple(o for o in objects for _ in range(len(task.steps) // len(objects)))
@@ -46,8 +47,6 @@ def robot_orders(cell: Any, objects: Sequence[str]) -> dict[str, tuple[str, ...]
     """Per robot, the order it handles ``objects`` in: ``objects``'s, except that objects
     sharing a station spot (one role) take their places in it far slot first (distance from
     the robot's base)."""
-    from imfo_runtime.robot.fleet_scene import object_role
-
     objects = tuple(objects)
     out = {}
     for name, arm in cell.arms.items():
@@ -68,8 +67,6 @@ def serving_queue(assignment: Mapping[str, Sequence[str]]) -> dict[str, str]:
     """Object -> the object whose place it waits for before it is handed to its station spot
     (the one before it, in its robot's order, with the same role); objects not listed stand
     at their spots from the start."""
-    from imfo_runtime.robot.fleet_scene import object_role
-
     waits = {}
     for objects in assignment.values():
         last: dict[str, str] = {}
@@ -118,8 +115,6 @@ class ServingLine:
         """Object ``name`` goes to ``robot`` (a hand-over after a drop-out): it waits for the
         last of ``before`` (the robot's objects not yet placed) sharing its spot, or is handed
         now."""
-        from imfo_runtime.robot.fleet_scene import object_role
-
         self.robot_of[name] = robot
         self.waits.pop(name, None)
         same = [o for o in before if object_role(o) == object_role(name) and o != name]
@@ -128,16 +123,11 @@ class ServingLine:
             self.shelf.setdefault(name, self.cell.object_position(name))
             return
         self.shelf.pop(name, None)
-        from imfo_runtime.robot import station_spots
-
         base = self.cell.arms[robot].base
         self.cell.place_object(name, station_spots(base, objects=(name,))[name])
 
     def after_place(self, placed: str, now: float) -> str:
         """Hand every object that waited for ``placed``; returns a failure line or ''."""
-        from imfo_runtime.robot import SCENE_OBJECTS, station_spots
-        from imfo_runtime.robot.fleet_scene import object_role
-
         failure = ""
         for name in [o for o, blocker in self.waits.items() if blocker == placed]:
             del self.waits[name]

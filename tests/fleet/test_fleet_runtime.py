@@ -7,7 +7,7 @@ import time
 import pytest
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     FleetAssignment,
     RobotStatus,
     TrayClock,
@@ -15,7 +15,7 @@ from imfo_runtime.runtime.fleet_messages import (
     fleet_bus,
     fleet_keys,
 )
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec, FleetTaskState
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
 
 FLOORS = {"*": {"reach": 4.2, "grasp": 4.2, "place": 4.2}}
 
@@ -65,7 +65,7 @@ def test_state_plans_reassigns_and_resumes():
     r1_objects = plan.assignment["r1"]
     # r1 starts its first object, then drops out: everything of it goes to r0
     first = messages["r1"].steps[0]
-    from imfo_runtime.runtime.fleet_messages import FleetProgress
+    from imfo_runtime.fleet.nodes.messages import FleetProgress
     state.on_progress(FleetProgress(robot="r1", event="step_started", task_id="tray",
                                     object=first.object, kind="reach", start=0.0, ends_at=5.0))
     assert state.partial[first.object][0] == "r1"
@@ -97,7 +97,7 @@ def test_state_plans_reassigns_and_resumes():
 # -- processes ----------------------------------------------------------------------------------
 def test_processes_fill_a_tray():
     """Planner + 2 robot processes on loopback fill the tray at the deadline."""
-    from imfo_runtime.runtime.fleet_launch import FleetLaunch
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch
 
     spec = FleetTaskSpec.build(deadline=40.0, robots=("r0", "r1"), time_scale=20.0)
     launch = FleetLaunch(spec, processes=True)
@@ -126,7 +126,7 @@ def _start_wall(launch) -> float:
 
 
 def test_killed_robot_is_reassigned_within_a_second():
-    from imfo_runtime.runtime.fleet_launch import FleetLaunch
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch
 
     spec = FleetTaskSpec.build(deadline=45.0, robots=("r0", "r1"), time_scale=10.0)
     launch = FleetLaunch(spec, processes=True)
@@ -156,7 +156,7 @@ def test_killed_robot_is_reassigned_within_a_second():
 
 @pytest.mark.slow
 def test_killed_planner_restarts_and_resumes():
-    from imfo_runtime.runtime.fleet_launch import FleetLaunch
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch
 
     spec = FleetTaskSpec.build(deadline=60.0, robots=("r0", "r1"), time_scale=4.0)
     launch = FleetLaunch(spec, processes=True)
@@ -194,7 +194,7 @@ def test_cli_in_process(capsys):
 
 @pytest.mark.slow
 def test_restarted_robot_rejoins_mid_task():
-    from imfo_runtime.runtime.fleet_launch import FleetLaunch
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch
 
     spec = FleetTaskSpec.build(deadline=60.0, robots=("r0", "r1"), time_scale=5.0)
     launch = FleetLaunch(spec, processes=True)

@@ -3,7 +3,7 @@
 :func:`robot_work` turns a robot's objects into the planner's :class:`~.fleet.StepTimes`: the
 fuzzy durations raised to that JACO's physical floors, and which steps reach into the tray zone
 and when the hand leaves it (:func:`zone_steps`). :func:`plan_tray` assigns a tray's objects and
-times them (:func:`~imfo_runtime.execution.fleet.assign_objects`).
+times them (:func:`~imfo_runtime.fleet.planner.assign_objects`).
 
 Zone steps from the hand path (:func:`zone_steps`). Each step's hand path is estimated from its
 demonstration (``reproducer.reference_joints``) with its start moved onto where the arm will be
@@ -14,11 +14,11 @@ place always does). The last step of a zone run that is not a place (a reach set
 over the tray) gives the zone back at its estimated exit plus ``exit_margin`` of its duration
 (``StepTimes.zone_exit``). Without ``reference_joints`` every reach and place is a zone step
 (:func:`into_tray`). At run time the release is geometric (the hand out and its planned path
-staying out, :mod:`imfo_runtime.execution.fleet_zones`); the estimate only times the plan.
+staying out, :mod:`imfo_runtime.fleet.zones`); the estimate only times the plan.
 
-Extra objects (``robot.fleet_extras``: ``cup_3``) are planned under their role's name and
+Extra objects (``fleet.extras``: ``cup_3``) are planned under their role's name and
 named in the plan; objects sharing a station spot are handled far slot first
-(:mod:`imfo_runtime.execution.fleet_serving`, names re-exported here).
+(:mod:`imfo_runtime.fleet.serving`).
 """
 
 from __future__ import annotations
@@ -31,19 +31,17 @@ import numpy as np
 from imfo_runtime.execution.config import ExecutorConfig
 from imfo_runtime.execution.executor import duration_floors
 from imfo_runtime.execution.feasibility import floored_durations, motion_floor
-from imfo_runtime.execution.fleet import TRAY_ZONE, FleetPlan, RobotWork, StepTimes, assign_objects
-from imfo_runtime.execution.fleet_cell import ArmCell, FleetCell
-from imfo_runtime.execution.fleet_serving import (
-    ServingLine,
-    executor_steps,
-    robot_orders,
-    serving_queue,
-)
-from imfo_runtime.execution.fleet_zones import DEFAULT_ZONE_RADIUS, hand_points
+from imfo_runtime.execution.task import ActionStep
+from imfo_runtime.fleet.cell import ArmCell, FleetCell
+from imfo_runtime.fleet.extras import EXTRA_OBJECTS, object_role
+from imfo_runtime.fleet.planner import TRAY_ZONE, FleetPlan, RobotWork, StepTimes, assign_objects
+from imfo_runtime.fleet.scene import fleet_layout, slot_reach, station_spots
+from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_queue
+from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
 
-__all__ = ["batch_zones", "executor_steps", "fleet_setup", "in_order", "in_sequence", "into_tray",
-           "park_estimate", "plan_tray", "ready_poses", "robot_orders", "robot_work",
-           "sequence_rules", "serving_queue", "ServingLine", "tray_spots", "zone_steps"]
+__all__ = ["EXIT_MARGIN", "batch_zones", "fleet_setup", "in_order", "in_sequence", "into_tray",
+           "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
+           "tray_spots", "zone_steps"]
 
 EXIT_MARGIN = 0.1
 """Share of a leaving step's duration added to its estimated zone exit."""
@@ -180,7 +178,7 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             :func:`robot_orders`).
 
     Returns:
-        The :class:`FleetPlan` (:func:`~imfo_runtime.execution.fleet.assign_objects`).
+        The :class:`FleetPlan` (:func:`~imfo_runtime.fleet.planner.assign_objects`).
     """
     robots = list(robots if robots is not None else cell.arms)
 
@@ -244,9 +242,6 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
     arm's rest pose, cut at its hand's estimated exit from the zone plus ``exit_margin`` of it
     (the whole park when the hand never leaves); ``min_time`` without
     ``reproducer.reference_joints``."""
-    from imfo_runtime.execution.task import ActionStep
-    from imfo_runtime.robot.fleet_scene import object_role
-
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
         return float(min_time)
@@ -277,9 +272,6 @@ def ready_poses(reproducer: Any, reach: Mapping[str, frozenset[str]],
     robots): the demonstrated start of the reach toward the first of theirs (in ``objects``'s
     order), so that their first reach is the demonstration's path instead of a swing from home
     (which crosses the tray). The others keep home. Empty without ``reference_joints``."""
-    from imfo_runtime.execution.task import ActionStep
-    from imfo_runtime.robot.fleet_scene import object_role
-
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
         return {}
@@ -295,8 +287,6 @@ def ready_poses(reproducer: Any, reach: Mapping[str, frozenset[str]],
 def tray_spots(cell: FleetCell, assignment: Mapping[str, Sequence[str]]) -> dict[str, tuple]:
     """World spots of the objects: each at the station of the robot it is assigned to; one that
     waits for another's place (:func:`serving_queue`) on the serving shelf."""
-    from imfo_runtime.robot import station_spots
-
     waits = serving_queue(assignment)
     spots = {}
     for robot, objects in assignment.items():
@@ -310,10 +300,10 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
                 objects: Sequence[str]) -> tuple[FleetCell, dict[str, Any]]:
     """A fleet cell of ``robots`` JACOs in ``layout`` and the planner's options for it.
 
-    ``ring``: ``robot.fleet_bases``, any robot any object, a contiguous run each, the tray's
-    landing order (options empty). ``sides``: ``robot.fleet_layout(n, "sides")``; each robot
+    ``ring``: ``fleet.scene.fleet_bases``, any robot any object, a contiguous run each, the tray's
+    landing order (options empty). ``sides``: ``fleet.scene.fleet_layout(n, "sides")``; each robot
     takes only the objects whose slot it sees where the one-arm robot does
-    (``robot.slot_reach``), a side robot rests at the demonstrated start of its reach
+    (``fleet.scene.slot_reach``), a side robot rests at the demonstrated start of its reach
     (:func:`ready_poses`), any landing order (each robot keeps ``objects``'s order for its own).
     With an extra object (``cup_3``) the cell has it (``FleetCell(extra=...)``), a robot takes
     it only where it sees its slot within ``slot_reach``'s ``displaced`` of its role's (ring:
@@ -322,16 +312,13 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
 
     Args:
         robots: how many JACOs.
-        layout: one of ``robot.FLEET_LAYOUTS``.
+        layout: one of ``fleet.scene.FLEET_LAYOUTS``.
         reproducer: for the rest poses (``reference_joints``).
         objects: the tray's objects.
 
     Returns:
-        ``(cell, options)``; pass ``options`` to :func:`plan_tray` and ``fill_tray``.
+        ``(cell, options)``; pass ``options`` to :func:`plan_tray` and :class:`~imfo_runtime.fleet.tray_run.TrayRun`.
     """
-    from imfo_runtime.robot import fleet_layout, slot_reach
-    from imfo_runtime.robot.fleet_scene import EXTRA_OBJECTS
-
     bases = fleet_layout(robots, layout)
     extra = tuple(o for o in objects if o in EXTRA_OBJECTS)
     if layout == "ring" and not extra:

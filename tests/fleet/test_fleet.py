@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.execution.fleet import (
+from imfo_runtime.fleet.planner import (
     RobotWork,
     StepTimes,
     assign_objects,
@@ -16,7 +16,7 @@ from imfo_runtime.execution.fleet import (
     zone_overlaps,
     zone_runs,
 )
-from imfo_runtime.execution.fleet_zones import ZoneBoard
+from imfo_runtime.fleet.zones import ZoneBoard
 
 
 def _steps(objects, *, fast=(4.0, 5.0, 5.0), slow=3.0):
@@ -121,7 +121,7 @@ def test_a_leaving_step_gives_the_zone_back_at_its_exit_not_its_end():
 
 
 def test_in_sequence_allows_ordered_subsequences():
-    from imfo_runtime.execution.fleet_run import in_sequence
+    from imfo_runtime.fleet.plan import in_sequence
 
     allowed = in_sequence(("bowl", "cup_1", "cup_2"))
     assert allowed(("bowl", "cup_2")) and allowed(("cup_1",)) and allowed(("bowl", "cup_1"))
@@ -145,14 +145,14 @@ def test_zone_board_release_needs_margin_and_a_path_that_stays_out():
 
 
 def test_sides_layout_each_arm_on_its_own_side():
-    from imfo_runtime.robot import (
+    from imfo_runtime.fleet.scene import (
         SIDES_SLOT,
-        TRAY_SLOTS,
         fleet_bases,
         fleet_layout,
         slot_reach,
         station_spots,
     )
+    from imfo_runtime.robot import TRAY_SLOTS
 
     bases = fleet_layout(2, "sides")
     assert bases[0] == fleet_bases(1)[0]  # r0 is the one-arm robot
@@ -170,9 +170,10 @@ def test_sides_layout_each_arm_on_its_own_side():
 
 
 def test_fleet_cell_rest_poses_and_the_hand_look_ahead():
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_zones import hand_points
-    from imfo_runtime.robot import HOME_Q, fleet_layout
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.scene import fleet_layout
+    from imfo_runtime.fleet.zones import hand_points
+    from imfo_runtime.robot import HOME_Q
 
     ready = HOME_Q + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
     cell = FleetCell(fleet_layout(2, "sides"), rest={"r1": ready})
@@ -189,7 +190,7 @@ def test_fleet_cell_rest_poses_and_the_hand_look_ahead():
 
 
 def test_in_order_allows_contiguous_runs_only():
-    from imfo_runtime.execution.fleet_run import in_order
+    from imfo_runtime.fleet.plan import in_order
 
     allowed = in_order(("bowl", "cup_1", "cup_2"))
     assert allowed(("bowl", "cup_1")) and allowed(("cup_2",)) and allowed(("cup_1", "cup_2"))
@@ -199,8 +200,8 @@ def test_in_order_allows_contiguous_runs_only():
 def test_fleet_cell_counts_arm_arm_contacts():
     import mujoco
 
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.robot import RobotBase, fleet_bases
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.scene import RobotBase, fleet_bases
 
     apart = FleetCell(fleet_bases(2))
     mujoco.mj_forward(apart.model, apart.data)
@@ -216,9 +217,10 @@ def test_fleet_cell_counts_arm_arm_contacts():
 
 @pytest.mark.slow
 def test_two_arms_fill_one_tray_on_time_with_no_contacts(scaled_reproducer, duration_table):
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray
-    from imfo_runtime.robot import fleet_bases
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.plan import plan_tray
+    from imfo_runtime.fleet.scene import fleet_bases
+    from imfo_runtime.fleet.tray_run import TrayRun
 
     cell = FleetCell(fleet_bases(2))
     # r1 faces the tray from the far side: it sets the bowl down after r0's cup is there
@@ -228,8 +230,8 @@ def test_two_arms_fill_one_tray_on_time_with_no_contacts(scaled_reproducer, dura
     options = dict(reproducer=scaled_reproducer, durations=duration_table, reach=reach)
     fastest = plan_tray(cell, objects, deadline=1.0, **options).fastest_makespan
     plan = plan_tray(cell, objects, deadline=1.1 * fastest, **options)
-    result = fill_tray(cell, objects, deadline=1.1 * fastest, reproducer=scaled_reproducer,
-                       durations=duration_table, plan=plan)
+    result = TrayRun(cell, objects, deadline=1.1 * fastest, reproducer=scaled_reproducer,
+                     durations=duration_table, plan=plan).run()
     assert result.success, result.failure
     assert result.placed == {"r0": ["cup_1"], "r1": ["bowl"]}
     assert abs(result.relative_difference) <= 0.05
@@ -242,9 +244,10 @@ def test_two_arms_fill_one_tray_on_time_with_no_contacts(scaled_reproducer, dura
 
 @pytest.mark.slow
 def test_a_dropped_robot_s_objects_are_reassigned(scaled_reproducer, duration_table):
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray
-    from imfo_runtime.robot import fleet_bases
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.plan import plan_tray
+    from imfo_runtime.fleet.scene import fleet_bases
+    from imfo_runtime.fleet.tray_run import TrayRun
 
     cell = FleetCell(fleet_bases(2))
     objects = ("cup_1", "bowl")
@@ -252,8 +255,8 @@ def test_a_dropped_robot_s_objects_are_reassigned(scaled_reproducer, duration_ta
     plan = plan_tray(cell, objects, deadline=80.0, reproducer=scaled_reproducer,
                      durations=duration_table, reach=reach)
     assert plan.assignment == {"r0": objects, "r1": ()}
-    result = fill_tray(cell, objects, deadline=80.0, reproducer=scaled_reproducer,
-                       durations=duration_table, plan=plan, drop={"r0": 1})
+    result = TrayRun(cell, objects, deadline=80.0, reproducer=scaled_reproducer,
+                     durations=duration_table, plan=plan, drop={"r0": 1}).run()
     assert result.success, result.failure
     assert result.dropped == ["r0"] and result.reassigned == {"bowl": "r1"}
     assert result.placed == {"r0": ["cup_1"], "r1": ["bowl"]}
@@ -264,10 +267,10 @@ def test_a_dropped_robot_s_objects_are_reassigned(scaled_reproducer, duration_ta
 @pytest.mark.slow
 def test_sides_layout_two_arms_overlap_in_time_not_in_the_zone(scaled_reproducer,
                                                                 duration_table):
-    from imfo_runtime.execution.fleet_cell import FleetCell
-    from imfo_runtime.execution.fleet_plan import ready_poses
-    from imfo_runtime.execution.fleet_run import fill_tray, plan_tray
-    from imfo_runtime.robot import fleet_layout, slot_reach
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.plan import plan_tray, ready_poses
+    from imfo_runtime.fleet.scene import fleet_layout, slot_reach
+    from imfo_runtime.fleet.tray_run import TrayRun
 
     objects = ("bowl", "cup_1", "cup_2")
     bases = fleet_layout(2, "sides")
@@ -278,9 +281,9 @@ def test_sides_layout_two_arms_overlap_in_time_not_in_the_zone(scaled_reproducer
     fastest = plan_tray(cell, objects, deadline=1.0, **options).fastest_makespan
     plan = plan_tray(cell, objects, deadline=1.15 * fastest, **options)
     assert plan.assignment == {"r0": ("bowl", "cup_1"), "r1": ("cup_2",)}
-    result = fill_tray(cell, objects, deadline=1.15 * fastest, plan=plan,
-                       reproducer=scaled_reproducer, durations=duration_table,
-                       reach=reach, landing=(), contiguous=False)
+    result = TrayRun(cell, objects, deadline=1.15 * fastest, plan=plan,
+                     reproducer=scaled_reproducer, durations=duration_table,
+                     reach=reach, landing=(), contiguous=False).run()
     assert result.success, result.failure
     assert abs(result.relative_difference) <= 0.05
     assert result.contact_steps == 0

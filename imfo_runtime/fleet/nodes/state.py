@@ -4,7 +4,7 @@ state, rebuilt from the robots' statuses when a planner restarts.
 Objects move through: unstarted -> in progress with one robot (some of reach / grasp / place
 done, or one under way) -> placed. A robot that drops out loses the object in its hand: it goes
 back to unstarted, at a station ``handover`` s later (``earliest``). Every (re)plan calls
-:mod:`imfo_runtime.execution.fleet` with each live robot's remaining work: the rest of its
+:mod:`imfo_runtime.fleet.planner` with each live robot's remaining work: the rest of its
 object in progress (from the end of the step under way), then the objects given to it.
 """
 
@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     STEP_KINDS,
     FleetAssignment,
     FleetProgress,
@@ -27,6 +27,8 @@ from imfo_runtime.runtime.fleet_messages import (
     TrayClock,
     fleet_keys,
 )
+from imfo_runtime.fleet.planner import TRAY_ZONE, RobotWork, StepTimes, assign_objects, reassign
+from imfo_runtime.runtime.planner_node import nominal_duration_table
 
 __all__ = ["FleetTaskSpec", "FleetTaskState"]
 
@@ -56,6 +58,8 @@ class FleetTaskSpec:
         Raises:
             InputError: one line naming the field, its value and what is allowed.
         """
+        # here, not at the top: the execution package loads MuJoCo and SciPy (~2 s), which the
+        # fleet's processes need only once they plan
         from imfo_runtime.execution.task import TRAY_ORDER
 
         objects = TRAY_ORDER if objects is None else tuple(objects)
@@ -106,15 +110,13 @@ class FleetTaskState:
         return float(floors.get(obj, floors.get("*", {})).get(kind, 0.0))
 
     def _durations(self, robot: str, obj: str, kind: str) -> dict:
+        # here, not at the top: keeps MuJoCo and SciPy off the processes' start-up (see build)
         from imfo_runtime.execution.feasibility import raise_to_floor
-        from imfo_runtime.runtime.planner_node import nominal_duration_table
 
         table = nominal_duration_table().speeds(kind)
         return raise_to_floor(table, self._floor(robot, obj, kind))
 
     def _steps(self, robot: str, obj: str, kinds: tuple[str, ...]):
-        from imfo_runtime.execution.fleet import TRAY_ZONE, StepTimes
-
         out = []
         for kind in kinds:
             per_speed = self._durations(robot, obj, kind)
@@ -144,8 +146,6 @@ class FleetTaskState:
 
     def work(self, robot: str, objects: tuple[str, ...], now: float):
         """``robot``'s remaining work: the rest of its object(s) in progress, then ``objects``."""
-        from imfo_runtime.execution.fleet import RobotWork
-
         steps, ready = [], now
         current = self.ongoing.get(robot)
         if current is not None:
@@ -204,8 +204,6 @@ class FleetTaskState:
 
     def replan(self, robots: list[str], *, reason: str) -> None:
         """Share the unstarted objects out over ``robots`` (``fleet.assign_objects``)."""
-        from imfo_runtime.execution.fleet import assign_objects
-
         now = max(self.clock.now(), 0.0)
         robots = [r for r in robots if r in self.floors]
         if not robots:
@@ -220,8 +218,6 @@ class FleetTaskState:
 
     def reassign_from(self, failed: str, moved: tuple[str, ...], robots: list[str]) -> None:
         """Give ``moved`` (the dropped-out robot's) to the survivors (``fleet.reassign``)."""
-        from imfo_runtime.execution.fleet import reassign
-
         now = max(self.clock.now(), 0.0)
         survivors = [r for r in robots if r in self.floors and r != failed]
         base = self.plan

@@ -21,7 +21,9 @@ from typing import Annotated, Any, Literal, NamedTuple
 import msgspec
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.bus import BusConfig, is_signed_by, put_json, sign
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX, make_key_space
+from imfo_runtime.runtime.messages import ENCODING, encode
 
 __all__ = [
     "FLEET_ID",
@@ -276,15 +278,10 @@ class FleetWire:
 
     def put(self, key: str, message: msgspec.Struct) -> None:
         """Send ``message`` on ``key`` (signed with the secret, blocking if congested)."""
-        from imfo_runtime.runtime.bus import put_json
-
         put_json(self.session, key, message, secret=self.secret)
 
     def reply(self, query: Any, key: str, message: msgspec.Struct) -> None:
         """Answer ``query`` with ``message`` on ``key`` (signed with the secret)."""
-        from imfo_runtime.runtime.bus import sign
-        from imfo_runtime.runtime.messages import ENCODING, encode
-
         payload = encode(message)
         attachment = None if self.secret is None else sign(self.secret, key, payload)
         query.reply(key, payload, encoding=ENCODING, attachment=attachment)
@@ -292,8 +289,6 @@ class FleetWire:
     def accepts(self, sample: Any) -> bool:
         """True when ``sample`` (a subscriber's or a reply's) may be taken: signed by the
         secret, or any sample when there is none. Refusals are counted in :attr:`refused`."""
-        from imfo_runtime.runtime.bus import is_signed_by
-
         if self.secret is None or is_signed_by(self.secret, sample):
             return True
         with self._lock:
@@ -363,8 +358,6 @@ def fleet_bus(listen_port: int, peer_ports: tuple[int, ...] | list[int] = ()):
     Raises:
         InputError: a port outside 1..65535.
     """
-    from imfo_runtime.runtime.bus import BusConfig
-
     for name, port in [("listen_port", listen_port)] + [("peer_ports", p) for p in peer_ports]:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 < port < 65536:
             raise InputError(f"fleet: {name} value {port!r} is not a TCP port in 1..65535")

@@ -1,6 +1,6 @@
 """N JACOs in one MuJoCo model: one work cell per arm, stepped together (thin stateful shell).
 
-:class:`FleetCell` holds the fleet model (:func:`imfo_runtime.robot.build_fleet_spec`: every
+:class:`FleetCell` holds the fleet model (:func:`imfo_runtime.fleet.scene.build_fleet_spec`: every
 arm at its base pose, one table and tray) and one :class:`ArmCell` per arm. An ``ArmCell`` is
 what the executor drives (:func:`imfo_runtime.execution.executor.task_events` takes it where it
 takes a :class:`~imfo_runtime.execution.sim.TraySim`): the same attributes, in the arm's own
@@ -14,7 +14,7 @@ one model (their contacts are MuJoCo's), the run is deterministic (no two progra
 once; the order is fixed), and the executor's code is used as it is. A waiting arm
 (:meth:`ArmCell.idle`) keeps its last actuator inputs, i.e. holds its pose.
 
-Per physics step the cell counts arm-arm contacts (:func:`imfo_runtime.robot.arm_arm_contacts`)
+Per physics step the cell counts arm-arm contacts (:func:`imfo_runtime.fleet.scene.arm_arm_contacts`)
 and calls the step watchers (zone bookkeeping, failures) of whoever runs the fleet.
 """
 
@@ -22,17 +22,108 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.targets import GRASP_OF_OBJECT, GRIP_STANDOFF, PREGRASP_BACK, PREGRASP_UP
 from imfo_runtime.errors import InputError
-from imfo_runtime.execution.fleet_baton import ArmStopped, _Baton, _run_program
-from imfo_runtime.execution.fleet_zones import ContactLog
 from imfo_runtime.execution.sim import GraspPlan, PlannedSteps, passthrough_commands
+from imfo_runtime.fleet.extras import (
+    check_extras,
+    fleet_grasp_target,
+    object_role,
+    shelf_spot,
+    tray_slot,
+)
+from imfo_runtime.fleet.scene import (
+    arm_arm_contacts,
+    arm_geoms,
+    arm_indices,
+    build_fleet_spec,
+    check_bases,
+    check_spots,
+)
+from imfo_runtime.robot import (
+    ARM_ACCEL_LIMIT,
+    ARM_KP,
+    ARM_KV,
+    ARM_SPEED_LIMIT,
+    CONTINUOUS_JOINTS,
+    FINGER_LOWER,
+    FINGER_SPEED_LIMIT,
+    FINGER_UPPER,
+    HOME_Q,
+    MOVABLE_OBJECTS,
+    SCENE_OBJECTS,
+    JacoServo,
+    ServoCommand,
+    build_jaco_model,
+    check_arm_configuration,
+    initial_command,
+)
 
 __all__ = ["ArmCell", "ArmStopped", "ContactLog", "FleetCell"]
+
+
+# -- the lockstep's baton: each arm program runs in a thread of its own; only the one holding
+# the baton runs (the cell releases ``go``, the program computes up to its next physics step
+# and releases ``back``)
+class ArmStopped(BaseException):
+    """Raised inside an arm's program when the fleet stops it (a failure, or the run's end).
+
+    A ``BaseException``: the executor's ``except Exception`` handlers must not swallow it.
+    """
+
+
+class _Baton:
+    """One arm program's thread and the two semaphores the cell and it hand the baton with."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.go = threading.Semaphore(0)
+        self.back = threading.Semaphore(0)
+        self.thread: threading.Thread | None = None
+        self.done = False
+        self.error: BaseException | None = None
+        self.stop = False
+
+
+def _run_program(program, arm, baton: _Baton) -> None:
+    """An arm thread: wait for the baton, run the program, hand the baton back at the end."""
+    try:
+        baton.go.acquire()
+        if not baton.stop:
+            program(arm)
+    except ArmStopped:
+        pass
+    except BaseException as exc:  # handed to the cell's thread, which raises it
+        baton.error = exc
+    finally:
+        baton.done = True
+        baton.back.release()
+
+
+@dataclass
+class ContactLog:
+    """Arm-arm contacts seen while stepping: steps in contact, separate episodes, the first ones."""
+
+    steps: int = 0
+    episodes: int = 0
+    first: tuple = ()
+    touching: bool = False
+
+    def update(self, contacts: list, t: float) -> None:
+        """Account one physics step's contacts (``fleet.scene.arm_arm_contacts``)."""
+        if contacts:
+            self.steps += 1
+            if not self.touching:
+                self.episodes += 1
+                if len(self.first) < 5:
+                    self.first = (*self.first, (round(t, 3), contacts[0]._asdict()))
+        self.touching = bool(contacts)
 
 
 class ArmCell:
@@ -40,15 +131,6 @@ class ArmCell:
 
     def __init__(self, fleet: FleetCell, base, *, grip_standoff: float,
                  finger_closure: float) -> None:
-        from imfo_runtime.demos.targets import GRASP_OF_OBJECT
-        from imfo_runtime.robot import (
-            ARM_ACCEL_LIMIT,
-            ARM_SPEED_LIMIT,
-            CONTINUOUS_JOINTS,
-            arm_geoms,
-            arm_indices,
-        )
-
         self.fleet = fleet
         self.base = base
         self.name = base.name
@@ -62,8 +144,6 @@ class ArmCell:
         self.accel_limit = np.asarray(ARM_ACCEL_LIMIT, dtype=float)
         self.continuous = np.zeros(6, dtype=bool)
         self.continuous[list(CONTINUOUS_JOINTS)] = True
-        from imfo_runtime.robot.fleet_extras import object_role
-
         self.grasp_of_object = {name: GRASP_OF_OBJECT[object_role(name)]
                                 for name in (*GRASP_OF_OBJECT, *fleet.extra)}
         self.roles: dict[str, str] = {}
@@ -78,7 +158,10 @@ class ArmCell:
         self._baton: _Baton | None = None
         self.path: np.ndarray | None = None
         """(K, 6) joints the arm is commanded through from now on (None: not known yet)."""
-        self._path_k = 0
+        self.path_k = 0
+        """Index in :attr:`path` of the next joints to be commanded (the look-ahead's place)."""
+        self.kinematics_data: mujoco.MjData | None = None
+        """Scratch state for forward kinematics off the simulation (``zones.hand_points``)."""
         self.before_motion: Callable[[ArmCell, np.ndarray], None] | None = None
         """Called with a motion's (K, 6) joint path before its first command (the fleet's zone
         gate may hold the arm there, at rest)."""
@@ -147,14 +230,6 @@ class ArmCell:
                      fingers: np.ndarray | float | None) -> None:
         """Physics step ``k`` of pre-computed pass-through commands (as ``TraySim.step_planned``:
         the same actuator inputs as the servo's ``apply``)."""
-        from imfo_runtime.robot import (
-            ARM_KP,
-            FINGER_LOWER,
-            FINGER_SPEED_LIMIT,
-            FINGER_UPPER,
-            ServoCommand,
-        )
-
         previous = self.servo.command
         if fingers is None:
             finger_cmd = previous.fingers
@@ -163,7 +238,7 @@ class ArmCell:
                              FINGER_LOWER, FINGER_UPPER)
             limit = FINGER_SPEED_LIMIT * self.dt
             finger_cmd = previous.fingers + np.clip(target - previous.fingers, -limit, limit)
-        self._path_k = k + 1  # planned and the recorded path come from one plan_steps call
+        self.path_k = k + 1  # planned and the recorded path come from one plan_steps call
         command = ServoCommand(planned.q[k], planned.qd[k], planned.qdd[k], finger_cmd,
                                planned.step_velocity[k], self._no_flags, self._no_flags)
         offset = self.servo._kv_over_kp * command.qd
@@ -189,14 +264,14 @@ class ArmCell:
     def expect_path(self, q_path: np.ndarray | None) -> None:
         """Record the (K, 6) joints the arm will be commanded through next (None: unknown)."""
         self.path = None if q_path is None else np.asarray(q_path, dtype=float).reshape(-1, 6)
-        self._path_k = 0
+        self.path_k = 0
 
     def remaining_path(self) -> np.ndarray | None:
         """The recorded path's joints not yet commanded, with the last command first (None:
         no path recorded)."""
         if self.path is None:
             return None
-        rest = self.path[min(self._path_k, len(self.path)):]
+        rest = self.path[min(self.path_k, len(self.path)):]
         return np.vstack([self.servo.command.q[None, :], rest])
 
     def hold(self, seconds: float, *, fingers: np.ndarray | float | None = None) -> None:
@@ -226,9 +301,6 @@ class ArmCell:
     # -- scene geometry (robot frame) -------------------------------------------------------
     def grasp_plan(self, name: str, *, grasp_id: int | None = None) -> GraspPlan:
         """The hand pose that grasps ``name`` where it stands now, in this robot's frame."""
-        from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
-        from imfo_runtime.robot.fleet_extras import fleet_grasp_target
-
         grasp_id = int(self.grasp_of_object[name] if grasp_id is None else grasp_id)
         target = fleet_grasp_target(self.fleet.model, self.data, self.body_of(name), grasp_id,
                                     standoff=self.grip_standoff)
@@ -263,8 +335,6 @@ def _arm_servo(model: mujoco.MjModel, data: mujoco.MjData, indices):
     ``JacoServo.__init__`` finds the one-arm names; here its fields are set from the arm's
     prefixed indices instead (its methods use only those fields).
     """
-    from imfo_runtime.robot import ARM_KP, ARM_KV, JacoServo, build_jaco_model, initial_command
-
     servo = JacoServo.__new__(JacoServo)
     servo.model, servo.data, servo.indices = model, data, indices
     servo.feedforward = True
@@ -280,13 +350,13 @@ class FleetCell:
     """The fleet model, its arms and the lockstep that runs their programs (module docstring).
 
     Args:
-        bases: one ``robot.RobotBase`` per arm.
+        bases: one ``fleet.scene.RobotBase`` per arm.
         object_spots: world (x, y[, yaw]) start spots of the cups and the bowl (default: the
             one-arm scene's); ``reset_objects(spots=...)`` moves them for later trays.
         grip_standoff, finger_closure: as ``TraySim``'s.
         sleep: MuJoCo island sleeping for objects at rest (as ``TraySim``).
         rest: robot -> the arm joints it starts from and parks at (default ``HOME_Q``).
-        extra: ``robot.fleet_scene.EXTRA_OBJECTS`` in the model (the tray lengthened, a serving
+        extra: ``fleet.extras.EXTRA_OBJECTS`` in the model (the tray lengthened, a serving
             shelf they start on); none: the three-object fleet model.
     """
 
@@ -294,10 +364,6 @@ class FleetCell:
                  grip_standoff: float | None = None, finger_closure: float = 1.35,
                  sleep: bool = True, rest: dict[str, np.ndarray] | None = None,
                  extra: Sequence[str] = ()) -> None:
-        from imfo_runtime.demos.targets import GRIP_STANDOFF
-        from imfo_runtime.robot import MOVABLE_OBJECTS, SCENE_OBJECTS, build_fleet_spec, check_bases
-        from imfo_runtime.robot.fleet_scene import check_extras, check_spots, shelf_spot, tray_slot
-
         self.bases = check_bases(bases)
         self.extra = check_extras(extra)
         self.object_spots = {name: (*SCENE_OBJECTS[name].position[:2], SCENE_OBJECTS[name].yaw)
@@ -314,8 +380,6 @@ class FleetCell:
         standoff = float(GRIP_STANDOFF if grip_standoff is None else grip_standoff)
         self.arms = {base.name: ArmCell(self, base, grip_standoff=standoff,
                                         finger_closure=finger_closure) for base in self.bases}
-        from imfo_runtime.robot import HOME_Q, check_arm_configuration
-
         for name, q in (rest or {}).items():
             if name not in self.arms:
                 raise InputError(f"fleet: field 'rest' key {name!r} is not one of "
@@ -340,8 +404,6 @@ class FleetCell:
     def named_model(self, name: str) -> mujoco.MjModel:
         """The fleet model with arm ``name``'s bodies under their one-arm names (same ids)."""
         if name not in self._named:
-            from imfo_runtime.robot import build_fleet_spec
-
             model = self._compile(build_fleet_spec(self.bases, object_spots=self.object_spots,
                                                    bare=name, extra=self.extra))
             same = (model.ngeom == self.model.ngeom and model.nbody == self.model.nbody
@@ -353,9 +415,7 @@ class FleetCell:
         return self._named[name]
 
     def serving_spot(self, name: str) -> tuple[float, float, float]:
-        """World (x, y, yaw) of ``name``'s place on the serving shelf (``fleet_extras``)."""
-        from imfo_runtime.robot.fleet_extras import shelf_spot
-
+        """World (x, y, yaw) of ``name``'s place on the serving shelf (``fleet.extras``)."""
         return shelf_spot(name, self.extra)
 
     # -- state -------------------------------------------------------------------------------
@@ -381,8 +441,6 @@ class FleetCell:
             spots: {object: (x, y[, yaw])} (world) replacing the cell's spots from now on.
             object_offsets: planar (dx, dy) added to the spots for this reset only.
         """
-        from imfo_runtime.robot import check_spots
-
         if spots is not None:
             self.object_spots = {**self.object_spots, **check_spots(spots)}
         offsets = object_offsets or {}
@@ -393,8 +451,6 @@ class FleetCell:
     def place_object(self, name: str, spot: tuple[float, ...], *,
                      offset: tuple[float, float] = (0.0, 0.0), forward: bool = True) -> None:
         """Set object ``name`` down at rest at ``spot`` (x, y[, yaw]) + ``offset`` (a handover)."""
-        from imfo_runtime.robot import check_spots
-
         x, y, yaw = check_spots({name: spot})[name]
         indices = next(iter(self.arms.values())).indices
         adr, vadr = indices.object_qpos[name], indices.object_qvel[name]
@@ -426,8 +482,6 @@ class FleetCell:
     # -- stepping -----------------------------------------------------------------------------
     def arm_contacts_now(self) -> list:
         """The arm-arm contacts of the current state (``robot.ArmContact`` list)."""
-        from imfo_runtime.robot import arm_arm_contacts
-
         count = self.data.ncon
         if count == 0:
             return []

@@ -1,6 +1,6 @@
 """The live shared-zone reservation of a fleet: one robot's hand over the tray at a time.
 
-The planner (:mod:`imfo_runtime.execution.fleet`) decides the ORDER in which robots use each
+The planner (:mod:`imfo_runtime.fleet.planner`) decides the ORDER in which robots use each
 zone; a :class:`ZoneBoard` enforces it while the arms move. A robot asks before its zone step
 (:meth:`ZoneBoard.try_enter`) and is let in only when the zone is free and it is the next robot
 in the plan's order; once its hand is on the way out (:meth:`ZoneBoard.done`: at the start of a
@@ -19,15 +19,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
+import mujoco
 import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.execution.fleet import TRAY_ZONE
+from imfo_runtime.fleet.cell import ArmCell
+from imfo_runtime.fleet.planner import TRAY_ZONE
 
-__all__ = ["DEFAULT_RELEASE_MARGIN", "DEFAULT_ZONE_RADIUS", "ContactLog", "ZoneBoard",
+__all__ = ["DEFAULT_RELEASE_MARGIN", "DEFAULT_ZONE_RADIUS", "LOOKAHEAD_STRIDE", "ZoneBoard",
            "ZoneEvent", "hand_points"]
 
 DEFAULT_ZONE_RADIUS = 0.25
@@ -41,17 +42,15 @@ LOOKAHEAD_STRIDE = 10
 """Every how many physics steps of a planned path the look-ahead checks the hand."""
 
 
-def hand_points(arm: Any, q_path: Float[np.ndarray, "T 6"]) -> Float[np.ndarray, "T 2 3"]:
+def hand_points(arm: ArmCell, q_path: Float[np.ndarray, "T 6"]) -> Float[np.ndarray, "T 2 3"]:
     """World grip and wrist site positions of ``arm`` (a fleet ``ArmCell``) along ``q_path``.
 
     Forward kinematics on a scratch copy of the fleet model's data (the simulation is untouched).
     """
-    import mujoco
-
-    scratch = getattr(arm, "_kinematics_data", None)
+    scratch = arm.kinematics_data
     if scratch is None:
         scratch = mujoco.MjData(arm.fleet.model)
-        arm._kinematics_data = scratch
+        arm.kinematics_data = scratch
     q_path = np.asarray(q_path, dtype=float).reshape(-1, 6)
     sites = [arm.indices.grip_site, arm.indices.wrist_site]
     out = np.empty((len(q_path), 2, 3))
@@ -60,25 +59,6 @@ def hand_points(arm: Any, q_path: Float[np.ndarray, "T 6"]) -> Float[np.ndarray,
         mujoco.mj_kinematics(arm.fleet.model, scratch)
         out[k] = scratch.site_xpos[sites]
     return out
-
-@dataclass
-class ContactLog:
-    """Arm-arm contacts seen while stepping: steps in contact, separate episodes, the first ones."""
-
-    steps: int = 0
-    episodes: int = 0
-    first: tuple = ()
-    touching: bool = False
-
-    def update(self, contacts: list, t: float) -> None:
-        """Account one physics step's contacts (``robot.arm_arm_contacts``)."""
-        if contacts:
-            self.steps += 1
-            if not self.touching:
-                self.episodes += 1
-                if len(self.first) < 5:
-                    self.first = (*self.first, (round(t, 3), contacts[0]._asdict()))
-        self.touching = bool(contacts)
 
 
 @dataclass(frozen=True)
