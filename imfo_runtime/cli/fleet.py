@@ -18,7 +18,6 @@ import json
 import signal
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -83,10 +82,11 @@ def _kills(items: Sequence[str], robots: tuple[str, ...]) -> list[tuple[float, s
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Run the fleet as ``args`` says; return the planner's result (with ``robots`` and the
-    member kills), or raise InputError when the tray did not finish in time."""
+    """Run the fleet as ``args`` says (``fleet.nodes.launch.launch_tray``); return the planner's
+    result (with ``robots`` and the member kills), or raise InputError when the tray did not
+    finish in time."""
     # here, not at the top: keeps zenoh (the fleet's processes) off `imfo`'s start-up path
-    from imfo_runtime.fleet.nodes.launch import FleetLaunch, robot_names
+    from imfo_runtime.fleet.nodes.launch import launch_tray, robot_names
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     robots = robot_names(args.robots)
@@ -95,27 +95,8 @@ def run(args: argparse.Namespace) -> dict:
     kills = _kills(args.kill, robots)
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
-    done = []
-    with FleetLaunch(spec, processes=args.processes, secret_file=args.secret_file,
-                     unsigned=args.unsigned) as launch:
-        started = launch.wait_event("task_started", timeout=min(args.timeout, 60.0))
-        if started is None:
-            raise InputError(f"fleet: the planner did not start the task within "
-                             f"{min(args.timeout, 60.0):g} s")
-        start_wall = started[2]["detail"]["tray_start_wall"]
-        for at, name in kills:
-            time.sleep(max(0.0, start_wall + at / spec.time_scale - time.time()))
-            wall = launch.kill(name)
-            if name == "fleet":
-                launch.start_member("fleet")
-            done.append({"member": name, "tray_time": (wall - start_wall) * spec.time_scale})
-        finished = launch.wait_event("task_finished", timeout=args.timeout)
-        if finished is None:
-            raise InputError(f"fleet: the tray was not full within --timeout {args.timeout:g} s")
-        observer = {"observer_refused": launch.refused, "observer_stale": launch.stale}
-    result = dict(finished[2]["detail"])
-    result.update(robots=list(robots), processes=bool(args.processes), kills=done, **observer)
-    return result
+    return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,
+                       unsigned=args.unsigned, timeout=args.timeout)
 
 
 def _table(result: dict) -> str:

@@ -31,7 +31,7 @@ import tempfile
 import threading
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,7 +50,7 @@ from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 
-__all__ = ["FleetLaunch", "free_ports", "robot_names"]
+__all__ = ["FleetLaunch", "free_ports", "launch_tray", "robot_names"]
 
 
 def free_ports(count: int) -> list[int]:
@@ -324,6 +324,49 @@ class FleetLaunch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
+                processes: bool = True, secret_file: Path | None = None,
+                unsigned: bool = False, timeout: float = 120.0) -> dict[str, Any]:
+    """Start a fleet for ``spec``, kill members on schedule, wait for the tray, stop the fleet.
+
+    Args:
+        spec: the task (robots, deadline, time scale).
+        kills: (tray time s, member) in order: the member is killed then (``"fleet"``, the
+            planner, is restarted at once).
+        processes, secret_file, unsigned: as :class:`FleetLaunch`'s.
+        timeout: wall seconds to wait for the tray (the task's start: at most 60 of them).
+
+    Returns:
+        The planner's ``task_finished`` detail plus ``robots``, ``processes``, ``kills`` (member
+        and the tray time it was killed at) and the observer's ``observer_refused`` and
+        ``observer_stale`` counts.
+
+    Raises:
+        InputError: the planner did not start the task, or the tray was not full in time.
+    """
+    done = []
+    with FleetLaunch(spec, processes=processes, secret_file=secret_file,
+                     unsigned=unsigned) as launch:
+        started = launch.wait_event("task_started", timeout=min(timeout, 60.0))
+        if started is None:
+            raise InputError(f"fleet: the planner did not start the task within "
+                             f"{min(timeout, 60.0):g} s")
+        start_wall = started[2]["detail"]["tray_start_wall"]
+        for at, name in kills:
+            time.sleep(max(0.0, start_wall + at / spec.time_scale - time.time()))
+            wall = launch.kill(name)
+            if name == FLEET_ID:
+                launch.start_member(FLEET_ID)
+            done.append({"member": name, "tray_time": (wall - start_wall) * spec.time_scale})
+        finished = launch.wait_event("task_finished", timeout=timeout)
+        if finished is None:
+            raise InputError(f"fleet: the tray was not full within --timeout {timeout:g} s")
+        observer = {"observer_refused": launch.refused, "observer_stale": launch.stale}
+    result = dict(finished[2]["detail"])
+    result.update(robots=list(spec.robots), processes=bool(processes), kills=done, **observer)
+    return result
 
 
 def _drain(process: subprocess.Popen, log: list[str]) -> None:
