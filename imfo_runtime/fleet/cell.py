@@ -39,6 +39,7 @@ from imfo_runtime.fleet.extras import (
     tray_slot,
 )
 from imfo_runtime.fleet.scene import (
+    RobotBase,
     arm_arm_contacts,
     arm_geoms,
     arm_indices,
@@ -129,7 +130,7 @@ class ContactLog:
 class ArmCell:
     """One arm of a fleet as the executor's work cell (the TraySim interface, robot frame)."""
 
-    def __init__(self, fleet: FleetCell, base, *, grip_standoff: float,
+    def __init__(self, fleet: FleetCell, base: RobotBase, *, grip_standoff: float,
                  finger_closure: float) -> None:
         self.fleet = fleet
         self.base = base
@@ -360,7 +361,7 @@ class FleetCell:
             shelf they start on); none: the three-object fleet model.
     """
 
-    def __init__(self, bases: Sequence, *, object_spots: dict[str, tuple[float, ...]] | None = None,
+    def __init__(self, bases: Sequence[RobotBase], *, object_spots: dict[str, tuple[float, ...]] | None = None,
                  grip_standoff: float | None = None, finger_closure: float = 1.35,
                  sleep: bool = True, rest: dict[str, np.ndarray] | None = None,
                  extra: Sequence[str] = ()) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 from imfo_runtime.execution.config import ExecutorConfig
 from imfo_runtime.execution.executor import duration_floors
 from imfo_runtime.execution.feasibility import floored_durations, motion_floor
+from imfo_runtime.execution.retarget import wrap_offset
 from imfo_runtime.execution.task import ActionStep
 from imfo_runtime.fleet.cell import ArmCell, FleetCell
 from imfo_runtime.fleet.extras import EXTRA_OBJECTS, object_role
@@ -79,8 +80,7 @@ def zone_steps(arm: ArmCell, steps: Sequence[Any], *, reproducer: Any,
     inside_per_step = []
     for step in steps:
         ref = np.asarray(reference(step), dtype=float)
-        delta = q_prev - ref[0]
-        delta = np.where(arm.continuous, (delta + np.pi) % (2.0 * np.pi) - np.pi, delta)
+        delta = wrap_offset(q_prev - ref[0], continuous=arm.continuous)
         s = np.linspace(0.0, 1.0, len(ref))
         weight = 10 * s**3 - 15 * s**4 + 6 * s**5
         path = ref + (1.0 - weight)[:, None] * delta
@@ -251,8 +251,7 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
         arm = cell.arms[robot]
         for name in objects:
             q0 = np.asarray(reference(ActionStep("place", object_role(name))), dtype=float)[-1]
-            delta = arm.rest_q - q0
-            delta = np.where(arm.continuous, (delta + np.pi) % (2.0 * np.pi) - np.pi, delta)
+            delta = wrap_offset(arm.rest_q - q0, continuous=arm.continuous)
             seconds = max(float(min_time), motion_floor(
                 q0, q0 + delta, speed_limit=arm.speed_limit, accel_limit=arm.accel_limit,
                 continuous=arm.continuous, margin=margin))

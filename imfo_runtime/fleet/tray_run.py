@@ -42,6 +42,7 @@ from imfo_runtime.execution.events import ActionEnded, DecisionMade, Event
 from imfo_runtime.execution.executor import TaskResult, task_events
 from imfo_runtime.execution.feasibility import motion_floor
 from imfo_runtime.execution.reproducer import Reproducer
+from imfo_runtime.execution.retarget import wrap_offset
 from imfo_runtime.execution.task import ActionStep, Deadline
 from imfo_runtime.fleet.cell import ArmCell, FleetCell
 from imfo_runtime.fleet.plan import (
@@ -76,9 +77,8 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     delta = getattr(arm, "rest_q", None)
     if delta is None:
         delta = HOME_Q
-    delta = delta - q0
-    wrapped = (delta + np.pi) % (2.0 * np.pi) - np.pi
-    delta = np.where(arm.continuous, wrapped, delta)  # continuous joints: the short way round
+    # continuous joints: the short way round
+    delta = wrap_offset(delta - q0, continuous=arm.continuous)
     floor = motion_floor(q0, q0 + delta, speed_limit=arm.speed_limit,
                          accel_limit=arm.accel_limit, continuous=arm.continuous, margin=margin)
     seconds = max(float(min_time), floor)

@@ -5,7 +5,7 @@ status queryable). With the fleet's secret none of it has an effect: the tray fi
 deadline, by the real robots, and the members count the refusals. Without a secret the same
 forgery ends the tray at once (so the check can fail); a message signed with the secret is taken.
 
-``pytest -q -s tests/test_fleet_signing.py`` prints the figures (one JSON line per check)."""
+``pytest -q -s tests/fleet/test_fleet_signing.py`` prints the figures (one JSON line per check)."""
 
 from __future__ import annotations
 
