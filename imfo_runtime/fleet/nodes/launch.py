@@ -4,7 +4,7 @@ Every member gets a free loopback port, listens on it and connects to all the ot
 mesh: a member restarted later dials the others itself). The launcher's own observer session
 does the same and records, with their arrival wall time, the planner's events and plans and the
 robots' progress. ``processes=True`` runs each member as ``python -m
-imfo_runtime.runtime.fleet_robot`` / ``fleet_planner``; ``processes=False`` runs the same
+imfo_runtime.fleet.nodes.robot_process`` / ``fleet_planner``; ``processes=False`` runs the same
 classes in threads of this process, each on its own session (``kill`` then closes that session
 abruptly, as a crash would).
 
@@ -31,23 +31,26 @@ import tempfile
 import threading
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.fleet_messages import (
+from imfo_runtime.fleet.nodes.messages import (
     FLEET_ID,
     FleetWire,
     fleet_bus,
     fleet_keys,
     unsigned_warning,
 )
-from imfo_runtime.runtime.fleet_state import FleetTaskSpec
+from imfo_runtime.fleet.nodes.planner_process import FleetPlanner
+from imfo_runtime.fleet.nodes.robot_process import FleetRobot
+from imfo_runtime.fleet.nodes.state import FleetTaskSpec
+from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 
-__all__ = ["FleetLaunch", "free_ports", "robot_names"]
+__all__ = ["FleetLaunch", "free_ports", "launch_tray", "robot_names"]
 
 
 def free_ports(count: int) -> list[int]:
@@ -110,8 +113,6 @@ class FleetLaunch:
                  prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
                  secret_file: Path | None = None, secret: bytes | None = None,
                  unsigned: bool = False) -> None:
-        from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, read_secret
-
         if unsigned and (secret is not None or secret_file is not None):
             raise InputError("fleet: unsigned cannot go with a secret or --secret-file")
         if secret_file is not None:
@@ -186,14 +187,14 @@ class FleetLaunch:
         peers = [a for p in self._peers(name) for a in ("--peer", str(p))]
         if name == FLEET_ID:
             spec = self.spec
-            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_planner",
+            command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.planner_process",
                        "--port", str(member.port), *peers, "--robots", ",".join(spec.robots),
                        "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
                        "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
                        "--handover", repr(spec.handover), "--prefix", self.prefix,
                        "--startup-timeout", repr(self.startup_timeout)]
         else:
-            command = [sys.executable, "-m", "imfo_runtime.runtime.fleet_robot", "--robot", name,
+            command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
                        "--port", str(member.port), *peers, "--prefix", self.prefix]
         secret_file = self._member_secret_file()
         return command + ([] if secret_file is None else ["--secret-file", str(secret_file)])
@@ -207,10 +208,6 @@ class FleetLaunch:
             threading.Thread(target=_drain, args=(member.process, member.log),
                              daemon=True).start()
             return
-        from imfo_runtime.runtime.bus import open_session
-        from imfo_runtime.runtime.fleet_planner import FleetPlanner
-        from imfo_runtime.runtime.fleet_robot import FleetRobot
-
         member.stop = threading.Event()
         member.session = open_session(fleet_bus(member.port, self._peers(name)))
         if name == FLEET_ID:
@@ -241,8 +238,6 @@ class FleetLaunch:
 
     def start(self) -> FleetLaunch:
         """The observer, the robots, then the planner (a one-line warning when unsigned)."""
-        from imfo_runtime.runtime.bus import open_session
-
         if self.secret is None:
             print(unsigned_warning("imfo fleet"), file=sys.stderr, flush=True)
         self._observer = open_session(fleet_bus(self.observer_port,
@@ -329,6 +324,49 @@ class FleetLaunch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
+                processes: bool = True, secret_file: Path | None = None,
+                unsigned: bool = False, timeout: float = 120.0) -> dict[str, Any]:
+    """Start a fleet for ``spec``, kill members on schedule, wait for the tray, stop the fleet.
+
+    Args:
+        spec: the task (robots, deadline, time scale).
+        kills: (tray time s, member) in order: the member is killed then (``"fleet"``, the
+            planner, is restarted at once).
+        processes, secret_file, unsigned: as :class:`FleetLaunch`'s.
+        timeout: wall seconds to wait for the tray (the task's start: at most 60 of them).
+
+    Returns:
+        The planner's ``task_finished`` detail plus ``robots``, ``processes``, ``kills`` (member
+        and the tray time it was killed at) and the observer's ``observer_refused`` and
+        ``observer_stale`` counts.
+
+    Raises:
+        InputError: the planner did not start the task, or the tray was not full in time.
+    """
+    done = []
+    with FleetLaunch(spec, processes=processes, secret_file=secret_file,
+                     unsigned=unsigned) as launch:
+        started = launch.wait_event("task_started", timeout=min(timeout, 60.0))
+        if started is None:
+            raise InputError(f"fleet: the planner did not start the task within "
+                             f"{min(timeout, 60.0):g} s")
+        start_wall = started[2]["detail"]["tray_start_wall"]
+        for at, name in kills:
+            time.sleep(max(0.0, start_wall + at / spec.time_scale - time.time()))
+            wall = launch.kill(name)
+            if name == FLEET_ID:
+                launch.start_member(FLEET_ID)
+            done.append({"member": name, "tray_time": (wall - start_wall) * spec.time_scale})
+        finished = launch.wait_event("task_finished", timeout=timeout)
+        if finished is None:
+            raise InputError(f"fleet: the tray was not full within --timeout {timeout:g} s")
+        observer = {"observer_refused": launch.refused, "observer_stale": launch.stale}
+    result = dict(finished[2]["detail"])
+    result.update(robots=list(spec.robots), processes=bool(processes), kills=done, **observer)
+    return result
 
 
 def _drain(process: subprocess.Popen, log: list[str]) -> None:
