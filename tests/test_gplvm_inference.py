@@ -10,7 +10,7 @@ from imfo_runtime.learning.gplvm import decode_latent, project_to_latent
 from imfo_runtime.learning.gplvm import model as gplvm_model
 from imfo_runtime.learning.gplvm import project as projection
 from imfo_runtime.learning.gplvm.blas import blas_threads
-from imfo_runtime.learning.gplvm.inference import bucket_size
+from imfo_runtime.learning.gplvm.inference import batch_bucket_size as bucket_size
 
 
 def _reference_decode(model, points):

@@ -54,16 +54,16 @@ def _padded(params: GPLVMParams, size: int, fill: float) -> GPLVMParams:
 
 
 def test_bucket_sizes_pad_at_most_an_eighth_and_leave_small_data_alone():
-    assert fitting.bucket_size(3000) == 3000  # the default data keep their own shape
-    assert fitting.bucket_size(fitting.LARGE_DATA_FRAMES - 1) == fitting.LARGE_DATA_FRAMES - 1
-    assert fitting.bucket_size(8192) == 8192
-    assert fitting.bucket_size(8193) == 9216
-    assert fitting.bucket_size(30000) == 30720
-    sizes = [fitting.bucket_size(n) for n in range(8192, 40000, 37)]
+    assert fitting.trainer_bucket_size(3000) == 3000  # the default data keep their own shape
+    assert fitting.trainer_bucket_size(fitting.LARGE_DATA_FRAMES - 1) == fitting.LARGE_DATA_FRAMES - 1
+    assert fitting.trainer_bucket_size(8192) == 8192
+    assert fitting.trainer_bucket_size(8193) == 9216
+    assert fitting.trainer_bucket_size(30000) == 30720
+    sizes = [fitting.trainer_bucket_size(n) for n in range(8192, 40000, 37)]
     counts = list(range(8192, 40000, 37))
     assert all(n <= s <= 1.125 * n for n, s in zip(counts, sizes, strict=True))
     assert all(a <= b for a, b in zip(sizes, sizes[1:], strict=False))
-    assert len(set(fitting.bucket_size(n) for n in range(16385, 32769))) == 8
+    assert len(set(fitting.trainer_bucket_size(n) for n in range(16385, 32769))) == 8
 
 
 def test_padded_rows_add_exactly_nothing_to_the_bound_or_its_gradient():
@@ -113,7 +113,7 @@ def test_a_padded_fit_follows_the_unpadded_one(monkeypatch):
     monkeypatch.setattr(fitting, "LARGE_DATA_FRAMES", 256)
     padded = fit_gplvm(data, num_steps=25, num_inducing=20, seed=0)  # 300 -> 320 rows
     monkeypatch.setattr(fitting, "BUCKET_STEPS", 256)  # grain 1: the same path, no padding
-    assert fitting.bucket_size(300) == 300
+    assert fitting.trainer_bucket_size(300) == 300
     unpadded = fit_gplvm(data, num_steps=25, num_inducing=20, seed=0)
     np.testing.assert_allclose(padded.loss_history, unpadded.loss_history, rtol=1e-9)
     assert padded.final_loss == pytest.approx(unpadded.final_loss, rel=1e-9)

@@ -13,23 +13,22 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from imfo_runtime.cli.parsing import OneLineParser
+
 __all__ = ["build_parser", "main"]
 
 # Group modules, in the order their subcommands appear in `imfo --help`.
 _GROUPS = ("demos", "plan", "learning", "reproduce", "scenario", "runtime", "router", "fleet", "pipeline")
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse with its error on one line (``imfo train: error: ...``), exit status 2; the
-    subcommands' parsers inherit it (``add_subparsers`` uses the parent's class)."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+# TEMPORARY alias: cli/fleet.py (moving on the fleet branch) still imports the old private name;
+# the integrator deletes it after that merge (use ``cli.parsing.OneLineParser``).
+_OneLineParser = OneLineParser
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the full ``imfo`` argument parser."""
-    parser = _OneLineParser(
+    parser = OneLineParser(
         prog="imfo",
         description="IMFO Workbench: speed-adaptive learning from demonstration for the JACO.",
     )

@@ -55,6 +55,7 @@ __all__ = [
     "ScenarioConfig",
     "ScenarioReport",
     "TrayRecord",
+    "customer_gaps",
     "format_report",
     "latent_setup",
     "run_tray_scenario",
@@ -237,7 +238,19 @@ def _fastest_tray(durations: Any, reproducer: Any, task: Any, sim: TraySim,
                      for step, floor in zip(task.steps, floors, strict=True)))
 
 
-def _customer_gaps(config: ScenarioConfig, reps: int, rng: np.random.Generator):
+def customer_gaps(
+    config: ScenarioConfig, reps: int, rng: np.random.Generator
+) -> tuple[list[float], int, float]:
+    """Draw the customers' gaps for ``reps`` trays, and which one comes early and by how much.
+
+    Args:
+        config: the scenario (period, spread, limits, early-customer disturbance).
+        reps: trays.
+        rng: the scenario's generator (draw order: gaps, early index, advance).
+
+    Returns:
+        The gaps (s), the early customer's index (-1: none) and its advance (s).
+    """
     lo, hi = config.request_limits
     gaps = config.period * np.clip(1.0 + config.request_spread * rng.normal(size=reps), lo, hi)
     early_index = int(rng.integers(1, reps)) if (config.early_customer and reps > 1) else -1
@@ -295,7 +308,7 @@ def run_tray_scenario(
     sim = sim if sim is not None else TraySim()
     sim.reset()
     task = tray_task(config.objects)
-    gaps, early_index, advance = _customer_gaps(config, reps, rng)
+    gaps, early_index, advance = customer_gaps(config, reps, rng)
     queue = init_queue()
     trays: list[TrayRecord] = []
     wall0, sim_time = time.perf_counter(), 0.0
@@ -427,3 +440,8 @@ def format_report(report: ScenarioReport) -> str:
         f"({report.sim_time_s / max(report.runtime_s, 1e-9):.1f}x real time)",
     ]
     return "\n".join(lines)
+
+
+# TEMPORARY aliases for the fleet modules, which still import the old private names; they
+# move to imfo_runtime/fleet/ on the fleet branch. The integrator deletes these after that merge.
+_customer_gaps = customer_gaps

@@ -52,8 +52,11 @@ __all__ = [
     "HANDLE_OFFSET",
     "TABLE_TOP_Z",
     "TRAY_SLOTS",
+    "yaw_quat",
     "ObjectPose",
     "SceneObject",
+    "add_box",
+    "add_handled_vessel",
     "add_scene",
     "handle_position",
     "object_pose",
@@ -128,11 +131,13 @@ _HANDLE_FRICTION = [1.0, 0.05, 0.001]
 _CERAMIC = [0.92, 0.9, 0.85, 1.0]
 
 
-def _yaw_quat(yaw: float) -> list[float]:
+def yaw_quat(yaw: float) -> list[float]:
+    """The MuJoCo (w, x, y, z) quaternion of a turn by ``yaw`` (rad) about +z."""
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
 
-def _add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos, rgba, **extra):
+def add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos, rgba, **extra):
+    """Add a box geom of half-extents ``half`` at ``pos`` (body frame) to ``body``; return it."""
     return body.add_geom(
         name=name,
         type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -143,9 +148,9 @@ def _add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos, rgba
     )
 
 
-def _add_handled_vessel(world: mujoco.MjsBody, item: SceneObject, rgba: list[float]) -> None:
+def add_handled_vessel(world: mujoco.MjsBody, item: SceneObject, rgba: list[float]) -> None:
     """A cylinder vessel with a box handle on its local +y side, on a free joint."""
-    body = world.add_body(name=item.name, pos=item.position.tolist(), quat=_yaw_quat(item.yaw))
+    body = world.add_body(name=item.name, pos=item.position.tolist(), quat=yaw_quat(item.yaw))
     body.add_freejoint(name=f"{item.name}_free")
     # 4/5 of the mass in the body, 1/5 in the handle (density would make a solid, far heavier cup).
     body.add_geom(
@@ -158,7 +163,7 @@ def _add_handled_vessel(world: mujoco.MjsBody, item: SceneObject, rgba: list[flo
         friction=_FRICTION,
         condim=4,
     )
-    _add_box(
+    add_box(
         body,
         f"{item.name}_handle",
         HANDLE_HALF,
@@ -175,7 +180,7 @@ def add_scene(spec: mujoco.MjSpec) -> None:
     world = spec.worldbody
     table = SCENE_OBJECTS["table"]
     slab = world.add_body(name="table", pos=[table.position[0], table.position[1], 0.0])
-    _add_box(
+    add_box(
         slab,
         "table_top",
         (table.radius, 0.55, table.height / 2),
@@ -186,7 +191,7 @@ def add_scene(spec: mujoco.MjSpec) -> None:
     tray = SCENE_OBJECTS["tray"]
     plate = world.add_body(name="tray", pos=tray.position.tolist())
     grey = [0.3, 0.35, 0.4, 1.0]
-    _add_box(plate, "tray_plate", TRAY_HALF, [0.0, 0.0, TRAY_HALF[2]], grey, friction=_FRICTION)
+    add_box(plate, "tray_plate", TRAY_HALF, [0.0, 0.0, TRAY_HALF[2]], grey, friction=_FRICTION)
     rim_h = 0.01
     for i, (half, pos) in enumerate(
         [
@@ -196,10 +201,10 @@ def add_scene(spec: mujoco.MjSpec) -> None:
             ((0.005, TRAY_HALF[1], rim_h), (-TRAY_HALF[0], 0.0, rim_h)),
         ]
     ):
-        _add_box(plate, f"tray_rim_{i}", half, pos, grey)
-    _add_handled_vessel(world, SCENE_OBJECTS["cup_1"], _CERAMIC)
-    _add_handled_vessel(world, SCENE_OBJECTS["cup_2"], [0.55, 0.7, 0.9, 1.0])
-    _add_handled_vessel(world, SCENE_OBJECTS["bowl"], [0.85, 0.55, 0.25, 1.0])
+        add_box(plate, f"tray_rim_{i}", half, pos, grey)
+    add_handled_vessel(world, SCENE_OBJECTS["cup_1"], _CERAMIC)
+    add_handled_vessel(world, SCENE_OBJECTS["cup_2"], [0.55, 0.7, 0.9, 1.0])
+    add_handled_vessel(world, SCENE_OBJECTS["bowl"], [0.85, 0.55, 0.25, 1.0])
     spec.worldbody.add_light(name="top_light", pos=[0.0, -0.3, 2.0], dir=[0.0, 0.0, -1.0])
 
 
@@ -250,6 +255,13 @@ def handle_position(
     local = np.array([0.0, item.radius + HANDLE_GAP, item.grasp_height])
     return pose.position + pose.rotation @ local
 
+
+# TEMPORARY aliases for the fleet modules, which still import the old private names; they move
+# to imfo_runtime/fleet/ on the fleet branch (defined before the re-export below, which runs them).
+# The integrator deletes these after that merge.
+_yaw_quat = yaw_quat
+_add_box = add_box
+_add_handled_vessel = add_handled_vessel
 
 # the fleet's parts (N JACOs on this table) live in their own module; re-exported here
 from imfo_runtime.robot.fleet_scene import (  # noqa: E402

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import asyncio
 import os
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.base_pose import BasePose
 from imfo_runtime.runtime.commands import CommandGate
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.messages import (
@@ -31,9 +32,6 @@ from imfo_runtime.runtime.messages import (
 )
 from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sample_motion
 from imfo_runtime.runtime.plant import JacoPlant
-
-if TYPE_CHECKING:
-    from imfo_runtime.runtime.nodes import BasePose
 
 __all__ = ["RobotNode"]
 
@@ -59,7 +57,6 @@ class RobotNode:
 
     def __init__(self, *, hub: Hub, gate: CommandGate, loop: asyncio.AbstractEventLoop,
                  base: BasePose | None = None) -> None:
-        from imfo_runtime.runtime.nodes import BasePose
 
         self.hub = hub
         self.base = base if base is not None else BasePose()

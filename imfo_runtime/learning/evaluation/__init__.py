@@ -3,6 +3,7 @@
 - :mod:`.table_one`: the paper's protocol (Section 4.1, Eqs. 2-5) on novel actions.
 - :mod:`.heldout`: held-out sets that differ from training (same targets, displaced targets,
   new durations, both), with the JACO's own ground truth from the generator.
+- :mod:`.method_types`: what every method is asked and answers (request, trajectory, result).
 - :mod:`.methods`: reproduction methods by name (ours and the no-learning / DMP / ProMP
   baselines), all given the training demonstrations and the test's human action only.
 - :mod:`.generalisation`: every method on every held-out case, physical figures per row.
@@ -27,12 +28,10 @@ from imfo_runtime.learning.evaluation.heldout import (
     HeldOutSets,
     build_heldout_sets,
 )
+from imfo_runtime.learning.evaluation.method_types import MethodRequest, MethodResult, Trajectory
 from imfo_runtime.learning.evaluation.methods import (
     DEFAULT_METHOD,
     METHOD_NAMES,
-    MethodRequest,
-    MethodResult,
-    Trajectory,
     make_method,
     run_method,
 )

@@ -37,7 +37,7 @@ from jaxtyping import Float
 
 from imfo_runtime.demos.schema import OBJECTS
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.evaluation.methods import MethodRequest, Trajectory
+from imfo_runtime.learning.evaluation.method_types import MethodRequest, Trajectory
 
 if TYPE_CHECKING:
     from movement_primitives.promp import ProMP

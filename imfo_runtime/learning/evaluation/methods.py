@@ -19,13 +19,19 @@ Methods (:data:`METHOD_NAMES`):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
-from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.evaluation import baselines
+from imfo_runtime.learning.evaluation.method_types import (
+    Method,
+    MethodRequest,
+    MethodResult,
+    Trajectory,
+)
+from imfo_runtime.learning.reproduction import peak_speed_ratio, reproduce
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import DemoSet
@@ -51,53 +57,6 @@ _RESOLUTION = 0.1
 _MAX_DURATION = 60.0
 
 
-class MethodRequest(NamedTuple):
-    """What every method is given about one test case.
-
-    Attributes:
-        has: (T, 11) the human action (joint centres, grasp id, timestamps from 0).
-        kind: "reach", "grasp" or "place" (the demonstration's label).
-        target: "cup_1", "cup_2", "bowl", or "unknown" (an imported reach toward no object).
-        grasp_id: 0 / 1 / 2, or -1 where the action has no grasp.
-        duration: the requested execution time (s).
-    """
-
-    has: Float[np.ndarray, "T 11"]
-    kind: str
-    target: str
-    grasp_id: int
-    duration: float
-
-
-class Trajectory(NamedTuple):
-    """A method's JACO trajectory: (T,) times from 0 and (T, 6) joint angles (rad)."""
-
-    times: Float[np.ndarray, " T"]
-    joints: Float[np.ndarray, "T 6"]
-
-
-class MethodResult(NamedTuple):
-    """A method's answer after the harness's feasibility rule.
-
-    Attributes:
-        trajectory: the trajectory at the requested duration (also when refused: the one that
-            broke the limits), or None when the method raised.
-        refused: True when the trajectory breaks the JACO's joint speed limits or the method
-            itself refused.
-        fastest_feasible_s: with a refusal, the shortest duration (s, 0.1 s steps) at which the
-            method's trajectory keeps the limits; None when none was found up to 60 s.
-        peak_speed_ratio: the trajectory's largest joint speed over its limit.
-        reason: the method's own message when it raised, else "".
-    """
-
-    trajectory: Trajectory | None
-    refused: bool
-    fastest_feasible_s: float | None
-    peak_speed_ratio: float
-    reason: str = ""
-
-
-Method = Callable[[MethodRequest], Trajectory]
 
 
 def check_method_names(names: object) -> tuple[str, ...]:
@@ -116,8 +75,6 @@ def check_method_names(names: object) -> tuple[str, ...]:
 
 
 def _ours(model: IMFOModel, shaping: str) -> Method:
-    from imfo_runtime.learning.reproduction import reproduce
-
     def method(request: MethodRequest) -> Trajectory:
         result = reproduce(model, request.has, duration=request.duration, check_speed=False,
                            shaping=shaping)
@@ -142,16 +99,12 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
         if model is None:
             raise InputError(f"methods: {name!r} needs a model")
         return _ours(model, name)
-    from imfo_runtime.learning.evaluation import baselines
-
     factory = {"replay": baselines.replay_method, "retarget": baselines.retarget_method,
                "dmp": baselines.dmp_method, "promp": baselines.promp_method}[name]
     return factory(train_demos)
 
 
 def _peak_ratio(trajectory: Trajectory) -> float:
-    from imfo_runtime.learning.reproduction import peak_speed_ratio
-
     return peak_speed_ratio(np.asarray(trajectory.times, dtype=np.float64),
                             np.asarray(trajectory.joints, dtype=np.float64))[0]
 

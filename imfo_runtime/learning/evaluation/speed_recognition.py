@@ -34,9 +34,9 @@ import numpy as np
 from imfo_runtime.demos.labels import label_speed
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation.table_one import (
-    _majority,
     heldout_set_seed,
     knn_speed_labels,
+    majority,
     novel_actions,
     speed_separation,
 )
@@ -153,7 +153,7 @@ def speed_recognition(model: IMFOModel, *, seed: int, sets: int = 4,
             hits = frame_hits = frames = 0
             for index, (action, speed) in enumerate(actions):
                 part = frame_labels[starts[index]:starts[index] + max(1, round(p * action.frames))]
-                hits += int(_majority(part) == speed)
+                hits += int(majority(part) == speed)
                 frame_hits += int(np.sum(part == speed))
                 frames += len(part)
             row[name] = _entry(hits, len(actions), frame_hits, frames)

@@ -116,7 +116,8 @@ def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
     return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s))) for row in labels])
 
 
-def _majority(labels: np.ndarray) -> str:
+def majority(labels: np.ndarray) -> str:
+    """The speed label most frequent in ``labels`` (ties: the first of slow, normal, fast)."""
     return max(_SPEEDS, key=lambda s: int(np.sum(labels == s)))
 
 
@@ -156,7 +157,7 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
                                              model.project_human(entry[speed].has), k=knn_k)
                 frame_hits += int(np.sum(predicted == speed))
                 frame_total += len(predicted)
-                label = _majority(predicted)
+                label = majority(predicted)
                 confusion[speed][label] += 1
                 if label != speed:
                     missed.append([index, entry["kind"], entry["target"], speed, label])
@@ -400,7 +401,7 @@ def _held_out_speed_accuracy(model: IMFOModel, held_out: Sequence[Action], *,
                                      model.project_human(action.has), k=knn_k)
         frame_hits += int(np.sum(predicted == action.speed))
         frame_total += len(predicted)
-        label = _majority(predicted)
+        label = majority(predicted)
         confusion[action.speed][label] += 1
         if label != action.speed:
             missed.append([0, action.kind, action.target, action.speed, label])

@@ -17,7 +17,7 @@ evaluations in 168 s):
 - "algorithm1" starts from PCA, as the paper does.
 
 Large data (issue 17; bench/gplvm_scaling.py): from LARGE_DATA_FRAMES frames on, the sparse
-trainer pads N to `bucket_size` (<= 12.5 % more rows, masked: a padded row adds exactly nothing to
+trainer pads N to `trainer_bucket_size` (<= 12.5 % more rows, masked: a padded row adds exactly nothing to
 the bound and gets a zero gradient) so that every N of a bucket shares one compiled program, and
 the bound's O(N) part goes through `objectives.psi_statistics` (hand-written VJP). Below it the
 original graph runs unchanged, bit for bit (the default ~3000-frame data: their Adam run is
@@ -49,6 +49,7 @@ from imfo_runtime.learning.gplvm.objectives import (
     padded_targets,
     sparse_negative_bound,
 )
+from imfo_runtime.learning.gplvm.padding import bucket_size
 from imfo_runtime.learning.gplvm.project import project_standardised
 from imfo_runtime.learning.gplvm.trainers import (
     OPTIMISER_NAMES,
@@ -72,7 +73,7 @@ __all__ = [
     "check_finite_rows",
     "COARSE_FRAMES",
     "LARGE_DATA_FRAMES",
-    "bucket_size",
+    "trainer_bucket_size",
 ]
 
 DEFAULT_STEPS = {"sparse": 300, "exact": 150, "algorithm1": 2000}
@@ -81,7 +82,7 @@ DEFAULT_OPTIMISER = {"sparse": "adam", "exact": "lbfgs", "algorithm1": "lbfgs"}
 EXACT_WARMUP_INDUCING = 300
 COARSE_MIN_FRAMES = 1500
 COARSE_FRAMES = 750
-# From this many frames on, the sparse trainer pads N up to `bucket_size` (a masked bound: padded
+# From this many frames on, the sparse trainer pads N up to `trainer_bucket_size` (a masked bound: padded
 # rows add exactly nothing) and uses the hand-written psi-statistics VJP. Below it the original
 # graph runs unchanged: the default data (~3000 frames) give the same model bit for bit.
 LARGE_DATA_FRAMES = 8192
@@ -215,11 +216,13 @@ def _check_warm_start(init_model: GPLVM, data: np.ndarray, latent_dim: int) -> N
         )
 
 
-def bucket_size(count: int) -> int:
+def trainer_bucket_size(count: int) -> int:
     """Rows the sparse trainer pads `count` frames to (`count` itself below LARGE_DATA_FRAMES).
 
     From LARGE_DATA_FRAMES on: the next multiple of 2^(floor(log2 count) - 3), i.e. eight
-    buckets per doubling, at most 12.5 % padding; every N in a bucket shares one compilation.
+    buckets per doubling (BUCKET_STEPS), at most 12.5 % padding; every N in a bucket shares one
+    compilation. The rule is `padding.bucket_size` with this trainer's parameters (read at call
+    time, so tests can move the threshold).
 
     Args:
         count: frames.
@@ -227,10 +230,7 @@ def bucket_size(count: int) -> int:
     Returns:
         The padded row count (>= count).
     """
-    if count < LARGE_DATA_FRAMES:
-        return count
-    grain = 1 << max(0, count.bit_length() - 1 - int(math.log2(BUCKET_STEPS)))
-    return -(-count // grain) * grain
+    return bucket_size(count, per_octave=BUCKET_STEPS, exact_below=LARGE_DATA_FRAMES)
 
 
 @jax.jit
@@ -352,7 +352,7 @@ def _fit(
     )
     train_targets = targets
     if trainer == "sparse" and raw.shape[0] >= LARGE_DATA_FRAMES:
-        size = bucket_size(raw.shape[0])
+        size = trainer_bucket_size(raw.shape[0])
         train_targets = padded_targets(data, size)
         params = _pad_params(params, size)
     final, value, history, steps, evaluations, stopped = run_chunks(

@@ -1,8 +1,8 @@
 """Cached inference paths of exact GPLVMs: decoding and projection with the model's inference cache.
 
 See `project` (module docstring) for what they compute and `model.inference_cache` for the cache;
-`project.decode_standardised` / `project.project_standardised` dispatch here. Batches are padded
-to a `bucket_size`, so a new batch size seldom recompiles.
+`project.decode_standardised` / `project.project_standardised` dispatch here (`project` imports this module; the numerics both share live in `predictive`). Batches are padded
+to a `batch_bucket_size`, so a new batch size seldom recompiles.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float, Int
 
 from imfo_runtime.learning.gplvm.kernel import (
@@ -21,14 +20,21 @@ from imfo_runtime.learning.gplvm.kernel import (
     signal_variance,
 )
 from imfo_runtime.learning.gplvm.model import GPLVM, InferenceCache, LocalFactor
-from imfo_runtime.learning.gplvm.project import (
+from imfo_runtime.learning.gplvm.padding import bucket_size
+from imfo_runtime.learning.gplvm.predictive import (
     PROJECTION_TRACES,
     VARIANCE_FLOOR,
-    _local_variance,
-    _solve_positive_definite,
+    local_variance,
+    solve_positive_definite,
 )
 
-__all__ = ["bucket_size", "CACHED_PROJECTION_ITERATIONS", "PROJECTION_TOLERANCE"]
+__all__ = [
+    "CACHED_PROJECTION_ITERATIONS",
+    "PROJECTION_TOLERANCE",
+    "batch_bucket_size",
+    "decode_cached",
+    "project_cached",
+]
 
 PROJECTION_TOLERANCE = 1e-10  # a frame stops once a step lowers its objective by less (relative)
 # the cached path's cap: its frames stop early, and at 12 steps the iteration has not converged on
@@ -36,27 +42,16 @@ PROJECTION_TOLERANCE = 1e-10  # a frame stops once a step lowers its objective b
 CACHED_PROJECTION_ITERATIONS = 24
 
 
-def bucket_size(count: int) -> int:
+def batch_bucket_size(count: int) -> int:
     """The padded batch size for `count` rows: 8, 16, then four sizes per octave (<= 25% padding).
 
     Args:
         count: rows in the batch, >= 1.
 
     Returns:
-        The smallest bucket >= count.
+        The smallest bucket >= count (`padding.bucket_size`, this path's rule).
     """
-    if count <= 16:
-        return 8 if count <= 8 else 16
-    step = 1 << ((count - 1).bit_length() - 3)
-    return -(-count // step) * step
-
-
-def _pad_rows(values: Array, size: int) -> Array:
-    """`values` with its first row repeated up to `size` rows (padding that stays finite)."""
-    host = np.asarray(values)
-    if host.shape[0] == size:
-        return host
-    return np.concatenate([host, np.repeat(host[:1], size - host.shape[0], axis=0)])
+    return bucket_size(count, per_octave=4, smallest=8)
 
 
 def _scaled_squared(model: GPLVM, points: Float[Array, "T q"]) -> Float[Array, "T N"]:
@@ -81,11 +76,11 @@ def _cached_factor(cache: InferenceCache, index: Int[Array, " T"]) -> LocalFacto
 
 
 @jax.jit
-def _decode_cached(model: GPLVM, cache: InferenceCache, points: Float[Array, "T q"]):
+def decode_cached(model: GPLVM, cache: InferenceCache, points: Float[Array, "T q"]):
     squared = _scaled_squared(model, points)
     mean = _rbf_of_squared(model, squared) @ model.decode_weights
     factors = _cached_factor(cache, jnp.argmin(squared, axis=1))
-    variance = jax.vmap(lambda p, f: _local_variance(model, p, f))(points, factors)
+    variance = jax.vmap(lambda p, f: local_variance(model, p, f))(points, factors)
     return mean * model.data_std + model.data_mean, jnp.maximum(variance, VARIANCE_FLOOR)
 
 
@@ -169,7 +164,7 @@ def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Ar
     """
     size = start.shape[1]
     eye = jnp.eye(size, dtype=start.dtype)
-    solve = jax.vmap(_solve_positive_definite)
+    solve = jax.vmap(solve_positive_definite)
 
     def body(carry):
         step_count, point, value, grad, hess, damping, done = carry
@@ -216,7 +211,7 @@ def _whittaker_masked(latent: Array, smooth: Array, count: Array) -> Array:
 
 
 @partial(jax.jit, static_argnames=("iterations",))
-def _project_cached(
+def project_cached(
     model: GPLVM,
     cache: InferenceCache,
     targets: Float[Array, "T D"],

@@ -34,8 +34,8 @@ from jaxtyping import Array, Float, Int
 from imfo_runtime.learning.gplvm.kernel import KernelParams, ard_rbf, noise_variance
 from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
-    _logdet_alpha,
     exact_covariance,
+    logdet_alpha,
     sparse_factors,
 )
 
@@ -133,7 +133,7 @@ def _build_factors(
 ) -> GPLVM:
     """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:
-        _, alpha = _logdet_alpha(exact_covariance(params.latent, params.kernel), data)
+        _, alpha = logdet_alpha(exact_covariance(params.latent, params.kernel), data)
         weights, variance = alpha, None
     else:
         factors = sparse_factors(params, data)

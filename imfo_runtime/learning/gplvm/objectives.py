@@ -50,6 +50,7 @@ __all__ = [
     "PaddedTargets",
     "padded_targets",
     "exact_covariance",
+    "logdet_alpha",
 ]
 
 LOG_2PI = math.log(2.0 * math.pi)
@@ -121,7 +122,16 @@ def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray):
     return np.float64(logdet), alpha, inverse
 
 
-def _logdet_alpha(covariance, targets):
+def logdet_alpha(covariance: Float[jax.Array, "N N"], targets: Float[jax.Array, "N D"]):
+    """log|K| and alpha = K^-1 Y by a host Cholesky (LAPACK through a pure callback).
+
+    Args:
+        covariance: (N, N) the SPD covariance K.
+        targets: (N, D) the right-hand sides Y.
+
+    Returns:
+        () log|K| and (N, D) alpha, both float64.
+    """
     shapes = (
         jax.ShapeDtypeStruct((), jnp.float64),
         jax.ShapeDtypeStruct(targets.shape, jnp.float64),
@@ -167,7 +177,7 @@ def exact_nll_from_covariance(
     if covariance.shape[0] < HOST_LAPACK_MIN_SIZE:
         logdet, alpha, _ = _device_logdet_alpha(covariance, targets)
     else:
-        logdet, alpha = _logdet_alpha(covariance, targets)
+        logdet, alpha = logdet_alpha(covariance, targets)
     return _nll_value(logdet, alpha, targets)
 
 

@@ -11,7 +11,7 @@ differences), the minimiser of |X_s - X|^2 + smooth |D X_s|^2.
 
 Exact models with an inference cache (`model.inference_cache`: every training latent's local
 factor and the decoded training latents, built once per model) take faster paths, the batch padded
-to a `bucket_size` so a new batch size seldom recompiles:
+to a `batch_bucket_size` so a new batch size seldom recompiles:
 - decoding reads the local factor of each point's nearest training latent from the cache instead
   of refactorising it: the same numbers (to round-off) as `decode_standardised_reference`;
 - projection starts each frame at the training latent whose decoded frame is nearest to it (over
@@ -30,12 +30,25 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from imfo_runtime.learning.gplvm.inference import (
+    CACHED_PROJECTION_ITERATIONS,
+    batch_bucket_size,
+    decode_cached,
+    project_cached,
+)
 from imfo_runtime.learning.gplvm.kernel import (
     ard_rbf,
     noise_variance,
     signal_variance,
 )
 from imfo_runtime.learning.gplvm.model import GPLVM, LocalFactor, inference_cache, local_factor
+from imfo_runtime.learning.gplvm.padding import pad_rows
+from imfo_runtime.learning.gplvm.predictive import (
+    PROJECTION_TRACES,
+    VARIANCE_FLOOR,
+    local_variance,
+    solve_positive_definite,
+)
 
 __all__ = [
     "predict_standardised",
@@ -55,9 +68,6 @@ PROJECTION_ITERATIONS = 12
 # needs 24 steps for it and takes ~1.3x longer (bench/gplvm_inference.py), so today's path stays.
 CACHED_PROJECTION = False
 PROJECTION_CANDIDATES = 3
-VARIANCE_FLOOR = 1e-10
-# Incremented each time the projection is traced (i.e. compiled): tests check a second call reuses it.
-PROJECTION_TRACES = {"count": 0}
 
 
 def _nearest_rows(points: Array, reference: Array, count: int) -> Int[Array, "T c"]:
@@ -101,13 +111,6 @@ def _local_factors(model: GPLVM, neighbours: Int[Array, "T m"]) -> LocalFactor:
     return jax.lax.map(lambda index: local_factor(model.latent, model.kernel, index), neighbours)
 
 
-def _local_variance(model: GPLVM, point: Float[Array, " q"], factor: LocalFactor) -> Array:
-    """Posterior variance of f at a point conditioned on the factor's training neighbours."""
-    cross = ard_rbf(point[None, :], factor.points, model.kernel)[0]
-    half = factor.inverse_chol @ cross
-    return signal_variance(model.kernel) - jnp.sum(half * half)
-
-
 def _mean(model: GPLVM, point: Float[Array, " q"]) -> Float[Array, " D"]:
     basis = model.latent if model.inducing is None else model.inducing
     return ard_rbf(point[None, :], basis, model.kernel)[0] @ model.decode_weights
@@ -121,7 +124,7 @@ def _mean_and_variance(model: GPLVM, point: Float[Array, " q"], factor: LocalFac
         variance = signal_variance(model.kernel) - cross @ model.decode_variance @ cross
     else:
         mean = _mean(model, point)
-        variance = _local_variance(model, point, factor)
+        variance = local_variance(model, point, factor)
     return mean, jnp.maximum(variance, VARIANCE_FLOOR)
 
 
@@ -139,7 +142,7 @@ def predict_standardised(
     cross = ard_rbf(points, model.latent, model.kernel)
     mean = cross @ model.decode_weights
     factors = _local_factors(model, _local_neighbours(model, points))
-    variance = jax.vmap(lambda p, f: _local_variance(model, p, f))(points, factors)
+    variance = jax.vmap(lambda p, f: local_variance(model, p, f))(points, factors)
     return mean, jnp.maximum(variance, VARIANCE_FLOOR)
 
 
@@ -157,24 +160,6 @@ def _frame_objective(
     total = variance + noise_variance(model.kernel)
     outputs = target.shape[0]
     return 0.5 * outputs * jnp.log(total) + 0.5 * jnp.sum((target - mean) ** 2) / total
-
-
-def _solve_positive_definite(matrix: Array, vector: Array) -> Array:
-    """Solve a small SPD system by an unrolled Cholesky (q x q, q tiny; no LAPACK call)."""
-    size = matrix.shape[0]
-    lower = [[None] * size for _ in range(size)]
-    for i in range(size):
-        for j in range(i + 1):
-            total = matrix[i, j] - sum(lower[i][k] * lower[j][k] for k in range(j))
-            lower[i][j] = jnp.sqrt(total) if i == j else total / lower[j][j]
-    forward = []
-    for i in range(size):
-        forward.append((vector[i] - sum(lower[i][k] * forward[k] for k in range(i))) / lower[i][i])
-    solution = [None] * size
-    for i in reversed(range(size)):
-        rest = sum(lower[k][i] * solution[k] for k in range(i + 1, size))
-        solution[i] = (forward[i] - rest) / lower[i][i]
-    return jnp.stack(solution)
 
 
 def _damped_newton(objective, start: Array, iterations: int) -> Array:
@@ -197,7 +182,7 @@ def _damped_newton(objective, start: Array, iterations: int) -> Array:
         indefinite = jnp.maximum(jnp.max(off_diagonal - diagonal), 0.0)
         scale = jnp.max(jnp.abs(diagonal)) + 1e-12
         shift = indefinite + damping * scale
-        step = -_solve_positive_definite(curvature + shift * eye, grad)
+        step = -solve_positive_definite(curvature + shift * eye, grad)
         candidate = point + step
         candidate_value = objective(candidate)
         accept = jnp.isfinite(candidate_value) & (candidate_value < value)
@@ -272,7 +257,7 @@ def decode_standardised(
     """Decoding: mean in original units and function variance (standardised) at latent points.
 
     Exact models with an inference cache read each point's local factor from it (same numbers as
-    `decode_standardised_reference`, to round-off), padded to `bucket_size` rows; others take
+    `decode_standardised_reference`, to round-off), padded to `batch_bucket_size` rows; others take
     the reference path.
 
     Args:
@@ -282,13 +267,11 @@ def decode_standardised(
     Returns:
         Mean (T, D) and variance (T,).
     """
-    from imfo_runtime.learning.gplvm.inference import _decode_cached, _pad_rows, bucket_size
-
     cache = inference_cache(model)
     if cache is None or isinstance(points, jax.core.Tracer):
         return decode_standardised_reference(model, points)
     count = points.shape[0]
-    mean, variance = _decode_cached(model, cache, _pad_rows(points, bucket_size(count)))
+    mean, variance = decode_cached(model, cache, pad_rows(points, batch_bucket_size(count)))
     return mean[:count], variance[:count]
 
 
@@ -314,13 +297,6 @@ def project_standardised(
     Returns:
         (T, q) latents.
     """
-    from imfo_runtime.learning.gplvm.inference import (
-        CACHED_PROJECTION_ITERATIONS,
-        _pad_rows,
-        _project_cached,
-        bucket_size,
-    )
-
     cache = inference_cache(model) if CACHED_PROJECTION else None
     if cache is None or any(isinstance(a, jax.core.Tracer) for a in (targets, smooth)):
         return project_standardised_reference(
@@ -331,10 +307,10 @@ def project_standardised(
             candidates=candidates,
         )
     count = targets.shape[0]
-    latent = _project_cached(
+    latent = project_cached(
         model,
         cache,
-        _pad_rows(targets, bucket_size(count)),
+        pad_rows(targets, batch_bucket_size(count)),
         jnp.asarray(smooth),
         jnp.asarray(count),
         iterations=CACHED_PROJECTION_ITERATIONS if iterations is None else iterations,
