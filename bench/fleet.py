@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imfo_runtime import enable_float64
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -171,6 +173,7 @@ def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, rep
 
 def main(argv: list[str] | None = None) -> int:
     """Run both fleets on each tray, print JSON and a table."""
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None, help="trained model (imfo train)")
     parser.add_argument("--reps", type=int, default=20, help="trays per fleet (default 20)")

@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+from imfo_runtime import enable_float64
+
 
 def _model(path: Path | None, train_demos):
     from imfo_runtime.learning import load_model, train_imfo
@@ -82,6 +84,7 @@ def issue_targets(rows, *, ours: str = "warp") -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None,
                         help="model file (default: train one on --train-demos, seed 0)")

@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from imfo_runtime import enable_float64  # noqa: E402  (after the sys.path line above)
 from imfo_runtime.learning.gplvm import (  # noqa: E402
     decode_latent,
     fit_gplvm,
@@ -244,6 +245,7 @@ def print_table(report: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--quick", action="store_true", help="cap GPy at 20 (full) / 100 (sparse) evals"

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imfo_runtime import enable_float64
+
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -62,6 +64,7 @@ def measure(*, frames: int, repeats: int, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=5)

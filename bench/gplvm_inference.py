@@ -37,6 +37,7 @@ if str(ROOT) not in sys.path:
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+from imfo_runtime import enable_float64  # noqa: E402  (after the sys.path line above)
 from imfo_runtime.learning.gplvm import (  # noqa: E402
     decode_latent,
     fit_gplvm,
@@ -165,6 +166,7 @@ def print_table(report: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, help="npz of gplvm_to_arrays (else fit one)")
     parser.add_argument("--save-model", type=Path, help="write the fitted model here (npz)")

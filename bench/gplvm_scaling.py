@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imfo_runtime import enable_float64
+
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -196,6 +198,7 @@ def print_table(report: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command line entry (see the module docstring)."""
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[3000, 10000, 30000])
     parser.add_argument("--seed", type=int, default=0)

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imfo_runtime import enable_float64
+
 TARGET_MS = 100.0
 DURATIONS = (4.0, 6.0, 10.0, 16.0, 20.0, 24.0)
 
@@ -113,6 +115,7 @@ def _ablation(model, cases) -> dict[str, dict[str, float]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None,
                         help="model file (default: train one on data/demos.npz, seed 0)")

@@ -49,6 +49,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from imfo_runtime import enable_float64  # noqa: E402  (after the sys.path line above)
 from imfo_runtime.execution import TraySim  # noqa: E402
 
 SWITCHES = (0.25, 0.5, 0.75)
@@ -431,6 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     Returns:
         0.
     """
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None,
                         help="a trained model (default: train the small test model on "

@@ -54,6 +54,8 @@ import sys
 import time
 from pathlib import Path
 
+from imfo_runtime import enable_float64
+
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -211,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     Returns:
         0 (1 when the plain and the profiled run's reports differ).
     """
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     from imfo_runtime.errors import InputError
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

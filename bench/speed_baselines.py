@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from imfo_runtime import enable_float64
+
 DEFAULT_DURATIONS = (4.8, 7.5, 12.5, 19.5)
 N_WEIGHTS = 20
 
@@ -151,6 +153,7 @@ def _same_data_model(entries, seed: int):
 
 
 def main(argv: list[str] | None = None) -> int:
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=None,
                         help="trained model for the 'novel' protocol (default: train one on "

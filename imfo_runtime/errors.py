@@ -7,8 +7,26 @@ The CLI turns these into exit status 2; the runtime answers them on its error ke
 
 from __future__ import annotations
 
-__all__ = ["InputError"]
+__all__ = ["InputError", "TooFastError"]
 
 
 class InputError(ValueError):
     """Bad input (file, argument, payload, widget value); the message is one line."""
+
+
+class TooFastError(InputError):
+    """A requested duration the JACO cannot physically do: the refusal, with its figures as fields.
+
+    Code that acts on the refusal (retry at the fastest feasible duration, report it) reads the
+    fields, never the message text.
+
+    Attributes:
+        duration_s: the duration asked for (s).
+        fastest_s: the fastest feasible duration (s) as the message states it (0.1 s
+            resolution), or None when no slower duration is feasible either.
+    """
+
+    def __init__(self, message: str, *, duration_s: float, fastest_s: float | None) -> None:
+        super().__init__(message)
+        self.duration_s = duration_s
+        self.fastest_s = fastest_s

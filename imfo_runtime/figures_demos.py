@@ -36,6 +36,7 @@ def plot_hand_paths(demos, *, path: str | os.PathLike[str], title: str | None = 
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
 
     figure = Figure(figsize=(11, 5), dpi=110)

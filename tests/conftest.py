@@ -8,8 +8,13 @@ import socket
 import pytest
 from hypothesis import settings
 
+from imfo_runtime import enable_float64
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+# The test session is an entry point: float64 before any test makes a JAX array.
+enable_float64()
 
 # Property tests: derandomised (same examples every run, as CI needs) and no per-example
 # deadline (the 2-core CI machine is slow and shared).

@@ -26,11 +26,11 @@ from imfo_runtime.execution.retarget import (
     blend_endpoints,
     blend_hand_path,
     dynamic_ratio,
-    minimum_jerk,
     scale_to_duration,
     wrap_offset,
 )
 from imfo_runtime.execution.sim import passthrough_commands
+from imfo_runtime.formulas import minimum_jerk_phase
 from imfo_runtime.timing import Trapezoid, plan_next_action
 
 CONTINUOUS = np.array([True, False, False, True, True, True])
@@ -92,7 +92,7 @@ def test_blend_hand_path_ends_on_start_and_goal_poses():
 @given(st.floats(1.2, 5.0))
 def test_dynamic_ratio_falls_with_slower_timing(factor):
     times = np.linspace(0.0, 2.0, 60)
-    q = np.outer(minimum_jerk(times / 2.0), np.full(6, 1.2))
+    q = np.outer(minimum_jerk_phase(times / 2.0), np.full(6, 1.2))
     limits = dict(speed_limit=np.full(6, 0.6), accel_limit=np.full(6, 2.0))
     fast = dynamic_ratio(times, q, **limits)
     slow = dynamic_ratio(times * factor, q, **limits)
@@ -579,7 +579,7 @@ def test_smooth_joints_removes_noise_and_keeps_the_ends():
     from imfo_runtime.execution.retarget import smooth_joints
 
     rng = np.random.default_rng(0)
-    clean = np.outer(minimum_jerk(np.linspace(0, 1, 100)), np.linspace(0.5, 1.0, 6)) + 2.0
+    clean = np.outer(minimum_jerk_phase(np.linspace(0, 1, 100)), np.linspace(0.5, 1.0, 6)) + 2.0
     noisy = clean + 0.01 * rng.standard_normal(clean.shape)
     noisy[0], noisy[-1] = clean[0], clean[-1]
     smooth = smooth_joints(noisy, sigma=2.0)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from imfo_runtime.errors import InputError
+from imfo_runtime.errors import InputError, TooFastError
 from imfo_runtime.learning import trajectory_projection
 from imfo_runtime.learning.reproduction import (
     peak_speed_ratio,
@@ -117,6 +117,9 @@ def test_too_fast_is_refused_with_the_fastest_feasible_duration(small_imfo_model
     message = str(info.value)
     assert "\n" not in message and "duration: 1.00 s is too fast" in message
     fastest = float(re.search(r"fastest feasible duration is ([0-9.]+) s", message).group(1))
+    # the typed refusal carries the same figures as fields (callers act on these, not the text)
+    assert isinstance(info.value, TooFastError)
+    assert info.value.fastest_s == fastest and info.value.duration_s == 1.0
     rep = reproduce(small_imfo_model, action, duration=fastest)
     assert rep.peak_speed_ratio <= 1.0
     unchecked = reproduce(small_imfo_model, action, duration=1.0, check_speed=False)

@@ -16,8 +16,8 @@ from imfo_runtime.execution import (
     retime_remainder,
     stretch_remainder,
 )
-from imfo_runtime.execution.retarget import minimum_jerk
 from imfo_runtime.execution.retiming import progress_at, time_at_progress
+from imfo_runtime.formulas import minimum_jerk_phase
 from imfo_runtime.robot import ARM_ACCEL_LIMIT, ARM_SPEED_LIMIT
 
 LIMITS = RetimeLimits(ARM_SPEED_LIMIT, ARM_ACCEL_LIMIT, 0.95)
@@ -25,7 +25,7 @@ DURATION = 10.0
 AMPLITUDE = np.array([0.8, 0.5, -0.6, 1.0, 0.7, -0.4])
 
 
-def _trajectory(profile=minimum_jerk, *, duration: float = DURATION, frames: int = 100):
+def _trajectory(profile=minimum_jerk_phase, *, duration: float = DURATION, frames: int = 100):
     times = np.linspace(0.0, duration, frames)
     return times, 2.0 + np.outer(profile(times / duration), AMPLITUDE)
 
@@ -104,7 +104,7 @@ def test_a_passed_deadline_asks_for_no_time_and_gets_the_fastest():
 
 def _early_peaked(s):
     """A speed profile peaking at a quarter of the motion (minimum-jerk's peaks at half)."""
-    return minimum_jerk(np.sqrt(np.clip(s, 0.0, 1.0)))
+    return minimum_jerk_phase(np.sqrt(np.clip(s, 0.0, 1.0)))
 
 
 def test_latent_shape_is_entered_at_equal_progress_and_followed_not_stretched():

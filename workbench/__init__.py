@@ -8,6 +8,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from imfo_runtime import enable_float64
+
+# The notebooks' entry point: their first cell imports workbench, so JAX is switched to float64
+# here, before any cell makes an array (importing imfo_runtime itself switches nothing).
+enable_float64()
+
 _EXPORTS = {
     "SpeedLabeller": "workbench.labeller",
     "GPLVMTrainer": "workbench.trainer",

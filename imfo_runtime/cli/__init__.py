@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from imfo_runtime.cli.parsing import OneLineParser
+from imfo_runtime.precision import enable_float64
 
 __all__ = ["build_parser", "main"]
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``imfo`` command line; return (and exit with) its status."""
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -18,8 +18,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from imfo_runtime.atomic import atomic_path
 from imfo_runtime.cli.demos_import import add_import_parser
 from imfo_runtime.errors import InputError
+from imfo_runtime.figures_demos import plot_hand_paths
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -101,6 +103,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import generate_demos, save_demos
 
     started = time.perf_counter()
@@ -111,19 +114,20 @@ def _generate(args: argparse.Namespace) -> int:
     print(f"wrote {path}: {len(demos)} actions ({counts}), {path.stat().st_size / 1024:.0f} KiB, "
           f"generated in {elapsed:.2f} s")
     if args.figure is not None:
-        from imfo_runtime.figures_demos import plot_hand_paths
 
         print(f"wrote {plot_hand_paths(demos, path=args.figure)}")
     return 0
 
 
 def _info(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import format_summary, load_demos, summarize_demos
 
     summary = summarize_demos(load_demos(args.file))
     print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))
     if summary["limits_ok"] or args.allow_violations:
         return 0
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.summary import format_violation
 
     worst = summary["violations"][0] if summary["violations"] else None
@@ -134,6 +138,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _import_csv(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import import_csv_actions, save_demos
 
     demos = import_csv_actions(args.files, kind=args.kind, target=args.target, speed=args.speed,
@@ -162,7 +167,10 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
     Raises:
         InputError: the sets differ in schema version, frames per action or thresholds.
     """
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import Action, DemoSet
+
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.labels import thresholds_of
 
     if len(sets) < 2:
@@ -211,6 +219,7 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
 
 
 def _merge(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos, save_demos
 
     sets = [load_demos(path) for path in args.files]
@@ -260,7 +269,7 @@ def _id_list(ids: Sequence[int]) -> str:
 
 
 def _split(args: argparse.Namespace) -> int:
-    from imfo_runtime.atomic import atomic_path
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos, save_demos
 
     if args.train.resolve() == args.test.resolve():
@@ -283,6 +292,7 @@ def _split(args: argparse.Namespace) -> int:
 
 
 def _export_csv(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import export_csv_action, load_demos
 
     demos = load_demos(args.file)
@@ -303,6 +313,7 @@ def _parse_override(text: str) -> tuple[int, str]:
 
 
 def _relabel(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos, relabel, save_demos
 
     demos = load_demos(args.file)
@@ -317,8 +328,8 @@ def _relabel(args: argparse.Namespace) -> int:
 
 
 def _figure(args: argparse.Namespace) -> int:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
-    from imfo_runtime.figures_demos import plot_hand_paths
 
     print(f"wrote {plot_hand_paths(load_demos(args.file), path=args.out)}")
     return 0

@@ -96,8 +96,13 @@ def parse_label(text: str) -> tuple[int, int, tuple[str, str, int]]:
     Raises:
         InputError: one line naming ``--label``, the value and the form allowed.
     """
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.import_recording import check_label
+
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.schema import NO_GRASP, OBJECTS
+
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.targets import GRASP_OF_OBJECT
 
     form = ("[F.]S=KIND:TARGET[:GRASP] (F file and S segment indices from 0, e.g. "
@@ -184,6 +189,7 @@ def _check_import_options(args: argparse.Namespace, fmt: str) -> None:
 def _import(args: argparse.Namespace) -> int:
     fmt = _import_format(args)
     _check_import_options(args, fmt)
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import make_thresholds, save_demos
 
     limits = None if args.thresholds is None else make_thresholds(
@@ -223,6 +229,7 @@ def _import(args: argparse.Namespace) -> int:
 
 
 def _import_csv_files(args: argparse.Namespace, limits) -> tuple[Any, list[dict[str, Any]]]:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import import_csv_actions
 
     demos = import_csv_actions(args.files, kind=args.kind, target=args.target, speed=args.speed,
@@ -277,6 +284,7 @@ def _import_recordings(args: argparse.Namespace, fmt: str,
     """Each file read and imported (ids running on); several files share the largest of their
     slow-downs; with no --thresholds the speed labels are the tertiles of all the files'
     durations together (one set, one rule)."""
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import DemoSet
 
     mapping = _import_mapping(args.map)
@@ -294,6 +302,7 @@ def _import_recordings(args: argparse.Namespace, fmt: str,
         reports = [{**r, "own_time_scale": o} for r, o in zip(reports, own, strict=True)]
     thresholds = dict(metas[0].get("thresholds", {})) if metas else {}
     if limits is None and len(args.files) > 1 and actions:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.demos.human_retarget import relative_speed_labels
 
         speeds = relative_speed_labels([a.duration for a in actions])

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.figures_latent import plot_latent_spaces
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 _SET_NAMES = ("same", "displaced", "durations", "combined")
@@ -95,7 +96,10 @@ def _train(args: argparse.Namespace) -> int:
         raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
     from tqdm import tqdm
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
 
     demos = load_demos(args.demos)
@@ -141,16 +145,17 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import evaluate_model, load_model
 
     if args.workers is not None and args.workers < 1:
-        from imfo_runtime.errors import InputError
 
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
     model = load_model(args.model)
     report: dict = {}
     held_out = None
     if args.demos is not None:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.demos.io import load_demos
 
         held_out = load_demos(args.demos)
@@ -164,8 +169,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     elif args.sets:
         report.update(_generalisation(model, args))
     if args.figures is not None:
-        from imfo_runtime.figures_latent import plot_latent_spaces
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.evaluation import novel_actions
+
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.reproduction import reproduce
 
         entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
@@ -186,7 +193,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _check_not_training(held_out, train_demos, *, source: str) -> None:
     import numpy as np
 
-    from imfo_runtime.errors import InputError
 
     for action in held_out:
         for trained in train_demos:
@@ -197,8 +203,13 @@ def _check_not_training(held_out, train_demos, *, source: str) -> None:
 
 
 def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import check_training_demos, evaluate_generalisation
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation.heldout import cases_from_demos
 
     train_demos = load_demos(args.train_demos)
@@ -217,7 +228,10 @@ def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
 
 
 def _generalisation(model, args: argparse.Namespace) -> dict:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import (
         build_heldout_sets,
         check_training_demos,
@@ -249,7 +263,10 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
 
 
 def _print_report(report: dict) -> None:
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import format_table
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import (
         format_generalisation,
         format_speed_recognition,

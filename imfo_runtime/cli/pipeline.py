@@ -13,6 +13,9 @@ import threading
 import time
 from pathlib import Path
 
+from imfo_runtime.cli import main
+from imfo_runtime.errors import InputError
+
 __all__ = ["FULL_REPS", "QUICK_REPS", "REDUCED_GRID", "pipeline_stages", "register"]
 
 
@@ -63,7 +66,6 @@ def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: i
     """
     unknown = [s for s in stages if s not in _STAGES]
     if unknown:
-        from imfo_runtime.errors import InputError
 
         raise InputError(f"--stages: value {unknown[0]!r}: allowed {', '.join(_STAGES)}")
     demos, model = out / "demos.npz", out / "model.npz"
@@ -86,11 +88,9 @@ def pipeline_stages(*, out: Path, seed: int, eval_seed: int, reps: int, steps: i
 
 
 def _run(args: argparse.Namespace) -> int:
-    from imfo_runtime.cli import main
 
     reps = args.reps if args.reps is not None else FULL_REPS if args.full else QUICK_REPS
     if reps < 1:
-        from imfo_runtime.errors import InputError
 
         raise InputError(f"--reps: value {reps}: need at least 1")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())

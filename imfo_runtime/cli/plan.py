@@ -15,6 +15,10 @@ import json
 import math
 from collections.abc import Sequence
 
+from imfo_runtime.figures_timing import plot_intersection
+from imfo_runtime.timing.fuzzy import Trapezoid, fuzzy_sum
+from imfo_runtime.timing.planner import SINGLE_CLASS, plan_next_action
+
 __all__ = ["parse_action_durations", "register"]
 
 _EPILOG = """\
@@ -61,7 +65,6 @@ def _number(field: str, text: str) -> float:
 
 
 def _quadruple(field: str, text: str):
-    from imfo_runtime.timing import Trapezoid
 
     parts = [part.strip() for part in text.split(",")]
     if len(parts) != 4:
@@ -84,7 +87,6 @@ def parse_action_durations(items: Sequence[str]) -> list[dict]:
     Raises:
         ValueError: a malformed item (the message names the item and its text).
     """
-    from imfo_runtime.timing.planner import SINGLE_CLASS
 
     parsed: list[dict | object] = []
     classes: list[str] = []
@@ -125,7 +127,6 @@ def _quad(values: Sequence[float] | None) -> str:
 
 
 def _run_plan(args: argparse.Namespace) -> int:
-    from imfo_runtime.timing import fuzzy_sum, plan_next_action
 
     actions = parse_action_durations(args.durations)
     deadline = _number("--deadline", args.deadline)
@@ -148,8 +149,6 @@ def _run_plan(args: argparse.Namespace) -> int:
     report = {**decision.to_dict(), "prior_total": list(prior_total), "done": done,
               "actions": len(actions)}
     if args.figure:
-        from imfo_runtime.figures_timing import plot_intersection
-        from imfo_runtime.timing import Trapezoid
 
         plot_intersection(Trapezoid(*decision.available), actions[done][decision.plan_speed],
                           path=args.figure, labels=("available A", "duration T"))

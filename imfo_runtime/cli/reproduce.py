@@ -23,17 +23,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
-from imfo_runtime.errors import InputError
+from imfo_runtime.atomic import atomic_path
+from imfo_runtime.errors import InputError, TooFastError
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 OURS = ("warp", "blend", "decoder")
 BASELINES = ("replay", "retarget", "dmp", "promp")
 _MIN_DURATION, _MAX_DURATION = 1.0, 60.0
-_FASTEST = re.compile(r"fastest feasible duration is ([0-9]+(?:\.[0-9]+)?) s")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -83,7 +82,10 @@ def score_against_human(has: Any, times: Any, joints: Any) -> dict[str, float]:
     retargeted hand path, the trajectory resampled at the human frames' phases."""
     import numpy as np
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.robot.human import hand_to_grip
+
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.robot.kinematics import grip_path
 
     has = np.asarray(has, dtype=np.float64)
@@ -101,13 +103,13 @@ def score_against_human(has: Any, times: Any, joints: Any) -> dict[str, float]:
 def _ours(model: Any, action: Any, duration: float, method: str) -> dict[str, Any]:
     import numpy as np
 
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.reproduction import reproduce
 
     try:
         result = reproduce(model, action, duration=duration, shaping=method)
     except InputError as exc:
         reason = str(exc)
-        found = _FASTEST.search(reason)
         peak = None
         try:  # the refused trajectory's peak, for the record (nothing is written)
             peak = float(reproduce(model, action, duration=duration, shaping=method,
@@ -115,7 +117,7 @@ def _ours(model: Any, action: Any, duration: float, method: str) -> dict[str, An
         except InputError:
             pass
         return {"refused": True, "reason": reason,
-                "fastest_feasible_s": float(found.group(1)) if found else None,
+                "fastest_feasible_s": exc.fastest_s if isinstance(exc, TooFastError) else None,
                 "peak_speed_ratio": peak}
     grasp = np.asarray(result.grasp, dtype=np.int64)
     return {"refused": False, "times": np.asarray(result.times), "joints":
@@ -127,8 +129,13 @@ def _baseline(model: Any, action: Any, duration: float, method: str,
               train_path: Path) -> dict[str, Any]:
     import numpy as np
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import check_training_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation.methods import MethodRequest, make_method, run_method
 
     train_demos = load_demos(train_path)
@@ -153,7 +160,6 @@ def _baseline(model: Any, action: Any, duration: float, method: str,
 def _write(path: Path, answer: dict[str, Any]) -> Path:
     import numpy as np
 
-    from imfo_runtime.atomic import atomic_path
 
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez(tmp, times=np.asarray(answer["times"], dtype=np.float64),
@@ -169,9 +175,11 @@ def _reproduce(args: argparse.Namespace) -> int:
     train_path = args.train_demos or args.demos
     if args.method in BASELINES and not train_path.is_file():
         raise FileNotFoundError(f"demos file '{train_path}' does not exist")
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
 
     action = _action(load_demos(args.demos), args.action, args.demos)
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import load_model
 
     model = load_model(args.model)

@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_router(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.router import RouterConfig, run_router
 
     return run_router(RouterConfig(

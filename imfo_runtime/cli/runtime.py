@@ -112,9 +112,16 @@ def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
 
 
 def _run_runtime(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.app import RuntimeConfig, run_runtime
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.bus import read_secret
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.nodes import parse_base_pose, parse_node_list
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
     nodes = parse_node_list(args.nodes)
@@ -135,6 +142,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
 
 
 def _run_listen(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.listen import listen
 
     if args.count is not None and args.count < 1:
@@ -146,6 +154,7 @@ def _run_listen(args: argparse.Namespace) -> int:
 
 
 def _run_send(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.client import Client, build_command
 
     if args.raw is not None:

@@ -21,6 +21,9 @@ import argparse
 import json
 import sys
 
+from imfo_runtime.errors import InputError
+from imfo_runtime.figures_scenario import plot_scenario
+
 __all__ = ["register"]
 
 _EPILOG = """\
@@ -86,7 +89,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_tray(args: argparse.Namespace) -> int:
-    from imfo_runtime.errors import InputError
 
     if args.reps < 1:
         raise InputError(f"--reps {args.reps}: need a whole number >= 1")
@@ -109,7 +111,10 @@ def _run_tray(args: argparse.Namespace) -> int:
     if args.robots > 1 and (args.displace > 0 or args.realtime):
         raise InputError(f"--robots {args.robots}: --displace and --realtime are one-arm only")
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
+
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.execution import (
         DisturbanceConfig,
         ExecutorConfig,
@@ -122,10 +127,12 @@ def _run_tray(args: argparse.Namespace) -> int:
 
     demos = load_demos(args.demos)
     if args.model:
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning import load_model
 
         model = load_model(args.model)
     else:
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning import train_imfo
 
         print(f"imfo: no --model given: training one from {args.demos} (seed {args.seed})",
@@ -152,7 +159,6 @@ def _run_tray(args: argparse.Namespace) -> int:
             config=config, executor_config=ExecutorConfig(duration_policy=args.policy),
             pacer=pacer)
     if args.plot:
-        from imfo_runtime.figures_scenario import plot_scenario
 
         plot_scenario(report, args.plot)
     if args.json:
@@ -170,7 +176,6 @@ def _run_tray(args: argparse.Namespace) -> int:
 
 def _parse_drop(text: str | None, robots: int) -> dict[int, dict[str, int]] | None:
     """``--drop ROBOT:K`` as {tray 0: {ROBOT: K}}; InputError naming the value otherwise."""
-    from imfo_runtime.errors import InputError
 
     if text is None:
         return None

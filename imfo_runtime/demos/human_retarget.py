@@ -32,7 +32,12 @@ from jaxtyping import Float
 
 from imfo_runtime.demos.labels import SpeedThresholds, label_speed, make_thresholds
 from imfo_runtime.demos.schema import KINDS, OBJECTS
+from imfo_runtime.demos.synth import IK_TOLERANCE, check_joint_path, solve_action_joints
+from imfo_runtime.demos.targets import warm_start
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT, ARM_SPEED_LIMIT
+from imfo_runtime.robot.kinematics import grip_path, solve_ik, solve_ik_path
 
 __all__ = [
     "RetargetResult",
@@ -112,10 +117,6 @@ def retarget_human_action(
         InputError: the hand path is out of the JACO's reach (IK error above 1 mm even
             position-only), or the joint path breaks a limit or jumps.
     """
-    from imfo_runtime.demos.synth import IK_TOLERANCE, check_joint_path, solve_action_joints
-    from imfo_runtime.demos.targets import warm_start
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path, solve_ik, solve_ik_path
 
     if kind not in KINDS:
         raise InputError(f"{label}: field 'kind' value {kind!r} is not one of {', '.join(KINDS)}")
@@ -172,7 +173,6 @@ def feasible_time_scale(
         ``max(1, peak speed / ARM_SPEED_LIMIT, sqrt(peak acceleration / ARM_ACCEL_LIMIT))``
         over the joints, with a 1e-6 relative margin when above 1.
     """
-    from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT, ARM_SPEED_LIMIT
 
     times = np.asarray(times, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)

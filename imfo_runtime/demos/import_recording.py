@@ -57,6 +57,7 @@ from imfo_runtime.demos.segment import (
     wrist_speed,
 )
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import HAND_TO_GRIP_OFFSET
 
 __all__ = ["ImportResult", "check_label", "import_recording"]
 
@@ -241,7 +242,6 @@ def import_recording(
 def _result(recording: ArmRecording, calibration: Calibration, segments: tuple[Segment, ...],
             entries: list[dict[str, Any]], actions: list[Action], factor: float, speeds: Any,
             fraction: float, segment: bool, frames: int, smoothing: float) -> ImportResult:
-    from imfo_runtime.robot.human import HAND_TO_GRIP_OFFSET
 
     segmentation = {"segmented": bool(segment), "speed_threshold": float(fraction) if segment else None,
                     "threshold_speed": segments[0].threshold, "rest_speed": segments[0].rest_speed}

@@ -37,6 +37,8 @@ from imfo_runtime.demos.schema import (
     validate_action,
 )
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.kinematics import grip_path
 
 __all__ = [
     "CSV_COLUMNS",
@@ -300,8 +302,6 @@ def _check_wrist_against_joints(path: Path, action: Action, lines: list[int],
                                 notes: list[str] | None) -> None:
     """Where a row has both, the wrist should sit where the robot row's grip site puts it: a
     note (not a refusal: a person's wrist centre is not the robot's grip) names the worst line."""
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path
 
     gap = np.linalg.norm(grip_path(action.joints) - hand_to_grip(action.has[:, 6:9]), axis=1)
     worst = int(np.argmax(gap))

@@ -22,6 +22,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
 __all__ = [
     "GRASP_IDS",
@@ -247,7 +248,6 @@ def validate_action(
 
 def _check_joint_limits(action: Action, lower: np.ndarray | None, upper: np.ndarray | None) -> None:
     if lower is None or upper is None:
-        from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
         lower = ARM_LOWER if lower is None else lower
         upper = ARM_UPPER if upper is None else upper

@@ -37,7 +37,9 @@ from scipy.ndimage import gaussian_filter1d
 
 from imfo_runtime.demos.recording import ArmRecording, check_recording
 from imfo_runtime.demos.schema import KINDS, NO_GRASP, OBJECTS, UNKNOWN_TARGET
+from imfo_runtime.demos.targets import GRASP_OF_OBJECT, action_endpoints
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.human import hand_to_grip
 
 __all__ = [
     "LABEL_RADIUS",
@@ -183,7 +185,6 @@ def segment_actions(
 
 
 def _end_points() -> list[tuple[str, str, int, np.ndarray]]:
-    from imfo_runtime.demos.targets import GRASP_OF_OBJECT, action_endpoints
 
     return [(kind, target, GRASP_OF_OBJECT[target],
              action_endpoints(kind, target, GRASP_OF_OBJECT[target])[1])
@@ -203,7 +204,6 @@ def label_segment(recording: ArmRecording, segment: Segment, *,
         The :class:`SegmentLabel`; ``target`` ``"unknown"`` (kind "reach", grasp id -1) when no
         end point is within ``radius``.
     """
-    from imfo_runtime.robot.human import hand_to_grip
 
     radius = _positive("radius", radius)
     if not 0 <= segment.stop_frame < recording.frames:

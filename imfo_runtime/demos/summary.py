@@ -9,6 +9,7 @@ import numpy as np
 
 from imfo_runtime.demos.labels import duration_labels, thresholds_of
 from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
 __all__ = ["format_summary", "format_violation", "summarize_demos"]
 
@@ -30,7 +31,6 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         and ``violations``: one entry per action over a limit, worst first (``action``,
         ``joint`` "j1".."j6", ``frame``, ``peak_speed_pct`` of the limit, ``angle_ok``).
     """
-    from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
     frames = sorted({a.frames for a in demos})
     durations = {speed: [a.duration for a in demos if a.speed == speed] for speed in SPEEDS}

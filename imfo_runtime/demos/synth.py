@@ -27,7 +27,15 @@ from jaxtyping import Float
 
 from imfo_runtime.demos.labels import label_speed
 from imfo_runtime.demos.motion import draw_variation, motion_style, shaped_hand_path
-from imfo_runtime.demos.schema import KINDS, OBJECTS, SCHEMA_VERSION, SPEEDS, Action, DemoSet
+from imfo_runtime.demos.schema import (
+    KINDS,
+    OBJECTS,
+    SCHEMA_VERSION,
+    SPEEDS,
+    Action,
+    DemoSet,
+    validate_action,
+)
 from imfo_runtime.demos.targets import (
     GRASP_OF_OBJECT,
     GRIP_STANDOFF,
@@ -43,6 +51,8 @@ from imfo_runtime.robot.human import (
     arm_joint_centres,
     minimum_jerk_phase,
 )
+from imfo_runtime.robot.jaco import ARM_JOINT_NAMES, ARM_SPEED_LIMIT, check_arm_configuration
+from imfo_runtime.robot.kinematics import solve_ik_path
 
 __all__ = [
     "DURATION_BANDS",
@@ -98,7 +108,6 @@ def check_joint_path(
     Raises:
         InputError: naming the joint, frame and value that break a limit.
     """
-    from imfo_runtime.robot.jaco import ARM_JOINT_NAMES, ARM_SPEED_LIMIT, check_arm_configuration
 
     check_arm_configuration(q, field=label)
     step = np.abs(np.diff(q, axis=0))
@@ -149,7 +158,6 @@ def solve_action_joints(
         InputError: a frame's IK error above :data:`IK_TOLERANCE` (out of reach), a joint limit
             or a jump.
     """
-    from imfo_runtime.robot.kinematics import solve_ik_path
 
     grip = np.asarray(grip, dtype=np.float64)
     times = np.asarray(times, dtype=np.float64)
@@ -224,7 +232,6 @@ def synthesize_action(
         InputError: bad arguments, a target the JACO cannot reach (IK error above
             :data:`IK_TOLERANCE`), or a path that breaks the JACO's limits.
     """
-    from imfo_runtime.demos.schema import validate_action
 
     _check_choice("kind", kind, KINDS)
     _check_choice("target", target, OBJECTS)

@@ -31,7 +31,10 @@ from jaxtyping import Float
 
 from imfo_runtime.demos.schema import KINDS, OBJECTS
 from imfo_runtime.errors import InputError
-from imfo_runtime.robot.grasps import GRIP_STANDOFF
+from imfo_runtime.formulas import wrap_angle
+from imfo_runtime.robot.grasps import GRIP_STANDOFF, grasp_target
+from imfo_runtime.robot.kinematics import solve_ik, solve_ik_path
+from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
 
 __all__ = [
     "GRASP_ANCHORS",
@@ -79,7 +82,6 @@ def grasp_site(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Floa
     The robot area's ``grasps.grasp_target`` (handle centre minus ``GRIP_STANDOFF`` along the
     approach axis, which is tilted 15 deg down).
     """
-    from imfo_runtime.robot.grasps import grasp_target
 
     _check("target", target, OBJECTS)
     pose = grasp_target(target, grasp_id)
@@ -93,12 +95,11 @@ def _yaw(angle: float) -> np.ndarray:
 
 def place_turn(target: str) -> float:
     """The hand's turn about the vertical (rad) while carrying ``target`` to its tray slot."""
-    from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
 
     _check("target", target, OBJECTS)
     start, slot = SCENE_OBJECTS[target].position, TRAY_SLOTS[target]
     turn = math.atan2(slot[1], slot[0]) - math.atan2(start[1], start[0])
-    return (turn + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(turn)
 
 
 def check_target_offset(target_offset: object) -> Float[np.ndarray, "3"]:
@@ -163,7 +164,6 @@ def place_pose(target: str, grasp_id: int) -> tuple[Float[np.ndarray, "3"], Floa
     The object's tray slot plus the object-to-grip offset, both turned about the vertical by
     :func:`place_turn` (the object lands on its slot turned by the same angle).
     """
-    from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
 
     grip, rotation = grasp_site(target, grasp_id)
     turn = _yaw(place_turn(target))
@@ -184,7 +184,6 @@ def action_rotations(kind: str, target: str, grasp_id: int,
 
 @lru_cache(maxsize=16)
 def _anchor(target: str, grasp_id: int) -> tuple[float, ...]:
-    from imfo_runtime.robot.kinematics import solve_ik
 
     grip, rotation = grasp_site(target, grasp_id)
     start = GRASP_ANCHORS[target]
@@ -196,7 +195,6 @@ def _anchor(target: str, grasp_id: int) -> tuple[float, ...]:
 
 
 def _walk(q: np.ndarray, start: np.ndarray, end: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    from imfo_runtime.robot.kinematics import solve_ik_path
 
     weights = np.linspace(0.0, 1.0, _STRAIGHT_FRAMES)[:, None]
     return solve_ik_path(start + weights * (end - start), target_rot=rotation, q_init=q).q[-1]

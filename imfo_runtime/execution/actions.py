@@ -38,13 +38,23 @@ from imfo_runtime.execution.retarget import (
     blend_hand_path,
     dynamic_ratio,
     lift_off,
-    minimum_jerk,
     scale_to_duration,
     smooth_joints,
     wrap_offset,
 )
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
+from imfo_runtime.formulas import minimum_jerk_phase
+from imfo_runtime.robot import (
+    ARM_LOWER,
+    ARM_UPPER,
+    FINGER_OPEN,
+    TRAY_SLOTS,
+    clip_to_limits,
+    site_poses,
+    solve_ik,
+    solve_ik_path,
+)
 
 __all__ = [
     "ActionOutcome",
@@ -115,14 +125,6 @@ def fit_reference(
         (T, 6) joint reference inside the limits, the IK position error at the goal (m), and
         which fit was used ("hand_path" or "joint_blend").
     """
-    from imfo_runtime.robot import (
-        ARM_LOWER,
-        ARM_UPPER,
-        clip_to_limits,
-        site_poses,
-        solve_ik,
-        solve_ik_path,
-    )
 
     if start is None:
         start = (sim.servo.command.q.copy(), sim.grip_position, sim.grip_rotation)
@@ -201,7 +203,6 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     Returns:
         The :class:`ActionOutcome`.
     """
-    from imfo_runtime.robot import FINGER_OPEN
 
     started = sim.time
     start_pose = (sim.servo.command.q.copy(), sim.grip_position, sim.grip_rotation)
@@ -267,7 +268,6 @@ def _settle(sim: TraySim, config: ExecutorConfig, pacer):
 
 def _grasp_action(task, index, step, path, hold, closure, disturbance, sim, state, config, pacer,
                   ctx):
-    from imfo_runtime.robot import FINGER_OPEN
 
     rate = disturbance.rate_factor
     bumped = [disturbance.bump is None]
@@ -317,7 +317,6 @@ def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: TaskState) 
 
 
 def _place_action(task, index, step, path, closure, rate, sim, state, config, pacer, ctx):
-    from imfo_runtime.robot import FINGER_OPEN
 
     observer = state.observer
     if observer is None or state.failure:
@@ -358,7 +357,6 @@ def _place_action(task, index, step, path, closure, rate, sim, state, config, pa
                               np.stack([path.q[-1]] * 2), fingers=lambda _t: FINGER_OPEN,
                               rate_factor=rate, state_period=config.state_period, pacer=pacer)
     yield from _retreat(sim, config, pacer, rate)
-    from imfo_runtime.robot import TRAY_SLOTS
 
     state.placement[step.target] = float(np.linalg.norm(
         sim.object_position(step.target)[:2] - np.asarray(TRAY_SLOTS[step.target])[:2]))
@@ -367,7 +365,6 @@ def _place_action(task, index, step, path, closure, rate, sim, state, config, pa
 
 def _retreat(sim: TraySim, config: ExecutorConfig, pacer, rate: float):
     """Lift the open hand straight up (min-jerk in joint space between IK end points)."""
-    from imfo_runtime.robot import FINGER_OPEN, solve_ik
 
     if config.retreat_time <= 0.0:
         return
@@ -375,7 +372,7 @@ def _retreat(sim: TraySim, config: ExecutorConfig, pacer, rate: float):
     above = sim.grip_position + np.array([0.0, 0.0, config.retreat_height])
     q_up = solve_ik(above, target_rot=sim.grip_rotation, q_init=q_now, restarts=0).q
     times = np.linspace(0.0, config.retreat_time, 20)
-    weights = minimum_jerk(times / config.retreat_time)[:, None]
+    weights = minimum_jerk_phase(times / config.retreat_time)[:, None]
     yield from play_reference(sim, times, q_now + weights * (q_up - q_now),
                               fingers=lambda _t: FINGER_OPEN, rate_factor=rate,
                               state_period=config.state_period, pacer=pacer)

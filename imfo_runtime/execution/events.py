@@ -4,6 +4,12 @@ Every event is a frozen dataclass with a ``kind`` tag and ``to_dict()`` returnin
 builtins (lists, floats, strings), so the runtime can publish it on Zenoh unchanged and a test can
 compare it. Times are simulation seconds: ``t`` is the simulation clock, ``task_time`` the time since
 the task started (what the planner's ``elapsed`` is made of).
+
+These are the executor's own events, not the runtime's wire messages: the runtime's
+``runtime.messages.JacoState`` / ``LatentTrajectory`` (msgspec structs on Zenoh, robot-frame
+fields such as ``q_target`` and ``track_id``) are other types with other fields, so the events here
+carry other names (:class:`JacoSampled`, :class:`LatentReproduced`); their ``kind`` tags
+(``jaco_state``, ``latent``) and ``to_dict()`` output are unchanged.
 """
 
 from __future__ import annotations
@@ -21,8 +27,8 @@ __all__ = [
     "DisturbanceApplied",
     "Event",
     "GraspChecked",
-    "JacoState",
-    "LatentTrajectory",
+    "JacoSampled",
+    "LatentReproduced",
     "Retimed",
     "TaskDone",
     "TrayDone",
@@ -70,7 +76,7 @@ class DecisionMade(_EventBase):
 
 
 @dataclass(frozen=True)
-class LatentTrajectory(_EventBase):
+class LatentReproduced(_EventBase):
     """The reproduced action's latent paths (HLS and RLS, ``(T, 2)`` as lists) and confidence."""
 
     task_id: str
@@ -180,7 +186,7 @@ class DisturbanceApplied(_EventBase):
 
 
 @dataclass(frozen=True)
-class JacoState(_EventBase):
+class JacoSampled(_EventBase):
     """A periodic sample of the JACO: arm joints, fingers, their reference, grip-site position,
     and the pose of every movable object of the scene at the same physics step.
 
@@ -235,13 +241,13 @@ class TrayDone(_EventBase):
 
 Event = (
     DecisionMade
-    | LatentTrajectory
+    | LatentReproduced
     | ActionStarted
     | ActionEnded
     | GraspChecked
     | DisturbanceApplied
     | Retimed
-    | JacoState
+    | JacoSampled
     | TaskDone
     | TrayDone
 )

@@ -44,7 +44,7 @@ from imfo_runtime.execution.events import (
     ActionEnded,
     DecisionMade,
     Event,
-    LatentTrajectory,
+    LatentReproduced,
     TaskDone,
 )
 from imfo_runtime.execution.feasibility import floored_durations, motion_floor
@@ -54,6 +54,7 @@ from imfo_runtime.execution.policy import commanded_duration, matching_speed
 from imfo_runtime.execution.reproducer import Reproducer, as_reproduced_action
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
+from imfo_runtime.timing.planner import plan_next_action
 
 __all__ = [
     "SPEED_CLASSES",
@@ -227,7 +228,7 @@ def task_events(
     :class:`TaskDone` event carries the same figures.
     """
     if planner is None:
-        from imfo_runtime.timing import plan_next_action as planner
+        planner = plan_next_action
     state = TaskState(task, sim, deadline)
     for index, step in enumerate(task.steps):
         disturbance = disturbances[index] if index < len(disturbances) else NO_DISTURBANCE
@@ -246,7 +247,7 @@ def task_events(
                            planning.elapsed, plan.record)
         duration = plan.duration
         rep = as_reproduced_action(reproducer(step, duration), requested=duration)
-        yield LatentTrajectory(
+        yield LatentReproduced(
             task.task_id, index, step.kind, step.target, rep.times.tolist(), rep.hls.tolist(),
             rep.rls.tolist(), rep.variance.tolist(), rep.requested_duration,
             rep.achieved_duration)

@@ -22,6 +22,9 @@ from typing import Any
 import numpy as np
 from jaxtyping import Bool, Float
 
+from imfo_runtime.formulas import wrap_angle
+from imfo_runtime.timing.fuzzy import Trapezoid
+
 __all__ = ["floored_durations", "motion_floor", "raise_to_floor"]
 
 _PEAK_SPEED = 1.875
@@ -46,7 +49,7 @@ def motion_floor(
         margin: the share of the limits the motion may use.
     """
     delta = np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float)
-    wrapped = (delta + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = wrap_angle(delta)
     distance = np.abs(np.where(np.asarray(continuous, dtype=bool), wrapped, delta))
     v = margin * np.asarray(speed_limit, dtype=float)
     a = margin * np.asarray(accel_limit, dtype=float)
@@ -55,7 +58,6 @@ def motion_floor(
 
 def raise_to_floor(per_speed: Mapping[str, Any], floor: float) -> dict[str, Any]:
     """Each class's trapezoid with every corner raised to at least ``floor`` seconds."""
-    from imfo_runtime.timing import Trapezoid
 
     out = {}
     for speed, trap in per_speed.items():

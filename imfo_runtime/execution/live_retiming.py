@@ -7,7 +7,7 @@ it did, the decision is re-made and the rest of the motion is replaced
 "latent" the reproducer gives the action at its new total duration, refitted to the scene from
 the action's start pose (``refit``), and the remainder enters it at the progress made so far;
 "stretch" time-stretches the old rest. Events: the re-made ``DecisionMade``, the new
-``LatentTrajectory`` (latent only) and a ``Retimed``.
+``LatentReproduced`` (latent only) and a ``Retimed``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
-from imfo_runtime.execution.events import LatentTrajectory, Retimed
+from imfo_runtime.execution.events import LatentReproduced, Retimed
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.reproducer import ReproducedAction, as_reproduced_action
 from imfo_runtime.execution.retarget import scale_to_duration
@@ -35,6 +35,7 @@ from imfo_runtime.execution.retiming import (
 )
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import ActionStep, Task
+from imfo_runtime.robot import clip_to_limits
 
 __all__ = ["Motion", "Replanned", "RetimingContext", "junction_state", "play_motion"]
 
@@ -176,7 +177,6 @@ def play_motion(ctx: RetimingContext, path: Motion, sim: TraySim, *, fingers, wa
 
 def _retime(ctx: RetimingContext, path: Motion, tau: float, sim: TraySim, rate: float):
     """Re-make the decision and replace the rest of ``path`` from ``tau`` (events)."""
-    from imfo_runtime.robot import clip_to_limits
 
     config = ctx.config
     replanned = ctx.live.replan(sim, ctx.task, ctx.step)
@@ -208,7 +208,7 @@ def _retime(ctx: RetimingContext, path: Motion, tau: float, sim: TraySim, rate: 
     now = replanned.action_elapsed + in_action
     new_finish = now + report.remaining + ctx.hold + extra
     if rep_new is not None:
-        yield LatentTrajectory(
+        yield LatentReproduced(
             ctx.task.task_id, ctx.index, ctx.step.kind, ctx.step.target, rep_new.times.tolist(),
             rep_new.hls.tolist(), rep_new.rls.tolist(), rep_new.variance.tolist(),
             rep_new.requested_duration, rep_new.achieved_duration)

@@ -28,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from imfo_runtime.demos.synth import synthesize_action
+from imfo_runtime.demos.targets import MAX_TARGET_OFFSET
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot import SCENE_OBJECTS
 
 __all__ = [
     "PLACEMENT_TRIES",
@@ -73,7 +76,6 @@ def check_displace(value: object) -> float:
     Raises:
         InputError: not a finite number in that range (one line naming the field and value).
     """
-    from imfo_runtime.demos.targets import MAX_TARGET_OFFSET
 
     ok = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
     if not ok or not np.isfinite(value) or not 0.0 <= float(value) <= MAX_TARGET_OFFSET:
@@ -83,7 +85,6 @@ def check_displace(value: object) -> float:
 
 
 def _rim_gap(name: str, centre: np.ndarray, other: str, other_centre: np.ndarray) -> float:
-    from imfo_runtime.robot import SCENE_OBJECTS
 
     distance = float(np.linalg.norm(centre[:2] - other_centre[:2]))
     return distance - SCENE_OBJECTS[name].radius - SCENE_OBJECTS[other].radius
@@ -91,7 +92,6 @@ def _rim_gap(name: str, centre: np.ndarray, other: str, other_centre: np.ndarray
 
 def _clear(name: str, offset: np.ndarray, placed: dict[str, np.ndarray]) -> str:
     """Why ``name`` moved by ``offset`` does not fit the scene ('' when it does)."""
-    from imfo_runtime.robot import SCENE_OBJECTS
 
     centre = SCENE_OBJECTS[name].position + offset
     table = SCENE_OBJECTS["table"]
@@ -127,8 +127,6 @@ def draw_placements(
         InputError: a bad ``displace``, or an object with no acceptable direction (module
             docstring), naming the object and the last reason.
     """
-    from imfo_runtime.demos.synth import synthesize_action
-    from imfo_runtime.robot import SCENE_OBJECTS
 
     displace = check_displace(displace)
     if displace == 0.0:

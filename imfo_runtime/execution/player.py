@@ -4,7 +4,7 @@ A reference (times, q) is joined by a cubic spline (which also gives the speed a
 the servo's feed-forward needs), evaluated at every physics step at once (vectorised), then fed
 to the servo step by step. ``rate_factor`` stretches the reference in time (an action that runs
 long: the arm is slower than commanded). Every ``state_period`` of simulated time a
-:class:`JacoState` (arm, fingers and every movable object's pose) is yielded (and the pacer,
+:class:`JacoSampled` (arm, fingers and every movable object's pose) is yielded (and the pacer,
 if any, sleeps to the wall clock); ``watch`` is called every step and may stop the playback
 early (e.g. a grasp check that failed).
 """
@@ -18,7 +18,7 @@ import numpy as np
 from jaxtyping import Float
 from scipy.interpolate import make_interp_spline
 
-from imfo_runtime.execution.events import JacoState
+from imfo_runtime.execution.events import JacoSampled
 
 __all__ = ["RealtimePacer", "object_poses", "play_reference", "state_event"]
 
@@ -60,9 +60,9 @@ def object_poses(sim) -> dict[str, list[float]]:
     return {name: qpos[adr:adr + 7].tolist() for name, adr in addresses.items()}
 
 
-def state_event(sim) -> JacoState:
-    """A :class:`JacoState` of the simulation now (arm, fingers and the objects' poses)."""
-    return JacoState(
+def state_event(sim) -> JacoSampled:
+    """A :class:`JacoSampled` of the simulation now (arm, fingers and the objects' poses)."""
+    return JacoSampled(
         t=sim.time,
         q=sim.arm_q.tolist(),
         qd=sim.arm_qd.tolist(),
@@ -83,7 +83,7 @@ def play_reference(
     state_period: float = 0.1,
     pacer: Callable[[float], None] | None = None,
     watch: Callable[[float], bool] | None = None,
-) -> Iterator[JacoState]:
+) -> Iterator[JacoSampled]:
     """Run the reference from ``times[0]`` to ``times[-1]``; yield periodic JACO states.
 
     Args:

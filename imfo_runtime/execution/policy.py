@@ -21,6 +21,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from imfo_runtime.errors import InputError
+from imfo_runtime.timing.fuzzy import trapezoid_gmir
+
 __all__ = ["DURATION_POLICIES", "commanded_duration", "learned_range", "matching_speed"]
 
 DURATION_POLICIES = ("fill", "planner")
@@ -54,7 +57,6 @@ def commanded_duration(
         Seconds, inside the action's learned range.
     """
     if policy not in DURATION_POLICIES:
-        from imfo_runtime.errors import InputError
 
         raise InputError(f"duration policy {policy!r} is not one of {', '.join(DURATION_POLICIES)}")
     duration = float(decision.duration)
@@ -74,7 +76,7 @@ def matching_speed(duration: float, per_speed: Mapping[str, Any]) -> str:
 
     def score(item: tuple[str, Any]) -> tuple[float, float]:
         name, trap = item
-        gmir = (trap.p + 2 * trap.m + 2 * trap.n + trap.q) / 6.0
+        gmir = trapezoid_gmir(trap.p, trap.m, trap.n, trap.q)
         return (-float(trap.membership(duration)), abs(gmir - duration))
 
     return min(per_speed.items(), key=score)[0]

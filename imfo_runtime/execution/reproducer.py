@@ -11,7 +11,6 @@ callable.
 from __future__ import annotations
 
 import copy
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -19,7 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.errors import InputError
+from imfo_runtime.errors import InputError, TooFastError
 from imfo_runtime.execution.task import ActionStep
 
 __all__ = [
@@ -80,9 +79,6 @@ def as_reproduced_action(result: Any, *, requested: float) -> ReproducedAction:
         requested_duration=float(getattr(result, "requested_duration", None) or requested),
         achieved_duration=float(achieved if achieved is not None else times[-1] - times[0]),
     )
-
-
-_FASTEST = re.compile(r"fastest feasible[^0-9]*([0-9]+(?:\.[0-9]+)?)", re.IGNORECASE)
 
 
 class LatentReproducer:
@@ -164,6 +160,7 @@ class LatentReproducer:
         """
         key = (step.kind, step.target)
         if key not in self._fastest:
+            # late import: keeps jax, optax off this module's import path
             from imfo_runtime.learning.reproduction import MIN_DURATION, fastest_feasible_duration
 
             start = max(float(MIN_DURATION), self._shortest.get(step.kind, float(MIN_DURATION)))
@@ -173,17 +170,15 @@ class LatentReproducer:
 
     def __call__(self, step: ActionStep, duration: float) -> Any:
         """Reproduce ``step`` at ``duration`` seconds (slower if the JACO cannot go that fast)."""
+        # late import: keeps jax, optax off this module's import path
         from imfo_runtime.learning.reproduction import reproduce
 
         action = self.reference_action(step)
         try:
             return reproduce(self.model, action, duration=float(duration), **self._shaping())
-        except InputError as exc:
-            match = _FASTEST.search(str(exc))
-            if match is None:
-                raise
-            fastest = float(match.group(1))
-            if fastest <= duration:
+        except TooFastError as exc:
+            fastest = exc.fastest_s
+            if fastest is None or fastest <= duration:
                 raise
             return reproduce(self.model, action, duration=fastest * 1.0001, **self._shaping())
 

@@ -14,6 +14,7 @@ import numpy as np
 from jaxtyping import Bool, Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import minimum_jerk_phase, wrap_angle
 
 __all__ = [
     "blend_endpoints",
@@ -21,22 +22,15 @@ __all__ = [
     "lift_off",
     "smooth_joints",
     "dynamic_ratio",
-    "minimum_jerk",
     "scale_to_duration",
     "wrap_offset",
 ]
 
 
-def minimum_jerk(s: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
-    """The minimum-jerk weight 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1] (clipped outside)."""
-    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
-
-
 def wrap_offset(delta: Float[np.ndarray, "6"], *, continuous: Bool[np.ndarray, "6"]) -> np.ndarray:
     """Wrap the continuous joints' entries of a joint offset to [-pi, pi] (shortest way round)."""
     delta = np.asarray(delta, dtype=float).copy()
-    wrapped = (delta + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = wrap_angle(delta)
     delta[continuous] = wrapped[continuous]
     return delta
 
@@ -90,7 +84,7 @@ def blend_endpoints(
             turn = 2.0 * np.pi * np.asarray(continuous, dtype=float)
             d1 = np.where(end > upper, d1 - turn, np.where(end < lower, d1 + turn, d1))
     s = (times - times[0]) / (times[-1] - times[0])
-    w = minimum_jerk(s)[:, None]
+    w = minimum_jerk_phase(s)[:, None]
     return q_ref + (1.0 - w) * d0 + w * d1
 
 
@@ -120,7 +114,7 @@ def blend_hand_path(
     rotations = np.asarray(rotations, dtype=float)
     d0 = np.asarray(start[0], dtype=float) - positions[0]
     d1 = np.asarray(goal[0], dtype=float) - positions[-1]
-    w = minimum_jerk((times - times[0]) / (times[-1] - times[0]))
+    w = minimum_jerk_phase((times - times[0]) / (times[-1] - times[0]))
     out_pos = positions + (1.0 - w)[:, None] * d0 + w[:, None] * d1
     r0 = Rotation.from_matrix(np.asarray(start[1], dtype=float) @ rotations[0].T)
     r1 = Rotation.from_matrix(np.asarray(goal[1], dtype=float) @ rotations[-1].T)
@@ -157,11 +151,11 @@ def lift_off(
         return positions.copy()
     out = positions.copy()
     start = positions[0]
-    up = minimum_jerk(s[: k + 1] / s[k])
+    up = minimum_jerk_phase(s[: k + 1] / s[k])
     out[: k + 1] = start
     out[: k + 1, 2] = start[2] + height * up
     offset = out[k] - positions[k]
-    fade = minimum_jerk((s[k:] - s[k]) / (1.0 - s[k]))[:, None]
+    fade = minimum_jerk_phase((s[k:] - s[k]) / (1.0 - s[k]))[:, None]
     out[k:] = positions[k:] + (1.0 - fade) * offset
     # Never lower than both ends: a carried object does not dip toward the table on the way.
     out[:, 2] = np.maximum(out[:, 2], min(positions[0, 2], positions[-1, 2]))
@@ -182,7 +176,7 @@ def smooth_joints(q: Float[np.ndarray, "T 6"], *, sigma: float) -> Float[np.ndar
     if sigma <= 0 or len(q) < 3:
         return q.copy()
     smooth = gaussian_filter1d(q, sigma=float(sigma), axis=0, mode="nearest")
-    w = minimum_jerk(np.linspace(0.0, 1.0, len(q)))[:, None]
+    w = minimum_jerk_phase(np.linspace(0.0, 1.0, len(q)))[:, None]
     return smooth + (1.0 - w) * (q[0] - smooth[0]) + w * (q[-1] - smooth[-1])
 
 

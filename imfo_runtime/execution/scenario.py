@@ -48,8 +48,11 @@ from imfo_runtime.execution.executor import (
     task_events,
 )
 from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
+from imfo_runtime.execution.reproducer import LatentReproducer
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import TRAY_ORDER, ActionStep, Deadline, tray_task
+from imfo_runtime.timing.durations import DurationTable
+from imfo_runtime.timing.latency import init_queue, task_deadline, update_queue
 
 __all__ = [
     "ScenarioConfig",
@@ -201,8 +204,6 @@ def latent_setup(model: Any, demos: Any) -> tuple[Any, Any]:
     Returns:
         ``(LatentReproducer(model, demos), DurationTable.from_actions(demos))``.
     """
-    from imfo_runtime.execution.reproducer import LatentReproducer
-    from imfo_runtime.timing import DurationTable
 
     return LatentReproducer(model, demos), DurationTable.from_actions(demos)
 
@@ -285,7 +286,7 @@ def run_tray_scenario(
             ``reproducer`` must have ``with_human_actions`` (it is given the demonstrations
             toward them; :class:`~imfo_runtime.execution.LatentReproducer` has).
         emit: receives every event (decisions, latents, states, grasps, tray results); each
-            :class:`~imfo_runtime.execution.events.JacoState` carries the arm and the pose of
+            :class:`~imfo_runtime.execution.events.JacoSampled` carries the arm and the pose of
             every object (``objects``), so a tray's states replay the whole scene (the objects
             put back on the table at each attempt's start, then carried to the tray).
         pacer: called with the simulation time every state period (``--realtime``).
@@ -294,7 +295,6 @@ def run_tray_scenario(
         InputError: ``reps`` < 1, a tray kept failing its grasps ``max_retries`` times, a
             ``displace`` outside [0, 0.5] m or one no seeded direction makes workable.
     """
-    from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
     if isinstance(reps, bool) or int(reps) != reps or reps < 1:
         raise InputError(f"reps {reps!r} is not a whole number >= 1")

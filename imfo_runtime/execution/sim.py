@@ -15,8 +15,25 @@ import mujoco
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.targets import GRASP_OF_OBJECT, PREGRASP_BACK, PREGRASP_UP, place_turn
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot import (
+    ARM_ACCEL_LIMIT,
+    ARM_LOWER,
+    ARM_SPEED_LIMIT,
+    ARM_UPPER,
+    CONTINUOUS_JOINTS,
+    SCENE_OBJECTS,
+    TRAY_SLOTS,
+    JacoServo,
+    ServoCommand,
+    build_jaco_model,
+    grasp_target,
+    jaco_indices,
+    reset_to_home,
+)
 from imfo_runtime.robot.control import finger_command
+from imfo_runtime.robot.grasps import GRIP_STANDOFF
 
 __all__ = ["GraspPlan", "PlannedSteps", "TraySim", "passthrough_commands"]
 
@@ -50,7 +67,6 @@ def passthrough_commands(
     from the first that does not, the caller uses the servo step by step (it chases and reports
     the lag exactly as the robot area defines).
     """
-    from imfo_runtime.robot import ARM_ACCEL_LIMIT, ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
     v_max = ARM_SPEED_LIMIT * (1.0 - 1e-9)
     q_prev = np.vstack([previous_q[None, :], q_ref[:-1]])
@@ -84,15 +100,6 @@ class TraySim:
 
     def __init__(self, *, grip_standoff: float | None = None, finger_closure: float = 1.35,
                  sleep: bool = True) -> None:
-        from imfo_runtime.demos.targets import GRASP_OF_OBJECT, GRIP_STANDOFF
-        from imfo_runtime.robot import (
-            ARM_ACCEL_LIMIT,
-            ARM_SPEED_LIMIT,
-            CONTINUOUS_JOINTS,
-            JacoServo,
-            build_jaco_model,
-            jaco_indices,
-        )
 
         self.model = build_jaco_model(scene=True)
         if sleep:
@@ -123,7 +130,6 @@ class TraySim:
     def reset(self, *, object_offsets: dict[str, tuple[float, float]] | None = None,
               settle: float = 0.2) -> None:
         """Arm home, fingers open, objects at their table places (plus planar offsets)."""
-        from imfo_runtime.robot import reset_to_home
 
         reset_to_home(self.model, self.data)
         self.reset_objects(object_offsets=object_offsets, settle=0.0)
@@ -134,7 +140,6 @@ class TraySim:
     def reset_objects(self, *, object_offsets: dict[str, tuple[float, float]] | None = None,
                       settle: float = 0.0) -> None:
         """Put the cups and the bowl back at their table places (a new tray's set)."""
-        from imfo_runtime.robot import SCENE_OBJECTS
 
         offsets = object_offsets or {}
         for name, adr in self.indices.object_qpos.items():
@@ -216,7 +221,6 @@ class TraySim:
         """What ``step_planned`` needs on every physics step, looked up once (it runs ~500 times
         per simulated second, so per-step imports, attribute chains and small-array wrappers
         cost more than the arithmetic)."""
-        from imfo_runtime.robot import ServoCommand
 
         self._command_cls = ServoCommand
         self._mj_step = mujoco.mj_step
@@ -281,8 +285,6 @@ class TraySim:
 
         ``grasp_id`` defaults to the one the demonstrations use for the object.
         """
-        from imfo_runtime.demos.targets import PREGRASP_BACK, PREGRASP_UP
-        from imfo_runtime.robot import grasp_target
 
         grasp_id = int(self.grasp_of_object[name] if grasp_id is None else grasp_id)
         target = grasp_target(name, grasp_id, model=self.model, data=self.data,
@@ -301,8 +303,6 @@ class TraySim:
         hand turns about the vertical on the way as in the demonstrations (``place_turn``), and
         the object, upright in the hand, turns with it.
         """
-        from imfo_runtime.demos.targets import place_turn
-        from imfo_runtime.robot import TRAY_SLOTS
 
         rotation = self.grip_rotation
         in_hand = rotation.T @ (self.object_position(name) - self.grip_position)

@@ -1,21 +1,13 @@
 """Learning: GPLVMs (HAS -> HLS, RAS -> RLS), G_T, INV_Tr, the IMFO model, reproduction, Table I.
 
-Importing this package switches JAX to float64 (the ``imfo_runtime.learning.gplvm`` package is
-imported first).
+The GPLVMs need JAX in float64: entry points call ``imfo_runtime.enable_float64()`` first
+(importing this package switches nothing).
 
 The names from :mod:`imfo_runtime.learning.reproduction` and :mod:`imfo_runtime.learning.evaluation`
 (which imports reproduction) are re-exported lazily, on first access: every import of
 ``imfo_runtime.learning.model`` runs this package first, and the model must not load
 reproduction (reproduction depends on the model, never the other way round).
 """
-
-from imfo_runtime.learning.gplvm import (  # noqa: I001  (gplvm first: it enables jax x64)
-    GPLVM,
-    GPLVMFit,
-    decode_latent,
-    fit_gplvm,
-    project_to_latent,
-)
 
 import importlib
 from typing import TYPE_CHECKING, Any
@@ -26,6 +18,13 @@ from imfo_runtime.learning.association import (
     fit_association,
     fit_association_icp,
     invert_association,
+)
+from imfo_runtime.learning.gplvm import (
+    GPLVM,
+    GPLVMFit,
+    decode_latent,
+    fit_gplvm,
+    project_to_latent,
 )
 from imfo_runtime.learning.inverse import InverseMap, fit_inverse_map, inverse_map
 from imfo_runtime.learning.metrics import (

@@ -59,7 +59,7 @@ from imfo_runtime.learning.gplvm import (
     project_to_latent,
     reconstruction_rmse,
 )
-from imfo_runtime.learning.gplvm.fit import accepts_losses
+from imfo_runtime.learning.gplvm.fit import DEFAULT_STEPS, accepts_losses
 from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.serialization import read_archive, write_archive
@@ -346,7 +346,6 @@ def train_imfo(demos: Any, *, seed: int = 0,
     Returns:
         The trained :class:`IMFOModel`.
     """
-    from imfo_runtime.learning.gplvm import DEFAULT_STEPS
 
     if rls_latent not in LATENT_LAYOUTS:
         raise InputError(f"rls_latent: {rls_latent!r} is not one of {', '.join(LATENT_LAYOUTS)}")

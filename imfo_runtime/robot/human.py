@@ -42,6 +42,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import minimum_jerk_phase
 
 __all__ = [
     "DEFAULT_HEIGHT",
@@ -143,12 +144,6 @@ def anthropometric_arm(
         shoulder_pos.copy(),
         facing / np.linalg.norm(facing),
     )
-
-
-def minimum_jerk_phase(tau: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
-    """Minimum-jerk progress 10 tau^3 - 15 tau^4 + 6 tau^5 (Flash & Hogan 1985), tau clipped to [0, 1]."""
-    tau = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
-    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
 
 
 def minimum_jerk(

@@ -40,6 +40,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS, add_scene
 
 __all__ = [
     "ARM_ACCEL_LIMIT",
@@ -269,7 +270,6 @@ def build_jaco_spec(*, scene: bool = True) -> mujoco.MjSpec:
     arm.option.timestep = 0.002
     _add_actuators(arm)
     if scene:
-        from imfo_runtime.robot.scene import add_scene
 
         add_scene(arm)
     arm.add_key(name="home", qpos=_home_qpos(arm.compile()).tolist())
@@ -346,7 +346,6 @@ def object_addresses(model: mujoco.MjModel
     Returns:
         ``(bodies, qpos, qvel)``, name -> index; objects missing from ``model`` are left out.
     """
-    from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS
 
     bodies: dict[str, int] = {}
     qpos: dict[str, int] = {}

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.precision import enable_float64
 from imfo_runtime.runtime.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from imfo_runtime.runtime.clock import Clock
 from imfo_runtime.runtime.commands import CommandGate
@@ -226,6 +227,7 @@ def run_runtime(config: RuntimeConfig, *, announce: Callable[[str], None] | None
     Raises:
         BusError: the session could not open (e.g. the port is taken).
     """
+    enable_float64()  # before any JAX array: the model's GPLVMs need float64
     say = announce or (lambda line: print(line, file=sys.stderr, flush=True))
 
     async def main() -> int:

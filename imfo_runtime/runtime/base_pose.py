@@ -14,6 +14,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import wrap_angle
 
 __all__ = ["BASE_LIMIT_M", "BasePose", "parse_base_pose"]
 
@@ -76,4 +77,4 @@ def parse_base_pose(value: str | Sequence[float] | BasePose) -> BasePose:
     x, y, yaw = numbers
     if max(abs(x), abs(y)) > BASE_LIMIT_M:
         raise InputError(f"base {value!r}: x and y must be within +-{BASE_LIMIT_M:g} m")
-    return BasePose(x, y, (yaw + math.pi) % (2.0 * math.pi) - math.pi)
+    return BasePose(x, y, wrap_angle(yaw))

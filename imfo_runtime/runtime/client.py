@@ -30,6 +30,7 @@ from imfo_runtime.runtime.messages import (
     Message,
     SetDeadline,
     StatusReport,
+    decode_command,
     decode_message,
     encode,
 )
@@ -59,7 +60,6 @@ def build_command(verb: str, fields: Mapping[str, Any]) -> Command:
     Raises:
         InputError: unknown verb or fields the runtime would refuse (one line).
     """
-    from imfo_runtime.runtime.messages import decode_command
 
     payload = {"schema_version": SCHEMA_VERSION, **dict(fields)}
     return decode_command(verb, msgspec.json.encode(payload))

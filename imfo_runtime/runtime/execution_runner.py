@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from imfo_runtime.runtime.messages import StartTask
+from imfo_runtime.runtime.planner_node import nominal_duration_table
 from imfo_runtime.runtime.records import record_dict
 from imfo_runtime.runtime.tasks import TaskSession
 
@@ -50,6 +51,7 @@ class StraightReproducer:
     source = "posture-min-jerk"
 
     def __call__(self, step: Any, duration: float) -> Any:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot.jaco import HOME_Q
 
         frames = 100
@@ -132,7 +134,6 @@ class ExecutionTaskRunner:
 
     def __init__(self, *, reproducer: Any | None = None, durations: Any | None = None,
                  source: str | None = None, executor_config: Any | None = None) -> None:
-        from imfo_runtime.runtime.planner_node import nominal_duration_table
 
         self.reproducer = reproducer if reproducer is not None else StraightReproducer()
         self.durations = durations if durations is not None else nominal_duration_table()
@@ -159,6 +160,7 @@ class ExecutionTaskRunner:
             session.emit(record)
 
         def work() -> None:
+            # late import: keeps mujoco, scipy off this module's import path
             from imfo_runtime.execution import ExecutorConfig, TraySim, object_task, task_events
 
             task = object_task(request.object, task_id=session.task_id)

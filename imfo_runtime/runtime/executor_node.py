@@ -162,6 +162,7 @@ class _Session:
                     fingers: np.ndarray | None, stream: bool, command_id: str | None) -> str | None:
         """Send the track; return the robot node's refusal when it runs here (else None: a
         remote refusal arrives on the error key, signed)."""
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot.jaco import FINGER_LOWER, FINGER_UPPER, clip_to_limits
 
         node = self._node

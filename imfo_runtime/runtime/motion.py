@@ -12,13 +12,14 @@ from typing import NamedTuple
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.formulas import minimum_jerk_phase
+
 __all__ = [
     "LimitedTarget",
     "Motion",
     "MotionSample",
     "goto_motion",
     "limit_target",
-    "minimum_jerk_profile",
     "sample_motion",
 ]
 
@@ -98,12 +99,6 @@ def sample_motion(motion: Motion, sim_time: float) -> MotionSample:
     return MotionSample(q, fingers, finished=t >= motion.duration and not motion.stream)
 
 
-def minimum_jerk_profile(s: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
-    """The minimum-jerk phase ``10 s^3 - 15 s^4 + 6 s^5`` on ``s`` in [0, 1]."""
-    s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-
-
 def goto_motion(
     *,
     track_id: str,
@@ -124,7 +119,7 @@ def goto_motion(
     slowest = float(np.max(1.875 * delta / np.asarray(speed_limit, dtype=np.float64)))
     total = max(float(duration), slowest, 1e-3)
     s = np.linspace(0.0, 1.0, frames)
-    phase = minimum_jerk_profile(s)[:, None]
+    phase = minimum_jerk_phase(s)[:, None]
     q = np.asarray(q_from)[None, :] + phase * (np.asarray(q_to) - np.asarray(q_from))[None, :]
     finger_path = None if fingers is None else np.full(frames, float(fingers))
     return Motion(track_id=track_id, start=start, times=s * total, q=q, fingers=finger_path)

@@ -25,6 +25,8 @@ from imfo_runtime.runtime.messages import (
     finite_or_none,
     json_safe,
 )
+from imfo_runtime.timing.durations import DurationTable
+from imfo_runtime.timing.planner import plan_next_action
 
 __all__ = [
     "NOMINAL_DURATIONS",
@@ -46,7 +48,6 @@ PlanFunction = Callable[[PlanRequest], Mapping[str, Any]]
 
 def nominal_duration_table() -> Any:
     """A ``timing.DurationTable`` with :data:`NOMINAL_DURATIONS` for reach, grasp and place."""
-    from imfo_runtime.timing import DurationTable
 
     return DurationTable.from_samples({(kind, speed): values for kind in ("reach", "grasp", "place")
                                        for speed, values in NOMINAL_DURATIONS.items()})
@@ -54,8 +55,8 @@ def nominal_duration_table() -> Any:
 
 def demo_duration_table(path: str | Path) -> Any:
     """A ``timing.DurationTable`` from the durations of a demonstration file (``imfo demos``)."""
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
-    from imfo_runtime.timing import DurationTable
 
     return DurationTable.from_actions(load_demos(path).actions)
 
@@ -69,7 +70,6 @@ def timing_planner(table: Any | None = None) -> PlanFunction:
     A forced speed class (``request.speed``) restricts the remaining actions to that class; the
     planner still chooses the duration inside it.
     """
-    from imfo_runtime.timing import plan_next_action
 
     durations = table if table is not None else nominal_duration_table()
 

@@ -36,6 +36,7 @@ class JacoPlant:
     def __init__(self, *, rate_hz: float) -> None:
         import mujoco
 
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot import control, jaco
 
         self._mujoco = mujoco

@@ -78,6 +78,7 @@ class RobotNode:
 
     def check(self, command: Command) -> None:
         """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot.jaco import check_arm_configuration
 
         if isinstance(command, GoTo):

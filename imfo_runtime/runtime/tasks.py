@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.formulas import minimum_jerk_phase
 from imfo_runtime.runtime.messages import Decision, StartTask
 
 __all__ = [
@@ -111,7 +112,10 @@ class PostureReproducer:
         """The joint posture ending ``kind`` on ``target`` (cached)."""
         key = (kind, target)
         if key not in self._postures:
+            # late import: keeps mujoco, scipy off this module's import path
             from imfo_runtime.robot.kinematics import solve_ik
+
+            # late import: keeps mujoco, scipy off this module's import path
             from imfo_runtime.robot.scene import SCENE_OBJECTS, TRAY_SLOTS
 
             item = SCENE_OBJECTS[target]
@@ -125,14 +129,13 @@ class PostureReproducer:
         return self._postures[key]
 
     def __call__(self, kind: str, target: str, duration: float, q_start: np.ndarray) -> Reproduction:
-        from imfo_runtime.runtime.motion import minimum_jerk_profile
 
         goal = self.posture(kind, target, q_start)
         s = np.linspace(0.0, 1.0, self.frames)
-        phase = minimum_jerk_profile(s)[:, None]
+        phase = minimum_jerk_phase(s)[:, None]
         joints = q_start[None, :] + phase * (goal - q_start)[None, :]
         closure = {"reach": (0.15, 0.15), "grasp": (0.15, 1.0), "place": (1.0, 0.15)}[kind]
-        fingers = closure[0] + minimum_jerk_profile(s) * (closure[1] - closure[0])
+        fingers = closure[0] + minimum_jerk_phase(s) * (closure[1] - closure[0])
         return {
             "times": s * duration,
             "joints": joints,

@@ -16,8 +16,11 @@ from typing import Any
 import numpy as np
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import minimum_jerk_phase
+from imfo_runtime.runtime.execution_runner import ExecutionTaskRunner, StraightReproducer
 from imfo_runtime.runtime.planner_node import PlanFunction, demo_duration_table, timing_planner
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, Reproduction
+from imfo_runtime.timing.durations import DurationTable
 
 __all__ = ["EXECUTORS", "LatentModelReproducer", "planner_from_demos", "runner_from_model"]
 
@@ -44,16 +47,23 @@ class LatentModelReproducer:
     source = "imfo-latent"
 
     def __init__(self, model: Any, demos: Any) -> None:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.execution.reproducer import LatentReproducer
 
         self._reproducer = LatentReproducer(model, demos)
 
     def __call__(self, kind: str, target: str, duration: float, q_start: np.ndarray) -> Reproduction:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.execution.reproducer import as_reproduced_action
+
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.execution.retarget import blend_endpoints
+
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.execution.task import ActionStep
+
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
-        from imfo_runtime.runtime.motion import minimum_jerk_profile
 
         result = as_reproduced_action(self._reproducer(ActionStep(kind, target), duration),
                                       requested=duration)
@@ -63,7 +73,7 @@ class LatentModelReproducer:
                                  continuous=continuous)
         times = result.times - result.times[0]
         start, end = _FINGER_SCHEDULE[kind]
-        phase = minimum_jerk_profile(times / max(times[-1], 1e-9))
+        phase = minimum_jerk_phase(times / max(times[-1], 1e-9))
         return {
             "times": times,
             "joints": joints,
@@ -105,10 +115,12 @@ def runner_from_model(*, model_path: Path | None, demos_path: Path | None,
     chosen = executor if executor != "auto" else ("execution" if model_path else "builtin")
     model = demos = None
     if demos_path is not None:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.demos.io import load_demos
 
         demos = load_demos(demos_path)
     if model_path is not None:
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.model import load_model
 
         model = load_model(model_path)
@@ -118,14 +130,13 @@ def runner_from_model(*, model_path: Path | None, demos_path: Path | None,
         reproducer = LatentModelReproducer(model, demos) if model is not None else PostureReproducer()
         info.update(runner="PlannedTaskRunner", reproducer=reproducer.source)
         return PlannedTaskRunner(reproducer=reproducer), info
-    from imfo_runtime.runtime.execution_runner import ExecutionTaskRunner, StraightReproducer
 
     durations = None
     if demos is not None:
-        from imfo_runtime.timing import DurationTable
 
         durations = DurationTable.from_actions(demos.actions)
     if model is not None:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.execution.reproducer import LatentReproducer
 
         runner = ExecutionTaskRunner(reproducer=LatentReproducer(model, demos), durations=durations,

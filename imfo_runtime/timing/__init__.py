@@ -19,6 +19,7 @@ from imfo_runtime.timing.fuzzy import (
     gmir,
     intersect,
     interval,
+    trapezoid_gmir,
 )
 from imfo_runtime.timing.latency import (
     CUSTOMER_PERIOD,
@@ -48,6 +49,7 @@ __all__ = [
     "fuzzy_duration",
     "fuzzy_sum",
     "gmir",
+    "trapezoid_gmir",
     "init_queue",
     "intersect",
     "interval",

@@ -39,6 +39,7 @@ __all__ = [
     "cuts_gmir",
     "fuzzy_sum",
     "gmir",
+    "trapezoid_gmir",
     "intersect",
     "intersection_cuts",
     "interval",
@@ -148,7 +149,7 @@ class Trapezoid:
 
     def gmir(self) -> float:
         """Graded mean integration representation ``(p + 2m + 2n + q) / 6`` (any height)."""
-        return (self.p + 2.0 * self.m + 2.0 * self.n + self.q) / 6.0
+        return trapezoid_gmir(self.p, self.m, self.n, self.q)
 
     # -- L-R arithmetic ----------------------------------------------------------------------
     def shift(self, offset: float) -> Trapezoid:
@@ -361,6 +362,20 @@ def _chain_at(chain: tuple[tuple[float, float], ...], alpha: float) -> float:
     return chain[-1][1]
 
 
+def trapezoid_gmir(p: float, m: float, n: float, q: float) -> float:
+    """The GMIR of a trapezoid ``(p, m, n, q)``: ``(p + 2m + 2n + q) / 6``, for any height.
+
+    The one home of the closed form (paper Sec. 3.2); every trapezoid GMIR in the project calls it.
+
+    Args:
+        p, m, n, q: support start, core start, core end, support end (s).
+
+    Returns:
+        The representative time (s).
+    """
+    return (p + 2.0 * m + 2.0 * n + q) / 6.0
+
+
 def cuts_gmir(left: tuple[tuple[float, float], ...],
               right: tuple[tuple[float, float], ...]) -> float:
     """General GMIR of piecewise-linear cut boundaries given as ``(alpha, t)`` breakpoints.
@@ -369,7 +384,7 @@ def cuts_gmir(left: tuple[tuple[float, float], ...],
     piece. Two-point boundaries (a trapezoid) use the closed form ``(p + 2m + 2n + q) / 6``.
     """
     if len(left) == 2 and len(right) == 2:
-        return (left[0][1] + 2.0 * left[1][1] + 2.0 * right[1][1] + right[0][1]) / 6.0
+        return trapezoid_gmir(left[0][1], left[1][1], right[1][1], right[0][1])
     total = 0.0
     for chain in (left, right):
         for (a0, t0), (a1, t1) in zip(chain, chain[1:], strict=False):

@@ -42,7 +42,7 @@ from typing import Any
 
 from imfo_runtime.timing.durations import SPEED_ORDER
 from imfo_runtime.timing.errors import TimingError, format_number
-from imfo_runtime.timing.fuzzy import Trapezoid, cuts_gmir, intersection_cuts
+from imfo_runtime.timing.fuzzy import Trapezoid, cuts_gmir, intersection_cuts, trapezoid_gmir
 
 __all__ = ["PlannerDecision", "plan_next_action"]
 
@@ -150,7 +150,7 @@ def _load(later: Sequence[Mapping[str, _Tuple5]], speed: str) -> _Tuple5:
 
 
 def _gmir(a: _Tuple5) -> float:
-    return (a[0] + 2.0 * a[1] + 2.0 * a[2] + a[3]) / 6.0
+    return trapezoid_gmir(a[0], a[1], a[2], a[3])
 
 
 def _membership(a: _Tuple5, t: float) -> float:

@@ -35,9 +35,16 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.human_retarget import retarget_human_action
 from imfo_runtime.demos.schema import OBJECTS
+from imfo_runtime.demos.synth import solve_action_joints
+from imfo_runtime.demos.targets import action_endpoints, action_rotations
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import wrap_angle
 from imfo_runtime.learning.evaluation.method_types import MethodRequest, Trajectory
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER, CONTINUOUS_JOINTS, clip_to_limits
+from imfo_runtime.robot.kinematics import grip_path, solve_ik
 
 if TYPE_CHECKING:
     from movement_primitives.promp import ProMP
@@ -91,13 +98,11 @@ def _resample(values: Float[np.ndarray, "N D"], frames: int) -> Float[np.ndarray
 
 
 def _human_grip(request: MethodRequest) -> Float[np.ndarray, "T 3"]:
-    from imfo_runtime.robot.human import hand_to_grip
 
     return hand_to_grip(np.asarray(request.has, dtype=np.float64)[:, 6:9])
 
 
 def _trajectory(joints: Float[np.ndarray, "T 6"], duration: float) -> Trajectory:
-    from imfo_runtime.robot.jaco import clip_to_limits
 
     return Trajectory(np.linspace(0.0, float(duration), len(joints)), clip_to_limits(joints))
 
@@ -109,19 +114,16 @@ def _nearest(durations: Float[np.ndarray, " N"], duration: float) -> Float[np.nd
 
 def _same_turn(q: Float[np.ndarray, "6"], reference: Float[np.ndarray, "6"]) -> Float[np.ndarray, "6"]:
     """``q`` with each continuous joint on the turn nearest ``reference`` (inside the limits)."""
-    from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER, CONTINUOUS_JOINTS
 
     q = q.copy()
     for j in CONTINUOUS_JOINTS:
-        q[j] = reference[j] + (q[j] - reference[j] + np.pi) % (2.0 * np.pi) - np.pi
+        q[j] = reference[j] + wrap_angle(q[j] - reference[j])
         q[j] += 2.0 * np.pi * (int(q[j] < ARM_LOWER[j]) - int(q[j] > ARM_UPPER[j]))
     return q
 
 
 def _end_joints(pair: _Pair, request: MethodRequest, name: str) -> _Ends:
     """IK of the human's retargeted start and end points (module docstring)."""
-    from imfo_runtime.demos.targets import action_rotations
-    from imfo_runtime.robot.kinematics import solve_ik
 
     grip = _human_grip(request)
     nearest = pair.joints[int(np.argmin(_nearest(pair.durations, request.duration)))]
@@ -149,7 +151,6 @@ def replay_method(train_demos: DemoSet) -> Method:
     Returns:
         The method; its trajectory is the chosen demonstration's joints at ``T`` equal phases.
     """
-    from imfo_runtime.robot.kinematics import grip_path
 
     def method(request: MethodRequest) -> Trajectory:
         pair = _pair(train_demos, request, "replay")
@@ -175,8 +176,6 @@ def retarget_method(train_demos: DemoSet) -> Method:
         The method; at the human's own duration its joints are the generator's ground truth
         (for an ``unknown`` target: the importer's position-only retargeting, its robot rows).
     """
-    from imfo_runtime.demos.synth import solve_action_joints
-    from imfo_runtime.demos.targets import action_endpoints
 
     del train_demos
 
@@ -184,7 +183,6 @@ def retarget_method(train_demos: DemoSet) -> Method:
         has = np.asarray(request.has, dtype=np.float64)
         if request.target not in OBJECTS:
             # no object, no grasp orientation: the importer's own position-only retargeting
-            from imfo_runtime.demos.human_retarget import retarget_human_action
 
             found = retarget_human_action(has, kind=request.kind, target=request.target,
                                           grasp_id=request.grasp_id, label="retarget: field 'has'")

@@ -34,6 +34,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from imfo_runtime.learning.gplvm.model import build_gplvm
+from imfo_runtime.learning.gplvm.objectives import GPLVMParams
+
 if TYPE_CHECKING:
     from imfo_runtime.learning.model import IMFOModel
 
@@ -148,7 +151,6 @@ def _speed_shape(rows: list[dict], method: str) -> dict[str, Any]:
 def _rebuilt(gplvm: Any, latent: np.ndarray) -> Any:
     import jax.numpy as jnp
 
-    from imfo_runtime.learning.gplvm import GPLVMParams, build_gplvm
 
     params = GPLVMParams(jnp.asarray(latent), gplvm.kernel, gplvm.inducing)
     return build_gplvm(params, gplvm.data, data_mean=gplvm.data_mean, data_std=gplvm.data_std)

@@ -29,6 +29,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import wrap_angle
+from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.evaluation.heldout import HeldOutCase
 from imfo_runtime.learning.evaluation.methods import (
     DEFAULT_METHOD,
@@ -38,6 +41,10 @@ from imfo_runtime.learning.evaluation.methods import (
     run_method,
 )
 from imfo_runtime.learning.evaluation.parallel import map_in_threads
+from imfo_runtime.learning.gplvm import decode_latent
+from imfo_runtime.learning.reproduction.timing import peak_speed_ratio
+from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
+from imfo_runtime.robot.kinematics import grip_path
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import DemoSet
@@ -87,9 +94,6 @@ def score_trajectory(times: np.ndarray, joints: np.ndarray, *, truth_joints: np.
     Returns:
         ``{figure: value}`` for every name in :data:`FIGURES`.
     """
-    from imfo_runtime.learning.reproduction import peak_speed_ratio
-    from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
-    from imfo_runtime.robot.kinematics import grip_path
 
     times = np.asarray(times, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
@@ -99,7 +103,7 @@ def score_trajectory(times: np.ndarray, joints: np.ndarray, *, truth_joints: np.
     distance = np.linalg.norm(ours - truth, axis=1)
     delta = resampled - truth_joints
     continuous = list(CONTINUOUS_JOINTS)
-    delta[:, continuous] = (delta[:, continuous] + np.pi) % (2.0 * np.pi) - np.pi
+    delta[:, continuous] = wrap_angle(delta[:, continuous])
     end_mm = 1000.0 * float(distance[-1])
     return {
         "end_error_mm": end_mm,
@@ -160,9 +164,6 @@ def latent_rows(model: IMFOModel, cases: list[HeldOutCase],
     - ``rls_path_mm``: RMS grip-site distance between the robot GPLVM's decoding of G_T(HLS)
       (joints through forward kinematics) and the truth's grip path.
     """
-    from imfo_runtime.learning.association import apply_association
-    from imfo_runtime.learning.gplvm import decode_latent
-    from imfo_runtime.robot.kinematics import grip_path
 
     groups: dict[tuple, list[tuple[float, float, float]]] = {}
     for case in cases:
@@ -245,7 +246,6 @@ def check_training_demos(model: IMFOModel, train_demos: DemoSet, *, source: str)
     Raises:
         InputError: the robot rows differ from the robot GPLVM's training rows.
     """
-    from imfo_runtime.errors import InputError
 
     rows = np.asarray(model.rls_model.data) * np.asarray(model.rls_model.data_std) + np.asarray(
         model.rls_model.data_mean)

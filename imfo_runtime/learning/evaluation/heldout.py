@@ -27,7 +27,10 @@ from typing import NamedTuple
 import numpy as np
 
 from imfo_runtime.demos.schema import Action
+from imfo_runtime.demos.synth import synthesize_action
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.evaluation.table_one import novel_actions
+from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
 
 __all__ = [
     "DEFAULT_DIRECTIONS",
@@ -111,7 +114,6 @@ def _check_grid(name: str, values: tuple[float, ...], low: float, high: float, u
 
 def _peak_ratio(action: Action) -> float:
     # central differences, as the generator's own speed check (synth.check_joint_path)
-    from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
 
     speed = np.abs(np.gradient(action.joints, action.times, axis=0)).max(axis=0)
     return float((speed / ARM_SPEED_LIMIT).max())
@@ -141,8 +143,6 @@ def build_heldout_sets(
     Returns:
         :class:`HeldOutSets`, cases in the order set, action, displacement, direction, duration.
     """
-    from imfo_runtime.demos.synth import synthesize_action
-    from imfo_runtime.learning.evaluation.table_one import novel_actions
 
     for name in sets:
         if name not in SET_NAMES:

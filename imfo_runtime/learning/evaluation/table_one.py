@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
+from imfo_runtime.demos.schema import KINDS, OBJECTS
+from imfo_runtime.demos.synth import draw_duration, synthesize_action
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation.parallel import map_in_threads
 from imfo_runtime.learning.metrics import (
@@ -50,6 +52,8 @@ from imfo_runtime.learning.metrics import (
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.reproduction import reproduce
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.kinematics import grip_path
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import Action
@@ -81,8 +85,6 @@ def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None
     Returns:
         One dict per pair: ``{"kind", "target", "seed", "low": Action, "normal": ..., "high": ...}``.
     """
-    from imfo_runtime.demos.schema import KINDS, OBJECTS
-    from imfo_runtime.demos.synth import draw_duration, synthesize_action
 
     if pairs is None:
         pairs = tuple((kind, target) for kind in KINDS for target in OBJECTS)
@@ -255,8 +257,6 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "details": {...}}`` (metric values in %; the physical figures' keys name their units,
         see docs/metrics.md).
     """
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path
 
     if isinstance(M, bool) or not isinstance(M, int) or M < 2:
         raise InputError(f"M: value {M!r} is not an integer >= 2")

@@ -1,8 +1,8 @@
 """GPLVM public API: fit, project (data -> latent), decode (latent -> data), objective values.
 
-Importing this package (or any of its modules: the package runs first) switches JAX to float64
-(`jax_enable_x64`): the exact model's Cholesky of an N x N covariance with a small noise variance
-needs it, and it must hold before any array is made, whoever imports first.
+The GPLVMs need JAX in float64 (the exact model's Cholesky of an N x N covariance with a small
+noise variance): the entry points switch it on (`imfo_runtime.enable_float64()`, see
+`imfo_runtime.precision`) before any array is made; fitting and loading check it.
 
 It also switches on JAX's persistent compilation cache (`configure_compilation_cache`: the
 user's cache directory, `IMFO_JAX_CACHE=0` opts out).
@@ -20,22 +20,19 @@ marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions an
 """
 from __future__ import annotations
 
+import math
+import os
+from pathlib import Path
+
 import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Float
 
-jax.config.update("jax_enable_x64", True)
-
-import math  # noqa: E402
-import os  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-from jaxtyping import Float  # noqa: E402
-
-from imfo_runtime.errors import InputError  # noqa: E402
-from imfo_runtime.learning.gplvm.blas import blas_threads  # noqa: E402
-from imfo_runtime.learning.gplvm.evaluate import gplvm_nll, reconstruction_rmse  # noqa: E402
-from imfo_runtime.learning.gplvm.fit import (  # noqa: E402
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.gplvm.blas import blas_threads
+from imfo_runtime.learning.gplvm.evaluate import gplvm_nll, reconstruction_rmse
+from imfo_runtime.learning.gplvm.fit import (
     DEFAULT_OPTIMISER,
     DEFAULT_STEPS,
     DEFAULT_WARMUP_STEPS,
@@ -45,15 +42,15 @@ from imfo_runtime.learning.gplvm.fit import (  # noqa: E402
     pca_latent,
     planned_steps,
 )
-from imfo_runtime.learning.gplvm.kernel import KernelParams, noise_variance  # noqa: E402
-from imfo_runtime.learning.gplvm.model import (  # noqa: E402
+from imfo_runtime.learning.gplvm.kernel import KernelParams, noise_variance
+from imfo_runtime.learning.gplvm.model import (
     GPLVM,
     build_gplvm,
     gplvm_from_arrays,
     gplvm_to_arrays,
 )
-from imfo_runtime.learning.gplvm.objectives import GPLVMParams  # noqa: E402
-from imfo_runtime.learning.gplvm.project import (  # noqa: E402
+from imfo_runtime.learning.gplvm.objectives import GPLVMParams
+from imfo_runtime.learning.gplvm.project import (
     decode_standardised,
     predict_standardised,
     project_standardised,

@@ -58,6 +58,7 @@ from imfo_runtime.learning.gplvm.trainers import (
     make_trainer,
     run_chunks,
 )
+from imfo_runtime.precision import require_float64
 
 __all__ = [
     "GPLVMFit",
@@ -449,6 +450,7 @@ def fit_gplvm(
     Returns:
         GPLVMFit with the model and its loss history.
     """
+    require_float64("fit_gplvm")
     _validate_choices(
         latent_dim=latent_dim,
         trainer=trainer,

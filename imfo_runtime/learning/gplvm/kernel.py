@@ -1,9 +1,7 @@
 """ARD squared-exponential (RBF) kernel with Gaussian noise: the GPLVM's covariance (the paper's beta).
 
 Parameters are kept in log space so that every optimiser step stays in the valid (positive) region.
-Every GPLVM module imports this one, so float64 is switched on here as well as in the package
-(`imfo_runtime.learning.gplvm`, whose `__init__` runs before any of its modules): the Cholesky
-runs in float64 whichever module is imported first.
+The GPLVMs run in float64: the entry points switch JAX to it (`imfo_runtime.enable_float64()`).
 """
 
 from __future__ import annotations
@@ -11,11 +9,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp  # noqa: E402
-from jaxtyping import Array, Float  # noqa: E402
+import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 SQUARED_DISTANCE_CUTOFF = 138.0  # exp(-69) ~ 1e-30
 

@@ -38,6 +38,7 @@ from imfo_runtime.learning.gplvm.objectives import (
     logdet_alpha,
     sparse_factors,
 )
+from imfo_runtime.precision import require_float64
 
 __all__ = [
     "GPLVM",
@@ -190,6 +191,7 @@ def gplvm_to_arrays(model: GPLVM) -> dict[str, np.ndarray]:
 
 def gplvm_from_arrays(arrays: dict[str, np.ndarray]) -> GPLVM:
     """Inverse of `gplvm_to_arrays` (missing `inducing` / `decode_variance` mean an exact model)."""
+    require_float64("gplvm_from_arrays")
     kernel = KernelParams(*(jnp.asarray(arrays[f"kernel_{name}"]) for name in _KERNEL_FIELDS))
     values = {
         name: (jnp.asarray(arrays[name]) if name in arrays else None) for name in _ARRAY_FIELDS

@@ -12,15 +12,13 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.formulas import minimum_jerk_phase
+
 __all__ = ["toy_has_matrix", "TOY_DURATIONS"]
 
 TOY_DURATIONS = {"low": 16.0, "normal": 10.0, "high": 5.0}
 _UPPER_ARM = 0.30
 _FOREARM = 0.28
-
-
-def _minimum_jerk(phase: np.ndarray) -> np.ndarray:
-    return 10.0 * phase**3 - 15.0 * phase**4 + 6.0 * phase**5
 
 
 def _elbow(shoulder: np.ndarray, wrist: np.ndarray) -> np.ndarray:
@@ -62,7 +60,7 @@ def toy_has_matrix(
             goal = shoulder_base + np.array(
                 [0.35 + 0.1 * kind, 0.1 + 0.08 * rng.uniform(-1, 1), -0.15 + 0.05 * kind]
             )
-            progress = _minimum_jerk(phase)
+            progress = minimum_jerk_phase(phase)
             # slower motions arc higher: shape changes with speed, not only timing
             arc = (0.03 + 0.015 * (2 - speed_index)) * np.sin(np.pi * progress)
             wrist = start + progress[:, None] * (goal - start)

@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Literal, NamedTuple
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.errors import InputError
+from imfo_runtime.errors import InputError, TooFastError
 from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.inverse import inverse_map
@@ -267,9 +267,9 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         The :class:`Reproduction` (times span exactly the requested duration).
 
     Raises:
-        InputError: bad input, a path out of the JACO's reach ("warp"), or a duration too fast
-            for the JACO's joint speed or acceleration limits (the message names the fastest
-            feasible duration).
+        InputError: bad input, or a path out of the JACO's reach ("warp").
+        TooFastError: a duration too fast for the JACO's joint speed or acceleration limits
+            (its ``fastest_s`` is the fastest feasible duration the message names).
     """
     if shaping not in SHAPINGS:
         raise InputError(f"shaping: {shaping!r} is not one of {', '.join(SHAPINGS)}")
@@ -286,15 +286,17 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
             fastest = fastest_feasible_duration(model, has, start=float(target) *
                                                 _limit_factor(result), shaping=shaping)
             fastest_text = f"fastest feasible duration is {fastest:.1f} s"
+            fastest_s: float | None = float(f"{fastest:.1f}")  # the figure the message states
         except InputError as exc:  # slower, the re-shaped path left the JACO's reach
             fastest_text = f"no slower duration is feasible either ({exc})"
+            fastest_s = None
         if result.peak_speed_ratio > 1.0:
             ratio, joint = peak_speed_ratio(result.times, result.joints)
             what = f"would move at {ratio:.2f} x its speed limit"
         else:
             ratio, joint = peak_accel_ratio(result.times, result.joints)
             what = f"would accelerate at {ratio:.2f} x its acceleration limit"
-        raise InputError(
+        raise TooFastError(
             f"duration: {float(target):.2f} s is too fast for the JACO ({_JOINT_NAMES[joint]} "
-            f"{what}); {fastest_text}")
+            f"{what}); {fastest_text}", duration_s=float(target), fastest_s=fastest_s)
     return result

@@ -57,6 +57,8 @@ from imfo_runtime.learning.reproduction.speed_blend import (
     log_duration_weights,
     recognise,
 )
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.kinematics import forward_kinematics, grip_path, solve_ik, solve_ik_path
 
 if TYPE_CHECKING:
     from imfo_runtime.learning.model import IMFOModel
@@ -188,7 +190,6 @@ def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.nd
 def _bank_paths(model: IMFOModel, frames: int) -> tuple[np.ndarray, np.ndarray]:
     """The training actions' grip paths in chord coordinates (A, T, 3), cached per model and T,
     with the bank's joints (A, T, 6)."""
-    from imfo_runtime.robot.kinematics import grip_path
 
     cached = _PATHS.setdefault(model, {})
     if frames not in cached:
@@ -210,8 +211,6 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     Returns:
         The :class:`SpeedWarp`.
     """
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import forward_kinematics
 
     has = np.asarray(has, dtype=np.float64)
     frames = int(has.shape[0])
@@ -254,7 +253,6 @@ def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:
     Raises:
         InputError: a frame whose grip-site IK error is above :data:`WARP_IK_TOLERANCE`.
     """
-    from imfo_runtime.robot.kinematics import solve_ik, solve_ik_path
 
     if not warp.hold_orientation:
         # no grasp, so no hand orientation to keep: the importer's own position-only solution

@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.robot.jaco import ARM_SPEED_LIMIT
+from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT, ARM_SPEED_LIMIT
 
 __all__ = [
     "MAX_DURATION",
@@ -99,7 +99,6 @@ def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "
 def peak_accel_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
                      ) -> tuple[float, int]:
     """Largest |d2q/dt2| / ``ARM_ACCEL_LIMIT`` (second differences on the time grid) and its joint."""
-    from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
 
     times = np.asarray(times, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
