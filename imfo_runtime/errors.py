@@ -7,11 +7,23 @@ The CLI turns these into exit status 2; the runtime answers them on its error ke
 
 from __future__ import annotations
 
-__all__ = ["InputError", "TooFastError"]
+__all__ = ["FrameError", "InputError", "TooFastError"]
 
 
 class InputError(ValueError):
     """Bad input (file, argument, payload, widget value); the message is one line."""
+
+
+class FrameError(InputError):
+    """Bad input found at one frame of a recording or demonstration; the frame is a field.
+
+    Attributes:
+        frame: the frame index (0-based) the message names first.
+    """
+
+    def __init__(self, message: str, *, frame: int) -> None:
+        super().__init__(message)
+        self.frame = frame
 
 
 class TooFastError(InputError):

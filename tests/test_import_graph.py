@@ -296,6 +296,55 @@ def test_function_level_imports_say_why(graph: Graph) -> None:
     assert late == [], "function-level project imports without a reason:\n" + "\n".join(late)
 
 
+# "Who may import whom" (/work/shared/design/architecture.md): package -> the project packages it
+# must not import (imports inside functions and under TYPE_CHECKING count too). The root-level
+# modules (errors, formulas, precision, atomic, ...) are open to every package.
+FORBIDDEN_IMPORTS = {
+    "timing": {"demos", "robot", "learning", "execution", "runtime", "cli", "fleet"},
+    "demos": {"learning", "timing", "execution", "runtime", "cli", "fleet"},
+    "robot": {"learning", "timing", "execution", "runtime", "cli", "fleet"},
+    "learning": {"timing", "execution", "runtime", "cli", "fleet"},
+    "execution": {"runtime", "cli"},
+}
+# Root-level modules everyone may import: they import nothing of the project but each other.
+PURE_ROOT_MODULES = {"errors", "formulas", "precision", "atomic"}
+
+
+def _package_of(graph: Graph, module: str) -> str:
+    """The top-level package a module belongs to, or "root" for a module file at the top."""
+    parts = module.split(".")
+    at_top = len(parts) == 2 and graph.modules[module].name != "__init__.py"
+    return "root" if len(parts) == 1 or at_top else parts[1]
+
+
+def layering_violations(graph: Graph) -> list[str]:
+    """Edges that break :data:`FORBIDDEN_IMPORTS`, or a pure root module importing a package."""
+    found = set()
+    for edge in graph.edges:
+        source, target = _package_of(graph, edge.importer), _package_of(graph, edge.target)
+        pure = source == "root" and edge.importer.split(".")[-1] in PURE_ROOT_MODULES
+        target_pure = target == "root" and edge.target.split(".")[-1] in PURE_ROOT_MODULES
+        if target in FORBIDDEN_IMPORTS.get(source, ()) or (pure and not target_pure):
+            found.add(f"{edge.importer} -> {edge.target} (line {edge.line})")
+    return sorted(found)
+
+
+def test_layers_follow_the_architecture(graph: Graph) -> None:
+    """timing imports nothing of the project; demos/robot know no learning; execution no runtime."""
+    assert layering_violations(graph) == []
+
+
+def test_nothing_in_the_package_imports_workbench() -> None:
+    """``workbench/`` uses ``imfo_runtime``, never the other way round."""
+    offenders = []
+    for path in sorted((ROOT / PACKAGE).rglob("*.py")):
+        for node, _, _ in _walk_imports(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            if any(name.split(".")[0] == "workbench" for name in names) and not getattr(node, "level", 0):
+                offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert offenders == []
+
+
 def test_graph_sees_the_whole_package(graph: Graph) -> None:
     """The walk finds the package's modules and real edges (a broken walk would pass vacuously)."""
     assert f"{PACKAGE}.learning.gplvm.model" in graph.modules
@@ -379,6 +428,25 @@ def test_checker_wants_a_reason_for_late_imports(tmp_path: Path) -> None:
         "pkg/n.py:5: from pkg.m import X",
     ]
     assert found.cycles() == []
+
+
+def test_checker_finds_a_layering_break(tmp_path: Path) -> None:
+    """A timing module reaching into robot, inside a function, is a violation."""
+    _write(
+        tmp_path,
+        {
+            "imfo_runtime/__init__.py": "",
+            "imfo_runtime/robot/__init__.py": "",
+            "imfo_runtime/robot/jaco.py": "HOME = 0\n",
+            "imfo_runtime/timing/__init__.py": "",
+            "imfo_runtime/timing/planner.py": "def f():\n    from imfo_runtime.robot.jaco import HOME\n    return HOME\n",
+            "imfo_runtime/formulas.py": "from imfo_runtime.errors import X\n",
+            "imfo_runtime/errors.py": "X = 1\n",
+        },
+    )
+    assert layering_violations(build_graph(tmp_path, "imfo_runtime")) == [
+        "imfo_runtime.timing.planner -> imfo_runtime.robot.jaco (line 2)"
+    ]
 
 
 def test_fleet_allowance_is_only_for_fleet() -> None:

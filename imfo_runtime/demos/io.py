@@ -16,7 +16,6 @@ import csv
 import io
 import json
 import os
-import re
 import zipfile
 import zlib
 from collections.abc import Iterable, Mapping
@@ -36,7 +35,7 @@ from imfo_runtime.demos.schema import (
     check_schema_version,
     validate_action,
 )
-from imfo_runtime.errors import InputError
+from imfo_runtime.errors import FrameError, InputError
 from imfo_runtime.robot.human import hand_to_grip
 from imfo_runtime.robot.kinematics import grip_path
 
@@ -323,10 +322,8 @@ def _validated(path: Path, action: Action, lines: list[int],
         return checked
     except InputError as exc:
         message = str(exc)
-        found = re.search(r"at frame (\d+)", message)
-        if found and int(found.group(1)) < len(lines):
-            raise InputError(f"csv '{path}': line {lines[int(found.group(1))]}: {message}") \
-                from None
+        if isinstance(exc, FrameError) and exc.frame < len(lines):
+            raise InputError(f"csv '{path}': line {lines[exc.frame]}: {message}") from None
         raise InputError(f"csv '{path}': {message}") from None
 
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.errors import InputError
+from imfo_runtime.errors import FrameError, InputError
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
 __all__ = [
@@ -147,8 +147,11 @@ class Action:
         return Action(self.has, self.ras, self.kind, self.target, speed, self.action_id)
 
 
-def _fail(action_id: object, field_name: str, message: str) -> InputError:
-    return InputError(f"action {action_id}: field '{field_name}' {message}")
+def _fail(action_id: object, field_name: str, message: str, *, frame: int | None = None
+          ) -> InputError:
+    """The one-line error for a field of an action; a :class:`FrameError` when at a frame."""
+    text = f"action {action_id}: field '{field_name}' {message}"
+    return InputError(text) if frame is None else FrameError(text, frame=frame)
 
 
 def _check_matrix(action_id: int, name: str, values: np.ndarray, columns: tuple[str, ...]) -> None:
@@ -161,18 +164,19 @@ def _check_matrix(action_id: int, name: str, values: np.ndarray, columns: tuple[
     if np.any(bad):
         frame, col = (int(i) for i in np.argwhere(bad)[0])
         raise _fail(action_id, name, f"column {col} ({columns[col]}): value {values[frame, col]} "
-                    f"at frame {frame} is not finite")
+                    f"at frame {frame} is not finite", frame=frame)
 
 
 def _check_time(action_id: int, name: str, times: np.ndarray, col: int) -> None:
     if abs(times[0]) > _TIME_TOLERANCE:
         raise _fail(action_id, name, f"column {col} (t): value {times[0]:.6g} at frame 0 is not 0 "
-                    "(timestamps start at 0)")
+                    "(timestamps start at 0)", frame=0)
     steps = np.diff(times)
     if np.any(steps <= 0.0):
         frame = int(np.argmax(steps <= 0.0)) + 1
         raise _fail(action_id, name, f"column {col} (t): value {times[frame]:.6g} at frame {frame} "
-                    f"is not > {times[frame - 1]:.6g} at frame {frame - 1} (strictly increasing)")
+                    f"is not > {times[frame - 1]:.6g} at frame {frame - 1} (strictly increasing)",
+                    frame=frame)
 
 
 def _check_grasp(action_id: int, name: str, grasp: np.ndarray, col: int, target: str) -> None:
@@ -185,7 +189,7 @@ def _check_grasp(action_id: int, name: str, grasp: np.ndarray, col: int, target:
         what = (f"not {NO_GRASP} (target {UNKNOWN_TARGET!r} has no grasp)" if unknown
                 else "not a grasp id in {0, 1, 2}")
         raise _fail(action_id, name, f"column {col} (grasp): value {grasp[frame]:.6g} at frame "
-                    f"{frame} is {what}")
+                    f"{frame} is {what}", frame=frame)
 
 
 def _check_label(action_id: int, name: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -233,7 +237,7 @@ def validate_action(
         frame = int(np.argmax(gap))
         raise _fail(aid, "ras", f"column {RAS_TIME} (t): value {action.ras[frame, RAS_TIME]:.6g} "
                     f"at frame {frame} differs from the HAS timestamp "
-                    f"{action.has[frame, HAS_TIME]:.6g}")
+                    f"{action.has[frame, HAS_TIME]:.6g}", frame=frame)
     _check_grasp(aid, "has", action.has[:, HAS_GRASP], HAS_GRASP, action.target)
     _check_grasp(aid, "ras", action.ras[:, RAS_GRASP], RAS_GRASP, action.target)
     mismatch = action.has[:, HAS_GRASP] != action.ras[:, RAS_GRASP]
@@ -241,7 +245,7 @@ def validate_action(
         frame = int(np.argmax(mismatch))
         raise _fail(aid, "ras", f"column {RAS_GRASP} (grasp): value "
                     f"{action.ras[frame, RAS_GRASP]:.6g} at frame {frame} differs from the HAS "
-                    f"grasp id {action.has[frame, HAS_GRASP]:.6g}")
+                    f"grasp id {action.has[frame, HAS_GRASP]:.6g}", frame=frame)
     _check_joint_limits(action, lower, upper)
     return action
 
@@ -257,7 +261,7 @@ def _check_joint_limits(action: Action, lower: np.ndarray | None, upper: np.ndar
         frame, col = (int(i) for i in np.argwhere(bad)[0])
         raise _fail(action.action_id, "ras", f"column {col} ({RAS_COLUMNS[col]}): value "
                     f"{joints[frame, col]:.6g} rad at frame {frame} is outside the JACO limits "
-                    f"[{lower[col]:.6g}, {upper[col]:.6g}]")
+                    f"[{lower[col]:.6g}, {upper[col]:.6g}]", frame=frame)
 
 
 def check_schema_version(version: object, *, source: str = "meta") -> int:

@@ -40,6 +40,7 @@ __all__ = [
     "fuzzy_sum",
     "gmir",
     "trapezoid_gmir",
+    "trapezoid_membership",
     "intersect",
     "intersection_cuts",
     "interval",
@@ -123,14 +124,7 @@ class Trapezoid:
 
     def membership(self, t: float) -> float:
         """The membership ``mu(t)``; a vertical edge (``p == m``) belongs to the top."""
-        p, m, n, q, h = self.p, self.m, self.n, self.q, self.height
-        if t < p or t > q:
-            return 0.0
-        if t < m:
-            return h * (t - p) / (m - p)
-        if t <= n:
-            return h
-        return h * (q - t) / (q - n)
+        return trapezoid_membership(self.p, self.m, self.n, self.q, self.height, t)
 
     def alpha_cut(self, alpha: float) -> tuple[float, float] | None:
         """The closed interval where ``mu >= alpha`` (the support for ``alpha == 0``).
@@ -360,6 +354,29 @@ def _chain_at(chain: tuple[tuple[float, float], ...], alpha: float) -> float:
         if alpha <= a1:
             return t0 + (t1 - t0) * (alpha - a0) / (a1 - a0)
     return chain[-1][1]
+
+
+def trapezoid_membership(p: float, m: float, n: float, q: float, h: float, t: float) -> float:
+    """The membership ``mu(t)`` of the trapezoid ``(p, m, n, q)`` of height ``h``.
+
+    A vertical edge (``p == m`` or ``n == q``) belongs to the top. The one home of the formula:
+    :meth:`Trapezoid.membership` and the planner's tuple arithmetic both call it.
+
+    Args:
+        p, m, n, q: support start, core start, core end, support end (s).
+        h: the height (the membership on the core).
+        t: the time (s).
+
+    Returns:
+        mu(t) in [0, h].
+    """
+    if t < p or t > q:
+        return 0.0
+    if t < m:
+        return h * (t - p) / (m - p)
+    if t <= n:
+        return h
+    return h * (q - t) / (q - n)
 
 
 def trapezoid_gmir(p: float, m: float, n: float, q: float) -> float:

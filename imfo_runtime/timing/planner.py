@@ -42,7 +42,13 @@ from typing import Any
 
 from imfo_runtime.timing.durations import SPEED_ORDER
 from imfo_runtime.timing.errors import TimingError, format_number
-from imfo_runtime.timing.fuzzy import Trapezoid, cuts_gmir, intersection_cuts, trapezoid_gmir
+from imfo_runtime.timing.fuzzy import (
+    Trapezoid,
+    cuts_gmir,
+    intersection_cuts,
+    trapezoid_gmir,
+    trapezoid_membership,
+)
 
 __all__ = ["PlannerDecision", "plan_next_action"]
 
@@ -154,14 +160,7 @@ def _gmir(a: _Tuple5) -> float:
 
 
 def _membership(a: _Tuple5, t: float) -> float:
-    p, m, n, q, h = a
-    if t < p or t > q:
-        return 0.0
-    if t < m:
-        return h * (t - p) / (m - p)
-    if t <= n:
-        return h
-    return h * (q - t) / (q - n)
+    return trapezoid_membership(*a, t)
 
 
 # -- input checks ------------------------------------------------------------------------------
