@@ -23,7 +23,10 @@ def minimum_jerk_phase(tau: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
     """Minimum-jerk progress ``10 tau^3 - 15 tau^4 + 6 tau^5`` (Flash & Hogan 1985).
 
     Zero velocity and acceleration at both ends; ``tau`` is clipped to [0, 1] first, so the
-    phase holds at 0 before the movement and at 1 after it.
+    phase holds at 0 before the movement and at 1 after it. Evaluated as
+    ``tau^3 (10 - 15 tau + 6 tau tau)``, the order the executor's retargeting always used: the
+    tray scenario (a contact simulation, where a last-bit change moves later decisions) then
+    gives the same output as before the copies were merged.
 
     Args:
         tau: (T,) normalised time (elapsed / duration).
@@ -32,7 +35,7 @@ def minimum_jerk_phase(tau: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
         (T,) progress in [0, 1].
     """
     tau = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
-    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
 
 
 def wrap_angle(angle: _Angle) -> _Angle:

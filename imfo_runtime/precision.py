@@ -11,23 +11,33 @@ running silently in float32.
 
 from __future__ import annotations
 
+import os
+import sys
+
 __all__ = ["enable_float64", "float64_enabled", "require_float64"]
 
 
 def enable_float64() -> None:
-    """Switch JAX to float64 (``jax_enable_x64``) for this process; idempotent."""
-    # jax is imported here, not at module level: importing imfo_runtime must not load JAX
-    import jax
+    """Switch JAX to float64 (``jax_enable_x64``) for this process; idempotent.
 
-    jax.config.update("jax_enable_x64", True)
+    Loads nothing: when JAX is not imported yet, the switch is JAX's own ``JAX_ENABLE_X64``
+    environment variable, which JAX reads when it is first imported (so an entry point that
+    never needs JAX, e.g. a runtime without a model, does not pay ~1-10 s to import it, and
+    the processes it starts inherit the switch); once JAX is imported, its config is updated.
+    """
+    jax = sys.modules.get("jax")
+    if jax is None:
+        os.environ["JAX_ENABLE_X64"] = "1"
+    else:
+        jax.config.update("jax_enable_x64", True)
 
 
 def float64_enabled() -> bool:
-    """Whether JAX computes in float64 in this process (without loading JAX if nothing has)."""
-    import sys
-
+    """Whether JAX computes (or, once imported, will compute) in float64 in this process."""
     jax = sys.modules.get("jax")
-    return bool(jax is not None and jax.config.jax_enable_x64)
+    if jax is None:
+        return os.environ.get("JAX_ENABLE_X64", "").strip().lower() in ("1", "true", "yes", "on")
+    return bool(jax.config.jax_enable_x64)
 
 
 def require_float64(where: str) -> None:

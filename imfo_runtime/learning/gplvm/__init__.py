@@ -15,8 +15,9 @@ Paper Sec. 3.1.2 and Algorithm 1. Modules: `kernel` (ARD RBF), `objectives` (exa
 marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions and constants),
 `lbfgs` (compact L-BFGS), `trainers` (exact / sparse / Algorithm 1), `fit`
 (stages and the loop), `model` (the pytree and its cached decode factors), `project`
-(projection and decoding), `evaluate` (objective values), `blas` (BLAS threads), `toydata`
-(stand-in data for tests and benchmarks).
+(projection and decoding; it dispatches to `inference`, the cached paths), `predictive` (the
+numerics both paths share), `padding` (bucketed batch sizes), `evaluate` (objective values),
+`blas` (BLAS threads), `toydata` (stand-in data for tests and benchmarks).
 """
 from __future__ import annotations
 
