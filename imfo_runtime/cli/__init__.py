@@ -13,23 +13,18 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from imfo_runtime.cli.parsing import OneLineParser
+from imfo_runtime.precision import enable_float64
+
 __all__ = ["build_parser", "main"]
 
 # Group modules, in the order their subcommands appear in `imfo --help`.
 _GROUPS = ("demos", "plan", "learning", "reproduce", "scenario", "runtime", "router", "fleet", "pipeline")
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse with its error on one line (``imfo train: error: ...``), exit status 2; the
-    subcommands' parsers inherit it (``add_subparsers`` uses the parent's class)."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Build the full ``imfo`` argument parser."""
-    parser = _OneLineParser(
+    parser = OneLineParser(
         prog="imfo",
         description="IMFO Workbench: speed-adaptive learning from demonstration for the JACO.",
     )
@@ -41,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``imfo`` command line; return (and exit with) its status."""
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

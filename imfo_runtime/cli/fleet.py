@@ -21,6 +21,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from imfo_runtime.cli.parsing import OneLineParser
 from imfo_runtime.errors import InputError
 
 __all__ = ["main", "register"]
@@ -87,6 +88,8 @@ def run(args: argparse.Namespace) -> dict:
     finish in time."""
     # here, not at the top: keeps zenoh (the fleet's processes) off `imfo`'s start-up path
     from imfo_runtime.fleet.nodes.launch import launch_tray, robot_names
+
+    # late import: keeps zenoh off `imfo`'s start-up path (as above)
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     robots = robot_names(args.robots)
@@ -136,9 +139,7 @@ def _run_fleet(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m imfo_runtime.cli.fleet``: the ``imfo fleet`` subcommand on its own."""
-    from imfo_runtime.cli import _OneLineParser
-
-    parser = _OneLineParser(prog="imfo")
+    parser = OneLineParser(prog="imfo")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["fleet", *(sys.argv[1:] if argv is None else argv)])
     try:

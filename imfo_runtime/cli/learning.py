@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.figures_latent import plot_latent_spaces
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 _SET_NAMES = ("same", "displaced", "durations", "combined")
@@ -116,7 +117,10 @@ def _train(args: argparse.Namespace) -> int:
         raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
     from tqdm import tqdm
 
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
 
     demos = load_demos(args.demos)
@@ -162,10 +166,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import evaluate_model, load_model
 
     if args.workers is not None and args.workers < 1:
+
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.teachers import check_teacher
 
     if args.teacher is not None:  # refused before the model is read
@@ -184,6 +191,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     report: dict = {}
     held_out = None
     if args.demos is not None:
+        # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.demos.io import load_demos
 
         held_out = load_demos(args.demos)
@@ -197,8 +205,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     elif args.sets:
         report.update(_generalisation(model, args))
     if args.figures is not None:
-        from imfo_runtime.figures_latent import plot_latent_spaces
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.evaluation import novel_actions
+
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.reproduction import reproduce
 
         entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
@@ -229,7 +239,10 @@ def _folds(args: argparse.Namespace) -> int:
     if args.check:
         raise InputError("--check: the protocol's checks need the generator's held-out sets "
                          "(run without --folds)")
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import evaluate_folds, format_folds
 
     demos = load_demos(args.demos)
@@ -256,7 +269,6 @@ def _folds(args: argparse.Namespace) -> int:
 def _check_not_training(held_out, train_demos, *, source: str) -> None:
     import numpy as np
 
-    from imfo_runtime.errors import InputError
 
     for action in held_out:
         for trained in train_demos:
@@ -267,8 +279,13 @@ def _check_not_training(held_out, train_demos, *, source: str) -> None:
 
 
 def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import check_training_demos, evaluate_generalisation
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation.heldout import cases_from_demos
 
     train_demos = load_demos(args.train_demos)
@@ -287,7 +304,10 @@ def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
 
 
 def _generalisation(model, args: argparse.Namespace) -> dict:
+    # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos.io import load_demos
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import (
         build_heldout_sets,
         check_training_demos,
@@ -330,7 +350,10 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
 
 
 def _print_report(report: dict) -> None:
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import format_table
+
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import (
         format_generalisation,
         format_speed_recognition,

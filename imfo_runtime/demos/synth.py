@@ -30,7 +30,15 @@ from jaxtyping import Float
 
 from imfo_runtime.demos.labels import label_speed
 from imfo_runtime.demos.motion import draw_variation, shaped_hand_path
-from imfo_runtime.demos.schema import KINDS, OBJECTS, SCHEMA_VERSION, SPEEDS, Action, DemoSet
+from imfo_runtime.demos.schema import (
+    KINDS,
+    OBJECTS,
+    SCHEMA_VERSION,
+    SPEEDS,
+    Action,
+    DemoSet,
+    validate_action,
+)
 from imfo_runtime.demos.targets import (
     GRASP_OF_OBJECT,
     GRIP_STANDOFF,
@@ -51,6 +59,14 @@ from imfo_runtime.robot.human import (
     arm_joint_centres,
     minimum_jerk_phase,
 )
+from imfo_runtime.robot.jaco import (
+    ARM_ACCEL_LIMIT,
+    ARM_JOINT_NAMES,
+    ARM_SPEED_LIMIT,
+    check_arm_configuration,
+    peak_accel_ratio,
+)
+from imfo_runtime.robot.kinematics import solve_ik_path
 
 __all__ = [
     "DURATION_BANDS",
@@ -96,26 +112,6 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
                          f"{', '.join(allowed)}")
 
 
-def peak_accel_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
-                     ) -> tuple[float, int]:
-    """Largest |d2q/dt2| / ``ARM_ACCEL_LIMIT`` (second differences on the time grid) and its joint.
-
-    The same rule as the reproduction's check (``learning.reproduction.timing``), here so that
-    the generator (which may not import ``learning``) checks its teachers against it.
-    """
-    from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
-
-    times = np.asarray(times, dtype=np.float64)
-    joints = np.asarray(joints, dtype=np.float64)
-    if len(times) < 3:
-        return 0.0, 0
-    speeds = np.diff(joints, axis=0) / np.diff(times)[:, None]
-    middle = 0.5 * (times[2:] - times[:-2])
-    ratios = (np.abs(np.diff(speeds, axis=0)) / middle[:, None]).max(axis=0) / ARM_ACCEL_LIMIT
-    joint = int(np.argmax(ratios))
-    return float(ratios[joint]), joint
-
-
 def check_joint_path(
     q: Float[np.ndarray, "T 6"], times: Float[np.ndarray, " T"], *, label: str = "joint path",
     limit_speed: bool = True, limit_accel: bool = False,
@@ -129,7 +125,6 @@ def check_joint_path(
     Raises:
         InputError: naming the joint, frame and value that break a limit.
     """
-    from imfo_runtime.robot.jaco import ARM_JOINT_NAMES, ARM_SPEED_LIMIT, check_arm_configuration
 
     check_arm_configuration(q, field=label)
     step = np.abs(np.diff(q, axis=0))
@@ -146,8 +141,6 @@ def check_joint_path(
                          f"above the JACO limit {ARM_SPEED_LIMIT[joint]:.3f} rad/s (duration "
                          f"{times[-1]:.2f} s is too short)")
     if limit_accel:
-        from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT
-
         ratio, joint = peak_accel_ratio(times, q)
         if ratio > 1.0:
             raise InputError(f"{label}: {ARM_JOINT_NAMES[joint]} acceleration "
@@ -192,7 +185,6 @@ def solve_action_joints(
         InputError: a frame's IK error above :data:`IK_TOLERANCE` (out of reach), a joint limit
             or a jump.
     """
-    from imfo_runtime.robot.kinematics import solve_ik_path
 
     grip = np.asarray(grip, dtype=np.float64)
     times = np.asarray(times, dtype=np.float64)
@@ -272,7 +264,6 @@ def synthesize_action(
         InputError: bad arguments, a target the JACO cannot reach (IK error above
             :data:`IK_TOLERANCE`), or a path that breaks the JACO's limits.
     """
-    from imfo_runtime.demos.schema import validate_action
 
     _check_choice("kind", kind, KINDS)
     _check_choice("target", target, OBJECTS)

@@ -57,7 +57,10 @@ from typing import NamedTuple
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.motion import motion_style
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import minimum_jerk_phase
+from imfo_runtime.robot.human import hand_to_grip
 
 __all__ = [
     "APPROACH_SIZE",
@@ -148,9 +151,8 @@ def grasp_rotations(kind: str, target: str, grasp_id: int,
                     times: Float[np.ndarray, " T"]) -> Float[np.ndarray, "T 3 3"]:
     """``R_0(t)``: the grasp's hand orientation, turned during a place by the primary
     submovement's minimum-jerk progress (the generator's rule; :mod:`~.motion`)."""
-    from imfo_runtime.demos.motion import motion_style
+    # late import: keeps mujoco (the IK behind the targets) off this module's import path
     from imfo_runtime.demos.targets import action_rotations
-    from imfo_runtime.robot.human import minimum_jerk_phase
 
     times = np.asarray(times, dtype=np.float64)
     duration = float(times[-1] - times[0])
@@ -236,8 +238,6 @@ def teacher_path(
     if teacher == "trailing":
         return TeacherPath(grip - TRAIL_LAG * velocity, None)
     if teacher == "grip_offset":
-        from imfo_runtime.robot.human import minimum_jerk_phase
-
         fade = minimum_jerk_phase(tau)
         offset = np.einsum("tij,j->ti", rotations, GRIP_OFFSET[target])
         return TeacherPath(grip + fade[:, None] * offset, None)
@@ -253,7 +253,7 @@ def measured_departure(action) -> Float[np.ndarray, "T 3"]:
 
     Works on any paired action (generated, imported or recorded): what a teacher did, measured.
     """
-    from imfo_runtime.robot.human import hand_to_grip
+    # late import: keeps mujoco off this module's import path
     from imfo_runtime.robot.kinematics import grip_path
 
     return grip_path(action.joints) - hand_to_grip(np.asarray(action.has)[:, 6:9])

@@ -40,8 +40,11 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS, add_scene
 
 __all__ = [
+    "peak_accel_ratio",
+    "peak_speed_ratio",
     "ARM_ACCEL_LIMIT",
     "ARM_ARMATURE",
     "ARM_JOINT_NAMES",
@@ -269,7 +272,6 @@ def build_jaco_spec(*, scene: bool = True) -> mujoco.MjSpec:
     arm.option.timestep = 0.002
     _add_actuators(arm)
     if scene:
-        from imfo_runtime.robot.scene import add_scene
 
         add_scene(arm)
     arm.add_key(name="home", qpos=_home_qpos(arm.compile()).tolist())
@@ -346,7 +348,6 @@ def object_addresses(model: mujoco.MjModel
     Returns:
         ``(bodies, qpos, qvel)``, name -> index; objects missing from ``model`` are left out.
     """
-    from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS
 
     bodies: dict[str, int] = {}
     qpos: dict[str, int] = {}
@@ -400,3 +401,28 @@ def check_arm_configuration(q: Float[np.ndarray, "... 6"], *, field: str = "q") 
             f"is outside [{ARM_LOWER[joint]:.6g}, {ARM_UPPER[joint]:.6g}] rad"
         )
     return values
+
+
+def peak_speed_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
+                     ) -> tuple[float, int]:
+    """Largest |dq/dt| / limit over frames and joints (finite differences), and its joint."""
+    speeds = np.abs(np.diff(joints, axis=0)) / np.diff(times)[:, None]
+    ratios = speeds.max(axis=0) / ARM_SPEED_LIMIT
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint
+
+
+def peak_accel_ratio(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]
+                     ) -> tuple[float, int]:
+    """Largest |d2q/dt2| / ``ARM_ACCEL_LIMIT`` (second differences on the time grid) and its joint."""
+
+    times = np.asarray(times, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.float64)
+    if len(times) < 3:
+        return 0.0, 0
+    speeds = np.diff(joints, axis=0) / np.diff(times)[:, None]
+    middle = 0.5 * (times[2:] - times[:-2])
+    accels = np.abs(np.diff(speeds, axis=0)) / middle[:, None]
+    ratios = accels.max(axis=0) / ARM_ACCEL_LIMIT
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint

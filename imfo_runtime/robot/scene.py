@@ -37,6 +37,7 @@ __all__ = [
     "HANDLE_OFFSET",
     "TABLE_TOP_Z",
     "TRAY_SLOTS",
+    "yaw_quat",
     "ObjectPose",
     "SceneObject",
     "add_box",

@@ -39,6 +39,8 @@ __all__ = [
     "cuts_gmir",
     "fuzzy_sum",
     "gmir",
+    "trapezoid_gmir",
+    "trapezoid_membership",
     "intersect",
     "intersection_cuts",
     "interval",
@@ -122,14 +124,7 @@ class Trapezoid:
 
     def membership(self, t: float) -> float:
         """The membership ``mu(t)``; a vertical edge (``p == m``) belongs to the top."""
-        p, m, n, q, h = self.p, self.m, self.n, self.q, self.height
-        if t < p or t > q:
-            return 0.0
-        if t < m:
-            return h * (t - p) / (m - p)
-        if t <= n:
-            return h
-        return h * (q - t) / (q - n)
+        return trapezoid_membership(self.p, self.m, self.n, self.q, self.height, t)
 
     def alpha_cut(self, alpha: float) -> tuple[float, float] | None:
         """The closed interval where ``mu >= alpha`` (the support for ``alpha == 0``).
@@ -148,7 +143,7 @@ class Trapezoid:
 
     def gmir(self) -> float:
         """Graded mean integration representation ``(p + 2m + 2n + q) / 6`` (any height)."""
-        return (self.p + 2.0 * self.m + 2.0 * self.n + self.q) / 6.0
+        return trapezoid_gmir(self.p, self.m, self.n, self.q)
 
     # -- L-R arithmetic ----------------------------------------------------------------------
     def shift(self, offset: float) -> Trapezoid:
@@ -361,6 +356,43 @@ def _chain_at(chain: tuple[tuple[float, float], ...], alpha: float) -> float:
     return chain[-1][1]
 
 
+def trapezoid_membership(p: float, m: float, n: float, q: float, h: float, t: float) -> float:
+    """The membership ``mu(t)`` of the trapezoid ``(p, m, n, q)`` of height ``h``.
+
+    A vertical edge (``p == m`` or ``n == q``) belongs to the top. The one home of the formula:
+    :meth:`Trapezoid.membership` and the planner's tuple arithmetic both call it.
+
+    Args:
+        p, m, n, q: support start, core start, core end, support end (s).
+        h: the height (the membership on the core).
+        t: the time (s).
+
+    Returns:
+        mu(t) in [0, h].
+    """
+    if t < p or t > q:
+        return 0.0
+    if t < m:
+        return h * (t - p) / (m - p)
+    if t <= n:
+        return h
+    return h * (q - t) / (q - n)
+
+
+def trapezoid_gmir(p: float, m: float, n: float, q: float) -> float:
+    """The GMIR of a trapezoid ``(p, m, n, q)``: ``(p + 2m + 2n + q) / 6``, for any height.
+
+    The one home of the closed form (paper Sec. 3.2); every trapezoid GMIR in the project calls it.
+
+    Args:
+        p, m, n, q: support start, core start, core end, support end (s).
+
+    Returns:
+        The representative time (s).
+    """
+    return (p + 2.0 * m + 2.0 * n + q) / 6.0
+
+
 def cuts_gmir(left: tuple[tuple[float, float], ...],
               right: tuple[tuple[float, float], ...]) -> float:
     """General GMIR of piecewise-linear cut boundaries given as ``(alpha, t)`` breakpoints.
@@ -369,7 +401,7 @@ def cuts_gmir(left: tuple[tuple[float, float], ...],
     piece. Two-point boundaries (a trapezoid) use the closed form ``(p + 2m + 2n + q) / 6``.
     """
     if len(left) == 2 and len(right) == 2:
-        return (left[0][1] + 2.0 * left[1][1] + 2.0 * right[1][1] + right[0][1]) / 6.0
+        return trapezoid_gmir(left[0][1], left[1][1], right[1][1], right[0][1])
     total = 0.0
     for chain in (left, right):
         for (a0, t0), (a1, t1) in zip(chain, chain[1:], strict=False):

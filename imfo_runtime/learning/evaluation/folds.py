@@ -62,6 +62,7 @@ from imfo_runtime.learning.evaluation.methods import (
     run_method,
 )
 from imfo_runtime.learning.evaluation.parallel import map_in_threads
+from imfo_runtime.learning.model import train_imfo
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import Action, DemoSet
@@ -236,7 +237,6 @@ def split_folds(demos: DemoSet, *, folds: int, seed: int) -> FoldPlan:
 
 
 def _check_train_config(train: Mapping[str, Any] | None) -> dict[str, Any]:
-    from imfo_runtime.learning.model import train_imfo
 
     config = dict(train or {})
     allowed = set(inspect.signature(train_imfo).parameters) - {"demos", "seed"}
@@ -303,7 +303,6 @@ def evaluate_folds(demos: DemoSet, *, folds: int, seed: int = 0,
         InputError: a file without recorded robot rows, a bad fold count, method name or
             training setting.
     """
-    from imfo_runtime.learning.model import train_imfo
 
     check_fold_demos(demos, source=source)
     overrides = dict(method_overrides or {})

@@ -31,7 +31,10 @@ from jaxtyping import Float
 from imfo_runtime.demos.schema import KINDS
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation.baselines import retarget_method
-from imfo_runtime.learning.evaluation.methods import MethodRequest, Trajectory
+from imfo_runtime.learning.evaluation.method_types import MethodRequest, Trajectory
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER, CONTINUOUS_JOINTS, clip_to_limits
+from imfo_runtime.robot.kinematics import grip_path
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import DemoSet
@@ -63,8 +66,6 @@ Method = Callable[[MethodRequest], Trajectory]
 def pair_departure_of(has: Float[np.ndarray, "T 11"], joints: Float[np.ndarray, "T 6"]
                       ) -> Float[np.ndarray, "T 3"]:
     """The robot's grip path less the human's retargeted grip path, frame by frame (m)."""
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path
 
     return grip_path(np.asarray(joints, dtype=np.float64)) - hand_to_grip(
         np.asarray(has, dtype=np.float64)[:, 6:9])
@@ -93,7 +94,6 @@ def _design(phases: np.ndarray, end_offset: np.ndarray) -> np.ndarray:
 
 def residual_linear_method(train_demos: DemoSet) -> Method:
     """``residual_linear`` (module docstring), fitted on ``train_demos``."""
-    from imfo_runtime.robot.human import hand_to_grip
 
     phases = np.linspace(0.0, 1.0, _PHASES)
     fits: dict[str, _KindFit] = {}
@@ -154,7 +154,6 @@ def _one_turn(joints: np.ndarray) -> np.ndarray:
     """Continuous joints put on one turn, cut in the widest gap between the angles shown:
     demonstrations on different turns of the same angle would otherwise be averaged into a
     third angle, and a cut through the angles shown would tear them apart."""
-    from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
 
     joints = np.array(joints, dtype=np.float64)
     for j in CONTINUOUS_JOINTS:
@@ -168,7 +167,6 @@ def _one_turn(joints: np.ndarray) -> np.ndarray:
 
 def _into_limits(joints: np.ndarray) -> np.ndarray:
     """Continuous joints moved by whole turns into the JACO's range, then clipped to it."""
-    from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER, CONTINUOUS_JOINTS, clip_to_limits
 
     joints = np.array(joints, dtype=np.float64)
     for j in CONTINUOUS_JOINTS:

@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
+from imfo_runtime.demos.schema import KINDS, OBJECTS
+from imfo_runtime.demos.synth import draw_duration, synthesize_action
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation.parallel import map_in_threads
 from imfo_runtime.learning.metrics import (
@@ -50,6 +52,8 @@ from imfo_runtime.learning.metrics import (
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.reproduction import reproduce
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.kinematics import grip_path
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import Action
@@ -83,8 +87,6 @@ def novel_actions(*, seed: int, pairs: tuple[tuple[str, str], ...] | None = None
     Returns:
         One dict per pair: ``{"kind", "target", "seed", "low": Action, "normal": ..., "high": ...}``.
     """
-    from imfo_runtime.demos.schema import KINDS, OBJECTS
-    from imfo_runtime.demos.synth import draw_duration, synthesize_action
 
     if pairs is None:
         pairs = tuple((kind, target) for kind in KINDS for target in OBJECTS)
@@ -118,7 +120,8 @@ def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
     return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s))) for row in labels])
 
 
-def _majority(labels: np.ndarray) -> str:
+def majority(labels: np.ndarray) -> str:
+    """The speed label most frequent in ``labels`` (ties: the first of slow, normal, fast)."""
     return max(_SPEEDS, key=lambda s: int(np.sum(labels == s)))
 
 
@@ -158,7 +161,7 @@ def speed_separation(model: IMFOModel, *, seed: int, sets: int = 4, knn_k: int =
                                              model.project_human(entry[speed].has), k=knn_k)
                 frame_hits += int(np.sum(predicted == speed))
                 frame_total += len(predicted)
-                label = _majority(predicted)
+                label = majority(predicted)
                 confusion[speed][label] += 1
                 if label != speed:
                     missed.append([index, entry["kind"], entry["target"], speed, label])
@@ -259,8 +262,6 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
         "details": {...}}`` (metric values in %; the physical figures' keys name their units,
         see docs/metrics.md).
     """
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path
 
     if isinstance(M, bool) or not isinstance(M, int) or M < 2:
         raise InputError(f"M: value {M!r} is not an integer >= 2")
@@ -407,7 +408,7 @@ def _held_out_speed_accuracy(model: IMFOModel, held_out: Sequence[Action], *,
                                      model.project_human(action.has), k=knn_k)
         frame_hits += int(np.sum(predicted == action.speed))
         frame_total += len(predicted)
-        label = _majority(predicted)
+        label = majority(predicted)
         confusion[action.speed][label] += 1
         if label != action.speed:
             missed.append([0, action.kind, action.target, action.speed, label])

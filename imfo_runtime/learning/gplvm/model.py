@@ -34,10 +34,11 @@ from jaxtyping import Array, Float, Int
 from imfo_runtime.learning.gplvm.kernel import KernelParams, ard_rbf, noise_variance
 from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
-    _logdet_alpha,
     exact_covariance,
+    logdet_alpha,
     sparse_factors,
 )
+from imfo_runtime.precision import require_float64
 
 __all__ = [
     "GPLVM",
@@ -133,7 +134,7 @@ def _build_factors(
 ) -> GPLVM:
     """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:
-        _, alpha = _logdet_alpha(exact_covariance(params.latent, params.kernel), data)
+        _, alpha = logdet_alpha(exact_covariance(params.latent, params.kernel), data)
         weights, variance = alpha, None
     else:
         factors = sparse_factors(params, data)
@@ -190,6 +191,7 @@ def gplvm_to_arrays(model: GPLVM) -> dict[str, np.ndarray]:
 
 def gplvm_from_arrays(arrays: dict[str, np.ndarray]) -> GPLVM:
     """Inverse of `gplvm_to_arrays` (missing `inducing` / `decode_variance` mean an exact model)."""
+    require_float64("gplvm_from_arrays")
     kernel = KernelParams(*(jnp.asarray(arrays[f"kernel_{name}"]) for name in _KERNEL_FIELDS))
     values = {
         name: (jnp.asarray(arrays[name]) if name in arrays else None) for name in _ARRAY_FIELDS

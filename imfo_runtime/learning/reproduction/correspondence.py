@@ -44,6 +44,8 @@ from jaxtyping import Float
 
 from imfo_runtime.learning.reproduction.speed_warp import shape_at_duration
 from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
+from imfo_runtime.robot.human import hand_to_grip
+from imfo_runtime.robot.kinematics import grip_path
 
 if TYPE_CHECKING:
     from imfo_runtime.learning.model import IMFOModel
@@ -123,8 +125,6 @@ def pair_departures(model: IMFOModel, *, frames: int) -> PairDepartures:
     Returns:
         The :class:`PairDepartures`, in the robot trajectory bank's action order.
     """
-    from imfo_runtime.robot.human import hand_to_grip
-    from imfo_runtime.robot.kinematics import grip_path
 
     cached = _CACHE.setdefault(model, {})
     if frames not in cached:
