@@ -51,11 +51,11 @@ def test_demos_stage_writes_demos_summary_and_figure(tmp_path, capsys):
 
 
 def test_default_reps_are_quick_and_full_keeps_twenty(tmp_path, monkeypatch, capsys):
-    import imfo_runtime.cli as cli
+    import imfo_runtime.cli.pipeline as pipeline
     from imfo_runtime.cli.pipeline import FULL_REPS, QUICK_REPS
 
     seen: list[list[str]] = []
-    real_main = cli.main
+    real_main = pipeline.main  # the stages run through the module's bound imfo_runtime.cli.main
 
     def record(argv=None):
         if argv and argv[0] == "scenario":
@@ -63,7 +63,7 @@ def test_default_reps_are_quick_and_full_keeps_twenty(tmp_path, monkeypatch, cap
             return 0
         return real_main(argv)
 
-    monkeypatch.setattr(cli, "main", record)
+    monkeypatch.setattr(pipeline, "main", record)
     for extra, reps in (([], QUICK_REPS), (["--full"], FULL_REPS), (["--reps", "3"], 3),
                         (["--full", "--reps", "2"], 2)):
         assert real_main(["run", "--out", str(tmp_path), "--stages", "scenario", *extra]) == 0
@@ -117,7 +117,7 @@ def test_scenario_runs_beside_evaluate_unless_sequential(tmp_path, monkeypatch, 
         return 3 if argv[0] == "evaluate" and "/fail/" in " ".join(argv) else 0
 
     monkeypatch.setattr(pipeline, "_Beside", Recorder)
-    monkeypatch.setattr(cli, "main", fake_main)
+    monkeypatch.setattr(pipeline, "main", fake_main)
     assert pipeline._run(cli.build_parser().parse_args(
         ["run", "--out", str(tmp_path), "--stages", "evaluate,scenario"])) == 0
     assert called == ["evaluate", "finish"] and started[0][0] == "scenario"

@@ -1,6 +1,6 @@
 """Object poses in the execution's state stream: cups and the bowl carried to the tray.
 
-Every :class:`imfo_runtime.execution.events.JacoState` carries each movable object's free-joint
+Every :class:`imfo_runtime.execution.events.JacoSampled` carries each movable object's free-joint
 pose (x, y, z, qw, qx, qy, qz) of the same physics step, so a recorded tray replays the whole
 scene. (The runtime's ``jaco/state`` over Zenoh: tests/test_nodes.py.)
 """
@@ -20,7 +20,7 @@ from imfo_runtime.execution import (
     execute_task,
     object_task,
 )
-from imfo_runtime.execution.events import JacoState
+from imfo_runtime.execution.events import JacoSampled
 from imfo_runtime.execution.player import object_poses, state_event
 from imfo_runtime.robot.scene import TRAY_SLOTS
 
@@ -44,7 +44,7 @@ def test_a_state_of_the_sim_has_every_object_at_its_qpos(tray_sim):
     # a simulation without movable objects gives none (the field's default)
     arm_only = SimpleNamespace(indices=SimpleNamespace(object_qpos={}), data=None)
     assert object_poses(arm_only) == {} and object_poses(object()) == {}
-    assert JacoState(t=0.0, q=[], qd=[], q_ref=[], fingers=[], grip_pos=[]).objects == {}
+    assert JacoSampled(t=0.0, q=[], qd=[], q_ref=[], fingers=[], grip_pos=[]).objects == {}
 
 
 def test_the_cup_is_carried_to_the_tray_between_the_first_and_the_last_state(

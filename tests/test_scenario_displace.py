@@ -82,12 +82,12 @@ def test_bad_displace_is_refused(value):
 
 
 def test_no_direction_that_works_is_an_error(monkeypatch):
-    import imfo_runtime.demos.synth as synth
+    import imfo_runtime.execution.placement as placement
 
     def out_of_reach(**kwargs):
         raise InputError("target out of the JACO's reach")
 
-    monkeypatch.setattr(synth, "synthesize_action", out_of_reach)
+    monkeypatch.setattr(placement, "synthesize_action", out_of_reach)
     with pytest.raises(InputError, match=r"no direction of 3 drawn \(seed 0\) puts cup_1 .*reach"):
         draw_placements(0.1, objects=CUPS, seed=0, tries=3)
 

@@ -126,7 +126,7 @@ def test_the_decoder_shaping_is_the_papers_path(small_imfo_model, learning_demos
     np.testing.assert_array_equal(decoded.hls, blended.hls)  # same latent trajectory
     assert decoded.decoded_duration == blended.decoded_duration
     assert np.max(np.abs(decoded.joints - blended.joints)) > 1e-3
-    with pytest.raises(InputError, match="shaping: 'dmp' is not one of warp, blend, decoder"):
+    with pytest.raises(InputError, match="shaping: 'dmp' is not one of correspond, warp, blend, decoder"):
         reproduce(small_imfo_model, action, shaping="dmp")
 
 
