@@ -8,7 +8,7 @@ BENCH_STAMP := $(VENV)/.installed-bench
 export MUJOCO_GL ?= egl
 export JAX_PLATFORMS ?= cpu
 
-.PHONY: setup run test test-all bench lab browser-deps lint clean
+.PHONY: setup run check test test-all bench lab browser-deps lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -26,10 +26,16 @@ setup: $(STAMP)
 run: setup
 	$(VENV)/bin/imfo run --out out
 
+## Static checks, run first by `make test` (so by CI): ruff, then mypy over imfo_runtime/ (strict on
+## learning/, timing/, demos/, robot/; [tool.mypy] in pyproject.toml; cache in .mypy_cache/).
+check: setup
+	$(VENV)/bin/ruff check .
+	$(PY) -m mypy
+
 ## The CI test suite (slow cases excluded; see test-all) in two pytest-xdist workers that steal
 ## work from each other: 316 s on 2 cores (whole files per worker 340 s; one process 765 s).
 TEST_WORKERS ?= 2
-test: setup
+test: setup check
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 ## Everything, including slow and browser-driven cases.
@@ -62,4 +68,4 @@ lint: setup
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache .mypy_cache

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -76,7 +76,8 @@ def check_label(where: str, value: object) -> SegmentLabel:
     An ``unknown`` target takes grasp id -1 (None is read as -1); a known one 0, 1 or 2.
     """
     try:
-        kind, target, grasp_id = value  # type: ignore[misc]
+        # unpacking is the check: anything but a 3-item iterable raises below
+        kind, target, grasp_id = cast("tuple[Any, Any, Any]", value)
     except (TypeError, ValueError):
         raise InputError(f"{where} value {value!r} is not (kind, target, grasp_id)") from None
     if target == UNKNOWN_TARGET and grasp_id is None:

@@ -379,6 +379,7 @@ def import_csv_action(
         if value is None:
             raise InputError(f"csv '{path}': field '{name}' is not given (pass it, or put it in "
                              f"the sidecar {path.with_suffix('.json').name})")
+    assert kind is not None and target is not None  # the loop above raised otherwise
     times = values[:, 0] - (values[0, 0] if values.shape[0] and np.isfinite(values[0, 0]) else 0.0)
     grasp = values[:, 10:11]
     has = np.hstack([values[:, 1:10], grasp, times[:, None]])

@@ -348,7 +348,8 @@ class DemoSet:
         action_ids: Iterable[int] | None = None,
     ) -> DemoSet:
         """The subset whose speed, kind, target and id match (``None`` = any; a str or a set)."""
-        def allowed(value: str | Iterable[str] | None, choices: tuple[str, ...], name: str):
+        def allowed(value: str | Iterable[str] | None, choices: tuple[str, ...],
+                    name: str) -> set[str] | None:
             if value is None:
                 return None
             wanted = {value} if isinstance(value, str) else set(value)

@@ -106,9 +106,10 @@ def _find(wanted: str, available: Sequence[str], source: str) -> str | None:
 def _find_choice(choice: JointChoice, available: Sequence[str], source: str) -> JointChoice | None:
     names = (choice,) if isinstance(choice, str) else tuple(choice)
     found = [_find(name, available, source) for name in names]
-    if any(name is None for name in found):
+    chosen = [name for name in found if name is not None]
+    if len(chosen) < len(found):
         return None
-    return found[0] if isinstance(choice, str) else tuple(found)  # type: ignore[return-value]
+    return chosen[0] if isinstance(choice, str) else tuple(chosen)
 
 
 def resolve_mapping(

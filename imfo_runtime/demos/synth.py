@@ -307,7 +307,7 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100) -> Demo
     master = np.random.SeedSequence([seed, 2024])
     duration_rng = np.random.default_rng(master.spawn(1)[0])
     action_seeds = np.random.default_rng(master.spawn(2)[1]).integers(0, 2**31 - 1, size=3 * per_speed)
-    actions = []
+    actions: list[Action] = []
     for class_index, speed in enumerate(("high", "normal", "low")):
         for j in range(per_speed):
             kind, target = _PAIRS[(j + 3 * class_index) % len(_PAIRS)]

@@ -41,6 +41,7 @@ from imfo_runtime.robot.commands import (
 from imfo_runtime.robot.jaco import (
     ARM_KP,
     ARM_KV,
+    JacoIndices,
     build_jaco_model,
     jaco_indices,
 )
@@ -69,7 +70,8 @@ class _ServoBuffers:
     array object, and fancy indexing copies): the arm-only model's inputs and output, the
     scene's finger angles and actuator inputs."""
 
-    def __init__(self, data: mujoco.MjData, inverse: mujoco.MjData, indices) -> None:
+    def __init__(self, data: mujoco.MjData, inverse: mujoco.MjData,
+                 indices: JacoIndices) -> None:
         self.data = data
         self.inverse = inverse
         self.qpos = data.qpos
@@ -198,12 +200,14 @@ class JacoServo:
         model, data, inverse, kp = self._inverse_model, self._inverse_data, mujoco.mj_inverse, ARM_KP
         divide, add = np.divide, np.add
         if not self.feedforward:
-            def write_plain(q, qd, qdd, kv_qd, fingers) -> None:
+            def write_plain(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, kv_qd: np.ndarray,
+                            fingers: np.ndarray) -> None:
                 add(q, kv_qd, out=arm_ctrl)
                 ctrl[finger_actuators] = fingers
             return write_plain
 
-        def write(q, qd, qdd, kv_qd, fingers) -> None:
+        def write(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, kv_qd: np.ndarray,
+                  fingers: np.ndarray) -> None:
             inverse_q[:] = q
             inverse_fingers[:] = qpos[finger_qpos]
             inverse_qd[:] = qd
@@ -304,7 +308,7 @@ class TrackingResult(NamedTuple):
     """Some arm actuator hit its torque limit."""
 
 
-def _finger_schedule(fingers, times: np.ndarray) -> np.ndarray | None:
+def _finger_schedule(fingers: np.ndarray | float | None, times: np.ndarray) -> np.ndarray | None:
     if fingers is None:
         return None
     values = np.asarray(fingers, dtype=np.float64)

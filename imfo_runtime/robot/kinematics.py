@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import threading
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -207,7 +207,8 @@ def site_jacobian(
     return _jacobians(model, data, site_id)
 
 
-def _jacobians(model: mujoco.MjModel, data: mujoco.MjData, site_id: int):
+def _jacobians(model: mujoco.MjModel, data: mujoco.MjData,
+               site_id: int) -> tuple[np.ndarray, np.ndarray]:
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     jacp = np.zeros((3, model.nv))
@@ -249,7 +250,7 @@ def _solve_from(
     rows = 3 if target_rot is None else 6
     identity = _EYES[rows]
     q = np.clip(q_start, ARM_LOWER, ARM_UPPER)
-    best = None
+    best: tuple[float, np.ndarray, float, float, int] | None = None
     stall = 0
     for iteration in range(max_iters + 1):
         data.qpos[:6] = q
@@ -298,6 +299,7 @@ def _solve_from(
         if largest > max_step:
             step *= max_step / largest
         q = np.clip(q + step, ARM_LOWER, ARM_UPPER)
+    assert best is not None  # range(max_iters + 1) ran at least once (max_iters >= 0)
     _, q_best, p_norm, r_norm, iteration = best
     return IKResult(q_best, p_norm, p_norm < tol and r_norm < rot_tol, r_norm, iteration)
 
@@ -357,7 +359,7 @@ def solve_ik(
             raise InputError("target_rot: matrix is not a rotation (R^T R != I)")
     start = HOME_Q if q_init is None else _arm_q(q_init, "q_init")
     site_id = _site_id(site)
-    config = dict(
+    config: dict[str, Any] = dict(
         site_id=site_id,
         tol=tol,
         rot_tol=rot_tol,
@@ -396,7 +398,7 @@ def solve_ik_path(
     tol: float = 1e-4,
     rot_tol: float = 1e-3,
     restarts: int = 0,
-    **options,
+    **options: Any,
 ) -> IKPathResult:
     """IK for every frame of a path, each warm-started from the previous solution.
 

@@ -21,7 +21,8 @@ base axis are out of reach, so the handles sit 0.5-0.6 m out.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -132,7 +133,8 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
 
-def _add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos, rgba, **extra):
+def _add_box(body: mujoco.MjsBody, name: str, half: tuple[float, ...], pos: Sequence[float],
+             rgba: Sequence[float], **extra: Any) -> mujoco.MjsGeom:
     return body.add_geom(
         name=name,
         type=mujoco.mjtGeom.mjGEOM_BOX,

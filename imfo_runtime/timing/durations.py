@@ -99,7 +99,7 @@ def _check_key(key: object) -> DurationKey:
     if (not isinstance(key, tuple) or len(key) != 2
             or not all(isinstance(k, str) and k for k in key)):
         raise TimingError(f"duration table: key {key!r}: need (kind, speed), two non-empty strings")
-    return key  # type: ignore[return-value]
+    return key
 
 
 @dataclass(frozen=True, slots=True)

@@ -48,6 +48,10 @@ __all__ = ["PlannerDecision", "plan_next_action"]
 
 _Tuple5 = tuple[float, float, float, float, float]
 _Quad = tuple[float, float, float, float]
+# (speed, load, available, intersection cuts or None when infeasible, requested, duration)
+_Candidate = tuple[str, _Tuple5, _Tuple5,
+                   tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]] | None,
+                   float, float]
 # Class name used when an action is given as a single trapezoid (crisp-duration form).
 SINGLE_CLASS = "normal"
 
@@ -169,9 +173,9 @@ def _check_time(name: str, value: object) -> float:
     if type(value) is not float and (not isinstance(value, numbers.Real)
                                      or isinstance(value, bool)):
         raise TimingError(f"planner: {name} {value!r}: need a finite number >= 0")
-    if not math.isfinite(value) or value < 0:  # type: ignore[arg-type]
+    if not math.isfinite(value) or value < 0:
         raise TimingError(f"planner: {name} {format_number(value)}: need a finite number >= 0")
-    return float(value)  # type: ignore[arg-type]
+    return float(value)
 
 
 def _action_table(i: int, action: object) -> dict[str, _Tuple5]:
@@ -181,7 +185,7 @@ def _action_table(i: int, action: object) -> dict[str, _Tuple5]:
         raise TimingError(f"planner: remaining[{i}]: {type(action).__name__}: need a "
                           "non-empty {speed: Trapezoid} mapping or a Trapezoid")
     table: dict[str, _Tuple5] = {}
-    for speed, trap in action.items():  # type: ignore[attr-defined]
+    for speed, trap in action.items():
         if type(trap) is not Trapezoid and not isinstance(trap, Trapezoid) \
                 or not isinstance(speed, str):
             raise TimingError(f"planner: remaining[{i}][{speed!r}]: {type(trap).__name__}: "
@@ -281,8 +285,8 @@ def plan_next_action(*, remaining: Sequence[Mapping[str, Trapezoid] | Trapezoid]
     slowest = max(max(trap[3] for trap in upcoming.values()), fastest)
     tolerance = 1e-9 * max(1.0, deadline)
 
-    chosen = None
-    fallback = None
+    chosen: _Candidate | None = None
+    fallback: _Candidate | None = None
     for speed in classes:
         load = _load(later, speed)
         available = _add(window, (-load[3], -load[2], -load[1], -load[0], load[4]))
