@@ -79,9 +79,13 @@ class InverseMap(NamedTuple):
     sampled_decoder: float = float("nan")
 
 
-def joint_error_percent(predicted: Float[np.ndarray, "n 6"], truth: Float[np.ndarray, "n 6"],
+def joint_error_percent(predicted: Float[np.ndarray, "n c"], truth: Float[np.ndarray, "n c"],
                         joint_range: Float[np.ndarray, " 6"]) -> float:
-    """RMS joint error, each joint in % of its range, averaged over joints."""
+    """RMS joint error, each joint in % of its range, averaged over joints.
+
+    ``predicted`` and ``truth`` are (n, 6) joints or wider rows whose first 6 columns are the
+    joints (the (n, 8) RAS rows).
+    """
     diff = (np.asarray(predicted)[:, :6] - np.asarray(truth)[:, :6]) / np.asarray(joint_range)
     return float(100.0 * np.sqrt(np.mean(diff**2)))
 

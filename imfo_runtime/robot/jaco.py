@@ -31,6 +31,7 @@ either way from home, so a continuous path never needs to wrap.
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
 from typing import NamedTuple
@@ -368,7 +369,9 @@ def clip_to_limits(q: Float[np.ndarray, "... 6"]) -> Float[np.ndarray, "... 6"]:
     return np.clip(np.asarray(q, dtype=np.float64), ARM_LOWER, ARM_UPPER)
 
 
-def clip_fingers(fingers: Float[np.ndarray, "... 3"] | float) -> Float[np.ndarray, "... 3"]:
+def clip_fingers(
+    fingers: Float[np.ndarray, "... 3"] | Sequence[float] | float,
+) -> Float[np.ndarray, "... 3"]:
     """Finger closures clipped into ``[FINGER_LOWER, FINGER_UPPER]``; a scalar sets all three."""
     values = np.asarray(fingers, dtype=np.float64)
     if values.ndim == 0:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -102,6 +102,14 @@ def _check_key(key: object) -> DurationKey:
     return key
 
 
+@runtime_checkable
+class _HasActions(Protocol):
+    """A demonstration set: anything with an ``actions`` iterable (``demos.DemoSet``)."""
+
+    @property
+    def actions(self) -> Iterable[Any]: ...
+
+
 @dataclass(frozen=True, slots=True)
 class DurationTable:
     """Immutable map ``(kind, speed) -> Trapezoid``, e.g. ``("reach", "low")``.
@@ -159,13 +167,13 @@ class DurationTable:
         return cls.from_samples(grouped, **kwargs)
 
     @classmethod
-    def from_actions(cls, actions: Iterable[Any], **kwargs: Any) -> DurationTable:
+    def from_actions(cls, actions: Iterable[Any] | _HasActions, **kwargs: Any) -> DurationTable:
         """From demonstrated actions: anything with ``.kind``, ``.speed`` and ``.duration``.
 
         A demonstration set (``.actions``) is accepted as well. Keyword options as
         :meth:`from_samples`.
         """
-        items = getattr(actions, "actions", actions)
+        items = actions.actions if isinstance(actions, _HasActions) else actions
         return cls.from_records(((a.kind, a.speed, float(a.duration)) for a in items), **kwargs)
 
     @classmethod

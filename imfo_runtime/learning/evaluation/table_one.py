@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -188,7 +188,15 @@ def _normalisers(model: IMFOModel, human_s: dict[str, np.ndarray]) -> dict[str, 
     }
 
 
-def _physical(model: IMFOModel, latent_rms: dict[str, dict[str, list[float]]],
+@runtime_checkable
+class _HandSpread(Protocol):
+    """What :func:`_physical` reads of the model: the spread E_EF is a percentage of."""
+
+    @property
+    def hand_spread(self) -> float: ...
+
+
+def _physical(model: _HandSpread, latent_rms: dict[str, dict[str, list[float]]],
               ef_paths: dict[str, list[tuple[np.ndarray, np.ndarray]]],
               human_s: dict[str, np.ndarray], robot_s: dict[str, np.ndarray]) -> dict[str, Any]:
     """The unsquared figures, in physical units, of every Table I cell (pooled over its copies)."""

@@ -112,8 +112,8 @@ def build_gplvm(
     params: GPLVMParams,
     data: Float[Array, "N D"],
     *,
-    data_mean: Float[Array, " D"],
-    data_std: Float[Array, " D"],
+    data_mean: Float[np.ndarray | Array, " D"],
+    data_std: Float[np.ndarray | Array, " D"],
 ) -> GPLVM:
     """Assemble a model from trained parameters and cache its decode factors."""
     model = _build_factors(params, data, data_mean=data_mean, data_std=data_std)
@@ -128,8 +128,8 @@ def _build_factors(
     params: GPLVMParams,
     data: Float[Array, "N D"],
     *,
-    data_mean: Float[Array, " D"],
-    data_std: Float[Array, " D"],
+    data_mean: Float[np.ndarray | Array, " D"],
+    data_std: Float[np.ndarray | Array, " D"],
 ) -> GPLVM:
     """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:

@@ -187,7 +187,7 @@ def _damped_newton(objective, start: Array, iterations: int) -> Array:
     hessian = jax.hessian(objective)
     eye = jnp.eye(start.shape[0], dtype=start.dtype)
 
-    def body(_: int, carry):
+    def body(_: Int[Array, ""], carry: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
         point, value, damping = carry
         grad = gradient(point)
         curvature = hessian(point)
