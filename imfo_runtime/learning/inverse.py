@@ -47,7 +47,7 @@ __all__ = [
     "sample_configurations",
 ]
 
-INVERSE_METHODS = ("rbf", "decoder")
+INVERSE_METHODS: tuple[Literal["rbf", "decoder"], ...] = ("rbf", "decoder")
 
 
 class InverseMap(NamedTuple):
@@ -121,13 +121,15 @@ def _rbf_from(centres: np.ndarray, values: np.ndarray, *, kernel: str,
               smoothing: float) -> tuple[RBFInterpolator, np.ndarray, np.ndarray]:
     mean, std = values.mean(axis=0), values.std(axis=0)
     std = np.where(std > 1e-12, std, 1.0)
-    rbf = RBFInterpolator(centres, (values - mean) / std, kernel=kernel, smoothing=smoothing)
+    # kernel: a plain str (the stubs want their Literal); RBFInterpolator rejects a bad name
+    rbf = RBFInterpolator(centres, (values - mean) / std, kernel=kernel,  # type: ignore[call-overload]
+                          smoothing=smoothing)
     return rbf, mean, std
 
 
 @lru_cache(maxsize=8)
 def _cached_rbf(key: tuple[int, int], centres_bytes: bytes, values_bytes: bytes, kernel: str,
-                smoothing: float):
+                smoothing: float) -> tuple[RBFInterpolator, np.ndarray, np.ndarray]:
     centres = np.frombuffer(centres_bytes).reshape(key[0], -1)
     values = np.frombuffer(values_bytes).reshape(key[0], -1)
     return _rbf_from(centres, values, kernel=kernel, smoothing=smoothing)

@@ -39,7 +39,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -50,6 +50,7 @@ from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import Association, apply_association, fit_association
 from imfo_runtime.learning.gplvm import (
     GPLVM,
+    GPLVMFit,
     GPLVMParams,
     build_gplvm,
     fit_gplvm,
@@ -193,7 +194,7 @@ class IMFOModel:
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
-    _projections: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict,
+    _projections: OrderedDict[tuple[Any, ...], np.ndarray] = field(default_factory=OrderedDict,
                                                          init=False, repr=False, compare=False)
 
     def trajectory_bank(self, frames: int) -> TrajectoryBank:
@@ -365,7 +366,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
     started = time.perf_counter()
     with_losses = accepts_losses(callback)
 
-    def fit(stage: str, data: np.ndarray, stage_seed: int, init_model: GPLVM | None = None):
+    def fit(stage: str, data: np.ndarray, stage_seed: int,
+            init_model: GPLVM | None = None) -> GPLVMFit:
         stage_total = planned_steps(len(data), trainer=trainer, num_steps=num_steps)
 
         def on_chunk(steps: int, loss: float, *, losses: np.ndarray) -> bool:
@@ -501,7 +503,8 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
             hls_model=hls_model, rls_model=rls_model, association=association, inverse=inverse,
             train_speeds=speeds, train_action_ids=arrays["train.action_ids"],
             hand_spread=float(meta["hand_spread"]),
-            durations={k: tuple(float(x) for x in v) for k, v in meta["durations"].items()},
+            durations={k: cast("tuple[float, float, float]", tuple(float(x) for x in v))
+                       for k, v in meta["durations"].items()},
             projection=ProjectionConfig(**meta["projection"]),
             hls_loss_history=arrays["train.hls_loss_history"],
             rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]),

@@ -23,7 +23,7 @@ Here the action is projected as one trajectory:
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -100,7 +100,7 @@ def _refine(model: GPLVM, targets: Array, starts: Array, smoothness: Array,
 
         value_and_grad = optax.value_and_grad_from_state(loss)
 
-        def step(carry, _):
+        def step(carry: tuple[Array, Any], _: None) -> tuple[tuple[Array, Any], None]:
             x, state = carry
             value, grad = value_and_grad(x, state=state)
             updates, state = optimizer.update(grad, state, x, value=value, grad=grad,

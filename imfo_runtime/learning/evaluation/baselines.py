@@ -30,7 +30,7 @@ demonstration, and put each continuous joint on the turn nearest to it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from jaxtyping import Float
@@ -208,7 +208,7 @@ class _DMPFit(NamedTuple):
     weights: Float[np.ndarray, "N 6 W"]
 
 
-def _dmp(duration: float, frames: int):
+def _dmp(duration: float, frames: int) -> Any:  # a movement_primitives DMP (untyped library)
     from movement_primitives.dmp import DMP
 
     step = duration / (frames - 1)

@@ -65,7 +65,7 @@ def _check(name: str, passed: bool, detail: str) -> dict[str, Any]:
     return {"check": name, "passed": bool(passed), "detail": detail}
 
 
-def _row(rows: list[dict], **match: Any) -> dict | None:
+def _row(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
     for row in rows:
         if all(row.get(k) == v for k, v in match.items()):
             return row
@@ -128,7 +128,7 @@ def protocol_checks(report: dict[str, Any], *, method: str) -> list[dict[str, An
     return results
 
 
-def _speed_shape(rows: list[dict], method: str) -> dict[str, Any]:
+def _speed_shape(rows: list[dict[str, Any]], method: str) -> dict[str, Any]:
     def cells(name: str) -> dict[float, float]:
         return {r["duration_s"]: r["path_rms_mm"] for r in rows
                 if r["method"] == name and r["set"] == "durations" and r["path_rms_mm"] is not None}

@@ -32,6 +32,7 @@ import numpy as np
 from imfo_runtime.learning.evaluation.heldout import HeldOutCase
 from imfo_runtime.learning.evaluation.methods import (
     DEFAULT_METHOD,
+    Method,
     MethodRequest,
     MethodResult,
     make_method,
@@ -116,14 +117,14 @@ def _request(case: HeldOutCase) -> MethodRequest:
                          case.requested_duration)
 
 
-def _row_key(case: HeldOutCase) -> tuple:
+def _row_key(case: HeldOutCase) -> tuple[str, float, float | None]:
     return (case.set, round(case.displacement_m, 6), case.duration_s)
 
 
-def rows_of(method: str, scored: list[tuple[HeldOutCase, MethodResult, dict | None]]
+def rows_of(method: str, scored: list[tuple[HeldOutCase, MethodResult, dict[str, Any] | None]]
             ) -> list[dict[str, Any]]:
     """Aggregate one method's scored cases into rows, one per (set, displacement, duration)."""
-    groups: dict[tuple, list] = {}
+    groups: dict[tuple[Any, ...], list[Any]] = {}
     for item in scored:
         groups.setdefault(_row_key(item[0]), []).append(item)
     rows = []
@@ -164,7 +165,7 @@ def latent_rows(model: IMFOModel, cases: list[HeldOutCase],
     from imfo_runtime.learning.gplvm import decode_latent
     from imfo_runtime.robot.kinematics import grip_path
 
-    groups: dict[tuple, list[tuple[float, float, float]]] = {}
+    groups: dict[tuple[Any, ...], list[tuple[float, float, float]]] = {}
     for case in cases:
         if case.duration_s is not None:
             continue
@@ -196,7 +197,7 @@ def latent_rows(model: IMFOModel, cases: list[HeldOutCase],
 
 def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *,
                             train_demos: DemoSet, methods: tuple[str, ...],
-                            method_overrides: dict | None = None,
+                            method_overrides: dict[str, Method] | None = None,
                             workers: int | None = None) -> dict[str, Any]:
     """Run ``methods`` on ``cases`` and return the rows, the latent rows and the timings.
 
@@ -221,7 +222,8 @@ def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *
                                                                    train_demos=train_demos)
         started = time.perf_counter()
 
-        def scored_case(case: HeldOutCase, method=method):
+        def scored_case(case: HeldOutCase, method: Method = method
+                        ) -> tuple[HeldOutCase, MethodResult, dict[str, float | None] | None]:
             result = run_method(method, _request(case))
             figures = None
             if not result.refused and result.trajectory is not None:
@@ -256,7 +258,7 @@ def check_training_demos(model: IMFOModel, train_demos: DemoSet, *, source: str)
                          "give the demonstrations the model was trained on")
 
 
-def _cell(row: dict | None) -> str:
+def _cell(row: dict[str, Any] | None) -> str:
     if row is None:
         return "-"
     if row["path_rms_mm"] is None:

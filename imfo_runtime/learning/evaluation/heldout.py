@@ -22,11 +22,11 @@ it. A placement the JACO cannot reach (IK error above 1 mm) is dropped and repor
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from imfo_runtime.demos.schema import Action
+from imfo_runtime.demos.schema import Action, DemoSet
 from imfo_runtime.errors import InputError
 
 __all__ = [
@@ -92,7 +92,7 @@ class HeldOutSets(NamedTuple):
     """The cases of the requested sets and the placements dropped as out of the JACO's reach."""
 
     cases: tuple[HeldOutCase, ...]
-    dropped: tuple[dict, ...]
+    dropped: tuple[dict[str, Any], ...]
 
 
 def horizontal_offsets(radius: float, directions: int) -> np.ndarray:
@@ -101,7 +101,8 @@ def horizontal_offsets(radius: float, directions: int) -> np.ndarray:
     return np.stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(directions)], 1)
 
 
-def _check_grid(name: str, values: tuple[float, ...], low: float, high: float, unit: str):
+def _check_grid(name: str, values: tuple[float, ...], low: float, high: float,
+                unit: str) -> tuple[float, ...]:
     values = tuple(float(v) for v in values)
     for value in values:
         if not np.isfinite(value) or not low <= value <= high:
@@ -152,9 +153,9 @@ def build_heldout_sets(
     if isinstance(directions, bool) or not isinstance(directions, int) or directions < 1:
         raise InputError(f"directions: value {directions!r} is not an integer >= 1")
     cases: list[HeldOutCase] = []
-    dropped: list[dict] = []
+    dropped: list[dict[str, Any]] = []
 
-    def make(entry: dict, human: Action, *, set_name: str, direction: int, offset: np.ndarray,
+    def make(entry: dict[str, Any], human: Action, *, set_name: str, direction: int, offset: np.ndarray,
              duration: float | None) -> None:
         kind, target = entry["kind"], entry["target"]
         try:
@@ -210,7 +211,7 @@ def build_heldout_sets(
     return HeldOutSets(tuple(cases), tuple(dropped))
 
 
-def cases_from_demos(demos, *, set_name: str = "demos") -> list[HeldOutCase]:
+def cases_from_demos(demos: DemoSet, *, set_name: str = "demos") -> list[HeldOutCase]:
     """Held-out demonstrations (e.g. imported recordings) as cases at their own duration.
 
     The truth of each is its own robot rows: recorded ones, or for human-only demonstrations the

@@ -120,7 +120,7 @@ def _ours(model: IMFOModel, shaping: str) -> Method:
 
     def method(request: MethodRequest) -> Trajectory:
         result = reproduce(model, request.has, duration=request.duration, check_speed=False,
-                           shaping=shaping)
+                           shaping=shaping)  # type: ignore[arg-type]  # checked: make_method
         return Trajectory(result.times, result.joints)
 
     return method

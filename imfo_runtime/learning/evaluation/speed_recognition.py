@@ -77,7 +77,7 @@ def _prefix_gplvm(model: IMFOModel) -> GPLVM:
 def _entry(hits: int, total: int, frame_hits: int | None = None,
            frames: int | None = None) -> dict[str, Any]:
     entry: dict[str, Any] = {"accuracy": hits / total, "correct": hits, "total": total}
-    if frames:
+    if frames and frame_hits is not None:
         entry["per_frame"] = frame_hits / frames
     return entry
 

@@ -49,7 +49,7 @@ from imfo_runtime.learning.metrics import (
 )
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduction import reproduce
+from imfo_runtime.learning.reproduction import Reproduction, reproduce
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import Action
@@ -113,7 +113,9 @@ def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
     tree = cKDTree(np.asarray(train_latent))
     _, index = tree.query(np.asarray(query), k=k)
     labels = np.asarray(train_speeds)[np.atleast_2d(index)]
-    return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s))) for row in labels])
+    # (mypy cannot type a lambda with a default; row=row binds each row for ruff's B023)
+    return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s)))  # type: ignore[misc]
+                     for row in labels])
 
 
 def _majority(labels: np.ndarray) -> str:
@@ -296,7 +298,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     perturbed = [[perturb_has(base.has, rng=rng, rms=perturbation_rms) for _ in range(M)]
                  for _, base in items]
 
-    def reproduce_timed(has: np.ndarray):
+    def reproduce_timed(has: np.ndarray) -> tuple[Reproduction | None, float]:
         tic = time.perf_counter()
         try:
             rep = reproduce(model, has, check_speed=False, shaping=shaping)
@@ -381,7 +383,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     return record
 
 
-def _missing_cells(values: dict[str, dict[str, list]], cov_hls: dict, cov_rls: dict
+def _missing_cells(values: dict[str, dict[str, list[Any]]], cov_hls: dict[str, Any],
+                   cov_rls: dict[str, Any]
                    ) -> dict[str, dict[str, str]]:
     """Why a Table I cell is None: no action of that speed, or no training cluster of it."""
     missing: dict[str, dict[str, str]] = {}

@@ -57,7 +57,8 @@ __all__ = [
 ]
 
 _RAS_TIME = 7
-_BANKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_BANKS: weakref.WeakKeyDictionary[IMFOModel, dict[int, DemonstrationBank]] = (
+    weakref.WeakKeyDictionary())
 
 
 class DemonstrationBank(NamedTuple):

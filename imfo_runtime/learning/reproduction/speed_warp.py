@@ -83,7 +83,8 @@ WARP_IK_TOLERANCE = 1e-3
 """Largest grip-site IK error (m) accepted along the warped path (the demonstrations' own)."""
 _UP = np.array([0.0, 0.0, 1.0])
 _HAS_GRASP, _HAS_TIME, _RAS_TIME = 9, 10, 7
-_PATHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PATHS: weakref.WeakKeyDictionary[IMFOModel, dict[int, tuple[np.ndarray, np.ndarray]]] = (
+    weakref.WeakKeyDictionary())
 
 
 class SpeedWarp(NamedTuple):
