@@ -7,6 +7,7 @@ to a `bucket_size`, so a new batch size seldom recompiles.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 
 import jax
@@ -51,7 +52,7 @@ def bucket_size(count: int) -> int:
     return -(-count // step) * step
 
 
-def _pad_rows(values: Array, size: int) -> Array:
+def _pad_rows(values: Array | np.ndarray, size: int) -> np.ndarray:
     """`values` with its first row repeated up to `size` rows (padding that stays finite)."""
     host = np.asarray(values)
     if host.shape[0] == size:
@@ -81,7 +82,8 @@ def _cached_factor(cache: InferenceCache, index: Int[Array, " T"]) -> LocalFacto
 
 
 @jax.jit
-def _decode_cached(model: GPLVM, cache: InferenceCache, points: Float[Array, "T q"]):
+def _decode_cached(model: GPLVM, cache: InferenceCache,
+                   points: Float[Array, "T q"]) -> tuple[Array, Array]:
     squared = _scaled_squared(model, points)
     mean = _rbf_of_squared(model, squared) @ model.decode_weights
     factors = _cached_factor(cache, jnp.argmin(squared, axis=1))
@@ -161,7 +163,12 @@ def _objective_derivatives(
     return value, gradient, hessian
 
 
-def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Array:
+# (step count, point, value, gradient, Hessian, damping, done) of every frame
+_NewtonCarry = tuple[Array, Array, Array, Array, Array, Array, Array]
+
+
+def _batched_newton(evaluate: Callable[[Array], tuple[Array, Array, Array]],
+                    start: Float[Array, "T q"], iterations: int) -> Array:
     """`_damped_newton` on all frames at once, each frame stopping when converged.
 
     A frame is done once an accepted step lowers its objective by less than
@@ -171,7 +178,7 @@ def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Ar
     eye = jnp.eye(size, dtype=start.dtype)
     solve = jax.vmap(_solve_positive_definite)
 
-    def body(carry):
+    def body(carry: _NewtonCarry) -> _NewtonCarry:
         step_count, point, value, grad, hess, damping, done = carry
         curvature = 0.5 * (hess + jnp.swapaxes(hess, 1, 2))
         diagonal = jnp.diagonal(curvature, axis1=1, axis2=2)
@@ -193,7 +200,7 @@ def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Ar
         damping = jnp.where(accept, damping * 0.3, damping * 5.0)
         return step_count + 1, point, value, grad, hess, damping, done
 
-    def cond(carry):
+    def cond(carry: _NewtonCarry) -> Array:
         return (carry[0] < iterations) & ~jnp.all(carry[6])
 
     value, grad, hess = evaluate(start)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import weakref
 from collections import OrderedDict
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -191,7 +191,7 @@ def gplvm_to_arrays(model: GPLVM) -> dict[str, np.ndarray]:
 def gplvm_from_arrays(arrays: dict[str, np.ndarray]) -> GPLVM:
     """Inverse of `gplvm_to_arrays` (missing `inducing` / `decode_variance` mean an exact model)."""
     kernel = KernelParams(*(jnp.asarray(arrays[f"kernel_{name}"]) for name in _KERNEL_FIELDS))
-    values = {
+    values: dict[str, Any] = {
         name: (jnp.asarray(arrays[name]) if name in arrays else None) for name in _ARRAY_FIELDS
     }
     return GPLVM(kernel=kernel, **values)
@@ -243,12 +243,12 @@ def _build_cache(model: GPLVM) -> InferenceCache:
     return InferenceCache(factors, reconstruction)
 
 
-_CACHE: OrderedDict[tuple[int, ...], tuple[tuple[weakref.ref, ...], InferenceCache, int]] = (
+_CACHE: OrderedDict[tuple[int, ...], tuple[tuple[weakref.ref[Any], ...], InferenceCache, int]] = (
     OrderedDict()
 )
 
 
-def _keyed_arrays(model: GPLVM) -> tuple:
+def _keyed_arrays(model: GPLVM) -> tuple[Any, ...]:
     kernel = model.kernel
     return (
         model.latent,

@@ -20,7 +20,7 @@ its O(N) part, `psi_statistics`, has a hand-written VJP and masks the padded row
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -92,7 +92,7 @@ def _cholesky_with_retry(covariance: np.ndarray) -> np.ndarray | None:
 
 
 @blas_threads(HOST_BLAS_THREADS)
-def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray):
+def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray) -> tuple[np.float64, np.ndarray]:
     """log|K| and alpha = K^-1 Y on the host (NaN when K is not positive definite)."""
     covariance = np.asarray(covariance, dtype=np.float64)
     targets = np.asarray(targets, dtype=np.float64)
@@ -105,7 +105,8 @@ def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray):
 
 
 @blas_threads(HOST_BLAS_THREADS)
-def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray):
+def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray
+                               ) -> tuple[np.float64, np.ndarray, np.ndarray]:
     """log|K|, alpha = K^-1 Y and K^-1 (potri: inverse from the Cholesky factor, N^3 in all)."""
     covariance = np.asarray(covariance, dtype=np.float64)
     targets = np.asarray(targets, dtype=np.float64)
@@ -121,7 +122,7 @@ def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray):
     return np.float64(logdet), alpha, inverse
 
 
-def _logdet_alpha(covariance, targets):
+def _logdet_alpha(covariance: Array, targets: Array) -> tuple[Array, Array]:
     shapes = (
         jax.ShapeDtypeStruct((), jnp.float64),
         jax.ShapeDtypeStruct(targets.shape, jnp.float64),
@@ -131,7 +132,7 @@ def _logdet_alpha(covariance, targets):
     )
 
 
-def _logdet_alpha_inverse(covariance, targets):
+def _logdet_alpha_inverse(covariance: Array, targets: Array) -> tuple[Array, Array, Array]:
     shapes = (
         jax.ShapeDtypeStruct((), jnp.float64),
         jax.ShapeDtypeStruct(targets.shape, jnp.float64),
@@ -142,7 +143,7 @@ def _logdet_alpha_inverse(covariance, targets):
     )
 
 
-def _nll_value(logdet, alpha, targets):
+def _nll_value(logdet: Array, alpha: Array, targets: Array) -> Array:
     count, outputs = targets.shape
     return 0.5 * (count * outputs * LOG_2PI + outputs * logdet + jnp.sum(alpha * targets))
 
@@ -150,7 +151,7 @@ def _nll_value(logdet, alpha, targets):
 HOST_LAPACK_MIN_SIZE = 1024  # from this N on, LAPACK on the host beats XLA's in-graph Cholesky
 
 
-def _device_logdet_alpha(covariance, targets):
+def _device_logdet_alpha(covariance: Array, targets: Array) -> tuple[Array, Array, Array]:
     chol = jnp.linalg.cholesky(covariance)
     logdet = 2.0 * jnp.sum(jnp.log(jnp.diag(chol)))
     return logdet, jax.scipy.linalg.cho_solve((chol, True), targets), chol
@@ -171,7 +172,7 @@ def exact_nll_from_covariance(
     return _nll_value(logdet, alpha, targets)
 
 
-def _exact_nll_forward(covariance, targets):
+def _exact_nll_forward(covariance: Array, targets: Array) -> tuple[Array, tuple[Array, Array]]:
     if covariance.shape[0] < HOST_LAPACK_MIN_SIZE:
         logdet, alpha, chol = _device_logdet_alpha(covariance, targets)
         eye = jnp.eye(covariance.shape[0], dtype=covariance.dtype)
@@ -181,7 +182,7 @@ def _exact_nll_forward(covariance, targets):
     return _nll_value(logdet, alpha, targets), (alpha, inverse)
 
 
-def _exact_nll_backward(residuals, cotangent):
+def _exact_nll_backward(residuals: tuple[Array, Array], cotangent: Array) -> tuple[Array, Array]:
     alpha, inverse = residuals
     outputs = alpha.shape[1]
     d_covariance = 0.5 * (outputs * inverse - alpha @ alpha.T)
@@ -227,7 +228,7 @@ class PaddedTargets(NamedTuple):
     mask: Float[Array, " N"]  # 1.0 real, 0.0 padding
 
     @property
-    def dtype(self):
+    def dtype(self) -> np.dtype[Any]:
         """The values' dtype (`model._build_factors` reads `data.dtype`)."""
         return self.values.dtype
 
@@ -290,14 +291,20 @@ def psi_statistics(
     return cross @ cross.T, cross @ targets_t.T
 
 
-def _psi_forward(inducing, latent, kernel, targets_t, mask):
+# the residuals of psi_statistics' VJP: (inducing, latent, kernel, targets_t, mask, psi kernel)
+_PsiResiduals = tuple[Array, Array, KernelParams, Array, Array, Array]
+
+
+def _psi_forward(inducing: Array, latent: Array, kernel: KernelParams, targets_t: Array,
+                 mask: Array) -> tuple[tuple[Array, Array], _PsiResiduals]:
     values = psi_kernel(inducing, latent, kernel)
     cross = values * mask[None, :]
     outputs = (cross @ cross.T, cross @ targets_t.T)
     return outputs, (inducing, latent, kernel, targets_t, mask, values)
 
 
-def _psi_backward(residuals, cotangents):
+def _psi_backward(residuals: _PsiResiduals, cotangents: tuple[Array, Array]
+                  ) -> tuple[Array, Array, KernelParams, Array, Array]:
     inducing, latent, kernel, targets_t, mask, values = residuals
     d_psi2, d_psi1y = cotangents
     cross = values * mask[None, :]
