@@ -34,6 +34,7 @@ from jaxtyping import Array, Float, Int
 from imfo_runtime.learning.gplvm.kernel import KernelParams, ard_rbf, noise_variance
 from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
+    PaddedTargets,
     _logdet_alpha,
     exact_covariance,
     sparse_factors,
@@ -110,7 +111,7 @@ def neighbour_table(params: GPLVMParams, *, neighbours: int) -> np.ndarray:
 
 def build_gplvm(
     params: GPLVMParams,
-    data: Float[Array, "N D"],
+    data: Float[Array, "N D"] | PaddedTargets,
     *,
     data_mean: Float[np.ndarray | Array, " D"],
     data_std: Float[np.ndarray | Array, " D"],
@@ -126,14 +127,16 @@ def build_gplvm(
 @jax.jit
 def _build_factors(
     params: GPLVMParams,
-    data: Float[Array, "N D"],
+    data: Float[Array, "N D"] | PaddedTargets,
     *,
     data_mean: Float[np.ndarray | Array, " D"],
     data_std: Float[np.ndarray | Array, " D"],
 ) -> GPLVM:
     """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:
-        _, alpha = _logdet_alpha(exact_covariance(params.latent, params.kernel), data)
+        # (exact models are never fitted on padded rows: PaddedTargets is the sparse path's)
+        _, alpha = _logdet_alpha(exact_covariance(params.latent, params.kernel),
+                                 data)  # type: ignore[arg-type]
         weights, variance = alpha, None
     else:
         factors = sparse_factors(params, data)
@@ -157,7 +160,7 @@ def _build_factors(
         inducing=params.inducing,
         data_mean=jnp.asarray(data_mean),
         data_std=jnp.asarray(data_std),
-        data=data,
+        data=data,  # type: ignore[arg-type]  # PaddedTargets for a moment: fit.py puts the rows back
         decode_weights=weights,
         decode_variance=variance,
     )

@@ -92,7 +92,8 @@ def _cholesky_with_retry(covariance: np.ndarray) -> np.ndarray | None:
 
 
 @blas_threads(HOST_BLAS_THREADS)
-def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray) -> tuple[np.float64, np.ndarray]:
+def _host_logdet_alpha(covariance: np.ndarray | Array, targets: np.ndarray | Array
+                       ) -> tuple[np.float64, np.ndarray]:
     """log|K| and alpha = K^-1 Y on the host (NaN when K is not positive definite)."""
     covariance = np.asarray(covariance, dtype=np.float64)
     targets = np.asarray(targets, dtype=np.float64)
@@ -105,7 +106,7 @@ def _host_logdet_alpha(covariance: np.ndarray, targets: np.ndarray) -> tuple[np.
 
 
 @blas_threads(HOST_BLAS_THREADS)
-def _host_logdet_alpha_inverse(covariance: np.ndarray, targets: np.ndarray
+def _host_logdet_alpha_inverse(covariance: np.ndarray | Array, targets: np.ndarray | Array
                                ) -> tuple[np.float64, np.ndarray, np.ndarray]:
     """log|K|, alpha = K^-1 Y and K^-1 (potri: inverse from the Cholesky factor, N^3 in all)."""
     covariance = np.asarray(covariance, dtype=np.float64)

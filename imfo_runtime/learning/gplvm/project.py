@@ -295,7 +295,7 @@ def decode_standardised(
 def project_standardised(
     model: GPLVM,
     targets: Float[Array, "T D"],
-    smooth: Float[Array, ""],
+    smooth: Float[Array, ""] | float,
     *,
     iterations: int | None = None,
     candidates: int = PROJECTION_CANDIDATES,

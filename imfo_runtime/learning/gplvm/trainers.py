@@ -37,6 +37,7 @@ from imfo_runtime.learning.gplvm.kernel import KernelParams
 from imfo_runtime.learning.gplvm.lbfgs import LbfgsState, lbfgs_init, lbfgs_update
 from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
+    PaddedTargets,
     exact_negative_log_likelihood,
     sparse_negative_bound,
 )
@@ -83,7 +84,7 @@ class FlatLbfgsState(NamedTuple):
     template: GPLVMParams
 
 
-def _flat_objective(objective_name: str, template: GPLVMParams, targets: Array):
+def _flat_objective(objective_name: str, template: GPLVMParams, targets: Array | PaddedTargets):
     objective = _OBJECTIVES[objective_name]
     _, unravel = ravel_pytree(template)
 
@@ -96,7 +97,7 @@ def _flat_objective(objective_name: str, template: GPLVMParams, targets: Array):
 
 @partial(jax.jit, static_argnames=("objective_name", "chunk"))
 def _lbfgs_chunk(
-    state: FlatLbfgsState, targets: Array, *, objective_name: str, chunk: int
+    state: FlatLbfgsState, targets: Array | PaddedTargets, *, objective_name: str, chunk: int
 ) -> tuple[FlatLbfgsState, Float[Array, " chunk"], Int[Array, " chunk"]]:
     value_and_grad, _ = _flat_objective(objective_name, state.template, targets)
 
@@ -109,12 +110,12 @@ def _lbfgs_chunk(
 
 
 def _lbfgs_trainer(objective_name: str, *, chunk: int, memory_size: int = LBFGS_MEMORY) -> Trainer:
-    def init(params: GPLVMParams, targets: Array) -> FlatLbfgsState:
+    def init(params: GPLVMParams, targets: Array | PaddedTargets) -> FlatLbfgsState:
         del targets  # the first step evaluates (see lbfgs_init)
         position, _ = ravel_pytree(params)
         return FlatLbfgsState(lbfgs_init(position, memory_size=memory_size), params)
 
-    def run_chunk(state: FlatLbfgsState, targets: Array):
+    def run_chunk(state: FlatLbfgsState, targets: Array | PaddedTargets):
         return _lbfgs_chunk(state, targets, objective_name=objective_name, chunk=chunk)
 
     def params_of(state: FlatLbfgsState) -> GPLVMParams:
@@ -147,7 +148,7 @@ def _optax_optimizer(name: str, total_steps: int, learning_rate: float):
 )
 def _optax_chunk(
     state: OptaxState,
-    targets: Array,
+    targets: Array | PaddedTargets,
     *,
     objective_name: str,
     optimiser: str,
@@ -190,11 +191,11 @@ def _optax_trainer(
 ) -> Trainer:
     optimizer = _optax_optimizer(optimiser, total_steps, learning_rate)
 
-    def init(params: GPLVMParams, targets: Array) -> OptaxState:
+    def init(params: GPLVMParams, targets: Array | PaddedTargets) -> OptaxState:
         del targets
         return OptaxState(params, optimizer.init(params))
 
-    def run_chunk(state: OptaxState, targets: Array):
+    def run_chunk(state: OptaxState, targets: Array | PaddedTargets):
         return _optax_chunk(
             state,
             targets,
@@ -302,7 +303,7 @@ def _algorithm1_chunk(
 
 
 def _algorithm1_trainer(*, chunk: int, seed: int, config: Algorithm1Config) -> Trainer:
-    def init(params: GPLVMParams, targets: Array) -> Algorithm1State:
+    def init(params: GPLVMParams, targets: Array | PaddedTargets) -> Algorithm1State:
         del targets
         params = GPLVMParams(params.latent, params.kernel, None)
         return Algorithm1State(
