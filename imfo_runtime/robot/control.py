@@ -329,7 +329,8 @@ def track_trajectory(
     times: Float[np.ndarray, " T"],
     q_ref: Float[np.ndarray, "T 6"],
     *,
-    fingers: Float[np.ndarray, "T 3"] | Float[np.ndarray, " T"] | float | None = None,
+    fingers: Float[np.ndarray, "T 3"] | Float[np.ndarray, " T"] | Float[np.ndarray, "3"] | float
+    | None = None,
     feedforward: bool = True,
     hold: float = 0.0,
     servo: JacoServo | None = None,
@@ -345,8 +346,8 @@ def track_trajectory(
         model, data: from ``build_jaco_model``; ``data`` is advanced in place.
         times: (T,) strictly increasing sample times (s), T >= 2.
         q_ref: (T, 6) joint angles (rad).
-        fingers: finger closure per sample ((T,) or (T, 3)), or one value for all; None keeps
-            the current finger command (stepwise: a sample's value holds until the next one).
+        fingers: finger closure per sample ((T,) or (T, 3)), or one (3,) or scalar value for
+            all; None keeps the current finger command (stepwise: a sample's value holds until the next one).
         feedforward: add the ``mj_inverse`` torque (off: the plain ``kv/kp`` servo, for contrast).
         hold: seconds to keep commanding the last sample after ``times[-1]``.
         servo: an existing servo to continue from (keeps its command; default a fresh one).
