@@ -78,7 +78,7 @@ def check_method_names(names: object) -> tuple[str, ...]:
 def _ours(model: IMFOModel, shaping: str) -> Method:
     def method(request: MethodRequest) -> Trajectory:
         result = reproduce(model, request.has, duration=request.duration, check_speed=False,
-                           shaping=shaping)
+                           shaping=shaping)  # type: ignore[arg-type]  # checked: make_method
         return Trajectory(result.times, result.joints)
 
     return method

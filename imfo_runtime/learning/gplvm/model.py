@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import weakref
 from collections import OrderedDict
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +34,7 @@ from jaxtyping import Array, Float, Int
 from imfo_runtime.learning.gplvm.kernel import KernelParams, ard_rbf, noise_variance
 from imfo_runtime.learning.gplvm.objectives import (
     GPLVMParams,
+    PaddedTargets,
     exact_covariance,
     logdet_alpha,
     sparse_factors,
@@ -111,10 +112,10 @@ def neighbour_table(params: GPLVMParams, *, neighbours: int) -> np.ndarray:
 
 def build_gplvm(
     params: GPLVMParams,
-    data: Float[Array, "N D"],
+    data: Float[Array, "N D"] | PaddedTargets,
     *,
-    data_mean: Float[Array, " D"],
-    data_std: Float[Array, " D"],
+    data_mean: Float[np.ndarray | Array, " D"],
+    data_std: Float[np.ndarray | Array, " D"],
 ) -> GPLVM:
     """Assemble a model from trained parameters and cache its decode factors."""
     model = _build_factors(params, data, data_mean=data_mean, data_std=data_std)
@@ -127,14 +128,16 @@ def build_gplvm(
 @jax.jit
 def _build_factors(
     params: GPLVMParams,
-    data: Float[Array, "N D"],
+    data: Float[Array, "N D"] | PaddedTargets,
     *,
-    data_mean: Float[Array, " D"],
-    data_std: Float[Array, " D"],
+    data_mean: Float[np.ndarray | Array, " D"],
+    data_std: Float[np.ndarray | Array, " D"],
 ) -> GPLVM:
     """The decode factors, in one jitted call (op by op it spent ~2 s compiling small kernels)."""
     if params.inducing is None:
-        _, alpha = logdet_alpha(exact_covariance(params.latent, params.kernel), data)
+        # (exact models are never fitted on padded rows: PaddedTargets is the sparse path's)
+        _, alpha = logdet_alpha(exact_covariance(params.latent, params.kernel),
+                                data)  # type: ignore[arg-type]
         weights, variance = alpha, None
     else:
         factors = sparse_factors(params, data)
@@ -158,7 +161,7 @@ def _build_factors(
         inducing=params.inducing,
         data_mean=jnp.asarray(data_mean),
         data_std=jnp.asarray(data_std),
-        data=data,
+        data=data,  # type: ignore[arg-type]  # PaddedTargets for a moment: fit.py puts the rows back
         decode_weights=weights,
         decode_variance=variance,
     )
@@ -193,7 +196,7 @@ def gplvm_from_arrays(arrays: dict[str, np.ndarray]) -> GPLVM:
     """Inverse of `gplvm_to_arrays` (missing `inducing` / `decode_variance` mean an exact model)."""
     require_float64("gplvm_from_arrays")
     kernel = KernelParams(*(jnp.asarray(arrays[f"kernel_{name}"]) for name in _KERNEL_FIELDS))
-    values = {
+    values: dict[str, Any] = {
         name: (jnp.asarray(arrays[name]) if name in arrays else None) for name in _ARRAY_FIELDS
     }
     return GPLVM(kernel=kernel, **values)
@@ -245,12 +248,12 @@ def _build_cache(model: GPLVM) -> InferenceCache:
     return InferenceCache(factors, reconstruction)
 
 
-_CACHE: OrderedDict[tuple[int, ...], tuple[tuple[weakref.ref, ...], InferenceCache, int]] = (
+_CACHE: OrderedDict[tuple[int, ...], tuple[tuple[weakref.ref[Any], ...], InferenceCache, int]] = (
     OrderedDict()
 )
 
 
-def _keyed_arrays(model: GPLVM) -> tuple:
+def _keyed_arrays(model: GPLVM) -> tuple[Any, ...]:
     kernel = model.kernel
     return (
         model.latent,

@@ -172,7 +172,7 @@ def _damped_newton(objective, start: Array, iterations: int) -> Array:
     hessian = jax.hessian(objective)
     eye = jnp.eye(start.shape[0], dtype=start.dtype)
 
-    def body(_: int, carry):
+    def body(_: Int[Array, ""], carry: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
         point, value, damping = carry
         grad = gradient(point)
         curvature = hessian(point)
@@ -278,7 +278,7 @@ def decode_standardised(
 def project_standardised(
     model: GPLVM,
     targets: Float[Array, "T D"],
-    smooth: Float[Array, ""],
+    smooth: Float[Array, ""] | float,
     *,
     iterations: int | None = None,
     candidates: int = PROJECTION_CANDIDATES,
