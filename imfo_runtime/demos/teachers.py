@@ -52,12 +52,14 @@ limits (docs/teachers.md has the measured figures).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.demos.motion import motion_style
+from imfo_runtime.demos.schema import Action
 from imfo_runtime.errors import InputError
 from imfo_runtime.formulas import minimum_jerk_phase
 from imfo_runtime.robot.human import hand_to_grip
@@ -247,7 +249,7 @@ def teacher_path(
     return TeacherPath(grip - lag + approach, None)
 
 
-def measured_departure(action) -> Float[np.ndarray, "T 3"]:
+def measured_departure(action: Action) -> Float[np.ndarray, "T 3"]:
     """(T, 3) how far an action's robot rows depart from plain retargeting (m): the grip path
     by FK of its RAS less the human's retargeted grip path (``hand_to_grip`` of the HAS wrist).
 
@@ -259,7 +261,7 @@ def measured_departure(action) -> Float[np.ndarray, "T 3"]:
     return grip_path(action.joints) - hand_to_grip(np.asarray(action.has)[:, 6:9])
 
 
-def departure_rms(demos) -> dict[str, object]:
+def departure_rms(demos: Iterable[Action]) -> dict[str, object]:
     """The path RMS (mm) of a set's robot rows from plain retargeting (:func:`measured_departure`).
 
     Returns:

@@ -47,7 +47,7 @@ __all__ = [
     "sample_configurations",
 ]
 
-INVERSE_METHODS = ("rbf", "decoder")
+INVERSE_METHODS: tuple[Literal["rbf", "decoder"], ...] = ("rbf", "decoder")
 
 
 class InverseMap(NamedTuple):
@@ -79,9 +79,13 @@ class InverseMap(NamedTuple):
     sampled_decoder: float = float("nan")
 
 
-def joint_error_percent(predicted: Float[np.ndarray, "n 6"], truth: Float[np.ndarray, "n 6"],
+def joint_error_percent(predicted: Float[np.ndarray, "n c"], truth: Float[np.ndarray, "n c"],
                         joint_range: Float[np.ndarray, " 6"]) -> float:
-    """RMS joint error, each joint in % of its range, averaged over joints."""
+    """RMS joint error, each joint in % of its range, averaged over joints.
+
+    ``predicted`` and ``truth`` are (n, 6) joints or wider rows whose first 6 columns are the
+    joints (the (n, 8) RAS rows).
+    """
     diff = (np.asarray(predicted)[:, :6] - np.asarray(truth)[:, :6]) / np.asarray(joint_range)
     return float(100.0 * np.sqrt(np.mean(diff**2)))
 
@@ -117,13 +121,15 @@ def _rbf_from(centres: np.ndarray, values: np.ndarray, *, kernel: str,
               smoothing: float) -> tuple[RBFInterpolator, np.ndarray, np.ndarray]:
     mean, std = values.mean(axis=0), values.std(axis=0)
     std = np.where(std > 1e-12, std, 1.0)
-    rbf = RBFInterpolator(centres, (values - mean) / std, kernel=kernel, smoothing=smoothing)
+    # kernel: a plain str (the stubs want their Literal); RBFInterpolator rejects a bad name
+    rbf = RBFInterpolator(centres, (values - mean) / std, kernel=kernel,  # type: ignore[call-overload]
+                          smoothing=smoothing)
     return rbf, mean, std
 
 
 @lru_cache(maxsize=8)
 def _cached_rbf(key: tuple[int, int], centres_bytes: bytes, values_bytes: bytes, kernel: str,
-                smoothing: float):
+                smoothing: float) -> tuple[RBFInterpolator, np.ndarray, np.ndarray]:
     centres = np.frombuffer(centres_bytes).reshape(key[0], -1)
     values = np.frombuffer(values_bytes).reshape(key[0], -1)
     return _rbf_from(centres, values, kernel=kernel, smoothing=smoothing)

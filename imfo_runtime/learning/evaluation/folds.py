@@ -52,11 +52,10 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation.generalisation import joint_ranges, rows_of, score_trajectory
 from imfo_runtime.learning.evaluation.heldout import HeldOutCase, cases_from_demos
+from imfo_runtime.learning.evaluation.method_types import Method, MethodRequest, MethodResult
 from imfo_runtime.learning.evaluation.methods import (
     DEFAULT_METHOD,
     METHOD_NAMES,
-    MethodRequest,
-    MethodResult,
     check_method_names,
     make_method,
     run_method,
@@ -172,7 +171,8 @@ def spatial_units(demos: DemoSet) -> tuple[tuple[tuple[int, ...], ...], bool]:
     if isinstance(groups, str | bytes) or not isinstance(groups, list | tuple):
         raise InputError(f"demos: field 'spatial_groups' value {groups!r} is not a list of lists "
                          "of action ids")
-    known, owner = set(ids), {}
+    known = set(ids)
+    owner: dict[int, int] = {}
     for index, group in enumerate(groups):
         if isinstance(group, str | bytes) or not isinstance(group, list | tuple) or not group:
             raise InputError(f"demos: field 'spatial_groups' group {index} value {group!r} is not "
@@ -271,10 +271,10 @@ def _as_heldout(case: FoldCase) -> HeldOutCase:
 def evaluate_folds(demos: DemoSet, *, folds: int, seed: int = 0,
                    methods: tuple[str, ...] = METHOD_NAMES,
                    train: Mapping[str, Any] | None = None,
-                   method_overrides: Mapping[str, Callable] | None = None,
+                   method_overrides: Mapping[str, Callable[..., Any]] | None = None,
                    fit: Callable[[DemoSet], Any] | None = None,
                    workers: int | None = None, source: str = "demos",
-                   progress: Callable[[int, int, dict], None] | None = None) -> dict[str, Any]:
+                   progress: Callable[[int, int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """K-fold and cross-speed rows of every method on ``demos`` (module docstring).
 
     Args:
@@ -316,7 +316,7 @@ def evaluate_folds(demos: DemoSet, *, folds: int, seed: int = 0,
     truths, teacher = truth_of(demos), teacher_of(demos)
     twins = {i: tuple(j for j in unit if j != i) for unit in plan.units if len(unit) > 1
              for i in unit} if plan.grouped else {}
-    scored: dict[str, list[tuple[FoldCase, MethodResult, dict | None]]] = {m: [] for m in methods}
+    scored: dict[str, list[tuple[FoldCase, MethodResult, dict[str, Any] | None]]] = {m: [] for m in methods}
     seconds = dict.fromkeys(methods, 0.0)
     fold_seconds: list[dict[str, Any]] = []
     for fold, held_out in enumerate(plan.folds):
@@ -334,11 +334,12 @@ def evaluate_folds(demos: DemoSet, *, folds: int, seed: int = 0,
                       else make_method(name, model=model, train_demos=train_demos))
             method_started = time.perf_counter()
 
-            def scored_case(case: FoldCase, method=method, ranges=ranges):
+            def scored_case(case: FoldCase, method: Method = method, ranges: np.ndarray = ranges
+                            ) -> tuple[FoldCase, MethodResult, dict[str, Any] | None]:
                 request = MethodRequest(np.asarray(case.human.has), case.human.kind,
                                         case.human.target, case.human.grasp, case.requested_s)
                 result = run_method(method, request)
-                figures = None
+                figures: dict[str, Any] | None = None
                 if not result.refused and result.trajectory is not None:
                     figures = score_trajectory(*result.trajectory,
                                                truth_joints=case.truth.joints,
@@ -366,9 +367,10 @@ def evaluate_folds(demos: DemoSet, *, folds: int, seed: int = 0,
             "truth": counts}
 
 
-def _rows(method: str, scored: list[tuple[FoldCase, MethodResult, dict | None]], teacher: str,
+def _rows(method: str, scored: list[tuple[FoldCase, MethodResult, dict[str, Any] | None]],
+          teacher: str,
           folds: int) -> list[dict[str, Any]]:
-    groups: dict[tuple, list] = {}
+    groups: dict[tuple[str, str, str, str | None], list[Any]] = {}
     for case, result, figures in scored:
         twin_speed = case.truth.speed if case.set == "cross_speed" else None
         item = (_as_heldout(case), result, figures)
@@ -377,10 +379,10 @@ def _rows(method: str, scored: list[tuple[FoldCase, MethodResult, dict | None]],
             groups.setdefault((case.set, case.truth_label, speed, twin), []).append(item)
     order = {name: n for n, name in enumerate(FOLD_SETS)}
 
-    def rank(key: tuple) -> tuple:
+    def rank(key: tuple[str, str, str, str | None]) -> tuple[int, bool, bool, int, int]:
         set_name, truth, speed, twin = key
         return (order[set_name], truth != "recorded", speed != "all",
-                _SPEED_ORDER.get(speed, 3), _SPEED_ORDER.get(twin, 3))
+                _SPEED_ORDER.get(speed, 3), _SPEED_ORDER.get(twin or "", 3))
 
     rows = []
     for key in sorted(groups, key=rank):
@@ -391,7 +393,7 @@ def _rows(method: str, scored: list[tuple[FoldCase, MethodResult, dict | None]],
     return rows
 
 
-def _cell(row: dict | None) -> str:
+def _cell(row: dict[str, Any] | None) -> str:
     if row is None:
         return "-"
     if row["path_rms_mm"] is None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -51,7 +51,7 @@ from imfo_runtime.learning.metrics import (
 )
 from imfo_runtime.learning.model import IMFOModel
 from imfo_runtime.learning.perturbation import perturb_has
-from imfo_runtime.learning.reproduction import reproduce
+from imfo_runtime.learning.reproduction import Reproduction, reproduce
 from imfo_runtime.robot.human import hand_to_grip
 from imfo_runtime.robot.kinematics import grip_path
 
@@ -117,7 +117,9 @@ def knn_speed_labels(train_latent: np.ndarray, train_speeds: np.ndarray,
     tree = cKDTree(np.asarray(train_latent))
     _, index = tree.query(np.asarray(query), k=k)
     labels = np.asarray(train_speeds)[np.atleast_2d(index)]
-    return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s))) for row in labels])
+    # (mypy cannot type a lambda with a default; row=row binds each row for ruff's B023)
+    return np.array([max(_SPEEDS, key=lambda s, row=row: int(np.sum(row == s)))  # type: ignore[misc]
+                     for row in labels])
 
 
 def majority(labels: np.ndarray) -> str:
@@ -193,7 +195,15 @@ def _normalisers(model: IMFOModel, human_s: dict[str, np.ndarray]) -> dict[str, 
     }
 
 
-def _physical(model: IMFOModel, latent_rms: dict[str, dict[str, list[float]]],
+@runtime_checkable
+class _HandSpread(Protocol):
+    """What :func:`_physical` reads of the model: the spread E_EF is a percentage of."""
+
+    @property
+    def hand_spread(self) -> float: ...
+
+
+def _physical(model: _HandSpread, latent_rms: dict[str, dict[str, list[float]]],
               ef_paths: dict[str, list[tuple[np.ndarray, np.ndarray]]],
               human_s: dict[str, np.ndarray], robot_s: dict[str, np.ndarray]) -> dict[str, Any]:
     """The unsquared figures, in physical units, of every Table I cell (pooled over its copies)."""
@@ -294,7 +304,7 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     perturbed = [[perturb_has(base.has, rng=rng, rms=perturbation_rms) for _ in range(M)]
                  for _, base in items]
 
-    def reproduce_timed(has: np.ndarray):
+    def reproduce_timed(has: np.ndarray) -> tuple[Reproduction | None, float]:
         tic = time.perf_counter()
         try:
             rep = reproduce(model, has, check_speed=False, shaping=shaping)
@@ -381,7 +391,8 @@ def evaluate_model(model: IMFOModel, *, seed: int, M: int = 50,
     return record
 
 
-def _missing_cells(values: dict[str, dict[str, list]], cov_hls: dict, cov_rls: dict
+def _missing_cells(values: dict[str, dict[str, list[Any]]], cov_hls: dict[str, Any],
+                   cov_rls: dict[str, Any]
                    ) -> dict[str, dict[str, str]]:
     """Why a Table I cell is None: no action of that speed, or no training cluster of it."""
     missing: dict[str, dict[str, str]] = {}

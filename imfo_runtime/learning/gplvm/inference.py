@@ -7,6 +7,7 @@ to a `batch_bucket_size`, so a new batch size seldom recompiles.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 
 import jax
@@ -76,7 +77,8 @@ def _cached_factor(cache: InferenceCache, index: Int[Array, " T"]) -> LocalFacto
 
 
 @jax.jit
-def decode_cached(model: GPLVM, cache: InferenceCache, points: Float[Array, "T q"]):
+def decode_cached(model: GPLVM, cache: InferenceCache,
+                  points: Float[Array, "T q"]) -> tuple[Array, Array]:
     squared = _scaled_squared(model, points)
     mean = _rbf_of_squared(model, squared) @ model.decode_weights
     factors = _cached_factor(cache, jnp.argmin(squared, axis=1))
@@ -156,7 +158,12 @@ def _objective_derivatives(
     return value, gradient, hessian
 
 
-def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Array:
+# (step count, point, value, gradient, Hessian, damping, done) of every frame
+_NewtonCarry = tuple[Array, Array, Array, Array, Array, Array, Array]
+
+
+def _batched_newton(evaluate: Callable[[Array], tuple[Array, Array, Array]],
+                    start: Float[Array, "T q"], iterations: int) -> Array:
     """`_damped_newton` on all frames at once, each frame stopping when converged.
 
     A frame is done once an accepted step lowers its objective by less than
@@ -166,7 +173,7 @@ def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Ar
     eye = jnp.eye(size, dtype=start.dtype)
     solve = jax.vmap(solve_positive_definite)
 
-    def body(carry):
+    def body(carry: _NewtonCarry) -> _NewtonCarry:
         step_count, point, value, grad, hess, damping, done = carry
         curvature = 0.5 * (hess + jnp.swapaxes(hess, 1, 2))
         diagonal = jnp.diagonal(curvature, axis1=1, axis2=2)
@@ -188,7 +195,7 @@ def _batched_newton(evaluate, start: Float[Array, "T q"], iterations: int) -> Ar
         damping = jnp.where(accept, damping * 0.3, damping * 5.0)
         return step_count + 1, point, value, grad, hess, damping, done
 
-    def cond(carry):
+    def cond(carry: _NewtonCarry) -> Array:
         return (carry[0] < iterations) & ~jnp.all(carry[6])
 
     value, grad, hess = evaluate(start)

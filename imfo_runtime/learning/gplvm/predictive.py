@@ -8,6 +8,8 @@ same and lets `project` dispatch to `inference` without either importing the oth
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -40,15 +42,16 @@ def local_variance(model: GPLVM, point: Float[Array, " q"], factor: LocalFactor)
 def solve_positive_definite(matrix: Array, vector: Array) -> Array:
     """Solve a small SPD system by an unrolled Cholesky (q x q, q tiny; no LAPACK call)."""
     size = matrix.shape[0]
-    lower = [[None] * size for _ in range(size)]
+    # entries are traced scalars, filled before they are read
+    lower: list[list[Any]] = [[None] * size for _ in range(size)]
     for i in range(size):
         for j in range(i + 1):
             total = matrix[i, j] - sum(lower[i][k] * lower[j][k] for k in range(j))
             lower[i][j] = jnp.sqrt(total) if i == j else total / lower[j][j]
-    forward = []
+    forward: list[Any] = []
     for i in range(size):
         forward.append((vector[i] - sum(lower[i][k] * forward[k] for k in range(i))) / lower[i][i])
-    solution = [None] * size
+    solution: list[Any] = [None] * size
     for i in reversed(range(size)):
         rest = sum(lower[k][i] * solution[k] for k in range(i + 1, size))
         solution[i] = (forward[i] - rest) / lower[i][i]

@@ -75,7 +75,7 @@ DEPARTURE_NONE_MM = 1.0
 the pairs' robot paths are the human's retargeted paths to within the IK tolerance."""
 _HAS_WRIST = slice(6, 9)
 _RAS_TIME = 7
-_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[IMFOModel, dict[int, PairDepartures]] = weakref.WeakKeyDictionary()
 
 
 class PairDepartures(NamedTuple):

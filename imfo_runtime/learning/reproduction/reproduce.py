@@ -194,6 +194,7 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
         # robot paths' shape, which would count the departure's change with speed twice)
         warp = warp_human_path(model, has, duration=duration, shape_source="human",
                                shape_model="kind")
+        assert warp.rows is not None  # warp_human_path always names the recognised rows
         departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
                                       duration=duration, has_grasp=warp.hold_orientation)
         warp = warp._replace(grip=warp.grip + departure.shift, shift=warp.shift + departure.shift)
