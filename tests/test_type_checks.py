@@ -7,6 +7,7 @@ not agree with a core function's annotation.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -23,7 +24,9 @@ HOOKED = os.environ.get("IMFO_TYPECHECK", "1") != "0"
 
 def _mypy(tmp_path: Path, source: str) -> tuple[str, int]:
     api = pytest.importorskip("mypy.api")
-    snippet = tmp_path / "planted.py"
+    # a new module name per snippet: mypy's cache trusts a file of the same size and mtime (in
+    # whole seconds), so rewriting one file within a second could be read back from the cache
+    snippet = tmp_path / f"planted_{hashlib.sha256(source.encode()).hexdigest()[:12]}.py"
     snippet.write_text(source)
     # the project's config and cache (make check has usually warmed it: ~1 s instead of ~15 s)
     stdout, stderr, status = api.run([
@@ -41,7 +44,7 @@ def test_mypy_reports_a_wrongly_typed_call_of_a_core_function(tmp_path: Path) ->
     assert status == 0, output
     output, status = _mypy(tmp_path, good.replace("Trapezoid(1.0", 'Trapezoid("1"'))
     assert status == 1
-    assert 'planted.py:2: error: Argument 1 to "Trapezoid" has incompatible type "str"' in output
+    assert '.py:2: error: Argument 1 to "Trapezoid" has incompatible type "str"' in output
     assert "[arg-type]" in output
 
 
