@@ -1,4 +1,4 @@
-"""Formulas with one home: the minimum-jerk phase and the angle wrap (pure numpy).
+"""Formulas with one home: the minimum-jerk phase (and its rates) and the angle wrap (pure numpy).
 
 Every package may import this module (it imports nothing of the project), so the formulas that
 ``robot/``, ``demos/``, ``learning/``, ``execution/`` and ``runtime/`` all need live here once and
@@ -14,7 +14,7 @@ from typing import TypeVar
 import numpy as np
 from jaxtyping import Float
 
-__all__ = ["minimum_jerk_phase", "wrap_angle"]
+__all__ = ["minimum_jerk_phase", "minimum_jerk_rates", "wrap_angle"]
 
 _Angle = TypeVar("_Angle", float, np.ndarray)
 
@@ -36,6 +36,23 @@ def minimum_jerk_phase(tau: Float[np.ndarray, " T"]) -> Float[np.ndarray, " T"]:
     """
     tau = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
     return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+
+
+def minimum_jerk_rates(tau: Float[np.ndarray, " T"]) -> tuple[np.ndarray, np.ndarray]:
+    """The first and second derivatives of :func:`minimum_jerk_phase` with respect to ``tau``.
+
+    ``30 tau^2 (1 - tau)^2`` and ``60 tau (1 - tau) (1 - 2 tau)``; divide by the duration (its
+    square) for the rate (acceleration) in time. ``tau`` is clipped to [0, 1] first, so both are
+    zero outside the movement.
+
+    Args:
+        tau: (T,) normalised time (elapsed / duration).
+
+    Returns:
+        (T,) d phase / d tau and (T,) d^2 phase / d tau^2.
+    """
+    tau = np.clip(np.asarray(tau, dtype=np.float64), 0.0, 1.0)
+    return 30.0 * tau**2 * (1.0 - tau) ** 2, 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
 
 
 def wrap_angle(angle: _Angle) -> _Angle:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imfo_runtime.formulas import minimum_jerk_phase, wrap_angle
+from imfo_runtime.formulas import minimum_jerk_phase, minimum_jerk_rates, wrap_angle
 from imfo_runtime.learning.gplvm.fit import trainer_bucket_size
 from imfo_runtime.learning.gplvm.inference import batch_bucket_size
 from imfo_runtime.learning.gplvm.padding import bucket_size, pad_rows
@@ -36,6 +36,20 @@ def test_minimum_jerk_phase_ends_and_midpoint_and_clipping():
     np.testing.assert_allclose(minimum_jerk_phase(tau), [0.0, 0.0, 0.5, 1.0, 1.0], atol=1e-15)
     # 10 t^3 - 15 t^4 + 6 t^5 at t = 0.25
     assert minimum_jerk_phase(np.array([0.25]))[0] == pytest.approx(10 / 64 - 15 / 256 + 6 / 1024)
+
+
+def test_minimum_jerk_rates_are_the_phases_derivatives_and_zero_outside():
+    tau = np.linspace(0.0, 1.0, 2001)
+    velocity, acceleration = minimum_jerk_rates(tau)
+    inner = slice(1, -1)  # central differences (np.gradient is one-sided at the ends)
+    np.testing.assert_allclose(velocity[inner], np.gradient(minimum_jerk_phase(tau), tau)[inner],
+                               atol=2e-5)
+    np.testing.assert_allclose(acceleration[inner], np.gradient(velocity, tau)[inner], atol=5e-3)
+    assert velocity[1000] == pytest.approx(1.875) and acceleration[1000] == pytest.approx(0.0)
+    # the steepest acceleration, at tau = 1/2 -+ sqrt(3)/6: 10 sqrt(3) / 3
+    assert acceleration.max() == pytest.approx(10.0 * math.sqrt(3.0) / 3.0, rel=1e-5)
+    outside_v, outside_a = minimum_jerk_rates(np.array([-0.5, 0.0, 1.0, 1.5]))
+    assert np.all(outside_v == 0.0) and np.all(outside_a == 0.0)
 
 
 def test_trapezoid_gmir_and_membership_are_the_methods_numbers():

@@ -37,6 +37,7 @@ from jaxtyping import Float
 from scipy.interpolate import make_interp_spline
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.formulas import minimum_jerk_phase
 
 __all__ = [
     "JunctionState",
@@ -187,7 +188,7 @@ def time_at_progress(
 def _hermite_fade(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quintic Hermite bases on s in [0, 1]: value, slope and curvature at 0, all zero at 1."""
     s = np.clip(s, 0.0, 1.0)
-    value = 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    value = 1.0 - minimum_jerk_phase(s)
     slope = s - 6.0 * s**3 + 8.0 * s**4 - 3.0 * s**5
     curve = 0.5 * (s**2 - 3.0 * s**3 + 3.0 * s**4 - s**5)
     return value, slope, curve
@@ -230,7 +231,7 @@ def splice_remainder(
     base = spline(u)
     d_end = np.asarray(goal, dtype=float) - spline(end_time)
     w = tau / remaining
-    base = base + (w**3 * (10.0 - 15.0 * w + 6.0 * w * w))[:, None] * d_end
+    base = base + minimum_jerk_phase(w)[:, None] * d_end
     # The end weight has zero slope and curvature at tau = 0: only the shape counts there.
     v0 = scale * spline.derivative(1)(entry_time)
     a0 = scale**2 * spline.derivative(2)(entry_time) if spline.k >= 2 else np.zeros(6)

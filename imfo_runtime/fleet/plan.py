@@ -39,6 +39,7 @@ from imfo_runtime.fleet.planner import TRAY_ZONE, FleetPlan, RobotWork, StepTime
 from imfo_runtime.fleet.scene import fleet_layout, slot_reach, station_spots
 from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_queue
 from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
+from imfo_runtime.formulas import minimum_jerk_phase
 
 __all__ = ["EXIT_MARGIN", "batch_zones", "fleet_setup", "in_order", "in_sequence", "into_tray",
            "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
@@ -81,8 +82,7 @@ def zone_steps(arm: ArmCell, steps: Sequence[Any], *, reproducer: Any,
     for step in steps:
         ref = np.asarray(reference(step), dtype=float)
         delta = wrap_offset(q_prev - ref[0], continuous=arm.continuous)
-        s = np.linspace(0.0, 1.0, len(ref))
-        weight = 10 * s**3 - 15 * s**4 + 6 * s**5
+        weight = minimum_jerk_phase(np.linspace(0.0, 1.0, len(ref)))
         path = ref + (1.0 - weight)[:, None] * delta
         points = hand_points(arm, path)
         xy = points[..., :2] - centre
@@ -256,7 +256,7 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
                 q0, q0 + delta, speed_limit=arm.speed_limit, accel_limit=arm.accel_limit,
                 continuous=arm.continuous, margin=margin))
             grid = np.linspace(0.0, 1.0, 60)
-            path = q0 + (10 * grid**3 - 15 * grid**4 + 6 * grid**5)[:, None] * delta
+            path = q0 + minimum_jerk_phase(grid)[:, None] * delta
             xy = hand_points(arm, path)[..., :2] - centre
             inside = np.flatnonzero(np.any(np.einsum("tki,tki->tk", xy, xy) <= radius**2,
                                            axis=1))

@@ -56,6 +56,7 @@ from imfo_runtime.fleet.plan import (
 from imfo_runtime.fleet.planner import FleetPlan, RobotWork, reassign
 from imfo_runtime.fleet.serving import ServingLine, executor_steps
 from imfo_runtime.fleet.zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
+from imfo_runtime.formulas import minimum_jerk_phase, minimum_jerk_rates
 from imfo_runtime.robot import FINGER_OPEN, HOME_Q
 
 __all__ = ["FleetTrayResult", "TrayRun", "park_arm"]
@@ -84,14 +85,13 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     seconds = max(float(min_time), floor)
     n = max(int(round(seconds / arm.dt)), 1)
     grid = np.arange(1, n + 1) / n
-    arm.expect_path(q0 + (10 * grid**3 - 15 * grid**4 + 6 * grid**5)[:, None] * delta)
+    shape = minimum_jerk_phase(grid)
+    rate, accel = minimum_jerk_rates(grid)
+    arm.expect_path(q0 + shape[:, None] * delta)
     for k in range(1, n + 1):
         arm.path_k = k  # the look-ahead's place on the recorded path
-        s = k / n
-        shape = 10 * s**3 - 15 * s**4 + 6 * s**5
-        rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / seconds
-        accel = (60 * s - 180 * s**2 + 120 * s**3) / seconds**2
-        arm.step(q0 + shape * delta, rate * delta, accel * delta, fingers=FINGER_OPEN)
+        arm.step(q0 + shape[k - 1] * delta, rate[k - 1] / seconds * delta,
+                 accel[k - 1] / seconds**2 * delta, fingers=FINGER_OPEN)
     return seconds
 
 

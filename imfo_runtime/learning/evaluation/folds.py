@@ -50,7 +50,12 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.learning.evaluation.generalisation import joint_ranges, rows_of, score_trajectory
+from imfo_runtime.learning.evaluation.generalisation import (
+    format_cell,
+    joint_ranges,
+    rows_of,
+    score_trajectory,
+)
 from imfo_runtime.learning.evaluation.heldout import HeldOutCase, cases_from_demos
 from imfo_runtime.learning.evaluation.method_types import Method, MethodRequest, MethodResult
 from imfo_runtime.learning.evaluation.methods import (
@@ -393,13 +398,6 @@ def _rows(method: str, scored: list[tuple[FoldCase, MethodResult, dict[str, Any]
     return rows
 
 
-def _cell(row: dict[str, Any] | None) -> str:
-    if row is None:
-        return "-"
-    if row["path_rms_mm"] is None:
-        return f"refused {row['refused_n']}/{row['n']}"
-    text = f"{row['path_rms_mm']:.1f}/{row['end_error_mm']:.1f}"
-    return text + (f" r{row['refused_n']}" if row["refused_n"] else "")
 
 
 def format_folds(report: Mapping[str, Any]) -> str:
@@ -432,7 +430,7 @@ def format_folds(report: Mapping[str, Any]) -> str:
             for method in dict.fromkeys(r["method"] for r in chosen):
                 label = method + (" *" if method == DEFAULT_METHOD else "")
                 lines.append(f"{label:<14}" + "".join(
-                    f" {_cell(index.get((method, c))):>{width}}" for c in columns))
+                    f" {format_cell(index.get((method, c)), follow=False):>{width}}" for c in columns))
             lines.append("")
     if not any(r["set"] == "cross_speed" for r in rows):
         lines.append("cross_speed: none (the file has no spatial groups: meta 'spatial_groups')")

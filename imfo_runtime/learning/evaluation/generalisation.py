@@ -48,8 +48,9 @@ if TYPE_CHECKING:
 __all__ = [
     "FIGURES",
     "check_training_demos",
-    "format_generalisation",
     "evaluate_generalisation",
+    "format_cell",
+    "format_generalisation",
     "joint_ranges",
     "latent_rows",
     "rows_of",
@@ -252,13 +253,15 @@ def check_training_demos(model: IMFOModel, train_demos: DemoSet, *, source: str)
                          "give the demonstrations the model was trained on")
 
 
-def _cell(row: dict[str, Any] | None) -> str:
+def format_cell(row: dict[str, Any] | None, *, follow: bool = True) -> str:
+    """One row's table cell: ``path/end`` mm, then ``f<follow>`` (with ``follow`` and a value),
+    ``r<refused>`` when some cases were refused; ``refused k/n`` when all were, ``-`` for none."""
     if row is None:
         return "-"
     if row["path_rms_mm"] is None:
         return f"refused {row['refused_n']}/{row['n']}"
     text = f"{row['path_rms_mm']:.1f}/{row['end_error_mm']:.1f}"
-    if row["follow"] is not None:
+    if follow and row["follow"] is not None:
         text += f" f{row['follow']:.2f}"
     if row["refused_n"]:
         text += f" r{row['refused_n']}"
@@ -283,6 +286,6 @@ def format_generalisation(rows: list[dict[str, Any]]) -> str:
         label = f"{set_name:<10}{100 * displacement:>5.0f}" + (
             f"{'own':>6}" if duration is None else f"{duration:>6g}") + f"{first['n']:>5}  "
         lines.append(label + "".join(
-            f" {_cell(index.get((m, set_name, displacement, duration))):>{width}}"
+            f" {format_cell(index.get((m, set_name, displacement, duration))):>{width}}"
             for m in methods))
     return "\n".join(lines)
