@@ -5,7 +5,7 @@
 change limited by ``ARM_SPEED_LIMIT`` and ``ARM_ACCEL_LIMIT`` (a too-fast reference lags and is
 flagged, never breaks a limit). It runs per joint on Python floats: for six joints that is
 several times cheaper than numpy's per-call overhead, with the same IEEE arithmetic in the same
-order (``tests/test_servo_exact.py`` checks it bit for bit against the array formulation).
+order (``tests/robot/test_servo_exact.py`` checks it bit for bit against the array formulation).
 """
 
 from __future__ import annotations

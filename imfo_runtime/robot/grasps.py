@@ -16,7 +16,7 @@ Every handle in the scene faces the robot along the object's local +y, so the st
 points along the object's local -y (world -y at the start pose). ``grasp_target`` puts the grip
 site ``GRIP_STANDOFF`` (3 cm) short of the handle's centre along the approach axis: with the
 standard finger closure this holds and lifts every object of the scene (checked in MuJoCo, see
-tests/test_scene.py).
+tests/robot/test_scene.py).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import pytest
 
 from imfo_runtime.errors import InputError
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 def _load(name: str) -> ModuleType:

@@ -221,7 +221,7 @@ def test_shipped_sample_is_the_generator_output(generated_demos):
 
     from imfo_runtime.demos.io import load_demos
 
-    shipped = load_demos(Path(__file__).resolve().parents[1] / "data" / "demos.npz")
+    shipped = load_demos(Path(__file__).resolve().parents[2] / "data" / "demos.npz")
     assert dict(shipped.meta) == dict(generated_demos.meta)
     np.testing.assert_allclose(shipped.has_matrix(), generated_demos.has_matrix(), atol=1e-9)
     np.testing.assert_allclose(shipped.ras_matrix(), generated_demos.ras_matrix(), atol=1e-9)

@@ -29,7 +29,7 @@ from imfo_runtime.learning.gplvm.objectives import (
 )
 from imfo_runtime.learning.gplvm.toydata import toy_has_matrix
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _data(frames: int, seed: int = 0) -> np.ndarray:

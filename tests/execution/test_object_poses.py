@@ -2,7 +2,7 @@
 
 Every :class:`imfo_runtime.execution.events.JacoSampled` carries each movable object's free-joint
 pose (x, y, z, qw, qx, qy, qz) of the same physics step, so a recorded tray replays the whole
-scene. (The runtime's ``jaco/state`` over Zenoh: tests/test_nodes.py.)
+scene. (The runtime's ``jaco/state`` over Zenoh: tests/runtime/test_nodes.py.)
 """
 
 from __future__ import annotations

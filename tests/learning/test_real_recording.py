@@ -11,8 +11,8 @@ import pytest
 
 from imfo_runtime.cli import main
 
-RECORDING = Path(__file__).resolve().parents[1] / "data" / "recordings" / "bvhtools_test_0-80s.bvh"
-DEMOS = Path(__file__).resolve().parents[1] / "data" / "demos.npz"
+RECORDING = Path(__file__).resolve().parents[2] / "data" / "recordings" / "bvhtools_test_0-80s.bvh"
+DEMOS = Path(__file__).resolve().parents[2] / "data" / "demos.npz"
 HELD_OUT = (3, 6, 9, 12)
 
 
