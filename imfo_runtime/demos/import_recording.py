@@ -61,7 +61,8 @@ from imfo_runtime.robot.human import HAND_TO_GRIP_OFFSET
 
 __all__ = ["ImportResult", "check_label", "import_recording"]
 
-LabelOverride = tuple[str, str, int]
+LabelOverride = tuple[str, str, int | None]
+"""A hand label ``(kind, target, grasp_id)``; grasp id None (read as -1) only with ``unknown``."""
 
 
 class ImportResult(NamedTuple):
