@@ -59,6 +59,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/runtime.py
 	$(PY) bench/shared_memory.py
 	$(PY) bench/retiming.py
+	$(PY) bench/correspondence.py --folds 5
 
 ## JupyterLab on 127.0.0.1 with the workbench notebooks.
 lab: setup

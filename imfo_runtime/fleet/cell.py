@@ -59,14 +59,16 @@ from imfo_runtime.robot import (
     HOME_Q,
     MOVABLE_OBJECTS,
     SCENE_OBJECTS,
+    JacoIndices,
     JacoServo,
     ServoCommand,
-    build_jaco_model,
     check_arm_configuration,
-    initial_command,
 )
 
 __all__ = ["ArmCell", "ArmStopped", "ContactLog", "FleetCell"]
+
+_KV_OVER_KP = ARM_KV / ARM_KP
+"""The servo's velocity term over its position gain (``JacoServo``'s own ratio)."""
 
 
 # -- the lockstep's baton: each arm program runs in a thread of its own; only the one holding
@@ -242,7 +244,7 @@ class ArmCell:
         self.path_k = k + 1  # planned and the recorded path come from one plan_steps call
         command = ServoCommand(planned.q[k], planned.qd[k], planned.qdd[k], finger_cmd,
                                planned.step_velocity[k], self._no_flags, self._no_flags)
-        offset = self.servo._kv_over_kp * command.qd
+        offset = _KV_OVER_KP * command.qd
         if self.servo.feedforward:
             offset = offset + self.servo.feedforward_torque(command) / ARM_KP
         self.data.ctrl[self.indices.arm_actuators] = command.q + offset
@@ -330,21 +332,9 @@ class ArmCell:
         return goal - target_rotation @ in_hand, target_rotation
 
 
-def _arm_servo(model: mujoco.MjModel, data: mujoco.MjData, indices):
-    """The robot area's ``JacoServo`` on one arm of a fleet model (its own actuators).
-
-    ``JacoServo.__init__`` finds the one-arm names; here its fields are set from the arm's
-    prefixed indices instead (its methods use only those fields).
-    """
-    servo = JacoServo.__new__(JacoServo)
-    servo.model, servo.data, servo.indices = model, data, indices
-    servo.feedforward = True
-    servo._inverse_model = build_jaco_model(scene=False)
-    servo._inverse_model.opt.timestep = model.opt.timestep
-    servo._inverse_data = mujoco.MjData(servo._inverse_model)
-    servo._kv_over_kp = ARM_KV / ARM_KP
-    servo.command = initial_command(data.qpos[indices.arm_qpos], data.qpos[indices.finger_qpos])
-    return servo
+def _arm_servo(model: mujoco.MjModel, data: mujoco.MjData, indices: JacoIndices) -> JacoServo:
+    """The robot area's ``JacoServo`` on one arm of a fleet model (its own, prefixed actuators)."""
+    return JacoServo(model, data, feedforward=True, indices=indices)
 
 
 class FleetCell:

@@ -108,10 +108,17 @@ class JacoServo:
     it starts from the arm's measured pose. Usable from an asyncio node: no threads, no blocking.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, feedforward: bool = True):
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, feedforward: bool = True,
+                 indices: JacoIndices | None = None):
+        """Args:
+            model, data: the simulation the servo drives.
+            feedforward: add the inverse-dynamics torque of the commanded motion.
+            indices: the arm's addresses in ``model``; None: ``jaco_indices(model)`` (a one-arm
+                model; a fleet model passes each arm's prefixed ones).
+        """
         self.model = model
         self.data = data
-        self.indices = jaco_indices(model)
+        self.indices = jaco_indices(model) if indices is None else indices
         self.feedforward = feedforward
         self._inverse_model = build_jaco_model(scene=False)
         self._inverse_model.opt.timestep = model.opt.timestep
