@@ -186,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench/correspondence.py: --teachers value {name!r} is not one of "
                   f"{', '.join(TEACHERS)}", file=sys.stderr)
             return 2
+    from imfo_runtime import enable_float64
+
+    enable_float64()  # before any JAX array: the GPLVMs need float64
     from imfo_runtime.learning.evaluation import DEFAULT_METHOD
 
     records = [run_teacher(name, args) for name in teachers]

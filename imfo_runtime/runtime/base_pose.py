@@ -26,7 +26,7 @@ class BasePose(NamedTuple):
     """Where a robot's base stands in the shared world frame (on the table top, z = 0).
 
     The robot frame is the world frame moved by (``x``, ``y``) and turned by ``yaw`` (rad) about
-    the vertical: the convention of ``robot.scene.RobotBase``. States (``grip_pos``) stay in the
+    the vertical: the convention of ``fleet.scene.RobotBase``. States (``grip_pos``) stay in the
     robot's own frame; :meth:`to_world` carries them into the world.
     """
 

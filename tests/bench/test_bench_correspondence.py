@@ -1,0 +1,76 @@
+"""The verdicts of ``bench/correspondence.py`` (issue 23's rules) at their boundaries, and its
+refusal of an unknown teacher. The full run trains a model per teacher: it lives in `make bench`."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+
+
+def _load() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("_bench_correspondence", BENCH / "correspondence.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(method: str, path: float | None, end: float | None = 1.0, *, set_name: str = "same",
+         displacement: float = 0.0, duration: float | None = None) -> dict:
+    return {"method": method, "set": set_name, "displacement_m": displacement,
+            "duration_s": duration, "path_rms_mm": path, "end_error_mm": end}
+
+
+@pytest.fixture(scope="module")
+def bench() -> ModuleType:
+    return _load()
+
+
+def test_the_default_passes_within_one_mm_of_the_best_and_fails_beyond(bench) -> None:
+    near = bench.verdicts([_row("correspond", 5.0), _row("dmp", 4.0)], teacher="wrist_tilt",
+                          default="correspond")
+    assert near[0]["passed"] and near[0]["best_other"] == "dmp"
+    far = bench.verdicts([_row("correspond", 5.0), _row("dmp", 3.99)], teacher="wrist_tilt",
+                         default="correspond")
+    assert not far[0]["passed"] and not far[0]["lowest_or_within_1mm"]
+
+
+@pytest.mark.parametrize(("set_name", "limit"), [("same", 10.0), ("displaced", 10.0),
+                                                 ("durations", 15.0), ("combined", 15.0),
+                                                 ("folds", 10.0), ("cross_speed", 15.0)])
+def test_path_limit_per_set_and_the_end_error_limit(bench, set_name: str, limit: float) -> None:
+    at = bench.verdicts([_row("correspond", limit, 10.0, set_name=set_name)],
+                        teacher="trailing", default="correspond")
+    assert at[0]["passed"]
+    over = bench.verdicts([_row("correspond", limit + 0.01, set_name=set_name)],
+                          teacher="trailing", default="correspond")
+    assert not over[0]["passed"] and not over[0]["path_within_limit"]
+    end = bench.verdicts([_row("correspond", 1.0, 10.01, set_name=set_name)],
+                         teacher="trailing", default="correspond")
+    assert not end[0]["passed"] and not end[0]["end_within_limit"]
+
+
+def test_retarget_teacher_is_judged_by_the_gap_to_warp(bench) -> None:
+    rows = [_row("correspond", 7.0), _row("warp", 6.0), _row("retarget", 0.0)]
+    assert bench.verdicts(rows, teacher="retarget", default="correspond")[0]["passed"]
+    rows[1] = _row("warp", 5.99)
+    verdict = bench.verdicts(rows, teacher="retarget", default="correspond")[0]
+    assert not verdict["passed"] and verdict["gap_to_warp_mm"] == pytest.approx(1.01)
+
+
+def test_a_refused_default_fails_its_cell(bench) -> None:
+    verdict = bench.verdicts([_row("correspond", None), _row("dmp", 3.0)], teacher="trailing",
+                             default="correspond")[0]
+    assert not verdict["passed"] and verdict["detail"] == "default refused or absent"
+
+
+def test_an_unknown_teacher_is_refused_with_one_line(bench, capsys) -> None:
+    assert bench.main(["--teachers", "nobody"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bench/correspondence.py: --teachers value 'nobody' is not one of ")
+    assert "\n" not in err and "retarget" in err
