@@ -11,6 +11,8 @@ from imfo_runtime.learning.reproduction.correspondence import (
     FADE_END,
     FADE_START,
     fade_weight,
+    grip_velocity,
+    lag_coefficient,
     pair_departures,
     predict_departure,
 )
@@ -128,3 +130,58 @@ def test_residual_linear_learns_the_departure_and_direct_gp_keeps_limits(taught_
     assert np.all(direct.joints >= ARM_LOWER - 1e-12) and np.all(direct.joints <= ARM_UPPER + 1e-12)
     assert direct.times[-1] == pytest.approx(action.duration)
     assert _path_rms_mm(direct.joints, action.joints) < 20.0  # a training action: interpolated
+
+
+def test_grip_velocity_of_a_straight_path_at_constant_speed():
+    grip = np.linspace([0.0, 0.0, 0.0], [0.3, 0.0, 0.4], 51)  # 0.5 m in 2 s
+    np.testing.assert_allclose(grip_velocity(grip, 2.0), np.tile([0.15, 0.0, 0.2], (51, 1)))
+
+
+def test_lag_coefficient_recovers_a_lag_and_is_zero_without_one():
+    rng = np.random.default_rng(0)
+    static = rng.normal(size=(1, 20, 3)) * 0.01
+    velocities = rng.normal(size=(3, 20, 3)) * 0.1
+    # the same habit at every speed: nothing goes with speed
+    assert lag_coefficient(np.repeat(static, 3, axis=0), velocities) == 0.0
+    # a robot 0.08 s behind the hand: r = static - 0.08 v
+    assert lag_coefficient(static - 0.08 * velocities, velocities) == pytest.approx(-0.08)
+    # one speed only (no spread of velocities): no lag can be read
+    assert lag_coefficient(static - 0.08 * velocities[:1], velocities[:1]) == 0.0
+
+
+@pytest.fixture(scope="module")
+def trailing_model():
+    from imfo_runtime.demos.synth import generate_demos
+    from imfo_runtime.learning.model import train_imfo
+
+    demos = generate_demos(seed=0, teacher="trailing")
+    return train_imfo(demos, **SMALL_MODEL_KWARGS), demos
+
+
+def test_a_lag_that_grows_with_speed_follows_the_new_paths_velocity(trailing_model):
+    """Faster than any demonstration (4 s; they span 5-18 s), the trailing teacher's departure is
+    read off the new path's own velocity: closer to the teacher's than the ln-D trend alone."""
+    from imfo_runtime.demos.synth import synthesize_action
+    from imfo_runtime.demos.teachers import measured_departure
+    from imfo_runtime.learning.reproduction.speed_warp import warp_human_path
+    from imfo_runtime.robot.human import hand_to_grip
+
+    model, demos = trailing_model
+    errors = {"lag": [], "trend only": []}
+    for action in list(demos)[::6]:
+        truth = synthesize_action(kind=action.kind, target=action.target, duration=4.0,
+                                  seed=action.action_id + 100,
+                                  grasp_id=action.grasp, check_speed=False, teacher="trailing")
+        warp = warp_human_path(model, truth.has, duration=4.0, shape_source="human",
+                               shape_model="kind")
+        grip = hand_to_grip(np.asarray(truth.has)[:, 6:9])
+        teacher = measured_departure(truth)
+        for name, path in (("lag", grip), ("trend only", None)):
+            predicted = predict_departure(model, warp.rows, human_grip=grip, duration=4.0,
+                                          path_grip=path)
+            assert (predicted.lag_s < -0.01) == (path is not None)  # the teacher trails
+            errors[name].append(1000.0 * np.sqrt(np.mean(np.sum((predicted.shift - teacher) ** 2,
+                                                                axis=1))))
+    # measured: 0.03 mm with the lag, 8.6 mm from the trend alone (small model)
+    assert np.mean(errors["lag"]) < 0.25 * np.mean(errors["trend only"]), errors
+

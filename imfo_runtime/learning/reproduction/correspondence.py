@@ -19,6 +19,12 @@ and predicts the departure of a new human action from the demonstrations recogni
 2. at the requested duration D the departure is their Lagrange blend in ln D (exact for a departure
    quadratic in ln D through three speeds); beyond the recognised durations the least-squares
    trend in ln D continues at :data:`DEPARTURE_EXTRAPOLATION_GAIN` of its slope;
+   2b. the part of the departure that goes with speed follows the new path's own velocity: a lag
+   ``L`` (s) is fitted by least squares to how the K departures differ with their humans'
+   velocities (:func:`lag_coefficient`; 0 for a habit that does not change with speed), the
+   blend of step 2 is taken of ``r_k - L v_k``, and ``L v`` of the path the reproduction follows
+   is added back. A robot that trails the steering hand more at speed then trails a faster or
+   longer new movement by as much, where the ln-D trend of three speed classes would guess;
 3. the departure is carried in the robot frame (world axes): the held-out targets move by
    translation, and a departure tied to the object (an approach from above, a grip point on the
    handle) stays with it;
@@ -59,6 +65,8 @@ __all__ = [
     "PairDepartures",
     "departure_at_duration",
     "fade_weight",
+    "grip_velocity",
+    "lag_coefficient",
     "pair_departures",
     "predict_departure",
 ]
@@ -106,6 +114,7 @@ class Departure(NamedTuple):
         weight: the fade weight in [0, 1] (1: the recognised demonstrations' departure in full).
         distance_m: the human's end point's distance to the recognised demonstrations' (m).
         learned: False where no departure is applied or it is below :data:`DEPARTURE_NONE_MM`.
+        lag_s: the lag fitted on the recognised pairs (s, module step 2b; 0 when not used).
     """
 
     shift: np.ndarray
@@ -113,6 +122,7 @@ class Departure(NamedTuple):
     weight: float
     distance_m: float
     learned: bool
+    lag_s: float = 0.0
 
 
 def pair_departures(model: IMFOModel, *, frames: int) -> PairDepartures:
@@ -162,9 +172,29 @@ def departure_at_duration(departures: Float[np.ndarray, "K T 3"],
     return shape_at_duration(departures, durations, duration, gain=gain)
 
 
+def grip_velocity(grip: Float[np.ndarray, "*K T 3"], duration: float) -> Float[np.ndarray, "*K T 3"]:
+    """(..., T, 3) velocity (m/s) of grip paths sampled at T equal phases over ``duration`` s."""
+    grip = np.asarray(grip, dtype=np.float64)
+    return np.gradient(grip, axis=-2) * (grip.shape[-2] - 1) / float(duration)
+
+
+def lag_coefficient(departures: Float[np.ndarray, "K T 3"],
+                    velocities: Float[np.ndarray, "K T 3"]) -> float:
+    """The lag ``L`` (s) that best explains how the K departures differ with the K velocities.
+
+    Least squares of ``r_k - mean r = L (v_k - mean v)`` over every frame and axis of K pairs of
+    one action at different speeds: a teacher whose habit does not change with speed gives 0.
+    """
+    d_r = departures - departures.mean(axis=0, keepdims=True)
+    d_v = velocities - velocities.mean(axis=0, keepdims=True)
+    power = float(np.sum(d_v * d_v))
+    return float(np.sum(d_r * d_v) / power) if power > 1e-12 else 0.0
+
+
 def predict_departure(model: IMFOModel, rows: np.ndarray, *,
                       human_grip: Float[np.ndarray, "T 3"], duration: float,
-                      has_grasp: bool = True) -> Departure:
+                      has_grasp: bool = True,
+                      path_grip: Float[np.ndarray, "T 3"] | None = None) -> Departure:
     """The departure of a new human action at ``duration`` (module steps 1-4).
 
     Args:
@@ -173,6 +203,9 @@ def predict_departure(model: IMFOModel, rows: np.ndarray, *,
         human_grip: (T, 3) the human's retargeted grip path (m).
         duration: the requested duration (s).
         has_grasp: False for a human action with no grasp (no departure, module docstring).
+        path_grip: (T, 3) the grip path the reproduction follows at ``duration`` (the speed-shaped
+            human path); given, the part of the departure that goes with speed follows this
+            path's own velocity (module step 2b).
 
     Returns:
         The :class:`Departure`.
@@ -186,9 +219,17 @@ def predict_departure(model: IMFOModel, rows: np.ndarray, *,
     ends = pairs.human_grip[rows, -1]
     distance = float(np.linalg.norm(np.asarray(human_grip)[-1] - ends.mean(axis=0)))
     weight = fade_weight(distance)
-    blended = departure_at_duration(pairs.departure[rows], pairs.durations[rows], float(duration))
+    recognised = pairs.departure[rows]
+    lag = 0.0
+    if path_grip is not None and rows.size > 1:
+        velocities = grip_velocity(pairs.human_grip[rows], 1.0) / pairs.durations[rows, None, None]
+        lag = lag_coefficient(recognised, velocities)
+        recognised = recognised - lag * velocities
+    blended = departure_at_duration(recognised, pairs.durations[rows], float(duration))
+    if lag != 0.0:
+        blended = blended + lag * grip_velocity(np.asarray(path_grip), float(duration))
     spread = np.mean(np.sum((pairs.departure[rows] - blended[None]) ** 2, axis=-1), axis=0)
     shift = weight * blended
     variance = weight * spread + (1.0 - weight) * pairs.prior_variance
     learned = bool(1000.0 * np.max(np.linalg.norm(shift, axis=1)) >= DEPARTURE_NONE_MM)
-    return Departure(shift, variance, weight, distance, learned)
+    return Departure(shift, variance, weight, distance, learned, lag)

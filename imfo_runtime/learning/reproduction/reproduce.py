@@ -196,7 +196,8 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
                                shape_model="kind")
         assert warp.rows is not None  # warp_human_path always names the recognised rows
         departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
-                                      duration=duration, has_grasp=warp.hold_orientation)
+                                      duration=duration, has_grasp=warp.hold_orientation,
+                                      path_grip=warp.grip)
         warp = warp._replace(grip=warp.grip + departure.shift, shift=warp.shift + departure.shift)
     if warp is not None:  # recognition's projection at the nearest speed class: no fourth one
         shaped, hls = warp.hls_duration, warp.hls
