@@ -253,7 +253,7 @@ class TraySim:
         servo = self.servo
         run = self._plan_run
         if run is None or run[0] is not planned or run[1] is not servo:
-            run = self._plan_run = (planned, servo, servo._kv_over_kp * planned.qd,
+            run = self._plan_run = (planned, servo, servo.kv_over_kp * planned.qd,
                                     servo.ctrl_writer())
         finger_cmd = self._finger_command(servo.command.fingers, fingers)
         q, qd, qdd = planned.q[k], planned.qd[k], planned.qdd[k]

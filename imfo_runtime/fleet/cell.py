@@ -50,7 +50,6 @@ from imfo_runtime.fleet.scene import (
 from imfo_runtime.robot import (
     ARM_ACCEL_LIMIT,
     ARM_KP,
-    ARM_KV,
     ARM_SPEED_LIMIT,
     CONTINUOUS_JOINTS,
     FINGER_LOWER,
@@ -67,8 +66,6 @@ from imfo_runtime.robot import (
 
 __all__ = ["ArmCell", "ArmStopped", "ContactLog", "FleetCell"]
 
-_KV_OVER_KP = ARM_KV / ARM_KP
-"""The servo's velocity term over its position gain (``JacoServo``'s own ratio)."""
 
 
 # -- the lockstep's baton: each arm program runs in a thread of its own; only the one holding
@@ -244,7 +241,7 @@ class ArmCell:
         self.path_k = k + 1  # planned and the recorded path come from one plan_steps call
         command = ServoCommand(planned.q[k], planned.qd[k], planned.qdd[k], finger_cmd,
                                planned.step_velocity[k], self._no_flags, self._no_flags)
-        offset = _KV_OVER_KP * command.qd
+        offset = self.servo.kv_over_kp * command.qd
         if self.servo.feedforward:
             offset = offset + self.servo.feedforward_torque(command) / ARM_KP
         self.data.ctrl[self.indices.arm_actuators] = command.q + offset

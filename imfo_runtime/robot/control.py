@@ -123,7 +123,8 @@ class JacoServo:
         self._inverse_model = build_jaco_model(scene=False)
         self._inverse_model.opt.timestep = model.opt.timestep
         self._inverse_data = mujoco.MjData(self._inverse_model)
-        self._kv_over_kp = ARM_KV / ARM_KP
+        self.kv_over_kp = ARM_KV / ARM_KP
+        """(6,) velocity gain over position gain: ``q_ref = q + kv_over_kp * qd + tau / kp``."""
         self.command = initial_command(
             data.qpos[self.indices.arm_qpos], data.qpos[self.indices.finger_qpos]
         )
@@ -173,7 +174,7 @@ class JacoServo:
         """
         buffers = self._buffers()
         if kv_qd is None:
-            kv_qd = self._kv_over_kp * qd
+            kv_qd = self.kv_over_kp * qd
         if self.feedforward:
             buffers.load_inverse(q, qd, qdd)
             mujoco.mj_inverse(self._inverse_model, self._inverse_data)

@@ -62,7 +62,6 @@ class JacoPlant:
         self._control = control
         self._command = self.servo.command
         self._offset: np.ndarray | None = None
-        self._kv_over_kp = np.asarray(jaco.ARM_KV, dtype=np.float64) / np.asarray(jaco.ARM_KP)
         self._kp = np.asarray(jaco.ARM_KP, dtype=np.float64)
 
     def step(self, q_from: Float[np.ndarray, "6"], q_to: Float[np.ndarray, "6"],
@@ -84,7 +83,7 @@ class JacoPlant:
             velocity = (q_to - q_from) / self.period
             command = control.servo_command(previous, q_to, dt=self.period, qd_ref=velocity,
                                             fingers=fingers)
-            offset = self._kv_over_kp * command.qd + self.servo.feedforward_torque(command) / self._kp
+            offset = self.servo.kv_over_kp * command.qd + self.servo.feedforward_torque(command) / self._kp
         step_q = command.q - previous.q
         step_fingers = command.fingers - previous.fingers
         ctrl = self.data.ctrl

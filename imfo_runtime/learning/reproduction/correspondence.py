@@ -96,6 +96,7 @@ class PairDepartures(NamedTuple):
         durations: (A,) the robot rows' durations (s).
         prior_variance: mean squared departure over every frame (m^2): the variance reported
             where no demonstration speaks.
+        human_velocity: (A, T, 3) the human grip paths' velocities (m/s, module step 2b).
     """
 
     departure: np.ndarray
@@ -103,6 +104,7 @@ class PairDepartures(NamedTuple):
     robot_grip: np.ndarray
     durations: np.ndarray
     prior_variance: float
+    human_velocity: np.ndarray
 
 
 class Departure(NamedTuple):
@@ -148,7 +150,9 @@ def pair_departures(model: IMFOModel, *, frames: int) -> PairDepartures:
         departure = robot_grip - human_grip
         durations = robot[:, -1, _RAS_TIME] - robot[:, 0, _RAS_TIME]
         prior = float(np.mean(np.sum(departure ** 2, axis=-1)))
-        cached[frames] = PairDepartures(departure, human_grip, robot_grip, durations, prior)
+        velocity = grip_velocity(human_grip, 1.0) / durations[:, None, None]
+        cached[frames] = PairDepartures(departure, human_grip, robot_grip, durations, prior,
+                                        velocity)
     return cached[frames]
 
 
@@ -222,7 +226,7 @@ def predict_departure(model: IMFOModel, rows: np.ndarray, *,
     recognised = pairs.departure[rows]
     lag = 0.0
     if path_grip is not None and rows.size > 1:
-        velocities = grip_velocity(pairs.human_grip[rows], 1.0) / pairs.durations[rows, None, None]
+        velocities = pairs.human_velocity[rows]
         lag = lag_coefficient(recognised, velocities)
         recognised = recognised - lag * velocities
     blended = departure_at_duration(recognised, pairs.durations[rows], float(duration))
