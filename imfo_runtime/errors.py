@@ -34,8 +34,8 @@ class TooFastError(InputError):
 
     Attributes:
         duration_s: the duration asked for (s).
-        fastest_s: the fastest feasible duration (s) as the message states it (0.1 s
-            resolution), or None when no slower duration is feasible either.
+        fastest_s: the fastest feasible duration (s, on the search's 0.01 s grid, as the
+            message states it), or None when no slower duration is feasible either.
     """
 
     def __init__(self, message: str, *, duration_s: float, fastest_s: float | None) -> None:

@@ -298,7 +298,7 @@ FORBIDDEN_IMPORTS = {
     "execution": {"runtime", "cli"},
 }
 # Root-level modules everyone may import: they import nothing of the project but each other.
-PURE_ROOT_MODULES = {"errors", "formulas", "precision", "atomic"}
+PURE_ROOT_MODULES = {"errors", "formulas", "precision", "atomic", "duration_search"}
 
 
 def _package_of(graph: Graph, module: str) -> str:

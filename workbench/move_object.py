@@ -181,8 +181,8 @@ def carried_track(joints: Float[np.ndarray, "T 6"],
     return track
 
 
-def _figure(value: float | None, unit: str = "") -> str:
-    return "&ndash;" if value is None else f"{value:.1f}{unit}"
+def _figure(value: float | None, unit: str = "", digits: int = 1) -> str:
+    return "&ndash;" if value is None else f"{value:.{digits}f}{unit}"
 
 
 def outcome_rows(outcomes: list[MethodOutcome], *, default: str = DEFAULT_METHOD) -> str:
@@ -205,7 +205,7 @@ def outcome_rows(outcomes: list[MethodOutcome], *, default: str = DEFAULT_METHOD
             f"<td {pad}>{_figure(figures.get('path_rms_mm'))}</td>"
             f"<td {pad}>{'&ndash;' if follow is None else f'{100 * follow:.0f} %'}</td>"
             f"<td {pad}>{refused}</td>"
-            f"<td {pad}>{_figure(result.fastest_feasible_s)}</td>"
+            f"<td {pad}>{_figure(result.fastest_feasible_s, digits=2)}</td>"
             f"<td {pad}>{'&ndash;' if not np.isfinite(ratio) else f'{ratio:.2f}'}</td></tr>")
     return f"<table class='imfo-move-figures'><tr>{head}</tr>{''.join(rows)}</table>"
 

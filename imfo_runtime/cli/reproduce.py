@@ -219,7 +219,7 @@ def _print(record: dict[str, Any]) -> None:
         fastest = record["fastest_feasible_s"]
         print(f"{head}: REFUSED ({record['reason']})")
         print("fastest feasible duration: "
-              + (f"{fastest:.1f} s" if fastest is not None else "none found up to 60 s"))
+              + (f"{fastest:.2f} s" if fastest is not None else "none found up to 60 s"))
         return
     print(f"{head}: {record['frames']} frames; end error {record['end_error_mm']:.1f} mm, path "
           f"RMS {record['path_rms_mm']:.1f} mm from the human's retargeted hand path; peak "

@@ -154,18 +154,24 @@ class LatentReproducer:
     def fastest_duration(self, step: ActionStep) -> float:
         """The fastest duration (s) the JACO can reproduce ``step`` at (cached per step).
 
-        The executor hands it to the planner as ``min_duration``. The search starts at the
-        shortest demonstrated duration of the kind: far below it the reproduction extrapolates
-        and the model's upward search would overshoot.
+        The executor hands it to the planner as ``min_duration``. The search
+        (:func:`~imfo_runtime.learning.reproduction.fastest_feasible_duration`) starts at the
+        shortest demonstrated duration of the kind and brackets from there; when no duration up
+        to ``MAX_DURATION`` is feasible it is ``MAX_DURATION`` (a request there is refused).
         """
         key = (step.kind, step.target)
         if key not in self._fastest:
             # late import: keeps jax, optax off this module's import path
-            from imfo_runtime.learning.reproduction import MIN_DURATION, fastest_feasible_duration
+            from imfo_runtime.learning.reproduction import (
+                MAX_DURATION,
+                MIN_DURATION,
+                fastest_feasible_duration,
+            )
 
             start = max(float(MIN_DURATION), self._shortest.get(step.kind, float(MIN_DURATION)))
-            self._fastest[key] = float(fastest_feasible_duration(
-                self.model, self.reference_action(step), start=start, **self._shaping()))
+            fastest = fastest_feasible_duration(self.model, self.reference_action(step),
+                                                start=start, **self._shaping())
+            self._fastest[key] = float(MAX_DURATION if fastest is None else fastest)
         return self._fastest[key]
 
     def __call__(self, step: ActionStep, duration: float) -> Any:
@@ -180,7 +186,8 @@ class LatentReproducer:
             fastest = exc.fastest_s
             if fastest is None or fastest <= duration:
                 raise
-            return reproduce(self.model, action, duration=fastest * 1.0001, **self._shaping())
+            # the search tested exactly this duration and found it within the limits
+            return reproduce(self.model, action, duration=fastest, **self._shaping())
 
 
 def _checked_actions(human_actions: Mapping[tuple[str, str], Any] | None

@@ -20,8 +20,9 @@ rest of *that* action is re-timed at once instead of at the next action. The new
 5. keeps the JACO's limits: peak joint speed and acceleration (finite differences on the
    sampled remainder) within ``margin`` of ``speed_limit`` / ``accel_limit``. A wider blend
    window is tried first; when no window fits, the requested duration is infeasible and the
-   shortest feasible remaining duration is searched (bisection to ``resolution``) and used,
-   reported as ``fastest_feasible_remaining``.
+   shortest feasible remaining duration is searched (the one search every caller uses,
+   :func:`~imfo_runtime.duration_search.fastest_feasible`: bracketed, then bisected to
+   ``resolution``) and used, reported as ``fastest_feasible_remaining``.
 
 Times here are reference seconds of the motion (the executor's action clock), 0 at the start of
 the trajectory handed in.
@@ -36,6 +37,7 @@ import numpy as np
 from jaxtyping import Float
 from scipy.interpolate import make_interp_spline
 
+from imfo_runtime.duration_search import fastest_feasible
 from imfo_runtime.errors import InputError
 from imfo_runtime.formulas import minimum_jerk_phase
 
@@ -340,25 +342,21 @@ def retime_remainder(
     ok, best = attempt(low)
     fastest = None
     if not ok:
-        high = low
-        while True:
-            high = min(high * 1.5 + sample_period, max_remaining)
-            ok_high, found = attempt(high)
-            if ok_high:
-                break
-            if high >= max_remaining:
-                raise InputError(f"remaining: no remainder up to {max_remaining:g} s keeps the "
-                                 "JACO's speed and acceleration limits from this state")
-            low = high
-        best = found
-        while high - low > resolution:
-            middle = 0.5 * (low + high)
-            ok_mid, found = attempt(middle)
-            if ok_mid:
-                high, best = middle, found
-            else:
-                low = middle
-        fastest = high
+        tried: dict[float, tuple] = {}
+
+        def feasible(duration: float) -> bool:
+            ok_here, found = attempt(duration)
+            tried[duration] = found
+            return ok_here
+
+        speed, accel = best[5], best[6]
+        factor = max(speed / limits.margin, math.sqrt(max(accel, 0.0) / limits.margin), 1.0)
+        fastest = fastest_feasible(feasible, guess=low * factor, lower=low,
+                                   upper=max(max_remaining, low), resolution=resolution)
+        if fastest is None:
+            raise InputError(f"remaining: no remainder up to {max_remaining:g} s keeps the "
+                             "JACO's speed and acceleration limits from this state")
+        best = tried[fastest] if fastest in tried else attempt(fastest)[1]
     out_t, out_q, d0, d1, blend, speed, accel = best
     position_jump, velocity_jump = _junction_jumps(out_t, out_q, state)
     report = RetimeReport(

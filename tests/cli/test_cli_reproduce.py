@@ -68,7 +68,7 @@ def test_too_fast_is_refused_with_the_fastest_duration(common, tmp_path, capsys)
     assert not out.exists()
     status, printed, _ = _run(capsys, *common, "--action", 20, "--duration", 1)
     assert status == 1
-    assert "REFUSED" in printed and f"{record['fastest_feasible_s']:.1f} s" in printed
+    assert "REFUSED" in printed and f"{record['fastest_feasible_s']:.2f} s" in printed
 
 
 @pytest.mark.parametrize("method", ["replay", "retarget", "dmp", "promp"])

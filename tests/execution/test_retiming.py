@@ -85,9 +85,9 @@ def test_too_short_a_remainder_uses_the_fastest_feasible_one_and_flags_it():
     assert report.fastest_feasible_remaining == pytest.approx(report.remaining)
     assert out.times[-1] == pytest.approx(report.remaining) and report.remaining > 0.3
     assert max(report.peak_speed_ratio, report.peak_accel_ratio) <= LIMITS.margin
-    # it is the fastest: a hair shorter (beyond the search's resolution) breaks the limits
+    # it is the fastest: one search resolution (0.01 s) shorter breaks the limits
     shorter = stretch_remainder(times, q, switch_time=5.0, state=state,
-                                remaining=report.remaining - 0.02, limits=LIMITS)
+                                remaining=report.remaining - 0.01, limits=LIMITS)
     assert not shorter.report.feasible
     same = stretch_remainder(times, q, switch_time=5.0, state=state,
                              remaining=report.remaining, limits=LIMITS)

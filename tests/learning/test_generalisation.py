@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -20,6 +22,7 @@ from imfo_runtime.learning.evaluation.methods import (
     check_method_names,
     run_method,
 )
+from imfo_runtime.robot import ARM_SPEED_LIMIT
 
 
 @pytest.fixture(scope="module")
@@ -121,6 +124,7 @@ def test_the_harness_refuses_a_too_fast_answer_and_names_the_fastest():
     request = MethodRequest(np.zeros((50, 11)), "reach", "cup_1", 1, 2.0)
     result = run_method(stretched, request)
     assert result.refused and result.peak_speed_ratio > 1.0
-    # 3 rad over the duration at 36 deg/s (0.628 rad/s) needs 4.8 s at least
-    assert 4.8 <= result.fastest_feasible_s <= 5.3
+    # 3 rad at a constant speed within the slowest joint's limit: 3 / limit s, on the 0.01 grid
+    slowest = float(np.min(ARM_SPEED_LIMIT))
+    assert result.fastest_feasible_s == pytest.approx(math.ceil(3.0 / slowest / 0.01) * 0.01)
     assert not run_method(stretched, request._replace(duration=6.0)).refused

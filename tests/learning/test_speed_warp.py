@@ -102,7 +102,7 @@ def test_too_fast_is_refused_with_the_fastest_feasible_duration(small_imfo_model
                                                                 learning_demos):
     human = learning_demos.actions[0]
     with pytest.raises(InputError, match=r"duration: 1\.50 s is too fast .*fastest feasible "
-                                         r"duration is \d+\.\d s"):
+                                         r"duration is \d+\.\d\d s"):
         reproduce(small_imfo_model, human, duration=1.5)
     loose = reproduce(small_imfo_model, human, duration=1.5, check_speed=False)
     assert max(loose.peak_speed_ratio, loose.peak_accel_ratio) > 1.0

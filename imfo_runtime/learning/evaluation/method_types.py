@@ -47,9 +47,9 @@ class MethodResult(NamedTuple):
     Attributes:
         trajectory: the trajectory at the requested duration (also when refused: the one that
             broke the limits), or None when the method raised.
-        refused: True when the trajectory breaks the JACO's joint speed limits or the method
-            itself refused.
-        fastest_feasible_s: with a refusal, the shortest duration (s, 0.1 s steps) at which the
+        refused: True when the trajectory breaks the JACO's joint speed or acceleration limits
+            or the method itself refused.
+        fastest_feasible_s: with a refusal, the shortest duration (s, 0.01 s grid) at which the
             method's trajectory keeps the limits; None when none was found up to 60 s.
         peak_speed_ratio: the trajectory's largest joint speed over its limit.
         reason: the method's own message when it raised, else "".

@@ -4,9 +4,11 @@ Every method answers the same request — the test's human action (HAS, with its
 grasp id, as the demonstrations are labelled) and a requested duration — from the same
 information: the trained model and/or the training demonstrations. None sees the test action's
 robot trajectory (the ground truth). The harness, not the method, applies one feasibility rule
-to all of them (:func:`run_method`): a trajectory faster than the JACO's joint speed limits is a
-refusal, and the fastest feasible duration is searched by asking the method again at longer
-durations, the way :func:`~imfo_runtime.learning.reproduction.fastest_feasible_duration` does.
+to all of them (:func:`run_method`): a trajectory beyond the JACO's joint speed or acceleration
+limits (:func:`~imfo_runtime.learning.reproduction.within_limits`, the rule ``reproduce()`` refuses
+by) is a refusal, and the fastest feasible duration is searched by asking the method again at
+other durations with the one search every caller uses
+(:func:`~imfo_runtime.duration_search.fastest_feasible`: bracketed, then bisected to 0.01 s).
 
 Methods (:data:`METHOD_NAMES`):
 
@@ -23,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from imfo_runtime.duration_search import fastest_feasible
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.evaluation import baselines, pair_baselines
 from imfo_runtime.learning.evaluation.method_types import (
@@ -31,7 +34,13 @@ from imfo_runtime.learning.evaluation.method_types import (
     MethodResult,
     Trajectory,
 )
-from imfo_runtime.learning.reproduction import peak_speed_ratio, reproduce
+from imfo_runtime.learning.reproduction import (
+    MAX_DURATION,
+    peak_accel_ratio,
+    peak_speed_ratio,
+    reproduce,
+    within_limits,
+)
 
 if TYPE_CHECKING:
     from imfo_runtime.demos.schema import DemoSet
@@ -53,9 +62,6 @@ METHOD_NAMES = ("correspond", "warp", "blend", "decoder", "replay", "retarget", 
 """Every method the protocol knows, ours first."""
 DEFAULT_METHOD = "correspond"
 """The method ``reproduce()`` uses by default (the rows' ``default`` flag)."""
-_FASTEST_ROUNDS = 8
-_RESOLUTION = 0.1
-_MAX_DURATION = 60.0
 
 
 
@@ -107,32 +113,36 @@ def make_method(name: str, *, model: IMFOModel | None, train_demos: DemoSet) -> 
     return factory(train_demos)
 
 
-def _peak_ratio(trajectory: Trajectory) -> float:
-    return peak_speed_ratio(np.asarray(trajectory.times, dtype=np.float64),
-                            np.asarray(trajectory.joints, dtype=np.float64))[0]
+def _arrays(trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    return (np.asarray(trajectory.times, dtype=np.float64),
+            np.asarray(trajectory.joints, dtype=np.float64))
 
 
 def run_method(method: Method, request: MethodRequest) -> MethodResult:
-    """Ask ``method`` for ``request`` and apply the protocol's feasibility rule (module docstring)."""
+    """Ask ``method`` for ``request`` and apply the protocol's feasibility rule (module docstring).
+
+    A refused request's ``fastest_feasible_s`` is the shortest duration above the requested one
+    (0.01 s grid) at which the method's trajectory keeps the limits: asked at it, the method is
+    accepted; asked 0.01 s faster, refused.
+    """
     try:
         trajectory = method(request)
     except InputError as exc:
         return MethodResult(None, True, None, math.nan, str(exc))
-    ratio = first_ratio = _peak_ratio(trajectory)
-    if ratio <= 1.0:
-        return MethodResult(trajectory, False, None, ratio)
-    duration, fastest = float(request.duration), None
-    for _ in range(_FASTEST_ROUNDS):
-        duration = min(_MAX_DURATION,
-                       math.ceil(duration * max(ratio, 1.01) * 1.02 / _RESOLUTION) * _RESOLUTION)
+    times, joints = _arrays(trajectory)
+    first_ratio = peak_speed_ratio(times, joints)[0]
+    if within_limits(times, joints):
+        return MethodResult(trajectory, False, None, first_ratio)
+    factor = max(first_ratio, math.sqrt(max(peak_accel_ratio(times, joints)[0], 0.0)))
+
+    def feasible(duration: float) -> bool:
         try:
-            ratio = _peak_ratio(method(request._replace(duration=duration)))
+            return within_limits(*_arrays(method(request._replace(duration=duration))))
         except InputError:
-            break
-        if ratio <= 1.0:
-            fastest = round(duration, 1)
-            break
-        if duration >= _MAX_DURATION:
-            break
+            return False
+
+    requested = float(request.duration)
+    fastest = fastest_feasible(feasible, guess=requested * factor, lower=requested,
+                               upper=max(requested, MAX_DURATION))
     return MethodResult(trajectory, True, fastest, first_ratio)
 

@@ -24,6 +24,7 @@ from imfo_runtime.learning.reproduction.timing import (  # noqa: I001  (dependen
     rectify_timing,
     smooth_along,
     time_modulate,
+    within_limits,
 )
 from imfo_runtime.learning.reproduction.speed_blend import (
     DemonstrationBank,
@@ -87,4 +88,5 @@ __all__ = [
     "shape_duration",
     "smooth_along",
     "time_modulate",
+    "within_limits",
 ]

@@ -25,8 +25,9 @@
    decoded span before the rescale is reported as ``decoded_duration`` (the latent model's own
    estimate of the execution time, which E_t measures) next to ``requested_duration`` and
    ``achieved_duration`` (the span of ``times``);
-6. joints clipped to the JACO's limits, joint speeds checked against ``ARM_SPEED_LIMIT``: a
-   duration the JACO cannot do is refused with the fastest feasible duration in the message.
+6. joints clipped to the JACO's limits, joint speeds and accelerations checked against ``ARM_SPEED_LIMIT``
+   and ``ARM_ACCEL_LIMIT`` (:func:`~imfo_runtime.learning.reproduction.timing.within_limits`): a duration the JACO cannot do is refused with
+   the fastest feasible duration (0.01 s) in the message (:func:`fastest_feasible_duration`).
 
 ``shaping`` picks where the commanded joints come from (all three keep steps 1-3 for the latent
 trajectories and their confidence, ``variance``):
@@ -52,6 +53,7 @@ from typing import TYPE_CHECKING, Literal, NamedTuple
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.duration_search import SEARCH_RESOLUTION, fastest_feasible
 from imfo_runtime.errors import InputError, TooFastError
 from imfo_runtime.learning.association import apply_association
 from imfo_runtime.learning.gplvm import decode_latent
@@ -69,6 +71,7 @@ from imfo_runtime.learning.reproduction.timing import (
     rectify_timing,
     smooth_along,
     time_modulate,
+    within_limits,
 )
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
@@ -259,21 +262,42 @@ def _limit_factor(result: Reproduction) -> float:
     return max(result.peak_speed_ratio, math.sqrt(max(result.peak_accel_ratio, 0.0)))
 
 
+def _keeps_limits(result: Reproduction) -> bool:
+    """:func:`~.timing.within_limits` of a reproduction's commanded joints."""
+    return within_limits(result.times, result.joints)
+
+
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,
-                              start: float, resolution: float = 0.1,
-                              max_rounds: int = 8, shaping: str = "correspond") -> float:
-    """Shortest duration (s, rounded up to ``resolution``) whose reproduction respects the JACO's
-    speed and acceleration limits, searched upward from ``start`` (speeds scale about as
-    1 / duration, accelerations as 1 / duration^2), with the
-    reproduction's ``shaping`` (:func:`reproduce`)."""
+                              start: float, lower: float = MIN_DURATION,
+                              resolution: float = SEARCH_RESOLUTION,
+                              shaping: str = "correspond") -> float | None:
+    """Shortest duration (s, on the ``resolution`` grid) whose reproduction with ``shaping``
+    (:func:`reproduce`) keeps the JACO's speed and acceleration limits (:func:`~imfo_runtime.learning.reproduction.timing.within_limits`).
+
+    Args:
+        model: the trained model.
+        human_action: an ``Action`` or its (T, 11) HAS array.
+        start: the search's first guess (s), e.g. a refused duration times its limit ratio.
+        lower: the shortest duration considered (s; a refused duration: the answer is above it).
+        resolution: the answer's precision (s): it is feasible, ``resolution`` faster is not.
+        shaping: the reproduction's shaping.
+
+    Returns:
+        The fastest feasible duration in [``lower``, ``MAX_DURATION``] (bracketed from
+        below and above, then bisected: :func:`~imfo_runtime.duration_search.fastest_feasible`),
+        or None when none is (a duration whose path leaves the JACO's reach counts as refused).
+    """
     has = _human_frames(human_action)
-    duration = max(float(start), MIN_DURATION)
-    for _ in range(max_rounds):
-        ratio = _limit_factor(_reproduce_unchecked(model, has, duration, shaping=shaping))
-        if ratio <= 1.0:
-            return math.ceil(duration / resolution - 1e-9) * resolution
-        duration = min(MAX_DURATION, math.ceil(duration * ratio * 1.02 / resolution) * resolution)
-    return duration
+
+    def feasible(duration: float) -> bool:
+        try:
+            return _keeps_limits(
+                _reproduce_unchecked(model, has, duration, shaping=shaping))
+        except InputError:  # the path re-shaped for this duration leaves the JACO's reach
+            return False
+
+    return fastest_feasible(feasible, guess=float(start), lower=max(float(lower), MIN_DURATION),
+                            upper=MAX_DURATION, resolution=resolution)
 
 
 def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"], *,
@@ -313,15 +337,12 @@ def reproduce(model: IMFOModel, human_action: Action | Float[np.ndarray, "T 11"]
         raise InputError(f"duration: value {duration!r} is not a number of seconds in "
                          f"[{MIN_DURATION:g}, {MAX_DURATION:g}]")
     result = _reproduce_unchecked(model, has, float(target), shaping=shaping)
-    if check_speed and _limit_factor(result) > 1.0:
-        try:
-            fastest = fastest_feasible_duration(model, has, start=float(target) *
-                                                _limit_factor(result), shaping=shaping)
-            fastest_text = f"fastest feasible duration is {fastest:.1f} s"
-            fastest_s: float | None = float(f"{fastest:.1f}")  # the figure the message states
-        except InputError as exc:  # slower, the re-shaped path left the JACO's reach
-            fastest_text = f"no slower duration is feasible either ({exc})"
-            fastest_s = None
+    if check_speed and not _keeps_limits(result):
+        fastest_s = fastest_feasible_duration(model, has, start=float(target) *
+                                              _limit_factor(result), lower=float(target),
+                                              shaping=shaping)
+        fastest_text = (f"fastest feasible duration is {fastest_s:.2f} s" if fastest_s is not None
+                        else f"no duration up to {MAX_DURATION:g} s keeps its limits")
         if result.peak_speed_ratio > 1.0:
             ratio, joint = peak_speed_ratio(result.times, result.joints)
             what = f"would move at {ratio:.2f} x its speed limit"

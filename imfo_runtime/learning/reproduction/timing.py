@@ -27,6 +27,7 @@ __all__ = [
     "rectify_timing",
     "smooth_along",
     "time_modulate",
+    "within_limits",
 ]
 
 MIN_DURATION, MAX_DURATION = 1.0, 60.0
@@ -38,6 +39,16 @@ JOINT_SMOOTHING = 300.0
 TIME_SMOOTHING = 1000.0
 """Whittaker weight (second differences) for the decoded timestamps, per 100 frames."""
 _HAS_TIME = 10
+
+
+def within_limits(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"]) -> bool:
+    """Whether a joint trajectory keeps the JACO's speed and acceleration limits: the one rule
+    by which :func:`~imfo_runtime.learning.reproduction.reproduce` refuses, the evaluation harness
+    judges every method, and the fastest-feasible search tests (ratios <= 1: at the limit is
+    allowed, the smallest excess is not)."""
+    times = np.asarray(times, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.float64)
+    return peak_speed_ratio(times, joints)[0] <= 1.0 and peak_accel_ratio(times, joints)[0] <= 1.0
 
 
 @lru_cache(maxsize=16)
