@@ -66,6 +66,13 @@ def test_json_and_plot(stand_in_model, capsys, tmp_path):
     assert tray["actual"] > 0 and tray["commanded"] > 0 and len(tray["speeds"]) == 9
     assert tray["relative_difference"] == pytest.approx(
         (tray["actual"] - tray["commanded"]) / tray["commanded"])
+    # the counts are the trays' own criteria, recomputed from their relative differences
+    diffs = [abs(t["relative_difference"]) for t in data["trays"]]
+    assert tray["within_5pct"] is (diffs[0] <= 0.05)
+    assert tray["within_10pct"] is (diffs[0] <= 0.10)
+    assert data["within_5pct"] == sum(d <= 0.05 for d in diffs)
+    assert data["within_10pct"] == sum(d <= 0.10 for d in diffs)
+    assert data["summary"]["max_abs_relative_difference"] == pytest.approx(max(diffs))
     assert plot.read_bytes()[:4] == b"\x89PNG"
     assert not list(plot.parent.glob(".tray.png.*"))  # written atomically, no leftovers
 
@@ -75,8 +82,12 @@ def test_table_without_json(stand_in_model, capsys):
                    "--model", "stand-in.npz", "--no-disturbances"])
     assert status == 0
     out = capsys.readouterr().out
-    assert "within 10%: " in out and "(paper: 17 / 20)" in out
     assert "rep requested commanded" in out
+    lines = out.splitlines()
+    row = lines[lines.index(next(line for line in lines if "rep requested commanded" in line)) + 1]
+    diff = abs(float(row.split()[4])) / 100  # the tray's "diff %" column, rounded to 0.01 %
+    assert f"within 10%: {int(diff <= 0.10)} / 1   (paper: 17 / 20)" in lines
+    assert f"within  5%: {int(diff <= 0.05)} / 1   (goal: all)" in lines
 
 
 def test_latent_model_end_to_end(small_imfo_model_path, capsys):

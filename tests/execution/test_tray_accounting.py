@@ -1,0 +1,114 @@
+"""Tray accounting: each tray's 5 % / 10 % criterion at its boundaries, and the report's counts,
+JSON and printed summary recomputed from its trays (records built by hand, no simulation)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from imfo_runtime.execution import format_report
+from imfo_runtime.execution.scenario import ScenarioReport, TrayRecord
+
+
+def _tray(rep: int, relative: float, *, retries: int = 0, feasible: bool = True) -> TrayRecord:
+    commanded = 100.0
+    return TrayRecord(
+        rep=rep, requested=100.0, carried_latency=0.0, initial_deadline=commanded,
+        commanded=commanded, actual=commanded * (1.0 + relative), relative_difference=relative,
+        grasp_retries=retries, speeds=["normal"] * 9, action_requested=[11.0] * 9,
+        action_commanded=[11.0] * 9, action_actual=[11.0] * 9, feasible=feasible,
+        disturbances=[], early_by=0.0, placement_errors={}, dropped_time=0.0, failures=[])
+
+
+# (relative difference, within 5 %, within 10 %); negative: filled early (actual < commanded)
+BOUNDARIES = [
+    (0.0, True, True),
+    (0.049, True, True),
+    (0.05, True, True),
+    (0.051, False, True),
+    (0.07, False, True),
+    (0.099, False, True),
+    (0.10, False, True),
+    (0.101, False, False),
+    (0.12, False, False),
+    (-0.049, True, True),
+    (-0.05, True, True),
+    (-0.051, False, True),
+    (-0.07, False, True),
+    (-0.099, False, True),
+    (-0.10, False, True),
+    (-0.101, False, False),
+    (-0.12, False, False),
+]
+
+
+@pytest.mark.parametrize(("relative", "five", "ten"), BOUNDARIES)
+def test_each_tray_is_classified_at_the_boundaries(relative, five, ten):
+    tray = _tray(0, relative)
+    assert tray.within_5pct is five
+    assert tray.within_10pct is ten
+    data = tray.to_dict()
+    assert data["within_5pct"] is five and data["within_10pct"] is ten
+    assert data["relative_difference"] == relative
+
+
+# Twenty trays: the boundaries above, a late and an early outlier, one small difference.
+TWENTY = [r for r, _, _ in BOUNDARIES] + [0.2, -0.3, 0.03]
+WITHIN_5 = 6  # 0.0, 0.049, 0.05, -0.049, -0.05, 0.03
+WITHIN_10 = 14  # those and 0.051, 0.07, 0.099, 0.10, -0.051, -0.07, -0.099, -0.10
+
+
+def _report() -> ScenarioReport:
+    trays = tuple(_tray(i, r, retries=1 if i in (3, 7) else 0, feasible=i != 8)
+                  for i, r in enumerate(TWENTY))
+    return ScenarioReport(seed=4, policy="fill", trays=trays, runtime_s=2.0, sim_time_s=2000.0)
+
+
+def test_the_report_counts_its_trays():
+    report = _report()
+    assert len(TWENTY) == 20
+    assert report.reps == 20
+    assert report.within_5pct == WITHIN_5
+    assert report.within_10pct == WITHIN_10
+    assert report.grasp_retries == 2
+    # the counts are those of the trays' own criteria
+    assert report.within_5pct == sum(abs(r) <= 0.05 for r in TWENTY)
+    assert report.within_10pct == sum(abs(r) <= 0.10 for r in TWENTY)
+
+
+def test_the_json_carries_the_counts_and_each_trays_criteria():
+    data = json.loads(json.dumps(_report().to_dict()))
+    assert (data["reps"], data["within_5pct"], data["within_10pct"], data["grasp_retries"]) == (
+        20, WITHIN_5, WITHIN_10, 2)
+    assert [t["within_5pct"] for t in data["trays"]] == [abs(r) <= 0.05 for r in TWENTY]
+    assert [t["within_10pct"] for t in data["trays"]] == [abs(r) <= 0.10 for r in TWENTY]
+    assert data["within_5pct"] == sum(t["within_5pct"] for t in data["trays"])
+    assert data["within_10pct"] == sum(t["within_10pct"] for t in data["trays"])
+    summary = data["summary"]
+    # |differences| sum to 0.87 (late) + 0.94 (early) = 1.81 over 20 trays
+    assert summary["mean_abs_relative_difference"] == pytest.approx(1.81 / 20, rel=1e-12)
+    assert summary["max_abs_relative_difference"] == pytest.approx(0.3, rel=1e-12)
+    assert summary["mean_commanded_s"] == pytest.approx(100.0)
+    assert summary["mean_actual_s"] == pytest.approx(100.0 * (1 + sum(TWENTY) / 20))
+    assert summary["infeasible_trays"] == 1
+    assert summary["paper_within_10pct"] == 17 and summary["sim_time_s"] == 2000.0
+
+
+def test_the_printed_table_shows_the_counts():
+    lines = format_report(_report()).splitlines()
+    assert lines[0] == "Tray-filling scenario: seed 4, policy 'fill', 20 successful repetitions"
+    rows = lines[2:22]
+    assert [row.split()[4] for row in rows] == [f"{100 * r:+.2f}" for r in TWENTY]
+    assert rows[2].split()[4] == "+5.00" and rows[14].split()[4] == "-10.00"
+    assert f"within 10%: {WITHIN_10} / 20   (paper: 17 / 20)" in lines
+    assert f"within  5%: {WITHIN_5} / 20   (goal: all)" in lines
+    assert "mean |diff| 9.05 %, max |diff| 30.00 %, grasp retries 2" in lines
+    assert lines[-1] == "simulated 2000 s in 2.0 s wall (1000.0x real time)"
+
+
+def test_an_empty_report_counts_nothing():
+    report = ScenarioReport(seed=0, policy="fill", trays=(), runtime_s=1.0, sim_time_s=0.0)
+    data = report.to_dict()
+    assert (data["reps"], data["within_5pct"], data["within_10pct"]) == (0, 0, 0)
+    assert data["summary"]["max_abs_relative_difference"] == 0.0
