@@ -6,7 +6,7 @@ import json
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from imfo_runtime.timing import (
@@ -237,3 +237,95 @@ def test_queue_latency_makes_the_planner_faster_or_slower():
     early = update_queue(init_queue(), requested=120, actual=90, max_credit=30)
     ahead = plan_next_action(remaining=nine, deadline=task_deadline(early), elapsed=0)
     assert ahead.speed == "low" and ahead.duration > on_time.duration
+
+
+# -- the time-shift rule: only the time left counts ----------------------------------------------
+_QUARTERS = st.integers(min_value=0, max_value=48).map(lambda k: k / 4)
+
+
+@st.composite
+def _trapezoids(draw):
+    p = draw(st.integers(min_value=1, max_value=80).map(lambda k: k / 4))
+    m = p + draw(_QUARTERS)
+    n = m + draw(_QUARTERS)
+    return Trapezoid(p, m, n, n + draw(_QUARTERS))
+
+
+@st.composite
+def _tasks(draw):
+    count = draw(st.integers(min_value=1, max_value=4))
+    classes = draw(st.sampled_from([None, ("normal", "high"), ("low", "normal", "high")]))
+    if classes is None:  # single-class actions
+        return [draw(_trapezoids()) for _ in range(count)]
+    return [{name: draw(_trapezoids()) for name in classes} for _ in range(count)]
+
+
+_SHIFTED = {"deadline", "elapsed", "total", "predicted_completion", "expected_lateness"}
+
+
+@settings(max_examples=150, deadline=None)
+@given(remaining=_tasks(), time_left=st.integers(min_value=0, max_value=400).map(lambda k: k / 4),
+       elapsed=st.integers(min_value=0, max_value=400).map(lambda k: k / 4),
+       min_duration=st.one_of(st.none(), st.integers(min_value=0, max_value=60).map(
+           lambda k: k / 4)))
+def test_planning_at_elapsed_e_is_planning_the_time_left_from_zero(remaining, time_left, elapsed,
+                                                                    min_duration):
+    deadline = time_left + elapsed
+    late = plan_next_action(remaining=remaining, deadline=deadline, elapsed=elapsed,
+                            min_duration=min_duration, action_index=2)
+    fresh = plan_next_action(remaining=remaining, deadline=deadline - elapsed, elapsed=0.0,
+                             min_duration=min_duration, action_index=2)
+    assert set(PlannerDecision.__dataclass_fields__) - _SHIFTED == {
+        "action_index", "requested_time", "speed", "duration", "feasible", "time_left",
+        "plan_speed", "available", "intersection", "intersection_height",
+        "intersection_vertices", "remaining_actions"}
+    for name in set(PlannerDecision.__dataclass_fields__) - _SHIFTED:
+        assert getattr(late, name) == getattr(fresh, name), name
+    assert (late.deadline, late.elapsed) == (deadline, elapsed)
+    assert (fresh.deadline, fresh.elapsed) == (deadline - elapsed, 0.0)
+    # the predicted completion moves with the start; the lateness does not
+    assert late.total == pytest.approx(tuple(t + elapsed for t in fresh.total), abs=1e-9)
+    assert late.predicted_completion == pytest.approx(fresh.predicted_completion + elapsed,
+                                                      abs=1e-9)
+    assert late.expected_lateness == pytest.approx(fresh.expected_lateness, abs=1e-9)
+
+
+TWO = [ACTION, ACTION]  # the later action at the plan's class: low 15 s, normal 10 s, high 5.5 s
+
+
+def test_the_on_time_check_counts_the_elapsed_time():
+    # Time left 30 s: low fits exactly (15 s now, then the later LOW's 15 s): 7 + 15 + 15 = 37.
+    on_time = plan_next_action(remaining=TWO, deadline=37, elapsed=7)
+    assert on_time.plan_speed == on_time.speed == "low" and on_time.feasible
+    assert on_time.requested_time == on_time.duration == 15.0
+    assert on_time.available == (-18.0, -16.0, 16.0, 18.0)  # (0, 0, 30, 30) - (12, 14, 16, 18)
+    assert on_time.intersection == (12.0, 14.0, 16.0, 18.0)
+    assert on_time.predicted_completion == 37.0 and on_time.expected_lateness == 0.0
+    # One second less: low's answer shrinks to (12, 14, 15, 17), GMIR 87/6 = 14.5 s, and
+    # 7 + 14.5 + 15 = 36.5 > 36: not on time, so normal (7 + 10 + 10 = 27 <= 36).
+    tighter = plan_next_action(remaining=TWO, deadline=36, elapsed=7)
+    assert tighter.plan_speed == tighter.speed == "normal" and tighter.feasible
+    assert tighter.requested_time == tighter.duration == 10.0
+    assert tighter.predicted_completion == 27.0 and tighter.expected_lateness == 0.0
+    # The same deadline with no time spent leaves 36 s: low again (0 + 15 + 15 <= 36).
+    fresh = plan_next_action(remaining=TWO, deadline=36, elapsed=0)
+    assert fresh.plan_speed == "low" and fresh.duration == 15.0
+    assert fresh.predicted_completion == 30.0
+
+
+def test_a_deadline_feasible_from_the_start_is_not_after_time_has_passed():
+    # HIGH (4, 5, 6, 7) twice: the next action fits only if the time left exceeds 4 + 4 = 8 s.
+    start = plan_next_action(remaining=TWO, deadline=10, elapsed=0)
+    assert start.feasible and start.plan_speed == "high"
+    assert start.available == (-7.0, -6.0, 5.0, 6.0)  # (0, 0, 10, 10) - (4, 5, 6, 7)
+    # 3 s in, 7 s are left: (0, 0, 7, 7) - HIGH = (-7, -6, 2, 3) misses HIGH's support (4..7)
+    late = plan_next_action(remaining=TWO, deadline=10, elapsed=3)
+    assert not late.feasible and late.time_left == 7.0
+    assert late.plan_speed == late.speed == "high"
+    assert late.available == (-7.0, -6.0, 2.0, 3.0) and late.intersection is None
+    assert late.duration == late.requested_time == 4.0  # the fastest, HIGH's support start
+    assert late.predicted_completion == 3 + 4 + 5.5
+    assert late.expected_lateness == pytest.approx(2.5)
+    # the boundary: 8 s left is still infeasible (a single point of zero membership), 8.25 s not
+    assert not plan_next_action(remaining=TWO, deadline=11, elapsed=3).feasible
+    assert plan_next_action(remaining=TWO, deadline=11.25, elapsed=3).feasible
