@@ -124,3 +124,38 @@ def test_the_harness_refuses_a_too_fast_answer_and_names_the_fastest():
     # 3 rad over the duration at 36 deg/s (0.628 rad/s) needs 4.8 s at least
     assert 4.8 <= result.fastest_feasible_s <= 5.3
     assert not run_method(stretched, request._replace(duration=6.0)).refused
+
+
+@pytest.mark.parametrize("frames", [5, 9])
+def test_figures_of_a_trajectory_that_moves_until_its_last_frame(frames):
+    """Truth and candidate move until the last frame; the candidate differs only there: joint_1
+    (the base's vertical axis) turned 0.1 rad further, so the grip site is off by the chord
+    2 r sin(0.05), r its distance from the axis, at the last frame and nowhere else."""
+    from imfo_runtime.robot.kinematics import forward_kinematics
+
+    start = np.array([0.3, 3.6, 1.2, -1.0, 1.4, 0.5])
+    end = np.array([0.9, 3.2, 1.6, -0.6, 1.0, 0.9])
+    truth = np.linspace(start, end, 5)  # 5 frames, moving all the way
+    candidate = np.linspace(start, end, frames)  # the same motion, 5 or 9 frames
+    candidate[-1, 0] += 0.1
+    ranges = np.array([2.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+
+    grip = forward_kinematics(end)[0]
+    chord = 2 * np.hypot(grip[0], grip[1]) * np.sin(0.05)  # m
+    assert np.linalg.norm(forward_kinematics(candidate[-1])[0] - grip) == pytest.approx(chord)
+    assert 1000 * chord == pytest.approx(44.32, abs=0.01)  # r = 0.443 m
+    # the frame before the last is where both are: an end error taken there would be 0
+    assert np.linalg.norm(forward_kinematics(truth[-2])[0] - forward_kinematics(end)[0]) > 0.02
+
+    score = score_trajectory(np.linspace(0.0, 6.0, frames), candidate, truth_joints=truth,
+                             requested=5.0, displacement_m=0.05, ranges=ranges)
+    assert score["end_error_mm"] == pytest.approx(1000 * chord, rel=1e-9)
+    assert score["path_rms_mm"] == pytest.approx(1000 * chord / np.sqrt(5), rel=1e-9)
+    # one of 5 x 6 joint errors is 0.1 rad, 5 % of joint_1's 2 rad range
+    assert score["joint_rms_pct"] == pytest.approx(5.0 / np.sqrt(30), rel=1e-9)
+    assert score["follow"] == pytest.approx(1 - 1000 * chord / 50.0, rel=1e-9)
+    assert score["duration_error_pct"] == pytest.approx(20.0, rel=1e-12)  # 6 s for 5 s
+    # without a displacement there is nothing to follow
+    plain = score_trajectory(np.linspace(0.0, 6.0, frames), candidate, truth_joints=truth,
+                             requested=6.0, displacement_m=0.0, ranges=ranges)
+    assert plain["follow"] is None and plain["duration_error_pct"] == 0.0
