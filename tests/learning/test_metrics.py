@@ -293,3 +293,128 @@ def test_speed_separation_refuses_bad_sets(small_imfo_model):
 
     with pytest.raises(InputError, match="sets: value 0 is not an integer >= 1"):
         speed_separation(small_imfo_model, seed=1, sets=0)
+
+
+# ---- Table I cells on a hand-built case (stand-in model and reproductions) ---------------------
+
+_CENTRES = {"low": (0.0, 0.0), "normal": (10.0, 0.0), "high": (20.0, 0.0)}
+_SIGNS = (1.0, -1.0, 0.0)  # the M = 3 copies: +d, -d and 0 around their mean (0)
+_EF_OFFSET_M = (0.01, 0.02, 0.0)  # grip above the hand: E_EF = 100 * off^2 / 0.01 = 1, 4, 0 %
+_ROBOT_S = (11.0, 9.0, 10.0)  # human 10 s: E_t = 100 * 0.1^2 = 1, 1, 0 %
+# per held-out action: its speed, the HLS offset a (x) and the RLS offset b (y) of the copies
+_HELD_OUT = (("low", 0.4, 0.2), ("low", 0.2, 0.6), ("high", 0.8, 0.2))
+
+
+def _hand_built_record(monkeypatch, M=3):
+    """evaluate_model on three held-out actions with reproductions built by hand.
+
+    Each speed's training cluster is the square (+-1, +-1) around its centre, so S = 4/3 I and a
+    latent offset d has squared Mahalanobis norm 3 d^2 / 4: a copy at +-a scores
+    100 * (3 a^2 / 4) / q = 37.5 a^2 % (q = 2), the copy at the mean 0.
+    """
+    from imfo_runtime.learning.evaluation import table_one
+    from imfo_runtime.learning.model import IMFOModel
+    from imfo_runtime.learning.reproduction import Reproduction
+
+    square = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+    speeds = ("low", "normal", "high")
+    points = np.concatenate([square + _CENTRES[s] for s in speeds])
+
+    class StandIn(IMFOModel):  # an IMFOModel for the type checks, none of its fitted parts
+        hls = rls = points
+
+        def __init__(self):
+            for name, value in (("train_speeds", np.repeat(speeds, 4)), ("hand_spread", 0.01),
+                                ("inverse", types.SimpleNamespace(method="stand-in")),
+                                ("association", types.SimpleNamespace(reflected=False))):
+                object.__setattr__(self, name, value)
+
+        def project_human(self, has):  # every frame at the centre of the action's own speed
+            return np.tile(_CENTRES[speeds[int(has[0, 1])]], (len(has), 1))
+
+    model = StandIn()
+    held_out = []
+    for index, (speed, _, _) in enumerate(_HELD_OUT):
+        has = np.zeros((3, 11))
+        has[:, 1] = speeds.index(speed)
+        has[:, 6:9] = [[0.3, 0.0, 0.2], [0.4, 0.1, 0.2], [0.5, 0.2, 0.3]]  # the hand moves
+        has[:, 10] = [0.0, 5.0, 10.0]  # 10 s
+        held_out.append(types.SimpleNamespace(kind="reach", target="cup_1", speed=speed,
+                                              action_id=index, has=has))
+    drawn = iter(range(len(held_out) * M))
+
+    def tagged(has, *, rng, rms):  # copy k of action i: tag i * M + k in column 0
+        copy = np.array(has)
+        copy[:, 0] = next(drawn)
+        return copy
+
+    def reproduced(model, has, *, check_speed, shaping):
+        action, copy = divmod(int(has[0, 0]), M)
+        speed, a, b = _HELD_OUT[action]
+        centre, sign = np.array(_CENTRES[speed]), _SIGNS[copy]
+        joints = np.zeros((3, 6))
+        joints[:, :3] = has[:, 6:9] + [0.0, 0.0, _EF_OFFSET_M[copy]]
+        duration = _ROBOT_S[copy]
+        return Reproduction(
+            times=np.linspace(0.0, duration, 3), joints=joints, grasp=np.zeros(3, dtype=int),
+            hls=np.tile(centre + [sign * a, 0.0], (3, 1)),
+            rls=np.tile(centre + [0.0, sign * b], (3, 1)), variance=np.zeros(3),
+            requested_duration=duration, achieved_duration=duration, decoded_duration=duration,
+            peak_speed_ratio=0.5, clipped_frames=0, rectified_steps=0, inverse_method="rbf",
+            shape_duration=duration)
+
+    monkeypatch.setattr(table_one, "perturb_has", tagged)
+    monkeypatch.setattr(table_one, "reproduce", reproduced)
+    monkeypatch.setattr(table_one, "hand_to_grip", np.asarray)
+    monkeypatch.setattr(table_one, "grip_path", lambda joints: joints[:, :3])
+    return table_one.evaluate_model(model, seed=0, M=M, held_out=held_out, workers=1)
+
+
+def test_table_one_cells_are_the_hand_computed_means_and_stds(monkeypatch):
+    record = _hand_built_record(monkeypatch)
+    # E_HLS low: a = 0.4 gives 6, 6, 0; a = 0.2 gives 1.5, 1.5, 0. Pooled: mean 15 / 6 = 2.5,
+    # population variance (2 * 3.5^2 + 2 * 2.5^2 + 2 * 1^2) / 6 = 6.5.
+    assert record["E_HLS"]["L"]["mean"] == pytest.approx(2.5, rel=1e-6)
+    assert record["E_HLS"]["L"]["std"] == pytest.approx(np.sqrt(6.5), rel=1e-6)
+    # high: a = 0.8 gives 24, 24, 0: mean 16, variance (2 * 8^2 + 16^2) / 3 = 128
+    assert record["E_HLS"]["H"]["mean"] == pytest.approx(16.0, rel=1e-6)
+    assert record["E_HLS"]["H"]["std"] == pytest.approx(np.sqrt(128.0), rel=1e-6)
+    # E_RLS low: b = 0.2 gives 1.5, 1.5, 0; b = 0.6 gives 13.5, 13.5, 0: mean 5, variance
+    # (2 * 3.5^2 + 2 * 8.5^2 + 2 * 5^2) / 6 = 36.5; high: 1.5, 1.5, 0: mean 1, variance 0.5
+    assert record["E_RLS"]["L"]["mean"] == pytest.approx(5.0, rel=1e-6)
+    assert record["E_RLS"]["L"]["std"] == pytest.approx(np.sqrt(36.5), rel=1e-6)
+    assert record["E_RLS"]["H"]["mean"] == pytest.approx(1.0, rel=1e-6)
+    assert record["E_RLS"]["H"]["std"] == pytest.approx(np.sqrt(0.5), rel=1e-6)
+    for key in ("L", "H"):
+        # E_EF 1, 4, 0 per action: mean 5/3, variance (4 + 49 + 25) / 27
+        assert record["E_EF"][key]["mean"] == pytest.approx(5 / 3, rel=1e-12)
+        assert record["E_EF"][key]["std"] == pytest.approx(np.sqrt(78 / 27), rel=1e-12)
+        # E_t 1, 1, 0: mean 2/3, variance 2/9
+        assert record["E_t"][key]["mean"] == pytest.approx(2 / 3, rel=1e-12)
+        assert record["E_t"][key]["std"] == pytest.approx(np.sqrt(2) / 3, rel=1e-12)
+    # no normal-speed action: its cells are None, and the record says why
+    assert all(record[m]["N"] is None for m in ("E_HLS", "E_RLS", "E_EF", "E_t"))
+    assert record["missing"]["E_EF"] == {"N": "no 'normal' action to evaluate"}
+    assert record["speed_accuracy"] == 1.0
+
+
+def test_table_one_physical_figures_of_the_hand_built_case(monkeypatch):
+    record = _hand_built_record(monkeypatch)
+    phys = record["physical"]
+    # low: per-action RMS Mahalanobis sqrt(0.08) and sqrt(0.02) (squared 0.12, 0.12, 0 and
+    # 0.03, 0.03, 0 over the copies), pooled sqrt((0.08 + 0.02) / 2)
+    assert phys["E_HLS"]["L"]["rms_mahalanobis"] == pytest.approx(np.sqrt(0.05), rel=1e-6)
+    # grip 1, 2, 0 cm off: RMS sqrt((1 + 4 + 0) / 3) cm = 12.91 mm, of a 0.1 m spread
+    assert phys["E_EF"]["L"]["rms_mm"] == pytest.approx(10 * np.sqrt(5 / 3), rel=1e-12)
+    assert phys["E_EF"]["L"]["rms_percent_of_spread"] == pytest.approx(
+        np.sqrt(5 / 3) * 10, rel=1e-12)
+    t = phys["E_t"]["H"]
+    assert t["mean_abs_rel_percent"] == pytest.approx(20 / 3, rel=1e-12)  # 10, 10, 0 %
+    assert t["rms_rel_percent"] == pytest.approx(np.sqrt(200 / 3), rel=1e-12)
+    assert t["mean_abs_s"] == pytest.approx(2 / 3, rel=1e-12) and t["mean_human_s"] == 10.0
+    assert record["normaliser"]["E_t"]["value"] == {"L": 100.0, "N": None, "H": 100.0}
+    from imfo_runtime.learning.evaluation import format_table
+
+    lines = format_table(record).splitlines()
+    assert any(line.startswith("E_HLS  L") and "2.500 +/- 2.550" in line for line in lines)
+    assert any(line.startswith("E_RLS  H") and "1.000 +/- 0.707" in line for line in lines)
