@@ -38,7 +38,9 @@ def test_the_default_at_the_human_duration_follows_the_human_path(common, learni
     assert status == 0 and _KEYS <= set(record)
     assert record["action"] == 4 and record["method"] == "correspond" and record["refused"] is False
     assert record["frames"] > 10 and record["fastest_feasible_s"] is None
-    assert 0.0 <= record["end_error_mm"] < 30.0 and 0.0 <= record["path_rms_mm"] < 30.0
+    # README: at the human's own duration the default recovers the `retarget` teacher's (the
+    # shipped pairs') path exactly, 0.0 mm; measured 0.098 mm end error, 0.025 mm path RMS
+    assert 0.0 <= record["end_error_mm"] < 0.15 and 0.0 <= record["path_rms_mm"] < 0.05
     assert 0.0 < record["peak_speed_ratio"] <= 1.0
     assert record["out"] == str(out)
     with np.load(out, allow_pickle=False) as saved:
@@ -71,6 +73,13 @@ def test_too_fast_is_refused_with_the_fastest_duration(common, tmp_path, capsys)
     assert "REFUSED" in printed and f"{record['fastest_feasible_s']:.1f} s" in printed
 
 
+# (end error, path RMS) bounds in mm for action 7 at its own duration; measured: replay and
+# retarget 0.032 / 0.033 (the shipped robot rows are the human's path retargeted), dmp
+# 0.418 / 0.914, promp 0.032 / 54.8 (its mean over the kind's demonstrations, pinned at the end)
+_BASELINE_MM = {"replay": ((0.0, 0.1), (0.0, 0.1)), "retarget": ((0.0, 0.1), (0.0, 0.1)),
+                "dmp": ((0.0, 0.6), (0.0, 1.3)), "promp": ((0.0, 0.1), (45.0, 65.0))}
+
+
 @pytest.mark.parametrize("method", ["replay", "retarget", "dmp", "promp"])
 def test_baselines(common, learning_demos, capsys, method):
     action = learning_demos.by_id(7)
@@ -79,7 +88,9 @@ def test_baselines(common, learning_demos, capsys, method):
     record = json.loads(printed)
     assert status == 0 and record["method"] == method and _KEYS <= set(record)
     assert record["refused"] is False and record["frames"] == action.frames
-    assert record["end_error_mm"] < 60.0
+    (end_lo, end_hi), (path_lo, path_hi) = _BASELINE_MM[method]
+    assert end_lo <= record["end_error_mm"] < end_hi
+    assert path_lo <= record["path_rms_mm"] < path_hi
 
 
 def test_a_baseline_too_fast_is_refused(common, capsys):
@@ -145,6 +156,11 @@ def test_method_names_match_the_protocol():
     assert (*OURS, *BASELINES) == METHOD_NAMES and set(OURS) == set(SHAPINGS)
 
 
+# action 12 at its own duration, (end error, path RMS) bounds in mm; measured: blend
+# 0.057 / 0.080, decoder (the GP decoder's demonstrated motion) 18.2 / 8.0
+_SHAPING_MM = {"blend": ((0.0, 0.15), (0.0, 0.2)), "decoder": ((12.0, 25.0), (5.0, 11.0))}
+
+
 @pytest.mark.parametrize("method", ["blend", "decoder"])
 def test_our_other_shapings(common, learning_demos, capsys, method):
     action = learning_demos.by_id(12)
@@ -153,7 +169,10 @@ def test_our_other_shapings(common, learning_demos, capsys, method):
     record = json.loads(printed)
     assert status == 0 and record["method"] == method and _KEYS <= set(record)
     assert record["refused"] is False and record["frames"] > 10
-    assert record["end_error_mm"] >= 0.0 and record["peak_speed_ratio"] <= 1.0
+    assert record["peak_speed_ratio"] <= 1.0
+    (end_lo, end_hi), (path_lo, path_hi) = _SHAPING_MM[method]
+    assert end_lo <= record["end_error_mm"] < end_hi
+    assert path_lo <= record["path_rms_mm"] < path_hi
 
 
 def test_an_imported_movement_toward_no_object(small_imfo_model_path, tmp_path, capsys):
@@ -179,3 +198,29 @@ def test_an_imported_movement_toward_no_object(small_imfo_model_path, tmp_path, 
     assert record["end_error_mm"] < 5.0 and record["path_rms_mm"] < 5.0
     with np.load(out, allow_pickle=False) as saved:
         assert set(saved["grasp"].tolist()) == {-1}
+
+
+def test_the_scores_are_measured_up_to_the_last_frame():
+    """The human moves until the last frame; the trajectory follows it exactly except there,
+    where joint_1 (the base's vertical axis) is turned 0.1 rad further: the grip site is off by
+    the chord 2 r sin(0.05) = 44.323 mm at the last frame and nowhere else."""
+    from imfo_runtime.cli.reproduce import score_against_human
+    from imfo_runtime.robot.human import grip_to_hand
+    from imfo_runtime.robot.kinematics import forward_kinematics, grip_path
+
+    start = np.array([0.3, 3.6, 1.2, -1.0, 1.4, 0.5])
+    end = np.array([0.9, 3.2, 1.6, -0.6, 1.0, 0.9])
+    truth = np.linspace(start, end, 5)
+    has = np.zeros((5, 11))
+    has[:, 6:9] = grip_to_hand(grip_path(truth))
+    has[:, 10] = np.linspace(2.0, 6.0, 5)  # 4 s, starting at t = 2 s
+    joints = np.linspace(start, end, 9)  # the same motion at 9 frames over 8 s
+    joints[-1, 0] += 0.1
+    grip = forward_kinematics(end)[0]
+    chord_mm = 2000 * np.hypot(grip[0], grip[1]) * np.sin(0.05)
+    assert chord_mm == pytest.approx(44.323, abs=5e-4)
+    score = score_against_human(has, np.linspace(0.0, 8.0, 9), joints)
+    assert score == {"end_error_mm": round(chord_mm, 3),
+                     "path_rms_mm": round(chord_mm / np.sqrt(5), 3)}  # 19.822
+    assert score_against_human(has, np.linspace(0.0, 8.0, 9), np.linspace(start, end, 9)) == {
+        "end_error_mm": 0.0, "path_rms_mm": 0.0}
