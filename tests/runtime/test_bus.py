@@ -247,9 +247,31 @@ def test_queue_settings_are_checked():
 def test_a_closed_loop_does_not_break_zenoh_threads():
     loop = asyncio.new_event_loop()
     queue = SampleQueue(loop=loop, maxsize=4)
+    calls: list[object] = []
+    handoff = loop.call_soon_threadsafe
+
+    def counted(*args):
+        calls.append(args[1])
+        return handoff(*args)
+
+    loop.call_soon_threadsafe = counted  # type: ignore[method-assign]
     loop.close()
-    queue.push_threadsafe(1)  # must not raise on the (Zenoh) thread
-    queue.push_threadsafe(2)
+    errors: list[BaseException] = []
+
+    def zenoh_thread():
+        try:
+            queue.push_threadsafe(1)  # must not raise on the (Zenoh) thread
+            queue.push_threadsafe(2)
+        except BaseException as error:  # noqa: BLE001 - what the thread would die of
+            errors.append(error)
+
+    thread = threading.Thread(target=zenoh_thread)
+    thread.start()
+    thread.join()
+    assert errors == []
+    # the first push found the loop closed; the second was dropped without asking it again
+    assert calls == [1]
+    assert queue.delivered == 0 and queue.dropped == 0 and queue.qsize() == 0
 
 
 async def test_loopback_bridge_delivers_every_sample_in_order(runtime_endpoint):
