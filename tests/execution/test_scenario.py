@@ -55,9 +55,10 @@ def test_delay_is_absorbed_and_a_failed_grasp_is_repeated(generated_demos, durat
     second = disturbed.trays[1]
     assert second.grasp_retries == 1 and disturbed.grasp_retries == 1
     assert "grasp of cup_2 failed" in second.failures[0]
-    assert second.dropped_time > 0
     dropped = [e for e in events if e.kind == "tray_done" and not e.kept]
     assert len(dropped) == 1 and dropped[0].rep == 1
+    # the dropped repetition's time is the failed attempt's, as its event reported it
+    assert second.dropped_time == pytest.approx(dropped[0].actual_time) and second.dropped_time > 0
     assert disturbed.reps == 2 and disturbed.within_5pct == 2
 
 
@@ -70,14 +71,20 @@ def test_seeded_queue_with_an_early_customer_is_reproducible(scaled_reproducer, 
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
     assert scenario_figure_bytes(one) == scenario_figure_bytes(two)  # same seed, same PNG bytes
     early = one.trays[1]  # with two customers, the early one is the second
-    assert early.early_by > 0
+    assert 5.0 <= early.early_by <= 8.0  # drawn from early_customer_advance
     assert early.commanded == pytest.approx(early.initial_deadline - early.early_by)
     assert any(d.startswith("early customer") for d in early.disturbances)
-    # the report carries the counts the CLI prints
-    assert a["reps"] == 2 and a["within_5pct"] <= a["within_10pct"] <= 2
+    # the report carries the counts the CLI prints, recomputed from its trays
     assert {"commanded", "actual", "relative_difference", "speeds", "grasp_retries"} <= set(a["trays"][0])
-    text = format_report(one)
-    assert "within 10%:" in text and "(paper: 17 / 20)" in text
+    diffs = [abs(t["actual"] - t["commanded"]) / t["commanded"] for t in a["trays"]]
+    assert [t["relative_difference"] for t in a["trays"]] == pytest.approx(
+        [(t["actual"] - t["commanded"]) / t["commanded"] for t in a["trays"]])
+    assert a["reps"] == 2
+    assert a["within_5pct"] == sum(d <= 0.05 for d in diffs)
+    assert a["within_10pct"] == sum(d <= 0.10 for d in diffs)
+    lines = format_report(one).splitlines()
+    assert f"within 10%: {a['within_10pct']} / 2   (paper: 17 / 20)" in lines
+    assert f"within  5%: {a['within_5pct']} / 2   (goal: all)" in lines
 
 
 def test_bad_reps_are_refused(scaled_reproducer, duration_table):
