@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from imfo_runtime.cli import main
@@ -211,7 +212,11 @@ def test_one_speed_class_says_what_it_cannot_measure(one_class_model, tmp_path, 
     assert table["speed_accuracy"] is None and "one speed class" in str(table["missing"])
     assert table["E_HLS"]["N"] is None and "no 'normal' training cluster" in \
         table["missing"]["E_HLS"]["N"]
-    assert table["E_EF"]["N"] is not None and table["E_EF"]["H"] is not None
+    for key in ("N", "H"):  # a number, and the one its unsquared figure is made from
+        cell, spread = table["E_EF"][key], table["normaliser"]["E_EF"]["value"][key]
+        assert cell["mean"] > 0 and cell["std"] >= 0
+        assert table["physical"]["E_EF"][key]["rms_mm"] == pytest.approx(
+            1000 * np.sqrt(cell["mean"] / 100 * spread), rel=1e-9)
     assert table["E_EF"]["L"] is None and "no 'low' action" in table["missing"]["E_EF"]["L"]
     rows = {r["method"]: r for r in report["generalisation"]}
     assert set(rows) == {"warp", "retarget"} and rows["warp"]["set"] == "demos"

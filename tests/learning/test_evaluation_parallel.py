@@ -23,7 +23,7 @@ def test_table_one_is_the_same_with_one_or_two_threads(small_imfo_model):
     alone = evaluate_model(small_imfo_model, seed=3, M=3, pairs=pairs, workers=1)
     side_by_side = evaluate_model(small_imfo_model, seed=3, M=3, pairs=pairs, workers=2)
     assert _figures(alone) == _figures(side_by_side)
-    assert alone["E_EF"]["L"]["mean"] is not None
+    assert alone["E_EF"]["L"]["mean"] > 0 and alone["E_EF"]["L"]["std"] > 0  # not vacuous
 
 
 def test_generalisation_rows_are_the_same_with_one_or_two_threads(small_imfo_model,

@@ -148,4 +148,8 @@ def test_evaluate_on_the_held_out_real_reaches(mixed):
     assert record["details"]["perturbations"] == 3 * len(HELD_OUT)
     # no low-speed reach is held out: its cells say why instead of a number
     assert record["E_EF"]["L"] is None and "no 'low' action" in record["missing"]["E_EF"]["L"]
-    assert record["E_EF"]["N"] is not None and record["E_EF"]["H"] is not None
+    for key in ("N", "H"):  # a number, and the one its unsquared figure is made from
+        cell, spread = record["E_EF"][key], record["normaliser"]["E_EF"]["value"][key]
+        assert cell["mean"] > 0 and cell["std"] >= 0
+        assert record["physical"]["E_EF"][key]["rms_mm"] == pytest.approx(
+            1000 * np.sqrt(cell["mean"] / 100 * spread), rel=1e-9)
