@@ -55,6 +55,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/gplvm_exact_eval.py
 	$(PY) bench/speed_baselines.py
 	$(PY) bench/reproduce.py
+	$(PY) bench/fastest_feasible.py
 	$(PY) bench/generalisation.py
 	$(PY) bench/runtime.py
 	$(PY) bench/shared_memory.py
