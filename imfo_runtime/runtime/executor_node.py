@@ -96,6 +96,8 @@ class _Session:
         self._deadline = float(request.deadline)
         self._start = node.hub.clock.sim_time
         self._plans = itertools.count()
+        self.began = False
+        """Whether the task's body has started (a stop can cancel it before)."""
 
     @property
     def deadline(self) -> float:
@@ -272,8 +274,12 @@ class ExecutorNode:
                                       command_id=command.command_id)
                 return
             task_id = command.task_id or f"task-{next(self._tasks_started)}"
-            self.session = _Session(self, command, task_id)
-            self._task = asyncio.get_running_loop().create_task(self._run_task(self.session))
+            session = self.session = _Session(self, command, task_id)
+            self._task = asyncio.get_running_loop().create_task(self._run_task(session))
+            # A task cancelled before its first step never runs its body, so its own cleanup
+            # would never run either (the reported lock-up: a stop right after a start left
+            # every later start refused): the done callback ends such a task.
+            self._task.add_done_callback(lambda _: self._ended_before_start(session))
         elif isinstance(command, StopTask):
             if self._task is not None:
                 self._stop_reason = command.reason or "cmd/stop"
@@ -290,7 +296,19 @@ class ExecutorNode:
                                    task_id=None if self.session is None else self.session.task_id,
                                    detail={"speed": command.speed, "speed_scale": command.speed_scale})
 
+    def _ended_before_start(self, session: _Session) -> None:
+        if self.session is not session or session.began:
+            return  # the body ran and cleaned up after itself
+        with contextlib.suppress(Exception):
+            self.hub.publish_event(node=self.name, event="task_stopped", task_id=session.task_id,
+                                   detail={"elapsed": 0.0, "before_start": True,
+                                           "reason": self._stop_reason or "cancelled"})
+        self.session = None
+        self._task = None
+        self._stop_reason = None
+
     async def _run_task(self, session: _Session) -> None:
+        session.began = True
         hub = self.hub
         request = session.request
         hub.publish_event(node=self.name, event="task_start", task_id=session.task_id,
