@@ -104,7 +104,10 @@ class KeySpace(NamedTuple):
         return f"{self.base}/alive/*"
 
     def verb_of(self, key: str) -> str | None:
-        """The verb of a command key of this robot, or None for any other key."""
+        """The verb of a command key of this robot ("" for the bare ``cmd`` key, which is
+        answered, not ignored), or None for any other key."""
+        if key == f"{self.base}/cmd":
+            return ""
         head = f"{self.base}/cmd/"
         return key[len(head):] if key.startswith(head) else None
 

@@ -10,6 +10,7 @@ schema versions are refused). Units: rad, rad/s, m, s. See ``docs/messages.md``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from typing import Annotated, Any, Literal
 
@@ -20,6 +21,7 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "ENCODING",
     "MAX_PAYLOAD_BYTES",
+    "MIN_SPEED_SCALE",
     "SCHEMA_VERSION",
     "ActionRef",
     "Command",
@@ -50,6 +52,8 @@ SCHEMA_VERSION = 1
 ENCODING = "application/json"
 # Larger payloads are refused before parsing: a trajectory of 10,000 frames is ~1 MB.
 MAX_PAYLOAD_BYTES = 2 * 1024 * 1024
+MIN_SPEED_SCALE = 0.05
+"""Smallest ``cmd/speed`` ``speed_scale`` (share of the JACO's joint speed limits)."""
 
 Seconds = Annotated[float, msgspec.Meta(ge=0.0, le=86_400.0)]
 Deadline = Annotated[float, msgspec.Meta(gt=0.0, le=86_400.0)]
@@ -233,7 +237,9 @@ class SetSpeed(Command):
     limit; the execution runner re-times the running action at once (event ``retimed``)."""
 
     speed: SpeedClass | None = None
-    speed_scale: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 1.0
+    # at least 5 % of the limits: a tiny scale (1e-320 was accepted) froze the arm until the
+    # task timed out; above 1 the JACO's own limits would be exceeded
+    speed_scale: Annotated[float, msgspec.Meta(ge=MIN_SPEED_SCALE, le=1.0)] = 1.0
 
 
 class GoTo(Command):
@@ -297,9 +303,12 @@ def decode_command(verb: str, payload: bytes) -> Command:
         The typed command.
 
     Raises:
-        InputError: unknown verb, oversized payload, not JSON, another schema version, wrong field
-            types, unknown fields or out-of-range values; the message is one line.
+        InputError: no or an unknown verb, oversized payload, not JSON, a field given twice,
+            another schema version, wrong field types, unknown fields or out-of-range values;
+            the message is one line.
     """
+    if verb == "":
+        raise InputError(f"cmd: a command is put on cmd/<verb>, one of {', '.join(COMMAND_TYPES)}")
     if verb not in COMMAND_TYPES:
         raise InputError(f"cmd/{verb}: unknown verb; expected one of {', '.join(COMMAND_TYPES)}")
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -309,6 +318,7 @@ def decode_command(verb: str, payload: bytes) -> Command:
         version = _ENVELOPE.decode(payload).schema_version
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         raise InputError(f"cmd/{verb}: {_one_line(exc)}") from None
+    _refuse_repeated_fields(verb, payload)
     if version != SCHEMA_VERSION:
         raise InputError(
             f"cmd/{verb}: schema_version {version} is not supported; this runtime speaks {SCHEMA_VERSION}")
@@ -331,6 +341,33 @@ def decode_message(payload: bytes) -> Message:
         return _MESSAGE_DECODER.decode(payload)
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         raise InputError(f"message: {_one_line(exc)}") from None
+
+
+class _RepeatedField(Exception):
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.name = name
+
+
+def _unique_fields(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    seen: set[str] = set()
+    for name, _ in pairs:
+        if name in seen:
+            raise _RepeatedField(name)
+        seen.add(name)
+    return dict(pairs)
+
+
+def _refuse_repeated_fields(verb: str, payload: bytes) -> None:
+    """Refuse a JSON object that gives a field twice: msgspec (like most decoders) keeps the last
+    one, so ``{"schema_version": 2, "schema_version": 1}`` passed as version 1."""
+    try:
+        json.loads(payload, object_pairs_hook=_unique_fields)
+    except _RepeatedField as exc:
+        raise InputError(f"cmd/{verb}: field {exc.name!r} is given twice; each field at most "
+                         "once") from None
+    except ValueError:  # not JSON: msgspec's decoder says why, in its own words
+        return
 
 
 def _check_track(command: Track) -> None:
