@@ -83,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     send.add_argument("--task-id", default=None, help="task id (start)")
     send.add_argument("--speed", default=None, help="low | normal | high (start, speed)")
     send.add_argument("--speed-scale", type=float, default=None,
-                      help="fraction (0, 1] of the joint speed limits (speed)")
+                      help="fraction [0.05, 1] of the joint speed limits (speed)")
     send.add_argument("--q", type=float, nargs=6, default=None, metavar="RAD",
                       help="six joint angles (goto)")
     send.add_argument("--duration", type=float, default=None, help="seconds (goto)")
