@@ -238,6 +238,9 @@ class ExecutorNode:
             hub.receive_internal("error", self._on_error, producer="robot")
         for name in ("event", "trajectory", "decision", "plan_request"):
             hub.publisher(name)
+        self._failure: str | None = None
+        for peer in ("robot", "planner"):  # in another process: its death fails the task now
+            hub.watch_peer(peer, on_drop=self._peer_gone, loop=loop)
 
     def check(self, command: Command) -> None:
         """Refuse a start while a task runs and a deadline with none (on Zenoh's thread)."""
@@ -296,6 +299,14 @@ class ExecutorNode:
                                    task_id=None if self.session is None else self.session.task_id,
                                    detail={"speed": command.speed, "speed_scale": command.speed_scale})
 
+    def _peer_gone(self, node: str) -> None:
+        task = self._task
+        if task is None or task.done():
+            return
+        self._failure = (f"the {node} node's liveliness dropped (its process stopped, died or "
+                         "lost the link)")
+        task.cancel()
+
     def _ended_before_start(self, session: _Session) -> None:
         if self.session is not session or session.began:
             return  # the body ran and cleaned up after itself
@@ -318,22 +329,29 @@ class ExecutorNode:
             await self.runner.run_task(request, session)
             self.tasks_done += 1
         except asyncio.CancelledError:
-            with contextlib.suppress(Exception):
-                hub.publish_event(node=self.name, event="task_stopped", task_id=session.task_id,
-                                  detail={"elapsed": session.elapsed(),
-                                          "reason": self._stop_reason or "cancelled"})
-            raise
+            if self._failure is None:
+                with contextlib.suppress(Exception):
+                    hub.publish_event(node=self.name, event="task_stopped",
+                                      task_id=session.task_id,
+                                      detail={"elapsed": session.elapsed(),
+                                              "reason": self._stop_reason or "cancelled"})
+                raise
+            self._fail(session, f"task {session.task_id}: TaskFailure: {self._failure}")
         except Exception as exc:
-            self.tasks_failed += 1
-            message = f"task {session.task_id}: {type(exc).__name__}: {exc}".splitlines()[0]
-            hub.publish_event(node=self.name, event="task_failed", task_id=session.task_id,
-                              detail={"error": message, "elapsed": session.elapsed()})
-            hub.report_error(node=self.name, key=hub.keys.command("start"), error=message,
-                             command_id=request.command_id)
+            self._fail(session, f"task {session.task_id}: {type(exc).__name__}: {exc}")
         finally:
             self.session = None
             self._task = None
             self._stop_reason = None
+            self._failure = None
+
+    def _fail(self, session: _Session, message: str) -> None:
+        self.tasks_failed += 1
+        message = message.splitlines()[0]
+        self.hub.publish_event(node=self.name, event="task_failed", task_id=session.task_id,
+                               detail={"error": message, "elapsed": session.elapsed()})
+        self.hub.report_error(node=self.name, key=self.hub.keys.command("start"), error=message,
+                              command_id=session.request.command_id)
 
     async def shutdown(self, *, reason: str) -> None:
         """Stop the running task (``task_stopped`` with ``reason`` is published) and wait for it.

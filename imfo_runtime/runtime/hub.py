@@ -13,6 +13,7 @@ accepted (unsigned ones too when no secret is configured; see ``docs/messages.md
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import itertools
 import threading
@@ -214,6 +215,24 @@ class Hub:
     def declare_liveliness(self, node: str) -> None:
         """Declare this node's liveliness token (withdrawn by :meth:`close`)."""
         self._declared.append(self.session.liveliness().declare_token(self.keys.alive(node)))
+
+    def watch_peer(self, node: str, *, on_drop: Callable[[str], None],
+                   loop: asyncio.AbstractEventLoop) -> None:
+        """Call ``on_drop(node)`` on ``loop`` when another process's ``node`` liveliness token
+        goes (its process stopped, was killed or lost the link: zenoh sees the link close).
+
+        A node of this process is never watched (its token lives as long as this hub).
+        """
+        if node in self.nodes_in_process:
+            return
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                with contextlib.suppress(RuntimeError):  # the loop already closed: nothing to stop
+                    loop.call_soon_threadsafe(on_drop, node)
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            self.keys.alive(node), on_sample))
 
     def keep(self, declared: Any) -> Any:
         """Keep a subscriber/queryable declared until :meth:`close`."""

@@ -75,6 +75,12 @@ class RobotNode:
         # qpos addresses of the plant's movable objects (free joints); empty: states carry none.
         self._object_qpos = dict(getattr(self.plant.indices, "object_qpos", None) or {})
         self.hub.publisher("state")
+        # an executor in another process that dies mid-motion must not leave the arm moving
+        hub.watch_peer("executor", on_drop=self._peer_gone, loop=loop)
+
+    def _peer_gone(self, node: str) -> None:
+        self._end_motion("track_stopped", detail={"reason": f"the {node} node's liveliness "
+                                                            "dropped"})
 
     def check(self, command: Command) -> None:
         """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
