@@ -5,10 +5,11 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
+MUTATION_STAMP := $(VENV)/.installed-mutation
 export MUJOCO_GL ?= egl
 export JAX_PLATFORMS ?= cpu
 
-.PHONY: setup run check test test-all bench lab browser-deps lint clean
+.PHONY: setup run check test test-all bench mutation lab browser-deps lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,6 +20,10 @@ $(STAMP): pyproject.toml
 $(BENCH_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -e ".[dev,bench]"
 	touch $(BENCH_STAMP)
+
+$(MUTATION_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev,mutation]"
+	touch $(MUTATION_STAMP)
 
 setup: $(STAMP)
 
@@ -61,6 +66,15 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/retiming.py
 	$(PY) bench/correspondence.py --folds 5
 
+## Mutation testing of the safety- and score-critical modules (docs/testing.md): mutmut, one
+## worker, each group's mutants against its own test files only; prints the kill rate per module
+## and every survivor, JSON in out/mutation.json; scratch copies in build/mutation/. Not in `test`.
+## `make mutation MUTATION_GROUPS="planner messages"` runs some groups only.
+MUTATION_GROUPS ?=
+MUTATION_WORKERS ?= 1
+mutation: $(MUTATION_STAMP)
+	$(PY) bench/mutation.py --max-children $(MUTATION_WORKERS) --out out/mutation.json $(MUTATION_GROUPS)
+
 ## JupyterLab on 127.0.0.1 with the workbench notebooks.
 lab: setup
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser $$( [ "$$(id -u)" = 0 ] && echo --allow-root ) notebooks
@@ -69,4 +83,4 @@ lint: setup
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache
+	rm -rf $(VENV) out build/mutation .pytest_cache .mypy_cache
