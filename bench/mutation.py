@@ -59,7 +59,7 @@ GROUPS: dict[str, Group] = {
     ),
     "messages": Group(
         modules=("imfo_runtime/runtime/messages.py",),
-        tests=("tests/runtime/test_messages.py",),
+        tests=("tests/runtime/test_messages.py", "tests/runtime/test_message_validation.py"),
         note="decoding and validation of the runtime's messages and commands",
     ),
     "signing": Group(
