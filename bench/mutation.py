@@ -69,10 +69,17 @@ GROUPS: dict[str, Group] = {
         note="HMAC signatures of the internal messages and the shared secret file",
     ),
     "feasibility": Group(
-        modules=("imfo_runtime/learning/reproduction/timing.py", "imfo_runtime/robot/jaco.py"),
-        tests=("tests/learning/test_reproduce.py", "tests/robot/test_jaco.py"),
-        functions={"imfo_runtime/robot/jaco.py": ("peak_speed_ratio", "peak_accel_ratio")},
-        note="reproduction timing (rectify_timing, smoothing) and the JACO speed/acceleration ratios",
+        modules=("imfo_runtime/duration_search.py",
+                 "imfo_runtime/learning/reproduction/timing.py", "imfo_runtime/robot/jaco.py",
+                 "imfo_runtime/learning/evaluation/methods.py"),
+        tests=("tests/test_duration_search.py", "tests/learning/test_feasibility_boundary.py",
+               "tests/learning/test_generalisation.py", "tests/robot/test_jaco.py",
+               "tests/bench/test_bench_fastest_feasible.py"),
+        functions={"imfo_runtime/robot/jaco.py": ("peak_speed_ratio", "peak_accel_ratio"),
+                   "imfo_runtime/learning/reproduction/timing.py": ("within_limits",),
+                   "imfo_runtime/learning/evaluation/methods.py": ("run_method", "_arrays")},
+        note="the one feasibility rule (within_limits, the JACO's speed/acceleration ratios) "
+             "and the one fastest-feasible search, as the harness applies them",
     ),
     "scoring": Group(
         modules=("imfo_runtime/learning/evaluation/generalisation.py",
@@ -84,8 +91,9 @@ GROUPS: dict[str, Group] = {
     ),
     "tray": Group(
         modules=("imfo_runtime/execution/scenario.py",),
-        tests=("tests/execution/test_scenario.py",),
-        functions={"imfo_runtime/execution/scenario.py": ("TrayRecord.*", "ScenarioReport.*")},
+        tests=("tests/execution/test_tray_accounting.py",),
+        functions={"imfo_runtime/execution/scenario.py": ("TrayRecord.*", "ScenarioReport.*",
+                                                          "format_report")},
         note="the tray scenario's accounting (within 5 % / 10 %, retries, totals)",
     ),
 }

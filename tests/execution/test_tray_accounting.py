@@ -112,3 +112,64 @@ def test_an_empty_report_counts_nothing():
     data = report.to_dict()
     assert (data["reps"], data["within_5pct"], data["within_10pct"]) == (0, 0, 0)
     assert data["summary"]["max_abs_relative_difference"] == 0.0
+
+
+def _displaced_report() -> ScenarioReport:
+    from imfo_runtime.execution.placement import Placements
+
+    first = _tray(0, 0.0125)
+    second = _tray(1, -0.0625, retries=1)
+    second.speeds[:] = ["low", "normal", "high"] * 3
+    second.disturbances[:] = ["customer early 2.0 s", "cup_2 nudged"]
+    second.failures[:] = ["grasp of cup_2 missed"]
+    placements = Placements(displace=0.1, offsets={"cup_1": (0.1, 0.0), "bowl": (-0.06, 0.08)},
+                            draws={"cup_1": 1, "bowl": 3}, human_actions={})
+    return ScenarioReport(seed=7, policy="fuzzy", trays=(first, second), runtime_s=4.0,
+                          sim_time_s=250.0, placements=placements)
+
+
+def test_the_json_report_is_exactly_its_fields():
+    data = _displaced_report().to_dict()
+    trays = data.pop("trays")
+    assert data == {
+        "reps": 2, "within_10pct": 2, "within_5pct": 1, "grasp_retries": 1, "seed": 7,
+        "policy": "fuzzy",
+        "summary": {"mean_abs_relative_difference": pytest.approx(0.0375),
+                    "max_abs_relative_difference": pytest.approx(0.0625),
+                    "mean_commanded_s": 100.0, "mean_actual_s": pytest.approx(97.5),
+                    "infeasible_trays": 0, "sim_time_s": 250.0, "paper_within_10pct": 17},
+        "displacement": {"displace": 0.1, "object_offsets": {"cup_1": [0.1, 0.0],
+                                                             "bowl": [-0.06, 0.08]},
+                         "draws": {"cup_1": 1, "bowl": 3}}}
+    assert [t["rep"] for t in trays] == [0, 1] and trays[1]["failures"] == ["grasp of cup_2 missed"]
+
+
+def test_an_empty_report_has_zero_means():
+    summary = ScenarioReport(seed=0, policy="fuzzy", trays=(), runtime_s=0.0,
+                             sim_time_s=0.0).to_dict()["summary"]
+    assert (summary["mean_commanded_s"], summary["mean_actual_s"]) == (0.0, 0.0)
+    assert summary["mean_abs_relative_difference"] == summary["max_abs_relative_difference"] == 0.0
+
+
+def test_the_printed_report_is_exactly_this_table():
+    assert format_report(_displaced_report()).splitlines() == [
+        "Tray-filling scenario: seed 7, policy 'fuzzy', 2 successful repetitions",
+        "rep requested commanded   actual  diff % retries  speeds (reach/grasp/place per object)"
+        "  disturbances",
+        "  0     100.0     100.0    101.2   +1.25       0  N N N N N N N N N                     -",
+        "  1     100.0     100.0     93.8   -6.25       1  L N H L N H L N H                     "
+        "customer early 2.0 s; cup_2 nudged",
+        "",
+        "within 10%: 2 / 2   (paper: 17 / 20)",
+        "within  5%: 1 / 2   (goal: all)",
+        "mean |diff| 3.75 %, max |diff| 6.25 %, grasp retries 1",
+        "objects displaced 0.100 m (dx, dy m): cup_1 (+0.100, +0.000), bowl (-0.060, +0.080)",
+        "dropped repetition of tray 1: grasp of cup_2 missed",
+        "simulated 250 s in 4.0 s wall (62.5x real time)",
+    ]
+
+
+def test_a_report_run_in_no_wall_time_still_prints():
+    report = ScenarioReport(seed=0, policy="fuzzy", trays=(), runtime_s=0.0, sim_time_s=0.5)
+    assert format_report(report).splitlines()[-1] == \
+        "simulated 0 s in 0.0 s wall (500000000.0x real time)"
