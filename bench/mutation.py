@@ -177,6 +177,8 @@ def run_group(name: str, group: Group, *, max_children: int) -> dict[str, Any]:
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     env.setdefault("JAX_PLATFORMS", "cpu")
+    # the tests' session model, trained once (unmutated) and loaded by every mutant's session
+    env.setdefault("IMFO_TEST_MODEL_CACHE", str(SCRATCH / "small_model.npz"))
     command = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
                *_patterns(group)]
     start = time.perf_counter()
@@ -319,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, Any] = {}
     rows: list[dict[str, Any]] = []
     status = 0
+    if not args.report_only:  # trained afresh from today's sources by the first group needing it
+        (SCRATCH / "small_model.npz").unlink(missing_ok=True)
     for name in names:
         group = GROUPS[name]
         if not args.report_only:

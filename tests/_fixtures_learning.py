@@ -27,12 +27,26 @@ def learning_demos():
     return load_demos(DEMOS_PATH)
 
 
+MODEL_CACHE_ENV = "IMFO_TEST_MODEL_CACHE"
+"""A file path: the session model is loaded from it when it exists, else trained and saved there.
+Unset in `make test`; `make mutation` sets it, since every mutant runs its tests in a fresh
+pytest session and would otherwise retrain the model (~15 s) per mutant."""
+
+
 @pytest.fixture(scope="session")
 def small_imfo_model(learning_demos):
     """A small trained :class:`~imfo_runtime.learning.model.IMFOModel` (session-scoped)."""
-    from imfo_runtime.learning.model import train_imfo
+    import os
 
-    return train_imfo(learning_demos, **SMALL_MODEL_KWARGS)
+    from imfo_runtime.learning.model import load_model, save_model, train_imfo
+
+    cache = os.environ.get(MODEL_CACHE_ENV)
+    if cache and Path(cache).is_file():
+        return load_model(cache)
+    model = train_imfo(learning_demos, **SMALL_MODEL_KWARGS)
+    if cache:
+        save_model(model, cache)
+    return model
 
 
 @pytest.fixture(scope="session")
