@@ -49,6 +49,9 @@ class Group:
     tests: tuple[str, ...]
     functions: dict[str, tuple[str, ...]] = field(default_factory=dict)
     note: str = ""
+    select: str = ""
+    """A pytest ``-k`` expression over those files: leaves out tests that train or evaluate a
+    whole model (tens of seconds per mutant), whose rules faster tests check exactly."""
 
 
 GROUPS: dict[str, Group] = {
@@ -80,14 +83,23 @@ GROUPS: dict[str, Group] = {
                    "imfo_runtime/learning/evaluation/methods.py": ("run_method", "_arrays")},
         note="the one feasibility rule (within_limits, the JACO's speed/acceleration ratios) "
              "and the one fastest-feasible search, as the harness applies them",
+        select="not reproduce_accepts and not every_method_through and not executors_reproducer "
+               "and not small_report and not rows_cover and not retarget_is_the_truth and not "
+               "latent_rows and not table_names and not training_demos_must",
     ),
     "scoring": Group(
         modules=("imfo_runtime/learning/evaluation/generalisation.py",
                  "imfo_runtime/learning/metrics.py"),
-        tests=("tests/learning/test_generalisation.py", "tests/learning/test_metrics.py"),
+        tests=("tests/learning/test_generalisation.py", "tests/learning/test_metrics.py",
+               "tests/learning/test_scores.py"),
         functions={"imfo_runtime/learning/evaluation/generalisation.py": (
             "joint_ranges", "_at_phase", "score_trajectory", "_row_key", "rows_of")},
         note="the generalisation protocol's scores and the Table I metrics",
+        select="not small_report and not rows_cover and not retarget_is_the_truth and not "
+               "latent_rows and not table_names and not training_demos_must and not "
+               "record_shape and not normalisers_are and not physical_figures_unsquare and not "
+               "format_table_states and not unperturbed and not wrong_rotation and not "
+               "shuffled_latents and not speed_separation",
     ),
     "tray": Group(
         modules=("imfo_runtime/execution/scenario.py",),
@@ -156,7 +168,8 @@ def prepare(name: str, group: Group) -> Path:
         'also_copy = ["data"]',
         f"pytest_add_cli_args_test_selection = {_toml_list(tests)}",
         # no cache plugin writes into the links, no xdist
-        'pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:xdist"]',
+        "pytest_add_cli_args = " + _toml_list(["-p", "no:cacheprovider", "-p", "no:xdist",
+                                                *(["-k", group.select] if group.select else [])]),
         # The stats pass runs jax and zenoh; forking each mutant from that process can hang
         # (their thread pools do not survive a fork), so mutants fork from a clean server.
         'process_isolation = "forkserver"',
