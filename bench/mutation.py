@@ -34,7 +34,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = ROOT / "build" / "mutation"
-LINKED = ("imfo_runtime", "tests", "data")
+LINKED = ("imfo_runtime", "tests", "data", "bench")
 
 
 @dataclass(frozen=True)
@@ -165,7 +165,7 @@ def prepare(name: str, group: Group) -> Path:
         "[tool.mutmut]",
         'source_paths = ["imfo_runtime"]',
         f"only_mutate = {_toml_list(list(group.modules))}",
-        'also_copy = ["data"]',
+        'also_copy = ["data", "bench"]',
         f"pytest_add_cli_args_test_selection = {_toml_list(tests)}",
         # no cache plugin writes into the links, no xdist
         "pytest_add_cli_args = " + _toml_list(["-p", "no:cacheprovider", "-p", "no:xdist",

@@ -97,7 +97,7 @@ def cluster_covariances(latent: Float[np.ndarray, "N q"], speeds: np.ndarray, *,
     for speed in np.unique(speeds):
         points = latent[speeds == speed]
         if len(points) < latent.shape[1] + 1:
-            raise InputError(f"speeds: class {speed!r} has {len(points)} latent points; "
+            raise InputError(f"speeds: class {str(speed)!r} has {len(points)} latent points; "
                              f"at least {latent.shape[1] + 1} needed for its covariance")
         cov = np.cov(points, rowvar=False)
         cov = cov + ridge * np.trace(cov) * np.eye(cov.shape[0])

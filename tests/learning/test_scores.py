@@ -12,6 +12,7 @@ from imfo_runtime.learning.evaluation.generalisation import (
     _at_phase,
     joint_ranges,
     rows_of,
+    score_trajectory,
 )
 from imfo_runtime.learning.evaluation.heldout import HeldOutCase
 from imfo_runtime.learning.evaluation.method_types import MethodResult
@@ -81,3 +82,43 @@ def test_joint_ranges_span_every_frame_and_never_vanish(learning_demos):
     np.testing.assert_allclose(ranges, joints.max(axis=0) - joints.min(axis=0))
     still = [SimpleNamespace(joints=np.tile(joints[:1], (4, 1)))]  # a set that never moves
     assert np.all(joint_ranges(still) == 1e-6)
+
+
+def _ramp(frames: int = 11, start: float = 0.0, duration: float = 4.0):
+    times = start + np.linspace(0.0, duration, frames)
+    joints = np.outer(np.linspace(0.0, 1.0, frames), [0.4, 0.3, 0.2, 0.5, 0.1, 0.6]) + 1.0
+    return times, joints
+
+
+def test_duration_error_and_peak_speed_are_of_the_trajectory_as_given():
+    from imfo_runtime.learning.reproduction import peak_speed_ratio
+
+    times, joints = _ramp(start=2.0)  # a trajectory that starts at 2 s and lasts 4 s
+    figures = score_trajectory(times, joints, truth_joints=joints, requested=5.0,
+                               displacement_m=0.0, ranges=np.ones(6))
+    assert set(figures) == set(FIGURES)
+    assert figures["duration_error_pct"] == pytest.approx(20.0)  # |4 - 5| / 5
+    ratio, joint = peak_speed_ratio(times, joints)
+    assert figures["peak_speed_ratio"] == ratio and ratio != joint  # the ratio, not its joint
+
+
+def test_only_the_continuous_joints_are_wrapped():
+    """A joint that cannot turn round (joint_2) 4 rad off counts 4 rad, not 4 - 2 pi."""
+    times, joints = _ramp()
+    off = joints.copy()
+    off[:, 1] += 4.0
+    figures = score_trajectory(times, off, truth_joints=joints, requested=4.0,
+                               displacement_m=0.0, ranges=np.ones(6))
+    assert figures["joint_rms_pct"] == pytest.approx(100.0 * 4.0 / np.sqrt(6))
+
+
+def test_rows_key_displacements_to_the_micrometre_and_count_truths_over_the_limit():
+    scored = [(_case("displaced", 0.1, None, truth_ratio=1.0), ANSWERED, _figures(1, 1, 1.0)),
+              (_case("displaced", 0.1000004, None, truth_ratio=1.0000001), ANSWERED,
+               _figures(1, 1, 1.0))]
+    rows = rows_of("warp", scored)
+    assert len(rows) == 1 and rows[0]["displacement_m"] == 0.1 and rows[0]["n"] == 2
+    assert rows[0]["truth_over_limit"] == 1  # exactly at the limit is within it
+    apart = rows_of("warp", scored[:1] + [(_case("displaced", 0.100001, None), ANSWERED,
+                                            _figures(1, 1, 1.0))])
+    assert [r["displacement_m"] for r in apart] == [0.1, 0.100001]
