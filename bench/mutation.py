@@ -77,7 +77,7 @@ GROUPS: dict[str, Group] = {
                  "imfo_runtime/learning/evaluation/methods.py"),
         tests=("tests/test_duration_search.py", "tests/learning/test_feasibility_boundary.py",
                "tests/learning/test_generalisation.py", "tests/robot/test_jaco.py",
-               "tests/bench/test_bench_fastest_feasible.py"),
+               "tests/bench/test_bench_fastest_feasible.py", "tests/learning/test_limit_rules.py"),
         functions={"imfo_runtime/robot/jaco.py": ("peak_speed_ratio", "peak_accel_ratio"),
                    "imfo_runtime/learning/reproduction/timing.py": ("within_limits",),
                    "imfo_runtime/learning/evaluation/methods.py": ("run_method", "_arrays")},
@@ -91,7 +91,7 @@ GROUPS: dict[str, Group] = {
         modules=("imfo_runtime/learning/evaluation/generalisation.py",
                  "imfo_runtime/learning/metrics.py"),
         tests=("tests/learning/test_generalisation.py", "tests/learning/test_metrics.py",
-               "tests/learning/test_scores.py"),
+               "tests/learning/test_scores.py", "tests/learning/test_metric_rules.py"),
         functions={"imfo_runtime/learning/evaluation/generalisation.py": (
             "joint_ranges", "_at_phase", "score_trajectory", "_row_key", "rows_of")},
         note="the generalisation protocol's scores and the Table I metrics",
