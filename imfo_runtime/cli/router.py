@@ -34,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     router.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                         help="endpoint to listen on (repeatable; default: the config file's, "
                              "else tcp/127.0.0.1:7447)")
+    router.add_argument("--allow-remote", action="store_true",
+                        help="allow a --listen endpoint other machines can reach (0.0.0.0, [::], "
+                             "a LAN address); refused without it")
     router.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                         help="another router to link to (repeatable; default: the file's or none)")
     router.add_argument("--config", type=Path, default=None, metavar="FILE",
@@ -44,8 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run_router(args: argparse.Namespace) -> int:
     # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.bus import refuse_remote_listen
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.router import RouterConfig, run_router
 
+    refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
     return run_router(RouterConfig(
         listen=tuple(args.listen) if args.listen else None,
         connect=tuple(args.connect) if args.connect else None,

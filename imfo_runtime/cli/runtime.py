@@ -100,6 +100,9 @@ def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
         parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                             help=f"endpoint to listen on (repeatable; default {_DEFAULT_ENDPOINT}, "
                                  "or tcp/127.0.0.1:0 with --connect)")
+        parser.add_argument("--allow-remote", action="store_true",
+                            help="allow a --listen endpoint other machines can reach "
+                                 "(0.0.0.0, [::], a LAN address); refused without it")
     parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                         help="endpoint to connect to (repeatable)"
                              + ("" if listen else f"; default {_DEFAULT_ENDPOINT}"))
@@ -116,7 +119,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
     from imfo_runtime.runtime.app import RuntimeConfig, run_runtime
 
     # late import: keeps msgspec, zenoh off this module's import path
-    from imfo_runtime.runtime.bus import read_secret
+    from imfo_runtime.runtime.bus import read_secret, refuse_remote_listen
 
     # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.nodes import parse_base_pose, parse_node_list
@@ -124,6 +127,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
     # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
+    refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
     nodes = parse_node_list(args.nodes)
     secret = None if args.secret_file is None else read_secret(args.secret_file)
     base = None if args.base is None else parse_base_pose(args.base)

@@ -57,6 +57,7 @@ __all__ = [
     "is_signed_by",
     "listen_endpoints",
     "non_loopback_endpoints",
+    "refuse_remote_listen",
     "open_session",
     "put_json",
     "read_secret",
@@ -409,6 +410,19 @@ def non_loopback_endpoints(endpoints: Sequence[str]) -> tuple[str, ...]:
     ``127.0.0.0/8``, ``::1`` and non-network protocols (``unixsock-stream/...``) do not.
     """
     return tuple(endpoint for endpoint in endpoints if not _is_local_endpoint(endpoint))
+
+
+def refuse_remote_listen(endpoints: Sequence[str], *, allow_remote: bool) -> None:
+    """Refuse a listen endpoint other machines can reach unless it is asked for by name.
+
+    Raises:
+        InputError: the first such endpoint, when ``allow_remote`` is False (one line).
+    """
+    remote = non_loopback_endpoints(endpoints)
+    if remote and not allow_remote:
+        raise InputError(f"--listen: endpoint {remote[0]} is not loopback (other machines could "
+                         "connect); give --allow-remote to listen there, or use "
+                         "tcp/127.0.0.1:PORT")
 
 
 def warn_non_loopback(endpoints: Sequence[str], *, out: IO[str] | None = None) -> list[str]:

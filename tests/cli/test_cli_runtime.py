@@ -186,9 +186,18 @@ def test_listen_stops_cleanly_on_sigterm(running):
     assert "Traceback" not in process.stderr.read()
 
 
+def test_a_non_loopback_listen_endpoint_is_refused_without_allow_remote(capsys):
+    for endpoint in ("tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.0.2.1:7447"):
+        assert main(["runtime", "--nodes", "planner", "--listen", endpoint, "--for", "1"]) == 2
+        assert capsys.readouterr().err.strip() == (
+            f"imfo: error: --listen: endpoint {endpoint} is not loopback (other machines could "
+            "connect); give --allow-remote to listen there, or use tcp/127.0.0.1:PORT")
+
+
 def test_a_non_loopback_listen_endpoint_is_warned_about_by_name():
     # 192.0.2.1 (TEST-NET-1) is on no interface here: the warning comes, then the bind fails.
-    result = _imfo("runtime", "--nodes", "planner", "--listen", "tcp/192.0.2.1:7447", "--for", "1")
+    result = _imfo("runtime", "--nodes", "planner", "--listen", "tcp/192.0.2.1:7447",
+                   "--allow-remote", "--for", "1")
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, result.stderr
     assert lines[0] == ("imfo: warning: listen endpoint tcp/192.0.2.1:7447 is not loopback: it "

@@ -123,7 +123,11 @@ def test_the_cli_router_warns_for_an_endpoint_other_machines_reach(monkeypatch, 
         raise BusError("not opened in this test")
 
     monkeypatch.setattr(router_module, "open_router", refuse)
-    assert main(["router", "--listen", "tcp/0.0.0.0:7447"]) == 2
+    assert main(["router", "--listen", "tcp/0.0.0.0:7447"]) == 2  # refused before anything
+    assert capsys.readouterr().err.strip() == (
+        "imfo: error: --listen: endpoint tcp/0.0.0.0:7447 is not loopback (other machines could "
+        "connect); give --allow-remote to listen there, or use tcp/127.0.0.1:PORT")
+    assert main(["router", "--listen", "tcp/0.0.0.0:7447", "--allow-remote"]) == 2
     err = capsys.readouterr().err
     assert "imfo router: warning: tcp/0.0.0.0:7447 is reachable from other machines" in err
     assert main(["router", "--listen", "tcp/127.0.0.1:7447"]) == 2
