@@ -134,3 +134,24 @@ def test_the_search_from_a_guess_on_a_later_feasible_stretch():
 
     assert fastest_feasible(feasible, guess=5.5, lower=1.0, upper=60.0) == pytest.approx(5.0)
     assert fastest_feasible(feasible, guess=1.0, lower=1.0, upper=60.0) == pytest.approx(2.0)
+
+
+def _half_precision_sweep() -> tuple[np.ndarray, np.ndarray]:
+    """Half-precision frames whose speed ratio is 0.99970 in double precision and 1.00016 when
+    computed in half precision: the verdict depends on the precision it is computed in."""
+    times = np.array([0.0, 0.3, 0.7], dtype=np.float16)
+    joints = np.zeros((3, 6), dtype=np.float16)
+    joints[:, 0] = (np.array([0.0, 0.3, 0.7]) * ARM_SPEED_LIMIT[0] * 0.9995).astype(np.float16)
+    return times, joints
+
+
+def test_the_rule_is_computed_in_double_precision_whatever_comes_in():
+    times, joints = _half_precision_sweep()
+    wide_t, wide_q = times.astype(np.float64), joints.astype(np.float64)
+    assert peak_speed_ratio(wide_t, wide_q)[0] == pytest.approx(0.99970, abs=1e-5)
+    assert within_limits(times, joints) is within_limits(wide_t, wide_q) is True
+    bumped = np.zeros((3, 6), dtype=np.float16)
+    bumped[1, 0] = np.float16(0.1234)
+    assert peak_accel_ratio(times, bumped) == peak_accel_ratio(wide_t, bumped.astype(np.float64))
+    result = run_method(lambda request: Trajectory(times, joints), _request(0.7))
+    assert result.peak_speed_ratio == peak_speed_ratio(wide_t, wide_q)[0]
