@@ -122,3 +122,15 @@ def test_rows_key_displacements_to_the_micrometre_and_count_truths_over_the_limi
     apart = rows_of("warp", scored[:1] + [(_case("displaced", 0.100001, None), ANSWERED,
                                             _figures(1, 1, 1.0))])
     assert [r["displacement_m"] for r in apart] == [0.1, 0.100001]
+
+
+def test_single_precision_input_scores_as_double():
+    rng = np.random.default_rng(5)
+    times = np.cumsum(rng.uniform(0.05, 0.15, 12)).astype(np.float32)
+    joints = (1.0 + rng.normal(scale=0.2, size=(12, 6))).astype(np.float32)
+    truth = (1.0 + rng.normal(scale=0.2, size=(9, 6))).astype(np.float32)
+    kwargs = {"requested": 1.3, "displacement_m": 0.1, "ranges": np.full(6, 0.7)}
+    narrow = score_trajectory(times, joints, truth_joints=truth, **kwargs)
+    wide = score_trajectory(times.astype(np.float64), joints.astype(np.float64),
+                            truth_joints=truth.astype(np.float64), **kwargs)
+    assert narrow == wide
