@@ -62,7 +62,8 @@ GROUPS: dict[str, Group] = {
     ),
     "messages": Group(
         modules=("imfo_runtime/runtime/messages.py",),
-        tests=("tests/runtime/test_messages.py", "tests/runtime/test_message_validation.py"),
+        tests=("tests/runtime/test_messages.py", "tests/runtime/test_message_validation.py",
+               "tests/runtime/test_command_decoding.py"),
         note="decoding and validation of the runtime's messages and commands",
     ),
     "signing": Group(
