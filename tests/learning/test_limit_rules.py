@@ -155,3 +155,28 @@ def test_the_rule_is_computed_in_double_precision_whatever_comes_in():
     assert peak_accel_ratio(times, bumped) == peak_accel_ratio(wide_t, bumped.astype(np.float64))
     result = run_method(lambda request: Trajectory(times, joints), _request(0.7))
     assert result.peak_speed_ratio == peak_speed_ratio(wide_t, wide_q)[0]
+
+
+def test_unevenly_spaced_half_precision_frames_are_differenced_in_double():
+    """Half-precision values whose differences are not exact in half precision (2.18 - 0.93):
+    the ratios are those of the same values in double."""
+    times = np.array([0.0, 0.93310546875, 2.17578125], dtype=np.float16)
+    joints = np.zeros((3, 6))
+    joints[:, 0] = [0.0, 0.1953125, 0.71142578125]
+    wide = times.astype(np.float64)
+    double, half = peak_speed_ratio(wide, joints)[0], peak_speed_ratio(times, joints)[0]
+    assert double != half  # the trap: differenced in half precision the ratio moves
+    between = joints * (2.0 / (double + half))  # scaled so that the two readings straddle 1
+    assert within_limits(times, between) is within_limits(wide, between)
+    result = run_method(lambda request: Trajectory(times, joints), _request(2.17578125))
+    assert result.peak_speed_ratio == peak_speed_ratio(wide, joints)[0]
+    accel_t = np.array([0.0, 0.8955078125, 2.443359375])
+    accel_q = np.zeros((3, 6), dtype=np.float16)
+    accel_q[:, 0] = [0.0, 0.1827392578125, 0.82275390625]
+    assert peak_accel_ratio(accel_t.astype(np.float16), accel_q.astype(np.float64)) == \
+        peak_accel_ratio(accel_t, accel_q.astype(np.float64))
+    assert peak_accel_ratio(accel_t, accel_q) == peak_accel_ratio(accel_t, accel_q.astype(np.float64))
+    uneven = np.array([0.0, 0.493408203125, 2.4765625], dtype=np.float16)
+    moved = np.zeros((3, 6))
+    moved[1:, 0] = [0.4376322968469777, 0.8226966467482456]
+    assert peak_accel_ratio(uneven, moved) == peak_accel_ratio(uneven.astype(np.float64), moved)
