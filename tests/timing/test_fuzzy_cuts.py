@@ -191,6 +191,15 @@ def test_polygon_membership_on_a_vertical_support_end():
     assert cut.membership(6.0) == cut.membership(4.0) == 1.0
 
 
+def test_polygon_membership_is_the_height_on_the_closed_core():
+    # 0.05 + (0.21 - 0.05) is not 0.21 in floating point: the core's ends are not read off a flank.
+    kinked = FuzzyPolygon(left=((0.0, 0.0), (0.21, 2.0)),
+                          right=((0.0, 10.0), (0.05, 8.0), (0.21, 4.0)))
+    assert kinked.core == (2.0, 4.0)
+    assert kinked.membership(2.0) == kinked.membership(4.0) == kinked.membership(3.0) == 0.21
+    assert kinked.membership(8.0) == 0.05
+
+
 def test_polygon_vertices_of_a_point_support():
     spike = FuzzyPolygon(left=((0.0, 5.0), (1.0, 5.0)), right=((0.0, 5.0), (1.0, 5.0)))
     assert spike.vertices() == ((5.0, 0.0), (5.0, 1.0), (5.0, 0.0))
