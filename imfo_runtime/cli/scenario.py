@@ -67,10 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                            "toward the moved objects (default 0: the demonstrated spots)")
     tray.add_argument("--robots", type=int, default=1, metavar="N",
                       help="JACOs around the one tray (1 to 3; default 1: the one-arm scenario)")
-    tray.add_argument("--layout", default="ring", metavar="NAME",
+    tray.add_argument("--layout", default=None, metavar="NAME",
                       help="with --robots > 1: where the arms stand (ring: around the tray, any "
                            "arm any object; sides: r1 opposite r0 across cup_2's slot, the "
-                           "faster split, r1 takes cup_2 only; docs/fleet.md; default ring)")
+                           "faster split, r1 takes cup_2 only; docs/fleet.md; default sides "
+                           "for 2 robots, ring for 3)")
     tray.add_argument("--objects", type=int, default=3, metavar="N",
                       help="with --robots > 1: objects on the tray (3, or 4: and cup_3, a copy "
                            "of cup_2 on a slot of its own; docs/fleet.md; default 3)")
@@ -104,6 +105,8 @@ def _run_tray(args: argparse.Namespace) -> int:
     # late import: keeps mujoco off this module's import path
     from imfo_runtime.fleet.scene import FLEET_LAYOUTS
 
+    if args.layout is None:  # ring's split of two arms is no faster than one (measured: 1.00)
+        args.layout = "sides" if args.robots == 2 else "ring"
     if args.layout not in FLEET_LAYOUTS:
         raise InputError(f"--layout {args.layout!r}: need one of {', '.join(FLEET_LAYOUTS)}")
     if args.objects not in (3, 4) or (args.objects != 3 and args.robots < 2):

@@ -145,3 +145,25 @@ def test_two_robots_json_has_the_fleet_keys(stand_in_model, capsys):
     assert sorted(o for objs in tray["assignment"].values() for o in objs) == [
         "bowl", "cup_1", "cup_2"]
     assert set(tray["assignment"].get("r1", [])) <= {"cup_2"}  # sides: r1 sees only cup_2's slot
+
+
+@pytest.mark.parametrize("robots, layout", [(2, "sides"), (3, "ring")])
+def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, robots, layout):
+    """Two arms default to ``sides`` (``ring`` split two arms no faster than one: ratio 1.00);
+    three arms, which ``sides`` cannot seat, to ``ring``."""
+    import imfo_runtime.fleet.scenario as fleet_scenario
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(**kwargs):
+        seen.update(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(fleet_scenario, "run_fleet_scenario", capture)
+    with pytest.raises(Stop):
+        main(["scenario", "tray", "--robots", str(robots), "--reps", "1",
+              "--model", "stand-in.npz"])
+    assert seen["layout"] == layout and seen["robots"] == robots
