@@ -63,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     fleet.add_argument("--unsigned", action="store_true",
                        help="sign nothing and take unsigned messages (anyone on the bus can "
                             "then forge fleet messages; for comparison only)")
+    fleet.add_argument("--base-port", type=int, default=None, metavar="PORT",
+                       help="listen on tcp/127.0.0.1:PORT, PORT+1, ... (robots, the planner, "
+                            "the observer) instead of free ports found at start")
     fleet.add_argument("--json", action="store_true", help="print the result as JSON only")
     fleet.set_defaults(handler=_run_fleet)
 
@@ -99,7 +102,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
     return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,
-                       unsigned=args.unsigned, timeout=args.timeout)
+                       unsigned=args.unsigned, timeout=args.timeout, base_port=args.base_port)
 
 
 def _table(result: dict) -> str:

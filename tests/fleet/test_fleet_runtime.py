@@ -216,3 +216,24 @@ def test_restarted_robot_rejoins_mid_task():
         assert all(len(v) == 1 for v in _places(launch).values())
     finally:
         launch.close()
+
+
+def test_a_base_port_gives_consecutive_ports_and_is_checked():
+    from _fixtures_runtime import free_port
+
+    from imfo_runtime.cli import main
+    from imfo_runtime.fleet.nodes.launch import FleetLaunch
+
+    spec = FleetTaskSpec.build(deadline=40.0, robots=("r0", "r1"))
+    base = free_port()
+    launch = FleetLaunch(spec, processes=False, base_port=base)
+    ports = {name: member.port for name, member in launch.members.items()}
+    assert list(ports.values()) == [base, base + 1, base + 2] and launch.observer_port == base + 3
+    assert list(ports)[:2] == ["r0", "r1"]
+    for bad in (80, 65533, True, 7447.0):
+        with pytest.raises(InputError, match=rf"^fleet: base port {bad!r}: need a whole number "
+                                             r"in \[1024, 65532\] \(this fleet listens on 4 "
+                                             r"consecutive ports from it\)$"):
+            FleetLaunch(spec, processes=False, base_port=bad)
+    assert FleetLaunch(spec, processes=False, base_port=65532).observer_port == 65535
+    assert main(["fleet", "--robots", "2", "--base-port", "80"]) == 2

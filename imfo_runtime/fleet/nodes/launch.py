@@ -103,16 +103,18 @@ class FleetLaunch:
             every process member).
         secret: the secret itself (when no ``secret_file``); neither: a random one.
         unsigned: no secret at all (``secret`` and ``secret_file`` must then be None).
+        base_port: the members listen on ``tcp/127.0.0.1:base_port + i`` (robots in order,
+            then the planner, then the observer) instead of on free ports found at start.
 
     Raises:
-        InputError: a bad ``secret_file`` (missing, fewer than 16 bytes) or ``secret``, or a
-            secret given with ``unsigned``.
+        InputError: a bad ``secret_file`` (missing, fewer than 16 bytes) or ``secret``, a
+            secret given with ``unsigned``, or a ``base_port`` whose range leaves 1024-65535.
     """
 
     def __init__(self, spec: FleetTaskSpec, *, processes: bool = True,
                  prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
                  secret_file: Path | None = None, secret: bytes | None = None,
-                 unsigned: bool = False) -> None:
+                 unsigned: bool = False, base_port: int | None = None) -> None:
         if unsigned and (secret is not None or secret_file is not None):
             raise InputError("fleet: unsigned cannot go with a secret or --secret-file")
         if secret_file is not None:
@@ -135,7 +137,16 @@ class FleetLaunch:
         self.prefix = prefix
         self.keys = fleet_keys(prefix=prefix, robots=spec.robots)
         self.startup_timeout = startup_timeout
-        ports = free_ports(len(spec.robots) + 2)
+        count = len(spec.robots) + 2
+        if base_port is None:
+            ports = free_ports(count)
+        elif (isinstance(base_port, bool) or not isinstance(base_port, int)
+              or not 1024 <= base_port <= 65535 - count + 1):
+            raise InputError(f"fleet: base port {base_port!r}: need a whole number in "
+                             f"[1024, {65535 - count + 1}] (this fleet listens on {count} "
+                             "consecutive ports from it)")
+        else:
+            ports = list(range(base_port, base_port + count))
         names = list(spec.robots) + [FLEET_ID]
         self.members = {n: _Member(n, p) for n, p in zip(names, ports, strict=False)}
         self.observer_port = ports[-1]
@@ -328,14 +339,15 @@ class FleetLaunch:
 
 def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
                 processes: bool = True, secret_file: Path | None = None,
-                unsigned: bool = False, timeout: float = 120.0) -> dict[str, Any]:
+                unsigned: bool = False, timeout: float = 120.0,
+                base_port: int | None = None) -> dict[str, Any]:
     """Start a fleet for ``spec``, kill members on schedule, wait for the tray, stop the fleet.
 
     Args:
         spec: the task (robots, deadline, time scale).
         kills: (tray time s, member) in order: the member is killed then (``"fleet"``, the
             planner, is restarted at once).
-        processes, secret_file, unsigned: as :class:`FleetLaunch`'s.
+        processes, secret_file, unsigned, base_port: as :class:`FleetLaunch`'s.
         timeout: wall seconds to wait for the tray (the task's start: at most 60 of them).
 
     Returns:
@@ -348,7 +360,7 @@ def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
     """
     done = []
     with FleetLaunch(spec, processes=processes, secret_file=secret_file,
-                     unsigned=unsigned) as launch:
+                     unsigned=unsigned, base_port=base_port) as launch:
         started = launch.wait_event("task_started", timeout=min(timeout, 60.0))
         if started is None:
             raise InputError(f"fleet: the planner did not start the task within "
