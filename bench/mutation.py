@@ -80,7 +80,8 @@ GROUPS: dict[str, Group] = {
                "tests/learning/test_generalisation.py", "tests/robot/test_jaco.py",
                "tests/bench/test_bench_fastest_feasible.py", "tests/learning/test_limit_rules.py"),
         functions={"imfo_runtime/robot/jaco.py": ("peak_speed_ratio", "peak_accel_ratio"),
-                   "imfo_runtime/learning/reproduction/timing.py": ("within_limits",),
+                   "imfo_runtime/learning/reproduction/timing.py": ("within_limits", "ratios_within_limits",
+                                                                    "duration_scale"),
                    "imfo_runtime/learning/evaluation/methods.py": ("run_method", "_arrays")},
         note="the one feasibility rule (within_limits, the JACO's speed/acceleration ratios) "
              "and the one fastest-feasible search, as the harness applies them",

@@ -36,6 +36,7 @@ from imfo_runtime.learning.evaluation.method_types import (
 )
 from imfo_runtime.learning.reproduction import (
     MAX_DURATION,
+    duration_scale,
     peak_accel_ratio,
     peak_speed_ratio,
     reproduce,
@@ -133,7 +134,7 @@ def run_method(method: Method, request: MethodRequest) -> MethodResult:
     first_ratio = peak_speed_ratio(times, joints)[0]
     if within_limits(times, joints):
         return MethodResult(trajectory, False, None, first_ratio)
-    factor = max(first_ratio, math.sqrt(max(peak_accel_ratio(times, joints)[0], 0.0)))
+    factor = duration_scale(first_ratio, peak_accel_ratio(times, joints)[0])
 
     def feasible(duration: float) -> bool:
         try:

@@ -22,6 +22,7 @@ from imfo_runtime.learning.reproduction.timing import (  # noqa: I001  (dependen
     peak_accel_ratio,
     peak_speed_ratio,
     rectify_timing,
+    duration_scale,
     smooth_along,
     time_modulate,
     within_limits,
@@ -88,5 +89,6 @@ __all__ = [
     "shape_duration",
     "smooth_along",
     "time_modulate",
+    "duration_scale",
     "within_limits",
 ]

@@ -66,12 +66,13 @@ from imfo_runtime.learning.reproduction.timing import (
     MAX_DURATION,
     MIN_DURATION,
     TIME_SMOOTHING,
+    duration_scale,
     peak_accel_ratio,
     peak_speed_ratio,
+    ratios_within_limits,
     rectify_timing,
     smooth_along,
     time_modulate,
-    within_limits,
 )
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_UPPER
 
@@ -257,14 +258,12 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
 
 
 def _limit_factor(result: Reproduction) -> float:
-    """How much longer the motion must last to keep the limits: speeds scale as 1 / duration,
-    accelerations as 1 / duration^2."""
-    return max(result.peak_speed_ratio, math.sqrt(max(result.peak_accel_ratio, 0.0)))
+    return duration_scale(result.peak_speed_ratio, result.peak_accel_ratio)
 
 
 def _keeps_limits(result: Reproduction) -> bool:
-    """:func:`~.timing.within_limits` of a reproduction's commanded joints."""
-    return within_limits(result.times, result.joints)
+    # the ratios the reproduction already holds, of its commanded joints: not computed again
+    return ratios_within_limits(result.peak_speed_ratio, result.peak_accel_ratio)
 
 
 def fastest_feasible_duration(model: IMFOModel, human_action: Action | np.ndarray, *,

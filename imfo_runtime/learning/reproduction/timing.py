@@ -8,6 +8,7 @@ Shared by :mod:`~imfo_runtime.learning.reproduction.reproduce` and
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -26,6 +27,8 @@ __all__ = [
     "peak_speed_ratio",
     "rectify_timing",
     "smooth_along",
+    "duration_scale",
+    "ratios_within_limits",
     "time_modulate",
     "within_limits",
 ]
@@ -48,7 +51,19 @@ def within_limits(times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6
     allowed, the smallest excess is not)."""
     times = np.asarray(times, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
-    return peak_speed_ratio(times, joints)[0] <= 1.0 and peak_accel_ratio(times, joints)[0] <= 1.0
+    return ratios_within_limits(peak_speed_ratio(times, joints)[0],
+                                peak_accel_ratio(times, joints)[0])
+
+
+def ratios_within_limits(speed_ratio: float, accel_ratio: float) -> bool:
+    """:func:`within_limits` of a trajectory whose peak ratios are already known."""
+    return speed_ratio <= 1.0 and accel_ratio <= 1.0
+
+
+def duration_scale(speed_ratio: float, accel_ratio: float) -> float:
+    """How much longer a motion must last to keep the limits: speeds scale as 1 / duration,
+    accelerations as 1 / duration^2 (the fastest-feasible searches' first guess)."""
+    return max(speed_ratio, math.sqrt(max(accel_ratio, 0.0)))
 
 
 @lru_cache(maxsize=16)
