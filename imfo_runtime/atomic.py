@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_directory", "atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
 
 @contextlib.contextmanager
@@ -64,3 +65,50 @@ def _write_all(fh: IO[bytes], data: bytes) -> None:
     fh.write(data)
     fh.flush()
     os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def atomic_directory(target: str | os.PathLike[str], *, replace: bool = False) -> Iterator[Path]:
+    """Yield an empty temporary folder beside ``target``; on success it becomes ``target``.
+
+    An existing empty ``target`` is replaced by the rename itself. A non-empty one is replaced
+    only with ``replace=True``: it is moved aside, the new folder renamed into place, and the old
+    one removed (restored if the rename fails), so ``target`` is at every moment either the old
+    folder or the complete new one.
+
+    Args:
+        target: the final folder path.
+        replace: allow replacing a non-empty ``target``.
+
+    Yields:
+        A folder the caller fills completely before the block ends.
+
+    Raises:
+        FileExistsError: ``target`` is a non-empty folder and ``replace`` is false, or a file.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp creates 0700
+        if target.is_file() or target.is_symlink():
+            raise FileExistsError(f"'{target}' is a file, not a folder")
+        if target.is_dir() and any(target.iterdir()):
+            if not replace:
+                raise FileExistsError(f"folder '{target}' is not empty")
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+            os.replace(target, old / "previous")
+            try:
+                os.replace(tmp, target)
+            except BaseException:
+                os.replace(old / "previous", target)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

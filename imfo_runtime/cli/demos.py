@@ -91,6 +91,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     imp.add_argument("--low-from", type=float, default=14.0, help="threshold (s), default 14")
     imp.set_defaults(handler=_import_csv)
 
+    lerobot = demos_sub.add_parser(
+        "export", help="write a demos file as a dataset of another tool (LeRobot v3.0)",
+        description="Write DEMOS as a LeRobotDataset v3.0 folder OUT (docs/lerobot.md): one "
+                    "episode per action, float64 columns, written to a temporary folder and "
+                    "renamed. `imfo demos import OUT --out FILE` reads it back, bit for bit.")
+    lerobot.add_argument("file", type=Path, metavar="DEMOS", help="demos .npz")
+    lerobot.add_argument("out", type=Path, metavar="OUT", help="dataset folder (new or empty)")
+    lerobot.add_argument("--format", default="lerobot", help="lerobot (the only one so far)")
+    lerobot.add_argument("--force", action="store_true",
+                         help="replace an existing LeRobot dataset in OUT")
+    lerobot.set_defaults(handler=_export)
+
     exp = demos_sub.add_parser("export-csv", help="write every action as a CSV file + sidecar")
     exp.add_argument("file", type=Path)
     exp.add_argument("--out", type=Path, required=True, help="output folder")
@@ -325,6 +337,23 @@ def _split(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {args.train}: {len(train)} actions; {args.test}: {len(test)} actions "
               f"(ids {_id_list(list(test.action_ids))})")
+    return 0
+
+
+EXPORT_FORMATS = ("lerobot",)
+
+
+def _export(args: argparse.Namespace) -> int:
+    if args.format not in EXPORT_FORMATS:
+        raise InputError(f"--format: value {args.format!r} is not one of "
+                         f"{', '.join(EXPORT_FORMATS)}")
+    # late import: keeps pyarrow, mujoco, scipy off this module's import path
+    from imfo_runtime.demos import export_lerobot, load_demos
+
+    demos = load_demos(args.file)
+    out = export_lerobot(demos, args.out, force=args.force)
+    frames = sum(a.frames for a in demos)
+    print(f"wrote {out}: LeRobot v3.0 dataset, {len(demos)} episodes, {frames} frames")
     return 0
 
 

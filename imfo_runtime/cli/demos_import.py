@@ -187,6 +187,11 @@ def _check_import_options(args: argparse.Namespace, fmt: str) -> None:
 
 
 def _import(args: argparse.Namespace) -> int:
+    if len(args.files) == 1 and (args.files[0] / "meta" / "info.json").is_file():
+        # late import: a LeRobot dataset folder (docs/lerobot.md) has its own reader and options
+        from imfo_runtime.cli.demos_lerobot import import_lerobot_dataset
+
+        return import_lerobot_dataset(args)
     fmt = _import_format(args)
     _check_import_options(args, fmt)
     # late import: keeps mujoco, scipy off this module's import path

@@ -1,5 +1,5 @@
 """demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator and
-its teachers (the robot rows' correspondence), and motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
+its teachers (the robot rows' correspondence), motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting), and LeRobot datasets out and in."""
 
 from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
 from imfo_runtime.demos.c3d_reader import read_c3d
@@ -30,6 +30,14 @@ from imfo_runtime.demos.labels import (
     override_speed,
     relabel,
     thresholds_of,
+)
+from imfo_runtime.demos.lerobot import (
+    LeRobotTables,
+    demos_to_lerobot,
+    export_lerobot,
+    is_lerobot_dataset,
+    lerobot_to_demos,
+    read_lerobot,
 )
 from imfo_runtime.demos.placement import Calibration, body_frame, place_in_robot_frame
 from imfo_runtime.demos.recording import ArmRecording, check_recording
@@ -111,6 +119,12 @@ __all__ = [
     "retarget_human_action",
     "segment_actions",
     "write_bvh",
+    "LeRobotTables",
+    "demos_to_lerobot",
+    "export_lerobot",
+    "is_lerobot_dataset",
+    "lerobot_to_demos",
+    "read_lerobot",
     "DEFAULT_TEACHER",
     "TEACHERS",
     "TeacherPath",
