@@ -91,6 +91,10 @@ def atomic_directory(target: str | os.PathLike[str], *, replace: bool = False) -
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         yield tmp
+        for path in tmp.rglob("*"):  # on disk before the rename, as atomic_write_bytes does
+            if path.is_file():
+                with open(path, "rb") as fh:
+                    os.fsync(fh.fileno())
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)  # mkdtemp creates 0700
