@@ -70,6 +70,7 @@ from imfo_runtime.runtime.nodes import (
     build_nodes,
     parse_base_pose,
 )
+from imfo_runtime.runtime.ros2_bag import Ros2BagSink
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 
 __all__ = [
@@ -105,6 +106,7 @@ __all__ = [
     "PostureReproducer",
     "Received",
     "RobotNode",
+    "Ros2BagSink",
     "Runtime",
     "RuntimeConfig",
     "SampleQueue",
