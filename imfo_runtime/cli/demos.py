@@ -20,6 +20,7 @@ from typing import Any
 
 from imfo_runtime.atomic import atomic_path
 from imfo_runtime.cli.demos_import import add_import_parser
+from imfo_runtime.cli.demos_pair import add_pair_parser
 from imfo_runtime.errors import InputError
 from imfo_runtime.figures_demos import plot_hand_paths
 
@@ -57,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     info.set_defaults(handler=_info)
 
     add_import_parser(demos_sub)
+    add_pair_parser(demos_sub)
 
     merge = demos_sub.add_parser(
         "merge", help="merge demos files into one (ids renumbered 0.. in order)",

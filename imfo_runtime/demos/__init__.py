@@ -31,8 +31,17 @@ from imfo_runtime.demos.labels import (
     relabel,
     thresholds_of,
 )
+from imfo_runtime.demos.pairing import (
+    HumanClock,
+    OffsetEstimate,
+    PairResult,
+    estimate_offset,
+    human_clock,
+    pair_demos,
+)
 from imfo_runtime.demos.placement import Calibration, body_frame, place_in_robot_frame
 from imfo_runtime.demos.recording import ArmRecording, check_recording
+from imfo_runtime.demos.robot_log import RobotLog, read_robot_log
 from imfo_runtime.demos.schema import (
     GRASP_IDS,
     HAS_COLUMNS,
@@ -161,4 +170,12 @@ __all__ = [
     "thresholds_of",
     "validate_action",
     "validate_demoset",
+    "HumanClock",
+    "OffsetEstimate",
+    "PairResult",
+    "RobotLog",
+    "estimate_offset",
+    "human_clock",
+    "pair_demos",
+    "read_robot_log",
 ]

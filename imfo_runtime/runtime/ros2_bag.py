@@ -82,8 +82,12 @@ def base_frame(robot_id: str) -> str:
 
 
 def _stamp(seconds: float) -> tuple[int, int]:
-    total = int(round(seconds * 1e9)) if math.isfinite(seconds) and seconds > 0 else 0
-    return total // 1_000_000_000, total % 1_000_000_000
+    if not (math.isfinite(seconds) and seconds > 0):
+        return 0, 0
+    # split before scaling: seconds * 1e9 of an epoch time would round to 256 ns
+    whole = math.floor(seconds)
+    nanosec = int(round((seconds - whole) * 1e9))
+    return (whole + 1, 0) if nanosec == 1_000_000_000 else (whole, nanosec)
 
 
 class Ros2BagSink:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -75,7 +76,10 @@ def test_joint_states_grip_and_objects_read_back_with_rosbags(tmp_path):
     assert len(joints) == len(states)
     for (log_time, msg), state in zip(joints, states, strict=True):
         assert log_time == _ns(state.sim_time) + 5
-        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == _ns(state.wall_time)
+        # the stamp is the wall time to the nanosecond (a float64 epoch time holds ~0.24 us)
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        assert abs(stamp - Fraction(state.wall_time) * 10**9) <= Fraction(1, 2)
+        assert 0 <= msg.header.stamp.nanosec < 10**9
         assert list(msg.name) == list(ROS2_JOINT_NAMES)
         assert list(msg.name[:6]) == [f"joint_{i}" for i in range(1, 7)]
         np.testing.assert_array_equal(msg.position, [*state.q, *state.fingers])
