@@ -9,7 +9,8 @@ rows from the log:
    of one file keeps it under ``imports[0]``), ``time_scale`` the import's slow-down (1 if none).
 2. **Clock offset** (robot clock = human clock + offset): given, or estimated by maximising the
    Pearson correlation of the human wrist speed with the robot's grip-site speed (forward
-   kinematics of the log) over every action's frames: a grid over every offset that keeps all
+   kinematics of the log, sampled at the human frames and differentiated like the wrist) over
+   every action's frames: a grid over every offset that keeps all
    actions inside the log, refined by a bounded scalar search to 1 us.
 3. **Coverage.** Every action's interval must lie inside the log with no gap longer than
    :data:`GAP_PERIODS` median sample periods; else one line naming the action and the uncovered
@@ -25,7 +26,7 @@ offset and how it was found, and the paired ids (``paired``); they leave ``retar
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -48,7 +49,7 @@ __all__ = [
     "human_clock",
     "offset_correlation",
     "pair_demos",
-    "robot_grip_speed",
+    "robot_grip_path",
 ]
 
 GAP_PERIODS = 5.0
@@ -144,50 +145,61 @@ def human_clock(demos: DemoSet, *, where: str = "HUMAN") -> HumanClock:
     return HumanClock(starts, float(scale), source)
 
 
-def robot_grip_speed(log: RobotLog) -> Float[np.ndarray, " N"]:
-    """The grip site's speed (m/s) along the log (forward kinematics, central differences)."""
-    return np.linalg.norm(np.gradient(grip_path(log.joints), log.times, axis=0), axis=1)
+def robot_grip_path(log: RobotLog) -> Float[np.ndarray, "N 3"]:
+    """The grip site's positions (m, JACO base frame) along the log (forward kinematics)."""
+    return grip_path(log.joints)
 
 
-def _human_signal(demos: DemoSet, clock: HumanClock) -> tuple[np.ndarray, np.ndarray]:
-    times, speeds = [], []
-    for action in demos:
-        at = clock.frame_times(action)
-        times.append(at)
-        speeds.append(np.linalg.norm(np.gradient(action.hand_path, at, axis=0), axis=1))
-    return np.concatenate(times), np.concatenate(speeds)
+def _speed(path: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Speed along the frame axis (the one before the coordinates), central differences."""
+    return np.linalg.norm(np.gradient(path, times, axis=-2), axis=-1)
+
+
+def _human_signal(demos: DemoSet, clock: HumanClock) -> tuple[list[np.ndarray], np.ndarray]:
+    times = [clock.frame_times(action) for action in demos]
+    speeds = [_speed(action.hand_path, at) for action, at in zip(demos, times, strict=True)]
+    return times, np.concatenate(speeds)
 
 
 def offset_correlation(
     offsets: Float[np.ndarray, " C"],
-    human_times: Float[np.ndarray, " P"],
+    frame_times: Sequence[Float[np.ndarray, " T"]],
     human_speed: Float[np.ndarray, " P"],
     log_times: Float[np.ndarray, " N"],
-    robot_speed: Float[np.ndarray, " N"],
+    grip: Float[np.ndarray, "N 3"],
 ) -> Float[np.ndarray, " C"]:
-    """Pearson correlation of the human speed with the robot speed shifted by each offset.
+    """Pearson correlation of the human wrist speed with the robot's grip speed, per offset.
+
+    The robot's grip path is sampled at the human frames' times + offset and differentiated on
+    those frames exactly as the wrist path is, so at the true offset of a kinesthetic pair (wrist
+    = grip + a constant) the two speeds are the same numbers.
 
     Args:
         offsets: candidate offsets (s; robot clock = human clock + offset).
-        human_times: the human frames' recording times (s).
-        human_speed: the human wrist speed at those frames.
+        frame_times: each action's frame times on the human clock (s).
+        human_speed: the wrist speed at those frames, actions concatenated (P frames).
         log_times: the robot log's times (s).
-        robot_speed: the robot grip speed at those times.
+        grip: the robot's grip positions at those times (m).
 
     Returns:
-        One correlation per offset (0 where the shifted robot speed is constant).
+        One correlation per offset (0 where the robot's speed is constant).
     """
     centred = human_speed - human_speed.mean()
     norm = float(np.linalg.norm(centred))
     out = np.empty(len(offsets))
-    chunk = max(1, 2_000_000 // max(len(human_times), 1))
+    chunk = max(1, 1_000_000 // max(len(human_speed), 1))
     for begin in range(0, len(offsets), chunk):
-        shifted = np.interp(human_times[None, :] + offsets[begin:begin + chunk, None],
-                            log_times, robot_speed)
-        shifted -= shifted.mean(axis=1, keepdims=True)
-        scale = np.linalg.norm(shifted, axis=1) * norm
-        out[begin:begin + chunk] = np.divide(shifted @ centred, scale,
-                                             out=np.zeros(len(scale)), where=scale > 0)
+        shift = np.asarray(offsets[begin:begin + chunk], dtype=np.float64)[:, None]
+        parts = []
+        for at in frame_times:
+            sampled = np.stack([np.interp(at[None, :] + shift, log_times, grip[:, c])
+                                for c in range(3)], axis=-1)
+            parts.append(_speed(sampled, at))
+        robot = np.concatenate(parts, axis=1)
+        robot -= robot.mean(axis=1, keepdims=True)
+        scale = np.linalg.norm(robot, axis=1) * norm
+        out[begin:begin + chunk] = np.divide(robot @ centred, scale, out=np.zeros(len(scale)),
+                                             where=scale > 0)
     return out
 
 
@@ -202,7 +214,8 @@ def estimate_offset(demos: DemoSet, clock: HumanClock, log: RobotLog, *,
         InputError: the log is shorter than the human actions' span, the human wrist never
             moves, or the best correlation is below :data:`MIN_CORRELATION`.
     """
-    times, speed = _human_signal(demos, clock)
+    frame_times, speed = _human_signal(demos, clock)
+    times = np.concatenate(frame_times)
     if float(np.ptp(speed)) == 0.0:
         raise InputError(f"{where}: --offset auto: the human wrist speed is constant; give "
                          "--offset S")
@@ -214,11 +227,11 @@ def estimate_offset(demos: DemoSet, clock: HumanClock, log: RobotLog, *,
             f"({log.times[0]:.3f}..{log.times[-1]:.3f} s) but the human actions span "
             f"{times.max() - times.min():.3f} s ({times.min():.3f}..{times.max():.3f} s): no "
             "offset puts them all inside it")
-    robot = robot_grip_speed(log)
+    grip = robot_grip_path(log)
     period = float(np.median(np.diff(log.times)))
 
     def score(values: np.ndarray) -> np.ndarray:
-        return offset_correlation(values, times, speed, log.times, robot)
+        return offset_correlation(values, frame_times, speed, log.times, grip)
 
     step = max(period, (high - low) / _COARSE_CANDIDATES)
     grid = np.append(np.arange(low, high, step), high)
@@ -307,9 +320,9 @@ def pair_demos(human: DemoSet, log: RobotLog, *, offset: float | None = None,
     elif not np.isfinite(offset):
         raise InputError(f"--offset: value {offset!r} is not a finite number of seconds")
     else:
-        times, speed = _human_signal(human, clock)
-        correlation = float(offset_correlation(np.array([offset]), times, speed, log.times,
-                                               robot_grip_speed(log))[0])
+        frame_times, speed = _human_signal(human, clock)
+        correlation = float(offset_correlation(np.array([offset]), frame_times, speed,
+                                               log.times, robot_grip_path(log))[0])
     max_gap = GAP_PERIODS * float(np.median(np.diff(log.times)))
     actions: list[Action] = []
     rows: list[dict[str, Any]] = []

@@ -26,9 +26,9 @@ RATE = 100.0              # Hz, the log's sample rate
 GAP = 1.5                 # s between actions on the human clock
 # Linear resampling of a 100 Hz log: |error| <= h^2/8 max|q''|; the splines' q'' stays under
 # 0.5 rad/s^2 here, so 1e-5 rad bounds a given offset; an estimated offset adds its error times
-# the joint speed (< 1 rad/s).
+# the joint speed (< 1 rad/s); the estimate lands within 2e-4 s (measured: 8.8e-5 s CSV, 1e-6 s bag).
 ROW_TOL = 1e-5
-OFFSET_TOL = 1e-3
+OFFSET_TOL = 2e-4
 
 
 @pytest.fixture(scope="module")
