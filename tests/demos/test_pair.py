@@ -3,6 +3,7 @@ robot joint log (CSV, and a ROS 2 bag / bare MCAP with JointState), paired back 
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -59,16 +60,15 @@ def human(original, starts):
         retargeted=list(original.action_ids), source="import")
 
 
-@pytest.fixture(scope="module")
-def robot_motion(original, starts):
-    """The robot's joints on a 100 Hz grid of the human clock: each action's rows through a
-    cubic spline, minimum-jerk transits between actions, holds before and after."""
-    actions = list(original)
-    end = starts[actions[-1].action_id] + actions[-1].duration + 1.0
-    grid = np.arange(0.0, end, 1.0 / RATE)
+def _joint_log(actions, starts, *, time_scale=1.0):
+    """The robot's joints on a 100 Hz grid of the recording clock: each action's rows (frame t at
+    ``start + t / time_scale``) through a cubic spline, minimum-jerk transits between actions,
+    holds before and after."""
+    spans = [(starts[a.action_id], starts[a.action_id] + a.duration / time_scale, a)
+             for a in actions]
+    grid = np.arange(0.0, spans[-1][1] + 1.0, 1.0 / RATE)
     joints = np.empty((len(grid), 6))
-    spans = [(starts[a.action_id], starts[a.action_id] + a.duration, a) for a in actions]
-    splines = [CubicSpline(s + a.times, a.joints) for s, _, a in spans]
+    splines = [CubicSpline(s + a.times / time_scale, a.joints) for s, _, a in spans]
     for i, t in enumerate(grid):
         for (s, e, _), spline in zip(spans, splines, strict=True):
             if s <= t <= e:
@@ -87,6 +87,12 @@ def robot_motion(original, starts):
                 phase = 10 * u**3 - 15 * u**4 + 6 * u**5
                 joints[i] = a0.joints[-1] + phase * (a1.joints[0] - a0.joints[-1])
     return grid, joints
+
+
+@pytest.fixture(scope="module")
+def robot_motion(original, starts):
+    """The synthetic pair's robot side as a 100 Hz joint log on the human clock."""
+    return _joint_log(list(original), starts)
 
 
 def _write_csv(path, times, joints, header=("time", *ARM_JOINT_NAMES, "finger_1")):
@@ -332,3 +338,57 @@ def test_offset_and_human_arguments_are_checked(tmp_path, human, robot_motion, c
     assert status == 2 and "is not a demonstrations file (.npz)" in capsys.readouterr().err
     status, _ = _pair(tmp_path, human, log, "--topic", "/joint_states")
     assert status == 2 and "--topic: a CSV robot log" in capsys.readouterr().err
+
+
+def test_a_bvh_recording_pairs_on_its_own_clock_and_slow_down(tmp_path, session_bvh_path,
+                                                              capsys):
+    """HUMAN as a .bvh (imported with the defaults) or as the .npz that import wrote: the same
+    pairing, frame t of an action at ``start + t / time_scale`` on the recording clock."""
+    from imfo_runtime.demos.bvh import read_bvh
+    from imfo_runtime.demos.import_recording import import_recording
+
+    imported = import_recording(read_bvh(session_bvh_path)).demos
+    scale = imported.meta["time_scale"]
+    assert scale > 1.2                          # the slow-down is really exercised
+    starts = {s["action_id"]: s["start"] for s in imported.meta["segments"] if "action_id" in s}
+    grid, joints = _joint_log(list(imported), starts, time_scale=scale)
+    log = _write_csv(tmp_path / "robot.csv", grid - 0.7, joints)   # robot clock behind
+    results = []
+    for human in (session_bvh_path, save_demos(imported, tmp_path / "imported.npz")):
+        out = tmp_path / f"paired_{human.suffix[1:]}.npz"
+        status = main(["demos", "pair", str(human), str(log), "--out", str(out)])
+        assert status == 0, capsys.readouterr().err
+        results.append(load_demos(out))
+    for paired in results:
+        assert abs(paired.meta["robot_log"]["offset_s"] + 0.7) < OFFSET_TOL
+        assert paired.meta["robot_log"]["time_scale"] == scale
+        assert _check_recovered(paired, imported) < ROW_TOL + OFFSET_TOL * 1.0
+        assert paired.meta["retargeted"] == []
+    capsys.readouterr()
+
+
+def test_a_one_file_cli_import_keeps_its_clock_under_imports(original, starts):
+    meta = {"files": ["take.bvh"], "time_scale": 2.5,
+            "segments": [{"action_id": k, "start": v} for k, v in starts.items()]}
+    demos = original.replace_actions(list(original), imports=[meta])
+    clock = human_clock(demos)
+    assert clock.source == "imports" and clock.time_scale == 2.5
+    assert dict(clock.starts) == starts
+
+
+@pytest.mark.slow
+def test_paired_demos_train_and_evaluate_by_folds_as_recorded_rows(tmp_path, human, original,
+                                                                   robot_motion, capsys):
+    """What the pairing is for: `imfo evaluate --demos P --folds K` scores against the recorded
+    robot rows (about a minute: three small trainings)."""
+    grid, joints = robot_motion
+    log = _write_csv(tmp_path / "log.csv", grid + OFFSET, joints)
+    status, out = _pair(tmp_path, human, log)
+    assert status == 0, capsys.readouterr().err
+    capsys.readouterr()
+    status = main(["evaluate", "--demos", str(out), "--folds", "3", "--steps", "20",
+                   "--methods", "correspond", "--json"])
+    assert status == 0, capsys.readouterr().err
+    report = json.loads(capsys.readouterr().out)
+    assert report["folds"]["demos"] == str(out)
+    assert {row.get("truth") for row in report["generalisation"]} == {"recorded"}
