@@ -112,9 +112,13 @@ class Ros2BagSink:
                                               dir=parent))
         self._store = get_typestore(ROS2_STORE)
         self._types = self._store.types
-        self._writer = Writer(self._staging / self.path.name, version=Writer.VERSION_LATEST,
-                              storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        try:
+            self._writer = Writer(self._staging / self.path.name, version=Writer.VERSION_LATEST,
+                                  storage_plugin=StoragePlugin.MCAP)
+            self._writer.open()
+        except BaseException:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            raise
         self._connections: dict[tuple[str, str], Any] = {}
         self.counts: dict[str, int] = {}
         self.skipped = 0
