@@ -163,7 +163,7 @@ def _human_signal(demos: DemoSet, clock: HumanClock) -> tuple[list[np.ndarray], 
 
 def offset_correlation(
     offsets: Float[np.ndarray, " C"],
-    frame_times: Sequence[Float[np.ndarray, " T"]],
+    frame_times: Sequence[Float[np.ndarray, " _T"]],  # "_": each action its own frame count
     human_speed: Float[np.ndarray, " P"],
     log_times: Float[np.ndarray, " N"],
     grip: Float[np.ndarray, "N 3"],

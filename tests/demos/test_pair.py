@@ -392,3 +392,21 @@ def test_paired_demos_train_and_evaluate_by_folds_as_recorded_rows(tmp_path, hum
     report = json.loads(capsys.readouterr().out)
     assert report["folds"]["demos"] == str(out)
     assert {row.get("truth") for row in report["generalisation"]} == {"recorded"}
+
+
+def test_offset_correlation_is_one_at_the_true_offset_with_actions_of_any_length():
+    from imfo_runtime.demos.pairing import offset_correlation
+
+    log_times = np.arange(0.0, 20.0, 0.01)
+    # a grip path whose speed varies: x = t - sin(t) (speed 1 - cos t, from 0 to 2)
+    grip = np.column_stack([log_times - np.sin(log_times), np.zeros_like(log_times),
+                            np.zeros_like(log_times)])
+    frames = [np.linspace(2.0, 5.0, 31), np.linspace(9.0, 11.0, 17)]    # 31 and 17 frames
+    true = 1.5
+    wrist = [np.column_stack([t + true - np.sin(t + true), np.zeros_like(t), np.zeros_like(t)])
+             for t in frames]
+    speed = np.concatenate([np.linalg.norm(np.gradient(w, t, axis=0), axis=1)
+                            for w, t in zip(wrist, frames, strict=True)])
+    scores = offset_correlation(np.array([0.0, 1.0, true, 2.0]), frames, speed, log_times, grip)
+    assert scores[2] == pytest.approx(1.0, abs=1e-6)
+    assert np.all(scores[[0, 1, 3]] < scores[2] - 1e-3)
