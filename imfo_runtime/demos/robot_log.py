@@ -237,6 +237,9 @@ def read_robot_log_bag(path: str | os.PathLike[str], *, topic: str | None = None
 
     path = Path(path)
     where = f"robot log '{path}'"
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise InputError(f"{where}: a folder without metadata.yaml is not a rosbag2 directory "
+                         "(give the bag folder, or its .mcap / .db3 file)")
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()

@@ -410,3 +410,31 @@ def test_offset_correlation_is_one_at_the_true_offset_with_actions_of_any_length
     scores = offset_correlation(np.array([0.0, 1.0, true, 2.0]), frames, speed, log_times, grip)
     assert scores[2] == pytest.approx(1.0, abs=1e-6)
     assert np.all(scores[[0, 1, 3]] < scores[2] - 1e-3)
+
+
+def test_unreadable_or_wrong_bags_are_one_line_errors(tmp_path, human, capsys):
+    from imfo_runtime.runtime.messages import Decision
+
+    bag = tmp_path / "decisions"
+    with Ros2BagSink(bag) as sink:
+        sink.write("imfo/jaco1/planner/decision", encode(Decision(
+            robot_id="jaco1", node="planner", seq=0, sim_time=0.0, wall_time=1.0,
+            request_id="r", task_id=None, action_index=0, kind="reach", target="cup_1",
+            deadline=30.0, elapsed=0.0, speed="normal", duration=9.0)), 1)
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file")
+    (tmp_path / "folder").mkdir()
+    cases = [
+        ((bag,), "no sensor_msgs/msg/JointState topic (topics: /imfo/jaco1/planner/decision "
+                 "(std_msgs/msg/String))"),
+        ((bag, "--topic", "/nope"), "--topic: value '/nope' is not a topic of"),
+        ((bag, "--topic", "/imfo/jaco1/planner/decision"),
+         "is std_msgs/msg/String, not sensor_msgs/msg/JointState"),
+        ((tmp_path / "junk.mcap",), "not a readable ROS bag"),
+        ((tmp_path / "folder",), "a folder without metadata.yaml is not a rosbag2 directory"),
+        ((tmp_path / "missing.csv",), "does not exist"),
+    ]
+    for (log, *extra), message in cases:
+        status, out = _pair(tmp_path, human, log, *extra)
+        err = capsys.readouterr().err
+        assert status == 2 and not out.exists() and err.count("\n") == 1, err
+        assert message in err
