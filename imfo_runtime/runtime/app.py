@@ -24,6 +24,7 @@ from imfo_runtime.precision import enable_float64
 from imfo_runtime.runtime.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from imfo_runtime.runtime.clock import Clock
 from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.heartbeat import run_heartbeats
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX, DEFAULT_ROBOT_ID, NODE_NAMES, make_key_space
 from imfo_runtime.runtime.nodes import BasePose, Node, build_nodes, parse_node_list
@@ -133,6 +134,8 @@ class Runtime:
                 self.clock.start()
             for node in self.nodes:
                 self._tasks.append(loop.create_task(self._guard(node), name=f"imfo-{node.name}"))
+            self._tasks.append(loop.create_task(run_heartbeats(self.hub, nodes=self.node_names),
+                                                name="imfo-heartbeat"))
             if self.config.run_for is not None:
                 self._tasks.append(loop.create_task(self._stop_after(self.config.run_for)))
         except BaseException:

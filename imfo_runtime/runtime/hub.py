@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -45,8 +46,10 @@ __all__ = ["Hub"]
 # can be starved for 100+ ms, and dropping then lost bursts of states. A subscriber that stops
 # reading stalls the publisher until Zenoh closes its link (block/wait_before_close, 5 s); the
 # paced clock then catches up. Express (no batching) keeps the state stream's latency low.
-_DROPPING_KEYS: tuple[str, ...] = ()
-_EXPRESS_KEYS = ("state",)
+# Heartbeats drop rather than block: a beat stalled behind a slow reader is worth nothing, the
+# next one comes a period later.
+_DROPPING_KEYS: tuple[str, ...] = ("heartbeat",)
+_EXPRESS_KEYS = ("state", "heartbeat")
 
 
 class Hub:
@@ -69,6 +72,9 @@ class Hub:
         self.nodes_in_process = nodes_in_process
         self.secret = secret
         self.started_wall = time.monotonic()
+        self.session_nonce = secrets.token_hex(8)
+        """Random per process start: a peer tells a restarted process by it (heartbeats)."""
+        self.session_started = time.time()
         self.errors = 0
         self.refused_internal = 0  # internal-key samples from other processes without a valid signature
         self._local: dict[str, list[Callable[[Any], None]]] = {}

@@ -70,6 +70,12 @@ class KeySpace(NamedTuple):
         return f"{self.base}/task/event"
 
     @property
+    def heartbeat(self) -> str:
+        """Signed heartbeats of every node of this robot (``Heartbeat``; its ``node`` says
+        whose), one per node every ``HEARTBEAT_PERIOD_S``."""
+        return f"{self.base}/heartbeat"
+
+    @property
     def error(self) -> str:
         """Answers to malformed or refused input (any node)."""
         return f"{self.base}/error"

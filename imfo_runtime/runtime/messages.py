@@ -28,6 +28,8 @@ __all__ = [
     "Decision",
     "ErrorReport",
     "GoTo",
+    "HEARTBEAT_PERIOD_S",
+    "Heartbeat",
     "JacoState",
     "LatentTrajectory",
     "Message",
@@ -97,6 +99,27 @@ class JacoState(Message, tag="jaco_state"):
     track_id: str | None = None
     speed_scale: float = 1.0
     objects: dict[ObjectKey, Pose7] | None = None
+
+
+HEARTBEAT_PERIOD_S = 0.05
+"""Seconds between two heartbeats of a node. Four beats fit in the robot's 200 ms dead-man
+window, so one or two beats late on a loaded machine (Zenoh's TX task starved 100+ ms) do not
+hold the arm, and a dead peer is still noticed well inside the executor's 500 ms; 20 small
+messages a second per node cost nothing next to the 100 Hz state stream."""
+
+
+class Heartbeat(Message, tag="heartbeat"):
+    """A node's sign of life (key ``heartbeat``), every ``period_s`` while its process runs.
+
+    ``session``: the sending process's session nonce (random per process start, also inside the
+    signature), ``session_started``: the wall time that session began; a new ``session`` under
+    the same ``node`` is a restarted process. Signed like all internal traffic: a peer that
+    holds a dead node's liveliness token cannot keep it beating.
+    """
+
+    period_s: float
+    session: str
+    session_started: float
 
 
 class Decision(Message, tag="decision"):
@@ -284,6 +307,7 @@ _ENVELOPE = msgspec.json.Decoder(_Envelope)
 _COMMAND_DECODERS = {verb: msgspec.json.Decoder(kind) for verb, kind in COMMAND_TYPES.items()}
 _MESSAGE_DECODER = msgspec.json.Decoder(
     JacoState | Decision | LatentTrajectory | TaskEvent | ErrorReport | StatusReport | PlanRequest
+    | Heartbeat
 )
 
 
