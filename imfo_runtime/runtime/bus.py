@@ -18,9 +18,10 @@ its 16 MiB shared-memory pool mapped in the receiver until the receiver exits
 (``bench/shared_memory.py``). A listen endpoint that is not loopback gets a one-line warning on
 stderr when the session opens.
 
-Internal traffic between the runtime's own processes can be signed: with a shared secret, every
-put carries an HMAC-SHA256 of its key and payload as Zenoh attachment (:func:`sign`,
-:func:`is_signed_by`); see ``docs/messages.md``, "Internal traffic".
+Internal traffic between the runtime's own processes is signed: with a shared secret, every
+put carries a seal as Zenoh attachment, an HMAC-SHA256 of its key, payload, sender, session
+nonce and counter (``freshness``: receivers drop replays and reorders; :func:`is_signed_by`
+checks the signature alone); see ``docs/messages.md``, "Internal traffic".
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.freshness import Sealer, default_sealer, open_seal
 from imfo_runtime.runtime.messages import ENCODING, encode
 
 __all__ = [
@@ -336,11 +338,14 @@ class JsonPublisher:
         drop_when_congested: True drops a message Zenoh cannot queue in time; False (what the
             runtime uses) blocks until it is queued, so nothing is lost.
         express: send at once instead of batching (lower latency for small, frequent messages).
-        secret: sign every put with it (:func:`sign`); None sends unsigned.
+        secret: seal every put with it (this process's default sender); None sends unsigned.
+        sealer: seal every put with it (sender, session and counters of its own); wins over
+            ``secret``.
     """
 
     def __init__(self, session: zenoh.Session, key_expr: str, *, drop_when_congested: bool,
-                 express: bool = False, secret: bytes | None = None) -> None:
+                 express: bool = False, secret: bytes | None = None,
+                 sealer: Sealer | None = None) -> None:
         control = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
         # zenoh's default publisher reliability here is best effort: a blocking stream was still
         # losing a sample now and then (a `jaco/state` seq missing at 500 Hz); reliable unless
@@ -355,16 +360,17 @@ class JsonPublisher:
             reliability=reliability,
         )
         self.key_expr = key_expr
-        self._secret = secret
+        self._sealer = sealer if sealer is not None else (
+            None if secret is None else default_sealer(secret))
         self.published = 0
 
     def put(self, message: msgspec.Struct, *, signed: bool = True) -> None:
         """Encode and send one message (signed when the publisher has a secret and ``signed``)."""
         payload = encode(message)
-        if self._secret is None or not signed:
+        if self._sealer is None or not signed:
             self._publisher.put(payload)
         else:
-            self._publisher.put(payload, attachment=sign(self._secret, self.key_expr, payload))
+            self._publisher.put(payload, attachment=self._sealer.attachment(self.key_expr, payload))
         self.published += 1
 
     def close(self) -> None:
@@ -374,21 +380,29 @@ class JsonPublisher:
 
 
 def put_json(session: zenoh.Session, key_expr: str, message: msgspec.Struct | bytes, *,
-             secret: bytes | None = None, remote_only: bool = False) -> None:
+             secret: bytes | None = None, remote_only: bool = False,
+             sealer: Sealer | None = None, drop_when_congested: bool = False) -> None:
     """Send one message (or raw bytes) on ``key_expr`` as ``application/json``, blocking if
-    congested.
+    congested (unless ``drop_when_congested``).
 
     Args:
         session: an open session.
         key_expr: the key.
         message: a message or its encoded bytes.
-        secret: sign the put with it (:func:`sign`); None: unsigned.
+        secret: seal the put with it (this process's default sender); None: unsigned.
         remote_only: deliver to other sessions only (this one got the message in-process).
+        sealer: seal the put with it (wins over ``secret``).
+        drop_when_congested: drop the put rather than block when Zenoh cannot queue it (a
+            heartbeat: the next one follows).
     """
     payload = message if isinstance(message, bytes) else encode(message)
-    attachment = None if secret is None else sign(secret, key_expr, payload)
+    if sealer is None and secret is not None:
+        sealer = default_sealer(secret)
+    attachment = None if sealer is None else sealer.attachment(key_expr, payload)
     destination = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-    session.put(key_expr, payload, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK,
+    control = (zenoh.CongestionControl.DROP if drop_when_congested
+               else zenoh.CongestionControl.BLOCK)
+    session.put(key_expr, payload, encoding=ENCODING, congestion_control=control,
                 attachment=attachment, allowed_destination=destination)
 
 
@@ -461,17 +475,21 @@ def _config_value(config: zenoh.Config, key: str) -> Any:
 
 
 def sign(secret: bytes, key_expr: str, payload: bytes) -> bytes:
-    """The attachment that proves a put on ``key_expr`` came from a holder of ``secret``."""
+    """The bare HMAC-SHA256 of ``key_expr`` and ``payload``: proves who wrote them, not when.
+
+    No traffic carries it any more (a recording of it replays as well as the original):
+    puts and replies carry a ``freshness`` seal, which :func:`is_signed_by` requires.
+    """
     return hmac.new(secret, key_expr.encode() + b"\n" + payload, hashlib.sha256).digest()
 
 
 def is_signed_by(secret: bytes, sample: zenoh.Sample) -> bool:
-    """True when ``sample`` carries a valid :func:`sign` attachment for its key and payload."""
+    """True when ``sample`` carries a valid ``freshness`` seal for its key and payload under
+    ``secret`` (the signature only: whether it is fresh is a receiver's
+    ``freshness.FreshnessGuard``'s call)."""
     attachment = sample.attachment
-    if attachment is None:
-        return False
-    expected = sign(secret, str(sample.key_expr), sample.payload.to_bytes())
-    return hmac.compare_digest(attachment.to_bytes(), expected)
+    return open_seal(secret, str(sample.key_expr), sample.payload.to_bytes(),
+                     None if attachment is None else attachment.to_bytes()) is not None
 
 
 def read_secret(path: Path) -> bytes:

@@ -178,11 +178,11 @@ class _Session:
                 float(np.max(FINGER_UPPER))).tolist()), stream=stream)
         key = node.hub.keys.command("track")
         if not node.robot_local:
-            put_json(node.hub.session, key, command, secret=node.hub.secret)
+            put_json(node.hub.session, key, command, sealer=node.hub.sealer)
             return None
         refusal = node.gate.submit("track", command)
         # Listeners elsewhere still see the command; this session's gate already has it.
-        put_json(node.hub.session, key, command, secret=node.hub.secret, remote_only=True)
+        put_json(node.hub.session, key, command, sealer=node.hub.sealer, remote_only=True)
         return refusal
 
     def set_deadline(self, seconds: float) -> float:

@@ -8,7 +8,10 @@ executor decisions; executor -> planner requests) is taken with :meth:`Hub.recei
 when the producing node runs in this process the message is handed over in-process as it is
 published, and the same key on the bus is not listened to, so no other peer can forge it; when
 the producer runs in another process, only samples signed with the runtime's shared secret are
-accepted (unsigned ones too when no secret is configured; see ``docs/messages.md``).
+accepted, and only once, in order, from the producer's newest session (``freshness``: a
+replayed or reordered sample is dropped and counted, :meth:`Hub.freshness_summary`, under
+``freshness`` in every status reply); unsigned ones too when no secret is configured (see
+``docs/messages.md``).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import asyncio
 import contextlib
 import itertools
 import secrets
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,8 +30,9 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import JsonPublisher, is_signed_by
+from imfo_runtime.runtime.bus import JsonPublisher
 from imfo_runtime.runtime.clock import Clock
+from imfo_runtime.runtime.freshness import FreshnessGuard, Sealer
 from imfo_runtime.runtime.keys import KeySpace
 from imfo_runtime.runtime.messages import (
     ENCODING,
@@ -61,11 +66,14 @@ class Hub:
         clock: the process clock.
         nodes_in_process: the node names running here (reported in status replies).
         secret: the runtime's shared secret: every put is signed with it, and internal traffic
-            from another process is accepted only when signed with it (None: unsigned).
+            from another process is accepted only when signed with it and fresh (None:
+            unsigned).
+        log: receives the freshness log lines (sessions joined, drops); default stderr.
     """
 
     def __init__(self, *, session: zenoh.Session, keys: KeySpace, clock: Clock,
-                 nodes_in_process: tuple[str, ...], secret: bytes | None = None) -> None:
+                 nodes_in_process: tuple[str, ...], secret: bytes | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
         self.session = session
         self.keys = keys
         self.clock = clock
@@ -75,6 +83,13 @@ class Hub:
         self.session_nonce = secrets.token_hex(8)
         """Random per process start: a peer tells a restarted process by it (heartbeats)."""
         self.session_started = time.time()
+        self._log = log or (lambda line: print(f"imfo runtime: {line}", file=sys.stderr,
+                                               flush=True))
+        self.sealer = None if secret is None else Sealer(
+            secret, sender="+".join(nodes_in_process), session=self.session_nonce,
+            started_ns=int(self.session_started * 1e9))
+        """Seals this process's puts: sender (its nodes), session nonce, a counter per key."""
+        self._guards: list[FreshnessGuard] = []  # one per internal subscription: each sees all
         self.errors = 0
         self.refused_internal = 0  # internal-key samples from other processes without a valid signature
         self._local: dict[str, list[Callable[[Any], None]]] = {}
@@ -102,7 +117,7 @@ class Hub:
                 self._publishers[name] = JsonPublisher(
                     self.session, getattr(self.keys, name),
                     drop_when_congested=name in _DROPPING_KEYS, express=name in _EXPRESS_KEYS,
-                    secret=self.secret)
+                    sealer=self.sealer)
                 self._seqs[name] = itertools.count()
             return self._publishers[name]
 
@@ -132,7 +147,8 @@ class Hub:
 
         In-process when ``producer`` runs here (the bus key is not subscribed: a forged sample
         from another peer never reaches ``handler``); else from the bus, decoded, and only
-        when signed with :attr:`secret` (if one is set). ``handler`` may run on any thread.
+        when signed with :attr:`secret` and fresh (if one is set). ``handler`` may run on any
+        thread.
 
         Args:
             name: a key of the key space (``"state"``, ``"event"``, ``"error"``, ``"decision"``,
@@ -143,20 +159,30 @@ class Hub:
         if producer in self.nodes_in_process:
             self._local.setdefault(name, []).append(handler)
             return
-        secret = self.secret
+        guard = None if self.secret is None else FreshnessGuard(self.secret, log=self._log)
+        if guard is not None:
+            self._guards.append(guard)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if secret is not None and not is_signed_by(secret, sample):
-                with self._lock:
-                    self.refused_internal += 1
+            payload = sample.payload.to_bytes()
+            if guard is not None and not self._admits(guard, sample, payload):
                 return
             try:
-                message = decode_message(sample.payload.to_bytes())
+                message = decode_message(payload)
             except InputError:
                 return
             handler(message)
 
         self.keep(self.session.declare_subscriber(getattr(self.keys, name), on_sample))
+
+    def _admits(self, guard: FreshnessGuard, sample: zenoh.Sample, payload: bytes) -> bool:
+        attachment = sample.attachment
+        verdict = guard.check(str(sample.key_expr), payload,
+                              None if attachment is None else attachment.to_bytes())
+        if verdict == "unsigned":
+            with self._lock:
+                self.refused_internal += 1
+        return verdict in ("fresh", "new_session")
 
     def publish_event(self, *, node: str, event: str, **fields: Any) -> TaskEvent:
         """Build, send and return a :class:`TaskEvent`."""
@@ -194,8 +220,23 @@ class Hub:
             errors=self.errors,
             dropped=self.dropped,
             nodes_in_process=self.nodes_in_process,
-            detail=json_safe(detail),
+            detail=json_safe({**detail, "freshness": self.freshness_summary()}),
         )
+
+    def freshness_summary(self) -> dict[str, Any]:
+        """Internal traffic taken and dropped, by verdict (``freshness.FreshnessGuard``), with
+        this process's own session; ``signed`` False when the runtime has no secret."""
+        summary: dict[str, Any] = {"signed": self.secret is not None,
+                                   "session": self.session_nonce,
+                                   "session_started": self.session_started}
+        totals: dict[str, int] = {}
+        senders: dict[str, str] = {}
+        for guard in self._guards:
+            part = guard.summary()
+            senders.update(part.pop("sessions"))
+            for name, count in part.items():
+                totals[name] = totals.get(name, 0) + count
+        return {**summary, **totals, "senders": senders}
 
     def _status_header(self, node: str) -> dict[str, Any]:
         return {

@@ -28,7 +28,8 @@ from imfo_runtime.fleet.nodes.messages import (
     fleet_keys,
 )
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec
-from imfo_runtime.runtime.bus import sign
+from imfo_runtime.runtime.bus import is_signed_by, sign
+from imfo_runtime.runtime.freshness import Sealer
 from imfo_runtime.runtime.messages import encode
 
 KEYS = fleet_keys()
@@ -60,6 +61,7 @@ class Forger:
         self.spec = launch.spec
         self.kinds = kinds
         self.secret = secret
+        self.sealer = None if secret is None else Sealer(secret, sender="forger")
         self.sent: dict[str, int] = dict.fromkeys(ALL_KINDS, 0)
         self.done = threading.Event()
         self._held: list = []
@@ -67,7 +69,7 @@ class Forger:
 
     def _put(self, key: str, message, kind: str) -> None:
         payload = encode(message)
-        attachment = None if self.secret is None else sign(self.secret, key, payload)
+        attachment = None if self.sealer is None else self.sealer.attachment(key, payload)
         self.session.put(key, payload, encoding="application/json", attachment=attachment)
         self.sent[kind] += 1
 
@@ -106,8 +108,8 @@ class Forger:
         status = RobotStatus(robot="r9", floors={"*": {"reach": 0.1, "grasp": 0.1, "place": 0.1}},
                              assignment=None, done=(), current=None, wall_time=time.time())
         payload = encode(status)
-        attachment = None if self.secret is None else sign(self.secret, KEYS.robot_status("r9"),
-                                                           payload)
+        attachment = None if self.sealer is None else self.sealer.attachment(
+            KEYS.robot_status("r9"), payload, reply_to=str(query.parameters.get("nonce")))
         query.reply(KEYS.robot_status("r9"), payload, encoding="application/json",
                     attachment=attachment)
 
@@ -289,7 +291,8 @@ def test_a_replayed_signed_message_is_stale():
 
 def test_without_the_freshness_check_the_replay_stalls_the_tray(monkeypatch):
     """The check above can fail: with replays taken, r0 waits for a zone r1 never frees."""
-    monkeypatch.setattr(FleetWire, "fresh", lambda self, key, stamp: True)
+    monkeypatch.setattr(FleetWire, "admits",  # the signature only, as before the seals
+                        lambda self, sample: is_signed_by(self.secret, sample))
     spec = FleetTaskSpec.build(deadline=40.0, robots=("r0", "r1"), time_scale=25.0)
     launch = FleetLaunch(spec, processes=False)
     try:
@@ -310,21 +313,24 @@ def test_wire_refuses_another_secret_and_counts():
             self.key_expr, self.payload = key, zenoh.ZBytes(payload)
             self.attachment = None if attachment is None else zenoh.ZBytes(attachment)
 
+    sealer = Sealer(secret, sender="r1")
     message = FleetProgress(robot="r1", event="ready", wall_time=time.time())
     payload, key = encode(message), KEYS.progress("r1")
-    assert wire.take(FleetProgress, Sample(key, payload, sign(secret, key, payload))) == message
+    first = sealer.attachment(key, payload)
+    assert wire.take(FleetProgress, Sample(key, payload, first)) == message
     assert wire.take(FleetProgress, Sample(key, payload, None)) is None
-    assert wire.take(FleetProgress, Sample(key, payload, sign(b"t" * 32, key, payload))) is None
-    other = KEYS.progress("r0")  # a signed message moved to another key
-    assert wire.take(FleetProgress, Sample(other, payload, sign(secret, key, payload))) is None
-    assert wire.refused == 3 and wire.signed and wire.stale == 0
-    # the same signed message again is a replay; a later one is taken; an old one is stale
+    assert wire.take(FleetProgress, Sample(key, payload, Sealer(b"t" * 32, sender="r1")
+                                           .attachment(key, payload))) is None
+    other = KEYS.progress("r0")  # a sealed message moved to another key
+    assert wire.take(FleetProgress, Sample(other, payload, first)) is None
+    # the bare HMAC of before the seals is refused: it proves nothing of when
     assert wire.take(FleetProgress, Sample(key, payload, sign(secret, key, payload))) is None
-    later = encode(FleetProgress(robot="r1", event="ready", wall_time=time.time()))
-    assert wire.take(FleetProgress, Sample(key, later, sign(secret, key, later))) is not None
-    old = encode(FleetProgress(robot="r1", event="ready", wall_time=time.time() - 120.0))
-    assert wire.take(FleetProgress, Sample(other, old, sign(secret, other, old))) is None
-    assert wire.stale == 2 and wire.refused == 3
+    assert wire.refused == 4 and wire.signed and wire.stale == 0
+    # the same sealed message again is a replay; the next one is taken
+    assert wire.take(FleetProgress, Sample(key, payload, first)) is None
+    assert wire.take(FleetProgress, Sample(key, payload, sealer.attachment(key, payload))) \
+        is not None
+    assert wire.stale == 1 and wire.refused == 4
     assert FleetWire(None, None).take(FleetProgress, Sample(key, payload, None)) == message
 
 
@@ -365,11 +371,8 @@ def test_forgeries_are_ignored_across_processes_with_the_generated_secret():
         assert result["refused"] >= 4
         # the robots' own counts, from their signed status replies
         wire = FleetWire(launch._observer, launch.secret)
-        statuses = {}
-        for reply in launch._observer.get(KEYS.robot_status_all, timeout=2.0):
-            status = wire.take(RobotStatus, reply.ok) if reply.ok is not None else None
-            if status is not None:
-                statuses[status.robot] = status
+        statuses = {status.robot: status for _, status in
+                    wire.query(RobotStatus, KEYS.robot_status_all, timeout=2.0)}
         assert set(statuses) == {"r0", "r1"} and all(s.signed for s in statuses.values())
         assert statuses["r0"].refused >= 4 and statuses["r0"].assignment.plan_seq < 999
         print(json.dumps({"check": "signed processes", "deadline": spec.deadline,

@@ -177,9 +177,9 @@ async def test_signed_puts_verify_and_forgeries_do_not(runtime_endpoint):
         put_json(server, "test/signed/b", event, secret=secret)
         put_json(server, "test/signed/c", event)  # unsigned
         put_json(server, "test/signed/d", event, secret=b"w" * 32)  # another secret
-        # A signature copied from a signed sample onto another key or payload:
-        from imfo_runtime.runtime.bus import sign
-        copied = sign(secret, "test/signed/a", b"{}")
+        # A seal copied from a signed sample onto another key or payload:
+        from imfo_runtime.runtime.freshness import Sealer
+        copied = Sealer(secret, sender="t").attachment("test/signed/a", b"{}")
         server.put("test/signed/e", b"{}", attachment=copied)
         server.put("test/signed/a", b"{ }", attachment=copied)
         await wait_until(lambda: len(verdicts) == 6, what="6 samples")

@@ -11,6 +11,7 @@ import pytest
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, is_signed_by, read_secret, sign
+from imfo_runtime.runtime.freshness import Sealer
 
 SECRET = b"k" * 32
 
@@ -40,8 +41,11 @@ def test_the_signature_binds_secret_key_and_payload():
 
 def test_a_sample_is_signed_only_with_the_right_attachment():
     payload = b'{"seq": 3}'
-    good = sign(SECRET, "imfo/r1/x", payload)
+    good = Sealer(SECRET, sender="robot").attachment("imfo/r1/x", payload)
     assert is_signed_by(SECRET, _sample("imfo/r1/x", payload, good)) is True
+    # the bare HMAC proves who wrote it, not when: no longer a signature traffic may carry
+    assert is_signed_by(SECRET, _sample("imfo/r1/x", payload, sign(SECRET, "imfo/r1/x",
+                                                                    payload))) is False
     assert is_signed_by(SECRET, _sample("imfo/r1/x", payload, None)) is False
     assert is_signed_by(SECRET, _sample("imfo/r1/x", payload, b"")) is False
     assert is_signed_by(SECRET, _sample("imfo/r1/x", payload, good[:-1])) is False

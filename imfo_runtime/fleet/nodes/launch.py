@@ -253,7 +253,8 @@ class FleetLaunch:
             print(unsigned_warning("imfo fleet"), file=sys.stderr, flush=True)
         self._observer = open_session(fleet_bus(self.observer_port,
                                                 tuple(m.port for m in self.members.values())))
-        self._wire = FleetWire(self._observer, self.secret)
+        self._wire = FleetWire(self._observer, self.secret, member="fleet_observer",
+                               prefix=self.prefix)
         for key in (self.keys.event, self.keys.plan, self.keys.progress_all):
             self._subs.append(self._observer.declare_subscriber(key, self._on_sample))
         for name in self.spec.robots:
@@ -262,14 +263,13 @@ class FleetLaunch:
         return self
 
     def _on_sample(self, sample) -> None:
-        if not self._wire.accepts(sample):
+        if not self._wire.admits(sample):
             return
         try:
             record = json.loads(sample.payload.to_bytes())
         except ValueError:
             return
-        if not isinstance(record, dict) or not self._wire.fresh(str(sample.key_expr),
-                                                                record.get("wall_time")):
+        if not isinstance(record, dict):
             return
         with self._lock:
             self.events.append((time.time(), str(sample.key_expr), record))

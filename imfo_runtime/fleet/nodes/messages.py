@@ -7,13 +7,19 @@ they do not know. Times called ``tray time`` are seconds since the tray's start,
 every process derives from ``tray_start_wall`` (Unix time) and ``time_scale`` (simulated
 seconds per wall second): ``tray = (time.time() - tray_start_wall) * time_scale``.
 
-Signing: with a shared secret every put and every status reply carries an HMAC-SHA256 of its
-key and payload as Zenoh attachment (``runtime.bus.sign``), and a member takes fleet messages
-only when they carry a valid one (:class:`FleetWire`); see ``docs/fleet.md``, "Signing".
+Signing: with a shared secret every put and every status reply carries a seal as Zenoh
+attachment (``runtime.freshness``: an HMAC-SHA256 of key, payload, sender, session nonce and a
+counter per key; a reply also of the querier's nonce), and a member takes fleet messages only
+when sealed with the secret and fresh (:class:`FleetWire`); see ``docs/fleet.md``, "Signing".
+Bad input (malformed puts, queries with a bad nonce) is answered with a one-line
+:class:`~imfo_runtime.runtime.messages.ErrorReport` on the member's ``error`` key, as the
+runtime does.
 """
 
 from __future__ import annotations
 
+import contextlib
+import re
 import threading
 import time
 from typing import Annotated, Any, Literal, NamedTuple
@@ -21,16 +27,25 @@ from typing import Annotated, Any, Literal, NamedTuple
 import msgspec
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import BusConfig, is_signed_by, put_json, sign
+from imfo_runtime.runtime.bus import BusConfig, put_json
+from imfo_runtime.runtime.freshness import FreshnessGuard, Sealer, new_nonce
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX, make_key_space
-from imfo_runtime.runtime.messages import ENCODING, encode
+from imfo_runtime.runtime.messages import (
+    ENCODING,
+    HEARTBEAT_PERIOD_S,
+    SCHEMA_VERSION,
+    ErrorReport,
+    encode,
+)
 
 __all__ = [
     "FLEET_ID",
     "ROBOT_NODE",
     "STEP_KINDS",
+    "HEARTBEAT_TIMEOUT_S",
     "FleetAssignment",
     "FleetEvent",
+    "FleetHeartbeat",
     "FleetKeys",
     "FleetProgress",
     "FleetWire",
@@ -40,6 +55,7 @@ __all__ = [
     "decode_as",
     "fleet_bus",
     "fleet_keys",
+    "query_nonce",
     "unsigned_warning",
 ]
 
@@ -50,7 +66,12 @@ ROBOT_NODE = "fleet_robot"
 STEP_KINDS = ("reach", "grasp", "place")
 MAX_PAYLOAD_BYTES = 1024 * 1024
 MAX_AGE_S = 60.0
-"""A signed fleet message stamped further than this from the receiver's wall clock is stale."""
+"""A signed fleet message sent further than this from the receiver's wall clock is stale."""
+HEARTBEAT_TIMEOUT_S = 1.0
+"""The planner takes a robot for lost when no signed heartbeat of it came for this long (20
+beats of ``HEARTBEAT_PERIOD_S``: members are threads or processes on shared cores, and a
+false loss reassigns a robot's objects), whatever its liveliness token says."""
+_NONCE = re.compile(r"^[0-9a-f]{8,64}$")
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$")]
 Kind = Literal["reach", "grasp", "place"]
@@ -82,6 +103,20 @@ class FleetKeys(NamedTuple):
     def progress_all(self) -> str:
         """Every robot's progress."""
         return f"{self.prefix}/*/fleet/progress"
+
+    def heartbeat(self, robot: str) -> str:
+        """Robot -> planner: signed heartbeats (:class:`FleetHeartbeat`), every 50 ms."""
+        return f"{self.prefix}/{robot}/fleet/heartbeat"
+
+    @property
+    def heartbeat_all(self) -> str:
+        """Every robot's heartbeats."""
+        return f"{self.prefix}/*/fleet/heartbeat"
+
+    def error(self, member: str) -> str:
+        """A member's answers to bad input (``ErrorReport``; ``member``: a robot or ``fleet``):
+        the runtime's ``<prefix>/<robot>/error`` key."""
+        return f"{self.prefix}/{member}/error"
 
     def robot_alive(self, robot: str) -> str:
         """Liveliness token of a robot process."""
@@ -216,6 +251,16 @@ class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
     """Signed fleet messages this robot dropped as replays (``FleetWire``)."""
 
 
+class FleetHeartbeat(msgspec.Struct, frozen=True, tag="fleet_heartbeat"):
+    """Robot -> planner: still here (key ``<prefix>/<robot>/fleet/heartbeat``, every
+    ``period_s``); ``session``: the robot process's session nonce (new after a restart)."""
+
+    robot: Name
+    session: str
+    period_s: float = HEARTBEAT_PERIOD_S
+    wall_time: float = 0.0
+
+
 class FleetEvent(msgspec.Struct, frozen=True, tag="fleet_event"):
     """Planner events: ``task_started``, ``plan``, ``robot_joined``, ``robot_lost``,
     ``reassigned``, ``planner_resumed``, ``object_placed``, ``task_finished``."""
@@ -244,31 +289,34 @@ def decode_as(kind: type, payload: bytes) -> Any:
 
 
 class FleetWire:
-    """How one fleet member signs what it sends and checks what it takes.
+    """How one fleet member signs what it sends, checks what it takes, and answers bad input.
 
-    With a secret, a message is taken only when signed with it and *fresh*: its wall stamp
-    (``sent_wall`` or ``wall_time``, the sender's clock) within ``max_age`` s of this clock and
-    later than that of the last message taken on the same key (each key has one sender), so a
-    recorded signed message replayed later is dropped too.
+    With a secret, a put is taken only when sealed with it and fresh (``runtime.freshness``:
+    once, in order, from the sender's newest session, sent within ``max_age`` s of this clock),
+    and a status reply only when it answers this member's own query (:meth:`query`: the reply
+    seals the query's nonce). A malformed message is answered on the member's error key
+    (:meth:`report_error`).
 
     Args:
         session: the member's open Zenoh session (None when only :meth:`take` is used).
         secret: the fleet's shared secret (``--secret-file``); None sends unsigned and takes
             unsigned messages (any peer on the bus can then forge them).
         max_age: the freshness window (wall s).
+        member: this member's name (a robot, or ``fleet``): the seals' sender, the error key.
+        prefix: the key prefix (for the error key).
     """
 
-    def __init__(self, session: Any, secret: bytes | None, *,
-                 max_age: float = MAX_AGE_S) -> None:
+    def __init__(self, session: Any, secret: bytes | None, *, max_age: float = MAX_AGE_S,
+                 member: str = FLEET_ID, prefix: str = DEFAULT_PREFIX) -> None:
         self.session = session
         self.secret = secret
-        self.max_age = float(max_age)
-        self.refused = 0
-        """Samples and replies dropped for a missing or wrong signature."""
-        self.stale = 0
-        """Signed messages dropped as replays: older than the last one on their key, or
-        outside the freshness window."""
-        self._last: dict[str, float] = {}
+        self.member = member
+        self.error_key = FleetKeys(prefix).error(member)
+        self.sealer = None if secret is None else Sealer(secret, sender=member)
+        self.guard = None if secret is None else FreshnessGuard(secret, max_age_s=max_age)
+        self.errors = 0
+        """Bad input answered on the error key."""
+        self._seq = 0
         self._lock = threading.Lock()
 
     @property
@@ -276,54 +324,112 @@ class FleetWire:
         """True when this member signs and checks."""
         return self.secret is not None
 
-    def put(self, key: str, message: msgspec.Struct) -> None:
-        """Send ``message`` on ``key`` (signed with the secret, blocking if congested)."""
-        put_json(self.session, key, message, secret=self.secret)
+    @property
+    def refused(self) -> int:
+        """Samples and replies dropped for a missing or wrong signature."""
+        return 0 if self.guard is None else self.guard.counts["unsigned"]
+
+    @property
+    def stale(self) -> int:
+        """Signed messages dropped as replays: seen before, out of order, of an earlier session,
+        too old, or a reply to someone else's query."""
+        return 0 if self.guard is None else self.guard.dropped
+
+    def put(self, key: str, message: msgspec.Struct, *, drop_when_congested: bool = False) -> None:
+        """Send ``message`` on ``key`` (sealed with the secret; blocking if congested unless
+        ``drop_when_congested``)."""
+        put_json(self.session, key, message, sealer=self.sealer,
+                 drop_when_congested=drop_when_congested)
 
     def reply(self, query: Any, key: str, message: msgspec.Struct) -> None:
-        """Answer ``query`` with ``message`` on ``key`` (signed with the secret)."""
+        """Answer ``query`` with ``message`` on ``key``, sealing the query's ``nonce``
+        parameter; a malformed nonce is answered with a one-line error instead."""
+        nonce = query_nonce(query)
+        if nonce is not None and not _NONCE.match(nonce):
+            error = (f"fleet query {key}: nonce {nonce[:80]!r} must be 8 to 64 lowercase hex "
+                     "digits")
+            self.report_error(key, error, payload_bytes=len(nonce))
+            query.reply_err(error)
+            return
         payload = encode(message)
-        attachment = None if self.secret is None else sign(self.secret, key, payload)
+        attachment = None if self.sealer is None else self.sealer.attachment(
+            key, payload, reply_to=nonce or "")
         query.reply(key, payload, encoding=ENCODING, attachment=attachment)
 
-    def accepts(self, sample: Any) -> bool:
-        """True when ``sample`` (a subscriber's or a reply's) may be taken: signed by the
-        secret, or any sample when there is none. Refusals are counted in :attr:`refused`."""
-        if self.secret is None or is_signed_by(self.secret, sample):
+    def admits(self, sample: Any) -> bool:
+        """True when a subscriber's ``sample`` may be taken: sealed with the secret and fresh,
+        or any sample when there is none (refusals counted in :attr:`refused` / :attr:`stale`)."""
+        if self.guard is None:
             return True
-        with self._lock:
-            self.refused += 1
-        return False
+        attachment = sample.attachment
+        verdict = self.guard.check(str(sample.key_expr), sample.payload.to_bytes(),
+                                   None if attachment is None else attachment.to_bytes())
+        return verdict in ("fresh", "new_session")
 
     def take(self, kind: type, sample: Any) -> Any:
-        """``sample`` decoded as ``kind`` when :meth:`accepts` it, else None (also for a
-        malformed payload)."""
-        if not self.accepts(sample):
+        """``sample`` decoded as ``kind`` when :meth:`admits` it, else None; a malformed payload
+        is answered on the error key (signed only when the sample was) and gives None."""
+        if not self.admits(sample):
             return None
+        payload = sample.payload.to_bytes()
         try:
-            message = decode_as(kind, sample.payload.to_bytes())
-        except InputError:
+            return decode_as(kind, payload)
+        except InputError as exc:
+            self.report_error(str(sample.key_expr), str(exc), payload_bytes=len(payload),
+                              signed=self.guard is not None)
             return None
-        stamp = getattr(message, "sent_wall", 0.0) or getattr(message, "wall_time", 0.0)
-        if not self.fresh(str(sample.key_expr), stamp):
-            return None
-        return message
 
-    def fresh(self, key: str, stamp: Any) -> bool:
-        """True when a message on ``key`` stamped ``stamp`` (sender's wall s) is no replay
-        (always without a secret); a stale one is counted in :attr:`stale`."""
-        if self.secret is None:
-            return True
-        try:
-            stamp = float(stamp)
-        except (TypeError, ValueError):
-            stamp = 0.0
+    def query(self, kind: type, selector: str, *, timeout: float) -> list[tuple[str, Any]]:
+        """Ask ``selector`` with a fresh nonce; return (key, message) of each reply that answers
+        this very query (sealed with the nonce when signed) and decodes as ``kind``."""
+        nonce = new_nonce()
+        out = []
+        for reply in self.session.get(f"{selector}?nonce={nonce}", timeout=timeout):
+            sample = reply.ok
+            if sample is None:
+                continue
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if self.guard is not None:
+                attachment = sample.attachment
+                verdict = self.guard.check_reply(
+                    key, payload, None if attachment is None else attachment.to_bytes(),
+                    nonce=nonce)
+                if verdict != "fresh":
+                    continue
+            try:
+                out.append((key, decode_as(kind, payload)))
+            except InputError:
+                continue
+        return out
+
+    def report_error(self, key: str, error: str, *, payload_bytes: int = 0,
+                     signed: bool = True) -> ErrorReport:
+        """Count a refused input and answer it on this member's error key (one line; signed
+        only when ``signed`` and the member has a secret: never vouch for a stranger)."""
         with self._lock:
-            if abs(time.time() - stamp) > self.max_age or stamp <= self._last.get(key, -1.0):
-                self.stale += 1
-                return False
-            self._last[key] = stamp
-        return True
+            self.errors += 1
+            count, seq = self.errors, self._seq
+            self._seq += 1
+        now = time.time()
+        report = ErrorReport(schema_version=SCHEMA_VERSION, robot_id=self.member,
+                             node=ROBOT_NODE if self.member != FLEET_ID else "fleet_planner",
+                             seq=seq, sim_time=0.0, wall_time=now, key=key,
+                             error=error.splitlines()[0] if error else "refused", count=count,
+                             payload_bytes=payload_bytes)
+        if self.session is not None:
+            with contextlib.suppress(Exception):  # a closing session must not raise into zenoh
+                put_json(self.session, self.error_key, report,
+                         sealer=self.sealer if signed else None)
+        return report
+
+
+def query_nonce(query: Any) -> str | None:
+    """The ``nonce`` parameter of a Zenoh query (None when it has none)."""
+    try:
+        value = query.parameters.get("nonce")
+    except Exception:
+        return None
+    return None if value is None else str(value)
 
 
 def unsigned_warning(member: str) -> str:

@@ -18,10 +18,16 @@ Failures (see ``docs/fleet.md``):
   state from them, re-plans from the tray time now and goes on (``planner_resumed``). The robots
   keep working through their assignments meanwhile.
 
-With the fleet's secret (``--secret-file``) every put and status reply is signed, and the robots'
-progress and status replies are taken only when signed with it (others are counted in
-``refused``, reported in ``task_finished``); without one a one-line warning says that anyone on
-the bus can forge them.
+A robot's presence is trusted from its signed heartbeats, not from its liveliness token alone:
+a robot whose beats stop for ``HEARTBEAT_TIMEOUT_S`` is lost (``robot_lost``, reason "no
+heartbeat") even while some peer still holds its token, and taken back when it beats again.
+
+With the fleet's secret (``--secret-file``) every put and status reply is sealed, and the robots'
+progress and heartbeats are taken only when sealed with it and fresh, their status replies only
+when they answer the planner's own query (its nonce sealed in the reply); others are counted in
+``refused`` and ``stale``, reported in ``task_finished``. Without a secret it refuses to start
+unless ``--unsigned`` is given (then a one-line warning says that anyone on the bus can forge
+them).
 
 State tracking is in :class:`FleetTaskState` (plain data, no bus); :class:`FleetPlanner` is the
 bus shell around it. Run one with ``python -m imfo_runtime.fleet.nodes.planner_process``.
@@ -42,7 +48,10 @@ import zenoh
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.fleet.nodes.messages import (
+    FLEET_ID,
+    HEARTBEAT_TIMEOUT_S,
     FleetEvent,
+    FleetHeartbeat,
     FleetProgress,
     FleetWire,
     RobotStatus,
@@ -55,6 +64,7 @@ from imfo_runtime.fleet.nodes.robot_process import wait_for_signal
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
 from imfo_runtime.runtime.bus import open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 
 __all__ = ["FleetPlanner", "main"]
 
@@ -78,7 +88,10 @@ class FleetPlanner:
         self.keys = fleet_keys(prefix=prefix, robots=spec.robots)
         self.spec = spec
         self.session = session
-        self.wire = FleetWire(session, secret)
+        self.wire = FleetWire(session, secret, member=FLEET_ID, prefix=prefix)
+        self.heartbeat_timeout = HEARTBEAT_TIMEOUT_S
+        self._beats: dict[str, float] = {}  # robot -> monotonic time of its last signed beat
+        self._silent: set[str] = set()  # robots lost for want of heartbeats
         self.startup_timeout = float(startup_timeout)
         self.exit_when_done = exit_when_done
         self.state: FleetTaskState | None = None
@@ -88,6 +101,7 @@ class FleetPlanner:
         self._inbox: queue.Queue = queue.Queue()
         self._declared = [
             session.declare_subscriber(self.keys.progress_all, self._on_progress),
+            session.declare_subscriber(self.keys.heartbeat_all, self._on_heartbeat),
             session.liveliness().declare_subscriber(self.keys.robot_alive_all, self._on_alive,
                                                     history=True),
             session.declare_queryable(self.keys.planner_status, self._on_status),
@@ -100,6 +114,11 @@ class FleetPlanner:
         # a robot speaks only in its own key space
         if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
             self._inbox.put(("progress", message))
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        message = self.wire.take(FleetHeartbeat, sample)
+        if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
+            self._beats[message.robot] = time.monotonic()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -136,14 +155,10 @@ class FleetPlanner:
             detail={"reason": reason, **state.plan.to_dict()}))
 
     def _statuses(self, selector: str, timeout: float = 1.0) -> list[RobotStatus]:
-        out = []
-        for reply in self.session.get(selector, timeout=timeout):
-            if reply.ok is None:
-                continue
-            status = self.wire.take(RobotStatus, reply.ok)
-            if status is not None and status.robot == self.keys.robot_of(str(reply.ok.key_expr)):
-                out.append(status)
-        return out
+        # each reply must answer this query (its nonce sealed in): a recorded reply, or one
+        # an attacker asked for itself, is no proof that the robot is up now
+        return [status for key, status in self.wire.query(RobotStatus, selector, timeout=timeout)
+                if status.robot == self.keys.robot_of(key)]
 
     # -- startup --------------------------------------------------------------------------------
     def _drain_alive(self) -> None:
@@ -198,7 +213,21 @@ class FleetPlanner:
         return True
 
     # -- the loop -------------------------------------------------------------------------------
-    def _handle(self, item) -> None:
+    def _check_heartbeats(self) -> None:
+        """Lose a robot whose heartbeats stopped (token or not); take back one that beats again."""
+        now = time.monotonic()
+        for robot in sorted(self.alive):
+            last = self._beats.setdefault(robot, now)  # a robot just joined: a period's grace
+            if now - last > self.heartbeat_timeout:
+                self._silent.add(robot)
+                self._handle(("alive", robot, False, time.time()),
+                             reason=f"no signed heartbeat for {now - last:.2f} s")
+        for robot in sorted(self._silent - self.alive):
+            if now - self._beats.get(robot, -1e9) <= 2 * HEARTBEAT_PERIOD_S:
+                self._silent.discard(robot)
+                self._handle(("alive", robot, True, time.time()))
+
+    def _handle(self, item, *, reason: str = "liveliness token dropped") -> None:
         state = self.state
         if item[0] == "progress":
             message = item[1]
@@ -220,6 +249,7 @@ class FleetPlanner:
                             reason="no signed status reply within 1 s")
                 return
             self.alive.add(robot)
+            self._beats[robot] = time.monotonic()
             if found:
                 self.floors[robot] = found[0].floors
             self._event("robot_joined", robot=robot)
@@ -227,9 +257,11 @@ class FleetPlanner:
                 state.replan(sorted(self.alive), reason="robot_joined")
                 self._publish_plan("robot_joined")
             return
+        if robot not in self.alive:
+            return  # lost already (its heartbeats stopped before its token went)
         self.alive.discard(robot)
         moved = state.drop_robot(robot)
-        self._event("robot_lost", robot=robot, moved=list(moved))
+        self._event("robot_lost", robot=robot, moved=list(moved), reason=reason)
         if not moved:
             return
         if not self.alive:
@@ -255,6 +287,7 @@ class FleetPlanner:
                 item = None
             if item is not None:
                 self._handle(item)
+            self._check_heartbeats()
             if self.result is None and self.state.finished():
                 self.result = {**self.state.result(), "signed": self.wire.signed,
                                "refused": self.wire.refused, "stale": self.wire.stale}

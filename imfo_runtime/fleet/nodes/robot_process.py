@@ -23,9 +23,14 @@ It answers status queries (``<prefix>/<robot>/fleet/status``) with its copy of t
 own record of finished steps: what a restarted planner resumes from. A killed robot process
 keeps nothing; restarted, it announces ``ready`` and waits for a new assignment.
 
-With the fleet's secret (``--secret-file``) it signs every put and status reply and takes
-assignments and other robots' progress only when signed with it (others are counted in
-``refused``); without one it prints a one-line warning and takes anything.
+It sends a signed heartbeat (``<prefix>/<robot>/fleet/heartbeat``) every 50 ms: the planner
+trusts the robot's presence from those, not from its liveliness token alone.
+
+With the fleet's secret (``--secret-file``) it seals every put and status reply (a reply seals
+the query's nonce) and takes assignments and other robots' progress only when sealed with it
+and fresh (others are counted in ``refused`` and ``stale``); a malformed one is answered on
+``<prefix>/<robot>/error``. Without a secret it refuses to start unless ``--unsigned`` is
+given (then a one-line warning, and it takes anything).
 
 Run one with ``python -m imfo_runtime.fleet.nodes.robot_process --robot r0 --port P --peer Q ...
 --secret-file F``.
@@ -47,6 +52,7 @@ import zenoh
 from imfo_runtime.errors import InputError
 from imfo_runtime.fleet.nodes.messages import (
     FleetAssignment,
+    FleetHeartbeat,
     FleetProgress,
     FleetWire,
     RobotStatus,
@@ -58,6 +64,7 @@ from imfo_runtime.fleet.nodes.messages import (
 )
 from imfo_runtime.runtime.bus import open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 from imfo_runtime.runtime.planner_node import nominal_duration_table
 from imfo_runtime.timing import Trapezoid, plan_next_action
 
@@ -97,7 +104,7 @@ class FleetRobot:
         self.keys = fleet_keys(prefix=prefix, robots=(robot,))
         self.robot = robot
         self.session = session
-        self.wire = FleetWire(session, secret)
+        self.wire = FleetWire(session, secret, member=robot, prefix=prefix)
         self.floors = table_floors(nominal_duration_table(), floor_scale=floor_scale)
         self.assignment: FleetAssignment | None = None
         self.done: list[tuple[str, str, float, float]] = []
@@ -264,8 +271,24 @@ class FleetRobot:
                       ends_at=ends, duration=ends - start, speed=speed, zone=step.zone,
                       zone_release=release)
 
+    def beat(self, stop: threading.Event, *, period_s: float = HEARTBEAT_PERIOD_S) -> None:
+        """Send a signed heartbeat every ``period_s`` until ``stop`` (a thread of :meth:`run`);
+        a beat Zenoh cannot queue is dropped (the next one follows), a closed session ends it."""
+        key = self.keys.heartbeat(self.robot)
+        session = self.wire.sealer.session if self.wire.sealer is not None else ""
+        while not stop.is_set():
+            message = FleetHeartbeat(robot=self.robot, session=session, period_s=period_s,
+                                     wall_time=time.time())
+            try:
+                self.wire.put(key, message, drop_when_congested=True)
+            except Exception:  # the session was closed under us (a kill): no more beats
+                return
+            stop.wait(period_s)
+
     def run(self, stop: threading.Event) -> None:
-        """Announce ``ready``, then work through assignments until ``stop`` is set."""
+        """Announce ``ready``, beat, then work through assignments until ``stop`` is set."""
+        threading.Thread(target=self.beat, args=(stop,), daemon=True,
+                         name=f"fleet-{self.robot}-heartbeat").start()
         self._publish("ready")
         while not stop.is_set():
             with self._cond:

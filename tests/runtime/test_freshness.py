@@ -1,0 +1,208 @@
+"""Freshness of signed internal traffic (issue 26): a signed message recorded off the bus and
+put back later is dropped and counted, so is one that arrives out of order; a restarted sender
+is taken as a new session. The replay tests reproduce the failure of signatures alone (before
+the seals, all 100 replayed states reached the executor)."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+
+import pytest
+import zenoh
+
+from imfo_runtime.runtime.bus import BusConfig, is_signed_by, open_session, sign
+from imfo_runtime.runtime.freshness import (
+    MAX_AGE_S,
+    FreshnessGuard,
+    Seal,
+    Sealer,
+    open_seal,
+    seal_attachment,
+)
+from imfo_runtime.runtime.messages import decode_message
+from tests._fixtures_runtime import free_port, wait_until
+
+SECRET = b"f" * 32
+REPLAYS = 100
+
+
+class Recorder:
+    """A plain peer that records one signed ``jaco/state`` and, later, puts it back
+    ``REPLAYS`` times exactly as it was (payload and attachment)."""
+
+    def __init__(self, *endpoints: str, key: str) -> None:
+        self.session = open_session(BusConfig(listen=(), connect=endpoints))
+        self.key = key
+        self.recorded: tuple[bytes, bytes] | None = None
+        self.later = threading.Event()
+        self._sub = self.session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.attachment is None:
+            return
+        if self.recorded is None:
+            self.recorded = (sample.payload.to_bytes(), sample.attachment.to_bytes())
+        else:
+            self.later.set()
+
+    def replay(self, count: int = REPLAYS) -> None:
+        assert self.recorded is not None
+        payload, attachment = self.recorded
+        for _ in range(count):
+            self.session.put(self.key, payload, encoding="application/json",
+                             attachment=attachment)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.session.close()
+
+
+async def _split(start_runtime, *, robot_secret=SECRET):
+    robot_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    robot = await start_runtime(robot_endpoint, nodes=("robot",), clock="realtime",
+                                secret=robot_secret)
+    executor = await start_runtime(f"tcp/127.0.0.1:{free_port()}",
+                                   nodes=("planner", "executor"), clock="realtime",
+                                   connect=(robot_endpoint,), secret=SECRET)
+    return robot_endpoint, robot, executor
+
+
+async def test_100_replayed_signed_states_are_all_dropped_and_counted(start_runtime):
+    robot_endpoint, robot, executor = await _split(start_runtime)
+    taken: list[int] = []  # the seq of every state the executor's process takes
+    executor.hub.receive_internal("state", lambda m: taken.append(m.seq), producer="robot")
+    recorder = Recorder(robot_endpoint, key=robot.keys.state)
+    try:
+        await wait_until(lambda: recorder.later.is_set() and len(taken) > 2, what="states")
+        recorded_seq = decode_message(recorder.recorded[0]).seq
+        before = executor.hub.freshness_summary()["replayed"]
+        recorder.replay()
+        await wait_until(lambda: executor.hub.freshness_summary()["replayed"] >= before + REPLAYS,
+                         what="the replays counted")
+        await asyncio.sleep(0.05)
+        assert taken.count(recorded_seq) <= 1  # the replays never reached a consumer
+        assert taken == sorted(set(taken))  # every state once, in order
+        summary = executor.hub.status_report(node="executor", detail={}).detail["freshness"]
+        assert summary["replayed"] >= 2 * REPLAYS  # both internal subscribers dropped each
+        assert summary["signed"] and summary["senders"] == {"robot": robot.hub.session_nonce}
+        assert summary["reordered"] == 0 and summary["unsigned"] == 0
+    finally:
+        recorder.close()
+
+
+async def test_a_restarted_sender_is_taken_as_a_new_session(start_runtime, capsys):
+    robot_endpoint, robot, executor = await _split(start_runtime)
+    node = executor.nodes[-1]
+    await wait_until(lambda: node._latest_q is not None, what="the first robot's states")
+    first = robot.hub.session_nonce
+    await robot.stop()
+    restarted = await start_runtime(robot_endpoint, nodes=("robot",), clock="realtime",
+                                    secret=SECRET)
+    await wait_until(lambda: executor.hub.freshness_summary()["senders"].get("robot")
+                     == restarted.hub.session_nonce, timeout=15, what="the new session taken")
+    assert restarted.hub.session_nonce != first
+    summary = executor.hub.freshness_summary()
+    assert summary["new_session"] >= 2 and summary["replayed"] == 0
+    err = capsys.readouterr().err
+    assert f"robot restarted on {robot.keys.state}: session {restarted.hub.session_nonce} " \
+           f"replaces {first}" in err
+
+
+# -- the guard on its own: exact verdicts at the rule's boundaries ----------------------------
+def _put(sealer: Sealer, key: str, payload: bytes) -> bytes:
+    return sealer.attachment(key, payload)
+
+
+def test_a_reordered_message_is_dropped_and_a_replay_is_told_from_it():
+    guard = FreshnessGuard(SECRET, window=4)
+    sealer = Sealer(SECRET, sender="robot")
+    key = "imfo/jaco1/jaco/state"
+    sealed = [(b"%d" % i, _put(sealer, key, b"%d" % i)) for i in range(8)]
+    verdicts = [guard.check(key, *sealed[i]) for i in (0, 2, 1, 2, 3, 7, 3, 4, 2)]
+    assert verdicts == ["new_session", "fresh", "reordered", "replayed", "fresh", "fresh",
+                        "replayed",  # 3 already taken
+                        "reordered",  # 4: behind by 3 (< window 4), never taken
+                        "replayed"]  # 2: behind by 5 >= window: too old to tell, dropped
+    assert guard.counts["reordered"] == 2 and guard.counts["replayed"] == 3
+    assert guard.dropped == 5
+
+
+def test_sessions_order_by_start_and_an_earlier_session_is_a_replay():
+    guard = FreshnessGuard(SECRET)
+    key = "k/state"
+    old = Sealer(SECRET, sender="robot", started_ns=time.time_ns() - 10**9)
+    new = Sealer(SECRET, sender="robot", started_ns=old.started_ns + 1)
+    assert guard.check(key, b"a", _put(old, key, b"a")) == "new_session"
+    assert guard.check(key, b"a", _put(new, key, b"a")) == "new_session"  # restarted: counter 0
+    assert guard.check(key, b"b", _put(old, key, b"b")) == "replayed"  # old session, later count
+    same_start = Sealer(SECRET, sender="robot", started_ns=new.started_ns)
+    assert guard.check(key, b"c", _put(same_start, key, b"c")) == "replayed"
+    # another sender on the same key is a stream of its own
+    assert guard.check(key, b"d", _put(Sealer(SECRET, sender="executor"), key, b"d")) == \
+        "new_session"
+    assert guard.sessions == {"robot": new.session, "executor": guard.sessions["executor"]}
+
+
+def test_age_limit_and_reply_rules_at_their_boundaries():
+    now = time.time_ns()
+    guard = FreshnessGuard(SECRET, clock_ns=lambda: now)
+    key = "k/x"
+    limit = int(MAX_AGE_S * 1e9)
+
+    def sealed(counter: int, sent_ns: int, reply_to: str | None = None) -> bytes:
+        return seal_attachment(SECRET, key, b"p", Seal(sender="s", session="n", started_ns=1,
+                                                       counter=counter, sent_ns=sent_ns,
+                                                       reply_to=reply_to))
+
+    assert guard.check(key, b"p", sealed(0, now - limit)) == "new_session"  # exactly at the limit
+    assert guard.check(key, b"p", sealed(1, now - limit - 1)) == "too_old"
+    assert guard.check(key, b"p", sealed(2, now + limit + 1)) == "too_old"  # from the future
+    assert guard.check(key, b"p", sealed(3, now, reply_to="q1")) == "not_a_reply"  # a reply put
+    assert guard.check_reply(key, b"p", sealed(4, now, reply_to="q1"), nonce="q1") == "fresh"
+    assert guard.check_reply(key, b"p", sealed(5, now, reply_to="q1"), nonce="q2") == \
+        "not_a_reply"
+    assert guard.check_reply(key, b"p", sealed(6, now), nonce="q2") == "not_a_reply"
+    assert guard.check(key, b"p", sealed(7, now)) == "fresh"
+
+
+def test_a_seal_binds_secret_key_payload_and_every_field():
+    sealer = Sealer(SECRET, sender="robot")
+    attachment = sealer.attachment("k/a", b"x")
+    assert open_seal(SECRET, "k/a", b"x", attachment) == Seal(
+        sender="robot", session=sealer.session, started_ns=sealer.started_ns, counter=0,
+        sent_ns=open_seal(SECRET, "k/a", b"x", attachment).sent_ns)
+    assert open_seal(b"g" * 32, "k/a", b"x", attachment) is None
+    assert open_seal(SECRET, "k/b", b"x", attachment) is None
+    assert open_seal(SECRET, "k/a", b"y", attachment) is None
+    assert open_seal(SECRET, "k/a", b"x", None) is None
+    assert open_seal(SECRET, "k/a", b"x", attachment[:32]) is None
+    tampered = attachment.replace(b'"counter":0', b'"counter":9')
+    assert tampered != attachment and open_seal(SECRET, "k/a", b"x", tampered) is None
+    # the bare HMAC of earlier runtimes is no seal: a recording of it proves nothing of when
+    assert open_seal(SECRET, "k/a", b"x", sign(SECRET, "k/a", b"x")) is None
+    assert sealer.attachment("k/a", b"x") != attachment  # counter 1
+
+
+def test_is_signed_by_needs_a_seal():
+    from types import SimpleNamespace
+
+    def sample(attachment):
+        def wrap(data):
+            return SimpleNamespace(to_bytes=lambda: data)
+
+        return SimpleNamespace(key_expr="k/a", payload=wrap(b"x"),
+                               attachment=None if attachment is None else wrap(attachment))
+
+    assert is_signed_by(SECRET, sample(Sealer(SECRET, sender="s").attachment("k/a", b"x")))
+    assert not is_signed_by(SECRET, sample(sign(SECRET, "k/a", b"x")))
+    assert not is_signed_by(SECRET, sample(None))
+
+
+@pytest.mark.parametrize("window", [0, 1025])
+def test_window_outside_its_range_is_refused(window):
+    with pytest.raises(ValueError, match=f"freshness window {window} must be in"):
+        FreshnessGuard(SECRET, window=window)
+
+
