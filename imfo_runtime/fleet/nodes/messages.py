@@ -25,6 +25,7 @@ import time
 from typing import Annotated, Any, Literal, NamedTuple
 
 import msgspec
+import zenoh
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.bus import BusConfig, put_json
@@ -384,7 +385,10 @@ class FleetWire:
         this very query (sealed with the nonce when signed) and decodes as ``kind``."""
         nonce = new_nonce()
         out = []
-        for reply in self.session.get(f"{selector}?nonce={nonce}", timeout=timeout):
+        # no consolidation: zenoh would keep one reply per key (the latest), and a stranger's
+        # reply on a robot's key could then hide the robot's own
+        for reply in self.session.get(f"{selector}?nonce={nonce}", timeout=timeout,
+                                      consolidation=zenoh.ConsolidationMode.NONE):
             sample = reply.ok
             if sample is None:
                 continue
