@@ -120,7 +120,7 @@ def send(endpoint: str, *, shared_memory: bool, messages: int, payload_kb: int,
 def _start_receiver(kind: str, endpoint: str, *, shared_memory: bool) -> subprocess.Popen:
     if kind == "runtime":
         argv = [sys.executable, "-c", "from imfo_runtime.cli import main; main()", "runtime",
-                "--nodes", "planner", "--fast", "--listen", endpoint]
+                "--nodes", "planner", "--fast", "--listen", endpoint, "--unsigned"]
         if shared_memory:
             argv.append("--shared-memory")
         process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,

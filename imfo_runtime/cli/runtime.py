@@ -22,8 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "runtime", help="run the robot / planner / executor nodes over Zenoh (until SIGINT/SIGTERM)",
         description="Run the asyncio runtime: JACO states at the control rate, planner decisions, "
                     "latent trajectories and task events on Zenoh; commands on cmd/<verb>.")
-    run.add_argument("--nodes", default="robot,planner,executor",
-                     help="comma-separated nodes to run here (default: all three)")
+    run.add_argument("--nodes", default=None,
+                     help="comma-separated nodes to run here (default: all three); a subset "
+                          "needs --secret-file or --unsigned")
+    run.add_argument("--split", default=None, metavar="GROUPS",
+                     help="run the nodes as one process per '/'-separated group (e.g. "
+                          "robot/planner,executor) sharing a secret generated for this run")
     run.add_argument("--for", dest="run_for", type=float, default=None, metavar="SECONDS",
                      help="stop after this many simulated seconds (default: run until stopped)")
     pace = run.add_mutually_exclusive_group()
@@ -52,6 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "is signed with it and internal traffic (states, track events, plans) "
                           "from the other processes is accepted only when signed; give every "
                           "process the same file when nodes run in separate processes")
+    run.add_argument("--unsigned", action="store_true",
+                     help="run a subset of the nodes without a secret: their internal traffic is "
+                          "sent and taken unsigned (any peer could forge or replay it)")
     run.add_argument("--shared-memory", action="store_true",
                      help="turn Zenoh's shared-memory transport on (off by default: each sending "
                           "process would leave ~17 MB mapped here until exit)")
@@ -125,10 +132,16 @@ def _run_runtime(args: argparse.Namespace) -> int:
     from imfo_runtime.runtime.nodes import parse_base_pose, parse_node_list
 
     # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.split_launch import require_secret
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
     refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
-    nodes = parse_node_list(args.nodes)
+    if args.split is not None:
+        return _run_split(args)
+    nodes = parse_node_list(args.nodes or "robot,planner,executor")
+    require_secret(nodes, has_secret=args.secret_file is not None, unsigned=args.unsigned)
     secret = None if args.secret_file is None else read_secret(args.secret_file)
     base = None if args.base is None else parse_base_pose(args.base)
     plan, plan_info = planner_from_demos(args.demos) if "planner" in nodes else (None, None)
@@ -143,6 +156,31 @@ def _run_runtime(args: argparse.Namespace) -> int:
         plan=plan, plan_info=plan_info, secret=secret, shared_memory=args.shared_memory,
         base=base)
     return run_runtime(config)
+
+
+def _run_split(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.split_launch import parse_split, run_split
+
+    groups = parse_split(args.split)
+    for flag, given in (("--nodes", args.nodes), ("--connect", args.connect),
+                        ("--zenoh-config", args.zenoh_config), ("--secret-file", args.secret_file),
+                        ("--unsigned", args.unsigned or None)):
+        if given is not None:
+            raise ValueError(f"--split cannot go with {flag}: the launch chooses the groups, "
+                             "their endpoints and their (generated) secret")
+    if args.listen and len(args.listen) != 1:
+        raise ValueError(f"--split: give at most one --listen endpoint (got {len(args.listen)})")
+    endpoint = args.listen[0] if args.listen else _DEFAULT_ENDPOINT
+    passthrough = ["--fast" if args.clock == "fast" else "--realtime", "--rate", repr(args.rate),
+                   "--prefix", args.prefix, "--robot", args.robot_id]
+    for flag, value in (("--for", args.run_for), ("--base", args.base), ("--demos", args.demos),
+                        ("--model", args.model)):
+        if value is not None:
+            passthrough += [flag, str(value)]
+    passthrough += ["--executor", args.executor] + (["--allow-remote"] if args.allow_remote else [])
+    passthrough += ["--shared-memory"] if args.shared_memory else []
+    return run_split(groups, endpoint=endpoint, passthrough=passthrough)
 
 
 def _run_listen(args: argparse.Namespace) -> int:

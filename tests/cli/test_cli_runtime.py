@@ -129,7 +129,7 @@ def test_a_second_runtime_on_a_taken_port_prints_one_line(running):
 
 
 def test_run_for_exits_by_itself():
-    result = _imfo("runtime", "--nodes", "robot", "--fast", "--for", "1",
+    result = _imfo("runtime", "--nodes", "robot", "--fast", "--for", "1", "--unsigned",
                    "--listen", f"tcp/127.0.0.1:{free_port()}")
     assert result.returncode == 0, result.stderr
     assert "up on" in result.stderr
@@ -197,7 +197,7 @@ def test_a_non_loopback_listen_endpoint_is_refused_without_allow_remote(capsys):
 def test_a_non_loopback_listen_endpoint_is_warned_about_by_name():
     # 192.0.2.1 (TEST-NET-1) is on no interface here: the warning comes, then the bind fails.
     result = _imfo("runtime", "--nodes", "planner", "--listen", "tcp/192.0.2.1:7447",
-                   "--allow-remote", "--for", "1")
+                   "--allow-remote", "--for", "1", "--unsigned")
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, result.stderr
     assert lines[0] == ("imfo: warning: listen endpoint tcp/192.0.2.1:7447 is not loopback: it "
@@ -208,7 +208,7 @@ def test_a_non_loopback_listen_endpoint_is_warned_about_by_name():
 
 def test_split_nodes_without_a_secret_are_warned_about_and_bad_secret_files_refused(tmp_path):
     robot = f"tcp/127.0.0.1:{free_port()}"
-    process = _start("--nodes", "planner,executor", "--fast", "--connect", robot)
+    process = _start("--nodes", "planner,executor", "--fast", "--connect", robot, "--unsigned")
     try:
         warning = process.stderr.readline().strip()
         assert warning.startswith("imfo runtime: warning: messages from the robot node(s) in other "

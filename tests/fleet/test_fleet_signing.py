@@ -388,6 +388,21 @@ def test_forgeries_are_ignored_across_processes_with_the_generated_secret():
     assert all(m.process.poll() is not None for m in launch.members.values())
 
 
+def test_members_need_a_secret_or_unsigned(capsys):
+    from imfo_runtime.fleet.nodes.planner_process import main as planner_main
+    from imfo_runtime.fleet.nodes.robot_process import main as robot_main
+
+    refusal = ("error: --secret-file FILE is required (the fleet's shared secret, >= 16 bytes; "
+               "`imfo fleet` makes one for its members), or --unsigned to send and take "
+               "unsigned messages (any peer could forge them)")
+    assert robot_main(["--robot", "r0", "--port", "7"]) == 2
+    assert capsys.readouterr().err == f"fleet_robot: {refusal}\n"
+    assert planner_main(["--port", "7", "--robots", "r0", "--deadline", "30"]) == 2
+    assert capsys.readouterr().err == f"fleet_planner: {refusal}\n"
+    assert robot_main(["--robot", "r0", "--port", "7", "--unsigned", "--secret-file", "f"]) == 2
+    assert "--unsigned cannot go with --secret-file" in capsys.readouterr().err
+
+
 def test_members_without_a_secret_say_so_in_one_line():
     import signal
     import subprocess
@@ -397,12 +412,12 @@ def test_members_without_a_secret_say_so_in_one_line():
 
     robot_port, planner_port = free_ports(2)
     robot = subprocess.Popen([sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process",
-                              "--robot", "r0", "--port", str(robot_port)],
+                              "--robot", "r0", "--port", str(robot_port), "--unsigned"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     planner = subprocess.run([sys.executable, "-m", "imfo_runtime.fleet.nodes.planner_process",
                               "--port", str(planner_port), "--robots", "r0", "--deadline", "30",
-                              "--startup-timeout", "0.2"], capture_output=True, text=True,
-                             timeout=60)
+                              "--startup-timeout", "0.2", "--unsigned"], capture_output=True,
+                             text=True, timeout=60)
     try:
         line = robot.stderr.readline()
     finally:

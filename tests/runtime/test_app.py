@@ -200,7 +200,8 @@ async def test_run_for_stops_after_simulated_seconds(runtime_endpoint):
 
 async def test_nodes_in_separate_processes_meet_over_zenoh(runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
     robot = await asyncio.create_subprocess_exec(
-        *runtime_cli("runtime", "--nodes", "robot", "--fast", "--listen", runtime_endpoint),
+        *runtime_cli("runtime", "--nodes", "robot", "--fast", "--listen", runtime_endpoint,
+                     "--unsigned"),
         stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE, env=subprocess_env())
     try:
         assert b"up on" in await asyncio.wait_for(robot.stderr.readline(), 60)

@@ -22,7 +22,7 @@ KEYS = KeySpace()
 
 async def _spawn(*args: str) -> asyncio.subprocess.Process:
     process = await asyncio.create_subprocess_exec(
-        *runtime_cli("runtime", *args), stdout=asyncio.subprocess.DEVNULL,
+        *runtime_cli("runtime", *args, "--unsigned"), stdout=asyncio.subprocess.DEVNULL,
         stderr=asyncio.subprocess.PIPE, env=subprocess_env())
     assert process.stderr is not None
     assert b"up on" in await asyncio.wait_for(process.stderr.readline(), 60)

@@ -208,7 +208,8 @@ class FleetLaunch:
             command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
                        "--port", str(member.port), *peers, "--prefix", self.prefix]
         secret_file = self._member_secret_file()
-        return command + ([] if secret_file is None else ["--secret-file", str(secret_file)])
+        return command + (["--unsigned"] if secret_file is None
+                          else ["--secret-file", str(secret_file)])
 
     def start_member(self, name: str) -> None:
         """Start (or restart) member ``name`` (a robot, or ``fleet`` for the planner)."""

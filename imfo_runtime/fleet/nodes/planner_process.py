@@ -60,9 +60,9 @@ from imfo_runtime.fleet.nodes.messages import (
     fleet_keys,
     unsigned_warning,
 )
-from imfo_runtime.fleet.nodes.robot_process import wait_for_signal
+from imfo_runtime.fleet.nodes.robot_process import member_secret, wait_for_signal
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
-from imfo_runtime.runtime.bus import open_session, read_secret
+from imfo_runtime.runtime.bus import open_session
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
 from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 
@@ -325,10 +325,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
                         help="the fleet's shared secret (>= 16 bytes): sign every message, "
                              "take only signed ones")
+    parser.add_argument("--unsigned", action="store_true",
+                        help="run without a secret: send and take unsigned messages (any peer "
+                             "on the bus could forge them)")
     args = parser.parse_args(argv)
     session = None
     try:
-        secret = None if args.secret_file is None else read_secret(args.secret_file)
+        secret = member_secret(args.secret_file, unsigned=args.unsigned)
         spec = FleetTaskSpec.build(
             task_id=args.task_id, deadline=args.deadline, time_scale=args.time_scale,
             robots=tuple(r for r in args.robots.split(",") if r),

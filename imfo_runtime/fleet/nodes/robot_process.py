@@ -68,7 +68,7 @@ from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 from imfo_runtime.runtime.planner_node import nominal_duration_table
 from imfo_runtime.timing import Trapezoid, plan_next_action
 
-__all__ = ["FleetRobot", "main", "table_floors", "wait_for_signal"]
+__all__ = ["FleetRobot", "main", "member_secret", "table_floors", "wait_for_signal"]
 
 EXIT_SHARE = 0.3
 """Share of the robot's next step during which a zone stays held after a zone step."""
@@ -310,6 +310,21 @@ class FleetRobot:
                 pass
 
 
+def member_secret(secret_file: Path | None, *, unsigned: bool) -> bytes | None:
+    """A fleet member's secret: the file's, or None when ``unsigned`` is asked for.
+
+    Raises:
+        InputError: neither or both given, or a bad secret file (one line).
+    """
+    if secret_file is not None and unsigned:
+        raise InputError("--unsigned cannot go with --secret-file: give one of them")
+    if secret_file is None and not unsigned:
+        raise InputError("--secret-file FILE is required (the fleet's shared secret, >= 16 "
+                         "bytes; `imfo fleet` makes one for its members), or --unsigned to "
+                         "send and take unsigned messages (any peer could forge them)")
+    return None if secret_file is None else read_secret(secret_file)
+
+
 def wait_for_signal(stop: threading.Event) -> None:
     """Set ``stop`` on SIGTERM / SIGINT (main thread only)."""
     def handler(signum, frame):  # noqa: ARG001
@@ -335,10 +350,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
                         help="the fleet's shared secret (>= 16 bytes): sign every message, "
                              "take only signed ones")
+    parser.add_argument("--unsigned", action="store_true",
+                        help="run without a secret: send and take unsigned messages (any peer "
+                             "on the bus could forge them)")
     args = parser.parse_args(argv)
     session = None
     try:
-        secret = None if args.secret_file is None else read_secret(args.secret_file)
+        secret = member_secret(args.secret_file, unsigned=args.unsigned)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         robot = FleetRobot(args.robot, session, prefix=args.prefix, floor_scale=args.floor_scale,
                            secret=secret)
