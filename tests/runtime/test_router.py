@@ -177,11 +177,11 @@ class Processes:
         self.started: list[asyncio.subprocess.Process] = []
 
     async def start(self, argv: list[str], *, ready: bytes = b" up on ",
-                    timeout: float = 60.0) -> asyncio.subprocess.Process:
-        """Start ``argv``; return once a stderr line holds ``ready``."""
+                    timeout: float = 60.0, cwd: Path = REPO) -> asyncio.subprocess.Process:
+        """Start ``argv`` in ``cwd``; return once a stderr line holds ``ready``."""
         process = await asyncio.create_subprocess_exec(
             *argv, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
-            env=subprocess_env(), cwd=REPO)
+            env=subprocess_env(), cwd=cwd)
         self.started.append(process)
         seen: list[bytes] = []
         while True:
@@ -387,3 +387,43 @@ async def test_two_robots_on_one_router_keep_their_key_spaces_and_report_their_b
             assert detail["robot_id"] == robot
             assert [detail["base"][axis] for axis in ("x", "y", "yaw")] == pytest.approx(bases[robot])
         assert first.alive_nodes() == second.alive_nodes() == ["executor", "planner", "robot"]
+
+
+def _first_recipe() -> list[str]:
+    """The lines of the first ``sh`` block of docs/zenoh-router.md's "Commands" section."""
+    text = (REPO / "docs" / "zenoh-router.md").read_text()
+    section = text.split("## Commands (one machine): access control and signing", 1)[1]
+    return re.search(r"```sh\n(.*?)```", section, re.S).group(1).strip().splitlines()
+
+
+async def test_the_first_recipe_acl_and_signing_runs_a_task(tmp_path, processes):
+    """docs/zenoh-router.md's first recipe, line by line, in a fresh folder (its port made free):
+    a router with access control, robot and planner/executor processes sharing a secret, a
+    start from the operator; the executor takes the robot's signed states and begins the task."""
+    import shlex
+
+    port = free_port()
+    shutil.copytree(ZENOH_DOCS, tmp_path / "docs" / "zenoh")
+    for path in (tmp_path / "docs" / "zenoh").iterdir():
+        path.write_text(path.read_text().replace(DOC_TCP, f"tcp/127.0.0.1:{port}"))
+    lines = _first_recipe()
+    prep = [line for line in lines if not line.startswith("imfo ")]
+    subprocess.run(["bash", "-e", "-c", "\n".join(prep)], cwd=tmp_path, check=True)
+    commands = [shlex.split(line.split("#", 1)[0]) for line in lines if line.startswith("imfo ")]
+    assert [c[1] for c in commands] == ["router", "runtime", "runtime", "send"]
+    for command in commands[:3]:
+        ready = b"imfo router: up" if command[1] == "router" else b" up on "
+        await processes.start(runtime_cli(*command[1:]), ready=ready, cwd=tmp_path)
+    sender = subprocess.run(runtime_cli(*commands[3][1:], "--task-id", "recipe"), cwd=tmp_path,
+                            capture_output=True, text=True, env=subprocess_env(), timeout=60)
+    assert sender.returncode == 0, sender.stderr
+    with Client(zenoh_config=tmp_path / "docs" / "zenoh" / "client-acl.json5") as operator:
+        def executor() -> dict:
+            reports = [r for r in operator.status() if r.node == "executor"]
+            return reports[0].detail if reports else {}
+
+        await wait_until(lambda: (executor().get("task") or {}).get("task_id") == "recipe"
+                         or executor().get("tasks_done", 0) > 0, timeout=20, what="the task")
+        detail = executor()
+        assert detail["freshness"]["signed"] is True and detail["refused_internal"] == 0
+        assert "robot" in detail["freshness"]["senders"]  # its own puts come back too
