@@ -163,8 +163,44 @@ def test_status_replies_answer_the_querys_nonce_and_refuse_a_bad_one():
         assert got.wait(3.0), "no ErrorReport on r0's error key"
         assert errors[0]["type"] == "error" and errors[0]["error"] == text
         assert errors[0]["key"] == KEYS.robot_status("r0") and errors[0]["count"] == 1
+        # an outsider's put on the robot's assignment key: answered in one line, not taken
+        got.clear()
+        session.put(KEYS.assignment("r0"), b"{not json", encoding="application/json")
+        assert got.wait(3.0), "no ErrorReport for the unsigned put"
+        assert errors[1]["error"] == (f"fleet message on {KEYS.assignment('r0')}: not sealed "
+                                      "with the fleet's secret (signed and fresh messages only); "
+                                      "dropped")
+        assert errors[1]["count"] == 2 and errors[1]["payload_bytes"] == 9
         sub.undeclare()
     finally:
         if session is not None:
             session.close()
         launch.close()
+
+
+def test_a_malformed_sealed_message_is_answered_in_one_line_signed():
+    from imfo_runtime.fleet.nodes.messages import FleetAssignment, FleetWire
+    from imfo_runtime.runtime.freshness import Sealer, open_seal
+
+    secret = b"m" * 32
+    puts: list[tuple[str, bytes, bytes | None]] = []
+
+    class Session:
+        def put(self, key, payload, *, attachment=None, **_):
+            puts.append((key, payload, attachment))
+
+    class Sample:
+        def __init__(self, key, payload, attachment):
+            self.key_expr, self.payload = key, zenoh.ZBytes(payload)
+            self.attachment = zenoh.ZBytes(attachment)
+
+    wire = FleetWire(Session(), secret, member="r0")
+    key, bad = KEYS.assignment("r0"), b'{"type": "fleet_assignment", "task_id": 5}'
+    sealed = Sealer(secret, sender="fleet").attachment(key, bad)
+    assert wire.take(FleetAssignment, Sample(key, bad, sealed)) is None
+    assert wire.errors == 1 and len(puts) == 1
+    error_key, payload, attachment = puts[0]
+    report = json.loads(payload)
+    assert error_key == KEYS.error("r0") and report["key"] == key
+    assert report["error"].startswith("fleet message: ") and "\n" not in report["error"]
+    assert open_seal(secret, error_key, payload, attachment) is not None  # vouched: it was sealed

@@ -255,7 +255,7 @@ class FleetLaunch:
         self._observer = open_session(fleet_bus(self.observer_port,
                                                 tuple(m.port for m in self.members.values())))
         self._wire = FleetWire(self._observer, self.secret, member="fleet_observer",
-                               prefix=self.prefix)
+                               prefix=self.prefix, answer=False)
         for key in (self.keys.event, self.keys.plan, self.keys.progress_all):
             self._subs.append(self._observer.declare_subscriber(key, self._on_sample))
         for name in self.spec.robots:

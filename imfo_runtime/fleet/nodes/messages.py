@@ -305,11 +305,14 @@ class FleetWire:
         max_age: the freshness window (wall s).
         member: this member's name (a robot, or ``fleet``): the seals' sender, the error key.
         prefix: the key prefix (for the error key).
+        answer: answer refused input on the error key (False for a mere observer).
     """
 
     def __init__(self, session: Any, secret: bytes | None, *, max_age: float = MAX_AGE_S,
-                 member: str = FLEET_ID, prefix: str = DEFAULT_PREFIX) -> None:
+                 member: str = FLEET_ID, prefix: str = DEFAULT_PREFIX,
+                 answer: bool = True) -> None:
         self.session = session
+        self.answer = answer
         self.secret = secret
         self.member = member
         self.error_key = FleetKeys(prefix).error(member)
@@ -363,8 +366,13 @@ class FleetWire:
         if self.guard is None:
             return True
         attachment = sample.attachment
-        verdict = self.guard.check(str(sample.key_expr), sample.payload.to_bytes(),
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        verdict = self.guard.check(key, payload,
                                    None if attachment is None else attachment.to_bytes())
+        if verdict == "unsigned":  # answered like the runtime's refused input, never vouched for
+            self.report_error(key, f"fleet message on {key}: not sealed with the fleet's "
+                              "secret (signed and fresh messages only); dropped",
+                              payload_bytes=len(payload), signed=False)
         return verdict in ("fresh", "new_session")
 
     def take(self, kind: type, sample: Any) -> Any:
@@ -407,13 +415,18 @@ class FleetWire:
         return out
 
     def report_error(self, key: str, error: str, *, payload_bytes: int = 0,
-                     signed: bool = True) -> ErrorReport:
+                     signed: bool = True) -> ErrorReport | None:
         """Count a refused input and answer it on this member's error key (one line; signed
-        only when ``signed`` and the member has a secret: never vouch for a stranger)."""
+        only when ``signed`` and the member has a secret: never vouch for a stranger).
+
+        Returns:
+            The report sent (None when this wire does not answer)."""
         with self._lock:
             self.errors += 1
             count, seq = self.errors, self._seq
             self._seq += 1
+        if not self.answer:
+            return None
         now = time.time()
         report = ErrorReport(schema_version=SCHEMA_VERSION, robot_id=self.member,
                              node=ROBOT_NODE if self.member != FLEET_ID else "fleet_planner",
