@@ -249,13 +249,21 @@ class Hub:
         }
 
     def declare_status(self, node: str, detail: Callable[[], dict[str, Any]]) -> None:
-        """Answer ``status/<node>`` queries with :meth:`status_report` (on Zenoh's thread)."""
+        """Answer ``status/<node>`` queries with :meth:`status_report` (on Zenoh's thread).
+
+        With a secret the reply is sealed with the query's ``nonce`` parameter (``""`` when it
+        has none), so a querier that sent one can tell this answer from a recorded one.
+        """
         key = self.keys.status(node)
 
         def on_query(query: zenoh.Query) -> None:
             with contextlib.suppress(Exception):
-                report = self.status_report(node=node, detail=detail())
-                query.reply(key, encode(report), encoding=ENCODING)
+                payload = encode(self.status_report(node=node, detail=detail()))
+                attachment = None
+                if self.sealer is not None:
+                    nonce = query.parameters.get("nonce")
+                    attachment = self.sealer.attachment(key, payload, reply_to=str(nonce or ""))
+                query.reply(key, payload, encoding=ENCODING, attachment=attachment)
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 

@@ -206,3 +206,21 @@ def test_window_outside_its_range_is_refused(window):
         FreshnessGuard(SECRET, window=window)
 
 
+
+
+async def test_status_replies_seal_the_querys_nonce(start_runtime, zenoh_peer):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    runtime = await start_runtime(endpoint, nodes=("robot",), clock="fast", secret=SECRET)
+    peer = zenoh_peer(endpoint)
+    guard = FreshnessGuard(SECRET)
+    key = runtime.keys.status("robot")
+
+    def ask(nonce: str) -> str:
+        replies = [r.ok for r in peer.get(f"{key}?nonce={nonce}", timeout=2.0) if r.ok]
+        assert len(replies) == 1
+        reply = replies[0]
+        return guard.check_reply(key, reply.payload.to_bytes(), reply.attachment.to_bytes(),
+                                 nonce="0123456789abcdef")
+
+    assert ask("0123456789abcdef") == "fresh"
+    assert ask("fedcba9876543210") == "not_a_reply"  # another query's answer proves nothing
