@@ -204,3 +204,25 @@ def test_a_malformed_sealed_message_is_answered_in_one_line_signed():
     assert error_key == KEYS.error("r0") and report["key"] == key
     assert report["error"].startswith("fleet message: ") and "\n" not in report["error"]
     assert open_seal(secret, error_key, payload, attachment) is not None  # vouched: it was sealed
+
+
+def test_a_silent_robot_holds_no_zone_whatever_its_token():
+    from imfo_runtime.fleet.nodes.messages import HEARTBEAT_TIMEOUT_S
+    from imfo_runtime.fleet.nodes.robot_process import FleetRobot
+    from imfo_runtime.runtime.bus import BusConfig, open_session
+
+    session = open_session(BusConfig(listen=(), connect=()))
+    robot = FleetRobot("r0", session, secret=b"z" * 32)
+    try:
+        robot.alive, robot.zone_use = {"r1"}, {"r1": (0.0, None)}  # r1 in the zone, token up
+        assert robot._zone_free(1.0) is False  # no beat seen yet: it holds
+        robot.beats["r1"] = time.monotonic() - 0.5 * HEARTBEAT_TIMEOUT_S
+        assert robot._zone_free(1.0) is False  # beating
+        robot.beats["r1"] = time.monotonic() - 1.5 * HEARTBEAT_TIMEOUT_S
+        assert robot._zone_free(1.0) is True  # beats stopped: a held token keeps nothing
+        robot.alive = set()
+        robot.beats["r1"] = time.monotonic()
+        assert robot._zone_free(1.0) is True  # no token: gone
+    finally:
+        robot.close()
+        session.close()

@@ -9,7 +9,9 @@ works through it on its own, so it keeps going while the planner is down:
   shared zone (a place over the tray) its planned ``hold_until`` and a free zone: no other live
   robot has started a zone step that has not yet released the zone (its ``step_finished`` says
   when its hand is out, ``zone_release``). Other robots are followed through their progress
-  messages and their liveliness tokens (a dead robot holds nothing);
+  messages, their liveliness tokens and their signed heartbeats (a dead robot holds nothing:
+  one whose beats stopped for ``HEARTBEAT_TIMEOUT_S`` holds no zone, even while some peer
+  still holds its token);
 - the step's duration is the project's planner's decision
   (:func:`imfo_runtime.timing.plan_next_action`) for the step and the rest of its segment
   against the segment's due time, never under the step's physical floor (``fastest``); the
@@ -51,6 +53,7 @@ import zenoh
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.fleet.nodes.messages import (
+    HEARTBEAT_TIMEOUT_S,
     FleetAssignment,
     FleetHeartbeat,
     FleetProgress,
@@ -110,6 +113,8 @@ class FleetRobot:
         self.done: list[tuple[str, str, float, float]] = []
         self.current: tuple[str, str, float, float] | None = None
         self.alive: set[str] = set()
+        self.beats: dict[str, float] = {}
+        """Robot -> monotonic time of its last signed heartbeat seen here."""
         self.zone_use: dict[str, tuple[float, float | None]] = {}
         self.seen_placed: dict[str, tuple[str, float]] = {}
         self.decisions: list[dict] = []
@@ -117,6 +122,7 @@ class FleetRobot:
         self._declared = [
             session.declare_subscriber(self.keys.assignment(robot), self._on_assignment),
             session.declare_subscriber(self.keys.progress_all, self._on_progress),
+            session.declare_subscriber(self.keys.heartbeat_all, self._on_heartbeat),
             session.liveliness().declare_subscriber(self.keys.robot_alive_all, self._on_alive,
                                                     history=True),
             session.declare_queryable(self.keys.robot_status(robot), self._on_status),
@@ -154,6 +160,17 @@ class FleetRobot:
                     else message.tray_time
                 self.zone_use[message.robot] = (float(message.start or 0.0), float(release))
             self._cond.notify_all()
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        message = self.wire.take(FleetHeartbeat, sample)
+        if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
+            self.beats[message.robot] = time.monotonic()
+
+    def _beating(self, robot: str) -> bool:
+        """A robot with a token counts as live unless its heartbeats were seen and then stopped
+        (none seen yet: live, so a zone step announced before its first beat still holds)."""
+        last = self.beats.get(robot)
+        return last is None or time.monotonic() - last <= HEARTBEAT_TIMEOUT_S
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -196,7 +213,8 @@ class FleetRobot:
 
     def _zone_free(self, now: float) -> bool:
         for robot, (_, release) in self.zone_use.items():
-            if robot != self.robot and robot in self.alive and (release is None or now < release):
+            if robot != self.robot and robot in self.alive and self._beating(robot) \
+                    and (release is None or now < release):
                 return False
         return True
 
