@@ -5,7 +5,9 @@ The only part of the project that touches Zenoh and asyncio. Key space and messa
 msgspec messages), :mod:`.bus` (Zenoh config + the asyncio bridge), :mod:`.commands` (the
 command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node` (the nodes),
 :mod:`.tasks` (the executor's runner protocol), :mod:`.app` (assembly, clock, signals),
-:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``).
+:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``),
+:mod:`.freshness` (seals: signed and fresh internal traffic), :mod:`.heartbeat` (signed beats of
+every node), :mod:`.split_launch` (``imfo runtime --split``: processes sharing a made secret).
 """
 
 from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime
@@ -28,6 +30,8 @@ from imfo_runtime.runtime.client import (
     subscribe_states,
 )
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
+from imfo_runtime.runtime.freshness import FreshnessGuard, Seal, Sealer
+from imfo_runtime.runtime.heartbeat import publish_heartbeat, run_heartbeats
 from imfo_runtime.runtime.keys import (
     COMMAND_VERBS,
     DEFAULT_PREFIX,
@@ -38,6 +42,7 @@ from imfo_runtime.runtime.keys import (
 )
 from imfo_runtime.runtime.messages import (
     ENCODING,
+    HEARTBEAT_PERIOD_S,
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     ActionRef,
@@ -45,6 +50,7 @@ from imfo_runtime.runtime.messages import (
     Decision,
     ErrorReport,
     GoTo,
+    Heartbeat,
     JacoState,
     LatentTrajectory,
     Message,
@@ -78,6 +84,7 @@ __all__ = [
     "DEFAULT_PREFIX",
     "DEFAULT_ROBOT_ID",
     "ENCODING",
+    "HEARTBEAT_PERIOD_S",
     "MAX_PAYLOAD_BYTES",
     "NODE_NAMES",
     "SCHEMA_VERSION",
@@ -92,7 +99,9 @@ __all__ = [
     "ErrorReport",
     "BasePose",
     "ExecutorNode",
+    "FreshnessGuard",
     "GoTo",
+    "Heartbeat",
     "JacoState",
     "JsonPublisher",
     "KeySpace",
@@ -108,6 +117,8 @@ __all__ = [
     "Runtime",
     "RuntimeConfig",
     "SampleQueue",
+    "Seal",
+    "Sealer",
     "SendOutcome",
     "SetDeadline",
     "SetSpeed",
@@ -132,7 +143,9 @@ __all__ = [
     "make_key_space",
     "open_session",
     "pacing_delay",
+    "publish_heartbeat",
     "resolve_bus",
+    "run_heartbeats",
     "run_runtime",
     "sample_motion",
     "send_deadline",

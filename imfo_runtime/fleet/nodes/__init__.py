@@ -14,10 +14,12 @@ the members' one-line output must not carry.
 
 from imfo_runtime.fleet.nodes.messages import (
     FLEET_ID,
+    HEARTBEAT_TIMEOUT_S,
     ROBOT_NODE,
     STEP_KINDS,
     FleetAssignment,
     FleetEvent,
+    FleetHeartbeat,
     FleetKeys,
     FleetProgress,
     FleetWire,
@@ -27,16 +29,19 @@ from imfo_runtime.fleet.nodes.messages import (
     decode_as,
     fleet_bus,
     fleet_keys,
+    query_nonce,
     unsigned_warning,
 )
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
 
 __all__ = [
     "FLEET_ID",
+    "HEARTBEAT_TIMEOUT_S",
     "ROBOT_NODE",
     "STEP_KINDS",
     "FleetAssignment",
     "FleetEvent",
+    "FleetHeartbeat",
     "FleetKeys",
     "FleetProgress",
     "FleetTaskSpec",
@@ -48,5 +53,6 @@ __all__ = [
     "decode_as",
     "fleet_bus",
     "fleet_keys",
+    "query_nonce",
     "unsigned_warning",
 ]
