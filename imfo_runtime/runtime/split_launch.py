@@ -67,10 +67,11 @@ def require_secret(nodes: Sequence[str], *, has_secret: bool, unsigned: bool) ->
             "could then forge it)")
 
 
-def private_secret_file(secret: bytes) -> Path:
-    """Write ``secret`` into ``secret`` in a new private folder (0700; file 0600, written
-    whole then renamed); the caller removes the folder (``shutil.rmtree(path.parent)``)."""
-    folder = Path(tempfile.mkdtemp(prefix="imfo-runtime-"))
+def private_secret_file(secret: bytes, *, prefix: str = "imfo-runtime-") -> Path:
+    """Write ``secret`` into ``secret`` in a new private folder (0700, named ``prefix...``;
+    file 0600, written whole then renamed); the caller removes the folder
+    (``shutil.rmtree(path.parent)``). The fleet's launch uses it too."""
+    folder = Path(tempfile.mkdtemp(prefix=prefix))
     partial = folder / "secret.tmp"
     fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "wb") as out:

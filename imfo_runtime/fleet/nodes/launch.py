@@ -20,14 +20,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import secrets
 import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import weakref
@@ -49,6 +47,7 @@ from imfo_runtime.fleet.nodes.robot_process import FleetRobot
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.split_launch import private_secret_file
 
 __all__ = ["FleetLaunch", "free_ports", "launch_tray", "robot_names"]
 
@@ -178,14 +177,9 @@ class FleetLaunch:
         if self.secret_file is not None:
             return self.secret_file
         if self._secret_dir is None:
-            folder = Path(tempfile.mkdtemp(prefix="imfo-fleet-"))  # 0700
+            folder = private_secret_file(self.secret, prefix="imfo-fleet-").parent
             self._secret_dir = folder
             self._cleanup = weakref.finalize(self, shutil.rmtree, str(folder), True)
-            partial = folder / "secret.tmp"
-            fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-            with os.fdopen(fd, "wb") as out:
-                out.write(self.secret + b"\n")
-            os.replace(partial, folder / "secret")
         return self._secret_dir / "secret"
 
     # -- members ----------------------------------------------------------------------------
