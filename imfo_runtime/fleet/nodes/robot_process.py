@@ -9,7 +9,9 @@ works through it on its own, so it keeps going while the planner is down:
   shared zone (a place over the tray) its planned ``hold_until`` and a free zone: no other live
   robot has started a zone step that has not yet released the zone (its ``step_finished`` says
   when its hand is out, ``zone_release``). Other robots are followed through their progress
-  messages and their liveliness tokens (a dead robot holds nothing);
+  messages, their liveliness tokens and their signed heartbeats (a dead robot holds nothing:
+  one whose beats stopped for ``HEARTBEAT_TIMEOUT_S`` holds no zone, even while some peer
+  still holds its token);
 - the step's duration is the project's planner's decision
   (:func:`imfo_runtime.timing.plan_next_action`) for the step and the rest of its segment
   against the segment's due time, never under the step's physical floor (``fastest``); the
@@ -23,9 +25,14 @@ It answers status queries (``<prefix>/<robot>/fleet/status``) with its copy of t
 own record of finished steps: what a restarted planner resumes from. A killed robot process
 keeps nothing; restarted, it announces ``ready`` and waits for a new assignment.
 
-With the fleet's secret (``--secret-file``) it signs every put and status reply and takes
-assignments and other robots' progress only when signed with it (others are counted in
-``refused``); without one it prints a one-line warning and takes anything.
+It sends a signed heartbeat (``<prefix>/<robot>/fleet/heartbeat``) every 50 ms: the planner
+trusts the robot's presence from those, not from its liveliness token alone.
+
+With the fleet's secret (``--secret-file``) it seals every put and status reply (a reply seals
+the query's nonce) and takes assignments and other robots' progress only when sealed with it
+and fresh (others are counted in ``refused`` and ``stale``); a malformed one is answered on
+``<prefix>/<robot>/error``. Without a secret it refuses to start unless ``--unsigned`` is
+given (then a one-line warning, and it takes anything).
 
 Run one with ``python -m imfo_runtime.fleet.nodes.robot_process --robot r0 --port P --peer Q ...
 --secret-file F``.
@@ -46,7 +53,9 @@ import zenoh
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.fleet.nodes.messages import (
+    HEARTBEAT_TIMEOUT_S,
     FleetAssignment,
+    FleetHeartbeat,
     FleetProgress,
     FleetWire,
     RobotStatus,
@@ -58,10 +67,11 @@ from imfo_runtime.fleet.nodes.messages import (
 )
 from imfo_runtime.runtime.bus import open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 from imfo_runtime.runtime.planner_node import nominal_duration_table
 from imfo_runtime.timing import Trapezoid, plan_next_action
 
-__all__ = ["FleetRobot", "main", "table_floors", "wait_for_signal"]
+__all__ = ["FleetRobot", "main", "member_secret", "table_floors", "wait_for_signal"]
 
 EXIT_SHARE = 0.3
 """Share of the robot's next step during which a zone stays held after a zone step."""
@@ -97,12 +107,14 @@ class FleetRobot:
         self.keys = fleet_keys(prefix=prefix, robots=(robot,))
         self.robot = robot
         self.session = session
-        self.wire = FleetWire(session, secret)
+        self.wire = FleetWire(session, secret, member=robot, prefix=prefix)
         self.floors = table_floors(nominal_duration_table(), floor_scale=floor_scale)
         self.assignment: FleetAssignment | None = None
         self.done: list[tuple[str, str, float, float]] = []
         self.current: tuple[str, str, float, float] | None = None
         self.alive: set[str] = set()
+        self.beats: dict[str, float] = {}
+        """Robot -> monotonic time of its last signed heartbeat seen here."""
         self.zone_use: dict[str, tuple[float, float | None]] = {}
         self.seen_placed: dict[str, tuple[str, float]] = {}
         self.decisions: list[dict] = []
@@ -110,6 +122,7 @@ class FleetRobot:
         self._declared = [
             session.declare_subscriber(self.keys.assignment(robot), self._on_assignment),
             session.declare_subscriber(self.keys.progress_all, self._on_progress),
+            session.declare_subscriber(self.keys.heartbeat_all, self._on_heartbeat),
             session.liveliness().declare_subscriber(self.keys.robot_alive_all, self._on_alive,
                                                     history=True),
             session.declare_queryable(self.keys.robot_status(robot), self._on_status),
@@ -147,6 +160,17 @@ class FleetRobot:
                     else message.tray_time
                 self.zone_use[message.robot] = (float(message.start or 0.0), float(release))
             self._cond.notify_all()
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        message = self.wire.take(FleetHeartbeat, sample)
+        if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
+            self.beats[message.robot] = time.monotonic()
+
+    def _beating(self, robot: str) -> bool:
+        """A robot with a token counts as live unless its heartbeats were seen and then stopped
+        (none seen yet: live, so a zone step announced before its first beat still holds)."""
+        last = self.beats.get(robot)
+        return last is None or time.monotonic() - last <= HEARTBEAT_TIMEOUT_S
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -189,7 +213,8 @@ class FleetRobot:
 
     def _zone_free(self, now: float) -> bool:
         for robot, (_, release) in self.zone_use.items():
-            if robot != self.robot and robot in self.alive and (release is None or now < release):
+            if robot != self.robot and robot in self.alive and self._beating(robot) \
+                    and (release is None or now < release):
                 return False
         return True
 
@@ -264,8 +289,24 @@ class FleetRobot:
                       ends_at=ends, duration=ends - start, speed=speed, zone=step.zone,
                       zone_release=release)
 
+    def beat(self, stop: threading.Event, *, period_s: float = HEARTBEAT_PERIOD_S) -> None:
+        """Send a signed heartbeat every ``period_s`` until ``stop`` (a thread of :meth:`run`);
+        a beat Zenoh cannot queue is dropped (the next one follows), a closed session ends it."""
+        key = self.keys.heartbeat(self.robot)
+        session = self.wire.sealer.session if self.wire.sealer is not None else ""
+        while not stop.is_set():
+            message = FleetHeartbeat(robot=self.robot, session=session, period_s=period_s,
+                                     wall_time=time.time())
+            try:
+                self.wire.put(key, message, drop_when_congested=True)
+            except Exception:  # the session was closed under us (a kill): no more beats
+                return
+            stop.wait(period_s)
+
     def run(self, stop: threading.Event) -> None:
-        """Announce ``ready``, then work through assignments until ``stop`` is set."""
+        """Announce ``ready``, beat, then work through assignments until ``stop`` is set."""
+        threading.Thread(target=self.beat, args=(stop,), daemon=True,
+                         name=f"fleet-{self.robot}-heartbeat").start()
         self._publish("ready")
         while not stop.is_set():
             with self._cond:
@@ -285,6 +326,21 @@ class FleetRobot:
                 item.undeclare()
             except Exception:  # already closed with the session
                 pass
+
+
+def member_secret(secret_file: Path | None, *, unsigned: bool) -> bytes | None:
+    """A fleet member's secret: the file's, or None when ``unsigned`` is asked for.
+
+    Raises:
+        InputError: neither or both given, or a bad secret file (one line).
+    """
+    if secret_file is not None and unsigned:
+        raise InputError("--unsigned cannot go with --secret-file: give one of them")
+    if secret_file is None and not unsigned:
+        raise InputError("--secret-file FILE is required (the fleet's shared secret, >= 16 "
+                         "bytes; `imfo fleet` makes one for its members), or --unsigned to "
+                         "send and take unsigned messages (any peer could forge them)")
+    return None if secret_file is None else read_secret(secret_file)
 
 
 def wait_for_signal(stop: threading.Event) -> None:
@@ -312,10 +368,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
                         help="the fleet's shared secret (>= 16 bytes): sign every message, "
                              "take only signed ones")
+    parser.add_argument("--unsigned", action="store_true",
+                        help="run without a secret: send and take unsigned messages (any peer "
+                             "on the bus could forge them)")
     args = parser.parse_args(argv)
     session = None
     try:
-        secret = None if args.secret_file is None else read_secret(args.secret_file)
+        secret = member_secret(args.secret_file, unsigned=args.unsigned)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         robot = FleetRobot(args.robot, session, prefix=args.prefix, floor_scale=args.floor_scale,
                            secret=secret)
