@@ -3,6 +3,13 @@ its teachers (the robot rows' correspondence), and motion-capture recordings in 
 
 from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
 from imfo_runtime.demos.c3d_reader import read_c3d
+from imfo_runtime.demos.fingerprint import (
+    DEMO_DECIMALS,
+    FINGERPRINT_META,
+    demos_fingerprint,
+    quantise_demos,
+    quantise_values,
+)
 from imfo_runtime.demos.human_retarget import (
     RetargetResult,
     SpeedLabels,
@@ -111,6 +118,11 @@ __all__ = [
     "retarget_human_action",
     "segment_actions",
     "write_bvh",
+    "DEMO_DECIMALS",
+    "FINGERPRINT_META",
+    "demos_fingerprint",
+    "quantise_demos",
+    "quantise_values",
     "DEFAULT_TEACHER",
     "TEACHERS",
     "TeacherPath",

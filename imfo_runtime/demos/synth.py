@@ -28,6 +28,7 @@ import math
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.fingerprint import quantise_demos
 from imfo_runtime.demos.labels import label_speed
 from imfo_runtime.demos.motion import draw_variation, shaped_hand_path
 from imfo_runtime.demos.schema import (
@@ -333,7 +334,9 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100,
     """The paper's demonstration set: ``per_speed`` actions per speed class (30 by default).
 
     Every class holds each (kind, object) pair; with 10 per class the extras make kinds and objects
-    balanced (10 reach / grasp / place, 10 per object). Same seed, same set (and same file bytes).
+    balanced (10 reach / grasp / place, 10 per object). Same seed, same set (and same file bytes):
+    the values are stored on :mod:`~imfo_runtime.demos.fingerprint`'s grid (1e-9), so the last
+    bits that differ between machines and library builds do not show.
 
     Args:
         seed: master seed (durations and every action's variation derive from it).
@@ -392,4 +395,4 @@ def generate_demos(*, seed: int, per_speed: int = 10, frames: int = 100,
         meta["teacher"] = teacher
     if triplets:
         meta["spatial_groups"] = [[j, per_speed + j, 2 * per_speed + j] for j in range(per_speed)]
-    return DemoSet(tuple(actions), meta)
+    return quantise_demos(DemoSet(tuple(actions), meta))
