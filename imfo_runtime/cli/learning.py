@@ -74,9 +74,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--methods", nargs="+", choices=_METHOD_NAMES,
                           default=list(_METHOD_NAMES), metavar="METHOD",
                           help=f"methods to compare (default all: {' '.join(_METHOD_NAMES)})")
-    evaluate.add_argument("--train-demos", type=Path, default=Path("data/demos.npz"),
+    evaluate.add_argument("--train-demos", type=Path, default=None,
                           help="the model's training demonstrations, the baselines' data "
-                               "(default data/demos.npz; checked against the model)")
+                               "(default: the set the model file keeps; a file given is "
+                               "checked against its sha256)")
     evaluate.add_argument("--demos", type=Path, default=None, metavar="HELD_OUT",
                           help="held-out demonstrations (e.g. imported recordings): Table I and "
                                "the generalisation rows on them instead of the generator's sets; "
@@ -138,6 +139,7 @@ def _train(args: argparse.Namespace) -> int:
 
     try:
         model = train_imfo(demos, seed=args.seed, trainer=args.trainer, num_steps=args.steps,
+                           source=str(args.demos),
                            num_inducing=args.inducing, rls_latent=args.latent,
                            inverse_method=args.inverse, inverse_samples=args.inverse_samples,
                            inverse_heldout=max(20, args.inverse_samples // 4),
@@ -169,6 +171,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import evaluate_model, load_model
 
+    # late import: keeps jax, mujoco, optax, scipy off this module's import path
+    from imfo_runtime.learning.evaluation import training_demos
+
     if args.workers is not None and args.workers < 1:
 
         raise InputError(f"--workers: value {args.workers} is not an integer >= 1")
@@ -189,21 +194,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     args.teacher = model.teacher if args.teacher is None else args.teacher
     report: dict = {}
-    held_out = None
+    held_out = train_demos = None
+    if args.demos is not None or args.sets:  # the rows' baselines learn from the training set
+        train_demos = training_demos(model, args.train_demos, field="--train-demos")
     if args.demos is not None:
         # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.demos.io import load_demos
 
         held_out = load_demos(args.demos)
-        _check_not_training(held_out, load_demos(args.train_demos), source=str(args.demos))
+        _check_not_training(held_out, train_demos, source=str(args.demos))
     if not args.no_table:
         report["table"] = evaluate_model(model, seed=args.seed, M=args.M, shaping=args.shaping,
                                          held_out=None if held_out is None else tuple(held_out),
                                          workers=args.workers, teacher=args.teacher)
     if held_out is not None:
-        report.update(_held_out_rows(model, held_out, args))
+        report.update(_held_out_rows(model, held_out, train_demos, args))
     elif args.sets:
-        report.update(_generalisation(model, args))
+        report.update(_generalisation(model, train_demos, args))
     if args.figures is not None:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.evaluation import novel_actions
@@ -269,27 +276,26 @@ def _folds(args: argparse.Namespace) -> int:
 def _check_not_training(held_out, train_demos, *, source: str) -> None:
     import numpy as np
 
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.fingerprint import quantise_values
 
     for action in held_out:
+        has = quantise_values(action.has)  # the training set is kept on the 1e-9 grid
         for trained in train_demos:
-            if action.has.shape == trained.has.shape and np.array_equal(action.has, trained.has):
+            if has.shape == trained.has.shape and np.array_equal(has,
+                                                                 quantise_values(trained.has)):
                 raise InputError(f"{source}: action {action.action_id} is training action "
-                                 f"{trained.action_id} of --train-demos (held-out demonstrations "
-                                 "must not be training ones)")
+                                 f"{trained.action_id} of the model's training set (held-out "
+                                 "demonstrations must not be training ones)")
 
 
-def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
-    # late import: keeps mujoco, scipy off this module's import path
-    from imfo_runtime.demos.io import load_demos
-
+def _held_out_rows(model, held_out, train_demos, args: argparse.Namespace) -> dict:
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
-    from imfo_runtime.learning.evaluation import check_training_demos, evaluate_generalisation
+    from imfo_runtime.learning.evaluation import evaluate_generalisation
 
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation.heldout import cases_from_demos
 
-    train_demos = load_demos(args.train_demos)
-    check_training_demos(model, train_demos, source=str(args.train_demos))
     cases = cases_from_demos(held_out)
     result = evaluate_generalisation(model, cases, train_demos=train_demos,
                                      methods=tuple(args.methods), workers=args.workers)
@@ -303,14 +309,10 @@ def _held_out_rows(model, held_out, args: argparse.Namespace) -> dict:
                                   "(run without --demos)"}] if args.check else []}
 
 
-def _generalisation(model, args: argparse.Namespace) -> dict:
-    # late import: keeps mujoco, scipy off this module's import path
-    from imfo_runtime.demos.io import load_demos
-
+def _generalisation(model, train_demos, args: argparse.Namespace) -> dict:
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation import (
         build_heldout_sets,
-        check_training_demos,
         evaluate_generalisation,
         latent_use_check,
         protocol_checks,
@@ -318,8 +320,6 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
         speed_recognition,
     )
 
-    train_demos = load_demos(args.train_demos)
-    check_training_demos(model, train_demos, source=str(args.train_demos))
     heldout = build_heldout_sets(seed=args.seed, sets=tuple(args.sets),
                                  displacements=tuple(args.displacements),
                                  durations=tuple(args.durations), directions=args.directions,

@@ -5,7 +5,8 @@ with that shaping, which refuses a duration too fast for the JACO and names the 
 one. The baselines (``replay``, ``retarget``, ``dmp``, ``promp``) run through the generalisation
 protocol's harness (:func:`imfo_runtime.learning.evaluation.methods.run_method`), which applies
 the joint-speed rule and searches the fastest feasible duration; they learn from the model's
-training demonstrations (``--train-demos``, default ``--demos``, checked against the model).
+training demonstrations: the set the model file keeps, or ``--train-demos`` (checked against the
+model's record; for a model that keeps none, default ``--demos``).
 
 Figures, against the human's retargeted hand path (``hand_to_grip`` of the wrist centres) at equal
 phase (time over duration): ``end_error_mm`` (last frame) and ``path_rms_mm`` (RMS over the human's
@@ -52,8 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="correspond (default), warp, blend, decoder (ours) or a baseline: "
                           "replay, retarget, dmp, promp, residual_linear, direct_gp")
     rep.add_argument("--train-demos", type=Path, default=None,
-                     help="baselines: the model's training demonstrations (default --demos; "
-                          "checked against the model)")
+                     help="baselines: the model's training demonstrations (default: the set "
+                          "the model keeps, else --demos; checked against the model)")
     rep.add_argument("--out", type=Path, default=None,
                      help="write times, joints, grasp to this .npz (not when refused)")
     rep.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -128,20 +129,16 @@ def _ours(model: Any, action: Any, duration: float, method: str) -> dict[str, An
 
 
 def _baseline(model: Any, action: Any, duration: float, method: str,
-              train_path: Path) -> dict[str, Any]:
+              train_path: Path | None) -> dict[str, Any]:
     import numpy as np
 
-    # late import: keeps mujoco, scipy off this module's import path
-    from imfo_runtime.demos import load_demos
-
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
-    from imfo_runtime.learning.evaluation import check_training_demos
+    from imfo_runtime.learning.evaluation import training_demos
 
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning.evaluation.methods import MethodRequest, make_method, run_method
 
-    train_demos = load_demos(train_path)
-    check_training_demos(model, train_demos, source=str(train_path))
+    train_demos = training_demos(model, train_path, field="--train-demos")
     request = MethodRequest(np.asarray(action.has), action.kind, action.target, action.grasp,
                             duration)
     result = run_method(make_method(method, model=model, train_demos=train_demos), request)
@@ -174,9 +171,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     duration = _check_duration(args.duration)
     if not args.model.is_file():
         raise FileNotFoundError(f"model file '{args.model}' does not exist")
-    train_path = args.train_demos or args.demos
-    if args.method in BASELINES and not train_path.is_file():
-        raise FileNotFoundError(f"demos file '{train_path}' does not exist")
+    if args.method in BASELINES and args.train_demos is not None and \
+            not args.train_demos.is_file():
+        raise FileNotFoundError(f"demos file '{args.train_demos}' does not exist")
     # late import: keeps mujoco, scipy off this module's import path
     from imfo_runtime.demos import load_demos
 
@@ -188,6 +185,8 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.method in OURS:
         answer = _ours(model, action, duration, args.method)
     else:
+        # a model that keeps no training set (schema 2) learnt, as before, from --demos
+        train_path = args.train_demos or (None if model.training is not None else args.demos)
         answer = _baseline(model, action, duration, args.method, train_path)
     record: dict[str, Any] = {
         "action": action.action_id, "method": args.method, "duration_s": duration,

@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="demo file (.npz) whose durations build the planner's fuzzy durations")
     run.add_argument("--model", type=Path, default=None,
                      help="trained IMFO model: the executor reproduces actions through its latent "
-                          "spaces (needs --demos for the demonstrated human actions)")
+                          "spaces (the demonstrated human actions: --demos, default the "
+                          "set the model file keeps)")
     run.add_argument("--executor", default="auto", choices=("auto", "builtin", "execution"),
                      help="task runner: imfo_runtime.execution's executor (grasp checks, own work "
                           "cell mirrored on the robot node) or the built-in one (planner node + "

@@ -54,8 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     tray.add_argument("--seed", type=int, default=0,
                       help="seeds the customer queue and the disturbances (default 0)")
     tray.add_argument("--model", metavar="MODEL", help="trained IMFO model (from `imfo train`)")
-    tray.add_argument("--demos", default="data/demos.npz", metavar="FILE",
-                      help="demonstrations (fuzzy durations; training without --model)")
+    tray.add_argument("--demos", default=None, metavar="FILE",
+                      help="demonstrations (the human actions reproduced, fuzzy durations; "
+                           "training without --model); default: the set the --model file "
+                           "keeps, else data/demos.npz")
     tray.add_argument("--period", type=float, default=120.0, metavar="SECONDS",
                       help="mean customer arrival period (default 120 s, the paper's 2.0 min)")
     tray.add_argument("--policy", choices=("fill", "planner"), default="fill",
@@ -129,19 +131,24 @@ def _run_tray(args: argparse.Namespace) -> int:
         run_tray_scenario,
     )
 
-    demos = load_demos(args.demos)
+    model = None
     if args.model:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning import load_model
 
         model = load_model(args.model)
+    demos_path = args.demos or "data/demos.npz"
+    if args.demos is None and model is not None and model.training is not None:
+        demos = model.training.demos  # the model's own set, wherever the command runs
     else:
+        demos = load_demos(demos_path)
+    if model is None:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning import train_imfo
 
-        print(f"imfo: no --model given: training one from {args.demos} (seed {args.seed})",
+        print(f"imfo: no --model given: training one from {demos_path} (seed {args.seed})",
               file=sys.stderr)
-        model = train_imfo(demos, seed=args.seed)
+        model = train_imfo(demos, seed=args.seed, source=str(demos_path))
     reproducer, durations = latent_setup(model, demos)
     config = ScenarioConfig(period=args.period, displace=args.displace)
     if args.no_disturbances:

@@ -42,6 +42,7 @@ from imfo_runtime.learning.model import (
     save_model,
     train_imfo,
 )
+from imfo_runtime.learning.training_set import TrainingSet, check_training_set, training_set_of
 
 if TYPE_CHECKING:
     from imfo_runtime.learning.evaluation import evaluate_model, format_table, novel_actions
@@ -71,9 +72,11 @@ __all__ = [
     "IMFOModel",
     "InverseMap",
     "ProjectionConfig",
+    "TrainingSet",
     "Reproduction",
     "SpeedBlend",
     "apply_association",
+    "check_training_set",
     "blend_demonstrations",
     "decode_latent",
     "end_effector_error",
@@ -96,6 +99,7 @@ __all__ = [
     "time_modulate",
     "timing_error",
     "train_imfo",
+    "training_set_of",
 ]
 
 

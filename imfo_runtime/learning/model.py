@@ -22,10 +22,18 @@ The bundle also keeps what evaluation and reproduction need: the speed label of 
 frame (cluster covariances, k-NN speed classifier), the per-speed duration statistics and the
 hand-position spread (E_EF's normaliser).
 
+The training set (:mod:`.training_set`): :func:`train_imfo` rounds the demonstrations onto the
+1e-9 grid of :mod:`imfo_runtime.demos.fingerprint` before anything is fitted, so files equal to
+round-off train to the same model, and the model keeps them (``training``): the commands that
+need the training set take it from the model, and refuse a file whose fingerprint differs.
+
 File format (:func:`save_model` / :func:`load_model`): one ``.npz`` without pickle — arrays
-``hls.*``, ``rls.*`` (the GPLVMs' own array form), ``assoc.*``, ``inverse.*``, ``train.*`` — and
-a JSON header with ``format`` "imfo-model", ``schema_version`` :data:`MODEL_SCHEMA_VERSION`, the
-sha256 of the arrays, and the scalar fields and training report.
+``hls.*``, ``rls.*`` (the GPLVMs' own array form), ``assoc.*``, ``inverse.*``, ``train.*``, and
+since schema 3 ``demos.*`` (the training set, in :func:`~imfo_runtime.demos.io.save_demos`'s
+layout) — and a JSON header with ``format`` "imfo-model", ``schema_version``
+:data:`MODEL_SCHEMA_VERSION`, the sha256 of the arrays, and the scalar fields, training report
+and ``training`` (fingerprint, path, the set's meta). Schema 2 files (no training set) still
+load, with ``training`` None.
 """
 
 from __future__ import annotations
@@ -45,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.demos.schema import KINDS
+from imfo_runtime.demos.schema import KINDS, Action, DemoSet
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import Association, apply_association, fit_association
 from imfo_runtime.learning.gplvm import (
@@ -64,6 +72,7 @@ from imfo_runtime.learning.gplvm.fit import DEFAULT_STEPS, accepts_losses
 from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.serialization import read_archive, write_archive
+from imfo_runtime.learning.training_set import TrainingSet, training_set_of
 from imfo_runtime.learning.trajectory_projection import (
     TrajectoryBank,
     build_trajectory_bank,
@@ -73,6 +82,7 @@ from imfo_runtime.learning.trajectory_projection import (
 __all__ = [
     "MODEL_FORMAT",
     "MODEL_SCHEMA_VERSION",
+    "READABLE_MODEL_SCHEMAS",
     "LATENT_LAYOUTS",
     "DURATION_COLUMNS",
     "human_features",
@@ -85,7 +95,9 @@ __all__ = [
 ]
 
 MODEL_FORMAT = "imfo-model"
-MODEL_SCHEMA_VERSION = 2
+MODEL_SCHEMA_VERSION = 3
+READABLE_MODEL_SCHEMAS = (2, 3)
+"""Schema versions :func:`load_model` reads: 2 (no training set kept) and 3."""
 SPEED_ORDER = ("low", "normal", "high")
 LATENT_LAYOUTS = ("joint", "hls", "pca")
 DURATION_COLUMNS = 1
@@ -175,6 +187,9 @@ class IMFOModel:
         hls_loss_history, rls_loss_history: the two fits' objective per step.
         report: JSON-able training report (trainer, seed, losses, choices; the training
             demonstrations' ``teacher`` and ``spatial_groups`` where they name them); saved.
+        training: the training demonstrations, their fingerprint and path
+            (:class:`~imfo_runtime.learning.training_set.TrainingSet`); None in files written
+            before it was kept (schema 2).
         timings: wall-clock seconds of the training stages (not saved: a file depends only on
             the demonstrations and the seed, byte for byte).
     """
@@ -192,6 +207,7 @@ class IMFOModel:
     rls_loss_history: np.ndarray = field(default_factory=lambda: np.zeros(0))
     report: dict[str, Any] = field(default_factory=dict)
     train_kinds: np.ndarray | None = None
+    training: TrainingSet | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
@@ -337,7 +353,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
                inverse_method: Literal["auto", "rbf", "decoder"] = "auto",
                projection: ProjectionConfig | None = None,
                duration_columns: int = DURATION_COLUMNS,
-               callback: TrainProgress | None = None) -> IMFOModel:
+               callback: TrainProgress | None = None,
+               source: str | None = None) -> IMFOModel:
     """Learn the IMFO model from paired demonstrations (paper Section 3.1).
 
     Args:
@@ -362,6 +379,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
             of the fits; stage is "joint", "hls" or "rls". One that takes a keyword ``losses``
             (or ``**kwargs``) also gets ``losses=``, the chunk's per-step losses ((k,) array,
             the last one ``loss``), so a live curve can show every step.
+        source: the demonstrations' file, recorded in the model's ``training`` (None: made in
+            memory).
 
     Returns:
         The trained :class:`IMFOModel`.
@@ -376,6 +395,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
     if isinstance(duration_columns, bool) or not isinstance(duration_columns, int) or \
             not 0 <= duration_columns <= 8:
         raise InputError(f"duration_columns: value {duration_columns!r} is not an integer in [0, 8]")
+    if not isinstance(demos, DemoSet):
+        demos = DemoSet(tuple(demos.actions), dict(getattr(demos, "meta", {}) or {}))
+    # Everything below learns from the rounded set: files equal to round-off give one model.
+    training = training_set_of(demos, path=source)
+    demos = training.demos
     has = np.concatenate([human_features(a.has, duration_columns=duration_columns)
                           for a in demos.actions])
     ras = np.asarray(demos.ras_matrix())
@@ -426,7 +450,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
         train_kinds=np.asarray([a.kind for a in demos.actions for _ in range(a.frames)], dtype=str),
         hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
         projection=projection or ProjectionConfig(),
-        hls_loss_history=hls_history, rls_loss_history=rls_history)
+        hls_loss_history=hls_history, rls_loss_history=rls_history, training=training)
     rls_points, ras_targets = _reproduction_path(model, demos, seed=seed)
     inverse = choose_inverse(inverse, rls_model, rls_points, ras_targets, method=inverse_method)
     timings = {f"fit_{stage}": float(f.seconds) for stage, f in fits.items()}
@@ -479,7 +503,9 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
                                               dtype=np.int8)
     arrays["train.hls_loss_history"] = np.asarray(model.hls_loss_history, dtype=np.float64)
     arrays["train.rls_loss_history"] = np.asarray(model.rls_loss_history, dtype=np.float64)
-    meta = {
+    if model.training is not None:
+        arrays.update(_demos_arrays(model.training.demos))
+    meta: dict[str, Any] = {
         "association": {"reflected": bool(model.association.reflected),
                         "residual_rms": float(model.association.residual_rms),
                         "scale": float(model.association.scale)},
@@ -495,8 +521,43 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
         "projection": model.projection._asdict(),
         "report": model.report,
     }
+    if model.training is not None:
+        meta["training"] = {"fingerprint": model.training.fingerprint,
+                            "path": model.training.path,
+                            "meta": dict(model.training.demos.meta)}
     return write_archive(path, arrays, file_format=MODEL_FORMAT,
                          schema_version=MODEL_SCHEMA_VERSION, meta=meta)
+
+
+def _demos_arrays(demos: DemoSet) -> dict[str, np.ndarray]:
+    """The training set as ``demos.*`` arrays (the columns of ``save_demos``'s layout)."""
+    actions = list(demos)
+    return {
+        "demos.has": np.asarray(demos.has_matrix(), dtype=np.float64),
+        "demos.ras": np.asarray(demos.ras_matrix(), dtype=np.float64),
+        "demos.frames": np.array([a.frames for a in actions], dtype=np.int64),
+        "demos.action_id": np.array([a.action_id for a in actions], dtype=np.int64),
+        "demos.kind": np.array([a.kind for a in actions], dtype="<U16"),
+        "demos.target": np.array([a.target for a in actions], dtype="<U16"),
+        "demos.speed": np.array([a.speed for a in actions], dtype="<U16"),
+    }
+
+
+def _training_set(arrays: dict[str, np.ndarray], record: dict[str, Any], path: Any) -> TrainingSet:
+    """The :class:`TrainingSet` a schema-3 file keeps, its fingerprint checked."""
+    stops = np.cumsum(arrays["demos.frames"])
+    starts = stops - arrays["demos.frames"]
+    actions = tuple(
+        Action(arrays["demos.has"][start:stop], arrays["demos.ras"][start:stop],
+               str(kind), str(target), str(speed), int(action_id))
+        for start, stop, kind, target, speed, action_id in zip(
+            starts, stops, arrays["demos.kind"], arrays["demos.target"], arrays["demos.speed"],
+            arrays["demos.action_id"], strict=True))
+    kept = training_set_of(DemoSet(actions, dict(record["meta"])), path=record["path"])
+    if kept.fingerprint != record["fingerprint"]:
+        raise InputError(f"model file '{path}': training set's sha256 {kept.fingerprint} is not "
+                         f"the recorded {record['fingerprint']}; the file is inconsistent")
+    return kept
 
 
 def _sub(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
@@ -506,7 +567,7 @@ def _sub(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
 def load_model(path: str | os.PathLike[str]) -> IMFOModel:
     """Read a model written by :func:`save_model`; a wrong or corrupt file raises InputError."""
     arrays, header = read_archive(path, file_format=MODEL_FORMAT,
-                                  schema_version=MODEL_SCHEMA_VERSION)
+                                  schema_version=READABLE_MODEL_SCHEMAS)
     meta = header.get("meta", {})
     try:
         hls_model = gplvm_from_arrays(_sub(arrays, "hls"))
@@ -525,6 +586,8 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
         speeds = np.asarray([order[c] for c in arrays["train.speed_codes"]], dtype=str)
         kinds = (np.asarray([KINDS[c] for c in arrays["train.kind_codes"]], dtype=str)
                  if "train.kind_codes" in arrays else None)
+        training = (_training_set(arrays, meta["training"], path) if "training" in meta
+                    else None)
         return IMFOModel(
             hls_model=hls_model, rls_model=rls_model, association=association, inverse=inverse,
             train_speeds=speeds, train_action_ids=arrays["train.action_ids"],
@@ -534,7 +597,7 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
             projection=ProjectionConfig(**meta["projection"]),
             hls_loss_history=arrays["train.hls_loss_history"],
             rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]),
-            train_kinds=kinds)
+            train_kinds=kinds, training=training)
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise InputError(f"model file '{path}': content incomplete or inconsistent "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"

@@ -77,8 +77,14 @@ def write_archive(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]
 
 
 def read_archive(path: str | os.PathLike[str], *, file_format: str,
-                 schema_version: int) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+                 schema_version: int | tuple[int, ...]
+                 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read and verify a file written by :func:`write_archive`.
+
+    Args:
+        path: the file.
+        file_format: the header's ``format`` it must name.
+        schema_version: the version it must carry, or the versions the caller reads.
 
     Returns:
         (arrays, header) with the header's ``meta`` under ``header["meta"]``.
@@ -121,9 +127,11 @@ def read_archive(path: str | os.PathLike[str], *, file_format: str,
     if not isinstance(header, dict) or header.get("format") != file_format:
         found = header.get("format") if isinstance(header, dict) else None
         raise InputError(f"model file '{path}': format {found!r} is not {file_format!r}")
-    if header.get("schema_version") != schema_version:
+    readable = (schema_version,) if isinstance(schema_version, int) else tuple(schema_version)
+    if header.get("schema_version") not in readable:
         raise InputError(f"model file '{path}': schema_version {header.get('schema_version')!r} "
-                         f"is not supported (this version reads {schema_version})")
+                         f"is not supported (this version reads "
+                         f"{', '.join(str(v) for v in readable)})")
     if header.get("sha256") != payload_sha256(loaded):
         raise InputError(f"model file '{path}': checksum mismatch (sha256 of the arrays differs "
                          "from the header); the file is corrupt")

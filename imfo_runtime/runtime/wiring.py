@@ -98,32 +98,35 @@ def runner_from_model(*, model_path: Path | None, demos_path: Path | None,
     Args:
         model_path: a trained IMFO model (None: no latent model).
         demos_path: the demonstrations (their human actions are reproduced; their durations
-            build the fuzzy durations).
+            build the fuzzy durations); None with a model: the set the model file keeps.
         executor: ``"builtin"`` (:class:`PlannedTaskRunner`: the planner node decides, the robot
             node tracks), ``"execution"`` (``imfo_runtime.execution``'s executor on its own work
             cell with grasp checks, mirrored onto the robot node), or ``"auto"``: execution when
             a model is given, else builtin.
 
     Raises:
-        InputError: a model without ``--demos``, or an unknown executor.
+        InputError: a model that keeps no training set without ``--demos``, or an unknown
+            executor.
     """
     if executor not in EXECUTORS:
         raise InputError(f"--executor {executor!r}: choose one of {', '.join(EXECUTORS)}")
-    if model_path is not None and demos_path is None:
-        raise InputError(f"--model {model_path}: also give --demos (the demonstrated actions "
-                         "the model reproduces)")
     chosen = executor if executor != "auto" else ("execution" if model_path else "builtin")
     model = demos = None
-    if demos_path is not None:
-        # late import: keeps mujoco, scipy off this module's import path
-        from imfo_runtime.demos.io import load_demos
-
-        demos = load_demos(demos_path)
     if model_path is not None:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.model import load_model
 
         model = load_model(model_path)
+        if demos_path is None and model.training is None:
+            raise InputError(f"--model {model_path}: also give --demos (the demonstrated "
+                             "actions the model reproduces; this model file keeps none)")
+    if demos_path is not None:
+        # late import: keeps mujoco, scipy off this module's import path
+        from imfo_runtime.demos.io import load_demos
+
+        demos = load_demos(demos_path)
+    elif model is not None and model.training is not None:
+        demos = model.training.demos  # the demonstrations the model was trained on
     info: dict[str, Any] = {"model": None if model_path is None else str(model_path),
                             "demos": None if demos_path is None else str(demos_path)}
     if chosen == "builtin":

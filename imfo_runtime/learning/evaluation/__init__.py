@@ -33,6 +33,7 @@ from imfo_runtime.learning.evaluation.generalisation import (
     evaluate_generalisation,
     format_generalisation,
     score_trajectory,
+    training_demos,
 )
 from imfo_runtime.learning.evaluation.heldout import (
     SET_NAMES,
@@ -77,6 +78,7 @@ __all__ = [
     "build_heldout_sets",
     "check_fold_demos",
     "check_training_demos",
+    "training_demos",
     "copied_projection",
     "evaluate_folds",
     "evaluate_generalisation",

@@ -24,11 +24,13 @@ truth's grip path.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from imfo_runtime.demos.io import load_demos
 from imfo_runtime.errors import InputError
 from imfo_runtime.formulas import wrap_angle
 from imfo_runtime.learning.association import apply_association
@@ -38,6 +40,7 @@ from imfo_runtime.learning.evaluation.methods import DEFAULT_METHOD, make_method
 from imfo_runtime.learning.evaluation.parallel import map_in_threads
 from imfo_runtime.learning.gplvm import decode_latent
 from imfo_runtime.learning.reproduction.timing import peak_speed_ratio
+from imfo_runtime.learning.training_set import check_training_set
 from imfo_runtime.robot.jaco import CONTINUOUS_JOINTS
 from imfo_runtime.robot.kinematics import grip_path
 
@@ -55,6 +58,7 @@ __all__ = [
     "latent_rows",
     "rows_of",
     "score_trajectory",
+    "training_demos",
 ]
 
 FIGURES = ("end_error_mm", "path_rms_mm", "joint_rms_pct", "follow", "duration_error_pct",
@@ -236,21 +240,64 @@ def evaluate_generalisation(model: IMFOModel | None, cases: list[HeldOutCase], *
     return {"rows": rows, "latent": latent, "seconds": seconds}
 
 
-def check_training_demos(model: IMFOModel, train_demos: DemoSet, *, source: str) -> None:
+def check_training_demos(model: IMFOModel, train_demos: DemoSet, *, source: str,
+                         field: str = "--train-demos") -> None:
     """Refuse demonstrations that are not the model's training set (the baselines' data must be
     exactly what the model learned from).
 
-    Raises:
-        InputError: the robot rows differ from the robot GPLVM's training rows.
-    """
+    A model that keeps its training set is checked by fingerprint
+    (:func:`~imfo_runtime.learning.training_set.check_training_set`); one written before it was
+    kept (schema 2) by its robot GPLVM's training rows.
 
+    Args:
+        model: the model.
+        train_demos: the demonstrations given as its training set.
+        source: where they came from (named in the error).
+        field: the argument that gave them (named in the error).
+
+    Raises:
+        InputError: the fingerprints differ, or (schema 2) the robot rows differ from the robot
+            GPLVM's training rows.
+    """
+    if model.training is not None:
+        check_training_set(model.training, train_demos, source=source, field=field)
+        return
     rows = np.asarray(model.rls_model.data) * np.asarray(model.rls_model.data_std) + np.asarray(
         model.rls_model.data_mean)
     ras = train_demos.ras_matrix()
     if ras.shape != rows.shape or not np.allclose(ras, rows, atol=1e-6):
-        raise InputError(f"train-demos: {source} is not the model's training set ({ras.shape[0]} "
+        raise InputError(f"{field}: {source} is not the model's training set ({ras.shape[0]} "
                          f"robot rows against the model's {rows.shape[0]}, or different values); "
                          "give the demonstrations the model was trained on")
+
+
+def training_demos(model: IMFOModel, path: str | os.PathLike[str] | None = None, *,
+                   field: str = "--train-demos") -> DemoSet:
+    """The model's training demonstrations: the set it keeps, or the file given, checked.
+
+    Args:
+        model: the model.
+        path: a demonstrations file given as its training set (None: the model's own record).
+        field: the argument that gave ``path`` (named in errors).
+
+    Returns:
+        The training :class:`~imfo_runtime.demos.schema.DemoSet`: the set the model keeps
+        whenever it keeps one (a matching file holds the same values to 1e-9).
+
+    Raises:
+        InputError: ``path`` is not the training set (:func:`check_training_demos`), or no path
+            was given and the model keeps no training set (a schema-2 file).
+    """
+    if path is None:
+        if model.training is None:
+            raise InputError(f"{field}: the model file keeps no training set (written before "
+                             "schema 3): give the demonstrations it was trained on with "
+                             f"{field} FILE, or retrain it with imfo train")
+        return model.training.demos
+    demos = load_demos(path)
+    check_training_demos(model, demos, source=str(path), field=field)
+    # The kept set, not the file: equal to 1e-9, and the figures then do not depend on which
+    return demos if model.training is None else model.training.demos
 
 
 def format_cell(row: dict[str, Any] | None, *, follow: bool = True) -> str:
