@@ -138,8 +138,9 @@ def _run_tray(args: argparse.Namespace) -> int:
 
         model = load_model(args.model)
     demos_path = args.demos or "data/demos.npz"
-    if args.demos is None and model is not None and model.training is not None:
-        demos = model.training.demos  # the model's own set, wherever the command runs
+    kept = getattr(model, "training", None)
+    if args.demos is None and kept is not None:
+        demos = kept.demos  # the model's own set, wherever the command runs
     else:
         demos = load_demos(demos_path)
     if model is None:

@@ -216,3 +216,26 @@ def test_sets_equal_to_round_off_train_to_identical_model_bytes(tiny_files, monk
     a = train_imfo(demos, **TINY)
     b = train_imfo(noisy, **TINY)
     assert not np.array_equal(np.asarray(a.hls_model.latent), np.asarray(b.hls_model.latent))
+
+
+class _Handed(Exception):
+    """Stops ``imfo scenario`` once it has handed the model and the demonstrations on."""
+
+
+def test_scenario_takes_the_demonstrations_from_the_model(tiny_files, monkeypatch, tmp_path):
+    import imfo_runtime.execution as execution
+
+    handed = {}
+
+    def capture(model, demos):
+        handed["demos"] = demos
+        raise _Handed
+
+    monkeypatch.setattr(execution, "latent_setup", capture)
+    monkeypatch.chdir(tmp_path)  # no data/demos.npz here: only the model's own set can serve
+    with pytest.raises(_Handed):
+        main(["scenario", "tray", "--reps", "1", "--model", str(tiny_files["model"])])
+    kept = load_model(tiny_files["model"]).training
+    assert kept is not None
+    assert demos_fingerprint(handed["demos"]) == kept.fingerprint
+    assert len(handed["demos"]) == 3
