@@ -4,7 +4,7 @@ Why a grid: the generator's arithmetic (numpy's SIMD ``sin``/``cos``, MuJoCo's I
 rounds differently on other CPUs, library builds and code versions. The shipped
 ``data/demos.npz`` (made in an earlier round) and ``imfo demos generate --seed 0`` here differed
 in 12,399 of 57,000 values by up to 3.1e-15, and GPLVM training is chaotic at round-off level
-(loss -67696 against -66937 from those two files). Rounded to :data:`DEMO_DECIMALS` decimals
+(``imfo train --seed 0`` here: loss -66112 from the one, -70293 from the other). Rounded to :data:`DEMO_DECIMALS` decimals
 (1e-9 m, rad, s: four orders below any sensor) the two are equal in every value, and so is the
 set made by the generator's code of that earlier round (``git show c50c7c7``); at 1e-11 one value
 differed, at 1e-12 four.
