@@ -15,6 +15,8 @@ from typing import Any
 
 import ipywidgets as widgets
 
+from imfo_runtime.demos.fingerprint import demos_fingerprint
+from imfo_runtime.demos.schema import DemoSet
 from workbench.progress import ProgressPanel, Stage
 from workbench.trainer import TrainSettings, fit_stages
 
@@ -68,7 +70,22 @@ class ModelSource:
         self.panel.finish(bar_style="success")
         self.origin = "loaded"
         self.status.value = f"model loaded from {html.escape(str(self.path))} (notebook 02's)"
+        other = self._other_training_set()
+        if other:
+            self.status.value += f"; {html.escape(other)}"
         return self.model
+
+    def _other_training_set(self) -> str:
+        """A line when the loaded model was trained on other demonstrations than ``demos``."""
+        kept = getattr(self.model, "training", None)
+        if kept is None or not isinstance(self.demos, DemoSet):
+            return ""
+        given = demos_fingerprint(self.demos)
+        if given == kept.fingerprint:
+            return ""
+        return (f"it was trained on other demonstrations (sha256 {kept.fingerprint[:12]}, "
+                f"from {kept.path or 'memory'}) than these ({given[:12]}): delete the file to "
+                "train on these")
 
     def _train(self) -> Any:
         train_fn, save_fn = self._train_fn, self._save_fn

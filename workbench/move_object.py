@@ -216,19 +216,27 @@ class MoveObjectView:
 
     Args:
         model: the trained IMFO model.
-        demos: its training demonstrations (the baselines learn from them).
+        demos: its training demonstrations (the baselines learn from them); default the set
+            the model keeps.
         kind, target, dx, dy, duration: the starting request.
         baseline: the baseline shown beside the default method.
         visualizers: two Meshcat visualizers for the two views (default their own).
     """
 
-    def __init__(self, model: Any, demos: Any, *, kind: str = "grasp", target: str = "cup_1",
+    def __init__(self, model: Any, demos: Any = None, *, kind: str = "grasp",
+                 target: str = "cup_1",
                  dx: float = 0.08, dy: float = 0.04, duration: float = 8.0,
                  baseline: str = "replay", visualizers: tuple[Any, Any] | None = None) -> None:
         from workbench.replay import ReplayViewer
 
         if baseline not in BASELINES:
             raise ValueError(f"baseline: {baseline!r} is not one of {', '.join(BASELINES)}")
+        if demos is None:  # the demonstrations the model file keeps (schema 3)
+            kept = getattr(model, "training", None)
+            if kept is None:
+                raise ValueError("demos: not given, and the model keeps no training set (a "
+                                 "model file written before schema 3): pass the demonstrations")
+            demos = kept.demos
         self.model, self.demos = model, demos
         self.outcomes: list[MethodOutcome] = []
         self.request: MoveRequest | None = None

@@ -239,3 +239,31 @@ def test_scenario_takes_the_demonstrations_from_the_model(tiny_files, monkeypatc
     assert kept is not None
     assert demos_fingerprint(handed["demos"]) == kept.fingerprint
     assert len(handed["demos"]) == 3
+
+
+def test_workbench_model_source_says_when_the_model_learnt_other_demonstrations(tiny_files):
+    from imfo_runtime.demos import load_demos
+    from workbench.model_source import ModelSource
+
+    own = ModelSource(tiny_files["model"], load_demos(tiny_files["train"]))
+    own.load()
+    assert own.origin == "loaded" and "other demonstrations" not in own.status.value
+    other = ModelSource(tiny_files["model"], load_demos(tiny_files["held"]))
+    other.load()
+    kept = load_model(tiny_files["model"]).training
+    assert kept is not None
+    assert "trained on other demonstrations" in other.status.value
+    assert kept.fingerprint[:12] in other.status.value
+
+
+def test_workbench_move_view_takes_the_models_demonstrations(tiny_files):
+    from _fixtures_workbench import RecordingVisualizer
+
+    from workbench.move_object import MoveObjectView
+
+    model = load_model(tiny_files["model"])
+    view = MoveObjectView(model, visualizers=(RecordingVisualizer(), RecordingVisualizer()))
+    assert model.training is not None and view.demos is model.training.demos
+    old = load_model(_as_schema_2(tiny_files["model"], tiny_files["folder"] / "old_view.npz"))
+    with pytest.raises(ValueError, match="keeps no training set"):
+        MoveObjectView(old, visualizers=(RecordingVisualizer(), RecordingVisualizer()))
