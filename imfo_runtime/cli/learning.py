@@ -151,8 +151,11 @@ def _train(args: argparse.Namespace) -> int:
             bar.close()
     path = save_model(model, args.out)
     report = model.report
+    kept = model.training
     if args.json:
-        print(json.dumps({"model": str(path), **report, "seconds": model.timings}, indent=2))
+        print(json.dumps({"model": str(path), **report, "seconds": model.timings,
+                          "training_demos": {"path": kept.path, "sha256": kept.fingerprint}
+                          if kept is not None else None}, indent=2))
     else:
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) in "
               f"{model.timings.get('total', 0.0):.1f} s: trainer {report['trainer']}, "
@@ -164,6 +167,8 @@ def _train(args: argparse.Namespace) -> int:
               f"{report['inverse_heldout_decoder_percent']:.2f} % of joint range; on sampled "
               f"configurations: RBF {report['inverse_sampled_rbf_percent']:.2f} %, decoder "
               f"{report['inverse_sampled_decoder_percent']:.2f} %)")
+        if kept is not None:
+            print(f"training set kept in the model: {kept.path} (sha256 {kept.fingerprint})")
     return 0
 
 

@@ -267,3 +267,15 @@ def test_workbench_move_view_takes_the_models_demonstrations(tiny_files):
     old = load_model(_as_schema_2(tiny_files["model"], tiny_files["folder"] / "old_view.npz"))
     with pytest.raises(ValueError, match="keeps no training set"):
         MoveObjectView(old, visualizers=(RecordingVisualizer(), RecordingVisualizer()))
+
+
+def test_train_prints_the_kept_set(tiny_files, capsys):
+    from imfo_runtime.demos import load_demos
+
+    out = tiny_files["folder"] / "printed.npz"
+    assert main(["train", "--demos", str(tiny_files["train"]), "--out", str(out), *TINY_CLI,
+                 "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)["training_demos"]
+    assert printed == {"path": str(tiny_files["train"]),
+                       "sha256": demos_fingerprint(load_demos(tiny_files["train"]))}
+    assert _sha(out) == _sha(tiny_files["model"])  # same set, same seed: same bytes again
