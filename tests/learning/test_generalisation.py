@@ -43,7 +43,8 @@ def test_a_trajectory_scores_zero_against_itself_and_millimetres_when_moved(lear
     same = score_trajectory(action.times, action.joints, truth_joints=action.joints,
                             requested=action.duration, displacement_m=0.0, ranges=ranges)
     assert same["end_error_mm"] == pytest.approx(0.0, abs=1e-9)
-    assert same["path_rms_mm"] == pytest.approx(0.0, abs=1e-9)
+    # the stored times sit on the 1e-9 s grid, so they are even only to 5e-10 s (femtometres)
+    assert same["path_rms_mm"] == pytest.approx(0.0, abs=1e-6)
     assert same["follow"] is None and same["duration_error_pct"] == pytest.approx(0.0)
     turned = action.joints + np.array([0.02, 0, 0, 0, 0, 0])  # joint_1 turns the whole arm
     moved = score_trajectory(2 * action.times, turned, truth_joints=action.joints,
