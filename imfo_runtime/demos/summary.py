@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from imfo_runtime.demos.fingerprint import demos_fingerprint
 from imfo_runtime.demos.labels import duration_labels, thresholds_of
 from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
 from imfo_runtime.demos.teachers import DEFAULT_TEACHER, departure_rms
@@ -35,8 +36,9 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         names none), ``departure_rms_mm`` (the robot grip path's RMS from plain retargeting:
         ``set``, per-action ``range``; :func:`~imfo_runtime.demos.teachers.departure_rms`),
         ``retargeted_actions`` (ids whose robot rows were made by retargeting a human-only
-        recording, ``meta["retargeted"]``) and ``robot_rows`` ("demonstrated", "retargeted" or
-        "mixed").
+        recording, ``meta["retargeted"]``), ``robot_rows`` ("demonstrated", "retargeted" or
+        "mixed") and ``fingerprint`` (:func:`~imfo_runtime.demos.fingerprint.demos_fingerprint`,
+        the sha256 a model trained on the set records).
     """
 
     frames = sorted({a.frames for a in demos})
@@ -94,6 +96,7 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "departure_rms_mm": {"set": departure["set_mm"], "range": departure["range_mm"]},
         "retargeted_actions": retargeted,
         "robot_rows": robot_rows,
+        "fingerprint": demos_fingerprint(demos),
     }
 
 
@@ -127,6 +130,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         per_action = f" (per action {span[0]:.1f}-{span[1]:.1f} mm)" if span else ""
         lines.append(f"teacher: {summary['teacher']}; robot grip path from plain retargeting: "
                      f"{departure['set']:.1f} mm RMS{per_action}")
+    if "fingerprint" in summary:
+        lines.append(f"sha256 (content at 1e-9; what a model trained on it records): "
+                     f"{summary['fingerprint']}")
     if summary.get("robot_rows") in ("retargeted", "mixed"):
         count = len(summary["retargeted_actions"])
         lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "

@@ -97,3 +97,14 @@ def test_a_set_off_the_grid_by_round_off_has_the_generators_fingerprint(shift):
                                        a.speed, a.action_id) for a in demos)
     assert any(not np.array_equal(a.has, b.has) for a, b in zip(off, demos, strict=True))
     assert demos_fingerprint(off) == demos_fingerprint(demos)
+
+
+def test_info_prints_the_fingerprint(capsys):
+    import json
+
+    assert main(["demos", "info", str(SHIPPED), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)["fingerprint"]
+    assert printed == demos_fingerprint(load_demos(SHIPPED))
+    assert main(["demos", "info", str(SHIPPED)]) == 0
+    assert f"sha256 (content at 1e-9; what a model trained on it records): {printed}" in \
+        capsys.readouterr().out
