@@ -3,6 +3,13 @@ its teachers (the robot rows' correspondence), motion-capture recordings in (BVH
 
 from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
 from imfo_runtime.demos.c3d_reader import read_c3d
+from imfo_runtime.demos.fingerprint import (
+    DEMO_DECIMALS,
+    FINGERPRINT_META,
+    demos_fingerprint,
+    quantise_demos,
+    quantise_values,
+)
 from imfo_runtime.demos.human_retarget import (
     RetargetResult,
     SpeedLabels,
@@ -134,6 +141,11 @@ __all__ = [
     "is_lerobot_dataset",
     "lerobot_to_demos",
     "read_lerobot",
+    "DEMO_DECIMALS",
+    "FINGERPRINT_META",
+    "demos_fingerprint",
+    "quantise_demos",
+    "quantise_values",
     "DEFAULT_TEACHER",
     "TEACHERS",
     "TeacherPath",
