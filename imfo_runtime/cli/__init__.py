@@ -19,7 +19,7 @@ from imfo_runtime.precision import enable_float64
 __all__ = ["build_parser", "main"]
 
 # Group modules, in the order their subcommands appear in `imfo --help`.
-_GROUPS = ("demos", "plan", "learning", "reproduce", "scenario", "runtime", "router", "fleet", "pipeline")
+_GROUPS = ("demos", "plan", "learning", "reproduce", "scenario", "runtime", "recording", "router", "fleet", "pipeline")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,8 +10,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["register"]
+__all__ = ["bus_arguments", "register"]
 
 _DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -55,6 +56,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--shared-memory", action="store_true",
                      help="turn Zenoh's shared-memory transport on (off by default: each sending "
                           "process would leave ~17 MB mapped here until exit)")
+    run.add_argument("--record", type=Path, default=None, metavar="FILE",
+                     help="record this runtime's messages to an MCAP file in-process "
+                          "(docs/recording.md); complete at FILE when the runtime stops")
+    run.add_argument("--foxglove", default=None, metavar="HOST:PORT",
+                     help="serve the runtime live to Foxglove (WebSocket, e.g. 127.0.0.1:8765); "
+                          "loopback unless --allow-remote; off unless given")
     run.set_defaults(handler=_run_runtime)
 
     listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
@@ -93,6 +100,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="how long to look for a runtime subscribed to the command (default 3)")
     _bus_arguments(send, listen=False)
     send.set_defaults(handler=_run_send)
+
+
+def bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
+    """Add the bus options (``--connect``, ``--prefix``, ``--robot``, ``--zenoh-config``; with
+    ``listen``, ``--listen`` and ``--allow-remote``) to ``parser``."""
+    _bus_arguments(parser, listen=listen)
 
 
 def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
@@ -135,14 +148,43 @@ def _run_runtime(args: argparse.Namespace) -> int:
     runner, runner_info = (runner_from_model(model_path=args.model, demos_path=args.demos,
                                              executor=args.executor)
                            if "executor" in nodes else (None, None))
+    observers = _observers(args)
     config = RuntimeConfig(
-        nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
+        observers=observers, nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
         listen=tuple(args.listen) if args.listen else None,
         connect=tuple(args.connect or ()), zenoh_config=args.zenoh_config, clock=args.clock,
         rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
         plan=plan, plan_info=plan_info, secret=secret, shared_memory=args.shared_memory,
         base=base)
     return run_runtime(config)
+
+
+def _observers(args: argparse.Namespace) -> tuple[Any, ...]:
+    """What ``--record`` and ``--foxglove`` start on the runtime's session (checked here, before
+    the runtime starts)."""
+    observers: list[Any] = []
+    if args.foxglove is not None:
+        # late import: the foxglove SDK loads only for --foxglove
+        from imfo_runtime.runtime.foxglove_live import FoxgloveLive, parse_foxglove_address
+
+        address = parse_foxglove_address(args.foxglove, allow_remote=args.allow_remote)
+        observers.append(lambda session, keys: FoxgloveLive(
+            session=session, key_exprs=(keys.everything,), address=address))
+    if args.record is not None:
+        # late import: mcap loads only for --record
+        from imfo_runtime.runtime.recording import McapSink, Recorder
+
+        if args.record.is_dir():
+            raise ValueError(f"--record {str(args.record)!r} is a folder; give a file such as run.mcap")
+        path = args.record
+
+        def start_recording(session: Any, keys: Any) -> Any:
+            sink = McapSink(path, metadata={"key_exprs": keys.everything, "prefix": keys.prefix,
+                                            "robot_id": keys.robot_id})
+            return Recorder(session=session, sink=sink, key_exprs=(keys.everything,))
+
+        observers.append(start_recording)
+    return tuple(observers)
 
 
 def _run_listen(args: argparse.Namespace) -> int:

@@ -46,10 +46,12 @@ __all__ = [
     "GraspPose",
     "IKResult",
     "IKPathResult",
+    "LinkPoses",
     "forward_kinematics",
     "grasp_fingers",
     "grasp_orientation",
     "grip_path",
+    "link_poses",
     "orientation_error",
     "site_jacobian",
     "site_poses",
@@ -144,6 +146,44 @@ def forward_kinematics(
     data.qpos[:6] = _arm_q(q6)
     mujoco.mj_kinematics(_arm_model(), data)
     return data.site_xpos[site_id].copy(), data.site_xmat[site_id].reshape(3, 3).copy()
+
+
+class LinkPoses(NamedTuple):
+    """Every body of the arm and hand in the world (= JACO base) frame at one configuration."""
+
+    names: tuple[str, ...]
+    """MuJoCo body names (``b_base``, ``b_1`` ... ``b_6``, ``hand/hand``, the finger bodies)."""
+    positions: Float[np.ndarray, "B 3"]
+    quaternions: Float[np.ndarray, "B 4"]
+    """Unit quaternions (w, x, y, z), MuJoCo's order."""
+
+
+@lru_cache(maxsize=1)
+def _link_names() -> tuple[str, ...]:
+    model = _arm_model()
+    return tuple(model.body(index).name for index in range(1, model.nbody))
+
+
+def link_poses(q6: Float[np.ndarray, "6"], fingers: Float[np.ndarray, "3"] | None = None) -> LinkPoses:
+    """Poses of every arm and hand body for joint angles ``q6`` (and finger angles).
+
+    Args:
+        q6: joint_1..joint_6 (rad).
+        fingers: the three finger joints (rad); None keeps the home pose's fingers.
+
+    Returns:
+        The bodies (world body excluded) in the world (= JACO base) frame.
+    """
+    data = _arm_data()
+    data.qpos[:6] = _arm_q(q6)
+    if fingers is not None:
+        values = np.asarray(fingers, dtype=np.float64)
+        if values.shape != (3,) or not np.all(np.isfinite(values)):
+            raise InputError(f"fingers: value {values.tolist()} is not 3 finite finger angles")
+        data.qpos[6:9] = values
+    mujoco.mj_kinematics(_arm_model(), data)
+    return LinkPoses(names=_link_names(), positions=data.xpos[1:].copy(),
+                     quaternions=data.xquat[1:].copy())
 
 
 def site_poses(

@@ -25,7 +25,13 @@ from imfo_runtime.runtime.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from imfo_runtime.runtime.clock import Clock
 from imfo_runtime.runtime.commands import CommandGate
 from imfo_runtime.runtime.hub import Hub
-from imfo_runtime.runtime.keys import DEFAULT_PREFIX, DEFAULT_ROBOT_ID, NODE_NAMES, make_key_space
+from imfo_runtime.runtime.keys import (
+    DEFAULT_PREFIX,
+    DEFAULT_ROBOT_ID,
+    NODE_NAMES,
+    KeySpace,
+    make_key_space,
+)
 from imfo_runtime.runtime.nodes import BasePose, Node, build_nodes, parse_node_list
 from imfo_runtime.runtime.planner_node import PlanFunction
 from imfo_runtime.runtime.tasks import TaskRunner
@@ -60,6 +66,9 @@ class RuntimeConfig:
             ``BusConfig``).
         base: the robot's base pose in the shared world frame (``--base X,Y,YAW``), reported
             by ``status/robot``; None: at the origin.
+        observers: started on the session once it opens, before any node publishes
+            (``--record``, ``--foxglove``): each is called with ``(session, keys)`` and returns
+            an object whose ``close()`` is called before the session closes.
     """
 
     nodes: tuple[str, ...] = NODE_NAMES
@@ -78,6 +87,7 @@ class RuntimeConfig:
     secret: bytes | None = None
     shared_memory: bool = False
     base: BasePose | None = None
+    observers: tuple[Callable[[Any, KeySpace], Any], ...] = ()
 
 
 def resolve_bus(config: RuntimeConfig) -> BusConfig:
@@ -108,6 +118,7 @@ class Runtime:
         self._stop = asyncio.Event()
         self.stop_reason = "runtime stopped"
         self.failure: BaseException | None = None
+        self._observing: list[Any] = []
 
     async def start(self) -> Runtime:
         """Open the session, build the nodes, declare tokens and queryables, start the tasks.
@@ -118,6 +129,8 @@ class Runtime:
         loop = asyncio.get_running_loop()
         self.session = open_session(resolve_bus(self.config))
         try:
+            for observer in self.config.observers:
+                self._observing.append(observer(self.session, self.keys))
             self.hub = Hub(session=self.session, keys=self.keys, clock=self.clock,
                            nodes_in_process=self.node_names, secret=self.config.secret)
             self.gate = CommandGate(hub=self.hub, gate_node="+".join(self.node_names))
@@ -198,6 +211,8 @@ class Runtime:
         self._close_bus()
 
     def _close_bus(self) -> None:
+        while self._observing:  # first: they have seen everything the nodes published
+            self._observing.pop().close()
         if self.gate is not None:
             self.gate.close()
         if self.hub is not None:
