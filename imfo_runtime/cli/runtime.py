@@ -141,6 +141,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
     refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
+    observers = _observers(args)  # bad --record / --foxglove refused before anything loads
     nodes = parse_node_list(args.nodes)
     secret = None if args.secret_file is None else read_secret(args.secret_file)
     base = None if args.base is None else parse_base_pose(args.base)
@@ -148,7 +149,6 @@ def _run_runtime(args: argparse.Namespace) -> int:
     runner, runner_info = (runner_from_model(model_path=args.model, demos_path=args.demos,
                                              executor=args.executor)
                            if "executor" in nodes else (None, None))
-    observers = _observers(args)
     config = RuntimeConfig(
         observers=observers, nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
         listen=tuple(args.listen) if args.listen else None,

@@ -31,6 +31,7 @@ either way from home, so a continuous path never needs to wrap.
 from __future__ import annotations
 
 import importlib.util
+import threading
 from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
@@ -279,6 +280,9 @@ def build_jaco_spec(*, scene: bool = True) -> mujoco.MjSpec:
     return arm
 
 
+_COMPILE_LOCK = threading.Lock()
+
+
 @lru_cache(maxsize=2)
 def _cached_spec(scene: bool) -> mujoco.MjSpec:
     # Private and never handed out: compiling the same spec again is cheaper than re-parsing.
@@ -298,7 +302,11 @@ def build_jaco_model(*, scene: bool = True) -> mujoco.MjModel:
     Returns:
         A fresh ``MjModel`` (the caller may edit it).
     """
-    return _cached_spec(scene).compile()
+    # One compile at a time: the cached spec is shared, and two threads compiling it at once
+    # crashed the process (segfault; "nB mismatch" from MuJoCo's stack) when two recorders
+    # computed their first link poses together.
+    with _COMPILE_LOCK:
+        return _cached_spec(scene).compile()
 
 
 def reset_to_home(model: mujoco.MjModel, data: mujoco.MjData) -> None:

@@ -94,8 +94,17 @@ class IKPathResult(NamedTuple):
 
 
 @lru_cache(maxsize=1)
-def _arm_model() -> mujoco.MjModel:
+def _build_arm_model() -> mujoco.MjModel:
     return build_jaco_model(scene=False)
+
+
+_MODEL_LOCK = threading.Lock()
+
+
+def _arm_model() -> mujoco.MjModel:
+    # lru_cache alone lets two threads' first calls both build (and hand out different models)
+    with _MODEL_LOCK:
+        return _build_arm_model()
 
 
 _local = threading.local()

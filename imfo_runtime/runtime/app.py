@@ -211,12 +211,12 @@ class Runtime:
         self._close_bus()
 
     def _close_bus(self) -> None:
-        while self._observing:  # first: they have seen everything the nodes published
-            self._observing.pop().close()
         if self.gate is not None:
             self.gate.close()
         if self.hub is not None:
             self.hub.close()
+        while self._observing:  # after the publishers went: they have seen everything
+            self._observing.pop().close()
         if self.session is not None:
             with contextlib.suppress(Exception):
                 self.session.close()
