@@ -5,7 +5,11 @@ The only part of the project that touches Zenoh and asyncio. Key space and messa
 msgspec messages), :mod:`.bus` (Zenoh config + the asyncio bridge), :mod:`.commands` (the
 command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node` (the nodes),
 :mod:`.tasks` (the executor's runner protocol), :mod:`.app` (assembly, clock, signals),
-:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``).
+:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``),
+:mod:`.recording` / :mod:`.replay` (MCAP recordings, ``imfo record`` / ``imfo replay``),
+:mod:`.foxglove_view` / :mod:`.foxglove_live` (Foxglove schemas, live WebSocket view); those four
+are imported from their modules, not re-exported here: they load mcap, the foxglove SDK and MuJoCo,
+which ``import imfo_runtime.runtime`` does not need (docs/recording.md).
 """
 
 from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime

@@ -27,6 +27,7 @@ from imfo_runtime.runtime.messages import (
 __all__ = [
     "JSON_SCHEMA_DIALECT",
     "KeyType",
+    "PUBLISHED_TYPES",
     "json_schema",
     "key_type",
     "message_stamp_ns",
@@ -34,8 +35,7 @@ __all__ = [
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
-# The key's tail under <prefix>/<robot_id>/ -> the type published on it (docs/messages.md).
-_PUBLISHED: dict[str, type[msgspec.Struct]] = {
+PUBLISHED_TYPES: dict[str, type[msgspec.Struct]] = {
     "jaco/state": JacoState,
     "planner/decision": Decision,
     "planner/request": PlanRequest,
@@ -43,6 +43,8 @@ _PUBLISHED: dict[str, type[msgspec.Struct]] = {
     "task/event": TaskEvent,
     "error": ErrorReport,
 }
+"""A key's tail under ``<prefix>/<robot_id>/`` -> the type published on it (docs/messages.md);
+commands (``cmd/<verb>``) are :data:`~.messages.COMMAND_TYPES`."""
 
 
 class KeyType(NamedTuple):
@@ -64,7 +66,7 @@ def key_type(key: str) -> KeyType | None:
     Returns:
         The base, tail and msgspec type; None when no known tail ends the key.
     """
-    for tail, kind in _PUBLISHED.items():
+    for tail, kind in PUBLISHED_TYPES.items():
         if key.endswith("/" + tail) and len(key) > len(tail) + 1:
             return KeyType(base=key[: -len(tail) - 1], tail=tail, kind=kind)
     head, _, verb = key.rpartition("/")

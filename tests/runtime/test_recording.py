@@ -20,15 +20,22 @@ import jsonschema
 import mujoco
 import numpy as np
 import pytest
-from _fixtures_runtime import free_port, wait_until
+from _fixtures_runtime import REPO, free_port, wait_until
 from mcap.reader import make_reader
 
 from imfo_runtime.cli import main
 from imfo_runtime.errors import InputError
 from imfo_runtime.robot.jaco import build_jaco_model
 from imfo_runtime.runtime import BusConfig, Runtime, RuntimeConfig, open_session
+from imfo_runtime.runtime.foxglove_view import FOXGLOVE_TOPICS, JOINTS_SCHEMA
 from imfo_runtime.runtime.keys import KeySpace
-from imfo_runtime.runtime.message_schemas import key_type, message_stamp_ns
+from imfo_runtime.runtime.message_schemas import (
+    PUBLISHED_TYPES,
+    json_schema,
+    key_type,
+    message_stamp_ns,
+)
+from imfo_runtime.runtime.messages import COMMAND_TYPES
 from imfo_runtime.runtime.recording import METADATA_NAME, McapSink, Recorder
 from imfo_runtime.runtime.replay import MAX_SPEED, check_speed, load_replay, replay
 
@@ -427,3 +434,22 @@ def test_imfo_record_stops_after_its_duration_and_writes_a_complete_file(tmp_pat
     seqs = [json.loads(m.data)["seq"] for _, c, m in rows if c.topic == KEYS.state]
     assert len(seqs) > 20 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert f"{len(rows) // 4} messages written" in capsys.readouterr().err
+
+
+def test_the_docs_list_every_channel_schema_and_field():
+    text = (REPO / "docs" / "recording.md").read_text()
+    rows = {line.split("|")[1].strip(): line for line in text.splitlines()
+            if line.startswith("| `<base>/")}
+    header = {"schema_version", "robot_id", "node", "seq", "sim_time", "wall_time"}
+    kinds = {**PUBLISHED_TYPES, **{f"cmd/{verb}": kind for verb, kind in COMMAND_TYPES.items()}}
+    for tail, kind in kinds.items():
+        row = rows[f"`<base>/{tail}`"]
+        assert f"`{kind.__name__}`" in row, tail
+        for field in json_schema(kind)["properties"]:
+            assert f"`{field}`" in row or (field in header and "header fields" in row), (tail, field)
+    for name in FOXGLOVE_TOPICS:
+        assert f"`<base>/foxglove/{name}`" in rows
+    joints = rows["`<base>/foxglove/joints`"]
+    for field, spec in JOINTS_SCHEMA["properties"].items():
+        names = [f"{field}.{sub}" for sub in spec.get("properties", {})] or [field]
+        assert f"`{names[0]}`" in joints and f"`{field}" in joints, field
