@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
+import subprocess
 import threading
 import time
 from collections import defaultdict
@@ -20,7 +22,7 @@ import jsonschema
 import mujoco
 import numpy as np
 import pytest
-from _fixtures_runtime import REPO, free_port, wait_until
+from _fixtures_runtime import REPO, free_port, runtime_cli, subprocess_env, wait_until
 from mcap.reader import make_reader
 
 from imfo_runtime.cli import main
@@ -453,3 +455,70 @@ def test_the_docs_list_every_channel_schema_and_field():
     for field, spec in JOINTS_SCHEMA["properties"].items():
         names = [f"{field}.{sub}" for sub in spec.get("properties", {})] or [field]
         assert f"`{names[0]}`" in joints and f"`{field}" in joints, field
+
+
+def test_imfo_record_ends_cleanly_on_sigterm(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    source = open_session(BusConfig(listen=(endpoint,), connect=()))
+    out = tmp_path / "term.mcap"
+    stop = threading.Event()
+
+    def publish() -> None:
+        seq = 0
+        while not stop.is_set():
+            source.put(KEYS.state, _state_payload(seq, time.time()))
+            seq += 1
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    process = subprocess.Popen(runtime_cli("record", "--connect", endpoint, "--out", str(out),
+                                           "--no-foxglove"),
+                               stderr=subprocess.PIPE, text=True, env=subprocess_env())
+    try:
+        assert "recording" in process.stderr.readline()
+        time.sleep(0.5)
+        assert not out.exists()  # still being written under a temporary name
+        process.send_signal(signal.SIGTERM)
+        rest = process.communicate(timeout=30)[1]
+    finally:
+        stop.set()
+        thread.join()
+        source.close()
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, rest
+    _, rows = _read(out)
+    seqs = [json.loads(m.data)["seq"] for _, c, m in rows if c.topic == KEYS.state]
+    assert len(seqs) > 10 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert {c.metadata["imfo.source"] for _, c, _ in rows} == {"bus"}  # --no-foxglove
+    assert f"{len(rows)} messages written" in rest
+    assert [p.name for p in tmp_path.iterdir()] == ["term.mcap"]
+
+
+def test_imfo_replay_republishes_a_recording(tmp_path, capsys):
+    recording = tmp_path / "small.mcap"
+    sink = McapSink(recording)
+    payloads = [_state_payload(seq, 100.0 + seq * 0.01) for seq in range(30)]
+    for payload in payloads:
+        sink.write(KEYS.state, payload, message_stamp_ns(payload))
+    sink.write(KEYS.command("stop"), b'{"schema_version": 1}', round(100.05 * 1e9))
+    sink.close()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    listener = open_session(BusConfig(listen=(endpoint,), connect=()))
+    got: list[tuple[str, bytes]] = []
+    subscriber = listener.declare_subscriber(
+        KEYS.everything, lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
+    try:
+        started = time.monotonic()
+        assert main(["replay", str(recording), "--connect", endpoint, "--speed", "2"]) == 0
+        took = time.monotonic() - started
+        ends = time.monotonic() + 5
+        while len(got) < len(payloads) and time.monotonic() < ends:
+            time.sleep(0.01)
+    finally:
+        subscriber.undeclare()
+        listener.close()
+    assert got == [(KEYS.state, payload) for payload in payloads]  # no cmd/stop without --commands
+    assert took >= 0.29 / 2
+    assert "30 of 30 messages replayed at 2x" in capsys.readouterr().err
