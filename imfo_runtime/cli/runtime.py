@@ -168,8 +168,14 @@ def _observers(args: argparse.Namespace) -> tuple[Any, ...]:
         from imfo_runtime.runtime.foxglove_live import FoxgloveLive, parse_foxglove_address
 
         address = parse_foxglove_address(args.foxglove, allow_remote=args.allow_remote)
-        observers.append(lambda session, keys: FoxgloveLive(
-            session=session, key_exprs=(keys.everything,), address=address))
+
+        def serve_foxglove(session: Any, keys: Any) -> Any:
+            live = FoxgloveLive(session=session, key_exprs=(keys.everything,), address=address)
+            print(f"imfo runtime: Foxglove view on ws://{live.address.host}:{live.address.port}",
+                  file=sys.stderr, flush=True)
+            return live
+
+        observers.append(serve_foxglove)
     if args.record is not None:
         # late import: mcap loads only for --record
         from imfo_runtime.runtime.recording import McapSink, Recorder
@@ -181,6 +187,7 @@ def _observers(args: argparse.Namespace) -> tuple[Any, ...]:
         def start_recording(session: Any, keys: Any) -> Any:
             sink = McapSink(path, metadata={"key_exprs": keys.everything, "prefix": keys.prefix,
                                             "robot_id": keys.robot_id})
+            print(f"imfo runtime: recording {keys.everything} to {path}", file=sys.stderr, flush=True)
             return Recorder(session=session, sink=sink, key_exprs=(keys.everything,))
 
         observers.append(start_recording)

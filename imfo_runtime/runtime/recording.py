@@ -21,6 +21,7 @@ one writer thread drains it into the sink, so no sample is dropped while the sin
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import signal
 import sys
@@ -186,6 +187,7 @@ class McapSink:
         self.closed = True
         self._writer.finish()
         self._file.flush()
+        os.fsync(self._file.fileno())  # on disk before the rename makes it the recording
         self._stack.close()
 
     def abort(self) -> None:

@@ -522,3 +522,17 @@ def test_imfo_replay_republishes_a_recording(tmp_path, capsys):
     assert got == [(KEYS.state, payload) for payload in payloads]  # no cmd/stop without --commands
     assert took >= 0.29 / 2
     assert "30 of 30 messages replayed at 2x" in capsys.readouterr().err
+
+
+def test_imfo_runtime_record_and_foxglove_flags_run_with_the_runtime(tmp_path, capsys):
+    out = tmp_path / "cli_runtime.mcap"
+    status = main(["runtime", "--nodes", "robot", "--fast", "--for", "0.5", "--listen",
+                   f"tcp/127.0.0.1:{free_port()}", "--record", str(out), "--foxglove",
+                   "127.0.0.1:0"])
+    assert status == 0
+    err = capsys.readouterr().err
+    assert "Foxglove view on ws://127.0.0.1:" in err and f"to {out}" in err
+    summary, rows = _read(out)
+    seqs = [json.loads(m.data)["seq"] for _, c, m in rows if c.topic == KEYS.state]
+    assert len(seqs) >= 50 and seqs == list(range(len(seqs)))  # from the first state on
+    assert {c.topic for c in summary.channels.values()} >= {f"{KEYS.base}/foxglove/transforms"}
