@@ -225,9 +225,13 @@ class Recorder:
         session: an open Zenoh session (the runtime's own, or a client's).
         sink: where samples go (:class:`McapSink`, or any :class:`RecordSink`).
         key_exprs: what to record.
+        settle_s: at :meth:`close`, wait up to this long for samples still being delivered
+            (until none came for 20 ms): Zenoh hands even in-process samples over a moment
+            after the put, and a loaded machine lost the runtime's last two states without it.
     """
 
-    def __init__(self, *, session: zenoh.Session, sink: RecordSink, key_exprs: Sequence[str]) -> None:
+    def __init__(self, *, session: zenoh.Session, sink: RecordSink, key_exprs: Sequence[str],
+                 settle_s: float = 0.2) -> None:
         if not key_exprs:
             raise InputError("key_exprs: give at least one key expression to record")
         self.sink = sink
@@ -236,6 +240,8 @@ class Recorder:
         self._written = 0
         self._failed = 0
         self._max_backlog = 0
+        self._settle_s = settle_s
+        self._last_ns = time.monotonic_ns()
         self._lock = threading.Lock()
         self._closed = False
         self._thread = threading.Thread(target=self._drain, name="imfo-recorder", daemon=True)
@@ -255,6 +261,7 @@ class Recorder:
             if self._closed:
                 return
             self._received += 1
+            self._last_ns = time.monotonic_ns()
         self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), received_ns))
 
     def _drain(self) -> None:
@@ -286,6 +293,9 @@ class Recorder:
 
     def close(self) -> RecordingSummary:
         """Stop subscribing, write what is queued, close the sink (the file is complete)."""
+        ends = time.monotonic_ns() + round(self._settle_s * 1e9)
+        while time.monotonic_ns() < min(ends, self._last_ns + 20_000_000):
+            time.sleep(0.005)
         with self._lock:
             already = self._closed
             self._closed = True

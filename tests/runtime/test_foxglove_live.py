@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 import websockets
-from _fixtures_runtime import free_port
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
 from imfo_runtime.cli import main
@@ -95,7 +94,7 @@ def _state(seq: int) -> bytes:
 async def test_a_websocket_client_sees_the_runtime_channels_on_loopback():
     session = open_session(BusConfig(listen=(), connect=()))
     live = FoxgloveLive(session=session, key_exprs=(KEYS.everything,),
-                        address=parse_foxglove_address(f"127.0.0.1:{free_port()}"))
+                        address=parse_foxglove_address("127.0.0.1:0"))
     try:
         assert _listening_hosts(live.address.port) == {"0100007F"}  # 127.0.0.1 only
         session.put(KEYS.state, _state(0))
@@ -135,4 +134,7 @@ async def test_a_websocket_client_sees_the_runtime_channels_on_loopback():
     finally:
         live.close()
         session.close()
+    ends = time.monotonic() + 5  # the server's listener closes on its own thread
+    while _listening_hosts(live.address.port) and time.monotonic() < ends:
+        time.sleep(0.02)
     assert _listening_hosts(live.address.port) == set()

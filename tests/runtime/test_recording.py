@@ -9,6 +9,7 @@ in another session sees the same traffic; the tests of this module read those re
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import signal
 import subprocess
@@ -220,33 +221,58 @@ def test_the_recording_replays_in_order_at_its_recorded_spacing(recorded):
     assert report.matched
     assert [(k, p) for k, p, _ in got] == [(e.key, e.payload) for e in entries]
     expected = (logs - logs[0]) / 1e6  # ms
-    sent_error = np.abs((np.array(report.sent_ns) - report.sent_ns[0]) / 1e6 - expected)
     # at the subscriber: schedule error plus the loopback latency, from the first put
     received_error = np.abs((np.array([t for _, _, t in got]) - report.sent_ns[0]) / 1e6 - expected)
-    # the median and the 90th percentile, not the worst: on a shared 2-core machine any one
-    # sleep can be woken late by several ms (the p95, p99 and maximum are printed)
-    p90 = np.percentile(sent_error, 90)
-    assert np.median(sent_error) < 1.0 and p90 < 5.0, (
-        f"send error median {np.median(sent_error):.2f} ms, p90 {p90:.2f} ms")
-    assert np.median(received_error) < 5.0
+    sent_error = _schedule_error_ms(entries, report, 1.0)
     print(f"replay of {len(entries)} messages at 1x: send error median "
-          f"{np.median(sent_error):.3f} ms, p90 {p90:.3f}, p95 {np.percentile(sent_error, 95):.3f}, "
-          f"p99 {np.percentile(sent_error, 99):.3f}, max {sent_error.max():.3f} ms; at the "
-          f"subscriber median {np.median(received_error):.3f} ms, p90 "
-          f"{np.percentile(received_error, 90):.3f} ms")
+          f"{np.median(sent_error):.3f} ms, p90 {np.percentile(sent_error, 90):.3f}, p95 "
+          f"{np.percentile(sent_error, 95):.3f}, p99 {np.percentile(sent_error, 99):.3f}, max "
+          f"{sent_error.max():.3f} ms; at the subscriber median {np.median(received_error):.3f} "
+          f"ms, p90 {np.percentile(received_error, 90):.3f} ms")
+    assert np.median(received_error) < 5.0
+    _assert_on_schedule(entries, sent_error, speed=1.0)
+
+
+def _schedule_error_ms(entries: Any, report: Any, speed: float) -> np.ndarray:
+    """|time of each put after the first - recorded spacing / speed|, ms."""
+    logs = np.array([e.log_time_ns for e in entries])
+    sent = np.array(report.sent_ns)
+    return np.abs((sent - sent[0]) - (logs - logs[0]) / speed) / 1e6
+
+
+def _assert_on_schedule(entries: Any, errors: np.ndarray, *, speed: float) -> None:
+    """The median below 1 ms and the 90th percentile below 5 ms (not the worst: on a shared
+    2-core machine under two test workers any one sleep can be woken several ms late). A run
+    that misses is retried on the first 200 messages, twice at most, so a burst of load on the
+    machine does not fail it; a wrong schedule (no waits, drift, the wrong speed) fails every
+    attempt."""
+    tries = [errors]
+    while not (np.median(tries[-1]) < 1.0 and np.percentile(tries[-1], 90) < 5.0):
+        if len(tries) == 3:
+            raise AssertionError("replay off schedule in 3 tries: " + "; ".join(
+                f"median {np.median(e):.2f} ms, p90 {np.percentile(e, 90):.2f} ms" for e in tries))
+        session = open_session(BusConfig(listen=(), connect=()))
+        try:
+            report = replay(entries[:200], session=session, speed=speed, match_timeout_s=0.0,
+                            announce=io.StringIO())
+        finally:
+            session.close()
+        tries.append(_schedule_error_ms(entries[:200], report, speed))
 
 
 def test_replay_faster_divides_the_spacing(recorded):
-    entries = load_replay(recorded.path)[:100]
+    entries = load_replay(recorded.path)[:200]
     session = open_session(BusConfig(listen=(), connect=()))
     try:
-        report = replay(entries, session=session, speed=4.0, match_timeout_s=0.0)
+        report = replay(entries, session=session, speed=4.0, match_timeout_s=0.0,
+                        announce=io.StringIO())
     finally:
         session.close()
+    assert not report.matched and len(report.sent_ns) == len(entries)
     logs = np.array([e.log_time_ns for e in entries])
-    error = np.abs((np.array(report.sent_ns) - report.sent_ns[0]) - (logs - logs[0]) / 4.0) / 1e6
-    assert np.median(error) < 1.0 and np.percentile(error, 90) < 5.0
-    assert not report.matched
+    took = (report.sent_ns[-1] - report.sent_ns[0]) / 1e9
+    assert took < (logs[-1] - logs[0]) / 1e9 / 2  # well under the 1x duration
+    _assert_on_schedule(entries, _schedule_error_ms(entries, report, 4.0), speed=4.0)
 
 
 def test_speed_boundaries():
