@@ -320,6 +320,13 @@ def test_the_state_frames_are_the_forward_kinematics_of_the_recorded_angles(reco
         assert message.log_time == round(state["wall_time"] * 1e9)
         moved += not np.allclose(state["q"], states[0]["q"])
     assert moved, "the arm never moved: the task did not run"
+    objects = states[-1]["objects"]
+    last = {t.child_frame_id: t for t in transforms[-1].transforms}
+    assert set(objects) == {"cup_1", "cup_2", "bowl"}
+    for name, pose in objects.items():
+        frame = last[f"{KEYS.robot_id}/{name}"]
+        assert [frame.translation.x, frame.translation.y, frame.translation.z] == pose[:3]
+        assert [frame.rotation.w, frame.rotation.x, frame.rotation.y, frame.rotation.z] == pose[3:]
     scene = SceneUpdate.FromString(by_topic[f"{base}/foxglove/scene"][-1].data)
     arm = [e for e in scene.entities if e.id == f"{KEYS.robot_id}/arm"]
     assert len(arm) == 1 and len(arm[0].lines[0].points) == 8
