@@ -24,6 +24,11 @@ import mujoco
 import numpy as np
 import pytest
 from _fixtures_runtime import REPO, free_port, runtime_cli, subprocess_env, wait_until
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from google.protobuf import descriptor_pool, json_format, message_factory
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 
 from imfo_runtime.cli import main
@@ -283,11 +288,6 @@ def test_speed_boundaries():
 
 
 def test_the_state_frames_are_the_forward_kinematics_of_the_recorded_angles(recorded):
-    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-    from foxglove_schemas_protobuf.Log_pb2 import Log
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from google.protobuf.descriptor_pb2 import FileDescriptorSet
-
     summary, rows = _read(recorded.path)
     by_topic: dict[str, list[Any]] = defaultdict(list)
     schemas: dict[str, Any] = {}
@@ -301,8 +301,17 @@ def test_the_state_frames_are_the_forward_kinematics_of_the_recorded_angles(reco
         schema, channel = schemas[f"{base}/foxglove/{name}"]
         assert schema.name == proto and schema.encoding == "protobuf"
         assert channel.message_encoding == "protobuf"
-        files = {f.name for f in FileDescriptorSet.FromString(schema.data).file}
-        assert f"foxglove/{proto.split('.')[1]}.proto" in files
+        files = FileDescriptorSet.FromString(schema.data).file
+        assert f"foxglove/{proto.split('.')[1]}.proto" in {f.name for f in files}
+        # the file's own schema decodes its messages as Foxglove's published protobufs do
+        pool = descriptor_pool.DescriptorPool()
+        for file in files:
+            pool.Add(file)
+        own = message_factory.GetMessageClass(pool.FindMessageTypeByName(proto))
+        reference = {"transforms": FrameTransforms, "scene": SceneUpdate, "log": Log}[name]
+        for message in by_topic[f"{base}/foxglove/{name}"][:: 100]:
+            assert (json_format.MessageToDict(own.FromString(message.data))
+                    == json_format.MessageToDict(reference.FromString(message.data)))
     transforms = [FrameTransforms.FromString(m.data) for m in by_topic[f"{base}/foxglove/transforms"]]
     assert len(transforms) == len(states)
     model = build_jaco_model(scene=False)
