@@ -114,7 +114,7 @@ def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
                             help=f"endpoint to listen on (repeatable; default {_DEFAULT_ENDPOINT}, "
                                  "or tcp/127.0.0.1:0 with --connect)")
         parser.add_argument("--allow-remote", action="store_true",
-                            help="allow a --listen endpoint other machines can reach "
+                            help="allow a --listen endpoint (or --foxglove host) other machines can reach "
                                  "(0.0.0.0, [::], a LAN address); refused without it")
     parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                         help="endpoint to connect to (repeatable)"
