@@ -10,8 +10,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["register"]
+__all__ = ["bus_arguments", "register"]
 
 _DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -63,6 +64,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--shared-memory", action="store_true",
                      help="turn Zenoh's shared-memory transport on (off by default: each sending "
                           "process would leave ~17 MB mapped here until exit)")
+    run.add_argument("--record", type=Path, default=None, metavar="FILE",
+                     help="record this runtime's messages to an MCAP file in-process "
+                          "(docs/recording.md); complete at FILE when the runtime stops")
+    run.add_argument("--foxglove", default=None, metavar="HOST:PORT",
+                     help="serve the runtime live to Foxglove (WebSocket, e.g. 127.0.0.1:8765); "
+                          "loopback unless --allow-remote; off unless given")
     run.set_defaults(handler=_run_runtime)
 
     listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
@@ -103,13 +110,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     send.set_defaults(handler=_run_send)
 
 
+def bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
+    """Add the bus options (``--connect``, ``--prefix``, ``--robot``, ``--zenoh-config``; with
+    ``listen``, ``--listen`` and ``--allow-remote``) to ``parser``."""
+    _bus_arguments(parser, listen=listen)
+
+
 def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
     if listen:
         parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                             help=f"endpoint to listen on (repeatable; default {_DEFAULT_ENDPOINT}, "
                                  "or tcp/127.0.0.1:0 with --connect)")
         parser.add_argument("--allow-remote", action="store_true",
-                            help="allow a --listen endpoint other machines can reach "
+                            help="allow a --listen endpoint (or --foxglove host) other machines can reach "
                                  "(0.0.0.0, [::], a LAN address); refused without it")
     parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                         help="endpoint to connect to (repeatable)"
@@ -143,6 +156,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
         return _run_split(args)
     nodes = parse_node_list(args.nodes or "robot,planner,executor")
     require_secret(nodes, has_secret=args.secret_file is not None, unsigned=args.unsigned)
+    observers = _observers(args)  # bad --record / --foxglove refused before anything loads
     secret = None if args.secret_file is None else read_secret(args.secret_file)
     base = None if args.base is None else parse_base_pose(args.base)
     plan, plan_info = planner_from_demos(args.demos) if "planner" in nodes else (None, None)
@@ -150,7 +164,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
                                              executor=args.executor)
                            if "executor" in nodes else (None, None))
     config = RuntimeConfig(
-        nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
+        observers=observers, nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
         listen=tuple(args.listen) if args.listen else None,
         connect=tuple(args.connect or ()), zenoh_config=args.zenoh_config, clock=args.clock,
         rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
@@ -166,7 +180,8 @@ def _run_split(args: argparse.Namespace) -> int:
     groups = parse_split(args.split)
     for flag, given in (("--nodes", args.nodes), ("--connect", args.connect),
                         ("--zenoh-config", args.zenoh_config), ("--secret-file", args.secret_file),
-                        ("--unsigned", args.unsigned or None)):
+                        ("--unsigned", args.unsigned or None), ("--record", args.record),
+                        ("--foxglove", args.foxglove)):
         if given is not None:
             raise ValueError(f"--split cannot go with {flag}: the launch chooses the groups, "
                              "their endpoints and their (generated) secret")
@@ -182,6 +197,39 @@ def _run_split(args: argparse.Namespace) -> int:
     passthrough += ["--executor", args.executor] + (["--allow-remote"] if args.allow_remote else [])
     passthrough += ["--shared-memory"] if args.shared_memory else []
     return run_split(groups, endpoint=endpoint, passthrough=passthrough)
+def _observers(args: argparse.Namespace) -> tuple[Any, ...]:
+    """What ``--record`` and ``--foxglove`` start on the runtime's session (checked here, before
+    the runtime starts)."""
+    observers: list[Any] = []
+    if args.foxglove is not None:
+        # late import: the foxglove SDK loads only for --foxglove
+        from imfo_runtime.runtime.foxglove_live import FoxgloveLive, parse_foxglove_address
+
+        address = parse_foxglove_address(args.foxglove, allow_remote=args.allow_remote)
+
+        def serve_foxglove(session: Any, keys: Any) -> Any:
+            live = FoxgloveLive(session=session, key_exprs=(keys.everything,), address=address)
+            print(f"imfo runtime: Foxglove view on ws://{live.address.host}:{live.address.port}",
+                  file=sys.stderr, flush=True)
+            return live
+
+        observers.append(serve_foxglove)
+    if args.record is not None:
+        # late import: mcap loads only for --record
+        from imfo_runtime.runtime.recording import McapSink, Recorder
+
+        if args.record.is_dir():
+            raise ValueError(f"--record {str(args.record)!r} is a folder; give a file such as run.mcap")
+        path = args.record
+
+        def start_recording(session: Any, keys: Any) -> Any:
+            sink = McapSink(path, metadata={"key_exprs": keys.everything, "prefix": keys.prefix,
+                                            "robot_id": keys.robot_id})
+            print(f"imfo runtime: recording {keys.everything} to {path}", file=sys.stderr, flush=True)
+            return Recorder(session=session, sink=sink, key_exprs=(keys.everything,))
+
+        observers.append(start_recording)
+    return tuple(observers)
 
 
 def _run_listen(args: argparse.Namespace) -> int:

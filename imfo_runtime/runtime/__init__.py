@@ -8,6 +8,10 @@ command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node`
 :mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``),
 :mod:`.freshness` (seals: signed and fresh internal traffic), :mod:`.heartbeat` (signed beats of
 every node), :mod:`.split_launch` (``imfo runtime --split``: processes sharing a made secret).
+:mod:`.recording` / :mod:`.replay` (MCAP recordings, ``imfo record`` / ``imfo replay``),
+:mod:`.foxglove_view` / :mod:`.foxglove_live` (Foxglove schemas, live WebSocket view); those four
+are imported from their modules, not re-exported here: they load mcap, the foxglove SDK and MuJoCo,
+which ``import imfo_runtime.runtime`` does not need (docs/recording.md).
 """
 
 from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime
