@@ -18,6 +18,7 @@ from imfo_runtime.runtime.messages import (
     SCHEMA_VERSION,
     Decision,
     ErrorReport,
+    Heartbeat,
     JacoState,
     LatentTrajectory,
     PlanRequest,
@@ -42,6 +43,7 @@ PUBLISHED_TYPES: dict[str, type[msgspec.Struct]] = {
     "latent/trajectory": LatentTrajectory,
     "task/event": TaskEvent,
     "error": ErrorReport,
+    "heartbeat": Heartbeat,
 }
 """A key's tail under ``<prefix>/<robot_id>/`` -> the type published on it (docs/messages.md);
 commands (``cmd/<verb>``) are :data:`~.messages.COMMAND_TYPES`."""

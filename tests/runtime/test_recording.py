@@ -568,7 +568,7 @@ def test_imfo_replay_republishes_a_recording(tmp_path, capsys):
 
 def test_imfo_runtime_record_and_foxglove_flags_run_with_the_runtime(tmp_path, capsys):
     out = tmp_path / "cli_runtime.mcap"
-    status = main(["runtime", "--nodes", "robot", "--fast", "--for", "0.5", "--listen",
+    status = main(["runtime", "--nodes", "robot", "--unsigned", "--fast", "--for", "0.5", "--listen",
                    f"tcp/127.0.0.1:{free_port()}", "--record", str(out), "--foxglove",
                    "127.0.0.1:0"])
     assert status == 0
