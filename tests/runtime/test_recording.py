@@ -578,3 +578,41 @@ def test_imfo_runtime_record_and_foxglove_flags_run_with_the_runtime(tmp_path, c
     seqs = [json.loads(m.data)["seq"] for _, c, m in rows if c.topic == KEYS.state]
     assert len(seqs) >= 50 and seqs == list(range(len(seqs)))  # from the first state on
     assert {c.topic for c in summary.channels.values()} >= {f"{KEYS.base}/foxglove/transforms"}
+
+
+def test_imfo_record_ros2_writes_a_bag_that_rosbags_reads(tmp_path, capsys):
+    from rosbags.highlevel import AnyReader
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    source = open_session(BusConfig(listen=(endpoint,), connect=()))
+    out = tmp_path / "run_bag"
+    stop = threading.Event()
+
+    def publish() -> None:
+        seq = 0
+        while not stop.is_set():
+            source.put(KEYS.state, _state_payload(seq, 1000.0 + seq / 100))
+            seq += 1
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    try:
+        assert main(["record", "--connect", endpoint, "--out", str(out), "--ros2",
+                     "--duration", "1"]) == 0
+    finally:
+        stop.set()
+        thread.join()
+        source.close()
+    with AnyReader([out]) as reader:
+        joints = [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/JointState"]
+        assert len(joints) == 1
+        stamps, positions = [], []
+        for connection, _, raw in reader.messages(connections=joints):
+            message = reader.deserialize(raw, connection.msgtype)
+            stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+            positions.append(list(message.position[:6]))
+    assert len(stamps) > 20 and stamps == sorted(stamps)
+    # the header stamps are the states' own wall_time: 1000 s + seq / 100, so 10 ms apart
+    assert all(abs(b - a - 0.01) < 1e-6 for a, b in zip(stamps, stamps[1:], strict=False))
+    assert positions[0] == [4.8, 2.9, 1.0, 4.2, 1.4, 1.3]
