@@ -8,8 +8,9 @@ joint's ``PositionWorld`` is its centre in the file's world frame. bvhio loops f
 truncated file and does not check a frame line's value count, so :func:`_check_bvh_layout`
 first checks the whole layout and reports the file and line of the first fault.
 
-Conventions: BVH has no unit field, so ``units=None`` detects m / cm / mm from the upper-arm
-length (:func:`~imfo_runtime.demos.skeleton.detect_units`); ``up_axis=None`` takes y up (the BVH
+Conventions: BVH has no unit field, so ``units=None`` detects m / cm / mm / in / CMU's
+1/0.45 inch from the upper-arm length and the skeleton's names
+(:func:`~imfo_runtime.demos.skeleton.choose_units`); ``up_axis=None`` takes y up (the BVH
 convention) unless the shoulders sit above the pelvis along +z. Returned tracks are metres, z up.
 :func:`write_bvh` writes the minimal file the round-trip tests need: a Hips -> Spine -> RightArm
 -> RightForeArm -> RightHand chain plus LeftArm, every joint with 6 channels whose rotations are
@@ -24,19 +25,13 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.demos.recording import ARM_ROLES, ArmRecording, check_recording
-from imfo_runtime.demos.skeleton import (
-    BVH_JOINT_NAMES,
-    UNIT_SCALE,
-    JointChoice,
-    choice_label,
-    from_z_up,
-    resolve_mapping,
-    tracks_in_metres,
-)
+from imfo_runtime.demos.recording import ArmRecording
+from imfo_runtime.demos.skeleton import BVH_JOINT_NAMES, JointChoice, from_z_up
+from imfo_runtime.demos.take import MotionTake, arm_recording
+from imfo_runtime.demos.units import unit_scale
 from imfo_runtime.errors import InputError
 
-__all__ = ["CMU_JOINT_NAMES", "read_bvh", "write_bvh"]
+__all__ = ["CMU_JOINT_NAMES", "read_bvh", "read_bvh_take", "write_bvh"]
 
 CMU_JOINT_NAMES = {"pelvis": "Hips", "shoulder": "RightArm", "elbow": "RightForeArm",
                    "wrist": "RightHand", "left_shoulder": "LeftArm"}
@@ -149,6 +144,34 @@ def _check_bvh_layout(path: Path) -> tuple[int, float]:
     return frames, frame_time
 
 
+def read_bvh_take(path: str | Path) -> MotionTake:
+    """Every joint centre of a BVH file through its frames (file units and axes).
+
+    Raises:
+        InputError: missing, not BVH, truncated, or a frame with the wrong value count (one line
+            naming the file and line).
+    """
+    path = Path(path)
+    source = str(path)
+    frames, frame_time = _check_bvh_layout(path)
+    try:
+        import bvhio  # here, not at import: it loads PyGLM (and its warning) for BVH users only
+
+        root = bvhio.readAsHierarchy(str(path))
+    except (SyntaxError, ValueError, IndexError) as exc:
+        line = exc.args[1][1] if len(exc.args) > 1 and isinstance(exc.args[1], tuple) else "?"
+        raise InputError(f"{source}: line {line}: bvhio cannot parse it ({exc.args[0]})") from None
+    joints = [joint for joint, _index, _depth in root.layout()]
+    positions = np.empty((frames, len(joints), 3))
+    for frame in range(frames):
+        root.loadPose(frame, recursive=True)
+        for index, joint in enumerate(joints):
+            positions[frame, index] = tuple(joint.PositionWorld)
+    return MotionTake(source, "bvh", tuple(joint.Name for joint in joints), positions,
+                      np.zeros(positions.shape[:2], bool), 1.0 / frame_time, "", "y", 0,
+                      BVH_JOINT_NAMES)
+
+
 def read_bvh(
     path: str | Path,
     *,
@@ -162,7 +185,8 @@ def read_bvh(
         path: the ``.bvh`` file.
         mapping: role -> joint name (or names to average) overriding
             :data:`~imfo_runtime.demos.skeleton.BVH_JOINT_NAMES` (CMU, Mixamo, Xsens).
-        units: the file's length unit "m", "cm" or "mm"; None detects it from the upper arm.
+        units: a unit name (m, cm, mm, in, cmu) or metres per file unit; None detects it
+            from the upper arm (a CMU skeleton: CMU's 1/0.45 inch).
         up_axis: the file's vertical axis "y" or "z"; None: y (BVH convention) unless the
             shoulders sit above the pelvis along +z.
 
@@ -173,35 +197,7 @@ def read_bvh(
         InputError: one line naming the file (and line): missing, not BVH, truncated, a frame
             with the wrong value count, an unmapped role, implausible arm lengths.
     """
-    path = Path(path)
-    source = str(path)
-    frames, frame_time = _check_bvh_layout(path)
-    try:
-        import bvhio  # here, not at import: it loads PyGLM (and its warning) for BVH users only
-
-        root = bvhio.readAsHierarchy(str(path))
-    except (SyntaxError, ValueError, IndexError) as exc:
-        line = exc.args[1][1] if len(exc.args) > 1 and isinstance(exc.args[1], tuple) else "?"
-        raise InputError(f"{source}: line {line}: bvhio cannot parse it ({exc.args[0]})") from None
-    joints = {joint.Name: joint for joint, _index, _depth in root.layout()}
-    chosen = resolve_mapping(list(joints), mapping=mapping, defaults=BVH_JOINT_NAMES, source=source)
-    wanted = sorted({name for choice in chosen.values()
-                     for name in ((choice,) if isinstance(choice, str) else choice)})
-    world = {name: np.empty((frames, 3)) for name in wanted}
-    for frame in range(frames):
-        root.loadPose(frame, recursive=True)
-        for name in wanted:
-            world[name][frame] = tuple(joints[name].PositionWorld)
-    raw = {role: np.mean([world[name] for name in ((choice,) if isinstance(choice, str)
-                                                    else choice)], axis=0)
-           for role, choice in chosen.items()}
-    tracks, units, up_axis = tracks_in_metres(
-        {role: raw[role] for role in ARM_ROLES}, units=units, up_axis=up_axis, file_units=None,
-        default_up="y", source=source)
-    return check_recording(ArmRecording(
-        times=np.arange(frames) * frame_time, **tracks, source=source, units=units,
-        up_axis=up_axis, frame_rate=1.0 / frame_time,
-        joint_names={role: choice_label(chosen[role]) for role in ARM_ROLES}))
+    return arm_recording(read_bvh_take(path), mapping=mapping, units=units, up_axis=up_axis)
 
 
 def write_bvh(
@@ -228,7 +224,7 @@ def write_bvh(
         path: the file to write (overwritten).
         shoulder, elbow, wrist, pelvis, left_shoulder: (T, 3) metres, z up.
         frame_time: seconds per frame (> 0).
-        units: the unit written ("m", "cm", "mm").
+        units: the unit written (a name, e.g. "cm" or "cmu", or metres per unit).
         up_axis: the file's vertical axis ("y", BVH's usual, or "z").
         joint_names: role -> joint name; default :data:`CMU_JOINT_NAMES` (give
             ``"mixamorig:RightArm"`` etc. for a Mixamo-style file).
@@ -240,7 +236,7 @@ def write_bvh(
     if not frame_time > 0:
         raise InputError(f"{path}: option 'frame_time' value {frame_time!r} is not > 0")
     names = {**CMU_JOINT_NAMES, **dict(joint_names or {})}
-    track = {role: from_z_up(np.asarray(value, float), up_axis) / UNIT_SCALE[units]
+    track = {role: from_z_up(np.asarray(value, float), up_axis) / unit_scale(units)
              for role, value in (("shoulder", shoulder), ("elbow", elbow), ("wrist", wrist),
                                  ("pelvis", pelvis), ("left_shoulder", left_shoulder))}
     spine = (track["pelvis"] + (track["shoulder"] + track["left_shoulder"]) / 2) / 2

@@ -12,11 +12,9 @@ Markers are skin markers, so the default mapping
 centres: RSHO, RELB, the RWRA/RWRB midpoint, the mean of the four pelvis markers, LSHO.
 
 Gaps: a sample is missing when its residual is negative, a coordinate is not finite, or x = y =
-z = 0 (how many systems write an occluded marker). A gap of n missing frames with
-n / rate <= ``max_gap_s`` (0.1 s) between two seen samples is filled by linear interpolation
-(per axis, in time); a longer gap, or one at the start
-or end of the take, is refused with one line naming the marker and frame (trim the take or fill
-it in the capture software).
+z = 0 (how many systems write an occluded marker); short interior gaps are filled
+(:func:`~imfo_runtime.demos.take.fill_marker_gaps`, 0.1 s at most), longer ones refused.
+:func:`read_c3d_take` gives every marker (for ``imfo demos inspect``), :func:`read_c3d` the arm.
 
 Units: POINT:UNITS when it is m, cm or mm, else detected from the upper arm; ``units=`` overrides
 both. Axes: C3D labs record z up; ``up_axis=None`` takes z unless the shoulders sit above the
@@ -32,22 +30,14 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from jaxtyping import Bool, Float
+from jaxtyping import Float
 
-from imfo_runtime.demos.recording import ARM_ROLES, ArmRecording, check_recording
-from imfo_runtime.demos.skeleton import (
-    C3D_MARKER_NAMES,
-    JointChoice,
-    choice_label,
-    resolve_mapping,
-    tracks_in_metres,
-)
+from imfo_runtime.demos.recording import ArmRecording
+from imfo_runtime.demos.skeleton import C3D_MARKER_NAMES, JointChoice
+from imfo_runtime.demos.take import MAX_GAP_S, MotionTake, arm_recording, fill_marker_gaps
 from imfo_runtime.errors import InputError
 
-__all__ = ["MAX_GAP_S", "fill_marker_gaps", "read_c3d"]
-
-MAX_GAP_S = 0.1
-"""Longest marker gap (s) filled by linear interpolation."""
+__all__ = ["MAX_GAP_S", "fill_marker_gaps", "read_c3d", "read_c3d_take"]
 
 _C3D_KEY = 0x50
 """Second byte of every C3D file (the parameter-section key)."""
@@ -99,48 +89,22 @@ def _read_points(path: Path) -> _C3dContent:
     return _C3dContent(labels, points, rate, units, int(first))
 
 
-def fill_marker_gaps(
-    track: Float[np.ndarray, "T 3"],
-    missing: Bool[np.ndarray, " T"],
-    *,
-    max_frames: int,
-    marker: str,
-    source: str,
-    first_frame: int = 1,
-) -> Float[np.ndarray, "T 3"]:
-    """Fill a marker's short interior gaps by linear interpolation.
+def read_c3d_take(path: str | Path) -> MotionTake:
+    """Every marker of a C3D file (file units and axes; gaps marked, not filled).
 
-    Args:
-        track: (T, 3) the marker's positions (missing frames hold anything).
-        missing: (T,) True where the marker was not seen.
-        max_frames: longest gap (frames) that is filled.
-        marker: the marker's label (named in errors).
-        source: the file (named in errors).
-        first_frame: the file's number of frame 0 (named in errors).
-
-    Returns:
-        A new (T, 3) track with every gap filled.
+    A sample is missing when its residual is negative, a coordinate is not finite, or
+    x = y = z = 0 (how many systems write an occluded marker).
 
     Raises:
-        InputError: a gap longer than ``max_frames`` or touching the take's start or end.
+        InputError: missing, not C3D, truncated, or a bad rate (one line naming the file).
     """
-    track = np.array(track, dtype=np.float64)
-    missing = np.asarray(missing, dtype=bool)
-    if not missing.any():
-        return track
-    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
-    for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
-        length = int(stop - start)
-        if start == 0 or stop == len(track) or length > max_frames:
-            where = "at the take's start" if start == 0 else (
-                "at the take's end" if stop == len(track) else f"longer than {max_frames} frames")
-            raise InputError(f"{source}: marker {marker!r} is missing for {length} frames from "
-                             f"frame {start} (file frame {first_frame + start}), {where}: only "
-                             "short interior gaps are filled; trim the take or fill the gap")
-    seen = np.flatnonzero(~missing)
-    for axis in range(3):
-        track[missing, axis] = np.interp(np.flatnonzero(missing), seen, track[seen, axis])
-    return track
+    path = Path(path)
+    content = _read_points(path)
+    xyz = content.points[:, :, :3]
+    missing = ((content.points[:, :, 3] < 0) | ~np.all(np.isfinite(xyz), axis=2)
+               | np.all(xyz == 0, axis=2))
+    return MotionTake(str(path), "c3d", tuple(content.labels), xyz, missing, content.rate,
+                      content.units, "z", content.first_frame, C3D_MARKER_NAMES)
 
 
 def read_c3d(
@@ -156,8 +120,10 @@ def read_c3d(
     Args:
         path: the ``.c3d`` file.
         mapping: role -> marker label (or labels to average) overriding
-            :data:`~imfo_runtime.demos.skeleton.C3D_MARKER_NAMES`.
-        units: "m", "cm" or "mm"; None: POINT:UNITS, else detected from the upper arm.
+            :data:`~imfo_runtime.demos.skeleton.C3D_MARKER_NAMES` (Plug-in Gait, CAST / ISB);
+            ``sternum`` / ``c7`` stand in for a missing left shoulder.
+        units: a unit name (m, cm, mm, in, cmu) or metres per file unit; None: POINT:UNITS,
+            else detected from the upper arm.
         up_axis: "y" or "z"; None: z (C3D convention) unless the trunk points along +y.
         max_gap_s: longest marker gap (s) filled by linear interpolation.
 
@@ -169,31 +135,5 @@ def read_c3d(
         InputError: one line naming the file: missing, not C3D, truncated, an unmapped role,
             a long gap (names marker and frame), implausible arm lengths.
     """
-    path = Path(path)
-    source = str(path)
-    content = _read_points(path)
-    chosen = resolve_mapping(content.labels, mapping=mapping, defaults=C3D_MARKER_NAMES,
-                             source=source)
-    max_frames = int(np.floor(max_gap_s * content.rate + 1e-9))
-    filled: dict[str, np.ndarray] = {}
-    for choice in chosen.values():
-        for label in (choice,) if isinstance(choice, str) else choice:
-            if label in filled:
-                continue
-            samples = content.points[:, content.labels.index(label)]
-            xyz = samples[:, :3]
-            missing = ((samples[:, 3] < 0) | ~np.all(np.isfinite(xyz), axis=1)
-                       | np.all(xyz == 0, axis=1))
-            filled[label] = fill_marker_gaps(xyz, missing, max_frames=max_frames, marker=label,
-                                             source=source, first_frame=content.first_frame)
-    raw = {role: np.mean([filled[label] for label in ((choice,) if isinstance(choice, str)
-                                                       else choice)], axis=0)
-           for role, choice in chosen.items()}
-    tracks, units, up_axis = tracks_in_metres(
-        {role: raw[role] for role in ARM_ROLES}, units=units, up_axis=up_axis,
-        file_units=content.units, default_up="z", source=source)
-    frames = len(content.points)
-    return check_recording(ArmRecording(
-        times=np.arange(frames) / content.rate, **tracks, source=source, units=units,
-        up_axis=up_axis, frame_rate=content.rate,
-        joint_names={role: choice_label(chosen[role]) for role in ARM_ROLES}))
+    return arm_recording(read_c3d_take(path), mapping=mapping, units=units, up_axis=up_axis,
+                         max_gap_s=max_gap_s)

@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.demos.units import parse_units
 from imfo_runtime.errors import InputError
 
 __all__ = ["ARM_ROLES", "ArmRecording", "check_recording"]
@@ -33,7 +34,9 @@ class ArmRecording(NamedTuple):
         pelvis: (T, 3) the body's root (walking and turning are taken out relative to it).
         left_shoulder: (T, 3) the other shoulder (with ``shoulder`` it gives the trunk's facing).
         source: the file it came from (named in every error).
-        units: the file's length unit as read or detected: "m", "cm" or "mm".
+        units: the file's length unit as read or detected: "m", "cm", "mm", "in", "cmu"
+            (CMU's 1/0.45 inch) or metres per file unit as text
+            (:func:`~imfo_runtime.demos.units.parse_units`).
         up_axis: the file's vertical axis before conversion: "y" or "z".
         frame_rate: frames per second of the file.
         joint_names: role -> the file's joint (or marker) name used for it.
@@ -80,8 +83,7 @@ def check_recording(recording: ArmRecording) -> ArmRecording:
         if np.any(bad):
             raise InputError(f"{source}: field '{role}' frame {int(np.argmax(bad))} is not finite "
                              "(a gap in the recording)")
-    if recording.units not in ("m", "cm", "mm"):
-        raise InputError(f"{source}: field 'units' value {recording.units!r} is not m, cm or mm")
+    parse_units(recording.units, source=f"{source}: field 'units'")
     if recording.up_axis not in ("y", "z"):
         raise InputError(f"{source}: field 'up_axis' value {recording.up_axis!r} is not y or z")
     return recording

@@ -13,40 +13,76 @@ cover the common skeletons:
   ``RWRA``/``RWRB`` (else one of them, or ``RWRI``), pelvis the mean of ``LASI``/``RASI``/
   ``LPSI``/``RPSI`` (else of the two ASIS markers), left shoulder ``LSHO``. Markers sit on the
   skin, so these are approximations of the joint centres (a few cm).
+* C3D, CAST / ISB-style anatomical markers: shoulder the acromion (``RAC``, ``R_AC``,
+  ``ACRO``, ``ACRO_tip``...), elbow the mean of the lateral and medial epicondyles (``RLHE`` +
+  ``RMHE``, ``EPICl`` + ``EPICm``, ``REL`` + ``REM``...), wrist the mean of the radial and ulnar
+  styloids (``RRS`` + ``RUS``, ``STYLr`` + ``STYLu``...; one of them alone when only one is
+  worn), pelvis the mean of the ASIS / PSIS markers (``RASIS``..., ``R_IAS``..., ``ASISr``...).
+* The trunk: when no left shoulder is found, the body frame comes from the sternum and C7
+  (:data:`TRUNK_ROLES`; ``STER``/``IJ``/``CLAV``, ``C7``/``VC7``) instead:
+  :func:`mirrored_left_shoulder` reflects the right shoulder across the sagittal plane they
+  fix, and the recording says so in ``joint_names["left_shoulder"]``.
 
-Units are detected from the median shoulder-elbow distance (an adult upper arm is 0.2-0.45 m; the
-ranges for m, cm and mm cannot overlap). Axes: readers return z up; a y-up file is turned by
+Units (:func:`choose_units`): given (m, cm, mm, in, ``cmu`` or a number of metres per file
+unit), else the file's own (C3D POINT:UNITS), else detected from the median shoulder-elbow
+distance (an adult upper arm is 0.2-0.45 m). CMU's skeletons use 1 unit = 1/0.45 inch
+(0.0564 m, the ASF "length 0.45" convention): recognised from CMU's joint names with the arm
+length, or from the length alone when no other unit fits. Where two units fit (7.9-8.0 file
+units: inches or CMU's) the one nearer a 0.3 m upper arm wins and the reason says so.
+Axes: readers return z up; a y-up file is turned by
 +90 degrees about x, ``(x, y, z) -> (x, -z, y)`` (a proper rotation, right-handed, det +1).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.demos.recording import ARM_ROLES
+from imfo_runtime.demos.units import (
+    CMU_UNIT,
+    UNIT_SCALE,
+    UNIT_WORDS,
+    parse_units,
+    to_metres,
+    unit_scale,
+)
 from imfo_runtime.errors import InputError
 
 __all__ = [
     "BVH_JOINT_NAMES",
     "C3D_MARKER_NAMES",
+    "CMU_UNIT",
+    "MAPPING_ROLES",
+    "TRUNK_ROLES",
     "UNIT_SCALE",
     "UP_AXES",
     "JointChoice",
+    "UnitChoice",
     "check_arm_lengths",
     "choice_label",
+    "choose_units",
     "detect_units",
     "detect_up_axis",
     "from_z_up",
+    "MetricTracks",
+    "mirrored_left_shoulder",
     "parse_mapping_text",
+    "parse_units",
     "read_mapping_file",
+    "recognise_skeleton",
     "resolve_mapping",
+    "suggest_mapping",
     "to_metres",
     "to_z_up",
+    "tracks_in_metres",
+    "unit_scale",
 ]
 
 JointChoice = str | tuple[str, ...]
@@ -62,16 +98,47 @@ BVH_JOINT_NAMES: dict[str, tuple[JointChoice, ...]] = {
 """Default BVH joint candidates per role, first match wins (CMU/Vicon, Mixamo, Xsens, others)."""
 
 C3D_MARKER_NAMES: dict[str, tuple[JointChoice, ...]] = {
-    "shoulder": ("RSHO", "RShoulder"),
-    "elbow": ("RELB", "RElbow"),
-    "wrist": (("RWRA", "RWRB"), "RWRA", "RWRB", "RWRI", "RWrist"),
-    "pelvis": (("LASI", "RASI", "LPSI", "RPSI"), ("LASI", "RASI"), "SACR", "Pelvis"),
-    "left_shoulder": ("LSHO", "LShoulder"),
+    "shoulder": ("RSHO", "RShoulder", "RAC", "R_AC", "RACR", "R_Acromion", "RAcromion",
+                 "ACRO", "ACRO_tip"),
+    "elbow": ("RELB", "RElbow", ("RLHE", "RMHE"), ("R_LHE", "R_MHE"), ("RLE", "RME"),
+              ("REL", "REM"), ("EPICl", "EPICm"), ("EL", "EM"), "RLHE", "R_LHE", "RLE", "REL",
+              "EPICl", "EL"),
+    "wrist": (("RWRA", "RWRB"), "RWRA", "RWRB", "RWRI", "RWrist", ("RRS", "RUS"),
+              ("R_RSP", "R_USP"), ("RRSP", "RUSP"), ("STYLr", "STYLu"), ("RS", "US"), "RRS",
+              "R_RSP", "RRSP", "STYLr", "RS", "RUS", "R_USP", "RUSP", "STYLu", "US"),
+    "pelvis": (("LASI", "RASI", "LPSI", "RPSI"), ("LASI", "RASI"), "SACR", "Pelvis",
+               ("RASIS", "LASIS", "RPSIS", "LPSIS"), ("RASIS", "LASIS"),
+               ("R_IAS", "L_IAS", "R_IPS", "L_IPS"), ("R_IAS", "L_IAS"),
+               ("ASISr", "ASISl", "PSISr", "PSISl"), ("ASISr", "ASISl")),
+    "left_shoulder": ("LSHO", "LShoulder", "LAC", "L_AC", "LACR", "L_Acromion", "LAcromion"),
 }
-"""Default C3D marker candidates per role (Vicon Plug-in Gait); a tuple is averaged."""
+"""Default C3D marker candidates per role (Vicon Plug-in Gait, CAST / ISB anatomical); a tuple
+is averaged."""
 
-UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
-"""Metres per file unit."""
+TRUNK_ROLES = ("sternum", "c7")
+"""Optional roles that fix the trunk when the file has no left shoulder."""
+
+TRUNK_NAMES: dict[str, tuple[JointChoice, ...]] = {
+    "sternum": ("STER", "IJ", "CLAV", "SJN", "STRN", "Sternum", "IncisuraJugularis", "STERN"),
+    "c7": ("C7", "VC7", "CV7", "C_7"),
+}
+"""Default sternum and C7 candidates (every format)."""
+
+MAPPING_ROLES = (*ARM_ROLES, *TRUNK_ROLES)
+"""Every role a ``--map`` may name."""
+
+_TYPICAL_UPPER_ARM = 0.30
+"""Upper arm (m) that breaks a tie between two units that both fit."""
+
+_SKELETONS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("CMU", ("LHipJoint", "LowerBack", "LeftFingerBase", "LThumb", "Neck1")),
+    ("Mixamo", ("mixamorig:Hips", "mixamorig:RightArm", "mixamorig:Spine")),
+    ("Xsens MVN", ("RightUpperArm", "T8", "L5", "RightLowerLeg")),
+    ("Plug-in Gait", ("RSHO", "RELB", "RWRA", "RASI", "LASI")),
+    ("CAST / ISB anatomical", ("RLHE", "RMHE", "RRS", "RUS", "EPICl", "EPICm", "STYLr", "STYLu",
+                               "R_LHE", "RAC", "R_IAS", "ASISr", "RASIS")),
+)
+"""Marker sets recognised by name (two or more of the names present)."""
 
 UP_AXES = ("y", "z")
 UPPER_ARM_RANGE = (0.2, 0.45)
@@ -112,6 +179,42 @@ def _find_choice(choice: JointChoice, available: Sequence[str], source: str) -> 
     return chosen[0] if isinstance(choice, str) else tuple(chosen)
 
 
+def _candidates(defaults: Mapping[str, Sequence[JointChoice]], role: str) -> tuple[JointChoice, ...]:
+    return tuple(defaults.get(role, ())) or tuple(TRUNK_NAMES.get(role, ()))
+
+
+def _resolve(available: list[str], mapping: Mapping[str, JointChoice],
+             defaults: Mapping[str, Sequence[JointChoice]], source: str
+             ) -> tuple[dict[str, JointChoice], list[str]]:
+    """The roles found (given ones checked, raising) and the required roles not found."""
+    unknown = sorted(set(mapping) - set(MAPPING_ROLES))
+    if unknown:
+        raise InputError(f"{source}: --map role {unknown[0]!r} is not one of "
+                         f"{', '.join(MAPPING_ROLES)}")
+    resolved: dict[str, JointChoice] = {}
+    for role in MAPPING_ROLES:
+        if role in mapping:
+            found = _find_choice(mapping[role], available, source)
+            if found is None:
+                raise InputError(f"{source}: --map role {role!r} names "
+                                 f"{choice_label(mapping[role])!r}, not in the file (has "
+                                 f"{_preview(available)}; imfo demos inspect lists them all)")
+            resolved[role] = found
+            continue
+        for candidate in _candidates(defaults, role):
+            found = _find_choice(candidate, available, source)
+            if found is not None:
+                resolved[role] = found
+                break
+    if "left_shoulder" in resolved:  # the trunk roles serve only a missing left shoulder
+        resolved = {role: choice for role, choice in resolved.items()
+                    if role not in TRUNK_ROLES or role in mapping}
+    needed = [role for role in ARM_ROLES if role not in resolved]
+    if "left_shoulder" in needed and any(role in resolved for role in TRUNK_ROLES):
+        needed.remove("left_shoulder")
+    return resolved, needed
+
+
 def resolve_mapping(
     available_names: Iterable[str],
     *,
@@ -125,39 +228,62 @@ def resolve_mapping(
         available_names: the joint or marker names in the file.
         mapping: user choices per role; they win over the defaults (and must exist in the file).
         defaults: candidates per role, first present wins (:data:`BVH_JOINT_NAMES`,
-            :data:`C3D_MARKER_NAMES`). Matching is case-insensitive and ignores ``prefix:``.
+            :data:`C3D_MARKER_NAMES`; the trunk roles also from :data:`TRUNK_NAMES`). Matching
+            is case-insensitive and ignores ``prefix:``.
         source: the file, named in errors.
 
     Returns:
-        role -> the file's name, or a tuple of file names to average, for every role.
+        role -> the file's name, or a tuple of file names to average, for every arm role; with
+        no left shoulder in the file, ``sternum`` and / or ``c7`` instead of ``left_shoulder``
+        (:func:`mirrored_left_shoulder` makes it).
 
     Raises:
         InputError: an unknown role, or a role with no name in the file (lists some names).
     """
     available = list(available_names)
-    mapping = dict(mapping or {})
-    unknown = sorted(set(mapping) - set(ARM_ROLES))
-    if unknown:
-        raise InputError(f"{source}: mapping role {unknown[0]!r} is not one of {', '.join(ARM_ROLES)}")
-    resolved: dict[str, JointChoice] = {}
-    for role in ARM_ROLES:
-        if role in mapping:
-            found = _find_choice(mapping[role], available, source)
-            if found is None:
-                raise InputError(f"{source}: mapping role {role!r} names {choice_label(mapping[role])!r}"
-                                 f", not in the file (has {_preview(available)})")
-            resolved[role] = found
-            continue
-        for candidate in defaults.get(role, ()):
-            found = _find_choice(candidate, available, source)
-            if found is not None:
-                resolved[role] = found
-                break
-        else:
-            tried = ", ".join(choice_label(c) for c in defaults.get(role, ()))
-            raise InputError(f"{source}: no joint for role {role!r} (tried {tried}; the file has "
-                             f"{_preview(available)}); give it with mapping {role}=NAME")
+    resolved, needed = _resolve(available, dict(mapping or {}), defaults, source)
+    if needed:
+        role = needed[0]
+        tried = ", ".join(choice_label(c) for c in _candidates(defaults, role))
+        extra = (" or a sternum / C7 marker (--map sternum=NAME,c7=NAME)"
+                 if role == "left_shoulder" else "")
+        raise InputError(f"{source}: no joint for role {role!r} (tried {tried}{extra}; the file "
+                         f"has {_preview(available)}); give it with --map {role}=NAME "
+                         "(imfo demos inspect FILE lists every name)")
     return resolved
+
+
+def suggest_mapping(
+    available_names: Iterable[str],
+    *,
+    mapping: Mapping[str, JointChoice] | None = None,
+    defaults: Mapping[str, Sequence[JointChoice]] = BVH_JOINT_NAMES,
+    source: str = "<recording>",
+) -> tuple[dict[str, JointChoice], tuple[str, ...]]:
+    """What :func:`resolve_mapping` would choose, without refusing: (found roles, missing roles).
+
+    Args:
+        available_names, mapping, defaults, source: as for :func:`resolve_mapping` (a given
+            mapping is still checked).
+
+    Returns:
+        ``(role -> choice for every role found, the required roles that are missing)``.
+    """
+    resolved, needed = _resolve(list(available_names), dict(mapping or {}), defaults, source)
+    return resolved, tuple(needed)
+
+
+def recognise_skeleton(names: Iterable[str]) -> str | None:
+    """The marker set or skeleton the names come from (CMU, Mixamo, Xsens MVN, Plug-in Gait,
+    CAST / ISB anatomical), when two or more of its telltale names are present; else None."""
+    given = list(names)
+    plain = {_plain(name) for name in given}
+    if sum(name.casefold().startswith("mixamorig") for name in given) >= 2:
+        return "Mixamo"
+    for label, telltales in _SKELETONS:
+        if sum(_plain(name) in plain for name in telltales) >= 2:
+            return label
+    return None
 
 
 def _preview(names: Sequence[str], count: int = 8) -> str:
@@ -165,7 +291,7 @@ def _preview(names: Sequence[str], count: int = 8) -> str:
     return shown + (f", ... ({len(names)} in all)" if len(names) > count else "") if names else "none"
 
 
-def parse_mapping_text(text: str, *, source: str = "--mapping") -> dict[str, JointChoice]:
+def parse_mapping_text(text: str, *, source: str = "--map") -> dict[str, JointChoice]:
     """Parse ``"shoulder=RightArm,elbow=RightForeArm,pelvis=LASI+RASI"`` (``+`` averages).
 
     Args:
@@ -186,8 +312,9 @@ def parse_mapping_text(text: str, *, source: str = "--mapping") -> dict[str, Joi
         parts = tuple(name.strip() for name in names.split("+"))
         if not sep or not all(parts):
             raise InputError(f"{source}: mapping entry {pair!r} is not role=NAME (or role=A+B)")
-        if role not in ARM_ROLES:
-            raise InputError(f"{source}: mapping role {role!r} is not one of {', '.join(ARM_ROLES)}")
+        if role not in MAPPING_ROLES:
+            raise InputError(f"{source}: mapping role {role!r} is not one of "
+                             f"{', '.join(MAPPING_ROLES)}")
         if role in result:
             raise InputError(f"{source}: mapping role {role!r} is given twice")
         result[role] = parts[0] if len(parts) == 1 else parts
@@ -217,8 +344,9 @@ def read_mapping_file(path: str | Path) -> dict[str, JointChoice]:
         raise InputError(f"{path}: mapping is a {type(data).__name__}, expected a JSON object")
     result: dict[str, JointChoice] = {}
     for role, value in data.items():
-        if role not in ARM_ROLES:
-            raise InputError(f"{path}: mapping role {role!r} is not one of {', '.join(ARM_ROLES)}")
+        if role not in MAPPING_ROLES:
+            raise InputError(f"{path}: mapping role {role!r} is not one of "
+                             f"{', '.join(MAPPING_ROLES)}")
         names = [value] if isinstance(value, str) else value
         if not isinstance(names, list) or not names or not all(
                 isinstance(name, str) and name for name in names):
@@ -228,35 +356,96 @@ def read_mapping_file(path: str | Path) -> dict[str, JointChoice]:
     return result
 
 
+class UnitChoice(NamedTuple):
+    """A file's length unit and why it was taken.
+
+    Attributes:
+        units: a name of :data:`UNIT_SCALE` ("m", "cm", "mm", "in", "cmu") or the number of
+            metres per file unit as text (e.g. "0.05").
+        scale: metres per file unit.
+        reason: one line: given, stated by the file, or detected (with the measured length).
+    """
+
+    units: str
+    scale: float
+    reason: str
+
+
+def _median(lengths: np.ndarray) -> float:
+    values = np.asarray(lengths, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    return float(np.median(values)) if values.size else float("nan")
+
+
+def choose_units(
+    upper_arm_lengths: Float[np.ndarray, " T"],
+    *,
+    given: str | None = None,
+    file_units: str | None = None,
+    skeleton: str | None = None,
+    source: str = "<recording>",
+) -> UnitChoice:
+    """The file's length unit: given, else the file's own, else detected from the upper arm.
+
+    Args:
+        upper_arm_lengths: shoulder-elbow distances per frame, in the file's units.
+        given: the user's unit (:func:`parse_units`); None: not given.
+        file_units: what the file states (C3D POINT:UNITS), used when it names a known unit.
+        skeleton: :func:`recognise_skeleton`'s answer (a CMU skeleton takes CMU's unit when
+            its arm fits it).
+        source: the file, named in errors.
+
+    Returns:
+        The :class:`UnitChoice`.
+
+    Raises:
+        InputError: a bad given unit, or no unit makes the arm an adult's.
+    """
+    median = _median(upper_arm_lengths)
+    if given is not None:
+        units = parse_units(given)
+        scale = unit_scale(units)
+        return UnitChoice(units, scale, f"given ({UNIT_WORDS.get(units, f'{scale:g} m per unit')}"
+                                        f"; upper arm {median:.4g} units = {median * scale:.3f} m)")
+    stated = (file_units or "").strip().casefold()
+    if stated in ("m", "cm", "mm"):
+        scale = UNIT_SCALE[stated]
+        return UnitChoice(stated, scale, f"stated by the file ({UNIT_WORDS[stated]}; upper arm "
+                                         f"{median * scale:.3f} m)")
+    fits = [unit for unit, scale in UNIT_SCALE.items()
+            if UPPER_ARM_RANGE[0] <= median * scale <= UPPER_ARM_RANGE[1]]
+    if skeleton == "CMU" and "cmu" in fits:
+        return UnitChoice("cmu", CMU_UNIT, f"a CMU skeleton with an upper arm of {median:.4g} "
+                                           f"units = {median * CMU_UNIT:.3f} m in "
+                                           f"{UNIT_WORDS['cmu']}")
+    if not fits:
+        raise InputError(f"{source}: median shoulder-elbow distance {median:.4g} (file units) is "
+                         f"an adult upper arm ({UPPER_ARM_RANGE[0]}-{UPPER_ARM_RANGE[1]} m) in no "
+                         "unit of m, cm, mm, in, cmu: check the --map or give --units (a name or "
+                         "metres per file unit)")
+    unit = min(fits, key=lambda u: abs(math.log(median * UNIT_SCALE[u] / _TYPICAL_UPPER_ARM)))
+    scale = UNIT_SCALE[unit]
+    also = [u for u in fits if u != unit]
+    tie = f"; {also[0]} would give {median * UNIT_SCALE[also[0]]:.3f} m (--units {also[0]})" \
+        if also else ""
+    return UnitChoice(unit, scale, f"detected: upper arm {median:.4g} units = "
+                                   f"{median * scale:.3f} m in {UNIT_WORDS[unit]}{tie}")
+
+
 def detect_units(upper_arm_lengths: Float[np.ndarray, " T"], *, source: str = "<recording>") -> str:
-    """The unit ("m", "cm" or "mm") that makes the median upper arm 0.2-0.45 m long.
+    """The unit name that makes the median upper arm 0.2-0.45 m long (:func:`choose_units`).
 
     Args:
         upper_arm_lengths: shoulder-elbow distances per frame, in the file's units.
         source: the file, named in errors.
 
     Returns:
-        "m", "cm" or "mm".
+        "m", "cm", "mm", "in" or "cmu".
 
     Raises:
         InputError: no unit makes the length plausible (names the measured length).
     """
-    lengths = np.asarray(upper_arm_lengths, dtype=np.float64)
-    lengths = lengths[np.isfinite(lengths)]
-    median = float(np.median(lengths)) if lengths.size else float("nan")
-    for unit, scale in UNIT_SCALE.items():
-        if UPPER_ARM_RANGE[0] <= median * scale <= UPPER_ARM_RANGE[1]:
-            return unit
-    raise InputError(f"{source}: median shoulder-elbow distance {median:.4g} (file units) is an "
-                     f"adult upper arm ({UPPER_ARM_RANGE[0]}-{UPPER_ARM_RANGE[1]} m) in no unit of "
-                     "m, cm, mm: check the joint mapping or give the units")
-
-
-def to_metres(values: Float[np.ndarray, "*shape"], units: str) -> Float[np.ndarray, "*shape"]:
-    """``values`` in ``units`` ("m", "cm", "mm") converted to metres (a new float64 array)."""
-    if units not in UNIT_SCALE:
-        raise InputError(f"field 'units' value {units!r} is not m, cm or mm")
-    return np.asarray(values, dtype=np.float64) * UNIT_SCALE[units]
+    return choose_units(upper_arm_lengths, source=source).units
 
 
 def to_z_up(points: Float[np.ndarray, "*T 3"], up_axis: str) -> Float[np.ndarray, "*T 3"]:
@@ -338,30 +527,112 @@ def check_arm_lengths(
                              f"< {100 * BONE_VARIATION:.0f} %): probably a wrong joint mapping")
 
 
-def tracks_in_metres(raw: dict[str, np.ndarray], *, units: str | None, up_axis: str | None,
-                     file_units: str | None, default_up: str, source: str
-                     ) -> tuple[dict[str, np.ndarray], str, str]:
+def mirrored_left_shoulder(
+    shoulder: Float[np.ndarray, "T 3"],
+    *,
+    sternum: Float[np.ndarray, "T 3"] | None = None,
+    c7: Float[np.ndarray, "T 3"] | None = None,
+) -> Float[np.ndarray, "T 3"]:
+    """A left shoulder for the body frame: the right one reflected across the sagittal plane.
+
+    With both markers the plane holds the sternum and C7 and the vertical (facing = the
+    horizontal C7 -> sternum direction); with one midline marker it is the vertical plane
+    through it square to the horizontal line to the right shoulder (the acromion sits a few cm
+    behind the sternum and before C7, so the heading is then off by up to ~20 degrees).
+
+    Args:
+        shoulder: (T, 3) the right shoulder (metres, z up).
+        sternum, c7: (T, 3) the midline markers (at least one).
+
+    Returns:
+        (T, 3) the reflected point; with the right shoulder it gives the trunk's lateral axis.
+
+    Raises:
+        InputError: neither marker, or a frame where the plane is undefined.
+    """
+    right = np.asarray(shoulder, np.float64)
+    if sternum is not None and c7 is not None:
+        midline = np.asarray(sternum, np.float64)
+        facing = midline - np.asarray(c7, np.float64)
+        facing[:, 2] = 0.0
+        lateral = np.cross(facing, [0.0, 0.0, 1.0])
+    else:
+        given = sternum if sternum is not None else c7
+        if given is None:
+            raise InputError("mirrored_left_shoulder: field 'sternum' and 'c7' are both missing "
+                             "(one midline marker is needed)")
+        midline = np.asarray(given, np.float64)
+        lateral = right - midline
+        lateral[:, 2] = 0.0
+    length = np.linalg.norm(lateral, axis=1)
+    if np.any(length < 1e-6):
+        frame = int(np.argmax(length < 1e-6))
+        raise InputError(f"field 'sternum' frame {frame}: the trunk markers fix no sagittal plane "
+                         "(sternum and C7, or sternum and shoulder, on one vertical)")
+    lateral /= length[:, None]
+    offset = np.einsum("ti,ti->t", right - midline, lateral)
+    return right - 2.0 * offset[:, None] * lateral
+
+
+class MetricTracks(NamedTuple):
+    """The role tracks in metres, z up, and how the units and axes were decided."""
+
+    tracks: dict[str, np.ndarray]
+    units: UnitChoice
+    up_axis: str
+    up_reason: str
+    left_shoulder: str
+    """How the left shoulder was had: "" (a joint of the file) or how it was made."""
+
+
+def tracks_in_metres(raw: Mapping[str, np.ndarray], *, units: str | None, up_axis: str | None,
+                     file_units: str | None, default_up: str, source: str,
+                     skeleton: str | None = None, names: Mapping[str, str] | None = None,
+                     ) -> MetricTracks:
     """The role tracks in metres and z up, arm lengths checked (what both readers end with).
 
     Args:
-        raw: role -> (T, 3) positions in the file's units and axes.
+        raw: role -> (T, 3) positions in the file's units and axes (``left_shoulder``, or
+            ``sternum`` and / or ``c7`` to make it, :func:`mirrored_left_shoulder`).
         units, up_axis: the caller's choice; None: the file's (``file_units`` when it states one)
-            or detected (:func:`detect_units`, :func:`detect_up_axis` with ``default_up``).
+            or detected (:func:`choose_units`, :func:`detect_up_axis` with ``default_up``).
         source: the file, named in errors.
+        skeleton: :func:`recognise_skeleton` of the file's names.
+        names: role -> the file's name used (named in the left-shoulder note).
 
     Returns:
-        (tracks, units used, up axis used).
+        The :class:`MetricTracks` (the five arm roles).
     """
-    if units is None:
-        units = file_units if file_units in UNIT_SCALE else detect_units(
-            np.linalg.norm(raw["elbow"] - raw["shoulder"], axis=1), source=source)
-    elif units not in UNIT_SCALE:
-        raise InputError(f"{source}: option 'units' value {units!r} is not m, cm or mm")
+    choice = choose_units(np.linalg.norm(raw["elbow"] - raw["shoulder"], axis=1), given=units,
+                          file_units=file_units, skeleton=skeleton, source=source)
+    trunk = [raw[r] for r in ("left_shoulder", "sternum", "c7") if r in raw]
+    if not trunk:
+        raise InputError(f"{source}: no joint for role 'left_shoulder' nor a sternum / C7 marker "
+                         "(give --map left_shoulder=NAME or sternum=NAME)")
+    if "left_shoulder" in raw:
+        middle = (raw["shoulder"] + raw["left_shoulder"]) / 2
+    else:
+        middle = trunk[0]
     if up_axis is None:
-        up_axis = detect_up_axis(raw["pelvis"], (raw["shoulder"] + raw["left_shoulder"]) / 2,
-                                 default=default_up)
+        up_axis = detect_up_axis(raw["pelvis"], middle, default=default_up)
+        up_reason = f"detected ({up_axis} up: the trunk points along +{up_axis})" \
+            if detect_up_axis(raw["pelvis"], middle, default="x") != "x" else \
+            f"the format's convention ({up_axis} up; the trunk points along neither +y nor +z)"
     elif up_axis not in UP_AXES:
         raise InputError(f"{source}: option 'up_axis' value {up_axis!r} is not y or z")
-    tracks = {role: to_z_up(to_metres(track, units), up_axis) for role, track in raw.items()}
+    else:
+        up_reason = f"given ({up_axis} up)"
+    tracks = {role: to_z_up(np.asarray(track, np.float64) * choice.scale, up_axis)
+              for role, track in raw.items()}
+    note = ""
+    if "left_shoulder" not in tracks:
+        tracks["left_shoulder"] = mirrored_left_shoulder(
+            tracks["shoulder"], sternum=tracks.get("sternum"), c7=tracks.get("c7"))
+        used = "+".join(str((names or {}).get(r, r)) for r in TRUNK_ROLES if r in tracks)
+        note = (f"mirror of the right shoulder across the sagittal plane through {used}"
+                if "sternum" in tracks and "c7" in tracks else
+                f"mirror of the right shoulder across the vertical plane through {used} "
+                "(heading from one midline marker: up to ~20 degrees off)")
     check_arm_lengths(tracks["shoulder"], tracks["elbow"], tracks["wrist"], source=source)
-    return tracks, units, up_axis
+    return MetricTracks({role: tracks[role] for role in ARM_ROLES}, choice, up_axis, up_reason,
+                        note)

@@ -63,7 +63,7 @@ def test_plug_in_gait_markers_average_and_fall_back():
 def test_missing_role_names_the_file_the_role_and_some_names():
     with pytest.raises(InputError, match=r"take\.bvh: no joint for role 'wrist' .*RightArm"):
         resolve_mapping([n for n in CMU if n != "RightHand"], source="take.bvh")
-    with pytest.raises(InputError, match=r"mapping role 'elbow' names 'Nope', not in the file"):
+    with pytest.raises(InputError, match=r"--map role 'elbow' names 'Nope', not in the file"):
         resolve_mapping(CMU, mapping={"elbow": "Nope"}, source="take.bvh")
     with pytest.raises(InputError, match=r"role 'hand' is not one of"):
         resolve_mapping(CMU, mapping={"hand": "RightHand"})
@@ -74,7 +74,7 @@ def test_missing_role_names_the_file_the_role_and_some_names():
 def test_parse_mapping_text_and_file(tmp_path):
     assert parse_mapping_text("shoulder=RightArm, pelvis=LASI+RASI") == {
         "shoulder": "RightArm", "pelvis": ("LASI", "RASI")}
-    with pytest.raises(InputError, match=r"--mapping: mapping entry 'shoulder' is not role=NAME"):
+    with pytest.raises(InputError, match=r"--map: mapping entry 'shoulder' is not role=NAME"):
         parse_mapping_text("shoulder")
     with pytest.raises(InputError, match=r"role 'knee' is not one of"):
         parse_mapping_text("knee=RKNE")
