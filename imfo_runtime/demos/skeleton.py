@@ -89,13 +89,18 @@ JointChoice = str | tuple[str, ...]
 """One file joint name, or several whose positions are averaged (e.g. the four pelvis markers)."""
 
 BVH_JOINT_NAMES: dict[str, tuple[JointChoice, ...]] = {
-    "shoulder": ("RightArm", "RightUpperArm", "RUpperArm", "R_UpperArm"),
-    "elbow": ("RightForeArm", "RightLowerArm", "RForeArm", "R_Forearm"),
+    "shoulder": ("RightArm", "RightUpperArm", "RUpperArm", "R_UpperArm", "RightShoulder"),
+    "elbow": ("RightForeArm", "RightLowerArm", "RForeArm", "R_Forearm", "RightElbow"),
     "wrist": ("RightHand", "RightWrist", "RHand", "R_Hand"),
     "pelvis": ("Hips", "Pelvis"),
-    "left_shoulder": ("LeftArm", "LeftUpperArm", "LUpperArm", "L_UpperArm"),
+    "left_shoulder": ("LeftArm", "LeftUpperArm", "LUpperArm", "L_UpperArm", "LeftShoulder"),
 }
-"""Default BVH joint candidates per role, first match wins (CMU/Vicon, Mixamo, Xsens, others)."""
+"""Default BVH joint candidates per role, first match wins (CMU/Vicon, Mixamo, Xsens, others).
+
+``RightShoulder`` comes last: in the MotionBuilder-style files (CMU's, Mixamo's) it is the
+clavicle and ``RightArm`` exists and wins; in CMU's 3ds Max-friendly release the clavicle is
+``RightCollar``, ``RightShoulder`` the shoulder centre, and ``RightElbow`` / ``RightWrist``
+follow."""
 
 C3D_MARKER_NAMES: dict[str, tuple[JointChoice, ...]] = {
     "shoulder": ("RSHO", "RShoulder", "RAC", "R_AC", "RACR", "R_Acromion", "RAcromion",
@@ -132,13 +137,13 @@ _TYPICAL_UPPER_ARM = 0.30
 
 _SKELETONS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("CMU", ("LHipJoint", "LowerBack", "LeftFingerBase", "LThumb", "Neck1")),
-    ("Mixamo", ("mixamorig:Hips", "mixamorig:RightArm", "mixamorig:Spine")),
     ("Xsens MVN", ("RightUpperArm", "T8", "L5", "RightLowerLeg")),
     ("Plug-in Gait", ("RSHO", "RELB", "RWRA", "RASI", "LASI")),
     ("CAST / ISB anatomical", ("RLHE", "RMHE", "RRS", "RUS", "EPICl", "EPICm", "STYLr", "STYLu",
                                "R_LHE", "RAC", "R_IAS", "ASISr", "RASIS")),
 )
-"""Marker sets recognised by name (two or more of the names present)."""
+"""Marker sets recognised by name (two or more of the names present; Mixamo by its
+``mixamorig:`` prefix)."""
 
 UP_AXES = ("y", "z")
 UPPER_ARM_RANGE = (0.2, 0.45)
