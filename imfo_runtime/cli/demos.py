@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from imfo_runtime.atomic import atomic_path
-from imfo_runtime.cli.demos_import import add_import_parser
+from imfo_runtime.cli.demos_import import add_import_parser, add_inspect_parser
 from imfo_runtime.errors import InputError
 from imfo_runtime.figures_demos import plot_hand_paths
 
@@ -48,15 +48,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "(meta spatial_groups; --per-speed spatial actions)")
     gen.set_defaults(handler=_generate)
 
-    info = demos_sub.add_parser("info", help="counts, durations and limit checks of a demos file")
+    info = demos_sub.add_parser("info", help="counts, durations, limit and table checks of a demos file")
     info.add_argument("file", type=Path)
     info.add_argument("--json", action="store_true", help="print JSON for scripts")
     info.add_argument("--allow-violations", action="store_true",
-                      help="exit 0 even when the limit checks are VIOLATED (for inspection; "
-                           "default: exit 1)")
+                      help="exit 0 even when the limit or table checks are VIOLATED (for "
+                           "inspection; default: exit 1)")
     info.set_defaults(handler=_info)
 
     add_import_parser(demos_sub)
+    add_inspect_parser(demos_sub)
 
     merge = demos_sub.add_parser(
         "merge", help="merge demos files into one (ids renumbered 0.. in order)",
@@ -143,15 +144,19 @@ def _info(args: argparse.Namespace) -> int:
 
     summary = summarize_demos(load_demos(args.file))
     print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))
-    if summary["limits_ok"] or args.allow_violations:
+    if (summary["limits_ok"] and summary["scene_ok"]) or args.allow_violations:
         return 0
     # late import: keeps mujoco, scipy off this module's import path
-    from imfo_runtime.demos.summary import format_violation
+    from imfo_runtime.demos.summary import format_scene_violation, format_violation
 
-    worst = summary["violations"][0] if summary["violations"] else None
-    detail = format_violation(worst).strip() if worst else "limits VIOLATED"
-    print(f"imfo: {args.file}: {detail} ({len(summary['violations'])} action(s) over a limit; "
-          "--allow-violations exits 0)", file=sys.stderr)
+    if not summary["limits_ok"]:
+        worst = summary["violations"][0] if summary["violations"] else None
+        detail = format_violation(worst).strip() if worst else "limits VIOLATED"
+        count = f"{len(summary['violations'])} action(s) over a limit"
+    else:
+        detail = format_scene_violation(summary["scene_contacts"][0]).strip()
+        count = f"{len(summary['scene_contacts'])} contact(s) with the table or an object"
+    print(f"imfo: {args.file}: {detail} ({count}; --allow-violations exits 0)", file=sys.stderr)
     return 1
 
 

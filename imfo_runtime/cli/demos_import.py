@@ -1,10 +1,15 @@
 """`imfo demos import FILE...`: BVH / C3D recordings or CSV actions into one demonstration set.
 
 The handler parses arguments and delegates to ``imfo_runtime.demos`` (readers, then
-``import_recording``; imported when first needed, so ``imfo --help`` stays fast). Several files
-share one slow-down (the largest of their own) and, with no ``--thresholds``, one speed rule
-(the tertiles of all their durations). ``--label [F.]S=KIND:TARGET[:GRASP]`` names segment S of
-file F (default the first) by hand, instead of the nearest object.
+``retarget_take`` per file and ``pace_takes`` for all; imported when first needed, so
+``imfo --help`` stays fast). All files make one set: speed labels from the person's own
+durations (tertiles of all of them with a normal band, or ``--thresholds`` in the person's
+seconds), then one slow-down for the whole import, computed from the automatic labels so that
+``--label [F.]S=KIND:TARGET[:GRASP]`` (segment S of file F, by hand) never changes another
+movement's duration. ``--map [FILE=]M`` maps one file's (or every file's) names; ``--place``
+puts the person at the table (``auto``: the movements' lowest grip at the grasp height);
+a grip point below the table top or inside an object is refused (exit 2) unless
+``--allow-below-table``. ``imfo demos inspect FILE`` lists what a file holds.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from typing import Any
 
 from imfo_runtime.errors import InputError
 
-__all__ = ["IMPORTERS", "add_import_parser", "parse_label"]
+__all__ = ["IMPORTERS", "add_import_parser", "add_inspect_parser", "parse_label", "parse_place"]
 
 _FORMATS = ("bvh", "c3d", "csv")
 _SUFFIX_FORMATS = {".bvh": "bvh", ".c3d": "c3d", ".csv": "csv"}
@@ -26,9 +31,12 @@ _SUFFIX_FORMATS = {".bvh": "bvh", ".c3d": "c3d", ".csv": "csv"}
 IMPORTERS: dict[str, str | Callable[..., Any]] = {
     "bvh": "imfo_runtime.demos.bvh:read_bvh",
     "c3d": "imfo_runtime.demos.c3d_reader:read_c3d",
-    "import_recording": "imfo_runtime.demos.import_recording:import_recording",
+    "bvh_take": "imfo_runtime.demos.bvh:read_bvh_take",
+    "c3d_take": "imfo_runtime.demos.c3d_reader:read_c3d_take",
+    "retarget_take": "imfo_runtime.demos.import_recording:retarget_take",
+    "pace_takes": "imfo_runtime.demos.import_recording:pace_takes",
     "parse_mapping_text": "imfo_runtime.demos.skeleton:parse_mapping_text",
-    "read_mapping_file": "imfo_runtime.demos.skeleton:read_mapping_file",
+    "read_maps_file": "imfo_runtime.demos.skeleton:read_maps_file",
 }
 """What ``imfo demos import`` calls, by name: ``"module:function"`` (imported when first needed,
 so that argparse runs first) or a callable (tests put fakes here)."""
@@ -61,18 +69,34 @@ def add_import_parser(demos_sub: argparse._SubParsersAction) -> None:
     imp_any.add_argument("--segment", action=argparse.BooleanOptionalAction, default=None,
                          help="cut each BVH/C3D recording into actions (default) or keep it as "
                               "one action (--no-segment)")
-    imp_any.add_argument("--map", default=None, metavar="M",
-                         help="BVH/C3D joint (marker) names per role: a JSON file {role: name} "
-                              "or text 'shoulder=RightArm,elbow=RightForeArm,...'")
-    imp_any.add_argument("--units", choices=("m", "cm", "mm"), default=None,
-                         help="the file's length unit (default: detected; CSV: metres, cm/mm "
-                              "refused unless given)")
+    imp_any.add_argument("--map", action="append", default=None, metavar="[FILE=]M",
+                         help="BVH/C3D joint (marker) names per role: text "
+                              "'shoulder=RightArm,elbow=EPICl+EPICm,...' (+ averages; roles "
+                              "shoulder, elbow, wrist, pelvis, left_shoulder, sternum, c7) or a "
+                              "JSON file ({role: name}, or {file name: {role: name}}); "
+                              "FILE=M for one file only; repeatable (imfo demos inspect FILE "
+                              "suggests one)")
+    imp_any.add_argument("--units", default=None, metavar="U",
+                         help="the file's length unit: m, cm, mm, in, cmu (CMU's 1/0.45 inch) or "
+                              "metres per file unit, e.g. 0.05 (default: detected; CSV: metres, "
+                              "cm/mm refused unless given)")
+    imp_any.add_argument("--place", default="auto", metavar="auto|seated|X,Y,Z",
+                         help="BVH/C3D: where the person is put relative to the JACO: auto "
+                              "(default: the generator's seat, raised or lowered so that the "
+                              "movements' lowest grip point is at the objects' grasp height, "
+                              "0.06 m above the table top), seated (the generator's seat as it "
+                              "is) or X,Y,Z (the right shoulder's mean position, m, JACO base "
+                              "frame)")
+    imp_any.add_argument("--allow-below-table", action="store_true",
+                         help="BVH/C3D: import even when a grip point goes below the table top "
+                              "or through an object (default: refused, exit 2)")
     imp_any.add_argument("--up", choices=("y", "z"), default=None,
                          help="the file's vertical axis (default: detected; CSV: z)")
     imp_any.add_argument("--thresholds", nargs=2, type=float, default=None,
                          metavar=("HIGH_BELOW", "LOW_FROM"),
-                         help="speed-label thresholds (s); default: CSV 7 14, BVH/C3D the "
-                              "tertiles of all the imported durations")
+                         help="speed-label thresholds (s); default: CSV 7 14; BVH/C3D: in the "
+                              "person's own seconds, default the tertiles of all the recorded "
+                              "durations (within 15 %% of their median: normal)")
     imp_any.add_argument("--speed-threshold", type=float, default=None, metavar="V",
                          help="BVH/C3D segmentation threshold: fraction of the peak wrist "
                               "speed (default 0.15)")
@@ -88,6 +112,48 @@ def add_import_parser(demos_sub: argparse._SubParsersAction) -> None:
     imp_any.add_argument("--out", type=Path, required=True, help="output .npz")
     imp_any.add_argument("--json", action="store_true", help="print the report as JSON")
     imp_any.set_defaults(handler=_import)
+
+
+def add_inspect_parser(demos_sub: argparse._SubParsersAction) -> None:
+    """Add ``inspect`` to the ``demos`` group's subparsers."""
+    ins = demos_sub.add_parser(
+        "inspect", help="what a BVH / C3D file holds: names, suggested --map, units, gaps",
+        description="List a motion-capture file's format, frame rate, duration, the length unit "
+                    "the import would take (and why), the vertical axis, every joint or marker "
+                    "name, the role mapping it would use for the right arm (as a --map to copy), "
+                    "the roles it cannot find, and every marker's gaps. Writes nothing.")
+    ins.add_argument("file", type=Path, metavar="FILE", help="a .bvh or .c3d file")
+    ins.add_argument("--format", choices=("bvh", "c3d"), default=None,
+                     help="bvh or c3d (default: from the extension)")
+    ins.add_argument("--map", default=None, metavar="M",
+                     help="role choices to check with the rest (text or JSON file, as for "
+                          "import)")
+    ins.add_argument("--units", default=None, metavar="U", help="a unit to check (as for import)")
+    ins.add_argument("--up", choices=("y", "z"), default=None, help="the vertical axis to take")
+    ins.add_argument("--json", action="store_true", help="print JSON")
+    ins.set_defaults(handler=_inspect)
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    fmt = args.format or _SUFFIX_FORMATS.get(args.file.suffix.lower())
+    if fmt not in ("bvh", "c3d"):
+        raise InputError(f"--format: not given and the extension {args.file.suffix or '(none)'!r}"
+                         f" of '{args.file}' names neither bvh nor c3d")
+    if not args.file.is_file():
+        raise FileNotFoundError(f"{fmt} file '{args.file}' does not exist")
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.inspect_recording import format_inspection, inspect_take
+
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.units import parse_units
+
+    units = None if args.units is None else parse_units(args.units, source="--units")
+    mapping = None if args.map is None else _import_mappings([args.map], [args.file])[0]
+    take = _importer(f"{fmt}_take")(args.file)
+    inspection = inspect_take(take, mapping=mapping, units=units, up_axis=args.up)
+    print(json.dumps(inspection.to_dict(), indent=2) if args.json
+          else format_inspection(inspection))
+    return 0
 
 
 def parse_label(text: str) -> tuple[int, int, tuple[str, str, int]]:
@@ -151,22 +217,86 @@ def _import_format(args: argparse.Namespace) -> str:
     return found.pop()
 
 
-def _import_mapping(text: str | None) -> dict[str, Any] | None:
-    if text is None:
-        return None
+def parse_place(text: str) -> tuple[str, tuple[float, float, float] | None]:
+    """``--place`` as ``("auto", None)``, ``("seated", None)`` or ``("shoulder", (x, y, z))``.
+
+    Raises:
+        InputError: one line naming ``--place``, the value and the forms allowed.
+    """
+    value = text.strip().casefold()
+    if value in ("auto", "seated"):
+        return value, None
+    parts = value.split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        xyz = tuple(float(part) for part in parts)
+    except ValueError:
+        xyz = ()
+    if len(xyz) != 3 or not all(abs(v) <= 2.0 for v in xyz):
+        raise InputError(f"--place: value {text!r} is not auto, seated or X,Y,Z (the right "
+                         "shoulder in the JACO base frame, each within 2 m)")
+    return "shoulder", (xyz[0], xyz[1], xyz[2])
+
+
+def _file_index(name: str, files: list[Path]) -> int | None:
+    for index, path in enumerate(files):
+        if name in (str(path), path.name):
+            return index
+    return None
+
+
+def _mapping_value(text: str) -> dict[str, dict[str, Any]]:
+    """One ``--map`` body: text (every file) or a JSON maps file (``{"*": ...}`` or per file)."""
     path = Path(text)
     if path.suffix.lower() == ".json" or path.is_file():
         if not path.is_file():
             raise InputError(f"--map: mapping file '{path}' does not exist")
-        return dict(_importer("read_mapping_file")(path))
-    return dict(_importer("parse_mapping_text")(text, source="--map"))
+        return {k: dict(v) for k, v in _importer("read_maps_file")(path).items()}
+    return {"*": dict(_importer("parse_mapping_text")(text, source="--map"))}
+
+
+def _import_mappings(texts: list[str] | None, files: list[Path]) -> list[dict[str, Any] | None]:
+    """Each file's mapping: the ``--map`` values for every file, then its own (which win)."""
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.skeleton import MAPPING_ROLES
+
+    common: dict[str, Any] = {}
+    own: dict[int, dict[str, Any]] = {}
+    for text in texts or []:
+        head, sep, rest = text.partition("=")
+        if sep and head.strip() not in MAPPING_ROLES:
+            index = _file_index(head.strip(), files)
+            if index is None:
+                raise InputError(f"--map: value {text!r} names file {head.strip()!r}, not one of "
+                                 f"the files given ({', '.join(p.name for p in files)})")
+            for key, mapping in _mapping_value(rest).items():
+                own.setdefault(index, {}).update(mapping if key in ("*", files[index].name,
+                                                                    str(files[index])) else {})
+            continue
+        for key, mapping in _mapping_value(text).items():
+            if key == "*":
+                common.update(mapping)
+                continue
+            index = _file_index(key, files)
+            if index is None:
+                raise InputError(f"--map: maps file entry {key!r} is not one of the files given "
+                                 f"({', '.join(p.name for p in files)})")
+            own.setdefault(index, {}).update(mapping)
+    if not common and not own:
+        return [None] * len(files)
+    return [{**common, **own.get(index, {})} for index in range(len(files))]
 
 
 def _check_import_options(args: argparse.Namespace, fmt: str) -> None:
     if fmt == "csv":
         for flag, value in (("--map", args.map), ("--segment", args.segment), ("--label", args.label),
                             ("--speed-threshold", args.speed_threshold),
-                            ("--frames", args.frames)):
+                            ("--frames", args.frames),
+                            ("--place", None if args.place == "auto" else args.place),
+                            ("--allow-below-table", args.allow_below_table or None)):
+            if isinstance(value, list) and len(value) == 1:
+                value = value[0]
             if value is not None:
                 raise InputError(f"{flag}: value {value!r} does not apply to --format csv (one "
                                  "CSV file per action, in the robot frame)")
@@ -181,6 +311,12 @@ def _check_import_options(args: argparse.Namespace, fmt: str) -> None:
                          "(a fraction of the peak wrist speed)")
     if args.frames is not None and args.frames < 2:
         raise InputError(f"--frames: value {args.frames} is not an integer >= 2")
+    if fmt != "csv" and args.units is not None:
+        # late import: keeps mujoco, scipy off this module's import path
+        from imfo_runtime.demos.units import parse_units
+
+        args.units = parse_units(args.units, source="--units")
+    parse_place(args.place)
     for path in args.files:
         if not path.is_file():
             raise FileNotFoundError(f"{fmt} file '{path}' does not exist")
@@ -208,23 +344,20 @@ def _import(args: argparse.Namespace) -> int:
                           "actions": len(demos), "report": reports}, indent=2, default=str))
     else:
         for entry in reports:
-            ids = entry.get("action_ids", [])
-            span = f"ids {ids[0]}..{ids[-1]}" if ids else "no action"
-            print(f"{entry['file']}: {len(ids)} action(s) ({span})")
-            for note in entry.get("notes", []):
-                print(f"  note: {note}")
-            if isinstance(entry.get("time_scale"), int | float) and entry["time_scale"] != 1.0:
-                print(f"  slowed x{entry['time_scale']:.3g} to keep the JACO's limits")
-            segments = entry.get("segments")
-            for seg in segments if isinstance(segments, list) else []:
-                if isinstance(seg, dict) and seg.get("status") == "skipped":
-                    print(f"  skipped segment {seg.get('index')}: {seg.get('reason')}")
+            _print_file_report(entry)
         limits_used = demos.meta.get("thresholds", {})
+        human = demos.meta.get("human_thresholds")
+        factor = demos.meta.get("time_scale")
+        if fmt != "csv" and isinstance(factor, int | float):
+            print(f"one slow-down for the whole import: x{factor:.3g} (the JACO's speed and "
+                  "acceleration limits; hand labels do not change it)")
+        rule = (f" (the person's time: high < {human['high_below']:.3g} s <= normal < "
+                f"{human['low_from']:.3g} s <= low; x{factor:.3g} on the JACO)" if human else
+                f" (high < {limits_used['high_below']:.3g} s <= normal < "
+                f"{limits_used['low_from']:.3g} s <= low)" if limits_used else "")
         print(f"wrote {path}: {len(demos)} actions from {len(files)} {fmt} file(s); speeds: "
               + ", ".join(f"{sum(a.speed == s for a in demos)} {s}"
-                          for s in ("low", "normal", "high"))
-              + (f" (high < {limits_used['high_below']:.3g} s <= normal < "
-                 f"{limits_used['low_from']:.3g} s <= low)" if limits_used else ""))
+                          for s in ("low", "normal", "high")) + rule)
     return 0
 
 
@@ -246,81 +379,77 @@ def _import_csv_files(args: argparse.Namespace, limits) -> tuple[Any, list[dict[
     return demos, reports
 
 
-def _import_pass(args, reader, import_recording, mapping, segment, limits, *,
-                 time_scale: float | None):
-    """Every file read and imported, ids running on; ``time_scale`` None: each file's own."""
-    actions: list[Any] = []
-    metas: list[dict[str, Any]] = []
-    reports: list[dict[str, Any]] = []
-    next_id = 0
-    labels = _labels_by_file(args.label, len(args.files))
-    for number, path in enumerate(args.files):
-        recording = reader(path, mapping=mapping, units=args.units, up_axis=args.up)
-        options: dict[str, Any] = {"segment": segment, "speed_threshold": args.speed_threshold,
-                                   "thresholds": limits, "first_action_id": next_id}
-        if number in labels:
-            options["labels"] = labels[number]
-        if time_scale is not None:
-            options["time_scale"] = time_scale
-        if args.frames is not None:
-            options["frames"] = args.frames
-        result = import_recording(recording, **options)
-        found = list(result.demos)
-        ids = [a.action_id for a in found]
-        taken = {a.action_id for a in actions}
-        clash = [i for i in ids if i in taken]
-        if clash:
-            raise InputError(f"demos import: '{path}' gave action id {clash[0]} twice "
-                             f"(first_action_id {next_id})")
-        actions.extend(found)
-        metas.append(dict(result.demos.meta))
-        reports.append({"file": str(path), "action_ids": ids, **_plain(result.report)})
-        next_id = max([next_id - 1, *ids]) + 1
-    return actions, metas, reports
+def _print_file_report(entry: dict[str, Any]) -> None:
+    ids = entry.get("action_ids", [])
+    span = f"ids {ids[0]}..{ids[-1]}" if ids else "no action"
+    print(f"{entry['file']}: {len(ids)} action(s) ({span})")
+    for note in entry.get("notes", []):
+        print(f"  note: {note}")
+    if entry.get("placement_note"):
+        print(f"  placed: {entry['placement_note']}")
+    segments = entry.get("segments")
+    for seg in segments if isinstance(segments, list) else []:
+        if not isinstance(seg, dict):
+            continue
+        if seg.get("status") == "skipped":
+            print(f"  skipped segment {seg.get('index')}: {seg.get('reason')}")
+        if isinstance(seg.get("own_extra_slow_down"), int | float):
+            print(f"  segment {seg.get('index')} (labelled by hand) slowed x"
+                  f"{seg['own_extra_slow_down']:.3g} more on its own: its path needs it; the "
+                  "other movements keep theirs")
+        for contact in seg.get("scene", []):
+            print(f"  allowed: segment {seg.get('index')} grip {contact['depth_m']:.3f} m "
+                  + ("below the table top" if contact["obstacle"] == "table"
+                     else f"inside the {contact['obstacle']}") + f" at frame {contact['frame']}")
+
+
+def _calibration(place: str):
+    """The ``--place`` value as ``(calibration or None, place mode)``."""
+    mode, xyz = parse_place(place)
+    if mode == "auto":
+        return None, "auto"
+    # late import: keeps mujoco, scipy off this module's import path
+    import numpy as np
+
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.placement import Calibration
+
+    if mode == "seated":
+        return Calibration(), "fixed"
+    return Calibration(shoulder=np.asarray(xyz, dtype=np.float64)), "fixed"
 
 
 def _import_recordings(args: argparse.Namespace, fmt: str,
                        limits) -> tuple[Any, list[dict[str, Any]]]:
-    """Each file read and imported (ids running on); several files share the largest of their
-    slow-downs; with no --thresholds the speed labels are the tertiles of all the files'
-    durations together (one set, one rule)."""
-    # late import: keeps mujoco, scipy off this module's import path
-    from imfo_runtime.demos import DemoSet
-
-    mapping = _import_mapping(args.map)
+    """Each file read and retargeted, then all paced and labelled as one set: one slow-down,
+    speed labels on the person's own durations (module docstring)."""
+    mappings = _import_mappings(args.map, list(args.files))
     reader = _importer(fmt)
-    import_recording = _importer("import_recording")
+    retarget_take = _importer("retarget_take")
+    pace_takes = _importer("pace_takes")
     segment = True if args.segment is None else bool(args.segment)
-    actions, metas, reports = _import_pass(args, reader, import_recording, mapping, segment,
-                                           limits, time_scale=None)
-    common = max((float(m.get("time_scale", 1.0)) for m in metas), default=1.0)
-    if len(args.files) > 1 and any(float(m.get("time_scale", 1.0)) < common for m in metas):
-        # one set, one slow-down: the files keep their speeds relative to each other
-        own = [r.get("time_scale") for r in reports]
-        actions, metas, reports = _import_pass(args, reader, import_recording, mapping,
-                                               segment, limits, time_scale=common)
-        reports = [{**r, "own_time_scale": o} for r, o in zip(reports, own, strict=True)]
-    thresholds = dict(metas[0].get("thresholds", {})) if metas else {}
-    if limits is None and len(args.files) > 1 and actions:
-        # late import: keeps mujoco, scipy off this module's import path
-        from imfo_runtime.demos.human_retarget import relative_speed_labels
-
-        speeds = relative_speed_labels([a.duration for a in actions])
-        actions = [a.with_speed(speed) for a, speed in zip(actions, speeds.labels, strict=True)]
-        thresholds = speeds.thresholds.to_dict()
-    elif limits is not None:
-        thresholds = limits.to_dict()
-    meta = {**(metas[0] if metas else {}), "source": fmt, "files": [p.name for p in args.files],
-            "thresholds": thresholds, "overrides": {}, "seed": None,
-            "imports": [{k: v for k, v in m.items() if k not in ("schema_version", "overrides")}
-                        for m in metas]}
-    meta.pop("segments", None)  # per file, under "imports"
-    meta.pop("retargeted", None)
-    meta["retargeted"] = [a.action_id for a in actions]
-    return DemoSet(tuple(actions), meta), reports
+    labels = _labels_by_file(args.label, len(args.files))
+    calibration, place = _calibration(args.place)
+    takes = []
+    for number, path in enumerate(args.files):
+        recording = reader(path, mapping=mappings[number], units=args.units, up_axis=args.up)
+        options: dict[str, Any] = {"segment": segment, "speed_threshold": args.speed_threshold,
+                                   "calibration": calibration, "place": place}
+        if number in labels:
+            options["labels"] = labels[number]
+        if args.frames is not None:
+            options["frames"] = args.frames
+        takes.append(retarget_take(recording, **options))
+    result = pace_takes(takes, thresholds=limits, allow_below_table=bool(args.allow_below_table))
+    file_reports = _plain(result.report).get("files", [])
+    reports = [{"file": str(path), **report}
+               for path, report in zip(args.files, file_reports, strict=True)]
+    meta = {**dict(result.demos.meta), "source": fmt, "files": [p.name for p in args.files],
+            "seed": None}
+    return result.demos.replace_actions(tuple(result.demos), **meta), reports
 
 
 def _plain(report: Any) -> dict[str, Any]:
-    """The importer's report as JSON-ready data (keys that clash with ours are prefixed)."""
+    """The importer's report as JSON-ready data."""
     data = json.loads(json.dumps(dict(report or {}), default=str))
-    return {(f"report_{k}" if k in ("file", "action_ids") else k): v for k, v in data.items()}
+    return data

@@ -18,7 +18,8 @@ here, the way the generator makes them (:func:`~imfo_runtime.demos.synth.solve_a
    (:func:`common_time_scale`, :func:`scale_set_durations`), so the person's own relative speeds
    stay: fast stays faster than slow.
 4. Speed classes relative to the set (:func:`relative_speed_labels`): the tertiles of its
-   durations, or given thresholds.
+   durations (the person's own, before any slow-down) with a band around the median that stays
+   normal, or given thresholds.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from imfo_runtime.robot.jaco import ARM_ACCEL_LIMIT, ARM_SPEED_LIMIT
 from imfo_runtime.robot.kinematics import grip_path, solve_ik, solve_ik_path
 
 __all__ = [
+    "NORMAL_BAND",
     "RetargetResult",
     "SpeedLabels",
     "common_time_scale",
@@ -202,18 +204,26 @@ def scale_set_durations(durations: Sequence[float], *, factor: float) -> tuple[f
     return tuple(float(d) * float(factor) for d in durations)
 
 
+NORMAL_BAND = 0.15
+"""Durations within this fraction of the set's median are ``normal`` whatever the tertiles say
+(three movements of 1.00, 1.01 and 1.02 s are one speed, not one of each)."""
+
+
 def relative_speed_labels(
     durations: Sequence[float],
     *,
     thresholds: SpeedThresholds | Mapping[str, float] | None = None,
+    normal_band: float = NORMAL_BAND,
 ) -> SpeedLabels:
     """Speed classes relative to the set.
 
     Args:
-        durations: the set's durations (s, > 0).
-        thresholds: None: the tertiles of ``durations`` (high below the first, low from the
-            second; equal tertiles label every action normal); else these thresholds
-            (``SpeedThresholds`` or ``{"high_below": ..., "low_from": ...}``).
+        durations: the set's durations (s, > 0): the person's own, for a recording.
+        thresholds: None: the tertiles of ``durations``, widened so that every duration within
+            ``normal_band`` of the median is normal (high below ``min(tertile 1, median x
+            (1 - band))``, low from ``max(tertile 2, median x (1 + band))``); else these
+            thresholds (``SpeedThresholds`` or ``{"high_below": ..., "low_from": ...}``).
+        normal_band: the fraction (0 <= band < 1) around the median that stays normal.
 
     Returns:
         The :class:`SpeedLabels` (labels in input order, the thresholds used, the method).
@@ -222,8 +232,15 @@ def relative_speed_labels(
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)) or np.any(values <= 0):
         raise InputError(f"relative_speed_labels: field 'durations' value {values.tolist()} is not "
                          "one or more finite durations > 0 s")
+    if isinstance(normal_band, bool) or not isinstance(normal_band, int | float) or \
+            not 0.0 <= normal_band < 1.0:
+        raise InputError(f"relative_speed_labels: field 'normal_band' value {normal_band!r} is "
+                         "not in [0, 1)")
     if thresholds is None:
         low, high = (float(v) for v in np.percentile(values, [100.0 / 3.0, 200.0 / 3.0]))
+        median = float(np.median(values))
+        low = min(low, median * (1.0 - normal_band))
+        high = max(high, median * (1.0 + normal_band))
         limits = make_thresholds(high_below=low, low_from=max(high, low * (1.0 + 1e-9)))
         method = "tertiles"
     else:

@@ -76,6 +76,7 @@ __all__ = [
     "parse_mapping_text",
     "parse_units",
     "read_mapping_file",
+    "read_maps_file",
     "recognise_skeleton",
     "resolve_mapping",
     "suggest_mapping",
@@ -326,6 +327,34 @@ def parse_mapping_text(text: str, *, source: str = "--map") -> dict[str, JointCh
     return result
 
 
+def _mapping_of(where: str, data: Mapping[str, object]) -> dict[str, JointChoice]:
+    result: dict[str, JointChoice] = {}
+    for role, value in data.items():
+        if role not in MAPPING_ROLES:
+            raise InputError(f"{where}: mapping role {role!r} is not one of "
+                             f"{', '.join(MAPPING_ROLES)}")
+        names = [value] if isinstance(value, str) else value
+        if not isinstance(names, list) or not names or not all(
+                isinstance(name, str) and name for name in names):
+            raise InputError(f"{where}: mapping role {role!r} value {value!r} is not a name or a "
+                             "list of names")
+        result[role] = names[0] if len(names) == 1 else tuple(names)
+    return result
+
+
+def _json_object(path: str | Path) -> dict[str, object]:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: mapping file not found") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        line = getattr(exc, "lineno", 1)
+        raise InputError(f"{path}: line {line}: not a JSON mapping ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: mapping is a {type(data).__name__}, expected a JSON object")
+    return data
+
+
 def read_mapping_file(path: str | Path) -> dict[str, JointChoice]:
     """Read a JSON mapping file: ``{"shoulder": "RightArm", "pelvis": ["LASI", "RASI"]}``.
 
@@ -338,27 +367,27 @@ def read_mapping_file(path: str | Path) -> dict[str, JointChoice]:
     Raises:
         InputError: missing file, bad JSON (with its line), or a value that is not a name.
     """
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: mapping file not found") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        line = getattr(exc, "lineno", 1)
-        raise InputError(f"{path}: line {line}: not a JSON mapping ({exc})") from None
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: mapping is a {type(data).__name__}, expected a JSON object")
-    result: dict[str, JointChoice] = {}
-    for role, value in data.items():
-        if role not in MAPPING_ROLES:
-            raise InputError(f"{path}: mapping role {role!r} is not one of "
-                             f"{', '.join(MAPPING_ROLES)}")
-        names = [value] if isinstance(value, str) else value
-        if not isinstance(names, list) or not names or not all(
-                isinstance(name, str) and name for name in names):
-            raise InputError(f"{path}: mapping role {role!r} value {value!r} is not a name or a "
-                             "list of names")
-        result[role] = names[0] if len(names) == 1 else tuple(names)
-    return result
+    return _mapping_of(str(path), _json_object(path))
+
+
+def read_maps_file(path: str | Path) -> dict[str, dict[str, JointChoice]]:
+    """Read a JSON maps file: one mapping, or one per recording file.
+
+    ``{"shoulder": "RSHO", ...}`` serves every file (key ``"*"`` in the result);
+    ``{"lift.c3d": {...}, "reach.bvh": {...}, "*": {...}}`` gives each file (by name) its own,
+    ``"*"`` the rest.
+
+    Returns:
+        file name (or ``"*"``) -> role -> name or tuple of names.
+
+    Raises:
+        InputError: missing file, bad JSON (with its line), an unknown role, a bad value.
+    """
+    data = _json_object(path)
+    if data and all(isinstance(value, dict) for value in data.values()):
+        return {str(name): _mapping_of(f"{path}: file {name!r}", value)  # type: ignore[arg-type]
+                for name, value in data.items()}
+    return {"*": _mapping_of(str(path), data)}
 
 
 class UnitChoice(NamedTuple):
@@ -620,13 +649,13 @@ def tracks_in_metres(raw: Mapping[str, np.ndarray], *, units: str | None, up_axi
         middle = trunk[0]
     if up_axis is None:
         up_axis = detect_up_axis(raw["pelvis"], middle, default=default_up)
-        up_reason = f"detected ({up_axis} up: the trunk points along +{up_axis})" \
+        up_reason = f"detected: the trunk points along +{up_axis}" \
             if detect_up_axis(raw["pelvis"], middle, default="x") != "x" else \
-            f"the format's convention ({up_axis} up; the trunk points along neither +y nor +z)"
+            "the format's convention (the trunk points along neither +y nor +z)"
     elif up_axis not in UP_AXES:
         raise InputError(f"{source}: option 'up_axis' value {up_axis!r} is not y or z")
     else:
-        up_reason = f"given ({up_axis} up)"
+        up_reason = "given"
     tracks = {role: to_z_up(np.asarray(track, np.float64) * choice.scale, up_axis)
               for role, track in raw.items()}
     note = ""

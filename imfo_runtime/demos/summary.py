@@ -8,11 +8,12 @@ from typing import Any
 import numpy as np
 
 from imfo_runtime.demos.labels import duration_labels, thresholds_of
+from imfo_runtime.demos.scene_check import SceneContact, format_contact, scene_contacts
 from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
 from imfo_runtime.demos.teachers import DEFAULT_TEACHER, departure_rms
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
-__all__ = ["format_summary", "format_violation", "summarize_demos"]
+__all__ = ["format_scene_violation", "format_summary", "format_violation", "summarize_demos"]
 
 
 def _range(values: list[float]) -> list[float] | None:
@@ -36,7 +37,9 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         ``set``, per-action ``range``; :func:`~imfo_runtime.demos.teachers.departure_rms`),
         ``retargeted_actions`` (ids whose robot rows were made by retargeting a human-only
         recording, ``meta["retargeted"]``) and ``robot_rows`` ("demonstrated", "retargeted" or
-        "mixed").
+        "mixed"); ``scene_ok`` (no grip point of any action below the table top or inside a
+        scene object) and ``scene_contacts`` (per action and obstacle, deepest first:
+        :func:`~imfo_runtime.demos.scene_check.scene_contacts`).
     """
 
     frames = sorted({a.frames for a in demos})
@@ -65,6 +68,7 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
     every = [a.duration for a in demos]
     departure = departure_rms(demos)
     retargeted = sorted(int(i) for i in demos.meta.get("retargeted", []))
+    contacts = [c.to_dict() for c in scene_contacts(demos)]
     robot_rows = ("demonstrated" if not retargeted else
                   "retargeted" if set(retargeted) >= set(demos.action_ids) else "mixed")
     return {
@@ -94,6 +98,8 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "departure_rms_mm": {"set": departure["set_mm"], "range": departure["range_mm"]},
         "retargeted_actions": retargeted,
         "robot_rows": robot_rows,
+        "scene_ok": not contacts,
+        "scene_contacts": contacts,
     }
 
 
@@ -131,6 +137,13 @@ def format_summary(summary: dict[str, Any]) -> str:
         count = len(summary["retargeted_actions"])
         lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "
                      "human-only recording (no demonstrated robot motion: correspondence none)")
+    contacts = summary.get("scene_contacts", [])
+    if "scene_ok" in summary:
+        lines.append("table and objects: " + ("OK (no grip point below the table top or inside an "
+                                              "object)" if summary["scene_ok"] else
+                                              f"VIOLATED ({len(contacts)} contact(s))"))
+    for entry in contacts[:_LISTED_VIOLATIONS]:
+        lines.append(format_scene_violation(entry))
     violations = summary.get("violations", [])
     for entry in violations[:_LISTED_VIOLATIONS]:
         lines.append(format_violation(entry))
@@ -141,6 +154,13 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 _LISTED_VIOLATIONS = 10
+
+
+def format_scene_violation(entry: dict[str, Any]) -> str:
+    """One scene contact of :func:`summarize_demos` as a line: action, depth, obstacle."""
+    contact = SceneContact(int(entry["action"]), str(entry["obstacle"]), int(entry["frame"]),
+                           float(entry["depth_m"]), tuple(entry["point"]))
+    return f"  VIOLATED: action {contact.action_id} {format_contact(contact)}"
 
 
 def format_violation(entry: dict[str, Any]) -> str:

@@ -382,23 +382,29 @@ def fake_importers(monkeypatch, action_factory):
         calls.append({"read": str(path), "mapping": mapping, "units": units, "up": up_axis})
         return str(path)
 
-    def import_recording(recording, *, calibration=None, segment=True, speed_threshold=None,
-                         labels=None, thresholds=None, first_action_id=0, frames=6):
-        calls.append({"import": recording, "segment": segment, "thresholds": thresholds,
-                      "first": first_action_id, "speed_threshold": speed_threshold,
-                      "frames": frames, "labels": labels})
-        count = 2 if segment else 1
-        actions = [action_factory(action_id=first_action_id + i, duration=5.0, speed="high")
-                   for i in range(count)]
-        return _FakeResult(DemoSet(tuple(actions), {"source": "fake"}),
-                           {"segments": count, "units": units_seen(calls)})
+    def retarget_take(recording, *, calibration=None, place=None, segment=True,
+                      speed_threshold=None, labels=None, frames=6):
+        calls.append({"import": recording, "segment": segment, "frames": frames,
+                      "speed_threshold": speed_threshold, "labels": labels, "place": place,
+                      "calibration": calibration})
+        return {"recording": recording, "count": 2 if segment else 1,
+                "units": next(c["units"] for c in reversed(calls) if "read" in c)}
 
-    def units_seen(entries):
-        return next(c["units"] for c in reversed(entries) if "read" in c)
+    def pace_takes(takes, *, thresholds=None, allow_below_table=False):
+        calls.append({"pace": [t["recording"] for t in takes], "thresholds": thresholds,
+                      "allow": allow_below_table})
+        actions, files = [], []
+        for take in takes:
+            ids = list(range(len(actions), len(actions) + take["count"]))
+            actions += [action_factory(action_id=i, duration=5.0, speed="high") for i in ids]
+            files.append({"segments": take["count"], "units": take["units"], "action_ids": ids})
+        return _FakeResult(DemoSet(tuple(actions), {"source": "fake", "time_scale": 3.0}),
+                           {"files": files})
 
     for name in ("bvh", "c3d"):
         monkeypatch.setitem(cli_demos.IMPORTERS, name, reader)
-    monkeypatch.setitem(cli_demos.IMPORTERS, "import_recording", import_recording)
+    monkeypatch.setitem(cli_demos.IMPORTERS, "retarget_take", retarget_take)
+    monkeypatch.setitem(cli_demos.IMPORTERS, "pace_takes", pace_takes)
     monkeypatch.setitem(cli_demos.IMPORTERS, "parse_mapping_text",
                         lambda text, source="--map": dict(p.split("=") for p in text.split(",")))
     return calls
@@ -420,11 +426,68 @@ def test_import_bvh_files_continue_the_ids(fake_importers, tmp_path, capsys):
     assert reads[0]["mapping"] == {"shoulder": "RightArm", "wrist": "RHand"}
     assert (reads[0]["units"], reads[0]["up"]) == ("cm", "y")
     imports = [c for c in fake_importers if "import" in c]
-    assert [c["first"] for c in imports] == [0, 2]
-    assert tuple(imports[0]["thresholds"]) == (6.0, 12.0) and imports[0]["segment"] is True
+    assert [c["place"] for c in imports] == ["auto", "auto"] and imports[0]["segment"] is True
+    [pace] = [c for c in fake_importers if "pace" in c]  # one pacing for all the files
+    assert pace["pace"] == [str(f) for f in files] and tuple(pace["thresholds"]) == (6.0, 12.0)
+    assert pace["allow"] is False
     demos = load_demos(out)
     assert demos.action_ids == (0, 1, 2, 3) and demos.meta["source"] == "bvh"
     assert demos.meta["files"] == ["one.bvh", "two.bvh"]
+
+
+def test_import_maps_per_file_and_a_maps_file(fake_importers, tmp_path, capsys):
+    files = [tmp_path / "one.bvh", tmp_path / "two.bvh"]
+    for path in files:
+        path.write_text("HIERARCHY\n")
+    out = tmp_path / "out.npz"
+    assert main(["demos", "import", *map(str, files), "--map", "pelvis=Hips",
+                 "--map", "two.bvh=shoulder=RUpperArm,pelvis=Root", "--out", str(out)]) == 0
+    reads = [c["mapping"] for c in fake_importers if "read" in c]
+    # every file gets the common choice; the named file its own on top (its own wins)
+    assert reads == [{"pelvis": "Hips"}, {"pelvis": "Root", "shoulder": "RUpperArm"}]
+    maps = tmp_path / "maps.json"
+    maps.write_text(json.dumps({"one.bvh": {"wrist": "RHand"}, "*": {"elbow": ["A", "B"]}}))
+    fake_importers.clear()
+    assert main(["demos", "import", *map(str, files), "--map", str(maps), "--out",
+                 str(out)]) == 0
+    reads = [c["mapping"] for c in fake_importers if "read" in c]
+    assert reads == [{"elbow": ("A", "B"), "wrist": "RHand"}, {"elbow": ("A", "B")}]
+    assert main(["demos", "import", *map(str, files), "--map", "three.bvh=wrist=X", "--out",
+                 str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--map: value 'three.bvh=wrist=X' names file 'three.bvh', " \
+        "not one of the files given (one.bvh, two.bvh)" in err
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--place", "standing"], "--place: value 'standing' is not auto, seated or X,Y,Z"),
+    (["--place", "0,1"], "--place: value '0,1' is not auto, seated or X,Y,Z"),
+    (["--units", "furlong"], "--units: value 'furlong' is not a unit: m, cm, mm, in, cmu"),
+])
+def test_import_bad_place_or_units_exit_2(fake_importers, tmp_path, capsys, args, message):
+    rec = tmp_path / "one.bvh"
+    rec.write_text("HIERARCHY\n")
+    out = tmp_path / "out.npz"
+    assert main(["demos", "import", str(rec), *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and not out.exists()
+
+
+def test_import_place_and_allow_reach_the_importer(fake_importers, tmp_path):
+    rec = tmp_path / "one.bvh"
+    rec.write_text("HIERARCHY\n")
+    out = tmp_path / "out.npz"
+    assert main(["demos", "import", str(rec), "--place", "0.1,-0.8,0.5", "--units", "0.05",
+                 "--allow-below-table", "--out", str(out)]) == 0
+    [take] = [c for c in fake_importers if "import" in c]
+    assert take["place"] == "fixed"
+    assert take["calibration"].shoulder.tolist() == [0.1, -0.8, 0.5]
+    assert [c["units"] for c in fake_importers if "read" in c] == ["0.05"]
+    assert [c["allow"] for c in fake_importers if "pace" in c] == [True]
+    fake_importers.clear()
+    assert main(["demos", "import", str(rec), "--place", "seated", "--out", str(out)]) == 0
+    [take] = [c for c in fake_importers if "import" in c]
+    assert take["place"] == "fixed" and take["calibration"].height_offset == 0.0
 
 
 def test_import_labels_by_hand_reach_the_right_file(fake_importers, tmp_path, capsys):
@@ -509,28 +572,26 @@ def test_import_that_finds_no_action_exit_2(fake_importers, monkeypatch, tmp_pat
     from imfo_runtime.cli import demos_import as cli_demos
     from imfo_runtime.demos.schema import DemoSet
 
-    monkeypatch.setitem(cli_demos.IMPORTERS, "import_recording",
-                        lambda recording, **_: _FakeResult(DemoSet((), {}), {"segments": 0}))
+    monkeypatch.setitem(cli_demos.IMPORTERS, "pace_takes",
+                        lambda takes, **_: _FakeResult(DemoSet((), {}), {"files": [{}]}))
     rec = tmp_path / "still.bvh"
     rec.write_text("HIERARCHY\n")
     assert main(["demos", "import", str(rec), "--out", str(tmp_path / "o.npz")]) == 2
     assert "no action found in 1 bvh file(s)" in capsys.readouterr().err
 
 
-def test_import_several_recordings_labels_speeds_on_all_of_them(fake_importers, tmp_path,
-                                                               capsys):
+def test_import_several_recordings_are_paced_together(fake_importers, tmp_path, capsys):
     files = [tmp_path / "one.bvh", tmp_path / "two.bvh"]
     for path in files:
         path.write_text("HIERARCHY\n")
     out = tmp_path / "out.npz"
     assert main(["demos", "import", *map(str, files), "--frames", "40", "--out", str(out)]) == 0
-    assert "4 actions from 2 bvh file(s)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "4 actions from 2 bvh file(s)" in printed
+    assert "one slow-down for the whole import: x3" in printed
     imports = [c for c in fake_importers if "import" in c]
-    assert [(c["thresholds"], c["frames"]) for c in imports] == [(None, 40), (None, 40)]
-    demos = load_demos(out)
-    # equal durations: equal tertiles, every action normal (the fakes said "high")
-    assert [a.speed for a in demos] == ["normal"] * 4
-    assert demos.meta["thresholds"]["high_below"] == pytest.approx(5.0)
+    assert [c["frames"] for c in imports] == [40, 40]
+    assert [c["thresholds"] for c in fake_importers if "pace" in c] == [None]
 
 
 def test_import_a_written_bvh_end_to_end(tmp_path, capsys):
@@ -579,12 +640,21 @@ def test_files_imported_together_share_one_slow_down(tmp_path, capsys):
     out = tmp_path / "both.npz"
     assert main(["demos", "import", *map(str, paths), "--out", str(out), "--json"]) == 0
     fast, slow = json.loads(capsys.readouterr().out)["report"]
-    assert fast["time_scale"] == slow["time_scale"] == fast["own_time_scale"]
-    assert slow["own_time_scale"] < slow["time_scale"]
+    assert fast["time_scale"] == slow["time_scale"] > 1.0
     demos = load_demos(out)
     durations = {i: a.duration for i, a in zip(demos.action_ids, demos, strict=True)}
-    # the person's own speeds survive: every fast movement stays shorter than its slow twin
-    assert all(durations[i] < durations[i + 3] for i in range(3))
+    # the person's own speeds survive: every fast movement stays shorter than its slow twin,
+    # by the person's own ratio (one factor for all)
+    human = [seg["duration"] for seg in fast["segments"] + slow["segments"]]
+    for i in range(3):
+        assert durations[i] < durations[i + 3]
+        assert durations[i] / durations[i + 3] == pytest.approx(human[i] / human[i + 3])
+    # labels from the person's time (1.3-1.5 s and 2.6-3.0 s): tertiles of six, in order
+    rank = {"high": 0, "normal": 1, "low": 2}
+    by_time = sorted(zip(human, (a.speed for a in demos), strict=True))
+    assert [speed for _, speed in by_time] == ["high", "high", "normal", "normal", "low", "low"]
+    assert all(rank[demos[i].speed] < rank[demos[i + 3].speed] for i in range(3))
+    assert demos.meta["human_thresholds"]["high_below"] < 2.0
 
 
 def test_generate_with_a_teacher_and_triplets_and_info_shows_them(tmp_path, capsys):

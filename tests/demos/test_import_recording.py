@@ -63,13 +63,19 @@ def test_ras_within_limits_after_one_common_time_scale(imported):
 def test_speed_labels_relative_to_the_set(imported, session):
     demos, report = imported
     assert report["threshold_method"] == "tertiles"
-    durations = sorted(a.duration for a in demos)
-    by_speed = {a.speed: a.duration for a in demos}
-    assert sorted(by_speed) == ["high", "low", "normal"]
-    assert by_speed["high"] == durations[0] and by_speed["low"] == durations[-1]
+    # the three movements last 1.3-1.5 s: within 15 % of their median, so one speed, not the
+    # one-of-each that bare tertiles of three durations always give (issue 24)
+    human = [e["duration"] for e in report["segments"]]
+    assert max(human) / min(human) < 1.3
+    assert [a.speed for a in demos] == ["normal"] * 3
     assert demos.meta["thresholds"] == report["thresholds"]
-    given = import_recording(session[0], thresholds={"high_below": 1.0, "low_from": 2.0})
-    assert {a.speed for a in given.demos} == {"low"}  # all scaled durations are > 2 s
+    # the robot-time thresholds are the person's times the one factor
+    factor = report["time_scale"]
+    assert demos.meta["thresholds"]["low_from"] == pytest.approx(
+        demos.meta["human_thresholds"]["low_from"] * factor)
+    # given thresholds are in the person's seconds (every movement here is over 1.2 s)
+    given = import_recording(session[0], thresholds={"high_below": 1.0, "low_from": 1.2})
+    assert {a.speed for a in given.demos} == {"low"}
     assert given.report["threshold_method"] == "given"
 
 
@@ -81,7 +87,9 @@ def test_meta_and_report_are_json_and_deterministic(imported, session):
     assert meta["schema_version"] == SCHEMA_VERSION and meta["source"] == "import"
     assert meta["files"] == ["session.bvh"] and meta["retargeted"] == [10, 11, 12]
     assert (meta["units"], meta["up_axis"], meta["frame_rate"]) == ("m", "z", 100.0)
-    assert meta["calibration"] == Calibration().to_dict()
+    # auto placement: the generator's place, lifted or lowered by less than a centimetre
+    assert meta["calibration"]["shoulder"] == Calibration().to_dict()["shoulder"]
+    assert abs(meta["calibration"]["height_offset"]) < 0.01
     assert len(meta["segments"]) == 3 and "speed_threshold" in meta["segmentation"]
     again = import_recording(session[0], first_action_id=10)
     assert json.dumps(again.report, sort_keys=True, allow_nan=False) == text

@@ -20,8 +20,7 @@ HELD_OUT = (3, 6, 9, 12)
 def imported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("real")
     out = folder / "real.npz"
-    status = main(["demos", "import", str(RECORDING), "--thresholds", "7", "14", "--out", str(out),
-                   "--json"])
+    status = main(["demos", "import", str(RECORDING), "--out", str(out), "--json"])
     assert status == 0
     return folder, out
 
@@ -44,6 +43,8 @@ def test_the_real_recording_imports_as_reaches_toward_no_object(imported, capsys
     assert 0.5 < min(durations) and max(durations) < 4.0  # the person's own reaches, in s
     summary = summarize_demos(demos)
     assert summary["limits_ok"] and {a.speed for a in demos} == {"low", "normal", "high"}
+    # placed at the table (auto): the walking person's hanging hand no longer goes through it
+    assert summary["scene_ok"] and imports["placement"] == "auto"
     assert main(["demos", "info", str(path)]) == 0
 
 
@@ -55,6 +56,11 @@ def mixed(imported):
 
     folder, path = imported
     train, test, merged = folder / "train.npz", folder / "test.npz", folder / "mixed.npz"
+    # the generator's rule (7 / 14 s on the JACO) so that the two sets merge
+    relabelled = folder / "relabelled.npz"
+    assert main(["demos", "relabel", str(path), "--high-below", "7", "--low-from", "14",
+                 "--out", str(relabelled)]) == 0
+    path = relabelled
     assert main(["demos", "split", str(path), "--holdout", *map(str, HELD_OUT), "--train",
                  str(train), "--test", str(test)]) == 0
     assert main(["demos", "merge", str(DEMOS), str(train), "--out", str(merged)]) == 0
