@@ -27,7 +27,10 @@ from imfo_runtime.demos.schema import Action
 from imfo_runtime.robot.kinematics import grip_path
 from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS, TABLE_TOP_Z, TRAY_HALF
 
-__all__ = ["SceneContact", "format_contact", "grip_contacts", "scene_contacts"]
+__all__ = ["CONTACT_TOLERANCE", "SceneContact", "format_contact", "grip_contacts", "scene_contacts"]
+
+CONTACT_TOLERANCE = 1e-6
+"""Depth (m) a grip point must pass to count as inside: on a surface, to rounding, is not."""
 
 
 class SceneContact(NamedTuple):
@@ -56,7 +59,7 @@ class SceneContact(NamedTuple):
 def _deepest(action_id: int, obstacle: str, grip: np.ndarray, depth: np.ndarray
              ) -> SceneContact | None:
     frame = int(np.argmax(depth))
-    if not depth[frame] > 0.0:
+    if not depth[frame] > CONTACT_TOLERANCE:
         return None
     point = tuple(float(v) for v in grip[frame])
     return SceneContact(action_id, obstacle, frame, float(depth[frame]),

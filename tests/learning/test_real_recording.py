@@ -20,7 +20,11 @@ HELD_OUT = (3, 6, 9, 12)
 def imported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("real")
     out = folder / "real.npz"
-    status = main(["demos", "import", str(RECORDING), "--out", str(out), "--json"])
+    # seated where the generator's demonstrator sits, as issue 14 imported it: the walking
+    # person's hanging hand then goes below the table top (issue 24), allowed here so that the
+    # learning figures below stay those of issue 14 (--place auto is checked in tests/demos)
+    status = main(["demos", "import", str(RECORDING), "--place", "seated", "--allow-below-table",
+                   "--out", str(out), "--json"])
     assert status == 0
     return folder, out
 
@@ -43,9 +47,15 @@ def test_the_real_recording_imports_as_reaches_toward_no_object(imported, capsys
     assert 0.5 < min(durations) and max(durations) < 4.0  # the person's own reaches, in s
     summary = summarize_demos(demos)
     assert summary["limits_ok"] and {a.speed for a in demos} == {"low", "normal", "high"}
-    # placed at the table (auto): the walking person's hanging hand no longer goes through it
-    assert summary["scene_ok"] and imports["placement"] == "auto"
-    assert main(["demos", "info", str(path)]) == 0
+    # seated as the generator's demonstrator: the hanging hand goes through the table, which
+    # info reports (exit 1 unless --allow-violations); auto placement lifts it onto the table
+    assert not summary["scene_ok"] and imports["placement"] == "fixed"
+    assert summary["scene_contacts"][0]["obstacle"] == "table"
+    assert main(["demos", "info", str(path)]) == 1
+    assert main(["demos", "info", str(path), "--allow-violations"]) == 0
+    auto = path.parent / "auto.npz"
+    assert main(["demos", "import", str(RECORDING), "--out", str(auto)]) == 0
+    assert summarize_demos(load_demos(auto))["scene_ok"]
 
 
 @pytest.fixture(scope="module")
