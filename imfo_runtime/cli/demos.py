@@ -230,6 +230,7 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
                              f"from {base_teacher!r} in '{first_name}' (a model learns one "
                              "correspondence from a file)")
     actions, maps, overrides, sources, groups = [], [], {}, [], []
+    retargeted: list[int] = []
     for demos, name in zip(sets, names, strict=True):
         mapping: dict[int, int] = {}
         for action in demos:
@@ -241,6 +242,9 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
             if int(old) in mapping:
                 overrides[str(mapping[int(old)])] = speed
         maps.append(mapping)
+        # which actions are real recordings (retargeted robot rows), under their new ids
+        retargeted.extend(mapping[int(i)] for i in demos.meta.get("retargeted", [])
+                          if int(i) in mapping)
         groups.extend([mapping[int(i)] for i in group if int(i) in mapping]
                       for group in demos.meta.get("spatial_groups", []))
         sources.append({"file": name, "source": demos.meta.get("source"),
@@ -248,7 +252,7 @@ def merge_demosets(sets: Sequence[Any], names: Sequence[str]) -> tuple[Any, list
                         "ids": {str(k): v for k, v in mapping.items()}})
     seeds = {demos.meta.get("seed") for demos in sets}
     meta = {**dict(first.meta), "source": "merge", "sources": sources, "overrides": overrides,
-            "seed": seeds.pop() if len(seeds) == 1 else None}
+            "seed": seeds.pop() if len(seeds) == 1 else None, "retargeted": sorted(retargeted)}
     meta.pop("spatial_groups", None)
     if any("spatial_groups" in demos.meta for demos in sets):
         meta["spatial_groups"] = [group for group in groups if len(group) >= 2]

@@ -124,6 +124,12 @@ def _train(args: argparse.Namespace) -> int:
     from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
 
     demos = load_demos(args.demos)
+    # late import: keeps mujoco, scipy off this module's import path
+    from imfo_runtime.demos.summary import format_thin_groups, thin_real_groups
+
+    warning = format_thin_groups(thin_real_groups(demos))
+    if warning:
+        print(f"imfo: {args.demos}: {warning}", file=sys.stderr)
     bars: dict[str, tqdm] = {}
 
     def progress(stage: str, steps: int, total: int, loss: float) -> None:

@@ -13,7 +13,45 @@ from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, T
 from imfo_runtime.demos.teachers import DEFAULT_TEACHER, departure_rms
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
-__all__ = ["format_scene_violation", "format_summary", "format_violation", "summarize_demos"]
+__all__ = [
+    "MIN_REAL_PER_GROUP",
+    "format_scene_violation",
+    "format_summary",
+    "format_thin_groups",
+    "format_violation",
+    "summarize_demos",
+    "thin_real_groups",
+]
+
+MIN_REAL_PER_GROUP = 3
+"""Fewest real (recorded, ``meta["retargeted"]``) movements per (kind, target) a model should
+learn from before its figures on them mean much (issue 24)."""
+
+
+def thin_real_groups(demos: DemoSet, *, minimum: int = MIN_REAL_PER_GROUP) -> dict[str, int]:
+    """The (kind, target) groups with fewer than ``minimum`` real movements, and their counts.
+
+    Args:
+        demos: a set; its real movements are the ids in ``meta["retargeted"]`` (imported
+            recordings, whose robot rows were made by retargeting).
+        minimum: the fewest wanted per group.
+
+    Returns:
+        ``"kind target"`` -> count (1 .. minimum - 1), sorted; empty when the set has no real
+        movement or every group has enough.
+    """
+    real = {int(i) for i in demos.meta.get("retargeted", [])}
+    counts = Counter(f"{a.kind} {a.target}" for a in demos if a.action_id in real)
+    return {group: n for group, n in sorted(counts.items()) if n < minimum}
+
+
+def format_thin_groups(groups: dict[str, int], *, minimum: int = MIN_REAL_PER_GROUP) -> str:
+    """One warning line for :func:`thin_real_groups` (empty string when there are none)."""
+    if not groups:
+        return ""
+    listed = ", ".join(f"{group} ({n})" for group, n in groups.items())
+    return (f"warning: fewer than {minimum} real movements per (kind, target): {listed}; a model "
+            "learns little about them (record more, or read their figures with care)")
 
 
 def _range(values: list[float]) -> list[float] | None:
@@ -98,6 +136,7 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "departure_rms_mm": {"set": departure["set_mm"], "range": departure["range_mm"]},
         "retargeted_actions": retargeted,
         "robot_rows": robot_rows,
+        "thin_real_groups": thin_real_groups(demos),
         "scene_ok": not contacts,
         "scene_contacts": contacts,
     }
@@ -137,6 +176,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         count = len(summary["retargeted_actions"])
         lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "
                      "human-only recording (no demonstrated robot motion: correspondence none)")
+    if summary.get("thin_real_groups"):
+        lines.append(format_thin_groups(summary["thin_real_groups"]))
     contacts = summary.get("scene_contacts", [])
     if "scene_ok" in summary:
         lines.append("table and objects: " + ("OK (no grip point below the table top or inside an "
