@@ -16,6 +16,8 @@ from imfo_runtime.figures_latent import plot_latent_spaces
 
 # Spelled out here: importing them would load JAX before argparse runs (tested equal).
 _SET_NAMES = ("same", "displaced", "durations", "combined")
+_DEFAULT_DURATIONS = (4.0, 6.0, 10.0, 16.0, 20.0, 24.0)
+"""The generator's held-out set's requested durations (s) when --durations is not given."""
 _METHOD_NAMES = ("correspond", "warp", "blend", "decoder", "replay", "retarget", "dmp", "promp",
                  "residual_linear", "direct_gp")
 
@@ -66,9 +68,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                "none: Table I only)")
     evaluate.add_argument("--displacements", nargs="+", type=float, default=[0.05, 0.1, 0.2],
                           metavar="M", help="target displacements (m; default 0.05 0.1 0.2)")
-    evaluate.add_argument("--durations", nargs="+", type=float,
-                          default=[4.0, 6.0, 10.0, 16.0, 20.0, 24.0], metavar="S",
-                          help="requested durations (s; default 4 6 10 16 20 24)")
+    evaluate.add_argument("--durations", nargs="+", type=float, default=None, metavar="S",
+                          help="requested durations (s; default 4 6 10 16 20 24); with --demos: "
+                               "also rows of the held-out recordings at these durations, scored "
+                               "without a truth (feasibility, peak ratios, smoothness, "
+                               "departure from the human's retargeted path)")
     evaluate.add_argument("--directions", type=int, default=8,
                           help="horizontal directions per displacement (default 8)")
     evaluate.add_argument("--methods", nargs="+", choices=_METHOD_NAMES,
@@ -208,6 +212,16 @@ def _evaluate(args: argparse.Namespace) -> int:
                                          workers=args.workers, teacher=args.teacher)
     if held_out is not None:
         report.update(_held_out_rows(model, held_out, args))
+        if args.durations is not None and "durations" in (args.sets or []):
+            # late import: keeps mujoco, scipy off this module's import path
+            from imfo_runtime.demos.io import load_demos
+
+            # late import: keeps jax, mujoco, optax, scipy off this module's import path
+            from imfo_runtime.learning.evaluation import evaluate_new_durations
+
+            report["new_durations"] = evaluate_new_durations(
+                model, held_out, durations=args.durations, methods=tuple(args.methods),
+                train_demos=load_demos(args.train_demos))
     elif args.sets:
         report.update(_generalisation(model, args))
     if args.figures is not None:
@@ -217,11 +231,27 @@ def _evaluate(args: argparse.Namespace) -> int:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.reproduction import reproduce
 
-        entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
         paths = []
-        for speed in ("low", "normal", "high"):
-            rep = reproduce(model, entry[speed], shaping=args.shaping)
-            paths.append((f"novel reach cup_1, {speed}", rep.hls, rep.rls))
+        if held_out is not None:
+            # the held-out recording's own actions (up to three), at their own durations, or
+            # at the fastest feasible one when their own is too fast for the JACO
+            # late import: keeps mujoco, scipy off this module's import path
+            from imfo_runtime.errors import TooFastError
+
+            for action in tuple(held_out)[:3]:
+                try:
+                    rep = reproduce(model, action, shaping=args.shaping)
+                except TooFastError as exc:
+                    if exc.fastest_s is None:
+                        continue
+                    rep = reproduce(model, action, duration=exc.fastest_s, shaping=args.shaping)
+                paths.append((f"held-out {action.action_id} {action.kind} {action.target}, "
+                              f"{rep.times[-1]:.1f} s", rep.hls, rep.rls))
+        else:
+            entry = novel_actions(seed=args.seed, pairs=(("reach", "cup_1"),))[0]
+            for speed in ("low", "normal", "high"):
+                rep = reproduce(model, entry[speed], shaping=args.shaping)
+                paths.append((f"novel reach cup_1, {speed}", rep.hls, rep.rls))
         report["figure"] = str(plot_latent_spaces(
             model, path=Path(args.figures) / "latent_spaces.png", trajectories=paths))
     if args.json:
@@ -328,7 +358,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
     check_training_demos(model, train_demos, source=str(args.train_demos))
     heldout = build_heldout_sets(seed=args.seed, sets=tuple(args.sets),
                                  displacements=tuple(args.displacements),
-                                 durations=tuple(args.durations), directions=args.directions,
+                                 durations=tuple(args.durations or _DEFAULT_DURATIONS),
+                                 directions=args.directions,
                                  teacher=args.teacher)
     methods = tuple(args.methods)
     if args.check:  # the checks compare with replay and judge the checked method
@@ -338,7 +369,8 @@ def _generalisation(model, args: argparse.Namespace) -> dict:
     report = {"generalisation": result["rows"], "latent": result["latent"],
               "dropped": list(heldout.dropped),
               "grid": {"sets": list(args.sets), "displacements_m": list(args.displacements),
-                       "durations_s": list(args.durations), "directions": args.directions,
+                       "durations_s": list(args.durations or _DEFAULT_DURATIONS),
+                       "directions": args.directions,
                        "methods": list(methods), "cases": len(heldout.cases),
                        "teacher": args.teacher},
               "seconds": result["seconds"],
@@ -367,6 +399,12 @@ def _print_report(report: dict) -> None:
 
     if "table" in report:
         print(format_table(report["table"]))
+    if "new_durations" in report:
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
+        from imfo_runtime.learning.evaluation import format_new_durations
+
+        print()
+        print(format_new_durations(report["new_durations"]))
     if "generalisation" in report:
         print()
         print(format_generalisation(report["generalisation"]))

@@ -47,6 +47,10 @@ from imfo_runtime.learning.evaluation.methods import (
     make_method,
     run_method,
 )
+from imfo_runtime.learning.evaluation.new_durations import (
+    evaluate_new_durations,
+    format_new_durations,
+)
 from imfo_runtime.learning.evaluation.speed_recognition import (
     format_speed_recognition,
     speed_recognition,
@@ -80,8 +84,10 @@ __all__ = [
     "copied_projection",
     "evaluate_folds",
     "evaluate_generalisation",
+    "evaluate_new_durations",
     "format_folds",
     "format_generalisation",
+    "format_new_durations",
     "format_speed_recognition",
     "make_method",
     "LATENT_FREE_METHODS",

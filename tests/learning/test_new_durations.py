@@ -1,0 +1,77 @@
+"""Held-out recordings at new durations, scored without a truth (issue 24 point 7)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from _fixtures_learning import DEMOS_PATH
+
+from imfo_runtime.cli import main
+from imfo_runtime.learning.evaluation.new_durations import departure_mm, jerk_score
+
+
+def _minimum_jerk_line(frames: int = 400, duration: float = 2.0, length: float = 0.3):
+    times = np.linspace(0.0, duration, frames)
+    tau = times / duration
+    s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+    return times, np.column_stack([length * s, np.zeros(frames), np.zeros(frames)])
+
+
+def test_jerk_score_of_a_minimum_jerk_line_is_log10_720_whatever_its_size_and_time():
+    for duration, length in ((2.0, 0.3), (7.0, 0.05)):
+        times, path = _minimum_jerk_line(duration=duration, length=length)
+        assert jerk_score(times, path) == pytest.approx(math.log10(720.0), abs=0.01)
+    times, path = _minimum_jerk_line()
+    wobble = path + 0.002 * np.sin(2 * np.pi * 5 * times / times[-1])[:, None]
+    assert jerk_score(times, wobble) > jerk_score(times, path) + 0.5  # less smooth: higher
+    assert math.isnan(jerk_score(times, np.zeros_like(path)))
+
+
+def test_departure_is_the_rms_distance_at_equal_phases():
+    _, path = _minimum_jerk_line(frames=50)
+    assert departure_mm(path, path) == 0.0
+    assert departure_mm(path + [0.0, 0.003, 0.004], path) == pytest.approx(5.0)
+    # resampled to equal phases: the same path at another frame count departs by ~nothing
+    _, dense = _minimum_jerk_line(frames=400)
+    assert departure_mm(path, dense) < 0.1
+
+
+@pytest.fixture(scope="module")
+def held_out_file(tmp_path_factory):
+    """One reach no training action is (the session model trains on data/demos.npz)."""
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.schema import DemoSet
+    from imfo_runtime.demos.synth import synthesize_action
+
+    held = DemoSet((synthesize_action(kind="reach", target="cup_1", duration=9.0,
+                                      seed=2**31 + 5, action_id=0),),
+                   {"schema_version": 1, "source": "test"})
+    return save_demos(held, tmp_path_factory.mktemp("new_durations") / "held.npz")
+
+
+def test_evaluate_demos_honours_durations(small_imfo_model_path, held_out_file, capsys):
+    # the session model (shared with the other learning tests: trained once per session)
+    base = ["evaluate", "--model", str(small_imfo_model_path), "--seed", "1", "--train-demos",
+            str(DEMOS_PATH), "--demos", str(held_out_file), "--methods", "warp", "retarget",
+            "--no-table"]
+    assert main([*base, "--sets", "durations", "--durations", "6", "16", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    rows = {(r["method"], r["duration"]): r for r in report["new_durations"]}
+    assert set(rows) == {("warp", 6.0), ("warp", 16.0), ("retarget", 6.0), ("retarget", 16.0)}
+    for row in rows.values():
+        assert row["cases"] == 1 and row["feasible"] + row["refused"] == 1
+    # the no-learning retarget re-times the human's own path: it never departs from it
+    assert rows[("retarget", 16.0)]["departure_mm"] < 1.0
+    # slower is gentler: the peak speed ratio falls from 6 s to 16 s
+    assert rows[("retarget", 16.0)]["peak_speed_ratio"] < rows[("retarget", 6.0)]["peak_speed_ratio"]
+    assert main([*base, "--sets", "durations", "--durations", "6"]) == 0
+    printed = capsys.readouterr().out
+    assert "held-out recordings at new durations" in printed and "retarget" in printed
+    # without --durations: only the own-duration rows, as before
+    assert main([*base, "--json"]) == 0
+    assert "new_durations" not in json.loads(capsys.readouterr().out)
+    assert main([*base, "--durations", "70"]) == 2
+    assert "--durations: value 70.0 is not in 1..60 s" in capsys.readouterr().err
