@@ -224,6 +224,12 @@ class IMFOModel:
         return tuple(tuple(int(i) for i in group) for group in groups)
 
     @property
+    def real_action_ids(self) -> tuple[int, ...]:
+        """The training actions that are recordings (their ``meta["retargeted"]``: robot rows
+        made by retargeting a human-only recording); empty when none were (or in older files)."""
+        return tuple(int(i) for i in self.report.get("real_actions", ()))
+
+    @property
     def duration_columns(self) -> int:
         """How many duration columns the human GPLVM's rows carry after HAS (:func:`human_features`)."""
         return int(np.shape(self.hls_model.data_mean)[0]) - 11
@@ -457,6 +463,10 @@ def train_imfo(demos: Any, *, seed: int = 0,
     if "spatial_groups" in demos_meta:
         report["spatial_groups"] = [[int(i) for i in group]
                                     for group in demos_meta["spatial_groups"]]
+    trained = {int(a.action_id) for a in demos.actions}
+    real = sorted(int(i) for i in demos_meta.get("retargeted", []) if int(i) in trained)
+    if real:  # recorded (retargeted) actions: the warp keeps their shapes apart (issue 24)
+        report["real_actions"] = real
     return dataclasses.replace(model, inverse=inverse, report=report, timings=timings)
 
 

@@ -98,6 +98,15 @@ def test_held_out_real_reaches_reproduced_by_every_method(mixed, capsys):
     from imfo_runtime.learning.reproduction import reproduce
 
     model, train_demos, test = mixed
+    from imfo_runtime.learning.reproduction.speed_blend import demonstration_bank, recognise
+
+    # a recording is shaped by recordings only: every pick is one of the real training reaches
+    real = set(model.real_action_ids)
+    assert len(real) == 10 and real == set(train_demos.meta["retargeted"])
+    for action in test:
+        rows = recognise(model, action.has).rows
+        picked = demonstration_bank(model, frames=action.frames).action_ids[rows]
+        assert rows.size and set(int(i) for i in picked) <= real
     figures: dict[str, list[tuple[float, float]]] = {}
     refusals: dict[str, int] = {}
     for action in test:

@@ -71,6 +71,8 @@ class DemonstrationBank(NamedTuple):
         speeds: (A,) speed labels.
         action_ids: (A,) training action ids.
         kinds: (A,) kinds (reach / grasp / place), or None for a model file without them.
+        real: (A,) True for a recording (``IMFOModel.real_action_ids``), or None when the
+            model was trained on no recording.
     """
 
     latent: np.ndarray
@@ -79,6 +81,7 @@ class DemonstrationBank(NamedTuple):
     speeds: np.ndarray
     action_ids: np.ndarray
     kinds: np.ndarray | None = None
+    real: np.ndarray | None = None
 
 
 class SpeedBlend(NamedTuple):
@@ -114,8 +117,11 @@ def demonstration_bank(model: IMFOModel, *, frames: int) -> DemonstrationBank:
         first = np.sort(first)  # the banks' order: actions as they appear in the training rows
         durations = ras[:, -1, _RAS_TIME] - ras[:, 0, _RAS_TIME]
         kinds = None if model.train_kinds is None else np.asarray(model.train_kinds)[first]
+        real_ids = model.real_action_ids
+        real = np.isin(ids[first], np.asarray(real_ids, dtype=np.int64)) if real_ids else None
         cached[frames] = DemonstrationBank(robot.latent, ras, durations,
-                                           np.asarray(model.train_speeds)[first], ids[first], kinds)
+                                           np.asarray(model.train_speeds)[first], ids[first], kinds,
+                                           real)
     return cached[frames]
 
 
@@ -214,7 +220,11 @@ def recognise(model: IMFOModel, has: Float[np.ndarray, "T 11"]) -> Recognition:
 
     Where the model keeps the training actions' kinds, every pick is of the kind of the nearest
     action over all classes: a reach is never shaped by a place (measured on 30 synthetic + 8
-    imported reaches before this rule: a real reach blended with a synthetic place).
+    imported reaches before this rule: a real reach blended with a synthetic place). Where it
+    was trained on recordings too (``IMFOModel.real_action_ids``), every pick is also of the
+    nearest action's source: a recording is never shaped by a generated action (issue 24: a
+    real box lift bent 31-43 mm by a synthetic "reach cup_2 low"), nor the reverse; a class with
+    no action of that source and kind is left out.
 
     Returns:
         The :class:`Recognition` (classes by increasing mean duration: high, normal, low).
@@ -231,10 +241,16 @@ def recognise(model: IMFOModel, has: Float[np.ndarray, "T 11"]) -> Recognition:
         latent = apply_association(model.association, hls)
         distance = np.linalg.norm(bank.latent[members] - latent[None], axis=2).mean(axis=1)
         per_class.append((members, distance))
-    if bank.kinds is not None and per_class:
+    if per_class:
         members, distance = min(per_class, key=lambda item: float(item[1].min()))
-        kind = bank.kinds[members[int(np.argmin(distance))]]
-        per_class = [(m[bank.kinds[m] == kind], d[bank.kinds[m] == kind]) for m, d in per_class]
+        nearest = members[int(np.argmin(distance))]
+        if bank.kinds is not None:
+            kind = bank.kinds[nearest]
+            per_class = [(m[bank.kinds[m] == kind], d[bank.kinds[m] == kind]) for m, d in per_class]
+        if bank.real is not None:
+            # a recording is shaped by recordings only, a generated action by generated ones
+            real = bank.real[nearest]
+            per_class = [(m[bank.real[m] == real], d[bank.real[m] == real]) for m, d in per_class]
     rows, distances = [], []
     for members, distance in per_class:
         if members.size == 0:
