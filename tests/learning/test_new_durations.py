@@ -75,3 +75,25 @@ def test_evaluate_demos_honours_durations(small_imfo_model_path, held_out_file, 
     assert "new_durations" not in json.loads(capsys.readouterr().out)
     assert main([*base, "--durations", "70"]) == 2
     assert "--durations: value 70.0 is not in 1..60 s" in capsys.readouterr().err
+
+
+def test_evaluate_demos_figures_draw_the_held_out_actions(small_imfo_model_path, held_out_file,
+                                                          tmp_path, monkeypatch, capsys):
+    from imfo_runtime.cli import learning as cli_learning
+
+    drawn = {}
+
+    def capture(model, *, path, trajectories):
+        drawn["labels"] = [label for label, _hls, _rls in trajectories]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"png")
+        return path
+
+    monkeypatch.setattr(cli_learning, "plot_latent_spaces", capture)
+    assert main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "1",
+                 "--train-demos", str(DEMOS_PATH), "--demos", str(held_out_file), "--methods",
+                 "retarget", "--no-table", "--figures", str(tmp_path / "figs"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    # the held-out recording's own action, not the generator's novel reach of cup_1
+    assert drawn["labels"] == ["held-out 0 reach cup_1, 9.0 s"]
+    assert report["figure"].endswith("latent_spaces.png")
