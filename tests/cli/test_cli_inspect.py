@@ -8,8 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_c3d_reader import write_c3d
-from test_units_and_trunk import _anatomical
 
 from imfo_runtime.cli import main
 from imfo_runtime.demos import load_demos
@@ -41,6 +39,10 @@ def test_inspect_a_real_cmu_file_lists_every_name_units_and_a_map(capsys):
 
 
 def test_inspect_c3d_json_gaps_trunk_and_missing_roles(tmp_path, arm, capsys):
+    # tests/demos' helpers (on the path once pytest has collected that folder)
+    from test_c3d_reader import write_c3d
+    from test_units_and_trunk import _anatomical
+
     markers = _anatomical(arm)
     frames = len(arm["times"])
     path = write_c3d(tmp_path / "lift.c3d", markers, rate=20.0, units="mm",
@@ -97,3 +99,36 @@ def test_import_refuses_a_grip_through_an_object_and_info_reports_it(tmp_path, c
     summary = json.loads(capsys.readouterr().out)
     assert summary["scene_ok"] is False and summary["scene_contacts"][0]["action"] == 0
     assert np.isfinite(summary["scene_contacts"][0]["depth_m"])
+
+
+@pytest.mark.parametrize(("names", "units", "up_axis"), [
+    ({"pelvis": "Pelvis", "shoulder": "RightUpperArm", "elbow": "RightForeArm",
+      "wrist": "RightHand", "left_shoulder": "LeftUpperArm"}, "in", "z"),          # Xsens-style
+    ({"pelvis": "mixamorig:Hips", "shoulder": "mixamorig:RightArm",
+      "elbow": "mixamorig:RightForeArm", "wrist": "mixamorig:RightHand",
+      "left_shoulder": "mixamorig:LeftArm"}, "cmu", "y"),                           # Mixamo-style
+])
+def test_inspect_then_import_with_no_hand_written_step(tmp_path, capsys, names, units, up_axis):
+    from test_segment import continuous_recording
+
+    from imfo_runtime.demos.bvh import write_bvh
+
+    recording, truth = continuous_recording(speedup=4.0)
+    # the person 0.35 m lower than the generator's seat: a hand that would go below the table
+    low = {role: getattr(recording, role) - [0.0, 0.0, 0.35] for role in names}
+    path = write_bvh(tmp_path / "take.bvh", **low, frame_time=0.01, units=units,
+                     up_axis=up_axis, joint_names=names)
+    assert main(["demos", "inspect", str(path), "--json"]) == 0
+    seen = json.loads(capsys.readouterr().out)
+    assert seen["units"] == units and seen["up_axis"] == up_axis and seen["missing"] == []
+    assert seen["roles"]["shoulder"] == names["shoulder"]
+    out = tmp_path / "take.npz"
+    assert main(["demos", "import", str(path), "--out", str(out)]) == 0
+    demos = load_demos(out)
+    assert len(demos) == len(truth) == 3 and demos.meta["units"] == units
+    assert [(a.kind, a.target) for a in demos] == [("reach", "cup_2"), ("grasp", "cup_2"),
+                                                   ("place", "cup_2")]
+    assert demos.meta["scene_contacts"] == []
+    capsys.readouterr()
+    assert main(["demos", "info", str(out)]) == 0
+    assert "table and objects: OK" in capsys.readouterr().out
