@@ -220,9 +220,8 @@ class RetargetedTake(NamedTuple):
 
 
 def _check_options(source: str, frames: int, smoothing: float) -> None:
-    for name, value, low in (("frames", frames, 2),):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise InputError(f"{source}: field '{name}' value {value!r} is not an integer >= {low}")
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 2:
+        raise InputError(f"{source}: field 'frames' value {frames!r} is not an integer >= 2")
     if isinstance(smoothing, bool) or not isinstance(smoothing, int | float) or \
             not 0.0 <= smoothing <= 1.0:
         raise InputError(f"{source}: field 'smoothing' value {smoothing!r} is not in [0, 1] s")
