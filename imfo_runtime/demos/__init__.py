@@ -1,8 +1,8 @@
 """demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator and
 its teachers (the robot rows' correspondence), and motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
 
-from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, write_bvh
-from imfo_runtime.demos.c3d_reader import read_c3d
+from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, read_bvh_take, write_bvh
+from imfo_runtime.demos.c3d_reader import read_c3d, read_c3d_take
 from imfo_runtime.demos.human_retarget import (
     RetargetResult,
     SpeedLabels,
@@ -11,7 +11,14 @@ from imfo_runtime.demos.human_retarget import (
     relative_speed_labels,
     retarget_human_action,
 )
-from imfo_runtime.demos.import_recording import ImportResult, import_recording
+from imfo_runtime.demos.import_recording import (
+    ImportResult,
+    RetargetedTake,
+    import_recording,
+    pace_takes,
+    retarget_take,
+)
+from imfo_runtime.demos.inspect_recording import Inspection, format_inspection, inspect_take
 from imfo_runtime.demos.io import (
     CSV_COLUMNS,
     export_csv_action,
@@ -33,6 +40,7 @@ from imfo_runtime.demos.labels import (
 )
 from imfo_runtime.demos.placement import Calibration, body_frame, place_in_robot_frame
 from imfo_runtime.demos.recording import ArmRecording, check_recording
+from imfo_runtime.demos.scene_check import SceneContact, grip_contacts, scene_contacts
 from imfo_runtime.demos.schema import (
     GRASP_IDS,
     HAS_COLUMNS,
@@ -54,11 +62,15 @@ from imfo_runtime.demos.segment import Segment, SegmentLabel, label_segment, seg
 from imfo_runtime.demos.skeleton import (
     BVH_JOINT_NAMES,
     C3D_MARKER_NAMES,
+    choose_units,
     parse_mapping_text,
     read_mapping_file,
+    read_maps_file,
+    recognise_skeleton,
     resolve_mapping,
+    suggest_mapping,
 )
-from imfo_runtime.demos.summary import format_summary, summarize_demos
+from imfo_runtime.demos.summary import format_summary, summarize_demos, thin_real_groups
 from imfo_runtime.demos.synth import (
     DURATION_BANDS,
     check_joint_path,
@@ -67,6 +79,7 @@ from imfo_runtime.demos.synth import (
     peak_accel_ratio,
     synthesize_action,
 )
+from imfo_runtime.demos.take import MotionTake, arm_recording
 from imfo_runtime.demos.targets import (
     GRASP_OF_OBJECT,
     REST_GRIP,
@@ -83,33 +96,55 @@ from imfo_runtime.demos.teachers import (
     measured_departure,
     teacher_path,
 )
+from imfo_runtime.demos.units import UNIT_SCALE, parse_units, unit_scale
 
 __all__ = [
     "BVH_JOINT_NAMES",
     "C3D_MARKER_NAMES",
     "CMU_JOINT_NAMES",
+    "UNIT_SCALE",
     "ArmRecording",
     "Calibration",
     "ImportResult",
+    "Inspection",
+    "MotionTake",
     "RetargetResult",
+    "RetargetedTake",
+    "SceneContact",
     "Segment",
     "SegmentLabel",
     "SpeedLabels",
+    "arm_recording",
     "body_frame",
     "check_recording",
+    "choose_units",
     "common_time_scale",
     "feasible_time_scale",
+    "format_inspection",
+    "grip_contacts",
     "import_recording",
+    "inspect_take",
     "label_segment",
+    "pace_takes",
     "parse_mapping_text",
+    "parse_units",
     "place_in_robot_frame",
     "read_bvh",
+    "read_bvh_take",
     "read_c3d",
+    "read_c3d_take",
     "read_mapping_file",
+    "read_maps_file",
+    "recognise_skeleton",
     "relative_speed_labels",
     "resolve_mapping",
     "retarget_human_action",
+    "retarget_take",
+    "scene_contacts",
     "segment_actions",
+    "suggest_mapping",
+    "thin_real_groups",
+    "unit_scale",
     "write_bvh",
     "DEFAULT_TEACHER",
     "TEACHERS",
