@@ -10,8 +10,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["register"]
+__all__ = ["bus_arguments", "register"]
 
 _DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -22,8 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "runtime", help="run the robot / planner / executor nodes over Zenoh (until SIGINT/SIGTERM)",
         description="Run the asyncio runtime: JACO states at the control rate, planner decisions, "
                     "latent trajectories and task events on Zenoh; commands on cmd/<verb>.")
-    run.add_argument("--nodes", default="robot,planner,executor",
-                     help="comma-separated nodes to run here (default: all three)")
+    run.add_argument("--nodes", default=None,
+                     help="comma-separated nodes to run here (default: all three); a subset "
+                          "needs --secret-file or --unsigned")
+    run.add_argument("--split", default=None, metavar="GROUPS",
+                     help="run the nodes as one process per '/'-separated group (e.g. "
+                          "robot/planner,executor) sharing a secret generated for this run")
     run.add_argument("--for", dest="run_for", type=float, default=None, metavar="SECONDS",
                      help="stop after this many simulated seconds (default: run until stopped)")
     pace = run.add_mutually_exclusive_group()
@@ -39,7 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="demo file (.npz) whose durations build the planner's fuzzy durations")
     run.add_argument("--model", type=Path, default=None,
                      help="trained IMFO model: the executor reproduces actions through its latent "
-                          "spaces (needs --demos for the demonstrated human actions)")
+                          "spaces (the demonstrated human actions: --demos, default the "
+                          "set the model file keeps)")
     run.add_argument("--executor", default="auto", choices=("auto", "builtin", "execution"),
                      help="task runner: imfo_runtime.execution's executor (grasp checks, own work "
                           "cell mirrored on the robot node) or the built-in one (planner node + "
@@ -52,9 +58,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "is signed with it and internal traffic (states, track events, plans) "
                           "from the other processes is accepted only when signed; give every "
                           "process the same file when nodes run in separate processes")
+    run.add_argument("--unsigned", action="store_true",
+                     help="run a subset of the nodes without a secret: their internal traffic is "
+                          "sent and taken unsigned (any peer could forge or replay it)")
     run.add_argument("--shared-memory", action="store_true",
                      help="turn Zenoh's shared-memory transport on (off by default: each sending "
                           "process would leave ~17 MB mapped here until exit)")
+    run.add_argument("--record", type=Path, default=None, metavar="FILE",
+                     help="record this runtime's messages to an MCAP file in-process "
+                          "(docs/recording.md); complete at FILE when the runtime stops")
+    run.add_argument("--foxglove", default=None, metavar="HOST:PORT",
+                     help="serve the runtime live to Foxglove (WebSocket, e.g. 127.0.0.1:8765); "
+                          "loopback unless --allow-remote; off unless given")
     run.set_defaults(handler=_run_runtime)
 
     listen = sub.add_parser("listen", help="print a runtime's messages (pretty or JSON lines)")
@@ -95,13 +110,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     send.set_defaults(handler=_run_send)
 
 
+def bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
+    """Add the bus options (``--connect``, ``--prefix``, ``--robot``, ``--zenoh-config``; with
+    ``listen``, ``--listen`` and ``--allow-remote``) to ``parser``."""
+    _bus_arguments(parser, listen=listen)
+
+
 def _bus_arguments(parser: argparse.ArgumentParser, *, listen: bool) -> None:
     if listen:
         parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                             help=f"endpoint to listen on (repeatable; default {_DEFAULT_ENDPOINT}, "
                                  "or tcp/127.0.0.1:0 with --connect)")
         parser.add_argument("--allow-remote", action="store_true",
-                            help="allow a --listen endpoint other machines can reach "
+                            help="allow a --listen endpoint (or --foxglove host) other machines can reach "
                                  "(0.0.0.0, [::], a LAN address); refused without it")
     parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                         help="endpoint to connect to (repeatable)"
@@ -125,10 +146,17 @@ def _run_runtime(args: argparse.Namespace) -> int:
     from imfo_runtime.runtime.nodes import parse_base_pose, parse_node_list
 
     # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.split_launch import require_secret
+
+    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
     refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
-    nodes = parse_node_list(args.nodes)
+    if args.split is not None:
+        return _run_split(args)
+    nodes = parse_node_list(args.nodes or "robot,planner,executor")
+    require_secret(nodes, has_secret=args.secret_file is not None, unsigned=args.unsigned)
+    observers = _observers(args)  # bad --record / --foxglove refused before anything loads
     secret = None if args.secret_file is None else read_secret(args.secret_file)
     base = None if args.base is None else parse_base_pose(args.base)
     plan, plan_info = planner_from_demos(args.demos) if "planner" in nodes else (None, None)
@@ -136,13 +164,72 @@ def _run_runtime(args: argparse.Namespace) -> int:
                                              executor=args.executor)
                            if "executor" in nodes else (None, None))
     config = RuntimeConfig(
-        nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
+        observers=observers, nodes=nodes, prefix=args.prefix, robot_id=args.robot_id,
         listen=tuple(args.listen) if args.listen else None,
         connect=tuple(args.connect or ()), zenoh_config=args.zenoh_config, clock=args.clock,
         rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
         plan=plan, plan_info=plan_info, secret=secret, shared_memory=args.shared_memory,
         base=base)
     return run_runtime(config)
+
+
+def _run_split(args: argparse.Namespace) -> int:
+    # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.split_launch import parse_split, run_split
+
+    groups = parse_split(args.split)
+    for flag, given in (("--nodes", args.nodes), ("--connect", args.connect),
+                        ("--zenoh-config", args.zenoh_config), ("--secret-file", args.secret_file),
+                        ("--unsigned", args.unsigned or None), ("--record", args.record),
+                        ("--foxglove", args.foxglove)):
+        if given is not None:
+            raise ValueError(f"--split cannot go with {flag}: the launch chooses the groups, "
+                             "their endpoints and their (generated) secret")
+    if args.listen and len(args.listen) != 1:
+        raise ValueError(f"--split: give at most one --listen endpoint (got {len(args.listen)})")
+    endpoint = args.listen[0] if args.listen else _DEFAULT_ENDPOINT
+    passthrough = ["--fast" if args.clock == "fast" else "--realtime", "--rate", repr(args.rate),
+                   "--prefix", args.prefix, "--robot", args.robot_id]
+    for flag, value in (("--for", args.run_for), ("--base", args.base), ("--demos", args.demos),
+                        ("--model", args.model)):
+        if value is not None:
+            passthrough += [flag, str(value)]
+    passthrough += ["--executor", args.executor] + (["--allow-remote"] if args.allow_remote else [])
+    passthrough += ["--shared-memory"] if args.shared_memory else []
+    return run_split(groups, endpoint=endpoint, passthrough=passthrough)
+def _observers(args: argparse.Namespace) -> tuple[Any, ...]:
+    """What ``--record`` and ``--foxglove`` start on the runtime's session (checked here, before
+    the runtime starts)."""
+    observers: list[Any] = []
+    if args.foxglove is not None:
+        # late import: the foxglove SDK loads only for --foxglove
+        from imfo_runtime.runtime.foxglove_live import FoxgloveLive, parse_foxglove_address
+
+        address = parse_foxglove_address(args.foxglove, allow_remote=args.allow_remote)
+
+        def serve_foxglove(session: Any, keys: Any) -> Any:
+            live = FoxgloveLive(session=session, key_exprs=(keys.everything,), address=address)
+            print(f"imfo runtime: Foxglove view on ws://{live.address.host}:{live.address.port}",
+                  file=sys.stderr, flush=True)
+            return live
+
+        observers.append(serve_foxglove)
+    if args.record is not None:
+        # late import: mcap loads only for --record
+        from imfo_runtime.runtime.recording import McapSink, Recorder
+
+        if args.record.is_dir():
+            raise ValueError(f"--record {str(args.record)!r} is a folder; give a file such as run.mcap")
+        path = args.record
+
+        def start_recording(session: Any, keys: Any) -> Any:
+            sink = McapSink(path, metadata={"key_exprs": keys.everything, "prefix": keys.prefix,
+                                            "robot_id": keys.robot_id})
+            print(f"imfo runtime: recording {keys.everything} to {path}", file=sys.stderr, flush=True)
+            return Recorder(session=session, sink=sink, key_exprs=(keys.everything,))
+
+        observers.append(start_recording)
+    return tuple(observers)
 
 
 def _run_listen(args: argparse.Namespace) -> int:

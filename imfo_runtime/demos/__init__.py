@@ -1,8 +1,15 @@
 """demos subpackage: the HAS/RAS data model, files, speed labels, the demonstration generator and
-its teachers (the robot rows' correspondence), and motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting)."""
+its teachers (the robot rows' correspondence), motion-capture recordings in (BVH, C3D readers; placement, segmentation, retargeting), and LeRobot datasets out and in."""
 
 from imfo_runtime.demos.bvh import CMU_JOINT_NAMES, read_bvh, read_bvh_take, write_bvh
 from imfo_runtime.demos.c3d_reader import read_c3d, read_c3d_take
+from imfo_runtime.demos.fingerprint import (
+    DEMO_DECIMALS,
+    FINGERPRINT_META,
+    demos_fingerprint,
+    quantise_demos,
+    quantise_values,
+)
 from imfo_runtime.demos.human_retarget import (
     RetargetResult,
     SpeedLabels,
@@ -38,8 +45,25 @@ from imfo_runtime.demos.labels import (
     relabel,
     thresholds_of,
 )
+from imfo_runtime.demos.lerobot import (
+    LeRobotTables,
+    demos_to_lerobot,
+    export_lerobot,
+    is_lerobot_dataset,
+    lerobot_to_demos,
+    read_lerobot,
+)
+from imfo_runtime.demos.pairing import (
+    HumanClock,
+    OffsetEstimate,
+    PairResult,
+    estimate_offset,
+    human_clock,
+    pair_demos,
+)
 from imfo_runtime.demos.placement import Calibration, body_frame, place_in_robot_frame
 from imfo_runtime.demos.recording import ArmRecording, check_recording
+from imfo_runtime.demos.robot_log import RobotLog, read_robot_log
 from imfo_runtime.demos.scene_check import SceneContact, grip_contacts, scene_contacts
 from imfo_runtime.demos.schema import (
     GRASP_IDS,
@@ -146,6 +170,17 @@ __all__ = [
     "thin_real_groups",
     "unit_scale",
     "write_bvh",
+    "LeRobotTables",
+    "demos_to_lerobot",
+    "export_lerobot",
+    "is_lerobot_dataset",
+    "lerobot_to_demos",
+    "read_lerobot",
+    "DEMO_DECIMALS",
+    "FINGERPRINT_META",
+    "demos_fingerprint",
+    "quantise_demos",
+    "quantise_values",
     "DEFAULT_TEACHER",
     "TEACHERS",
     "TeacherPath",
@@ -196,4 +231,12 @@ __all__ = [
     "thresholds_of",
     "validate_action",
     "validate_demoset",
+    "HumanClock",
+    "OffsetEstimate",
+    "PairResult",
+    "RobotLog",
+    "estimate_offset",
+    "human_clock",
+    "pair_demos",
+    "read_robot_log",
 ]

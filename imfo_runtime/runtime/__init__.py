@@ -5,7 +5,13 @@ The only part of the project that touches Zenoh and asyncio. Key space and messa
 msgspec messages), :mod:`.bus` (Zenoh config + the asyncio bridge), :mod:`.commands` (the
 command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node` (the nodes),
 :mod:`.tasks` (the executor's runner protocol), :mod:`.app` (assembly, clock, signals),
-:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``).
+:mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``),
+:mod:`.freshness` (seals: signed and fresh internal traffic), :mod:`.heartbeat` (signed beats of
+every node), :mod:`.split_launch` (``imfo runtime --split``: processes sharing a made secret).
+:mod:`.recording` / :mod:`.replay` (MCAP recordings, ``imfo record`` / ``imfo replay``),
+:mod:`.foxglove_view` / :mod:`.foxglove_live` (Foxglove schemas, live WebSocket view); those four
+are imported from their modules, not re-exported here: they load mcap, the foxglove SDK and MuJoCo,
+which ``import imfo_runtime.runtime`` does not need (docs/recording.md).
 """
 
 from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime
@@ -28,6 +34,8 @@ from imfo_runtime.runtime.client import (
     subscribe_states,
 )
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
+from imfo_runtime.runtime.freshness import FreshnessGuard, Seal, Sealer
+from imfo_runtime.runtime.heartbeat import publish_heartbeat, run_heartbeats
 from imfo_runtime.runtime.keys import (
     COMMAND_VERBS,
     DEFAULT_PREFIX,
@@ -38,6 +46,7 @@ from imfo_runtime.runtime.keys import (
 )
 from imfo_runtime.runtime.messages import (
     ENCODING,
+    HEARTBEAT_PERIOD_S,
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     ActionRef,
@@ -45,6 +54,7 @@ from imfo_runtime.runtime.messages import (
     Decision,
     ErrorReport,
     GoTo,
+    Heartbeat,
     JacoState,
     LatentTrajectory,
     Message,
@@ -70,6 +80,7 @@ from imfo_runtime.runtime.nodes import (
     build_nodes,
     parse_base_pose,
 )
+from imfo_runtime.runtime.ros2_bag import Ros2BagSink
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 
 __all__ = [
@@ -78,6 +89,7 @@ __all__ = [
     "DEFAULT_PREFIX",
     "DEFAULT_ROBOT_ID",
     "ENCODING",
+    "HEARTBEAT_PERIOD_S",
     "MAX_PAYLOAD_BYTES",
     "NODE_NAMES",
     "SCHEMA_VERSION",
@@ -92,7 +104,9 @@ __all__ = [
     "ErrorReport",
     "BasePose",
     "ExecutorNode",
+    "FreshnessGuard",
     "GoTo",
+    "Heartbeat",
     "JacoState",
     "JsonPublisher",
     "KeySpace",
@@ -105,9 +119,12 @@ __all__ = [
     "PostureReproducer",
     "Received",
     "RobotNode",
+    "Ros2BagSink",
     "Runtime",
     "RuntimeConfig",
     "SampleQueue",
+    "Seal",
+    "Sealer",
     "SendOutcome",
     "SetDeadline",
     "SetSpeed",
@@ -132,7 +149,9 @@ __all__ = [
     "make_key_space",
     "open_session",
     "pacing_delay",
+    "publish_heartbeat",
     "resolve_bus",
+    "run_heartbeats",
     "run_runtime",
     "sample_motion",
     "send_deadline",

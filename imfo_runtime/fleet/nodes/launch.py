@@ -20,14 +20,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import secrets
 import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import weakref
@@ -49,6 +47,7 @@ from imfo_runtime.fleet.nodes.robot_process import FleetRobot
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
+from imfo_runtime.runtime.split_launch import private_secret_file
 
 __all__ = ["FleetLaunch", "free_ports", "launch_tray", "robot_names"]
 
@@ -178,14 +177,9 @@ class FleetLaunch:
         if self.secret_file is not None:
             return self.secret_file
         if self._secret_dir is None:
-            folder = Path(tempfile.mkdtemp(prefix="imfo-fleet-"))  # 0700
+            folder = private_secret_file(self.secret, prefix="imfo-fleet-").parent
             self._secret_dir = folder
             self._cleanup = weakref.finalize(self, shutil.rmtree, str(folder), True)
-            partial = folder / "secret.tmp"
-            fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-            with os.fdopen(fd, "wb") as out:
-                out.write(self.secret + b"\n")
-            os.replace(partial, folder / "secret")
         return self._secret_dir / "secret"
 
     # -- members ----------------------------------------------------------------------------
@@ -208,7 +202,8 @@ class FleetLaunch:
             command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
                        "--port", str(member.port), *peers, "--prefix", self.prefix]
         secret_file = self._member_secret_file()
-        return command + ([] if secret_file is None else ["--secret-file", str(secret_file)])
+        return command + (["--unsigned"] if secret_file is None
+                          else ["--secret-file", str(secret_file)])
 
     def start_member(self, name: str) -> None:
         """Start (or restart) member ``name`` (a robot, or ``fleet`` for the planner)."""
@@ -253,7 +248,8 @@ class FleetLaunch:
             print(unsigned_warning("imfo fleet"), file=sys.stderr, flush=True)
         self._observer = open_session(fleet_bus(self.observer_port,
                                                 tuple(m.port for m in self.members.values())))
-        self._wire = FleetWire(self._observer, self.secret)
+        self._wire = FleetWire(self._observer, self.secret, member="fleet_observer",
+                               prefix=self.prefix, answer=False)
         for key in (self.keys.event, self.keys.plan, self.keys.progress_all):
             self._subs.append(self._observer.declare_subscriber(key, self._on_sample))
         for name in self.spec.robots:
@@ -262,14 +258,13 @@ class FleetLaunch:
         return self
 
     def _on_sample(self, sample) -> None:
-        if not self._wire.accepts(sample):
+        if not self._wire.admits(sample):
             return
         try:
             record = json.loads(sample.payload.to_bytes())
         except ValueError:
             return
-        if not isinstance(record, dict) or not self._wire.fresh(str(sample.key_expr),
-                                                                record.get("wall_time")):
+        if not isinstance(record, dict):
             return
         with self._lock:
             self.events.append((time.time(), str(sample.key_expr), record))
