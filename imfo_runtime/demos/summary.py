@@ -9,11 +9,50 @@ import numpy as np
 
 from imfo_runtime.demos.fingerprint import demos_fingerprint
 from imfo_runtime.demos.labels import duration_labels, thresholds_of
+from imfo_runtime.demos.scene_check import SceneContact, format_contact, scene_contacts
 from imfo_runtime.demos.schema import HAS_COLUMNS, KINDS, RAS_COLUMNS, SPEEDS, TARGETS, DemoSet
 from imfo_runtime.demos.teachers import DEFAULT_TEACHER, departure_rms
 from imfo_runtime.robot.jaco import ARM_LOWER, ARM_SPEED_LIMIT, ARM_UPPER
 
-__all__ = ["format_summary", "format_violation", "summarize_demos"]
+__all__ = [
+    "MIN_REAL_PER_GROUP",
+    "format_scene_violation",
+    "format_summary",
+    "format_thin_groups",
+    "format_violation",
+    "summarize_demos",
+    "thin_real_groups",
+]
+
+MIN_REAL_PER_GROUP = 3
+"""Fewest real (recorded, ``meta["retargeted"]``) movements per (kind, target) a model should
+learn from before its figures on them mean much (issue 24)."""
+
+
+def thin_real_groups(demos: DemoSet, *, minimum: int = MIN_REAL_PER_GROUP) -> dict[str, int]:
+    """The (kind, target) groups with fewer than ``minimum`` real movements, and their counts.
+
+    Args:
+        demos: a set; its real movements are the ids in ``meta["retargeted"]`` (imported
+            recordings, whose robot rows were made by retargeting).
+        minimum: the fewest wanted per group.
+
+    Returns:
+        ``"kind target"`` -> count (1 .. minimum - 1), sorted; empty when the set has no real
+        movement or every group has enough.
+    """
+    real = {int(i) for i in demos.meta.get("retargeted", [])}
+    counts = Counter(f"{a.kind} {a.target}" for a in demos if a.action_id in real)
+    return {group: n for group, n in sorted(counts.items()) if n < minimum}
+
+
+def format_thin_groups(groups: dict[str, int], *, minimum: int = MIN_REAL_PER_GROUP) -> str:
+    """One warning line for :func:`thin_real_groups` (empty string when there are none)."""
+    if not groups:
+        return ""
+    listed = ", ".join(f"{group} ({n})" for group, n in groups.items())
+    return (f"warning: fewer than {minimum} real movements per (kind, target): {listed}; a model "
+            "learns little about them (record more, or read their figures with care)")
 
 
 def _range(values: list[float]) -> list[float] | None:
@@ -37,8 +76,11 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         ``set``, per-action ``range``; :func:`~imfo_runtime.demos.teachers.departure_rms`),
         ``retargeted_actions`` (ids whose robot rows were made by retargeting a human-only
         recording, ``meta["retargeted"]``), ``robot_rows`` ("demonstrated", "retargeted" or
-        "mixed") and ``fingerprint`` (:func:`~imfo_runtime.demos.fingerprint.demos_fingerprint`,
-        the sha256 a model trained on the set records).
+        "mixed"), ``fingerprint`` (:func:`~imfo_runtime.demos.fingerprint.demos_fingerprint`,
+        the sha256 a model trained on the set records); ``scene_ok`` (no grip point of any
+        action below the table top or inside a scene object), ``scene_contacts`` (per action
+        and obstacle, deepest first: :func:`~imfo_runtime.demos.scene_check.scene_contacts`)
+        and ``thin_real_groups`` (:func:`thin_real_groups`).
     """
 
     frames = sorted({a.frames for a in demos})
@@ -67,6 +109,7 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
     every = [a.duration for a in demos]
     departure = departure_rms(demos)
     retargeted = sorted(int(i) for i in demos.meta.get("retargeted", []))
+    contacts = [c.to_dict() for c in scene_contacts(demos)]
     robot_rows = ("demonstrated" if not retargeted else
                   "retargeted" if set(retargeted) >= set(demos.action_ids) else "mixed")
     return {
@@ -97,6 +140,9 @@ def summarize_demos(demos: DemoSet) -> dict[str, Any]:
         "retargeted_actions": retargeted,
         "robot_rows": robot_rows,
         "fingerprint": demos_fingerprint(demos),
+        "thin_real_groups": thin_real_groups(demos),
+        "scene_ok": not contacts,
+        "scene_contacts": contacts,
     }
 
 
@@ -137,6 +183,15 @@ def format_summary(summary: dict[str, Any]) -> str:
         count = len(summary["retargeted_actions"])
         lines.append(f"robot rows: {count} of {summary['actions']} action(s) retargeted from a "
                      "human-only recording (no demonstrated robot motion: correspondence none)")
+    if summary.get("thin_real_groups"):
+        lines.append(format_thin_groups(summary["thin_real_groups"]))
+    contacts = summary.get("scene_contacts", [])
+    if "scene_ok" in summary:
+        lines.append("table and objects: " + ("OK (no grip point below the table top or inside an "
+                                              "object)" if summary["scene_ok"] else
+                                              f"VIOLATED ({len(contacts)} contact(s))"))
+    for entry in contacts[:_LISTED_VIOLATIONS]:
+        lines.append(format_scene_violation(entry))
     violations = summary.get("violations", [])
     for entry in violations[:_LISTED_VIOLATIONS]:
         lines.append(format_violation(entry))
@@ -147,6 +202,13 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 _LISTED_VIOLATIONS = 10
+
+
+def format_scene_violation(entry: dict[str, Any]) -> str:
+    """One scene contact of :func:`summarize_demos` as a line: action, depth, obstacle."""
+    contact = SceneContact(int(entry["action"]), str(entry["obstacle"]), int(entry["frame"]),
+                           float(entry["depth_m"]), tuple(entry["point"]))
+    return f"  VIOLATED: action {contact.action_id} {format_contact(contact)}"
 
 
 def format_violation(entry: dict[str, Any]) -> str:

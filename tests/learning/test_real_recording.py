@@ -20,8 +20,11 @@ HELD_OUT = (3, 6, 9, 12)
 def imported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("real")
     out = folder / "real.npz"
-    status = main(["demos", "import", str(RECORDING), "--thresholds", "7", "14", "--out", str(out),
-                   "--json"])
+    # seated where the generator's demonstrator sits, as issue 14 imported it: the walking
+    # person's hanging hand then goes below the table top (issue 24), allowed here so that the
+    # learning figures below stay those of issue 14 (--place auto is checked in tests/demos)
+    status = main(["demos", "import", str(RECORDING), "--place", "seated", "--allow-below-table",
+                   "--out", str(out), "--json"])
     assert status == 0
     return folder, out
 
@@ -44,7 +47,15 @@ def test_the_real_recording_imports_as_reaches_toward_no_object(imported, capsys
     assert 0.5 < min(durations) and max(durations) < 4.0  # the person's own reaches, in s
     summary = summarize_demos(demos)
     assert summary["limits_ok"] and {a.speed for a in demos} == {"low", "normal", "high"}
-    assert main(["demos", "info", str(path)]) == 0
+    # seated as the generator's demonstrator: the hanging hand goes through the table, which
+    # info reports (exit 1 unless --allow-violations); auto placement lifts it onto the table
+    assert not summary["scene_ok"] and imports["placement"] == "fixed"
+    assert summary["scene_contacts"][0]["obstacle"] == "table"
+    assert main(["demos", "info", str(path)]) == 1
+    assert main(["demos", "info", str(path), "--allow-violations"]) == 0
+    auto = path.parent / "auto.npz"
+    assert main(["demos", "import", str(RECORDING), "--out", str(auto)]) == 0
+    assert summarize_demos(load_demos(auto))["scene_ok"]
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +66,11 @@ def mixed(imported):
 
     folder, path = imported
     train, test, merged = folder / "train.npz", folder / "test.npz", folder / "mixed.npz"
+    # the generator's rule (7 / 14 s on the JACO) so that the two sets merge
+    relabelled = folder / "relabelled.npz"
+    assert main(["demos", "relabel", str(path), "--high-below", "7", "--low-from", "14",
+                 "--out", str(relabelled)]) == 0
+    path = relabelled
     assert main(["demos", "split", str(path), "--holdout", *map(str, HELD_OUT), "--train",
                  str(train), "--test", str(test)]) == 0
     assert main(["demos", "merge", str(DEMOS), str(train), "--out", str(merged)]) == 0
@@ -82,6 +98,15 @@ def test_held_out_real_reaches_reproduced_by_every_method(mixed, capsys):
     from imfo_runtime.learning.reproduction import reproduce
 
     model, train_demos, test = mixed
+    from imfo_runtime.learning.reproduction.speed_blend import demonstration_bank, recognise
+
+    # a recording is shaped by recordings only: every pick is one of the real training reaches
+    real = set(model.real_action_ids)
+    assert len(real) == 10 and real == set(train_demos.meta["retargeted"])
+    for action in test:
+        rows = recognise(model, action.has).rows
+        picked = demonstration_bank(model, frames=action.frames).action_ids[rows]
+        assert rows.size and set(int(i) for i in picked) <= real
     figures: dict[str, list[tuple[float, float]]] = {}
     refusals: dict[str, int] = {}
     for action in test:
