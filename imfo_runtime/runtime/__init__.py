@@ -28,6 +28,7 @@ from imfo_runtime.runtime.client import (
     subscribe_states,
 )
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
+from imfo_runtime.runtime.inbox import CommandInbox
 from imfo_runtime.runtime.keys import (
     COMMAND_VERBS,
     DEFAULT_PREFIX,
@@ -70,6 +71,7 @@ from imfo_runtime.runtime.nodes import (
     build_nodes,
     parse_base_pose,
 )
+from imfo_runtime.runtime.outbox import Outbox
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 
 __all__ = [
@@ -88,6 +90,7 @@ __all__ = [
     "Clock",
     "ClockState",
     "Command",
+    "CommandInbox",
     "Decision",
     "ErrorReport",
     "BasePose",
@@ -99,6 +102,7 @@ __all__ = [
     "LatentTrajectory",
     "Message",
     "Motion",
+    "Outbox",
     "PlanRequest",
     "PlannedTaskRunner",
     "PlannerNode",

@@ -182,14 +182,19 @@ class Runtime:
         self._stop.set()
         if self.session is not None:
             # The executor first: its task ends as stopped, before the robot ends the motion.
-            published = self.hub.publisher("event").published if self.hub is not None else 0
+            sent = self.hub.outbox.sent_reliable if self.hub is not None else 0
             for node in sorted(self.nodes, key=lambda n: n.name != "executor"):
                 shutdown = getattr(node, "shutdown", None)
                 if shutdown is not None:
                     with contextlib.suppress(Exception):
                         await asyncio.wait_for(shutdown(reason=self.stop_reason), STOP_GRACE_S)
-            if self.hub is not None and self.hub.publisher("event").published > published:
-                await asyncio.sleep(FLUSH_S)
+            if self.hub is not None:
+                # the last events leave from the outbox's thread: wait for them, then give
+                # Zenoh's TX task a moment before the session closes
+                if self.hub.outbox.unsent_reliable():
+                    await asyncio.to_thread(self.hub.flush, timeout=STOP_GRACE_S)
+                if self.hub.outbox.sent_reliable > sent:
+                    await asyncio.sleep(FLUSH_S)
         for task in self._tasks:
             task.cancel()
         if self._tasks:

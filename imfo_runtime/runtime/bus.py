@@ -70,7 +70,7 @@ __all__ = [
 ]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-TX_QUEUE_BATCHES = 8
+TX_QUEUE_BATCHES = 16
 MIN_SECRET_BYTES = 16
 # Protocols whose address is a host: the others (unixsock-stream, unixpipe, serial, vsock) never
 # reach another machine's network stack.
@@ -127,7 +127,8 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
                                         ("transport/shared_memory/enabled", bool(bus.shared_memory))]
     if bus.config_file is None:
         # A deeper data queue absorbs bursts while Zenoh's TX task is starved on a loaded
-        # machine, so publishers block less often.
+        # machine, so publishers block less often and states (DROP, express: one batch each)
+        # are dropped only after ~160 ms of starvation at 100 Hz, not 80 ms (16: zenoh's most).
         overrides.append(("transport/link/tx/queue/size/data", TX_QUEUE_BATCHES))
     mode = bus.mode or ("peer" if bus.config_file is None else None)
     if mode is not None:
@@ -333,8 +334,9 @@ class JsonPublisher:
     Args:
         session: an open session.
         key_expr: the key.
-        drop_when_congested: True drops a message Zenoh cannot queue in time; False (what the
-            runtime uses) blocks until it is queued, so nothing is lost.
+        drop_when_congested: True drops a message Zenoh cannot queue in time for a link (the
+            runtime's states: a stalled reader loses them, the others do not wait); False
+            blocks until it is queued, so nothing is lost (commands, events).
         express: send at once instead of batching (lower latency for small, frequent messages).
         secret: sign every put with it (:func:`sign`); None sends unsigned.
     """
@@ -343,10 +345,10 @@ class JsonPublisher:
                  express: bool = False, secret: bytes | None = None) -> None:
         control = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
         # zenoh's default publisher reliability here is best effort: a blocking stream was still
-        # losing a sample now and then (a `jaco/state` seq missing at 500 Hz); reliable unless
-        # the key may drop anyway
-        reliability = (zenoh.Reliability.BEST_EFFORT if drop_when_congested
-                       else zenoh.Reliability.RELIABLE)
+        # losing a sample now and then (a `jaco/state` seq missing at 500 Hz). Reliable on every
+        # key: a dropping key then loses samples only on a link whose queue is full (that
+        # reader's own), never at random on the others.
+        reliability = zenoh.Reliability.RELIABLE
         self._publisher = session.declare_publisher(
             key_expr,
             encoding=zenoh.Encoding.APPLICATION_JSON,

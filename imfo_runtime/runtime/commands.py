@@ -4,8 +4,9 @@ Checking happens on Zenoh's thread, before anything reaches the event loop: ever
 payload (not JSON, another schema version, wrong types, unknown fields, out-of-range values,
 oversized garbage, an unknown verb) is answered on the error key and counted at once, so a flood
 of bad commands can neither fill a queue nor push a good command out. Good commands go to the
-queue of each local node that consumes their verb; that queue drops the *newest* when full
-(commands are acted on in order of arrival) and answers the dropped command on the error key.
+queue of each local node that consumes their verb; that queue (:class:`~imfo_runtime.runtime.inbox.CommandInbox`)
+drops the *newest* when full (commands are acted on in order of arrival) and answers the
+dropped command on the error key; a ``cmd/speed`` replaces the one still waiting (latest wins).
 
 A node of this process hands its own commands to the gate with :meth:`CommandGate.submit` (the
 executor's ``cmd/track`` to a robot node here): same checks and queues, and the refusal comes
@@ -25,19 +26,24 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import SampleQueue, is_signed_by
+from imfo_runtime.runtime.bus import is_signed_by
 from imfo_runtime.runtime.hub import Hub
+from imfo_runtime.runtime.inbox import CommandInbox
 from imfo_runtime.runtime.messages import (
     COMMAND_TYPES,
     MAX_PAYLOAD_BYTES,
     Command,
+    SetSpeed,
     decode_command,
     encode,
 )
 
-__all__ = ["CommandGate", "CommandRoute"]
+__all__ = ["LATEST_WINS", "CommandGate", "CommandRoute"]
 
 _PEEK_LIMIT = 64 * 1024
+LATEST_WINS: tuple[type, ...] = (SetSpeed,)
+"""Commands of which only the newest waits in a node's queue: a speed setting supersedes the
+one before it, so a flood of them costs a node one command per turn (issue 26)."""
 
 
 @dataclass
@@ -46,7 +52,7 @@ class CommandRoute:
 
     node: str
     verbs: frozenset[str]
-    queue: SampleQueue
+    queue: CommandInbox
     check: Callable[[Command], None] = field(default=lambda command: None)
 
 
@@ -66,8 +72,9 @@ class CommandGate:
         self._subscriber = None
 
     def add_route(self, *, node: str, verbs: tuple[str, ...], loop: asyncio.AbstractEventLoop,
-                  check: Callable[[Command], None] | None = None, maxsize: int = 256) -> SampleQueue:
-        """Register a node's verbs; return the queue its commands arrive on."""
+                  check: Callable[[Command], None] | None = None, maxsize: int = 256) -> CommandInbox:
+        """Register a node's verbs; return the queue its commands arrive on (bounded; a
+        ``cmd/speed`` replaces the one still waiting: :data:`LATEST_WINS`)."""
         unknown = set(verbs) - set(COMMAND_TYPES)
         if unknown:
             raise InputError(f"node {node}: unknown command verbs {sorted(unknown)}")
@@ -78,7 +85,7 @@ class CommandGate:
                                    command_id=command.command_id)
 
         queue = self._hub.watch_queue(
-            SampleQueue(loop=loop, maxsize=maxsize, policy="drop_newest", on_drop=on_full))
+            CommandInbox(loop=loop, maxsize=maxsize, latest_wins=LATEST_WINS, on_drop=on_full))
         self._routes.append(CommandRoute(node, frozenset(verbs), queue, check or (lambda c: None)))
         return queue
 

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import put_json
 from imfo_runtime.runtime.commands import CommandGate
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.messages import (
@@ -178,11 +177,11 @@ class _Session:
                 float(np.max(FINGER_UPPER))).tolist()), stream=stream)
         key = node.hub.keys.command("track")
         if not node.robot_local:
-            put_json(node.hub.session, key, command, secret=node.hub.secret)
+            node.hub.send_command(key, command)
             return None
         refusal = node.gate.submit("track", command)
         # Listeners elsewhere still see the command; this session's gate already has it.
-        put_json(node.hub.session, key, command, secret=node.hub.secret, remote_only=True)
+        node.hub.send_command(key, command, remote_only=True)
         return refusal
 
     def set_deadline(self, seconds: float) -> float:

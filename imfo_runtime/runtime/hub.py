@@ -25,7 +25,7 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import JsonPublisher, is_signed_by
+from imfo_runtime.runtime.bus import JsonPublisher, is_signed_by, put_json
 from imfo_runtime.runtime.clock import Clock
 from imfo_runtime.runtime.keys import KeySpace
 from imfo_runtime.runtime.messages import (
@@ -38,15 +38,17 @@ from imfo_runtime.runtime.messages import (
     encode,
     json_safe,
 )
+from imfo_runtime.runtime.outbox import Outbox
 
 __all__ = ["Hub"]
 
-# Every stream blocks rather than drops under congestion: on a loaded machine Zenoh's TX task
-# can be starved for 100+ ms, and dropping then lost bursts of states. A subscriber that stops
-# reading stalls the publisher until Zenoh closes its link (block/wait_before_close, 5 s); the
-# paced clock then catches up. Express (no batching) keeps the state stream's latency low.
-_DROPPING_KEYS: tuple[str, ...] = ()
+# Congestion control per key (docs/messages.md, "Publishing"): states DROP — a reader whose
+# link is full loses states and nobody waits for it (issue 26: one stalled reader made everyone
+# see a 5 s gap under BLOCK); everything else (commands, task events, decisions, errors) BLOCKs
+# and is never lost. Puts leave from the outbox's threads, never from a node's loop.
+_DROPPING_KEYS: tuple[str, ...] = ("state",)
 _EXPRESS_KEYS = ("state",)
+CLOSE_FLUSH_S = 0.5
 
 
 class Hub:
@@ -77,6 +79,7 @@ class Hub:
         self._publishers: dict[str, JsonPublisher] = {}
         self._seqs: dict[str, itertools.count[int]] = {}
         self._declared: list[Any] = []
+        self.outbox = Outbox()
         self._error_publisher = self.publisher("error")
 
     def watch_queue(self, queue: Any) -> Any:
@@ -86,8 +89,9 @@ class Hub:
 
     @property
     def dropped(self) -> int:
-        """Samples dropped by this process's full bridge queues."""
-        return sum(queue.dropped for queue in self._queues)
+        """Samples dropped by this process's full bridge queues and states its outbox dropped
+        for a newer one (a stalled link)."""
+        return sum(queue.dropped for queue in self._queues) + self.outbox.dropped_states
 
     def publisher(self, name: str) -> JsonPublisher:
         """The (shared) publisher of one key of the key space, e.g. ``"state"`` or ``"event"``."""
@@ -95,7 +99,7 @@ class Hub:
             if name not in self._publishers:
                 self._publishers[name] = JsonPublisher(
                     self.session, getattr(self.keys, name),
-                    drop_when_congested=name in _DROPPING_KEYS, express=name in _EXPRESS_KEYS,
+                    drop_when_congested=self._drops(name), express=name in _EXPRESS_KEYS,
                     secret=self.secret)
                 self._seqs[name] = itertools.count()
             return self._publishers[name]
@@ -113,9 +117,30 @@ class Hub:
         }
 
     def publish(self, name: str, message: msgspec.Struct) -> None:
-        """Send ``message`` on key ``name`` and hand it to this process's internal receivers."""
-        self.publisher(name).put(message)
+        """Queue ``message`` for key ``name`` on the outbox (never waits on the network) and hand
+        it to this process's internal receivers now."""
+        publisher = self.publisher(name)
+        if name in _DROPPING_KEYS:
+            self.outbox.post_state(lambda: publisher.put(message), wait=not self._drops(name))
+        else:
+            self.outbox.post_reliable(lambda: publisher.put(message))
         self._hand_over(name, message)
+
+    def _drops(self, name: str) -> bool:
+        # An unpaced clock has no step deadline to protect: its states block (none lost, the
+        # simulation runs as fast as they can be sent), as every key did before issue 26.
+        return name in _DROPPING_KEYS and self.clock.mode == "realtime"
+
+    def send_command(self, key: str, command: msgspec.Struct, *, remote_only: bool = False) -> None:
+        """Queue a command put on ``key`` (signed with :attr:`secret`) on the outbox's reliable
+        lane: the caller never waits on the network."""
+        secret, session = self.secret, self.session
+        self.outbox.post_reliable(lambda: put_json(session, key, command, secret=secret,
+                                                   remote_only=remote_only))
+
+    def flush(self, *, timeout: float) -> bool:
+        """Wait until the outbox has sent everything queued (True) or ``timeout`` s pass."""
+        return self.outbox.flush(timeout=timeout)
 
     def _hand_over(self, name: str, message: Any) -> None:
         for handler in self._local.get(name, ()):
@@ -171,8 +196,9 @@ class Hub:
             count = self.errors
         message = ErrorReport(**self.header("error", node=node), key=key, error=error, count=count,
                               payload_bytes=payload_bytes, command_id=command_id)
-        with contextlib.suppress(Exception):  # a closing session must not raise into a callback
-            self._error_publisher.put(message, signed=signed)
+        publisher = self._error_publisher
+        # from the outbox: a Zenoh callback answering a bad command never waits on a full link
+        self.outbox.post_reliable(lambda: publisher.put(message, signed=signed))
         self._hand_over("error", message)
         return message
 
@@ -240,7 +266,9 @@ class Hub:
         return declared
 
     def close(self) -> None:
-        """Withdraw tokens, undeclare everything this hub declared (newest first)."""
+        """Send what the outbox holds (briefly), withdraw tokens, undeclare everything this hub
+        declared (newest first)."""
+        self.outbox.close(timeout=CLOSE_FLUSH_S)
         for entity in reversed(self._declared):
             with contextlib.suppress(Exception):
                 entity.undeclare()

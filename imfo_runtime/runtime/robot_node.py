@@ -36,6 +36,8 @@ from imfo_runtime.runtime.plant import JacoPlant
 __all__ = ["RobotNode"]
 
 _FINISH_TOLERANCE = 1e-9
+MAX_COMMANDS_PER_STEP = 8
+"""Commands the control loop acts on between two steps; the rest wait for the next turn."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
 # would compete with that thread for the CPU on a loaded machine (measured on 2 busy cores:
 # p50 state latency 0.4 ms with a yield, 3.1 ms without, for 1 ms of work after each put).
@@ -71,6 +73,10 @@ class RobotNode:
         self.speed_scale = 1.0
         self.steps = 0
         self.late_steps = 0
+        self.commands_applied = 0
+        self.max_lateness = 0.0
+        """Largest delay (s) of a step's start behind its simulated due time, realtime clock:
+        the loop's own measure of how late it runs (reset it to measure a window)."""
         self._goto_count = 0
         # qpos addresses of the plant's movable objects (free joints); empty: states carry none.
         self._object_qpos = dict(getattr(self.plant.indices, "object_qpos", None) or {})
@@ -116,6 +122,8 @@ class RobotNode:
             if clock.mode == "realtime" and clock.wall_elapsed() > clock.sim_time + clock.state.period:
                 self.late_steps += 1
             await clock.pace()
+            if clock.mode == "realtime":
+                self.max_lateness = max(self.max_lateness, clock.wall_elapsed() - clock.sim_time)
             self._publish_state()
             if clock.mode == "realtime" and clock.wall_elapsed() < clock.sim_time + 0.5 * clock.state.period:
                 # On time: let Zenoh's TX thread send the state before the next step's work
@@ -123,8 +131,12 @@ class RobotNode:
                 _yield_cpu()
 
     def _drain_commands(self) -> None:
-        while self.commands.qsize():
-            self.apply(self.commands.get_nowait())
+        # Between steps, a bounded batch: a flood waits in the (bounded, latest-wins) queue
+        # instead of delaying the next step.
+        batch = self.commands.take(MAX_COMMANDS_PER_STEP)
+        for command in batch:
+            self.apply(command)
+        self.commands_applied += len(batch)
 
     def apply(self, command: Command) -> None:
         """Act on one checked command."""
@@ -241,6 +253,8 @@ class RobotNode:
         return {
             "steps": self.steps,
             "late_steps": self.late_steps,
+            "max_lateness_s": self.max_lateness,
+            "commands_applied": self.commands_applied,
             "tracking": self.motion is not None,
             "track_id": None if self.motion is None else self.motion.track_id,
             "q_target": self.target.tolist(),
