@@ -217,6 +217,7 @@ class ExecutorNode:
         self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
         self.waiters = _Waiters(loop)
         self.run_tag = secrets.token_hex(4)  # fresh per process: old answers match no new wait
+        self._halt_prefix = f"halt.{self.run_tag}."
         self._command_ids = itertools.count()
         self._stop_reason: str | None = None
         self.speed: str | None = None
@@ -283,6 +284,8 @@ class ExecutorNode:
             # every later start refused): the done callback ends such a task.
             self._task.add_done_callback(lambda _: self._ended_before_start(session))
         elif isinstance(command, StopTask):
+            if (command.command_id or "").startswith(self._halt_prefix):
+                return  # this node's own halt of a failed task's motion, for the robot
             if self._task is not None:
                 self._stop_reason = command.reason or "cmd/stop"
                 self._task.cancel()
@@ -347,10 +350,22 @@ class ExecutorNode:
     def _fail(self, session: _Session, message: str) -> None:
         self.tasks_failed += 1
         message = message.splitlines()[0]
+        self._halt_robot(f"task {session.task_id} failed")
         self.hub.publish_event(node=self.name, event="task_failed", task_id=session.task_id,
                                detail={"error": message, "elapsed": session.elapsed()})
         self.hub.report_error(node=self.name, key=self.hub.keys.command("start"), error=message,
                               command_id=session.request.command_id)
+
+    def _halt_robot(self, reason: str) -> None:
+        """Tell the robot node to end the failed task's motion (it would otherwise follow the
+        last track to its end). The stop carries a ``halt.<run>`` id this node ignores."""
+        command = StopTask(schema_version=SCHEMA_VERSION, reason=reason,
+                           command_id=f"{self._halt_prefix}{next(self._command_ids)}")
+        with contextlib.suppress(Exception):
+            if self.robot_local:
+                self.gate.submit("stop", command)
+            else:
+                self.hub.send_command(self.hub.keys.command("stop"), command)
 
     async def shutdown(self, *, reason: str) -> None:
         """Stop the running task (``task_stopped`` with ``reason`` is published) and wait for it.

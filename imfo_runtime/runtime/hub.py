@@ -260,6 +260,24 @@ class Hub:
         self._declared.append(self.session.liveliness().declare_subscriber(
             self.keys.alive(node), on_sample))
 
+    def watch_presence(self, node: str, *, on_change: Callable[[bool], None],
+                       loop: asyncio.AbstractEventLoop) -> None:
+        """Call ``on_change(True)`` on ``loop`` when another process's ``node`` liveliness token
+        is (or already was) present, ``on_change(False)`` when it goes.
+
+        A node of this process is never watched (its token lives as long as this hub).
+        """
+        if node in self.nodes_in_process:
+            return
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            present = sample.kind != zenoh.SampleKind.DELETE
+            with contextlib.suppress(RuntimeError):  # the loop already closed
+                loop.call_soon_threadsafe(on_change, present)
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            self.keys.alive(node), on_sample, history=True))
+
     def keep(self, declared: Any) -> Any:
         """Keep a subscriber/queryable declared until :meth:`close`."""
         self._declared.append(declared)

@@ -55,6 +55,7 @@ class JacoPlant:
         self.lower = np.asarray(jaco.ARM_LOWER, dtype=np.float64)
         self.upper = np.asarray(jaco.ARM_UPPER, dtype=np.float64)
         self.speed_limit = np.asarray(jaco.ARM_SPEED_LIMIT, dtype=np.float64)
+        self.accel_limit = np.asarray(jaco.ARM_ACCEL_LIMIT, dtype=np.float64)
         self.finger_lower = float(np.min(jaco.FINGER_LOWER))
         self.finger_upper = float(np.max(jaco.FINGER_UPPER))
         self.finger_speed = float(np.min(jaco.FINGER_SPEED_LIMIT))

@@ -8,12 +8,19 @@ The robot's base pose (``base``, part of the runtime's configuration) is reporte
 ``status/robot`` with the grip site in the world frame; states keep the robot's own frame.
 Motion events (``track_*``) echo the ``command_id`` of the command that began the motion, which
 is how the executor node matches them to the track it waits on.
+
+Dead-man (``runtime/deadman.py``): with the executor in another process, the node watches its
+liveliness token (and, through :meth:`RobotNode.note_executor_heartbeat`, its heartbeats); when
+the token goes or the heartbeats stop for more than 200 ms, the running motion ends
+(``track_stopped``) and the arm brakes to rest within its speed and acceleration limits
+(``deadman_hold`` event, then ``track_finished`` of ``deadman-hold``).
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import time
 from typing import Any
 
 import numpy as np
@@ -21,6 +28,15 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.base_pose import BasePose
 from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.deadman import (
+    DEADMAN_TIMEOUT_S,
+    ExecutorPresence,
+    braking_path,
+    heartbeat_seen,
+    hold_due,
+    silence,
+    token_changed,
+)
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.messages import (
     Command,
@@ -36,6 +52,8 @@ from imfo_runtime.runtime.plant import JacoPlant
 __all__ = ["RobotNode"]
 
 _FINISH_TOLERANCE = 1e-9
+HOLD_TRACK_ID = "deadman-hold"
+"""The ``track_id`` of the braking motion a dead-man hold runs (``track_finished`` at rest)."""
 MAX_COMMANDS_PER_STEP = 8
 """Commands the control loop acts on between two steps; the rest wait for the next turn."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
@@ -81,12 +99,57 @@ class RobotNode:
         # qpos addresses of the plant's movable objects (free joints); empty: states carry none.
         self._object_qpos = dict(getattr(self.plant.indices, "object_qpos", None) or {})
         self.hub.publisher("state")
-        # an executor in another process that dies mid-motion must not leave the arm moving
-        hub.watch_peer("executor", on_drop=self._peer_gone, loop=loop)
+        # Dead-man: an executor in another process that dies or falls silent mid-motion must
+        # not leave the arm moving (runtime/deadman.py). Fed by its liveliness token now, by
+        # its heartbeats through note_executor_heartbeat().
+        self.presence = ExecutorPresence()
+        self._executor_remote = "executor" not in hub.nodes_in_process
+        self._held = False
+        self.holds = 0
+        hub.watch_presence("executor", on_change=self._executor_token, loop=loop)
 
-    def _peer_gone(self, node: str) -> None:
-        self._end_motion("track_stopped", detail={"reason": f"the {node} node's liveliness "
-                                                            "dropped"})
+    def _executor_token(self, present: bool) -> None:
+        self.presence = token_changed(self.presence, present=present, now=time.monotonic())
+        self._check_deadman()
+
+    def note_executor_heartbeat(self) -> None:
+        """The executor's heartbeat arrived (call on the loop): from the first one on, only
+        heartbeats keep it alive, and more than ``DEADMAN_TIMEOUT_S`` without one holds the arm."""
+        self.presence = heartbeat_seen(self.presence, now=time.monotonic())
+        self._held = False
+
+    def _check_deadman(self) -> None:
+        if not self._executor_remote:
+            return
+        now = time.monotonic()
+        if not hold_due(self.presence, now=now):
+            self._held = False
+            return
+        if self._held:
+            return
+        self._held = True
+        quiet = silence(self.presence, now=now)
+        reason = ("dead-man: the executor node's liveliness dropped" if self.presence.token_lost
+                  else f"dead-man: no executor heartbeat for {quiet:.3f} s "
+                       f"(> {DEADMAN_TIMEOUT_S:g} s)")
+        self._hold(reason)
+
+    def _hold(self, reason: str) -> None:
+        """End the running motion and brake the arm to rest within its limits."""
+        motion = self.motion
+        if motion is None or motion.track_id == HOLD_TRACK_ID:
+            return
+        self._end_motion("track_stopped", detail={"reason": reason})
+        plant = self.plant
+        path = braking_path(q=self.target, qd=plant.servo.command.step_velocity,
+                            accel_limit=plant.accel_limit, lower=plant.lower, upper=plant.upper,
+                            period=plant.period)
+        self.motion = Motion(track_id=HOLD_TRACK_ID, start=self.hub.clock.sim_time,
+                             times=path.times, q=path.q, fingers=None)
+        self._motion_command_id = None
+        self.holds += 1
+        self.hub.publish_event(node=self.name, event="deadman_hold", detail={
+            "reason": reason, "track_id": motion.track_id, "at_rest_after": float(path.times[-1])})
 
     def check(self, command: Command) -> None:
         """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
@@ -116,6 +179,7 @@ class RobotNode:
         clock.start()
         self._publish_state()
         while True:
+            self._check_deadman()
             self._drain_commands()
             self._control_step()
             clock.tick()
@@ -253,6 +317,7 @@ class RobotNode:
         return {
             "steps": self.steps,
             "late_steps": self.late_steps,
+            "deadman_holds": self.holds,
             "max_lateness_s": self.max_lateness,
             "commands_applied": self.commands_applied,
             "tracking": self.motion is not None,

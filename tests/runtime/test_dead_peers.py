@@ -85,3 +85,39 @@ async def test_a_killed_executor_process_stops_the_arm_within_a_second(start_run
         if executor.returncode is None:
             executor.kill()
         await executor.wait()
+
+
+async def test_a_killed_planner_process_fails_the_task_and_the_arm_comes_to_rest(
+        start_runtime, zenoh_peer, collect_messages):
+    # Reported: planner SIGKILL -> task_failed 8.5 s later. Failing the task is not enough: the
+    # robot would follow the last track to its end, so the executor halts it (reproduced here
+    # first: the task failed in time, the arm still moving 1 s after the kill).
+    local = f"tcp/127.0.0.1:{free_port()}"
+    runtime = await start_runtime(local, nodes=("robot", "executor"))
+    robot, executor = runtime.nodes[0], runtime.nodes[-1]
+    planner = await _spawn("--nodes", "planner", "--listen", f"tcp/127.0.0.1:{free_port()}",
+                           "--connect", local)
+    try:
+        events = collect_messages(zenoh_peer(local), KEYS.event)
+        with Client(connect=local) as client:
+            await wait_until(lambda: "planner" in client.alive_nodes(timeout_s=0.5), timeout=30,
+                             what="the planner process")
+            await asyncio.sleep(0.5)  # its request subscriber matched
+            assert client.send("start", {"object": "cup_1", "deadline": 25, "task_id": "p1"}).ok
+        await wait_until(lambda: robot.motion is not None, timeout=30, what="a motion")
+        await asyncio.sleep(0.3)
+        assert np.abs(robot.plant.reading().qd).max() > 1e-3
+        planner.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        await wait_until(lambda: events.events("task_failed"), timeout=10, what="task_failed")
+        failed_after = time.monotonic() - killed
+        assert "planner node's liveliness dropped" in events.events("task_failed")[0].detail["error"]
+        assert failed_after < 0.5, f"the task failed {failed_after:.2f} s after the kill"
+        await asyncio.sleep(max(0.0, 1.0 - (time.monotonic() - killed)))
+        assert robot.motion is None
+        assert np.abs(robot.plant.reading().qd).max() < 1e-2  # at rest within 1 s
+        await wait_until(lambda: executor.session is None, what="executor ready")
+    finally:
+        if planner.returncode is None:
+            planner.kill()
+        await planner.wait()
