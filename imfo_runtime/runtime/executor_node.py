@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import itertools
 import secrets
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -42,12 +43,20 @@ from imfo_runtime.runtime.messages import (
 )
 from imfo_runtime.runtime.records import publish_record
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, TaskRunner
+from imfo_runtime.runtime.watchdog import (
+    RUNNER_ALLOWANCE_S,
+    WATCHDOG_GRACE_S,
+    Expectation,
+    overdue,
+    track_allowance,
+)
 
 __all__ = ["ExecutorNode", "TaskFailure"]
 
 PLAN_TIMEOUT_S = 5.0
 TRACK_MARGIN_S = 30.0
 SHUTDOWN_GRACE_S = 0.5
+WATCHDOG_POLL_S = 0.05
 
 
 class TaskFailure(RuntimeError):
@@ -97,6 +106,13 @@ class _Session:
         self._plans = itertools.count()
         self.began = False
         """Whether the task's body has started (a stop can cancel it before)."""
+        self.expectation: Expectation | None = None
+        """What the task waits for now (the watchdog's view)."""
+        self.expect("runner", RUNNER_ALLOWANCE_S)
+
+    def expect(self, what: str, allowance: float) -> None:
+        """The task now waits for ``what``, at most ``allowance`` s from now."""
+        self.expectation = Expectation(what, time.monotonic(), allowance)
 
     @property
     def deadline(self) -> float:
@@ -128,6 +144,7 @@ class _Session:
             remaining=tuple(ActionRef(kind=k, target=t) for k, t in remaining),
             deadline=self._deadline, elapsed=self.elapsed(), speed=self.speed)
         node.hub.publish("plan_request", request)
+        self.expect(f"planner answer {request_id}", PLAN_TIMEOUT_S + node.watchdog_grace_s)
         try:
             return await asyncio.wait_for(future, PLAN_TIMEOUT_S)
         except TimeoutError:
@@ -135,6 +152,7 @@ class _Session:
                               "(is one running on this prefix and robot id?)") from None
         finally:
             node.waiters.forget(request_id)
+            self.expect("runner", RUNNER_ALLOWANCE_S)
 
     async def track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
                     fingers: np.ndarray | None = None) -> Mapping[str, Any]:
@@ -146,12 +164,16 @@ class _Session:
         if refusal is not None:
             node.waiters.forget(command_id)
             raise TaskFailure(f"robot node refused {track_id}: {refusal}")
+        self.expect(f"robot to finish {track_id}",
+                    track_allowance(float(times[-1]), speed_scale=node.speed_scale,
+                                    grace=node.watchdog_grace_s))
         try:
             return await asyncio.wait_for(future, float(times[-1]) + TRACK_MARGIN_S)
         except TimeoutError:
             raise TaskFailure(f"robot node did not finish {track_id} in time (is one running?)") from None
         finally:
             node.waiters.forget(command_id)
+            self.expect("runner", RUNNER_ALLOWANCE_S)
 
     def send_track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
                    fingers: np.ndarray | None = None, stream: bool = False,
@@ -239,6 +261,10 @@ class ExecutorNode:
         for name in ("event", "trajectory", "decision", "plan_request"):
             hub.publisher(name)
         self._failure: str | None = None
+        self.watchdog_grace_s = WATCHDOG_GRACE_S
+        """Slack over a track's planned duration (and the planner's timeout) before a task is
+        called stuck (``executor_stuck``)."""
+        self.stuck = 0
         for peer in ("robot", "planner"):  # in another process: its death fails the task now
             hub.watch_peer(peer, on_drop=self._peer_gone, loop=loop)
 
@@ -260,13 +286,42 @@ class ExecutorNode:
         return self._latest_q.copy()
 
     async def run(self) -> None:
-        """Act on commands forever."""
+        """Act on commands forever (and watch the running task)."""
+        watchdog = asyncio.get_running_loop().create_task(self._watch(), name="imfo-watchdog")
         try:
             while True:
                 self.apply(await self.commands.get())
         finally:
+            watchdog.cancel()
             if self._task is not None:
                 self._task.cancel()
+
+    async def _watch(self) -> None:
+        while True:
+            await asyncio.sleep(WATCHDOG_POLL_S)
+            self.check_progress()
+
+    def check_progress(self) -> bool:
+        """Fail the running task if it waits beyond what its plan allows: publish
+        ``executor_stuck``, then ``task_failed`` (the robot is halted); True when it did."""
+        session, task = self.session, self._task
+        if session is None or task is None or task.done() or self._failure is not None:
+            return False
+        expectation = session.expectation
+        late = overdue(expectation, now=time.monotonic())
+        if late is None or expectation is None:
+            return False
+        self.stuck += 1
+        self.hub.publish_event(node=self.name, event="executor_stuck", task_id=session.task_id,
+                               detail={"waiting_for": expectation.what,
+                                       "allowance": expectation.allowance,
+                                       "waited": expectation.allowance + late,
+                                       "elapsed": session.elapsed()})
+        self._failure = (f"executor_stuck: no progress while waiting for {expectation.what} "
+                         f"for {expectation.allowance + late:.2f} s (allowed "
+                         f"{expectation.allowance:.2f} s)")
+        task.cancel()
+        return True
 
     def apply(self, command: Command) -> None:
         """Act on one checked command."""
@@ -419,6 +474,7 @@ class ExecutorNode:
             "speed_scale": self.speed_scale,
             "tasks_done": self.tasks_done,
             "tasks_failed": self.tasks_failed,
+            "stuck": self.stuck,
             "refused_internal": self.hub.refused_internal,
             **self.runner_info,
         }
