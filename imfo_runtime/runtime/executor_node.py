@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import itertools
 import secrets
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -41,7 +42,7 @@ from imfo_runtime.runtime.messages import (
     TaskEvent,
     Track,
 )
-from imfo_runtime.runtime.records import publish_record
+from imfo_runtime.runtime.records import publish_record, record_dict
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, TaskRunner
 from imfo_runtime.runtime.watchdog import (
     RUNNER_ALLOWANCE_S,
@@ -50,6 +51,7 @@ from imfo_runtime.runtime.watchdog import (
     overdue,
     track_allowance,
 )
+from imfo_runtime.runtime.world_time import RobotTimeline, follow, world_report
 
 __all__ = ["ExecutorNode", "TaskFailure"]
 
@@ -211,7 +213,10 @@ class _Session:
         return previous
 
     def emit(self, record: Any) -> None:
-        publish_record(self._node.hub, node=self._node.name, record=record)
+        # a task's report is in world time, whatever clock the runner kept (issue 26)
+        fields = world_report(record_dict(record), world_elapsed=self.elapsed(),
+                              deadline=self._deadline)
+        publish_record(self._node.hub, node=self._node.name, record=fields)
 
 
 class ExecutorNode:
@@ -238,6 +243,10 @@ class ExecutorNode:
                                                 "reproducer": getattr(reproducer, "source", None)})
         self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
         self.waiters = _Waiters(loop)
+        self._loop = loop
+        self.timeline = RobotTimeline()
+        """The remote robot's clock as followed so far (restarts counted)."""
+        self._timeline_lock = threading.Lock()
         self.run_tag = secrets.token_hex(4)  # fresh per process: old answers match no new wait
         self._halt_prefix = f"halt.{self.run_tag}."
         self._command_ids = itertools.count()
@@ -439,7 +448,32 @@ class ExecutorNode:
         if isinstance(message, JacoState):
             self._latest_q = np.asarray(message.q, dtype=np.float64)
             if not self.robot_local:
-                self.hub.clock.observe(message.sim_time)
+                self._follow_robot_clock(message)
+
+    def _follow_robot_clock(self, state: JacoState) -> None:
+        """World time from a remote robot's states, carried across its restarts (any thread)."""
+        with self._timeline_lock:
+            followed = follow(self.timeline, seq=state.seq, sim_time=state.sim_time)
+            self.timeline = followed.timeline
+        if followed.world_time is not None:
+            self.hub.clock.observe(followed.world_time)
+        if followed.restarted:
+            with contextlib.suppress(RuntimeError):  # the loop is closing
+                self._loop.call_soon_threadsafe(self._robot_restarted, followed.previous_sim,
+                                                state.sim_time)
+
+    def _robot_restarted(self, previous_sim: float | None, sim_time: float) -> None:
+        session, task = self.session, self._task
+        self.hub.publish_event(node=self.name, event="robot_restarted",
+                               task_id=None if session is None else session.task_id,
+                               detail={"previous_sim_time": previous_sim, "sim_time": sim_time,
+                                       "restarts": self.timeline.restarts,
+                                       "world_time": self.hub.clock.sim_time})
+        if task is not None and not task.done() and self._failure is None:
+            # the new robot process knows nothing of the motion the task waits on
+            self._failure = ("the robot restarted mid-task (its clock and sequence began "
+                             "again)")
+            task.cancel()
 
     def _on_decision(self, message: Any) -> None:
         if isinstance(message, Decision):
@@ -475,6 +509,7 @@ class ExecutorNode:
             "tasks_done": self.tasks_done,
             "tasks_failed": self.tasks_failed,
             "stuck": self.stuck,
+            "robot_restarts": self.timeline.restarts,
             "refused_internal": self.hub.refused_internal,
             **self.runner_info,
         }
