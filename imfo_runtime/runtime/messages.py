@@ -139,8 +139,9 @@ class LatentTrajectory(Message, tag="latent_trajectory"):
 TASK_EVENT_NAMES: tuple[str, ...] = (
     # executor node
     "task_start", "task_stopped", "task_failed", "deadline_changed", "speed_changed",
+    "executor_stuck", "robot_restarted",
     # robot node
-    "track_started", "track_finished", "track_stopped", "track_replaced",
+    "track_started", "track_finished", "track_stopped", "track_replaced", "deadman_hold",
     # imfo_runtime.execution's executor (kinds of its events that go to task/event)
     "action_start", "action_end", "grasp", "disturbance", "retimed", "task_done", "tray_done",
 )
