@@ -19,6 +19,7 @@ the token goes or the heartbeats stop for more than 200 ms, the running motion e
 from __future__ import annotations
 
 import asyncio
+import collections
 import os
 import time
 from typing import Any
@@ -55,6 +56,7 @@ _FINISH_TOLERANCE = 1e-9
 HOLD_TRACK_ID = "deadman-hold"
 """The ``track_id`` of the braking motion a dead-man hold runs (``track_finished`` at rest)."""
 MAX_COMMANDS_PER_STEP = 8
+LATENESS_SECONDS_KEPT = 30
 """Commands the control loop acts on between two steps; the rest wait for the next turn."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
 # would compete with that thread for the CPU on a loaded machine (measured on 2 busy cores:
@@ -95,6 +97,8 @@ class RobotNode:
         self.max_lateness = 0.0
         """Largest delay (s) of a step's start behind its simulated due time, realtime clock:
         the loop's own measure of how late it runs (reset it to measure a window)."""
+        self._lateness_by_second: collections.deque[list[float]] = collections.deque(
+            maxlen=LATENESS_SECONDS_KEPT)
         self._goto_count = 0
         # qpos addresses of the plant's movable objects (free joints); empty: states carry none.
         self._object_qpos = dict(getattr(self.plant.indices, "object_qpos", None) or {})
@@ -187,12 +191,21 @@ class RobotNode:
                 self.late_steps += 1
             await clock.pace()
             if clock.mode == "realtime":
-                self.max_lateness = max(self.max_lateness, clock.wall_elapsed() - clock.sim_time)
+                self._note_lateness(clock.wall_elapsed() - clock.sim_time, clock.sim_time)
             self._publish_state()
             if clock.mode == "realtime" and clock.wall_elapsed() < clock.sim_time + 0.5 * clock.state.period:
                 # On time: let Zenoh's TX thread send the state before the next step's work
                 # (never when behind: the yield could hand the CPU to another process).
                 _yield_cpu()
+
+    def _note_lateness(self, lateness: float, sim_time: float) -> None:
+        self.max_lateness = max(self.max_lateness, lateness)
+        second = int(sim_time)
+        recent = self._lateness_by_second
+        if recent and recent[-1][0] == second:
+            recent[-1][1] = max(recent[-1][1], lateness)
+        else:
+            recent.append([second, lateness])
 
     def _drain_commands(self) -> None:
         # Between steps, a bounded batch: a flood waits in the (bounded, latest-wins) queue
@@ -319,6 +332,9 @@ class RobotNode:
             "late_steps": self.late_steps,
             "deadman_holds": self.holds,
             "max_lateness_s": self.max_lateness,
+            # [simulated second, largest step lateness in it (s)], the last few seconds: how
+            # late the loop ran during a window, seen from another process
+            "lateness_by_second": [list(row) for row in self._lateness_by_second],
             "commands_applied": self.commands_applied,
             "tracking": self.motion is not None,
             "track_id": None if self.motion is None else self.motion.track_id,
