@@ -22,7 +22,7 @@ means per fault:
 - ``kill_*`` (split runtime): SIGKILL of the robot / planner / executor process mid-task: the task
   failed within 0.5 s (robot, planner) and the arm at rest within 1 s (planner, executor);
 - fleet: ``malformed`` and ``replay`` on its assignment / progress keys, ``slow_reader``,
-  ``kill_r1``: the tray still completes (every object placed once).
+  ``kill_robot`` (SIGKILL of the second robot process): the tray still completes.
 
     python bench/faults.py [--quick] [--targets single,split,fleet] [--pause 60]
                            [--json-out FILE]
@@ -200,7 +200,7 @@ def fault_malformed(observer: Observer, connect: str, *, quick: bool) -> dict[st
     corpus = malformed_corpus(quick=quick)
     mark = observer.mark()
     for verb, payload in corpus:
-        _put(observer.session, KEYS.command(verb), payload)
+        _put(observer.session, f"{KEYS.base}/cmd/{verb}", payload)  # unknown verbs too
         time.sleep(0.02)
     answered = _wait(lambda: observer.mark()[1] - mark[1] >= len(corpus), 10.0)
     stream = observer.stream_since(mark)
@@ -269,6 +269,7 @@ def fault_replay(observer: Observer, connect: str, *, quick: bool) -> dict[str, 
         mark, "robot_restarted")
     return {"fault": "replay", "tried": len(recorded), "refused": refused,
             "signed": sum(1 for r in recorded if r[2] is not None),
+            "disturbed": sorted({e.get("event", "?") for e in disturbed}) or None,
             "survived": bool(after is not None and not disturbed), **stream}
 
 
@@ -447,8 +448,9 @@ def run_fleet(*, quick: bool, pause: float) -> list[dict[str, Any]]:
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     rows: list[dict[str, Any]] = []
-    for fault in ("malformed", "replay", "slow_reader", "kill_r1"):
-        spec = FleetTaskSpec(robots=robot_names(2), deadline=45.0, time_scale=5.0)
+    for fault in ("malformed", "replay", "slow_reader", "kill_robot"):
+        spec = FleetTaskSpec.build(deadline=45.0, robots=robot_names(2), time_scale=5.0)
+        first, second = spec.robots[0], spec.robots[1]
         record: dict[str, Any] = {"target": "fleet", "fault": fault}
         with FleetLaunch(spec, processes=True) as launch:
             started = launch.wait_event("task_started", timeout=60.0)
@@ -458,12 +460,12 @@ def run_fleet(*, quick: bool, pause: float) -> list[dict[str, Any]]:
             observer = Observer(f"tcp/127.0.0.1:{launch.members[spec.robots[0]].port}")
             refused_before = launch.refused
             try:
-                time.sleep(1.0)
+                time.sleep(3.0)  # mid-tray, with fleet traffic recorded for the replay
                 if fault == "malformed":
-                    corpus = [(launch.keys.assignment("r1"), b"not json"),
-                              (launch.keys.assignment("r1"), b'{"a":1,"a":2}'),
-                              (launch.keys.progress("r2"), b"[]"),
-                              (launch.keys.progress("r2"), b'{"schema_version": 99}')]
+                    corpus = [(launch.keys.assignment(first), b"not json"),
+                              (launch.keys.assignment(second), b'{"a":1,"a":2}'),
+                              (launch.keys.progress(first), b"[]"),
+                              (launch.keys.progress(second), b'{"schema_version": 99}')]
                     for key, payload in corpus:
                         _put(observer.session, key, payload)
                     record["tried"] = len(corpus)
@@ -481,10 +483,10 @@ def run_fleet(*, quick: bool, pause: float) -> list[dict[str, Any]]:
                          str(pause)], stdout=subprocess.DEVNULL, env=_env())
                     record["tried"] = 1
                 else:
-                    launch.kill("r1")
+                    launch.kill(second)
                     record["tried"] = 1
-                finished = launch.wait_event("task_finished", timeout=240.0 if not quick
-                                             else 120.0)
+                finished = launch.wait_event("task_finished",
+                                             timeout=4.0 * spec.deadline / spec.time_scale + 30.0)
                 if fault == "slow_reader":
                     reader.kill()
                     reader.wait()
@@ -506,6 +508,7 @@ def table(rows: list[dict[str, Any]]) -> str:
              f"{'max gap ms':>11}  notes"]
     for row in rows:
         notes = ", ".join(f"{k} {row[k]}" for k in ("late_steps", "max_lateness_ms", "refused",
+                                                    "disturbed",
                                                     "task_failed_after_s", "at_rest_after_s",
                                                     "error") if row.get(k) is not None)
         lines.append(f"{row['target']:<8} {row['fault']:<13} {row.get('tried', 0):>6} "
