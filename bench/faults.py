@@ -8,6 +8,8 @@ Every fault runs against a live target with an independent Zenoh session of this
 its sequence while the fault ran, ``max_gap_ms`` the largest silence it saw. What "survived"
 means per fault:
 
+- ``none`` (a baseline row, not counted as a fault): the same window as the slow reader's with
+  nothing injected — what the machine's load alone does to the stream and the control loop;
 - ``malformed``: every payload of the corpus answered on ``error``, the stream without a gap over
   50 ms, the target still answering ``status``;
 - ``burst``: 10k valid ``cmd/speed`` in 1 s (``--quick``: 2k): the target alive, the last speed in
@@ -298,11 +300,27 @@ def fault_slow_reader(observer: Observer, connect: str, *, pause: float) -> dict
                              and stream["max_gap_ms"] <= 1000 * MAX_GAP_S), **stream}
 
 
+def fault_none(observer: Observer, connect: str, *, pause: float) -> dict[str, Any]:
+    """The same window with no fault: what the machine's load alone does to the stream."""
+    before = _status(connect, "robot")
+    mark = observer.mark()
+    time.sleep(pause)
+    stream = observer.stream_since(mark)
+    after = _status(connect, "robot")
+    late = None if not (before and after) else (after["detail"]["late_steps"]
+                                                - before["detail"]["late_steps"])
+    return {"fault": "none", "tried": 0, "pause_s": pause, "late_steps": late,
+            "survived": bool(late == 0 and stream["lost"] == 0
+                             and stream["max_gap_ms"] is not None
+                             and stream["max_gap_ms"] <= 1000 * MAX_GAP_S), **stream}
+
+
 def runtime_faults(connect: str, *, quick: bool, pause: float) -> list[dict[str, Any]]:
     observer = Observer(connect)
     try:
         _wait(lambda: len(observer.states) > 100, 30.0)
-        results = [fault_malformed(observer, connect, quick=quick),
+        results = [fault_none(observer, connect, pause=pause),
+                   fault_malformed(observer, connect, quick=quick),
                    fault_burst(observer, connect, quick=quick),
                    fault_replay(observer, connect, quick=quick),
                    fault_slow_reader(observer, connect, pause=pause)]
@@ -515,8 +533,10 @@ def table(rows: list[dict[str, Any]]) -> str:
                      f"{'yes' if row.get('survived') else 'NO':>9} "
                      f"{'-' if row.get('lost') is None else row['lost']:>6} "
                      f"{'-' if row.get('max_gap_ms') is None else row['max_gap_ms']:>11}  {notes}")
-    survived = sum(1 for row in rows if row.get("survived"))
-    lines.append(f"{survived} of {len(rows)} faults survived")
+    faults = [row for row in rows if row["fault"] != "none"]
+    survived = sum(1 for row in faults if row.get("survived"))
+    lines.append(f"{survived} of {len(faults)} faults survived (rows 'none': no fault, the "
+                 "load's own effect)")
     return "\n".join(lines)
 
 
@@ -567,8 +587,9 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     for target in targets:
         rows += runners[target](quick=args.quick, pause=pause)
+    faults = [row for row in rows if row["fault"] != "none"]
     report = {"quick": args.quick, "pause_s": pause, "faults": rows,
-              "survived": sum(1 for row in rows if row.get("survived")), "tried": len(rows)}
+              "survived": sum(1 for row in faults if row.get("survived")), "tried": len(faults)}
     text = json.dumps(report, indent=2)
     print(text)
     print(table(rows))
