@@ -36,12 +36,13 @@ async def test_ten_thousand_speed_commands_in_a_second_leave_the_control_loop_on
     robot, executor = runtime.nodes[0], runtime.nodes[-1]
     events = collect_messages(zenoh_peer(runtime_endpoint), KEYS.event)
     await wait_until(lambda: robot.steps > 50, what="the control loop running")
+    # before the flood starts: it puts as soon as it has printed "matched"
+    accepted, errors = runtime.gate.accepted, runtime.hub.errors
     flood = await asyncio.create_subprocess_exec(
         sys.executable, str(FLOOD), runtime_endpoint, KEYS.command("speed"), str(COUNT), "1.0",
         stdout=asyncio.subprocess.PIPE, env=subprocess_env())
     assert flood.stdout is not None
     assert (await asyncio.wait_for(flood.stdout.readline(), 60)).strip() == b"matched"
-    accepted, errors = runtime.gate.accepted, runtime.hub.errors
     robot.max_lateness = 0.0
     steps, applied = robot.steps, robot.commands_applied
     report = (await asyncio.wait_for(flood.stdout.readline(), 60)).decode()
