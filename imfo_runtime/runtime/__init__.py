@@ -36,6 +36,7 @@ from imfo_runtime.runtime.client import (
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
 from imfo_runtime.runtime.freshness import FreshnessGuard, Seal, Sealer
 from imfo_runtime.runtime.heartbeat import publish_heartbeat, run_heartbeats
+from imfo_runtime.runtime.inbox import CommandInbox
 from imfo_runtime.runtime.keys import (
     COMMAND_VERBS,
     DEFAULT_PREFIX,
@@ -80,6 +81,7 @@ from imfo_runtime.runtime.nodes import (
     build_nodes,
     parse_base_pose,
 )
+from imfo_runtime.runtime.outbox import Outbox
 from imfo_runtime.runtime.ros2_bag import Ros2BagSink
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 
@@ -100,6 +102,7 @@ __all__ = [
     "Clock",
     "ClockState",
     "Command",
+    "CommandInbox",
     "Decision",
     "ErrorReport",
     "BasePose",
@@ -113,6 +116,7 @@ __all__ = [
     "LatentTrajectory",
     "Message",
     "Motion",
+    "Outbox",
     "PlanRequest",
     "PlannedTaskRunner",
     "PlannerNode",

@@ -17,13 +17,14 @@ import asyncio
 import contextlib
 import itertools
 import secrets
+import threading
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import put_json
 from imfo_runtime.runtime.commands import CommandGate
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.messages import (
@@ -41,14 +42,23 @@ from imfo_runtime.runtime.messages import (
     TaskEvent,
     Track,
 )
-from imfo_runtime.runtime.records import publish_record
+from imfo_runtime.runtime.records import publish_record, record_dict
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, TaskRunner
+from imfo_runtime.runtime.watchdog import (
+    RUNNER_ALLOWANCE_S,
+    WATCHDOG_GRACE_S,
+    Expectation,
+    overdue,
+    track_allowance,
+)
+from imfo_runtime.runtime.world_time import RobotTimeline, follow, world_report
 
 __all__ = ["ExecutorNode", "TaskFailure"]
 
 PLAN_TIMEOUT_S = 5.0
 TRACK_MARGIN_S = 30.0
 SHUTDOWN_GRACE_S = 0.5
+WATCHDOG_POLL_S = 0.05
 
 
 class TaskFailure(RuntimeError):
@@ -98,6 +108,13 @@ class _Session:
         self._plans = itertools.count()
         self.began = False
         """Whether the task's body has started (a stop can cancel it before)."""
+        self.expectation: Expectation | None = None
+        """What the task waits for now (the watchdog's view)."""
+        self.expect("runner", RUNNER_ALLOWANCE_S)
+
+    def expect(self, what: str, allowance: float) -> None:
+        """The task now waits for ``what``, at most ``allowance`` s from now."""
+        self.expectation = Expectation(what, time.monotonic(), allowance)
 
     @property
     def deadline(self) -> float:
@@ -129,6 +146,7 @@ class _Session:
             remaining=tuple(ActionRef(kind=k, target=t) for k, t in remaining),
             deadline=self._deadline, elapsed=self.elapsed(), speed=self.speed)
         node.hub.publish("plan_request", request)
+        self.expect(f"planner answer {request_id}", PLAN_TIMEOUT_S + node.watchdog_grace_s)
         try:
             return await asyncio.wait_for(future, PLAN_TIMEOUT_S)
         except TimeoutError:
@@ -136,6 +154,7 @@ class _Session:
                               "(is one running on this prefix and robot id?)") from None
         finally:
             node.waiters.forget(request_id)
+            self.expect("runner", RUNNER_ALLOWANCE_S)
 
     async def track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
                     fingers: np.ndarray | None = None) -> Mapping[str, Any]:
@@ -147,12 +166,16 @@ class _Session:
         if refusal is not None:
             node.waiters.forget(command_id)
             raise TaskFailure(f"robot node refused {track_id}: {refusal}")
+        self.expect(f"robot to finish {track_id}",
+                    track_allowance(float(times[-1]), speed_scale=node.speed_scale,
+                                    grace=node.watchdog_grace_s))
         try:
             return await asyncio.wait_for(future, float(times[-1]) + TRACK_MARGIN_S)
         except TimeoutError:
             raise TaskFailure(f"robot node did not finish {track_id} in time (is one running?)") from None
         finally:
             node.waiters.forget(command_id)
+            self.expect("runner", RUNNER_ALLOWANCE_S)
 
     def send_track(self, *, track_id: str, times: np.ndarray, q: np.ndarray,
                    fingers: np.ndarray | None = None, stream: bool = False,
@@ -178,11 +201,11 @@ class _Session:
                 float(np.max(FINGER_UPPER))).tolist()), stream=stream)
         key = node.hub.keys.command("track")
         if not node.robot_local:
-            put_json(node.hub.session, key, command, sealer=node.hub.sealer)
+            node.hub.send_command(key, command)
             return None
         refusal = node.gate.submit("track", command)
         # Listeners elsewhere still see the command; this session's gate already has it.
-        put_json(node.hub.session, key, command, sealer=node.hub.sealer, remote_only=True)
+        node.hub.send_command(key, command, remote_only=True)
         return refusal
 
     def set_deadline(self, seconds: float) -> float:
@@ -190,7 +213,10 @@ class _Session:
         return previous
 
     def emit(self, record: Any) -> None:
-        publish_record(self._node.hub, node=self._node.name, record=record)
+        # a task's report is in world time, whatever clock the runner kept (issue 26)
+        fields = world_report(record_dict(record), world_elapsed=self.elapsed(),
+                              deadline=self._deadline)
+        publish_record(self._node.hub, node=self._node.name, record=fields)
 
 
 class ExecutorNode:
@@ -217,7 +243,12 @@ class ExecutorNode:
                                                 "reproducer": getattr(reproducer, "source", None)})
         self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
         self.waiters = _Waiters(loop)
+        self._loop = loop
+        self.timeline = RobotTimeline()
+        """The remote robot's clock as followed so far (restarts counted)."""
+        self._timeline_lock = threading.Lock()
         self.run_tag = secrets.token_hex(4)  # fresh per process: old answers match no new wait
+        self._halt_prefix = f"halt.{self.run_tag}."
         self._command_ids = itertools.count()
         self._stop_reason: str | None = None
         self.speed: str | None = None
@@ -239,6 +270,10 @@ class ExecutorNode:
         for name in ("event", "trajectory", "decision", "plan_request"):
             hub.publisher(name)
         self._failure: str | None = None
+        self.watchdog_grace_s = WATCHDOG_GRACE_S
+        """Slack over a track's planned duration (and the planner's timeout) before a task is
+        called stuck (``executor_stuck``)."""
+        self.stuck = 0
         for peer in ("robot", "planner"):  # in another process: its death fails the task now
             hub.watch_peer(peer, on_drop=self._peer_gone, loop=loop)
 
@@ -260,13 +295,42 @@ class ExecutorNode:
         return self._latest_q.copy()
 
     async def run(self) -> None:
-        """Act on commands forever."""
+        """Act on commands forever (and watch the running task)."""
+        watchdog = asyncio.get_running_loop().create_task(self._watch(), name="imfo-watchdog")
         try:
             while True:
                 self.apply(await self.commands.get())
         finally:
+            watchdog.cancel()
             if self._task is not None:
                 self._task.cancel()
+
+    async def _watch(self) -> None:
+        while True:
+            await asyncio.sleep(WATCHDOG_POLL_S)
+            self.check_progress()
+
+    def check_progress(self) -> bool:
+        """Fail the running task if it waits beyond what its plan allows: publish
+        ``executor_stuck``, then ``task_failed`` (the robot is halted); True when it did."""
+        session, task = self.session, self._task
+        if session is None or task is None or task.done() or self._failure is not None:
+            return False
+        expectation = session.expectation
+        late = overdue(expectation, now=time.monotonic())
+        if late is None or expectation is None:
+            return False
+        self.stuck += 1
+        self.hub.publish_event(node=self.name, event="executor_stuck", task_id=session.task_id,
+                               detail={"waiting_for": expectation.what,
+                                       "allowance": expectation.allowance,
+                                       "waited": expectation.allowance + late,
+                                       "elapsed": session.elapsed()})
+        self._failure = (f"executor_stuck: no progress while waiting for {expectation.what} "
+                         f"for {expectation.allowance + late:.2f} s (allowed "
+                         f"{expectation.allowance:.2f} s)")
+        task.cancel()
+        return True
 
     def apply(self, command: Command) -> None:
         """Act on one checked command."""
@@ -284,6 +348,8 @@ class ExecutorNode:
             # every later start refused): the done callback ends such a task.
             self._task.add_done_callback(lambda _: self._ended_before_start(session))
         elif isinstance(command, StopTask):
+            if (command.command_id or "").startswith(self._halt_prefix):
+                return  # this node's own halt of a failed task's motion, for the robot
             if self._task is not None:
                 self._stop_reason = command.reason or "cmd/stop"
                 self._task.cancel()
@@ -348,10 +414,22 @@ class ExecutorNode:
     def _fail(self, session: _Session, message: str) -> None:
         self.tasks_failed += 1
         message = message.splitlines()[0]
+        self._halt_robot(f"task {session.task_id} failed")
         self.hub.publish_event(node=self.name, event="task_failed", task_id=session.task_id,
                                detail={"error": message, "elapsed": session.elapsed()})
         self.hub.report_error(node=self.name, key=self.hub.keys.command("start"), error=message,
                               command_id=session.request.command_id)
+
+    def _halt_robot(self, reason: str) -> None:
+        """Tell the robot node to end the failed task's motion (it would otherwise follow the
+        last track to its end). The stop carries a ``halt.<run>`` id this node ignores."""
+        command = StopTask(schema_version=SCHEMA_VERSION, reason=reason,
+                           command_id=f"{self._halt_prefix}{next(self._command_ids)}")
+        with contextlib.suppress(Exception):
+            if self.robot_local:
+                self.gate.submit("stop", command)
+            else:
+                self.hub.send_command(self.hub.keys.command("stop"), command)
 
     async def shutdown(self, *, reason: str) -> None:
         """Stop the running task (``task_stopped`` with ``reason`` is published) and wait for it.
@@ -370,7 +448,32 @@ class ExecutorNode:
         if isinstance(message, JacoState):
             self._latest_q = np.asarray(message.q, dtype=np.float64)
             if not self.robot_local:
-                self.hub.clock.observe(message.sim_time)
+                self._follow_robot_clock(message)
+
+    def _follow_robot_clock(self, state: JacoState) -> None:
+        """World time from a remote robot's states, carried across its restarts (any thread)."""
+        with self._timeline_lock:
+            followed = follow(self.timeline, seq=state.seq, sim_time=state.sim_time)
+            self.timeline = followed.timeline
+        if followed.world_time is not None:
+            self.hub.clock.observe(followed.world_time)
+        if followed.restarted:
+            with contextlib.suppress(RuntimeError):  # the loop is closing
+                self._loop.call_soon_threadsafe(self._robot_restarted, followed.previous_sim,
+                                                state.sim_time)
+
+    def _robot_restarted(self, previous_sim: float | None, sim_time: float) -> None:
+        session, task = self.session, self._task
+        self.hub.publish_event(node=self.name, event="robot_restarted",
+                               task_id=None if session is None else session.task_id,
+                               detail={"previous_sim_time": previous_sim, "sim_time": sim_time,
+                                       "restarts": self.timeline.restarts,
+                                       "world_time": self.hub.clock.sim_time})
+        if task is not None and not task.done() and self._failure is None:
+            # the new robot process knows nothing of the motion the task waits on
+            self._failure = ("the robot restarted mid-task (its clock and sequence began "
+                             "again)")
+            task.cancel()
 
     def _on_decision(self, message: Any) -> None:
         if isinstance(message, Decision):
@@ -405,6 +508,8 @@ class ExecutorNode:
             "speed_scale": self.speed_scale,
             "tasks_done": self.tasks_done,
             "tasks_failed": self.tasks_failed,
+            "stuck": self.stuck,
+            "robot_restarts": self.timeline.restarts,
             "refused_internal": self.hub.refused_internal,
             **self.runner_info,
         }

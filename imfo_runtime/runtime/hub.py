@@ -30,7 +30,7 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
-from imfo_runtime.runtime.bus import JsonPublisher
+from imfo_runtime.runtime.bus import JsonPublisher, put_json
 from imfo_runtime.runtime.clock import Clock
 from imfo_runtime.runtime.freshness import FreshnessGuard, Sealer
 from imfo_runtime.runtime.keys import KeySpace
@@ -44,17 +44,19 @@ from imfo_runtime.runtime.messages import (
     encode,
     json_safe,
 )
+from imfo_runtime.runtime.outbox import Outbox
 
 __all__ = ["Hub"]
 
-# Every stream blocks rather than drops under congestion: on a loaded machine Zenoh's TX task
-# can be starved for 100+ ms, and dropping then lost bursts of states. A subscriber that stops
-# reading stalls the publisher until Zenoh closes its link (block/wait_before_close, 5 s); the
-# paced clock then catches up. Express (no batching) keeps the state stream's latency low.
-# Heartbeats drop rather than block: a beat stalled behind a slow reader is worth nothing, the
-# next one comes a period later.
-_DROPPING_KEYS: tuple[str, ...] = ("heartbeat",)
+# Congestion control per key (docs/messages.md, "Publishing"): states DROP — a reader whose
+# link is full loses states and nobody waits for it (issue 26: one stalled reader made everyone
+# see a 5 s gap under BLOCK); heartbeats DROP too (a beat stalled behind a slow reader is worth
+# nothing, the next one comes a period later) but leave from the reliable lane, so a burst of
+# states never pushes one out; everything else (commands, task events, decisions, errors)
+# BLOCKs and is never lost. Puts leave from the outbox's threads, never from a node's loop.
+_DROPPING_KEYS: tuple[str, ...] = ("state", "heartbeat")
 _EXPRESS_KEYS = ("state", "heartbeat")
+CLOSE_FLUSH_S = 0.5
 
 
 class Hub:
@@ -98,6 +100,7 @@ class Hub:
         self._publishers: dict[str, JsonPublisher] = {}
         self._seqs: dict[str, itertools.count[int]] = {}
         self._declared: list[Any] = []
+        self.outbox = Outbox()
         self._error_publisher = self.publisher("error")
 
     def watch_queue(self, queue: Any) -> Any:
@@ -107,8 +110,9 @@ class Hub:
 
     @property
     def dropped(self) -> int:
-        """Samples dropped by this process's full bridge queues."""
-        return sum(queue.dropped for queue in self._queues)
+        """Samples dropped by this process's full bridge queues and states its outbox dropped
+        for a newer one (a stalled link)."""
+        return sum(queue.dropped for queue in self._queues) + self.outbox.dropped_states
 
     def publisher(self, name: str) -> JsonPublisher:
         """The (shared) publisher of one key of the key space, e.g. ``"state"`` or ``"event"``."""
@@ -116,7 +120,7 @@ class Hub:
             if name not in self._publishers:
                 self._publishers[name] = JsonPublisher(
                     self.session, getattr(self.keys, name),
-                    drop_when_congested=name in _DROPPING_KEYS, express=name in _EXPRESS_KEYS,
+                    drop_when_congested=self._drops(name), express=name in _EXPRESS_KEYS,
                     sealer=self.sealer)
                 self._seqs[name] = itertools.count()
             return self._publishers[name]
@@ -134,9 +138,30 @@ class Hub:
         }
 
     def publish(self, name: str, message: msgspec.Struct) -> None:
-        """Send ``message`` on key ``name`` and hand it to this process's internal receivers."""
-        self.publisher(name).put(message)
+        """Queue ``message`` for key ``name`` on the outbox (never waits on the network) and hand
+        it to this process's internal receivers now."""
+        publisher = self.publisher(name)
+        if name == "state":
+            self.outbox.post_state(lambda: publisher.put(message), wait=not self._drops(name))
+        else:
+            self.outbox.post_reliable(lambda: publisher.put(message))
         self._hand_over(name, message)
+
+    def _drops(self, name: str) -> bool:
+        # An unpaced clock has no step deadline to protect: its states block (none lost, the
+        # simulation runs as fast as they can be sent), as every key did before issue 26.
+        return name == "heartbeat" or (name in _DROPPING_KEYS and self.clock.mode == "realtime")
+
+    def send_command(self, key: str, command: msgspec.Struct, *, remote_only: bool = False) -> None:
+        """Queue a command put on ``key`` (sealed with :attr:`sealer`, when there is a secret) on
+        the outbox's reliable lane: the caller never waits on the network."""
+        sealer, session = self.sealer, self.session
+        self.outbox.post_reliable(lambda: put_json(session, key, command, sealer=sealer,
+                                                   remote_only=remote_only))
+
+    def flush(self, *, timeout: float) -> bool:
+        """Wait until the outbox has sent everything queued (True) or ``timeout`` s pass."""
+        return self.outbox.flush(timeout=timeout)
 
     def _hand_over(self, name: str, message: Any) -> None:
         for handler in self._local.get(name, ()):
@@ -203,8 +228,9 @@ class Hub:
             count = self.errors
         message = ErrorReport(**self.header("error", node=node), key=key, error=error, count=count,
                               payload_bytes=payload_bytes, command_id=command_id)
-        with contextlib.suppress(Exception):  # a closing session must not raise into a callback
-            self._error_publisher.put(message, signed=signed)
+        publisher = self._error_publisher
+        # from the outbox: a Zenoh callback answering a bad command never waits on a full link
+        self.outbox.post_reliable(lambda: publisher.put(message, signed=signed))
         self._hand_over("error", message)
         return message
 
@@ -289,13 +315,33 @@ class Hub:
         self._declared.append(self.session.liveliness().declare_subscriber(
             self.keys.alive(node), on_sample))
 
+    def watch_presence(self, node: str, *, on_change: Callable[[bool], None],
+                       loop: asyncio.AbstractEventLoop) -> None:
+        """Call ``on_change(True)`` on ``loop`` when another process's ``node`` liveliness token
+        is (or already was) present, ``on_change(False)`` when it goes.
+
+        A node of this process is never watched (its token lives as long as this hub).
+        """
+        if node in self.nodes_in_process:
+            return
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            present = sample.kind != zenoh.SampleKind.DELETE
+            with contextlib.suppress(RuntimeError):  # the loop already closed
+                loop.call_soon_threadsafe(on_change, present)
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            self.keys.alive(node), on_sample, history=True))
+
     def keep(self, declared: Any) -> Any:
         """Keep a subscriber/queryable declared until :meth:`close`."""
         self._declared.append(declared)
         return declared
 
     def close(self) -> None:
-        """Withdraw tokens, undeclare everything this hub declared (newest first)."""
+        """Send what the outbox holds (briefly), withdraw tokens, undeclare everything this hub
+        declared (newest first)."""
+        self.outbox.close(timeout=CLOSE_FLUSH_S)
         for entity in reversed(self._declared):
             with contextlib.suppress(Exception):
                 entity.undeclare()

@@ -8,12 +8,20 @@ The robot's base pose (``base``, part of the runtime's configuration) is reporte
 ``status/robot`` with the grip site in the world frame; states keep the robot's own frame.
 Motion events (``track_*``) echo the ``command_id`` of the command that began the motion, which
 is how the executor node matches them to the track it waits on.
+
+Dead-man (``runtime/deadman.py``): with the executor in another process, the node watches its
+liveliness token and its heartbeats (:meth:`RobotNode.note_executor_heartbeat`); when
+the token goes or the heartbeats stop for more than 200 ms, the running motion ends
+(``track_stopped``) and the arm brakes to rest within its speed and acceleration limits
+(``deadman_hold`` event, then ``track_finished`` of ``deadman-hold``).
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import os
+import time
 from typing import Any
 
 import numpy as np
@@ -21,6 +29,15 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.base_pose import BasePose
 from imfo_runtime.runtime.commands import CommandGate
+from imfo_runtime.runtime.deadman import (
+    DEADMAN_TIMEOUT_S,
+    ExecutorPresence,
+    braking_path,
+    heartbeat_seen,
+    hold_due,
+    silence,
+    token_changed,
+)
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.messages import (
     Command,
@@ -36,6 +53,11 @@ from imfo_runtime.runtime.plant import JacoPlant
 __all__ = ["RobotNode"]
 
 _FINISH_TOLERANCE = 1e-9
+HOLD_TRACK_ID = "deadman-hold"
+"""The ``track_id`` of the braking motion a dead-man hold runs (``track_finished`` at rest)."""
+MAX_COMMANDS_PER_STEP = 8
+LATENESS_SECONDS_KEPT = 30
+"""Commands the control loop acts on between two steps; the rest wait for the next turn."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
 # would compete with that thread for the CPU on a loaded machine (measured on 2 busy cores:
 # p50 state latency 0.4 ms with a yield, 3.1 ms without, for 1 ms of work after each put).
@@ -71,16 +93,74 @@ class RobotNode:
         self.speed_scale = 1.0
         self.steps = 0
         self.late_steps = 0
+        self.commands_applied = 0
+        self.max_lateness = 0.0
+        """Largest delay (s) of a step's start behind its simulated due time, realtime clock:
+        the loop's own measure of how late it runs (reset it to measure a window)."""
+        self._lateness_by_second: collections.deque[list[float]] = collections.deque(
+            maxlen=LATENESS_SECONDS_KEPT)
         self._goto_count = 0
         # qpos addresses of the plant's movable objects (free joints); empty: states carry none.
         self._object_qpos = dict(getattr(self.plant.indices, "object_qpos", None) or {})
         self.hub.publisher("state")
-        # an executor in another process that dies mid-motion must not leave the arm moving
-        hub.watch_peer("executor", on_drop=self._peer_gone, loop=loop)
+        # Dead-man: an executor in another process that dies or falls silent mid-motion must
+        # not leave the arm moving (runtime/deadman.py). Fed by its liveliness token and by its
+        # heartbeats (signed and fresh when the runtime has a secret: runtime/heartbeat.py).
+        self.presence = ExecutorPresence()
+        self._executor_remote = "executor" not in hub.nodes_in_process
+        self._held = False
+        self.holds = 0
+        hub.watch_presence("executor", on_change=self._executor_token, loop=loop)
+        if self._executor_remote:
+            def on_heartbeat(message: Any) -> None:
+                # the key carries every node's beats; the header's node says whose
+                if getattr(message, "node", None) == "executor":
+                    loop.call_soon_threadsafe(self.note_executor_heartbeat)
 
-    def _peer_gone(self, node: str) -> None:
-        self._end_motion("track_stopped", detail={"reason": f"the {node} node's liveliness "
-                                                            "dropped"})
+            hub.receive_internal("heartbeat", on_heartbeat, producer="executor")
+
+    def _executor_token(self, present: bool) -> None:
+        self.presence = token_changed(self.presence, present=present, now=time.monotonic())
+        self._check_deadman()
+
+    def note_executor_heartbeat(self) -> None:
+        """The executor's heartbeat arrived (call on the loop): from the first one on, only
+        heartbeats keep it alive, and more than ``DEADMAN_TIMEOUT_S`` without one holds the arm."""
+        self.presence = heartbeat_seen(self.presence, now=time.monotonic())
+        self._held = False
+
+    def _check_deadman(self) -> None:
+        if not self._executor_remote:
+            return
+        now = time.monotonic()
+        if not hold_due(self.presence, now=now):
+            self._held = False
+            return
+        if self._held:
+            return
+        self._held = True
+        quiet = silence(self.presence, now=now)
+        reason = ("dead-man: the executor node's liveliness dropped" if self.presence.token_lost
+                  else f"dead-man: no executor heartbeat for {quiet:.3f} s "
+                       f"(> {DEADMAN_TIMEOUT_S:g} s)")
+        self._hold(reason)
+
+    def _hold(self, reason: str) -> None:
+        """End the running motion and brake the arm to rest within its limits."""
+        motion = self.motion
+        if motion is None or motion.track_id == HOLD_TRACK_ID:
+            return
+        self._end_motion("track_stopped", detail={"reason": reason})
+        plant = self.plant
+        path = braking_path(q=self.target, qd=plant.servo.command.step_velocity,
+                            accel_limit=plant.accel_limit, lower=plant.lower, upper=plant.upper,
+                            period=plant.period)
+        self.motion = Motion(track_id=HOLD_TRACK_ID, start=self.hub.clock.sim_time,
+                             times=path.times, q=path.q, fingers=None)
+        self._motion_command_id = None
+        self.holds += 1
+        self.hub.publish_event(node=self.name, event="deadman_hold", detail={
+            "reason": reason, "track_id": motion.track_id, "at_rest_after": float(path.times[-1])})
 
     def check(self, command: Command) -> None:
         """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
@@ -110,21 +190,37 @@ class RobotNode:
         clock.start()
         self._publish_state()
         while True:
+            self._check_deadman()
             self._drain_commands()
             self._control_step()
             clock.tick()
             if clock.mode == "realtime" and clock.wall_elapsed() > clock.sim_time + clock.state.period:
                 self.late_steps += 1
             await clock.pace()
+            if clock.mode == "realtime":
+                self._note_lateness(clock.wall_elapsed() - clock.sim_time, clock.sim_time)
             self._publish_state()
             if clock.mode == "realtime" and clock.wall_elapsed() < clock.sim_time + 0.5 * clock.state.period:
                 # On time: let Zenoh's TX thread send the state before the next step's work
                 # (never when behind: the yield could hand the CPU to another process).
                 _yield_cpu()
 
+    def _note_lateness(self, lateness: float, sim_time: float) -> None:
+        self.max_lateness = max(self.max_lateness, lateness)
+        second = int(sim_time)
+        recent = self._lateness_by_second
+        if recent and recent[-1][0] == second:
+            recent[-1][1] = max(recent[-1][1], lateness)
+        else:
+            recent.append([second, lateness])
+
     def _drain_commands(self) -> None:
-        while self.commands.qsize():
-            self.apply(self.commands.get_nowait())
+        # Between steps, a bounded batch: a flood waits in the (bounded, latest-wins) queue
+        # instead of delaying the next step.
+        batch = self.commands.take(MAX_COMMANDS_PER_STEP)
+        for command in batch:
+            self.apply(command)
+        self.commands_applied += len(batch)
 
     def apply(self, command: Command) -> None:
         """Act on one checked command."""
@@ -241,6 +337,12 @@ class RobotNode:
         return {
             "steps": self.steps,
             "late_steps": self.late_steps,
+            "deadman_holds": self.holds,
+            "max_lateness_s": self.max_lateness,
+            # [simulated second, largest step lateness in it (s)], the last few seconds: how
+            # late the loop ran during a window, seen from another process
+            "lateness_by_second": [list(row) for row in self._lateness_by_second],
+            "commands_applied": self.commands_applied,
             "tracking": self.motion is not None,
             "track_id": None if self.motion is None else self.motion.track_id,
             "q_target": self.target.tolist(),
