@@ -8,6 +8,7 @@
   baselines), all given the training demonstrations and the test's human action only.
 - :mod:`.generalisation`: every method on every held-out case, physical figures per row.
 - :mod:`.checks`: the protocol's pass/fail checks (they fail broken models and baselines).
+- :mod:`.latent_spaces`: Fig. 5's claims measured (silhouettes, torn curves, prefix speed).
 - :mod:`.folds`: k-fold and cross-speed rows against any demonstrations file's own robot rows.
 """
 
@@ -41,6 +42,10 @@ from imfo_runtime.learning.evaluation.heldout import (
     HeldOutSets,
     build_heldout_sets,
 )
+from imfo_runtime.learning.evaluation.latent_spaces import (
+    format_latent_space_figures,
+    latent_space_figures,
+)
 from imfo_runtime.learning.evaluation.method_types import MethodRequest, MethodResult, Trajectory
 from imfo_runtime.learning.evaluation.methods import (
     DEFAULT_METHOD,
@@ -63,6 +68,8 @@ from imfo_runtime.learning.evaluation.table_one import (
 )
 
 __all__ = [
+    "format_latent_space_figures",
+    "latent_space_figures",
     "DEFAULT_METHOD",
     "FOLD_SETS",
     "FoldCase",

@@ -17,7 +17,7 @@ marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions an
 (stages and the loop), `model` (the pytree and its cached decode factors), `project`
 (projection and decoding; it dispatches to `inference`, the cached paths), `predictive` (the
 numerics both paths share), `padding` (bucketed batch sizes), `evaluate` (objective values),
-`blas` (BLAS threads), `toydata` (stand-in data for tests and benchmarks).
+`blas` (BLAS threads), `latent_quality` (silhouette, step ratios), `toydata` (stand-in data for tests and benchmarks).
 """
 from __future__ import annotations
 
@@ -44,6 +44,7 @@ from imfo_runtime.learning.gplvm.fit import (
     planned_steps,
 )
 from imfo_runtime.learning.gplvm.kernel import KernelParams, noise_variance
+from imfo_runtime.learning.gplvm.latent_quality import silhouette, step_ratio, step_ratios
 from imfo_runtime.learning.gplvm.model import (
     GPLVM,
     build_gplvm,
@@ -58,6 +59,9 @@ from imfo_runtime.learning.gplvm.project import (
 )
 
 __all__ = [
+    "silhouette",
+    "step_ratio",
+    "step_ratios",
     "configure_compilation_cache",
     "default_cache_dir",
     "GPLVM",

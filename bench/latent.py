@@ -1,0 +1,75 @@
+"""Latent-space benchmark (issue 30): the Fig. 5 figures of every latent model side by side.
+
+Trains each latent model on the demonstrations (default data/demos.npz, seed 0), or reads model
+files given with --model NAME=PATH, and prints JSON and a table: silhouette by speed / kind /
+object in HLS and RLS, the largest frame-to-frame step over the median step of every training
+and held-out projected trajectory, held-out speed recognition from a 30 % prefix beside the raw
+wrist+time k-NN, the projection time per 100 frames and the training time.
+
+    .venv/bin/python bench/latent.py                       # every latent model, trained here
+    .venv/bin/python bench/latent.py --models joint        # today's model only
+    .venv/bin/python bench/latent.py --model today=out/model.npz --json out/latent.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from imfo_runtime import enable_float64  # noqa: E402  (after the sys.path line)
+from imfo_runtime.atomic import atomic_write_bytes  # noqa: E402
+from imfo_runtime.demos import load_demos  # noqa: E402
+from imfo_runtime.learning import load_model, train_imfo  # noqa: E402
+from imfo_runtime.learning.evaluation import (  # noqa: E402
+    format_latent_space_figures,
+    latent_space_figures,
+)
+
+# name -> train_imfo keyword arguments (the latent layout and its options)
+MODELS: dict[str, dict] = {
+    "joint": {"rls_latent": "joint"},
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train (or load) the models, measure them, print the table (and JSON)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demos", type=Path, default=ROOT / "data" / "demos.npz")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sets", type=int, default=4, help="held-out sets of 27 actions")
+    parser.add_argument("--models", nargs="*", choices=list(MODELS), default=list(MODELS))
+    parser.add_argument("--model", action="append", default=[], metavar="NAME=PATH",
+                        help="a trained model file to measure as well")
+    parser.add_argument("--json", type=Path, default=None, help="write the records here")
+    args = parser.parse_args(argv)
+    enable_float64()
+    records: dict[str, dict] = {}
+    for name in args.models:
+        demos = load_demos(args.demos)
+        started = time.perf_counter()
+        model = train_imfo(demos, seed=args.seed, source=str(args.demos), **MODELS[name])
+        seconds = time.perf_counter() - started
+        records[name] = {**latent_space_figures(model, seed=args.seed, sets=args.sets),
+                         "train_seconds": seconds}
+        print(f"{name}: trained in {seconds:.1f} s, measured in {records[name]['seconds']:.1f} s",
+              file=sys.stderr)
+    for entry in args.model:
+        name, _, path = entry.partition("=")
+        if not path:
+            parser.error(f"--model: value {entry!r} is not NAME=PATH")
+        records[name] = latent_space_figures(load_model(path), seed=args.seed, sets=args.sets)
+    print(format_latent_space_figures(records))
+    if args.json is not None:
+        atomic_write_bytes(args.json, json.dumps(records, indent=2).encode())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
