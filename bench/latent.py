@@ -31,10 +31,14 @@ from imfo_runtime.learning.evaluation import (  # noqa: E402
     format_latent_space_figures,
     latent_space_figures,
 )
+from imfo_runtime.learning.gplvm import BackConstraintConfig  # noqa: E402
 
 # name -> train_imfo keyword arguments (the latent layout and its options)
 MODELS: dict[str, dict] = {
     "joint": {"rls_latent": "joint"},
+    "bc": {"rls_latent": "bc"},
+    "bc_dynamics": {"rls_latent": "bc", "back_constraint": BackConstraintConfig(dynamics_weight=1e4)},
+    "bc_exact": {"rls_latent": "bc", "trainer": "exact"},
 }
 
 

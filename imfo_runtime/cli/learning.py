@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -30,8 +31,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     train.add_argument("--steps", type=int, default=None, help="optimiser steps per fit")
     train.add_argument("--inducing", type=int, default=100, help="inducing points (sparse)")
-    train.add_argument("--latent", choices=("joint", "hls", "pca"), default="joint",
-                       help="latent layout: joint GPLVM (default), RLS from HLS, or independent")
+    train.add_argument("--latent", choices=("joint", "hls", "pca", "bc"), default="joint",
+                       help="latent layout: joint GPLVM (default), RLS from HLS, independent, "
+                            "or bc (joint, back-constrained: speed sectors, one-step projection)")
+    train.add_argument("--bc-width", type=float, default=None, metavar="W",
+                       help="--latent bc: the RBF back-constraint's width (> 0, standardised "
+                            "units; default 2)")
+    train.add_argument("--dynamics", type=float, default=None, metavar="WEIGHT",
+                       help="--latent bc: weight of the dynamics prior over each trajectory "
+                            "(>= 0; default 0: none)")
     train.add_argument("--duration-columns", type=int, default=None, metavar="K",
                        help="duration columns appended to HAS for the human GPLVM "
                             "(0..8; default 1; 0: timestamp only)")
@@ -116,6 +124,13 @@ def _train(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"demos file '{args.demos}': no such file")
     if args.steps is not None and args.steps < 1:
         raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
+    if args.latent != "bc" and (args.bc_width is not None or args.dynamics is not None):
+        raise InputError(f"--bc-width/--dynamics: apply to --latent bc only, not --latent "
+                         f"{args.latent}")
+    if args.bc_width is not None and not (math.isfinite(args.bc_width) and args.bc_width > 0):
+        raise InputError(f"--bc-width: value {args.bc_width} is not a number > 0")
+    if args.dynamics is not None and not (math.isfinite(args.dynamics) and args.dynamics >= 0):
+        raise InputError(f"--dynamics: value {args.dynamics} is not a number >= 0")
     from tqdm import tqdm
 
     # late import: keeps mujoco, scipy off this module's import path
@@ -123,6 +138,15 @@ def _train(args: argparse.Namespace) -> int:
 
     # late import: keeps jax, mujoco, optax, scipy off this module's import path
     from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
+
+    # late import: keeps jax, optax off this module's import path
+    from imfo_runtime.learning.gplvm import BackConstraintConfig
+
+    bc_config = None
+    if args.latent == "bc":
+        bc_config = BackConstraintConfig(**{k: v for k, v in (("width", args.bc_width),
+                                                            ("dynamics_weight", args.dynamics))
+                                            if v is not None})
 
     demos = load_demos(args.demos)
     bars: dict[str, tqdm] = {}
@@ -141,6 +165,7 @@ def _train(args: argparse.Namespace) -> int:
         model = train_imfo(demos, seed=args.seed, trainer=args.trainer, num_steps=args.steps,
                            source=str(args.demos),
                            num_inducing=args.inducing, rls_latent=args.latent,
+                           back_constraint=bc_config,
                            inverse_method=args.inverse, inverse_samples=args.inverse_samples,
                            inverse_heldout=max(20, args.inverse_samples // 4),
                            duration_columns=(DURATION_COLUMNS if args.duration_columns is None

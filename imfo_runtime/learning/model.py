@@ -16,6 +16,10 @@ see docs/metrics.md and the model report):
   (residual ~0); novel actions are reproduced to ~2 cm.
 - "hls": the robot GPLVM is fitted on RAS starting from the human latents; G_T's residual is
   ~0.06-0.1 latent units, which the robot decoder's short lengthscales turn into 0.1-0.3 rad.
+- "bc": the joint layout with a back-constrained GPLVM (:mod:`~imfo_runtime.learning.gplvm.
+  back_constraint`): every latent point an RBF function of its human features, the speed classes
+  in their own sectors (a supervised prior), optionally a dynamics prior; a human action's HLS
+  path is the back-constraint's output (``ProjectionConfig.method`` "back_constraint").
 - "pca": the paper's two independent PCA-initialised fits; the spaces differ by far more than a
   rigid motion here (residual ~1.6, i.e. the size of the space), so reproduction fails.
 The bundle also keeps what evaluation and reproduction need: the speed label of every training
@@ -68,6 +72,14 @@ from imfo_runtime.learning.gplvm import (
     project_to_latent,
     reconstruction_rmse,
 )
+from imfo_runtime.learning.gplvm.back_constraint import (
+    BackConstraint,
+    BackConstraintConfig,
+    back_constraint_from_arrays,
+    back_constraint_latent,
+    back_constraint_to_arrays,
+    fit_back_constrained,
+)
 from imfo_runtime.learning.gplvm.fit import DEFAULT_STEPS, accepts_losses
 from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
 from imfo_runtime.learning.perturbation import perturb_has
@@ -99,7 +111,8 @@ MODEL_SCHEMA_VERSION = 3
 READABLE_MODEL_SCHEMAS = (2, 3)
 """Schema versions :func:`load_model` reads: 2 (no training set kept) and 3."""
 SPEED_ORDER = ("low", "normal", "high")
-LATENT_LAYOUTS = ("joint", "hls", "pca")
+LATENT_LAYOUTS = ("joint", "hls", "pca", "bc")
+PROJECTION_METHODS = ("trajectory", "frames", "back_constraint")
 DURATION_COLUMNS = 1
 PROJECTION_MEMO = 256
 """How many human actions' projections an :class:`IMFOModel` keeps (``project_human``)."""
@@ -111,8 +124,9 @@ class ProjectionConfig(NamedTuple):
     """How a human action is projected into HLS (see :mod:`.trajectory_projection`).
 
     Attributes:
-        method: "trajectory" (whole action, nearest-action start, per-column measurement noise)
-            or "frames" (``gplvm.project_to_latent``, frame by frame).
+        method: "trajectory" (whole action, nearest-action start, per-column measurement noise),
+            "frames" (``gplvm.project_to_latent``, frame by frame) or "back_constraint" (the
+            model's back-constraint at every frame: one step; models trained with layout "bc").
         joint_noise: assumed accuracy (m, standard deviation) of a new action's joint-centre
             coordinates; shoulder columns vary by only 5-17 mm in the demonstrations, so without
             it a centimetre of measurement noise would outweigh the whole wrist path.
@@ -192,6 +206,7 @@ class IMFOModel:
             before it was kept (schema 2).
         timings: wall-clock seconds of the training stages (not saved: a file depends only on
             the demonstrations and the seed, byte for byte).
+        back_constraint: the human features -> HLS map of a "bc" model, None otherwise.
     """
 
     hls_model: GPLVM
@@ -209,6 +224,7 @@ class IMFOModel:
     train_kinds: np.ndarray | None = None
     training: TrainingSet | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
+    back_constraint: BackConstraint | None = None
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
     _projections: OrderedDict[tuple[Any, ...], np.ndarray] = field(default_factory=OrderedDict,
@@ -252,8 +268,12 @@ class IMFOModel:
         several methods, and each reproduction projects it at every speed class's duration.
         """
         config = self.projection
-        if config.method not in ("trajectory", "frames"):
-            raise InputError(f"projection.method: {config.method!r} is not trajectory or frames")
+        if config.method not in PROJECTION_METHODS:
+            raise InputError(f"projection.method: {config.method!r} is not one of "
+                             f"{', '.join(PROJECTION_METHODS)}")
+        if config.method == "back_constraint" and self.back_constraint is None:
+            raise InputError("projection.method: 'back_constraint' needs a model trained with "
+                             "layout bc (this one has no back-constraint)")
         values = np.ascontiguousarray(has, dtype=np.float64)
         key = (values.shape, hashlib.blake2b(values.tobytes(), digest_size=20).digest())
         kept = self._projections.get(key)
@@ -262,7 +282,9 @@ class IMFOModel:
                 self._projections.move_to_end(key)
             return kept.copy()
         features = human_features(values, duration_columns=self.duration_columns)
-        if config.method == "frames":
+        if config.method == "back_constraint":
+            latent = back_constraint_latent(self.back_constraint, features)  # type: ignore[arg-type]
+        elif config.method == "frames":
             latent = project_to_latent(self.hls_model, features, smooth=config.frame_smooth)
         else:
             latent = project_trajectory(
@@ -348,7 +370,8 @@ def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
 def train_imfo(demos: Any, *, seed: int = 0,
                trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
                num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
-               rls_latent: Literal["joint", "hls", "pca"] = "joint",
+               rls_latent: Literal["joint", "hls", "pca", "bc"] = "joint",
+               back_constraint: BackConstraintConfig | None = None,
                inverse_samples: int = 2000, inverse_heldout: int = 500,
                inverse_method: Literal["auto", "rbf", "decoder"] = "auto",
                projection: ProjectionConfig | None = None,
@@ -365,7 +388,10 @@ def train_imfo(demos: Any, *, seed: int = 0,
         num_steps: optimiser steps per GPLVM fit (the trainer's default when None).
         num_inducing: inducing points of a sparse fit.
         latent_dim: q (the paper's 2).
-        rls_latent: latent layout, "joint", "hls" or "pca" (module docstring).
+        rls_latent: latent layout, "joint", "hls", "pca" or "bc" (module docstring).
+        back_constraint: the "bc" layout's back-constraint and priors (default
+            :class:`~imfo_runtime.learning.gplvm.back_constraint.BackConstraintConfig`;
+            ``num_steps`` overrides its steps); trainer "exact" gives it the exact decoder.
         inverse_samples, inverse_heldout: sampled configurations for INV_Tr's RBF and its
             smoothing choice.
         inverse_method: "auto" (the error on the perturbed demonstrations' reproduction path
@@ -392,6 +418,9 @@ def train_imfo(demos: Any, *, seed: int = 0,
         raise InputError(f"trainer: {trainer!r} is not one of {', '.join(DEFAULT_STEPS)}")
     if not getattr(demos, "actions", None):
         raise InputError("demos: no actions to learn from")
+    if rls_latent == "bc" and trainer == "algorithm1":
+        raise InputError("trainer: 'algorithm1' has no back-constrained form; use sparse or exact "
+                         "with layout bc")
     if isinstance(duration_columns, bool) or not isinstance(duration_columns, int) or \
             not 0 <= duration_columns <= 8:
         raise InputError(f"duration_columns: value {duration_columns!r} is not an integer in [0, 8]")
@@ -425,7 +454,23 @@ def train_imfo(demos: Any, *, seed: int = 0,
                          callback=on_chunk)
 
     fits: dict[str, Any] = {}
-    if rls_latent == "joint":
+    constraint = None
+    if rls_latent == "bc":
+        bc_config = back_constraint or BackConstraintConfig()
+        if num_steps is not None:
+            bc_config = dataclasses.replace(bc_config, steps=int(num_steps))
+        codes = np.array([SPEED_ORDER.index(s) if s in SPEED_ORDER else 0 for s in speeds])
+        fits["joint"], constraint = fit_back_constrained(
+            np.hstack([has, ras]), input_columns=int(has.shape[1]), trajectory_ids=ids,
+            speed_codes=codes, config=bc_config, latent_dim=latent_dim, num_inducing=num_inducing,
+            exact=trainer == "exact", seed=seed)
+        if callback is not None:
+            callback("joint", bc_config.steps, bc_config.steps, fits["joint"].final_loss)
+        hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
+        hls_history = rls_history = np.asarray(fits["joint"].loss_history)
+        if projection is None:
+            projection = ProjectionConfig(method="back_constraint")
+    elif rls_latent == "joint":
         fits["joint"] = fit("joint", np.hstack([has, ras]), seed)
         hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
         hls_history = rls_history = np.asarray(fits["joint"].loss_history)
@@ -450,7 +495,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
         train_kinds=np.asarray([a.kind for a in demos.actions for _ in range(a.frames)], dtype=str),
         hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
         projection=projection or ProjectionConfig(),
-        hls_loss_history=hls_history, rls_loss_history=rls_history, training=training)
+        hls_loss_history=hls_history, rls_loss_history=rls_history, training=training,
+        back_constraint=constraint)
     rls_points, ras_targets = _reproduction_path(model, demos, seed=seed)
     inverse = choose_inverse(inverse, rls_model, rls_points, ras_targets, method=inverse_method)
     timings = {f"fit_{stage}": float(f.seconds) for stage, f in fits.items()}
@@ -473,6 +519,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
         "inverse_sampled_decoder_percent": inverse.sampled_decoder,
         "inverse_rbf_smoothing": inverse.smoothing,
     }
+    if rls_latent == "bc":
+        report["back_constraint"] = dataclasses.asdict(bc_config)
     # The training demonstrations' teacher and spatial groups, only where the file names them:
     # a model of default demonstrations keeps today's bytes (no key means "retarget").
     demos_meta = dict(getattr(demos, "meta", {}) or {})
@@ -505,6 +553,8 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
     arrays["train.rls_loss_history"] = np.asarray(model.rls_loss_history, dtype=np.float64)
     if model.training is not None:
         arrays.update(_demos_arrays(model.training.demos))
+    if model.back_constraint is not None:
+        arrays.update({f"bc.{k}": v for k, v in back_constraint_to_arrays(model.back_constraint).items()})
     meta: dict[str, Any] = {
         "association": {"reflected": bool(model.association.reflected),
                         "residual_rms": float(model.association.residual_rms),
@@ -597,7 +647,9 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
             projection=ProjectionConfig(**meta["projection"]),
             hls_loss_history=arrays["train.hls_loss_history"],
             rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]),
-            train_kinds=kinds, training=training)
+            train_kinds=kinds, training=training,
+            back_constraint=(back_constraint_from_arrays(_sub(arrays, "bc"))
+                             if "bc.weights" in arrays else None))
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise InputError(f"model file '{path}': content incomplete or inconsistent "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"

@@ -17,7 +17,8 @@ marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions an
 (stages and the loop), `model` (the pytree and its cached decode factors), `project`
 (projection and decoding; it dispatches to `inference`, the cached paths), `predictive` (the
 numerics both paths share), `padding` (bucketed batch sizes), `evaluate` (objective values),
-`blas` (BLAS threads), `latent_quality` (silhouette, step ratios), `toydata` (stand-in data for tests and benchmarks).
+`back_constraint` (the back-constrained GPLVM and its priors), `blas` (BLAS threads),
+`latent_quality` (silhouette, step ratios), `toydata` (stand-in data for tests and benchmarks).
 """
 from __future__ import annotations
 
@@ -31,6 +32,12 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.gplvm.back_constraint import (
+    BackConstraint,
+    BackConstraintConfig,
+    back_constraint_latent,
+    fit_back_constrained,
+)
 from imfo_runtime.learning.gplvm.blas import blas_threads
 from imfo_runtime.learning.gplvm.evaluate import gplvm_nll, reconstruction_rmse
 from imfo_runtime.learning.gplvm.fit import (
@@ -59,6 +66,10 @@ from imfo_runtime.learning.gplvm.project import (
 )
 
 __all__ = [
+    "BackConstraint",
+    "BackConstraintConfig",
+    "back_constraint_latent",
+    "fit_back_constrained",
     "silhouette",
     "step_ratio",
     "step_ratios",
