@@ -21,9 +21,24 @@ from imfo_runtime.figures_demos import SPEED_COLOURS
 __all__ = ["plot_latent_spaces"]
 
 
+def _figures_text(figures: dict[str, Any], space: str) -> str:
+    """The panel's measured figures in three short lines."""
+    silhouette = figures["silhouette"][space]
+    train, held = figures["training_steps"][space], figures["heldout_steps"][space]
+    lines = [f"silhouette: speed {silhouette['speed']:+.2f}, kind {silhouette['kind']:+.2f}, "
+             f"object {silhouette['object']:+.2f}",
+             f"max step / median: training {train['max']:.1f}, held-out {held['max']:.1f}"]
+    if space == "hls":
+        recognition = figures["recognition"]
+        lines.append(f"speed from {recognition['prefix']:.0%} prefix: latent "
+                     f"{recognition['latent']:.2f}, raw wrist+t {recognition['raw_knn_wrist_time']:.2f}")
+    return "\n".join(lines)
+
+
 def plot_latent_spaces(model: Any, *, path: str | os.PathLike[str],
                        trajectories: Sequence[tuple[str, np.ndarray, np.ndarray]] = (),
-                       training_actions: int = 3, title: str | None = None) -> Path:
+                       training_actions: int = 3, title: str | None = None,
+                       figures: dict[str, Any] | None = None) -> Path:
     """Write Fig. 5 (HLS | RLS, points by speed, trajectories) as a PNG.
 
     Args:
@@ -32,6 +47,8 @@ def plot_latent_spaces(model: Any, *, path: str | os.PathLike[str],
         trajectories: extra (label, hls (T, 2), rls (T, 2)) paths, e.g. reproductions.
         training_actions: how many training actions (one per speed, in turn) to draw as lines.
         title: figure title.
+        figures: the model's measured figures (``evaluation.latent_space_figures``): each
+            panel then states its silhouettes and largest step over the median step.
 
     Returns:
         The written path.
@@ -65,6 +82,10 @@ def plot_latent_spaces(model: Any, *, path: str | os.PathLike[str],
         panel.set_xlabel("x1")
         panel.set_ylabel("x2")
         panel.set_aspect("equal", adjustable="datalim")
+        if figures is not None:
+            panel.text(0.01, 0.01, _figures_text(figures, "hls" if panel is panels[0] else "rls"),
+                       transform=panel.transAxes, fontsize=7, va="bottom", ha="left",
+                       bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
     styles = ["-", "--", ":", "-."]
     for index, (label, hls, rls) in enumerate(trajectories):
         for panel, values in zip(panels, (hls, rls), strict=True):

@@ -243,7 +243,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         report.update(_generalisation(model, train_demos, args))
     if args.figures is not None:
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
-        from imfo_runtime.learning.evaluation import novel_actions
+        from imfo_runtime.learning.evaluation import latent_space_figures, novel_actions
 
         # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.reproduction import reproduce
@@ -253,8 +253,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         for speed in ("low", "normal", "high"):
             rep = reproduce(model, entry[speed], shaping=args.shaping)
             paths.append((f"novel reach cup_1, {speed}", rep.hls, rep.rls))
+        report["latent_spaces"] = latent_space_figures(model, seed=args.seed,
+                                                       sets=args.speed_sets)
         report["figure"] = str(plot_latent_spaces(
-            model, path=Path(args.figures) / "latent_spaces.png", trajectories=paths))
+            model, path=Path(args.figures) / "latent_spaces.png", trajectories=paths,
+            figures=report["latent_spaces"]))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -410,5 +413,9 @@ def _print_report(report: dict) -> None:
             verdict = "pass" if check["passed"] else (
                 "FAIL" if check.get("gating", True) else "fails (reported, not gated)")
             print(f"check {check['check']}: {verdict} ({check['detail']})")
+    if "latent_spaces" in report:
+        from imfo_runtime.learning.evaluation import format_latent_space_figures
+
+        print(format_latent_space_figures({"this model": report["latent_spaces"]}))
     if "figure" in report:
         print(f"wrote {report['figure']}")

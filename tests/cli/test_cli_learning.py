@@ -40,7 +40,8 @@ def evaluate_json(small_imfo_model_path, tmp_path_factory):
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer):
         status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
-                       "--M", "2", "--json", "--figures", str(figures), "--sets"])
+                       "--M", "2", "--json", "--figures", str(figures), "--speed-sets", "1",
+                       "--sets"])
     return status, json.loads(buffer.getvalue()), figures
 
 
@@ -56,6 +57,12 @@ def test_evaluate_json_is_table_one(evaluate_json):
     assert record["details"]["seed"] == 5 and record["details"]["actions"] == 9
     png = figures / "latent_spaces.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Fig. 5 comes with its figures (issue 30): one held-out set of 27 actions
+    latent = report["latent_spaces"]
+    assert set(latent["silhouette"]) == {"hls", "rls"}
+    assert -1.0 <= latent["silhouette"]["hls"]["speed"] <= 1.0
+    assert latent["heldout_steps"]["hls"]["count"] == 27
+    assert latent["recognition"]["actions"] == 27 and latent["recognition"]["prefix"] == 0.3
 
 
 def test_evaluate_table_shows_the_paper_side_by_side(small_imfo_model_path, capsys):
