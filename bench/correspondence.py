@@ -108,7 +108,7 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
     started = time.perf_counter()
     demos = generate_demos(seed=0, teacher=teacher)
     tic = time.perf_counter()
-    model = train_imfo(demos, seed=args.train_seed)
+    model = train_imfo(demos, seed=args.train_seed, rls_latent=args.latent)
     train_seconds = time.perf_counter() - tic
     heldout = build_heldout_sets(seed=args.seed, displacements=DEFAULT_DISPLACEMENTS,
                                  durations=DEFAULT_DURATIONS, directions=args.directions,
@@ -178,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--triplet-actions", type=int, default=18,
                         help="spatial actions of the triplet set (18: two per kind and object, "
                              "each at three speeds)")
+    parser.add_argument("--latent", choices=("joint", "hls", "pca", "bc"), default="joint",
+                        help="the trained model's latent layout (imfo train --latent; joint)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     teachers = list(TEACHERS) if args.teachers == ["all"] else args.teachers
