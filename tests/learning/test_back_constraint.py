@@ -184,3 +184,27 @@ def test_back_constraint_projection_needs_a_bc_model(bc_model):
     without = dataclasses.replace(model, back_constraint=None)
     with pytest.raises(InputError, match="needs a model trained with layout bc"):
         without.project_human(np.asarray(demos.actions[0].has) + 1e-9)
+
+
+@pytest.mark.slow  # ~25 s: the prefix recognition projects 2700 held-out frames by the GP
+def test_latent_space_figures_of_a_bc_model(bc_model):
+    import dataclasses
+
+    from imfo_runtime.learning.evaluation import latent_space_figures
+    from imfo_runtime.learning.gplvm import step_ratios
+
+    demos, _, model = bc_model
+    figures = latent_space_figures(model, seed=0, sets=1, timing_actions=3)
+    objects = np.asarray([a.target for a in demos.actions for _ in range(a.frames)])
+    assert figures["silhouette"]["hls"]["object"] == pytest.approx(silhouette(model.hls, objects))
+    ratios = step_ratios(model.rls, np.asarray(model.train_action_ids))
+    assert figures["training_steps"]["rls"]["count"] == 9
+    assert figures["training_steps"]["rls"]["max"] == pytest.approx(ratios.max())
+    assert figures["training_steps"]["rls"]["over_5"] == int(np.sum(ratios > 5))
+    assert figures["heldout_steps"]["hls"]["count"] == 27  # one held-out set: 9 pairs x 3 speeds
+    assert figures["recognition"]["actions"] == 27
+    assert 0 < figures["project_ms_per_100_frames"] < 50  # one RBF expansion per action
+    with pytest.raises(InputError, match="timing_actions: value 0"):
+        latent_space_figures(model, sets=1, timing_actions=0)
+    with pytest.raises(InputError, match="keeps no training set"):
+        latent_space_figures(dataclasses.replace(model, training=None), sets=1)
