@@ -456,6 +456,7 @@ def _print_report(report: dict) -> None:
                 "FAIL" if check.get("gating", True) else "fails (reported, not gated)")
             print(f"check {check['check']}: {verdict} ({check['detail']})")
     if "latent_spaces" in report:
+        # late import: keeps jax, mujoco, optax, scipy off this module's import path
         from imfo_runtime.learning.evaluation import format_latent_space_figures
 
         print(format_latent_space_figures({"this model": report["latent_spaces"]}))

@@ -83,8 +83,9 @@ def test_evaluate_demos_figures_draw_the_held_out_actions(small_imfo_model_path,
 
     drawn = {}
 
-    def capture(model, *, path, trajectories):
+    def capture(model, *, path, trajectories, figures=None):
         drawn["labels"] = [label for label, _hls, _rls in trajectories]
+        drawn["figures"] = figures
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(b"png")
         return path
