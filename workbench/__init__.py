@@ -25,6 +25,8 @@ _EXPORTS = {
     "NOTEBOOK_SETTINGS": "workbench.trainer",
     "load_or_train_model": "workbench.trainer",
     "ModelSource": "workbench.model_source",
+    "ModelPicker": "workbench.model_picker",
+    "StaleBadge": "workbench.stale",
     "MoveObjectView": "workbench.move_object",
     "MoveRequest": "workbench.move_object",
     "ProgressPanel": "workbench.progress",

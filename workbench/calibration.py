@@ -106,6 +106,7 @@ class CalibrationWidget:
         self.widget = widgets.VBox([widgets.HBox([widgets.VBox([*rows, self.summary]), self.plot]),
                                     self.message.widget])
         self.redraws = 0
+        self._resetting = False
         self._figure = new_figure(width=7.0, height=5.0)
         self.placed = place_in_robot_frame(recording, calibration=self.calibration)
         self._draw()
@@ -142,12 +143,20 @@ class CalibrationWidget:
 
     def _box_changed(self, name: str) -> Any:
         def changed(change: dict[str, Any]) -> None:
+            if self._resetting:
+                return
             field = self.fields[name]
             value = change["new"]
             if not isinstance(value, int | float) or not math.isfinite(value) or \
                     not field.low <= value <= field.high:
                 self.message.show(f"{field.label}: value {value!r} is not in the allowed range "
                                   f"[{field.low:g}, {field.high:g}]; kept {self._values[name]:g}")
+                # the box shows the value in use again, the reason stays beside it
+                self._resetting = True
+                try:
+                    self.boxes[name].value = self._values[name]
+                finally:
+                    self._resetting = False
                 return
             if self.sliders[name].value != value:
                 self.sliders[name].value = value

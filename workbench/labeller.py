@@ -19,6 +19,7 @@ from imfo_runtime.demos.labels import duration_labels, relabel, thresholds_of
 from imfo_runtime.demos.schema import SPEEDS, DemoSet
 from workbench._messages import MessageArea
 from workbench._plots import SPEED_COLOURS
+from workbench.downloads import table_links
 from workbench.plot_view import LEGEND_FONT, PlotView
 
 __all__ = ["AUTO", "LABELS", "SpeedLabeller", "threshold_message"]
@@ -100,6 +101,7 @@ class SpeedLabeller:
         self.histogram_view = PlotView(width=520, height=260, name="histogram",
                                        placeholder="the durations' histogram")
         self.counts = widgets.HTML()
+        self.table_downloads = widgets.HTML()
         self.path = widgets.Text(value="" if path is None else str(path), description="file",
                                  layout=widgets.Layout(width="420px"))
         self.save_button = widgets.Button(description="save labels", icon="save")
@@ -108,6 +110,7 @@ class SpeedLabeller:
                           self.histogram_view.widget]),
             self.message.widget,
             self.table,
+            self.table_downloads,
             widgets.HBox([self.path, self.save_button]),
         ])
         for widget in (self.high_below, self.low_from, *self.overrides.values()):
@@ -162,6 +165,11 @@ class SpeedLabeller:
             self._auto_cells[aid].value = _speed_html(auto[aid])
             overridden = overrides[aid] is not None
             self._label_cells[aid].value = _speed_html(label, bold=overridden)
+        self.table_downloads.value = table_links(
+            [{"id": a.action_id, "kind": a.kind, "object": a.target,
+              "duration_s": round(float(a.duration), 3), "from_duration": auto[a.action_id],
+              "override": overrides[a.action_id] or "", "label": a.speed} for a in demos],
+            name="speed_labels")
         counts = self.counts_per_speed()
         self.counts.value = " &nbsp; ".join(f"{_speed_html(s)}: {counts[s]}" for s in _SPEED_ORDER)
         empty = [speed for speed in _SPEED_ORDER if counts[speed] == 0]
@@ -183,15 +191,19 @@ class SpeedLabeller:
             stacks = [durations[[a.speed == s for a in self.demos]] for s in _SPEED_ORDER]
             axis.hist(stacks, bins=bins, stacked=True, label=list(_SPEED_ORDER),
                       color=[SPEED_COLOURS[s] for s in _SPEED_ORDER])
-        for value, name in ((self.high_below.value, LABELS["high_below"]),
-                            (self.low_from.value, LABELS["low_from"])):
-            axis.axvline(float(value), color="#000000", ls="--", lw=1)
-            axis.annotate(f"{name} {_seconds(value):.1f}", (float(value), axis.get_ylim()[1]),
-                          ha="center", va="top", fontsize=LEGEND_FONT)
+        # the thresholds are named in the legend, not beside their lines: close thresholds
+        # would print their labels over each other
+        for (value, name), style in zip(((self.high_below.value, LABELS["high_below"]),
+                                         (self.low_from.value, LABELS["low_from"])),
+                                        ("--", ":"), strict=True):
+            axis.axvline(float(value), color="#000000", ls=style, lw=1.2,
+                         label=f"{name.removesuffix(' [s]')} {_seconds(value):.1f} s")
         axis.set_xlabel("duration [s]")
         axis.set_ylabel("demonstrations")
         if len(durations):
-            axis.legend(fontsize=LEGEND_FONT)
+            # outside the axes, right of the data
+            axis.legend(fontsize=LEGEND_FONT, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                        frameon=False)
         axis.tick_params(labelsize=LEGEND_FONT)
         fig.tight_layout()
         self.histogram_view.draw()

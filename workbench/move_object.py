@@ -32,10 +32,13 @@ from jaxtyping import Float
 
 from imfo_runtime.learning.evaluation.methods import DEFAULT_METHOD
 from workbench._messages import MessageArea
+from workbench.downloads import table_links
 from workbench.progress import ProgressPanel, Stage
+from workbench.stale import StaleBadge
 
 __all__ = ["BASELINES", "MethodOutcome", "MoveRequest", "MoveObjectView", "carried_track",
-           "compare_methods", "ground_truth", "human_action_toward", "moved_pose"]
+           "compare_methods", "ground_truth", "human_action_toward", "moved_pose",
+           "outcome_records", "outcome_rows"]
 
 BASELINES = ("replay", "retarget", "dmp", "promp")
 KINDS = ("reach", "grasp", "place")
@@ -185,6 +188,21 @@ def _figure(value: float | None, unit: str = "", digits: int = 1) -> str:
     return "&ndash;" if value is None else f"{value:.{digits}f}{unit}"
 
 
+def outcome_records(outcomes: list[MethodOutcome]) -> list[dict[str, Any]]:
+    """The figures table as rows for download (mm, fractions, s; None where not measured)."""
+    records = []
+    for outcome in outcomes:
+        result, figures = outcome.result, outcome.figures or {}
+        ratio = float(result.peak_speed_ratio)
+        records.append({"method": outcome.name, "end_error_mm": figures.get("end_error_mm"),
+                        "path_rms_mm": figures.get("path_rms_mm"),
+                        "move_followed": figures.get("follow"), "refused": bool(result.refused),
+                        "reason": result.reason or "",
+                        "fastest_feasible_s": result.fastest_feasible_s,
+                        "peak_speed_over_limit": ratio if np.isfinite(ratio) else None})
+    return records
+
+
 def outcome_rows(outcomes: list[MethodOutcome], *, default: str = DEFAULT_METHOD) -> str:
     """The figures as an HTML table, one row per method (the default marked)."""
     pad = "style='padding:2px 10px;text-align:right'"
@@ -240,6 +258,7 @@ class MoveObjectView:
         self.model, self.demos = model, demos
         self.outcomes: list[MethodOutcome] = []
         self.request: MoveRequest | None = None
+        self.shown_baseline = ""  # the baseline of the results on screen
         self.human: Any = None
         self.truth: Any = None
         self.state = "idle"  # idle | working | done | failed
@@ -265,7 +284,9 @@ class MoveObjectView:
         self.button = widgets.Button(description="reproduce", icon="play",
                                      button_style="primary")
         self.panel = ProgressPanel()
+        self.stale = StaleBadge("the figures and replays below")
         self.figures = widgets.HTML(value="")
+        self.figures_downloads = widgets.HTML(value="")
         self.legend = widgets.HTML(value=(
             "<span style='color:#ff7f0e'>&#9644; human's hand path (retargeted)</span> &nbsp; "
             "<span style='color:#1f77b4'>&#9644; the method's grip path</span> &nbsp; "
@@ -283,17 +304,23 @@ class MoveObjectView:
         self.widget = widgets.VBox([
             widgets.HBox([widgets.VBox([self.target, self.kind, self.baseline]),
                           widgets.VBox([self.dx, self.dy, self.duration]),
-                          widgets.VBox([self.button])]),
+                          widgets.VBox([self.button])],
+                         layout=widgets.Layout(flex_flow="row wrap")),
             self.panel.widget,
             self.message.widget,
+            self.stale.widget,
             self.figures,
+            self.figures_downloads,
+            # side by side where there is room, one above the other where not
             widgets.HBox([v.widget for v in self.viewers],
-                         layout=widgets.Layout(align_items="flex-start")),
+                         layout=widgets.Layout(align_items="flex-start", flex_flow="row wrap")),
             self.legend,
         ])
         self.widget.add_class("imfo-move-object")
         for control in (self.dx, self.dy, self.target):
             control.observe(lambda _c: self._move_object(), names="value")
+        for control in (self.dx, self.dy, self.target, self.kind, self.duration, self.baseline):
+            control.observe(lambda _c: self._mark_stale(), names="value")
         self.button.on_click(lambda _b: self.reproduce(background=True))
         self._move_object()
 
@@ -307,15 +334,39 @@ class MoveObjectView:
     def _pose(self) -> np.ndarray:
         return moved_pose(self.target.value, float(self.dx.value), float(self.dy.value))
 
-    def _move_object(self) -> None:
-        from imfo_runtime.robot import MOVABLE_OBJECTS, SCENE_OBJECTS
+    def object_poses(self, target: str, dx: float, dy: float) -> dict[str, np.ndarray]:
+        """Every movable object's pose: ``target`` moved by (dx, dy), the others where they
+        were demonstrated."""
+        from imfo_runtime.robot import MOVABLE_OBJECTS
 
         poses = {name: moved_pose(name, 0.0, 0.0) for name in MOVABLE_OBJECTS}
-        poses[self.target.value] = self._pose()
+        poses[target] = moved_pose(target, dx, dy)
+        return poses
+
+    def _move_object(self) -> None:
+        from imfo_runtime.robot import SCENE_OBJECTS
+
+        poses = self.object_poses(self.target.value, float(self.dx.value), float(self.dy.value))
         spot = SCENE_OBJECTS[self.target.value].position
         for viewer in self.viewers:
             viewer.place_objects(poses)
             viewer.scene.show_marker("demonstrated_spot", spot, color=_COLOURS["spot"])
+
+    def _mark_stale(self) -> None:
+        """Results on screen for another request than the widgets hold are marked stale."""
+        shown = self.request
+        if shown is None or self.state == "working":
+            return
+        try:
+            now = self.request_now()
+        except ValueError:
+            now = None
+        if now == shown and self.baseline.value == self.shown_baseline:
+            self.stale.clear()
+            return
+        self.stale.mark(f"they are for {shown.kind} of {shown.target.replace('_', ' ')} moved "
+                        f"({shown.dx:+.2f}, {shown.dy:+.2f}) m in {shown.duration:.1f} s, "
+                        f"baseline {self.shown_baseline}; press reproduce")
 
     def request_now(self) -> MoveRequest:
         """The request the widgets hold (checked)."""
@@ -389,10 +440,13 @@ class MoveObjectView:
             self.state = "failed"
             self.panel.finish(bar_style="danger")
             self.figures.value = ""
+            self.figures_downloads.value = ""
             self.message.show(f"cannot reproduce this: {lines[0] if lines else type(exc).__name__}")
         else:
             self.request, self.human, self.truth, self.outcomes = request, human, truth, outcomes
+            self.shown_baseline = methods[1]
             self.state = "done"
+            self._mark_stale()  # cleared, unless the widgets changed while it ran
             self.panel.finish(bar_style="success")
         finally:
             self.button.disabled = False
@@ -418,7 +472,9 @@ class MoveObjectView:
                         if outcome.result.refused else "")
             objects = ({request.target: carried_track(joints, start)}
                        if request.kind == "place" else None)
-            viewer.load(times=times, joints=joints, objects=objects, note=note)
+            # the moved object stays moved in the replay (load would put it back otherwise)
+            viewer.load(times=times, joints=joints, objects=objects, note=note,
+                        base_objects=self.object_poses(request.target, request.dx, request.dy))
             viewer.header.value = f"<b>{html.escape(label)}</b>"
             viewer.scene.show_path("human", hand, color=_COLOURS["human"])
             viewer.scene.show_path("truth", truth_path, color=_COLOURS["truth"], linewidth=2.0)
@@ -432,6 +488,9 @@ class MoveObjectView:
             f"({100 * request.displacement_m:.0f} cm), requested in {request.duration:.1f} s; "
             f"the human showed it in {human.duration:.1f} s. Scored against the JACO's ground "
             f"truth:" + outcome_rows(outcomes))
+        self.figures_downloads.value = table_links(
+            outcome_records(outcomes),
+            name=f"move_{request.kind}_{request.target}_{request.dx:+.2f}_{request.dy:+.2f}")
 
     def close(self) -> None:
         """Stop both viewers' Meshcat servers (those they started)."""

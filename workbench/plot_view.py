@@ -3,7 +3,8 @@
 `ipywidgets.Image` stretches to whatever its box gives it (an HBox row as tall as the Meshcat
 view beside it made a 240 px plot 420 px tall) and shows a broken-image icon while empty. A
 `PlotView` fixes its width and height to the figure's pixels and, until the first drawing, shows
-a grey box of that size with a line saying what will appear there.
+a grey box of that size with a line saying what will appear there. Under the box, once drawn,
+links download the figure as PNG and SVG (`workbench.downloads`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import ipywidgets as widgets
 from matplotlib.figure import Figure
 
 from workbench._plots import new_figure, png_bytes
+from workbench.downloads import figure_links
 
 __all__ = ["LEGEND_FONT", "PlotView"]
 
@@ -29,7 +31,8 @@ class PlotView:
         height: height in pixels.
         placeholder: the line shown until the first `draw` (and after `clear`).
         dpi: figure resolution (pixels per inch).
-        name: a CSS class ``imfo-plot-NAME`` on the box (pages and browser tests find it so).
+        name: a CSS class ``imfo-plot-NAME`` on the box (pages and browser tests find it so),
+            and the downloaded files' name.
     """
 
     def __init__(self, *, width: int, height: int, placeholder: str, dpi: int = 100,
@@ -44,11 +47,16 @@ class PlotView:
             **size, object_fit="none", flex="0 0 auto", margin="0"))
         self.note = widgets.HTML(layout=widgets.Layout(**size, flex="0 0 auto", margin="0"))
         # The box is the figure's size and never grows (align_self: rows do not stretch it).
-        self.widget = widgets.Box([self.note], layout=widgets.Layout(
+        self.box = widgets.Box([self.note], layout=widgets.Layout(
             **size, flex="0 0 auto", align_self="flex-start", overflow="hidden"))
-        self.widget.add_class("imfo-plot")
+        self.box.add_class("imfo-plot")
         if name:
-            self.widget.add_class(f"imfo-plot-{name}")
+            self.box.add_class(f"imfo-plot-{name}")
+        self.name = name or "figure"
+        self.downloads = widgets.HTML(value="", layout=widgets.Layout(margin="0"))
+        self.downloads.add_class("imfo-downloads")
+        self.widget = widgets.VBox([self.box, self.downloads], layout=widgets.Layout(
+            flex="0 0 auto", align_self="flex-start", width=f"{self.width}px"))
         self.drawn = False
         self.clear(placeholder)
 
@@ -66,13 +74,21 @@ class PlotView:
             f"height:100%;display:flex;align-items:center;justify-content:center;"
             f"border:1px dashed #bbb;color:#777;background:#f7f7f7;text-align:center;"
             f"padding:8px'>{html.escape(placeholder)}</div>")
-        self.widget.children = (self.note,)
+        self.box.children = (self.note,)
+        self.downloads.value = ""
 
-    def draw(self) -> bytes:
-        """Render `figure` at its own size and show it; returns the PNG."""
+    def draw(self, *, links: bool = True) -> bytes:
+        """Render `figure` at its own size and show it; returns the PNG.
+
+        Args:
+            links: also renew the PNG / SVG download links (False for live redraws, which
+                come several times a second: the SVG costs as much as the PNG).
+        """
         png = png_bytes(self.figure)
         self.image.value = png
         if not self.drawn:
             self.drawn = True
-            self.widget.children = (self.image,)
+            self.box.children = (self.image,)
+        if links:
+            self.downloads.value = figure_links(self.figure, name=self.name, png=png)
         return png

@@ -28,7 +28,7 @@ from workbench.plot_view import LEGEND_FONT, PlotView
 
 __all__ = ["OBJECT_LABELS", "PLAYBACK_SPEEDS", "ReplayViewer", "check_object_tracks"]
 
-PLAYBACK_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+PLAYBACK_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 OBJECT_LABELS = {"cup_1": "cup 1", "cup_2": "cup 2", "bowl": "bowl", "tray": "tray"}
 # While playing, the latent plot (about 50 ms a render) is refreshed at most this often.
 _PLOT_PERIOD_S = 0.25
@@ -135,17 +135,25 @@ class ReplayViewer:
         self._show_plot = show_plot
         self._view_height = int(view_size[1])
 
+        # Fixed minimum widths: in a narrow column the row wraps instead of squeezing the
+        # button to "p..." and the sliders to nothing.
         self.play_button = widgets.ToggleButton(value=False, description="play", icon="play",
                                                 tooltip="play / pause",
-                                                layout=widgets.Layout(width="90px"))
+                                                layout=widgets.Layout(width="90px",
+                                                                      flex="0 0 auto"))
         self.repeat = widgets.Checkbox(value=False, description="repeat", indent=False,
-                                       layout=widgets.Layout(width="80px"))
+                                       layout=widgets.Layout(width="80px", flex="0 0 auto"))
         self.frame = widgets.IntSlider(value=0, min=0, max=1, description="frame",
                                        continuous_update=True,
-                                       layout=widgets.Layout(width="360px"))
+                                       layout=widgets.Layout(width="auto", min_width="260px",
+                                                             flex="1 1 260px"))
         self.speed = widgets.SelectionSlider(options=[(f"{s:g}x", s) for s in PLAYBACK_SPEEDS],
-                                             value=1.0, description="speed")
-        self.time_label = widgets.HTML(value="")
+                                             value=1.0, description="speed",
+                                             layout=widgets.Layout(width="auto",
+                                                                   min_width="240px",
+                                                                   flex="0 0 240px"))
+        self.time_label = widgets.HTML(value="", layout=widgets.Layout(min_width="150px",
+                                                                        flex="0 0 auto"))
         self.rate_label = widgets.HTML(value="")
         self.scene_note = widgets.HTML(value="")
         self.mode = widgets.ToggleButtons(options=["replay", "live"], value="replay",
@@ -163,9 +171,11 @@ class ReplayViewer:
         self.widget = widgets.VBox([
             self.header,
             widgets.HBox([self.view, self.plot_view.widget] if show_plot else [self.view],
-                         layout=widgets.Layout(align_items="flex-start", overflow="visible")),
+                         layout=widgets.Layout(align_items="flex-start", overflow="visible",
+                                               flex_flow="row wrap")),
             widgets.HBox([self.play_button, self.repeat, self.frame, self.speed, self.time_label],
-                         layout=widgets.Layout(align_items="center")),
+                         layout=widgets.Layout(align_items="center", flex_flow="row wrap",
+                                               max_width=f"{max(int(view_size[0]), 560)}px")),
             self.rate_label,
             self.scene_note,
             self.mode,
@@ -204,6 +214,8 @@ class ReplayViewer:
         """Replace the replayed trajectory (frame 0 is shown; a playback stops).
 
         Args:
+            base_objects: fixed object poses to show; None keeps the ones shown now (an object
+                moved by hand stays where it was moved).
             note: a line under the viewer about what the recording holds (e.g. that it has
                 no object poses).
         """
@@ -223,7 +235,8 @@ class ReplayViewer:
         self.rls = None if rls is None else np.asarray(rls, dtype=np.float64)
         self.fingers = self._finger_track(fingers, len(times))
         self.objects = tracks
-        self._base_qpos = np.array(self.model.qpos0, dtype=np.float64)
+        if base_objects is not None:
+            self._base_qpos = np.array(self.model.qpos0, dtype=np.float64)
         for name, pose in fixed.items():
             adr = self.indices.object_qpos[name]
             self._base_qpos[adr:adr + 7] = pose[0]
@@ -386,7 +399,8 @@ class ReplayViewer:
                     marker.set_data([track[index, 0]], [track[index, 1]])
                 else:
                     marker.set_xdata([track[index], track[index]])
-            self.plot_view.draw()
+            playing = self.player is not None and self.player.playing
+            self.plot_view.draw(links=not playing)  # several a second while playing
             self.plotted_frame = index
             self.plot_renders += 1
             self._last_plot = time.monotonic()

@@ -13,6 +13,7 @@ arm are the same physics step). A run that yields neither replays the arm alone,
 from __future__ import annotations
 
 import html
+import re
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -22,10 +23,46 @@ import ipywidgets as widgets
 import numpy as np
 
 from workbench._messages import MessageArea
+from workbench.downloads import table_links
 from workbench.plot_view import LEGEND_FONT, PlotView
 from workbench.progress import ProgressPanel, Stage
 
-__all__ = ["StateRecord", "TrayRecording", "TrayScenarioView", "object_poses", "tray_recording"]
+__all__ = ["DISTURBANCE_WORDS", "StateRecord", "TrayRecording", "TrayScenarioView",
+           "disturbance_words", "object_poses", "tray_recording", "tray_rows"]
+
+DISTURBANCE_WORDS = {
+    "object_handed_late": "object handed over late",
+    "action_runs_long": "action ran slow",
+    "action_runs_short": "action ran fast",
+    "object_bumped": "object bumped off its spot",
+    "early_customer": "customer came early",
+    "grasp_failed": "grasp failed (repeated)",
+}
+"""The scenario's disturbance names (imfo_runtime.execution.disturbances) in words."""
+
+
+def disturbance_words(names: Any) -> str:
+    """A tray's disturbances for people: names in words, joined by '; '.
+
+    Args:
+        names: the tray record's ``disturbances`` (strings that may carry a size after the name).
+
+    Returns:
+        e.g. ``object handed over late 2.1 s; cup 1 ...``: known names from
+        `DISTURBANCE_WORDS`, any other snake_case word with spaces.
+    """
+    def words(match: re.Match[str]) -> str:
+        return DISTURBANCE_WORDS.get(match[0], match[0].replace("_", " "))
+
+    return "; ".join(re.sub(r"[a-z][a-z0-9]*(?:_[a-z0-9]+)+", words, str(n)) for n in names)
+
+
+def tray_rows(trays: Any) -> list[dict[str, Any]]:
+    """The trays table as rows for download (times in s, the difference as a fraction)."""
+    return [{"tray": int(t.rep) + 1, "commanded_s": float(t.commanded), "actual_s": float(t.actual),
+             "relative_difference": float(t.relative_difference), "speeds": " ".join(t.speeds),
+             "grasp_retries": int(t.grasp_retries), "disturbances": disturbance_words(t.disturbances)}
+            for t in trays]
 
 # A replayed tray keeps at most this many frames (about 1200 states a tray at 0.1 s).
 _MAX_REPLAY_FRAMES = 1500
@@ -138,6 +175,7 @@ class TrayScenarioView:
                                               "when the run ends", name="trays")
         self.summary = widgets.HTML(value="")
         self.table = widgets.HTML(value="")
+        self.table_downloads = widgets.HTML(value="")
         self.tray_pick = widgets.Dropdown(options=[], description="replay tray")
         self.replay_box = widgets.VBox([])
         self.widget = widgets.VBox([
@@ -148,6 +186,7 @@ class TrayScenarioView:
             widgets.HBox([self.plot_view.widget, self.summary],
                          layout=widgets.Layout(align_items="flex-start")),
             self.table,
+            self.table_downloads,
             self.tray_pick,
             self.replay_box,
         ])
@@ -205,6 +244,7 @@ class TrayScenarioView:
         self.plot_view.clear(f"{why}: the chart appears when it ends")
         self.summary.value = ""
         self.table.value = ""
+        self.table_downloads.value = ""
         self.tray_pick.options = []
         self.replay_box.children = ()
         if self.replay is not None:
@@ -325,7 +365,9 @@ class TrayScenarioView:
         axis.set_xlabel("tray")
         axis.set_ylabel("filling time [s]")
         axis.set_xticks(index)
-        axis.legend(fontsize=LEGEND_FONT, loc="lower right")
+        # above the axes, never over a tray's bars
+        axis.legend(fontsize=LEGEND_FONT, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+                    ncol=2, frameon=False)
         fig.tight_layout()
         self.plot_view.draw()
         n = len(trays)
@@ -343,8 +385,10 @@ class TrayScenarioView:
             f"<tr><td {pad}>{t.rep + 1}</td><td {pad}>{t.commanded:.1f}</td>"
             f"<td {pad}>{t.actual:.1f}</td><td {pad}>{100 * t.relative_difference:+.1f} %</td>"
             f"<td {pad}>{html.escape(', '.join(t.speeds))}</td><td {pad}>{t.grasp_retries}</td>"
-            f"<td {pad}>{html.escape('; '.join(t.disturbances)) or '-'}</td></tr>" for t in trays)
+            f"<td {pad}>{html.escape(disturbance_words(t.disturbances)) or '-'}</td></tr>"
+            for t in trays)
         self.table.value = f"<table class='imfo-trays'><tr>{head}</tr>{rows}</table>"
+        self.table_downloads.value = table_links(tray_rows(trays), name="trays")
 
     def show_tray(self, rep: int | None) -> None:
         """Replay tray ``rep`` in Meshcat: the JACO, and the objects where it recorded them."""

@@ -6,6 +6,12 @@ the widgets (Stop included) while JAX works. Every stage is on screen (`Progress
 GPLVM fit(s), counted in steps (their totals from `planned_steps` before the first step), then
 INV_Tr and G_T, then Table I, each timed while it runs. A new run clears the last run's
 results at once; Stop says what the model is (the steps done, or complete).
+
+Given an output folder, the header names the current model (`ModelPicker`) and every training
+that yields a model saves it there at once (atomic), named by what was trained, makes it the
+current model for the other notebooks and says where, beside the Train button. A setting
+changed after a run marks the results stale until the next Train; a setting the trainer refuses
+is put back to its last accepted value, with the reason beside it.
 """
 
 from __future__ import annotations
@@ -20,8 +26,12 @@ from typing import Any
 import ipywidgets as widgets
 
 from workbench._messages import MessageArea
+from workbench.downloads import table_links
+from workbench.model_files import model_file_name
+from workbench.model_picker import ModelPicker
 from workbench.plot_view import PlotView
 from workbench.progress import ProgressPanel
+from workbench.stale import StaleBadge
 from workbench.train_settings import (
     LAYOUTS,
     NOTEBOOK_SETTINGS,
@@ -31,7 +41,13 @@ from workbench.train_settings import (
     fit_stages,
     training_stages,
 )
-from workbench.trainer_views import SPEED_ORDER, draw_latents, draw_losses, table_html
+from workbench.trainer_views import (
+    SPEED_ORDER,
+    draw_latents,
+    draw_losses,
+    table_html,
+    table_rows,
+)
 
 __all__ = ["LAYOUTS", "NOTEBOOK_SETTINGS", "TRAINERS", "GPLVMTrainer", "TrainSettings",
            "fit_stages", "load_or_train_model"]
@@ -67,13 +83,16 @@ class GPLVMTrainer:
     Args:
         demos: the demonstrations (a `DemoSet`).
         settings: the starting values of the setting widgets.
-        save_path: default file for "save model".
+        save_path: default file for "save model" (save as; default: the last autosaved file).
+        out_dir: the output folder: each training's model is saved there and made current,
+            and the header's picker lists its model files (None: no autosave, no header).
         train_fn: the training function (default `imfo_runtime.learning.model.train_imfo`).
         evaluate_fn: Table I (default `imfo_runtime.learning.evaluation.evaluate_model`).
     """
 
     def __init__(self, demos: Any, *, settings: TrainSettings | None = None,
                  save_path: str | os.PathLike[str] | None = None,
+                 out_dir: str | os.PathLike[str] | None = None,
                  train_fn: Callable[..., Any] | None = None,
                  evaluate_fn: Callable[..., Any] | None = None) -> None:
         start = settings or TrainSettings()
@@ -86,6 +105,10 @@ class GPLVMTrainer:
         self.stage_totals: dict[str, int] = {}
         self.runs = 0
         self.saved_to: list[Path] = []
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.picker = None if self.out_dir is None else ModelPicker(self.out_dir)
+        self.stale = StaleBadge("the results below")
+        self.save_note = MessageArea()
         self._train_fn = train_fn
         self._evaluate_fn = evaluate_fn
         self._thread: threading.Thread | None = None
@@ -134,28 +157,38 @@ class GPLVMTrainer:
                                     placeholder="the latent spaces (Fig. 5) appear here when "
                                                 "the fit ends", name="latent")
         self.table = widgets.HTML(value="")
+        self.table_downloads = widgets.HTML(value="")
         self.save_path = widgets.Text(value="" if save_path is None else str(save_path),
                                       description="model file",
                                       layout=widgets.Layout(width="420px"), style=style)
-        self.save_button = widgets.Button(description="save model", icon="save", disabled=True)
+        self.save_button = widgets.Button(description="save as", icon="save", disabled=True,
+                                          layout=widgets.Layout(width="auto", min_width="100px"))
+        wrap = widgets.Layout(flex_flow="row wrap", align_items="center")
         self.widget = widgets.VBox([
+            *([self.picker.widget] if self.picker is not None else []),
             widgets.HBox([widgets.VBox([self.trainer, self.rls_latent, self.num_steps,
                                         self.num_inducing, self.seed]),
                           widgets.VBox([self.inverse_samples, self.inverse_heldout,
-                                        self.eval_perturbations, self.eval_seed])]),
-            widgets.HBox([self.train_button, self.stop_button, self.status],
-                         layout=widgets.Layout(align_items="center")),
+                                        self.eval_perturbations, self.eval_seed])],
+                         layout=widgets.Layout(flex_flow="row wrap")),
+            widgets.HBox([self.train_button, self.stop_button, self.status], layout=wrap),
+            self.save_note.widget,
+            widgets.HBox([self.save_path, self.save_button], layout=wrap),
+            self.stale.widget,
             self.progress_panel.widget,
             self.message.widget,
             self.loss_view.widget,
             self.latent_view.widget,
             self.table,
-            widgets.HBox([self.save_path, self.save_button]),
+            self.table_downloads,
         ])
         self.widget.add_class("imfo-trainer")
         self.train_button.on_click(lambda _b: self.train())
         self.stop_button.on_click(lambda _b: self.stop())
         self.save_button.on_click(lambda _b: self.save())
+        self._accepted = {name: w.value for name, w in self.settings_widgets.items()}
+        for name, w in self.settings_widgets.items():
+            w.observe(lambda change, name=name: self._setting_changed(name, change), "value")
 
     @property
     def progress(self) -> widgets.IntProgress:
@@ -173,6 +206,27 @@ class GPLVMTrainer:
         return self.latent_view.image
 
     # -- controls ----------------------------------------------------------------------------
+
+    def _setting_changed(self, name: str, change: dict[str, Any]) -> None:
+        """Accept a setting the trainer takes, else put back the last accepted one; mark the
+        last run's results stale while the settings differ from the ones it ran with."""
+        try:
+            self.settings()
+        except ValueError as exc:
+            self.message.show(f"{_screen_message(exc)} (put back to {self._accepted[name]})")
+            self.settings_widgets[name].value = self._accepted[name]
+            return
+        self._accepted[name] = change["new"]
+        ran = self._settings
+        if ran is None or self.state == "training":
+            return
+        changed = [f"{SETTING_LABELS.get(key, key)} {getattr(ran, key)} -> {value}"
+                   for key, value in self._accepted.items() if getattr(ran, key) != value]
+        if changed:
+            self.stale.mark(f"run {self.runs} used other settings ({'; '.join(changed)}): "
+                            "press Train to recompute")
+        else:
+            self.stale.clear()
 
     def settings(self) -> TrainSettings:
         """The settings the widgets hold now (validated)."""
@@ -199,6 +253,8 @@ class GPLVMTrainer:
         stages = training_stages(settings, frames)
         self.runs += 1
         self.message.clear()
+        self.stale.clear()
+        self.save_note.clear()
         self._stop.clear()
         self._stop_answered.clear()
         self._settings = settings
@@ -210,6 +266,7 @@ class GPLVMTrainer:
         self.state = "training"
         started = time.strftime("%H:%M:%S")
         self.table.value = ""
+        self.table_downloads.value = ""
         self.loss_view.clear(f"run {self.runs} (seed {settings.seed}, started {started}): the "
                              "loss curve appears after the first chunk of steps")
         self.latent_view.clear(f"run {self.runs}: the latent spaces (Fig. 5) appear when the "
@@ -329,6 +386,7 @@ class GPLVMTrainer:
         if panel.status_of("inverse").status in ("running", "pending"):
             panel.end("inverse")
         self.model = model
+        self._autosave(model, settings)
         self._draw_losses(model=model)
         self._draw_latents(model)
         stopped = self._stop.is_set()
@@ -388,7 +446,7 @@ class GPLVMTrainer:
             self._final_losses = model is not None
             draw_losses(self.loss_view.figure, keys=list(self.stage_totals) or ["joint"],
                         live=self.losses, totals=self.stage_totals, model=model)
-            self.loss_view.draw()
+            self.loss_view.draw(links=model is not None)  # live redraws: no download links
             self._last_plot = time.monotonic()
 
     def _request_loss_draw(self, *, now: bool) -> None:
@@ -415,16 +473,39 @@ class GPLVMTrainer:
         stamp = (f"run {self.runs}, seed {settings.seed if settings else '?'}, eval seed "
                  f"{settings.eval_seed if settings else '?'}, finished {time.strftime('%H:%M:%S')}")
         self.table.value = table_html(record, model=model, stamp=stamp)
+        self.table_downloads.value = table_links(table_rows(record), name=f"table_I_run{self.runs}")
 
     # -- saving ------------------------------------------------------------------------------
 
+    def _autosave(self, model: Any, settings: TrainSettings) -> None:
+        """Save a new model to the output folder at once and make it the current one."""
+        if self.out_dir is None or self.picker is None:
+            return
+        report = getattr(model, "report", None) or {}
+        steps = int(report.get("num_steps", sum(self.steps_done.values())))
+        target = self.out_dir / model_file_name(trainer=settings.trainer, steps=steps,
+                                                seed=settings.seed)
+        try:
+            written = self.save(target)
+        except Exception as exc:  # noqa: BLE001 - shown beside the button, the run goes on
+            self.save_note.show(f"save: {_one_line(exc)}")
+            return
+        if written is not None:
+            self.save_path.value = str(written)
+            self.picker.use(model, written)
+
     def save(self, path: str | os.PathLike[str] | None = None) -> Path | None:
-        """Save the trained model (atomic, via `save_model`); None if nothing was written."""
+        """Save the trained model (atomic, via `save_model`); None if nothing was written.
+
+        The outcome is shown beside the Train button (``save_note``).
+        """
         target = str(path) if path is not None else self.save_path.value.strip()
         if self.model is None:
+            self.save_note.show("save: no trained model yet (press Train)")
             self.message.show("save: no trained model yet (press Train)")
             return None
         if not target:
+            self.save_note.show("save: no file given (type a path in the model file box)")
             self.message.show("save: no file given (type a path in the model file box)")
             return None
         from imfo_runtime.learning.model import save_model
@@ -432,10 +513,10 @@ class GPLVMTrainer:
         try:
             written = Path(save_model(self.model, target))
         except (ValueError, OSError) as exc:
-            self.message.show(f"save: {_one_line(exc)}")
+            self.save_note.show(f"save: {_one_line(exc)}")
             return None
         self.saved_to.append(written)
-        self.message.show(f"saved the model to {written}", level="info")
+        self.save_note.show(f"run {self.runs}'s model saved to {written}", level="info")
         return written
 
 

@@ -100,6 +100,21 @@ def table_cell(entry: Mapping[str, float] | None) -> str:
     return f"{mean:.2f} &plusmn; {std:.2f}"
 
 
+def table_rows(record: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Table I as rows for download: one per metric and speed (mean and std in %), then the
+    speed accuracy."""
+    rows: list[dict[str, Any]] = []
+    for metric in METRICS:
+        for speed in SPEED_ORDER:
+            entry = record[metric][_SPEED_KEYS[speed]]
+            rows.append({"metric": metric, "speed": speed, "mean_percent": entry["mean"],
+                         "std_percent": entry["std"]})
+    if record.get("speed_accuracy") is not None:
+        rows.append({"metric": "speed_accuracy", "speed": "all",
+                     "mean_percent": 100 * float(record["speed_accuracy"]), "std_percent": None})
+    return rows
+
+
 def table_html(record: Mapping[str, Any], *, model: Any = None, stamp: str = "") -> str:
     """Table I (values in %), speed accuracy, the notes a reader needs, and the run's stamp.
 

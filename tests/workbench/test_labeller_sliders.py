@@ -42,4 +42,4 @@ def test_the_histogram_is_drawn_at_its_own_size(small_demos):
     view = labeller.histogram_view
     assert view.drawn and (view.width, view.height) == (520, 260)
     assert Image.open(io.BytesIO(labeller.histogram.value)).size == (520, 260)
-    assert "imfo-plot-histogram" in view.widget._dom_classes
+    assert "imfo-plot-histogram" in view.box._dom_classes

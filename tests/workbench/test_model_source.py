@@ -1,4 +1,5 @@
-"""Where notebooks 04 and 05 get their model: 02's file, or a fit right here, on screen."""
+"""Where notebooks 04, 05 and 07 get their model: a given or current file, or a fit right here,
+on screen."""
 
 from __future__ import annotations
 
@@ -14,10 +15,11 @@ def test_a_saved_model_is_loaded_and_the_widget_says_whose(tmp_path, small_demos
     path = tmp_path / "model.npz"
     path.write_bytes(b"saved")
     loaded = []
-    source = ModelSource(path, small_demos, load_fn=lambda p: loaded.append(p) or "model",
+    source = ModelSource(tmp_path, small_demos, path=path,
+                         load_fn=lambda p: loaded.append(p) or "model",
                          train_fn=lambda *a, **k: pytest.fail("trained although a file exists"))
     assert source.load() == "model" and loaded == [path]
-    assert source.origin == "loaded" and "notebook 02" in source.status.value
+    assert source.origin == "loaded" and f"loaded from {path}" in source.status.value
     assert source.panel.bar.value == source.panel.bar.max
 
 
@@ -25,7 +27,7 @@ def test_without_a_file_a_model_is_trained_with_its_stages_shown_and_saved(tmp_p
                                                                           small_demos):
     path = tmp_path / "model.npz"
     seen, saved = [], []
-    source = ModelSource(path, small_demos, settings=TrainSettings(num_steps=20),
+    source = ModelSource(tmp_path, small_demos, path=path, settings=TrainSettings(num_steps=20),
                          save_fn=lambda model, p: saved.append((model, p)))
 
     def train(demos, *, callback, num_steps, **kwargs):
@@ -49,7 +51,7 @@ def test_a_failing_training_is_shown_and_raised(tmp_path, small_demos):
     def broken(demos, **kwargs):
         raise RuntimeError("out of memory")
 
-    source = ModelSource(tmp_path / "m.npz", small_demos, train_fn=broken,
+    source = ModelSource(tmp_path, small_demos, train_fn=broken,
                          save_fn=lambda *a: None)
     with pytest.raises(RuntimeError, match="out of memory"):
         source.load()

@@ -85,6 +85,20 @@ def test_the_default_method_follows_the_move_and_the_replay_baseline_does_not(
     # the human's path, the method's and the truth's are drawn in the 3-D view
     assert {"human", "truth", "method"} <= view.viewers[0].scene.overlays
     assert view.viewers[0].times[-1] == pytest.approx(8.0)
+    # the moved cup stays at its moved spot after reproduce and through the replay
+    recording_visualizer.log.clear()
+    view.viewers[0].frame.value = len(view.viewers[0].times) - 1
+    cup = [m for p, m in recording_visualizer.calls("set_transform") if p.endswith("/cup_1")][-1]
+    np.testing.assert_allclose(cup[:3, 3], moved_pose("cup_1", 0.1, 0.04)[:3], atol=1e-9)
+    # a change after reproduce marks the results stale; the same request again clears it
+    assert not view.stale.stale
+    view.dy.value = 0.0
+    assert view.stale.stale and "moved (+0.10, +0.04) m" in view.stale.reason
+    view.dy.value = 0.04
+    assert not view.stale.stale
+    view.baseline.value = [b for b in view.baseline.options if b != "replay"][0]
+    assert view.stale.stale and "baseline replay" in view.stale.reason
+    view.baseline.value = "replay"
     # a place carries the cup in the hand from its moved spot to the tray
     view.kind.value = "place"
     assert view.reproduce() and view.state == "done", view.message.text

@@ -112,7 +112,7 @@ def test_the_plot_is_drawn_at_its_own_size_beside_the_view(viewer):
     from PIL import Image
 
     assert Image.open(io.BytesIO(viewer.plot.value)).size == (480, 300)
-    assert viewer.plot_view.widget.layout.height == "300px"
+    assert viewer.plot_view.box.layout.height == "300px"
     row = viewer.widget.children[1]
     assert row.layout.align_items == "flex-start"  # the 420 px view does not stretch the plot
     assert viewer.view.layout.height == "420px" and "display:block" in viewer.view.value
@@ -153,6 +153,18 @@ def test_place_objects_moves_an_untracked_object_at_once(viewer, recording_visua
     recording_visualizer.log.clear()
     viewer.place_objects({"bowl": [0.1, -0.5, 0.0, 1.0, 0.0, 0.0, 0.0]})
     np.testing.assert_allclose(_sent_pose(recording_visualizer, "bowl")[:3, 3], [0.1, -0.5, 0.0])
+
+
+def test_a_moved_object_stays_moved_through_a_new_trajectory(viewer, recording_visualizer):
+    moved = [0.1, -0.5, 0.0, 1.0, 0.0, 0.0, 0.0]
+    viewer.place_objects({"bowl": moved})
+    times, joints, _hls, _rls = _trajectory()
+    viewer.load(times=times, joints=joints[::-1].copy())  # no base_objects: kept as shown
+    viewer.frame.value = T // 2  # and during the replay
+    np.testing.assert_allclose(_sent_pose(recording_visualizer, "bowl")[:3, 3], moved[:3])
+    viewer.load(times=times, joints=joints, base_objects={})  # given: the model's poses again
+    home = viewer.model.qpos0[viewer.indices.object_qpos["bowl"]:][:3]
+    np.testing.assert_allclose(_sent_pose(recording_visualizer, "bowl")[:3, 3], home)
 
 
 def test_without_latents_the_joint_angles_are_plotted_with_a_time_cursor(jaco_scene_model,

@@ -4,6 +4,7 @@ Fig. 5, Table I; a new run clears the last one; Stop says what the model is."""
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -247,9 +248,13 @@ def test_an_empty_label_class_or_set_is_a_message_not_a_traceback(small_demos):
 
 def test_bad_settings_are_messages_naming_the_setting_as_on_screen(small_demos):
     trainer = _trainer(small_demos, FakeTraining())
-    trainer.eval_perturbations.value = 1
-    assert not trainer.train()
-    assert trainer.message.text == "Table I: M: value 1 is not 0 (skip Table I) or >= 2"
+    before = trainer.eval_perturbations.value
+    trainer.eval_perturbations.value = 1  # refused as typed: put back, the reason beside it
+    assert trainer.eval_perturbations.value == before
+    assert trainer.message.text == (f"Table I: M: value 1 is not 0 (skip Table I) or >= 2 "
+                                    f"(put back to {before})")
+    trainer.eval_perturbations.value = 0  # the boundary: 0 (skip Table I) is accepted
+    assert trainer.eval_perturbations.value == 0 and trainer.train(background=False)
     with pytest.raises(ValueError, match="trainer: 'newton' is not one of"):
         TrainSettings(trainer="newton")
 
@@ -324,3 +329,52 @@ def test_a_chunk_inside_the_redraw_period_is_still_drawn_soon_after(small_demos)
     with trainer._lock:
         labels = [line.get_label() for line in trainer.loss_view.figure.axes[0].lines]
     assert labels == ["every step", "reported while running"]
+
+
+def test_train_saves_at_once_into_the_folder_says_where_and_makes_it_current(
+        small_demos, tmp_path, monkeypatch):
+    import imfo_runtime.learning.model as model_module
+    from workbench.model_files import current_model
+
+    written = []
+
+    def save_model(model, path):
+        written.append(Path(path))
+        Path(path).write_bytes(b"model")
+        return Path(path)
+
+    monkeypatch.setattr(model_module, "save_model", save_model)
+    trainer = _trainer(small_demos, FakeTraining(), out_dir=tmp_path)
+    assert trainer.picker is not None and "none yet" in trainer.picker.header_line()
+    trainer.train(background=False)
+    target = tmp_path / "model_sparse_40steps_seed0.npz"
+    assert written == [target] and trainer.saved_to == [target]
+    assert trainer.save_note.text == f"run 1's model saved to {target}"
+    # the note sits right under the Train row, not below the figures
+    children = list(trainer.widget.children)
+    assert children.index(trainer.save_note.widget) < children.index(trainer.loss_view.widget)
+    assert trainer.picker.model is trainer.model and trainer.picker.path == target
+    assert current_model(tmp_path) == target
+    # the finished figures and Table I can be taken away
+    assert "download='loss.png'" in trainer.loss_view.downloads.value
+    assert "download='latent.svg'" in trainer.latent_view.downloads.value
+    assert "download='table_I_run1.csv'" in trainer.table_downloads.value
+    trainer.train(background=False)  # a new run clears them until its own are ready
+    assert "table_I_run2.json" in trainer.table_downloads.value
+
+
+def test_a_changed_setting_marks_the_results_stale_until_the_next_train(small_demos):
+    trainer = _trainer(small_demos, FakeTraining())
+    trainer.num_steps.value = 50  # before any run: nothing is stale
+    assert not trainer.stale.stale
+    trainer.train(background=False)
+    assert not trainer.stale.stale
+    trainer.num_steps.value = 60
+    assert trainer.stale.stale and "steps 50 -> 60" in trainer.stale.reason
+    trainer.seed.value = 3
+    assert "steps 50 -> 60; seed 0 -> 3" in trainer.stale.reason
+    trainer.num_steps.value, trainer.seed.value = 50, 0  # back to what the run used
+    assert not trainer.stale.stale and trainer.stale.widget.value == ""
+    trainer.num_steps.value = 70
+    trainer.train(background=False)
+    assert not trainer.stale.stale and trainer.state == "done"

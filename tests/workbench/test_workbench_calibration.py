@@ -71,6 +71,7 @@ def test_typed_value_applies_and_bad_value_is_a_message(recording):
                                    "[0, 0.9]; kept 0.45")
     assert widget.message.level == "error"
     assert widget.calibration.shoulder[2] == 0.45 and widget.placed is placed
+    assert widget.boxes["z"].value == 0.45  # the refused 1.5 does not stay typed in the box
     assert widget.redraws == redraws
     widget.boxes["z"].value = 0.40  # a good value clears the message
     assert widget.message.text == "" and widget.calibration.shoulder[2] == 0.40
