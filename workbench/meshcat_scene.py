@@ -436,6 +436,48 @@ class MeshcatScene:
         mujoco.mj_kinematics(self.model, self.data)
         self._send(all_bodies=False)
 
+    def animation_html(self, qposes: Float[np.ndarray, "F nq"], *,
+                       times: Float[np.ndarray, " F"], fps: float) -> str:
+        """A self-contained HTML page (Meshcat's ``static_html``) that plays ``qposes``.
+
+        Every frame's moving-body poses become a Meshcat animation (``Animation`` /
+        ``set_animation``, not played in the live view), which the page carries with the scene:
+        it opens with no server and plays from Meshcat's own animation controls.
+
+        Args:
+            qposes: one full MuJoCo qpos per frame.
+            times: each frame's time from the start (s, increasing); it is keyed at the
+                nearest tick of the animation clock.
+            fps: the animation clock's ticks per second.
+
+        Returns:
+            The HTML text.
+        """
+        from meshcat.animation import Animation
+
+        qposes = np.asarray(qposes, dtype=np.float64)
+        if qposes.ndim != 2 or qposes.shape[1] != self.model.nq or len(qposes) < 2:
+            raise ValueError(f"qposes: shape {qposes.shape} is not (F, {self.model.nq}) with "
+                             "F >= 2")
+        if not (np.isfinite(fps) and fps > 0):
+            raise ValueError(f"fps: {fps!r} is not a positive number")
+        ticks = np.rint(np.asarray(times, dtype=np.float64) * fps).astype(int)
+        if ticks.shape != (len(qposes),) or np.any(np.diff(ticks) <= 0):
+            raise ValueError(f"times: {len(ticks)} times for {len(qposes)} frames, or two on "
+                             f"one tick of 1/{fps:g} s")
+        animation = Animation(default_framerate=float(fps))
+        data = mujoco.MjData(self.model)
+        with self._lock:
+            for tick, qpos in zip(ticks, qposes, strict=True):
+                data.qpos[:] = qpos
+                mujoco.mj_kinematics(self.model, data)
+                poses = body_transforms(data, self._moving_ids)
+                with animation.at_frame(self.visualizer, int(tick)) as frame:
+                    for body, pose in zip(self._moving, poses, strict=True):
+                        frame[f"{self.root}/{body.path}"].set_transform(pose)
+            self.visualizer.set_animation(animation, play=False)
+            return str(self.visualizer.static_html())
+
     def set_camera(self, *, position: tuple[float, float, float] = DEFAULT_CAMERA,
                    target: tuple[float, float, float] = DEFAULT_TARGET) -> None:
         """Place the default camera at ``position``, orbiting ``target`` (world frame, z up, m).

@@ -11,9 +11,13 @@ carry labels. A live mode follows a running runtime's ``jaco/state`` stream inst
 
 from __future__ import annotations
 
+import html
+import os
+import re
 import threading
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import ipywidgets as widgets
@@ -21,6 +25,7 @@ import mujoco
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.atomic import atomic_write_text
 from workbench._messages import MessageArea
 from workbench.meshcat_scene import MeshcatScene, new_visualizer, stop_visualizer
 from workbench.playback import Player, describe_rate
@@ -36,6 +41,8 @@ _PLOT_PERIOD_S = 0.25
 _LIVE_PERIOD_S = 0.03
 VIEW_WIDTH, VIEW_HEIGHT = 560, 420
 PLOT_WIDTH, PLOT_HEIGHT = 480, 300
+# A saved replay's animation rate: enough for the eye, and the page stays a few MB.
+SAVED_REPLAY_FPS = 25.0
 
 
 def _check_trajectory(times: np.ndarray, joints: np.ndarray) -> None:
@@ -96,6 +103,8 @@ class ReplayViewer:
         show_plot: draw the latent (or joint) plot beside the view.
         view_size: the Meshcat view's (width, height) in px.
         clock: the monotonic clock playback keeps time by (tests pass their own).
+        save_to: the file "save replay" writes (a self-contained HTML animation); default
+            ``out/replay_<title>.html`` (notebooks/out/ when run from a notebook).
     """
 
     def __init__(self, *, times: Float[np.ndarray, " T"], joints: Float[np.ndarray, "T 6"],
@@ -107,7 +116,8 @@ class ReplayViewer:
                  model: mujoco.MjModel | None = None, visualizer: Any = None,
                  static_view: bool = False, title: str = "", labels: bool = True,
                  show_plot: bool = True, view_size: tuple[int, int] = (VIEW_WIDTH, VIEW_HEIGHT),
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 save_to: str | os.PathLike[str] | None = None) -> None:
         from imfo_runtime.robot import build_jaco_model, jaco_indices
 
         self.model = model if model is not None else build_jaco_model(scene=True)
@@ -158,6 +168,15 @@ class ReplayViewer:
         self.scene_note = widgets.HTML(value="")
         self.mode = widgets.ToggleButtons(options=["replay", "live"], value="replay",
                                           description="mode")
+        stem = re.sub(r"[^A-Za-z0-9]+", "_", title).strip("_")[:60] or "replay"
+        self.save_path = widgets.Text(value=str(save_to or Path("out") / f"replay_{stem}.html"),
+                                      description="replay file",
+                                      layout=widgets.Layout(width="auto", min_width="300px"))
+        self.save_button = widgets.Button(description="save replay", icon="download",
+                                          tooltip="write a self-contained HTML animation",
+                                          layout=widgets.Layout(width="auto",
+                                                                min_width="120px"))
+        self.save_note = widgets.HTML(value="")
         self.plot_view = PlotView(width=PLOT_WIDTH, height=PLOT_HEIGHT,
                                   placeholder="the latent paths appear here",
                                   name="replay")
@@ -179,6 +198,8 @@ class ReplayViewer:
             self.rate_label,
             self.scene_note,
             self.mode,
+            widgets.HBox([self.save_path, self.save_button, self.save_note],
+                         layout=widgets.Layout(flex_flow="row wrap", align_items="center")),
             self.message.widget,
         ])
 
@@ -188,6 +209,7 @@ class ReplayViewer:
         self.speed.observe(self._on_speed, names="value")
         self.play_button.observe(self._on_play_button, names="value")
         self.mode.observe(self._on_mode, names="value")
+        self.save_button.on_click(lambda _b: self.save_replay())
         self.load(times=times, joints=joints, hls=hls, rls=rls, fingers=fingers, objects=objects,
                   base_objects=base_objects)
 
@@ -252,6 +274,35 @@ class ReplayViewer:
             self._show_frame(0, plot=True)
         if self._static_view:
             self.view.value = self.scene.iframe_html(height=self._view_height, static=True)
+
+    def save_replay(self, path: str | os.PathLike[str] | None = None) -> Path | None:
+        """Write the replay as a self-contained HTML animation (Meshcat's export), atomically.
+
+        One frame per tick of `SAVED_REPLAY_FPS` (the last frame always), each keyed at its own
+        time; the objects where they are in the replay (tracked or placed).
+
+        Returns:
+            The file written, or None (the reason is in the message).
+        """
+        target = Path(str(path) if path is not None else self.save_path.value.strip())
+        if not str(target) or target.suffix.lower() not in (".html", ".htm"):
+            self.message.show(f"replay file: {str(target)!r} is not an .html file name")
+            return None
+        elapsed = self.times - self.times[0]
+        ticks = np.rint(elapsed * SAVED_REPLAY_FPS).astype(int)
+        _, last_at_tick = np.unique(ticks[::-1], return_index=True)
+        picks = np.sort(len(ticks) - 1 - last_at_tick)  # one frame a tick, the last one kept
+        qposes = np.array([self.qpos_at(self.joints[i], self.fingers[i], int(i)) for i in picks])
+        try:
+            page = self.scene.animation_html(qposes, times=elapsed[picks], fps=SAVED_REPLAY_FPS)
+            written = atomic_write_text(target, page)
+        except (OSError, ValueError) as exc:
+            self.message.show(f"save replay: {exc}")
+            return None
+        self.save_note.value = (f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to "
+                                f"{html.escape(str(written))}")
+        self.message.clear()
+        return written
 
     def place_objects(self, poses: Mapping[str, Float[np.ndarray, "7"]]) -> None:
         """Put objects without a track at fixed poses (x, y, z, qw, qx, qy, qz) and redraw."""

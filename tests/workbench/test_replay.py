@@ -282,3 +282,58 @@ async def test_live_mode_follows_a_running_runtimes_jaco_state(runtime_at, jaco_
     finally:
         viewer.mode.value = "replay"  # closes the subscription
     assert viewer._live is None
+
+
+def _page_commands(page: str) -> list[dict]:
+    """The Meshcat commands a saved page replays (msgpack in base64 data: URIs)."""
+    import base64
+    import re
+
+    import umsgpack
+
+    return [umsgpack.unpackb(base64.b64decode(data)) for data in re.findall(
+        r'fetch\("data:application/octet-binary;base64,([^"]+)"\)', page)]
+
+
+def test_save_replay_writes_a_self_contained_animation_with_the_objects_where_shown(
+        jaco_scene_model, tmp_path):
+    from workbench.replay import SAVED_REPLAY_FPS
+
+    times, joints, hls, rls = _trajectory()
+    viewer = ReplayViewer(times=times, joints=joints, model=jaco_scene_model, show_plot=False,
+                          save_to=tmp_path / "out" / "replay.html")
+    try:
+        moved = [0.1, -0.5, 0.0, 1.0, 0.0, 0.0, 0.0]
+        viewer.place_objects({"bowl": moved})
+        assert viewer.save_replay(tmp_path / "replay.txt") is None
+        assert "is not an .html file name" in viewer.message.text
+        viewer.save_button.click()
+        written = tmp_path / "out" / "replay.html"
+        assert sorted(p.name for p in written.parent.iterdir()) == ["replay.html"]  # no temp left
+        page = written.read_text()
+        assert "http://127.0.0.1" not in page.split("<script", 1)[0]  # no server needed
+        (animation,) = [c for c in _page_commands(page) if c["type"] == "set_animation"]
+        clips = {a["path"].rsplit("/", 1)[-1]: a["clip"] for a in animation["animations"]}
+        frames = T  # 5 frames a second: each one, keyed on the 25 fps clock at its own time
+        assert all(clip["fps"] == SAVED_REPLAY_FPS for clip in clips.values())
+        bowl = clips["bowl"]["tracks"][0]
+        assert bowl["name"] == ".position" and len(bowl["keys"]) == frames
+        assert bowl["keys"][-1]["time"] == 200  # 8 s at 25 ticks a second
+        np.testing.assert_allclose(bowl["keys"][0]["value"], moved[:3])
+        assert f"saved {frames} frames (8.0 s)" in viewer.save_note.value
+        assert not animation["options"]["play"]  # the live view is not set playing
+    finally:
+        viewer.close()
+
+
+def test_a_dense_replay_is_saved_one_frame_a_tick(jaco_scene_model, tmp_path):
+    times = np.linspace(0.0, 2.0, 201)  # 100 frames a second
+    joints = np.tile(HOME_Q, (201, 1))
+    viewer = ReplayViewer(times=times, joints=joints, model=jaco_scene_model, show_plot=False)
+    try:
+        page = viewer.save_replay(tmp_path / "dense.html").read_text()
+        (animation,) = [c for c in _page_commands(page) if c["type"] == "set_animation"]
+        keys = animation["animations"][0]["clip"]["tracks"][0]["keys"]
+        assert [k["time"] for k in keys] == list(range(51))  # 2 s at 25 ticks a second
+    finally:
+        viewer.close()
