@@ -119,10 +119,11 @@ class DeadlineTuner:
         self.message = MessageArea()
         self._send_thread: threading.Thread | None = None
 
-        def slider(description: str, value: float, span: tuple[float, float]) -> widgets.FloatSlider:
+        def slider(description: str, value: float, span: tuple[float, float], *,
+                   width: str = "320px") -> widgets.FloatSlider:
             return widgets.FloatSlider(value=value, min=span[0], max=span[1], step=STEP_S,
                                        description=description, continuous_update=False,
-                                       readout_format=".1f")
+                                       readout_format=".1f", layout=widgets.Layout(width=width))
 
         self.action_pick = widgets.Dropdown(
             options=[(f"{i + 1}. {name}", i) for i, name in enumerate(self.names)],
@@ -131,8 +132,10 @@ class DeadlineTuner:
                                            description="speed")
         self.corner_sliders = {name: slider(name, 0.0, (0.0, self.ranges.corner_max))
                                for name in _CORNERS}
-        self.deadline = slider("deadline", float(deadline), self.ranges.deadline)
-        self.elapsed = slider("elapsed", float(elapsed), self.ranges.elapsed)
+        # The task's sliders span tens of seconds: wide enough that a pixel is a fraction of a
+        # second (about 0.2 s for a 70 s span), not a jump from 12 to 45 s.
+        self.deadline = slider("deadline", float(deadline), self.ranges.deadline, width="480px")
+        self.elapsed = slider("elapsed", float(elapsed), self.ranges.elapsed, width="480px")
         self.done = widgets.IntSlider(value=int(done), min=0, max=len(self.names) - 1,
                                       description="done")
         self.send_button = widgets.Button(description="send deadline to runtime",
@@ -150,10 +153,10 @@ class DeadlineTuner:
                               *self.corner_sliders.values()]),
                 widgets.VBox([widgets.HTML("<b>Task</b>"), self.done, self.elapsed,
                               self.deadline, self.send_button, self.send_status]),
-            ]),
+            ], layout=widgets.Layout(flex_flow="row wrap")),
             self.message.widget,
             widgets.HBox([self.plot_view.widget, self.result],
-                         layout=widgets.Layout(align_items="flex-start")),
+                         layout=widgets.Layout(align_items="flex-start", flex_flow="row wrap")),
         ])
         self.widget.add_class("imfo-deadlines")
         self._loading = False

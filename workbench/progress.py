@@ -5,7 +5,9 @@ The core is pure: a `Progress` (the stages and their states) changes only throug
 `describe` read it. `ProgressPanel` is the thin widget shell: a bar over all stages (its total
 is the whole job from the start: each stage holds an equal share, filled by its own count, so
 a stage without a count holds its share until it ends) and one line per stage with its count
-or its running time, refreshed by a ticker thread while a stage runs.
+or its running time, refreshed by a ticker thread while a stage runs. A counted stage that
+has reported twice says about how long it has left, from its rate since its first report (the
+first chunk, which includes JAX compiling, does not count against it).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ __all__ = [
     "describe",
     "end_stage",
     "init_progress",
+    "remaining_seconds",
     "start_stage",
 ]
 
@@ -57,13 +60,15 @@ class Stage(NamedTuple):
 
 
 class StageState(NamedTuple):
-    """Where one stage stands: status, count done, start and end times (s, monotonic), note."""
+    """Where one stage stands: status, count done, start and end times (s, monotonic), note,
+    and (time, count) of its first report (the base of its time estimate)."""
 
     status: str = "pending"
     done: int = 0
     started: float | None = None
     ended: float | None = None
     note: str = ""
+    first_report: tuple[float, int] | None = None
 
 
 class Progress(NamedTuple):
@@ -121,7 +126,31 @@ def advance(progress: Progress, key: str, done: int, *, now: float, note: str = 
     state = progress.states[index]
     total = progress.stages[index].total
     done = max(0, int(done)) if total is None else min(max(0, int(done)), total)
-    return _replace(progress, index, state._replace(done=done, note=note or state.note))
+    first = state.first_report if state.first_report is not None else (now, done)
+    return _replace(progress, index, state._replace(done=done, note=note or state.note,
+                                                    first_report=first))
+
+
+def remaining_seconds(stage: Stage, state: StageState, *, now: float) -> float | None:
+    """About how long a running counted stage has left, from its rate since its first report.
+
+    Returns:
+        Seconds, or None when it cannot be told yet (not running, no count, one report only).
+    """
+    if state.status != "running" or not stage.total or state.first_report is None:
+        return None
+    since, base = state.first_report
+    if state.done <= base or now <= since:
+        return None
+    rate = (state.done - base) / (now - since)
+    return (stage.total - state.done) / rate
+
+
+def _about(seconds: float) -> str:
+    if seconds < 60:
+        return f"about {max(1, round(seconds))} s left"
+    return f"about {round(seconds / 60)} min left" if seconds < 5940 else \
+        f"about {seconds / 3600:.1f} h left"
 
 
 def end_stage(progress: Progress, key: str, status: str = "done", *, now: float,
@@ -165,6 +194,9 @@ def describe(progress: Progress, *, now: float) -> list[str]:
         if seconds is not None:
             parts.append(f"{seconds:.1f} s" if state.status != "running" or stage.total
                          else f"running {seconds:.1f} s")
+        left = remaining_seconds(stage, state, now=now)
+        if left is not None:
+            parts.append(_about(left))
         if state.status not in ("running", "pending", "done"):
             parts.append(state.status)
         if state.note:

@@ -331,6 +331,7 @@ class GPLVMTrainer:
             self._record_chunk(stage, steps, loss)
             if planned:
                 complete = steps >= self.stage_totals[stage]
+                panel.advance(stage, int(steps))  # its count and "stopped at" agree
                 panel.end(stage, "done" if complete else "stopped",
                           note="" if complete else f"stopped at step {steps}")
             if stage == list(self.stage_totals)[-1]:

@@ -96,3 +96,21 @@ def test_the_ticker_refreshes_a_running_stage_by_itself():
     time.sleep(1.2)
     assert panel.lines.value != first and "running 1." in panel.lines.value
     panel.end("inverse")
+
+
+def test_a_counted_stage_says_how_long_it_has_left_from_its_rate_after_the_first_report():
+    from workbench.progress import remaining_seconds
+
+    fit = Stage("fit", "joint GPLVM fit", total=3000)
+    progress = start_stage(init_progress([fit, Stage("inverse", "INV_Tr")]), "fit", now=0.0)
+    progress = advance(progress, "fit", 50, now=10.0)  # the first chunk: compiling included
+    assert remaining_seconds(fit, progress.states[0], now=10.0) is None
+    assert "left" not in describe(progress, now=10.0)[0]
+    progress = advance(progress, "fit", 150, now=20.0)  # 100 steps in 10 s: 10 a second
+    assert remaining_seconds(fit, progress.states[0], now=20.0) == pytest.approx(285.0)
+    assert "150/3000 steps · 20.0 s · about 5 min left" in describe(progress, now=20.0)[0]
+    progress = advance(progress, "fit", 2995, now=304.5)
+    assert "about 1 s left" in describe(progress, now=304.5)[0]
+    progress = end_stage(progress, "fit", now=305.0)
+    assert remaining_seconds(fit, progress.states[0], now=305.0) is None  # ended: no estimate
+    assert remaining_seconds(Stage("inverse", "INV_Tr"), progress.states[1], now=305.0) is None
