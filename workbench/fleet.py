@@ -48,6 +48,11 @@ class FleetLiveView:
             self.scene.show(cell.data.qpos.copy())
             self.frames += 1
 
+    def restart(self) -> None:
+        """Show the cell as it is now and send frames from its (reset) clock on."""
+        self._next = -np.inf
+        self.scene.show(self.cell.data.qpos.copy())
+
     def attach(self) -> None:
         """Start following the cell (a watcher on each physics step)."""
         if self not in self.cell.watchers:
@@ -124,11 +129,18 @@ class FleetTrayRun:
     def run(self) -> Any:
         """Fill the tray as planned (live in Meshcat with a view); redraw the timeline.
 
+        A second run starts where the first did: the cell is reset (arms at rest, the objects
+        back on their planned spots, the clock at 0) and the view shows it before it moves.
+
         Returns:
             The :class:`~imfo_runtime.fleet.tray_run.FleetTrayResult`.
         """
         from imfo_runtime.fleet import TrayRun
 
+        if self.result is not None:
+            self.cell.reset()
+            if self.view is not None:
+                self.view.restart()
         if self.view is not None:
             self.view.attach()
         try:
