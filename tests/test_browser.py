@@ -7,6 +7,15 @@ the outcome (03); Meshcat draws the scene, 2x playback keeps time and "move the 
 typed move (04); the tray replay carries the objects from the table to the tray and a second Run
 clears the first run's chart, table and replay (05). Plots are shown at their own pixel size.
 
+Issue 29: each notebook is looked at in a 1280x800 and a 1920x1080 window, with nothing
+overflowing its box and no sideways scroll (measured from the DOM; `_overflows`), and every
+figure's PNG / SVG and every table's CSV / JSON download link is a valid file (one is also
+saved through the browser's own download). The model picker lists 02's two models and loads the
+first again; 04's and 05's headers name it. A changed setting (02) and a typed move (04) show a
+stale badge that goes with the recompute, and the moved cup is at its moved spot in Meshcat's
+own scene (its three.js node) after reproduce and during the replay. The checks that were the
+notebooks' last cells run as one more cell (tests/test_notebooks.py's CHECKS).
+
 Slow (run by `make test-all`, whose `browser-deps` step installs Debian's chromium). Playwright
 drives the system chromium (never `playwright install`). All Jupyter / IPython / Chromium state
 lives in a temporary directory; the notebooks run on a copy of notebooks/ and data/, in order,
@@ -224,12 +233,18 @@ def lab(tmp_path_factory) -> Iterator[Lab]:
     """One JupyterLab (on a copy of notebooks/ and data/) and one Chromium for all the tests."""
     chromium = shutil.which("chromium")
     assert chromium, "Debian's chromium is missing: run `make browser-deps`"
+    import nbformat
     from playwright.sync_api import sync_playwright
+    from test_notebooks import CHECKS, add_checks, copy_workbench
 
     tmp = tmp_path_factory.mktemp("browser")
     root = tmp / "lab"
-    shutil.copytree(ROOT / "notebooks", root / "notebooks")
-    shutil.copytree(ROOT / "data", root / "data")
+    copy_workbench(root)
+    for name in CHECKS:  # the checks run as the notebook's last cell, as in test_notebooks
+        path = root / "notebooks" / name
+        book = nbformat.read(path, as_version=4)
+        add_checks(book, name)
+        nbformat.write(book, path)
     state = tmp / "state"
     state.mkdir()
     shots = Path(os.environ.get("IMFO_BROWSER_SHOTS") or state / "shots")
@@ -247,7 +262,7 @@ def lab(tmp_path_factory) -> Iterator[Lab]:
 def notebook(lab: Lab, name: str) -> Iterator[Any]:
     """A page with ``name`` open in a workspace of its own (no other panel restored), its kernel
     idle and Run All started; the kernel is shut down afterwards."""
-    page = lab.browser.new_page(viewport={"width": 1500, "height": 1000})
+    page = lab.browser.new_page(viewport={"width": 1280, "height": 800}, accept_downloads=True)
     workspace = name.split("_")[0]
     try:
         page.goto(f"{lab.base}/lab/workspaces/w{workspace}/tree/notebooks/{name}"
@@ -279,6 +294,82 @@ def _check_plot_sizes(page: Any) -> None:
         assert not plot["scrolls"], f"a plot box scrolls: {plot}"
     assert page.evaluate(_BROKEN_IMAGES) == 0, "a broken image is on the page"
     assert page.get_by_text("Error displaying widget").count() == 0
+
+
+# Every widget part in the outputs that overflows its own box (content wider than the box, not a
+# box meant to scroll), reaches past the output area's right edge, or a button / label whose
+# text is cut; and whether the notebook scrolls sideways.
+_OVERFLOWS = """() => {
+  const out = [];
+  const name = el => (el.className && el.className.baseVal === undefined ? el.className : '')
+    .toString().split(' ').filter(c => c.startsWith('widget-') || c.startsWith('imfo-'))
+    .slice(0, 3).join('.') + ':' + (el.textContent || '').trim().slice(0, 30);
+  for (const area of document.querySelectorAll('.jp-OutputArea-output')) {
+    const edge = area.getBoundingClientRect().right;
+    for (const el of area.querySelectorAll('.jupyter-widgets, .widget-label, button, .imfo-downloads, table')) {
+      const style = getComputedStyle(el), r = el.getBoundingClientRect();
+      if (r.width === 0 || style.visibility === 'hidden') continue;
+      const scrolls = ['auto', 'scroll'].includes(style.overflowX);
+      if (!scrolls && el.scrollWidth > el.clientWidth + 2 && el.tagName !== 'svg')
+        out.push({what: name(el), why: 'content ' + el.scrollWidth + ' px in a ' + el.clientWidth + ' px box'});
+      if (r.right > edge + 2)
+        out.push({what: name(el), why: 'right edge ' + Math.round(r.right) + ' past the output at ' + Math.round(edge)});
+    }
+  }
+  const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) .jp-WindowedPanel-outer')
+    || document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) .jp-Notebook');
+  const sideways = panel ? panel.scrollWidth > panel.clientWidth + 2 : null;
+  return {overflows: out, sideways: sideways};
+}"""
+
+
+def _check_layout(lab: Lab, page: Any, stem: str) -> None:
+    """At 1280x800 and 1920x1080: no sideways scroll, nothing overflows (screenshots kept)."""
+    for width, height in ((1280, 800), (1920, 1080)):
+        page.set_viewport_size({"width": width, "height": height})
+        time.sleep(1.0)
+        found = page.evaluate(_OVERFLOWS)
+        page.screenshot(path=lab.shots / f"{stem}_{width}x{height}.png", full_page=False)
+        _note(lab, f"{stem} overflows at {width}x{height}", found)
+        assert found["sideways"] is False, f"{stem} scrolls sideways at {width}x{height}"
+        assert found["overflows"] == [], f"{stem} at {width}x{height}: {found['overflows'][:5]}"
+    page.set_viewport_size({"width": 1280, "height": 800})
+
+
+def _check_downloads(lab: Lab, page: Any, stem: str) -> int:
+    """Every download link on the page holds a valid file of its kind; one is also saved by
+    the browser. Returns how many links there were."""
+    import base64
+    import csv
+    import xml.etree.ElementTree as ET
+
+    from PIL import Image
+
+    links = page.evaluate("() => [...document.querySelectorAll('a.imfo-download')]"
+                          ".map(a => [a.getAttribute('download'), a.getAttribute('href')])")
+    assert links, f"{stem}: no download link"
+    for filename, href in links:
+        data = base64.b64decode(href.split(",", 1)[1])
+        suffix = filename.rsplit(".", 1)[-1]
+        if suffix == "png":
+            assert Image.open(io.BytesIO(data)).size[0] >= 50, filename
+        elif suffix == "svg":
+            assert ET.fromstring(data).tag.endswith("svg"), filename
+        elif suffix == "csv":
+            rows = list(csv.reader(io.StringIO(data.decode("utf-8"))))
+            assert len(rows) >= 2 and all(len(r) == len(rows[0]) for r in rows), filename
+        elif suffix == "json":
+            assert isinstance(json.loads(data), list) and json.loads(data), filename
+        else:
+            raise AssertionError(f"{stem}: unexpected download {filename}")
+    first = page.locator("a.imfo-download").first
+    first.scroll_into_view_if_needed()
+    with page.expect_download() as info:
+        first.click()
+    saved = Path(info.value.path()).read_bytes()
+    assert saved == base64.b64decode(links[0][1].split(",", 1)[1])
+    _note(lab, f"{stem} download links", len(links))
+    return len(links)
 
 
 def _type_into(page: Any, readout: Any, value: str) -> None:
@@ -328,6 +419,15 @@ def _wait_for_scene(lab: Lab, page: Any, frame: Any, name: str) -> np.ndarray:
     return pixels
 
 
+def test_01_labels_and_calibration_fit_and_download(lab):
+    name = "01_label_speeds.ipynb"
+    with notebook(lab, name) as page:
+        _outcome(page, name, timeout_s=240)
+        _check_plot_sizes(page)
+        _check_downloads(lab, page, "01")
+        _check_layout(lab, page, "01")
+
+
 def test_02_loss_curve_live_and_no_stale_table(lab):
     name = "02_train_gplvm.ipynb"
     with notebook(lab, name) as page:
@@ -366,19 +466,50 @@ def test_02_loss_curve_live_and_no_stale_table(lab):
         assert trainer.locator(".imfo-table1").count() == 1
         _check_plot_sizes(page)
         assert "by construction" in trainer.locator(".imfo-table1").locator("..").inner_text()
+        # Train saved the model at once; the line saying where is right under the button
+        note = trainer.locator(".imfo-message", has_text="model saved to")
+        saved_box, train_box = note.bounding_box(), _button(trainer, "Train").bounding_box()
+        assert 0 < saved_box["y"] - train_box["y"] < 120, (saved_box, train_box)
+        header = trainer.locator(".imfo-model-header")
+        assert header.inner_text().startswith("model: model_sparse_150steps_seed0.npz, trained ")
+        _check_downloads(lab, page, "02")
+        _check_layout(lab, page, "02")
 
-        # A second Train: the first run's Table I and latent plot go at once.
+        # A changed setting marks the results stale until the next Train.
+        seed = trainer.locator(".widget-text:has(.widget-label:text-is('seed')) input")
+        seed.fill("1")
+        seed.press("Enter")
+        trainer.locator(".imfo-stale-badge").wait_for(timeout=5_000)
+        trainer.screenshot(path=lab.shots / "02_stale.png")
+
+        # A second Train: the first run's Table I and latent plot go at once, and the badge.
         _button(trainer, "Train").click()
         page.wait_for_function("() => document.querySelectorAll('.imfo-table1').length === 0",
                                timeout=3_000)
         assert trainer.locator(".imfo-plot-latent .imfo-plot-placeholder").count() == 1
         _button(trainer, "Stop").click()
-        message = trainer.locator(".imfo-message")
+        message = trainer.locator(".imfo-message", has_text="stopped")
         message.wait_for(timeout=120_000)
         text = message.inner_text()
         assert "stopped" in text and "steps" in text, text
         assert "complete" in text or re.search(r"\d+ of \d+ steps", text), text
         assert trainer.locator(".imfo-table1").count() == 0  # nothing stale under the banner
+        assert trainer.locator(".imfo-stale-badge").count() == 0
+
+        # The stopped run's model was saved too: the picker lists both; load the first again.
+        trainer.locator(".imfo-message", has_text="run 2's model saved to").wait_for(
+            timeout=30_000)
+        picker = trainer.locator(".imfo-model-picker select")
+        _button(trainer, "refresh").click()
+        options = picker.locator("option").all_inner_texts()
+        assert len(options) == 2 and any("seed1" in o for o in options), options
+        first = next(o for o in options if o.startswith("model_sparse_150steps_seed0.npz"))
+        picker.select_option(label=first)
+        _button(trainer, "Load").click()
+        page.wait_for_function(
+            "() => document.querySelector('.imfo-trainer .imfo-model-header').textContent"
+            ".startsWith('model: model_sparse_150steps_seed0.npz')", timeout=30_000)
+        trainer.locator(".imfo-model-picker").screenshot(path=lab.shots / "02_picker.png")
 
 
 def test_03_send_deadline_says_sending_then_the_outcome(lab):
@@ -394,6 +525,17 @@ def test_03_send_deadline_says_sending_then_the_outcome(lab):
         tuner.get_by_text(re.compile(r"not sent \(\d+\.\d s\)")).wait_for(timeout=30_000)
         messages = " ".join(page.locator(".imfo-message").all_inner_texts())
         assert not re.search(r"\d\.\d{4,}", messages), messages  # numbers rounded
+        # the deadline slider: a fraction of a second a pixel, not 12 -> 45 s in a small drag
+        track = tuner.locator(".widget-slider:has(.widget-label:text-is('deadline')) .slider")
+        handle = tuner.locator(".widget-slider:has(.widget-label:text-is('deadline')) "
+                               "[aria-valuemax]")
+        span = float(handle.get_attribute("aria-valuemax")) - float(
+            handle.get_attribute("aria-valuemin"))
+        per_px = span / track.bounding_box()["width"]
+        _note(lab, "03 deadline slider [s per px]", round(per_px, 3))
+        assert per_px < 0.3, per_px
+        _check_downloads(lab, page, "03")
+        _check_layout(lab, page, "03")
 
 
 def test_04_meshcat_playback_and_move_the_cup(lab):
@@ -401,6 +543,8 @@ def test_04_meshcat_playback_and_move_the_cup(lab):
     with notebook(lab, name) as page:
         outcome = _outcome(page, name)
         assert outcome["ok"].startswith("ok: t ="), outcome
+        header = page.locator(".imfo-model-header").first.inner_text()
+        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
         assert page.locator(".imfo-replay").count() == 4  # demo, reproduction, two move views
         assert page.locator(".imfo-move-figures").count() == 1
         _check_plot_sizes(page)
@@ -421,6 +565,8 @@ def test_04_meshcat_playback_and_move_the_cup(lab):
         # Move the cup: type a new x, press reproduce; the old figures go, the new ones come.
         mover = page.locator(".imfo-move-object")
         _type_into(page, _readout(mover, "move x [m]"), "-0.06")
+        mover.locator(".imfo-stale-badge").wait_for(timeout=5_000)  # the old move's figures
+        mover.screenshot(path=lab.shots / "04_move_stale.png")
         _button(mover, "reproduce").click()
         page.wait_for_function(
             "() => !document.querySelector('.imfo-move-figures')", timeout=5_000)
@@ -428,8 +574,28 @@ def test_04_meshcat_playback_and_move_the_cup(lab):
         figures.wait_for(timeout=180_000)
         assert "moved by (-0.06, +0.04) m" in mover.inner_text()
         assert figures.locator("tr").count() == 3  # header, warp, baseline
+        assert mover.locator(".imfo-stale-badge").count() == 0
         move_view = mover.locator(".imfo-meshcat iframe").first
         _wait_for_scene(lab, page, move_view, "04_move.png")
+
+        # The cup is at its moved spot in Meshcat's own scene, after reproduce and mid-replay.
+        from workbench.move_object import moved_pose
+
+        expected = moved_pose("cup_1", -0.06, 0.04)[:3]
+        scene = move_view.element_handle().content_frame()
+        cup_at = ("() => { const p = viewer.scene_tree.find(['meshcat', 'imfo', 'bodies', "
+                  "'cup_1']).object.position; return [p.x, p.y, p.z]; }")
+        after = np.array(scene.evaluate(cup_at))
+        _type_into(page, _readout(mover.locator(".imfo-replay").first, "frame"), "40")
+        time.sleep(1.5)
+        during = np.array(scene.evaluate(cup_at))
+        _meshcat_shot(lab, move_view, "04_move_mid_replay.png")
+        _note(lab, "04 cup in Meshcat after reproduce / mid-replay [m]",
+              [after.round(4).tolist(), during.round(4).tolist()])
+        np.testing.assert_allclose(after, expected, atol=1e-6)
+        np.testing.assert_allclose(during, expected, atol=1e-6)
+        _check_downloads(lab, page, "04")
+        _check_layout(lab, page, "04")
 
 
 def _centroids(pixels: np.ndarray) -> dict[str, tuple[np.ndarray, int]]:
@@ -465,6 +631,11 @@ def test_05_tray_replay_moves_the_objects_and_a_second_run_clears(lab):
         scenario = page.locator(".imfo-scenario")
         assert scenario.locator(".imfo-trays").count() == 1
         _check_plot_sizes(page)
+        header = page.locator(".imfo-model-header").first.inner_text()
+        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
+        assert "_" not in scenario.locator(".imfo-trays").inner_text().split("disturbances")[-1]
+        _check_downloads(lab, page, "05")
+        _check_layout(lab, page, "05")
 
         replay = scenario.locator(".imfo-replay")
         frame = replay.locator(".imfo-meshcat iframe")
@@ -497,3 +668,12 @@ def test_05_tray_replay_moves_the_objects_and_a_second_run_clears(lab):
             timeout=3_000)
         _button(scenario, "Stop").click()
         scenario.get_by_text(re.compile(r"stopped in tray 1")).wait_for(timeout=120_000)
+
+
+def test_06_import_fits_and_downloads(lab):
+    name = "06_import_recording.ipynb"
+    with notebook(lab, name) as page:
+        _outcome(page, name, timeout_s=420)
+        header = page.locator(".imfo-model-header").first.inner_text()
+        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
+        _check_layout(lab, page, "06")

@@ -27,6 +27,7 @@ _EXPORTS = {
     "ModelSource": "workbench.model_source",
     "ModelPicker": "workbench.model_picker",
     "StaleBadge": "workbench.stale",
+    "ImportStaleness": "workbench.import_staleness",
     "MoveObjectView": "workbench.move_object",
     "MoveRequest": "workbench.move_object",
     "ProgressPanel": "workbench.progress",

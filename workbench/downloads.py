@@ -26,7 +26,7 @@ _LINK_STYLE = ("display:inline-block;margin:2px 6px 2px 0;padding:1px 8px;border
 
 
 def _safe_name(name: str) -> str:
-    cleaned = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._")
+    cleaned = re.sub(r"[^A-Za-z0-9_.+-]+", "_", name).strip("._")
     return cleaned or "result"
 
 
