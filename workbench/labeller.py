@@ -106,8 +106,11 @@ class SpeedLabeller:
                                  layout=widgets.Layout(width="420px"))
         self.save_button = widgets.Button(description="save labels", icon="save")
         self.widget = widgets.VBox([
-            widgets.HBox([widgets.VBox([self.high_below, self.low_from, self.counts]),
-                          self.histogram_view.widget]),
+            # the sliders keep their width (a squeezed one hid its value); the plot wraps
+            widgets.HBox([widgets.VBox([self.high_below, self.low_from, self.counts],
+                                       layout=widgets.Layout(flex="0 0 auto")),
+                          self.histogram_view.widget],
+                         layout=widgets.Layout(flex_flow="row wrap")),
             self.message.widget,
             self.table,
             self.table_downloads,

@@ -153,7 +153,8 @@ class GPLVMTrainer:
         self.loss_view = PlotView(width=640, height=260,
                                   placeholder="the loss curve appears here while the fit runs",
                                   name="loss")
-        self.latent_view = PlotView(width=860, height=360,
+        # 820 px: the output area's width at 1280 px with JupyterLab's file browser open
+        self.latent_view = PlotView(width=820, height=360,
                                     placeholder="the latent spaces (Fig. 5) appear here when "
                                                 "the fit ends", name="latent")
         self.table = widgets.HTML(value="")

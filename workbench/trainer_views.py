@@ -59,8 +59,9 @@ def draw_losses(fig: Figure, *, keys: Sequence[str], live: Mapping[str, list[tup
                        fontsize=LEGEND_FONT + 1)
         axis.set_xlabel("step")
         axis.tick_params(labelsize=LEGEND_FONT)
-        if axis.lines:
-            axis.legend(fontsize=LEGEND_FONT)
+        if axis.lines:  # right of the axes, never over the curve
+            axis.legend(fontsize=LEGEND_FONT, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                        frameon=False)
     fig.tight_layout()
 
 
@@ -85,8 +86,11 @@ def draw_latents(fig: Figure, model: Any) -> None:
         axis.set_xlabel("x1")
         axis.set_ylabel("x2")
         axis.tick_params(labelsize=LEGEND_FONT)
-        axis.legend(fontsize=LEGEND_FONT, markerscale=2)
-    fig.tight_layout()
+    # one legend for both, above them: never over the latent points
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=LEGEND_FONT, markerscale=2, loc="upper center",
+               ncol=len(labels), frameon=False)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))
 
 
 def table_cell(entry: Mapping[str, float] | None) -> str:
