@@ -208,7 +208,8 @@ class CalibrationWidget:
         axis.set_ylabel("y [m]")
         axis.set_zlabel("z [m]")
         axis.view_init(elev=28, azim=-60)
-        axis.legend(fontsize=7, loc="upper left")
+        axis.legend(fontsize=9, loc="upper left")
+        axis.tick_params(labelsize=8)
         fig.tight_layout()
         self.plot.value = png_bytes(fig)
         self.redraws += 1

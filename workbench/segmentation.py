@@ -204,12 +204,13 @@ class SegmentationWidget:
         level = self.speed_threshold * float(self.speed.max())
         axis.axhline(level, color="#d62728", ls="--", lw=1.0)
         for row in self.rows:
-            kind, target, _ = row.label
             axis.axvspan(row.segment.start, row.segment.stop,
                          color="#ff7f0e" if row.by_hand else "#1f77b4", alpha=0.18)
-            axis.annotate(f"{row.index}: {kind} {target}",
-                          ((row.segment.start + row.segment.stop) / 2, 1.1 * float(self.speed.max())),
-                          ha="center", va="top", fontsize=7)
+            # the number only, on two alternating heights: a dozen "reach unknown" names side
+            # by side overlapped into garble; each number's name is in its row below
+            height = (1.1 if row.index % 2 == 0 else 1.0) * float(self.speed.max())
+            axis.annotate(f"{row.index}", ((row.segment.start + row.segment.stop) / 2, height),
+                          ha="center", va="top", fontsize=9)
         axis.set_xlabel("t [s]")
         axis.set_ylabel("wrist speed [m/s]")
         axis.set_ylim(0.0, 1.12 * float(self.speed.max()))
