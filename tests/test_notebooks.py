@@ -73,6 +73,7 @@ from workbench.model_files import current_model
 assert saved.name == "model_sparse_150steps_seed0.npz" and saved.parent == Path(OUT_DIR)
 assert str(saved) in trainer.save_note.text and current_model(OUT_DIR) == saved
 assert trainer.picker.header_line().startswith(f"model: {saved.name}, trained ")
+assert "on demos.npz (30 actions) sha256 " in trainer.picker.header_line()
 assert "sparse, 150 steps, teacher retarget" in trainer.picker.header_line()
 assert "download='table_I_run1.csv'" in trainer.table_downloads.value
 assert "download='latent.png'" in trainer.latent_view.downloads.value

@@ -86,6 +86,8 @@ class GPLVMTrainer:
         save_path: default file for "save model" (save as; default: the last autosaved file).
         out_dir: the output folder: each training's model is saved there and made current,
             and the header's picker lists its model files (None: no autosave, no header).
+        demos_path: the file ``demos`` were read from, recorded in the model (its header
+            names it; None: "demos in memory").
         train_fn: the training function (default `imfo_runtime.learning.model.train_imfo`).
         evaluate_fn: Table I (default `imfo_runtime.learning.evaluation.evaluate_model`).
     """
@@ -93,6 +95,7 @@ class GPLVMTrainer:
     def __init__(self, demos: Any, *, settings: TrainSettings | None = None,
                  save_path: str | os.PathLike[str] | None = None,
                  out_dir: str | os.PathLike[str] | None = None,
+                 demos_path: str | os.PathLike[str] | None = None,
                  train_fn: Callable[..., Any] | None = None,
                  evaluate_fn: Callable[..., Any] | None = None) -> None:
         start = settings or TrainSettings()
@@ -106,6 +109,7 @@ class GPLVMTrainer:
         self.runs = 0
         self.saved_to: list[Path] = []
         self.out_dir = None if out_dir is None else Path(out_dir)
+        self.demos_path = None if demos_path is None else str(demos_path)
         self.picker = None if self.out_dir is None else ModelPicker(self.out_dir)
         self.stale = StaleBadge("the results below")
         self.save_note = MessageArea()
@@ -374,7 +378,9 @@ class GPLVMTrainer:
         try:
             if train_fn is None:
                 from imfo_runtime.learning.model import train_imfo as train_fn
-            model = train_fn(self.demos, callback=self._progress, **settings.train_kwargs())
+            source = {} if self.demos_path is None else {"source": self.demos_path}
+            model = train_fn(self.demos, callback=self._progress, **settings.train_kwargs(),
+                             **source)
         except _Stopped:
             self._finish("stopped", "stopped: no model (the fit ended before a usable state)")
             return

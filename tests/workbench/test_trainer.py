@@ -344,10 +344,12 @@ def test_train_saves_at_once_into_the_folder_says_where_and_makes_it_current(
         return Path(path)
 
     monkeypatch.setattr(model_module, "save_model", save_model)
-    trainer = _trainer(small_demos, FakeTraining(), out_dir=tmp_path)
+    fake = FakeTraining()
+    trainer = _trainer(small_demos, fake, out_dir=tmp_path, demos_path="../data/demos.npz")
     assert trainer.picker is not None and "none yet" in trainer.picker.header_line()
     trainer.train(background=False)
     target = tmp_path / "model_sparse_40steps_seed0.npz"
+    assert fake.kwargs["source"] == "../data/demos.npz"  # the model records its demos' file
     assert written == [target] and trainer.saved_to == [target]
     assert trainer.save_note.text == f"run 1's model saved to {target}"
     # the note sits right under the Train row, not below the figures
