@@ -42,9 +42,16 @@ from imfo_runtime.execution.retarget import (
     smooth_joints,
     wrap_offset,
 )
+from imfo_runtime.execution.scene_clearance import SceneClearance
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
 from imfo_runtime.formulas import minimum_jerk_phase
+from imfo_runtime.learning.reproduction.clearance import (
+    Clearance,
+    ClearedPath,
+    allowed_distance,
+    clearance_raise,
+)
 from imfo_runtime.robot import (
     ARM_LOWER,
     ARM_UPPER,
@@ -61,6 +68,7 @@ __all__ = [
     "TaskState",
     "disturbance_events",
     "fit_reference",
+    "keep_clear",
     "run_action",
 ]
 
@@ -100,6 +108,8 @@ def fit_reference(
     *, lift: float | None = None, smoothing: float = 0.0,
     reference_end: np.ndarray | None = None,
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    clearance: SceneClearance | None = None,
+    keep: Clearance = Clearance(),
 ) -> tuple[np.ndarray, float, str]:
     """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
 
@@ -148,12 +158,56 @@ def fit_reference(
     on_branch = off_branch < 0.3 or step.kind != "reach"
     if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
             and jumps < 0.15 and on_branch):
-        fitted = smooth_joints(solved.q, sigma=smoothing)
-        return clip_to_limits(fitted), float(solved.position_error[-1]), "hand_path"
-    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
-                             continuous=sim.continuous, lower=ARM_LOWER, upper=ARM_UPPER)
-    fitted = smooth_joints(fitted, sigma=smoothing)
-    return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
+        fitted = clip_to_limits(smooth_joints(solved.q, sigma=smoothing))
+        error, fit = float(solved.position_error[-1]), "hand_path"
+    else:
+        fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
+                                 continuous=sim.continuous, lower=ARM_LOWER, upper=ARM_UPPER)
+        fitted = clip_to_limits(smooth_joints(fitted, sigma=smoothing))
+        error, fit = float(branch_goal.position_error), "joint_blend"
+    if clearance is not None:
+        cleared, done = keep_clear(fitted, clearance, q_start=q_start, smoothing=smoothing,
+                                   keep=keep)
+        if done is not None and done.rounds > 0:
+            return cleared, error, fit + "+clear"
+    return fitted, error, fit
+
+
+def keep_clear(
+    fitted: np.ndarray, clearance: SceneClearance, *, q_start: np.ndarray, smoothing: float,
+    keep: Clearance = Clearance(),
+) -> tuple[np.ndarray, ClearedPath | None]:
+    """``fitted`` changed to keep ``keep.margin`` from the scene's other objects, if it must.
+
+    The fitted joints' hand path (FK) is raised where the measured distance falls short
+    (:func:`~imfo_runtime.learning.reproduction.clearance.clearance_raise`) and followed by IK
+    from ``q_start`` with the same hand orientations; a raised path the IK cannot follow
+    smoothly (not converged, off by more than 5 mm, a jump over 0.15 rad) is not taken.
+
+    Returns:
+        (the joints to run, what was done; None: the path was clear as fitted).
+    """
+    distances = clearance.distances(fitted)
+    positions, rotations = site_poses(fitted)
+    if float(np.max(allowed_distance(positions, distances, config=keep) - distances)) <= 1e-4:
+        return fitted, None
+    followed: dict[bytes, np.ndarray] = {positions.tobytes(): fitted}
+
+    def distances_of(path: np.ndarray) -> np.ndarray | None:
+        if path.tobytes() in followed:
+            return clearance.distances(followed[path.tobytes()])
+        solved = solve_ik_path(path, target_rot=rotations, q_init=q_start, tol=5e-4,
+                               rot_tol=5e-3)
+        jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
+        if not bool(np.all(solved.converged)) or float(solved.position_error.max()) > 0.005 \
+                or jumps > 0.15:
+            return None
+        q = clip_to_limits(smooth_joints(solved.q, sigma=smoothing))
+        followed[path.tobytes()] = q
+        return clearance.distances(q)
+
+    done, path = clearance_raise(distances_of, positions, config=keep)
+    return followed.get(path.tobytes(), fitted), done
 
 
 def _reference_end(reproducer: Any, step: ActionStep) -> np.ndarray | None:
@@ -208,9 +262,14 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     start_pose = (sim.servo.command.q.copy(), sim.grip_position, sim.grip_rotation)
     goal = _goal(sim, state, step, rep, config)
     lift = config.place_lift if step.kind == "place" else None
+    clearance = None if config.clearance is None else SceneClearance(
+        sim, target=step.target, carried=step.kind == "place",
+        reach=config.clearance.margin + 0.05)
+    keep = config.clearance or Clearance()
     fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
                                           smoothing=config.smoothing,
-                                          reference_end=_reference_end(reproducer, step))
+                                          reference_end=_reference_end(reproducer, step),
+                                          clearance=clearance, keep=keep)
     hold = hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)
@@ -229,7 +288,8 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     def refit(new: ReproducedAction) -> np.ndarray:
         # A re-timing's shape: the action at its new speed, from where the action began.
         return fit_reference(sim, step, new, goal, lift=lift, smoothing=config.smoothing,
-                             reference_end=_reference_end(reproducer, step), start=start_pose)[0]
+                             reference_end=_reference_end(reproducer, step), start=start_pose,
+                             clearance=clearance, keep=keep)[0]
 
     ctx = RetimingContext(task=task, index=index, step=step, hold=hold, started=started,
                           reproducer=reproducer, refit=refit, live=live, config=config,

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.grasp import GraspCriteria
+from imfo_runtime.learning.reproduction.clearance import Clearance
 
 __all__ = ["RETIME_MODES", "ExecutorConfig", "hold_time"]
 
@@ -61,6 +62,8 @@ class ExecutorConfig:
     retime_sample_period: float = 0.02
     """Frame spacing (s) of a re-timed remainder."""
     criteria: GraspCriteria = field(default_factory=GraspCriteria)
+    clearance: Clearance | None = field(default_factory=Clearance)
+    """How a fitted path keeps clear of the objects it is not acting on (None: as fitted)."""
 
     def __post_init__(self) -> None:
         if self.retime not in RETIME_MODES:
