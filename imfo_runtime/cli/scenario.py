@@ -71,9 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="JACOs around the one tray (1 to 3; default 1: the one-arm scenario)")
     tray.add_argument("--layout", default=None, metavar="NAME",
                       help="with --robots > 1: where the arms stand (ring: around the tray, any "
-                           "arm any object; sides: r1 opposite r0 across cup_2's slot, the "
-                           "faster split, r1 takes cup_2 only; docs/fleet.md; default sides "
-                           "for 2 robots, ring for 3)")
+                           "arm any object; sides: r1 opposite r0 across cup_2's slot, r1 takes "
+                           "cup_2 only; docs/fleet.md; default: the layout whose tray the "
+                           "planner finds fastest, said on stderr with why it is no faster)")
     tray.add_argument("--objects", type=int, default=3, metavar="N",
                       help="with --robots > 1: objects on the tray (3, or 4: and cup_3, a copy "
                            "of cup_2 on a slot of its own; docs/fleet.md; default 3)")
@@ -107,9 +107,7 @@ def _run_tray(args: argparse.Namespace) -> int:
     # late import: keeps mujoco off this module's import path
     from imfo_runtime.fleet.scene import FLEET_LAYOUTS
 
-    if args.layout is None:  # ring's split of two arms is no faster than one (measured: 1.00)
-        args.layout = "sides" if args.robots == 2 else "ring"
-    if args.layout not in FLEET_LAYOUTS:
+    if args.layout is not None and args.layout not in FLEET_LAYOUTS:
         raise InputError(f"--layout {args.layout!r}: need one of {', '.join(FLEET_LAYOUTS)}")
     if args.objects not in (3, 4) or (args.objects != 3 and args.robots < 2):
         raise InputError(f"--objects {args.objects}: need 3, or 4 with --robots >= 2 (the "
@@ -163,6 +161,15 @@ def _run_tray(args: argparse.Namespace) -> int:
         # late import: keeps mujoco off this module's import path
         from imfo_runtime.fleet.scenario import run_fleet_scenario
 
+        if args.layout is None:  # the planner's fastest layout for this tray, said with why
+            # late import: keeps mujoco off this module's import path
+            from imfo_runtime.fleet.layout_choice import choose_layout
+
+            choice = choose_layout(args.robots, reproducer=reproducer, durations=durations,
+                                   objects=tray_objects(args.objects),
+                                   config=ExecutorConfig(duration_policy=args.policy))
+            args.layout = choice.layout
+            print(f"imfo: --robots {args.robots}: {choice.describe()}", file=sys.stderr)
         report = run_fleet_scenario(
             reps=args.reps, seed=args.seed, reproducer=reproducer, durations=durations,
             robots=args.robots, config=config,

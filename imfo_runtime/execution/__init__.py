@@ -37,6 +37,22 @@ from imfo_runtime.execution.executor import (
     task_events,
 )
 from imfo_runtime.execution.grasp import GraspCheck, GraspCriteria, GraspObserver, finger_contacts
+from imfo_runtime.execution.outcome import (
+    GRASP_MISSED,
+    HEIGHT_TOLERANCE,
+    KNOCK_DISTANCE,
+    NOT_ON_TRAY,
+    OBJECT_DROPPED,
+    REPEATABLE_REASONS,
+    SLOT_TOLERANCE,
+    UPRIGHT_TILT,
+    ObjectOutcome,
+    knocked_objects,
+    object_outcomes,
+    object_poses,
+    reason_of,
+    tilt_of,
+)
 from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.player import RealtimePacer
 from imfo_runtime.execution.policy import DURATION_POLICIES, commanded_duration, matching_speed
@@ -62,6 +78,7 @@ from imfo_runtime.execution.scenario import (
     latent_setup,
     run_tray_scenario,
 )
+from imfo_runtime.execution.scene_clearance import SceneClearance
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import (
     ACTION_KINDS,
@@ -75,6 +92,21 @@ from imfo_runtime.execution.task import (
 )
 
 __all__ = [
+    "GRASP_MISSED",
+    "HEIGHT_TOLERANCE",
+    "KNOCK_DISTANCE",
+    "NOT_ON_TRAY",
+    "OBJECT_DROPPED",
+    "REPEATABLE_REASONS",
+    "SLOT_TOLERANCE",
+    "UPRIGHT_TILT",
+    "ObjectOutcome",
+    "SceneClearance",
+    "knocked_objects",
+    "object_outcomes",
+    "object_poses",
+    "reason_of",
+    "tilt_of",
     "ACTION_KINDS",
     "DURATION_POLICIES",
     "NO_DISTURBANCE",

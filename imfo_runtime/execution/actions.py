@@ -31,6 +31,14 @@ from imfo_runtime.execution.disturbances import ActionDisturbance
 from imfo_runtime.execution.events import ActionStarted, DisturbanceApplied, GraspChecked
 from imfo_runtime.execution.grasp import GraspCheck, GraspObserver
 from imfo_runtime.execution.live_retiming import Motion, RetimingContext, play_motion
+from imfo_runtime.execution.outcome import (
+    GRASP_MISSED,
+    NOT_ON_TRAY,
+    OBJECT_DROPPED,
+    knocked_objects,
+    object_outcomes,
+    object_poses,
+)
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.reproducer import ReproducedAction
 from imfo_runtime.execution.retarget import (
@@ -86,6 +94,8 @@ class ActionOutcome(NamedTuple):
     speed: str
     retimed: int
     retime_feasible: bool
+    reason: str = ""
+    """Why the action did not succeed, as the world shows it ("": it did; outcome module)."""
 
 
 class TaskState:
@@ -101,6 +111,10 @@ class TaskState:
         self.plans: dict[str, GraspPlan] = {}
         self.observer: GraspObserver | None = None
         self.failure = ""
+        """A failure that ends the task (grasp_missed, object_dropped)."""
+        self.judged: list[str] = []
+        """Failures the task goes on after (knocked:<name>, not_on_tray), in order."""
+        self.knocked: list[str] = []
 
 
 def fit_reference(
@@ -180,9 +194,11 @@ def keep_clear(
     """``fitted`` changed to keep ``keep.margin`` from the scene's other objects, if it must.
 
     The fitted joints' hand path (FK) is raised where the measured distance falls short
-    (:func:`~imfo_runtime.learning.reproduction.clearance.clearance_raise`) and followed by IK
-    from ``q_start`` with the same hand orientations; a raised path the IK cannot follow
-    smoothly (not converged, off by more than 5 mm, a jump over 0.15 rad) is not taken.
+    (:func:`~imfo_runtime.learning.reproduction.clearance.clearance_raise`); each raised frame
+    is solved by IK with the same hand orientation, warm-started from the fitted joints of that
+    frame plus the previous frame's correction (so the arm stays on the fit's IK branch, also
+    for a joint blend that changes branch); a raise the IK cannot follow smoothly (not
+    converged, off by more than 5 mm, a step over 0.15 rad between frames) is not taken.
 
     Returns:
         (the joints to run, what was done; None: the path was clear as fitted).
@@ -196,13 +212,21 @@ def keep_clear(
     def distances_of(path: np.ndarray) -> np.ndarray | None:
         if path.tobytes() in followed:
             return clearance.distances(followed[path.tobytes()])
-        solved = solve_ik_path(path, target_rot=rotations, q_init=q_start, tol=5e-4,
-                               rot_tol=5e-3)
-        jumps = np.abs(np.diff(np.vstack([q_start, solved.q]), axis=0)).max()
-        if not bool(np.all(solved.converged)) or float(solved.position_error.max()) > 0.005 \
-                or jumps > 0.15:
+        q = fitted.copy()
+        correction = np.zeros(6)
+        for t in range(len(path)):
+            if abs(path[t, 2] - positions[t, 2]) < 1e-7:
+                correction = np.zeros(6)
+                continue
+            solved = solve_ik(path[t], target_rot=rotations[t], q_init=fitted[t] + correction,
+                              restarts=0)
+            if not solved.converged or solved.position_error > 0.005:
+                return None
+            q[t] = solved.q
+            correction = q[t] - fitted[t]
+        q = clip_to_limits(smooth_joints(q, sigma=smoothing))
+        if np.abs(np.diff(np.vstack([q_start, q]), axis=0)).max() > 0.15:
             return None
-        q = clip_to_limits(smooth_joints(solved.q, sigma=smoothing))
         followed[path.tobytes()] = q
         return clearance.distances(q)
 
@@ -259,13 +283,14 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     """
 
     started = sim.time
+    before = object_poses(sim) if config.watch_others else {}
+    failed_before, judged_before = state.failure, len(state.judged)
     start_pose = (sim.servo.command.q.copy(), sim.grip_position, sim.grip_rotation)
     goal = _goal(sim, state, step, rep, config)
     lift = config.place_lift if step.kind == "place" else None
+    keep = Clearance() if config.clearance is None else Clearance(margin=config.clearance)
     clearance = None if config.clearance is None else SceneClearance(
-        sim, target=step.target, carried=step.kind == "place",
-        reach=config.clearance.margin + 0.05)
-    keep = config.clearance or Clearance()
+        sim, target=step.target, carried=step.kind == "place", reach=keep.margin + 0.05)
     fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
                                           smoothing=config.smoothing,
                                           reference_end=_reference_end(reproducer, step),
@@ -306,12 +331,35 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
                                  pacer, ctx)
     settle = 0.0
     if not state.failure and sim.tracking_error() > config.settle_tolerance:
-        before = sim.time
+        waited = sim.time
         yield from _settle(sim, config, pacer)
-        settle = sim.time - before
+        settle = sim.time - waited
+    if config.watch_others and not state.failure:
+        _judge_world(sim, step, before, state)
+    reason = state.failure if state.failure != failed_before else (
+        state.judged[judged_before] if len(state.judged) > judged_before else "")
     return ActionOutcome(ik_error, sim.time - started, path.end + hold + path.extra_hold,
                          sim.tracking_error(), fit, settle, ctx.requested, ctx.speed, ctx.retimed,
-                         ctx.feasible)
+                         ctx.feasible, reason)
+
+
+def _judge_world(sim: TraySim, step: ActionStep, before: dict[str, np.ndarray],
+                 state: TaskState) -> None:
+    """The world's verdict on an action: objects it knocked, a placed object off its slot."""
+    after = object_poses(sim)
+    for name, (moved, tipped) in knocked_objects(before, after, acting_on=step.target).items():
+        state.judged.append(f"knocked:{name}: moved {100 * moved:.1f} cm, tipped "
+                            f"{np.degrees(max(tipped, 0.0)):.0f} deg during the {step.kind} "
+                            f"of {step.target}")
+        if name not in state.knocked:
+            state.knocked.append(name)
+    if step.kind == "place" and step.target in TRAY_SLOTS:
+        outcome = object_outcomes({step.target: after[step.target]}, TRAY_SLOTS)[step.target]
+        if not outcome.on_slot:
+            state.judged.append(f"{NOT_ON_TRAY}: {step.target} {100 * outcome.slot_distance:.1f} "
+                                f"cm from its slot, {100 * outcome.rise:+.1f} cm above the tray, "
+                                f"tilted {np.degrees(outcome.tilt):.0f} deg (allowed 3 cm, "
+                                f"1.5 cm, 11 deg)")
 
 
 def _settle(sim: TraySim, config: ExecutorConfig, pacer):
@@ -370,7 +418,8 @@ def _grasp_action(task, index, step, path, hold, closure, disturbance, sim, stat
 def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: TaskState) -> GraspChecked:
     state.grasps.append({"step": index, "target": step.target, **verdict.to_dict()})
     if not verdict.success and not state.failure:
-        state.failure = f"grasp of {step.target} failed: {verdict.reason}"
+        code = GRASP_MISSED if step.kind == "grasp" else OBJECT_DROPPED
+        state.failure = f"{code}: grasp of {step.target} failed: {verdict.reason}"
     return GraspChecked(task.task_id, index, step.target, sim.time, verdict.success,
                         verdict.fingers_in_contact, verdict.lifted_by, verdict.hand_distance,
                         verdict.reason)

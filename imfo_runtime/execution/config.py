@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.grasp import GraspCriteria
-from imfo_runtime.learning.reproduction.clearance import Clearance
 
 __all__ = ["RETIME_MODES", "ExecutorConfig", "hold_time"]
 
@@ -62,8 +61,13 @@ class ExecutorConfig:
     retime_sample_period: float = 0.02
     """Frame spacing (s) of a re-timed remainder."""
     criteria: GraspCriteria = field(default_factory=GraspCriteria)
-    clearance: Clearance | None = field(default_factory=Clearance)
-    """How a fitted path keeps clear of the objects it is not acting on (None: as fitted)."""
+    clearance: float | None = 0.02
+    """Distance (m) a fitted path keeps from every object it is not acting on (its hand and
+    what it carries; ``learning.reproduction.clearance``); None: the path as fitted."""
+    watch_others: bool = True
+    """Judge each action by the world (``execution.outcome``: objects knocked, a placed object
+    off its slot). False where other arms move objects in the same world (a fleet: its tray
+    run judges every object at the tray's end)."""
 
     def __post_init__(self) -> None:
         if self.retime not in RETIME_MODES:

@@ -109,7 +109,9 @@ class ActionStarted(_EventBase):
 
 @dataclass(frozen=True)
 class ActionEnded(_EventBase):
-    """An action finished: how long it really took, and the tracking error at its end."""
+    """An action finished: how long it really took, the tracking error at its end, and whether
+    it succeeded as the world shows it (``reason``: ``grasp_missed``, ``object_dropped``,
+    ``not_on_tray``, ``knocked:<name>``, then the details; :mod:`imfo_runtime.execution.outcome`)."""
 
     task_id: str
     step: int
@@ -119,6 +121,8 @@ class ActionEnded(_EventBase):
     requested_duration: float
     actual_duration: float
     final_error: float
+    success: bool = True
+    reason: str = ""
     kind: str = "action_end"
 
 
@@ -207,7 +211,13 @@ class JacoSampled(_EventBase):
 
 @dataclass(frozen=True)
 class TaskDone(_EventBase):
-    """A task ended (successfully or with a failed grasp): deadline vs actual time."""
+    """A task ended: deadline vs actual time, and its success as the world shows it.
+
+    ``failure`` is the first reason (code first: ``grasp_missed``, ``object_dropped``,
+    ``not_on_tray``, ``knocked:<name>``), ``reason`` that code alone, ``reasons`` every one;
+    ``objects``: object -> {pose [x, y, z, qw, qx, qy, qz], slot_distance (m from its tray
+    slot), tilt (rad), on_slot} at the task's end.
+    """
 
     task_id: str
     t: float
@@ -220,6 +230,9 @@ class TaskDone(_EventBase):
     actual: list[float]
     feasible: bool
     failure: str = ""
+    reason: str = ""
+    reasons: list[str] = field(default_factory=list)
+    objects: dict[str, dict[str, Any]] = field(default_factory=dict)
     kind: str = "task_done"
 
 

@@ -32,6 +32,7 @@ import math
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclasses_field
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -49,11 +50,18 @@ from imfo_runtime.execution.events import (
 )
 from imfo_runtime.execution.feasibility import floored_durations, motion_floor
 from imfo_runtime.execution.live_retiming import Replanned
+from imfo_runtime.execution.outcome import (
+    REPEATABLE_REASONS,
+    object_outcomes,
+    object_poses,
+    reason_of,
+)
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.policy import commanded_duration, matching_speed
 from imfo_runtime.execution.reproducer import Reproducer, as_reproduced_action
 from imfo_runtime.execution.sim import TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
+from imfo_runtime.robot import TRAY_SLOTS
 from imfo_runtime.timing.planner import plan_next_action
 
 __all__ = [
@@ -172,6 +180,22 @@ class TaskResult:
     actions: tuple[ActionRecord, ...]
     grasps: tuple[dict[str, Any], ...]
     placement_errors: dict[str, float]
+    reasons: tuple[str, ...] = ()
+    """Every failure of the task in order (the first is ``failure``)."""
+    knocked: tuple[str, ...] = ()
+    """Objects an action knocked (moved or tipped while it acted on another)."""
+    objects: dict[str, dict[str, Any]] = dataclasses_field(default_factory=dict)
+    """Object -> its pose, distance to its tray slot, tilt, on_slot at the task's end."""
+
+    @property
+    def reason(self) -> str:
+        """The first failure's code ("" on success)."""
+        return reason_of(self.failure)
+
+    @property
+    def repeatable(self) -> bool:
+        """Failed with a grasp missed or an object dropped (the paper repeats such a tray)."""
+        return self.reason in REPEATABLE_REASONS
 
     @property
     def lateness(self) -> float:
@@ -190,7 +214,9 @@ class TaskResult:
             "initial_deadline": self.initial_deadline, "deadline": self.deadline,
             "actual_time": self.actual_time, "lateness": self.lateness, "feasible": self.feasible,
             "actions": [a.to_dict() for a in self.actions], "grasps": list(self.grasps),
-            "placement_errors": dict(self.placement_errors),
+            "placement_errors": dict(self.placement_errors), "reason": self.reason,
+            "reasons": list(self.reasons), "knocked": list(self.knocked),
+            "objects": dict(self.objects),
         }
 
 
@@ -271,7 +297,8 @@ def task_events(
             final_error=outcome.final_error, fit=outcome.fit, settle_time=outcome.settle_time,
             retimed=outcome.retimed))
         yield ActionEnded(task.task_id, index, step.kind, step.target, sim.time,
-                          outcome.requested_duration, outcome.actual_duration, outcome.final_error)
+                          outcome.requested_duration, outcome.actual_duration, outcome.final_error,
+                          success=not outcome.reason, reason=outcome.reason)
         if state.failure:
             break
     return (yield from _finish(state, sim, deadline))
@@ -413,18 +440,27 @@ def _fastest(reproducer: Reproducer, step: ActionStep) -> float | None:
 
 def _finish(state: TaskState, sim: TraySim, deadline: Deadline):
     actual = sim.time - state.start
+    reasons = tuple([state.failure] if state.failure else []) + tuple(state.judged)
+    objects = {name: outcome.to_dict() for name, outcome in object_outcomes(
+        object_poses(sim), _slots_of(sim)).items()}
     result = TaskResult(
-        task_id=state.task.task_id, success=not state.failure, failure=state.failure,
+        task_id=state.task.task_id, success=not reasons, failure=reasons[0] if reasons else "",
         initial_deadline=state.initial_deadline, deadline=deadline.value, actual_time=actual,
         actions=tuple(state.records), grasps=tuple(state.grasps),
-        placement_errors=dict(state.placement))
+        placement_errors=dict(state.placement), reasons=reasons, knocked=tuple(state.knocked),
+        objects=objects)
     yield TaskDone(
         task_id=result.task_id, t=sim.time, success=result.success, deadline=result.deadline,
         actual_time=actual, lateness=result.lateness, speeds=[a.speed for a in state.records],
         requested=[a.requested_duration for a in state.records],
         actual=[a.actual_duration for a in state.records], feasible=result.feasible,
-        failure=result.failure)
+        failure=result.failure, reason=result.reason, reasons=list(reasons), objects=objects)
     return result
+
+
+def _slots_of(sim: Any) -> dict[str, np.ndarray]:
+    """The tray slots of ``sim``'s world (a fleet arm's are its cell's, extra objects too)."""
+    return dict(getattr(getattr(sim, "fleet", sim), "slots", TRAY_SLOTS))
 
 
 def execute_task(

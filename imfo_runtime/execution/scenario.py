@@ -22,6 +22,13 @@ place is kept), see :mod:`imfo_runtime.execution.placement`. R = 0 is the plain 
 
 Per repetition the report compares the commanded filling time (the tray's final deadline) with
 the real one; the summary counts those within 10 % (the paper: 17 of 20) and 5 %.
+
+Success is measured from the world (issue 25; :mod:`imfo_runtime.execution.outcome`): each tray
+records where its objects ended (pose, distance to the slot, tilt) and the objects knocked in any
+of its attempts; it counts within 5 % only if it is on time *and* every object stands on its slot
+(<= 3 cm, on the tray's surface, upright) and none was knocked (``time_within_5pct``: on time
+alone). A missed grasp or a dropped object repeats the tray as before; a knocked object or one
+set down off its slot does not (the tray is kept, failed, with its reason in ``failure``).
 """
 
 from __future__ import annotations
@@ -118,10 +125,28 @@ class TrayRecord:
     failures: list[str]
     """Why each dropped repetition of this tray failed (and what disturbed it)."""
 
+    knocked: list[str]
+    """Objects knocked (moved or tipped by an action on another) in any attempt of this tray."""
+    objects: dict[str, dict[str, Any]]
+    """The tray's objects -> at its end: pose, slot_distance (m), tilt, rise, on_slot."""
+    failure: str
+    """Why the kept attempt failed as the world shows it ("": it did not; ``outcome`` codes)."""
+
+    @property
+    def on_slot(self) -> bool:
+        """Every object ended on its slot (<= 3 cm) and upright (``execution.outcome``)."""
+        return all(bool(o["on_slot"]) for o in self.objects.values())
+
+    @property
+    def time_within_5pct(self) -> bool:
+        """|actual - commanded| <= 5 % of commanded (timing alone)."""
+        return abs(self.relative_difference) <= 0.05
+
     @property
     def within_5pct(self) -> bool:
-        """|actual - commanded| <= 5 % of commanded."""
-        return abs(self.relative_difference) <= 0.05
+        """Within 5 % of the commanded time *and* every object on its slot, upright, none
+        knocked: a tray filled in time with a cup on the floor is not a tray filled."""
+        return self.time_within_5pct and self.on_slot and not self.knocked
 
     @property
     def within_10pct(self) -> bool:
@@ -131,7 +156,8 @@ class TrayRecord:
     def to_dict(self) -> dict[str, Any]:
         """Plain data (with the two criteria)."""
         out = dict(self.__dict__)
-        out.update(within_5pct=self.within_5pct, within_10pct=self.within_10pct)
+        out.update(within_5pct=self.within_5pct, within_10pct=self.within_10pct,
+                   time_within_5pct=self.time_within_5pct, on_slot=self.on_slot)
         return out
 
 
@@ -159,8 +185,18 @@ class ScenarioReport:
 
     @property
     def within_5pct(self) -> int:
-        """Trays within 5 % of the commanded time."""
+        """Trays within 5 % of the commanded time with every object on its slot, none knocked."""
         return sum(t.within_5pct for t in self.trays)
+
+    @property
+    def knocked(self) -> int:
+        """Objects knocked, over every tray and attempt."""
+        return sum(len(t.knocked) for t in self.trays)
+
+    @property
+    def off_slot(self) -> int:
+        """Trays that ended with an object off its slot or tipped over."""
+        return sum(not t.on_slot for t in self.trays)
 
     @property
     def grasp_retries(self) -> int:
@@ -180,11 +216,17 @@ class ScenarioReport:
             "within_10pct": self.within_10pct,
             "within_5pct": self.within_5pct,
             "grasp_retries": self.grasp_retries,
+            "knocked": self.knocked,
+            "off_slot_trays": self.off_slot,
+            "time_within_5pct": sum(t.time_within_5pct for t in self.trays),
             "seed": self.seed,
             "policy": self.policy,
             "summary": {
                 "mean_abs_relative_difference": float(np.mean(np.abs(diffs))),
                 "max_abs_relative_difference": float(np.max(np.abs(diffs))),
+                "max_slot_distance_m": float(max(
+                    (o["slot_distance"] for t in self.trays for o in t.objects.values()),
+                    default=0.0)),
                 "mean_commanded_s": float(np.mean([t.commanded for t in self.trays] or [0.0])),
                 "mean_actual_s": float(np.mean([t.actual for t in self.trays] or [0.0])),
                 "infeasible_trays": sum(not t.feasible for t in self.trays),
@@ -320,7 +362,7 @@ def run_tray_scenario(
         min_deadline = 1.02 * _fastest_tray(durations, reproducer, task, sim, executor_config)
         c_max = task_deadline(queue, requested=requested, min_deadline=min_deadline)
         early_by = advance if rep == early_index else 0.0
-        retries, dropped, failures = 0, 0.0, []
+        retries, dropped, failures, knocked = 0, 0.0, [], []
         while True:
             attempt = _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
                                    c_max=c_max, early_by=early_by, min_deadline=min_deadline,
@@ -328,7 +370,10 @@ def run_tray_scenario(
                                    placements=placements)
             result, labels = attempt
             sim_time += result.actual_time
-            if result.success:
+            knocked += [name for name in result.knocked if name not in knocked]
+            if result.success or not result.repeatable:
+                # A tray with an object knocked or off its slot is kept as it ended (and not
+                # counted within 5 %); only a missed grasp or a drop is filled again.
                 break
             retries += 1
             dropped += result.actual_time
@@ -337,12 +382,14 @@ def run_tray_scenario(
                 raise InputError(f"tray {rep}: grasp failed {retries} times ({result.failure})")
             sim.reset()
         record = _record(rep, requested, carried, result, retries, labels, early_by, dropped,
-                         failures)
+                         failures, knocked, config.objects)
         trays.append(record)
         if emit is not None:
             emit(TrayDone(rep, retries, sim.time, True, record.commanded, record.actual,
                           record.relative_difference, retries,
-                          {"speeds": record.speeds, "disturbances": record.disturbances}))
+                          {"speeds": record.speeds, "disturbances": record.disturbances,
+                           "failure": record.failure, "knocked": record.knocked,
+                           "on_slot": record.on_slot}))
         queue = update_queue(queue, requested=requested - early_by, actual=result.actual_time,
                              max_credit=config.max_credit, min_deadline=min_deadline)
     return ScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
@@ -391,7 +438,7 @@ def _run_attempt(task, sim, rng, config, executor_config, reproducer, durations,
 
 
 def _record(rep, requested, carried, result: TaskResult, retries, labels, early_by, dropped,
-            failures):
+            failures, knocked, objects):
     commanded = result.deadline
     return TrayRecord(
         rep=rep, requested=float(requested), carried_latency=float(carried),
@@ -404,7 +451,9 @@ def _record(rep, requested, carried, result: TaskResult, retries, labels, early_
         action_actual=[float(a.actual_duration) for a in result.actions],
         feasible=bool(result.feasible), disturbances=list(labels), early_by=float(early_by),
         placement_errors={k: float(v) for k, v in result.placement_errors.items()},
-        dropped_time=float(dropped), failures=list(failures))
+        dropped_time=float(dropped), failures=list(failures), knocked=list(knocked),
+        objects={name: result.objects[name] for name in objects if name in result.objects},
+        failure="" if result.success else result.failure)
 
 
 def format_report(report: ScenarioReport) -> str:
@@ -413,19 +462,27 @@ def format_report(report: ScenarioReport) -> str:
         f"Tray-filling scenario: seed {report.seed}, policy {report.policy!r}, "
         f"{report.reps} successful repetitions",
         f"{'rep':>3} {'requested':>9} {'commanded':>9} {'actual':>8} {'diff %':>7} "
-        f"{'retries':>7}  speeds (reach/grasp/place per object)  disturbances",
+        f"{'retries':>7} {'slot mm':>7} {'ok':>3}  speeds (reach/grasp/place per object)  "
+        "disturbances",
     ]
     for t in report.trays:
         speeds = " ".join(s[0].upper() for s in t.speeds)
+        worst = max((o["slot_distance"] for o in t.objects.values()), default=0.0)
         lines.append(
             f"{t.rep:>3} {t.requested:>9.1f} {t.commanded:>9.1f} {t.actual:>8.1f} "
-            f"{100 * t.relative_difference:>+7.2f} {t.grasp_retries:>7}  {speeds:<37} "
+            f"{100 * t.relative_difference:>+7.2f} {t.grasp_retries:>7} {1000 * worst:>7.1f} "
+            f"{'yes' if t.within_5pct else 'NO':>3}  {speeds:<37} "
             f"{'; '.join(t.disturbances) or '-'}")
     data = report.to_dict()
     lines += [
         "",
         f"within 10%: {report.within_10pct} / {report.reps}   (paper: 17 / 20)",
-        f"within  5%: {report.within_5pct} / {report.reps}   (goal: all)",
+        f"within  5%: {report.within_5pct} / {report.reps}   (goal: all; on time and every "
+        f"object on its slot, upright, none knocked; on time alone: "
+        f"{data['time_within_5pct']})",
+        f"knocked objects {report.knocked}, trays with an object off its slot "
+        f"{report.off_slot}, worst slot distance "
+        f"{1000 * data['summary']['max_slot_distance_m']:.1f} mm",
         f"mean |diff| {100 * data['summary']['mean_abs_relative_difference']:.2f} %, "
         f"max |diff| {100 * data['summary']['max_abs_relative_difference']:.2f} %, "
         f"grasp retries {report.grasp_retries}",
@@ -436,6 +493,8 @@ def format_report(report: ScenarioReport) -> str:
         lines.append(f"objects displaced {report.placements.displace:.3f} m (dx, dy m): {moved}")
     for t in report.trays:
         lines += [f"dropped repetition of tray {t.rep}: {why}" for why in t.failures]
+        if t.failure:
+            lines.append(f"tray {t.rep} failed: {t.failure}")
     lines += [
         f"simulated {report.sim_time_s:.0f} s in {report.runtime_s:.1f} s wall "
         f"({report.sim_time_s / max(report.runtime_s, 1e-9):.1f}x real time)",

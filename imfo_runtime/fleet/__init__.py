@@ -11,7 +11,8 @@ Modules, by what they are:
 - ``cell``: N arms in one MuJoCo model, stepped in lockstep; ``zones``: the live tray-zone
   reservation; ``serving``: the serving line of objects that share a station spot.
 - ``tray_run``: :class:`TrayRun`, one tray filled by the fleet in the cell; ``scenario``: the
-  tray-filling scenario's queue of customers, one fleet tray each.
+  tray-filling scenario's queue of customers, one fleet tray each; ``layout_choice``: the
+  layout whose tray the planner finds fastest (the scenario's default).
 - ``nodes``: the process side over Zenoh (messages, the planner's state, the planner's process, a
   robot's process, launching them); the only fleet code that opens a bus.
 
@@ -42,8 +43,13 @@ from imfo_runtime.fleet.planner import (
 if TYPE_CHECKING:  # the names __getattr__ gives, for type checkers and editors
     from imfo_runtime.fleet.cell import ArmCell, ArmStopped, FleetCell
     from imfo_runtime.fleet.extras import EXTRA_OBJECTS, object_role, tray_objects
+    from imfo_runtime.fleet.layout_choice import LayoutChoice, choose_layout
     from imfo_runtime.fleet.plan import fleet_setup, plan_tray, robot_work, tray_spots
-    from imfo_runtime.fleet.scenario import FleetScenarioReport, run_fleet_scenario
+    from imfo_runtime.fleet.scenario import (
+        FleetScenarioReport,
+        knocked_at_end,
+        run_fleet_scenario,
+    )
     from imfo_runtime.fleet.scene import (
         FLEET_LAYOUTS,
         RobotBase,
@@ -61,7 +67,9 @@ _ON_FIRST_USE = {
     "imfo_runtime.fleet.cell": ("ArmCell", "ArmStopped", "FleetCell"),
     "imfo_runtime.fleet.extras": ("EXTRA_OBJECTS", "object_role", "tray_objects"),
     "imfo_runtime.fleet.plan": ("fleet_setup", "plan_tray", "robot_work", "tray_spots"),
-    "imfo_runtime.fleet.scenario": ("FleetScenarioReport", "run_fleet_scenario"),
+    "imfo_runtime.fleet.layout_choice": ("LayoutChoice", "choose_layout"),
+    "imfo_runtime.fleet.scenario": ("FleetScenarioReport", "knocked_at_end",
+                                    "run_fleet_scenario"),
     "imfo_runtime.fleet.scene": ("FLEET_LAYOUTS", "RobotBase", "build_fleet_spec", "fleet_bases",
                                  "fleet_layout", "slot_reach", "station_spots"),
     "imfo_runtime.fleet.serving": ("ServingLine",),
@@ -79,6 +87,7 @@ __all__ = [
     "FleetCell",
     "FleetPlan",
     "FleetScenarioReport",
+    "LayoutChoice",
     "FleetTrayResult",
     "PlannedStep",
     "RobotBase",
@@ -99,6 +108,8 @@ __all__ = [
     "plan_tray",
     "reassign",
     "robot_work",
+    "choose_layout",
+    "knocked_at_end",
     "run_fleet_scenario",
     "schedule_fleet",
     "slot_reach",

@@ -27,6 +27,12 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
 from imfo_runtime.execution.events import ActionEnded
+from imfo_runtime.execution.outcome import (
+    HEIGHT_TOLERANCE,
+    KNOCK_DISTANCE,
+    SLOT_TOLERANCE,
+    UPRIGHT_TILT,
+)
 from imfo_runtime.execution.scenario import (
     ScenarioConfig,
     ScenarioReport,
@@ -39,7 +45,7 @@ from imfo_runtime.fleet.plan import fleet_setup, plan_tray
 from imfo_runtime.fleet.tray_run import TrayRun
 from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
-__all__ = ["FleetScenarioReport", "FleetTrayRecord", "run_fleet_scenario"]
+__all__ = ["FleetScenarioReport", "FleetTrayRecord", "knocked_at_end", "run_fleet_scenario"]
 
 
 @dataclass(frozen=True)
@@ -131,7 +137,7 @@ def run_fleet_scenario(
         requested, carried = gaps[rep], queue.carried_latency
         c_max = task_deadline(queue, requested=requested, min_deadline=min_deadline)
         early_by = advance if rep == early_index else 0.0
-        retries, dropped, failures = 0, 0.0, []
+        retries, dropped, failures, knocked = 0, 0.0, [], []
         while True:
             deadline = Deadline(c_max)
             ended, labels = [0], []
@@ -150,6 +156,7 @@ def run_fleet_scenario(
                              durations=durations, config=executor_config, emit=emit,
                              drop=(drop or {}).get(rep), **options).run()
             sim_time += cell.time - start
+            knocked += [o for o in knocked_at_end(result.final) if o not in knocked]
             if result.success:
                 break
             retries += 1
@@ -158,7 +165,7 @@ def run_fleet_scenario(
             if retries > config.max_retries:
                 raise InputError(f"tray {rep}: failed {retries} times ({result.failure})")
         trays.append(_record(rep, requested, carried, c_max, result, retries, labels, early_by,
-                             dropped, failures))
+                             dropped, failures, knocked, cell.slots))
         queue = update_queue(queue, requested=requested - early_by, actual=result.actual,
                              max_credit=config.max_credit, min_deadline=min_deadline)
     return FleetScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
@@ -166,8 +173,29 @@ def run_fleet_scenario(
                                sim_time_s=sim_time, robots=len(cell.arms))
 
 
+def knocked_at_end(final: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Objects a fleet tray's later motions moved (> ``KNOCK_DISTANCE`` after their place
+    ended) or tipped (> ``UPRIGHT_TILT``), from :attr:`FleetTrayResult.final`."""
+    return sorted(name for name, f in final.items()
+                  if f["moved"] > KNOCK_DISTANCE or f["tilt"] > UPRIGHT_TILT)
+
+
+def _outcomes(final: Mapping[str, Mapping[str, Any]],
+              cell_slots: Mapping[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """The one-arm report's per-object outcome from a fleet tray's end measurements."""
+    out = {}
+    for name, f in final.items():
+        pose = list(f.get("pose", []))
+        rise = float(pose[2] - cell_slots[name][2]) if pose and name in cell_slots else 0.0
+        out[name] = {"pose": pose, "slot_distance": float(f["error"]), "tilt": float(f["tilt"]),
+                     "rise": rise,
+                     "on_slot": bool(f["error"] <= SLOT_TOLERANCE and f["tilt"] <= UPRIGHT_TILT
+                                     and abs(rise) <= HEIGHT_TOLERANCE)}
+    return out
+
+
 def _record(rep, requested, carried, c_max, result, retries, labels, early_by, dropped,
-            failures) -> FleetTrayRecord:
+            failures, knocked, slots) -> FleetTrayRecord:
     actions = [a for results in result.results.values() for r in results for a in r.actions]
     errors = result.placement_errors()
     return FleetTrayRecord(
@@ -180,7 +208,8 @@ def _record(rep, requested, carried, c_max, result, retries, labels, early_by, d
         action_actual=[float(a.actual_duration) for a in actions],
         feasible=bool(result.plans[0].feasible and all(a.feasible for a in actions)),
         disturbances=list(labels), early_by=float(early_by), placement_errors=errors,
-        dropped_time=float(dropped), failures=list(failures),
+        dropped_time=float(dropped), failures=list(failures), knocked=list(knocked),
+        objects=_outcomes(result.final, slots), failure="" if result.success else result.failure,
         assignment={r: list(o) for r, o in result.plans[0].assignment.items()},
         arm_contacts=int(result.contact_episodes), arm_contact_steps=int(result.contact_steps),
         reassigned=dict(result.reassigned), zone=dict(result.zone))

@@ -41,6 +41,7 @@ from imfo_runtime.execution.disturbances import ActionDisturbance
 from imfo_runtime.execution.events import ActionEnded, DecisionMade, Event
 from imfo_runtime.execution.executor import TaskResult, task_events
 from imfo_runtime.execution.feasibility import motion_floor
+from imfo_runtime.execution.outcome import SLOT_TOLERANCE
 from imfo_runtime.execution.reproducer import Reproducer
 from imfo_runtime.execution.retarget import wrap_offset
 from imfo_runtime.execution.task import ActionStep, Deadline
@@ -121,9 +122,10 @@ class FleetTrayResult:
     """Object -> tray time it was handed from the serving shelf to its spot."""
     placement: dict[str, float] = field(default_factory=dict)
     """Object -> distance (m) from its own tray slot when its place ended."""
-    final: dict[str, dict[str, float]] = field(default_factory=dict)
+    final: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Object -> at the tray's end: ``error`` (m from its slot), ``moved`` (m since its place
-    ended: knocked by a later motion), ``tilt`` (rad from upright)."""
+    ended: knocked by a later motion), ``tilt`` (rad from upright), ``pose`` [x, y, z, qw, qx,
+    qy, qz] (world)."""
 
     @property
     def plan(self) -> FleetPlan:
@@ -216,7 +218,8 @@ class TrayRun:
         self.handle = deadline if isinstance(deadline, Deadline) else Deadline(deadline)
         self.reproducer = reproducer
         self.durations = durations
-        self.config = config
+        # other arms move objects in the same world while one acts: the tray's end judges them
+        self.config = dataclasses.replace(config, watch_others=False)
         self.disturbances = dict(disturbances or {})
         self.drop = dict(drop or {})
         for name, count in self.drop.items():
@@ -244,7 +247,8 @@ class TrayRun:
             A :class:`FleetTrayResult` (tray time = the last object's landing).
 
         Raises:
-            InputError: the run has been made once already (make a new ``TrayRun``).
+            InputError: the run has been made once already (make a new ``TrayRun``), or
+                without ``reset`` an object already stands on its tray slot (a re-run).
         """
         if self.result is not None:
             raise InputError("fleet: this TrayRun has filled its tray already; make a new one")
@@ -257,6 +261,15 @@ class TrayRun:
         plan = self.plan
         if self.reset:
             cell.reset_objects(spots=tray_spots(cell, plan.assignment))
+        else:
+            # a re-run (a notebook cell run twice) would find the last run's objects on the
+            # tray and place nothing: refuse in one line rather than report a tray never filled
+            placed = [o for o in self.objects if o in cell.slots and np.linalg.norm(
+                cell.object_position(o)[:2] - cell.slots[o][:2]) <= SLOT_TOLERANCE]
+            if placed:
+                raise InputError(f"fleet: {', '.join(placed)} already on the tray from an earlier "
+                                 "run: reset the cell's objects (or plan the tray again) before "
+                                 "running it")
         self.serving = ServingLine(cell, plan.assignment)
         self.landed: dict[str, np.ndarray] = {}
         self.t0, self.told = cell.time, handle.value
@@ -295,7 +308,9 @@ class TrayRun:
                 "error": float(np.linalg.norm(cell.object_position(name)[:2]
                                               - cell.slots[name][:2])),
                 "moved": float(np.linalg.norm(cell.object_position(name) - where)),
-                "tilt": float(np.arccos(np.clip(z_axis[2], -1.0, 1.0)))}
+                "tilt": float(np.arccos(np.clip(z_axis[2], -1.0, 1.0))),
+                "pose": [float(v) for v in (*cell.object_position(name),
+                                            *cell.data.body(name).xquat)]}
         missing = [o for o in self.objects if not any(o in p for p in result.placed.values())]
         if missing and result.success:
             result.success, result.failure = False, f"not placed: {', '.join(missing)}"

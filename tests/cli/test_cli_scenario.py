@@ -148,9 +148,11 @@ def test_two_robots_json_has_the_fleet_keys(stand_in_model, capsys):
 
 
 @pytest.mark.parametrize("robots, layout", [(2, "sides"), (3, "ring")])
-def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, robots, layout):
-    """Two arms default to ``sides`` (``ring`` split two arms no faster than one: ratio 1.00);
-    three arms, which ``sides`` cannot seat, to ``ring``."""
+def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, capsys, robots,
+                                               layout):
+    """The planner picks: two arms ``sides`` (``ring`` split two arms no faster than one:
+    ratio 1.00); three arms, which ``sides`` cannot seat, ``ring``; the choice is said with why
+    it is no faster."""
     import imfo_runtime.fleet.scenario as fleet_scenario
 
     seen = {}
@@ -167,3 +169,8 @@ def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, rob
         main(["scenario", "tray", "--robots", str(robots), "--reps", "1",
               "--model", "stand-in.npz"])
     assert seen["layout"] == layout and seen["robots"] == robots
+    said = [line for line in capsys.readouterr().err.splitlines()
+            if line.startswith(f"imfo: --robots {robots}: layout {layout} (")]
+    assert len(said) == 1 and "x one robot's" in said[0]
+    if robots == 2:
+        assert "ring" in said[0] and "busier robot" in said[0]

@@ -80,11 +80,15 @@ def test_seeded_queue_with_an_early_customer_is_reproducible(scaled_reproducer, 
     assert [t["relative_difference"] for t in a["trays"]] == pytest.approx(
         [(t["actual"] - t["commanded"]) / t["commanded"] for t in a["trays"]])
     assert a["reps"] == 2
-    assert a["within_5pct"] == sum(d <= 0.05 for d in diffs)
+    assert a["time_within_5pct"] == sum(d <= 0.05 for d in diffs)
+    assert a["within_5pct"] == sum(d <= 0.05 and t["on_slot"] and not t["knocked"]
+                                   for d, t in zip(diffs, a["trays"], strict=True))
     assert a["within_10pct"] == sum(d <= 0.10 for d in diffs)
     lines = format_report(one).splitlines()
     assert f"within 10%: {a['within_10pct']} / 2   (paper: 17 / 20)" in lines
-    assert f"within  5%: {a['within_5pct']} / 2   (goal: all)" in lines
+    assert any(line.startswith(f"within  5%: {a['within_5pct']} / 2   (goal: all; on time and ")
+               for line in lines)
+    assert a["within_5pct"] == sum(t["within_5pct"] for t in a["trays"])
 
 
 def test_bad_reps_are_refused(scaled_reproducer, duration_table):
@@ -96,5 +100,5 @@ def test_a_tray_that_never_grasps_gives_up_with_a_clear_error(scaled_reproducer,
     bump = ActionDisturbance(bump=(0.0, -0.09, 0.0))
     config = ScenarioConfig(period=60.0, early_customer=False, disturbances=QUIET, max_retries=1,
                             injected=((0, 0, 1, bump), (0, 1, 1, bump)))
-    with pytest.raises(InputError, match=r"tray 0: grasp failed 2 times \(grasp of bowl failed"):
+    with pytest.raises(InputError, match=r"tray 0: grasp failed 2 times \(grasp_missed: grasp of bowl failed"):
         _run(scaled_reproducer, duration_table, reps=1, seed=0, config=config)

@@ -53,7 +53,7 @@ def _fleet_graph() -> dict[str, set[str]]:
 def test_the_face_gives_every_name_it_lists():
     import imfo_runtime.fleet as fleet
 
-    assert len(fleet.__all__) == len(set(fleet.__all__)) == 35
+    assert len(fleet.__all__) == len(set(fleet.__all__)) == 38
     for name in fleet.__all__:
         assert getattr(fleet, name) is not None, name
     assert fleet.TrayRun.__module__ == "imfo_runtime.fleet.tray_run"

@@ -10,7 +10,9 @@ Modules, in dependency order (each imports only those before it, and the trained
 - :mod:`~imfo_runtime.learning.reproduction.speed_warp`: the human's retargeted path re-shaped
   for the requested speed by the recognised demonstrations, then IK (the default, "warp");
 - :mod:`~imfo_runtime.learning.reproduction.reproduce`: :func:`reproduce` and
-  :func:`fastest_feasible_duration`.
+  :func:`fastest_feasible_duration`;
+- :mod:`~imfo_runtime.learning.reproduction.clearance`: a fitted path raised clear of the
+  scene's other objects (the executor measures the distances).
 
 :mod:`imfo_runtime.learning.model` never imports this package.
 """
@@ -45,6 +47,13 @@ from imfo_runtime.learning.reproduction.reproduce import (
     reproduce,
     shape_duration,
 )
+from imfo_runtime.learning.reproduction.clearance import (
+    Clearance,
+    ClearedPath,
+    allowed_distance,
+    clearance_raise,
+    raise_envelope,
+)
 from imfo_runtime.learning.reproduction.speed_warp import (
     EXTRAPOLATION_GAIN,
     SHAPE_AGREEMENT,
@@ -58,6 +67,11 @@ from imfo_runtime.learning.reproduction.speed_warp import (
 )
 
 __all__ = [
+    "Clearance",
+    "ClearedPath",
+    "allowed_distance",
+    "clearance_raise",
+    "raise_envelope",
     "EXTRAPOLATION_GAIN",
     "MAX_DURATION",
     "MIN_DURATION",
