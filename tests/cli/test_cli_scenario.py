@@ -87,7 +87,10 @@ def test_table_without_json(stand_in_model, capsys):
     row = lines[lines.index(next(line for line in lines if "rep requested commanded" in line)) + 1]
     diff = abs(float(row.split()[4])) / 100  # the tray's "diff %" column, rounded to 0.01 %
     assert f"within 10%: {int(diff <= 0.10)} / 1   (paper: 17 / 20)" in lines
-    assert f"within  5%: {int(diff <= 0.05)} / 1   (goal: all)" in lines
+    on_slot = row.split()[7] == "yes"  # the tray's "ok" column: on time, every object on its slot
+    assert f"within  5%: {int(diff <= 0.05 and on_slot)} / 1   (goal: all; on time and every " \
+        f"object on its slot, upright, none knocked; on time alone: {int(diff <= 0.05)})" in lines
+    assert on_slot  # this ideal tray (no disturbances) ends with every object on its slot
 
 
 def test_latent_model_end_to_end(small_imfo_model_path, capsys):
