@@ -142,17 +142,27 @@ def test_a_missed_grasp_is_said_by_its_reason(tray_sim, scaled_reproducer, durat
     assert grasp_end.action == "grasp" and grasp_end.reason.startswith("grasp_missed")
 
 
-def test_the_place_of_cup_2_knocks_the_bowl_unless_the_path_keeps_clear(
-        scaled_reproducer, duration_table):
+def test_the_tray_keeps_clear_of_what_is_already_on_it(scaled_reproducer, duration_table):
+    """With the clearance (the default) the place of cup_2 is raised over the bowl and cup_1:
+    the tray ends with every object on its slot and nothing knocked (without it the bowl is
+    knocked: the slow test below)."""
     from imfo_runtime.execution import TraySim
 
-    plain, _ = _run(tray_task(), TraySim(), scaled_reproducer, duration_table, 100.0,
-                    clearance=None)
-    assert "knocked:bowl" in [reason_of(r) for r in plain.reasons], plain.reasons
-    assert not plain.objects["bowl"]["on_slot"]
     cleared, _ = _run(tray_task(), TraySim(), scaled_reproducer, duration_table, 100.0)
     assert cleared.success, cleared.reasons
     assert cleared.knocked == ()
     assert all(o["on_slot"] for o in cleared.objects.values())
     assert cleared.actions[-1].fit.endswith("+clear")  # the place of cup_2 was raised
+
+
+@pytest.mark.slow
+def test_without_the_clearance_the_place_of_cup_2_knocks_the_bowl(scaled_reproducer,
+                                                                   duration_table):
+    from imfo_runtime.execution import TraySim
+
+    plain, _ = _run(tray_task(), TraySim(), scaled_reproducer, duration_table, 100.0,
+                    clearance=None)
+    assert "knocked:bowl" in [reason_of(r) for r in plain.reasons], plain.reasons
+    assert not plain.objects["bowl"]["on_slot"] and not plain.repeatable
     assert [a.fit.endswith("+clear") for a in plain.actions] == [False] * 9
+    assert len(plain.actions) == 9  # the task went on after the knock
