@@ -31,6 +31,14 @@ from imfo_runtime.execution.disturbances import ActionDisturbance
 from imfo_runtime.execution.events import ActionStarted, DisturbanceApplied, GraspChecked
 from imfo_runtime.execution.grasp import GraspCheck, GraspObserver
 from imfo_runtime.execution.live_retiming import Motion, RetimingContext, play_motion
+from imfo_runtime.execution.outcome import (
+    GRASP_MISSED,
+    NOT_ON_TRAY,
+    OBJECT_DROPPED,
+    knocked_objects,
+    object_outcomes,
+    object_poses,
+)
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.reproducer import ReproducedAction
 from imfo_runtime.execution.retarget import (
@@ -42,9 +50,16 @@ from imfo_runtime.execution.retarget import (
     smooth_joints,
     wrap_offset,
 )
+from imfo_runtime.execution.scene_clearance import SceneClearance
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import ActionStep, Deadline, Task
 from imfo_runtime.formulas import minimum_jerk_phase
+from imfo_runtime.learning.reproduction.clearance import (
+    Clearance,
+    ClearedPath,
+    allowed_distance,
+    clearance_raise,
+)
 from imfo_runtime.robot import (
     ARM_LOWER,
     ARM_UPPER,
@@ -61,6 +76,7 @@ __all__ = [
     "TaskState",
     "disturbance_events",
     "fit_reference",
+    "keep_clear",
     "run_action",
 ]
 
@@ -78,6 +94,8 @@ class ActionOutcome(NamedTuple):
     speed: str
     retimed: int
     retime_feasible: bool
+    reason: str = ""
+    """Why the action did not succeed, as the world shows it ("": it did; outcome module)."""
 
 
 class TaskState:
@@ -93,6 +111,10 @@ class TaskState:
         self.plans: dict[str, GraspPlan] = {}
         self.observer: GraspObserver | None = None
         self.failure = ""
+        """A failure that ends the task (grasp_missed, object_dropped)."""
+        self.judged: list[str] = []
+        """Failures the task goes on after (knocked:<name>, not_on_tray), in order."""
+        self.knocked: list[str] = []
 
 
 def fit_reference(
@@ -100,6 +122,8 @@ def fit_reference(
     *, lift: float | None = None, smoothing: float = 0.0,
     reference_end: np.ndarray | None = None,
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    clearance: SceneClearance | None = None,
+    keep: Clearance = Clearance(),
 ) -> tuple[np.ndarray, float, str]:
     """The reproduced action fitted to the scene: start on the arm, end at ``goal`` (pos, rot).
 
@@ -148,12 +172,66 @@ def fit_reference(
     on_branch = off_branch < 0.3 or step.kind != "reach"
     if (bool(solved.converged[-1]) and float(solved.position_error.max()) < 0.005
             and jumps < 0.15 and on_branch):
-        fitted = smooth_joints(solved.q, sigma=smoothing)
-        return clip_to_limits(fitted), float(solved.position_error[-1]), "hand_path"
-    fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
-                             continuous=sim.continuous, lower=ARM_LOWER, upper=ARM_UPPER)
-    fitted = smooth_joints(fitted, sigma=smoothing)
-    return clip_to_limits(fitted), float(branch_goal.position_error), "joint_blend"
+        fitted = clip_to_limits(smooth_joints(solved.q, sigma=smoothing))
+        error, fit = float(solved.position_error[-1]), "hand_path"
+    else:
+        fitted = blend_endpoints(rep.times, joints, q_start=q_start, q_goal=branch_goal.q,
+                                 continuous=sim.continuous, lower=ARM_LOWER, upper=ARM_UPPER)
+        fitted = clip_to_limits(smooth_joints(fitted, sigma=smoothing))
+        error, fit = float(branch_goal.position_error), "joint_blend"
+    if clearance is not None:
+        cleared, done = keep_clear(fitted, clearance, q_start=q_start, smoothing=smoothing,
+                                   keep=keep)
+        if done is not None and done.rounds > 0:
+            return cleared, error, fit + "+clear"
+    return fitted, error, fit
+
+
+def keep_clear(
+    fitted: np.ndarray, clearance: SceneClearance, *, q_start: np.ndarray, smoothing: float,
+    keep: Clearance = Clearance(),
+) -> tuple[np.ndarray, ClearedPath | None]:
+    """``fitted`` changed to keep ``keep.margin`` from the scene's other objects, if it must.
+
+    The fitted joints' hand path (FK) is raised where the measured distance falls short
+    (:func:`~imfo_runtime.learning.reproduction.clearance.clearance_raise`); each raised frame
+    is solved by IK with the same hand orientation, warm-started from the fitted joints of that
+    frame plus the previous frame's correction (so the arm stays on the fit's IK branch, also
+    for a joint blend that changes branch); a raise the IK cannot follow smoothly (not
+    converged, off by more than 5 mm, a step over 0.15 rad between frames) is not taken.
+
+    Returns:
+        (the joints to run, what was done; None: the path was clear as fitted).
+    """
+    distances = clearance.distances(fitted)
+    positions, rotations = site_poses(fitted)
+    if float(np.max(allowed_distance(positions, distances, config=keep) - distances)) <= 1e-4:
+        return fitted, None
+    followed: dict[bytes, np.ndarray] = {positions.tobytes(): fitted}
+
+    def distances_of(path: np.ndarray) -> np.ndarray | None:
+        if path.tobytes() in followed:
+            return clearance.distances(followed[path.tobytes()])
+        q = fitted.copy()
+        correction = np.zeros(6)
+        for t in range(len(path)):
+            if abs(path[t, 2] - positions[t, 2]) < 1e-7:
+                correction = np.zeros(6)
+                continue
+            solved = solve_ik(path[t], target_rot=rotations[t], q_init=fitted[t] + correction,
+                              restarts=0)
+            if not solved.converged or solved.position_error > 0.005:
+                return None
+            q[t] = solved.q
+            correction = q[t] - fitted[t]
+        q = clip_to_limits(smooth_joints(q, sigma=smoothing))
+        if np.abs(np.diff(np.vstack([q_start, q]), axis=0)).max() > 0.15:
+            return None
+        followed[path.tobytes()] = q
+        return clearance.distances(q)
+
+    done, path = clearance_raise(distances_of, positions, config=keep)
+    return followed.get(path.tobytes(), fitted), done
 
 
 def _reference_end(reproducer: Any, step: ActionStep) -> np.ndarray | None:
@@ -205,12 +283,18 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     """
 
     started = sim.time
+    before = object_poses(sim) if config.watch_others else {}
+    failed_before, judged_before = state.failure, len(state.judged)
     start_pose = (sim.servo.command.q.copy(), sim.grip_position, sim.grip_rotation)
     goal = _goal(sim, state, step, rep, config)
     lift = config.place_lift if step.kind == "place" else None
+    keep = Clearance() if config.clearance is None else Clearance(margin=config.clearance)
+    clearance = None if config.clearance is None else SceneClearance(
+        sim, target=step.target, carried=step.kind == "place", reach=keep.margin + 0.05)
     fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
                                           smoothing=config.smoothing,
-                                          reference_end=_reference_end(reproducer, step))
+                                          reference_end=_reference_end(reproducer, step),
+                                          clearance=clearance, keep=keep)
     hold = hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)
@@ -229,7 +313,8 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     def refit(new: ReproducedAction) -> np.ndarray:
         # A re-timing's shape: the action at its new speed, from where the action began.
         return fit_reference(sim, step, new, goal, lift=lift, smoothing=config.smoothing,
-                             reference_end=_reference_end(reproducer, step), start=start_pose)[0]
+                             reference_end=_reference_end(reproducer, step), start=start_pose,
+                             clearance=clearance, keep=keep)[0]
 
     ctx = RetimingContext(task=task, index=index, step=step, hold=hold, started=started,
                           reproducer=reproducer, refit=refit, live=live, config=config,
@@ -246,12 +331,35 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
                                  pacer, ctx)
     settle = 0.0
     if not state.failure and sim.tracking_error() > config.settle_tolerance:
-        before = sim.time
+        waited = sim.time
         yield from _settle(sim, config, pacer)
-        settle = sim.time - before
+        settle = sim.time - waited
+    if config.watch_others and not state.failure:
+        _judge_world(sim, step, before, state)
+    reason = state.failure if state.failure != failed_before else (
+        state.judged[judged_before] if len(state.judged) > judged_before else "")
     return ActionOutcome(ik_error, sim.time - started, path.end + hold + path.extra_hold,
                          sim.tracking_error(), fit, settle, ctx.requested, ctx.speed, ctx.retimed,
-                         ctx.feasible)
+                         ctx.feasible, reason)
+
+
+def _judge_world(sim: TraySim, step: ActionStep, before: dict[str, np.ndarray],
+                 state: TaskState) -> None:
+    """The world's verdict on an action: objects it knocked, a placed object off its slot."""
+    after = object_poses(sim)
+    for name, (moved, tipped) in knocked_objects(before, after, acting_on=step.target).items():
+        state.judged.append(f"knocked:{name}: moved {100 * moved:.1f} cm, tipped "
+                            f"{np.degrees(max(tipped, 0.0)):.0f} deg during the {step.kind} "
+                            f"of {step.target}")
+        if name not in state.knocked:
+            state.knocked.append(name)
+    if step.kind == "place" and step.target in TRAY_SLOTS:
+        outcome = object_outcomes({step.target: after[step.target]}, TRAY_SLOTS)[step.target]
+        if not outcome.on_slot:
+            state.judged.append(f"{NOT_ON_TRAY}: {step.target} {100 * outcome.slot_distance:.1f} "
+                                f"cm from its slot, {100 * outcome.rise:+.1f} cm above the tray, "
+                                f"tilted {np.degrees(outcome.tilt):.0f} deg (allowed 3 cm, "
+                                f"1.5 cm, 11 deg)")
 
 
 def _settle(sim: TraySim, config: ExecutorConfig, pacer):
@@ -310,7 +418,8 @@ def _grasp_action(task, index, step, path, hold, closure, disturbance, sim, stat
 def _grasp_event(task, index, step, sim, verdict: GraspCheck, state: TaskState) -> GraspChecked:
     state.grasps.append({"step": index, "target": step.target, **verdict.to_dict()})
     if not verdict.success and not state.failure:
-        state.failure = f"grasp of {step.target} failed: {verdict.reason}"
+        code = GRASP_MISSED if step.kind == "grasp" else OBJECT_DROPPED
+        state.failure = f"{code}: grasp of {step.target} failed: {verdict.reason}"
     return GraspChecked(task.task_id, index, step.target, sim.time, verdict.success,
                         verdict.fingers_in_contact, verdict.lifted_by, verdict.hand_distance,
                         verdict.reason)

@@ -87,7 +87,10 @@ def test_table_without_json(stand_in_model, capsys):
     row = lines[lines.index(next(line for line in lines if "rep requested commanded" in line)) + 1]
     diff = abs(float(row.split()[4])) / 100  # the tray's "diff %" column, rounded to 0.01 %
     assert f"within 10%: {int(diff <= 0.10)} / 1   (paper: 17 / 20)" in lines
-    assert f"within  5%: {int(diff <= 0.05)} / 1   (goal: all)" in lines
+    on_slot = row.split()[7] == "yes"  # the tray's "ok" column: on time, every object on its slot
+    assert f"within  5%: {int(diff <= 0.05 and on_slot)} / 1   (goal: all; on time and every " \
+        f"object on its slot, upright, none knocked; on time alone: {int(diff <= 0.05)})" in lines
+    assert on_slot  # this ideal tray (no disturbances) ends with every object on its slot
 
 
 def test_latent_model_end_to_end(small_imfo_model_path, capsys):
@@ -148,9 +151,11 @@ def test_two_robots_json_has_the_fleet_keys(stand_in_model, capsys):
 
 
 @pytest.mark.parametrize("robots, layout", [(2, "sides"), (3, "ring")])
-def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, robots, layout):
-    """Two arms default to ``sides`` (``ring`` split two arms no faster than one: ratio 1.00);
-    three arms, which ``sides`` cannot seat, to ``ring``."""
+def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, capsys, robots,
+                                               layout):
+    """The planner picks: two arms ``sides`` (``ring`` split two arms no faster than one:
+    ratio 1.00); three arms, which ``sides`` cannot seat, ``ring``; the choice is said with why
+    it is no faster."""
     import imfo_runtime.fleet.scenario as fleet_scenario
 
     seen = {}
@@ -167,3 +172,8 @@ def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, rob
         main(["scenario", "tray", "--robots", str(robots), "--reps", "1",
               "--model", "stand-in.npz"])
     assert seen["layout"] == layout and seen["robots"] == robots
+    said = [line for line in capsys.readouterr().err.splitlines()
+            if line.startswith(f"imfo: --robots {robots}: layout {layout} (")]
+    assert len(said) == 1 and "x one robot's" in said[0]
+    if robots == 2:
+        assert "ring" in said[0] and "busier robot" in said[0]
