@@ -11,7 +11,8 @@ every node), :mod:`.split_launch` (``imfo runtime --split``: processes sharing a
 :mod:`.recording` / :mod:`.replay` (MCAP recordings, ``imfo record`` / ``imfo replay``),
 :mod:`.foxglove_view` / :mod:`.foxglove_live` (Foxglove schemas, live WebSocket view); those four
 are imported from their modules, not re-exported here: they load mcap, the foxglove SDK and MuJoCo,
-which ``import imfo_runtime.runtime`` does not need (docs/recording.md).
+which ``import imfo_runtime.runtime`` does not need (docs/recording.md); so is :mod:`.ros2_bag`
+(``Ros2BagSink``: rosbags and the JACO's kinematics).
 """
 
 from imfo_runtime.runtime.app import Runtime, RuntimeConfig, resolve_bus, run_runtime
@@ -82,7 +83,6 @@ from imfo_runtime.runtime.nodes import (
     parse_base_pose,
 )
 from imfo_runtime.runtime.outbox import Outbox
-from imfo_runtime.runtime.ros2_bag import Ros2BagSink
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 
 __all__ = [
@@ -123,7 +123,6 @@ __all__ = [
     "PostureReproducer",
     "Received",
     "RobotNode",
-    "Ros2BagSink",
     "Runtime",
     "RuntimeConfig",
     "SampleQueue",

@@ -245,10 +245,11 @@ def test_workbench_model_source_says_when_the_model_learnt_other_demonstrations(
     from imfo_runtime.demos import load_demos
     from workbench.model_source import ModelSource
 
-    own = ModelSource(tiny_files["model"], load_demos(tiny_files["train"]))
+    folder = tiny_files["model"].parent
+    own = ModelSource(folder, load_demos(tiny_files["train"]), path=tiny_files["model"])
     own.load()
     assert own.origin == "loaded" and "other demonstrations" not in own.status.value
-    other = ModelSource(tiny_files["model"], load_demos(tiny_files["held"]))
+    other = ModelSource(folder, load_demos(tiny_files["held"]), path=tiny_files["model"])
     other.load()
     kept = load_model(tiny_files["model"]).training
     assert kept is not None
