@@ -47,13 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run_router(args: argparse.Namespace) -> int:
     # late import: keeps msgspec, zenoh off this module's import path
-    from imfo_runtime.runtime.bus import refuse_remote_listen
-
-    # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.router import RouterConfig, run_router
 
-    refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
     return run_router(RouterConfig(
         listen=tuple(args.listen) if args.listen else None,
         connect=tuple(args.connect) if args.connect else None,
-        config_file=args.config))
+        config_file=args.config, allow_remote=args.allow_remote))

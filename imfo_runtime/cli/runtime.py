@@ -151,6 +151,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
     # late import: keeps msgspec, zenoh off this module's import path
     from imfo_runtime.runtime.wiring import planner_from_demos, runner_from_model
 
+    # before the model loads; the session refuses again what a --zenoh-config file lists
     refuse_remote_listen(args.listen or (), allow_remote=args.allow_remote)
     if args.split is not None:
         return _run_split(args)
@@ -169,7 +170,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
         connect=tuple(args.connect or ()), zenoh_config=args.zenoh_config, clock=args.clock,
         rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
         plan=plan, plan_info=plan_info, secret=secret, shared_memory=args.shared_memory,
-        base=base)
+        allow_remote=args.allow_remote, base=base)
     return run_runtime(config)
 
 

@@ -65,6 +65,8 @@ class RuntimeConfig:
             in-process only).
         shared_memory: turn Zenoh's shared-memory transport on (off by default; see
             ``BusConfig``).
+        allow_remote: listen where other machines can connect (``--allow-remote``); without it
+            such an endpoint, from ``listen`` or ``zenoh_config``, is refused.
         base: the robot's base pose in the shared world frame (``--base X,Y,YAW``), reported
             by ``status/robot``; None: at the origin.
         observers: started on the session once it opens, before any node publishes
@@ -87,6 +89,7 @@ class RuntimeConfig:
     plan_info: Mapping[str, Any] | None = None
     secret: bytes | None = None
     shared_memory: bool = False
+    allow_remote: bool = False
     base: BasePose | None = None
     observers: tuple[Callable[[Any, KeySpace], Any], ...] = ()
 
@@ -98,7 +101,7 @@ def resolve_bus(config: RuntimeConfig) -> BusConfig:
         listen = ("tcp/127.0.0.1:0",) if config.connect else (DEFAULT_ENDPOINT,)
     connect = tuple(config.connect) if config.connect or config.zenoh_config is None else None
     return BusConfig(listen=listen, connect=connect, config_file=config.zenoh_config,
-                     shared_memory=config.shared_memory)
+                     shared_memory=config.shared_memory, allow_remote=config.allow_remote)
 
 
 class Runtime:

@@ -49,6 +49,7 @@ from imfo_runtime.runtime.messages import ENCODING, encode
 
 __all__ = [
     "DEFAULT_ENDPOINT",
+    "ZENOH_DEFAULT_LISTEN",
     "BusConfig",
     "BusError",
     "JsonPublisher",
@@ -58,6 +59,7 @@ __all__ = [
     "SampleQueue",
     "is_signed_by",
     "listen_endpoints",
+    "is_loopback_host",
     "non_loopback_endpoints",
     "refuse_remote_listen",
     "open_session",
@@ -84,12 +86,18 @@ class BusError(InputError):
     """The Zenoh session could not be opened as configured (one-line message)."""
 
 
+ZENOH_DEFAULT_LISTEN: dict[str, list[str]] = {"router": ["tcp/[::]:7447"], "peer": ["tcp/[::]:0"]}
+"""Zenoh's own ``listen/endpoints`` when nothing sets them: every interface, which
+:func:`zenoh_config` never keeps."""
+
+
 @dataclass(frozen=True)
 class BusConfig:
     """How a process joins the bus.
 
     Attributes:
-        listen: endpoints to listen on; None keeps the config file's (or none).
+        listen: endpoints to listen on; None keeps the config file's (or none: never zenoh's
+            all-interfaces default, :data:`ZENOH_DEFAULT_LISTEN`).
         connect: endpoints to connect to; None keeps the config file's (or none).
         mode: ``"peer"`` (default), ``"client"`` or ``"router"``; None keeps the file's.
         config_file: a Zenoh JSON5 config (TLS, access control, router mode) passed through.
@@ -97,6 +105,8 @@ class BusConfig:
             file cannot turn it on (its default and an explicit ``true`` read the same through
             Zenoh's API): each peer process that sends large payloads leaves ~17 MB mapped in
             the receiver until the receiver exits.
+        allow_remote: let :func:`open_session` listen where other machines can connect (from
+            ``listen`` or the file); refused otherwise (``--allow-remote``).
     """
 
     listen: tuple[str, ...] | None = None
@@ -104,6 +114,7 @@ class BusConfig:
     mode: Literal["peer", "client", "router"] | None = None
     config_file: Path | None = None
     shared_memory: bool = False
+    allow_remote: bool = False
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
@@ -137,8 +148,9 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
         overrides.append(("mode", mode))
     if bus.listen is not None:
         overrides.append(("listen/endpoints", list(_check_endpoints("listen", bus.listen))))
-    elif bus.config_file is None:
-        # Zenoh's own default is tcp/[::]:0 for a peer: every interface. "None" means none here.
+    elif bus.config_file is None or _config_value(config, "listen/endpoints") == ZENOH_DEFAULT_LISTEN:
+        # Zenoh's own default (a file that sets no listen endpoints keeps it) is every
+        # interface: tcp/[::]:0 for a peer, tcp/[::]:7447 for a router. None means none here.
         overrides.append(("listen/endpoints", []))
     if bus.connect is not None:
         overrides.append(("connect/endpoints", list(_check_endpoints("connect", bus.connect))))
@@ -157,9 +169,17 @@ def open_session(bus: BusConfig, *, warn_to: IO[str] | None = None) -> zenoh.Ses
         bus: how to join the bus.
         warn_to: where the one-line warning for each non-loopback listen endpoint goes
             (default stderr).
+
+    Raises:
+        InputError: a listen endpoint other machines can reach (from ``bus.listen`` or the
+            config file) without ``bus.allow_remote``.
     """
     config = zenoh_config(bus)
-    warn_non_loopback(listen_endpoints(config), out=warn_to)
+    endpoints = listen_endpoints(config)
+    field = "--listen" if bus.listen is not None or bus.config_file is None else (
+        f"zenoh config {str(bus.config_file)!r} listen/endpoints")
+    refuse_remote_listen(endpoints, allow_remote=bus.allow_remote, field=field)
+    warn_non_loopback(endpoints, out=warn_to)
     try:
         return zenoh.open(config)
     except Exception as exc:
@@ -428,15 +448,21 @@ def non_loopback_endpoints(endpoints: Sequence[str]) -> tuple[str, ...]:
     return tuple(endpoint for endpoint in endpoints if not _is_local_endpoint(endpoint))
 
 
-def refuse_remote_listen(endpoints: Sequence[str], *, allow_remote: bool) -> None:
+def refuse_remote_listen(endpoints: Sequence[str], *, allow_remote: bool,
+                         field: str = "--listen") -> None:
     """Refuse a listen endpoint other machines can reach unless it is asked for by name.
+
+    Args:
+        endpoints: the listen endpoints.
+        allow_remote: ``--allow-remote`` was given.
+        field: where the endpoints came from, named in the error.
 
     Raises:
         InputError: the first such endpoint, when ``allow_remote`` is False (one line).
     """
     remote = non_loopback_endpoints(endpoints)
     if remote and not allow_remote:
-        raise InputError(f"--listen: endpoint {remote[0]} is not loopback (other machines could "
+        raise InputError(f"{field}: endpoint {remote[0]} is not loopback (other machines could "
                          "connect); give --allow-remote to listen there, or use "
                          "tcp/127.0.0.1:PORT")
 
@@ -461,6 +487,16 @@ def _is_local_endpoint(endpoint: str) -> bool:
         host = address[1:].split("]", 1)[0]
     else:
         host = address.rsplit(":", 1)[0] if ":" in address else address
+    return is_loopback_host(host)
+
+
+def is_loopback_host(host: str) -> bool:
+    """Whether ``host`` (an IP address, ``localhost``, or a host name) is this machine only.
+
+    ``127.0.0.0/8``, ``::1`` (with or without a ``%zone``) and ``localhost`` are; ``0.0.0.0``,
+    ``::`` (every interface), LAN addresses and other host names (which may resolve to any
+    interface) are not.
+    """
     if host.lower() == "localhost":
         return True
     try:

@@ -12,7 +12,6 @@ Zenoh's thread and logged by one worker thread, as in :class:`~.recording.Record
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import queue
 import threading
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ import msgspec
 import zenoh
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.runtime.bus import is_loopback_host
 from imfo_runtime.runtime.foxglove_view import JOINTS_SCHEMA, FoxgloveItem, foxglove_items
 from imfo_runtime.runtime.message_schemas import json_schema, key_type, message_stamp_ns
 from imfo_runtime.runtime.messages import Message
@@ -59,19 +59,10 @@ def parse_foxglove_address(text: str, *, allow_remote: bool = False) -> Foxglove
                          "HOST:PORT, e.g. 127.0.0.1:8765") from None
     if not 0 <= port <= 65535:
         raise InputError(f"--foxglove {text!r}: port {port} is outside 0-65535")
-    if not (allow_remote or _is_loopback(host)):
+    if not (allow_remote or is_loopback_host(host)):
         raise InputError(f"--foxglove {text!r}: host {host} is not loopback (other machines could "
                          "connect); give --allow-remote to serve there, or use 127.0.0.1")
     return FoxgloveAddress(host=host, port=port)
-
-
-def _is_loopback(host: str) -> bool:
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:  # a host name may resolve to any interface
-        return False
 
 
 _CHANNEL_TYPES: dict[str, Any] = {

@@ -14,8 +14,9 @@ Whatever the config file says, this module forces:
 - explicit listen endpoints: ``--listen``, else the file's, else ``tcp/127.0.0.1:7447`` — never
   zenoh's own router default ``tcp/[::]:7447``, which binds every interface.
 
-An endpoint other machines can reach gets a warning line (it should be TLS with client
-certificates and access control: ``docs/zenoh/router-tls.json5``).
+An endpoint other machines can reach is refused unless ``allow_remote`` (``--allow-remote``), and
+then gets a warning line (it should be TLS with client certificates and access control:
+``docs/zenoh/router-tls.json5``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,14 @@ from typing import Any
 
 import zenoh
 
-from imfo_runtime.runtime.bus import BusConfig, BusError, non_loopback_endpoints, zenoh_config
+from imfo_runtime.runtime.bus import (
+    ZENOH_DEFAULT_LISTEN,
+    BusConfig,
+    BusError,
+    non_loopback_endpoints,
+    refuse_remote_listen,
+    zenoh_config,
+)
 
 __all__ = [
     "DEFAULT_ROUTER_ENDPOINT",
@@ -43,8 +51,6 @@ __all__ = [
 ]
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
-# What zenoh listens on in router mode when nothing says otherwise (every interface).
-_ZENOH_ROUTER_DEFAULT_LISTEN = ["tcp/[::]:7447"]
 
 
 @dataclass(frozen=True)
@@ -57,11 +63,14 @@ class RouterConfig:
             file's (or none).
         config_file: a Zenoh JSON5 config (access control, TLS, user/password) passed through;
             its ``mode`` must be ``"router"`` or absent.
+        allow_remote: listen where other machines can connect (``--allow-remote``); refused
+            otherwise, whether the endpoint comes from ``listen`` or the file.
     """
 
     listen: tuple[str, ...] | None = None
     connect: tuple[str, ...] | None = None
     config_file: Path | None = None
+    allow_remote: bool = False
 
 
 def router_zenoh_config(router: RouterConfig) -> zenoh.Config:
@@ -78,6 +87,9 @@ def router_zenoh_config(router: RouterConfig) -> zenoh.Config:
                        "(that file is for a client or a peer; give `imfo router` a router config)")
     file_listen = json.loads(config.get_json("listen/endpoints")) if router.config_file else None
     listen = router_listen_endpoints(listen=router.listen, file_listen=file_listen)
+    refuse_remote_listen(listen, allow_remote=router.allow_remote, field="--listen" if (
+        router.listen is not None or router.config_file is None) else (
+        f"zenoh config {str(router.config_file)!r} listen/endpoints"))
     for key, value in (("mode", "router"), ("listen/endpoints", list(listen)),
                        ("transport/shared_memory/enabled", False)):
         try:
@@ -107,7 +119,7 @@ def router_listen_endpoints(*, listen: Sequence[str] | None, file_listen: Any) -
     elif isinstance(file_listen, list) and file_listen:
         chosen = tuple(file_listen)
     elif isinstance(file_listen, dict) and file_listen.get("router") not in (
-            None, [], _ZENOH_ROUTER_DEFAULT_LISTEN):
+            None, [], ZENOH_DEFAULT_LISTEN["router"]):
         chosen = tuple(file_listen["router"])
     else:
         chosen = (DEFAULT_ROUTER_ENDPOINT,)

@@ -21,6 +21,7 @@ from imfo_runtime.runtime.bus import (
     BusError,
     JsonPublisher,
     SampleQueue,
+    is_loopback_host,
     is_signed_by,
     listen_endpoints,
     non_loopback_endpoints,
@@ -117,7 +118,11 @@ def test_listen_endpoints_resolve_files_modes_and_the_no_listen_default(tmp_path
     assert listen_endpoints(zenoh_config(BusConfig(listen=("tcp/127.0.0.1:5",)))) == ("tcp/127.0.0.1:5",)
     bare = tmp_path / "bare.json5"
     bare.write_text("{ }")
-    assert listen_endpoints(zenoh_config(BusConfig(config_file=bare))) == ("tcp/[::]:0",)
+    # a file that sets no listen endpoints listens nowhere, not on zenoh's every-interface default
+    assert listen_endpoints(zenoh_config(BusConfig(config_file=bare))) == ()
+    bare_router = tmp_path / "bare_router.json5"
+    bare_router.write_text("{ mode: 'router' }")
+    assert listen_endpoints(zenoh_config(BusConfig(config_file=bare_router))) == ()
     router = tmp_path / "router.json5"
     router.write_text('{ mode: "router", listen: { endpoints: { router: ["tcp/0.0.0.0:7447"], '
                       'peer: ["tcp/127.0.0.1:0"] } } }')
@@ -140,8 +145,9 @@ def test_non_loopback_listen_endpoints_are_named_in_one_warning_line_each():
 
 def test_opening_a_session_warns_before_it_binds_a_non_loopback_endpoint(capsys):
     # 192.0.2.1 (TEST-NET-1) is on no interface here: the bind fails, nothing is exposed.
+    # Without allow_remote it is refused before anything (the next test).
     with pytest.raises(BusError, match="cannot open the zenoh session"):
-        open_session(BusConfig(listen=("tcp/192.0.2.1:7447",), connect=()))
+        open_session(BusConfig(listen=("tcp/192.0.2.1:7447",), connect=(), allow_remote=True))
     err = capsys.readouterr().err.splitlines()
     assert err == ["imfo: warning: listen endpoint tcp/192.0.2.1:7447 is not loopback: it accepts "
                    "connections from other machines (use tcp/127.0.0.1:PORT to stay on this one)"]
@@ -316,3 +322,26 @@ async def test_slow_consumer_drops_oldest_samples_not_the_session(runtime_endpoi
     finally:
         client.close()
         server.close()
+
+
+def test_a_config_files_remote_listen_endpoint_is_refused_without_allow_remote(tmp_path):
+    wide = tmp_path / "wide.json5"
+    wide.write_text('{ listen: { endpoints: ["tcp/0.0.0.0:7447"] } }')
+    with pytest.raises(InputError, match=(
+            r"^zenoh config '.*wide\.json5' listen/endpoints: endpoint tcp/0\.0\.0\.0:7447 is "
+            r"not loopback .*give --allow-remote")):
+        open_session(BusConfig(config_file=wide))
+    with pytest.raises(InputError, match=r"^--listen: endpoint tcp/\[::\]:1 is not loopback"):
+        open_session(BusConfig(listen=("tcp/[::]:1",)))
+    # --listen wins over the file: a loopback one opens (the file's 0.0.0.0 is not used)
+    port = free_port()
+    session = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{port}",), config_file=wide))
+    session.close()
+
+
+@pytest.mark.parametrize(("host", "local"), [
+    ("127.0.0.1", True), ("127.3.2.1", True), ("::1", True), ("::1%lo", True),
+    ("localhost", True), ("LOCALHOST", True), ("0.0.0.0", False), ("::", False),
+    ("192.168.1.20", False), ("lab-pc.example", False)])
+def test_loopback_hosts_are_this_machine_only(host, local):
+    assert is_loopback_host(host) is local

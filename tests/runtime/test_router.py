@@ -20,6 +20,7 @@ import pytest
 from _fixtures_runtime import REPO, Collector, free_port, runtime_cli, subprocess_env, wait_until
 
 from imfo_runtime.cli import main
+from imfo_runtime.errors import InputError
 from imfo_runtime.runtime import BusError, Client
 from imfo_runtime.runtime.bus import non_loopback_endpoints
 from imfo_runtime.runtime.keys import KeySpace
@@ -76,6 +77,16 @@ def test_a_file_cannot_turn_scouting_or_shared_memory_on_and_its_listen_is_kept(
     assert _get(config, "transport/shared_memory/enabled") is False
     config = router_zenoh_config(RouterConfig(config_file=path, listen=("tcp/127.0.0.1:7001",)))
     assert _get(config, "listen/endpoints") == ["tcp/127.0.0.1:7001"]  # --listen wins
+
+
+def test_a_router_files_remote_endpoint_is_refused_without_allow_remote(tmp_path):
+    path = tmp_path / "wide.json5"
+    path.write_text('{ mode: "router", listen: { endpoints: ["tcp/0.0.0.0:7447"] } }')
+    with pytest.raises(InputError, match=r"^zenoh config '.*wide\.json5' listen/endpoints: "
+                                         r"endpoint tcp/0\.0\.0\.0:7447 is not loopback"):
+        router_zenoh_config(RouterConfig(config_file=path))
+    allowed = router_zenoh_config(RouterConfig(config_file=path, allow_remote=True))
+    assert _get(allowed, "listen/endpoints") == ["tcp/0.0.0.0:7447"]
 
 
 def test_a_file_without_listen_gets_loopback_not_zenohs_every_interface_default(tmp_path):
