@@ -40,7 +40,6 @@ import asyncio
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -54,6 +53,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from imfo_runtime.atomic import atomic_write_text  # noqa: E402
+from imfo_runtime.fleet.nodes.launch import free_ports  # noqa: E402
 from imfo_runtime.runtime.keys import KeySpace  # noqa: E402
 
 KEYS = KeySpace()
@@ -180,12 +180,6 @@ def _status(connect: str, node: str) -> dict[str, Any] | None:
                 return {"detail": report.detail, "errors": report.errors,
                         "dropped": report.dropped}
     return None
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _env() -> dict[str, str]:
@@ -333,7 +327,7 @@ def run_single(*, quick: bool, pause: float) -> list[dict[str, Any]]:
     """The faults against one in-process runtime (robot, planner, executor)."""
     from imfo_runtime.runtime import Runtime, RuntimeConfig
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_ports(1)[0]}"
 
     async def main() -> list[dict[str, Any]]:
         async with Runtime(RuntimeConfig(listen=(endpoint,))):
@@ -347,7 +341,8 @@ class Split:
 
     def __init__(self, secret_file: Path) -> None:
         self.secret_file = secret_file
-        self.ports = {name: _free_port() for name in ("robot", "planner", "executor")}
+        names = ("robot", "planner", "executor")
+        self.ports = dict(zip(names, free_ports(len(names)), strict=True))  # distinct
         self.processes: dict[str, subprocess.Popen] = {}
 
     def endpoint(self, name: str) -> str:
