@@ -142,7 +142,11 @@ class Observer:
         gaps = [b - a for (a, _, _), (b, _, _) in zip(window, window[1:], strict=False)]
         lost = sum(max(0, b - a - 1) for a, b in zip(seqs, seqs[1:], strict=False))
         lost += 0 if prior is None else max(0, seqs[0] - prior - 1)
-        return {"states": len(window), "lost": lost, "max_gap_ms": round(1000 * max(gaps), 1)}
+        worst = max(range(len(gaps)), key=gaps.__getitem__)
+        # when in the window the worst gap began tells a fault's own effect from its end's
+        return {"states": len(window), "lost": lost, "max_gap_ms": round(1000 * gaps[worst], 1),
+                "max_gap_at_s": round(window[worst][0] - window[0][0], 2),
+                "gaps_over_limit": sum(1 for gap in gaps if gap > MAX_GAP_S)}
 
     def events_since(self, mark: tuple[int, int, int], name: str) -> list[dict]:
         with self.lock:
@@ -278,13 +282,15 @@ def fault_slow_reader(observer: Observer, connect: str, *, pause: float) -> dict
     paused = ready and reader.stdout.readline().strip() == "paused"
     mark = observer.mark()
     time.sleep(pause)
-    stream = observer.stream_since(mark)
-    after = _status(connect, "robot")
+    # the window runs on past the pause: the reader's backlog drains when it resumes
     try:
-        reader.wait(timeout=pause + 30)
+        reader.wait(timeout=30)
     except subprocess.TimeoutExpired:
         reader.kill()
         reader.wait()
+    time.sleep(1.0)
+    stream = observer.stream_since(mark)
+    after = _status(connect, "robot")
     late = None if not (before and after) else (after["detail"]["late_steps"]
                                                 - before["detail"]["late_steps"])
     return {"fault": "slow_reader", "tried": 1, "pause_s": pause, "late_steps": late,
@@ -536,7 +542,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     lines = [f"{'target':<8} {'fault':<13} {'tried':>6} {'survived':>9} {'lost':>6} "
              f"{'max gap ms':>11}  notes"]
     for row in rows:
-        notes = ", ".join(f"{k} {row[k]}" for k in ("late_steps", "max_lateness_ms", "refused",
+        notes = ", ".join(f"{k} {row[k]}" for k in ("late_steps", "max_gap_at_s",
+                                                    "gaps_over_limit", "max_lateness_ms", "refused",
                                                     "disturbed",
                                                     "task_failed_after_s", "at_rest_after_s",
                                                     "error") if row.get(k) is not None)

@@ -31,7 +31,10 @@ def test_the_quick_corpus_runs_against_the_single_process_runtime(tmp_path):
     assert rows["burst"]["tried"] == 2000 and rows["burst"]["late_steps"] is not None
     assert rows["replay"]["tried"] == 100 and rows["replay"]["survived"]
     # the slow reader's verdict is timing (the bench prints it); that it ran is counted
-    assert rows["slow_reader"]["pause_s"] == 1.0 and rows["slow_reader"]["states"] >= 50
+    # ... over a window that runs past the pause into the reader's resumption (2.5 s, not 1)
+    assert rows["slow_reader"]["pause_s"] == 1.0 and rows["slow_reader"]["states"] >= 150
+    assert 0.0 <= rows["slow_reader"]["max_gap_at_s"] <= rows["slow_reader"]["states"] / 50
+    assert rows["slow_reader"]["gaps_over_limit"] >= 0
     assert rows["slow_reader"]["late_steps"] >= 0 and rows["slow_reader"]["lost"] >= 0
     faults = [row for name, row in rows.items() if name != "none"]
     assert report["tried"] == 4 and report["survived"] == sum(r["survived"] for r in faults)
