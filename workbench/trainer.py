@@ -16,6 +16,7 @@ is put back to its last accepted value, with the reason beside it.
 
 from __future__ import annotations
 
+import inspect
 import os
 import threading
 import time
@@ -119,6 +120,7 @@ class GPLVMTrainer:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._stop_answered: set[str] = set()
+        self._stop_shown = False  # the fit stages were ended on screen for this Stop
         self._settings: TrainSettings | None = None
         self._last_plot = 0.0
         self._final_losses = False
@@ -263,6 +265,7 @@ class GPLVMTrainer:
         self.save_note.clear()
         self._stop.clear()
         self._stop_answered.clear()
+        self._stop_shown = False
         self._settings = settings
         self.losses = {s.key: [] for s in stages if s.total is not None}
         self.stage_totals = {s.key: int(s.total) for s in stages if s.total is not None}
@@ -292,7 +295,8 @@ class GPLVMTrainer:
         return True
 
     def stop(self) -> None:
-        """Ask a running training to stop (a fit stops after its current chunk)."""
+        """Ask a running training to stop: a fit that polls `_stop_probe` (train_imfo's) ends
+        within ~20 ms at its last reported chunk; another fit after its current chunk."""
         if self.state != "training":
             return
         self._stop.set()
@@ -302,7 +306,7 @@ class GPLVMTrainer:
         elif self._stage_running("evaluation"):
             self.status.value = ("stopping: Table I cannot be interrupted part-way; "
                                  "the model is complete")
-        else:
+        elif not self._stop_shown:
             self.status.value = "stopping after the current chunk of steps..."
 
     def wait(self, timeout: float | None = None) -> str:
@@ -323,6 +327,26 @@ class GPLVMTrainer:
 
     # -- the work (background thread) --------------------------------------------------------
 
+    def _stop_probe(self) -> bool:
+        """Whether Stop was pressed (the fit asks while a chunk computes: `run_chunks`); the
+        first True ends the fit stage(s) on screen at the steps reported so far, which are the
+        steps the model keeps (the chunk in flight is dropped)."""
+        if not self._stop.is_set():
+            return False
+        if not self._stop_shown:
+            self._stop_shown = True
+            panel = self.progress_panel
+            for key, total in self.stage_totals.items():
+                if self._stage_running(key):
+                    done = self.steps_done[key]
+                    panel.end(key, "done" if done >= total else "stopped",
+                              note="" if done >= total else f"stopped at step {done}")
+                    self.status.value = (f"stopped at step {done} of {total} ({key}); "
+                                         "finishing the model from it (INV_Tr, G_T)...")
+            if not self._stage_running("inverse"):
+                panel.start("inverse")  # fit stages not begun are skipped
+        return True
+
     def _progress(self, stage: str, steps: int, total: int, loss: float) -> bool:
         panel = self.progress_panel
         if stage not in self.stage_totals:  # a stage the plan did not foresee: count it anyway
@@ -340,7 +364,7 @@ class GPLVMTrainer:
                 panel.advance(stage, int(steps))  # its count and "stopped at" agree
                 panel.end(stage, "done" if complete else "stopped",
                           note="" if complete else f"stopped at step {steps}")
-            if stage == list(self.stage_totals)[-1]:
+            if stage == list(self.stage_totals)[-1] and not self._stage_running("inverse"):
                 panel.start("inverse")
             return True  # a fit that honours it stops after this chunk
         for key in self.stage_totals:  # fits run in order: earlier ones have ended
@@ -379,9 +403,11 @@ class GPLVMTrainer:
         try:
             if train_fn is None:
                 from imfo_runtime.learning.model import train_imfo as train_fn
-            source = {} if self.demos_path is None else {"source": self.demos_path}
+            extra: dict[str, Any] = {} if self.demos_path is None else {"source": self.demos_path}
+            if _takes_keyword(train_fn, "stop_requested"):
+                extra["stop_requested"] = self._stop_probe
             model = train_fn(self.demos, callback=self._progress, **settings.train_kwargs(),
-                             **source)
+                             **extra)
         except _Stopped:
             self._finish("stopped", "stopped: no model (the fit ended before a usable state)")
             return
@@ -529,6 +555,14 @@ class GPLVMTrainer:
         self.saved_to.append(written)
         self.save_note.show(f"run {self.runs}'s model saved to {written}", level="info")
         return written
+
+
+def _takes_keyword(function: Callable[..., Any], name: str) -> bool:
+    """Whether ``function`` has a parameter ``name`` (a stand-in trainer may not)."""
+    try:
+        return name in inspect.signature(function).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _one_line(exc: BaseException) -> str:

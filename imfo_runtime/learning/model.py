@@ -383,6 +383,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
                projection: ProjectionConfig | None = None,
                duration_columns: int = DURATION_COLUMNS,
                callback: TrainProgress | None = None,
+               stop_requested: Callable[[], bool] | None = None,
                source: str | None = None) -> IMFOModel:
     """Learn the IMFO model from paired demonstrations (paper Section 3.1).
 
@@ -411,6 +412,9 @@ def train_imfo(demos: Any, *, seed: int = 0,
             of the fits; stage is "joint", "hls" or "rls". One that takes a keyword ``losses``
             (or ``**kwargs``) also gets ``losses=``, the chunk's per-step losses ((k,) array,
             the last one ``loss``), so a live curve can show every step.
+        stop_requested: asked while a fit runs (`fit_gplvm`'s); True stops it within ~20 ms at
+            the last chunk reported (the notebook's Stop: a later fit then runs no step; the
+            back-constrained layout stops through ``callback`` only).
         source: the demonstrations' file, recorded in the model's ``training`` (None: made in
             memory).
 
@@ -457,7 +461,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
             return bool(callback(stage, steps, stage_total, loss))
         return fit_gplvm(data, latent_dim=latent_dim, trainer=trainer, num_steps=num_steps,
                          num_inducing=num_inducing, seed=stage_seed, init_model=init_model,
-                         callback=on_chunk)
+                         callback=on_chunk, stop_requested=stop_requested)
 
     fits: dict[str, Any] = {}
     constraint = None

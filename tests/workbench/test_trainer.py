@@ -476,9 +476,10 @@ def test_the_latent_plot_draws_no_line_between_two_trajectories():
 
 @pytest.mark.slow  # ~70 s: the exact trainer on the shipped 3000 frames
 def test_stop_with_the_exact_trainer_on_the_shipped_set_takes_seconds_not_a_minute(capsys):
-    """Stop pressed once the exact fit has run 304 steps (its warm-up done): the seconds until
-    the trainer is no longer training (printed; 92-127 s before the path check was skipped for
-    a stopped fit, on two loaded cores)."""
+    """Stop pressed once the exact fit has run 304 steps (its warm-up done): the fit ends at
+    once (the step in flight is dropped) and the seconds until the trainer is no longer
+    training are printed (92-127 s before the path check was skipped for a stopped fit, 11-20 s
+    while Stop waited for the exact step in flight, on two loaded cores)."""
     import time
 
     from imfo_runtime.demos.io import load_demos
@@ -491,11 +492,113 @@ def test_stop_with_the_exact_trainer_on_the_shipped_set_takes_seconds_not_a_minu
     while trainer.steps_done.get("joint", 0) < 304 and trainer.state == "training":
         time.sleep(0.05)
     pressed = time.perf_counter()
+    reported = trainer.steps_done["joint"]
     trainer.stop()
+    while trainer.progress_panel.status_of("joint").status == "running":
+        time.sleep(0.01)
+    fit_ended = time.perf_counter() - pressed
     assert trainer.wait(120) == "stopped", trainer.message.text
     seconds = time.perf_counter() - pressed
     with capsys.disabled():
-        print(f"\nexact trainer, Stop at step {trainer.steps_done['joint']} of 600: "
-              f"{seconds:.1f} s until 'stopped'")
+        print(f"\nexact trainer, Stop at step {trainer.steps_done['joint']} of 600: fit ended "
+              f"{fit_ended:.2f} s, {seconds:.1f} s until 'stopped'")
+    # the exact step in flight (3-15 s here) is dropped, not waited for
+    assert fit_ended < 2.0 and trainer.steps_done["joint"] == reported
     assert seconds < 45.0, seconds  # generous: a loaded CI core; a minute or more before
     assert "not a finished fit" in trainer.message.text
+
+
+def test_stop_during_a_long_chunk_ends_the_fit_at_once_with_the_steps_reported(
+        small_demos, monkeypatch):
+    """The real `train_imfo`, its third chunk made endless (an exact step on ~3000 frames takes
+    seconds and cannot be interrupted): Stop ends the fit without waiting for that chunk, and
+    the model is the one of the two chunks reported. The old shell waited for the chunk: here
+    it would never end."""
+    import time
+
+    import imfo_runtime.learning.gplvm.fit as fit_module
+
+    release = threading.Event()
+    in_flight = threading.Event()
+    real_make = fit_module.make_trainer
+
+    def slow_third_chunk(*args, **kwargs):
+        trainer = real_make(*args, **kwargs)
+        calls = []
+
+        def run_chunk(state, targets):
+            calls.append(1)
+            if len(calls) == 3:
+                in_flight.set()
+                release.wait(60)  # the chunk in flight when Stop comes
+            return trainer.run_chunk(state, targets)
+        return trainer._replace(run_chunk=run_chunk)
+
+    monkeypatch.setattr(fit_module, "make_trainer", slow_third_chunk)
+    settings = TrainSettings(trainer="sparse", num_steps=100, num_inducing=20,
+                             inverse_samples=60, inverse_heldout=20, eval_perturbations=2)
+    trainer = GPLVMTrainer(small_demos, settings=settings,
+                           evaluate_fn=lambda *a, **k: pytest.fail("Table I after a Stop"))
+    try:
+        trainer.train()
+        assert in_flight.wait(60), trainer.message.text
+        reported = trainer.steps_done["joint"]
+        pressed = time.perf_counter()
+        trainer.stop()
+        while trainer.progress_panel.status_of("joint").status == "running":
+            assert time.perf_counter() - pressed < 2.0, "the fit still runs 2 s after Stop"
+            time.sleep(0.01)
+        fit_ended = time.perf_counter() - pressed
+        assert trainer.wait(30) == "stopped", trainer.message.text
+        ended = time.perf_counter() - pressed
+    finally:
+        release.set()
+    print(f"\nStop -> fit ended {fit_ended * 1000:.0f} ms, run ended {ended:.1f} s")
+    assert reported == 50  # two chunks of 25 were reported before the third began
+    assert trainer.steps_done == {"joint": 50}
+    joint = trainer.progress_panel.status_of("joint")
+    assert joint.status == "stopped" and joint.done == 50 and "stopped at step 50" in joint.note
+    assert len(trainer.model.hls_loss_history) == 50  # the model is the 50 steps reported
+    assert trainer.model.report["stopped_early"] is True
+    assert "50 of 100 steps (joint)" in trainer.message.text
+    assert trainer.progress_panel.status_of("evaluation").status == "skipped"
+
+
+def test_stop_in_the_first_of_two_fits_skips_the_second(small_demos, monkeypatch):
+    """Two fits (hls, then rls warm-started from it): Stop while the first computes ends it at
+    once and the second runs no step (shown skipped); the model is still finished."""
+    import imfo_runtime.learning.gplvm.fit as fit_module
+
+    release, in_flight = threading.Event(), threading.Event()
+    real_make = fit_module.make_trainer
+    calls = []
+
+    def slow_second_chunk(*args, **kwargs):
+        trainer = real_make(*args, **kwargs)
+
+        def run_chunk(state, targets):
+            calls.append(1)
+            if len(calls) == 2:
+                in_flight.set()
+                release.wait(60)
+            return trainer.run_chunk(state, targets)
+        return trainer._replace(run_chunk=run_chunk)
+
+    monkeypatch.setattr(fit_module, "make_trainer", slow_second_chunk)
+    settings = TrainSettings(trainer="sparse", rls_latent="hls", num_steps=50, num_inducing=20,
+                             inverse_samples=60, inverse_heldout=20, eval_perturbations=0)
+    trainer = GPLVMTrainer(small_demos, settings=settings)
+    try:
+        trainer.train()
+        assert in_flight.wait(60), trainer.message.text
+        trainer.stop()
+        assert trainer.wait(30) == "stopped", trainer.message.text
+    finally:
+        release.set()
+    assert trainer.steps_done == {"hls": 25, "rls": 0}
+    assert len(calls) == 2  # the hls chunk in flight (dropped); no rls chunk
+    assert trainer.progress_panel.status_of("hls").note == "stopped at step 25"
+    assert trainer.progress_panel.status_of("rls").status == "skipped"
+    assert trainer.progress_panel.status_of("inverse").status == "done"
+    assert len(trainer.model.rls_loss_history) == 0
+    assert "25 of 50 steps (hls), 0 of 50 steps (rls)" in trainer.message.text

@@ -108,7 +108,7 @@ class GPLVMFit:
         steps: optimiser steps of this stage.
         evaluations: objective evaluations of this stage (line-search trials included).
         final_loss: the objective of the returned model (as `gplvm_nll(model)`).
-        stopped_early: whether the callback asked to stop.
+        stopped_early: whether the callback or ``stop_requested`` asked to stop.
         warmup: the fit this one started from (the coarse fit for "sparse", the sparse fit for
             "exact"), or None.
     """
@@ -291,6 +291,7 @@ def _fit(
     warmup_steps: int | None,
     optimiser: str | None,
     offset: int,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> GPLVMFit:
     started = time.perf_counter()
     mean = raw.mean(axis=0)
@@ -309,6 +310,7 @@ def _fit(
             num_steps=warmup_wanted,
             init=None,
             callback=callback,
+            stop_requested=stop_requested,
             warmup_steps=0,
             offset=offset,
             **common,
@@ -328,6 +330,7 @@ def _fit(
             num_steps=warmup_wanted,
             init=None,
             callback=callback,
+            stop_requested=stop_requested,
             warmup_steps=None,
             offset=offset,
             **{**common, "num_inducing": max(num_inducing, EXACT_WARMUP_INDUCING)},
@@ -357,7 +360,8 @@ def _fit(
         train_targets = padded_targets(data, size)
         params = _pad_params(params, size)
     final, value, history, steps, evaluations, stopped = run_chunks(
-        runner, params, train_targets, num_steps=steps_wanted, callback=callback, offset=offset
+        runner, params, train_targets, num_steps=steps_wanted, callback=callback, offset=offset,
+        stop_requested=stop_requested,
     )
     model = _build_model(final, train_targets, targets, data_mean=mean, data_std=std)
     if value is not None and steps > 0:
@@ -421,6 +425,7 @@ def fit_gplvm(
     callback: ProgressCallback | None = None,
     warmup_steps: int | None = None,
     optimiser: Literal["lbfgs", "optax_lbfgs", "adam"] | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> GPLVMFit:
     """Fit a GPLVM to data rows (each column standardised inside; the model keeps the normaliser).
 
@@ -446,6 +451,9 @@ def fit_gplvm(
         optimiser: "adam" (cosine-decayed), "lbfgs" (compact L-BFGS) or "optax_lbfgs", for the
             sparse and exact trainers and their warm-up stages; None: `DEFAULT_OPTIMISER`, the
             fastest measured (Adam for the cheap sparse bound, L-BFGS for the exact objective).
+        stop_requested: asked while the fit runs (see `run_chunks`); True stops it within
+            `STOP_POLL_S`, with the parameters of the last chunk reported to ``callback`` (the
+            chunk computing then is dropped; later stages are skipped). None: callback only.
 
     Returns:
         GPLVMFit with the model and its loss history.
@@ -476,4 +484,5 @@ def fit_gplvm(
         warmup_steps=warmup_steps,
         optimiser=optimiser,
         offset=0,
+        stop_requested=stop_requested,
     )

@@ -22,6 +22,7 @@ the step (its first step only evaluates the start), for the others the value it 
 from __future__ import annotations
 
 import inspect
+import threading
 from collections.abc import Callable
 from functools import partial
 from typing import Any, NamedTuple
@@ -382,8 +383,40 @@ def accepts_losses(callback: Callable[..., object] | None) -> bool:
                for p in parameters)
 
 
+# How often a waiting `run_chunks` asks `stop_requested` while a chunk computes.
+STOP_POLL_S = 0.02
+
+
+def _chunk_unless_stopped(trainer: Trainer, state: Any, targets: Any,
+                          stop_requested: Callable[[], bool]) -> tuple[Any, np.ndarray, np.ndarray] | None:
+    """One chunk, computed in a worker thread while ``stop_requested`` is polled; None when a
+    stop came first (the chunk is abandoned: it finishes in the background, its result dropped).
+
+    A jitted chunk cannot be interrupted, and one exact-GP step on ~3000 frames takes seconds:
+    waiting for it made Stop take as long (issue 29)."""
+    outcome: list[Any] = []
+    done = threading.Event()
+
+    def work() -> None:
+        try:
+            new_state, values, trials = trainer.run_chunk(state, targets)
+            outcome.append((new_state, np.asarray(values), np.asarray(trials)))  # computed
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+            outcome.append(exc)
+        done.set()
+
+    threading.Thread(target=work, name="gplvm-chunk", daemon=True).start()
+    while not done.wait(STOP_POLL_S):
+        if stop_requested():
+            return None
+    if isinstance(outcome[0], BaseException):
+        raise outcome[0]
+    return outcome[0]
+
+
 def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int,
-               callback: Callable[..., bool | None] | None, offset: int):
+               callback: Callable[..., bool | None] | None, offset: int,
+               stop_requested: Callable[[], bool] | None = None):
     """Run ``num_steps`` trainer steps chunk by chunk, reporting each chunk to ``callback``.
 
     The callback is called as ``callback(steps_done, last_loss)``, plus ``losses=`` (the chunk's
@@ -397,6 +430,9 @@ def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int
         num_steps: steps to run (the last chunk's extra steps are discarded).
         callback: progress callback, or None; returning True stops.
         offset: steps done in earlier stages (added to ``steps_done``).
+        stop_requested: polled before each chunk and every `STOP_POLL_S` while one computes;
+            True stops at once, with the parameters of the last chunk reported (the chunk in
+            flight is dropped). None: chunks run in this thread, stopped by the callback only.
 
     Returns:
         (params, tracked value or None, per-step losses, steps, evaluations, stopped).
@@ -407,7 +443,15 @@ def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int
     stopped = False
     with_losses = accepts_losses(callback)
     while steps < num_steps:
-        state, values, trials = trainer.run_chunk(state, targets)
+        if stop_requested is None:
+            state, values, trials = trainer.run_chunk(state, targets)
+        else:
+            chunk_result = (None if stop_requested()
+                            else _chunk_unless_stopped(trainer, state, targets, stop_requested))
+            if chunk_result is None:
+                stopped = True
+                break
+            state, values, trials = chunk_result
         take = min(trainer.chunk, num_steps - steps)
         values = np.asarray(values)[:take]
         history.append(values)
