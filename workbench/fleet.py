@@ -17,10 +17,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FleetLiveView", "FleetTrayRun", "figure_png", "run_fleet_tray", "timeline_figure",
-           "timeline_view"]
+__all__ = ["REPLAY_TAIL_S", "FleetLiveView", "FleetTrayRun", "figure_png", "run_fleet_tray",
+           "timeline_figure", "timeline_view"]
 
 _COLOURS = {"reach": "#4C72B0", "grasp": "#DD8452", "place": "#55A868"}
+# The replay after a run ends this long after the tray is full: the last place's release is
+# seen, the arms' parking at home after it (~16 s on notebook 07's tray) is not replayed.
+REPLAY_TAIL_S = 1.0
 
 
 class FleetLiveView:
@@ -61,16 +64,28 @@ class FleetLiveView:
         self.recorded = []
         self.scene.show(self.cell.data.qpos.copy())
 
-    def replay(self, *, title: str = "") -> Any:
-        """The frames sent so far as a `FleetReplay` (scrub slider, play) in this scene; None
-        with fewer than two."""
+    def replay(self, *, title: str = "", until: float | None = None) -> Any:
+        """The frames sent so far as a `FleetReplay` (scrub slider, play) in this scene.
+
+        Args:
+            title: the line above its controls.
+            until: the last simulated time replayed (the first frame after it closes the
+                replay, so its end is shown); None: every frame.
+
+        Returns:
+            The `FleetReplay`, or None with fewer than two frames to replay.
+        """
         from workbench.fleet_replay import FleetReplay
 
-        if len(self.recorded) < 2:
+        frames = self.recorded
+        if until is not None:
+            # the frames up to ``until`` and the first one after: the end is on screen
+            kept = sum(t <= until + 1e-9 for t, _state in frames)
+            frames = frames[:kept + 1]
+        if len(frames) < 2:
             return None
-        times = np.array([t for t, _state in self.recorded])
-        return FleetReplay(self.scene, times, np.stack([s for _t, s in self.recorded]),
-                           title=title)
+        times = np.array([t for t, _state in frames])
+        return FleetReplay(self.scene, times, np.stack([s for _t, s in frames]), title=title)
 
     def attach(self) -> None:
         """Start following the cell (a watcher on each physics step)."""
@@ -174,7 +189,8 @@ class FleetTrayRun:
     replay: Any = None  # a FleetReplay of the last live run (scrub slider, play)
 
     def run(self) -> Any:
-        """Fill the tray as planned (live in Meshcat with a view); redraw the timeline.
+        """Fill the tray as planned (live in Meshcat with a view); redraw the timeline; keep
+        the frames up to the tray being full (+ `REPLAY_TAIL_S`) as the replay.
 
         A second run starts where the first did: the cell is reset (arms at rest, the objects
         back on their planned spots, the clock at 0) and the view shows it before it moves.
@@ -193,6 +209,7 @@ class FleetTrayRun:
             self.replay = None
         if self.view is not None:
             self.view.attach()
+        started = float(self.cell.time)  # the tray's clock starts here (TrayRun's t0)
         try:
             self.result = TrayRun(self.cell, self.objects, deadline=self.plan.deadline,
                                   reproducer=self.reproducer, durations=self.durations,
@@ -203,8 +220,9 @@ class FleetTrayRun:
         self.figure = timeline_figure(self.plan, self.result)
         if self.view is not None:
             self.replay = self.view.replay(
-                title=f"the run again: {self.result.actual:.1f} s for a deadline of "
-                      f"{self.result.deadline:.1f} s (scrub the frame slider, or play)")
+                title=f"the run again, to the tray full at {self.result.actual:.1f} s (deadline "
+                      f"{self.result.deadline:.1f} s; scrub the frame slider, or play)",
+                until=started + float(self.result.actual) + REPLAY_TAIL_S)
         return self.result
 
     def timeline(self) -> Any:

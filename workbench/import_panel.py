@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import ipywidgets as widgets
+import numpy as np
 
 from imfo_runtime.errors import InputError
 from workbench._messages import MessageArea
@@ -135,6 +136,9 @@ class ImportPanel:
             saved = Path(save_demos(result.demos, self.out_dir / "imported_demos.npz"))
             self.result, self.saved = result, saved
             self._show_table(result.report)
+            # the rows' names follow this import (its calibration, the fitted height included),
+            # not the calibration the segmentation was made with
+            self.segmentation.place(_used_calibration(result.report, self.calibrator.calibration))
             self._step(f"training the small model on {len(result.demos)} imported movements")
             self.model_line.value = ""
             self.replay_box.children = ()
@@ -205,3 +209,16 @@ class ImportPanel:
     def _show_table(self, report: dict[str, Any]) -> None:
         self.table.value = import_table_html(report)
         self.table_downloads.value = table_links(import_rows(report), name="import_table")
+
+
+def _used_calibration(report: dict[str, Any], fallback: Any) -> Any:
+    """The calibration an import placed the person with (``report["calibration"]``), else
+    ``fallback``."""
+    from imfo_runtime.demos.placement import Calibration
+
+    used = report.get("calibration")
+    if not isinstance(used, dict):
+        return fallback
+    return Calibration(shoulder=np.asarray(used["shoulder"], dtype=np.float64),
+                       forward=np.asarray(used["forward"], dtype=np.float64),
+                       height_offset=float(used["height_offset"]))

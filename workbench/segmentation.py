@@ -134,14 +134,16 @@ class SegmentationWidget:
 
     Args:
         recording: the recording (any frame: speeds do not depend on it).
-        calibration: used to place it for naming each movement (default :class:`Calibration`).
+        calibration: used to place it for naming each movement (default :class:`Calibration`;
+            `place` changes it, as each import does).
         speed_threshold: the start fraction of the peak wrist speed (``segment_actions``).
     """
 
     def __init__(self, recording: ArmRecording, *, calibration: Calibration | None = None,
                  speed_threshold: float = 0.15) -> None:
         self.recording = recording
-        self.placed = place_in_robot_frame(recording, calibration=calibration)
+        self.calibration = Calibration() if calibration is None else calibration
+        self.placed = place_in_robot_frame(recording, calibration=self.calibration)
         self.speed = wrist_speed(self.placed)
         self.message = MessageArea()
         self.threshold = widgets.FloatSlider(
@@ -193,6 +195,20 @@ class SegmentationWidget:
                 row.set(kind=label[0], target=label[1], grasp_id=label[2])
         self.rows_box.children = [row.widget for row in self.rows]
         self._draw()
+
+    def place(self, calibration: Calibration) -> None:
+        """Name the movements anew from where their hands end with ``calibration`` (an
+        import's, its fitted height included: the rows then say what the import named them).
+
+        The cuts stay (the wrist speed does not depend on where the person sits); hand labels
+        are kept.
+
+        Args:
+            calibration: where the person sits.
+        """
+        self.calibration = calibration
+        self.placed = place_in_robot_frame(self.recording, calibration=calibration)
+        self.update()
 
     def labels_for_import(self) -> dict[int, tuple[str, str, int]]:
         """The hand labels, ``{segment index: (kind, target, grasp_id)}`` (``import_recording``'s

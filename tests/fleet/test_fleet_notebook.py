@@ -30,9 +30,14 @@ if RUN:
     assert result.contact_steps == 0 and result.zone["overlap_steps"] == 0
     assert fleet.view.frames >= 10  # both arms were shown moving
     assert sorted(o for p in result.placed.values() for o in p) == sorted(OBJECTS)
-    # the replay after the live run: every frame sent, scrubbed back and forth in the scene
+    # the replay after the live run: the frames sent until the tray was full (+ the tail; the
+    # arms' parking after it is not replayed), scrubbed back and forth in the scene
+    from workbench.fleet import REPLAY_TAIL_S
+
     replay, recorded = fleet.replay, fleet.view.recorded
-    assert replay is not None and replay.frame.max == len(recorded) - 1 >= 10
+    assert replay is not None and replay.frame.max >= 10
+    replayed = replay.times[-1] - recorded[0][0]
+    assert result.actual <= replayed <= result.actual + REPLAY_TAIL_S + 0.2, replayed
     for index in (replay.frame.max, 0, replay.frame.max // 2):
         replay.frame.value = index
         assert replay.shown == index

@@ -59,6 +59,23 @@ def test_the_live_frames_are_kept_and_the_slider_shows_each_again(jaco_scene_mod
     assert view.recorded == [] and view.replay() is None
 
 
+def test_the_replay_ends_at_the_time_given_with_its_end_on_screen(jaco_scene_model,
+                                                                  recording_visualizer):
+    """After the tray is full the cell keeps stepping (the arms park): `until` cuts the replay
+    there, keeping the first frame after it so that the moment itself is shown."""
+    cell = _cell(jaco_scene_model)
+    view = FleetLiveView(cell, visualizer=recording_visualizer, every=0.1)
+    _run(view, cell, seconds=3.0)
+    assert len(view.recorded) == 31
+    replay = view.replay(until=1.25)
+    np.testing.assert_allclose(replay.times, np.arange(14) * 0.1, atol=0.021)  # 0 .. 1.3 s
+    assert replay.frame.max == 13 and replay.time_label.value.endswith("of 1.3 s")
+    exact = view.replay(until=float(view.recorded[12][0]))  # a frame at the time itself
+    assert len(exact.times) == 14  # it and the one after
+    assert len(view.replay(until=10.0).times) == 31  # past the end: every frame
+    assert view.replay(until=-1.0) is None  # only the first frame after: nothing to replay
+
+
 def test_play_keeps_time_and_stops_at_the_end(jaco_scene_model, recording_visualizer):
     now = [0.0]
     cell = _cell(jaco_scene_model)

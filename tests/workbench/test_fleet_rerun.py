@@ -6,8 +6,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
-from workbench.fleet import FleetTrayRun
+from workbench.fleet import REPLAY_TAIL_S, FleetTrayRun
 
 
 class _Cell:
@@ -38,15 +39,15 @@ def test_a_second_run_resets_the_cell_and_the_view_first(monkeypatch):
         def run(self):
             starts.append((self.cell.data.qpos.copy(), self.cell.time))
             self.cell.data.qpos[:] = 1.0  # the run leaves the objects on the tray
-            self.cell.time = 30.0
+            self.cell.time = 45.0  # the arms park at home after the tray is full
             return SimpleNamespace(placed={"r0": ["cup_1"]}, actual=30.0, deadline=40.0)
 
     shown = []
     replays = []
     view = SimpleNamespace(restart=lambda: shown.append(cell.data.qpos.copy()),
                            attach=lambda: None, detach=lambda: None,
-                           replay=lambda title: replays.append(title) or SimpleNamespace(
-                               close=lambda: replays.append("closed")))
+                           replay=lambda title, until: replays.append((title, until))
+                           or SimpleNamespace(close=lambda: replays.append("closed")))
     monkeypatch.setattr(fleet_module, "TrayRun", TrayRun)
     monkeypatch.setattr("workbench.fleet.timeline_figure", lambda plan, result: "figure")
     run = FleetTrayRun(cell=cell, plan=SimpleNamespace(deadline=40.0), view=view, figure=None,
@@ -59,5 +60,7 @@ def test_a_second_run_resets_the_cell_and_the_view_first(monkeypatch):
     np.testing.assert_array_equal(starts[1][0], np.zeros(3))
     assert starts[1][1] == 0.0
     # each run ends with its replay; the second closes the first's before it starts
-    assert replays[0].startswith("the run again: 30.0 s for a deadline of 40.0 s")
+    assert replays[0][0].startswith("the run again, to the tray full at 30.0 s (deadline 40.0 s")
     assert replays[1] == "closed" and len(replays) == 3
+    # the replay ends when the tray is full (+ the tail), not when the cell stopped (45 s)
+    assert replays[0][1] == replays[2][1] == pytest.approx(30.0 + REPLAY_TAIL_S)

@@ -124,3 +124,31 @@ def test_a_refused_import_keeps_the_last_results_and_says_why(panel):
     assert panel.table.value == table and panel.replay is replay and len(calls.trained) == 1
     assert panel.stale  # still the last import's results, for other inputs
     assert not panel.import_button.disabled and "failed" in panel.status.value
+
+
+def test_the_movement_names_follow_each_import(panel):
+    """Moving the person 0.2 m along x renames the session's movements (cup_2 -> cup_1): after
+    the re-import the segmentation's rows say what the import named them, not what the
+    calibration the segmentation was made with gave; a hand label stays."""
+    panel, _calls = panel
+    segmentation, calibrator = panel.segmentation, panel.calibrator
+
+    def imported_names():
+        return [(e["kind"], e["target"], e["grasp_id"]) for e in panel.result.report["segments"]]
+
+    first = [row.label for row in segmentation.rows]
+    assert first == [("reach", "cup_2", 0), ("grasp", "cup_2", 0), ("place", "cup_2", 0)]
+    panel.run()
+    assert [row.label for row in segmentation.rows] == imported_names() == first
+    segmentation.rows[0].set(kind="reach", target="bowl")  # named by hand
+    calibrator.boxes["x"].value = round(calibrator.boxes["x"].value + 0.2, 2)
+    assert [row.auto.target for row in segmentation.rows] == ["cup_2"] * 3  # until Import
+    assert panel.run() and panel.state == "done", panel.message.text
+    renamed = imported_names()
+    assert renamed[1:] == [("grasp", "cup_1", 1), ("place", "cup_1", 1)]
+    assert [row.label for row in segmentation.rows][1:] == renamed[1:]
+    assert all(not row.by_hand for row in segmentation.rows[1:])  # auto names, not stale ones
+    assert segmentation.rows[0].label == ("reach", "bowl", 2) and segmentation.rows[0].by_hand
+    assert renamed[0] == ("reach", "bowl", 2)  # the import took the hand label
+    assert segmentation.calibration.shoulder[0] == pytest.approx(calibrator.boxes["x"].value)
+    assert not panel.stale  # the names changed with the import, not after it
