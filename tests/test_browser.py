@@ -10,8 +10,9 @@ clears the first run's chart, table and replay (05). Plots are shown at their ow
 Issue 29: each notebook is looked at in a 1280x800 and a 1920x1080 window, with nothing
 overflowing its box and no sideways scroll (measured from the DOM; `_overflows`), and every
 figure's PNG / SVG and every table's CSV / JSON download link is a valid file (one is also
-saved through the browser's own download). The model picker lists 02's two models and loads the
-first again; 04's and 05's headers name it. A changed setting (02) and a typed move (04) show a
+saved through the browser's own download). The model picker lists 02's two models and loads
+each; the second (02's third Train) stays current and every notebook's header names it (01 runs
+after 02 for that). A changed setting (02) and a typed move (04) show a
 stale badge that goes with the recompute, and the moved cup is at its moved spot in Meshcat's
 own scene (its three.js node) after reproduce and during the replay. The checks that were the
 notebooks' last cells run as one more cell (tests/test_notebooks.py's CHECKS).
@@ -378,6 +379,21 @@ def _check_downloads(lab: Lab, page: Any, stem: str) -> int:
     return len(links)
 
 
+# 02's first Train saves the first model; its third Train (160 steps) the second, which 02's
+# picker loads last: every notebook after 02 names it in its header.
+FIRST_MODEL = "model_sparse_150steps_seed0.npz"
+SECOND_MODEL = "model_sparse_160steps_seed0.npz"
+
+
+def _check_header(page: Any, stem: str) -> None:
+    """The notebook's current-model header names the second model, loaded in 02's picker."""
+    header = page.locator(".imfo-model-header").first
+    header.wait_for(timeout=30_000)
+    text = header.inner_text()
+    assert text.startswith(f"model: {SECOND_MODEL}, trained "), f"{stem}: {text}"
+    assert "160 steps" in text, f"{stem}: {text}"
+
+
 def _type_into(page: Any, readout: Any, value: str) -> None:
     """Type ``value`` into a slider's readout box, as a person edits it, and press Enter."""
     readout.scroll_into_view_if_needed()
@@ -425,15 +441,6 @@ def _wait_for_scene(lab: Lab, page: Any, frame: Any, name: str) -> np.ndarray:
     return pixels
 
 
-def test_01_labels_and_calibration_fit_and_download(lab):
-    name = "01_label_speeds.ipynb"
-    with notebook(lab, name) as page:
-        _outcome(page, name, timeout_s=240)
-        _check_plot_sizes(page)
-        _check_downloads(lab, page, "01")
-        _check_layout(lab, page, "01")
-
-
 def test_02_loss_curve_live_and_no_stale_table(lab):
     name = "02_train_gplvm.ipynb"
     with notebook(lab, name) as page:
@@ -477,14 +484,14 @@ def test_02_loss_curve_live_and_no_stale_table(lab):
         saved_box, train_box = note.bounding_box(), _button(trainer, "Train").bounding_box()
         assert 0 < saved_box["y"] - train_box["y"] < 120, (saved_box, train_box)
         header = trainer.locator(".imfo-model-header")
-        assert header.inner_text().startswith("model: model_sparse_150steps_seed0.npz, trained ")
+        assert header.inner_text().startswith(f"model: {FIRST_MODEL}, trained ")
         _check_downloads(lab, page, "02")
         _check_layout(lab, page, "02")
 
         # A changed setting marks the results stale until the next Train.
-        seed = trainer.locator(".widget-text:has(.widget-label:text-is('seed')) input")
-        seed.fill("1")
-        seed.press("Enter")
+        steps = trainer.locator(".widget-text:has(.widget-label:text-is('steps')) input")
+        steps.fill("160")
+        steps.press("Enter")
         trainer.locator(".imfo-stale-badge").wait_for(timeout=5_000)
         trainer.screenshot(path=lab.shots / "02_stale.png")
 
@@ -501,27 +508,46 @@ def test_02_loss_curve_live_and_no_stale_table(lab):
         assert "complete" in text or re.search(r"\d+ of \d+ steps", text), text
         assert trainer.locator(".imfo-table1").count() == 0  # nothing stale under the banner
         assert trainer.locator(".imfo-stale-badge").count() == 0
-
-        # The stopped run's model was saved too: the picker lists both; load the first again.
         trainer.locator(".imfo-message", has_text="run 2's model saved to").wait_for(
             timeout=30_000)
+
+        # A third Train runs to the end: the second model (160 steps) replaces the stopped one.
+        _button(trainer, "Train").click()
+        trainer.locator(".imfo-message", has_text="run 3's model saved to").wait_for(
+            timeout=300_000)
+        trainer.locator(".widget-html", has_text="run 3: done").first.wait_for(timeout=120_000)
+
+        # The picker lists both models and loads each; the second stays the current one, and
+        # every notebook after this one names it in its header.
         picker = trainer.locator(".imfo-model-picker select")
         _button(trainer, "refresh").click()
         options = picker.locator("option").all_inner_texts()
-        assert len(options) == 2 and any("seed1" in o for o in options), options
-        first = next(o for o in options if o.startswith("model_sparse_150steps_seed0.npz"))
-        picker.select_option(label=first)
-        _button(trainer, "Load").click()
-        page.wait_for_function(
-            "() => document.querySelector('.imfo-trainer .imfo-model-header').textContent"
-            ".startsWith('model: model_sparse_150steps_seed0.npz')", timeout=30_000)
+        assert len(options) == 2 and any(o.startswith(SECOND_MODEL) for o in options), options
+        for model_file in (FIRST_MODEL, SECOND_MODEL):
+            picker.select_option(label=next(o for o in options if o.startswith(model_file)))
+            _button(trainer, "Load").click()
+            page.wait_for_function(
+                "(name) => document.querySelector('.imfo-trainer .imfo-model-header')"
+                ".textContent.startsWith('model: ' + name)", arg=model_file, timeout=30_000)
         trainer.locator(".imfo-model-picker").screenshot(path=lab.shots / "02_picker.png")
+        _note(lab, "02 header after Load", trainer.locator(".imfo-model-header").inner_text())
+
+
+def test_01_labels_and_calibration_fit_and_download(lab):
+    name = "01_label_speeds.ipynb"
+    with notebook(lab, name) as page:
+        _outcome(page, name, timeout_s=240)
+        _check_header(page, "01")
+        _check_plot_sizes(page)
+        _check_downloads(lab, page, "01")
+        _check_layout(lab, page, "01")
 
 
 def test_03_send_deadline_says_sending_then_the_outcome(lab):
     name = "03_fuzzy_deadlines.ipynb"
     with notebook(lab, name) as page:
         _outcome(page, name, timeout_s=180)
+        _check_header(page, "03")
         _check_plot_sizes(page)
         tuner = page.locator(".imfo-deadlines").nth(1)
         _button(tuner, "send deadline to runtime").click()
@@ -549,8 +575,7 @@ def test_04_meshcat_playback_and_move_the_cup(lab):
     with notebook(lab, name) as page:
         outcome = _outcome(page, name)
         assert outcome["ok"].startswith("ok: t ="), outcome
-        header = page.locator(".imfo-model-header").first.inner_text()
-        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
+        _check_header(page, "04")
         assert page.locator(".imfo-replay").count() == 4  # demo, reproduction, two move views
         assert page.locator(".imfo-move-figures").count() == 1
         _check_plot_sizes(page)
@@ -637,8 +662,7 @@ def test_05_tray_replay_moves_the_objects_and_a_second_run_clears(lab):
         scenario = page.locator(".imfo-scenario")
         assert scenario.locator(".imfo-trays").count() == 1
         _check_plot_sizes(page)
-        header = page.locator(".imfo-model-header").first.inner_text()
-        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
+        _check_header(page, "05")
         assert "_" not in scenario.locator(".imfo-trays").inner_text().split("disturbances")[-1]
         _check_downloads(lab, page, "05")
         _check_layout(lab, page, "05")
@@ -680,8 +704,7 @@ def test_06_import_fits_and_downloads(lab):
     name = "06_import_recording.ipynb"
     with notebook(lab, name) as page:
         _outcome(page, name, timeout_s=420)
-        header = page.locator(".imfo-model-header").first.inner_text()
-        assert header.startswith("model: model_sparse_150steps_seed0.npz, trained "), header
+        _check_header(page, "06")
         # numbers rounded to what they mean: no 16 decimals anywhere in the widgets
         shown = " ".join(page.locator(".jp-OutputArea-output .jupyter-widgets").all_inner_texts())
         long = re.findall(r"\d\.\d{5,}", shown)
@@ -721,6 +744,7 @@ def test_07_fleet_replay_scrubs_the_live_run(lab):
     name = "07_fleet.ipynb"
     with notebook(lab, name) as page:
         _outcome(page, name, timeout_s=420)
+        _check_header(page, "07")
         _check_downloads(lab, page, "07")  # the timeline's PNG and SVG
         _check_layout(lab, page, "07")
         replay = page.locator(".imfo-fleet-replay")

@@ -50,7 +50,11 @@ assert calibrator.plot.value[:4] == b"\\x89PNG" and calibrator.message.text == "
 if RECORDING is None:
     assert len(segmentation.segments) == 3
 # issue 29: the header, downloads, labels that cannot collide
-assert header.header_line().startswith("model: none yet in out")  # 02 has not run yet
+from workbench.model_files import current_model
+
+current = current_model(OUT_DIR)  # none before 02 has run; the browser test runs 01 after it
+assert header.header_line().startswith(f"model: {current.name}, trained " if current
+                                       else "model: none yet in out")
 assert "download='speed_labels.csv'" in labeller.table_downloads.value
 assert "download='histogram.svg'" in labeller.histogram_view.downloads.value
 print("ok:", labeller.counts_per_speed(), len(segmentation.segments), "movements")
