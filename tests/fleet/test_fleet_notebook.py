@@ -45,7 +45,9 @@ if RUN:
     assert np.abs(replay.states[-1] - replay.states[0]).max() > 0.05  # it moved
 else:
     assert fleet.replay is None
-print("ok:", dict(fleet.plan.assignment), "| ran" if RUN else "| planned only")
+print("ok:", dict(fleet.plan.assignment), "| ran" if RUN else "| planned only",
+      f"| tray {result.actual:.1f} s, replay to {replayed:.1f} s of "
+      f"{recorded[-1][0] - recorded[0][0]:.1f} s sent" if RUN else "")
 """
 
 
@@ -105,4 +107,5 @@ def test_an_unknown_layout_is_refused_with_one_line():
 @pytest.mark.slow
 def test_notebook_fills_the_tray_live(tmp_path, monkeypatch, small_imfo_model_path):
     printed = _run(tmp_path, monkeypatch, small_imfo_model_path, run=True)
+    print(printed)  # the tray's time, the replay's end and the frames sent (pytest -s)
     assert printed.startswith("ok:") and "| ran" in printed
