@@ -10,9 +10,9 @@ clears the first run's chart, table and replay (05). Plots are shown at their ow
 Issue 29: each notebook is looked at in a 1280x800 and a 1920x1080 window, with nothing
 overflowing its box and no sideways scroll (measured from the DOM; `_overflows`), and every
 figure's PNG / SVG and every table's CSV / JSON download link is a valid file (one is also
-saved through the browser's own download). The model picker lists 02's two models and loads
-each; the second (02's third Train) stays current and every notebook's header names it (01 runs
-after 02 for that). A changed setting (02) and a typed move (04) show a
+saved through the browser's own download). The model picker lists 02's three models (the
+stopped one under a name of its own) and loads two; the second (02's third Train) stays current
+and every notebook's header names it (01 runs after 02 for that). A changed setting (02) and a typed move (04) show a
 stale badge that goes with the recompute, and the moved cup is at its moved spot in Meshcat's
 own scene (its three.js node) after reproduce and during the replay. The checks that were the
 notebooks' last cells run as one more cell (tests/test_notebooks.py's CHECKS).
@@ -510,19 +510,23 @@ def test_02_loss_curve_live_and_no_stale_table(lab):
         assert trainer.locator(".imfo-stale-badge").count() == 0
         trainer.locator(".imfo-message", has_text="run 2's model saved to").wait_for(
             timeout=30_000)
+        stopped_note = trainer.locator(".imfo-message", has_text="run 2's model saved to")
+        assert "model_sparse_160steps_seed0_stopped" in stopped_note.inner_text()
 
-        # A third Train runs to the end: the second model (160 steps) replaces the stopped one.
+        # A third Train runs to the end: the second model (160 steps), beside the stopped one.
         _button(trainer, "Train").click()
         trainer.locator(".imfo-message", has_text="run 3's model saved to").wait_for(
             timeout=300_000)
         trainer.locator(".widget-html", has_text="run 3: done").first.wait_for(timeout=120_000)
 
-        # The picker lists both models and loads each; the second stays the current one, and
-        # every notebook after this one names it in its header.
+        # The picker lists the three models (the stopped one under a name of its own) and loads
+        # the first and the second; the second stays current, and every notebook after this
+        # one names it in its header.
         picker = trainer.locator(".imfo-model-picker select")
         _button(trainer, "refresh").click()
         options = picker.locator("option").all_inner_texts()
-        assert len(options) == 2 and any(o.startswith(SECOND_MODEL) for o in options), options
+        assert len(options) == 3 and any(o.startswith(SECOND_MODEL) for o in options), options
+        assert any(o.startswith("model_sparse_160steps_seed0_stopped") for o in options)
         for model_file in (FIRST_MODEL, SECOND_MODEL):
             picker.select_option(label=next(o for o in options if o.startswith(model_file)))
             _button(trainer, "Load").click()

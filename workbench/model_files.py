@@ -153,18 +153,23 @@ def training_time(path: str | os.PathLike[str]) -> float | None:
     return float(entry["trained_at"]) if same else None
 
 
-def model_file_name(*, trainer: str, steps: int, seed: int) -> str:
+def model_file_name(*, trainer: str, steps: int, seed: int,
+                    stopped_at: int | None = None) -> str:
     """The file name a workbench training saves to: what was trained, in words.
 
     Args:
         trainer: the trainer (sparse, exact, algorithm1).
-        steps: the fit's steps done (fewer than asked after a Stop).
+        steps: the steps the training was asked for.
         seed: the training seed.
+        stopped_at: the steps reported when a Stop ended the fit (None: it ran to the end).
+            A stopped model gets a name of its own, so that it never replaces the finished
+            model of the same settings.
 
     Returns:
-        e.g. ``model_sparse_300steps_seed0.npz``.
+        e.g. ``model_sparse_300steps_seed0.npz``, ``model_sparse_300steps_seed0_stopped75.npz``.
     """
-    return f"model_{trainer}_{int(steps)}steps_seed{int(seed)}.npz"
+    stopped = "" if stopped_at is None else f"_stopped{int(stopped_at)}"
+    return f"model_{trainer}_{int(steps)}steps_seed{int(seed)}{stopped}.npz"
 
 
 def model_files(folder: str | os.PathLike[str]) -> list[Path]:

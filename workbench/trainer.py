@@ -517,9 +517,11 @@ class GPLVMTrainer:
         if self.out_dir is None or self.picker is None:
             return
         report = getattr(model, "report", None) or {}
-        steps = int(report.get("num_steps", sum(self.steps_done.values())))
-        target = self.out_dir / model_file_name(trainer=settings.trainer, steps=steps,
-                                                seed=settings.seed)
+        steps = int(report.get("num_steps", settings.num_steps))
+        stopped = self._stop.is_set() and not self._fit_complete()
+        target = self.out_dir / model_file_name(
+            trainer=settings.trainer, steps=steps, seed=settings.seed,
+            stopped_at=sum(self.steps_done.values()) if stopped else None)
         try:
             written = self.save(target)
         except Exception as exc:  # noqa: BLE001 - shown beside the button, the run goes on

@@ -602,3 +602,39 @@ def test_stop_in_the_first_of_two_fits_skips_the_second(small_demos, monkeypatch
     assert trainer.progress_panel.status_of("inverse").status == "done"
     assert len(trainer.model.rls_loss_history) == 0
     assert "25 of 50 steps (hls), 0 of 50 steps (rls)" in trainer.message.text
+
+
+def test_a_stopped_model_never_replaces_the_finished_one_of_the_same_settings(
+        small_demos, tmp_path, monkeypatch):
+    """Run 1 ends; run 2, the same settings, is stopped at step 20: it is saved under a name of
+    its own (what it is), the finished model's file keeps its bytes."""
+    import imfo_runtime.learning.model as model_module
+
+    def save_model(model, path):
+        Path(path).write_bytes(f"{len(model.hls_loss_history)} steps".encode())
+        return Path(path)
+
+    monkeypatch.setattr(model_module, "save_model", save_model)
+    trainer = _trainer(small_demos, FakeTraining(), out_dir=tmp_path)
+    trainer.train(background=False)
+    finished = tmp_path / "model_sparse_40steps_seed0.npz"
+    assert trainer.saved_to == [finished] and finished.read_bytes() == b"40 steps"
+    fake = FakeTraining(hold_at=("joint", 20))
+    trainer._train_fn = fake
+    trainer.train()
+    assert fake.held.wait(10)
+    trainer.stop()
+    fake.release.set()
+    assert trainer.wait(10) == "stopped"
+    stopped = tmp_path / "model_sparse_40steps_seed0_stopped20.npz"
+    assert trainer.saved_to == [finished, stopped] and stopped.read_bytes() == b"20 steps"
+    assert finished.read_bytes() == b"40 steps"  # untouched
+    assert trainer.picker.path == stopped  # the model on screen is the current one
+    # a Stop after the fit ended: the model is complete, its name is the finished one's
+    fake = FakeTraining(hold_after_fit=True)
+    trainer._train_fn = fake
+    trainer.train()
+    assert fake.held.wait(10)
+    trainer.stop()
+    fake.release.set()
+    assert trainer.wait(10) == "stopped" and trainer.saved_to[-1] == finished
