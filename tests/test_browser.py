@@ -501,7 +501,7 @@ def test_02_loss_curve_live_and_no_stale_table(lab):
                                timeout=3_000)
         assert trainer.locator(".imfo-plot-latent .imfo-plot-placeholder").count() == 1
         _button(trainer, "Stop").click()
-        message = trainer.locator(".imfo-message", has_text="stopped")
+        message = trainer.locator(".imfo-message", has_text="stopped: the model")
         message.wait_for(timeout=120_000)
         text = message.inner_text()
         assert "stopped" in text and "steps" in text, text

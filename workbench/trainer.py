@@ -299,15 +299,16 @@ class GPLVMTrainer:
         within ~20 ms at its last reported chunk; another fit after its current chunk."""
         if self.state != "training":
             return
-        self._stop.set()
         panel = self.progress_panel
         if self._fit_complete() and panel.status_of("inverse").status == "running":
             self.status.value = "stopping: the fit is complete; INV_Tr ends first, Table I is skipped"
         elif self._stage_running("evaluation"):
             self.status.value = ("stopping: Table I cannot be interrupted part-way; "
                                  "the model is complete")
-        elif not self._stop_shown:
+        else:
             self.status.value = "stopping after the current chunk of steps..."
+        # set last: the fit's probe then says where it stopped, after the line above
+        self._stop.set()
 
     def wait(self, timeout: float | None = None) -> str:
         """Block until a background training ends (for scripts and tests); returns the state."""
@@ -339,10 +340,10 @@ class GPLVMTrainer:
             for key, total in self.stage_totals.items():
                 if self._stage_running(key):
                     done = self.steps_done[key]
-                    panel.end(key, "done" if done >= total else "stopped",
-                              note="" if done >= total else f"stopped at step {done}")
                     self.status.value = (f"stopped at step {done} of {total} ({key}); "
                                          "finishing the model from it (INV_Tr, G_T)...")
+                    panel.end(key, "done" if done >= total else "stopped",
+                              note="" if done >= total else f"stopped at step {done}")
             if not self._stage_running("inverse"):
                 panel.start("inverse")  # fit stages not begun are skipped
         return True

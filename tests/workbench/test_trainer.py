@@ -549,6 +549,8 @@ def test_stop_during_a_long_chunk_ends_the_fit_at_once_with_the_steps_reported(
             assert time.perf_counter() - pressed < 2.0, "the fit still runs 2 s after Stop"
             time.sleep(0.01)
         fit_ended = time.perf_counter() - pressed
+        assert trainer.status.value.startswith(
+            "stopped at step 50 of 100 (joint); finishing the model from it")
         assert trainer.wait(30) == "stopped", trainer.message.text
         ended = time.perf_counter() - pressed
     finally:
