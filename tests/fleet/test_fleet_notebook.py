@@ -30,9 +30,14 @@ if RUN:
     assert result.contact_steps == 0 and result.zone["overlap_steps"] == 0
     assert fleet.view.frames >= 10  # both arms were shown moving
     assert sorted(o for p in result.placed.values() for o in p) == sorted(OBJECTS)
-    # the replay after the live run: every frame sent, scrubbed back and forth in the scene
+    # the replay after the live run: the frames sent until the tray was full (+ the tail; the
+    # arms' parking after it is not replayed), scrubbed back and forth in the scene
+    from workbench.fleet import REPLAY_TAIL_S
+
     replay, recorded = fleet.replay, fleet.view.recorded
-    assert replay is not None and replay.frame.max == len(recorded) - 1 >= 10
+    assert replay is not None and replay.frame.max >= 10
+    replayed = replay.times[-1] - recorded[0][0]
+    assert result.actual <= replayed <= result.actual + REPLAY_TAIL_S + 0.2, replayed
     for index in (replay.frame.max, 0, replay.frame.max // 2):
         replay.frame.value = index
         assert replay.shown == index
@@ -40,7 +45,9 @@ if RUN:
     assert np.abs(replay.states[-1] - replay.states[0]).max() > 0.05  # it moved
 else:
     assert fleet.replay is None
-print("ok:", dict(fleet.plan.assignment), "| ran" if RUN else "| planned only")
+print("ok:", dict(fleet.plan.assignment), "| ran" if RUN else "| planned only",
+      f"| tray {result.actual:.1f} s, replay to {replayed:.1f} s of "
+      f"{recorded[-1][0] - recorded[0][0]:.1f} s sent" if RUN else "")
 """
 
 
@@ -100,4 +107,5 @@ def test_an_unknown_layout_is_refused_with_one_line():
 @pytest.mark.slow
 def test_notebook_fills_the_tray_live(tmp_path, monkeypatch, small_imfo_model_path):
     printed = _run(tmp_path, monkeypatch, small_imfo_model_path, run=True)
+    print(printed)  # the tray's time, the replay's end and the frames sent (pytest -s)
     assert printed.startswith("ok:") and "| ran" in printed
