@@ -129,6 +129,7 @@ class Lab(NamedTuple):
     token: str
     browser: Any
     shots: Path
+    root: Path  # the lab's copy of the repository (its notebooks/out/ is what users get)
 
 
 def _free_port() -> int:
@@ -260,7 +261,7 @@ def lab(tmp_path_factory) -> Iterator[Lab]:
         browser = playwright.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS,
                                              headless=True)
         try:
-            yield Lab(base, token, browser, shots)
+            yield Lab(base, token, browser, shots, root)
         finally:
             browser.close()
 
@@ -406,6 +407,29 @@ def _type_into(page: Any, readout: Any, value: str) -> None:
 def _button(scope: Any, text: str) -> Any:
     """The button whose own text is ``text`` (its icon, drawn by CSS, is not text)."""
     return scope.locator("button", has_text=re.compile(rf"^\s*{re.escape(text)}\s*$")).first
+
+
+def _check_save_replay(lab: Lab, scope: Any, stem: str) -> None:
+    """Press a replay's "save replay": the file it names under notebooks/out/ is a Meshcat page
+    that carries its animation (it plays with no server)."""
+    _button(scope, "save replay").click()
+    note = scope.get_by_text(re.compile(r"saved \d+ frames \([\d.]+ s\) to "))
+    note.wait_for(timeout=60_000)
+    written = Path(re.search(r" to (\S+\.html)", note.inner_text()).group(1))
+    path = written if written.is_absolute() else lab.root / "notebooks" / written
+    page = path.read_text()
+    _note(lab, f"{stem} save replay", f"{note.inner_text()} ({path.stat().st_size} bytes)")
+    assert path.resolve().parent == (lab.root / "notebooks" / "out").resolve(), path
+    import base64
+
+    import umsgpack
+
+    commands = [umsgpack.unpackb(base64.b64decode(data)) for data in re.findall(
+        r'fetch\("data:application/octet-binary;base64,([^"]+)"\)', page)]
+    (animation,) = [c for c in commands if c["type"] == "set_animation"]
+    frames = int(re.search(r"saved (\d+) frames", note.inner_text()).group(1))
+    keys = animation["animations"][0]["clip"]["tracks"][0]["keys"]
+    assert len(keys) == frames >= 2, (len(keys), frames)  # every saved frame keyed
 
 
 def _readout(scope: Any, label: str) -> Any:
@@ -629,6 +653,7 @@ def test_04_meshcat_playback_and_move_the_cup(lab):
               [after.round(4).tolist(), during.round(4).tolist()])
         np.testing.assert_allclose(after, expected, atol=1e-6)
         np.testing.assert_allclose(during, expected, atol=1e-6)
+        _check_save_replay(lab, page.locator(".imfo-replay").first, "04")
         _check_downloads(lab, page, "04")
         _check_layout(lab, page, "04")
 
@@ -777,3 +802,4 @@ def test_07_fleet_replay_scrubs_the_live_run(lab):
         text = replay.get_by_text(re.compile(r"t = 0\.0 s of \d+\.\d s")).inner_text()
         assert text.startswith("t = 0.0 s of ")
         replay.screenshot(path=lab.shots / "07_replay.png")
+        _check_save_replay(lab, replay, "07")

@@ -11,6 +11,7 @@ figures. Logic only here; the notebook holds none.
 from __future__ import annotations
 
 import io
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -64,13 +65,15 @@ class FleetLiveView:
         self.recorded = []
         self.scene.show(self.cell.data.qpos.copy())
 
-    def replay(self, *, title: str = "", until: float | None = None) -> Any:
+    def replay(self, *, title: str = "", until: float | None = None,
+               save_to: str | os.PathLike[str] | None = None) -> Any:
         """The frames sent so far as a `FleetReplay` (scrub slider, play) in this scene.
 
         Args:
             title: the line above its controls.
             until: the last simulated time replayed (the first frame after it closes the
                 replay, so its end is shown); None: every frame.
+            save_to: the file its "save replay" writes (default ``out/fleet_replay.html``).
 
         Returns:
             The `FleetReplay`, or None with fewer than two frames to replay.
@@ -85,7 +88,8 @@ class FleetLiveView:
         if len(frames) < 2:
             return None
         times = np.array([t for t, _state in frames])
-        return FleetReplay(self.scene, times, np.stack([s for _t, s in frames]), title=title)
+        return FleetReplay(self.scene, times, np.stack([s for _t, s in frames]), title=title,
+                           save_to=save_to)
 
     def attach(self) -> None:
         """Start following the cell (a watcher on each physics step)."""

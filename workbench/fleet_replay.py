@@ -10,17 +10,21 @@ cell's ``qpos``, so the scene is given those directly.
 from __future__ import annotations
 
 import html
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import ipywidgets as widgets
 import numpy as np
 from jaxtyping import Float
 
+from imfo_runtime.atomic import atomic_write_text
+from workbench._messages import MessageArea
 from workbench.playback import Player, describe_rate
-from workbench.replay import playback_controls
+from workbench.replay import SAVED_REPLAY_FPS, frames_per_tick, playback_controls
 
 __all__ = ["FleetReplay"]
 
@@ -34,6 +38,8 @@ class FleetReplay:
         states: the cell's ``qpos`` at each time, (T, nq).
         title: a line above the controls.
         clock: the monotonic clock playback keeps time by (tests pass their own).
+        save_to: the file "save replay" writes (a self-contained HTML animation); default
+            ``out/fleet_replay.html`` (notebooks/out/ when run from a notebook).
 
     Raises:
         ValueError: fewer than two states, times not increasing, or shapes that disagree.
@@ -41,7 +47,8 @@ class FleetReplay:
 
     def __init__(self, scene: Any, times: Float[np.ndarray, " T"],
                  states: Float[np.ndarray, "T nq"] | Sequence[np.ndarray], *, title: str = "",
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 save_to: str | os.PathLike[str] | None = None) -> None:
         self.times = np.asarray(times, dtype=np.float64)
         self.states = np.asarray(states, dtype=np.float64)
         if self.times.ndim != 1 or len(self.times) < 2:
@@ -61,12 +68,24 @@ class FleetReplay:
         self.play_button, self.frame, self.speed, self.time_label = playback_controls(
             frames=len(self.times))
         self.rate_label = widgets.HTML(value="")
+        self.save_path = widgets.Text(value=str(save_to or Path("out") / "fleet_replay.html"),
+                                      description="replay file",
+                                      layout=widgets.Layout(width="auto", min_width="300px"))
+        self.save_button = widgets.Button(description="save replay", icon="download",
+                                          tooltip="write a self-contained HTML animation",
+                                          layout=widgets.Layout(width="auto",
+                                                                min_width="120px"))
+        self.save_note = widgets.HTML(value="")
+        self.message = MessageArea()
         self.widget = widgets.VBox([
             self.header, self.view,
             widgets.HBox([self.play_button, self.frame, self.speed, self.time_label],
                          layout=widgets.Layout(align_items="center", flex_flow="row wrap",
                                                max_width="760px")),
-            self.rate_label])
+            self.rate_label,
+            widgets.HBox([self.save_path, self.save_button, self.save_note],
+                         layout=widgets.Layout(flex_flow="row wrap", align_items="center")),
+            self.message.widget])
         self.widget.add_class("imfo-replay")
         self.widget.add_class("imfo-fleet-replay")
         self._lock = threading.Lock()
@@ -74,6 +93,7 @@ class FleetReplay:
         self.frame.observe(lambda change: self.show(int(change["new"])), names="value")
         self.play_button.observe(self._on_play_button, names="value")
         self.speed.observe(self._on_speed, names="value")
+        self.save_button.on_click(lambda _b: self.save_replay())
         self.show(0)
 
     def show(self, index: int) -> None:
@@ -112,6 +132,33 @@ class FleetReplay:
     def _on_speed(self, change: dict[str, Any]) -> None:
         if self.player.playing:
             self.player.set_speed(float(change["new"]))
+
+    def save_replay(self, path: str | os.PathLike[str] | None = None) -> Path | None:
+        """Write the run as a self-contained HTML animation (Meshcat's export), atomically.
+
+        The last state at each tick of `SAVED_REPLAY_FPS` is kept (the run's last always), keyed
+        at its own time, every arm and object as recorded.
+
+        Returns:
+            The file written, or None (the reason is in the message).
+        """
+        target = Path(str(path) if path is not None else self.save_path.value.strip())
+        if not str(target) or target.suffix.lower() not in (".html", ".htm"):
+            self.message.show(f"replay file: {str(target)!r} is not an .html file name")
+            return None
+        elapsed = self.times - self.times[0]
+        picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
+        try:
+            page = self.scene.animation_html(self.states[picks], times=elapsed[picks],
+                                             fps=SAVED_REPLAY_FPS)
+            written = atomic_write_text(target, page)
+        except (OSError, ValueError) as exc:
+            self.message.show(f"save replay: {exc}")
+            return None
+        self.save_note.value = (f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to "
+                                f"{html.escape(str(written))}")
+        self.message.clear()
+        return written
 
     def close(self) -> None:
         """Stop a playback."""

@@ -31,8 +31,8 @@ from workbench.meshcat_scene import MeshcatScene, new_visualizer, stop_visualize
 from workbench.playback import Player, describe_rate
 from workbench.plot_view import LEGEND_FONT, PlotView
 
-__all__ = ["OBJECT_LABELS", "PLAYBACK_SPEEDS", "PlaybackControls", "ReplayViewer",
-           "check_object_tracks", "playback_controls"]
+__all__ = ["OBJECT_LABELS", "PLAYBACK_SPEEDS", "SAVED_REPLAY_FPS", "PlaybackControls",
+           "ReplayViewer", "check_object_tracks", "frames_per_tick", "playback_controls"]
 
 PLAYBACK_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 OBJECT_LABELS = {"cup_1": "cup 1", "cup_2": "cup 2", "bowl": "bowl", "tray": "tray"}
@@ -53,6 +53,21 @@ class PlaybackControls(NamedTuple):
     frame: widgets.IntSlider
     speed: widgets.SelectionSlider
     time_label: widgets.HTML
+
+
+def frames_per_tick(elapsed: Float[np.ndarray, " T"], *, fps: float) -> np.ndarray:
+    """The frames a saved animation keeps: the last frame at each tick of a ``fps`` clock.
+
+    Args:
+        elapsed: each frame's time from the start (s, non-decreasing).
+        fps: the animation clock's ticks per second.
+
+    Returns:
+        Increasing frame indices, the replay's last frame always among them.
+    """
+    ticks = np.rint(np.asarray(elapsed, dtype=np.float64) * fps).astype(int)
+    _, last_at_tick = np.unique(ticks[::-1], return_index=True)
+    return np.sort(len(ticks) - 1 - last_at_tick)
 
 
 def playback_controls(*, frames: int) -> PlaybackControls:
@@ -304,9 +319,7 @@ class ReplayViewer:
             self.message.show(f"replay file: {str(target)!r} is not an .html file name")
             return None
         elapsed = self.times - self.times[0]
-        ticks = np.rint(elapsed * SAVED_REPLAY_FPS).astype(int)
-        _, last_at_tick = np.unique(ticks[::-1], return_index=True)
-        picks = np.sort(len(ticks) - 1 - last_at_tick)  # one frame a tick, the last one kept
+        picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
         qposes = np.array([self.qpos_at(self.joints[i], self.fingers[i], int(i)) for i in picks])
         try:
             page = self.scene.animation_html(qposes, times=elapsed[picks], fps=SAVED_REPLAY_FPS)

@@ -115,3 +115,44 @@ def test_the_timeline_downloads_as_png_and_svg():
     assert bytes(image.value)[:4] == b"\x89PNG"
     names = re.findall(r"download='([^']+)'", links.value)
     assert names == ["fleet_timeline.png", "fleet_timeline.svg"]
+
+
+def test_save_replay_writes_the_run_as_a_self_contained_animation(jaco_scene_model, tmp_path):
+    """07's "save replay" (issue 29): every arm and object keyed as recorded, one state a tick of
+    the 25 fps clock, the run's last state kept; a file name that is not .html is refused."""
+    import base64
+
+    import umsgpack
+
+    from workbench.meshcat_scene import new_visualizer, stop_visualizer
+    from workbench.replay import SAVED_REPLAY_FPS
+
+    visualizer = new_visualizer()
+    try:
+        cell = _cell(jaco_scene_model)
+        view = FleetLiveView(cell, visualizer=visualizer, every=0.02)
+        _run(view, cell, seconds=1.0, dt=0.01)  # a frame every 0.02 s: two a tick of 0.04 s
+        replay = view.replay(save_to=tmp_path / "out" / "fleet.html")
+        assert replay.save_replay(tmp_path / "fleet.txt") is None
+        assert "replay file: " in replay.message.text and "is not an .html file name" in \
+            replay.message.text
+        replay.save_button.click()
+        written = tmp_path / "out" / "fleet.html"
+        assert sorted(p.name for p in written.parent.iterdir()) == ["fleet.html"]  # no temp left
+        page = written.read_text()
+        commands = [umsgpack.unpackb(base64.b64decode(data)) for data in re.findall(
+            r'fetch\("data:application/octet-binary;base64,([^"]+)"\)', page)]
+        (animation,) = [c for c in commands if c["type"] == "set_animation"]
+        clips = {a["path"].rsplit("/", 1)[-1]: a["clip"] for a in animation["animations"]}
+        cup = clips["cup_1"]["tracks"][0]
+        assert clips["cup_1"]["fps"] == SAVED_REPLAY_FPS and cup["name"] == ".position"
+        assert [k["time"] for k in cup["keys"]] == list(range(26))  # 1 s at 25 ticks a second
+        adr = _cup_adr(jaco_scene_model)
+        start = view.recorded[0][1][adr]
+        assert cup["keys"][-1]["value"][0] == pytest.approx(start + 0.1, abs=1e-6)  # the end kept
+        # tick 10 (0.4 s) keys the last state rounded onto it: t = 0.40 or 0.42 s
+        assert cup["keys"][10]["value"][0] == pytest.approx(start + 0.041, abs=0.0011)
+        assert "saved 26 frames (1.0 s)" in replay.save_note.value
+        assert not animation["options"]["play"]
+    finally:
+        stop_visualizer(visualizer)
