@@ -745,14 +745,33 @@ def test_06_import_fits_and_downloads(lab):
         # stale; only Import recomputes them and the badge goes.
         panel = page.locator(".imfo-import-panel")
         assert panel.locator(".imfo-stale-badge").count() == 0
+        no_badge = ("() => { const p = document.querySelector('.imfo-import-panel');"
+                    " return p && !p.querySelector('.imfo-stale-badge'); }")
+        # A hand label changed marks it stale; set back, the badge goes (nothing to recompute).
+        kind = page.locator(".widget-dropdown:has(.widget-label:text-is('kind')) select").first
+        kind.scroll_into_view_if_needed()
+        was_kind = kind.input_value()
+        kind.select_option("place" if was_kind != "place" else "reach")
+        panel.locator(".imfo-stale-badge").wait_for(timeout=10_000)
+        assert "hand labels changed since the import" in panel.inner_text()
+        kind.select_option(was_kind)
+        page.wait_for_function(no_badge, timeout=10_000)
+        # The threshold (it re-segments) and then the shoulder: both named, one Import clears it.
+        threshold = _readout(page, "threshold (x peak)").first
+        was_threshold = float(threshold.inner_text())
+        _type_into(page, threshold, f"{was_threshold + 0.02:.2f}")
+        panel.locator(".imfo-stale-badge").wait_for(timeout=10_000)
+        assert "threshold changed since the import" in panel.inner_text()
         # the box right of the "shoulder z [m]" slider (the checks left it at 0.45)
         box = page.locator(".widget-slider:has(.widget-label:text-is('shoulder z [m]'))").first \
             .locator("xpath=following-sibling::*[1]//input")
         box.scroll_into_view_if_needed()
         box.fill("0.5")
         box.press("Enter")
-        panel.locator(".imfo-stale-badge").wait_for(timeout=10_000)
-        assert "shoulder changed since the import" in panel.inner_text()
+        page.wait_for_function(
+            "() => /shoulder, threshold.* changed since the import/.test("
+            "document.querySelector('.imfo-import-panel').textContent)",
+            timeout=10_000)
         panel.screenshot(path=lab.shots / "06_import_stale.png")
         before = panel.locator("table.imfo-import").inner_text()
         _button(panel, "Import").click()
