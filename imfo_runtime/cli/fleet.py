@@ -6,6 +6,8 @@ Example::
     imfo fleet --robots 2 --deadline 40 --processes     # one process each
     imfo fleet --robots 2 --processes --kill r1@12      # kill robot r1 at tray time 12 s
     imfo fleet --robots 2 --processes --secret-file F   # sign with the secret in F
+    imfo fleet --robots 2 --processes --model M         # MuJoCo robots reproduce with model M
+    imfo fleet --robots 2 --processes --plant timed     # timed stand-in robots (no physics)
 
 The handler only parses and delegates to ``imfo_runtime.fleet.nodes.launch``; Zenoh is imported
 inside it so ``imfo --help`` stays fast. Also runnable as ``python -m imfo_runtime.cli.fleet``.
@@ -66,6 +68,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     fleet.add_argument("--base-port", type=int, default=None, metavar="PORT",
                        help="listen on tcp/127.0.0.1:PORT, PORT+1, ... (robots, the planner, "
                             "the observer) instead of free ports found at start")
+    fleet.add_argument("--plant", choices=("mujoco", "timed"), default="mujoco",
+                       help="what each robot steps: its own MuJoCo world with the shared table, "
+                            "tray and objects, the other arms mirrored (default), or a timed "
+                            "stand-in without physics (fast; its status says plant 'timed')")
+    fleet.add_argument("--model", type=Path, default=None, metavar="FILE",
+                       help="trained IMFO model the MuJoCo robots reproduce actions with "
+                            "(default: a minimum-jerk posture reproduction)")
     fleet.add_argument("--json", action="store_true", help="print the result as JSON only")
     fleet.set_defaults(handler=_run_fleet)
 
@@ -97,12 +106,13 @@ def run(args: argparse.Namespace) -> dict:
 
     robots = robot_names(args.robots)
     spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,
-                               time_scale=args.time_scale)
+                               time_scale=args.time_scale, ordered=args.plant == "mujoco")
     kills = _kills(args.kill, robots)
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
     return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,
-                       unsigned=args.unsigned, timeout=args.timeout, base_port=args.base_port)
+                       unsigned=args.unsigned, timeout=args.timeout, base_port=args.base_port,
+                       plant=args.plant, model=args.model)
 
 
 def _table(result: dict) -> str:
@@ -122,6 +132,14 @@ def _table(result: dict) -> str:
                      f"{1000 * record['latency_s']:.0f} ms -> {record['to']}")
     if result["resumed"]:
         lines.append(f"planner resumed {result['resumed']} time(s)")
+    for obj, (robot, why) in sorted(result.get("failed", {}).items()):
+        lines.append(f"FAILED {obj} ({robot}): {why}")
+    for robot, world in sorted(result.get("worlds", {}).items()):
+        off = [o for o, on in world["on_slot"].items() if not on]
+        lines.append(f"world of {robot} (MuJoCo): arm-arm contacts {world['arm_contact_episodes']} "
+                     f"({world['arm_contact_steps']} steps), conflicts {world['conflicts']}, "
+                     f"lag {world['lag_s']:.2f} s, "
+                     + (f"off their slots: {', '.join(off)}" if off else "every object on its slot"))
     return "\n".join(lines)
 
 
@@ -137,7 +155,7 @@ def _run_fleet(args: argparse.Namespace) -> int:
         if main_thread:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     print(json.dumps(result) if args.json else _table(result))
-    return 0 if result["within_5pct"] else 1
+    return 0 if result["within_5pct"] and result.get("success", True) else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -182,7 +182,8 @@ def test_killed_planner_restarts_and_resumes():
 def test_cli_in_process(capsys):
     from imfo_runtime.cli.fleet import main
 
-    assert main(["--robots", "2", "--deadline", "40", "--time-scale", "25", "--json"]) == 0
+    assert main(["--robots", "2", "--deadline", "40", "--time-scale", "25", "--plant", "timed",
+                 "--json"]) == 0
     import json
 
     result = json.loads(capsys.readouterr().out)

@@ -43,7 +43,7 @@ from imfo_runtime.fleet.nodes.messages import (
     unsigned_warning,
 )
 from imfo_runtime.fleet.nodes.planner_process import FleetPlanner
-from imfo_runtime.fleet.nodes.robot_process import FleetRobot
+from imfo_runtime.fleet.nodes.robot_process import PLANTS, FleetRobot, executor_setup
 from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 from imfo_runtime.runtime.bus import MIN_SECRET_BYTES, open_session, read_secret
 from imfo_runtime.runtime.keys import DEFAULT_PREFIX
@@ -104,6 +104,10 @@ class FleetLaunch:
         unsigned: no secret at all (``secret`` and ``secret_file`` must then be None).
         base_port: the members listen on ``tcp/127.0.0.1:base_port + i`` (robots in order,
             then the planner, then the observer) instead of on free ports found at start.
+        plant: the robots' plant (``robot_process.PLANTS``): ``"mujoco"`` (each robot steps
+            its own MuJoCo world) or ``"timed"``.
+        model: a trained IMFO model file for the MuJoCo robots' executor (None: the
+            minimum-jerk posture reproduction, ``robot_process.executor_setup``).
 
     Raises:
         InputError: a bad ``secret_file`` (missing, fewer than 16 bytes) or ``secret``, a
@@ -113,7 +117,15 @@ class FleetLaunch:
     def __init__(self, spec: FleetTaskSpec, *, processes: bool = True,
                  prefix: str = DEFAULT_PREFIX, startup_timeout: float = 15.0,
                  secret_file: Path | None = None, secret: bytes | None = None,
-                 unsigned: bool = False, base_port: int | None = None) -> None:
+                 unsigned: bool = False, base_port: int | None = None,
+                 plant: str = "timed", model: Path | None = None) -> None:
+        if plant not in PLANTS:
+            raise InputError(f"fleet: plant {plant!r} is not one of {', '.join(PLANTS)}")
+        if model is not None and (plant != "mujoco" or not Path(model).is_file()):
+            raise InputError(f"fleet: model {str(model)!r}: give an existing model file, with "
+                             "plant 'mujoco' (the timed plant reproduces nothing)")
+        self.plant = plant
+        self.model = None if model is None else Path(model).absolute()
         if unsigned and (secret is not None or secret_file is not None):
             raise InputError("fleet: unsigned cannot go with a secret or --secret-file")
         if secret_file is not None:
@@ -197,10 +209,14 @@ class FleetLaunch:
                        "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
                        "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
                        "--handover", repr(spec.handover), "--prefix", self.prefix,
-                       "--startup-timeout", repr(self.startup_timeout)]
+                       "--startup-timeout", repr(self.startup_timeout)] + (
+                           ["--ordered"] if spec.ordered else [])
         else:
             command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
-                       "--port", str(member.port), *peers, "--prefix", self.prefix]
+                       "--port", str(member.port), *peers, "--prefix", self.prefix,
+                       "--plant", self.plant, "--robots", ",".join(self.spec.robots)]
+            if self.model is not None:
+                command += ["--model", str(self.model)]
         secret_file = self._member_secret_file()
         return command + (["--unsigned"] if secret_file is None
                           else ["--secret-file", str(secret_file)])
@@ -220,8 +236,10 @@ class FleetLaunch:
             member.node = FleetPlanner(self.spec, member.session, prefix=self.prefix,
                                        startup_timeout=self.startup_timeout, secret=self.secret)
         else:
-            member.node = FleetRobot(name, member.session, prefix=self.prefix,
-                                     secret=self.secret)
+            member.node = FleetRobot(
+                name, member.session, prefix=self.prefix, secret=self.secret, plant=self.plant,
+                robots=self.spec.robots,
+                setup=executor_setup(self.model) if self.plant == "mujoco" else None)
         member.thread = threading.Thread(target=_guarded, args=(member,), daemon=True,
                                          name=f"fleet-{name}")
         member.thread.start()
@@ -335,15 +353,17 @@ class FleetLaunch:
 def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
                 processes: bool = True, secret_file: Path | None = None,
                 unsigned: bool = False, timeout: float = 120.0,
-                base_port: int | None = None) -> dict[str, Any]:
+                base_port: int | None = None, plant: str = "timed",
+                model: Path | None = None) -> dict[str, Any]:
     """Start a fleet for ``spec``, kill members on schedule, wait for the tray, stop the fleet.
 
     Args:
         spec: the task (robots, deadline, time scale).
         kills: (tray time s, member) in order: the member is killed then (``"fleet"``, the
             planner, is restarted at once).
-        processes, secret_file, unsigned, base_port: as :class:`FleetLaunch`'s.
-        timeout: wall seconds to wait for the tray (the task's start: at most 60 of them).
+        processes, secret_file, unsigned, base_port, plant, model: as :class:`FleetLaunch`'s.
+        timeout: wall seconds to wait for the tray (the task's start: at most 60 of them; 120
+            on MuJoCo, whose robots build their worlds and warm their reproducers up first).
 
     Returns:
         The planner's ``task_finished`` detail plus ``robots``, ``processes``, ``kills`` (member
@@ -354,12 +374,14 @@ def launch_tray(spec: FleetTaskSpec, *, kills: Sequence[tuple[float, str]] = (),
         InputError: the planner did not start the task, or the tray was not full in time.
     """
     done = []
+    startup = 90.0 if plant == "mujoco" else 15.0
+    wait = min(timeout, startup + 30.0 if plant == "mujoco" else 60.0)
     with FleetLaunch(spec, processes=processes, secret_file=secret_file,
-                     unsigned=unsigned, base_port=base_port) as launch:
-        started = launch.wait_event("task_started", timeout=min(timeout, 60.0))
+                     unsigned=unsigned, base_port=base_port, plant=plant, model=model,
+                     startup_timeout=startup) as launch:
+        started = launch.wait_event("task_started", timeout=wait)
         if started is None:
-            raise InputError(f"fleet: the planner did not start the task within "
-                             f"{min(timeout, 60.0):g} s")
+            raise InputError(f"fleet: the planner did not start the task within {wait:g} s")
         start_wall = started[2]["detail"]["tray_start_wall"]
         for at, name in kills:
             time.sleep(max(0.0, start_wall + at / spec.time_scale - time.time()))

@@ -50,6 +50,8 @@ __all__ = [
     "FleetKeys",
     "FleetProgress",
     "FleetWire",
+    "FleetWorldState",
+    "ObjectReport",
     "RobotStatus",
     "StepOrder",
     "TrayClock",
@@ -90,6 +92,16 @@ class FleetKeys(NamedTuple):
     def progress(self, robot: str) -> str:
         """Robot -> planner: step started / finished, robot ready (:class:`FleetProgress`)."""
         return f"{self.prefix}/{robot}/fleet/progress"
+
+    def world(self, robot: str) -> str:
+        """Robot -> the others: its MuJoCo world's state (:class:`FleetWorldState`): its arm,
+        the objects it is the authority for (held, or set down last by it)."""
+        return f"{self.prefix}/{robot}/fleet/world"
+
+    @property
+    def world_all(self) -> str:
+        """Every robot's world state."""
+        return f"{self.prefix}/*/fleet/world"
 
     def robot_status(self, robot: str) -> str:
         """Queryable of a robot: its copy of the task and its own record (:class:`RobotStatus`)."""
@@ -227,6 +239,13 @@ class FleetProgress(msgspec.Struct, frozen=True, tag="fleet_progress"):
     zone_release: float | None = None
     """For a finished zone step: tray time the hand is out of the zone (end + exit hold)."""
     wall_time: float = 0.0
+    reason: str = ""
+    """A finished step that failed as the robot's world shows it (``execution.outcome``'s
+    ``grasp_missed``, ``object_dropped``, ``not_on_tray``, ``knocked:<name>``); "" when it
+    succeeded (and always for the timed plant)."""
+    outcome: dict[str, Any] = {}
+    """For a finished place on MuJoCo: the object's ``execution.outcome.ObjectOutcome`` as plain
+    data (pose, slot distance, tilt, rise, on_slot) in the placing robot's world."""
 
 
 class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
@@ -243,6 +262,11 @@ class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
     seen_placed: dict[str, tuple[str, float]] = {}
     """Placements by other robots this process saw (object -> (robot, tray time))."""
     plant: str = "timed"
+    """``"mujoco"`` (the robot steps its own MuJoCo world) or ``"timed"`` (a step takes its
+    decided duration on the tray clock; no physics, no objects)."""
+    world: dict[str, Any] = {}
+    """MuJoCo plant: what its world counted (``RobotWorld.report``: arm-arm contacts, object
+    conflicts, mirrored peers, lag behind the tray clock, each object's outcome); timed: {}."""
     wall_time: float = 0.0
     signed: bool = False
     """This robot signs its messages and takes only signed ones."""
@@ -250,6 +274,34 @@ class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
     """Fleet messages this robot dropped for a missing or wrong signature."""
     stale: int = 0
     """Signed fleet messages this robot dropped as replays (``FleetWire``)."""
+
+
+class ObjectReport(msgspec.Struct, frozen=True):
+    """One object as the robot that is its authority sees it in its world."""
+
+    pose: tuple[float, float, float, float, float, float, float]
+    """World (x, y, z, qw, qx, qy, qz)."""
+    held: bool
+    """In this robot's hand (it simulates it; the others follow it kinematically)."""
+    since: float
+    """Tray time this robot became its authority (took it, set it down, moved it)."""
+
+
+class FleetWorldState(msgspec.Struct, frozen=True, tag="fleet_world"):
+    """Robot -> the others (``<prefix>/<robot>/fleet/world``): its arm at one instant of its
+    MuJoCo world and the objects it is the authority for; the others mirror the arm
+    (kinematically, interpolated at their own tray time) and the held objects."""
+
+    robot: Name
+    task_id: str
+    tray_time: float
+    """The world's own time on the tray clock (s) when this was read."""
+    q: tuple[float, float, float, float, float, float]
+    qd: tuple[float, float, float, float, float, float]
+    fingers: tuple[float, float, float]
+    objects: dict[str, ObjectReport] = {}
+    plant: Literal["mujoco"] = "mujoco"
+    wall_time: float = 0.0
 
 
 class FleetHeartbeat(msgspec.Struct, frozen=True, tag="fleet_heartbeat"):

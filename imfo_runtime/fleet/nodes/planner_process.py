@@ -290,11 +290,38 @@ class FleetPlanner:
             self._check_heartbeats()
             if self.result is None and self.state.finished():
                 self.result = {**self.state.result(), "signed": self.wire.signed,
-                               "refused": self.wire.refused, "stale": self.wire.stale}
+                               "refused": self.wire.refused, "stale": self.wire.stale,
+                               **self._worlds()}
                 self._event("task_finished", **self.result)
                 if self.exit_when_done:
                     break
         return self.result
+
+    def _worlds(self) -> dict:
+        """What the live robots' worlds counted, from their status replies: ``plants``,
+        ``worlds`` (robot -> contacts, conflicts, lag, each object's outcome there),
+        ``arm_contact_episodes`` (the most any world saw: each world sees the same contact of
+        two arms), ``conflicts`` (summed over the worlds, by kind) and ``on_slots`` (every
+        object on its slot in every live world)."""
+        statuses = [s for s in self._statuses(self.keys.robot_status_all)
+                    if s.assignment is not None and s.assignment.task_id == self.spec.task_id]
+        worlds = {s.robot: s.world for s in statuses if s.world}
+        conflicts: dict[str, int] = {}
+        for world in worlds.values():
+            for kind, count in world.get("conflicts", {}).items():
+                conflicts[kind] = conflicts.get(kind, 0) + int(count)
+        compact = {robot: {key: world.get(key) for key in (
+            "arm_contact_episodes", "arm_contact_steps", "first_contacts", "conflicts",
+            "conflict_log", "lag_s", "states_received", "peers", "authority")}
+            | {"on_slot": {o: bool(v.get("on_slot")) for o, v in world.get("objects", {}).items()
+                           if o in self.spec.objects}}
+            for robot, world in worlds.items()}
+        return {"plants": sorted({s.plant for s in statuses}), "worlds": compact,
+                "arm_contact_episodes": max((int(w.get("arm_contact_episodes", 0))
+                                             for w in worlds.values()), default=0),
+                "conflicts": conflicts,
+                "on_slots": bool(worlds) and all(all(w["on_slot"].values())
+                                                  for w in compact.values())}
 
     def close(self) -> None:
         """Undeclare everything (the liveliness token goes first)."""
@@ -320,6 +347,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--task-id", default="tray")
     parser.add_argument("--objects", default=None, help="comma-separated (default: the tray's)")
     parser.add_argument("--handover", type=float, default=2.0)
+    parser.add_argument("--ordered", action="store_true",
+                        help="objects land in --objects' order, each robot a contiguous run")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--startup-timeout", type=float, default=15.0)
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
@@ -336,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             task_id=args.task_id, deadline=args.deadline, time_scale=args.time_scale,
             robots=tuple(r for r in args.robots.split(",") if r),
             objects=None if args.objects is None else tuple(args.objects.split(",")),
-            handover=args.handover)
+            handover=args.handover, ordered=args.ordered)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         planner = FleetPlanner(spec, session, prefix=args.prefix,
                                startup_timeout=args.startup_timeout, secret=secret)

@@ -17,9 +17,16 @@ works through it on its own, so it keeps going while the planner is down:
   against the segment's due time, never under the step's physical floor (``fastest``); the
   segment's last step takes the time left to its due time (within its floor and its slowest
   learned duration), so milestones land on time;
-- the plant is timed: a step takes the decided duration on the tray clock (``time_scale``
-  simulated seconds per wall second), with ``step_started`` / ``step_finished`` published on
-  ``<prefix>/<robot>/fleet/progress``.
+- the plant (``--plant``) is the robot's own MuJoCo world (``mujoco``, ``robot_world``: its
+  arm with fingers, the shared table, tray and objects, the other arms mirrored from their
+  signed world states on ``<prefix>/<robot>/fleet/world``): the project's executor runs each
+  object's reach, grasp and place in it, the planner's decision timing every action against
+  the plan's end of the object's place, and the object's outcome measured in the world
+  (``execution.outcome``) goes with the place's ``step_finished``. Or it is ``timed`` (for
+  tests that need speed; the status says ``plant: "timed"``): a step takes the decided duration
+  on the tray clock. ``step_started`` / ``step_finished`` are published on
+  ``<prefix>/<robot>/fleet/progress`` either way; the tray clock runs ``time_scale``
+  simulated seconds per wall second, and a MuJoCo world never runs ahead of it.
 
 It answers status queries (``<prefix>/<robot>/fleet/status``) with its copy of the task and its
 own record of finished steps: what a restarted planner resumes from. A killed robot process
@@ -41,12 +48,14 @@ Run one with ``python -m imfo_runtime.fleet.nodes.robot_process --robot r0 --por
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import msgspec
 import zenoh
@@ -58,6 +67,7 @@ from imfo_runtime.fleet.nodes.messages import (
     FleetHeartbeat,
     FleetProgress,
     FleetWire,
+    FleetWorldState,
     RobotStatus,
     StepOrder,
     TrayClock,
@@ -71,7 +81,11 @@ from imfo_runtime.runtime.messages import HEARTBEAT_PERIOD_S
 from imfo_runtime.runtime.planner_node import nominal_duration_table
 from imfo_runtime.timing import Trapezoid, plan_next_action
 
-__all__ = ["FleetRobot", "main", "member_secret", "table_floors", "wait_for_signal"]
+__all__ = ["PLANTS", "ExecutorSetup", "FleetRobot", "executor_setup", "main", "member_secret",
+           "table_floors", "wait_for_signal", "world_floors"]
+
+PLANTS = ("mujoco", "timed")
+"""What a fleet robot steps: its own MuJoCo world, or the timed stand-in (no physics)."""
 
 EXIT_SHARE = 0.3
 """Share of the robot's next step during which a zone stays held after a zone step."""
@@ -90,6 +104,77 @@ def table_floors(table, objects: Sequence[str] = ("*",), *, floor_scale: float =
     return {obj: dict(fastest) for obj in objects}
 
 
+class ExecutorSetup(NamedTuple):
+    """What a MuJoCo fleet robot's executor runs with (``execution.executor.task_events``)."""
+
+    reproducer: Any
+    durations: Any
+    config: Any
+    source: str
+    """``"imfo-latent"`` (a trained model) or ``"posture-min-jerk"`` (no model)."""
+
+
+def executor_setup(model_path: Path | None = None,
+                   demos_path: Path | None = None) -> ExecutorSetup:
+    """The executor's inputs: the latent model's reproducer and the demonstrations' fuzzy
+    durations with ``model_path`` (``execution.latent_setup``; demonstrations: ``demos_path``,
+    else the set the model keeps), else the runtime's minimum-jerk posture reproduction
+    (``runtime.execution_runner.StraightReproducer``) on the nominal durations.
+
+    Raises:
+        InputError: a model that keeps no demonstrations and no ``demos_path``.
+    """
+    # here, not at the top: MuJoCo, SciPy and JAX load only for a MuJoCo robot
+    from imfo_runtime.execution.config import ExecutorConfig
+
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    from imfo_runtime.runtime.execution_runner import StraightReproducer
+
+    # other arms move objects in the world while this one acts: the tray's end judges them
+    config = dataclasses.replace(ExecutorConfig(), watch_others=False)
+    if model_path is None:
+        return ExecutorSetup(StraightReproducer(), nominal_duration_table(), config,
+                             StraightReproducer.source)
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    import imfo_runtime
+
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    from imfo_runtime.demos.io import load_demos
+
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    from imfo_runtime.execution.scenario import latent_setup
+
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    from imfo_runtime.learning.model import load_model
+
+    imfo_runtime.enable_float64()
+    model = load_model(model_path)
+    if demos_path is not None:
+        demos = load_demos(demos_path)
+    elif model.training is not None:
+        demos = model.training.demos
+    else:
+        raise InputError(f"fleet robot: --model {model_path}: also give --demos (this model "
+                         "file keeps no demonstrations)")
+    reproducer, durations = latent_setup(model, demos)
+    return ExecutorSetup(reproducer, durations, config, "imfo-latent")
+
+
+def world_floors(arm: Any, setup: ExecutorSetup, objects: Sequence[str]) -> dict:
+    """{object: {kind: fastest duration (s)}} of ``arm`` in its world: the executor's physical
+    floors (``fleet.plan.robot_work``: joint limits along the reproduced paths from the arm's
+    rest pose, in ``objects``' order); also warms the reproducer's caches up."""
+    # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+    from imfo_runtime.fleet.plan import robot_work
+
+    work = robot_work(arm, tuple(objects), reproducer=setup.reproducer,
+                      durations=setup.durations, config=setup.config)
+    floors: dict[str, dict[str, float]] = {}
+    for step in work.steps:
+        floors.setdefault(step.target, {})[step.kind] = float(step.fastest)
+    return floors
+
+
 class FleetRobot:
     """One fleet robot on an open session (module docstring).
 
@@ -100,14 +185,39 @@ class FleetRobot:
         floor_scale: this arm's floors relative to the duration table's fastest (>= 1).
         secret: the fleet's shared secret: sign everything, take only signed messages
             (None: unsigned both ways).
+        plant: one of :data:`PLANTS` (``timed`` by default: the MuJoCo world is asked for).
+        robots: the fleet's robots in layout order (``mujoco``: every arm is in the world).
+        layout: ``fleet.scene.FLEET_LAYOUTS`` name (``mujoco``).
+        setup: the executor's inputs (``mujoco``; default :func:`executor_setup` ()).
+
+    Raises:
+        InputError: an unknown plant, or robots that are not the layout's.
     """
 
     def __init__(self, robot: str, session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX,
-                 floor_scale: float = 1.0, secret: bytes | None = None) -> None:
+                 floor_scale: float = 1.0, secret: bytes | None = None, plant: str = "timed",
+                 robots: Sequence[str] = (), layout: str = "ring",
+                 setup: ExecutorSetup | None = None) -> None:
         self.keys = fleet_keys(prefix=prefix, robots=(robot,))
         self.robot = robot
         self.session = session
         self.wire = FleetWire(session, secret, member=robot, prefix=prefix)
+        if plant not in PLANTS:
+            raise InputError(f"fleet robot: plant {plant!r} is not one of {', '.join(PLANTS)}")
+        self.plant = plant
+        self.world: Any = None
+        self.setup = setup
+        if plant == "mujoco":
+            # here, not at the top: the timed plant never loads MuJoCo
+            from imfo_runtime.execution.task import TRAY_ORDER
+
+            # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+            from imfo_runtime.fleet.nodes.robot_world import RobotWorld
+
+            self.world = RobotWorld(robot, tuple(robots), layout=layout,
+                                    publish=self._publish_world)
+            self.setup = setup if setup is not None else executor_setup()
+            floors = world_floors(self.world.arm, self.setup, TRAY_ORDER)
         self.floors = table_floors(nominal_duration_table(), floor_scale=floor_scale)
         self.assignment: FleetAssignment | None = None
         self.done: list[tuple[str, str, float, float]] = []
@@ -118,8 +228,15 @@ class FleetRobot:
         self.zone_use: dict[str, tuple[float, float | None]] = {}
         self.seen_placed: dict[str, tuple[str, float]] = {}
         self.decisions: list[dict] = []
+        if plant == "mujoco":
+            self.floors = floors
+        self.parked = True
+        self._failed: dict[str, str] = {}
+        """Object -> the reason its step failed in this robot's world (MuJoCo)."""
         self._cond = threading.Condition()
-        self._declared = [
+        worlds = ([session.declare_subscriber(self.keys.world_all, self._on_world)]
+                  if plant == "mujoco" else [])
+        self._declared = worlds + [
             session.declare_subscriber(self.keys.assignment(robot), self._on_assignment),
             session.declare_subscriber(self.keys.progress_all, self._on_progress),
             session.declare_subscriber(self.keys.heartbeat_all, self._on_heartbeat),
@@ -166,6 +283,22 @@ class FleetRobot:
         if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
             self.beats[message.robot] = time.monotonic()
 
+    def _on_world(self, sample: zenoh.Sample) -> None:
+        message = self.wire.take(FleetWorldState, sample)
+        # a robot speaks only in its own key space, of the task this robot works on
+        if message is None or message.robot == self.robot \
+                or message.robot != self.keys.robot_of(str(sample.key_expr)):
+            return
+        assignment = self.assignment
+        if assignment is not None and message.task_id == assignment.task_id:
+            self.world.mirror.add(message)
+
+    def _publish_world(self, state: FleetWorldState) -> None:
+        try:
+            self.wire.put(self.keys.world(self.robot), state, drop_when_congested=True)
+        except Exception:  # the session was closed under us (a kill): the world goes on unseen
+            pass
+
     def _beating(self, robot: str) -> bool:
         """A robot with a token counts as live unless its heartbeats were seen and then stopped
         (none seen yet: live, so a zone step announced before its first beat still holds)."""
@@ -188,7 +321,8 @@ class FleetRobot:
         """This robot's status reply."""
         with self._cond:
             return RobotStatus(robot=self.robot, floors=self.floors, assignment=self.assignment,
-                               done=tuple(self.done), current=self.current, plant="timed",
+                               done=tuple(self.done), current=self.current, plant=self.plant,
+                               world={} if self.world is None else self.world.report(),
                                seen_placed=dict(self.seen_placed),
                                wall_time=time.time(), signed=self.wire.signed,
                                refused=self.wire.refused, stale=self.wire.stale)
@@ -308,6 +442,9 @@ class FleetRobot:
         threading.Thread(target=self.beat, args=(stop,), daemon=True,
                          name=f"fleet-{self.robot}-heartbeat").start()
         self._publish("ready")
+        if self.world is not None:
+            self._run_world(stop)
+            return
         while not stop.is_set():
             with self._cond:
                 found = self._next_step()
@@ -318,6 +455,198 @@ class FleetRobot:
             index, step = found
             if self._wait_gate(assignment, step, index == 0 or step.kind == "reach", stop):
                 self._execute(assignment, index, step, stop)
+
+    # -- the MuJoCo plant ------------------------------------------------------------------------
+    def _all_placed(self, assignment: FleetAssignment) -> bool:
+        """Every object of the task known set down (or failed), by this robot or another."""
+        done = {o for o, k, _, _ in self.done if k == "place"} | set(self.seen_placed) \
+            | set(assignment.placed) | set(self._failed)
+        return all(o in done for o in assignment.objects)
+
+    def _run_world(self, stop: threading.Event) -> None:
+        """The MuJoCo work loop: set the tray out for each new task, then one executor task per
+        object (reach, grasp, place), the world stepping (mirrored, paced) all along until the
+        tray is full."""
+        # here, not at the top: the timed plant never loads MuJoCo
+        from imfo_runtime.fleet.cell import ArmStopped
+
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.fleet.tray_run import park_arm
+
+        world = self.world
+        world.stop = stop
+        task = None
+        try:
+            while not stop.is_set():
+                with self._cond:
+                    assignment = self.assignment
+                    found = self._next_object()
+                    if assignment is None:
+                        self._cond.wait(0.05)
+                        continue
+                if assignment.task_id != task:
+                    task = assignment.task_id
+                    self._failed = {}
+                    world.start_task(task, TrayClock(assignment.tray_start_wall,
+                                                     assignment.time_scale),
+                                     assignment.assignment)
+                    self.parked = True
+                if found is None:
+                    if not self.parked:  # out of the way, at home
+                        park_arm(world.arm)
+                        self.parked = True
+                    if self._all_placed(assignment):
+                        world.publish_state()
+                        with self._cond:
+                            self._cond.wait(0.05)
+                        continue
+                    world.idle()  # the others still work: mirror them, count contacts
+                    continue
+                self._run_object(found, stop)
+        except ArmStopped:
+            return
+
+    def _next_object(self) -> str | None:
+        """The first object of the assignment with a step not yet done and that has not failed
+        here (lock held)."""
+        if self.assignment is None:
+            return None
+        finished = {(o, k) for o, k, _, _ in self.done}
+        for step in self.assignment.steps:
+            if (step.object, step.kind) not in finished and step.object not in self._failed:
+                return step.object
+        return None
+
+    def _world_gate(self, obj: str, kind: str, *, first: bool) -> tuple[FleetAssignment,
+                                                                         StepOrder] | None:
+        """Wait, the world stepping, for the gate of step (``obj``, ``kind``) in the assignment
+        in force (as :meth:`_wait_gate`); None when no assignment has that step any more."""
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.fleet.tray_run import park_arm
+
+        world = self.world
+        while True:
+            with self._cond:
+                assignment = self.assignment
+                step = None if assignment is None else next(
+                    (s for s in assignment.steps if s.object == obj and s.kind == kind), None)
+                if assignment is None or step is None:
+                    return None
+                clock = TrayClock(assignment.tray_start_wall, assignment.time_scale)
+                gate = max(0.0, step.start if first else 0.0,
+                           step.hold_until if step.hold_until is not None else 0.0)
+                now = clock.now()
+                if now >= gate and (step.zone is None or self._zone_free(now)):
+                    return assignment, step
+            if first and not self.parked and gate - now > PARK_TIME / 4:
+                park_arm(world.arm)  # not to hold the hand over the tray while it waits
+                self.parked = True
+                continue
+            world.idle()
+
+    def _run_object(self, obj: str, stop: threading.Event) -> None:
+        """Reach, grasp and place ``obj`` with the executor in this robot's world, each step
+        behind its gate, publishing each step's start and end (module docstring)."""
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.execution.events import ActionEnded, DecisionMade
+
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.execution.executor import task_events
+
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.execution.task import Deadline
+
+        # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
+        from imfo_runtime.fleet.serving import executor_steps
+
+        world, setup = self.world, self.setup
+        gated = self._world_gate(obj, "reach", first=True)
+        if gated is None:
+            return
+        assignment, step = gated
+        if world.hand_over(obj):
+            with self._cond:
+                self.decisions.append({"object": obj, "handed_over_at": world.tray_time})
+        task, _ = executor_steps((obj,), task_id=f"{assignment.task_id}_{self.robot}_{obj}")
+        begin = world.tray_time
+        handle = Deadline(self._object_due(assignment, obj, begin) - begin)
+        events = task_events(task, reproducer=setup.reproducer, durations=setup.durations,
+                             sim=world.arm, deadline=handle, config=setup.config)
+        self.parked = False
+        started: dict[int, float] = {}
+        while not stop.is_set():
+            try:
+                event = next(events)
+            except StopIteration:
+                return
+            if isinstance(event, DecisionMade) and not event.decision.get("replan"):
+                kind = task.steps[event.step].kind
+                start = world.tray_time
+                started[event.step] = start
+                duration = float(event.decision.get("commanded_duration", 0.0))
+                if kind == "grasp":
+                    world.claim(obj)
+                with self._cond:
+                    self.current = (obj, kind, start, start + duration)
+                    self.decisions.append({"object": obj, "kind": kind, "start": start,
+                                           "duration": duration,
+                                           "speed": event.decision.get("executed_speed"),
+                                           "feasible": event.decision.get("feasible"),
+                                           "plan_seq": assignment.plan_seq})
+                self._publish("step_started", task_id=assignment.task_id,
+                              plan_seq=assignment.plan_seq, object=obj, kind=kind,
+                              tray_time=start, start=start, ends_at=start + duration,
+                              duration=duration, speed=event.decision.get("executed_speed"),
+                              zone=step.zone)
+            if not isinstance(event, ActionEnded):
+                continue
+            kind = task.steps[event.step].kind
+            end = world.tray_time
+            start = started.get(event.step, end)
+            outcome = {}
+            if kind == "place" or not event.success:
+                world.release(obj)
+                outcome = world.outcomes().get(obj, {})
+            nxt = task.steps[event.step + 1].kind if event.step + 1 < len(task.steps) else None
+            release = None
+            if step.zone is not None:
+                after = self._step_after(assignment, obj, kind)
+                release = end + (EXIT_SHARE * after.fastest if after is not None else PARK_TIME)
+            with self._cond:
+                self.done.append((obj, kind, start, end))
+                self.current = None
+                if not event.success:
+                    self._failed[obj] = event.reason
+            self._publish("step_finished", task_id=assignment.task_id,
+                          plan_seq=assignment.plan_seq, object=obj, kind=kind, tray_time=end,
+                          start=start, ends_at=end, duration=end - start, zone=step.zone,
+                          zone_release=release, reason=event.reason, outcome=outcome)
+            if not event.success or nxt is None:
+                events.close()
+                return
+            gated = self._world_gate(obj, nxt, first=False)
+            if gated is None:  # the object is no longer this robot's (a re-plan)
+                events.close()
+                world.release(obj)
+                return
+            assignment, step = gated
+            handle.set(max(self._object_due(assignment, obj, end) - begin, end - begin + 1e-3))
+
+    @staticmethod
+    def _object_due(assignment: FleetAssignment, obj: str, now: float) -> float:
+        """Tray time the plan in force ends ``obj``'s place (``now`` when it has none)."""
+        place = next((s for s in assignment.steps if s.object == obj and s.kind == "place"),
+                     None)
+        return float(place.end) if place is not None else now
+
+    @staticmethod
+    def _step_after(assignment: FleetAssignment, obj: str, kind: str) -> StepOrder | None:
+        """The step after (``obj``, ``kind``) in the assignment (None: it is the last)."""
+        steps = assignment.steps
+        for k, s in enumerate(steps):
+            if s.object == obj and s.kind == kind:
+                return steps[k + 1] if k + 1 < len(steps) else None
+        return None
 
     def close(self) -> None:
         """Undeclare everything (the liveliness token goes first)."""
@@ -365,6 +694,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="another fleet process's port (repeatable)")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--floor-scale", type=float, default=1.0)
+    parser.add_argument("--plant", default="timed", help=f"one of {', '.join(PLANTS)}")
+    parser.add_argument("--robots", default="",
+                        help="the fleet's robots in layout order, comma-separated (mujoco: "
+                             "every arm is in this robot's world)")
+    parser.add_argument("--layout", default="ring", help="the robots' bases (mujoco)")
+    parser.add_argument("--model", type=Path, default=None,
+                        help="trained IMFO model for the executor (mujoco; default: the "
+                             "minimum-jerk posture reproduction)")
+    parser.add_argument("--demos", type=Path, default=None,
+                        help="the model's demonstrations (default: the set the model keeps)")
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
                         help="the fleet's shared secret (>= 16 bytes): sign every message, "
                              "take only signed ones")
@@ -376,8 +715,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         secret = member_secret(args.secret_file, unsigned=args.unsigned)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
+        if args.plant not in PLANTS:
+            raise InputError(f"--plant {args.plant!r}: choose one of {', '.join(PLANTS)}")
+        setup = (executor_setup(args.model, args.demos) if args.plant == "mujoco" else None)
+        robots = tuple(r for r in args.robots.split(",") if r) or (args.robot,)
         robot = FleetRobot(args.robot, session, prefix=args.prefix, floor_scale=args.floor_scale,
-                           secret=secret)
+                           secret=secret, plant=args.plant, robots=robots, layout=args.layout,
+                           setup=setup)
     except (InputError, msgspec.ValidationError) as exc:
         if session is not None:
             session.close()
@@ -388,7 +732,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     wait_for_signal(stop)
     print(f"fleet robot {args.robot} up on tcp/127.0.0.1:{args.port} "
-          f"({'signed' if secret is not None else 'unsigned'})", flush=True)
+          f"({'signed' if secret is not None else 'unsigned'}), plant {args.plant}", flush=True)
     try:
         robot.run(stop)
     finally:

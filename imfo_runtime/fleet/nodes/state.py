@@ -48,11 +48,15 @@ class FleetTaskSpec:
     handover: float = 2.0
     lead: float = 0.3
     """Wall seconds between publishing the first plan and the tray's start."""
+    ordered: bool = False
+    """The objects land in ``objects``' order, each robot a contiguous run of them (as the
+    in-process MuJoCo fleet plans the ring: a later place must not reach over an earlier one's
+    slot out of turn); False: any split and order (the timed plant)."""
 
     @classmethod
     def build(cls, *, task_id: str = "tray", deadline: float, robots: tuple[str, ...],
               objects: tuple[str, ...] | None = None, time_scale: float = 10.0,
-              handover: float = 2.0) -> FleetTaskSpec:
+              handover: float = 2.0, ordered: bool = False) -> FleetTaskSpec:
         """Check every field.
 
         Raises:
@@ -81,7 +85,7 @@ class FleetTaskSpec:
             raise InputError(f"fleet: field 'objects' value {list(objects)!r}: give distinct "
                              f"names out of {list(TRAY_ORDER)}")
         return cls(task_id, float(deadline), objects, tuple(robots), float(time_scale),
-                   float(handover))
+                   float(handover), ordered=bool(ordered))
 
 
 @dataclass
@@ -103,6 +107,10 @@ class FleetTaskState:
     reassigned: list[dict] = field(default_factory=list)
     resumed: int = 0
     zone_free: dict[str, float] = field(default_factory=dict)
+    failed: dict[str, tuple[str, str]] = field(default_factory=dict)
+    """Object -> (robot, reason) of a step that failed in that robot's world (MuJoCo)."""
+    outcomes: dict[str, dict] = field(default_factory=dict)
+    """Object -> its outcome where its place ended, in the placing robot's world (MuJoCo)."""
 
     # -- durations ------------------------------------------------------------------------------
     def _floor(self, robot: str, obj: str, kind: str) -> float:
@@ -134,15 +142,16 @@ class FleetTaskState:
 
     def unstarted(self) -> list[str]:
         """Objects neither placed nor in progress, in the task's order."""
-        return [o for o in self.spec.objects if o not in self.placed and o not in self.partial]
+        return [o for o in self.spec.objects if o not in self.placed and o not in self.partial
+                and o not in self.failed]
 
     def working_robots(self) -> set[str]:
         """Robots with steps in the plan in force."""
         return {r for r, steps in (self.plan.steps.items() if self.plan else ()) if steps}
 
     def finished(self) -> bool:
-        """Every object placed."""
-        return all(o in self.placed for o in self.spec.objects)
+        """Every object placed (or failed: it will not be)."""
+        return all(o in self.placed or o in self.failed for o in self.spec.objects)
 
     def work(self, robot: str, objects: tuple[str, ...], now: float):
         """``robot``'s remaining work: the rest of its object(s) in progress, then ``objects``."""
@@ -175,6 +184,12 @@ class FleetTaskState:
             self.ongoing.pop(robot, None)
         if message.zone is not None and message.zone_release is not None:
             self.zone_log.append((robot, float(message.start or 0.0), float(message.zone_release)))
+        if message.outcome:
+            self.outcomes[obj] = dict(message.outcome)
+        if message.reason:
+            self.failed[obj] = (robot, message.reason)
+            self.partial.pop(obj, None)
+            return False
         if kind == "place":
             self.placed[obj] = (robot, float(message.tray_time))
             self.partial.pop(obj, None)
@@ -200,7 +215,8 @@ class FleetTaskState:
     # -- planning ------------------------------------------------------------------------------
     def _options(self, now: float) -> dict:
         free = {z: t for z, t in self.zone_free.items() if t > now}
-        return dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME)
+        landing = self.spec.objects if self.spec.ordered else ()
+        return dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME, landing=landing)
 
     def replan(self, robots: list[str], *, reason: str) -> None:
         """Share the unstarted objects out over ``robots`` (``fleet.assign_objects``)."""
@@ -208,9 +224,13 @@ class FleetTaskState:
         robots = [r for r in robots if r in self.floors]
         if not robots:
             raise InputError(f"fleet: no live robot to plan for ({reason})")
+        # here, not at the top: fleet.plan loads MuJoCo (see build)
+        from imfo_runtime.fleet.plan import in_order
+
+        allowed = in_order(self.spec.objects) if self.spec.ordered else None
         plan = assign_objects(self.unstarted(), robots, deadline=self.spec.deadline, now=now,
                               work_for=lambda r, extra: self.work(r, extra, now),
-                              **self._options(now))
+                              allowed=allowed, **self._options(now))
         kept = {r: tuple(self.in_progress(r)) + tuple(plan.assignment.get(r, ())) for r in robots}
         plan.assignment.clear()
         plan.assignment.update(kept)
@@ -276,7 +296,7 @@ class FleetTaskState:
             return None
         latest = max((s.assignment for s in mine), key=lambda a: a.plan_seq)
         spec = FleetTaskSpec(spec.task_id, latest.deadline, tuple(latest.objects), spec.robots,
-                             latest.time_scale, spec.handover, spec.lead)
+                             latest.time_scale, spec.handover, spec.lead, spec.ordered)
         state = cls(spec, TrayClock(latest.tray_start_wall, latest.time_scale), floors=floors,
                     plan_seq=latest.plan_seq, resumed=1)
         for status in mine:
@@ -300,14 +320,18 @@ class FleetTaskState:
 
     def result(self) -> dict:
         """The finished tray: makespan against the deadline, who placed what, the failures."""
-        makespan = max(t for _, t in self.placed.values())
+        makespan = max((t for _, t in self.placed.values()), default=float("nan"))
         overlaps = sum(1 for a, b in itertools.combinations(self.zone_log, 2)
                        if a[0] != b[0] and a[1] < b[2] - 1e-9 and b[1] < a[2] - 1e-9)
         error = (makespan - self.spec.deadline) / self.spec.deadline
         return {"task_id": self.spec.task_id, "deadline": self.spec.deadline,
                 "makespan": makespan, "error_pct": 100.0 * error,
                 "within_5pct": abs(error) <= 0.05,
+                "success": not self.failed and all(
+                    self.outcomes.get(o, {}).get("on_slot", True) for o in self.spec.objects),
                 "placed": {o: [r, t] for o, (r, t) in self.placed.items()},
+                "failed": {o: [r, why] for o, (r, why) in self.failed.items()},
+                "outcomes": dict(self.outcomes),
                 "reassigned": list(self.reassigned), "plan_seq": self.plan_seq,
                 "resumed": self.resumed, "zone_overlaps": overlaps,
                 "time_scale": self.spec.time_scale}
