@@ -285,9 +285,12 @@ class FleetPlanner:
                 item = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 item = None
-            if item is not None:
-                self._handle(item)
-            self._check_heartbeats()
+            try:
+                if item is not None:
+                    self._handle(item)
+                self._check_heartbeats()
+            except InputError as exc:  # a re-plan found no plan: say so, keep serving
+                self._event("replan_failed", reason=str(exc).splitlines()[0])
             if self.result is None and self.state.finished():
                 self.result = {**self.state.result(), "signed": self.wire.signed,
                                "refused": self.wire.refused, "stale": self.wire.stale,

@@ -252,8 +252,16 @@ class FleetTaskState:
         def work_for(robot: str, extra: tuple[str, ...]):
             return self.work(robot, own[robot] + tuple(extra), now)
 
-        plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
-                        earliest=now + self.spec.handover, **self._options(now))
+        options = self._options(now)
+        try:
+            plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
+                            earliest=now + self.spec.handover, **options)
+        except InputError:
+            # the landing order cannot hold (an object of the lost robot was to land before
+            # one a survivor has in hand): the handed-over objects land where they can
+            options["landing"] = ()
+            plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
+                            earliest=now + self.spec.handover, **options)
         plan.assignment.pop(failed, None)
         plan.assignment.update({r: tuple(self.in_progress(r)) + own[r] + tuple(
             o for o in moved if plan.handovers.get(o) == r) for r in survivors})
