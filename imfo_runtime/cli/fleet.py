@@ -75,6 +75,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     fleet.add_argument("--model", type=Path, default=None, metavar="FILE",
                        help="trained IMFO model the MuJoCo robots reproduce actions with "
                             "(default: a minimum-jerk posture reproduction)")
+    fleet.add_argument("--layout", choices=("ring", "sides"), default=None,
+                       help="the robots' bases: around the tray, or one at each end, each "
+                            "taking the objects whose slots it sees (2 robots at most; the "
+                            "default for 2 MuJoCo robots: a far-side ring robot's places land "
+                            "off their slots, docs/fleet.md); default ring otherwise")
     fleet.add_argument("--json", action="store_true", help="print the result as JSON only")
     fleet.set_defaults(handler=_run_fleet)
 
@@ -105,8 +110,10 @@ def run(args: argparse.Namespace) -> dict:
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     robots = robot_names(args.robots)
+    layout = args.layout or ("sides" if args.plant == "mujoco" and len(robots) == 2 else "ring")
     spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,
-                               time_scale=args.time_scale, ordered=args.plant == "mujoco")
+                               time_scale=args.time_scale, ordered=args.plant == "mujoco",
+                               layout=layout)
     kills = _kills(args.kill, robots)
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")

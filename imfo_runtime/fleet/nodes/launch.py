@@ -209,12 +209,13 @@ class FleetLaunch:
                        "--deadline", repr(spec.deadline), "--time-scale", repr(spec.time_scale),
                        "--task-id", spec.task_id, "--objects", ",".join(spec.objects),
                        "--handover", repr(spec.handover), "--prefix", self.prefix,
-                       "--startup-timeout", repr(self.startup_timeout)] + (
-                           ["--ordered"] if spec.ordered else [])
+                       "--startup-timeout", repr(self.startup_timeout),
+                       "--layout", spec.layout] + (["--ordered"] if spec.ordered else [])
         else:
             command = [sys.executable, "-m", "imfo_runtime.fleet.nodes.robot_process", "--robot", name,
                        "--port", str(member.port), *peers, "--prefix", self.prefix,
-                       "--plant", self.plant, "--robots", ",".join(self.spec.robots)]
+                       "--plant", self.plant, "--robots", ",".join(self.spec.robots),
+                       "--layout", self.spec.layout]
             if self.model is not None:
                 command += ["--model", str(self.model)]
         secret_file = self._member_secret_file()
@@ -238,7 +239,7 @@ class FleetLaunch:
         else:
             member.node = FleetRobot(
                 name, member.session, prefix=self.prefix, secret=self.secret, plant=self.plant,
-                robots=self.spec.robots,
+                robots=self.spec.robots, layout=self.spec.layout,
                 setup=executor_setup(self.model) if self.plant == "mujoco" else None)
         member.thread = threading.Thread(target=_guarded, args=(member,), daemon=True,
                                          name=f"fleet-{name}")

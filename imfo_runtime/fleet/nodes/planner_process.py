@@ -352,6 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--handover", type=float, default=2.0)
     parser.add_argument("--ordered", action="store_true",
                         help="objects land in --objects' order, each robot a contiguous run")
+    parser.add_argument("--layout", default="ring",
+                        help="the robots' bases: ring, or sides (each its own slots)")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--startup-timeout", type=float, default=15.0)
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
@@ -368,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             task_id=args.task_id, deadline=args.deadline, time_scale=args.time_scale,
             robots=tuple(r for r in args.robots.split(",") if r),
             objects=None if args.objects is None else tuple(args.objects.split(",")),
-            handover=args.handover, ordered=args.ordered)
+            handover=args.handover, ordered=args.ordered, layout=args.layout)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         planner = FleetPlanner(spec, session, prefix=args.prefix,
                                startup_timeout=args.startup_timeout, secret=secret)

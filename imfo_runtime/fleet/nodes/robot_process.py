@@ -214,9 +214,10 @@ class FleetRobot:
             # here, not at the top: the timed plant never loads MuJoCo, SciPy or JAX
             from imfo_runtime.fleet.nodes.robot_world import RobotWorld
 
-            self.world = RobotWorld(robot, tuple(robots), layout=layout,
-                                    publish=self._publish_world)
             self.setup = setup if setup is not None else executor_setup()
+            self.world = RobotWorld(robot, tuple(robots), layout=layout,
+                                    publish=self._publish_world,
+                                    reproducer=self.setup.reproducer)
             floors = world_floors(self.world.arm, self.setup, TRAY_ORDER)
         self.floors = table_floors(nominal_duration_table(), floor_scale=floor_scale)
         self.assignment: FleetAssignment | None = None

@@ -39,10 +39,11 @@ from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.outcome import KNOCK_DISTANCE, object_outcomes, tilt_of
+from imfo_runtime.execution.task import TRAY_ORDER
 from imfo_runtime.fleet.cell import ArmCell, ArmStopped, FleetCell
 from imfo_runtime.fleet.nodes.messages import FleetWorldState, ObjectReport, TrayClock
 from imfo_runtime.fleet.nodes.mirror import Authority, MirrorBook, object_authority
-from imfo_runtime.fleet.plan import tray_spots
+from imfo_runtime.fleet.plan import fleet_setup, tray_spots
 from imfo_runtime.fleet.scene import fleet_layout, station_spots
 
 __all__ = ["CONFLICT_KINDS", "RobotWorld"]
@@ -66,6 +67,7 @@ class RobotWorld:
         layout: ``fleet.scene.FLEET_LAYOUTS`` name of their bases.
         publish: called with each :class:`FleetWorldState` to send.
         publish_period: tray seconds between two states sent.
+        reproducer: the executor's reproducer (``sides``: the side robot's rest pose).
 
     Raises:
         InputError: ``robot`` not in ``robots``, or ``robots`` not the layout's names.
@@ -73,7 +75,7 @@ class RobotWorld:
 
     def __init__(self, robot: str, robots: Sequence[str], *, layout: str = "ring",
                  publish: Callable[[FleetWorldState], None] | None = None,
-                 publish_period: float = 0.04) -> None:
+                 publish_period: float = 0.04, reproducer: Any = None) -> None:
         bases = fleet_layout(len(robots), layout)
         names = tuple(b.name for b in bases)
         if tuple(robots) != names:
@@ -82,7 +84,10 @@ class RobotWorld:
         if robot not in names:
             raise InputError(f"fleet robot: robot {robot!r} is not one of {list(names)}")
         self.robot = robot
-        self.cell = FleetCell(bases)
+        # the in-process fleet's cell for the layout: a side robot rests at the start of its
+        # demonstrated reach (``fleet.plan.ready_poses``, from the reproducer)
+        self.cell: FleetCell = fleet_setup(len(robots), layout, reproducer=reproducer,
+                                           objects=TRAY_ORDER)[0]
         self.arm: ArmCell = self.cell.arms[robot]
         self.mirror = MirrorBook(robot)
         self.publish = publish

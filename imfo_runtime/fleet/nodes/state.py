@@ -52,11 +52,16 @@ class FleetTaskSpec:
     """The objects land in ``objects``' order, each robot a contiguous run of them (as the
     in-process MuJoCo fleet plans the ring: a later place must not reach over an earlier one's
     slot out of turn); False: any split and order (the timed plant)."""
+    layout: str = "ring"
+    """The robots' bases (``fleet.scene.FLEET_LAYOUTS``). ``sides``: a robot takes only the
+    objects whose slots it sees as the one-arm robot does (``fleet.scene.slot_reach``), in any
+    landing order (``fleet.plan.fleet_setup``'s rules), a lost robot's too."""
 
     @classmethod
     def build(cls, *, task_id: str = "tray", deadline: float, robots: tuple[str, ...],
               objects: tuple[str, ...] | None = None, time_scale: float = 10.0,
-              handover: float = 2.0, ordered: bool = False) -> FleetTaskSpec:
+              handover: float = 2.0, ordered: bool = False,
+              layout: str = "ring") -> FleetTaskSpec:
         """Check every field.
 
         Raises:
@@ -84,8 +89,11 @@ class FleetTaskSpec:
         if unknown or not objects or len(set(objects)) != len(objects):
             raise InputError(f"fleet: field 'objects' value {list(objects)!r}: give distinct "
                              f"names out of {list(TRAY_ORDER)}")
+        if layout not in ("ring", "sides") or (layout == "sides" and len(robots) > 2):
+            raise InputError(f"fleet: field 'layout' value {layout!r}: give 'ring', or 'sides' "
+                             "with at most 2 robots")
         return cls(task_id, float(deadline), objects, tuple(robots), float(time_scale),
-                   float(handover), ordered=bool(ordered))
+                   float(handover), ordered=bool(ordered), layout=layout)
 
 
 @dataclass
@@ -215,8 +223,27 @@ class FleetTaskState:
     # -- planning ------------------------------------------------------------------------------
     def _options(self, now: float) -> dict:
         free = {z: t for z, t in self.zone_free.items() if t > now}
-        landing = self.spec.objects if self.spec.ordered else ()
-        return dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME, landing=landing)
+        ring = self.spec.layout == "ring"
+        landing = self.spec.objects if self.spec.ordered and ring else ()
+        options = dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME,
+                       landing=landing)
+        if not ring:
+            # here, not at the top: fleet.scene loads MuJoCo (see build)
+            from imfo_runtime.fleet.scene import fleet_layout, slot_reach
+
+            bases = fleet_layout(len(self.spec.robots), self.spec.layout)
+            options["reach"] = slot_reach(bases, objects=self.spec.objects)
+        return options
+
+    def _allowed(self):
+        """The sequences one robot may be given (``fleet.plan.in_order`` for an ordered ring,
+        ``in_sequence`` for ``sides``; None: any)."""
+        # here, not at the top: fleet.plan loads MuJoCo (see build)
+        from imfo_runtime.fleet.plan import in_order, in_sequence
+
+        if self.spec.layout != "ring":
+            return in_sequence(self.spec.objects)
+        return in_order(self.spec.objects) if self.spec.ordered else None
 
     def replan(self, robots: list[str], *, reason: str) -> None:
         """Share the unstarted objects out over ``robots`` (``fleet.assign_objects``)."""
@@ -224,13 +251,9 @@ class FleetTaskState:
         robots = [r for r in robots if r in self.floors]
         if not robots:
             raise InputError(f"fleet: no live robot to plan for ({reason})")
-        # here, not at the top: fleet.plan loads MuJoCo (see build)
-        from imfo_runtime.fleet.plan import in_order
-
-        allowed = in_order(self.spec.objects) if self.spec.ordered else None
         plan = assign_objects(self.unstarted(), robots, deadline=self.spec.deadline, now=now,
                               work_for=lambda r, extra: self.work(r, extra, now),
-                              allowed=allowed, **self._options(now))
+                              allowed=self._allowed(), **self._options(now))
         kept = {r: tuple(self.in_progress(r)) + tuple(plan.assignment.get(r, ())) for r in robots}
         plan.assignment.clear()
         plan.assignment.update(kept)
@@ -304,7 +327,8 @@ class FleetTaskState:
             return None
         latest = max((s.assignment for s in mine), key=lambda a: a.plan_seq)
         spec = FleetTaskSpec(spec.task_id, latest.deadline, tuple(latest.objects), spec.robots,
-                             latest.time_scale, spec.handover, spec.lead, spec.ordered)
+                             latest.time_scale, spec.handover, spec.lead, spec.ordered,
+                             spec.layout)
         state = cls(spec, TrayClock(latest.tray_start_wall, latest.time_scale), floors=floors,
                     plan_seq=latest.plan_seq, resumed=1)
         for status in mine:
