@@ -115,6 +115,10 @@ def run(args: argparse.Namespace) -> dict:
                                time_scale=args.time_scale, ordered=args.plant == "mujoco",
                                layout=layout)
     kills = _kills(args.kill, robots)
+    if args.plant == "mujoco" and args.model is None:
+        print("imfo fleet: no --model: the MuJoCo robots reproduce with a minimum-jerk posture "
+              "path, whose cup places land off their slots; give --model FILE (imfo train)",
+              file=sys.stderr)
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
     return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,

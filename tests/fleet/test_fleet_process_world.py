@@ -170,3 +170,24 @@ def test_hand_over_brings_an_object_to_this_robots_station_once(world):
     assert np.allclose(world.pose("cup_2")[:2], world.station_spot("cup_2")[:2])
     assert world.mine["cup_2"].held is False
     assert world.authorities()["cup_2"].robot == "r0"
+
+
+def test_a_mirrored_arm_that_touches_this_arm_is_an_arm_arm_contact_here(world):
+    """r1's state puts its hand on r0's forearm (a pose found by sampling): r0's world counts
+    the contact, in its own physics, from r1's published joints alone."""
+    r0 = world.cell.arms["r0"]
+    q0 = np.array([5.692, 3.873, 2.293, 2.953, 2.693, 1.072])
+    q1 = (5.465, 3.729, 1.993, 3.214, 1.01, 2.621)
+    world.cell.data.qpos[r0.indices.arm_qpos] = q0
+    world.cell.data.ctrl[r0.indices.arm_actuators] = q0
+    for _ in range(10):
+        world.idle()
+    assert world.cell.contacts.episodes == 0  # r1 at rest, far away
+    world.mirror.add(FleetWorldState(robot="r1", task_id="tray", tray_time=world.tray_time,
+                                     q=q1, qd=(0.0,) * 6, fingers=(0.2,) * 3))
+    for _ in range(10):
+        world.idle()
+    report = world.report()
+    assert report["arm_contact_episodes"] == 1 and report["arm_contact_steps"] >= 1
+    assert {report["first_contacts"][0][1]["arm_a"], report["first_contacts"][0][1]["arm_b"]} \
+        == {"r0", "r1"}

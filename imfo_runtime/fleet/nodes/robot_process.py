@@ -533,10 +533,12 @@ class FleetRobot:
                     (s for s in assignment.steps if s.object == obj and s.kind == kind), None)
                 if assignment is None or step is None:
                     return None
-                clock = TrayClock(assignment.tray_start_wall, assignment.time_scale)
                 gate = max(0.0, step.start if first else 0.0,
                            step.hold_until if step.hold_until is not None else 0.0)
-                now = clock.now()
+                # the world's own tray time, not the clock's: a world that fell behind the
+                # clock (a loaded machine) must not enter the zone before the others' releases
+                # as its own physics has them
+                now = world.tray_time
                 if now >= gate and (step.zone is None or self._zone_free(now)):
                     return assignment, step
             if first and not self.parked and gate - now > PARK_TIME / 4:
