@@ -46,10 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "--processes), wait for the tray, print the result.",
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     fleet.add_argument("--robots", type=int, default=2, help="number of robots (default 2)")
-    fleet.add_argument("--deadline", type=float, default=40.0,
-                       help="tray deadline in simulated seconds (default 40)")
-    fleet.add_argument("--time-scale", type=float, default=10.0,
-                       help="simulated seconds per wall second (default 10)")
+    fleet.add_argument("--deadline", type=float, default=None,
+                       help="tray deadline in simulated seconds (default 40; 60 on MuJoCo, "
+                            "whose fastest 2-robot plan is ~55 s)")
+    fleet.add_argument("--time-scale", type=float, default=None,
+                       help="simulated seconds per wall second (default 10; 2 on MuJoCo, what "
+                            "its worlds keep up with on two shared cores)")
     fleet.add_argument("--processes", action="store_true",
                        help="one OS process per robot and one for the planner")
     fleet.add_argument("--kill", action="append", default=[], metavar="MEMBER@T",
@@ -111,14 +113,14 @@ def run(args: argparse.Namespace) -> dict:
 
     robots = robot_names(args.robots)
     layout = args.layout or ("sides" if args.plant == "mujoco" and len(robots) == 2 else "ring")
-    spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,
-                               time_scale=args.time_scale, ordered=args.plant == "mujoco",
+    mujoco = args.plant == "mujoco"
+    deadline = args.deadline if args.deadline is not None else (60.0 if mujoco else 40.0)
+    scale = args.time_scale if args.time_scale is not None else (2.0 if mujoco else 10.0)
+    spec = FleetTaskSpec.build(task_id=args.task_id, deadline=deadline, robots=robots,
+                               time_scale=scale, ordered=mujoco,
                                layout=layout)
     kills = _kills(args.kill, robots)
-    if args.plant == "mujoco" and args.model is None:
-        print("imfo fleet: no --model: the MuJoCo robots reproduce with a minimum-jerk posture "
-              "path, whose cup places land off their slots; give --model FILE (imfo train)",
-              file=sys.stderr)
+
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
     return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,
@@ -166,6 +168,10 @@ def _run_fleet(args: argparse.Namespace) -> int:
         if main_thread:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     print(json.dumps(result) if args.json else _table(result))
+    if args.plant == "mujoco" and args.model is None:
+        print("imfo fleet: no --model: the MuJoCo robots reproduced with a minimum-jerk posture "
+              "path, whose cup places land off their slots; give --model FILE (imfo train)",
+              file=sys.stderr)
     return 0 if result["within_5pct"] and result.get("success", True) else 1
 
 

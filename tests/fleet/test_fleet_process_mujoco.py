@@ -131,3 +131,35 @@ def test_a_killed_mujoco_robots_object_is_handed_over_and_placed():
     world = result["worlds"][survivor]
     assert world["peers"] == {victim: {"fresh": False}}  # its states stopped with it
     assert all(world["authority"][o] == survivor for o in moved)
+
+
+def test_cli_defaults_to_mujoco_robots_with_a_deadline_and_scale_they_can_keep(monkeypatch):
+    """`imfo fleet` runs MuJoCo robots unless told `--plant timed`; on MuJoCo, 2 robots stand in
+    `sides`, the tray lands in order, and the deadline and time scale are ones a MuJoCo fleet
+    meets (60 s, 2x)."""
+    import argparse
+
+    import imfo_runtime.fleet.nodes.launch as launch_module
+    from imfo_runtime.cli import fleet as cli
+
+    seen = {}
+
+    def fake_launch(spec, **kwargs):
+        seen.update(spec=spec, **kwargs)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(launch_module, "launch_tray", fake_launch)
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers(dest="command"))
+    for argv, plant, layout, deadline, scale in (
+            (["fleet", "--processes"], "mujoco", "sides", 60.0, 2.0),
+            (["fleet", "--robots", "3"], "mujoco", "ring", 60.0, 2.0),
+            (["fleet", "--plant", "timed"], "timed", "ring", 40.0, 10.0),
+            (["fleet", "--layout", "ring", "--deadline", "70", "--time-scale", "3"], "mujoco",
+             "ring", 70.0, 3.0)):
+        with pytest.raises(SystemExit):
+            cli.run(parser.parse_args(argv))
+        spec = seen["spec"]
+        assert (seen["plant"], spec.layout, spec.deadline, spec.time_scale) == \
+            (plant, layout, deadline, scale), argv
+        assert spec.ordered is (plant == "mujoco")
