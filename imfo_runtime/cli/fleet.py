@@ -151,7 +151,8 @@ def _table(result: dict) -> str:
         off = [o for o, on in world["on_slot"].items() if not on]
         lines.append(f"world of {robot} (MuJoCo): arm-arm contacts {world['arm_contact_episodes']} "
                      f"({world['arm_contact_steps']} steps), conflicts {world['conflicts']}, "
-                     f"lag {world['lag_s']:.2f} s, "
+                     f"lag {world['lag_s']:.2f} s, {world.get('speed_x') or 0.0:.1f}x real time "
+                     "when not waiting, "
                      + (f"off their slots: {', '.join(off)}" if off else "every object on its slot"))
     return "\n".join(lines)
 

@@ -191,3 +191,17 @@ def test_a_mirrored_arm_that_touches_this_arm_is_an_arm_arm_contact_here(world):
     assert report["arm_contact_episodes"] == 1 and report["arm_contact_steps"] >= 1
     assert {report["first_contacts"][0][1]["arm_a"], report["first_contacts"][0][1]["arm_b"]} \
         == {"r0", "r1"}
+
+
+def test_world_measures_its_speed_without_its_waits_for_the_clock():
+    """A world ahead of the tray clock waits (``slept``), and its speed leaves that out."""
+    from imfo_runtime.fleet.nodes.robot_world import RobotWorld
+
+    world = RobotWorld("r0", ("r0", "r1"))
+    world.start_task("tray", TrayClock(time.time(), 1.0), {"r0": ("bowl",)})
+    began = time.perf_counter()
+    for _ in range(100):  # 0.2 s simulated at 1x: about 0.2 s of it waiting
+        world.idle()
+    wall = time.perf_counter() - began
+    assert world.slept > 0.1 and wall >= 0.15
+    assert world.speed() > 0.2 / (wall - world.slept) * 0.5 and world.lag < 0.05

@@ -315,7 +315,7 @@ class FleetPlanner:
                 conflicts[kind] = conflicts.get(kind, 0) + int(count)
         compact = {robot: {key: world.get(key) for key in (
             "arm_contact_episodes", "arm_contact_steps", "first_contacts", "conflicts",
-            "conflict_log", "lag_s", "states_received", "peers", "authority")}
+            "conflict_log", "lag_s", "speed_x", "states_received", "peers", "authority")}
             | {"on_slot": {o: bool(v.get("on_slot")) for o, v in world.get("objects", {}).items()
                            if o in self.spec.objects}}
             for robot, world in worlds.items()}

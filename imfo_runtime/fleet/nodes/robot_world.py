@@ -108,6 +108,9 @@ class RobotWorld:
         """The tray's set-out (every object at its robot's station; authority "")."""
         self._claims: set[tuple[str, str]] = set()
         self._next_publish = 0.0
+        self._run_start = self._last_step = (time.perf_counter(), 0.0)
+        self.slept = 0.0
+        """Wall seconds the world waited for the tray clock (it was ahead)."""
         self._lock = threading.Lock()
         model = self.cell.model
         self._my_geoms = np.zeros(model.ngeom, dtype=bool)
@@ -135,6 +138,8 @@ class RobotWorld:
             time.sleep(min(0.01, -clock.now() / clock.scale))
         self.offset = self.cell.time - max(clock.now(), 0.0)
         self._next_publish = self.tray_time
+        self._run_start = self._last_step = (time.perf_counter(), self.cell.time)
+        self.slept = 0.0
 
     @property
     def tray_time(self) -> float:
@@ -218,6 +223,7 @@ class RobotWorld:
             self._next_publish = now + self.publish_period
             self.publish_state()
         self._pace(now)
+        self._last_step = (time.perf_counter(), self.cell.time)
 
     def _mirror_arms(self, now: float) -> None:
         data = self.cell.data
@@ -309,6 +315,7 @@ class RobotWorld:
         ahead = now - clock.now()
         if ahead > PACE_SLACK:
             time.sleep(ahead / clock.scale)
+            self.slept += ahead / clock.scale
         elif -ahead > self.lag:
             self.lag = -ahead
 
@@ -336,8 +343,16 @@ class RobotWorld:
         poses = {name: np.asarray(self.pose(name)) for name in self.objects}
         return {name: o.to_dict() for name, o in object_outcomes(poses, self.cell.slots).items()}
 
+    def speed(self) -> float:
+        """Simulated seconds per wall second this world stepped at from its task's start to its
+        last physics step, its waits for the tray clock left out (how fast it could run: the
+        time scale it keeps up with)."""
+        (wall0, sim0), (wall1, sim1) = self._run_start, self._last_step
+        busy = wall1 - wall0 - self.slept
+        return (sim1 - sim0) / busy if busy > 0 else 0.0
+
     def report(self) -> dict[str, Any]:
-        """What this world counted: contacts, conflicts, peers mirrored, lag, outcomes."""
+        """What this world counted: contacts, conflicts, peers mirrored, lag, speed, outcomes."""
         contacts = self.cell.contacts
         fresh = self.mirror.fresh()
         return {"plant": "mujoco", "tray_time": self.tray_time, "physics_steps": self.steps,
@@ -347,5 +362,6 @@ class RobotWorld:
                 "conflicts": dict(self.conflicts), "conflict_log": list(self.conflict_log),
                 "peers": {r: {"fresh": r in fresh} for r in self.mirror.peers()},
                 "states_received": self.mirror.received, "lag_s": float(self.lag),
+                "speed_x": float(self.speed()),
                 "authority": {n: a.robot for n, a in self.authorities().items()},
                 "objects": self.outcomes()}
