@@ -305,8 +305,10 @@ class FleetPlanner:
         ``worlds`` (robot -> contacts, conflicts, lag, each object's outcome there),
         ``arm_contact_episodes`` (the most any world saw: each world sees the same contact of
         two arms), ``conflicts`` (summed over the worlds, by kind) and ``on_slots`` (every
-        object on its slot in every live world)."""
-        statuses = [s for s in self._statuses(self.keys.robot_status_all)
+        object on its slot in every live world; None without a MuJoCo world)."""
+        # 3 s, not 1: a robot's reply is made on a zenoh thread while its world's thread
+        # steps MuJoCo (one GIL), slow on a loaded machine
+        statuses = [s for s in self._statuses(self.keys.robot_status_all, timeout=3.0)
                     if s.assignment is not None and s.assignment.task_id == self.spec.task_id]
         worlds = {s.robot: s.world for s in statuses if s.world}
         conflicts: dict[str, int] = {}
@@ -323,8 +325,8 @@ class FleetPlanner:
                 "arm_contact_episodes": max((int(w.get("arm_contact_episodes", 0))
                                              for w in worlds.values()), default=0),
                 "conflicts": conflicts,
-                "on_slots": bool(worlds) and all(all(w["on_slot"].values())
-                                                  for w in compact.values())}
+                "on_slots": None if not worlds else all(all(w["on_slot"].values())
+                                                         for w in compact.values())}
 
     def close(self) -> None:
         """Undeclare everything (the liveliness token goes first)."""
