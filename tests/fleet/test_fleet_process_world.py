@@ -205,3 +205,26 @@ def test_world_measures_its_speed_without_its_waits_for_the_clock():
     wall = time.perf_counter() - began
     assert world.slept > 0.1 and wall >= 0.15
     assert world.speed() > 0.2 / (wall - world.slept) * 0.5 and world.lag < 0.05
+
+
+def test_a_replan_starts_from_the_slowest_mujoco_worlds_time():
+    """A MuJoCo world behind the tray clock (a loaded machine) gates its steps on its own time:
+    the planner's re-plan starts there, not at the clock's now (else every planned start lies
+    ahead of the worlds by their lag)."""
+    from imfo_runtime.fleet.nodes.state import FleetTaskSpec, FleetTaskState
+
+    # a deadline already passed: the plan runs at the fastest from the re-plan's now
+    spec = FleetTaskSpec.build(deadline=10.0, robots=("r0", "r1"), objects=("bowl",))
+    floors = {r: {"*": {"reach": 1.0, "grasp": 1.0, "place": 1.0}} for r in spec.robots}
+    state = FleetTaskState(spec, TrayClock(time.time() - 100.0, 1.0), floors=floors)
+
+    def first_start() -> float:
+        robot = next(r for r, o in state.plan.assignment.items() if o)
+        return min(s.start for s in state.plan.steps[robot])
+
+    state.replan(["r0", "r1"], reason="test")
+    assert first_start() >= 99.0  # the clock's now
+    state.world_times = {"r0": 40.0, "r1": 30.0}
+    assert state.now() == 30.0
+    state.replan(["r0", "r1"], reason="test")
+    assert 30.0 <= first_start() < 31.0

@@ -312,6 +312,9 @@ class FleetHeartbeat(msgspec.Struct, frozen=True, tag="fleet_heartbeat"):
     session: str
     period_s: float = HEARTBEAT_PERIOD_S
     wall_time: float = 0.0
+    tray_time: float | None = None
+    """A MuJoCo robot's world time on the tray clock (None: timed, or no task yet): where its
+    physics is, which a loaded machine leaves behind the clock."""
 
 
 class FleetEvent(msgspec.Struct, frozen=True, tag="fleet_event"):

@@ -92,6 +92,7 @@ class FleetPlanner:
         self.heartbeat_timeout = HEARTBEAT_TIMEOUT_S
         self._beats: dict[str, float] = {}  # robot -> monotonic time of its last signed beat
         self._silent: set[str] = set()  # robots lost for want of heartbeats
+        self._world_times: dict[str, float] = {}  # robot -> its MuJoCo world's tray time
         self.startup_timeout = float(startup_timeout)
         self.exit_when_done = exit_when_done
         self.state: FleetTaskState | None = None
@@ -119,6 +120,8 @@ class FleetPlanner:
         message = self.wire.take(FleetHeartbeat, sample)
         if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
             self._beats[message.robot] = time.monotonic()
+            if message.tray_time is not None:
+                self._world_times[message.robot] = float(message.tray_time)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -196,6 +199,7 @@ class FleetPlanner:
         resumed = FleetTaskState.resume(self.spec, statuses, floors=self.floors)
         if resumed is not None:
             self.state = resumed
+            self._sync_world_times()
             self.state.replan(sorted(self.alive), reason="planner_resumed")
             self._publish_plan("planner_resumed")
             self._event("planner_resumed", placed=dict(resumed.placed),
@@ -254,12 +258,14 @@ class FleetPlanner:
                 self.floors[robot] = found[0].floors
             self._event("robot_joined", robot=robot)
             if robot not in state.working_robots() and state.unstarted():
+                self._sync_world_times()
                 state.replan(sorted(self.alive), reason="robot_joined")
                 self._publish_plan("robot_joined")
             return
         if robot not in self.alive:
             return  # lost already (its heartbeats stopped before its token went)
         self.alive.discard(robot)
+        self._sync_world_times()
         moved = state.drop_robot(robot)
         self._event("robot_lost", robot=robot, moved=list(moved), reason=reason)
         if not moved:
@@ -299,6 +305,10 @@ class FleetPlanner:
                 if self.exit_when_done:
                     break
         return self.result
+
+    def _sync_world_times(self) -> None:
+        """Give the task state the live MuJoCo robots' world times (a re-plan starts there)."""
+        self.state.world_times = {r: t for r, t in self._world_times.items() if r in self.alive}
 
     def _worlds(self) -> dict:
         """What the live robots' worlds counted, from their status replies: ``plants``,

@@ -42,7 +42,8 @@ and fresh (others are counted in ``refused`` and ``stale``); a malformed one is 
 given (then a one-line warning, and it takes anything).
 
 Run one with ``python -m imfo_runtime.fleet.nodes.robot_process --robot r0 --port P --peer Q ...
---secret-file F``.
+--secret-file F`` (``--plant mujoco --robots r0,r1 [--layout sides] [--model M]`` for its own
+MuJoCo world).
 """
 
 from __future__ import annotations
@@ -430,8 +431,11 @@ class FleetRobot:
         key = self.keys.heartbeat(self.robot)
         session = self.wire.sealer.session if self.wire.sealer is not None else ""
         while not stop.is_set():
+            world = self.world
             message = FleetHeartbeat(robot=self.robot, session=session, period_s=period_s,
-                                     wall_time=time.time())
+                                     wall_time=time.time(),
+                                     tray_time=None if world is None or world.clock is None
+                                     else float(world.tray_time))
             try:
                 self.wire.put(key, message, drop_when_congested=True)
             except Exception:  # the session was closed under us (a kill): no more beats

@@ -119,6 +119,14 @@ class FleetTaskState:
     """Object -> (robot, reason) of a step that failed in that robot's world (MuJoCo)."""
     outcomes: dict[str, dict] = field(default_factory=dict)
     """Object -> its outcome where its place ended, in the placing robot's world (MuJoCo)."""
+    world_times: dict[str, float] = field(default_factory=dict)
+    """Robot -> its MuJoCo world's latest tray time (heartbeats): a re-plan starts from the
+    slowest live world's time when that is behind the clock."""
+
+    def now(self) -> float:
+        """Tray time a (re)plan starts from: the clock's, or the slowest MuJoCo world's when it
+        fell behind (its steps are gated on its own time)."""
+        return min([self.clock.now(), *self.world_times.values()])
 
     # -- durations ------------------------------------------------------------------------------
     def _floor(self, robot: str, obj: str, kind: str) -> float:
@@ -208,7 +216,7 @@ class FleetTaskState:
 
     def drop_robot(self, robot: str) -> tuple[str, ...]:
         """Forget a robot that dropped out; return its objects not placed (to hand over)."""
-        now = self.clock.now()
+        now = self.now()
         current = self.ongoing.pop(robot, None)
         if current is not None and current[1] == "place":
             self.zone_free = {"tray": now + PARK_TIME}
@@ -247,7 +255,7 @@ class FleetTaskState:
 
     def replan(self, robots: list[str], *, reason: str) -> None:
         """Share the unstarted objects out over ``robots`` (``fleet.assign_objects``)."""
-        now = max(self.clock.now(), 0.0)
+        now = max(self.now(), 0.0)
         robots = [r for r in robots if r in self.floors]
         if not robots:
             raise InputError(f"fleet: no live robot to plan for ({reason})")
@@ -261,7 +269,7 @@ class FleetTaskState:
 
     def reassign_from(self, failed: str, moved: tuple[str, ...], robots: list[str]) -> None:
         """Give ``moved`` (the dropped-out robot's) to the survivors (``fleet.reassign``)."""
-        now = max(self.clock.now(), 0.0)
+        now = max(self.now(), 0.0)
         survivors = [r for r in robots if r in self.floors and r != failed]
         base = self.plan
         if base is None or not survivors:
