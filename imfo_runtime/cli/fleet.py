@@ -6,6 +6,8 @@ Example::
     imfo fleet --robots 2 --deadline 40 --processes     # one process each
     imfo fleet --robots 2 --processes --kill r1@12      # kill robot r1 at tray time 12 s
     imfo fleet --robots 2 --processes --secret-file F   # sign with the secret in F
+    imfo fleet --robots 2 --processes --model M         # MuJoCo robots reproduce with model M
+    imfo fleet --robots 2 --processes --plant timed     # timed stand-in robots (no physics)
 
 The handler only parses and delegates to ``imfo_runtime.fleet.nodes.launch``; Zenoh is imported
 inside it so ``imfo --help`` stays fast. Also runnable as ``python -m imfo_runtime.cli.fleet``.
@@ -44,10 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "--processes), wait for the tray, print the result.",
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     fleet.add_argument("--robots", type=int, default=2, help="number of robots (default 2)")
-    fleet.add_argument("--deadline", type=float, default=40.0,
-                       help="tray deadline in simulated seconds (default 40)")
-    fleet.add_argument("--time-scale", type=float, default=10.0,
-                       help="simulated seconds per wall second (default 10)")
+    fleet.add_argument("--deadline", type=float, default=None,
+                       help="tray deadline in simulated seconds (default 40; 60 on MuJoCo, "
+                            "whose fastest 2-robot plan is ~55 s)")
+    fleet.add_argument("--time-scale", type=float, default=None,
+                       help="simulated seconds per wall second (default 10; 2 on MuJoCo, what "
+                            "its worlds keep up with on two shared cores)")
     fleet.add_argument("--processes", action="store_true",
                        help="one OS process per robot and one for the planner")
     fleet.add_argument("--kill", action="append", default=[], metavar="MEMBER@T",
@@ -66,6 +70,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     fleet.add_argument("--base-port", type=int, default=None, metavar="PORT",
                        help="listen on tcp/127.0.0.1:PORT, PORT+1, ... (robots, the planner, "
                             "the observer) instead of free ports found at start")
+    fleet.add_argument("--plant", choices=("mujoco", "timed"), default="mujoco",
+                       help="what each robot steps: its own MuJoCo world with the shared table, "
+                            "tray and objects, the other arms mirrored (default), or a timed "
+                            "stand-in without physics (fast; its status says plant 'timed')")
+    fleet.add_argument("--model", type=Path, default=None, metavar="FILE",
+                       help="trained IMFO model the MuJoCo robots reproduce actions with "
+                            "(default: a minimum-jerk posture reproduction)")
+    fleet.add_argument("--layout", choices=("ring", "sides"), default=None,
+                       help="the robots' bases: around the tray, or one at each end, each "
+                            "taking the objects whose slots it sees (2 robots at most; the "
+                            "default for 2 MuJoCo robots: a far-side ring robot's places land "
+                            "off their slots, docs/fleet.md); default ring otherwise")
     fleet.add_argument("--json", action="store_true", help="print the result as JSON only")
     fleet.set_defaults(handler=_run_fleet)
 
@@ -96,13 +112,20 @@ def run(args: argparse.Namespace) -> dict:
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     robots = robot_names(args.robots)
-    spec = FleetTaskSpec.build(task_id=args.task_id, deadline=args.deadline, robots=robots,
-                               time_scale=args.time_scale)
+    layout = args.layout or ("sides" if args.plant == "mujoco" and len(robots) == 2 else "ring")
+    mujoco = args.plant == "mujoco"
+    deadline = args.deadline if args.deadline is not None else (60.0 if mujoco else 40.0)
+    scale = args.time_scale if args.time_scale is not None else (2.0 if mujoco else 10.0)
+    spec = FleetTaskSpec.build(task_id=args.task_id, deadline=deadline, robots=robots,
+                               time_scale=scale, ordered=mujoco,
+                               layout=layout)
     kills = _kills(args.kill, robots)
+
     if args.unsigned and args.secret_file is not None:
         raise InputError("--unsigned cannot go with --secret-file: give one of them")
     return launch_tray(spec, kills=kills, processes=args.processes, secret_file=args.secret_file,
-                       unsigned=args.unsigned, timeout=args.timeout, base_port=args.base_port)
+                       unsigned=args.unsigned, timeout=args.timeout, base_port=args.base_port,
+                       plant=args.plant, model=args.model)
 
 
 def _table(result: dict) -> str:
@@ -122,6 +145,15 @@ def _table(result: dict) -> str:
                      f"{1000 * record['latency_s']:.0f} ms -> {record['to']}")
     if result["resumed"]:
         lines.append(f"planner resumed {result['resumed']} time(s)")
+    for obj, (robot, why) in sorted(result.get("failed", {}).items()):
+        lines.append(f"FAILED {obj} ({robot}): {why}")
+    for robot, world in sorted(result.get("worlds", {}).items()):
+        off = [o for o, on in world["on_slot"].items() if not on]
+        lines.append(f"world of {robot} (MuJoCo): arm-arm contacts {world['arm_contact_episodes']} "
+                     f"({world['arm_contact_steps']} steps), conflicts {world['conflicts']}, "
+                     f"lag {world['lag_s']:.2f} s, {world.get('speed_x') or 0.0:.1f}x real time "
+                     "when not waiting, "
+                     + (f"off their slots: {', '.join(off)}" if off else "every object on its slot"))
     return "\n".join(lines)
 
 
@@ -137,7 +169,11 @@ def _run_fleet(args: argparse.Namespace) -> int:
         if main_thread:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
     print(json.dumps(result) if args.json else _table(result))
-    return 0 if result["within_5pct"] else 1
+    if args.plant == "mujoco" and args.model is None:
+        print("imfo fleet: no --model: the MuJoCo robots reproduced with a minimum-jerk posture "
+              "path, whose cup places land off their slots; give --model FILE (imfo train)",
+              file=sys.stderr)
+    return 0 if result["within_5pct"] and result.get("success", True) else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

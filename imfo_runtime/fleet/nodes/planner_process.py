@@ -92,6 +92,7 @@ class FleetPlanner:
         self.heartbeat_timeout = HEARTBEAT_TIMEOUT_S
         self._beats: dict[str, float] = {}  # robot -> monotonic time of its last signed beat
         self._silent: set[str] = set()  # robots lost for want of heartbeats
+        self._world_times: dict[str, float] = {}  # robot -> its MuJoCo world's tray time
         self.startup_timeout = float(startup_timeout)
         self.exit_when_done = exit_when_done
         self.state: FleetTaskState | None = None
@@ -119,6 +120,8 @@ class FleetPlanner:
         message = self.wire.take(FleetHeartbeat, sample)
         if message is not None and message.robot == self.keys.robot_of(str(sample.key_expr)):
             self._beats[message.robot] = time.monotonic()
+            if message.tray_time is not None:
+                self._world_times[message.robot] = float(message.tray_time)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr))
@@ -196,6 +199,7 @@ class FleetPlanner:
         resumed = FleetTaskState.resume(self.spec, statuses, floors=self.floors)
         if resumed is not None:
             self.state = resumed
+            self._sync_world_times()
             self.state.replan(sorted(self.alive), reason="planner_resumed")
             self._publish_plan("planner_resumed")
             self._event("planner_resumed", placed=dict(resumed.placed),
@@ -254,12 +258,14 @@ class FleetPlanner:
                 self.floors[robot] = found[0].floors
             self._event("robot_joined", robot=robot)
             if robot not in state.working_robots() and state.unstarted():
+                self._sync_world_times()
                 state.replan(sorted(self.alive), reason="robot_joined")
                 self._publish_plan("robot_joined")
             return
         if robot not in self.alive:
             return  # lost already (its heartbeats stopped before its token went)
         self.alive.discard(robot)
+        self._sync_world_times()
         moved = state.drop_robot(robot)
         self._event("robot_lost", robot=robot, moved=list(moved), reason=reason)
         if not moved:
@@ -285,16 +291,52 @@ class FleetPlanner:
                 item = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 item = None
-            if item is not None:
-                self._handle(item)
-            self._check_heartbeats()
+            try:
+                if item is not None:
+                    self._handle(item)
+                self._check_heartbeats()
+            except InputError as exc:  # a re-plan found no plan: say so, keep serving
+                self._event("replan_failed", reason=str(exc).splitlines()[0])
             if self.result is None and self.state.finished():
                 self.result = {**self.state.result(), "signed": self.wire.signed,
-                               "refused": self.wire.refused, "stale": self.wire.stale}
+                               "refused": self.wire.refused, "stale": self.wire.stale,
+                               **self._worlds()}
                 self._event("task_finished", **self.result)
                 if self.exit_when_done:
                     break
         return self.result
+
+    def _sync_world_times(self) -> None:
+        """Give the task state the live MuJoCo robots' world times (a re-plan starts there)."""
+        self.state.world_times = {r: t for r, t in self._world_times.items() if r in self.alive}
+
+    def _worlds(self) -> dict:
+        """What the live robots' worlds counted, from their status replies: ``plants``,
+        ``worlds`` (robot -> contacts, conflicts, lag, each object's outcome there),
+        ``arm_contact_episodes`` (the most any world saw: each world sees the same contact of
+        two arms), ``conflicts`` (summed over the worlds, by kind) and ``on_slots`` (every
+        object on its slot in every live world; None without a MuJoCo world)."""
+        # 3 s, not 1: a robot's reply is made on a zenoh thread while its world's thread
+        # steps MuJoCo (one GIL), slow on a loaded machine
+        statuses = [s for s in self._statuses(self.keys.robot_status_all, timeout=3.0)
+                    if s.assignment is not None and s.assignment.task_id == self.spec.task_id]
+        worlds = {s.robot: s.world for s in statuses if s.world}
+        conflicts: dict[str, int] = {}
+        for world in worlds.values():
+            for kind, count in world.get("conflicts", {}).items():
+                conflicts[kind] = conflicts.get(kind, 0) + int(count)
+        compact = {robot: {key: world.get(key) for key in (
+            "arm_contact_episodes", "arm_contact_steps", "first_contacts", "conflicts",
+            "conflict_log", "lag_s", "speed_x", "states_received", "peers", "authority")}
+            | {"on_slot": {o: bool(v.get("on_slot")) for o, v in world.get("objects", {}).items()
+                           if o in self.spec.objects}}
+            for robot, world in worlds.items()}
+        return {"plants": sorted({s.plant for s in statuses}), "worlds": compact,
+                "arm_contact_episodes": max((int(w.get("arm_contact_episodes", 0))
+                                             for w in worlds.values()), default=0),
+                "conflicts": conflicts,
+                "on_slots": None if not worlds else all(all(w["on_slot"].values())
+                                                         for w in compact.values())}
 
     def close(self) -> None:
         """Undeclare everything (the liveliness token goes first)."""
@@ -320,6 +362,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--task-id", default="tray")
     parser.add_argument("--objects", default=None, help="comma-separated (default: the tray's)")
     parser.add_argument("--handover", type=float, default=2.0)
+    parser.add_argument("--ordered", action="store_true",
+                        help="objects land in --objects' order, each robot a contiguous run")
+    parser.add_argument("--layout", default="ring",
+                        help="the robots' bases: ring, or sides (each its own slots)")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--startup-timeout", type=float, default=15.0)
     parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
@@ -336,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             task_id=args.task_id, deadline=args.deadline, time_scale=args.time_scale,
             robots=tuple(r for r in args.robots.split(",") if r),
             objects=None if args.objects is None else tuple(args.objects.split(",")),
-            handover=args.handover)
+            handover=args.handover, ordered=args.ordered, layout=args.layout)
         session = open_session(fleet_bus(args.port, tuple(args.peer)))
         planner = FleetPlanner(spec, session, prefix=args.prefix,
                                startup_timeout=args.startup_timeout, secret=secret)

@@ -48,11 +48,20 @@ class FleetTaskSpec:
     handover: float = 2.0
     lead: float = 0.3
     """Wall seconds between publishing the first plan and the tray's start."""
+    ordered: bool = False
+    """The objects land in ``objects``' order, each robot a contiguous run of them (as the
+    in-process MuJoCo fleet plans the ring: a later place must not reach over an earlier one's
+    slot out of turn); False: any split and order (the timed plant)."""
+    layout: str = "ring"
+    """The robots' bases (``fleet.scene.FLEET_LAYOUTS``). ``sides``: a robot takes only the
+    objects whose slots it sees as the one-arm robot does (``fleet.scene.slot_reach``), in any
+    landing order (``fleet.plan.fleet_setup``'s rules), a lost robot's too."""
 
     @classmethod
     def build(cls, *, task_id: str = "tray", deadline: float, robots: tuple[str, ...],
               objects: tuple[str, ...] | None = None, time_scale: float = 10.0,
-              handover: float = 2.0) -> FleetTaskSpec:
+              handover: float = 2.0, ordered: bool = False,
+              layout: str = "ring") -> FleetTaskSpec:
         """Check every field.
 
         Raises:
@@ -80,8 +89,11 @@ class FleetTaskSpec:
         if unknown or not objects or len(set(objects)) != len(objects):
             raise InputError(f"fleet: field 'objects' value {list(objects)!r}: give distinct "
                              f"names out of {list(TRAY_ORDER)}")
+        if layout not in ("ring", "sides") or (layout == "sides" and len(robots) > 2):
+            raise InputError(f"fleet: field 'layout' value {layout!r}: give 'ring', or 'sides' "
+                             "with at most 2 robots")
         return cls(task_id, float(deadline), objects, tuple(robots), float(time_scale),
-                   float(handover))
+                   float(handover), ordered=bool(ordered), layout=layout)
 
 
 @dataclass
@@ -103,6 +115,18 @@ class FleetTaskState:
     reassigned: list[dict] = field(default_factory=list)
     resumed: int = 0
     zone_free: dict[str, float] = field(default_factory=dict)
+    failed: dict[str, tuple[str, str]] = field(default_factory=dict)
+    """Object -> (robot, reason) of a step that failed in that robot's world (MuJoCo)."""
+    outcomes: dict[str, dict] = field(default_factory=dict)
+    """Object -> its outcome where its place ended, in the placing robot's world (MuJoCo)."""
+    world_times: dict[str, float] = field(default_factory=dict)
+    """Robot -> its MuJoCo world's latest tray time (heartbeats): a re-plan starts from the
+    slowest live world's time when that is behind the clock."""
+
+    def now(self) -> float:
+        """Tray time a (re)plan starts from: the clock's, or the slowest MuJoCo world's when it
+        fell behind (its steps are gated on its own time)."""
+        return min([self.clock.now(), *self.world_times.values()])
 
     # -- durations ------------------------------------------------------------------------------
     def _floor(self, robot: str, obj: str, kind: str) -> float:
@@ -134,15 +158,16 @@ class FleetTaskState:
 
     def unstarted(self) -> list[str]:
         """Objects neither placed nor in progress, in the task's order."""
-        return [o for o in self.spec.objects if o not in self.placed and o not in self.partial]
+        return [o for o in self.spec.objects if o not in self.placed and o not in self.partial
+                and o not in self.failed]
 
     def working_robots(self) -> set[str]:
         """Robots with steps in the plan in force."""
         return {r for r, steps in (self.plan.steps.items() if self.plan else ()) if steps}
 
     def finished(self) -> bool:
-        """Every object placed."""
-        return all(o in self.placed for o in self.spec.objects)
+        """Every object placed (or failed: it will not be)."""
+        return all(o in self.placed or o in self.failed for o in self.spec.objects)
 
     def work(self, robot: str, objects: tuple[str, ...], now: float):
         """``robot``'s remaining work: the rest of its object(s) in progress, then ``objects``."""
@@ -175,6 +200,12 @@ class FleetTaskState:
             self.ongoing.pop(robot, None)
         if message.zone is not None and message.zone_release is not None:
             self.zone_log.append((robot, float(message.start or 0.0), float(message.zone_release)))
+        if message.outcome:
+            self.outcomes[obj] = dict(message.outcome)
+        if message.reason:
+            self.failed[obj] = (robot, message.reason)
+            self.partial.pop(obj, None)
+            return False
         if kind == "place":
             self.placed[obj] = (robot, float(message.tray_time))
             self.partial.pop(obj, None)
@@ -185,7 +216,7 @@ class FleetTaskState:
 
     def drop_robot(self, robot: str) -> tuple[str, ...]:
         """Forget a robot that dropped out; return its objects not placed (to hand over)."""
-        now = self.clock.now()
+        now = self.now()
         current = self.ongoing.pop(robot, None)
         if current is not None and current[1] == "place":
             self.zone_free = {"tray": now + PARK_TIME}
@@ -200,17 +231,37 @@ class FleetTaskState:
     # -- planning ------------------------------------------------------------------------------
     def _options(self, now: float) -> dict:
         free = {z: t for z, t in self.zone_free.items() if t > now}
-        return dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME)
+        ring = self.spec.layout == "ring"
+        landing = self.spec.objects if self.spec.ordered and ring else ()
+        options = dict(zone_free=free, exit_share=EXIT_SHARE, park_time=PARK_TIME,
+                       landing=landing)
+        if not ring:
+            # here, not at the top: fleet.scene loads MuJoCo (see build)
+            from imfo_runtime.fleet.scene import fleet_layout, slot_reach
+
+            bases = fleet_layout(len(self.spec.robots), self.spec.layout)
+            options["reach"] = slot_reach(bases, objects=self.spec.objects)
+        return options
+
+    def _allowed(self):
+        """The sequences one robot may be given (``fleet.plan.in_order`` for an ordered ring,
+        ``in_sequence`` for ``sides``; None: any)."""
+        # here, not at the top: fleet.plan loads MuJoCo (see build)
+        from imfo_runtime.fleet.plan import in_order, in_sequence
+
+        if self.spec.layout != "ring":
+            return in_sequence(self.spec.objects)
+        return in_order(self.spec.objects) if self.spec.ordered else None
 
     def replan(self, robots: list[str], *, reason: str) -> None:
         """Share the unstarted objects out over ``robots`` (``fleet.assign_objects``)."""
-        now = max(self.clock.now(), 0.0)
+        now = max(self.now(), 0.0)
         robots = [r for r in robots if r in self.floors]
         if not robots:
             raise InputError(f"fleet: no live robot to plan for ({reason})")
         plan = assign_objects(self.unstarted(), robots, deadline=self.spec.deadline, now=now,
                               work_for=lambda r, extra: self.work(r, extra, now),
-                              **self._options(now))
+                              allowed=self._allowed(), **self._options(now))
         kept = {r: tuple(self.in_progress(r)) + tuple(plan.assignment.get(r, ())) for r in robots}
         plan.assignment.clear()
         plan.assignment.update(kept)
@@ -218,7 +269,7 @@ class FleetTaskState:
 
     def reassign_from(self, failed: str, moved: tuple[str, ...], robots: list[str]) -> None:
         """Give ``moved`` (the dropped-out robot's) to the survivors (``fleet.reassign``)."""
-        now = max(self.clock.now(), 0.0)
+        now = max(self.now(), 0.0)
         survivors = [r for r in robots if r in self.floors and r != failed]
         base = self.plan
         if base is None or not survivors:
@@ -232,8 +283,16 @@ class FleetTaskState:
         def work_for(robot: str, extra: tuple[str, ...]):
             return self.work(robot, own[robot] + tuple(extra), now)
 
-        plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
-                        earliest=now + self.spec.handover, **self._options(now))
+        options = self._options(now)
+        try:
+            plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
+                            earliest=now + self.spec.handover, **options)
+        except InputError:
+            # the landing order cannot hold (an object of the lost robot was to land before
+            # one a survivor has in hand): the handed-over objects land where they can
+            options["landing"] = ()
+            plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
+                            earliest=now + self.spec.handover, **options)
         plan.assignment.pop(failed, None)
         plan.assignment.update({r: tuple(self.in_progress(r)) + own[r] + tuple(
             o for o in moved if plan.handovers.get(o) == r) for r in survivors})
@@ -276,7 +335,8 @@ class FleetTaskState:
             return None
         latest = max((s.assignment for s in mine), key=lambda a: a.plan_seq)
         spec = FleetTaskSpec(spec.task_id, latest.deadline, tuple(latest.objects), spec.robots,
-                             latest.time_scale, spec.handover, spec.lead)
+                             latest.time_scale, spec.handover, spec.lead, spec.ordered,
+                             spec.layout)
         state = cls(spec, TrayClock(latest.tray_start_wall, latest.time_scale), floors=floors,
                     plan_seq=latest.plan_seq, resumed=1)
         for status in mine:
@@ -300,14 +360,18 @@ class FleetTaskState:
 
     def result(self) -> dict:
         """The finished tray: makespan against the deadline, who placed what, the failures."""
-        makespan = max(t for _, t in self.placed.values())
+        makespan = max((t for _, t in self.placed.values()), default=float("nan"))
         overlaps = sum(1 for a, b in itertools.combinations(self.zone_log, 2)
                        if a[0] != b[0] and a[1] < b[2] - 1e-9 and b[1] < a[2] - 1e-9)
         error = (makespan - self.spec.deadline) / self.spec.deadline
         return {"task_id": self.spec.task_id, "deadline": self.spec.deadline,
                 "makespan": makespan, "error_pct": 100.0 * error,
                 "within_5pct": abs(error) <= 0.05,
+                "success": not self.failed and all(
+                    self.outcomes.get(o, {}).get("on_slot", True) for o in self.spec.objects),
                 "placed": {o: [r, t] for o, (r, t) in self.placed.items()},
+                "failed": {o: [r, why] for o, (r, why) in self.failed.items()},
+                "outcomes": dict(self.outcomes),
                 "reassigned": list(self.reassigned), "plan_seq": self.plan_seq,
                 "resumed": self.resumed, "zone_overlaps": overlaps,
                 "time_scale": self.spec.time_scale}
