@@ -21,10 +21,9 @@ import ipywidgets as widgets
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.atomic import atomic_write_text
 from workbench._messages import MessageArea
 from workbench.playback import Player, describe_rate
-from workbench.replay import SAVED_REPLAY_FPS, frames_per_tick, playback_controls
+from workbench.replay import playback_controls, save_replay_file
 
 __all__ = ["FleetReplay"]
 
@@ -142,21 +141,13 @@ class FleetReplay:
         Returns:
             The file written, or None (the reason is in the message).
         """
-        target = Path(str(path) if path is not None else self.save_path.value.strip())
-        if not str(target) or target.suffix.lower() not in (".html", ".htm"):
-            self.message.show(f"replay file: {str(target)!r} is not an .html file name")
+        written, text = save_replay_file(
+            self.scene, self.save_path.value if path is None else path, times=self.times,
+            qpos_at=lambda i: self.states[i])
+        if written is None:
+            self.message.show(text)
             return None
-        elapsed = self.times - self.times[0]
-        picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
-        try:
-            page = self.scene.animation_html(self.states[picks], times=elapsed[picks],
-                                             fps=SAVED_REPLAY_FPS)
-            written = atomic_write_text(target, page)
-        except (OSError, ValueError) as exc:
-            self.message.show(f"save replay: {exc}")
-            return None
-        self.save_note.value = (f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to "
-                                f"{html.escape(str(written))}")
+        self.save_note.value = html.escape(text)
         self.message.clear()
         return written
 

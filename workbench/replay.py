@@ -32,7 +32,8 @@ from workbench.playback import Player, describe_rate
 from workbench.plot_view import LEGEND_FONT, PlotView
 
 __all__ = ["OBJECT_LABELS", "PLAYBACK_SPEEDS", "SAVED_REPLAY_FPS", "PlaybackControls",
-           "ReplayViewer", "check_object_tracks", "frames_per_tick", "playback_controls"]
+           "ReplayViewer", "check_object_tracks", "frames_per_tick", "playback_controls",
+           "save_replay_file"]
 
 PLAYBACK_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 OBJECT_LABELS = {"cup_1": "cup 1", "cup_2": "cup 2", "bowl": "bowl", "tray": "tray"}
@@ -68,6 +69,34 @@ def frames_per_tick(elapsed: Float[np.ndarray, " T"], *, fps: float) -> np.ndarr
     ticks = np.rint(np.asarray(elapsed, dtype=np.float64) * fps).astype(int)
     _, last_at_tick = np.unique(ticks[::-1], return_index=True)
     return np.sort(len(ticks) - 1 - last_at_tick)
+
+
+def save_replay_file(scene: MeshcatScene, path: str | os.PathLike[str], *,
+                     times: Float[np.ndarray, " T"], qpos_at: Callable[[int], np.ndarray]
+                     ) -> tuple[Path | None, str]:
+    """Write a replay as a self-contained HTML animation (Meshcat's export), atomically.
+
+    Args:
+        scene: the replay's scene (its model's qpos are the frames).
+        path: the file to write (.html or .htm).
+        times: every frame's time (s, increasing).
+        qpos_at: frame index -> that frame's full qpos.
+
+    Returns:
+        (the file written, the note "saved N frames (D s) to PATH"), or (None, the reason).
+    """
+    target = Path(str(path).strip())
+    if not str(path).strip() or target.suffix.lower() not in (".html", ".htm"):
+        return None, f"replay file: {str(path).strip()!r} is not an .html file name"
+    elapsed = np.asarray(times, dtype=np.float64) - float(times[0])
+    picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
+    try:
+        page = scene.animation_html(np.array([qpos_at(int(i)) for i in picks]),
+                                    times=elapsed[picks], fps=SAVED_REPLAY_FPS)
+        written = atomic_write_text(target, page)
+    except (OSError, ValueError) as exc:
+        return None, f"save replay: {exc}"
+    return written, f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to {written}"
 
 
 def playback_controls(*, frames: int) -> PlaybackControls:
@@ -314,21 +343,13 @@ class ReplayViewer:
         Returns:
             The file written, or None (the reason is in the message).
         """
-        target = Path(str(path) if path is not None else self.save_path.value.strip())
-        if not str(target) or target.suffix.lower() not in (".html", ".htm"):
-            self.message.show(f"replay file: {str(target)!r} is not an .html file name")
+        written, text = save_replay_file(
+            self.scene, self.save_path.value if path is None else path, times=self.times,
+            qpos_at=lambda i: self.qpos_at(self.joints[i], self.fingers[i], i))
+        if written is None:
+            self.message.show(text)
             return None
-        elapsed = self.times - self.times[0]
-        picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
-        qposes = np.array([self.qpos_at(self.joints[i], self.fingers[i], int(i)) for i in picks])
-        try:
-            page = self.scene.animation_html(qposes, times=elapsed[picks], fps=SAVED_REPLAY_FPS)
-            written = atomic_write_text(target, page)
-        except (OSError, ValueError) as exc:
-            self.message.show(f"save replay: {exc}")
-            return None
-        self.save_note.value = (f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to "
-                                f"{html.escape(str(written))}")
+        self.save_note.value = html.escape(text)
         self.message.clear()
         return written
 
