@@ -23,7 +23,7 @@ from jaxtyping import Float
 
 from workbench._messages import MessageArea
 from workbench.playback import Player, describe_rate
-from workbench.replay import playback_controls, save_replay_file
+from workbench.replay import playback_controls, save_controls, save_replay_file
 
 __all__ = ["FleetReplay"]
 
@@ -67,14 +67,8 @@ class FleetReplay:
         self.play_button, self.frame, self.speed, self.time_label = playback_controls(
             frames=len(self.times))
         self.rate_label = widgets.HTML(value="")
-        self.save_path = widgets.Text(value=str(save_to or Path("out") / "fleet_replay.html"),
-                                      description="replay file",
-                                      layout=widgets.Layout(width="auto", min_width="300px"))
-        self.save_button = widgets.Button(description="save replay", icon="download",
-                                          tooltip="write a self-contained HTML animation",
-                                          layout=widgets.Layout(width="auto",
-                                                                min_width="120px"))
-        self.save_note = widgets.HTML(value="")
+        self.save_path, self.save_button, self.save_note = save_controls(
+            save_to or Path("out") / "fleet_replay.html")
         self.message = MessageArea()
         self.widget = widgets.VBox([
             self.header, self.view,

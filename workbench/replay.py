@@ -33,7 +33,7 @@ from workbench.plot_view import LEGEND_FONT, PlotView
 
 __all__ = ["OBJECT_LABELS", "PLAYBACK_SPEEDS", "SAVED_REPLAY_FPS", "PlaybackControls",
            "ReplayViewer", "check_object_tracks", "frames_per_tick", "playback_controls",
-           "save_replay_file"]
+           "save_controls", "save_replay_file"]
 
 PLAYBACK_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 OBJECT_LABELS = {"cup_1": "cup 1", "cup_2": "cup 2", "bowl": "bowl", "tray": "tray"}
@@ -69,6 +69,18 @@ def frames_per_tick(elapsed: Float[np.ndarray, " T"], *, fps: float) -> np.ndarr
     ticks = np.rint(np.asarray(elapsed, dtype=np.float64) * fps).astype(int)
     _, last_at_tick = np.unique(ticks[::-1], return_index=True)
     return np.sort(len(ticks) - 1 - last_at_tick)
+
+
+def save_controls(path: str | os.PathLike[str]) -> tuple[widgets.Text, widgets.Button,
+                                                        widgets.HTML]:
+    """The "save replay" row's widgets: the file's name (``path`` at first), the button, the
+    note that says what was written."""
+    box = widgets.Text(value=str(path), description="replay file",
+                       layout=widgets.Layout(width="auto", min_width="300px"))
+    button = widgets.Button(description="save replay", icon="download",
+                            tooltip="write a self-contained HTML animation",
+                            layout=widgets.Layout(width="auto", min_width="120px"))
+    return box, button, widgets.HTML(value="")
 
 
 def save_replay_file(scene: MeshcatScene, path: str | os.PathLike[str], *,
@@ -228,14 +240,8 @@ class ReplayViewer:
         self.mode = widgets.ToggleButtons(options=["replay", "live"], value="replay",
                                           description="mode")
         stem = re.sub(r"[^A-Za-z0-9]+", "_", title).strip("_")[:60] or "replay"
-        self.save_path = widgets.Text(value=str(save_to or Path("out") / f"replay_{stem}.html"),
-                                      description="replay file",
-                                      layout=widgets.Layout(width="auto", min_width="300px"))
-        self.save_button = widgets.Button(description="save replay", icon="download",
-                                          tooltip="write a self-contained HTML animation",
-                                          layout=widgets.Layout(width="auto",
-                                                                min_width="120px"))
-        self.save_note = widgets.HTML(value="")
+        self.save_path, self.save_button, self.save_note = save_controls(
+            save_to or Path("out") / f"replay_{stem}.html")
         self.plot_view = PlotView(width=PLOT_WIDTH, height=PLOT_HEIGHT,
                                   placeholder="the latent paths appear here",
                                   name="replay")
