@@ -84,6 +84,13 @@ assert "on demos.npz (30 actions) sha256 " in trainer.picker.header_line()
 assert "sparse, 150 steps, teacher retarget" in trainer.picker.header_line()
 assert "download='table_I_run1.csv'" in trainer.table_downloads.value
 assert "download='latent.png'" in trainer.latent_view.downloads.value
+# issue 30: Fig. 5's claims measured under the latent plot, with their verdicts and downloads
+figures = trainer.latent_figures
+assert figures.record is not None and len(figures.rows) == 10 and not figures.stale.stale
+assert figures.rows[0]["HLS"] == round(figures.record["silhouette"]["hls"]["speed"], 3)
+assert "claims fail on this model" in figures.status.value or \
+    figures.status.value == "every claim holds"
+assert "download='latent_space_figures.csv'" in figures.downloads.value
 trainer.num_steps.value = 300  # a changed setting marks the results stale
 assert trainer.stale.stale and "steps 150 -> 300" in trainer.stale.reason
 trainer.num_steps.value = 150

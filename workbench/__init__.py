@@ -27,6 +27,7 @@ _EXPORTS = {
     "ModelSource": "workbench.model_source",
     "ModelPicker": "workbench.model_picker",
     "StaleBadge": "workbench.stale",
+    "LatentFiguresView": "workbench.latent_figures",
     "ImportStaleness": "workbench.import_staleness",
     "ImportPanel": "workbench.import_panel",
     "FleetReplay": "workbench.fleet_replay",

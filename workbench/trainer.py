@@ -28,6 +28,7 @@ import ipywidgets as widgets
 
 from workbench._messages import MessageArea
 from workbench.downloads import table_links
+from workbench.latent_figures import LatentFiguresView
 from workbench.model_files import model_file_name, record_training
 from workbench.model_picker import ModelPicker
 from workbench.plot_view import PlotView
@@ -164,6 +165,7 @@ class GPLVMTrainer:
         self.latent_view = PlotView(width=820, height=360,
                                     placeholder="the latent spaces (Fig. 5) appear here when "
                                                 "the fit ends", name="latent")
+        self.latent_figures = LatentFiguresView()
         self.table = widgets.HTML(value="")
         self.table_downloads = widgets.HTML(value="")
         self.save_path = widgets.Text(value="" if save_path is None else str(save_path),
@@ -187,6 +189,7 @@ class GPLVMTrainer:
             self.message.widget,
             self.loss_view.widget,
             self.latent_view.widget,
+            self.latent_figures.widget,
             self.table,
             self.table_downloads,
         ])
@@ -271,6 +274,7 @@ class GPLVMTrainer:
         self.stage_totals = {s.key: int(s.total) for s in stages if s.total is not None}
         self.steps_done = dict.fromkeys(self.stage_totals, 0)
         self.model, self.metrics = None, None
+        self.latent_figures.set_model(None)  # what it measured is the old model's
         self._final_losses = False
         self.state = "training"
         started = time.strftime("%H:%M:%S")
@@ -425,6 +429,7 @@ class GPLVMTrainer:
         self._autosave(model, settings)
         self._draw_losses(model=model)
         self._draw_latents(model)
+        self.latent_figures.set_model(model)
         stopped = self._stop.is_set()
         if settings.eval_perturbations >= 2 and not stopped:
             panel.start("evaluation")
