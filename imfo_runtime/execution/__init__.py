@@ -53,6 +53,13 @@ from imfo_runtime.execution.outcome import (
     reason_of,
     tilt_of,
 )
+from imfo_runtime.execution.place_goal import (
+    PLACE_TURNS,
+    PlaceGoal,
+    clear_place_goal,
+    place_goals,
+    turned_goal,
+)
 from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.player import RealtimePacer
 from imfo_runtime.execution.policy import DURATION_POLICIES, commanded_duration, matching_speed
@@ -82,6 +89,7 @@ from imfo_runtime.execution.scene_clearance import SceneClearance
 from imfo_runtime.execution.sim import GraspPlan, TraySim
 from imfo_runtime.execution.task import (
     ACTION_KINDS,
+    FILL_ORDER,
     OBJECTS,
     TRAY_ORDER,
     ActionStep,
@@ -102,12 +110,18 @@ __all__ = [
     "UPRIGHT_TILT",
     "ObjectOutcome",
     "SceneClearance",
+    "PLACE_TURNS",
+    "PlaceGoal",
+    "clear_place_goal",
+    "place_goals",
+    "turned_goal",
     "knocked_objects",
     "object_outcomes",
     "object_poses",
     "reason_of",
     "tilt_of",
     "ACTION_KINDS",
+    "FILL_ORDER",
     "DURATION_POLICIES",
     "NO_DISTURBANCE",
     "OBJECTS",

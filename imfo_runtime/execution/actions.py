@@ -39,6 +39,7 @@ from imfo_runtime.execution.outcome import (
     object_outcomes,
     object_poses,
 )
+from imfo_runtime.execution.place_goal import PlaceGoal, place_goals
 from imfo_runtime.execution.player import play_reference
 from imfo_runtime.execution.reproducer import ReproducedAction
 from imfo_runtime.execution.retarget import (
@@ -115,6 +116,10 @@ class TaskState:
         self.judged: list[str] = []
         """Failures the task goes on after (knocked:<name>, not_on_tray), in order."""
         self.knocked: list[str] = []
+
+
+_PLACE_FITS = 4
+"""Most place goals fitted before the first is taken as it fits (each fit costs an IK path)."""
 
 
 def fit_reference(
@@ -262,6 +267,24 @@ def _goal(sim: TraySim, state: TaskState, step: ActionStep, rep: ReproducedActio
     return sim.place_point(step.target, clearance=config.place_clearance)
 
 
+def _place_goals(clearance: SceneClearance, goal: tuple[np.ndarray, np.ndarray], *,
+                 rep: ReproducedAction, reproducer: Any, step: ActionStep,
+                 margin: float) -> list[PlaceGoal]:
+    """A place's goals to try, turned about the held object's vertical where the demonstrated
+    turn puts the hand too close to an object already placed (:func:`place_goals`)."""
+    offset = clearance.held_offset
+    if offset is None:
+        return [PlaceGoal(goal[0], goal[1], 0.0, np.inf)]
+    about = goal[0] + goal[1] @ offset
+    goals = place_goals(clearance, goal, about=about, q_init=clip_to_limits(rep.joints[-1]),
+                        margin=margin)
+    reference_end = _reference_end(reproducer, step)
+    if not np.isfinite(goals[0].distance) and reference_end is not None:
+        goals = place_goals(clearance, goal, about=about, q_init=clip_to_limits(reference_end),
+                            margin=margin)
+    return goals
+
+
 def disturbance_events(task: Task, index: int, sim: TraySim, disturbance: ActionDisturbance):
     for name, amount in disturbance.labels:
         yield DisturbanceApplied(task.task_id, index, sim.time, name, float(amount))
@@ -291,10 +314,27 @@ def run_action(task: Task, index: int, step: ActionStep, rep: ReproducedAction, 
     keep = Clearance() if config.clearance is None else Clearance(margin=config.clearance)
     clearance = None if config.clearance is None else SceneClearance(
         sim, target=step.target, carried=step.kind == "place", reach=keep.margin + 0.05)
-    fitted, ik_error, fit = fit_reference(sim, step, rep, goal, lift=lift,
-                                          smoothing=config.smoothing,
-                                          reference_end=_reference_end(reproducer, step),
-                                          clearance=clearance, keep=keep)
+    goals = [PlaceGoal(goal[0], goal[1], 0.0, np.inf)]
+    if clearance is not None and step.kind == "place":
+        goals = _place_goals(clearance, goal, rep=rep, reproducer=reproducer, step=step,
+                             margin=keep.margin)
+    fits = []
+    for candidate in goals[:_PLACE_FITS]:
+        # A turned goal is taken only where the learned hand path reaches it (a joint blend
+        # onto another wrist turn swings the held cup about); else the first goal as fitted.
+        fitted, ik_error, fit = fit_reference(
+            sim, step, rep, (candidate.position, candidate.rotation), lift=lift,
+            smoothing=config.smoothing, reference_end=_reference_end(reproducer, step),
+            clearance=clearance, keep=keep)
+        fits.append((candidate, fitted, ik_error, fit))
+        if fit.startswith("hand_path"):
+            break
+    else:
+        fits = fits[:1]
+    chosen, fitted, ik_error, fit = fits[-1]
+    goal = (chosen.position, chosen.rotation)
+    if chosen.turn != 0.0:
+        fit += f"+turned{np.degrees(chosen.turn):+.0f}"
     hold = hold_time(step.kind, config)
     motion = max(duration - hold, 0.25 * duration)
     times = scale_to_duration(rep.times, motion)

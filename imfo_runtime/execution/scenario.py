@@ -57,7 +57,7 @@ from imfo_runtime.execution.executor import (
 from imfo_runtime.execution.placement import Placements, check_displace, draw_placements
 from imfo_runtime.execution.reproducer import LatentReproducer
 from imfo_runtime.execution.sim import TraySim
-from imfo_runtime.execution.task import TRAY_ORDER, ActionStep, Deadline, tray_task
+from imfo_runtime.execution.task import FILL_ORDER, ActionStep, Deadline, tray_task
 from imfo_runtime.timing.durations import DurationTable
 from imfo_runtime.timing.latency import init_queue, task_deadline, update_queue
 
@@ -82,8 +82,8 @@ class ScenarioConfig:
     """Standard deviation of the customers' gaps, as a share of ``period``."""
     request_limits: tuple[float, float] = (0.8, 1.2)
     """Gaps are kept within these shares of ``period``."""
-    objects: tuple[str, ...] = TRAY_ORDER
-    """Order in which the tray is filled (bowl first: its grasp comes from the tray's side)."""
+    objects: tuple[str, ...] = FILL_ORDER
+    """Order in which the tray is filled (``execution.task.FILL_ORDER``: cup_2, bowl, cup_1)."""
     early_customer: bool = True
     """One customer (not the first) arrives early; their tray's deadline moves mid-task."""
     announce_after_step: int = 2

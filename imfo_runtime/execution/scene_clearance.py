@@ -54,6 +54,7 @@ class SceneClearance:
         self.scratch = mujoco.MjData(model)
         self.scratch.qpos[:] = data.qpos
         self.scratch.qvel[:] = 0.0
+        self.fingers = data.qpos[self.indices.finger_qpos].copy()
         hand = int(model.site_bodyid[self.indices.grip_site])
         wrist = int(model.body_parentid[hand])
         arm_bodies = _subtree(model, hand) | {wrist, int(model.body_parentid[wrist])}
@@ -81,9 +82,15 @@ class SceneClearance:
                                   dtype=int)
         self._quat = np.zeros(4)
 
+    @property
+    def held_offset(self) -> Float[np.ndarray, "3"] | None:
+        """Where the held object's origin is in the grip frame (None: nothing carried)."""
+        return None if self.carried is None else self.carried[1].copy()
+
     def _pose(self, q: Float[np.ndarray, "6"]) -> None:
         d = self.scratch
         d.qpos[self.indices.arm_qpos] = q
+        d.qpos[self.indices.finger_qpos] = self.fingers
         mujoco.mj_kinematics(self.model, d)
         if self.carried is not None:
             adr, offset, rotation = self.carried
@@ -94,10 +101,23 @@ class SceneClearance:
             d.qpos[adr + 3:adr + 7] = self._quat
             mujoco.mj_kinematics(self.model, d)
 
-    def distances(self, joints: Float[np.ndarray, "T 6"]) -> Float[np.ndarray, " T"]:
+    def distances(self, joints: Float[np.ndarray, "T 6"], *,
+                  fingers: Float[np.ndarray, "3"] | None = None) -> Float[np.ndarray, " T"]:
         """Per frame, the smallest signed distance (m, < 0: through) to any other object,
-        capped at ``reach``."""
+        capped at ``reach``.
+
+        Args:
+            joints: the arm's joint angles per frame.
+            fingers: finger angles to measure with (None: as they were when this was made;
+                the fingers of a hand about to release spread as they open).
+        """
         joints = np.asarray(joints, dtype=float)
+        if fingers is not None:
+            held, self.fingers = self.fingers, np.asarray(fingers, dtype=float)
+            try:
+                return self.distances(joints)
+            finally:
+                self.fingers = held
         out = np.full(len(joints), self.reach)
         if len(self.obstacles) == 0 or len(self.moving) == 0:
             return out

@@ -17,6 +17,7 @@ from imfo_runtime.errors import InputError
 __all__ = [
     "ACTION_KINDS",
     "OBJECTS",
+    "FILL_ORDER",
     "TRAY_ORDER",
     "ActionStep",
     "Deadline",
@@ -28,8 +29,16 @@ __all__ = [
 ACTION_KINDS = ("reach", "grasp", "place")
 OBJECTS = ("cup_1", "cup_2", "bowl")
 TRAY_ORDER = ("bowl", "cup_1", "cup_2")
-"""The order a tray is filled in: the bowl's grasp comes from the tray's side of the table, so
-it goes first, before any cup stands on the tray where the forearm passes."""
+"""The tray's objects (the fleets' default split and names; the one arm fills in FILL_ORDER)."""
+FILL_ORDER = ("cup_2", "bowl", "cup_1")
+"""The order one arm fills a tray in (issue 25). The hand holds a cup by its handle, on the
+cup's side toward the JACO; on cup_2's slot that side faces the bowl's slot (14 cm centre to
+centre, 4 cm wall to wall), so with the bowl placed first the hand, its fingers and cup_2's
+handle come down against the bowl's rim (measured: grip site 7 cm from the bowl's axis, hand
+3.5-4 cm into it at the goal; 2 of 20 trays with cup_2 off its slot or tilted on the bowl,
+seed 0) and no turn of the hand the JACO can reach keeps 2 cm from it. cup_2 first lands on
+an empty tray; the bowl after it is held on its far side and set down 8-9 mm from cup_2's
+handle; cup_1 last is turned 15 deg clear of the bowl where needed (``place_goal``)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +73,7 @@ def object_task(target: str, *, task_id: str | None = None) -> Task:
     return Task(task_id or f"place_{target}", steps)
 
 
-def tray_task(objects: Sequence[str] = TRAY_ORDER, *, task_id: str = "tray") -> Task:
+def tray_task(objects: Sequence[str] = FILL_ORDER, *, task_id: str = "tray") -> Task:
     """A tray filling: one object task per object, in order, as one task under one deadline."""
     steps = tuple(step for obj in objects for step in object_task(obj).steps)
     return Task(task_id, steps)

@@ -143,24 +143,25 @@ def test_a_missed_grasp_is_said_by_its_reason(tray_sim, scaled_reproducer, durat
 
 
 def test_the_tray_keeps_clear_of_what_is_already_on_it(scaled_reproducer, duration_table):
-    """With the clearance (the default) the place of cup_2 is raised over the bowl and cup_1:
-    the tray ends with every object on its slot and nothing knocked (without it the bowl is
-    knocked: the slow test below)."""
-    from imfo_runtime.execution import TraySim
+    """With the clearance (the default) the place of cup_2, filled last in the bowl-first order,
+    is raised over the bowl and cup_1 and its hand turned away from the bowl: the tray ends
+    with every object on its slot and nothing knocked (without it the bowl is knocked: the slow
+    test below)."""
+    from imfo_runtime.execution import TRAY_ORDER, TraySim
 
-    cleared, _ = _run(tray_task(), TraySim(), scaled_reproducer, duration_table, 100.0)
+    cleared, _ = _run(tray_task(TRAY_ORDER), TraySim(), scaled_reproducer, duration_table, 100.0)
     assert cleared.success, cleared.reasons
     assert cleared.knocked == ()
     assert all(o["on_slot"] for o in cleared.objects.values())
-    assert cleared.actions[-1].fit.endswith("+clear")  # the place of cup_2 was raised
+    assert "+clear" in cleared.actions[-1].fit  # the place of cup_2 was raised
 
 
 @pytest.mark.slow
 def test_without_the_clearance_the_place_of_cup_2_knocks_the_bowl(scaled_reproducer,
                                                                    duration_table):
-    from imfo_runtime.execution import TraySim
+    from imfo_runtime.execution import TRAY_ORDER, TraySim
 
-    plain, _ = _run(tray_task(), TraySim(), scaled_reproducer, duration_table, 100.0,
+    plain, _ = _run(tray_task(TRAY_ORDER), TraySim(), scaled_reproducer, duration_table, 100.0,
                     clearance=None)
     assert "knocked:bowl" in [reason_of(r) for r in plain.reasons], plain.reasons
     assert not plain.objects["bowl"]["on_slot"] and not plain.repeatable
