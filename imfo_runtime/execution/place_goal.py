@@ -14,7 +14,8 @@ the goal is turned further about the vertical through the object's final positio
 candidate turn is solved by IK and measured (hand, fingers closed and open, the wrist and what
 it carries, :class:`~imfo_runtime.execution.scene_clearance.SceneClearance`) against every object
 in the scene other than the target. The demonstrated goal is kept when it keeps the margin;
-otherwise the smallest extra turn that keeps it, else the clearest one reachable.
+otherwise the smallest extra turn that keeps it, else the clearest one, unless every goal goes
+through a neighbour and no turn is 2 cm less deep (then the demonstrated one).
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ PLACE_TURNS: tuple[float, ...] = tuple(np.radians(np.arange(-90.0, 91.0, 15.0)))
 """Extra turns (rad) about the vertical tried for a place's goal (0: the demonstrated one)."""
 
 
+_WORTH_TURNING = 0.02
+"""Where every goal goes through a neighbour, a turn is taken only this much (m) less deep than
+the demonstrated goal (cup_2 beside the bowl: 3.5-4 cm through as demonstrated, 0-3 mm turned)."""
 _RELEASE_SHARES = np.linspace(0.0, 1.0, 5)
 """How far open the fingers are (0: as they hold, 1: open) where a goal's release is measured."""
 
@@ -80,7 +84,8 @@ def place_goals(
     ik_tolerance: float = 0.005,
 ) -> list[PlaceGoal]:
     """A place's goals in the order to try them: the demonstrated one if it is clear, else the
-    turned ones that keep ``margin`` (smallest extra turn first), then the rest, clearest first.
+    turned ones that keep ``margin`` (smallest extra turn first), then the rest, clearest first;
+    where all go through a neighbour and no turn is 2 cm less deep, the demonstrated one first.
 
     Args:
         clearance: distances of this arm, holding the target, to the scene's other objects.
@@ -107,10 +112,25 @@ def place_goals(
                               ik_tolerance=ik_tolerance)
         if candidate is not None:
             found.append(candidate)
-    # clear ones by the least extra turn; the others clearest first, a millimetre counting
-    # (the held object's own distance is the same at every turn: ties keep the least turn)
-    return sorted(found, key=lambda g: (g.distance < margin, abs(g.turn) if g.distance >= margin
-                                        else -np.floor(g.distance * 1000.0), abs(g.turn), g.turn))
+    ordered = sorted(found, key=lambda g: _preference(g, margin))
+    demonstrated = found[0]
+    if ordered[0].distance < 0.0 and ordered[0].distance - demonstrated.distance < _WORTH_TURNING:
+        # every goal goes through a neighbour, and a turn only a little less deep: keep the
+        # demonstrated place (the fleet's cup_2 between the bowl and cup_3: the clearest turn,
+        # 1.1 cm less deep, knocked cup_3 in 3 of 3 trays where the demonstrated one knocked
+        # the bowl in 1 of 3)
+        ordered.remove(demonstrated)
+        ordered.insert(0, demonstrated)
+    return ordered
+
+
+def _preference(goal: PlaceGoal, margin: float) -> tuple[float, ...]:
+    """Sort key of a candidate goal: those keeping ``margin`` by the least extra turn; then
+    the others clearest first (a millimetre counting: the held object's own distance is the
+    same at every turn, so ties keep the least turn)."""
+    if goal.distance >= margin:
+        return (0.0, abs(goal.turn), goal.turn)
+    return (1.0, -np.floor(goal.distance * 1000.0), abs(goal.turn), goal.turn)
 
 
 def clear_place_goal(
@@ -124,7 +144,8 @@ def clear_place_goal(
     ik_tolerance: float = 0.005,
 ) -> PlaceGoal:
     """The first of :func:`place_goals`: the demonstrated goal when it keeps ``margin``, else
-    the turned one keeping it with the smallest extra turn, else the clearest reachable."""
+    the turned one keeping it with the smallest extra turn, else the clearest (the demonstrated
+    one where no turn is 2 cm less deep into a neighbour)."""
     return place_goals(clearance, goal, about=about, q_init=q_init, margin=margin, turns=turns,
                        ik_tolerance=ik_tolerance)[0]
 

@@ -131,3 +131,19 @@ def test_cup_2_is_set_down_beside_the_placed_bowl_without_touching_it(scaled_rep
     assert result.objects["cup_2"]["slot_distance"] < 0.015
     assert "turned" in next(a.fit for a in result.actions if a.kind == "place")
     assert result.actual_time == pytest.approx(36.0, rel=0.05)
+
+
+@pytest.mark.slow
+def test_twenty_trays_are_filled_on_time_with_every_object_on_its_slot(generated_demos,
+                                                                        duration_table):
+    """Issue 25's done-when on the stand-in reproducer: 20 full trays (bowl, two cups), seed 0,
+    each within 5 % with every object on its slot, nothing knocked (2-4 min)."""
+    from _fixtures_execution import ScaledDemoReproducer
+
+    from imfo_runtime.execution import run_tray_scenario
+
+    report = run_tray_scenario(reps=20, seed=0, reproducer=ScaledDemoReproducer(generated_demos),
+                               durations=duration_table)
+    failed = [(t.rep, t.failure, t.knocked) for t in report.trays if not t.within_5pct]
+    assert report.within_5pct == 20, failed
+    assert report.knocked == 0 and report.off_slot == 0
