@@ -32,8 +32,6 @@ __all__ = ["PLACE_TURNS", "PlaceGoal", "clear_place_goal", "place_goals", "turne
 
 PLACE_TURNS: tuple[float, ...] = tuple(np.radians(np.arange(-90.0, 91.0, 15.0)))
 """Extra turns (rad) about the vertical tried for a place's goal (0: the demonstrated one)."""
-
-
 _WORTH_TURNING = 0.02
 """Where every goal goes through a neighbour, a turn is taken only this much (m) less deep than
 the demonstrated goal (cup_2 beside the bowl: 3.5-4 cm through as demonstrated, 0-3 mm turned)."""
@@ -119,8 +117,7 @@ def place_goals(
         # demonstrated place (the fleet's cup_2 between the bowl and cup_3: the clearest turn,
         # 1.1 cm less deep, knocked cup_3 in 3 of 3 trays where the demonstrated one knocked
         # the bowl in 1 of 3)
-        ordered.remove(demonstrated)
-        ordered.insert(0, demonstrated)
+        ordered = [demonstrated] + [g for g in ordered if g is not demonstrated]
     return ordered
 
 

@@ -88,6 +88,40 @@ def test_a_goal_that_keeps_the_margin_keeps_the_demonstrated_turn():
     assert all(g.distance <= goals[0].distance + 1e-3 for g in goals)
 
 
+class _Measured:
+    """A stand-in clearance: each goal's distance, in the order ``place_goals`` measures them
+    (the demonstrated goal, then each turn), the same at every finger opening."""
+
+    def __init__(self, per_goal):
+        self.fingers = np.zeros(3)
+        self.per_goal = list(per_goal)
+        self.calls = 0
+
+    def distances(self, joints, *, fingers=None):
+        value = self.per_goal[self.calls // 5]  # five finger openings per goal
+        self.calls += 1
+        return np.full(len(joints), value)
+
+
+@pytest.mark.parametrize(("turned_distance", "first_turn"), [
+    (0.025, 30.0),  # keeps the margin: turned
+    (0.005, 30.0),  # touches nothing, clearer: turned
+    (-0.009, 30.0),  # through, but 2.1 cm less deep than the demonstrated goal: turned
+    (-0.011, 0.0),  # through and only 1.9 cm less deep: the demonstrated goal
+])
+def test_the_order_of_goals_prefers_clear_turns_and_keeps_the_demonstrated_one_when_all_go_through(
+        turned_distance, first_turn):
+    sim = TraySim()
+    plan = sim.grasp_plan("cup_1")  # a pose the JACO reaches, and one turned 30 deg about it
+    about = plan.grasp_point + 0.1 * plan.rotation[:, 2]
+    measured = _Measured([-0.03, turned_distance])
+    goals = place_goals(measured, (plan.grasp_point, plan.rotation), about=about,
+                        q_init=sim.arm_q, margin=MARGIN, turns=(np.radians(30.0),))
+    assert [round(float(np.degrees(g.turn))) for g in goals] == (
+        [first_turn, 0.0] if first_turn else [0.0, 30.0])
+    assert measured.calls == 10
+
+
 def test_cup_2_is_set_down_beside_the_placed_bowl_without_touching_it(scaled_reproducer,
                                                                        duration_table):
     sim = TraySim()
