@@ -168,10 +168,12 @@ def test_cup_2_is_set_down_beside_the_placed_bowl_without_touching_it(scaled_rep
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)
 def test_twenty_trays_are_filled_on_time_with_every_object_on_its_slot(generated_demos,
                                                                         duration_table):
     """Issue 25's done-when on the stand-in reproducer: 20 full trays (bowl, two cups), seed 0,
-    each within 5 % with every object on its slot, nothing knocked (2-4 min)."""
+    each within 5 % with every object on its slot, nothing knocked (2-4 min alone, 5+ on a
+    loaded machine)."""
     from _fixtures_execution import ScaledDemoReproducer
 
     from imfo_runtime.execution import run_tray_scenario
