@@ -100,5 +100,5 @@ def test_a_tray_that_never_grasps_gives_up_with_a_clear_error(scaled_reproducer,
     bump = ActionDisturbance(bump=(0.0, -0.09, 0.0))
     config = ScenarioConfig(period=60.0, early_customer=False, disturbances=QUIET, max_retries=1,
                             injected=((0, 0, 1, bump), (0, 1, 1, bump)))
-    with pytest.raises(InputError, match=r"tray 0: grasp failed 2 times \(grasp_missed: grasp of bowl failed"):
+    with pytest.raises(InputError, match=r"tray 0: grasp failed 2 times \(grasp_missed: grasp of cup_2 failed"):
         _run(scaled_reproducer, duration_table, reps=1, seed=0, config=config)
