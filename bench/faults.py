@@ -36,6 +36,7 @@ runs a short corpus against the single-process runtime only unless ``--targets``
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import signal
@@ -85,14 +86,23 @@ def malformed_corpus(*, quick: bool) -> list[tuple[str, bytes]]:
 
 
 class Observer:
-    """An independent session counting states (arrival, seq) and keeping raw samples."""
+    """An independent session counting states (arrival, seq, sim time) and keeping raw samples.
+
+    It keeps three numbers per state and only the newest state's body (``last_state``), and
+    freezes what the process holds at its start out of Python's garbage collector: a body kept
+    per state made the collector's full passes stall this process 45-110 ms, 17 and 32 s into
+    a 60 s window, which the stream figures read as the runtime's gaps (measured with the
+    collector off: 12-15 ms, ``--targets single --pause 60`` on a quiet machine, issue 26).
+    """
 
     def __init__(self, connect: str) -> None:
         from imfo_runtime.runtime.bus import BusConfig, open_session
 
+        gc.freeze()
         self.session = open_session(BusConfig(listen=(), connect=(connect,)))
         self.lock = threading.Lock()
-        self.states: list[tuple[float, int, dict]] = []
+        self.states: list[tuple[float, int, float]] = []
+        self.last_state: dict | None = None
         self.errors: list[dict] = []
         self.events: list[dict] = []
         self.raw: list[tuple[str, bytes, bytes | None]] = []
@@ -112,7 +122,9 @@ class Observer:
             if not isinstance(body, dict):
                 return
             if key.endswith("/jaco/state"):
-                self.states.append((time.monotonic(), int(body.get("seq", -1)), body))
+                self.states.append((time.monotonic(), int(body.get("seq", -1)),
+                                    float(body.get("sim_time", float("nan")))))
+                self.last_state = body
             elif key.endswith("/error"):
                 self.errors.append(body)
             elif key.endswith("/task/event") or key.endswith("/fleet/event"):
@@ -235,7 +247,7 @@ def fault_burst(observer: Observer, connect: str, *, quick: bool) -> dict[str, A
     stream = observer.stream_since(mark)
     late = lateness = None
     with observer.lock:
-        sims = [body["sim_time"] for _, _, body in observer.states[mark[0]:]]
+        sims = [sim for _, _, sim in observer.states[mark[0]:]]
     if before and final and sims:
         late = final["detail"]["late_steps"] - before["detail"]["late_steps"]
         seconds = [row[1] for row in final["detail"]["lateness_by_second"]
@@ -417,12 +429,12 @@ def _start_task(observer: Observer, connect: str, task_id: str) -> bool:
         time.sleep(0.5)
         if not client.send("start", {"object": "cup_1", "deadline": 25, "task_id": task_id}).ok:
             return False
-    return _wait(lambda: bool(observer.states) and observer.states[-1][2].get("tracking"), 60.0)
+    return _wait(lambda: bool(observer.last_state and observer.last_state.get("tracking")), 60.0)
 
 
 def _at_rest(observer: Observer) -> bool:
     with observer.lock:
-        last = observer.states[-1][2] if observer.states else None
+        last = observer.last_state
     return bool(last) and not last.get("tracking") and max(abs(v) for v in last["qd"]) < 1e-2
 
 
