@@ -73,6 +73,7 @@ __all__ = [
     "SpeedWarp",
     "chord_frame",
     "from_chord",
+    "deviation_scale",
     "kind_shape_at_duration",
     "shape_at_duration",
     "to_chord",
@@ -243,6 +244,47 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
     return value.reshape(shapes.shape[1:])
 
 
+def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
+                    duration: float, human_duration: float) -> Float[np.ndarray, "T 1"]:
+    """How much of one action's own deviation from its kind's shape it keeps at ``duration``.
+
+    An action departs from its kind's regressed shape in its own way (how much and to which side
+    it bends); that deviation is taken to persist across speeds, grown or shrunk as the kind's
+    spread about its shape grows or shrinks with the duration. At each phase the spread is the
+    least-squares line in ln D of the members' squared residuals about
+    :func:`kind_shape_at_duration` (summed over the axes), read inside the demonstrated
+    durations only (beyond them the spread is not extrapolated: the scale of the nearest end).
+    Measured on the ``durations`` set (issue 23, the human's chord shapes alone): 4-24 s path
+    RMS 13.1 / 7.0 / 5.1 / 10.1 / 13.7 mm against 13.4 / 7.3 / 5.3 / 10.3 / 14.1 mm for the
+    kind's change of shape alone.
+
+    Args:
+        shapes: (A, T, 3) chord shapes of the kind's demonstrations.
+        durations: (A,) their durations (s).
+        duration: the requested duration (s).
+        human_duration: the human action's own duration (s).
+
+    Returns:
+        (T, 1) the ratio of the spread at ``duration`` to the spread at ``human_duration``
+        (1 with fewer than three distinct durations: no spread's trend to read).
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    x = np.log(np.asarray(durations, dtype=np.float64))
+    if np.unique(np.round(x, 9)).size < 3:
+        return np.ones((shapes.shape[1], 1))
+    fitted = np.stack([kind_shape_at_duration(shapes, durations, float(d), gain=0.0)
+                       for d in durations])
+    spread = np.sum((shapes - fitted) ** 2, axis=-1)  # (A, T)
+    slope, offset = np.polyfit(x - x.mean(), spread, 1)
+    floor = 1e-3 * float(np.mean(spread)) + 1e-12  # the pinned ends: no spread, no ratio
+
+    def spread_at(seconds: float) -> np.ndarray:
+        at = float(np.clip(np.log(seconds), x.min(), x.max())) - x.mean()
+        return np.maximum(slope * at + offset, floor)
+
+    return np.sqrt(spread_at(duration) / spread_at(human_duration))[:, None]
+
+
 SHAPE_MODELS = ("recognised", "kind")
 """How the speed shape is read off the demonstrations (:func:`warp_human_path`)."""
 
@@ -329,9 +371,15 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             real = np.zeros(same.shape, dtype=bool) if bank.real is None else bank.real
             same &= real == (found.source == "real")
         members = np.flatnonzero(same)
-        change = (kind_shape_at_duration(shapes[members], bank.durations[members], float(duration))
-                  - kind_shape_at_duration(shapes[members], bank.durations[members],
-                                           human_duration))
+        kind_shapes, kind_durations = shapes[members], bank.durations[members]
+        own = kind_shape_at_duration(kind_shapes, kind_durations, human_duration)
+        # the kind's change of shape, and (the shapes being the humans', comparable with this
+        # human's own) the action's own deviation from the kind grown or shrunk as the kind's
+        # spread does (deviation_scale)
+        scale = deviation_scale(kind_shapes, kind_durations, float(duration), human_duration) \
+            if shape_source == "human" else np.ones((frames, 1))
+        change = (kind_shape_at_duration(kind_shapes, kind_durations, float(duration)) - own
+                  + (scale - 1.0) * (to_chord(human_grip) - own))
     else:
         change = (shape_at_duration(shapes[rows], durations, float(duration))
                   - shape_at_duration(shapes[rows], durations, human_duration))
