@@ -185,3 +185,30 @@ def test_a_lag_that_grows_with_speed_follows_the_new_paths_velocity(trailing_mod
     # measured: 0.03 mm with the lag, 8.6 mm from the trend alone (small model)
     assert np.mean(errors["lag"]) < 0.25 * np.mean(errors["trend only"]), errors
 
+
+
+def test_the_kind_shape_fades_past_its_validated_reach_and_reports_its_variance(taught_model,
+                                                                             taught_demos):
+    """correspond's speed shape (issue 23): inside the demonstrated durations no variance; beyond,
+    one that grows with the distance; past twice the validated reach the shape is frozen."""
+    from imfo_runtime.learning.reproduction.speed_blend import demonstration_bank
+    from imfo_runtime.learning.reproduction.speed_warp import warp_human_path
+
+    action = next(a for a in taught_demos if a.speed == "normal")
+    frames = len(action.has)
+
+    def warp(duration: float):
+        return warp_human_path(taught_model, action.has, duration=duration, shape_source="human",
+                               shape_model="kind", query_kind=action.kind)
+
+    bank = demonstration_bank(taught_model, frames=frames)
+    longest = float(bank.durations[bank.kinds == action.kind].max())
+    inside, near, far = warp(0.9 * longest), warp(1.2 * longest), warp(1.6 * longest)
+    assert inside.shape_variance is not None and not inside.shape_variance.any()
+    assert near.shape_variance is not None and far.shape_variance is not None
+    assert near.shape_variance.max() > 0.0
+    assert np.all(far.shape_variance >= near.shape_variance) and \
+        far.shape_variance.max() > 1.5 * near.shape_variance.max()
+    # ln(3) beyond is past twice any reach validated on 5-18 s demonstrations
+    np.testing.assert_allclose(warp(3.0 * longest).grip, warp(3.5 * longest).grip, atol=1e-12)
+    assert not np.allclose(warp(3.0 * longest).grip, near.grip, atol=1e-4)

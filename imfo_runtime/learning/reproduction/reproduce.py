@@ -141,6 +141,10 @@ class Reproduction(NamedTuple):
             the human action's own source and kind; else why none was taken (the model holds
             no demonstration of that source and kind: the human's path only re-timed, no
             departure).
+        shape_variance: with "correspond", (T,) the speed shape's variance (m^2) beyond the
+            demonstrated durations (the trend's error validated on the training set, grown with
+            the distance: :func:`~imfo_runtime.learning.reproduction.speed_warp.validate_trend`),
+            0 inside them; with "warp" zeros; None otherwise.
     """
 
     times: np.ndarray
@@ -168,6 +172,7 @@ class Reproduction(NamedTuple):
     departure_variance: np.ndarray | None = None
     correspondence: str = "none"
     shape_note: str = ""
+    shape_variance: np.ndarray | None = None
 
 
 def _human_frames(human_action: Action | np.ndarray) -> np.ndarray:
@@ -274,7 +279,8 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
                         blend_weights, extrapolation, shift_mm, accel, shape_used,
                         departure_mm, None if departure is None else departure.variance,
                         "learned" if departure is not None and departure.learned else "none",
-                        "" if warp is None else warp.shape_note)
+                        "" if warp is None else warp.shape_note,
+                        None if warp is None else warp.shape_variance)
 
 
 def _limit_factor(result: Reproduction) -> float:

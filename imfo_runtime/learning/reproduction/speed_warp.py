@@ -28,6 +28,14 @@ own hand path says *where*, and the latent spaces say *how the shape changes wit
    toward no object, each a different movement, spread 0.13-0.75 against at most 0.095 for
    every synthetic action) their differences are not a speed's shape, and the human's own path
    is kept, only re-timed (``SpeedWarp.shape_used`` False);
+   3b. with the "kind" shape model (``correspond``'s, the humans' shapes): the shape is regressed
+   over every demonstration of the kind (:func:`kind_shape_at_duration`); how much of its trend
+   to continue beyond the demonstrated durations, and how far, is validated on the training set
+   itself (:func:`validate_trend`: each kind's slowest or fastest third held out, the line
+   through the rest continued to them), the trend fades beyond the distance it was validated
+   over (:func:`trusted_distance`) and the shape's variance there is reported
+   (``SpeedWarp.shape_variance``); the action keeps its own deviation from the kind, grown or
+   shrunk as the kind's spread is at the two durations (:func:`deviation_scale`);
 4. warp: the commanded grip path is ``g_h + F_h(S(D) - S(T_h))``, the human's path plus the
    change of shape from the human's speed to the requested one, carried from chord coordinates
    into the human's chord frame ``F_h`` (scaled by its length). At the human's own duration the
@@ -46,6 +54,7 @@ with the position alone).
 from __future__ import annotations
 
 import weakref
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -70,11 +79,15 @@ __all__ = [
     "SHAPE_MODELS",
     "SHAPE_SOURCES",
     "WARP_IK_TOLERANCE",
+    "TREND_HELD_OUT",
     "SpeedWarp",
+    "TrendTrust",
     "chord_frame",
     "from_chord",
     "deviation_scale",
     "kind_shape_at_duration",
+    "trusted_distance",
+    "validate_trend",
     "shape_at_duration",
     "to_chord",
     "warp_human_path",
@@ -90,6 +103,8 @@ WARP_IK_TOLERANCE = 1e-3
 """Largest grip-site IK error (m) accepted along the warped path (the demonstrations' own)."""
 _UP = np.array([0.0, 0.0, 1.0])
 _HAS_GRASP, _HAS_TIME, _RAS_TIME = 9, 10, 7
+_TRUST: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str, bool, int], TrendTrust]] = (
+    weakref.WeakKeyDictionary())
 _PATHS: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str], tuple[np.ndarray, np.ndarray]]] = (
     weakref.WeakKeyDictionary())
 
@@ -123,6 +138,10 @@ class SpeedWarp(NamedTuple):
             and kind; else why no speed shape was taken (none of that source and kind: the
             human's path only re-timed, ``rows`` then of the kind alone, for the hand's
             orientation and the IK's start).
+        shape_variance: (T,) with the "kind" shape model, the variance (m^2) of the speed
+            shape beyond the demonstrated durations: the trend's validated error per phase
+            (:func:`validate_trend`) times (distance / validated reach)^2, in the human's chord
+            length; 0 inside them and with the "recognised" model.
     """
 
     grip: np.ndarray
@@ -142,6 +161,7 @@ class SpeedWarp(NamedTuple):
     shape_used: bool = True
     rows: np.ndarray | None = None
     shape_note: str = ""
+    shape_variance: np.ndarray | None = None
 
 
 def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
@@ -205,9 +225,24 @@ SHAPE_SOURCES = ("robot", "human")
 or their humans' retargeted paths (``correspond``, which adds the robot's departure itself)."""
 
 
+def trusted_distance(beyond: float, reach: float) -> float:
+    """How much of ``beyond`` (ln D past the demonstrated durations) the trend is carried over.
+
+    All of it up to ``reach`` (the distance the trend was validated over,
+    :func:`validate_trend`); past it the trend's share fades as a raised cosine to none over
+    another ``reach``, so the shape freezes at most ``1.5 reach`` beyond: where nothing was
+    validated the safest estimate is the last one that was.
+    """
+    beyond, reach = abs(float(beyond)), float(reach)
+    if not np.isfinite(reach) or beyond <= reach:
+        return beyond
+    faded = min(beyond - reach, reach)
+    return reach + 0.5 * faded + reach / (2.0 * np.pi) * float(np.sin(np.pi * faded / reach))
+
+
 def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
-                           duration: float, *, gain: float = EXTRAPOLATION_GAIN
-                           ) -> Float[np.ndarray, "T 3"]:
+                           duration: float, *, gain: float = EXTRAPOLATION_GAIN,
+                           reach: float = float("inf")) -> Float[np.ndarray, "T 3"]:
     """The speed shape at ``duration`` regressed over every demonstration of one kind.
 
     At each phase, a least-squares polynomial in ln D (quadratic with three or more distinct
@@ -215,13 +250,16 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
     out instead of being read as the speed's (measured on the ``durations`` set, issue 23's
     teachers: 4-24 s path RMS 11.7 / 7.3 / 5.3 / 10.2 / 14.1 mm against 13.7 / 8.0 / 6.7 / 13.0 /
     15.6 mm for the Lagrange blend of the three recognised ones). Beyond the demonstrated
-    durations the polynomial's slope at the nearest end continues at ``gain``.
+    durations the polynomial's slope at the nearest end continues at ``gain``, over
+    :func:`trusted_distance` of the distance (all of it up to ``reach``, fading beyond).
 
     Args:
         shapes: (A, T, 3) chord shapes of the kind's demonstrations.
         durations: (A,) their durations (s).
         duration: where to evaluate (s).
         gain: share of the end slope continued beyond the durations.
+        reach: ln-D distance beyond the durations over which the trend is carried in full
+            (:func:`trusted_distance`; infinite: no fade).
 
     Returns:
         (T, 3) the shape at ``duration``.
@@ -240,8 +278,87 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
     if at != clipped and gain != 0.0:
         powers = np.arange(degree, -1, -1)
         slope = (powers * (clipped - centre) ** np.maximum(powers - 1, 0))[None] @ coefficients
-        value = value + gain * (at - clipped) * slope
+        value = value + gain * np.sign(at - clipped) * trusted_distance(at - clipped, reach) \
+            * slope
     return value.reshape(shapes.shape[1:])
+
+
+class TrendTrust(NamedTuple):
+    """How far the kinds' ln-D shape trend holds beyond its durations, validated on training data.
+
+    Attributes:
+        gain: the share of the trend's slope that predicted the held-out end best (in [0, 1]).
+        reach: the mean ln-D distance it was validated over (0: nothing to validate on).
+        error: (T,) mean squared chord-shape error per phase of the held-out demonstrations
+            about their validated extrapolation (chord lengths squared).
+        held_out: how many demonstrations were held out.
+    """
+
+    gain: float
+    reach: float
+    error: np.ndarray
+    held_out: int
+
+
+TREND_HELD_OUT = 1.0 / 3.0
+"""Share of each kind's demonstrations held out at an end of its durations by
+:func:`validate_trend`."""
+
+
+def validate_trend(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
+                   groups: Sequence[np.ndarray], *, side: int) -> TrendTrust:
+    """How much of the ln-D trend of the shapes to trust beyond their durations (issue 23).
+
+    In each group (one kind of one source) the slowest (``side`` +1) or fastest (-1)
+    :data:`TREND_HELD_OUT` of the demonstrations are held out; the least-squares line in ln D
+    through the others is continued from their end to the held-out durations at a gain; the
+    gain, pooled over the groups by least squares and clipped to [0, 1], is the one that
+    predicts the held-out shapes best (0: the trend does not carry past its data, the shape is
+    held; 1: it does in full). Each demonstration is another action, so its own variation is
+    noise about the trend: pooling the kinds keeps it from deciding the gain. Measured on the
+    shipped set's humans (seed 0): 0.52 slower, 0.51 faster (per kind 0.18-0.64, too few to
+    decide alone).
+
+    Args:
+        shapes: (A, T, 3) chord shapes.
+        durations: (A,) their durations (s).
+        groups: index arrays of the groups (each a kind of one source).
+        side: +1 to validate beyond the slowest, -1 beyond the fastest.
+
+    Returns:
+        The :class:`TrendTrust` (gain 0, reach 0 where no group has three distinct durations:
+        no trend is trusted that nothing validated).
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    x_all = np.log(np.asarray(durations, dtype=np.float64))
+    frames = shapes.shape[1]
+    parts = []
+    for members in groups:
+        members = np.asarray(members, dtype=np.int64)
+        x = x_all[members]
+        if np.unique(np.round(x, 9)).size < 3:
+            continue
+        order = members[np.argsort(side * x)]
+        count = max(1, int(round(TREND_HELD_OUT * members.size)))
+        held, fit = order[-count:], order[:-count]
+        if np.unique(np.round(x_all[fit], 9)).size < 2:
+            continue
+        xf = x_all[fit]
+        slope, offset = np.polyfit(xf - xf.mean(), shapes[fit].reshape(fit.size, -1), 1)
+        edge = float(xf.max() if side > 0 else xf.min())
+        start = offset + slope * (edge - xf.mean())
+        miss = shapes[held].reshape(held.size, -1) - start  # what the end does not explain
+        trend = (x_all[held] - edge)[:, None] * slope[None]
+        parts.append((miss, trend, np.abs(x_all[held] - edge)))
+    if not parts:
+        return TrendTrust(0.0, 0.0, np.zeros(frames), 0)
+    power = sum(float(np.sum(t * t)) for _, t, _ in parts)
+    gain = float(np.clip(sum(float(np.sum(m * t)) for m, t, _ in parts) / power, 0.0, 1.0)) \
+        if power > 1e-12 else 0.0
+    errors = np.concatenate([(m - gain * t).reshape(len(m), frames, 3) for m, t, _ in parts])
+    distances = np.concatenate([d for _, _, d in parts])
+    return TrendTrust(gain, float(distances.mean()), np.mean(np.sum(errors ** 2, axis=-1), axis=0),
+                      int(distances.size))
 
 
 def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
@@ -309,6 +426,24 @@ def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
     return cached[(frames, source)]
 
 
+def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: int
+                 ) -> TrendTrust:
+    """:func:`validate_trend` over every kind of the model's demonstrations of one source (real
+    or generated), cached per model, T, shape source and side."""
+
+    cached = _TRUST.setdefault(model, {})
+    key = (frames, source, real, side)
+    if key not in cached:
+        bank = demonstration_bank(model, frames=frames)
+        shapes, _ = _bank_paths(model, frames, source)
+        flags = np.zeros(len(bank.durations), dtype=bool) if bank.real is None else bank.real
+        kinds = bank.kinds if bank.kinds is not None else np.zeros(len(bank.durations))
+        groups = [np.flatnonzero((kinds == kind) & (flags == real)) for kind in np.unique(kinds)]
+        cached[key] = validate_trend(shapes, bank.durations, [g for g in groups if g.size],
+                                     side=side)
+    return cached[key]
+
+
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                     duration: float, shape_source: str = "robot",
                     shape_model: str = "recognised", query_kind: str | None = None,
@@ -361,6 +496,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     if shape_model not in SHAPE_MODELS:
         raise InputError(f"shape_model: value {shape_model!r} is not one of "
                          f"{', '.join(SHAPE_MODELS)}")
+    shape_variance = np.zeros(frames)
     if not shape_used:
         change = np.zeros_like(shapes[rows[0]])
     elif shape_model == "kind" and bank.kinds is not None:
@@ -372,14 +508,29 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             same &= real == (found.source == "real")
         members = np.flatnonzero(same)
         kind_shapes, kind_durations = shapes[members], bank.durations[members]
-        own = kind_shape_at_duration(kind_shapes, kind_durations, human_duration)
+        is_real = bool(bank.real[members[0]]) if bank.real is not None else False
+        trust = {side: _trend_trust(model, frames, shape_source, is_real, side) for side in (1, -1)}
+
+        def at(seconds: float) -> np.ndarray:
+            side = 1 if seconds > kind_durations.max() else -1
+            return kind_shape_at_duration(kind_shapes, kind_durations, seconds,
+                                          gain=trust[side].gain, reach=trust[side].reach)
+
+        own = at(human_duration)
         # the kind's change of shape, and (the shapes being the humans', comparable with this
         # human's own) the action's own deviation from the kind grown or shrunk as the kind's
         # spread does (deviation_scale)
         scale = deviation_scale(kind_shapes, kind_durations, float(duration), human_duration) \
             if shape_source == "human" else np.ones((frames, 1))
-        change = (kind_shape_at_duration(kind_shapes, kind_durations, float(duration)) - own
-                  + (scale - 1.0) * (to_chord(human_grip) - own))
+        change = at(float(duration)) - own + (scale - 1.0) * (to_chord(human_grip) - own)
+        beyond = float(np.log(duration) - np.log(np.clip(duration, kind_durations.min(),
+                                                         kind_durations.max())))
+        validated = trust[1 if beyond > 0 else -1]
+        if beyond != 0.0 and validated.reach > 0.0:
+            # the validated error, grown with the square of the distance (the fade holds the
+            # shape, it does not make the guess surer)
+            length = chord_frame(human_grip)[2]
+            shape_variance = length ** 2 * validated.error * (beyond / validated.reach) ** 2
     else:
         change = (shape_at_duration(shapes[rows], durations, float(duration))
                   - shape_at_duration(shapes[rows], durations, human_duration))
@@ -394,7 +545,8 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                      float(np.log(duration) - np.log(clipped)), found.hls[nearest],
                      float(model.durations[nearest][0]),
                      hold_orientation=bool(np.all(has[:, _HAS_GRASP] >= 0)),
-                     shape_spread=spread, shape_used=shape_used, rows=rows, shape_note=note)
+                     shape_spread=spread, shape_used=shape_used, rows=rows, shape_note=note,
+                     shape_variance=shape_variance)
 
 
 def warp_joints(warp: SpeedWarp) -> Float[np.ndarray, "T 6"]:
