@@ -212,3 +212,34 @@ def test_the_kind_shape_fades_past_its_validated_reach_and_reports_its_variance(
     # ln(3) beyond is past twice any reach validated on 5-18 s demonstrations
     np.testing.assert_allclose(warp(3.0 * longest).grip, warp(3.5 * longest).grip, atol=1e-12)
     assert not np.allclose(warp(3.0 * longest).grip, near.grip, atol=1e-4)
+
+
+def test_departure_trust_holds_out_each_action_and_objects_slowest_pair(taught_model,
+                                                                        taught_demos):
+    """The departure's trend is validated per (kind, object), as the recognised pairs are: each
+    group's slowest pair held out (a third of three), over the ln-D distance to the next."""
+    from imfo_runtime.learning.reproduction.correspondence import departure_trust
+
+    groups: dict[tuple[str, str], list[float]] = {}
+    for action in taught_demos:
+        groups.setdefault((action.kind, action.target), []).append(action.duration)
+    gaps = [np.log(sorted(d)[-1] / sorted(d)[-2]) for d in groups.values() if len(d) >= 3]
+    trust = departure_trust(taught_model, frames=len(taught_demos[0].has), side=1)
+    assert trust.held_out == len(gaps)
+    assert trust.reach == pytest.approx(np.mean(gaps), rel=1e-6)
+    assert 0.0 <= trust.gain <= 1.0 and np.all(np.isfinite(trust.error))
+
+
+def test_the_departures_variance_grows_beyond_the_recognised_durations(taught_model,
+                                                                      taught_demos):
+    from imfo_runtime.learning.reproduction.speed_warp import warp_human_path
+    from imfo_runtime.robot.human import hand_to_grip
+
+    action = next(a for a in taught_demos if a.speed == "normal")
+    warp = warp_human_path(taught_model, action.has, duration=action.duration,
+                           shape_source="human", shape_model="kind", query_kind=action.kind)
+    grip = hand_to_grip(np.asarray(action.has)[:, 6:9])
+    longest = float(max(a.duration for a in taught_demos))
+    variance = [predict_departure(taught_model, warp.rows, human_grip=grip,
+                                  duration=d).variance for d in (10.0, 1.3 * longest, 2 * longest)]
+    assert np.all(variance[1] > variance[0]) and np.all(variance[2] > variance[1])

@@ -18,7 +18,13 @@ and predicts the departure of a new human action from the demonstrations recogni
    durations D_k;
 2. at the requested duration D the departure is their Lagrange blend in ln D (exact for a departure
    quadratic in ln D through three speeds); beyond the recognised durations the least-squares
-   trend in ln D continues at :data:`DEPARTURE_EXTRAPOLATION_GAIN` of its slope;
+   trend in ln D continues at the share of its slope that held on the training pairs
+   themselves (:func:`departure_trust`: per action and object the slowest, or fastest, pair
+   held out and predicted by the line through the others, the gain pooled; measured on the
+   shipped set's teachers: 0 for ``combined``, ``approach_above``, ``trailing`` and ``retarget``,
+   0.6-1.0 for ``wrist_tilt`` and ``grip_offset``, whose departures hardly change with speed),
+   faded past the distance it was validated over
+   (:func:`~imfo_runtime.learning.reproduction.speed_warp.trusted_distance`);
    2b. the part of the departure that goes with speed follows the new path's own velocity: a lag
    ``L`` (s) is fitted by least squares to how the K departures differ with their humans'
    velocities (:func:`lag_coefficient`; 0 for a habit that does not change with speed), the
@@ -33,7 +39,8 @@ and predicts the departure of a new human action from the demonstrations recogni
    end points, falls as a raised cosine and is 0 beyond :data:`FADE_END`. The reported
    ``variance`` (m^2, per frame) is ``w * spread^2 + (1 - w) * prior``: the spread of the
    recognised departures about their blend where the pairs speak, the training departures' mean
-   square where they do not.
+   square where they do not; beyond the recognised durations the trend's validated error grown
+   with the square of the distance (over the validated one) is added.
 
 A human action with no grasp (an imported movement toward no object, grasp id -1) gets no
 departure: such recordings carry no robot rows of their own (their robot rows were retargeted),
@@ -48,7 +55,12 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from jaxtyping import Float
 
-from imfo_runtime.learning.reproduction.speed_warp import shape_at_duration
+from imfo_runtime.learning.reproduction.speed_blend import demonstration_bank
+from imfo_runtime.learning.reproduction.speed_warp import (
+    TrendTrust,
+    shape_at_duration,
+    validate_trend,
+)
 from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
 from imfo_runtime.robot.human import hand_to_grip
 from imfo_runtime.robot.kinematics import grip_path
@@ -64,6 +76,7 @@ __all__ = [
     "Departure",
     "PairDepartures",
     "departure_at_duration",
+    "departure_trust",
     "fade_weight",
     "grip_velocity",
     "lag_coefficient",
@@ -72,7 +85,9 @@ __all__ = [
 ]
 
 DEPARTURE_EXTRAPOLATION_GAIN = 1.0
-"""Share of the recognised departures' ln-duration trend continued beyond their durations."""
+"""Default share of the ln-duration trend :func:`departure_at_duration` continues beyond the
+recognised durations (:func:`predict_departure` uses the share the pairs bear out instead,
+:func:`departure_trust`)."""
 FADE_START = 0.25
 """Distance (m) between the human's end point and the recognised demonstrations' within which
 the learned departure applies in full (the held-out sets move targets by at most 0.2 m)."""
@@ -84,6 +99,8 @@ the pairs' robot paths are the human's retargeted paths to within the IK toleran
 _HAS_WRIST = slice(6, 9)
 _RAS_TIME = 7
 _CACHE: weakref.WeakKeyDictionary[IMFOModel, dict[int, PairDepartures]] = weakref.WeakKeyDictionary()
+_TRUST: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, int], TrendTrust]] = (
+    weakref.WeakKeyDictionary())
 
 
 class PairDepartures(NamedTuple):
@@ -167,13 +184,51 @@ def fade_weight(distance_m: float, *, start: float = FADE_START, end: float = FA
 
 def departure_at_duration(departures: Float[np.ndarray, "K T 3"],
                           durations: Float[np.ndarray, " K"], duration: float, *,
-                          gain: float = DEPARTURE_EXTRAPOLATION_GAIN) -> Float[np.ndarray, "T 3"]:
+                          gain: float = DEPARTURE_EXTRAPOLATION_GAIN,
+                          reach: float = float("inf")) -> Float[np.ndarray, "T 3"]:
     """The departure at ``duration`` from K departures at their durations (module step 2).
 
     Inside the durations' range: the Lagrange blend in ln D; beyond: the blend at the nearest end
-    plus ``gain`` times the least-squares slope in ln D times the distance in ln D.
+    plus ``gain`` times the least-squares slope in ln D times the distance in ln D (faded past
+    a finite ``reach``).
     """
-    return shape_at_duration(departures, durations, duration, gain=gain)
+    return shape_at_duration(departures, durations, duration, gain=gain, reach=reach)
+
+
+def departure_trust(model: IMFOModel, *, frames: int, side: int) -> TrendTrust:
+    """How much of the departures' ln-D trend the training pairs themselves bear out (step 2).
+
+    The pairs are grouped as the recognised demonstrations are (one action and object; by kind
+    alone for a model that keeps no training set); within each group the part of the departure
+    that goes with the human's velocity (the group's own lag, step 2b) is taken out first, then
+    :func:`~imfo_runtime.learning.reproduction.speed_warp.validate_trend` holds out the slowest
+    (``side`` +1) or fastest (-1) third and pools the gain. Cached per model, T and side.
+
+    Args:
+        model: the trained model.
+        frames: phases per action.
+        side: +1 beyond the slowest demonstrations, -1 beyond the fastest.
+
+    Returns:
+        The :class:`~imfo_runtime.learning.reproduction.speed_warp.TrendTrust` (error in m^2).
+    """
+    cached = _TRUST.setdefault(model, {})
+    if (frames, side) not in cached:
+        pairs = pair_departures(model, frames=frames)
+        bank = demonstration_bank(model, frames=frames)
+        kinds = bank.kinds if bank.kinds is not None else np.zeros(len(pairs.durations))
+        objects = np.zeros(len(pairs.durations), dtype=str)
+        if model.training is not None:
+            target_of = {int(a.action_id): a.target for a in model.training.demos}
+            objects = np.asarray([str(target_of.get(int(i), "")) for i in bank.action_ids])
+        labels = np.char.add(np.asarray(kinds, dtype=str), np.char.add("/", objects))
+        groups = [np.flatnonzero(labels == label) for label in np.unique(labels)]
+        speedless = pairs.departure.copy()
+        for group in groups:
+            lag = lag_coefficient(pairs.departure[group], pairs.human_velocity[group])
+            speedless[group] = pairs.departure[group] - lag * pairs.human_velocity[group]
+        cached[(frames, side)] = validate_trend(speedless, pairs.durations, groups, side=side)
+    return cached[(frames, side)]
 
 
 def grip_velocity(grip: Float[np.ndarray, "*K T 3"], duration: float) -> Float[np.ndarray, "*K T 3"]:
@@ -229,10 +284,16 @@ def predict_departure(model: IMFOModel, rows: np.ndarray, *,
         velocities = pairs.human_velocity[rows]
         lag = lag_coefficient(recognised, velocities)
         recognised = recognised - lag * velocities
-    blended = departure_at_duration(recognised, pairs.durations[rows], float(duration))
+    durations = pairs.durations[rows]
+    beyond = float(np.log(duration) - np.log(np.clip(duration, durations.min(), durations.max())))
+    trust = departure_trust(model, frames=frames, side=1 if beyond > 0 else -1)
+    blended = departure_at_duration(recognised, durations, float(duration), gain=trust.gain,
+                                    reach=trust.reach)
     if lag != 0.0:
         blended = blended + lag * grip_velocity(np.asarray(path_grip), float(duration))
     spread = np.mean(np.sum((pairs.departure[rows] - blended[None]) ** 2, axis=-1), axis=0)
+    if beyond != 0.0 and trust.reach > 0.0:  # the trend's validated error, grown with distance
+        spread = spread + trust.error * (beyond / trust.reach) ** 2
     shift = weight * blended
     variance = weight * spread + (1.0 - weight) * pairs.prior_variance
     learned = bool(1000.0 * np.max(np.linalg.norm(shift, axis=1)) >= DEPARTURE_NONE_MM)

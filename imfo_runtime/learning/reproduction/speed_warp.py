@@ -199,14 +199,15 @@ def from_chord(shape: Float[np.ndarray, "T 3"], path: Float[np.ndarray, "T 3"]
 
 
 def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.ndarray, " K"],
-                      duration: float, *, gain: float = EXTRAPOLATION_GAIN
-                      ) -> Float[np.ndarray, "T 3"]:
+                      duration: float, *, gain: float = EXTRAPOLATION_GAIN,
+                      reach: float = float("inf")) -> Float[np.ndarray, "T 3"]:
     """The speed shape at ``duration`` from K shapes at their durations (module step 3).
 
     Inside [min, max] of ``durations``: the Lagrange blend in ln D
     (:func:`~.speed_blend.log_duration_weights`, exact for shapes quadratic in ln D). Beyond:
     the blend at the nearest end plus ``gain`` times the least-squares slope of
-    the shapes in ln D times the distance in ln D.
+    the shapes in ln D times the distance in ln D (:func:`trusted_distance` of it with a finite
+    ``reach``: faded past it).
     """
     shapes = np.asarray(shapes, dtype=np.float64)
     durations = np.asarray(durations, dtype=np.float64)
@@ -216,7 +217,7 @@ def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.nd
     if beyond != 0.0 and durations.size > 1 and gain != 0.0:
         x = np.log(durations) - np.log(durations).mean()
         slope = np.tensordot(x / float(x @ x), shapes, axes=1)
-        shape = shape + gain * beyond * slope
+        shape = shape + gain * np.sign(beyond) * trusted_distance(beyond, reach) * slope
     return shape
 
 
