@@ -160,6 +160,64 @@ def _table(record: dict, default: str) -> str:
     return "\n".join(lines)
 
 
+TABLE_SETS = ("same", "displaced", "durations", "combined", "folds", "cross_speed")
+TABLE_METHODS = ("correspond", "warp", "residual_linear", "direct_gp", "dmp", "promp", "blend",
+                 "decoder", "replay", "retarget")
+
+
+def _set_cells(record: dict) -> dict[str, dict[str, list[float]]]:
+    """Per set, per method, the path RMS of each cell (folds and cross-speed: the all-speeds row)."""
+    cells: dict[str, dict[str, list[float]]] = {}
+    for row in record["rows"] + record.get("fold_rows", []):
+        if row.get("speed", "all") != "all" or row["path_rms_mm"] is None:
+            continue
+        cells.setdefault(row["set"], {}).setdefault(row["method"], []).append(row["path_rms_mm"])
+    return cells
+
+
+def markdown_tables(payload: dict) -> str:
+    """The README's per-teacher summary and docs/metrics.md's per-set table from a run's JSON.
+
+    README: per set, the mean over its cells of the default, of the other method with the lowest
+    mean, and of ``retarget``; then the cells passed. docs/metrics.md: every method's mean over
+    the set's cells, the worst cell in brackets where a set has more than one.
+    """
+    default = payload["default"]
+    summary = {s["teacher"]: s for s in payload["summary"]}
+    head = ["| teacher | " + " | ".join(TABLE_SETS) + " | cells passed |",
+            "|" + "---|" * (len(TABLE_SETS) + 2)]
+    full = ["| teacher | set | cells | " + " | ".join(
+                m + (" *" if m == default else "") for m in TABLE_METHODS) + " |",
+            "|" + "---|" * (len(TABLE_METHODS) + 3)]
+    for record in payload["teachers"]:
+        cells = _set_cells(record)
+        line = [record["teacher"]]
+        for name in TABLE_SETS:
+            by_method = cells.get(name, {})
+            means = {m: sum(v) / len(v) for m, v in by_method.items()}
+            ours = means.get(default)
+            others = {m: v for m, v in means.items() if m != default}
+            if ours is None or not others:
+                line.append("-")
+                continue
+            best = min(others, key=lambda m: others[m])
+            line.append(f"{ours:.1f} · {best} {others[best]:.1f} · {means.get('retarget', float('nan')):.1f}")
+            row = [record["teacher"], name, str(len(by_method[default]))]
+            for method in TABLE_METHODS:
+                values = by_method.get(method)
+                if not values:
+                    row.append("-")
+                elif len(values) == 1:
+                    row.append(f"{values[0]:.1f}")
+                else:
+                    row.append(f"{sum(values) / len(values):.1f} ({max(values):.1f})")
+            full.append("| " + " | ".join(row) + " |")
+        tally = summary.get(record["teacher"], {})
+        line.append(f"{tally.get('cells_passed', '?')}/{tally.get('cells', '?')}")
+        head.append("| " + " | ".join(line) + " |")
+    return "\n".join(head) + "\n\n" + "\n".join(full)
+
+
 def main(argv: list[str] | None = None) -> int:
     from imfo_runtime.demos.teachers import TEACHERS
 
@@ -181,7 +239,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latent", choices=("joint", "hls", "pca", "bc"), default="joint",
                         help="the trained model's latent layout (imfo train --latent; joint)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    parser.add_argument("--tables", type=Path, default=None, metavar="JSON",
+                        help="print the README and docs/metrics.md tables of a run's JSON "
+                             "(written with --out) and exit; runs nothing")
     args = parser.parse_args(argv)
+    if args.tables is not None:
+        try:
+            payload = json.loads(args.tables.read_text())
+            text = markdown_tables(payload)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"bench/correspondence.py: --tables value {str(args.tables)!r} is not a run's "
+                  f"JSON ({exc})", file=sys.stderr)
+            return 2
+        print(text)
+        return 0
     teachers = list(TEACHERS) if args.teachers == ["all"] else args.teachers
     for name in teachers:
         if name not in TEACHERS:

@@ -74,3 +74,34 @@ def test_an_unknown_teacher_is_refused_with_one_line(bench, capsys) -> None:
     err = capsys.readouterr().err.strip()
     assert err.startswith("bench/correspondence.py: --teachers value 'nobody' is not one of ")
     assert "\n" not in err and "retarget" in err
+
+
+def test_the_tables_average_a_sets_cells_and_name_the_best_other_method(bench) -> None:
+    """``--tables``: per set the mean over its cells (folds: the all-speeds row only), the other
+    method with the lowest mean (not the lowest cell), the worst cell in brackets."""
+    rows = [_row("correspond", 4.0, set_name="durations", duration=6.0),
+            _row("correspond", 8.0, set_name="durations", duration=24.0),
+            _row("dmp", 1.0, set_name="durations", duration=6.0),
+            _row("dmp", 20.0, set_name="durations", duration=24.0),
+            _row("warp", 9.0, set_name="durations", duration=6.0),
+            _row("warp", 9.0, set_name="durations", duration=24.0),
+            _row("retarget", 30.0, set_name="durations", duration=6.0),
+            _row("retarget", 40.0, set_name="durations", duration=24.0)]
+    folds = [dict(_row("correspond", 2.0, set_name="folds"), speed="all"),
+             dict(_row("correspond", 50.0, set_name="folds"), speed="low"),
+             dict(_row("retarget", 3.0, set_name="folds"), speed="all")]
+    payload = {"default": "correspond",
+               "teachers": [{"teacher": "trailing", "rows": rows, "fold_rows": folds}],
+               "summary": [{"teacher": "trailing", "cells_passed": 2, "cells": 3}]}
+    text = bench.markdown_tables(payload)
+    assert "| trailing | - | - | 6.0 · warp 9.0 · 35.0 | - | 2.0 · retarget 3.0 · 3.0 | - | 2/3 |" \
+        in text
+    assert "| trailing | durations | 2 | 6.0 (8.0) | 9.0 (9.0) | - | - | 10.5 (20.0) |" in text
+    assert "| trailing | folds | 1 | 2.0 | - |" in text
+
+
+def test_tables_of_a_file_that_is_not_a_runs_json_exit_2(bench, tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{\"teachers\": []}")
+    assert bench.main(["--tables", str(bad)]) == 2
+    assert "--tables value" in capsys.readouterr().err
