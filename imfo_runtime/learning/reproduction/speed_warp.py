@@ -390,9 +390,11 @@ def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndar
     x = np.log(np.asarray(durations, dtype=np.float64))
     if np.unique(np.round(x, 9)).size < 3:
         return np.ones((shapes.shape[1], 1))
-    fitted = np.stack([kind_shape_at_duration(shapes, durations, float(d), gain=0.0)
-                       for d in durations])
-    spread = np.sum((shapes - fitted) ** 2, axis=-1)  # (A, T)
+    # the members about kind_shape_at_duration's polynomial (quadratic: three durations or more)
+    design = np.vander(x - x.mean(), 3)
+    flat = shapes.reshape(len(x), -1)
+    fitted = design @ np.linalg.lstsq(design, flat, rcond=None)[0]
+    spread = np.sum((flat - fitted).reshape(shapes.shape) ** 2, axis=-1)  # (A, T)
     slope, offset = np.polyfit(x - x.mean(), spread, 1)
     floor = 1e-3 * float(np.mean(spread)) + 1e-12  # the pinned ends: no spread, no ratio
 
