@@ -189,6 +189,8 @@ def markdown_tables(payload: dict) -> str:
     full = ["| teacher | set | cells | " + " | ".join(
                 m + (" *" if m == default else "") for m in TABLE_METHODS) + " |",
             "|" + "---|" * (len(TABLE_METHODS) + 3)]
+    failing = ["| teacher | cells passed | shuffled latents: largest loss | failing cells "
+               "(correspond path / end mm; best other) |", "|---|---|---|---|"]
     for record in payload["teachers"]:
         cells = _set_cells(record)
         line = [record["teacher"]]
@@ -215,7 +217,31 @@ def markdown_tables(payload: dict) -> str:
         tally = summary.get(record["teacher"], {})
         line.append(f"{tally.get('cells_passed', '?')}/{tally.get('cells', '?')}")
         head.append("| " + " | ".join(line) + " |")
-    return "\n".join(head) + "\n\n" + "\n".join(full)
+        failing.append(_failing_line(record, tally))
+    return "\n".join(head) + "\n\n" + "\n".join(full) + "\n\n" + "\n".join(failing)
+
+
+def _failing_line(record: dict, tally: dict) -> str:
+    """docs/metrics.md's row of one teacher's failing cells (path / end mm; best other)."""
+    paths = {(r["method"],) + _key(r): r["path_rms_mm"] for r in record["rows"]}
+    parts = []
+    for verdict in record["verdicts"]:
+        if verdict["passed"] or "default_path_mm" not in verdict:
+            continue
+        set_name, displacement, duration = verdict["cell"]
+        where = (f"{set_name} {round(100 * displacement)} cm "
+                 f"{'own' if duration is None else f'{duration:g} s'}")
+        text = f"{where}: {verdict['default_path_mm']:.1f}/{verdict['default_end_mm']:.1f}"
+        if "gap_to_warp_mm" in verdict:
+            warp = paths.get(("warp", set_name, displacement, duration))
+            text += f" (warp {warp:.1f}; gap {verdict['gap_to_warp_mm']:.1f})"
+        elif verdict.get("best_other"):
+            text += f" ({verdict['best_other']} {verdict['best_other_path_mm']:.1f})"
+        parts.append(text)
+    loss = tally.get("largest_shuffle_loss")
+    shuffled = "-" if loss is None else f"{100 * loss:+.0f} %"
+    return (f"| {record['teacher']} | {tally.get('cells_passed', '?')}/{tally.get('cells', '?')} "
+            f"| {shuffled} | {'; '.join(parts) or 'none'} |")
 
 
 def main(argv: list[str] | None = None) -> int:

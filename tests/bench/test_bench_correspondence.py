@@ -90,14 +90,20 @@ def test_the_tables_average_a_sets_cells_and_name_the_best_other_method(bench) -
     folds = [dict(_row("correspond", 2.0, set_name="folds"), speed="all"),
              dict(_row("correspond", 50.0, set_name="folds"), speed="low"),
              dict(_row("retarget", 3.0, set_name="folds"), speed="all")]
-    payload = {"default": "correspond",
-               "teachers": [{"teacher": "trailing", "rows": rows, "fold_rows": folds}],
-               "summary": [{"teacher": "trailing", "cells_passed": 2, "cells": 3}]}
+    record = {"teacher": "trailing", "rows": rows, "fold_rows": folds}
+    record["verdicts"] = bench.verdicts(rows + folds[:1], teacher="trailing",
+                                        default="correspond")
+    payload = {"default": "correspond", "teachers": [record],
+               "summary": [{"teacher": "trailing", "cells_passed": 2, "cells": 3,
+                            "largest_shuffle_loss": 0.04}]}
     text = bench.markdown_tables(payload)
     assert "| trailing | - | - | 6.0 · warp 9.0 · 35.0 | - | 2.0 · retarget 3.0 · 3.0 | - | 2/3 |" \
         in text
     assert "| trailing | durations | 2 | 6.0 (8.0) | 9.0 (9.0) | - | - | 10.5 (20.0) |" in text
     assert "| trailing | folds | 1 | 2.0 | - |" in text
+    # 8.0 at 24 s is within 1 mm of no other method's 9.0 / 20.0 / 40.0: lowest, so it passes;
+    # 4.0 at 6 s loses to dmp's 1.0 by more than 1 mm
+    assert "| trailing | 2/3 | +4 % | durations 0 cm 6 s: 4.0/1.0 (dmp 1.0) |" in text
 
 
 def test_tables_of_a_file_that_is_not_a_runs_json_exit_2(bench, tmp_path, capsys) -> None:
