@@ -66,6 +66,7 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/shared_memory.py
 	$(PY) bench/retiming.py
 	$(PY) bench/correspondence.py --folds 5
+	$(PY) bench/extrapolation.py
 
 ## Mutation testing of the safety- and score-critical modules (docs/testing.md): mutmut, one
 ## worker, each group's mutants against its own test files only; prints the kill rate per module
