@@ -42,41 +42,39 @@ def test_a_deviation_that_grows_with_the_duration_is_kept_grown():
     ln D): a 5 s action's deviation is kept about doubled at 16 s, a 16 s action's about halved
     at 5 s, and whole at its own."""
     shapes, durations = _kind(GROWING)
-    slower = deviation_scale(shapes, durations, SLOW, FAST)[1:, 0]
-    faster = deviation_scale(shapes, durations, FAST, SLOW)[1:, 0]
-    assert np.all((slower > 1.6) & (slower < 2.4)), slower
-    assert np.all((faster > 1 / 2.4) & (faster < 1 / 1.6)), faster
-    np.testing.assert_allclose(deviation_scale(shapes, durations, NORMAL, NORMAL), 1.0)
+    assert 1.7 < deviation_scale(shapes, durations, SLOW, FAST) < 2.3
+    assert 1 / 2.3 < deviation_scale(shapes, durations, FAST, SLOW) < 1 / 1.7
+    assert deviation_scale(shapes, durations, NORMAL, NORMAL) == pytest.approx(1.0)
 
 
 def test_an_even_spread_keeps_the_deviation_as_it_is():
     shapes, durations = _kind({FAST: 0.015, NORMAL: 0.015, SLOW: 0.015}, seed=1)
-    scale = deviation_scale(shapes, durations, SLOW, FAST)[1:, 0]
-    assert np.all(np.abs(scale - 1.0) < 0.3), scale
+    assert abs(deviation_scale(shapes, durations, SLOW, FAST) - 1.0) < 0.15
 
 
 def test_beyond_the_demonstrated_durations_the_spread_is_not_extrapolated():
     shapes, durations = _kind(GROWING)
     longest, shortest = float(durations.max()), float(durations.min())
-    np.testing.assert_allclose(deviation_scale(shapes, durations, 40.0, NORMAL),
-                               deviation_scale(shapes, durations, longest, NORMAL))
-    np.testing.assert_allclose(deviation_scale(shapes, durations, 2.0, NORMAL),
-                               deviation_scale(shapes, durations, shortest, NORMAL))
+    assert deviation_scale(shapes, durations, 40.0, NORMAL) == pytest.approx(
+        deviation_scale(shapes, durations, longest, NORMAL))
+    assert deviation_scale(shapes, durations, 2.0, NORMAL) == pytest.approx(
+        deviation_scale(shapes, durations, shortest, NORMAL))
 
 
-def test_a_pinned_phase_gets_a_finite_scale():
-    """Phase 0 deviates in no member (a chord shape starts at 0): its ratio stays finite."""
-    shapes, durations = _kind(GROWING)
+def test_a_kind_with_no_spread_at_one_end_gets_a_bounded_scale():
+    """No member deviates at 5 s: the spread's line reaches about zero there, and the floor (a
+    tenth of the mean spread) keeps the factor finite: at most sqrt(10 x 2) for a spread that
+    ends at about twice its mean."""
+    shapes, durations = _kind({FAST: 0.0, NORMAL: 0.014, SLOW: 0.02})
     scale = deviation_scale(shapes, durations, SLOW, FAST)
-    assert scale.shape == (5, 1) and np.all(np.isfinite(scale))
+    assert 2.0 < scale < np.sqrt(10.0 * 2.2)
 
 
 @pytest.mark.parametrize("centres", [(FAST,), (FAST, SLOW)])
 def test_fewer_than_three_durations_give_no_spread_trend(centres):
     shapes, durations = _kind(dict.fromkeys(centres, 0.01), per_class=3)
     durations = np.repeat(centres, 3).astype(np.float64)
-    np.testing.assert_array_equal(deviation_scale(shapes, durations, SLOW, FAST),
-                                  np.ones((5, 1)))
+    assert deviation_scale(shapes, durations, SLOW, FAST) == 1.0
     # the kind's own shape is then of lower degree; the scale does not depend on it
     assert kind_shape_at_duration(shapes, durations, SLOW).shape == (5, 3)
 

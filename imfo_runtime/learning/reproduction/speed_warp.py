@@ -363,18 +363,18 @@ def validate_trend(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarr
 
 
 def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
-                    duration: float, human_duration: float) -> Float[np.ndarray, "T 1"]:
+                    duration: float, human_duration: float) -> float:
     """How much of one action's own deviation from its kind's shape it keeps at ``duration``.
 
     An action departs from its kind's regressed shape in its own way (how much and to which side
     it bends); that deviation is taken to persist across speeds, grown or shrunk as the kind's
-    spread about its shape grows or shrinks with the duration. At each phase the spread is the
-    least-squares line in ln D of the members' squared residuals about
-    :func:`kind_shape_at_duration` (summed over the axes), read inside the demonstrated
-    durations only (beyond them the spread is not extrapolated: the scale of the nearest end).
-    Measured on the ``durations`` set (issue 23, the human's chord shapes alone): 4-24 s path
-    RMS 13.1 / 7.0 / 5.1 / 10.1 / 13.7 mm against 13.4 / 7.3 / 5.3 / 10.3 / 14.1 mm for the
-    kind's change of shape alone.
+    spread about its shape grows or shrinks with the duration. The spread is the least-squares
+    line in ln D of the members' mean squared residuals about :func:`kind_shape_at_duration`
+    (over every phase and axis: one factor for the whole path, so the deviation keeps its own
+    smooth form; a factor per phase, measured, made paths the JACO could not follow at short
+    durations), read inside the demonstrated durations only (beyond them the spread is not
+    extrapolated) and at least a tenth of the mean spread (so the factor is bounded: at most
+    sqrt(10 x the largest spread over the mean)).
 
     Args:
         shapes: (A, T, 3) chord shapes of the kind's demonstrations.
@@ -383,26 +383,26 @@ def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndar
         human_duration: the human action's own duration (s).
 
     Returns:
-        (T, 1) the ratio of the spread at ``duration`` to the spread at ``human_duration``
+        The ratio of the spread's square root at ``duration`` to that at ``human_duration``
         (1 with fewer than three distinct durations: no spread's trend to read).
     """
     shapes = np.asarray(shapes, dtype=np.float64)
     x = np.log(np.asarray(durations, dtype=np.float64))
     if np.unique(np.round(x, 9)).size < 3:
-        return np.ones((shapes.shape[1], 1))
+        return 1.0
     # the members about kind_shape_at_duration's polynomial (quadratic: three durations or more)
     design = np.vander(x - x.mean(), 3)
     flat = shapes.reshape(len(x), -1)
     fitted = design @ np.linalg.lstsq(design, flat, rcond=None)[0]
-    spread = np.sum((flat - fitted).reshape(shapes.shape) ** 2, axis=-1)  # (A, T)
+    spread = np.mean((flat - fitted) ** 2, axis=1)  # (A,)
     slope, offset = np.polyfit(x - x.mean(), spread, 1)
-    floor = 1e-3 * float(np.mean(spread)) + 1e-12  # the pinned ends: no spread, no ratio
+    floor = 0.1 * float(np.mean(spread)) + 1e-12
 
-    def spread_at(seconds: float) -> np.ndarray:
+    def spread_at(seconds: float) -> float:
         at = float(np.clip(np.log(seconds), x.min(), x.max())) - x.mean()
-        return np.maximum(slope * at + offset, floor)
+        return max(float(slope * at + offset), floor)
 
-    return np.sqrt(spread_at(duration) / spread_at(human_duration))[:, None]
+    return float(np.sqrt(spread_at(duration) / spread_at(human_duration)))
 
 
 SHAPE_MODELS = ("recognised", "kind")
@@ -524,7 +524,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
         # human's own) the action's own deviation from the kind grown or shrunk as the kind's
         # spread does (deviation_scale)
         scale = deviation_scale(kind_shapes, kind_durations, float(duration), human_duration) \
-            if shape_source == "human" else np.ones((frames, 1))
+            if shape_source == "human" else 1.0
         change = at(float(duration)) - own + (scale - 1.0) * (to_chord(human_grip) - own)
         beyond = float(np.log(duration) - np.log(np.clip(duration, kind_durations.min(),
                                                          kind_durations.max())))
