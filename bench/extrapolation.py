@@ -19,7 +19,7 @@ grip path (before IK) taken apart against the truth at equal phase (path RMS, mm
   trust could give (the default's, validated and faded, is ``shape``).
 
     .venv/bin/python bench/extrapolation.py [--teachers retarget combined] [--durations 16 20 24]
-        [--displacements 0.2] [--gains 0 0.5 1]
+        [--displacements 0.2] [--gains 0 0.5 1] [--by-kind]
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
                               + (scale - 1.0) * (to_chord(human) - own))
                     figures[f"gain {gain:g}"] = _rms_mm(human + from_chord(change, human)
                                                         - truth_human)
-        key = (case.set, round(case.displacement_m, 3), duration)
+        key = (case.set, round(case.displacement_m, 3), duration) + \
+            ((case.kind,) if args.by_kind else ())
         for name, value in figures.items():
             cells.setdefault(key, {}).setdefault(name, []).append(value)
     return {"teacher": teacher, "cells": {k: {n: float(np.mean(v)) for n, v in c.items()}
@@ -124,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--directions", type=int, default=2, help="directions per displacement")
     parser.add_argument("--gains", nargs="+", type=float, default=[0.0, 0.5, 1.0],
                         help="shares of the kind trend's slope to compare (unfaded)")
+    parser.add_argument("--by-kind", action="store_true", help="one row per kind of action too")
     parser.add_argument("--seed", type=int, default=1, help="held-out sets' seed (1)")
     parser.add_argument("--train-seed", type=int, default=0, help="training seed (0)")
     args = parser.parse_args(argv)
@@ -139,11 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.teachers:
         record = run_teacher(name, args)
         print(f"== teacher {name}: path RMS mm (misrecognised: share of cases)")
-        print("| set | cm | s | " + " | ".join(columns) + " |")
-        print("|" + "---|" * (len(columns) + 3))
-        for (set_name, displacement, duration), figures in sorted(record["cells"].items()):
-            print(f"| {set_name} | {100 * displacement:.0f} | {duration:g} | "
-                  + " | ".join(f"{figures[c]:.2f}" for c in columns) + " |")
+        kind = ["kind"] if args.by_kind else []
+        print("| " + " | ".join(["set", "cm", "s"] + kind + columns) + " |")
+        print("|" + "---|" * (len(columns) + 3 + len(kind)))
+        for key, figures in sorted(record["cells"].items()):
+            set_name, displacement, duration = key[:3]
+            print(" | ".join([f"| {set_name}", f"{100 * displacement:.0f}", f"{duration:g}"]
+                             + list(key[3:]) + [f"{figures[c]:.2f}" for c in columns]) + " |")
     return 0
 
 
