@@ -223,7 +223,8 @@ def markdown_tables(payload: dict) -> str:
 
 def _failing_line(record: dict, tally: dict) -> str:
     """docs/metrics.md's row of one teacher's failing cells (path / end mm; best other)."""
-    paths = {(r["method"],) + _key(r): r["path_rms_mm"] for r in record["rows"]}
+    paths = {(r["method"],) + _key(r): r["path_rms_mm"]
+             for r in record["rows"] + record.get("fold_rows", []) if r.get("speed", "all") == "all"}
     parts = []
     for verdict in record["verdicts"]:
         if verdict["passed"] or "default_path_mm" not in verdict:
