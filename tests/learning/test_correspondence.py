@@ -243,3 +243,21 @@ def test_the_departures_variance_grows_beyond_the_recognised_durations(taught_mo
     variance = [predict_departure(taught_model, warp.rows, human_grip=grip,
                                   duration=d).variance for d in (10.0, 1.3 * longest, 2 * longest)]
     assert np.all(variance[1] > variance[0]) and np.all(variance[2] > variance[1])
+
+
+def test_the_own_deviation_is_applied_only_when_asked(taught_model, taught_demos):
+    """``own_deviation`` (off by default, by measurement) scales the action's own deviation from
+    its kind at a new duration; at the human's own duration there is nothing to scale."""
+    from imfo_runtime.learning.reproduction.speed_warp import warp_human_path
+
+    action = next(a for a in taught_demos if a.speed == "normal")
+
+    def grip(duration: float, **extra):
+        return warp_human_path(taught_model, action.has, duration=duration, shape_source="human",
+                               shape_model="kind", query_kind=action.kind, **extra).grip
+
+    slow = 1.6 * action.duration
+    np.testing.assert_array_equal(grip(slow), grip(slow, own_deviation=False))
+    assert np.abs(grip(slow, own_deviation=True) - grip(slow)).max() > 1e-4
+    np.testing.assert_allclose(grip(action.duration, own_deviation=True), grip(action.duration),
+                               atol=1e-9)

@@ -34,8 +34,9 @@ own hand path says *where*, and the latent spaces say *how the shape changes wit
    itself (:func:`validate_trend`: each kind's slowest or fastest third held out, the line
    through the rest continued to them), the trend fades beyond the distance it was validated
    over (:func:`trusted_distance`) and the shape's variance there is reported
-   (``SpeedWarp.shape_variance``); the action keeps its own deviation from the kind, grown or
-   shrunk as the kind's spread is at the two durations (:func:`deviation_scale`);
+   (``SpeedWarp.shape_variance``); asked (``own_deviation``), the action's own deviation from
+   the kind is grown or shrunk as the kind's spread is at the two durations
+   (:func:`deviation_scale`);
 4. warp: the commanded grip path is ``g_h + F_h(S(D) - S(T_h))``, the human's path plus the
    change of shape from the human's speed to the requested one, carried from chord coordinates
    into the human's chord frame ``F_h`` (scaled by its length). At the human's own duration the
@@ -450,7 +451,7 @@ def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: i
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                     duration: float, shape_source: str = "robot",
                     shape_model: str = "recognised", query_kind: str | None = None,
-                    query_source: str | None = None) -> SpeedWarp:
+                    query_source: str | None = None, own_deviation: bool = False) -> SpeedWarp:
     """The human's grip path re-shaped for ``duration`` (module steps 1-4).
 
     Args:
@@ -465,6 +466,11 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             the speed shape is taken only from demonstrations of these
             (:func:`~.speed_blend.recognise`; None: the nearest demonstration's); with none
             of that source, none is taken (``shape_note`` says why).
+        own_deviation: with the "kind" shape model and the humans' shapes, also grow or shrink
+            the action's own deviation from its kind as the kind's spread does
+            (:func:`deviation_scale`). Off by default: measured on the shipped set it gained
+            nothing at 24 s (14.1 mm either way, ``durations``) and lost 0.37 mm cross-speed
+            (7.50 -> 7.87 mm, ``retarget`` teacher, 5 folds).
 
     Returns:
         The :class:`SpeedWarp`.
@@ -524,7 +530,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
         # human's own) the action's own deviation from the kind grown or shrunk as the kind's
         # spread does (deviation_scale)
         scale = deviation_scale(kind_shapes, kind_durations, float(duration), human_duration) \
-            if shape_source == "human" else 1.0
+            if own_deviation and shape_source == "human" else 1.0
         change = at(float(duration)) - own + (scale - 1.0) * (to_chord(human_grip) - own)
         beyond = float(np.log(duration) - np.log(np.clip(duration, kind_durations.min(),
                                                          kind_durations.max())))
