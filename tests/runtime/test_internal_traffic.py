@@ -174,8 +174,13 @@ async def test_forgeries_are_ignored_across_processes_with_signed_traffic(start_
 
         with Client(connect=robot_endpoint) as client:
             assert client.send("start", {"object": "cup_2", "deadline": 30, "task_id": "f2"}).ok
-        await wait_until(lambda: forger.named("task_done") or forger.named("task_failed"),
-                         timeout=60, what="the task's end")
+        try:
+            await wait_until(lambda: forger.named("task_done") or forger.named("task_failed"),
+                             timeout=60, what="the task's end")
+        except AssertionError as exc:  # say how far the task got (a rare hang under load)
+            seen = [(e.node, e.event) for e in list(forger.events)]
+            raise AssertionError(f"{exc}; events seen: {seen[-12:]}; sent: {forger.sent}; "
+                                 f"sim time {runtime.clock.sim_time:.2f} s") from None
         _assert_real_task(forger)
         # Fake events, errors and (via the planner's process) decisions were each counted.
         assert runtime.hub.refused_internal >= 9
