@@ -56,7 +56,6 @@ from imfo_runtime.execution.outcome import (
 from imfo_runtime.execution.place_goal import (
     PLACE_TURNS,
     PlaceGoal,
-    clear_place_goal,
     place_goals,
     turned_goal,
 )
@@ -112,7 +111,6 @@ __all__ = [
     "SceneClearance",
     "PLACE_TURNS",
     "PlaceGoal",
-    "clear_place_goal",
     "place_goals",
     "turned_goal",
     "knocked_objects",

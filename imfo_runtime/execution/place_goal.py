@@ -28,7 +28,7 @@ from jaxtyping import Float
 from imfo_runtime.execution.scene_clearance import SceneClearance
 from imfo_runtime.robot import FINGER_OPEN, solve_ik
 
-__all__ = ["PLACE_TURNS", "PlaceGoal", "clear_place_goal", "place_goals", "turned_goal"]
+__all__ = ["PLACE_TURNS", "PlaceGoal", "place_goals", "turned_goal"]
 
 PLACE_TURNS: tuple[float, ...] = tuple(np.radians(np.arange(-90.0, 91.0, 15.0)))
 """Extra turns (rad) about the vertical tried for a place's goal (0: the demonstrated one)."""
@@ -128,23 +128,6 @@ def _preference(goal: PlaceGoal, margin: float) -> tuple[float, ...]:
     if goal.distance >= margin:
         return (0.0, abs(goal.turn), goal.turn)
     return (1.0, -np.floor(goal.distance * 1000.0), abs(goal.turn), goal.turn)
-
-
-def clear_place_goal(
-    clearance: SceneClearance,
-    goal: tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3 3"]],
-    *,
-    about: Float[np.ndarray, "3"],
-    q_init: Float[np.ndarray, "6"],
-    margin: float,
-    turns: tuple[float, ...] = PLACE_TURNS,
-    ik_tolerance: float = 0.005,
-) -> PlaceGoal:
-    """The first of :func:`place_goals`: the demonstrated goal when it keeps ``margin``, else
-    the turned one keeping it with the smallest extra turn, else the clearest (the demonstrated
-    one where no turn is 2 cm less deep into a neighbour)."""
-    return place_goals(clearance, goal, about=about, q_init=q_init, margin=margin, turns=turns,
-                       ik_tolerance=ik_tolerance)[0]
 
 
 def _measured(clearance: SceneClearance, goal, *, about, turn: float, q_init,

@@ -12,7 +12,6 @@ from imfo_runtime.execution import (
     ExecutorConfig,
     SceneClearance,
     TraySim,
-    clear_place_goal,
     execute_task,
     object_task,
     place_goals,
@@ -74,11 +73,11 @@ def test_a_goal_that_keeps_the_margin_keeps_the_demonstrated_turn():
     q_grasp = _holding(sim, "cup_1")  # cup_1's slot is 20 cm from the bowl's (4 cm walls apart)
     clearance = SceneClearance(sim, target="cup_1", carried=True, reach=MARGIN + 0.05)
     goal, about = _goal_of(sim, "cup_1", clearance)
-    kept = clear_place_goal(clearance, goal, about=about, q_init=q_grasp, margin=MARGIN)
+    kept = place_goals(clearance, goal, about=about, q_init=q_grasp, margin=MARGIN)[0]
     assert kept.turn == 0.0 and kept.distance >= MARGIN
     np.testing.assert_allclose(kept.position, goal[0])
     # asked for more than the demonstrated goal keeps, it is turned (at the boundary: kept)
-    at = clear_place_goal(clearance, goal, about=about, q_init=q_grasp, margin=kept.distance)
+    at = place_goals(clearance, goal, about=about, q_init=q_grasp, margin=kept.distance)[0]
     assert at.turn == 0.0
     # more than any turn can give (the held cup's own wall is 4 cm from the bowl's at every
     # turn): the clearest are listed first, the demonstrated one ahead of equally clear turns
