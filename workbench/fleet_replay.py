@@ -135,15 +135,9 @@ class FleetReplay:
         Returns:
             The file written, or None (the reason is in the message).
         """
-        written, text = save_replay_file(
+        return save_replay_file(
             self.scene, self.save_path.value if path is None else path, times=self.times,
-            qpos_at=lambda i: self.states[i])
-        if written is None:
-            self.message.show(text)
-            return None
-        self.save_note.value = html.escape(text)
-        self.message.clear()
-        return written
+            qpos_at=lambda i: self.states[i], message=self.message, note=self.save_note)
 
     def close(self) -> None:
         """Stop a playback."""

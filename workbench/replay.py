@@ -84,22 +84,26 @@ def save_controls(path: str | os.PathLike[str]) -> tuple[widgets.Text, widgets.B
 
 
 def save_replay_file(scene: MeshcatScene, path: str | os.PathLike[str], *,
-                     times: Float[np.ndarray, " T"], qpos_at: Callable[[int], np.ndarray]
-                     ) -> tuple[Path | None, str]:
-    """Write a replay as a self-contained HTML animation (Meshcat's export), atomically.
+                     times: Float[np.ndarray, " T"], qpos_at: Callable[[int], np.ndarray],
+                     message: MessageArea, note: widgets.HTML) -> Path | None:
+    """Write a replay as a self-contained HTML animation (Meshcat's export), atomically, and
+    say so: "saved N frames (D s) to PATH" in ``note``, or the reason in ``message``.
 
     Args:
         scene: the replay's scene (its model's qpos are the frames).
         path: the file to write (.html or .htm).
         times: every frame's time (s, increasing).
         qpos_at: frame index -> that frame's full qpos.
+        message: where a refusal or a failed write is said (cleared on success).
+        note: the save row's note.
 
     Returns:
-        (the file written, the note "saved N frames (D s) to PATH"), or (None, the reason).
+        The file written, or None.
     """
     target = Path(str(path).strip())
     if not str(path).strip() or target.suffix.lower() not in (".html", ".htm"):
-        return None, f"replay file: {str(path).strip()!r} is not an .html file name"
+        message.show(f"replay file: {str(path).strip()!r} is not an .html file name")
+        return None
     elapsed = np.asarray(times, dtype=np.float64) - float(times[0])
     picks = frames_per_tick(elapsed, fps=SAVED_REPLAY_FPS)
     try:
@@ -107,8 +111,11 @@ def save_replay_file(scene: MeshcatScene, path: str | os.PathLike[str], *,
                                     times=elapsed[picks], fps=SAVED_REPLAY_FPS)
         written = atomic_write_text(target, page)
     except (OSError, ValueError) as exc:
-        return None, f"save replay: {exc}"
-    return written, f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to {written}"
+        message.show(f"save replay: {exc}")
+        return None
+    note.value = html.escape(f"saved {len(picks)} frames ({elapsed[-1]:.1f} s) to {written}")
+    message.clear()
+    return written
 
 
 def playback_controls(*, frames: int) -> PlaybackControls:
@@ -349,15 +356,10 @@ class ReplayViewer:
         Returns:
             The file written, or None (the reason is in the message).
         """
-        written, text = save_replay_file(
+        return save_replay_file(
             self.scene, self.save_path.value if path is None else path, times=self.times,
-            qpos_at=lambda i: self.qpos_at(self.joints[i], self.fingers[i], i))
-        if written is None:
-            self.message.show(text)
-            return None
-        self.save_note.value = html.escape(text)
-        self.message.clear()
-        return written
+            qpos_at=lambda i: self.qpos_at(self.joints[i], self.fingers[i], i),
+            message=self.message, note=self.save_note)
 
     def place_objects(self, poses: Mapping[str, Float[np.ndarray, "7"]]) -> None:
         """Put objects without a track at fixed poses (x, y, z, qw, qx, qy, qz) and redraw."""
