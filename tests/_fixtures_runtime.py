@@ -157,10 +157,22 @@ def send_command(session: Any, key: str, payload: bytes | str) -> None:
                 congestion_control=zenoh.CongestionControl.BLOCK)
 
 
-async def wait_matching(session: Any, key: str, *, timeout: float = 10.0) -> Any:
-    """A publisher on ``key`` once some subscriber (the runtime) matches it."""
+async def wait_matching(session: Any, key: str, *, timeout: float = 10.0,
+                        keys: Any = None) -> Any:
+    """A publisher on ``key`` once some subscriber (the runtime) matches it and, for a command
+    key, a node that takes the verb is reachable (every process's gate matches ``cmd/**``; in
+    a split launch the taker may be a gossip hop away: ``wait_for_consumer``)."""
     import zenoh
 
+    from imfo_runtime.runtime import wait_for_consumer
+    from imfo_runtime.runtime.keys import COMMAND_VERBS, KeySpace
+
+    keys = keys or KeySpace()
+    verb = keys.verb_of(key)
+    if verb in COMMAND_VERBS:
+        taken = await asyncio.to_thread(wait_for_consumer, session, keys, str(verb),
+                                        timeout_s=timeout)
+        assert taken, f"no node takes {key} within {timeout:g} s"
     publisher = session.declare_publisher(key, encoding="application/json",
                                           congestion_control=zenoh.CongestionControl.BLOCK)
     await wait_until(lambda: publisher.matching_status.matching, timeout=timeout,

@@ -33,6 +33,7 @@ from imfo_runtime.runtime.client import (
     build_command,
     send_deadline,
     subscribe_states,
+    wait_for_consumer,
 )
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
 from imfo_runtime.runtime.freshness import FreshnessGuard, Judgement, Seal, Sealer
@@ -166,5 +167,6 @@ __all__ = [
     "send_deadline",
     "subscribe_queue",
     "subscribe_states",
+    "wait_for_consumer",
     "zenoh_config",
 ]

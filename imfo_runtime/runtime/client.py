@@ -21,7 +21,13 @@ import zenoh
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.runtime.bus import DEFAULT_ENDPOINT, BusConfig, open_session
-from imfo_runtime.runtime.keys import DEFAULT_PREFIX, DEFAULT_ROBOT_ID, make_key_space
+from imfo_runtime.runtime.keys import (
+    COMMAND_VERBS,
+    DEFAULT_PREFIX,
+    DEFAULT_ROBOT_ID,
+    KeySpace,
+    make_key_space,
+)
 from imfo_runtime.runtime.messages import (
     SCHEMA_VERSION,
     Command,
@@ -35,7 +41,14 @@ from imfo_runtime.runtime.messages import (
     encode,
 )
 
-__all__ = ["Client", "SendOutcome", "build_command", "send_deadline", "subscribe_states"]
+__all__ = [
+    "Client",
+    "SendOutcome",
+    "build_command",
+    "send_deadline",
+    "subscribe_states",
+    "wait_for_consumer",
+]
 
 MATCH_TIMEOUT_S = 3.0
 
@@ -145,6 +158,13 @@ class Client:
                 raise TimeoutError(f"no runtime subscribes to {key} at {', '.join(self.endpoints)} "
                                    f"(waited {timeout_s:g} s); is `imfo runtime` running?")
             time.sleep(0.01)
+        verb = self.keys.verb_of(key)
+        if verb in COMMAND_VERBS:  # a runtime is there; is the one that takes the verb?
+            left = max(0.0, deadline - time.monotonic())
+            if not wait_for_consumer(self.session, self.keys, str(verb), timeout_s=left):
+                raise TimeoutError(
+                    f"no runtime node takes cmd/{verb} at {', '.join(self.endpoints)} (waited "
+                    f"{timeout_s:g} s): a runtime is there, but not the process that runs it")
 
     def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Any:
         """Call ``callback(key, payload)`` for each sample (on Zenoh's thread); returns a handle."""
@@ -207,6 +227,39 @@ class _ClosingHandle:
 
     def close(self) -> None:
         self.client.close()
+
+
+def wait_for_consumer(session: zenoh.Session, keys: KeySpace, verb: str, *,
+                      timeout_s: float = MATCH_TIMEOUT_S) -> bool:
+    """Wait until some runtime node that takes ``cmd/<verb>`` is reachable from ``session``.
+
+    A publisher's matching status is not enough: every runtime subscribes to ``cmd/**``, so it
+    matches as soon as the sender reaches any one, and in a split launch a command sent then
+    reaches only a process that drops it (peers meet through gossip a moment later). Each
+    runtime's command gate declares a ``consumes/<verb>/<node>`` liveliness token after its
+    subscriber; once the sender sees one, its commands reach that node.
+
+    Args:
+        session: the sender's Zenoh session.
+        keys: the robot's key space.
+        verb: one of ``COMMAND_VERBS``.
+        timeout_s: how long to wait.
+
+    Returns:
+        True once a taker is present, False after ``timeout_s`` without one.
+    """
+    present = threading.Event()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            present.set()
+
+    subscriber = session.liveliness().declare_subscriber(keys.consumers(verb), on_token,
+                                                         history=True)
+    try:
+        return present.wait(timeout_s)
+    finally:
+        subscriber.undeclare()
 
 
 def send_deadline(deadline: float, **connect: Any) -> SendOutcome:

@@ -107,9 +107,21 @@ class CommandGate:
         return frozenset().union(*(route.verbs for route in self._routes))
 
     def start(self) -> None:
-        """Declare the ``cmd/**`` subscriber (call after every route is added)."""
+        """Declare the ``cmd/**`` subscriber (call after every route is added), then one
+        ``consumes/<verb>/<node>`` liveliness token per verb a local node takes.
+
+        Every process's gate subscribes to ``cmd/**`` (to answer unknown verbs), so a
+        sender's publisher matches as soon as it reaches any runtime, even one whose nodes
+        drop that verb. The tokens say which process takes it; they follow the subscriber
+        on the same links, so a sender that sees one also routes to that subscriber
+        (:func:`imfo_runtime.runtime.client.wait_for_consumer`).
+        """
         self._subscriber = self._hub.keep(
             self._hub.session.declare_subscriber(self._hub.keys.commands, self._on_sample))
+        liveliness = self._hub.session.liveliness()
+        for route in self._routes:
+            for verb in sorted(route.verbs):
+                self._hub.keep(liveliness.declare_token(self._hub.keys.consumer(verb, route.node)))
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

@@ -109,6 +109,17 @@ class KeySpace(NamedTuple):
         """Liveliness key expression for every node."""
         return f"{self.base}/alive/*"
 
+    def consumer(self, verb: str, node: str) -> str:
+        """Liveliness token of a node that takes ``cmd/<verb>`` (declared by its process's
+        command gate once its ``cmd/**`` subscriber is up)."""
+        self.command(verb)  # the verb check
+        return f"{self.base}/consumes/{verb}/{node}"
+
+    def consumers(self, verb: str) -> str:
+        """Liveliness key expression for every node that takes ``cmd/<verb>``."""
+        self.command(verb)
+        return f"{self.base}/consumes/{verb}/*"
+
     def verb_of(self, key: str) -> str | None:
         """The verb of a command key of this robot ("" for the bare ``cmd`` key, which is
         answered, not ignored), or None for any other key."""
