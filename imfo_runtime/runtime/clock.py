@@ -73,6 +73,8 @@ class Clock:
         self.sim_time = 0.0
         self._wall_start = time.monotonic()
         self._started = False
+        self.paced_s = 0.0
+        """Seconds :meth:`pace` has waited for the wall clock (always 0 in ``fast`` mode)."""
 
     def start(self) -> None:
         """Anchor simulated time 0 to now."""
@@ -105,4 +107,5 @@ class Clock:
             await asyncio.sleep(0)
             return
         delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
+        self.paced_s += delay
         await asyncio.sleep(delay)

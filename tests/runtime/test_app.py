@@ -192,11 +192,21 @@ async def test_run_for_stops_after_simulated_seconds(runtime_endpoint):
     runtime = Runtime(RuntimeConfig(nodes=("robot",), listen=(runtime_endpoint,), clock="fast", run_for=2.0,
                                     unsigned=True))
     await runtime.start()
-    started = time.monotonic()
-    await asyncio.wait_for(runtime.wait(), 10)
+    await asyncio.wait_for(runtime.wait(), 30)
     await runtime.stop()
     assert 2.0 <= runtime.clock.sim_time < 2.2
-    assert time.monotonic() - started < 2.0  # unpaced: faster than real time
+    # Unpaced: never waited for the wall clock (a wall-time bound fails on a loaded machine).
+    assert runtime.clock.paced_s == 0.0
+
+
+async def test_the_realtime_clock_waits_for_the_wall_clock(runtime_endpoint):
+    runtime = Runtime(RuntimeConfig(nodes=("robot",), listen=(runtime_endpoint,),
+                                    clock="realtime", run_for=0.5, unsigned=True))
+    await runtime.start()
+    await asyncio.wait_for(runtime.wait(), 30)
+    await runtime.stop()
+    assert 0.5 <= runtime.clock.sim_time < 0.7
+    assert runtime.clock.paced_s > 0.05  # it waits out what each 10 ms period leaves
 
 
 async def test_nodes_in_separate_processes_meet_over_zenoh(runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
