@@ -383,3 +383,30 @@ def test_blas_thread_limit_is_scoped():
     with blas_threads(1):
         assert library.scipy_openblas_get_num_threads() == 1
     assert library.scipy_openblas_get_num_threads() == before
+
+
+def test_a_pinned_blas_count_holds_in_every_thread_until_the_outer_scope_ends():
+    import threading
+
+    from imfo_runtime.learning.gplvm.blas import _openblas, blas_threads, pinned_blas_threads
+
+    library = _openblas()
+    before = library.scipy_openblas_get_num_threads()
+    seen: list[int] = []
+
+    def other_thread() -> None:
+        with blas_threads(2):  # would change the process's count, but the pin holds
+            seen.append(library.scipy_openblas_get_num_threads())
+        seen.append(library.scipy_openblas_get_num_threads())
+
+    with pinned_blas_threads(1):
+        with pinned_blas_threads(1):  # nested: the inner end does not release the pin
+            pass
+        worker = threading.Thread(target=other_thread)
+        worker.start()
+        worker.join()
+        assert library.scipy_openblas_get_num_threads() == 1
+    assert seen == [1, 1]
+    assert library.scipy_openblas_get_num_threads() == before
+    with blas_threads(1):  # unpinned again: scopes act
+        assert library.scipy_openblas_get_num_threads() == 1

@@ -18,6 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.gplvm.blas import pinned_blas_threads
 
 __all__ = ["MAX_WORKERS", "map_in_threads", "resolve_workers"]
 
@@ -49,8 +50,11 @@ def map_in_threads(workers: int | None
         The mapping function, valid inside the ``with`` block.
     """
     count = resolve_workers(workers)
-    if count == 1:
-        yield lambda fn, items: [fn(item) for item in items]
-        return
-    with ThreadPoolExecutor(max_workers=count, thread_name_prefix="imfo-eval") as pool:
-        yield lambda fn, items: list(pool.map(fn, items))
+    # One BLAS thread for every item, alone or not: the count is process-wide, and two
+    # threads' own scopes would change it under each other (figures differed in the last bits).
+    with pinned_blas_threads(1):
+        if count == 1:
+            yield lambda fn, items: [fn(item) for item in items]
+            return
+        with ThreadPoolExecutor(max_workers=count, thread_name_prefix="imfo-eval") as pool:
+            yield lambda fn, items: list(pool.map(fn, items))

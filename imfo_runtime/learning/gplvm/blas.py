@@ -6,6 +6,11 @@ from 110 ms to 10 ms: XLA already runs on both cores, and OpenBLAS's own worker 
 pool for them on every small call. The exact objective's N x N factorisation on the host, by
 contrast, wants every core. `blas_threads(n)` sets the count for a block and restores it after;
 where scipy's OpenBLAS cannot be found (another BLAS), it does nothing.
+
+The count is one per process, so two threads' scopes would overwrite each other's (and a scope
+that ends restores whatever the other had set). Code that runs work in several threads pins the
+count for the whole of it (`pinned_blas_threads`): scopes inside are then no-ops, and every
+item runs with the same count whether it ran alone or beside another.
 """
 
 from __future__ import annotations
@@ -13,10 +18,14 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import threading
 from collections.abc import Iterator
 from functools import cache
 
-__all__ = ["blas_threads", "all_cores"]
+__all__ = ["all_cores", "blas_threads", "pinned_blas_threads"]
+
+_PIN_LOCK = threading.Lock()
+_pins = [0]  # open pinned_blas_threads scopes (any thread)
 
 
 @cache
@@ -53,12 +62,36 @@ def all_cores() -> int:
 def blas_threads(count: int) -> Iterator[None]:
     """Run the block with scipy's OpenBLAS limited to `count` threads."""
     library = _openblas()
-    if library is None:
+    with _PIN_LOCK:
+        pinned = _pins[0] > 0
+        if library is not None and not pinned:
+            previous = library.scipy_openblas_get_num_threads()
+            library.scipy_openblas_set_num_threads(count)
+    if library is None or pinned:
         yield
         return
-    previous = library.scipy_openblas_get_num_threads()
-    library.scipy_openblas_set_num_threads(count)
     try:
         yield
     finally:
-        library.scipy_openblas_set_num_threads(previous)
+        with _PIN_LOCK:
+            library.scipy_openblas_set_num_threads(previous)
+
+
+@contextlib.contextmanager
+def pinned_blas_threads(count: int) -> Iterator[None]:
+    """Hold scipy's OpenBLAS at `count` threads for the block, in every thread: each
+    `blas_threads` scope opened meanwhile (by this or another thread) changes nothing."""
+    library = _openblas()
+    with _PIN_LOCK:
+        outermost = _pins[0] == 0
+        if library is not None and outermost:
+            previous = library.scipy_openblas_get_num_threads()
+            library.scipy_openblas_set_num_threads(count)
+        _pins[0] += 1
+    try:
+        yield
+    finally:
+        with _PIN_LOCK:
+            _pins[0] -= 1
+            if library is not None and outermost:
+                library.scipy_openblas_set_num_threads(previous)
