@@ -34,7 +34,10 @@ def _task_through_the_cli(clock: str, *, out_of_reach: bool) -> list[dict]:
             runtime_cli("listen", "--json", "imfo/jaco1/jaco/state", "imfo/jaco1/task/event",
                         "--connect", endpoint),
             stdout=subprocess.PIPE, text=True, env=subprocess_env())
-        time.sleep(2.0)  # the listener's subscription is in place before the task starts
+        # The listener's subscription is in place before the task starts: its first state is
+        # out (a fixed sleep was too short for its start-up on a loaded machine).
+        first = listener.stdout.readline()
+        assert first, "imfo listen ended before its first state"
         if out_of_reach:
             placed = _imfo("send", "object", "--object", "cup_2", "--at", "0.75", "-0.75",
                            "--connect", endpoint)
@@ -42,7 +45,7 @@ def _task_through_the_cli(clock: str, *, out_of_reach: bool) -> list[dict]:
         sent = _imfo("send", "start", "--object", "cup_2", "--deadline", "25",
                      "--connect", endpoint)
         assert sent.returncode == 0, sent.stderr
-        lines: list[dict] = []
+        lines: list[dict] = [json.loads(first)]
         ends = time.monotonic() + 120
         while time.monotonic() < ends:
             raw = listener.stdout.readline()
