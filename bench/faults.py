@@ -190,7 +190,8 @@ def _status(connect: str, node: str) -> dict[str, Any] | None:
     from imfo_runtime.runtime.client import Client
 
     with Client(connect=connect) as client:
-        for report in client.status(timeout_s=2.0):
+        # a fresh client meets the split runtime's other processes a moment after it connects
+        for report in client.status(timeout_s=2.0, nodes=(node,)):
             if report.node == node:
                 return {"detail": report.detail, "errors": report.errors,
                         "dropped": report.dropped}
@@ -391,9 +392,14 @@ class Split:
         process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                    env=_env(), text=True)
         assert process.stderr is not None
-        line = process.stderr.readline()
-        if "up on" not in line:
-            raise RuntimeError(f"{name} process did not start: {line.strip()}")
+        # A peer's "joined" line may come before the process's own "up on" line.
+        seen = []
+        for line in iter(process.stderr.readline, ""):
+            seen.append(line.strip())
+            if "up on" in line:
+                break
+        else:
+            raise RuntimeError(f"{name} process did not start: {' | '.join(seen[-3:])}")
         threading.Thread(target=process.stderr.read, daemon=True).start()
         self.processes[name] = process
 

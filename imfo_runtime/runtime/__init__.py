@@ -34,6 +34,7 @@ from imfo_runtime.runtime.client import (
     send_deadline,
     subscribe_states,
     wait_for_consumer,
+    wait_for_tokens,
 )
 from imfo_runtime.runtime.clock import Clock, ClockState, advance, init_clock, pacing_delay
 from imfo_runtime.runtime.freshness import FreshnessGuard, Judgement, Seal, Sealer
@@ -168,5 +169,6 @@ __all__ = [
     "subscribe_queue",
     "subscribe_states",
     "wait_for_consumer",
+    "wait_for_tokens",
     "zenoh_config",
 ]

@@ -48,6 +48,7 @@ __all__ = [
     "send_deadline",
     "subscribe_states",
     "wait_for_consumer",
+    "wait_for_tokens",
 ]
 
 MATCH_TIMEOUT_S = 3.0
@@ -183,8 +184,19 @@ class Client:
 
         return self.subscribe(key_expr, on_payload)
 
-    def status(self, *, timeout_s: float = 2.0) -> list[StatusReport]:
-        """Every node's :class:`StatusReport` (query ``status/**``)."""
+    def status(self, *, timeout_s: float = 2.0, nodes: Sequence[str] = ()) -> list[StatusReport]:
+        """Every node's :class:`StatusReport` (query ``status/**``).
+
+        Args:
+            timeout_s: how long the query (and the wait for ``nodes``) may take.
+            nodes: nodes whose answer is wanted: the query waits (within ``timeout_s``) until
+                their liveliness tokens are seen. A fresh client reaches the other processes of a
+                split runtime only through gossip a moment after it connects, and a query sent
+                before then is answered by the process it connected to alone.
+        """
+        if nodes:
+            wait_for_tokens(self.session, [self.keys.alive(node) for node in nodes],
+                            timeout_s=timeout_s)
         reports = []
         for reply in self.session.get(self.keys.status_all, timeout=timeout_s):
             if reply.ok is None:
@@ -248,18 +260,27 @@ def wait_for_consumer(session: zenoh.Session, keys: KeySpace, verb: str, *,
     Returns:
         True once a taker is present, False after ``timeout_s`` without one.
     """
-    present = threading.Event()
+    return wait_for_tokens(session, [keys.consumers(verb)], timeout_s=timeout_s)
 
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            present.set()
 
-    subscriber = session.liveliness().declare_subscriber(keys.consumers(verb), on_token,
-                                                         history=True)
-    try:
-        return present.wait(timeout_s)
-    finally:
-        subscriber.undeclare()
+def wait_for_tokens(session: zenoh.Session, keys: Sequence[str], *, timeout_s: float) -> bool:
+    """Wait until a liveliness token is seen on each of ``keys`` (True), or ``timeout_s`` passes
+    (False)."""
+    deadline = time.monotonic() + timeout_s
+    for key in keys:
+        seen = threading.Event()
+
+        def on_token(sample: zenoh.Sample, seen: threading.Event = seen) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                seen.set()
+
+        subscriber = session.liveliness().declare_subscriber(key, on_token, history=True)
+        try:
+            if not seen.wait(max(0.0, deadline - time.monotonic())):
+                return False
+        finally:
+            subscriber.undeclare()
+    return True
 
 
 def send_deadline(deadline: float, **connect: Any) -> SendOutcome:

@@ -55,3 +55,18 @@ async def test_a_start_sent_while_the_executor_joins_reaches_it(start_runtime, c
                          what="the late executor's task_start")
         assert seen.events("task_start")[0].task_id == "late"
         assert runtime.nodes[-1].name == "executor"
+
+
+async def test_status_of_a_named_node_waits_for_its_process(start_runtime):
+    """A fresh client's status query reached only the process it connected to; asked for the
+    executor, it waits for the executor's token (the bench's replay row lost its figures so)."""
+    robot_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    await start_runtime(robot_endpoint, nodes=("robot",), clock="fast", secret=SECRET)
+    with Client(connect=robot_endpoint) as client:
+        alone = await asyncio.to_thread(client.status, timeout_s=0.5, nodes=("executor",))
+        assert [report.node for report in alone] == ["robot"]  # waited 0.5 s, then asked
+        await start_runtime(f"tcp/127.0.0.1:{free_port()}", nodes=("planner", "executor"),
+                            clock="fast", connect=(robot_endpoint,), secret=SECRET)
+    with Client(connect=robot_endpoint) as client:
+        reports = await asyncio.to_thread(client.status, timeout_s=20.0, nodes=("executor",))
+        assert "executor" in {report.node for report in reports}
