@@ -87,8 +87,9 @@ async def test_a_stalled_track_is_reported_stuck_and_the_executor_recovers(
     events = Collector(peer, KEYS.event)
     try:
         await wait_until(lambda: executor._latest_q is not None, timeout=20, what="states")
-        await asyncio.sleep(0.3)  # the executor's command subscriber matched
-        from _fixtures_runtime import send_command
+        from _fixtures_runtime import send_command, wait_matching
+
+        await wait_matching(peer, KEYS.command("start"))  # the executor's gate is reachable
 
         send_command(peer, KEYS.command("start"),
                      '{"schema_version": 1, "object": "cup_1", "deadline": 6, "task_id": "w1"}')
