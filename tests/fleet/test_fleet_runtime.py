@@ -94,6 +94,39 @@ def test_state_plans_reassigns_and_resumes():
         floors={}) is None
 
 
+def test_a_lost_robots_objects_no_survivor_reaches_are_failed_not_waited_for():
+    """In ``sides`` r1 reaches only cup_2: with r0 lost, its bowl and cup_1 end failed with the
+    reason (the tray used to wait for them until the caller's timeout); r1's cup_2 still counts."""
+    from imfo_runtime.fleet.nodes.messages import FleetProgress
+
+    def sides() -> FleetTaskState:
+        spec = FleetTaskSpec.build(deadline=60.0, robots=("r0", "r1"), time_scale=1.0,
+                                   layout="sides")
+        state = FleetTaskState(spec, TrayClock(time.time(), 1e-9),
+                               floors={"r0": FLOORS, "r1": FLOORS})
+        state.replan(["r0", "r1"], reason="task_started")
+        return state
+
+    state = sides()
+    assert set(state.plan.assignment["r1"]) == {"cup_2"}
+    moved = state.drop_robot("r0")
+    assert set(moved) == {"bowl", "cup_1"}
+    assert set(state.reassign_from("r0", moved, ["r1"])) == {"bowl", "cup_1"}
+    assert not state.finished()  # cup_2 is still r1's to place
+    state.on_progress(FleetProgress(robot="r1", event="step_finished", task_id="tray",
+                                    object="cup_2", kind="place", start=10.0, tray_time=15.0))
+    assert state.finished()
+    result = state.result()
+    assert result["success"] is False and set(result["placed"]) == {"cup_2"}
+    assert result["failed"]["bowl"][0] == "r0"
+    assert "within reach of none of the robots left ['r1']" in result["failed"]["cup_1"][1]
+    # the other way round, r0 reaches r1's cup_2: nothing is abandoned
+    state = sides()
+    moved = state.drop_robot("r1")
+    assert moved == ("cup_2",) and state.reassign_from("r1", moved, ["r0"]) == ()
+    assert "cup_2" in state.plan.assignment["r0"] and not state.failed
+
+
 # -- processes ----------------------------------------------------------------------------------
 def test_processes_fill_a_tray():
     """Planner + 2 robot processes on loopback fill the tray at the deadline."""

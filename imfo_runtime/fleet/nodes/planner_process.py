@@ -272,7 +272,21 @@ class FleetPlanner:
             return
         if not self.alive:
             return  # nobody left: the next robot to join gets the work
-        state.reassign_from(robot, moved, sorted(self.alive))
+        try:
+            abandoned = state.reassign_from(robot, moved, sorted(self.alive))
+        except InputError as exc:
+            # No plan for them: the tray ends failed with them named when the rest is placed,
+            # not at the caller's timeout.
+            why = f"not reassigned after {robot} was lost: {str(exc).splitlines()[0]}"
+            state.abandon(robot, moved, why)
+            self._event("replan_failed", robot=robot, moved=list(moved), reason=why)
+            return
+        if abandoned:  # within reach of no survivor (in `sides`, r1 reaches none of r0's)
+            self._event("replan_failed", robot=robot, moved=list(abandoned),
+                        reason=state.failed[abandoned[0]][1])
+            moved = tuple(o for o in moved if o not in abandoned)
+            if not moved:
+                return
         self._publish_plan("reassigned")
         latency = time.time() - wall
         record = {"robot": robot, "moved": list(moved), "latency_s": latency,

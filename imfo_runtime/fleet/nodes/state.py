@@ -267,13 +267,42 @@ class FleetTaskState:
         plan.assignment.update(kept)
         self.plan, self.plan_seq = plan, self.plan_seq + 1
 
-    def reassign_from(self, failed: str, moved: tuple[str, ...], robots: list[str]) -> None:
-        """Give ``moved`` (the dropped-out robot's) to the survivors (``fleet.reassign``)."""
+    def abandon(self, robot: str, objects: tuple[str, ...], reason: str) -> None:
+        """Give up ``objects`` (a lost robot's, that no survivor can take): each is failed with
+        ``reason``, so the tray ends when the rest is placed instead of waiting for them."""
+        for obj in objects:
+            if obj not in self.placed:
+                self.failed[obj] = (robot, reason)
+                self.partial.pop(obj, None)
+
+    def reassign_from(self, failed: str, moved: tuple[str, ...], robots: list[str]
+                      ) -> tuple[str, ...]:
+        """Give ``moved`` (the dropped-out robot's) to the survivors (``fleet.reassign``).
+
+        An object no survivor reaches (``sides``: r1 reaches none of r0's) is abandoned
+        (:meth:`abandon`), the rest reassigned.
+
+        Returns:
+            The objects abandoned.
+
+        Raises:
+            InputError: no survivor, or no plan for the reachable rest.
+        """
         now = max(self.now(), 0.0)
         survivors = [r for r in robots if r in self.floors and r != failed]
         base = self.plan
         if base is None or not survivors:
             raise InputError(f"fleet: robot {failed!r} dropped out and no robot is left")
+        options = self._options(now)
+        reach = options.get("reach")
+        unreachable = tuple(o for o in moved if reach is not None
+                            and not any(o in reach.get(r, frozenset()) for r in survivors))
+        if unreachable:
+            self.abandon(failed, unreachable, f"not reassigned after {failed} was lost: within "
+                                              f"reach of none of the robots left {survivors}")
+            moved = tuple(o for o in moved if o not in unreachable)
+            if not moved:
+                return unreachable
         # reassign() plans over the plan's robots: make it the survivors, own objects first.
         own = {r: tuple(o for o in base.assignment.get(r, ()) if o not in self.placed
                         and o not in moved and o not in self.in_progress(r)) for r in survivors}
@@ -283,7 +312,6 @@ class FleetTaskState:
         def work_for(robot: str, extra: tuple[str, ...]):
             return self.work(robot, own[robot] + tuple(extra), now)
 
-        options = self._options(now)
         try:
             plan = reassign(base, failed=failed, moved=moved, work_for=work_for, now=now,
                             earliest=now + self.spec.handover, **options)
@@ -297,6 +325,7 @@ class FleetTaskState:
         plan.assignment.update({r: tuple(self.in_progress(r)) + own[r] + tuple(
             o for o in moved if plan.handovers.get(o) == r) for r in survivors})
         self.plan, self.plan_seq = plan, self.plan_seq + 1
+        return unreachable
 
     def assignments(self, robots: list[str], *, reason: str) -> list[FleetAssignment]:
         """One assignment per live robot for the plan in force."""
