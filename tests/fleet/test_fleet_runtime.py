@@ -92,6 +92,18 @@ def test_state_plans_reassigns_and_resumes():
     assert FleetTaskState.resume(
         FleetTaskSpec.build(task_id="other", deadline=40.0, robots=("r0",)), [status],
         floors={}) is None
+    # what the killed planner knew of failures and outcomes comes back from the robots
+    on_slot = {"slot_distance": 0.004, "on_slot": True}
+    told = RobotStatus(robot="r0", floors=FLOORS, assignment=last,
+                       done=(("bowl", "reach", 0, 5), ("bowl", "grasp", 5, 10),
+                             ("bowl", "place", 10, 15), ("cup_1", "reach", 15, 20),
+                             ("cup_1", "grasp", 20, 25)),
+                       current=None, failed={"cup_1": "grasp_missed"},
+                       world={"objects": {"bowl": on_slot, "cup_1": {"on_slot": False}}})
+    again = FleetTaskState.resume(state.spec, [told], floors={"r0": FLOORS})
+    assert again.failed == {"cup_1": ("r0", "grasp_missed")} and "cup_1" not in again.partial
+    assert again.outcomes == {"bowl": on_slot}  # placed objects only
+    assert not again.finished()  # cup_2 is still to place
 
 
 def test_a_lost_robots_objects_no_survivor_reaches_are_failed_not_waited_for():

@@ -261,6 +261,9 @@ class RobotStatus(msgspec.Struct, frozen=True, tag="fleet_robot_status"):
     """(object, kind, start, ends_at) of the step under way."""
     seen_placed: dict[str, tuple[str, float]] = {}
     """Placements by other robots this process saw (object -> (robot, tray time))."""
+    failed: dict[str, str] = {}
+    """Object -> the reason its step failed in this robot's world (a resumed planner reports
+    it as the killed one would have)."""
     plant: str = "timed"
     """``"mujoco"`` (the robot steps its own MuJoCo world) or ``"timed"`` (a step takes its
     decided duration on the tray clock; no physics, no objects)."""

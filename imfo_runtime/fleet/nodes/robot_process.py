@@ -325,7 +325,7 @@ class FleetRobot:
             return RobotStatus(robot=self.robot, floors=self.floors, assignment=self.assignment,
                                done=tuple(self.done), current=self.current, plant=self.plant,
                                world={} if self.world is None else self.world.report(),
-                               seen_placed=dict(self.seen_placed),
+                               seen_placed=dict(self.seen_placed), failed=dict(self._failed),
                                wall_time=time.time(), signed=self.wire.signed,
                                refused=self.wire.refused, stale=self.wire.stale)
 

@@ -385,6 +385,18 @@ class FleetTaskState:
                 state.partial.setdefault(obj, (status.robot, ()))
                 if kind == "place":
                     state.zone_free = {"tray": float(end) + PARK_TIME}
+        # what the killed planner had been told: failures, and each placed object's outcome as
+        # the world of the robot that placed it measures it now
+        worlds = {s.robot: s.world for s in mine}
+        for status in mine:
+            for obj, why in status.failed.items():
+                if obj in spec.objects and obj not in state.placed:
+                    state.failed[obj] = (status.robot, str(why))
+                    state.partial.pop(obj, None)
+        for obj, (robot, _) in state.placed.items():
+            outcome = worlds.get(robot, {}).get("objects", {}).get(obj)
+            if outcome:
+                state.outcomes[obj] = dict(outcome)
         return state
 
     def result(self) -> dict:
