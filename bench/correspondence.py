@@ -263,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--triplet-actions", type=int, default=18,
                         help="spatial actions of the triplet set (18: two per kind and object, "
                              "each at three speeds)")
-    parser.add_argument("--latent", choices=("joint", "hls", "pca", "bc"), default="joint",
+    parser.add_argument("--latent", choices=("joint", "hls", "pca", "bc", "sector"), default="joint",
                         help="the trained model's latent layout (imfo train --latent; joint)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--tables", type=Path, default=None, metavar="JSON",

@@ -33,12 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     train.add_argument("--steps", type=int, default=None, help="optimiser steps per fit")
     train.add_argument("--inducing", type=int, default=100, help="inducing points (sparse)")
-    train.add_argument("--latent", choices=("joint", "hls", "pca", "bc"), default="joint",
+    train.add_argument("--latent", choices=("joint", "hls", "pca", "bc", "sector"),
+                       default="joint",
                        help="latent layout: joint GPLVM (default), RLS from HLS, independent, "
-                            "or bc (joint, back-constrained: speed sectors, one-step projection)")
+                            "bc (joint, back-constrained: speed sectors, one-step projection), "
+                            "or sector (one shared action layout rotated into a sector per speed)")
     train.add_argument("--bc-width", type=float, default=None, metavar="W",
-                       help="--latent bc: the RBF back-constraint's width (> 0, standardised "
-                            "units; default 2)")
+                       help="--latent bc / sector: the RBF back-constraint's width (> 0, "
+                            "standardised units; default 2 for bc, 4 for sector)")
     train.add_argument("--dynamics", type=float, default=None, metavar="WEIGHT",
                        help="--latent bc: weight of the dynamics prior over each trajectory "
                             "(>= 0; default 0: none)")
@@ -128,9 +130,11 @@ def _train(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"demos file '{args.demos}': no such file")
     if args.steps is not None and args.steps < 1:
         raise InputError(f"--steps: value {args.steps} is not an integer >= 1")
-    if args.latent != "bc" and (args.bc_width is not None or args.dynamics is not None):
-        raise InputError(f"--bc-width/--dynamics: apply to --latent bc only, not --latent "
+    if args.latent not in ("bc", "sector") and args.bc_width is not None:
+        raise InputError(f"--bc-width: applies to --latent bc or sector only, not --latent "
                          f"{args.latent}")
+    if args.latent != "bc" and args.dynamics is not None:
+        raise InputError(f"--dynamics: applies to --latent bc only, not --latent {args.latent}")
     if args.bc_width is not None and not (math.isfinite(args.bc_width) and args.bc_width > 0):
         raise InputError(f"--bc-width: value {args.bc_width} is not a number > 0")
     if args.dynamics is not None and not (math.isfinite(args.dynamics) and args.dynamics >= 0):
@@ -144,9 +148,12 @@ def _train(args: argparse.Namespace) -> int:
     from imfo_runtime.learning import DURATION_COLUMNS, save_model, train_imfo
 
     # late import: keeps jax, optax off this module's import path
-    from imfo_runtime.learning.gplvm import BackConstraintConfig
+    from imfo_runtime.learning.gplvm import BackConstraintConfig, SectorLayoutConfig
 
     bc_config = None
+    sector_config = None
+    if args.latent == "sector" and args.bc_width is not None:
+        sector_config = SectorLayoutConfig(width=args.bc_width)
     if args.latent == "bc":
         bc_config = BackConstraintConfig(**{k: v for k, v in (("width", args.bc_width),
                                                             ("dynamics_weight", args.dynamics))
@@ -175,7 +182,7 @@ def _train(args: argparse.Namespace) -> int:
         model = train_imfo(demos, seed=args.seed, trainer=args.trainer, num_steps=args.steps,
                            source=str(args.demos),
                            num_inducing=args.inducing, rls_latent=args.latent,
-                           back_constraint=bc_config,
+                           back_constraint=bc_config, sector_layout=sector_config,
                            inverse_method=args.inverse, inverse_samples=args.inverse_samples,
                            inverse_heldout=max(20, args.inverse_samples // 4),
                            duration_columns=(DURATION_COLUMNS if args.duration_columns is None

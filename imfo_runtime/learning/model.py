@@ -20,6 +20,11 @@ see docs/metrics.md and the model report):
   back_constraint`): every latent point an RBF function of its human features, the speed classes
   in their own sectors (a supervised prior), optionally a dynamics prior; a human action's HLS
   path is the back-constraint's output (``ProjectionConfig.method`` "back_constraint").
+- "sector": the joint layout with speed sectors of one shared action layout
+  (:mod:`~imfo_runtime.learning.gplvm.sector_layout`): a back-constraint maps each frame's
+  speed-free features (wrist path, grasp, phase) to one 2-D layout, and the action's speed class
+  rolls it onto its own sector (a rotation), so the same action sits at the same relative place
+  in every sector; a human action's HLS path is one step (``ProjectionConfig.method`` "sector").
 - "pca": the paper's two independent PCA-initialised fits; the spaces differ by far more than a
   rigid motion here (residual ~1.6, i.e. the size of the space), so reproduction fails.
 The bundle also keeps what evaluation and reproduction need: the speed label of every training
@@ -81,6 +86,14 @@ from imfo_runtime.learning.gplvm.back_constraint import (
     fit_back_constrained,
 )
 from imfo_runtime.learning.gplvm.fit import DEFAULT_STEPS, accepts_losses
+from imfo_runtime.learning.gplvm.sector_layout import (
+    SectorLayout,
+    SectorLayoutConfig,
+    fit_sector_gplvm,
+    sector_latent,
+    sector_layout_from_arrays,
+    sector_layout_to_arrays,
+)
 from imfo_runtime.learning.inverse import InverseMap, choose_inverse, fit_inverse_map
 from imfo_runtime.learning.perturbation import perturb_has
 from imfo_runtime.learning.serialization import read_archive, write_archive
@@ -111,8 +124,8 @@ MODEL_SCHEMA_VERSION = 3
 READABLE_MODEL_SCHEMAS = (2, 3)
 """Schema versions :func:`load_model` reads: 2 (no training set kept) and 3."""
 SPEED_ORDER = ("low", "normal", "high")
-LATENT_LAYOUTS = ("joint", "hls", "pca", "bc")
-PROJECTION_METHODS = ("trajectory", "frames", "back_constraint")
+LATENT_LAYOUTS = ("joint", "hls", "pca", "bc", "sector")
+PROJECTION_METHODS = ("trajectory", "frames", "back_constraint", "sector")
 DURATION_COLUMNS = 1
 PROJECTION_MEMO = 256
 """How many human actions' projections an :class:`IMFOModel` keeps (``project_human``)."""
@@ -126,7 +139,8 @@ class ProjectionConfig(NamedTuple):
     Attributes:
         method: "trajectory" (whole action, nearest-action start, per-column measurement noise),
             "frames" (``gplvm.project_to_latent``, frame by frame) or "back_constraint" (the
-            model's back-constraint at every frame: one step; models trained with layout "bc").
+            model's back-constraint at every frame: one step; models trained with layout "bc")
+            or "sector" (the sector layout's, layout "sector").
         joint_noise: assumed accuracy (m, standard deviation) of a new action's joint-centre
             coordinates; shoulder columns vary by only 5-17 mm in the demonstrations, so without
             it a centimetre of measurement noise would outweigh the whole wrist path.
@@ -207,6 +221,7 @@ class IMFOModel:
         timings: wall-clock seconds of the training stages (not saved: a file depends only on
             the demonstrations and the seed, byte for byte).
         back_constraint: the human features -> HLS map of a "bc" model, None otherwise.
+        sector_layout: the human features -> HLS map of a "sector" model, None otherwise.
     """
 
     hls_model: GPLVM
@@ -225,6 +240,7 @@ class IMFOModel:
     training: TrainingSet | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     back_constraint: BackConstraint | None = None
+    sector_layout: SectorLayout | None = None
     _banks: dict[int, TrajectoryBank] = field(default_factory=dict, init=False, repr=False,
                                               compare=False)
     _projections: OrderedDict[tuple[Any, ...], np.ndarray] = field(default_factory=OrderedDict,
@@ -280,6 +296,9 @@ class IMFOModel:
         if config.method == "back_constraint" and self.back_constraint is None:
             raise InputError("projection.method: 'back_constraint' needs a model trained with "
                              "layout bc (this one has no back-constraint)")
+        if config.method == "sector" and self.sector_layout is None:
+            raise InputError("projection.method: 'sector' needs a model trained with layout "
+                             "sector (this one has none)")
         values = np.ascontiguousarray(has, dtype=np.float64)
         key = (values.shape, hashlib.blake2b(values.tobytes(), digest_size=20).digest())
         kept = self._projections.get(key)
@@ -288,7 +307,9 @@ class IMFOModel:
                 self._projections.move_to_end(key)
             return kept.copy()
         features = human_features(values, duration_columns=self.duration_columns)
-        if config.method == "back_constraint":
+        if config.method == "sector":
+            latent = sector_latent(self.sector_layout, features)  # type: ignore[arg-type]
+        elif config.method == "back_constraint":
             latent = back_constraint_latent(self.back_constraint, features)  # type: ignore[arg-type]
         elif config.method == "frames":
             latent = project_to_latent(self.hls_model, features, smooth=config.frame_smooth)
@@ -360,6 +381,33 @@ def _split_joint(model: GPLVM, has: np.ndarray, ras: np.ndarray) -> tuple[GPLVM,
     return _gplvm_on(params, has), _gplvm_on(params, ras)
 
 
+def _sector_order(demos: Any) -> list[str]:
+    """The demonstrated speed classes by increasing mean duration (the sectors' order)."""
+    durations = _durations(demos)
+    return sorted(durations, key=lambda name: durations[name][0])
+
+
+def _sector_codes(speeds: np.ndarray, demos: Any) -> np.ndarray:
+    """Every training frame's sector: its speed class's rank by mean duration."""
+    order = _sector_order(demos)
+    if len(order) < 2:
+        raise InputError(f"demos: speed classes {order}; layout sector needs at least 2")
+    return np.array([order.index(str(s)) for s in speeds], dtype=np.int64)
+
+
+def _sector_boundaries(demos: Any) -> np.ndarray:
+    """Durations (s) between consecutive sectors for new actions: the set's speed thresholds
+    where its classes are the three of the label rule, else the geometric midpoints of the
+    classes' mean durations (a set relabelled by hand)."""
+    order = _sector_order(demos)
+    thresholds = dict(getattr(demos, "meta", {}) or {}).get("thresholds") or {}
+    if order == ["high", "normal", "low"]:
+        return np.array([float(thresholds.get("high_below", 7.0)),
+                         float(thresholds.get("low_from", 14.0))])
+    means = np.array([_durations(demos)[name][0] for name in order])
+    return np.sqrt(means[1:] * means[:-1])
+
+
 def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
                        rms: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """RLS points of every demonstrated action, perturbed (so no input is a training frame) and
@@ -376,8 +424,9 @@ def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
 def train_imfo(demos: Any, *, seed: int = 0,
                trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
                num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
-               rls_latent: Literal["joint", "hls", "pca", "bc"] = "joint",
+               rls_latent: Literal["joint", "hls", "pca", "bc", "sector"] = "joint",
                back_constraint: BackConstraintConfig | None = None,
+               sector_layout: SectorLayoutConfig | None = None,
                inverse_samples: int = 2000, inverse_heldout: int = 500,
                inverse_method: Literal["auto", "rbf", "decoder"] = "auto",
                projection: ProjectionConfig | None = None,
@@ -395,10 +444,13 @@ def train_imfo(demos: Any, *, seed: int = 0,
         num_steps: optimiser steps per GPLVM fit (the trainer's default when None).
         num_inducing: inducing points of a sparse fit.
         latent_dim: q (the paper's 2).
-        rls_latent: latent layout, "joint", "hls", "pca" or "bc" (module docstring).
+        rls_latent: latent layout, "joint", "hls", "pca", "bc" or "sector" (module docstring).
         back_constraint: the "bc" layout's back-constraint and priors (default
             :class:`~imfo_runtime.learning.gplvm.back_constraint.BackConstraintConfig`;
             ``num_steps`` overrides its steps); trainer "exact" gives it the exact decoder.
+        sector_layout: the "sector" layout's settings (default :class:`~imfo_runtime.learning.
+            gplvm.sector_layout.SectorLayoutConfig`; ``num_steps`` overrides its steps, trainer
+            "exact" gives it the exact decoder); it needs latent_dim 2 and a duration column.
         inverse_samples, inverse_heldout: sampled configurations for INV_Tr's RBF and its
             smoothing choice.
         inverse_method: "auto" (the error on the perturbed demonstrations' reproduction path
@@ -428,9 +480,12 @@ def train_imfo(demos: Any, *, seed: int = 0,
         raise InputError(f"trainer: {trainer!r} is not one of {', '.join(DEFAULT_STEPS)}")
     if not getattr(demos, "actions", None):
         raise InputError("demos: no actions to learn from")
-    if rls_latent == "bc" and trainer == "algorithm1":
-        raise InputError("trainer: 'algorithm1' has no back-constrained form; use sparse or exact "
-                         "with layout bc")
+    if rls_latent in ("bc", "sector") and trainer == "algorithm1":
+        raise InputError(f"trainer: 'algorithm1' has no back-constrained form; use sparse or "
+                         f"exact with layout {rls_latent}")
+    if rls_latent == "sector" and (latent_dim != 2 or duration_columns < 1):
+        raise InputError(f"latent_dim/duration_columns: values {latent_dim!r}/{duration_columns!r};"
+                         " layout sector needs latent_dim 2 and at least 1 duration column")
     if isinstance(duration_columns, bool) or not isinstance(duration_columns, int) or \
             not 0 <= duration_columns <= 8:
         raise InputError(f"duration_columns: value {duration_columns!r} is not an integer in [0, 8]")
@@ -465,6 +520,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
 
     fits: dict[str, Any] = {}
     constraint = None
+    layout: SectorLayout | None = None
     if rls_latent == "bc":
         bc_config = back_constraint or BackConstraintConfig()
         if num_steps is not None:
@@ -480,6 +536,20 @@ def train_imfo(demos: Any, *, seed: int = 0,
         hls_history = rls_history = np.asarray(fits["joint"].loss_history)
         if projection is None:
             projection = ProjectionConfig(method="back_constraint")
+    elif rls_latent == "sector":
+        sector_config = sector_layout or SectorLayoutConfig()
+        if num_steps is not None:
+            sector_config = dataclasses.replace(sector_config, steps=int(num_steps))
+        fits["joint"], layout = fit_sector_gplvm(
+            np.hstack([has, ras]), sector_codes=_sector_codes(speeds, demos),
+            boundaries=_sector_boundaries(demos), config=sector_config,
+            num_inducing=num_inducing, exact=trainer == "exact", seed=seed)
+        if callback is not None:
+            callback("joint", sector_config.steps, sector_config.steps, fits["joint"].final_loss)
+        hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
+        hls_history = rls_history = np.asarray(fits["joint"].loss_history)
+        if projection is None:
+            projection = ProjectionConfig(method="sector")
     elif rls_latent == "joint":
         fits["joint"] = fit("joint", np.hstack([has, ras]), seed)
         hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
@@ -506,7 +576,7 @@ def train_imfo(demos: Any, *, seed: int = 0,
         hand_spread=float(np.sum(has[:, 6:9].var(axis=0))), durations=_durations(demos),
         projection=projection or ProjectionConfig(),
         hls_loss_history=hls_history, rls_loss_history=rls_history, training=training,
-        back_constraint=constraint)
+        back_constraint=constraint, sector_layout=layout)
     stopped = any(f.stopped_early for f in fits.values())
     if not stopped:
         rls_points, ras_targets = _reproduction_path(model, demos, seed=seed)
@@ -538,6 +608,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
     }
     if rls_latent == "bc":
         report["back_constraint"] = dataclasses.asdict(bc_config)
+    if rls_latent == "sector":
+        report["sector_layout"] = dataclasses.asdict(sector_config)
     if stopped:  # only then: a finished training keeps today's bytes
         report["stopped_early"] = True
         report["inverse_chosen_on"] = "sampled held-out configurations (stopped fit)"
@@ -579,6 +651,9 @@ def save_model(model: IMFOModel, path: str | os.PathLike[str]) -> Path:
         arrays.update(_demos_arrays(model.training.demos))
     if model.back_constraint is not None:
         arrays.update({f"bc.{k}": v for k, v in back_constraint_to_arrays(model.back_constraint).items()})
+    if model.sector_layout is not None:
+        arrays.update({f"sector.{k}": v
+                       for k, v in sector_layout_to_arrays(model.sector_layout).items()})
     meta: dict[str, Any] = {
         "association": {"reflected": bool(model.association.reflected),
                         "residual_rms": float(model.association.residual_rms),
@@ -673,7 +748,9 @@ def load_model(path: str | os.PathLike[str]) -> IMFOModel:
             rls_loss_history=arrays["train.rls_loss_history"], report=dict(meta["report"]),
             train_kinds=kinds, training=training,
             back_constraint=(back_constraint_from_arrays(_sub(arrays, "bc"))
-                             if "bc.weights" in arrays else None))
+                             if "bc.weights" in arrays else None),
+            sector_layout=(sector_layout_from_arrays(_sub(arrays, "sector"))
+                           if "sector.angles" in arrays else None))
     except (KeyError, IndexError, TypeError, ValueError) as exc:
         raise InputError(f"model file '{path}': content incomplete or inconsistent "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"

@@ -14,7 +14,11 @@ prefixes (their first ``round(p * T)`` frames), where the duration is not yet kn
 - ``raw_knn_wrist_time``: the same on the wrist (hand) coordinates and timestamp only: the
   shoulder columns (std 5-17 mm, per-action offsets) dominate ``raw_knn``'s distances;
 - ``latent``: HLS points of the prefix's frames projected frame by frame with the duration
-  column marginalised out (:func:`_prefix_gplvm`), k-NN on the training HLS points;
+  column marginalised out (:func:`_prefix_gplvm`), k-NN on the training HLS points; for a model
+  with speed sectors (layout "sector") the prefix is rotated into each class's sector instead
+  and the class whose sector holds the nearest training action at equal phase wins
+  (:func:`~imfo_runtime.learning.gplvm.sector_layout.sector_prefix_costs`: a decision per
+  prefix, not a vote of frames);
 - ``latent_with_duration`` (p = 1 only): ``speed_separation`` itself (full action, duration
   known, the model's own projection).
 
@@ -41,6 +45,7 @@ from imfo_runtime.learning.evaluation.table_one import (
     speed_separation,
 )
 from imfo_runtime.learning.gplvm import GPLVM, noise_variance, project_to_latent
+from imfo_runtime.learning.gplvm.sector_layout import sector_prefix_costs
 from imfo_runtime.learning.model import IMFOModel
 
 __all__ = ["format_speed_recognition", "speed_recognition"]
@@ -72,6 +77,27 @@ def _prefix_gplvm(model: IMFOModel) -> GPLVM:
     return gplvm._replace(data_mean=gplvm.data_mean[:11], data_std=gplvm.data_std[:11] / w,
                           data=gplvm.data[:, :11] * w,
                           decode_weights=gplvm.decode_weights[:, :11] * w)
+
+
+def _sector_prefix_labels(model: IMFOModel, stacked: np.ndarray,
+                          starts: np.ndarray) -> np.ndarray:
+    """Per frame, the speed class of the prefix ending there (sector layout): the class whose
+    sector holds the nearest training action at equal phase (``sector_prefix_costs``)."""
+    assert model.sector_layout is not None
+    order = sorted(model.durations, key=lambda name: model.durations[name][0])
+    gplvm = model.hls_model
+    rows = np.asarray(gplvm.data)[:, 10:12] * np.asarray(gplvm.data_std)[10:12] + \
+        np.asarray(gplvm.data_mean)[10:12]
+    sectors = np.array([order.index(str(s)) for s in model.train_speeds])
+    durations = np.array([model.durations[name][0] for name in order])
+    labels = np.empty(stacked.shape[0], dtype=object)
+    for start, stop in zip(starts[:-1], starts[1:], strict=True):
+        costs = sector_prefix_costs(model.sector_layout, stacked[start:stop], durations=durations,
+                                    train_latent=model.hls, train_phase=rows[:, 0] / rows[:, 1],
+                                    train_ids=np.asarray(model.train_action_ids),
+                                    train_sectors=sectors)
+        labels[start:stop] = np.asarray(order)[np.argmin(costs, axis=1)]
+    return labels.astype(str)
 
 
 def _entry(hits: int, total: int, frame_hits: int | None = None,
@@ -141,9 +167,11 @@ def speed_recognition(model: IMFOModel, *, seed: int, sets: int = 4,
     labels = {name: knn_speed_labels((train_has[:, c] - mean[c]) / std[c], speeds,
                                      (stacked[:, c] - mean[c]) / std[c], k=knn_k)
               for name, c in _RAW_COLUMNS.items()}
-    labels["latent"] = knn_speed_labels(model.hls, speeds,
-                                        project_to_latent(_prefix_gplvm(model), stacked), k=knn_k)
     starts = np.cumsum([0] + [a.frames for a, _ in actions])
+    sectors = model.sector_layout is not None
+    labels["latent"] = (_sector_prefix_labels(model, stacked, starts) if sectors else
+                        knn_speed_labels(model.hls, speeds,
+                                         project_to_latent(_prefix_gplvm(model), stacked), k=knn_k))
     rule_hits = sum(label_speed(a.duration) == s for a, s in actions)
     rows, credit = [], []
     for p in prefixes:
@@ -153,7 +181,9 @@ def speed_recognition(model: IMFOModel, *, seed: int, sets: int = 4,
             hits = frame_hits = frames = 0
             for index, (action, speed) in enumerate(actions):
                 part = frame_labels[starts[index]:starts[index] + max(1, round(p * action.frames))]
-                hits += int(majority(part) == speed)
+                # a sector model labels the prefix as a whole (its last frame's label)
+                decided = part[-1] if sectors and name == "latent" else majority(part)
+                hits += int(decided == speed)
                 frame_hits += int(np.sum(part == speed))
                 frames += len(part)
             row[name] = _entry(hits, len(actions), frame_hits, frames)

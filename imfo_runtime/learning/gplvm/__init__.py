@@ -17,7 +17,8 @@ marginal likelihood with a hand-written VJP, Titsias bound; GPy's definitions an
 (stages and the loop), `model` (the pytree and its cached decode factors), `project`
 (projection and decoding; it dispatches to `inference`, the cached paths), `predictive` (the
 numerics both paths share), `padding` (bucketed batch sizes), `evaluate` (objective values),
-`back_constraint` (the back-constrained GPLVM and its priors), `blas` (BLAS threads),
+`back_constraint` (the back-constrained GPLVM and its priors), `sector_layout` (speed sectors
+of one shared action layout), `blas` (BLAS threads),
 `latent_quality` (silhouette, step ratios), `toydata` (stand-in data for tests and benchmarks).
 """
 from __future__ import annotations
@@ -64,12 +65,24 @@ from imfo_runtime.learning.gplvm.project import (
     predict_standardised,
     project_standardised,
 )
+from imfo_runtime.learning.gplvm.sector_layout import (
+    SectorLayout,
+    SectorLayoutConfig,
+    fit_sector_gplvm,
+    sector_latent,
+    sector_prefix_costs,
+)
 
 __all__ = [
     "BackConstraint",
     "BackConstraintConfig",
     "back_constraint_latent",
     "fit_back_constrained",
+    "SectorLayout",
+    "SectorLayoutConfig",
+    "fit_sector_gplvm",
+    "sector_latent",
+    "sector_prefix_costs",
     "silhouette",
     "step_ratio",
     "step_ratios",

@@ -48,6 +48,7 @@ __all__ = [
     "back_constraint_to_arrays",
     "back_constraint_from_arrays",
     "fit_back_constrained",
+    "rbf_design",
 ]
 
 
@@ -111,8 +112,18 @@ class BackConstraint(NamedTuple):
     width: Float[np.ndarray, ""]
 
 
-def _features(inputs: Float[Array, "N F"], centres: Float[Array, "P F"],
-              width: float | Array) -> Float[Array, "N P"]:
+def rbf_design(inputs: Float[Array, "N F"], centres: Float[Array, "P F"],
+               width: float | Array) -> Float[Array, "N P"]:
+    """The back-constraint's RBF features exp(-|f - c_j|^2 / (2 w^2)) of rows and centres.
+
+    Args:
+        inputs: (N, F) standardised input rows.
+        centres: (P, F) standardised centres.
+        width: w (> 0).
+
+    Returns:
+        (N, P) features.
+    """
     squared = (jnp.sum(inputs**2, 1)[:, None] + jnp.sum(centres**2, 1)[None, :]
                - 2.0 * inputs @ centres.T)
     return jnp.exp(-0.5 * jnp.maximum(squared, 0.0) / width**2)
@@ -247,7 +258,7 @@ def fit_back_constrained(
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4242]))
     centre_rows = np.sort(rng.choice(raw.shape[0], size=config.centres, replace=False))
     centres = inputs[centre_rows]
-    design = np.asarray(_features(jnp.asarray(inputs), jnp.asarray(centres), config.width))
+    design = np.asarray(rbf_design(jnp.asarray(inputs), jnp.asarray(centres), config.width))
     start = pca_latent(data, latent_dim)
     prior_means = np.zeros((raw.shape[0], latent_dim))
     sector = speed_codes is not None and config.sector_weight > 0

@@ -1,0 +1,265 @@
+"""The sector layout (issue 30): speed classes as rotations of one shared action layout, the
+prefix recognised within each sector, one-step projection, determinism, bad settings refused;
+and the "sector" layout of the IMFO model end to end."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.learning.gplvm import (
+    SectorLayoutConfig,
+    fit_sector_gplvm,
+    sector_latent,
+    sector_prefix_costs,
+    silhouette,
+)
+from imfo_runtime.learning.gplvm.sector_layout import (
+    layout_inputs,
+    sector_layout_from_arrays,
+    sector_layout_to_arrays,
+    sector_of_duration,
+)
+
+TINY = {"centres": 60, "steps": 60}
+
+
+@pytest.fixture(scope="module")
+def nine(learning_demos):
+    """Three spatial actions of the shipped set, each at the three speeds (fast to fit)."""
+    from imfo_runtime.demos.schema import DemoSet
+
+    pairs = (("reach", "cup_1"), ("grasp", "bowl"), ("place", "cup_2"))
+    chosen = [next(a for a in learning_demos.actions if (a.kind, a.target, a.speed) == (*p, s))
+              for s in ("high", "normal", "low") for p in pairs]
+    return DemoSet(tuple(chosen), dict(learning_demos.meta))
+
+
+def _rows(demos):
+    from imfo_runtime.learning.model import human_features
+
+    has = np.concatenate([human_features(a.has, duration_columns=1) for a in demos.actions])
+    codes = np.concatenate([np.full(a.frames, ("high", "normal", "low").index(a.speed))
+                            for a in demos.actions])
+    ids = np.concatenate([np.full(a.frames, a.action_id) for a in demos.actions])
+    return np.hstack([has, demos.ras_matrix()]), codes, ids
+
+
+@pytest.fixture(scope="module")
+def fitted(nine):
+    y, codes, ids = _rows(nine)
+    fit, layout = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                   config=SectorLayoutConfig(**TINY), num_inducing=30, seed=0)
+    return y, codes, ids, fit, layout
+
+
+def _angle(points):
+    return np.arctan2(points[:, 1], points[:, 0])
+
+
+def test_a_sector_is_the_shared_layout_rotated(fitted):
+    y, codes, _, fit, layout = fitted
+    latent = np.asarray(fit.model.latent)
+    np.testing.assert_allclose(sector_latent(layout, y[:, :12]), latent, atol=1e-10)
+    frames = y[:100, :12]  # one action: placed in each sector in turn
+    placed = [sector_latent(layout, frames, sector=k) for k in range(3)]
+    turn = 2 * np.pi / 3
+    rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    # the same frames in the next sector: exactly the same points turned by 2 pi / 3
+    np.testing.assert_allclose(placed[0] @ rotation.T, placed[1], atol=1e-12)
+    np.testing.assert_allclose(placed[1] @ rotation.T, placed[2], atol=1e-12)
+    # every training point lies inside its own sector (within pi / 3 of its direction)
+    offset = (_angle(latent) - turn * codes + np.pi) % (2 * np.pi) - np.pi
+    assert np.max(np.abs(offset)) < np.pi / 3
+    assert silhouette(latent, codes) > 0.5
+
+
+def test_the_same_action_sits_at_the_same_place_in_every_sector(nine, fitted):
+    """Each action's versions at the other speeds, rotated back, are nearer it than the other
+    actions of their sector are (what the per-class recognition relies on)."""
+    _, codes, ids, fit, layout = fitted
+    latent = np.asarray(fit.model.latent)
+    by_id = {a.action_id: a for a in nine.actions}
+    turn = 2 * np.pi / 3
+    hits = 0
+    for action in nine.actions:
+        own = latent[ids == action.action_id]
+        k = ("high", "normal", "low").index(action.speed)
+        for other in range(3):
+            if other == k:
+                continue
+            back = -turn * (other - k)
+            rotation = np.array([[np.cos(back), -np.sin(back)], [np.sin(back), np.cos(back)]])
+            candidates = {i: latent[ids == i] @ rotation.T for i in np.unique(ids[codes == other])}
+            nearest = min(candidates, key=lambda i: np.mean(np.linalg.norm(
+                candidates[i] - own, axis=1)))
+            hits += (by_id[nearest].kind, by_id[nearest].target) == (action.kind, action.target)
+    assert hits == 18  # 9 actions x 2 other sectors
+
+
+def test_sector_of_duration_at_the_thresholds(fitted):
+    layout = fitted[4]
+    np.testing.assert_array_equal(
+        sector_of_duration(layout, np.array([0.1, 6.999, 7.0, 13.999, 14.0, 40.0])),
+        [0, 0, 1, 1, 2, 2])
+
+
+def test_a_prefix_is_recognised_in_its_own_sector(nine, fitted):
+    y, codes, ids, fit, layout = fitted
+    gplvm = fit.model
+    rows = np.asarray(gplvm.data)[:, 10:12] * np.asarray(gplvm.data_std)[10:12] + \
+        np.asarray(gplvm.data_mean)[10:12]
+    durations = np.array([np.mean([a.duration for a in nine.actions if a.speed == s])
+                          for s in ("high", "normal", "low")])
+    right = 0
+    for action in nine.actions:
+        costs = sector_prefix_costs(layout, action.has, durations=durations,
+                                    train_latent=np.asarray(gplvm.latent),
+                                    train_phase=rows[:, 0] / rows[:, 1], train_ids=ids,
+                                    train_sectors=codes)
+        assert costs.shape == (action.frames, 3)
+        assert np.all(np.diff(costs, axis=0) >= 0)  # cumulative: a longer prefix costs more
+        right += int(np.argmin(costs[29])) == ("high", "normal", "low").index(action.speed)
+    assert right == len(nine.actions)  # training actions: their own sector, from 30 frames
+    with pytest.raises(InputError, match=r"durations: shape \(2,\) is not \(3,\)"):
+        sector_prefix_costs(layout, nine.actions[0].has, durations=durations[:2],
+                            train_latent=np.asarray(gplvm.latent),
+                            train_phase=rows[:, 0] / rows[:, 1], train_ids=ids, train_sectors=codes)
+
+
+def test_same_seed_same_numbers_other_seed_other_centres(fitted):
+    y, codes, ids, fit, layout = fitted
+    again, same = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                   config=SectorLayoutConfig(**TINY), num_inducing=30, seed=0)
+    np.testing.assert_array_equal(np.asarray(again.model.latent), np.asarray(fit.model.latent))
+    _, other = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                config=SectorLayoutConfig(**{**TINY, "steps": 0}),
+                                num_inducing=30, seed=1)
+    assert not np.array_equal(other.constraint.centres, same.constraint.centres)
+    back = sector_layout_from_arrays(sector_layout_to_arrays(layout))
+    np.testing.assert_array_equal(sector_latent(back, y[:50, :12]), sector_latent(layout, y[:50, :12]))
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("width", 0.0, "width: value 0.0 is not a number > 0"),
+    ("width", -1.0, "width: value -1.0 is not a number > 0"),
+    ("spread", float("inf"), "spread: value inf is not a number > 0"),
+    ("radius", True, "radius: value True is not a number > 0"),
+    ("centres", 1, "centres: value 1 is not an integer >= 2"),
+    ("steps", -1, "steps: value -1 is not an integer >= 0"),
+])
+def test_bad_settings_name_the_field(field, value, message):
+    with pytest.raises(InputError, match=message):
+        SectorLayoutConfig(**{field: value})
+
+
+def test_bad_fit_inputs(fitted):
+    y, codes, _, _, layout = fitted
+    config = SectorLayoutConfig(**TINY)
+    with pytest.raises(InputError, match=r"boundaries: \[14.0, 7.0\] are not 2 increasing"):
+        fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([14.0, 7.0]), config=config)
+    with pytest.raises(InputError, match="sector_codes: shape"):
+        fit_sector_gplvm(y, sector_codes=codes[:-1], boundaries=np.array([7.0, 14.0]),
+                         config=config)
+    with pytest.raises(InputError, match=r"not \(N >= 60, >= 12\)"):
+        fit_sector_gplvm(y[:, :11], sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                         config=config)
+    with pytest.raises(InputError, match=r"sector: value 3 is not an integer in \[0, 3\)"):
+        sector_latent(layout, y[:5, :12], sector=3)
+    with pytest.raises(InputError, match="duration: not a finite duration > 0 s"):
+        layout_inputs(y[:5, :11], duration=0.0)
+
+
+@pytest.mark.parametrize(("args", "word"), [
+    (["--latent", "sector", "--bc-width", "0"], "--bc-width"),
+    (["--latent", "sector", "--bc-width", "-2"], "--bc-width"),
+    (["--latent", "joint", "--bc-width", "2"], "--bc-width"),
+    (["--latent", "sector", "--dynamics", "1"], "--dynamics"),
+])
+def test_cli_refuses_bad_sector_settings(args, word, tmp_path):
+    from _fixtures_learning import DEMOS_PATH
+
+    result = subprocess.run([sys.executable, "-c", "import sys; from imfo_runtime.cli import main;"
+                             " sys.exit(main())", "train", "--demos", str(DEMOS_PATH),
+                             "--out", str(tmp_path / "m.npz"), *args],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], lines
+    assert not (tmp_path / "m.npz").exists()
+
+
+@pytest.fixture(scope="module")
+def sector_model(nine):
+    from imfo_runtime.learning.model import train_imfo
+
+    config = SectorLayoutConfig(**TINY)
+    return config, train_imfo(nine, seed=0, rls_latent="sector", sector_layout=config,
+                              num_inducing=30, inverse_samples=100, inverse_heldout=20)
+
+
+def test_sector_layout_projects_in_one_step_and_round_trips(nine, sector_model, tmp_path):
+    from imfo_runtime.learning.model import human_features, load_model, save_model, train_imfo
+
+    config, model = sector_model
+    assert model.report["rls_latent"] == "sector" and model.projection.method == "sector"
+    assert model.report["sector_layout"]["centres"] == 60
+    np.testing.assert_array_equal(model.hls, model.rls)
+    action = nine.actions[4]
+    projected = model.project_human(action.has)
+    features = human_features(action.has, duration_columns=1)
+    np.testing.assert_allclose(projected, sector_latent(model.sector_layout, features))
+    rows = np.asarray(model.train_action_ids) == action.action_id
+    np.testing.assert_allclose(projected, model.hls[rows], atol=1e-8)  # a training action: itself
+    path = save_model(model, tmp_path / "sector.npz")
+    loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.project_human(action.has), projected)
+    again = train_imfo(nine, seed=0, rls_latent="sector", sector_layout=config, num_inducing=30,
+                       inverse_samples=100, inverse_heldout=20)
+    assert save_model(again, tmp_path / "again.npz").read_bytes() == path.read_bytes()
+
+
+def test_sector_layout_refuses_what_it_cannot_hold(nine, sector_model):
+    import dataclasses
+
+    from imfo_runtime.learning.model import train_imfo
+
+    _, model = sector_model
+    with pytest.raises(InputError, match="needs a model trained with layout sector"):
+        dataclasses.replace(model, sector_layout=None).project_human(
+            np.asarray(nine.actions[0].has) + 1e-9)
+    with pytest.raises(InputError, match="layout sector needs latent_dim 2"):
+        train_imfo(nine, rls_latent="sector", latent_dim=3)
+    with pytest.raises(InputError, match="'algorithm1' has no back-constrained form"):
+        train_imfo(nine, rls_latent="sector", trainer="algorithm1")
+
+
+def test_prefix_recognition_of_a_sector_model_decides_per_prefix(sector_model):
+    """speed_recognition's "latent" entry of a sector model is the within-sector search's
+    decision on each whole prefix (not a vote of frames)."""
+    from imfo_runtime.learning.evaluation import speed_recognition
+    from imfo_runtime.learning.evaluation.table_one import novel_actions
+
+    _, model = sector_model
+    record = speed_recognition(model, seed=0, sets=1, prefixes=(0.3,))
+    entry = record["rows"][0]["latent"]
+    order = ["high", "normal", "low"]
+    gplvm = model.hls_model
+    rows = np.asarray(gplvm.data)[:, 10:12] * np.asarray(gplvm.data_std)[10:12] + \
+        np.asarray(gplvm.data_mean)[10:12]
+    expected = 0
+    for group in novel_actions(seed=0):
+        for speed in ("low", "normal", "high"):
+            costs = sector_prefix_costs(
+                model.sector_layout, group[speed].has,
+                durations=np.array([model.durations[s][0] for s in order]),
+                train_latent=model.hls, train_phase=rows[:, 0] / rows[:, 1],
+                train_ids=np.asarray(model.train_action_ids),
+                train_sectors=np.array([order.index(s) for s in model.train_speeds]))
+            expected += order[int(np.argmin(costs[29]))] == speed
+    assert entry["total"] == 27 and entry["correct"] == expected
+    assert expected > 27 / 3 + 3  # well above chance with three spatial actions trained
