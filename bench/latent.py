@@ -7,7 +7,7 @@ and held-out projected trajectory, held-out speed recognition from a 30 % prefix
 wrist+time k-NN, the projection time per 100 frames and the training time.
 
     .venv/bin/python bench/latent.py                       # every latent model, trained here
-    .venv/bin/python bench/latent.py --models joint        # today's model only
+    .venv/bin/python bench/latent.py --models joint sector # today's model and the sector layout
     .venv/bin/python bench/latent.py --model today=out/model.npz --json out/latent.json
 """
 
@@ -39,6 +39,8 @@ MODELS: dict[str, dict] = {
     "bc": {"rls_latent": "bc"},
     "bc_dynamics": {"rls_latent": "bc", "back_constraint": BackConstraintConfig(dynamics_weight=1e4)},
     "bc_exact": {"rls_latent": "bc", "trainer": "exact"},
+    "sector": {"rls_latent": "sector"},
+    "sector_exact": {"rls_latent": "sector", "trainer": "exact"},
 }
 
 

@@ -263,3 +263,44 @@ def test_prefix_recognition_of_a_sector_model_decides_per_prefix(sector_model):
             expected += order[int(np.argmin(costs[29]))] == speed
     assert entry["total"] == 27 and entry["correct"] == expected
     assert expected > 27 / 3 + 3  # well above chance with three spatial actions trained
+
+
+def test_recognition_rotates_the_query_into_each_sector(nine, sector_model):
+    """recognise() time-modulates the query to each class's duration: with the sector layout
+    that is the same path rotated into the class's sector, and each class's pick is the query's
+    own spatial action (the demonstrations a reproduction takes its speed shapes from)."""
+    from imfo_runtime.learning.reproduction import demonstration_bank, recognise
+    from imfo_runtime.learning.reproduction.timing import time_modulate
+
+    _, model = sector_model
+    query = nine.actions[1]  # grasp bowl, high
+    found = recognise(model, time_modulate(query.has, 8.0))
+    order = sorted(model.durations, key=lambda name: model.durations[name][0])
+    paths = [found.hls[name] for name in order]
+    for first, second in zip(paths, paths[1:], strict=False):
+        turn = np.arctan2(second[:, 1], second[:, 0]) - np.arctan2(first[:, 1], first[:, 0])
+        np.testing.assert_allclose((turn + np.pi) % (2 * np.pi) - np.pi, 2 * np.pi / 3,
+                                   atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(second, axis=1), np.linalg.norm(first, axis=1),
+                                   atol=1e-9)
+    bank = demonstration_bank(model, frames=query.frames)
+    picked = {int(i) for i in bank.action_ids[found.rows]}
+    own = {a.action_id for a in nine.actions if (a.kind, a.target) == (query.kind, query.target)}
+    assert picked == own
+
+
+def test_latent_space_figures_of_a_sector_model(nine, sector_model):
+    from imfo_runtime.learning.evaluation import format_latent_space_figures, latent_space_figures
+
+    _, model = sector_model
+    figures = latent_space_figures(model, seed=0, sets=1, timing_actions=3)
+    speeds = np.asarray(model.train_speeds)
+    pairs = np.asarray([f"{a.kind}/{a.target}" for a in nine.actions for _ in range(a.frames)])
+    within = np.mean([silhouette(model.hls[speeds == s], pairs[speeds == s])
+                      for s in ("low", "normal", "high")])
+    assert figures["silhouette_within_speed"]["hls"]["kind_object"] == pytest.approx(within)
+    assert figures["silhouette"]["rls"]["speed"] == pytest.approx(silhouette(model.rls, speeds))
+    assert figures["heldout_steps"]["hls"]["count"] == 27
+    assert 0 < figures["project_ms_per_100_frames"] < 50  # one RBF expansion and a rotation
+    table = format_latent_space_figures({"sector": figures})
+    assert f"{within:+.3f}" in table

@@ -1,7 +1,8 @@
 """The figures of the paper's Fig. 5 claims, measured on a trained model (issue 30).
 
 Per latent space (HLS, RLS): the silhouette of the training points by speed, by kind and by
-object (:func:`~imfo_runtime.learning.gplvm.latent_quality.silhouette`); the largest
+object (:func:`~imfo_runtime.learning.gplvm.latent_quality.silhouette`), and by kind and object
+among each speed class's own points (do actions stay apart within a speed's sector?); the largest
 frame-to-frame step over the median step of every training trajectory and of every held-out
 action projected by the model's own projection (``IMFOModel.project_human``; its RLS image by
 G_T); held-out speed recognition from a prefix beside the raw k-NN baselines
@@ -45,6 +46,13 @@ def _jumps(latent: np.ndarray, ids: np.ndarray) -> list[int]:
     return counts
 
 
+def _within_speed(points: np.ndarray, speeds: np.ndarray, labels: np.ndarray) -> float:
+    """Mean over speed classes of the silhouette by ``labels`` among that class's points."""
+    values = [silhouette(points[speeds == speed], labels[speeds == speed])
+              for speed in np.unique(speeds) if np.unique(labels[speeds == speed]).size > 1]
+    return float(np.mean(values)) if values else float("nan")
+
+
 def latent_space_figures(model: IMFOModel, *, seed: int = 0, sets: int = 4,
                          prefix: float = 0.3, timing_actions: int = 9) -> dict[str, Any]:
     """Measure a trained model's latent spaces as the issue's figures.
@@ -57,7 +65,8 @@ def latent_space_figures(model: IMFOModel, *, seed: int = 0, sets: int = 4,
         timing_actions: held-out actions timed for the projection time (after one warm-up).
 
     Returns:
-        ``{"silhouette": {"hls"|"rls": {"speed", "kind", "object", "kind_object"}}, "training_steps":
+        ``{"silhouette": {"hls"|"rls": {"speed", "kind", "object", "kind_object"}},
+        "silhouette_within_speed": {"hls"|"rls": {"kind_object"}}, "training_steps":
         {"hls"|"rls": {"max", "median", "over_5", "over_20", "count"}}, "training_jumps":
         {"min", "max"} (steps over JUMP_FACTOR medians per HLS trajectory), "heldout_steps":
         {...as training_steps}, "recognition": {"prefix", "latent", "raw_knn_wrist_time",
@@ -79,6 +88,11 @@ def latent_space_figures(model: IMFOModel, *, seed: int = 0, sets: int = 4,
     result: dict[str, Any] = {
         "silhouette": {name: {label: silhouette(points, values) for label, values in labels.items()}
                        for name, points in spaces.items()},
+        # within each speed class: a layout with speed sectors repeats every action in each
+        # sector, so the silhouettes over all points above cannot say whether they stay apart
+        "silhouette_within_speed": {
+            name: {"kind_object": _within_speed(points, labels["speed"], labels["kind_object"])}
+            for name, points in spaces.items()},
         "training_steps": {name: _ratios(step_ratios(points, ids))
                            for name, points in spaces.items()},
     }
@@ -126,6 +140,10 @@ def format_latent_space_figures(records: dict[str, dict[str, Any]]) -> str:
         for label in ("speed", "kind", "object", "kind_object"):
             rows.append((f"silhouette {space} by {label}",
                          lambda r, s=space, lb=label: f"{r['silhouette'][s][lb]:+.3f}"))
+    for space in ("hls", "rls"):
+        rows.append((f"silhouette {space} kind/obj in speed",
+                     lambda r, s=space: "-" if "silhouette_within_speed" not in r else
+                     f"{r['silhouette_within_speed'][s]['kind_object']:+.3f}"))
     for key, title in (("training_steps", "train"), ("heldout_steps", "held-out")):
         for space in ("hls", "rls"):
             rows.append((f"max/median step {title} {space}",
