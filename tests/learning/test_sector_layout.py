@@ -236,6 +236,11 @@ def test_sector_layout_refuses_what_it_cannot_hold(nine, sector_model):
         train_imfo(nine, rls_latent="sector", latent_dim=3)
     with pytest.raises(InputError, match="'algorithm1' has no back-constrained form"):
         train_imfo(nine, rls_latent="sector", trainer="algorithm1")
+    from imfo_runtime.demos.schema import DemoSet
+
+    one_speed = DemoSet(tuple(a for a in nine.actions if a.speed == "high"), dict(nine.meta))
+    with pytest.raises(InputError, match=r"speed classes \['high'\]; layout sector needs at least 2"):
+        train_imfo(one_speed, rls_latent="sector")
 
 
 def test_prefix_recognition_of_a_sector_model_decides_per_prefix(sector_model):
