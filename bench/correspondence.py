@@ -41,11 +41,28 @@ def _key(row: dict) -> tuple:
     return (row["set"], row["displacement_m"], row["duration_s"])
 
 
+def _is_cell_row(row: dict) -> bool:
+    """Whether a row is its cell's figure: the folds and cross-speed sets add one row per speed
+    (and twin speed) beside their all-speeds row, and those are breakdowns, not cells."""
+    return row.get("speed", "all") == "all" and row.get("twin_speed") in (None, "all")
+
+
 def verdicts(rows: list[dict], *, teacher: str, default: str) -> list[dict]:
-    """Issue 23's verdict per cell (module docstring) of one teacher's rows."""
+    """Issue 23's verdict per cell (module docstring) of one teacher's rows.
+
+    Args:
+        rows: the teacher's rows (grid, folds and cross-speed; per-speed breakdowns are skipped,
+            since ``(set, displacement, duration)`` does not tell them from the all-speeds row).
+        teacher: the teacher's name (``retarget`` is judged by its gap to ``warp``).
+        default: the default method's name.
+
+    Returns:
+        One record per cell with ``cell`` = ``[set, displacement, duration]`` and ``passed``.
+    """
     cells: dict[tuple, dict[str, dict]] = {}
     for row in rows:
-        cells.setdefault(_key(row), {})[row["method"]] = row
+        if _is_cell_row(row):
+            cells.setdefault(_key(row), {})[row["method"]] = row
     out = []
     for key, by_method in cells.items():
         ours = by_method.get(default)
@@ -169,10 +186,47 @@ def _set_cells(record: dict) -> dict[str, dict[str, list[float]]]:
     """Per set, per method, the path RMS of each cell (folds and cross-speed: the all-speeds row)."""
     cells: dict[str, dict[str, list[float]]] = {}
     for row in record["rows"] + record.get("fold_rows", []):
-        if row.get("speed", "all") != "all" or row["path_rms_mm"] is None:
+        if not _is_cell_row(row) or row["path_rms_mm"] is None:
             continue
         cells.setdefault(row["set"], {}).setdefault(row["method"], []).append(row["path_rms_mm"])
     return cells
+
+
+def summarise(record: dict) -> dict:
+    """One teacher's tally: cells passed of its verdicts, the largest shuffled-latents loss."""
+    return {"teacher": record["teacher"],
+            "cells_passed": sum(v["passed"] for v in record["verdicts"]),
+            "cells": len(record["verdicts"]),
+            "largest_shuffle_loss": max((s["loss"] for s in record.get("shuffled", [])),
+                                        default=None)}
+
+
+def rejudge(payload: dict) -> tuple[dict, list[str]]:
+    """A run's JSON with its verdicts and summary judged afresh from its rows.
+
+    Args:
+        payload: a run's JSON (``--out``), possibly written by an older verdict rule.
+
+    Returns:
+        The payload with each teacher's ``verdicts`` and the ``summary`` recomputed, and one line
+        per cell whose ``passed`` differs from the file's.
+    """
+    default = payload["default"]
+    records, changed = [], []
+    for record in payload["teachers"]:
+        rows = record["rows"] + record.get("fold_rows", [])
+        fresh = verdicts(rows, teacher=record["teacher"], default=default)
+        stored = {tuple(v["cell"]): v for v in record.get("verdicts", [])}
+        for verdict in fresh:
+            old = stored.get(tuple(verdict["cell"]))
+            if old is not None and bool(old["passed"]) != bool(verdict["passed"]):
+                changed.append(f"{record['teacher']} {verdict['cell']}: "
+                               f"{'pass' if old['passed'] else 'FAIL'} -> "
+                               f"{'pass' if verdict['passed'] else 'FAIL'} "
+                               f"({default} {old.get('default_path_mm')} -> "
+                               f"{verdict.get('default_path_mm')} mm)")
+        records.append(dict(record, verdicts=fresh))
+    return dict(payload, teachers=records, summary=[summarise(r) for r in records]), changed
 
 
 def markdown_tables(payload: dict) -> str:
@@ -224,7 +278,7 @@ def markdown_tables(payload: dict) -> str:
 def _failing_line(record: dict, tally: dict) -> str:
     """docs/metrics.md's row of one teacher's failing cells (path / end mm; best other)."""
     paths = {(r["method"],) + _key(r): r["path_rms_mm"]
-             for r in record["rows"] + record.get("fold_rows", []) if r.get("speed", "all") == "all"}
+             for r in record["rows"] + record.get("fold_rows", []) if _is_cell_row(r)}
     parts = []
     for verdict in record["verdicts"]:
         if verdict["passed"] or "default_path_mm" not in verdict:
@@ -268,16 +322,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--tables", type=Path, default=None, metavar="JSON",
                         help="print the README and docs/metrics.md tables of a run's JSON "
-                             "(written with --out) and exit; runs nothing")
+                             "(written with --out), its verdicts judged afresh from its rows "
+                             "(changed ones on stderr), and exit; runs nothing")
     args = parser.parse_args(argv)
     if args.tables is not None:
         try:
-            payload = json.loads(args.tables.read_text())
+            # judged afresh: a file written before a verdict rule's fix keeps its stale verdicts
+            payload, changed = rejudge(json.loads(args.tables.read_text()))
             text = markdown_tables(payload)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             print(f"bench/correspondence.py: --tables value {str(args.tables)!r} is not a run's "
                   f"JSON ({exc})", file=sys.stderr)
             return 2
+        for line in changed:
+            print(f"re-judged: {line}", file=sys.stderr)
         print(text)
         return 0
     teachers = list(TEACHERS) if args.teachers == ["all"] else args.teachers
@@ -292,11 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     from imfo_runtime.learning.evaluation import DEFAULT_METHOD
 
     records = [run_teacher(name, args) for name in teachers]
-    summary = [{"teacher": r["teacher"],
-                "cells_passed": sum(v["passed"] for v in r["verdicts"]),
-                "cells": len(r["verdicts"]),
-                "largest_shuffle_loss": max((s["loss"] for s in r["shuffled"]), default=None)}
-               for r in records]
+    summary = [summarise(r) for r in records]
     payload = {"default": DEFAULT_METHOD, "directions": args.directions, "seed": args.seed,
                "teachers": records, "summary": summary}
     text = json.dumps(payload, indent=2)

@@ -4,6 +4,7 @@ refusal of an unknown teacher. The full run trains a model per teacher: it lives
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 from types import ModuleType
 
@@ -69,6 +70,55 @@ def test_a_refused_default_fails_its_cell(bench) -> None:
     assert not verdict["passed"] and verdict["detail"] == "default refused or absent"
 
 
+def _speed_rows(set_name: str, speeds: list[tuple[str, str | None, float]]) -> list[dict]:
+    """The default's and dmp's rows of a folds / cross-speed set, one per (speed, twin, path)."""
+    rows = []
+    for speed, twin, path in speeds:
+        for method, value in (("correspond", path), ("dmp", 20.0)):
+            rows.append(dict(_row(method, value, set_name=set_name), speed=speed,
+                             twin_speed=twin))
+    return rows
+
+
+@pytest.mark.parametrize(("set_name", "speeds"), [
+    ("folds", [("all", None, 6.0), ("high", None, 5.0), ("low", None, 11.0)]),
+    ("cross_speed", [("all", "all", 9.0), ("high", "low", 16.0), ("low", "normal", 4.0)])])
+def test_folds_and_cross_speed_are_judged_by_their_all_speeds_row(bench, set_name: str,
+                                                                 speeds: list) -> None:
+    """The per-speed rows share ``(set, displacement, duration)`` with the all-speeds row: the
+    cell's figure is the all-speeds row's, wherever it stands among them (the old key let the
+    last speed's row stand for the cell)."""
+    rows = _speed_rows(set_name, speeds)
+    for order in (rows, rows[::-1]):
+        verdict = bench.verdicts(order, teacher="trailing", default="correspond")
+        assert len(verdict) == 1
+        assert verdict[0]["default_path_mm"] == speeds[0][2] and verdict[0]["passed"]
+    # the all-speeds row over its limit fails the cell even when every per-speed row is within
+    over = _speed_rows(set_name, [("all", speeds[0][1], 15.5), ("high", speeds[1][1], 1.0)])
+    verdict = bench.verdicts(over, teacher="trailing", default="correspond")
+    assert not verdict[0]["passed"] and not verdict[0]["path_within_limit"]
+
+
+def test_tables_judge_a_runs_rows_afresh_and_name_the_changed_cells(bench, tmp_path,
+                                                                     capsys) -> None:
+    """``--tables`` of a file whose stored verdict a fixed rule overturns prints the fresh tally
+    and one stderr line for the cell."""
+    folds = _speed_rows("folds", [("all", None, 12.0), ("low", None, 3.0)])
+    stale = [{"cell": ["folds", 0.0, None], "passed": True, "default_path_mm": 3.0}]
+    payload = {"default": "correspond",
+               "teachers": [{"teacher": "trailing", "rows": [], "fold_rows": folds,
+                             "verdicts": stale, "shuffled": []}],
+               "summary": [{"teacher": "trailing", "cells_passed": 1, "cells": 1,
+                            "largest_shuffle_loss": None}]}
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(payload))
+    assert bench.main(["--tables", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert "| trailing | 0/1 | - | folds 0 cm own: 12.0/1.0 (dmp 20.0) |" in captured.out
+    assert captured.err.strip() == ("re-judged: trailing ['folds', 0.0, None]: pass -> FAIL "
+                                    "(correspond 3.0 -> 12.0 mm)")
+
+
 def test_an_unknown_teacher_is_refused_with_one_line(bench, capsys) -> None:
     assert bench.main(["--teachers", "nobody"]) == 2
     err = capsys.readouterr().err.strip()
@@ -90,13 +140,14 @@ def test_the_tables_average_a_sets_cells_and_name_the_best_other_method(bench) -
     folds = [dict(_row("correspond", 2.0, set_name="folds"), speed="all"),
              dict(_row("correspond", 50.0, set_name="folds"), speed="low"),
              dict(_row("retarget", 3.0, set_name="folds"), speed="all")]
-    record = {"teacher": "trailing", "rows": rows, "fold_rows": folds}
+    record = {"teacher": "trailing", "rows": rows, "fold_rows": folds,
+              "shuffled": [{"loss": 0.04}]}
     record["verdicts"] = bench.verdicts(rows + folds[:1], teacher="trailing",
                                         default="correspond")
     payload = {"default": "correspond", "teachers": [record],
                "summary": [{"teacher": "trailing", "cells_passed": 2, "cells": 3,
                             "largest_shuffle_loss": 0.04}]}
-    text = bench.markdown_tables(payload)
+    text = bench.markdown_tables(bench.rejudge(payload)[0])
     assert "| trailing | - | - | 6.0 · warp 9.0 · 35.0 | - | 2.0 · retarget 3.0 · 3.0 | - | 2/3 |" \
         in text
     assert "| trailing | durations | 2 | 6.0 (8.0) | 9.0 (9.0) | - | - | 10.5 (20.0) |" in text
