@@ -18,8 +18,14 @@ grip path (before IK) taken apart against the truth at equal phase (path RMS, mm
   action's own deviation kept as the default does (``--gains``): what any choice of the trend's
   trust could give (the default's, validated and faded, is ``shape``).
 
+``--shape-model kind_object`` runs the same with an intercept per object in the kind's regression
+(:func:`~imfo_runtime.learning.reproduction.speed_warp.kind_shape_at_duration` ``labels``):
+measured, it does not help (``retarget``, ``shape`` at 0 cm 16 / 20 / 24 s: 5.49 / 10.43 / 15.22
+mm against the default's 5.33 / 10.28 / 14.22), so the objects' imbalance across speeds is not
+what the 24 s error is made of.
+
     .venv/bin/python bench/extrapolation.py [--teachers retarget combined] [--durations 16 20 24]
-        [--displacements 0.2] [--gains 0 0.5 1] [--by-kind]
+        [--displacements 0.2] [--gains 0 0.5 1] [--by-kind] [--shape-model kind]
 """
 
 from __future__ import annotations
@@ -77,7 +83,7 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
                              - truth_human)}
         for field, kind in (("total", None), ("total_kind", case.kind)):
             warp = warp_human_path(model, has, duration=duration, shape_source="human",
-                                   shape_model="kind", query_kind=kind)
+                                   shape_model=args.shape_model, query_kind=kind)
             departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
                                           duration=duration, has_grasp=warp.hold_orientation,
                                           path_grip=warp.grip)
@@ -94,13 +100,15 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
                 members = np.flatnonzero(bank.kinds == case.kind) if bank.kinds is not None \
                     else np.arange(len(shapes))
                 kind_shapes, kind_durations = shapes[members], bank.durations[members]
+                labels = np.round(bank.ras[members, 0, 6]).astype(int) \
+                    if args.shape_model == "kind_object" else None
                 own_duration = float(has[-1, 10] - has[0, 10])
                 scale = deviation_scale(kind_shapes, kind_durations, duration, own_duration)
                 for gain in args.gains:
                     own = kind_shape_at_duration(kind_shapes, kind_durations, own_duration,
-                                                 gain=gain)
+                                                 gain=gain, labels=labels)
                     change = (kind_shape_at_duration(kind_shapes, kind_durations, duration,
-                                                     gain=gain) - own
+                                                     gain=gain, labels=labels) - own
                               + (scale - 1.0) * (to_chord(human) - own))
                     figures[f"gain {gain:g}"] = _rms_mm(human + from_chord(change, human)
                                                         - truth_human)
@@ -126,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gains", nargs="+", type=float, default=[0.0, 0.5, 1.0],
                         help="shares of the kind trend's slope to compare (unfaded)")
     parser.add_argument("--by-kind", action="store_true", help="one row per kind of action too")
+    parser.add_argument("--shape-model", choices=("kind", "kind_object"), default="kind",
+                        help="warp_human_path's shape model (kind: correspond's; kind_object: "
+                             "an intercept per object, the ablation)")
     parser.add_argument("--seed", type=int, default=1, help="held-out sets' seed (1)")
     parser.add_argument("--train-seed", type=int, default=0, help="training seed (0)")
     args = parser.parse_args(argv)

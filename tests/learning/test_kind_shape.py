@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from imfo_runtime.errors import InputError
 from imfo_runtime.learning.reproduction.speed_warp import (
     deviation_scale,
     kind_shape_at_duration,
@@ -155,3 +156,36 @@ def test_past_twice_the_reach_the_kind_shape_is_frozen():
     unfaded = kind_shape_at_duration(shapes, durations, longest * np.exp(0.1), gain=0.5)
     np.testing.assert_allclose(within, unfaded)
     assert not np.allclose(frozen, kind_shape_at_duration(shapes, durations, longest, gain=0.5))
+
+
+def _objects_kind(seed: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Two objects with their own constant shapes and one shared line in ln D, the second object
+    demonstrated mostly at the slow end (as the shipped set's bowl places)."""
+    rng = np.random.default_rng(seed)
+    durations = np.array([5.0, 5.5, 10.0, 11.0, 15.0, 16.0, 17.0, 5.2, 10.5, 15.5, 16.5, 17.5])
+    labels = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1])
+    direction = rng.standard_normal((4, 3))
+    own = np.where(labels == 1, 0.3, 0.0)[:, None, None] * np.ones((1, 4, 3))
+    shapes = (0.05 * np.log(durations))[:, None, None] * direction[None] + own
+    return shapes, durations, labels, direction
+
+
+def test_an_intercept_per_object_keeps_an_objects_own_shape_out_of_the_trend():
+    """Pooled, the slow-heavy object's own shape reads as a trend; with its own intercept the
+    change from 5 s to 16 s is the shared line's alone (and the gain validated on it 1)."""
+    shapes, durations, labels, direction = _objects_kind()
+    expected = 0.05 * np.log(16.0 / 5.0) * direction
+    change = (kind_shape_at_duration(shapes, durations, 16.0, labels=labels)
+              - kind_shape_at_duration(shapes, durations, 5.0, labels=labels))
+    np.testing.assert_allclose(change, expected, atol=1e-9)
+    pooled = (kind_shape_at_duration(shapes, durations, 16.0)
+              - kind_shape_at_duration(shapes, durations, 5.0))
+    assert np.max(np.abs(pooled - expected)) > 0.03  # the 0.3 offset, seen as a trend
+    assert validate_trend(shapes, durations, [np.arange(12)], side=1,
+                          labels=labels).gain == pytest.approx(1.0)
+    # one label is no intercept to tell apart: the pooled fit
+    np.testing.assert_allclose(kind_shape_at_duration(shapes, durations, 16.0,
+                                                      labels=np.zeros(12)),
+                               kind_shape_at_duration(shapes, durations, 16.0))
+    with pytest.raises(InputError, match=r"labels: shape \(3,\) is not \(12,\)"):
+        kind_shape_at_duration(shapes, durations, 16.0, labels=np.zeros(3))

@@ -103,8 +103,8 @@ differences to be read as the speed's shape (the synthetic set's largest is 0.09
 WARP_IK_TOLERANCE = 1e-3
 """Largest grip-site IK error (m) accepted along the warped path (the demonstrations' own)."""
 _UP = np.array([0.0, 0.0, 1.0])
-_HAS_GRASP, _HAS_TIME, _RAS_TIME = 9, 10, 7
-_TRUST: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str, bool, int], TrendTrust]] = (
+_HAS_GRASP, _HAS_TIME, _RAS_GRASP, _RAS_TIME = 9, 10, 6, 7
+_TRUST: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str, bool, int, bool], TrendTrust]] = (
     weakref.WeakKeyDictionary())
 _PATHS: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str], tuple[np.ndarray, np.ndarray]]] = (
     weakref.WeakKeyDictionary())
@@ -242,9 +242,33 @@ def trusted_distance(beyond: float, reach: float) -> float:
     return reach + 0.5 * faded + reach / (2.0 * np.pi) * float(np.sin(np.pi * faded / reach))
 
 
+def _trend_design(x: np.ndarray, degree: int, labels: np.ndarray | None,
+                  levels: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares design in centred ln D: powers ``degree .. 1``, then one intercept per
+    label level (or one shared intercept without labels)."""
+    columns = [x ** power for power in range(degree, 0, -1)]
+    if labels is None or levels is None:
+        columns.append(np.ones_like(x))
+    else:
+        columns += [(labels == level).astype(np.float64) for level in levels]
+    return np.stack(columns, axis=1)
+
+
+def _label_levels(labels: object, count: int) -> np.ndarray | None:
+    """The distinct labels, or None where fewer than two (a single intercept then)."""
+    if labels is None:
+        return None
+    labels = np.asarray(labels)
+    if labels.shape != (count,):
+        raise InputError(f"labels: shape {labels.shape} is not ({count},) (one per shape)")
+    levels = np.unique(labels)
+    return levels if levels.size > 1 else None
+
+
 def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
                            duration: float, *, gain: float = EXTRAPOLATION_GAIN,
-                           reach: float = float("inf")) -> Float[np.ndarray, "T 3"]:
+                           reach: float = float("inf"), labels: np.ndarray | None = None
+                           ) -> Float[np.ndarray, "T 3"]:
     """The speed shape at ``duration`` regressed over every demonstration of one kind.
 
     At each phase, a least-squares polynomial in ln D (quadratic with three or more distinct
@@ -262,24 +286,35 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
         gain: share of the end slope continued beyond the durations.
         reach: ln-D distance beyond the durations over which the trend is carried in full
             (:func:`trusted_distance`; infinite: no fade).
+        labels: (A,) each demonstration's object (its grasp id), or None. With two or more
+            objects each gets its own intercept and the polynomial's trend is shared: the
+            objects' own shapes (a place's 10 cm lift over a 0.29 m or a 0.5 m chord) do not
+            pass for a speed's where one object is demonstrated more at one speed (the shipped
+            set's slow class holds two bowl places of four). The shape returned is at the
+            objects' mean intercept (what reproduction uses is its change with the duration,
+            which the intercepts leave alone).
 
     Returns:
         (T, 3) the shape at ``duration``.
     """
     shapes = np.asarray(shapes, dtype=np.float64)
     x = np.log(np.asarray(durations, dtype=np.float64))
+    levels = _label_levels(labels, len(x))
     degree = min(2, np.unique(np.round(x, 9)).size - 1)
     flat = shapes.reshape(len(x), -1)
     if degree <= 0:
         return flat.mean(axis=0).reshape(shapes.shape[1:])
     centre = float(x.mean())
-    coefficients = np.linalg.lstsq(np.vander(x - centre, degree + 1), flat, rcond=None)[0]
+    design = _trend_design(x - centre, degree, None if levels is None else np.asarray(labels),
+                           levels)
+    coefficients = np.linalg.lstsq(design, flat, rcond=None)[0]
+    trend, intercept = coefficients[:degree], coefficients[degree:].mean(axis=0)
     at = float(np.log(duration))
     clipped = float(np.clip(at, x.min(), x.max()))
-    value = np.vander([clipped - centre], degree + 1) @ coefficients
+    powers = np.arange(degree, 0, -1)
+    value = ((clipped - centre) ** powers)[None] @ trend + intercept
     if at != clipped and gain != 0.0:
-        powers = np.arange(degree, -1, -1)
-        slope = (powers * (clipped - centre) ** np.maximum(powers - 1, 0))[None] @ coefficients
+        slope = (powers * (clipped - centre) ** (powers - 1))[None] @ trend
         value = value + gain * np.sign(at - clipped) * trusted_distance(at - clipped, reach) \
             * slope
     return value.reshape(shapes.shape[1:])
@@ -308,7 +343,8 @@ TREND_HELD_OUT = 1.0 / 3.0
 
 
 def validate_trend(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
-                   groups: Sequence[np.ndarray], *, side: int) -> TrendTrust:
+                   groups: Sequence[np.ndarray], *, side: int,
+                   labels: np.ndarray | None = None) -> TrendTrust:
     """How much of the ln-D trend of the shapes to trust beyond their durations (issue 23).
 
     In each group (one kind of one source) the slowest (``side`` +1) or fastest (-1)
@@ -326,6 +362,10 @@ def validate_trend(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarr
         durations: (A,) their durations (s).
         groups: index arrays of the groups (each a kind of one source).
         side: +1 to validate beyond the slowest, -1 beyond the fastest.
+        labels: (A,) each shape's object, or None: as :func:`kind_shape_at_duration`'s, the
+            line's intercept is per object where a group's fitted part holds two or more, and a
+            held-out shape starts from its own object's (the shared one where its object is not
+            in the fitted part).
 
     Returns:
         The :class:`TrendTrust` (gain 0, reach 0 where no group has three distinct durations:
@@ -346,9 +386,20 @@ def validate_trend(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarr
         if np.unique(np.round(x_all[fit], 9)).size < 2:
             continue
         xf = x_all[fit]
-        slope, offset = np.polyfit(xf - xf.mean(), shapes[fit].reshape(fit.size, -1), 1)
+        fit_labels = None if labels is None else np.asarray(labels)[fit]
+        levels = _label_levels(fit_labels, fit.size)
+        design = _trend_design(xf - xf.mean(), 1, fit_labels, levels)
+        coefficients = np.linalg.lstsq(design, shapes[fit].reshape(fit.size, -1), rcond=None)[0]
+        slope = coefficients[0]
+        if levels is None or fit_labels is None:
+            offsets = np.repeat(coefficients[1:2], held.size, axis=0)
+        else:
+            held_labels = np.asarray(labels)[held]
+            offsets = np.stack([coefficients[1 + int(np.flatnonzero(levels == label)[0])]
+                                if label in levels else coefficients[1:].mean(axis=0)
+                                for label in held_labels])
         edge = float(xf.max() if side > 0 else xf.min())
-        start = offset + slope * (edge - xf.mean())
+        start = offsets + slope * (edge - xf.mean())
         miss = shapes[held].reshape(held.size, -1) - start  # what the end does not explain
         trend = (x_all[held] - edge)[:, None] * slope[None]
         parts.append((miss, trend, np.abs(x_all[held] - edge)))
@@ -406,8 +457,11 @@ def deviation_scale(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndar
     return float(np.sqrt(spread_at(duration) / spread_at(human_duration)))
 
 
-SHAPE_MODELS = ("recognised", "kind")
-"""How the speed shape is read off the demonstrations (:func:`warp_human_path`)."""
+SHAPE_MODELS = ("recognised", "kind", "kind_object")
+"""How the speed shape is read off the demonstrations (:func:`warp_human_path`): the recognised
+ones' blend, the kind's regression (``correspond``'s), or the kind's regression with an intercept
+per object (its grasp id; measured on the shipped set's humans it errs more at new durations,
+15.2 against 14.2 mm at 24 s, ``bench/extrapolation.py --shape-model kind_object``)."""
 
 
 def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
@@ -430,13 +484,19 @@ def _bank_paths(model: IMFOModel, frames: int, source: str = "robot"
     return cached[(frames, source)]
 
 
-def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: int
-                 ) -> TrendTrust:
+def _object_labels(model: IMFOModel, frames: int) -> np.ndarray:
+    """Each bank row's object: its grasp id (RAS grasp column; -1 for an unknown target)."""
+    bank = demonstration_bank(model, frames=frames)
+    return np.round(np.asarray(bank.ras[:, 0, _RAS_GRASP])).astype(np.int64)
+
+
+def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: int,
+                 per_object: bool = False) -> TrendTrust:
     """:func:`validate_trend` over every kind of the model's demonstrations of one source (real
-    or generated), cached per model, T, shape source and side."""
+    or generated), cached per model, T, shape source, side and object intercepts."""
 
     cached = _TRUST.setdefault(model, {})
-    key = (frames, source, real, side)
+    key = (frames, source, real, side, per_object)
     if key not in cached:
         bank = demonstration_bank(model, frames=frames)
         shapes, _ = _bank_paths(model, frames, source)
@@ -444,7 +504,8 @@ def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: i
         kinds = bank.kinds if bank.kinds is not None else np.zeros(len(bank.durations))
         groups = [np.flatnonzero((kinds == kind) & (flags == real)) for kind in np.unique(kinds)]
         cached[key] = validate_trend(shapes, bank.durations, [g for g in groups if g.size],
-                                     side=side)
+                                     side=side,
+                                     labels=_object_labels(model, frames) if per_object else None)
     return cached[key]
 
 
@@ -461,7 +522,8 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
         shape_source: one of :data:`SHAPE_SOURCES`: whose paths give the speed shape.
         shape_model: one of :data:`SHAPE_MODELS`: the recognised demonstrations' Lagrange blend
             (:func:`shape_at_duration`) or the regression over every demonstration of their
-            kind (:func:`kind_shape_at_duration`), both only of the recognised source.
+            kind (:func:`kind_shape_at_duration`; "kind_object": with an intercept per
+            object), all only of the recognised source.
         query_kind, query_source: the human action's kind and source ("real" or "synthetic"):
             the speed shape is taken only from demonstrations of these
             (:func:`~.speed_blend.recognise`; None: the nearest demonstration's); with none
@@ -508,7 +570,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     shape_variance = np.zeros(frames)
     if not shape_used:
         change = np.zeros_like(shapes[rows[0]])
-    elif shape_model == "kind" and bank.kinds is not None:
+    elif shape_model in ("kind", "kind_object") and bank.kinds is not None:
         # every demonstration of the recognised kind and source (a recording's shape is not
         # regressed on generated actions, nor the reverse)
         same = bank.kinds == bank.kinds[rows[0]]
@@ -518,12 +580,16 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
         members = np.flatnonzero(same)
         kind_shapes, kind_durations = shapes[members], bank.durations[members]
         is_real = bool(bank.real[members[0]]) if bank.real is not None else False
-        trust = {side: _trend_trust(model, frames, shape_source, is_real, side) for side in (1, -1)}
+        per_object = shape_model == "kind_object"
+        trust = {side: _trend_trust(model, frames, shape_source, is_real, side, per_object)
+                 for side in (1, -1)}
+        labels = _object_labels(model, frames)[members] if per_object else None
 
         def at(seconds: float) -> np.ndarray:
             side = 1 if seconds > kind_durations.max() else -1
             return kind_shape_at_duration(kind_shapes, kind_durations, seconds,
-                                          gain=trust[side].gain, reach=trust[side].reach)
+                                          gain=trust[side].gain, reach=trust[side].reach,
+                                          labels=labels)
 
         own = at(human_duration)
         # the kind's change of shape, and (the shapes being the humans', comparable with this
