@@ -22,10 +22,13 @@ grip path (before IK) taken apart against the truth at equal phase (path RMS, mm
 (:func:`~imfo_runtime.learning.reproduction.speed_warp.kind_shape_at_duration` ``labels``):
 measured, it does not help (``retarget``, ``shape`` at 0 cm 16 / 20 / 24 s: 5.49 / 10.43 / 15.22
 mm against the default's 5.33 / 10.28 / 14.22), so the objects' imbalance across speeds is not
-what the 24 s error is made of.
+what the 24 s error is made of. ``--end-line`` continues the line through the kind's
+demonstrations nearest the end instead of the quadratic's end slope: measured (``retarget``,
+``shape`` at 0 cm, mean of the kinds) 4 s and 24 s err less (24 s 14.2 -> 13.3 mm), 20 s more
+(10.3 -> 10.6 mm; place 15.7 -> 17.0), so it is not the default either.
 
     .venv/bin/python bench/extrapolation.py [--teachers retarget combined] [--durations 16 20 24]
-        [--displacements 0.2] [--gains 0 0.5 1] [--by-kind] [--shape-model kind]
+        [--displacements 0.2] [--gains 0 0.5 1] [--by-kind] [--shape-model kind] [--end-line]
 """
 
 from __future__ import annotations
@@ -83,7 +86,8 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
                              - truth_human)}
         for field, kind in (("total", None), ("total_kind", case.kind)):
             warp = warp_human_path(model, has, duration=duration, shape_source="human",
-                                   shape_model=args.shape_model, query_kind=kind)
+                                   shape_model=args.shape_model, query_kind=kind,
+                                   end_line=args.end_line)
             departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,
                                           duration=duration, has_grasp=warp.hold_orientation,
                                           path_grip=warp.grip)
@@ -106,9 +110,10 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
                 scale = deviation_scale(kind_shapes, kind_durations, duration, own_duration)
                 for gain in args.gains:
                     own = kind_shape_at_duration(kind_shapes, kind_durations, own_duration,
-                                                 gain=gain, labels=labels)
+                                                 gain=gain, labels=labels, end_line=args.end_line)
                     change = (kind_shape_at_duration(kind_shapes, kind_durations, duration,
-                                                     gain=gain, labels=labels) - own
+                                                     gain=gain, labels=labels,
+                                                     end_line=args.end_line) - own
                               + (scale - 1.0) * (to_chord(human) - own))
                     figures[f"gain {gain:g}"] = _rms_mm(human + from_chord(change, human)
                                                         - truth_human)
@@ -137,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shape-model", choices=("kind", "kind_object"), default="kind",
                         help="warp_human_path's shape model (kind: correspond's; kind_object: "
                              "an intercept per object, the ablation)")
+    parser.add_argument("--end-line", action="store_true",
+                        help="continue the line through the kind's slow (fast) end beyond the "
+                             "durations, not the quadratic's end slope (the ablation)")
     parser.add_argument("--seed", type=int, default=1, help="held-out sets' seed (1)")
     parser.add_argument("--train-seed", type=int, default=0, help="training seed (0)")
     args = parser.parse_args(argv)

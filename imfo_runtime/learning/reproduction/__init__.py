@@ -34,11 +34,15 @@ from imfo_runtime.learning.reproduction.speed_blend import (
     SpeedBlend,
     blend_demonstrations,
     bracketing_weights,
+    PathGeometry,
     Recognition,
     demonstration_bank,
+    geometry_distance,
     log_duration_weights,
+    path_geometry,
     recognise,
     recognise_demonstrations,
+    recognised_kind,
 )
 from imfo_runtime.learning.reproduction.reproduce import (
     SHAPINGS,
@@ -54,14 +58,12 @@ from imfo_runtime.learning.reproduction.clearance import (
     clearance_raise,
     raise_envelope,
 )
+from imfo_runtime.learning.reproduction.chord import chord_frame, from_chord, to_chord
 from imfo_runtime.learning.reproduction.speed_warp import (
     EXTRAPOLATION_GAIN,
     SHAPE_AGREEMENT,
     SpeedWarp,
-    chord_frame,
-    from_chord,
     shape_at_duration,
-    to_chord,
     warp_human_path,
     warp_joints,
 )
@@ -95,9 +97,13 @@ __all__ = [
     "log_duration_weights",
     "peak_accel_ratio",
     "peak_speed_ratio",
+    "PathGeometry",
     "Recognition",
+    "geometry_distance",
+    "path_geometry",
     "recognise",
     "recognise_demonstrations",
+    "recognised_kind",
     "rectify_timing",
     "reproduce",
     "shape_duration",

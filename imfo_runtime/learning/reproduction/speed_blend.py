@@ -39,14 +39,17 @@ from jaxtyping import Float
 from imfo_runtime.demos.schema import KINDS
 from imfo_runtime.errors import InputError
 from imfo_runtime.learning.association import apply_association
+from imfo_runtime.learning.reproduction.chord import chord_frame, to_chord
 from imfo_runtime.learning.reproduction.timing import time_modulate
 from imfo_runtime.learning.trajectory_projection import build_trajectory_bank
+from imfo_runtime.robot.human import hand_to_grip
 
 if TYPE_CHECKING:
     from imfo_runtime.learning.model import IMFOModel
 
 __all__ = [
     "DemonstrationBank",
+    "PathGeometry",
     "SpeedBlend",
     "blend_demonstrations",
     "demonstration_bank",
@@ -55,8 +58,11 @@ __all__ = [
     "QUERY_SOURCES",
     "Recognition",
     "no_demonstration_message",
+    "geometry_distance",
+    "path_geometry",
     "recognise",
     "recognise_demonstrations",
+    "recognised_kind",
 ]
 
 QUERY_SOURCES = ("real", "synthetic")
@@ -65,6 +71,88 @@ QUERY_SOURCES = ("real", "synthetic")
 _RAS_TIME = 7
 _BANKS: weakref.WeakKeyDictionary[IMFOModel, dict[int, DemonstrationBank]] = (
     weakref.WeakKeyDictionary())
+_GEOMETRY: weakref.WeakKeyDictionary[IMFOModel, dict[int, list[PathGeometry | None]]] = (
+    weakref.WeakKeyDictionary())
+
+
+class PathGeometry(NamedTuple):
+    """Where-independent geometry of a human action's retargeted hand path (kind recognition).
+
+    Attributes:
+        shape: (T, 3) the path in its own chord frame (:func:`~.chord.to_chord`).
+        along: (3,) the unit start-end chord direction.
+        log_length: ln of the chord length (m).
+    """
+
+    shape: np.ndarray
+    along: np.ndarray
+    log_length: float
+
+
+def path_geometry(hand: Float[np.ndarray, "T 3"]) -> PathGeometry | None:
+    """A human hand path's :class:`PathGeometry` (HAS columns 6-8, retargeted to the grip);
+    None where it has no chord to measure against (start and end within 0.1 mm)."""
+    grip = hand_to_grip(np.asarray(hand, dtype=np.float64))
+    if float(np.linalg.norm(grip[-1] - grip[0])) < 1e-4:
+        return None
+    _, axes, length = chord_frame(grip)
+    return PathGeometry(to_chord(grip), axes[:, 0], float(np.log(length)))
+
+
+def geometry_distance(a: PathGeometry, b: PathGeometry) -> float:
+    """How unlike two paths' geometries are: RMS chord-shape difference (chord lengths) plus the
+    chord directions' distance plus the chords' |ln length ratio|: none of them moves with a
+    displaced target as far as the latent trajectories do (a grasp 20 cm off its demonstrated
+    object keeps its chord: both ends move)."""
+    if a.shape.shape != b.shape.shape:
+        raise InputError(f"geometry: frame counts {a.shape.shape[0]} and {b.shape.shape[0]} differ")
+    shape = float(np.sqrt(np.mean(np.sum((a.shape - b.shape) ** 2, axis=-1))))
+    return shape + float(np.linalg.norm(a.along - b.along)) + abs(a.log_length - b.log_length)
+
+
+def _bank_geometry(model: IMFOModel, frames: int) -> list[PathGeometry | None]:
+    """Each bank row's human :class:`PathGeometry` (cached per model and T)."""
+    cached = _GEOMETRY.setdefault(model, {})
+    if frames not in cached:
+        human = model.trajectory_bank(frames).data * np.asarray(model.hls_model.data_std) \
+            + np.asarray(model.hls_model.data_mean)
+        cached[frames] = [path_geometry(h[:, 6:9]) for h in human]
+    return cached[frames]
+
+
+def recognised_kind(model: IMFOModel, has: Float[np.ndarray, "T 11"],
+                    per_class: list[tuple[np.ndarray, np.ndarray]]) -> str:
+    """The kind of the bank row nearest the human action in latent distance and path geometry.
+
+    Each row's score is its mean RLS distance over the median row's plus its
+    :func:`geometry_distance` over the median row's, so neither unit decides alone. The latent
+    trajectories place an action where it was demonstrated; a target displaced 20 cm lands some
+    grasps nearest a reach (seed 2's displaced set, a validation set apart from the benches'
+    seed 1: 4 of 67 misrecognised by the latent distance alone, 2 with the geometry; leave-one-
+    out on the shipped set's 30 training actions: 0 either way, the geometry alone 2). Where
+    the human path has no chord, the latent distance alone decides.
+
+    Args:
+        model: the trained model (its bank keeps kinds).
+        has: (T, 11) the human action.
+        per_class: per speed class, the bank rows and their mean RLS distances.
+
+    Returns:
+        The kind.
+    """
+    bank = demonstration_bank(model, frames=int(np.shape(has)[0]))
+    assert bank.kinds is not None
+    rows = np.concatenate([m for m, _ in per_class])
+    latent = np.concatenate([d for _, d in per_class])
+    query = path_geometry(np.asarray(has)[:, 6:9])
+    geometry = _bank_geometry(model, int(np.shape(has)[0]))
+    if query is None or any(geometry[r] is None for r in rows):
+        return str(bank.kinds[rows[int(np.argmin(latent))]])
+    apart = np.array([geometry_distance(query, g) for g in (geometry[r] for r in rows)
+                      if g is not None])
+    score = latent / max(float(np.median(latent)), 1e-12) \
+        + apart / max(float(np.median(apart)), 1e-12)
+    return str(bank.kinds[rows[int(np.argmin(score))]])
 
 
 class DemonstrationBank(NamedTuple):
@@ -252,8 +340,9 @@ def recognise(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     real reach blended with a synthetic place), a recording never by a generated action (issue
     24: a real box lift bent 31-43 mm by a synthetic "reach cup_2 low"), nor the reverse, even
     where a demonstration of the other source lies nearest. Where the caller does not say
-    (``None``), the kind and the source are the nearest action's over all classes (the kind
-    only where the model keeps kinds; the source only where it was trained on recordings too,
+    (``None``), the kind is :func:`recognised_kind`'s (latent distance and path geometry) and
+    the source the nearest action's over all classes (the kind only where the model keeps
+    kinds; the source only where it was trained on recordings too,
     ``IMFOModel.real_action_ids``). A class with no action of that kind and source is left out;
     with none at all, ``rows`` is empty (:func:`no_demonstration_message` says why).
 
@@ -286,7 +375,8 @@ def recognise(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
     source: str | None = query_source
     if per_class:
         if bank.kinds is not None:
-            kind = query_kind if query_kind is not None else str(bank.kinds[_nearest(per_class)])
+            kind = query_kind if query_kind is not None else recognised_kind(
+                model, has, [(m, d) for m, d in per_class if m.size])
             per_class = [(m[bank.kinds[m] == kind], d[bank.kinds[m] == kind]) for m, d in per_class]
         sources = _sources(bank)
         if source is None and bank.real is not None and any(m.size for m, _ in per_class):

@@ -62,6 +62,7 @@ import numpy as np
 from jaxtyping import Float
 
 from imfo_runtime.errors import InputError
+from imfo_runtime.learning.reproduction.chord import chord_frame, from_chord, to_chord
 from imfo_runtime.learning.reproduction.speed_blend import (
     demonstration_bank,
     log_duration_weights,
@@ -102,7 +103,6 @@ SHAPE_AGREEMENT = 0.12
 differences to be read as the speed's shape (the synthetic set's largest is 0.095)."""
 WARP_IK_TOLERANCE = 1e-3
 """Largest grip-site IK error (m) accepted along the warped path (the demonstrations' own)."""
-_UP = np.array([0.0, 0.0, 1.0])
 _HAS_GRASP, _HAS_TIME, _RAS_GRASP, _RAS_TIME = 9, 10, 6, 7
 _TRUST: weakref.WeakKeyDictionary[IMFOModel, dict[tuple[int, str, bool, int, bool], TrendTrust]] = (
     weakref.WeakKeyDictionary())
@@ -163,40 +163,6 @@ class SpeedWarp(NamedTuple):
     rows: np.ndarray | None = None
     shape_note: str = ""
     shape_variance: np.ndarray | None = None
-
-
-def chord_frame(path: Float[np.ndarray, "T 3"]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Origin (3,), axes (3, 3: columns along, up, side) and length of a path's start-end chord.
-
-    Raises:
-        InputError: a path whose start and end coincide (no chord to measure shape against).
-    """
-    path = np.asarray(path, dtype=np.float64)
-    chord = path[-1] - path[0]
-    length = float(np.linalg.norm(chord))
-    if length < 1e-4:
-        raise InputError(f"human_action: hand path start and end are {1000 * length:.2f} mm "
-                         "apart (a movement of at least 0.1 mm is needed)")
-    along = chord / length
-    up = _UP - (_UP @ along) * along
-    if np.linalg.norm(up) < 1e-6:  # a vertical movement: "up" is taken along x
-        up = np.array([1.0, 0.0, 0.0]) - along[0] * along
-    up /= np.linalg.norm(up)
-    return path[0], np.stack([along, up, np.cross(along, up)], axis=1), length
-
-
-def to_chord(path: Float[np.ndarray, "T 3"]) -> Float[np.ndarray, "T 3"]:
-    """A path in its own chord frame, lengths over the chord length (starts at 0, ends at x=1)."""
-    origin, axes, length = chord_frame(path)
-    return (np.asarray(path, dtype=np.float64) - origin) @ axes / length
-
-
-def from_chord(shape: Float[np.ndarray, "T 3"], path: Float[np.ndarray, "T 3"]
-               ) -> Float[np.ndarray, "T 3"]:
-    """Chord coordinates (or their differences) carried into ``path``'s chord frame, in metres
-    and without its origin (so a difference of shapes becomes a displacement)."""
-    _, axes, length = chord_frame(path)
-    return np.asarray(shape, dtype=np.float64) @ axes.T * length
 
 
 def shape_at_duration(shapes: Float[np.ndarray, "K T 3"], durations: Float[np.ndarray, " K"],
@@ -267,8 +233,8 @@ def _label_levels(labels: object, count: int) -> np.ndarray | None:
 
 def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[np.ndarray, " A"],
                            duration: float, *, gain: float = EXTRAPOLATION_GAIN,
-                           reach: float = float("inf"), labels: np.ndarray | None = None
-                           ) -> Float[np.ndarray, "T 3"]:
+                           reach: float = float("inf"), labels: np.ndarray | None = None,
+                           end_line: bool = False) -> Float[np.ndarray, "T 3"]:
     """The speed shape at ``duration`` regressed over every demonstration of one kind.
 
     At each phase, a least-squares polynomial in ln D (quadratic with three or more distinct
@@ -293,6 +259,10 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
             set's slow class holds two bowl places of four). The shape returned is at the
             objects' mean intercept (what reproduction uses is its change with the duration,
             which the intercepts leave alone).
+        end_line: beyond the durations, continue the slope of the least-squares line through
+            the demonstrations nearest that end (all but the :data:`TREND_HELD_OUT` farthest:
+            the estimator :func:`validate_trend` validates the gain for) instead of the
+            quadratic's slope at the end.
 
     Returns:
         (T, 3) the shape at ``duration``.
@@ -314,10 +284,24 @@ def kind_shape_at_duration(shapes: Float[np.ndarray, "A T 3"], durations: Float[
     powers = np.arange(degree, 0, -1)
     value = ((clipped - centre) ** powers)[None] @ trend + intercept
     if at != clipped and gain != 0.0:
-        slope = (powers * (clipped - centre) ** (powers - 1))[None] @ trend
+        if end_line:
+            slope = _end_line_slope(x, flat, side=1 if at > clipped else -1)
+        else:
+            slope = (powers * (clipped - centre) ** (powers - 1))[None] @ trend
         value = value + gain * np.sign(at - clipped) * trusted_distance(at - clipped, reach) \
             * slope
     return value.reshape(shapes.shape[1:])
+
+
+def _end_line_slope(x: np.ndarray, flat: np.ndarray, *, side: int) -> np.ndarray:
+    """The least-squares slope in ln D of the shapes nearest one end: all but the
+    :data:`TREND_HELD_OUT` farthest from it (what :func:`validate_trend` continues, one share
+    nearer the end)."""
+    order = np.argsort(side * x)
+    count = max(1, int(round(TREND_HELD_OUT * x.size)))
+    near = order[count:] if np.unique(np.round(x[order[count:]], 9)).size >= 2 else order
+    xs = x[near]
+    return np.polyfit(xs - xs.mean(), flat[near], 1)[0][None]
 
 
 class TrendTrust(NamedTuple):
@@ -512,7 +496,8 @@ def _trend_trust(model: IMFOModel, frames: int, source: str, real: bool, side: i
 def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
                     duration: float, shape_source: str = "robot",
                     shape_model: str = "recognised", query_kind: str | None = None,
-                    query_source: str | None = None, own_deviation: bool = False) -> SpeedWarp:
+                    query_source: str | None = None, own_deviation: bool = False,
+                    end_line: bool = False) -> SpeedWarp:
     """The human's grip path re-shaped for ``duration`` (module steps 1-4).
 
     Args:
@@ -533,6 +518,11 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             (:func:`deviation_scale`). Off by default: measured on the shipped set it gained
             nothing at 24 s (14.1 mm either way, ``durations``) and lost 0.37 mm cross-speed
             (7.50 -> 7.87 mm, ``retarget`` teacher, 5 folds).
+        end_line: with the "kind" shape models, continue beyond the demonstrated durations the
+            slope of the line through the kind's demonstrations nearest that end
+            (:func:`kind_shape_at_duration`) instead of the quadratic's end slope. Off by
+            default: measured (``bench/extrapolation.py --end-line``, ``retarget``) it errs less
+            at 4 s and 24 s and more at 20 s (place 15.7 -> 17.0 mm).
 
     Returns:
         The :class:`SpeedWarp`.
@@ -589,7 +579,7 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             side = 1 if seconds > kind_durations.max() else -1
             return kind_shape_at_duration(kind_shapes, kind_durations, seconds,
                                           gain=trust[side].gain, reach=trust[side].reach,
-                                          labels=labels)
+                                          labels=labels, end_line=end_line)
 
         own = at(human_duration)
         # the kind's change of shape, and (the shapes being the humans', comparable with this
