@@ -189,3 +189,22 @@ def test_an_intercept_per_object_keeps_an_objects_own_shape_out_of_the_trend():
                                kind_shape_at_duration(shapes, durations, 16.0))
     with pytest.raises(InputError, match=r"labels: shape \(3,\) is not \(12,\)"):
         kind_shape_at_duration(shapes, durations, 16.0, labels=np.zeros(3))
+
+
+def test_the_end_line_continues_the_slope_of_the_demonstrations_nearest_that_end():
+    """A trend that bends at 11 s: beyond the slowest demonstration the end line carries the
+    slope of the slow two thirds (``validate_trend``'s estimator), the quadratic its own."""
+    shapes, durations = _trend_kind(0.5, seed=7)
+    longest = float(durations.max())
+    beyond = longest * np.exp(0.2)
+    at_end = kind_shape_at_duration(shapes, durations, longest, gain=1.0)
+    lined = kind_shape_at_duration(shapes, durations, beyond, gain=1.0, end_line=True)
+    x = np.log(durations)
+    near = np.argsort(x)[4:]  # all but the fastest third
+    slope = np.polyfit(x[near] - x[near].mean(), shapes[near].reshape(near.size, -1), 1)[0]
+    np.testing.assert_allclose(lined - at_end, 0.2 * slope.reshape(shapes.shape[1:]), atol=1e-12)
+    quadratic = kind_shape_at_duration(shapes, durations, beyond, gain=1.0)
+    assert np.max(np.abs(quadratic - lined)) > 1e-3
+    # inside the durations the option changes nothing
+    np.testing.assert_allclose(kind_shape_at_duration(shapes, durations, 12.0, end_line=True),
+                               kind_shape_at_duration(shapes, durations, 12.0))
