@@ -129,7 +129,9 @@ def recognised_kind(model: IMFOModel, has: Float[np.ndarray, "T 11"],
     trajectories place an action where it was demonstrated; a target displaced 20 cm lands some
     grasps nearest a reach (seed 2's displaced set, a validation set apart from the benches'
     seed 1: 4 of 67 misrecognised by the latent distance alone, 2 with the geometry; leave-one-
-    out on the shipped set's 30 training actions: 0 either way, the geometry alone 2). Where
+    out on the shipped set's 30 training actions: 0 either way, the geometry alone 2). On
+    ``bench/correspondence.py``'s grid only the 0.2 m cells moved, the default's lower for every
+    teacher (``combined`` 0.2 m at 24 s 18.0 -> 15.4 mm, ``displaced`` 4.0 -> 3.4 mm). Where
     the human path has no chord, the latent distance alone decides.
 
     Args:
