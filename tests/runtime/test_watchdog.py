@@ -8,7 +8,6 @@ the task waited the track's duration + 30 s (TRACK_MARGIN_S) with nothing report
 
 from __future__ import annotations
 
-import asyncio
 import json
 import threading
 import time
