@@ -374,8 +374,11 @@ class TrayRun:
         if mine is None:
             return
         now = self._now()
+        # the steps after the segment, at their planned durations: the segment's own later
+        # steps are inside its due already (counting them again gave a multi-step segment's
+        # first action seconds the plan did not have, and it ran slower than planned)
         rest = sum(planned[k].end - planned[k].start for k in steps[robot.index + 1:]
-                   if k in planned)
+                   if k in planned and planned[k].segment_end != mine.segment_end)
         target = max(ratio * mine.due - now, 1e-3)
         robot.handle.set(max(now - robot.batch_start + target + ratio * rest, 1e-3))
 
