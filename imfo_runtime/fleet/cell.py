@@ -383,6 +383,11 @@ class FleetCell:
             self._owner[sorted(arm.geoms)] = k
         self.contacts = ContactLog()
         self.watchers: list[Callable[[FleetCell], None]] = []
+        self.action_floors: dict[tuple[str, tuple[str, str] | None, tuple[str, str]], float] = {}
+        """(robot, the step before or None at a batch's start, (kind, object)) -> seconds the
+        executor needed for it at its fastest, measured (a fitted path the JACO's limits
+        stretched); the planner's floors are raised to these (``fleet.plan.robot_work``).
+        Kept across :meth:`reset`: the same cell, the same motions."""
         self.reset()
 
     def _compile(self, spec: mujoco.MjSpec) -> mujoco.MjModel:

@@ -41,8 +41,8 @@ from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_que
 from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
 from imfo_runtime.formulas import minimum_jerk_phase
 
-__all__ = ["EXIT_MARGIN", "batch_zones", "fleet_setup", "in_order", "in_sequence", "into_tray",
-           "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
+__all__ = ["EXIT_MARGIN", "KNOCK_ORDER", "batch_zones", "fleet_setup", "in_order", "in_sequence",
+           "into_tray", "order_rules", "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
            "tray_spots", "zone_steps"]
 
 EXIT_MARGIN = 0.1
@@ -122,16 +122,28 @@ def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, duratio
         return RobotWork(arm.name, (), float(ready_at))
     task, names = executor_steps(objects)
     steps = task.steps
-    floors = duration_floors(reproducer, steps, arm, config, q_from=q_from)
-    remaining = floored_durations(durations.task([s.kind for s in steps]), floors)
+    own = duration_floors(reproducer, steps, arm, config, q_from=q_from)
+    # what the executor really needed for a step from the same one before (its fitted path
+    # from where the arm was, stretched to the limits): the bound from the demonstrations'
+    # joints alone is low by up to seconds (a place turned clear of a placed object)
+    measured = getattr(arm.fleet, "action_floors", {})
+    keys = [(s.kind, n) for s, n in zip(steps, names, strict=True)]
+    floors = [max(f, measured.get((arm.name, keys[k - 1] if k else None, keys[k]), 0.0))
+              for k, f in enumerate(own)]
+    learned = durations.task([s.kind for s in steps])
+    remaining = floored_durations(learned, floors)
+    # the executor plans with its own bound: the seconds it cannot see, for its deadline
+    unseen = [min(float(t.p) for t in mine.values()) - min(float(t.p) for t in its.values())
+              for mine, its in zip(remaining, floored_durations(learned, own), strict=True)]
     times = []
     zoned = zone_steps(arm, steps, reproducer=reproducer, q_from=q_from)
-    for step, name, per_speed, (into, exit_share) in zip(steps, names, remaining, zoned,
-                                                         strict=True):
+    for step, name, per_speed, (into, exit_share), hidden in zip(steps, names, remaining, zoned,
+                                                                 unseen, strict=True):
         fastest = min(float(t.p) for t in per_speed.values())
         slowest = max(float(t.q) for t in per_speed.values())
         times.append(StepTimes(step.kind, name, per_speed, fastest, slowest,
-                               TRAY_ZONE if into else None, float(earliest), float(exit_share)))
+                               TRAY_ZONE if into else None, float(earliest), float(exit_share),
+                               max(float(hidden), 0.0)))
     return RobotWork(arm.name, tuple(times), float(ready_at))
 
 
@@ -159,7 +171,8 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
               reach: Mapping[str, frozenset[str]] | None = None,
               landing: Sequence[str] | None = None,
               contiguous: bool = True,
-              orders: Mapping[str, Sequence[str]] | None = None) -> FleetPlan:
+              orders: Mapping[str, Sequence[str]] | None = None,
+              permute: bool = False) -> FleetPlan:
     """Assign ``objects`` to the fleet's robots (each at its rest pose) and time them for
     ``deadline``.
 
@@ -176,6 +189,9 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             any subsequence in ``objects``'s order, :func:`in_sequence`).
         orders: robot -> the order it handles objects in (default ``objects``'s;
             :func:`robot_orders`).
+        permute: each robot handles its objects in any order :func:`order_rules` allows and
+            they land in any order (``landing``, ``contiguous``, ``orders`` unused): the
+            planner takes the split, orders and landing (zone) order whose tray is full soonest.
 
     Returns:
         The :class:`FleetPlan` (:func:`~imfo_runtime.fleet.planner.assign_objects`).
@@ -189,10 +205,47 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
     park = {r: park_estimate(cell, reproducer, [o for o in objects if reach is None
                                                 or o in reach.get(r, frozenset())] or objects,
                              robots=[r]) for r in robots}
+    if permute:
+        return assign_objects(tuple(objects), robots, work_for=work_for,
+                              deadline=float(deadline), park_time=park,
+                              allowed=order_rules(cell, objects), reach=reach, permute=True)
     return assign_objects(tuple(objects), robots, work_for=work_for, deadline=float(deadline),
                           park_time=park, allowed=sequence_rules(objects, contiguous, orders),
                           landing=tuple(objects if landing is None else landing), reach=reach,
                           orders=orders)
+
+
+KNOCK_ORDER = (("cup_2", "bowl"),)
+"""Pairs (first, then) a robot that sees both slots where the one-arm robot does places in
+this order: its hand holds cup_2 by the handle on the bowl's side of cup_2's slot, so with the
+bowl there first it comes down on the bowl's rim (``execution.task.FILL_ORDER``'s reason)."""
+
+
+def order_rules(cell: FleetCell, objects: Sequence[str]) -> dict[str, Callable[[tuple[str, ...]], bool]]:
+    """Per robot, which orders of its objects it may handle them in (``plan_tray(permute=True)``):
+    objects sharing a station spot in :func:`robot_orders`' order (far slot first; the later
+    waits on the serving shelf), and :data:`KNOCK_ORDER`'s pairs where the robot sees both
+    slots as the one-arm robot does (``fleet.scene.slot_reach``)."""
+    objects = tuple(objects)
+    orders = robot_orders(cell, objects)
+    seen = slot_reach(cell.bases, objects=tuple(o for o in objects if o not in EXTRA_OBJECTS))
+    rules = {}
+    for robot, order in orders.items():
+        pairs = [(a, b) for k, a in enumerate(order) for b in order[k + 1:]
+                 if object_role(a) == object_role(b)]
+        pairs += [(a, b) for a, b in KNOCK_ORDER if {a, b} <= seen[robot]]
+        rules[robot] = _precedence(tuple(pairs))
+    return rules
+
+
+def _precedence(pairs: tuple[tuple[str, str], ...]) -> Callable[[tuple[str, ...]], bool]:
+    def allowed(sequence: tuple[str, ...]) -> bool:
+        if not sequence or len(set(sequence)) != len(sequence):
+            return False
+        return all(sequence.index(a) < sequence.index(b) for a, b in pairs
+                   if a in sequence and b in sequence)
+
+    return allowed
 
 
 def sequence_rules(objects: Sequence[str], contiguous: bool,
@@ -329,7 +382,7 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
         orders = robot_orders(cell, objects)
         return cell, {"reach": reach, "orders": orders, "landing": orders[bases[0].name]}
     cell = FleetCell(bases, rest=ready_poses(reproducer, reach, objects), extra=extra)
-    options = {"reach": reach, "landing": (), "contiguous": False}
+    options = {"reach": reach, "landing": (), "contiguous": False, "permute": True}
     if extra:
         options["orders"] = robot_orders(cell, objects)
     return cell, options

@@ -93,6 +93,9 @@ class StepTimes:
     """Share of this step after which the hand has left ``zone`` for good (1: it stays in to
     the end; as the last step of a zone run, < 1 gives the zone back inside the step, e.g. a
     reach that sets off over the tray)."""
+    unseen: float = 0.0
+    """Seconds of ``fastest`` the executor's own bound does not know of (measured where the
+    JACO's limits stretched its fitted path, ``FleetCell.action_floors``)."""
 
 
 @dataclass(frozen=True)
@@ -136,6 +139,8 @@ class PlannedStep:
     """Index (exclusive) of the last step of this step's segment."""
     zone_exit: float = 1.0
     """As :attr:`StepTimes.zone_exit`."""
+    unseen: float = 0.0
+    """As :attr:`StepTimes.unseen`."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data."""
@@ -375,7 +380,8 @@ def _milestones(work: RobotWork, times: list[tuple[float, float, float]]) -> tup
             due = times[nxt][0] if nxt < count else end_of_robot
             seg_end, hold = nxt, None
         out.append(PlannedStep(work.robot, i, step.kind, step.target, start, end, wait,
-                               step.zone, hold, due, seg_end, float(step.zone_exit)))
+                               step.zone, hold, due, seg_end, float(step.zone_exit),
+                               float(step.unseen)))
     return tuple(out)
 
 
@@ -452,11 +458,61 @@ def _best_split(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn
     return best[1], best[2]
 
 
+def _best_landing(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn,
+                  reach: Mapping[str, frozenset[str]] | None, now: float,
+                  options: Mapping[str, Any], earliest: float = 0.0,
+                  allowed: SequenceRules | None = None):
+    """Every split of ``moved`` over ``robots`` and every order the objects may land in
+    (each robot handles its share in that order, if ``allowed``; the zone is taken in it):
+    the one whose fastest schedule ends soonest (ties: fewer objects away from the first
+    robot, then the enumeration order). Returns ``(split, work, landing)``."""
+
+    def may(robot: str, objs: tuple[str, ...]) -> bool:
+        if allowed is None:
+            return True
+        rule = allowed.get(robot) if isinstance(allowed, Mapping) else allowed
+        return rule is None or rule(objs)
+
+    choices = []
+    for name in moved:
+        able = [r for r in robots if reach is None or name in reach.get(r, frozenset())]
+        if not able:
+            raise InputError(f"fleet: object {name!r} is within reach of none of the robots "
+                             f"{list(robots)}")
+        choices.append(able)
+    cache: dict[tuple[str, tuple[str, ...]], RobotWork] = {}
+
+    def work_of(robot: str, objs: tuple[str, ...]) -> RobotWork:
+        if (robot, objs) not in cache:  # a robot's work is the same in every landing order
+            cache[robot, objs] = _not_before(work_for(robot, objs), objs, earliest)
+        return cache[robot, objs]
+
+    best = None
+    rest = {k: v for k, v in options.items() if k != "landing"}
+    for combo in itertools.product(*choices):
+        owner = dict(zip(moved, combo, strict=True))
+        away = sum(1 for who in combo if who != robots[0])
+        for landing in itertools.permutations(moved):
+            extra = {r: tuple(o for o in landing if owner[o] == r) for r in robots}
+            if not all(may(r, objs) for r, objs in extra.items() if objs):
+                continue
+            work = [work_of(r, extra[r]) for r in robots]
+            times, _ = schedule_fleet(work, landing=landing, **rest)
+            key = (round(_makespan(times, now), 9), away)
+            if best is None or key < best[0]:
+                best = (key, extra, work, landing)
+    if best is None:
+        raise InputError(f"fleet: no split of the objects {list(moved)} over the robots "
+                         f"{list(robots)} gives every robot a sequence it can do")
+    return best[1], best[2], best[3]
+
+
 def _not_before(work: RobotWork, objects: tuple[str, ...], earliest: float) -> RobotWork:
     if earliest <= 0.0 or not objects:
         return work
     steps = tuple(StepTimes(s.kind, s.target, s.durations, s.fastest, s.slowest, s.zone,
-                            max(s.earliest, earliest), s.zone_exit) if s.target in objects else s
+                            max(s.earliest, earliest), s.zone_exit, s.unseen)
+                  if s.target in objects else s
                   for s in work.steps)
     return RobotWork(work.robot, steps, work.ready_at)
 
@@ -475,6 +531,7 @@ def assign_objects(
     allowed: SequenceRules | None = None,
     landing: Sequence[str] = (),
     orders: Mapping[str, Sequence[str]] | None = None,
+    permute: bool = False,
 ) -> FleetPlan:
     """Give each object to a robot and time everything (module docstring).
 
@@ -487,6 +544,9 @@ def assign_objects(
         allowed: whether a robot can handle a sequence of objects (default: any); one rule,
             or robot -> its rule.
         orders: robot -> the order it handles objects in (default ``objects``'s).
+        permute: each robot's objects in any order ``allowed`` takes, landing in any order
+            (``orders`` and ``landing`` unused): the split, orders and landing order (the
+            zone's order) whose tray is full soonest (:func:`_best_landing`).
 
     Returns:
         The :class:`FleetPlan` of the split whose tray is full soonest.
@@ -498,8 +558,13 @@ def assign_objects(
         raise InputError("fleet: field 'robots' is empty; give at least one robot")
     options = dict(zone_free=zone_free, exit_share=exit_share, park_time=park_time,
                    landing=tuple(landing))
-    extra, work = _best_split(objects, robots, work_for=work_for, reach=reach, now=now,
-                              options=options, allowed=allowed, orders=orders)
+    if permute:
+        extra, work, chosen = _best_landing(objects, robots, work_for=work_for, reach=reach,
+                                            now=now, options=options, allowed=allowed)
+        options["landing"] = tuple(chosen)
+    else:
+        extra, work = _best_split(objects, robots, work_for=work_for, reach=reach, now=now,
+                                  options=options, allowed=allowed, orders=orders)
     return plan_fleet(work, deadline=deadline, now=now, assignment=extra, **options)
 
 

@@ -45,7 +45,8 @@ from imfo_runtime.fleet.plan import fleet_setup, plan_tray
 from imfo_runtime.fleet.tray_run import TrayRun
 from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
-__all__ = ["FleetScenarioReport", "FleetTrayRecord", "knocked_at_end", "run_fleet_scenario"]
+__all__ = ["FleetScenarioReport", "FleetTrayRecord", "knocked_at_end", "rehearse",
+           "run_fleet_scenario"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,9 @@ class FleetScenarioReport(ScenarioReport):
     """A :class:`ScenarioReport` with the fleet's counts."""
 
     robots: int = 1
+    rehearsals: int = 0
+    """Trays run before the first customer's to measure the executor's fastest per action
+    (:func:`rehearse`; not in ``trays``, their simulated time not in ``sim_time_s``)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The one-arm report's keys plus ``robots``, ``arm_contacts``, ``reassigned``, ..."""
@@ -77,6 +81,7 @@ class FleetScenarioReport(ScenarioReport):
             zone_overlap_steps=sum(int(t.zone.get("overlap_steps", 0)) for t in trays),
             zone_intrusions=sum(int(t.zone.get("intrusions", 0)) for t in trays),
             disturbances_applied=False,
+            rehearsals=int(self.rehearsals),
         )
         return out
 
@@ -94,6 +99,7 @@ def run_fleet_scenario(
     bases: Sequence[Any] | None = None,
     layout: str = "ring",
     objects: Sequence[str] | None = None,
+    rehearsals: int = 3,
 ) -> FleetScenarioReport:
     """Fill ``reps`` trays with ``robots`` JACOs for the seeded queue of customers.
 
@@ -110,6 +116,8 @@ def run_fleet_scenario(
             objects go only to a robot that sees their slots right.
         objects: the tray's objects (default ``config.objects``); e.g.
             ``fleet.extras.tray_objects(4)``: the 4-object tray with ``cup_3``.
+        rehearsals: most trays run first at the planner's fastest (:func:`rehearse`) so that
+            its bound, and the deadline rule ``1.02 x`` it, is what the JACO can do.
 
     Returns:
         A :class:`FleetScenarioReport`.
@@ -127,6 +135,8 @@ def run_fleet_scenario(
         cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
     rng = np.random.default_rng(seed)
     gaps, early_index, advance = customer_gaps(config, reps, rng)
+    rehearsed = rehearse(cell, objects, reproducer=reproducer, durations=durations,
+                         config=executor_config, options=options, rounds=rehearsals)
     fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer, durations=durations,
                         config=executor_config, **options).fastest_makespan
     min_deadline = 1.02 * fastest
@@ -170,7 +180,36 @@ def run_fleet_scenario(
                              max_credit=config.max_credit, min_deadline=min_deadline)
     return FleetScenarioReport(seed=int(seed), policy=executor_config.duration_policy,
                                trays=tuple(trays), runtime_s=time.perf_counter() - wall0,
-                               sim_time_s=sim_time, robots=len(cell.arms))
+                               sim_time_s=sim_time, robots=len(cell.arms),
+                               rehearsals=rehearsed)
+
+
+def rehearse(cell: FleetCell, objects: Sequence[str], *, reproducer: Any, durations: Any,
+             config: ExecutorConfig, options: Mapping[str, Any], rounds: int = 3) -> int:
+    """Fill the tray at the planner's fastest until its bound holds: each run records, per
+    action, the seconds the executor needed where the JACO's limits stretched its fitted path
+    (``FleetCell.action_floors``), and the next plan is made with them (its split and order
+    may change with them); stops when a run measured nothing new.
+
+    Args:
+        cell: the fleet cell (its objects reset for each run; its floors kept).
+        objects, reproducer, durations, config: as :func:`run_fleet_scenario`'s.
+        options: ``fleet.plan.fleet_setup``'s options for the cell.
+        rounds: most runs (0: none).
+
+    Returns:
+        How many trays were run.
+    """
+    for k in range(int(rounds)):
+        before = dict(cell.action_floors)
+        fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
+                            durations=durations, config=config, **options).fastest_makespan
+        cell.reset()
+        TrayRun(cell, objects, deadline=fastest, reproducer=reproducer, durations=durations,
+                config=config, **options).run()
+        if all(abs(v - before.get(key, 0.0)) <= 0.05 for key, v in cell.action_floors.items()):
+            return k + 1
+    return int(rounds)
 
 
 def knocked_at_end(final: Mapping[str, Mapping[str, Any]]) -> list[str]:

@@ -38,7 +38,7 @@ import numpy as np
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
 from imfo_runtime.execution.disturbances import ActionDisturbance
-from imfo_runtime.execution.events import ActionEnded, DecisionMade, Event
+from imfo_runtime.execution.events import ActionEnded, ActionStarted, DecisionMade, Event
 from imfo_runtime.execution.executor import TaskResult, task_events
 from imfo_runtime.execution.feasibility import motion_floor
 from imfo_runtime.execution.outcome import SLOT_TOLERANCE
@@ -180,8 +180,9 @@ class TrayRun:
         emit: receives (robot, event) for every executor event.
         plan: a plan to follow instead of :func:`~imfo_runtime.fleet.plan.plan_tray`'s.
         reset: put the objects at their stations first (False: they already stand there).
-        reach, landing, contiguous, orders: as :func:`~imfo_runtime.fleet.plan.plan_tray`'s
-            (also for a re-plan after a drop-out).
+        reach, landing, contiguous, orders, permute: as
+            :func:`~imfo_runtime.fleet.plan.plan_tray`'s (the first four also for a re-plan
+            after a drop-out).
 
     An object that shares its station spot with one before it (``cup_3`` after ``cup_2``)
     waits on the serving shelf and is handed to the spot once that one has been placed
@@ -212,6 +213,7 @@ class TrayRun:
         landing: Sequence[str] | None = None,
         contiguous: bool = True,
         orders: Mapping[str, Sequence[str]] | None = None,
+        permute: bool = False,
     ) -> None:
         self.cell = cell
         self.objects = tuple(objects)
@@ -235,6 +237,7 @@ class TrayRun:
         self.landing = landing
         self.contiguous = bool(contiguous)
         self.orders = orders
+        self.permute = bool(permute)
         self.result: FleetTrayResult | None = None
         """The tray's result, filled in while :meth:`run` runs (None before)."""
 
@@ -257,7 +260,8 @@ class TrayRun:
             self.plan = plan_tray(cell, self.objects, deadline=handle.value,
                                   reproducer=self.reproducer, durations=self.durations,
                                   config=self.config, reach=self.reach, landing=self.landing,
-                                  contiguous=self.contiguous, orders=self.orders)
+                                  contiguous=self.contiguous, orders=self.orders,
+                                  permute=self.permute)
         plan = self.plan
         if self.reset:
             cell.reset_objects(spots=tray_spots(cell, plan.assignment))
@@ -377,7 +381,9 @@ class TrayRun:
         # the steps after the segment, at their planned durations: the segment's own later
         # steps are inside its due already (counting them again gave a multi-step segment's
         # first action seconds the plan did not have, and it ran slower than planned)
-        rest = sum(planned[k].end - planned[k].start for k in steps[robot.index + 1:]
+        # less what the executor's own bound does not see of them (it would spend it early)
+        rest = sum(planned[k].end - planned[k].start - planned[k].unseen
+                   for k in steps[robot.index + 1:]
                    if k in planned and planned[k].segment_end != mine.segment_end)
         target = max(ratio * mine.due - now, 1e-3)
         robot.handle.set(max(now - robot.batch_start + target + ratio * rest, 1e-3))
@@ -502,6 +508,13 @@ class TrayRun:
             if self.emit is not None:
                 self.emit(robot.name, event)
             now = self._now()
+            if isinstance(event, ActionStarted) and \
+                    event.commanded_duration > event.requested_duration + 1e-6:
+                # the JACO's limits stretched the fitted path: its fastest from here, measured
+                k = event.step
+                key = (robot.name, robot.steps[k - 1] if k else None, robot.steps[k])
+                cell.action_floors[key] = max(cell.action_floors.get(key, 0.0),
+                                              float(event.commanded_duration))
             if isinstance(event, DecisionMade) and not event.decision.get("replan"):
                 self.starts.setdefault((robot.name, batch_no, event.step), now)
             if not isinstance(event, ActionEnded):
