@@ -86,9 +86,16 @@ def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
                      durations=duration_table, **one_options)
     pair = plan_tray(two, objects, deadline=1e6, reproducer=scaled_reproducer,
                      durations=duration_table, **two_options)
-    assert solo.assignment == {"r0": ("bowl", "cup_1", "cup_3", "cup_2")}
-    assert pair.assignment == {"r0": ("bowl", "cup_1"), "r1": ("cup_2", "cup_3")}
-    assert pair.fastest_makespan < 0.6 * solo.fastest_makespan
+    # one robot: cup_3 (far slot) before cup_2, and cup_2 before the bowl (the knock rule):
+    # cup_2 never comes down last between the bowl and cup_3
+    order = solo.assignment["r0"]
+    assert sorted(order) == sorted(objects)
+    assert order.index("cup_3") < order.index("cup_2") < order.index("bowl")
+    assert set(pair.assignment) == {"r0", "r1"} and pair.assignment["r1"] == ("cup_2", "cup_3")
+    assert sorted(pair.assignment["r0"]) == ["bowl", "cup_1"]
+    # the one robot's order is searched too (73.9 s here, 87.4 s in the tray's order before):
+    # two robots plan 0.64 x it, r0's cup_1 + bowl the floor
+    assert pair.fastest_makespan < 0.65 * solo.fastest_makespan
     # the second object of a station spot waits on the shelf for the first one's place
     assert serving_queue(solo.assignment) == {"cup_2": "cup_3"}
     assert serving_queue(pair.assignment) == {"cup_3": "cup_2"}
@@ -153,7 +160,8 @@ def _fill(robots: int, reproducer, durations):
 def test_two_arms_fill_the_four_object_tray(scaled_reproducer, duration_table):
     cell, result = _fill(2, scaled_reproducer, duration_table)
     assert result.success, result.failure
-    assert result.placed == {"r0": ["bowl", "cup_1"], "r1": ["cup_2", "cup_3"]}
+    assert sorted(result.placed["r0"]) == ["bowl", "cup_1"]
+    assert result.placed["r1"] == ["cup_2", "cup_3"]
     assert abs(result.relative_difference) <= 0.05
     assert result.contact_steps == 0 and result.zone["overlap_steps"] == 0
     errors = result.placement_errors()
@@ -173,7 +181,9 @@ def test_one_arm_places_cup_3_before_cup_2_on_the_same_tray(scaled_reproducer,
                                                             duration_table):
     _, result = _fill(1, scaled_reproducer, duration_table)
     assert result.success, result.failure
-    assert result.placed == {"r0": ["bowl", "cup_1", "cup_3", "cup_2"]}
+    placed = result.placed["r0"]
+    assert sorted(placed) == ["bowl", "cup_1", "cup_2", "cup_3"]
+    assert placed.index("cup_3") < placed.index("cup_2") < placed.index("bowl")
     assert abs(result.relative_difference) <= 0.05
     assert result.placement_errors()["cup_3"] < 0.03
     cup_3_place = next(a for a in result.timeline if a["target"] == "cup_3" and
