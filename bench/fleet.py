@@ -76,11 +76,16 @@ def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...
 
 
 def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, durations,
-              objects: tuple[str, ...], layout: str = "sides") -> dict:
+              objects: tuple[str, ...], layout: str = "sides", rehearsal: bool = True) -> dict:
     """``reps`` trays with ``robots`` JACOs at ``slack`` x their fastest tray; plain figures."""
+    from imfo_runtime.execution.config import ExecutorConfig
     from imfo_runtime.fleet import TrayRun, fleet_setup, plan_tray, tray_spots
+    from imfo_runtime.fleet.scenario import rehearse
 
     cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
+    # as the scenario: trays at the planner's fastest until its bound is what the JACO can do
+    rehearsals = rehearse(cell, objects, reproducer=reproducer, durations=durations,
+                          config=ExecutorConfig(), options=options) if rehearsal else 0
     fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
                         durations=durations, **options).fastest_makespan
     deadline = slack * fastest
@@ -124,7 +129,7 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
         "reach": {r: sorted(o) for r, o in options.get("reach", {}).items()},
         "landing": list(options.get("landing", objects)),
         "assignment": {r: list(o) for r, o in plan.assignment.items()},
-        "fastest_s": fastest, "no_zone_bound_s": bound(cell, options, reproducer=reproducer,
+        "rehearsals": rehearsals, "fastest_s": fastest, "no_zone_bound_s": bound(cell, options, reproducer=reproducer,
                                                         durations=durations, objects=objects),
         "deadline_s": deadline, "plan_scale": plan.scale,
         "reps": reps, "successes": sum(t["success"] for t in trays),
@@ -155,10 +160,11 @@ def _object_sets(text: str) -> list[tuple[str, ...]]:
 
 
 def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, reproducer,
-            durations, layout: str) -> dict:
+            durations, layout: str, rehearsal: bool = True) -> dict:
     """One and two robots on one tray of ``objects``: both runs, the ratio and the bound."""
     runs = {n: run_fleet(n, reps=reps, slack=slack, seed=seed, reproducer=reproducer,
-                         durations=durations, objects=objects, layout=layout) for n in (1, 2)}
+                         durations=durations, objects=objects, layout=layout,
+                         rehearsal=rehearsal) for n in (1, 2)}
     ratio = runs[2]["mean_actual_s"] / runs[1]["mean_actual_s"]
     total = sum(r["reps"] for r in runs.values())
     within = sum(r["within_5pct"] for r in runs.values())
@@ -185,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
                              "a comma list of object names (default 3: bowl,cup_1,cup_2)")
     parser.add_argument("--layout", default="sides", choices=("sides", "ring"),
                         help="fleet layout (fleet.scene.fleet_layout; default sides)")
+    parser.add_argument("--no-rehearsal", action="store_true",
+                        help="plan from the demonstrations' bound alone (no rehearsal trays, "
+                             "fleet.scenario.rehearse)")
     args = parser.parse_args(argv)
     if args.reps < 1 or not args.slack >= 1.0:
         parser.error(f"--reps {args.reps} / --slack {args.slack}: need reps >= 1, slack >= 1")
@@ -194,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--objects {args.objects!r}: {exc}")
     reproducer, durations = _setup(args.model, args.seed)
     results = [compare(objects, reps=args.reps, slack=args.slack, seed=args.seed,
-                       reproducer=reproducer, durations=durations, layout=args.layout)
+                       reproducer=reproducer, durations=durations, layout=args.layout,
+                       rehearsal=not args.no_rehearsal)
                for objects in sets]
     out = {"slack": args.slack, "seed": args.seed, "layout": args.layout,
            "model": str(args.model) if args.model else "small, trained", "targets": TARGETS}
