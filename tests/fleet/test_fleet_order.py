@@ -1,0 +1,113 @@
+"""The fleet planner's order search (issue 25): each robot's order and the zone's (landing)
+order chosen for the soonest tray, within the order rules; the bound raised to measured floors."""
+
+from __future__ import annotations
+
+import pytest
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.fleet.planner import RobotWork, StepTimes, assign_objects
+
+
+def _object(name, reach, *, place=2.0):
+    """reach (own area), grasp 1 s, place (the tray zone)."""
+    return (StepTimes("reach", name, {}, reach, 3 * reach),
+            StepTimes("grasp", name, {}, 1.0, 3.0),
+            StepTimes("place", name, {}, place, 3 * place, "tray"))
+
+
+# r0: a then b costs a 6 s reach to b; b then a only 2 s each. r1: c, a 2.2 s place.
+_REACH = {("r0", ("a", "b")): (2.0, 6.0), ("r0", ("b", "a")): (2.0, 2.0),
+          ("r0", ("a",)): (2.0,), ("r0", ("b",)): (2.0,)}
+
+
+def _work_for(robot, objects):
+    if robot == "r1":
+        return RobotWork(robot, sum((_object(o, 1.0, place=2.2) for o in objects), ()))
+    reaches = _REACH[robot, objects]
+    return RobotWork(robot, sum((_object(o, r) for o, r in zip(objects, reaches, strict=True)),
+                                ()))
+
+
+_REACH_OF = {"r0": frozenset({"a", "b"}), "r1": frozenset({"c"})}
+
+
+def test_permute_takes_each_robots_fastest_order():
+    fixed = assign_objects(("a", "b", "c"), ["r0", "r1"], work_for=_work_for, deadline=100.0,
+                           reach=_REACH_OF, park_time=0.0)
+    searched = assign_objects(("a", "b", "c"), ["r0", "r1"], work_for=_work_for,
+                              deadline=100.0, reach=_REACH_OF, park_time=0.0, permute=True)
+    assert fixed.assignment["r0"] == ("a", "b")
+    assert searched.assignment["r0"] == ("b", "a")
+    assert searched.fastest_makespan < fixed.fastest_makespan
+
+
+def test_permute_orders_the_zone_so_the_busier_robot_does_not_wait():
+    # r1 asks for the tray first (t = 2) and would make r0 wait; landing r0's first object
+    # before c gives r1 the zone in r0's gap instead: r0 never waits
+    searched = assign_objects(("a", "b", "c"), ["r0", "r1"], work_for=_work_for,
+                              deadline=1.0, reach=_REACH_OF, park_time=0.0, permute=True)
+    r0 = searched.steps["r0"]  # an impossible deadline: the fastest schedule as it is
+    assert all(s.wait == 0.0 for s in r0)
+    assert searched.fastest_makespan == pytest.approx(sum(s.end - s.start for s in r0))
+    order = [u.robot for u in sorted(searched.reservations, key=lambda u: u.start)]
+    assert order == ["r0", "r1", "r0"]
+    greedy = assign_objects(("b", "a", "c"), ["r0", "r1"], work_for=_work_for, deadline=1.0,
+                            reach=_REACH_OF, park_time=0.0, landing=())
+    assert greedy.fastest_makespan > searched.fastest_makespan + 1.0
+
+
+def test_permute_keeps_to_the_order_rules():
+    def no_b_first(seq):
+        return not (seq and seq[0] == "b" and "a" in seq)
+
+    plan = assign_objects(("a", "b", "c"), ["r0", "r1"], work_for=_work_for, deadline=100.0,
+                          reach=_REACH_OF, park_time=0.0, permute=True,
+                          allowed={"r0": no_b_first, "r1": None})
+    assert plan.assignment["r0"] == ("a", "b")
+    with pytest.raises(InputError, match="no split"):
+        assign_objects(("a", "b", "c"), ["r0", "r1"], work_for=_work_for, deadline=100.0,
+                       reach=_REACH_OF, park_time=0.0, permute=True,
+                       allowed={"r0": lambda seq: False, "r1": None})
+
+
+def test_order_rules_serve_far_slot_first_and_put_cup_2_before_the_bowl():
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import fleet_setup, order_rules
+
+    one, options = fleet_setup(1, "sides", reproducer=None, objects=tray_objects(4))
+    assert options["permute"] is True
+    rule = order_rules(one, tray_objects(4))["r0"]
+    assert rule(("cup_3", "cup_2", "bowl", "cup_1"))
+    assert rule(("cup_1", "cup_3", "cup_2", "bowl"))
+    assert not rule(("cup_2", "cup_3", "bowl", "cup_1"))  # cup_3 waits for cup_2's spot
+    assert not rule(("cup_3", "bowl", "cup_2", "cup_1"))  # cup_2 would come down on the bowl
+    assert not rule(("cup_3", "cup_3", "cup_2"))
+    two, _ = fleet_setup(2, "sides", reproducer=None, objects=tray_objects(4))
+    rules = order_rules(two, tray_objects(4))
+    # r1 sees cup_2's slot from the far end: cup_2 first there, and no bowl rule (not its slot)
+    assert rules["r1"](("cup_2", "cup_3")) and not rules["r1"](("cup_3", "cup_2"))
+    assert rules["r0"](("cup_1", "bowl")) and rules["r0"](("bowl", "cup_1"))
+
+
+def test_measured_floors_raise_the_bound_and_say_what_the_executor_cannot_see(
+        scaled_reproducer, duration_table):
+    from imfo_runtime.fleet.plan import fleet_setup, robot_work
+
+    cell, _ = fleet_setup(1, "sides", reproducer=scaled_reproducer, objects=("cup_1",))
+    arm = cell.arms["r0"]
+    before = robot_work(arm, ("cup_1",), reproducer=scaled_reproducer,
+                        durations=duration_table, q_from=arm.rest_q)
+    assert all(s.unseen == 0.0 for s in before.steps)
+    place = before.steps[2].fastest
+    cell.action_floors[("r0", ("grasp", "cup_1"), ("place", "cup_1"))] = place + 2.5
+    cell.action_floors[("r0", None, ("reach", "cup_1"))] = 0.5 * before.steps[0].fastest
+    cell.action_floors[("r0", ("reach", "bowl"), ("grasp", "cup_1"))] = 99.0  # not this path
+    after = robot_work(arm, ("cup_1",), reproducer=scaled_reproducer, durations=duration_table,
+                       q_from=arm.rest_q)
+    assert after.steps[2].fastest == pytest.approx(place + 2.5)
+    assert after.steps[2].unseen == pytest.approx(2.5)
+    # a measured floor under the demonstrations' bound does not lower it
+    assert after.steps[0].fastest == pytest.approx(before.steps[0].fastest)
+    assert after.steps[1].fastest == pytest.approx(before.steps[1].fastest)
+    assert after.steps[0].unseen == after.steps[1].unseen == 0.0
