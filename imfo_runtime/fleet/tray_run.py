@@ -60,7 +60,7 @@ from imfo_runtime.fleet.zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
 from imfo_runtime.formulas import minimum_jerk_phase, minimum_jerk_rates
 from imfo_runtime.robot import FINGER_OPEN, HOME_Q
 
-__all__ = ["FleetTrayResult", "TrayRun", "park_arm"]
+__all__ = ["FleetTrayResult", "TrayRun", "park_arm", "steer_deadline"]
 
 
 def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> float:
@@ -369,24 +369,13 @@ class TrayRun:
 
     def _steer(self, robot: _Robot) -> None:
         """Set the robot's deadline handle so that its next (or running) step ends when the
-        plan says (its segment's due), the steps after it at their planned durations."""
+        plan says (:func:`steer_deadline`)."""
         plan_now = self.result.plan
-        ratio = self.handle.value / plan_now.deadline
-        planned = {(p.kind, p.target): p for p in plan_now.steps.get(robot.name, ())}
-        steps = robot.steps
-        mine = planned.get(steps[robot.index])
-        if mine is None:
-            return
-        now = self._now()
-        # the steps after the segment, at their planned durations: the segment's own later
-        # steps are inside its due already (counting them again gave a multi-step segment's
-        # first action seconds the plan did not have, and it ran slower than planned)
-        # less what the executor's own bound does not see of them (it would spend it early)
-        rest = sum(planned[k].end - planned[k].start - planned[k].unseen
-                   for k in steps[robot.index + 1:]
-                   if k in planned and planned[k].segment_end != mine.segment_end)
-        target = max(ratio * mine.due - now, 1e-3)
-        robot.handle.set(max(now - robot.batch_start + target + ratio * rest, 1e-3))
+        value = steer_deadline(plan_now, robot.name, robot.steps, robot.index, now=self._now(),
+                               batch_start=robot.batch_start,
+                               ratio=self.handle.value / plan_now.deadline)
+        if value is not None:
+            robot.handle.set(value)
 
     # -- a drop-out -------------------------------------------------------------------------------
     def _replan(self, failed: _Robot, now: float) -> None:
@@ -569,6 +558,38 @@ class TrayRun:
         arm.roles = {} if step.target == name else {step.target: name}
         while self.serving.pending(name):
             arm.idle()
+
+
+def steer_deadline(plan: FleetPlan, robot: str, steps: Sequence[tuple[str, str]], index: int, *,
+                   now: float, batch_start: float, ratio: float = 1.0) -> float | None:
+    """The deadline (s from the batch's start) to give ``robot``'s executor before its step
+    ``index`` so that the step's segment ends at its planned due and the steps after the
+    segment have their planned durations, less what the executor's own bound does not see of
+    them (:attr:`~imfo_runtime.fleet.planner.PlannedStep.unseen`: it would spend it early).
+
+    Args:
+        plan: the plan in force.
+        robot: the robot.
+        steps: its batch's (kind, object) per step.
+        index: the step about to run (or running).
+        now: tray time (s).
+        batch_start: tray time the batch's executor task started.
+        ratio: the tray's deadline now over the plan's (a moved deadline: the same slack).
+
+    Returns:
+        Seconds (>= 1 ms), or None when the plan does not know the step.
+    """
+    planned = {(p.kind, p.target): p for p in plan.steps.get(robot, ())}
+    mine = planned.get(tuple(steps[index]))
+    if mine is None:
+        return None
+    # the segment's own later steps are inside its due already (counting them again gave a
+    # multi-step segment's first action seconds the plan did not have: it ran slower)
+    rest = sum(planned[k].end - planned[k].start - planned[k].unseen
+               for k in map(tuple, steps[index + 1:])
+               if k in planned and planned[k].segment_end != mine.segment_end)
+    target = max(ratio * mine.due - now, 1e-3)
+    return max(now - batch_start + target + ratio * rest, 1e-3)
 
 
 def _zone_order(plan: FleetPlan, *, holder: str | None = None) -> list[str]:

@@ -111,3 +111,23 @@ def test_measured_floors_raise_the_bound_and_say_what_the_executor_cannot_see(
     assert after.steps[0].fastest == pytest.approx(before.steps[0].fastest)
     assert after.steps[1].fastest == pytest.approx(before.steps[1].fastest)
     assert after.steps[0].unseen == after.steps[1].unseen == 0.0
+
+
+def test_steer_gives_a_segment_its_due_and_the_rest_less_what_the_executor_cannot_see():
+    from imfo_runtime.fleet.planner import plan_fleet
+    from imfo_runtime.fleet.tray_run import steer_deadline
+
+    hidden = StepTimes("place", "b", {}, 2.0, 6.0, "tray", unseen=1.0)
+    work = RobotWork("r0", _object("a", 2.0) + _object("b", 2.0)[:2] + (hidden,))
+    plan = plan_fleet([work], deadline=1.0, park_time=0.0)  # the fastest schedule: 0 .. 10 s
+    steps = [(s.kind, s.target) for s in work.steps]
+    # reach a + grasp a end at 3 s; then place a, reach b, grasp b, place b: 2 + 2 + 1 + (2 - 1)
+    assert steer_deadline(plan, "r0", steps, 0, now=0.0, batch_start=0.0) == pytest.approx(9.0)
+    # the grasp, 2 s in: the same segment, the same due
+    assert steer_deadline(plan, "r0", steps, 1, now=2.0, batch_start=0.0) == pytest.approx(9.0)
+    # the last step alone: its due (10 s) less nothing after it; a batch started at 1 s
+    assert steer_deadline(plan, "r0", steps, 5, now=8.0, batch_start=1.0) == pytest.approx(9.0)
+    # a tray deadline moved to 1.5 x: the due and the rest scale with it
+    assert steer_deadline(plan, "r0", steps, 0, now=0.0, batch_start=0.0,
+                          ratio=1.5) == pytest.approx(13.5)
+    assert steer_deadline(plan, "r0", [("reach", "z")], 0, now=0.0, batch_start=0.0) is None
