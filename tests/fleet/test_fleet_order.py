@@ -131,3 +131,32 @@ def test_steer_gives_a_segment_its_due_and_the_rest_less_what_the_executor_canno
     assert steer_deadline(plan, "r0", steps, 0, now=0.0, batch_start=0.0,
                           ratio=1.5) == pytest.approx(13.5)
     assert steer_deadline(plan, "r0", [("reach", "z")], 0, now=0.0, batch_start=0.0) is None
+
+
+@pytest.mark.slow
+def test_a_rehearsed_plan_is_one_the_arms_meet(scaled_reproducer, duration_table):
+    from imfo_runtime.execution.config import ExecutorConfig
+    from imfo_runtime.fleet.extras import tray_objects
+    from imfo_runtime.fleet.plan import fleet_setup, plan_tray
+    from imfo_runtime.fleet.scenario import rehearse
+    from imfo_runtime.fleet.tray_run import TrayRun
+
+    objects = tray_objects(3)
+    cell, options = fleet_setup(2, "sides", reproducer=scaled_reproducer, objects=objects)
+
+    def fastest():
+        return plan_tray(cell, objects, deadline=1e6, reproducer=scaled_reproducer,
+                         durations=duration_table, **options).fastest_makespan
+
+    plain = fastest()
+    runs = rehearse(cell, objects, reproducer=scaled_reproducer, durations=duration_table,
+                    config=ExecutorConfig(), options=options, rounds=3)
+    assert 1 <= runs <= 3 and cell.action_floors
+    rehearsed = fastest()
+    assert rehearsed >= plain
+    cell.reset()
+    result = TrayRun(cell, objects, deadline=1.02 * rehearsed, reproducer=scaled_reproducer,
+                     durations=duration_table, **options).run()
+    assert result.success, result.failure
+    assert abs(result.relative_difference) <= 0.05
+    assert result.contact_episodes == 0 and result.zone["overlap_steps"] == 0
