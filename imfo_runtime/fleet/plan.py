@@ -16,6 +16,15 @@ over the tray) gives the zone back at its estimated exit plus ``exit_margin`` of
 (:func:`into_tray`). At run time the release is geometric (the hand out and its planned path
 staying out, :mod:`imfo_runtime.fleet.zones`); the estimate only times the plan.
 
+Orders and the bound (issue 25). With ``permute`` (the ``sides`` layout) the planner tries
+every split, every order of each robot's objects that :func:`order_rules` allows and every
+landing order, which is also the order the robots take the tray zone in, and keeps the soonest:
+the reaches between objects differ by seconds (a reach across IK branches, bowl -> ``cup_1``,
+13.3 s; home -> ``cup_1`` 6.7 s). Each step's floor is raised to what the executor measured for
+it from the same step before (``FleetCell.action_floors``, filled by a tray run wherever the
+JACO's limits stretched a fitted path; ``fleet.scenario.rehearse``), and ``StepTimes.unseen``
+says how much of that the executor's own bound cannot see.
+
 Extra objects (``fleet.extras``: ``cup_3``) are planned under their role's name and
 named in the plan; objects sharing a station spot are handled far slot first
 (:mod:`imfo_runtime.fleet.serving`).
@@ -356,7 +365,8 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
     landing order (options empty). ``sides``: ``fleet.scene.fleet_layout(n, "sides")``; each robot
     takes only the objects whose slot it sees where the one-arm robot does
     (``fleet.scene.slot_reach``), a side robot rests at the demonstrated start of its reach
-    (:func:`ready_poses`), any landing order (each robot keeps ``objects``'s order for its own).
+    (:func:`ready_poses`); the planner searches each robot's order (within :func:`order_rules`)
+    and the landing order, which is the zone's (``permute``).
     With an extra object (``cup_3``) the cell has it (``FleetCell(extra=...)``), a robot takes
     it only where it sees its slot within ``slot_reach``'s ``displaced`` of its role's (ring:
     ``r0`` only), and handles objects in its :func:`robot_orders` order (ring: they land in
