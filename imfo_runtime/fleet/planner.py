@@ -36,7 +36,9 @@ due at the robot's planned end. At run time each robot asks
 Assignment (:func:`assign_objects`, :func:`reassign`): every way of giving each object to a
 robot that can reach it is scheduled at the fastest (:func:`schedule_fleet`); the one whose tray
 is full soonest wins (ties: fewer objects away from the first robot, then the enumeration order).
-A robot handles its objects in the scenario's order. :func:`reassign` gives a dropped-out robot's
+A robot handles its objects in the scenario's order; with ``permute`` every order of each
+robot's objects its rule allows and every landing order (the zone's order) are tried too, the
+soonest kept (:func:`assign_objects`). :func:`reassign` gives a dropped-out robot's
 objects not yet started to the survivors the same way, appended after each survivor's own.
 """
 
