@@ -80,13 +80,14 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
     """``reps`` trays with ``robots`` JACOs at ``slack`` x their fastest tray; plain figures."""
     from imfo_runtime.execution.config import ExecutorConfig
     from imfo_runtime.fleet import TrayRun, fleet_setup, plan_tray, tray_spots
+    from imfo_runtime.fleet.plan import SOONEST
     from imfo_runtime.fleet.scenario import rehearse
 
     cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
     # as the scenario: trays at the planner's fastest until its bound is what the JACO can do
     rehearsals = rehearse(cell, objects, reproducer=reproducer, durations=durations,
                           config=ExecutorConfig(), options=options) if rehearsal else 0
-    fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
+    fastest = plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
                         durations=durations, **options).fastest_makespan
     deadline = slack * fastest
     plan = plan_tray(cell, objects, deadline=deadline, reproducer=reproducer, durations=durations,

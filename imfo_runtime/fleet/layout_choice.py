@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 
 from imfo_runtime.errors import InputError
 from imfo_runtime.execution.config import ExecutorConfig
-from imfo_runtime.fleet.plan import fleet_setup, plan_tray
+from imfo_runtime.fleet.plan import SOONEST, fleet_setup, plan_tray
 from imfo_runtime.fleet.scene import FLEET_LAYOUTS
 
 __all__ = ["LayoutChoice", "choose_layout"]
@@ -80,7 +80,7 @@ def choose_layout(robots: int, *, reproducer: Any, durations: Any, objects: Sequ
         except InputError as exc:
             refused[layout] = str(exc)
             continue
-        plan = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
+        plan = plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
                          durations=durations, config=config, **options)
         fastest[layout] = float(plan.fastest_makespan)
         splits[layout] = {r: tuple(o) for r, o in plan.assignment.items()}
@@ -90,7 +90,7 @@ def choose_layout(robots: int, *, reproducer: Any, durations: Any, objects: Sequ
     # one robot on the same tray: the 3-object tray in the one-arm scene, an extra object in
     # the sides cell (its cup_3 slot and shelf)
     cell, options = fleet_setup(1, "sides", reproducer=reproducer, objects=objects)
-    one = float(plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
+    one = float(plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
                           durations=durations, config=config, **options).fastest_makespan)
     best = min(fastest, key=lambda name: fastest[name])
     return LayoutChoice(best, fastest, one, splits[best], refused)

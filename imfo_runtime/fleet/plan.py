@@ -50,9 +50,13 @@ from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_que
 from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
 from imfo_runtime.formulas import minimum_jerk_phase
 
-__all__ = ["EXIT_MARGIN", "KNOCK_ORDER", "batch_zones", "fleet_setup", "in_order", "in_sequence",
+__all__ = ["EXIT_MARGIN", "KNOCK_ORDER", "SOONEST", "batch_zones", "fleet_setup", "in_order", "in_sequence",
            "into_tray", "order_rules", "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
            "tray_spots", "zone_steps"]
+
+SOONEST = 1e-3
+"""A deadline below any tray: :func:`plan_tray` asked with it plans the soonest tray (its
+``fastest_makespan``); with ``permute`` a deadline the tray's own order meets keeps that."""
 
 EXIT_MARGIN = 0.1
 """Share of a leaving step's duration added to its estimated zone exit."""
@@ -198,9 +202,11 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             any subsequence in ``objects``'s order, :func:`in_sequence`).
         orders: robot -> the order it handles objects in (default ``objects``'s;
             :func:`robot_orders`).
-        permute: each robot handles its objects in any order :func:`order_rules` allows and
-            they land in any order (``landing``, ``contiguous``, ``orders`` unused): the
-            planner takes the split, orders and landing (zone) order whose tray is full soonest.
+        permute: where the plan in ``objects``'s order (``landing``, ``contiguous``,
+            ``orders``) misses ``deadline`` or :func:`order_rules`: each robot handles its objects in any order
+            :func:`order_rules` allows and they land in any order; the planner takes the
+            split, orders and landing (zone) order whose tray is full soonest (ask with
+            :data:`SOONEST` for the soonest tray).
 
     Returns:
         The :class:`FleetPlan` (:func:`~imfo_runtime.fleet.planner.assign_objects`).
@@ -215,9 +221,19 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
                                                 or o in reach.get(r, frozenset())] or objects,
                              robots=[r]) for r in robots}
     if permute:
+        # the tray's own order where it meets the deadline and the order rules (a loose
+        # deadline: the order tried at slow speeds), the searched orders where only they do
+        rules = order_rules(cell, objects)
+        plain = assign_objects(tuple(objects), robots, work_for=work_for,
+                               deadline=float(deadline), park_time=park,
+                               allowed=sequence_rules(objects, contiguous, orders),
+                               landing=tuple(objects if landing is None else landing),
+                               reach=reach, orders=orders)
+        if plain.feasible and all(rules[r](tuple(o)) for r, o in plain.assignment.items() if o):
+            return plain
         return assign_objects(tuple(objects), robots, work_for=work_for,
-                              deadline=float(deadline), park_time=park,
-                              allowed=order_rules(cell, objects), reach=reach, permute=True)
+                              deadline=float(deadline), park_time=park, allowed=rules,
+                              reach=reach, permute=True)
     return assign_objects(tuple(objects), robots, work_for=work_for, deadline=float(deadline),
                           park_time=park, allowed=sequence_rules(objects, contiguous, orders),
                           landing=tuple(objects if landing is None else landing), reach=reach,

@@ -41,7 +41,7 @@ from imfo_runtime.execution.scenario import (
 )
 from imfo_runtime.execution.task import Deadline
 from imfo_runtime.fleet.cell import FleetCell
-from imfo_runtime.fleet.plan import fleet_setup, plan_tray
+from imfo_runtime.fleet.plan import SOONEST, fleet_setup, plan_tray
 from imfo_runtime.fleet.tray_run import TrayRun
 from imfo_runtime.timing import init_queue, task_deadline, update_queue
 
@@ -137,7 +137,7 @@ def run_fleet_scenario(
     gaps, early_index, advance = customer_gaps(config, reps, rng)
     rehearsed = rehearse(cell, objects, reproducer=reproducer, durations=durations,
                          config=executor_config, options=options, rounds=rehearsals)
-    fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer, durations=durations,
+    fastest = plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer, durations=durations,
                         config=executor_config, **options).fastest_makespan
     min_deadline = 1.02 * fastest
     queue = init_queue()
@@ -202,7 +202,7 @@ def rehearse(cell: FleetCell, objects: Sequence[str], *, reproducer: Any, durati
     """
     for k in range(int(rounds)):
         before = dict(cell.action_floors)
-        fastest = plan_tray(cell, objects, deadline=1e6, reproducer=reproducer,
+        fastest = plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
                             durations=durations, config=config, **options).fastest_makespan
         cell.reset()
         TrayRun(cell, objects, deadline=fastest, reproducer=reproducer, durations=durations,

@@ -73,7 +73,7 @@ def test_cup_3_slot_and_spot_are_where_the_design_says():
 def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
                                                               duration_table):
     from imfo_runtime.fleet.extras import tray_objects
-    from imfo_runtime.fleet.plan import plan_tray, tray_spots
+    from imfo_runtime.fleet.plan import SOONEST, plan_tray, tray_spots
     from imfo_runtime.fleet.serving import serving_queue
 
     objects = tray_objects(4)
@@ -82,10 +82,14 @@ def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
     # r0 sees cup_3's slot beyond cup_2's: it places cup_3 first; r1 the other way round
     assert one_options["orders"] == {"r0": ("bowl", "cup_1", "cup_3", "cup_2")}
     assert two_options["orders"]["r1"] == ("bowl", "cup_1", "cup_2", "cup_3")
-    solo = plan_tray(one, objects, deadline=1e6, reproducer=scaled_reproducer,
+    solo = plan_tray(one, objects, deadline=SOONEST, reproducer=scaled_reproducer,
                      durations=duration_table, **one_options)
-    pair = plan_tray(two, objects, deadline=1e6, reproducer=scaled_reproducer,
+    pair = plan_tray(two, objects, deadline=SOONEST, reproducer=scaled_reproducer,
                      durations=duration_table, **two_options)
+    # a loose deadline keeps the rules too: cup_2 does not come down last
+    loose = plan_tray(one, objects, deadline=1e6, reproducer=scaled_reproducer,
+                      durations=duration_table, **one_options).assignment["r0"]
+    assert loose.index("cup_3") < loose.index("cup_2") < loose.index("bowl")
     # one robot: cup_3 (far slot) before cup_2, and cup_2 before the bowl (the knock rule):
     # cup_2 never comes down last between the bowl and cup_3
     order = solo.assignment["r0"]
