@@ -16,6 +16,15 @@ over the tray) gives the zone back at its estimated exit plus ``exit_margin`` of
 (:func:`into_tray`). At run time the release is geometric (the hand out and its planned path
 staying out, :mod:`imfo_runtime.fleet.zones`); the estimate only times the plan.
 
+Orders and the bound (issue 25). With ``permute`` (the ``sides`` layout) the planner tries
+every split, every order of each robot's objects that :func:`order_rules` allows and every
+landing order, which is also the order the robots take the tray zone in, and keeps the soonest:
+the reaches between objects differ by seconds (a reach across IK branches, bowl -> ``cup_1``,
+13.3 s; home -> ``cup_1`` 6.7 s). Each step's floor is raised to what the executor measured for
+it from the same step before (``FleetCell.action_floors``, filled by a tray run wherever the
+JACO's limits stretched a fitted path; ``fleet.scenario.rehearse``), and ``StepTimes.unseen``
+says how much of that the executor's own bound cannot see.
+
 Extra objects (``fleet.extras``: ``cup_3``) are planned under their role's name and
 named in the plan; objects sharing a station spot are handled far slot first
 (:mod:`imfo_runtime.fleet.serving`).
@@ -41,9 +50,13 @@ from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_que
 from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
 from imfo_runtime.formulas import minimum_jerk_phase
 
-__all__ = ["EXIT_MARGIN", "batch_zones", "fleet_setup", "in_order", "in_sequence", "into_tray",
-           "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
+__all__ = ["EXIT_MARGIN", "KNOCK_ORDER", "SOONEST", "batch_zones", "fleet_setup", "in_order", "in_sequence",
+           "into_tray", "order_rules", "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
            "tray_spots", "zone_steps"]
+
+SOONEST = 1e-3
+"""A deadline below any tray: :func:`plan_tray` asked with it plans the soonest tray (its
+``fastest_makespan``); with ``permute`` a deadline the tray's own order meets keeps that."""
 
 EXIT_MARGIN = 0.1
 """Share of a leaving step's duration added to its estimated zone exit."""
@@ -122,16 +135,28 @@ def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, duratio
         return RobotWork(arm.name, (), float(ready_at))
     task, names = executor_steps(objects)
     steps = task.steps
-    floors = duration_floors(reproducer, steps, arm, config, q_from=q_from)
-    remaining = floored_durations(durations.task([s.kind for s in steps]), floors)
+    own = duration_floors(reproducer, steps, arm, config, q_from=q_from)
+    # what the executor really needed for a step from the same one before (its fitted path
+    # from where the arm was, stretched to the limits): the bound from the demonstrations'
+    # joints alone is low by up to seconds (a place turned clear of a placed object)
+    measured = getattr(arm.fleet, "action_floors", {})
+    keys = [(s.kind, n) for s, n in zip(steps, names, strict=True)]
+    floors = [max(f, measured.get((arm.name, keys[k - 1] if k else None, keys[k]), 0.0))
+              for k, f in enumerate(own)]
+    learned = durations.task([s.kind for s in steps])
+    remaining = floored_durations(learned, floors)
+    # the executor plans with its own bound: the seconds it cannot see, for its deadline
+    unseen = [min(float(t.p) for t in mine.values()) - min(float(t.p) for t in its.values())
+              for mine, its in zip(remaining, floored_durations(learned, own), strict=True)]
     times = []
     zoned = zone_steps(arm, steps, reproducer=reproducer, q_from=q_from)
-    for step, name, per_speed, (into, exit_share) in zip(steps, names, remaining, zoned,
-                                                         strict=True):
+    for step, name, per_speed, (into, exit_share), hidden in zip(steps, names, remaining, zoned,
+                                                                 unseen, strict=True):
         fastest = min(float(t.p) for t in per_speed.values())
         slowest = max(float(t.q) for t in per_speed.values())
         times.append(StepTimes(step.kind, name, per_speed, fastest, slowest,
-                               TRAY_ZONE if into else None, float(earliest), float(exit_share)))
+                               TRAY_ZONE if into else None, float(earliest), float(exit_share),
+                               max(float(hidden), 0.0)))
     return RobotWork(arm.name, tuple(times), float(ready_at))
 
 
@@ -159,7 +184,8 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
               reach: Mapping[str, frozenset[str]] | None = None,
               landing: Sequence[str] | None = None,
               contiguous: bool = True,
-              orders: Mapping[str, Sequence[str]] | None = None) -> FleetPlan:
+              orders: Mapping[str, Sequence[str]] | None = None,
+              permute: bool = False) -> FleetPlan:
     """Assign ``objects`` to the fleet's robots (each at its rest pose) and time them for
     ``deadline``.
 
@@ -176,6 +202,11 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             any subsequence in ``objects``'s order, :func:`in_sequence`).
         orders: robot -> the order it handles objects in (default ``objects``'s;
             :func:`robot_orders`).
+        permute: where the plan in ``objects``'s order (``landing``, ``contiguous``,
+            ``orders``) misses ``deadline`` or :func:`order_rules`: each robot handles its objects in any order
+            :func:`order_rules` allows and they land in any order; the planner takes the
+            split, orders and landing (zone) order whose tray is full soonest (ask with
+            :data:`SOONEST` for the soonest tray).
 
     Returns:
         The :class:`FleetPlan` (:func:`~imfo_runtime.fleet.planner.assign_objects`).
@@ -189,10 +220,57 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
     park = {r: park_estimate(cell, reproducer, [o for o in objects if reach is None
                                                 or o in reach.get(r, frozenset())] or objects,
                              robots=[r]) for r in robots}
+    if permute:
+        # the tray's own order where it meets the deadline and the order rules (a loose
+        # deadline: the order tried at slow speeds), the searched orders where only they do
+        rules = order_rules(cell, objects)
+        plain = assign_objects(tuple(objects), robots, work_for=work_for,
+                               deadline=float(deadline), park_time=park,
+                               allowed=sequence_rules(objects, contiguous, orders),
+                               landing=tuple(objects if landing is None else landing),
+                               reach=reach, orders=orders)
+        if plain.feasible and all(rules[r](tuple(o)) for r, o in plain.assignment.items() if o):
+            return plain
+        return assign_objects(tuple(objects), robots, work_for=work_for,
+                              deadline=float(deadline), park_time=park, allowed=rules,
+                              reach=reach, permute=True)
     return assign_objects(tuple(objects), robots, work_for=work_for, deadline=float(deadline),
                           park_time=park, allowed=sequence_rules(objects, contiguous, orders),
                           landing=tuple(objects if landing is None else landing), reach=reach,
                           orders=orders)
+
+
+KNOCK_ORDER = (("cup_2", "bowl"),)
+"""Pairs (first, then) a robot that sees both slots where the one-arm robot does places in
+this order: its hand holds cup_2 by the handle on the bowl's side of cup_2's slot, so with the
+bowl there first it comes down on the bowl's rim (``execution.task.FILL_ORDER``'s reason)."""
+
+
+def order_rules(cell: FleetCell, objects: Sequence[str]) -> dict[str, Callable[[tuple[str, ...]], bool]]:
+    """Per robot, which orders of its objects it may handle them in (``plan_tray(permute=True)``):
+    objects sharing a station spot in :func:`robot_orders`' order (far slot first; the later
+    waits on the serving shelf), and :data:`KNOCK_ORDER`'s pairs where the robot sees both
+    slots as the one-arm robot does (``fleet.scene.slot_reach``)."""
+    objects = tuple(objects)
+    orders = robot_orders(cell, objects)
+    seen = slot_reach(cell.bases, objects=tuple(o for o in objects if o not in EXTRA_OBJECTS))
+    rules = {}
+    for robot, order in orders.items():
+        pairs = [(a, b) for k, a in enumerate(order) for b in order[k + 1:]
+                 if object_role(a) == object_role(b)]
+        pairs += [(a, b) for a, b in KNOCK_ORDER if {a, b} <= seen[robot]]
+        rules[robot] = _precedence(tuple(pairs))
+    return rules
+
+
+def _precedence(pairs: tuple[tuple[str, str], ...]) -> Callable[[tuple[str, ...]], bool]:
+    def allowed(sequence: tuple[str, ...]) -> bool:
+        if not sequence or len(set(sequence)) != len(sequence):
+            return False
+        return all(sequence.index(a) < sequence.index(b) for a, b in pairs
+                   if a in sequence and b in sequence)
+
+    return allowed
 
 
 def sequence_rules(objects: Sequence[str], contiguous: bool,
@@ -303,7 +381,8 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
     landing order (options empty). ``sides``: ``fleet.scene.fleet_layout(n, "sides")``; each robot
     takes only the objects whose slot it sees where the one-arm robot does
     (``fleet.scene.slot_reach``), a side robot rests at the demonstrated start of its reach
-    (:func:`ready_poses`), any landing order (each robot keeps ``objects``'s order for its own).
+    (:func:`ready_poses`); the planner searches each robot's order (within :func:`order_rules`)
+    and the landing order, which is the zone's (``permute``).
     With an extra object (``cup_3``) the cell has it (``FleetCell(extra=...)``), a robot takes
     it only where it sees its slot within ``slot_reach``'s ``displaced`` of its role's (ring:
     ``r0`` only), and handles objects in its :func:`robot_orders` order (ring: they land in
@@ -329,7 +408,7 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
         orders = robot_orders(cell, objects)
         return cell, {"reach": reach, "orders": orders, "landing": orders[bases[0].name]}
     cell = FleetCell(bases, rest=ready_poses(reproducer, reach, objects), extra=extra)
-    options = {"reach": reach, "landing": (), "contiguous": False}
+    options = {"reach": reach, "landing": (), "contiguous": False, "permute": True}
     if extra:
         options["orders"] = robot_orders(cell, objects)
     return cell, options

@@ -73,7 +73,7 @@ def test_cup_3_slot_and_spot_are_where_the_design_says():
 def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
                                                               duration_table):
     from imfo_runtime.fleet.extras import tray_objects
-    from imfo_runtime.fleet.plan import plan_tray, tray_spots
+    from imfo_runtime.fleet.plan import SOONEST, plan_tray, tray_spots
     from imfo_runtime.fleet.serving import serving_queue
 
     objects = tray_objects(4)
@@ -82,13 +82,24 @@ def test_planner_splits_two_and_two_and_orders_far_slot_first(scaled_reproducer,
     # r0 sees cup_3's slot beyond cup_2's: it places cup_3 first; r1 the other way round
     assert one_options["orders"] == {"r0": ("bowl", "cup_1", "cup_3", "cup_2")}
     assert two_options["orders"]["r1"] == ("bowl", "cup_1", "cup_2", "cup_3")
-    solo = plan_tray(one, objects, deadline=1e6, reproducer=scaled_reproducer,
+    solo = plan_tray(one, objects, deadline=SOONEST, reproducer=scaled_reproducer,
                      durations=duration_table, **one_options)
-    pair = plan_tray(two, objects, deadline=1e6, reproducer=scaled_reproducer,
+    pair = plan_tray(two, objects, deadline=SOONEST, reproducer=scaled_reproducer,
                      durations=duration_table, **two_options)
-    assert solo.assignment == {"r0": ("bowl", "cup_1", "cup_3", "cup_2")}
-    assert pair.assignment == {"r0": ("bowl", "cup_1"), "r1": ("cup_2", "cup_3")}
-    assert pair.fastest_makespan < 0.6 * solo.fastest_makespan
+    # a loose deadline keeps the rules too: cup_2 does not come down last
+    loose = plan_tray(one, objects, deadline=1e6, reproducer=scaled_reproducer,
+                      durations=duration_table, **one_options).assignment["r0"]
+    assert loose.index("cup_3") < loose.index("cup_2") < loose.index("bowl")
+    # one robot: cup_3 (far slot) before cup_2, and cup_2 before the bowl (the knock rule):
+    # cup_2 never comes down last between the bowl and cup_3
+    order = solo.assignment["r0"]
+    assert sorted(order) == sorted(objects)
+    assert order.index("cup_3") < order.index("cup_2") < order.index("bowl")
+    assert set(pair.assignment) == {"r0", "r1"} and pair.assignment["r1"] == ("cup_2", "cup_3")
+    assert sorted(pair.assignment["r0"]) == ["bowl", "cup_1"]
+    # the one robot's order is searched too (73.9 s here, 87.4 s in the tray's order before):
+    # two robots plan 0.64 x it, r0's cup_1 + bowl the floor
+    assert pair.fastest_makespan < 0.65 * solo.fastest_makespan
     # the second object of a station spot waits on the shelf for the first one's place
     assert serving_queue(solo.assignment) == {"cup_2": "cup_3"}
     assert serving_queue(pair.assignment) == {"cup_3": "cup_2"}
@@ -153,7 +164,8 @@ def _fill(robots: int, reproducer, durations):
 def test_two_arms_fill_the_four_object_tray(scaled_reproducer, duration_table):
     cell, result = _fill(2, scaled_reproducer, duration_table)
     assert result.success, result.failure
-    assert result.placed == {"r0": ["bowl", "cup_1"], "r1": ["cup_2", "cup_3"]}
+    assert sorted(result.placed["r0"]) == ["bowl", "cup_1"]
+    assert result.placed["r1"] == ["cup_2", "cup_3"]
     assert abs(result.relative_difference) <= 0.05
     assert result.contact_steps == 0 and result.zone["overlap_steps"] == 0
     errors = result.placement_errors()
@@ -173,7 +185,9 @@ def test_one_arm_places_cup_3_before_cup_2_on_the_same_tray(scaled_reproducer,
                                                             duration_table):
     _, result = _fill(1, scaled_reproducer, duration_table)
     assert result.success, result.failure
-    assert result.placed == {"r0": ["bowl", "cup_1", "cup_3", "cup_2"]}
+    placed = result.placed["r0"]
+    assert sorted(placed) == ["bowl", "cup_1", "cup_2", "cup_3"]
+    assert placed.index("cup_3") < placed.index("cup_2") < placed.index("bowl")
     assert abs(result.relative_difference) <= 0.05
     assert result.placement_errors()["cup_3"] < 0.03
     cup_3_place = next(a for a in result.timeline if a["target"] == "cup_3" and
