@@ -29,6 +29,7 @@ import asyncio
 import collections
 import contextlib
 import os
+import sys
 import time
 from typing import Any
 
@@ -68,6 +69,8 @@ HOLD_TRACK_ID = "deadman-hold"
 MAX_COMMANDS_PER_STEP = 8
 LATENESS_SECONDS_KEPT = 30
 """Commands the control loop acts on between two steps; the rest wait for the next turn."""
+CONTROL_SWITCH_INTERVAL_S = 0.001
+"""The GIL switch interval a process with a robot node runs at (see :meth:`RobotNode.run`)."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
 # would compete with that thread for the CPU on a loaded machine (measured on 2 busy cores:
 # p50 state latency 0.4 ms with a yield, 3.1 ms without, for 1 ms of work after each put).
@@ -212,6 +215,12 @@ class RobotNode:
     async def run(self) -> None:
         """Control loop: commands, one limited servo step, pace, publish; forever."""
         clock = self.hub.clock
+        # Python hands the GIL to a waiting thread only every switch interval (5 ms by
+        # default): with Zenoh's threads decoding a command burst, each wake-up of this loop
+        # can wait that long for it, several times a step. 1 ms bounds each wait (split
+        # runtime, 6 bursts of 10k cmd/speed each beside one job: 17 late steps at 5 ms, 3 at
+        # 1 ms); the cost is more GIL hand-offs, process-wide.
+        sys.setswitchinterval(min(sys.getswitchinterval(), CONTROL_SWITCH_INTERVAL_S))
         clock.start()
         self._publish_state()
         while True:

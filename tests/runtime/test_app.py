@@ -207,6 +207,12 @@ async def test_the_realtime_clock_waits_for_the_wall_clock(runtime_endpoint):
     await runtime.stop()
     assert 0.5 <= runtime.clock.sim_time < 0.7
     assert runtime.clock.paced_s > 0.05  # it waits out what each 10 ms period leaves
+    import sys
+
+    from imfo_runtime.runtime.robot_node import CONTROL_SWITCH_INTERVAL_S
+
+    # the control loop's wake-ups wait at most this long for the GIL
+    assert sys.getswitchinterval() <= CONTROL_SWITCH_INTERVAL_S
 
 
 async def test_nodes_in_separate_processes_meet_over_zenoh(runtime_endpoint, start_runtime, zenoh_peer, collect_messages):
