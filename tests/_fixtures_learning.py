@@ -8,6 +8,8 @@ come from ``imfo evaluate``, not from this fixture.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,3 +57,18 @@ def small_imfo_model_path(small_imfo_model, tmp_path_factory) -> Path:
     from imfo_runtime.learning.model import save_model
 
     return save_model(small_imfo_model, tmp_path_factory.mktemp("imfo_model") / "model.npz")
+
+
+def refused_train(tmp_path: Path, *args: str) -> str:
+    """Run ``imfo train`` on the shipped demos with ``args``; assert it exits 2 with one line and
+    writes no model; return that line."""
+    out = tmp_path / "m.npz"
+    result = subprocess.run([sys.executable, "-c", "import sys; from imfo_runtime.cli import main;"
+                             " sys.exit(main())", "train", "--demos", str(DEMOS_PATH),
+                             "--out", str(out), *args],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert not out.exists()
+    return lines[0]

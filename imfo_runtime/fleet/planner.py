@@ -416,6 +416,32 @@ SequenceRules = SequenceFn | Mapping[str, SequenceFn]
 """One rule for every robot, or one per robot."""
 
 
+def _sequence_allowed(allowed: SequenceRules | None, robot: str, objs: tuple[str, ...]) -> bool:
+    """Whether ``allowed`` (one rule for every robot, a rule per robot, or None) lets ``robot``
+    handle ``objs`` in that order."""
+    if allowed is None:
+        return True
+    rule = allowed.get(robot) if isinstance(allowed, Mapping) else allowed
+    return rule is None or rule(objs)
+
+
+def _robots_in_reach(moved: Sequence[str], robots: Sequence[str],
+                     reach: Mapping[str, frozenset[str]] | None) -> list[list[str]]:
+    """Per object of ``moved``, the robots that reach it (all of them without ``reach``).
+
+    Raises:
+        InputError: an object within reach of none.
+    """
+    choices = []
+    for name in moved:
+        able = [r for r in robots if reach is None or name in reach.get(r, frozenset())]
+        if not able:
+            raise InputError(f"fleet: object {name!r} is within reach of none of the robots "
+                             f"{list(robots)}")
+        choices.append(able)
+    return choices
+
+
 def _best_split(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn,
                 reach: Mapping[str, frozenset[str]] | None, now: float,
                 options: Mapping[str, Any], earliest: float = 0.0,
@@ -429,24 +455,12 @@ def _best_split(moved: Sequence[str], robots: Sequence[str], *, work_for: WorkFn
         if missing:
             raise InputError(f"fleet: field 'orders' value for robot {r!r} lacks {missing}")
 
-    def may(robot: str, objs: tuple[str, ...]) -> bool:
-        if allowed is None:
-            return True
-        rule = allowed.get(robot) if isinstance(allowed, Mapping) else allowed
-        return rule is None or rule(objs)
-
-    choices = []
-    for name in moved:
-        able = [r for r in robots if reach is None or name in reach.get(r, frozenset())]
-        if not able:
-            raise InputError(f"fleet: object {name!r} is within reach of none of the robots "
-                             f"{list(robots)}")
-        choices.append(able)
+    choices = _robots_in_reach(moved, robots, reach)
     best = None
     for combo in itertools.product(*choices):
         extra = {r: tuple(sorted((o for o, who in zip(moved, combo, strict=True) if who == r),
                                  key=rank[r].__getitem__)) for r in robots}
-        if not all(may(r, objs) for r, objs in extra.items() if objs):
+        if not all(_sequence_allowed(allowed, r, objs) for r, objs in extra.items() if objs):
             continue
         work = [_not_before(work_for(r, extra[r]), extra[r], earliest) for r in robots]
         times, _ = schedule_fleet(work, **options)
@@ -469,19 +483,7 @@ def _best_landing(moved: Sequence[str], robots: Sequence[str], *, work_for: Work
     the one whose fastest schedule ends soonest (ties: fewer objects away from the first
     robot, then the enumeration order). Returns ``(split, work, landing)``."""
 
-    def may(robot: str, objs: tuple[str, ...]) -> bool:
-        if allowed is None:
-            return True
-        rule = allowed.get(robot) if isinstance(allowed, Mapping) else allowed
-        return rule is None or rule(objs)
-
-    choices = []
-    for name in moved:
-        able = [r for r in robots if reach is None or name in reach.get(r, frozenset())]
-        if not able:
-            raise InputError(f"fleet: object {name!r} is within reach of none of the robots "
-                             f"{list(robots)}")
-        choices.append(able)
+    choices = _robots_in_reach(moved, robots, reach)
     cache: dict[tuple[str, tuple[str, ...]], RobotWork] = {}
 
     def work_of(robot: str, objs: tuple[str, ...]) -> RobotWork:
@@ -496,7 +498,7 @@ def _best_landing(moved: Sequence[str], robots: Sequence[str], *, work_for: Work
         away = sum(1 for who in combo if who != robots[0])
         for landing in itertools.permutations(moved):
             extra = {r: tuple(o for o in landing if owner[o] == r) for r in robots}
-            if not all(may(r, objs) for r, objs in extra.items() if objs):
+            if not all(_sequence_allowed(allowed, r, objs) for r, objs in extra.items() if objs):
                 continue
             work = [work_of(r, extra[r]) for r in robots]
             times, _ = schedule_fleet(work, landing=landing, **rest)

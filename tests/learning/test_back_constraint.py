@@ -119,16 +119,10 @@ def test_bad_fit_inputs(toy):
 @pytest.mark.parametrize("args", [["--latent", "bc", "--bc-width", "0"],
                                   ["--latent", "bc", "--dynamics", "-1"]])
 def test_cli_refuses_bad_back_constraint_settings(args, tmp_path):
-    from _fixtures_learning import DEMOS_PATH
+    from _fixtures_learning import refused_train
 
-    result = subprocess.run([sys.executable, "-c", "import sys; from imfo_runtime.cli import main;"
-                             " sys.exit(main())", "train", "--demos", str(DEMOS_PATH),
-                             "--out", str(tmp_path / "m.npz"), *args],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and ("--bc-width" in lines[0] or "--dynamics" in lines[0]), lines
-    assert not (tmp_path / "m.npz").exists()
+    line = refused_train(tmp_path, *args)
+    assert "--bc-width" in line or "--dynamics" in line, line
 
 
 def test_cli_refuses_an_unknown_latent(tmp_path):

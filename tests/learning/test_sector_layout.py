@@ -4,9 +4,6 @@ and the "sector" layout of the IMFO model end to end."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -181,16 +178,9 @@ def test_bad_fit_inputs(fitted):
     (["--latent", "sector", "--dynamics", "1"], "--dynamics"),
 ])
 def test_cli_refuses_bad_sector_settings(args, word, tmp_path):
-    from _fixtures_learning import DEMOS_PATH
+    from _fixtures_learning import refused_train
 
-    result = subprocess.run([sys.executable, "-c", "import sys; from imfo_runtime.cli import main;"
-                             " sys.exit(main())", "train", "--demos", str(DEMOS_PATH),
-                             "--out", str(tmp_path / "m.npz"), *args],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0], lines
-    assert not (tmp_path / "m.npz").exists()
+    assert word in refused_train(tmp_path, *args)
 
 
 @pytest.fixture(scope="module")

@@ -26,6 +26,7 @@ from _fixtures_runtime import (
 from imfo_runtime.runtime import BusError, Client, Runtime, RuntimeConfig
 from imfo_runtime.runtime.keys import KeySpace
 from imfo_runtime.runtime.messages import MAX_PAYLOAD_BYTES, ErrorReport, JacoState, StatusReport
+from imfo_runtime.runtime.robot_node import CONTROL_SWITCH_INTERVAL_S
 
 KEYS = KeySpace()
 
@@ -207,10 +208,6 @@ async def test_the_realtime_clock_waits_for_the_wall_clock(runtime_endpoint):
     await runtime.stop()
     assert 0.5 <= runtime.clock.sim_time < 0.7
     assert runtime.clock.paced_s > 0.05  # it waits out what each 10 ms period leaves
-    import sys
-
-    from imfo_runtime.runtime.robot_node import CONTROL_SWITCH_INTERVAL_S
-
     # the control loop's wake-ups wait at most this long for the GIL
     assert sys.getswitchinterval() <= CONTROL_SWITCH_INTERVAL_S
 

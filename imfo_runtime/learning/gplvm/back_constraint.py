@@ -47,6 +47,7 @@ __all__ = [
     "back_constraint_latent",
     "back_constraint_to_arrays",
     "back_constraint_from_arrays",
+    "check_config_fields",
     "fit_back_constrained",
     "rbf_design",
 ]
@@ -77,21 +78,31 @@ class BackConstraintConfig:
     ridge: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("width", "sector_radius", "learning_rate", "ridge"):
-            value = getattr(self, name)
+        check_config_fields(self, what="back-constraint",
+                            positive=("width", "sector_radius", "learning_rate", "ridge"),
+                            non_negative=("sector_weight", "dynamics_weight"),
+                            integers=(("centres", 2), ("steps", 0)))
+
+
+def check_config_fields(config: object, *, what: str, positive: tuple[str, ...] = (),
+                        non_negative: tuple[str, ...] = (),
+                        integers: tuple[tuple[str, int], ...] = ()) -> None:
+    """Check a layout config's fields: finite numbers > 0 (``positive``), >= 0
+    (``non_negative``), and integers at least a minimum (``integers``: (name, minimum)).
+
+    Raises:
+        InputError: the first bad field, named with its value and what is allowed.
+    """
+    for names, bound, low in ((positive, "> 0", 0.0), (non_negative, ">= 0", None)):
+        for name in names:
+            value = getattr(config, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or \
-                    not math.isfinite(value) or value <= 0:
-                raise InputError(f"back-constraint {name}: value {value!r} is not a number > 0")
-        for name in ("sector_weight", "dynamics_weight"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or \
-                    not math.isfinite(value) or value < 0:
-                raise InputError(f"back-constraint {name}: value {value!r} is not a number >= 0")
-        for name, minimum in (("centres", 2), ("steps", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                raise InputError(f"back-constraint {name}: value {value!r} is not an integer "
-                                 f">= {minimum}")
+                    not math.isfinite(value) or value < 0 or (low is not None and value <= low):
+                raise InputError(f"{what} {name}: value {value!r} is not a number {bound}")
+    for name, minimum in integers:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise InputError(f"{what} {name}: value {value!r} is not an integer >= {minimum}")
 
 
 class BackConstraint(NamedTuple):

@@ -27,7 +27,6 @@ phase, never across sectors (:func:`sector_prefix_costs`).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -44,6 +43,7 @@ from imfo_runtime.learning.gplvm.back_constraint import (
     back_constraint_from_arrays,
     back_constraint_latent,
     back_constraint_to_arrays,
+    check_config_fields,
     rbf_design,
 )
 from imfo_runtime.learning.gplvm.blas import blas_threads
@@ -103,16 +103,10 @@ class SectorLayoutConfig:
     ridge: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("width", "radius", "spread", "phase_weight", "learning_rate", "ridge"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or \
-                    not math.isfinite(value) or value <= 0:
-                raise InputError(f"sector layout {name}: value {value!r} is not a number > 0")
-        for name, minimum in (("centres", 2), ("steps", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                raise InputError(f"sector layout {name}: value {value!r} is not an integer "
-                                 f">= {minimum}")
+        check_config_fields(
+            self, what="sector layout",
+            positive=("width", "radius", "spread", "phase_weight", "learning_rate", "ridge"),
+            integers=(("centres", 2), ("steps", 0)))
 
 
 class SectorLayout(NamedTuple):
