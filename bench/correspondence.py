@@ -82,6 +82,10 @@ def verdicts(rows: list[dict], *, teacher: str, default: str) -> list[dict]:
                 abs(ours["path_rms_mm"] - warp["path_rms_mm"])
             record["gap_to_warp_mm"] = gap
             record["passed"] = gap is not None and gap <= BEST_MARGIN_MM
+            # the letter asks |gap| <= 1 mm; a default lower than warp by more is reported too,
+            # apart from one higher by more (a regression)
+            record["no_worse_than_warp"] = gap is not None and \
+                ours["path_rms_mm"] <= warp["path_rms_mm"] + BEST_MARGIN_MM
         else:
             limit = PATH_LIMIT_MM.get(key[0], 15.0)
             record["lowest_or_within_1mm"] = ours["path_rms_mm"] <= best + BEST_MARGIN_MM
@@ -194,11 +198,15 @@ def _set_cells(record: dict) -> dict[str, dict[str, list[float]]]:
 
 def summarise(record: dict) -> dict:
     """One teacher's tally: cells passed of its verdicts, the largest shuffled-latents loss."""
-    return {"teacher": record["teacher"],
-            "cells_passed": sum(v["passed"] for v in record["verdicts"]),
-            "cells": len(record["verdicts"]),
-            "largest_shuffle_loss": max((s["loss"] for s in record.get("shuffled", [])),
-                                        default=None)}
+    tally = {"teacher": record["teacher"],
+             "cells_passed": sum(v["passed"] for v in record["verdicts"]),
+             "cells": len(record["verdicts"]),
+             "largest_shuffle_loss": max((s["loss"] for s in record.get("shuffled", [])),
+                                         default=None)}
+    if any("no_worse_than_warp" in v for v in record["verdicts"]):
+        tally["cells_no_worse_than_warp"] = sum(bool(v.get("no_worse_than_warp"))
+                                                for v in record["verdicts"])
+    return tally
 
 
 def rejudge(payload: dict) -> tuple[dict, list[str]]:
@@ -269,7 +277,10 @@ def markdown_tables(payload: dict) -> str:
                     row.append(f"{sum(values) / len(values):.1f} ({max(values):.1f})")
             full.append("| " + " | ".join(row) + " |")
         tally = summary.get(record["teacher"], {})
-        line.append(f"{tally.get('cells_passed', '?')}/{tally.get('cells', '?')}")
+        passed = f"{tally.get('cells_passed', '?')}/{tally.get('cells', '?')}"
+        if "cells_no_worse_than_warp" in tally:
+            passed += f" ({tally['cells_no_worse_than_warp']}/{tally['cells']} no worse than warp)"
+        line.append(passed)
         head.append("| " + " | ".join(line) + " |")
         failing.append(_failing_line(record, tally))
     return "\n".join(head) + "\n\n" + "\n".join(full) + "\n\n" + "\n".join(failing)
@@ -366,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         print()
     print("summary: " + "; ".join(
         f"{s['teacher']} {s['cells_passed']}/{s['cells']} cells"
+        + ("" if "cells_no_worse_than_warp" not in s
+           else f" ({s['cells_no_worse_than_warp']}/{s['cells']} no worse than warp + 1 mm)")
         + ("" if s["largest_shuffle_loss"] is None
            else f", shuffled latents up to {100 * s['largest_shuffle_loss']:+.0f} %")
         for s in summary))

@@ -23,9 +23,11 @@ grip path (before IK) taken apart against the truth at equal phase (path RMS, mm
 measured, it does not help (``retarget``, ``shape`` at 0 cm 16 / 20 / 24 s: 5.49 / 10.43 / 15.22
 mm against the default's 5.33 / 10.28 / 14.22), so the objects' imbalance across speeds is not
 what the 24 s error is made of. ``--end-line`` continues the line through the kind's
-demonstrations nearest the end instead of the quadratic's end slope: measured (``retarget``,
-``shape`` at 0 cm, mean of the kinds) 4 s and 24 s err less (24 s 14.2 -> 13.3 mm), 20 s more
-(10.3 -> 10.6 mm; place 15.7 -> 17.0), so it is not the default either.
+demonstrations nearest the end instead of the quadratic's end slope, as the default
+``correspond`` does since issue 23's last round (this bench's own ``warp_human_path`` calls keep
+its argument, so both are measured): measured (``retarget``, ``shape`` at 0 cm, mean of the
+kinds) 4 s and 24 s err less (24 s 14.2 -> 13.3 mm), 20 s more (10.3 -> 10.6 mm; place 15.7 ->
+17.0).
 
     .venv/bin/python bench/extrapolation.py [--teachers retarget combined] [--durations 16 20 24]
         [--displacements 0.2] [--gains 0 0.5 1] [--by-kind] [--shape-model kind] [--end-line]

@@ -62,6 +62,18 @@ def test_retarget_teacher_is_judged_by_the_gap_to_warp(bench) -> None:
     rows[1] = _row("warp", 5.99)
     verdict = bench.verdicts(rows, teacher="retarget", default="correspond")[0]
     assert not verdict["passed"] and verdict["gap_to_warp_mm"] == pytest.approx(1.01)
+    assert not verdict["no_worse_than_warp"]
+
+
+def test_a_default_lower_than_warp_by_more_than_one_mm_fails_the_letter_but_is_no_worse(
+        bench) -> None:
+    rows = [_row("correspond", 4.0), _row("warp", 5.01), _row("retarget", 0.0)]
+    verdict = bench.verdicts(rows, teacher="retarget", default="correspond")[0]
+    assert not verdict["passed"] and verdict["no_worse_than_warp"]
+    record = {"teacher": "retarget", "verdicts": [verdict], "shuffled": []}
+    assert bench.summarise(record)["cells_no_worse_than_warp"] == 1
+    assert "cells_no_worse_than_warp" not in bench.summarise(
+        {"teacher": "trailing", "verdicts": [{"passed": True}], "shuffled": []})
 
 
 def test_a_refused_default_fails_its_cell(bench) -> None:

@@ -261,3 +261,31 @@ def test_the_own_deviation_is_applied_only_when_asked(taught_model, taught_demos
     assert np.abs(grip(slow, own_deviation=True) - grip(slow)).max() > 1e-4
     np.testing.assert_allclose(grip(action.duration, own_deviation=True), grip(action.duration),
                                atol=1e-9)
+
+
+def test_correspond_continues_the_end_line_beyond_the_demonstrated_durations_only(taught_model,
+                                                                                 taught_demos):
+    """The default's speed shape beyond the demonstrations is the end line's (the estimator its
+    trust is validated for; measured lower at 4 s and 24 s, issue 23); inside them the end line
+    changes nothing, so the default is today's there."""
+    from imfo_runtime.learning.reproduction import reproduce
+    from imfo_runtime.learning.reproduction.speed_blend import demonstration_bank
+    from imfo_runtime.learning.reproduction.speed_warp import warp_human_path
+
+    action = next(a for a in taught_demos if a.speed == "normal")
+    bank = demonstration_bank(taught_model, frames=len(action.has))
+    longest = float(bank.durations[bank.kinds == action.kind].max())
+
+    def shift_mm(duration: float, end_line: bool) -> float:
+        warp = warp_human_path(taught_model, action.has, duration=duration, shape_source="human",
+                               shape_model="kind", query_kind=action.kind, end_line=end_line)
+        departure = predict_departure(taught_model, warp.rows, human_grip=warp.human_grip,
+                                      duration=duration, path_grip=warp.grip)
+        return 1000.0 * float(np.linalg.norm(warp.shift + departure.shift, axis=1).max())
+
+    beyond, inside = 1.3 * longest, 0.95 * longest
+    assert abs(shift_mm(beyond, True) - shift_mm(beyond, False)) > 0.1
+    assert shift_mm(inside, True) == pytest.approx(shift_mm(inside, False), abs=1e-9)
+    for duration in (beyond, inside):
+        shown = reproduce(taught_model, action, duration=duration, shaping="correspond")
+        assert shown.path_shift_mm == pytest.approx(shift_mm(duration, True), abs=1e-6)

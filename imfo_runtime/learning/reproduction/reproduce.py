@@ -216,9 +216,11 @@ def _reproduce_unchecked(model: IMFOModel, has: np.ndarray, duration: float, *,
     elif shaping == "correspond":
         # the human's own speed shape, then the robot's departure the pairs teach (not the
         # robot paths' shape, which would count the departure's change with speed twice)
+        # beyond the demonstrated durations, the line through the kind's demonstrations
+        # nearest that end: the estimator the trend's trust is validated for (end_line)
         warp = warp_human_path(model, has, duration=duration, shape_source="human",
                                shape_model="kind", query_kind=query_kind,
-                               query_source=query_source)
+                               query_source=query_source, end_line=True)
         assert warp.rows is not None  # warp_human_path always names the recognised rows
         if not warp.shape_note:  # a departure is a shape too: only from the query's source
             departure = predict_departure(model, warp.rows, human_grip=warp.human_grip,

@@ -33,7 +33,9 @@ own hand path says *where*, and the latent spaces say *how the shape changes wit
    to continue beyond the demonstrated durations, and how far, is validated on the training set
    itself (:func:`validate_trend`: each kind's slowest or fastest third held out, the line
    through the rest continued to them), the trend fades beyond the distance it was validated
-   over (:func:`trusted_distance`) and the shape's variance there is reported
+   over (:func:`trusted_distance`; the slope continued is the line's through the kind's
+   demonstrations nearest that end, ``end_line``, the estimator the gain is validated for) and
+   the shape's variance there is reported
    (``SpeedWarp.shape_variance``); asked (``own_deviation``), the action's own deviation from
    the kind is grown or shrunk as the kind's spread is at the two durations
    (:func:`deviation_scale`);
@@ -520,9 +522,13 @@ def warp_human_path(model: IMFOModel, has: Float[np.ndarray, "T 11"], *,
             (7.50 -> 7.87 mm, ``retarget`` teacher, 5 folds).
         end_line: with the "kind" shape models, continue beyond the demonstrated durations the
             slope of the line through the kind's demonstrations nearest that end
-            (:func:`kind_shape_at_duration`) instead of the quadratic's end slope. Off by
-            default: measured (``bench/extrapolation.py --end-line``, ``retarget``) it errs less
-            at 4 s and 24 s and more at 20 s (place 15.7 -> 17.0 mm).
+            (:func:`kind_shape_at_duration`) instead of the quadratic's end slope: the
+            estimator whose gain :func:`validate_trend` validates. Off here, on in ``correspond``
+            (``reproduce``): measured (``bench/extrapolation.py [--end-line] --teachers retarget
+            combined trailing --durations 4 6 16 20 24 --displacements 0.1 0.2``, the commanded
+            path before IK) it errs less at 4 s and 24 s (24 s, 0 cm: 14.22 -> 13.28 mm shape;
+            ``combined`` teacher at 20 cm: 15.43 -> 14.49 mm total) and more at 20 s (10.28 ->
+            10.56 mm), inside the demonstrated durations it changes nothing.
 
     Returns:
         The :class:`SpeedWarp`.
