@@ -22,7 +22,7 @@ from imfo_runtime.learning.gplvm.sector_layout import (
     sector_of_duration,
 )
 
-TINY = {"centres": 60, "steps": 60}
+TINY = {"centres": 60, "steps": 60, "decoder_inducing": 40, "decoder_steps": 30}
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +141,31 @@ def test_same_seed_same_numbers_other_seed_other_centres(fitted):
     np.testing.assert_array_equal(sector_latent(back, y[:50, :12]), sector_latent(layout, y[:50, :12]))
 
 
+def test_the_decoder_is_fitted_again_on_the_fixed_latents(fitted):
+    """decoder_inducing > 0: the same latents, a decoder with that many inducing points and a
+    lower bound than the layout fit's own decoder; 0: the layout fit's decoder as it was."""
+    import jax.numpy as jnp
+
+    from imfo_runtime.learning.gplvm.objectives import GPLVMParams, sparse_negative_bound
+
+    y, codes, _, fit, _ = fitted
+    plain, _ = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                config=SectorLayoutConfig(**{**TINY, "decoder_inducing": 0}),
+                                num_inducing=30, seed=0)
+    np.testing.assert_array_equal(np.asarray(plain.model.latent), np.asarray(fit.model.latent))
+    assert np.shape(plain.model.inducing) == (30, 2) and np.shape(fit.model.inducing) == (40, 2)
+    assert plain.evaluations == TINY["steps"] + 1
+    assert fit.evaluations == TINY["steps"] + TINY["decoder_steps"] + 2
+    assert fit.loss_history.shape == (fit.evaluations,)
+
+    def bound(model):
+        return float(sparse_negative_bound(
+            GPLVMParams(model.latent, model.kernel, model.inducing), jnp.asarray(model.data)))
+
+    assert bound(fit.model) < bound(plain.model)
+    assert fit.final_loss == pytest.approx(bound(fit.model), rel=1e-6)  # the refit is the last
+
+
 @pytest.mark.parametrize(("field", "value", "message"), [
     ("width", 0.0, "width: value 0.0 is not a number > 0"),
     ("width", -1.0, "width: value -1.0 is not a number > 0"),
@@ -148,6 +173,9 @@ def test_same_seed_same_numbers_other_seed_other_centres(fitted):
     ("radius", True, "radius: value True is not a number > 0"),
     ("centres", 1, "centres: value 1 is not an integer >= 2"),
     ("steps", -1, "steps: value -1 is not an integer >= 0"),
+    ("decoder_inducing", -1, "decoder_inducing: value -1 is not an integer >= 0"),
+    ("decoder_inducing", 2.5, "decoder_inducing: value 2.5 is not an integer >= 0"),
+    ("decoder_steps", 0, "decoder_steps: value 0 is not an integer >= 1"),
 ])
 def test_bad_settings_name_the_field(field, value, message):
     with pytest.raises(InputError, match=message):

@@ -69,6 +69,7 @@ from imfo_runtime.learning.gplvm.sector_layout import (
     SectorLayout,
     SectorLayoutConfig,
     fit_sector_gplvm,
+    refit_decoder,
     sector_latent,
     sector_prefix_costs,
 )
@@ -83,6 +84,7 @@ __all__ = [
     "fit_sector_gplvm",
     "sector_latent",
     "sector_prefix_costs",
+    "refit_decoder",
     "silhouette",
     "step_ratio",
     "step_ratios",

@@ -17,7 +17,12 @@ angle and nothing else:
   same action at the next speed; the sectors do not overlap while |z_2| < pi r / S and
   z_1 > -r (a prior N(0, spread^2) on z keeps them there);
 - the GPLVM objective (negative Titsias bound over all data columns) is minimised over the
-  back-constraint's weights, the kernel and the inducing points, plus the prior on z.
+  back-constraint's weights, the kernel and the inducing points, plus the prior on z;
+- then, the latents fixed, the decoder alone (kernel and ``decoder_inducing`` inducing points)
+  is fitted again to the same bound: the layout's 100 inducing points cannot hold 30 separate
+  curves' robot joints (they decoded G_T(HLS) of held-out actions 77.1 mm from the truth, the
+  check allows 40), and fitting the layout with more of them changes the layout for the worse
+  (silhouette by speed 0.552 -> 0.438, largest step 4.0x -> 9.7x at 300).
 
 A new action's class comes from its duration (``boundaries``: the speed thresholds), so its
 latent trajectory is one step; with the duration unknown (a prefix), every class is tried and
@@ -59,6 +64,7 @@ __all__ = [
     "SectorLayoutConfig",
     "fit_sector_gplvm",
     "layout_inputs",
+    "refit_decoder",
     "sector_prefix_costs",
     "sector_latent",
     "sector_layout_from_arrays",
@@ -91,6 +97,10 @@ class SectorLayoutConfig:
         steps: Adam steps (cosine-decayed learning rate), >= 0.
         learning_rate: Adam's initial learning rate (> 0).
         ridge: ridge of the least-squares start of the weights (> 0).
+        decoder_inducing: inducing points of the decoder fitted again on the trained latents
+            (>= 0; 0: keep the layout fit's decoder). Measured on the shipped set (seed 0,
+            ``imfo evaluate --seed 1``'s ``robot_decoding``): 0: 77.1 mm, 200: 37.1 mm.
+        decoder_steps: Adam steps of that fit (>= 1).
     """
 
     width: float = 4.0
@@ -101,12 +111,15 @@ class SectorLayoutConfig:
     steps: int = 300
     learning_rate: float = 0.05
     ridge: float = 1e-3
+    decoder_inducing: int = 200
+    decoder_steps: int = 100
 
     def __post_init__(self) -> None:
         check_config_fields(
             self, what="sector layout",
             positive=("width", "radius", "spread", "phase_weight", "learning_rate", "ridge"),
-            integers=(("centres", 2), ("steps", 0)))
+            integers=(("centres", 2), ("steps", 0), ("decoder_inducing", 0),
+                      ("decoder_steps", 1)))
 
 
 class SectorLayout(NamedTuple):
@@ -282,6 +295,44 @@ def _objective(params: _Trainable, arrays: tuple[Array, ...], spread: float,
     return value + 0.5 * jnp.sum(z**2) / spread**2
 
 
+def refit_decoder(latent: Float[Array, "N 2"], data: Float[Array, "N D"], *,
+                  kernel: KernelParams, inducing: Float[Array, "M 2"], steps: int,
+                  learning_rate: float = 0.02) -> tuple[KernelParams, Array, Array]:
+    """Fit a sparse decoder's kernel and inducing points to fixed latents (negative Titsias bound,
+    Adam with a cosine-decayed rate).
+
+    Args:
+        latent: (N, 2) the trained latents (not changed).
+        data: (N, D) the standardised data rows.
+        kernel: the start kernel.
+        inducing: (M, 2) the start inducing points.
+        steps: Adam steps (>= 1).
+        learning_rate: Adam's initial rate.
+
+    Returns:
+        (kernel, inducing points, (steps + 1,) the bound before each step and after the last).
+    """
+    optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
+
+    def loss(decoder: tuple[KernelParams, Array]) -> Array:
+        return sparse_negative_bound(GPLVMParams(latent, *decoder), data)
+
+    @jax.jit
+    def run(decoder: tuple[KernelParams, Array]) -> tuple[tuple[KernelParams, Array], Array]:
+        def step(carry: tuple[Any, Any], _: None) -> tuple[tuple[Any, Any], Array]:
+            current, state = carry
+            value, grad = jax.value_and_grad(loss)(current)
+            updates, state = optimiser.update(grad, state, current)
+            return (optax.apply_updates(current, updates), state), value
+
+        (final, _), values = jax.lax.scan(step, (decoder, optimiser.init(decoder)), None,
+                                          length=steps)
+        return final, jnp.append(values, loss(final))
+
+    (kernel_out, inducing_out), history = run((kernel, inducing))
+    return kernel_out, inducing_out, history
+
+
 @blas_threads(1)
 def fit_sector_gplvm(
     y: Float[np.ndarray, "N D"],
@@ -307,7 +358,8 @@ def fit_sector_gplvm(
         seed: chooses the centres and the inducing points; same seed, same model.
 
     Returns:
-        (the fit, its model's latents the rolled layout at the training rows; the layout).
+        (the fit, its model's latents the rolled layout at the training rows, its loss history
+        the layout fit's objective and then the decoder fit's bound; the layout).
     """
     require_float64("fit_sector_gplvm")
     started = time.perf_counter()
@@ -372,12 +424,22 @@ def fit_sector_gplvm(
                                 width=np.asarray(float(config.width)))
     layout = SectorLayout(constraint, angles, limits, np.asarray(radius))
     latent = jnp.asarray(_rolled(design @ np.asarray(final.weights), row_angles, radius, np))
-    params = GPLVMParams(latent, final.kernel, None if exact else final.inducing)
+    kernel, inducing = final.kernel, final.inducing
+    evaluations = config.steps + 1
+    if not exact and config.decoder_inducing > 0:
+        decoder_rows = np.sort(rng.choice(raw.shape[0], size=min(config.decoder_inducing,
+                                                                 raw.shape[0]), replace=False))
+        kernel, inducing, decoder_history = refit_decoder(
+            latent, jnp.asarray(data), kernel=kernel, inducing=latent[decoder_rows],
+            steps=config.decoder_steps)
+        history = jnp.concatenate([history, decoder_history])
+        evaluations += config.decoder_steps + 1
+    params = GPLVMParams(latent, kernel, None if exact else inducing)
     model = build_gplvm(params, jnp.asarray(data), data_mean=mean, data_std=std)
     history_np = np.asarray(history)
     fit = GPLVMFit(model=model, loss_history=history_np,
                    trainer="exact-sector" if exact else "sparse-sector",
                    seconds=time.perf_counter() - started, steps=config.steps,
-                   evaluations=config.steps + 1, final_loss=float(history_np[-1]),
+                   evaluations=evaluations, final_loss=float(history_np[-1]),
                    stopped_early=False)
     return fit, layout
