@@ -98,8 +98,10 @@ class SectorLayoutConfig:
         learning_rate: Adam's initial learning rate (> 0).
         ridge: ridge of the least-squares start of the weights (> 0).
         decoder_inducing: inducing points of the decoder fitted again on the trained latents
-            (>= 0; 0: keep the layout fit's decoder). Measured on the shipped set (seed 0,
-            ``imfo evaluate --seed 1``'s ``robot_decoding``): 0: 77.1 mm, 200: 37.1 mm.
+            (>= 0; 0: keep the layout fit's decoder). Measured on the shipped set
+            (``imfo evaluate --seed 1``'s ``robot_decoding``, limit 40 mm; training seeds
+            0 / 1 / 2 / 3): 0: 77.1 mm at seed 0; 200: 37.1 / 39.8 / 41.2 / 37.5 mm;
+            300: 32.6 / 36.5 / 36.8 / 31.0 mm.
         decoder_steps: Adam steps of that fit (>= 1).
     """
 
@@ -111,7 +113,7 @@ class SectorLayoutConfig:
     steps: int = 300
     learning_rate: float = 0.05
     ridge: float = 1e-3
-    decoder_inducing: int = 200
+    decoder_inducing: int = 300
     decoder_steps: int = 100
 
     def __post_init__(self) -> None:
