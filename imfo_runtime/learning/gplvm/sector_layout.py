@@ -98,7 +98,8 @@ class SectorLayoutConfig:
         learning_rate: Adam's initial learning rate (> 0).
         ridge: ridge of the least-squares start of the weights (> 0).
         decoder_inducing: inducing points of the decoder fitted again on the trained latents
-            (>= 0; 0: keep the layout fit's decoder). Measured on the shipped set
+            (>= 0; 0: keep the layout fit's decoder; an exact decoder, ``exact=True``, keeps
+            the layout fit's kernel and is not fitted again). Measured on the shipped set
             (``imfo evaluate --seed 1``'s ``robot_decoding``, limit 40 mm; training seeds
             0 / 1 / 2 / 3): 0: 77.1 mm at seed 0; 200: 37.1 / 39.8 / 41.2 / 37.5 mm;
             300: 32.6 / 36.5 / 36.8 / 31.0 mm.
