@@ -25,8 +25,8 @@ method unless ``--check-method`` names another) and the model:
 
 ``latent_use`` (:func:`latent_use_check`, joined by ``imfo evaluate --check``): the checked
 method on a copy of the model with its training latents shuffled must lose at least
-:data:`LATENT_USE_LOSS` of its path RMS on some cell of the ``same`` set. It gates the exit code
-only for a method that claims to use the latent spaces; for those listed in
+:data:`LATENT_USE_LOSS` of its path RMS, and at least :data:`LATENT_USE_MIN_MM`, on some cell.
+It gates the exit code only for a method that claims to use the latent spaces; for those listed in
 :data:`LATENT_FREE_METHODS` it is reported, not gated: measured, a model with shuffled latents
 makes the same recognition picks (45 of 45 held-out actions, bench/reproduce.py), because the
 projection starts from the training action nearest in data space, so those methods owe the
@@ -53,6 +53,7 @@ __all__ = [
     "FOLLOW_MIN",
     "LATENT_FREE_METHODS",
     "LATENT_USE_LOSS",
+    "LATENT_USE_MIN_MM",
     "RECONSTRUCTION_GAIN",
     "RLS_PATH_LIMIT_MM",
     "SAME_PATH_RATIO",
@@ -74,6 +75,9 @@ FOLLOW_MIN = 0.5
 """Smallest mean share of a target's displacement a method must follow."""
 LATENT_USE_LOSS = 0.2
 """Smallest share of path RMS a model with shuffled latents must lose (``latent_use``)."""
+LATENT_USE_MIN_MM = 0.5
+"""Smallest rise of path RMS (mm) a shuffled model's loss must also reach to count (a share of a
+round-off-sized figure is no loss: 0.02 -> 0.024 mm is +20 %)."""
 LATENT_FREE_METHODS = ("correspond", "warp", "blend", "replay", "retarget", "dmp", "promp",
                        "residual_linear", "direct_gp")
 """Methods that do not measurably use the latent spaces: ``latent_use`` reports, not gates."""
@@ -105,13 +109,15 @@ def latent_use_check(rows: list[dict[str, Any]], shuffled_rows: list[dict[str, A
     if not losses:
         result = _check("latent_use", False, f"no answered cells for {method} on both models")
         return {**result, "gating": gating}
-    loss, key, ours, shuffled = max(losses)
+    counted = [item for item in losses if item[3] - item[2] >= LATENT_USE_MIN_MM]
+    loss, key, ours, shuffled = max(counted or losses)
     detail = (f"{method} on a model with shuffled latents: largest loss {100 * loss:+.0f} % path "
-              f"RMS ({key[0]}: {ours:.1f} -> {shuffled:.1f} mm; needs "
-              f"{100 * LATENT_USE_LOSS:.0f} %)" + ("" if gating else
-                                                   "; reported only: it does not claim to use "
-                                                   "the latent spaces"))
-    return {**_check("latent_use", loss >= LATENT_USE_LOSS, detail), "gating": gating}
+              f"RMS ({key[0]}: {ours:.2f} -> {shuffled:.2f} mm; needs "
+              f"{100 * LATENT_USE_LOSS:.0f} % and {LATENT_USE_MIN_MM:g} mm)"
+              + ("" if counted else f"; no cell rose by {LATENT_USE_MIN_MM:g} mm")
+              + ("" if gating else "; reported only: it does not claim to use the latent spaces"))
+    passed = bool(counted) and loss >= LATENT_USE_LOSS
+    return {**_check("latent_use", passed, detail), "gating": gating}
 
 
 def _row(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
