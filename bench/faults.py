@@ -27,6 +27,7 @@ means per fault:
   ``kill_robot`` (SIGKILL of the second robot process): the tray still completes.
 
     python bench/faults.py [--quick] [--targets single,split,fleet] [--pause 60]
+                           [--faults none,malformed,burst,replay,slow_reader,kill]
                            [--json-out FILE]
 
 Prints one JSON object, then the table. ``--quick`` (used by ``tests/bench/test_bench_faults.py``)
@@ -327,21 +328,31 @@ def fault_none(observer: Observer, connect: str, *, pause: float) -> dict[str, A
                              and stream["max_gap_ms"] <= 1000 * MAX_GAP_S), **stream}
 
 
-def runtime_faults(connect: str, *, quick: bool, pause: float) -> list[dict[str, Any]]:
+RUNTIME_FAULTS = ("none", "malformed", "burst", "replay", "slow_reader")
+"""The faults run against a live runtime (single or split), in this order; ``kill`` (split
+only) restarts the split runtime once per victim."""
+FAULTS = (*RUNTIME_FAULTS, "kill")
+
+
+def runtime_faults(connect: str, *, quick: bool, pause: float,
+                   faults: tuple[str, ...] = RUNTIME_FAULTS) -> list[dict[str, Any]]:
     observer = Observer(connect)
+    runs: dict[str, Callable[[], dict[str, Any]]] = {
+        "none": lambda: fault_none(observer, connect, pause=pause),
+        "malformed": lambda: fault_malformed(observer, connect, quick=quick),
+        "burst": lambda: fault_burst(observer, connect, quick=quick),
+        "replay": lambda: fault_replay(observer, connect, quick=quick),
+        "slow_reader": lambda: fault_slow_reader(observer, connect, pause=pause)}
     try:
         _wait(lambda: len(observer.states) > 100, 30.0)
-        results = [fault_none(observer, connect, pause=pause),
-                   fault_malformed(observer, connect, quick=quick),
-                   fault_burst(observer, connect, quick=quick),
-                   fault_replay(observer, connect, quick=quick),
-                   fault_slow_reader(observer, connect, pause=pause)]
+        results = [runs[name]() for name in RUNTIME_FAULTS if name in faults]
     finally:
         observer.close()
     return results
 
 
-def run_single(*, quick: bool, pause: float) -> list[dict[str, Any]]:
+def run_single(*, quick: bool, pause: float,
+               faults: tuple[str, ...] = FAULTS) -> list[dict[str, Any]]:
     """The faults against one runtime process (robot, planner and executor), apart from this one.
 
     Apart, because an observer in the runtime's own process (its GIL, zenoh's threads) made
@@ -359,7 +370,7 @@ def run_single(*, quick: bool, pause: float) -> list[dict[str, Any]]:
         if "up on" not in line:
             raise RuntimeError(f"the runtime process did not start: {line.strip()}")
         threading.Thread(target=process.stderr.read, daemon=True).start()
-        rows = runtime_faults(endpoint, quick=quick, pause=pause)
+        rows = runtime_faults(endpoint, quick=quick, pause=pause, faults=faults)
     finally:
         if process.poll() is None:
             process.send_signal(signal.SIGTERM)
@@ -476,32 +487,39 @@ def fault_kill(split: Split, victim: str) -> dict[str, Any]:
     return record
 
 
-def run_split(*, quick: bool, pause: float) -> list[dict[str, Any]]:
+def run_split(*, quick: bool, pause: float,
+              faults: tuple[str, ...] = FAULTS) -> list[dict[str, Any]]:
     """The faults against the split runtime, then one kill of each process (fresh each time)."""
+    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         secret = Path(tmp) / "secret"
         secret.write_text(os.urandom(24).hex())
-        split = Split(secret)
-        try:
-            split.start_all()
-            rows = runtime_faults(split.endpoint("robot"), quick=quick, pause=pause)
-        finally:
-            split.close()
-            split.processes.clear()
-        for victim in ("robot", "planner", "executor"):
+        if set(faults) & set(RUNTIME_FAULTS):
+            split = Split(secret)
+            try:
+                split.start_all()
+                rows = runtime_faults(split.endpoint("robot"), quick=quick, pause=pause,
+                                      faults=faults)
+            finally:
+                split.close()
+                split.processes.clear()
+        for victim in ("robot", "planner", "executor") if "kill" in faults else ():
             rows.append(fault_kill(Split(secret), victim))
     return [{"target": "split", **row} for row in rows]
 
 
 # --- the fleet -------------------------------------------------------------------------------
 
-def run_fleet(*, quick: bool, pause: float) -> list[dict[str, Any]]:
+def run_fleet(*, quick: bool, pause: float,
+              faults: tuple[str, ...] = FAULTS) -> list[dict[str, Any]]:
     """Faults against a fleet of two robot processes filling a tray (each a fresh tray)."""
     from imfo_runtime.fleet.nodes.launch import FleetLaunch, robot_names
     from imfo_runtime.fleet.nodes.state import FleetTaskSpec
 
     rows: list[dict[str, Any]] = []
-    for fault in ("malformed", "replay", "slow_reader", "kill_robot"):
+    wanted = {"malformed": "malformed", "replay": "replay", "slow_reader": "slow_reader",
+              "kill": "kill_robot"}
+    for fault in [row for name, row in wanted.items() if name in faults]:
         spec = FleetTaskSpec.build(deadline=45.0, robots=robot_names(2), time_scale=5.0)
         first, second = spec.robots[0], spec.robots[1]
         record: dict[str, Any] = {"target": "fleet", "fault": fault}
@@ -606,6 +624,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help="a short corpus, 2 s slow reader, single-process target only")
     parser.add_argument("--targets", default=None, help="comma list of single,split,fleet")
+    parser.add_argument("--faults", default=None,
+                        help=f"comma list of {','.join(FAULTS)} (default: all)")
     parser.add_argument("--pause", type=float, default=None, help="slow reader pause (s)")
     parser.add_argument("--json-out", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -615,6 +635,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench/faults.py: --targets {unknown[0]!r}: give some of {','.join(TARGETS)}",
               file=sys.stderr)
         return 2
+    faults = tuple((args.faults or ",".join(FAULTS)).split(","))
+    unknown = [f for f in faults if f not in FAULTS]
+    if unknown:
+        print(f"bench/faults.py: --faults {unknown[0]!r}: give some of {','.join(FAULTS)}",
+              file=sys.stderr)
+        return 2
     pause = args.pause if args.pause is not None else (2.0 if args.quick else 60.0)
     if not pause > 0:
         print(f"bench/faults.py: --pause {pause!r}: give seconds > 0", file=sys.stderr)
@@ -622,10 +648,10 @@ def main(argv: list[str] | None = None) -> int:
     runners = {"single": run_single, "split": run_split, "fleet": run_fleet}
     rows: list[dict[str, Any]] = []
     for target in targets:
-        rows += runners[target](quick=args.quick, pause=pause)
-    faults = [row for row in rows if row["fault"] != "none"]
+        rows += runners[target](quick=args.quick, pause=pause, faults=faults)
+    tried = [row for row in rows if row["fault"] != "none"]
     report = {"quick": args.quick, "pause_s": pause, "faults": rows,
-              "survived": sum(1 for row in faults if row.get("survived")), "tried": len(faults)}
+              "survived": sum(1 for row in tried if row.get("survived")), "tried": len(tried)}
     text = json.dumps(report, indent=2)
     print(text)
     print(table(rows))
