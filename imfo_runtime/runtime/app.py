@@ -40,6 +40,7 @@ from imfo_runtime.runtime.keys import (
 )
 from imfo_runtime.runtime.nodes import BasePose, Node, build_nodes, parse_node_list
 from imfo_runtime.runtime.planner_node import PlanFunction
+from imfo_runtime.runtime.realtime import CONTROL_PRIORITY, check_priority
 from imfo_runtime.runtime.tasks import TaskRunner
 
 __all__ = ["Runtime", "RuntimeConfig", "check_signing", "resolve_bus", "run_runtime"]
@@ -81,6 +82,9 @@ class RuntimeConfig:
         plant: the robot node's plant: ``"mujoco"`` (its world with the objects, which an
             executor of this process runs its tasks in) or ``"kinematic"`` (no physics, for
             speed; states say ``plant: "kinematic"``).
+        control_priority: the ``SCHED_FIFO`` priority (1..99) of the robot's real-time control
+            thread, taken where the OS allows it, else time-shared (``runtime/realtime.py``;
+            ``status/robot`` says which); None: time-shared.
         observers: started on the session once it opens, before any node publishes
             (``--record``, ``--foxglove``): each is called with ``(session, keys)`` and returns
             an object whose ``close()`` is called before the session closes.
@@ -105,6 +109,7 @@ class RuntimeConfig:
     allow_remote: bool = False
     base: BasePose | None = None
     plant: str = "mujoco"
+    control_priority: int | None = CONTROL_PRIORITY
     observers: tuple[Callable[[Any, KeySpace], Any], ...] = ()
 
 
@@ -152,6 +157,7 @@ class Runtime:
         self.keys = make_key_space(prefix=config.prefix, robot_id=config.robot_id)
         self.node_names = parse_node_list(config.nodes)
         check_signing(config, nodes=self.node_names)
+        check_priority(config.control_priority, field="RuntimeConfig control_priority")
         if config.run_for is not None and not config.run_for > 0:
             raise InputError(f"run_for {config.run_for!r} s must be > 0")
         self.clock = Clock(mode=config.clock, rate_hz=config.rate_hz)
@@ -182,7 +188,8 @@ class Runtime:
             self.nodes = build_nodes(names=self.node_names, hub=self.hub, gate=self.gate, loop=loop,
                                      runner=self.config.runner, runner_info=self.config.runner_info,
                                      plan=self.config.plan, plan_info=self.config.plan_info,
-                                     base=self.config.base, plant=self.config.plant)
+                                     base=self.config.base, plant=self.config.plant,
+                                     control_priority=self.config.control_priority)
             self.gate.start()
             for node in self.nodes:
                 self.hub.declare_status(node.name, node.status_detail)

@@ -154,12 +154,18 @@ class Client:
 
     def _wait_for_match(self, publisher: Any, key: str, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
+        verb = self.keys.verb_of(key)
         while not publisher.matching_status.matching:
             if time.monotonic() > deadline:
+                if verb in COMMAND_VERBS and self.alive_nodes(timeout_s=0.2):
+                    # the robot's own process subscribes only its nodes' verbs (commands.py)
+                    raise TimeoutError(
+                        f"no runtime node takes cmd/{verb} at {', '.join(self.endpoints)} "
+                        f"(waited {timeout_s:g} s): a runtime is there, but not the process "
+                        "that runs it")
                 raise TimeoutError(f"no runtime subscribes to {key} at {', '.join(self.endpoints)} "
                                    f"(waited {timeout_s:g} s); is `imfo runtime` running?")
             time.sleep(0.01)
-        verb = self.keys.verb_of(key)
         if verb in COMMAND_VERBS:  # a runtime is there; is the one that takes the verb?
             left = max(0.0, deadline - time.monotonic())
             if not wait_for_consumer(self.session, self.keys, str(verb), timeout_s=left):
@@ -245,8 +251,8 @@ def wait_for_consumer(session: zenoh.Session, keys: KeySpace, verb: str, *,
                       timeout_s: float = MATCH_TIMEOUT_S) -> bool:
     """Wait until some runtime node that takes ``cmd/<verb>`` is reachable from ``session``.
 
-    A publisher's matching status is not enough: every runtime subscribes to ``cmd/**``, so it
-    matches as soon as the sender reaches any one, and in a split launch a command sent then
+    A publisher's matching status is not enough: a runtime process subscribed to ``cmd/**``
+    matches as soon as the sender reaches it, and in a split launch a command sent then
     reaches only a process that drops it (peers meet through gossip a moment later). Each
     runtime's command gate declares a ``consumes/<verb>/<node>`` liveliness token after its
     subscriber; once the sender sees one, its commands reach that node.

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections.abc import Callable
 from typing import Literal, NamedTuple
 
 from imfo_runtime.errors import InputError
@@ -109,3 +110,20 @@ class Clock:
         delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
         self.paced_s += delay
         await asyncio.sleep(delay)
+
+    def block_until_due(self, wait: Callable[[float], bool], *, at_least: float = 0.0) -> bool:
+        """Block the calling thread until the wall clock reaches the current simulated time
+        (realtime; unpaced: only ``at_least``), the thread's own :meth:`pace`.
+
+        Args:
+            wait: blocks up to the given seconds and returns True to stop early (e.g.
+                ``threading.Event.wait``).
+            at_least: block at least this long even when behind (a real-time thread that
+                never blocks would hold its core).
+
+        Returns:
+            True when ``wait`` said stop.
+        """
+        delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
+        self.paced_s += delay
+        return bool(wait(max(delay, at_least)))

@@ -14,6 +14,18 @@ back to the caller instead of through the error key, where any peer could fake o
 runtime has a shared secret, the answer to a refused command from the bus is signed only if the
 command itself was signed: a runtime process never vouches for a stranger's command.
 
+Which keys a gate subscribes (:func:`command_subscriptions`, issue 26's burst): a process that
+runs the executor, or no robot, subscribes ``cmd/**`` once with a callback (every payload of its
+nodes' verbs checked and answered, unknown verbs answered). The robot's own process in a split
+runtime (the robot without the executor) keeps its control loop free of a command flood: it
+subscribes its nodes' verbs one by one, and a latest-wins verb (``cmd/speed``) through a one-slot
+ring that Zenoh fills without a Python call per sample; the control loop reads the newest once a
+step (:meth:`CommandGate.poll_latest`), checks it and acts on it. A speed superseded before that
+read is never decoded: neither acted on nor answered by that process. Every payload is still
+answered in a split runtime, by the executor's process (it takes ``cmd/speed`` too) and the
+planner's (``cmd/**``: unknown verbs); a robot-only runtime on its own answers neither unknown
+verbs nor superseded speeds. Stops, starts and motions are never read from a ring.
+
 Signed commands are also checked for freshness (``freshness.FreshnessGuard``, like internal
 traffic; issue 26): a signed ``cmd/<verb>`` recorded off the bus and put back (its seal's
 counter already taken), one out of order, one of an earlier session of its sender, or one sent
@@ -28,8 +40,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import msgspec
 import zenoh
@@ -47,12 +60,45 @@ from imfo_runtime.runtime.messages import (
     encode,
 )
 
-__all__ = ["LATEST_WINS", "CommandGate", "CommandRoute"]
+__all__ = ["LATEST_WINS", "CommandGate", "CommandRoute", "CommandSubscriptions",
+           "command_subscriptions"]
 
 _PEEK_LIMIT = 64 * 1024
 LATEST_WINS: tuple[type, ...] = (SetSpeed,)
 """Commands of which only the newest waits in a node's queue: a speed setting supersedes the
 one before it, so a flood of them costs a node one command per turn (issue 26)."""
+
+
+class CommandSubscriptions(NamedTuple):
+    """The command keys one process's gate subscribes, and how."""
+
+    everything: bool
+    """One callback subscriber on ``cmd/**``: every verb, unknown ones answered."""
+    callbacks: tuple[str, ...]
+    """Verbs subscribed one by one, each payload checked and routed from Zenoh's thread."""
+    latest: tuple[str, ...]
+    """Latest-wins verbs read from a one-slot ring, newest first, once per consumer step."""
+
+
+def command_subscriptions(*, nodes: Iterable[str], verbs: Iterable[str]) -> CommandSubscriptions:
+    """The gate's subscriptions for a process running ``nodes`` that take ``verbs``.
+
+    The robot's process without the executor reads its latest-wins verbs from a ring and its
+    other verbs one by one (no ``cmd/**``: its control loop must not pay for a flood); any
+    other process subscribes ``cmd/**`` and answers everything.
+
+    Args:
+        nodes: the node names of the process.
+        verbs: the verbs its nodes take.
+
+    Returns:
+        What to subscribe.
+    """
+    names, taken = set(nodes), sorted(set(verbs))
+    if "robot" not in names or "executor" in names:
+        return CommandSubscriptions(True, (), ())
+    latest = tuple(verb for verb in taken if COMMAND_TYPES.get(verb) in LATEST_WINS)
+    return CommandSubscriptions(False, tuple(v for v in taken if v not in latest), latest)
 
 
 @dataclass
@@ -81,7 +127,12 @@ class CommandGate:
         self.stale_refused = 0
         """Signed commands refused as replayed, reordered, of an earlier session or too old."""
         self._guard = hub.freshness_guard()
-        self._subscriber = None
+        self._subscribers: list[Any] = []
+        self._rings: list[tuple[str, Any]] = []  # (command key, ring subscriber)
+        self.subscriptions = CommandSubscriptions(True, (), ())
+        """What :meth:`start` subscribed."""
+        self.latest_read = 0
+        """Latest-wins samples read from the rings (the rest were superseded unread)."""
 
     def add_route(self, *, node: str, verbs: tuple[str, ...], loop: asyncio.AbstractEventLoop,
                   check: Callable[[Command], None] | None = None, maxsize: int = 256) -> CommandInbox:
@@ -107,21 +158,52 @@ class CommandGate:
         return frozenset().union(*(route.verbs for route in self._routes))
 
     def start(self) -> None:
-        """Declare the ``cmd/**`` subscriber (call after every route is added), then one
-        ``consumes/<verb>/<node>`` liveliness token per verb a local node takes.
+        """Declare the command subscribers (call after every route is added:
+        :func:`command_subscriptions`), then one ``consumes/<verb>/<node>`` liveliness token per
+        verb a local node takes.
 
-        Every process's gate subscribes to ``cmd/**`` (to answer unknown verbs), so a
-        sender's publisher matches as soon as it reaches any runtime, even one whose nodes
-        drop that verb. The tokens say which process takes it; they follow the subscriber
-        on the same links, so a sender that sees one also routes to that subscriber
+        A process subscribed to ``cmd/**`` (to answer unknown verbs) matches a sender's
+        publisher as soon as the sender reaches it, even when its nodes drop that verb. The
+        tokens say which process takes it; they follow the subscribers on the same links, so
+        a sender that sees one also routes to that subscriber
         (:func:`imfo_runtime.runtime.client.wait_for_consumer`).
         """
-        self._subscriber = self._hub.keep(
-            self._hub.session.declare_subscriber(self._hub.keys.commands, self._on_sample))
-        liveliness = self._hub.session.liveliness()
+        hub = self._hub
+        plan = command_subscriptions(nodes=hub.nodes_in_process, verbs=self.verbs)
+        self.subscriptions = plan
+        session = hub.session
+        if plan.everything:
+            self._subscribers.append(hub.keep(
+                session.declare_subscriber(hub.keys.commands, self._on_sample)))
+        for verb in plan.callbacks:
+            self._subscribers.append(hub.keep(
+                session.declare_subscriber(hub.keys.command(verb), self._on_sample)))
+        for verb in plan.latest:
+            key = hub.keys.command(verb)
+            ring = hub.keep(session.declare_subscriber(key, zenoh.handlers.RingChannel(1)))
+            self._subscribers.append(ring)
+            self._rings.append((key, ring))
+        liveliness = session.liveliness()
         for route in self._routes:
             for verb in sorted(route.verbs):
-                self._hub.keep(liveliness.declare_token(self._hub.keys.consumer(verb, route.node)))
+                hub.keep(liveliness.declare_token(hub.keys.consumer(verb, route.node)))
+
+    def poll_latest(self) -> int:
+        """Read the newest sample of each latest-wins ring, if one came since the last call,
+        and check and route it like a callback's (call from the consuming node's loop, once a
+        step; nothing to read without rings).
+
+        Returns:
+            How many samples were read (0 or 1 per ring).
+        """
+        read = 0
+        for _, ring in self._rings:
+            sample = ring.try_recv()
+            if sample is not None:
+                read += 1
+                self._on_sample(sample)
+        self.latest_read += read
+        return read
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -210,9 +292,11 @@ class CommandGate:
         """Stop routing (the subscriber is undeclared by the hub)."""
         for route in self._routes:
             route.queue.close()
-        if self._subscriber is not None:
+        self._rings.clear()
+        for subscriber in self._subscribers:
             with contextlib.suppress(Exception):
-                self._subscriber.undeclare()
+                subscriber.undeclare()
+        self._subscribers.clear()
 
 
 def _verb_of(command: Command) -> str:

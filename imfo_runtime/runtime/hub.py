@@ -103,6 +103,10 @@ class Hub:
         self.outbox = Outbox()
         self._error_publisher = self.publisher("error")
 
+    def log(self, line: str) -> None:
+        """Say one line on the runtime's log (``log`` of the constructor; default stderr)."""
+        self._log(line)
+
     def watch_queue(self, queue: Any) -> Any:
         """Count a bridge queue's drops in :attr:`dropped` (status replies)."""
         self._queues.append(queue)

@@ -23,6 +23,7 @@ from imfo_runtime.runtime.executor_node import ExecutorNode, TaskFailure
 from imfo_runtime.runtime.hub import Hub
 from imfo_runtime.runtime.keys import NODE_NAMES
 from imfo_runtime.runtime.planner_node import PlanFunction, PlannerNode
+from imfo_runtime.runtime.realtime import CONTROL_PRIORITY
 from imfo_runtime.runtime.robot_node import RobotNode
 from imfo_runtime.runtime.tasks import TaskRunner
 
@@ -78,6 +79,7 @@ def build_nodes(
     plan_info: Mapping[str, Any] | None = None,
     base: BasePose | None = None,
     plant: str = "mujoco",
+    control_priority: int | None = CONTROL_PRIORITY,
 ) -> list[Node]:
     """Build the named nodes, robot first (it owns simulated time).
 
@@ -88,6 +90,8 @@ def build_nodes(
         plan, plan_info: the planner's decision function and its description.
         base: the robot's base pose (None: at the world origin).
         plant: the robot node's plant (``runtime.plant.PLANT_KINDS``).
+        control_priority: the robot's real-time control thread's ``SCHED_FIFO`` priority
+            (``runtime.realtime``; None: time-shared).
 
     Returns:
         The nodes, robot first.
@@ -95,7 +99,8 @@ def build_nodes(
     nodes: list[Node] = []
     robot = None
     if "robot" in names:
-        robot = RobotNode(hub=hub, gate=gate, loop=loop, base=base, plant=plant)
+        robot = RobotNode(hub=hub, gate=gate, loop=loop, base=base, plant=plant,
+                          control_priority=control_priority)
         nodes.append(robot)
     if "planner" in names:
         nodes.append(PlannerNode(hub=hub, loop=loop, plan=plan, plan_info=plan_info))

@@ -30,6 +30,7 @@ import collections
 import contextlib
 import os
 import sys
+import threading
 import time
 from typing import Any
 
@@ -59,6 +60,12 @@ from imfo_runtime.runtime.messages import (
 )
 from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sample_motion
 from imfo_runtime.runtime.plant import make_plant
+from imfo_runtime.runtime.realtime import (
+    CONTROL_PRIORITY,
+    SchedulingPolicy,
+    check_priority,
+    take_realtime_priority,
+)
 from imfo_runtime.runtime.world_lease import WorldLease
 
 __all__ = ["RobotNode"]
@@ -67,10 +74,14 @@ _FINISH_TOLERANCE = 1e-9
 HOLD_TRACK_ID = "deadman-hold"
 """The ``track_id`` of the braking motion a dead-man hold runs (``track_finished`` at rest)."""
 MAX_COMMANDS_PER_STEP = 8
-LATENESS_SECONDS_KEPT = 30
 """Commands the control loop acts on between two steps; the rest wait for the next turn."""
+LATENESS_SECONDS_KEPT = 30
 CONTROL_SWITCH_INTERVAL_S = 0.001
 """The GIL switch interval a process with a robot node runs at (see :meth:`RobotNode.run`)."""
+CONTROL_MIN_BLOCK_S = 50e-6
+"""The real-time control thread blocks at least this long a step, even when behind."""
+CONTROL_JOIN_S = 1.0
+"""How long a stopping runtime waits for the control thread to end its step."""
 # Zenoh sends on its own TX thread. Right after a state's put, the loop's next control step
 # would compete with that thread for the CPU on a loaded machine (measured on 2 busy cores:
 # p50 state latency 0.4 ms with a yield, 3.1 ms without, for 1 ms of work after each put).
@@ -87,15 +98,26 @@ class RobotNode:
         base: where the arm's base stands in the world (None: at the origin).
         plant: ``"mujoco"`` (the world with its objects) or ``"kinematic"`` (no physics, for
             speed; states say so).
+        control_priority: the real-time control thread's ``SCHED_FIFO`` priority (1..99;
+            ``runtime/realtime.py``); None: time-shared.
     """
 
     name = "robot"
     verbs = ("stop", "speed", "goto", "track", "object")
 
     def __init__(self, *, hub: Hub, gate: CommandGate, loop: asyncio.AbstractEventLoop,
-                 base: BasePose | None = None, plant: str = "mujoco") -> None:
+                 base: BasePose | None = None, plant: str = "mujoco",
+                 control_priority: int | None = CONTROL_PRIORITY) -> None:
 
         self.hub = hub
+        self.control_priority = check_priority(control_priority)
+        self.scheduling = SchedulingPolicy("SCHED_OTHER", 0)
+        """The control thread's scheduling once it runs (unpaced: the event loop's, default)."""
+        self.control_thread_id: int | None = None
+        """The control thread's native id (None: not started, or unpaced on the event loop)."""
+        # The real-time loop steps in its own thread; the loop's callbacks (lending the world,
+        # the dead-man's feeds, shutdown) change the same motion and target: one at a time.
+        self._lock = threading.RLock()
         self.base = base if base is not None else BasePose()
         self.plant = make_plant(plant, rate_hz=hub.clock.rate_hz)
         self.world = WorldLease(self.plant)
@@ -103,6 +125,7 @@ class RobotNode:
         self._lease_origin = (0.0, 0.0)  # (clock, world) times when the world was lent
         self._world_moved: asyncio.Event | None = None
         self._loop = loop
+        self._gate = gate
         self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
         reading = self.plant.reading()
         self.target = reading.q.copy()
@@ -121,6 +144,7 @@ class RobotNode:
             maxlen=LATENESS_SECONDS_KEPT)
         self._goto_count = 0
         self.hub.publisher("state")
+        self.hub.publisher("event")  # declared here: the control thread declares nothing
         # Dead-man: an executor in another process that dies or falls silent mid-motion must
         # not leave the arm moving (runtime/deadman.py). Fed by its liveliness token and by its
         # heartbeats (signed and fresh when the runtime has a secret: runtime/heartbeat.py).
@@ -138,14 +162,16 @@ class RobotNode:
             hub.receive_internal("heartbeat", on_heartbeat, producer="executor")
 
     def _executor_token(self, present: bool) -> None:
-        self.presence = token_changed(self.presence, present=present, now=time.monotonic())
-        self._check_deadman()
+        with self._lock:
+            self.presence = token_changed(self.presence, present=present, now=time.monotonic())
+            self._check_deadman()
 
     def note_executor_heartbeat(self) -> None:
         """The executor's heartbeat arrived (call on the loop): from the first one on, only
         heartbeats keep it alive, and more than ``DEADMAN_TIMEOUT_S`` without one holds the arm."""
-        self.presence = heartbeat_seen(self.presence, now=time.monotonic())
-        self._held = False
+        with self._lock:
+            self.presence = heartbeat_seen(self.presence, now=time.monotonic())
+            self._held = False
 
     def _check_deadman(self) -> None:
         if not self._executor_remote:
@@ -213,32 +239,106 @@ class RobotNode:
                              f"[{low:.6g}, {high:.6g}] rad")
 
     async def run(self) -> None:
-        """Control loop: commands, one limited servo step, pace, publish; forever."""
-        clock = self.hub.clock
+        """Control loop: commands, one limited servo step, pace, publish; forever.
+
+        Real time: in its own thread (:meth:`_paced_loop`) at ``SCHED_FIFO`` priority where the
+        OS allows it, so neither this process's event loop nor the other processes of the
+        machine delay a step. Unpaced (``fast``): on the event loop, waiting for a lent world.
+        """
         # Python hands the GIL to a waiting thread only every switch interval (5 ms by
         # default): with Zenoh's threads decoding a command burst, each wake-up of this loop
         # can wait that long for it, several times a step. 1 ms bounds each wait (split
         # runtime, 6 bursts of 10k cmd/speed each beside one job: 17 late steps at 5 ms, 3 at
         # 1 ms); the cost is more GIL hand-offs, process-wide.
         sys.setswitchinterval(min(sys.getswitchinterval(), CONTROL_SWITCH_INTERVAL_S))
+        if self.hub.clock.mode == "realtime":
+            await self._run_control_thread()
+        else:
+            await self._run_unpaced()
+
+    async def _run_unpaced(self) -> None:
+        clock = self.hub.clock
         clock.start()
         self._publish_state()
         while True:
-            self._check_deadman()
-            self._drain_commands()
-            if self.world.holder is not None and clock.mode == "fast":
+            with self._lock:
+                self._check_deadman()
+                self._drain_commands()
+            if self.world.holder is not None:
                 await self._wait_for_world()
-            self._control_step()
+            with self._lock:
+                self._control_step()
             clock.tick()
-            if clock.mode == "realtime" and clock.wall_elapsed() > clock.sim_time + clock.state.period:
-                self.late_steps += 1
             await clock.pace()
-            if clock.mode == "realtime":
-                self._note_lateness(clock.wall_elapsed() - clock.sim_time, clock.sim_time)
+            with self._lock:
+                self._publish_state()
+
+    async def _run_control_thread(self) -> None:
+        """Run :meth:`_paced_loop` in its own thread until cancelled (it is stopped and joined
+        then) or it fails (its error is raised here: the runtime stops with it)."""
+        loop = asyncio.get_running_loop()
+        ended: asyncio.Future[None] = loop.create_future()
+        stop = threading.Event()
+
+        def settle(error: BaseException | None) -> None:
+            if ended.done():
+                return
+            if error is None:
+                ended.set_result(None)
+            else:
+                ended.set_exception(error)
+
+        def body() -> None:
+            error: BaseException | None = None
+            try:
+                self._paced_loop(stop)
+            except BaseException as exc:  # handed to the loop: a crash stops the runtime
+                error = exc
+            with contextlib.suppress(RuntimeError):  # the loop closed first
+                loop.call_soon_threadsafe(settle, error)
+
+        thread = threading.Thread(target=body, name=f"imfo-{self.name}-control", daemon=True)
+        thread.start()
+        try:
+            await ended
+        finally:
+            stop.set()
+            thread.join(timeout=CONTROL_JOIN_S)
+
+    def _paced_loop(self, stop: threading.Event) -> None:
+        """The real-time control loop, on its own thread until ``stop`` is set.
+
+        The thread asks ``SCHED_FIFO`` for itself first (``runtime/realtime.py``; refused:
+        time-shared, said once on the log and in ``status/robot``). It creates no thread (they
+        would inherit its policy) and blocks every period, even when behind.
+        """
+        clock = self.hub.clock
+        self.control_thread_id = threading.get_native_id()
+        self.scheduling = take_realtime_priority(self.control_priority)
+        if self.scheduling.refused is not None:
+            self.hub.log(f"robot control loop runs time-shared: {self.scheduling.refused}")
+        fifo = self.scheduling.policy == "SCHED_FIFO"
+        period = clock.state.period
+        clock.start()
+        with self._lock:
             self._publish_state()
-            if clock.mode == "realtime" and clock.wall_elapsed() < clock.sim_time + 0.5 * clock.state.period:
+        while not stop.is_set():
+            with self._lock:
+                self._check_deadman()
+                self._drain_commands()
+                self._control_step()
+            clock.tick()
+            if clock.wall_elapsed() > clock.sim_time + period:
+                self.late_steps += 1
+            if clock.block_until_due(stop.wait, at_least=CONTROL_MIN_BLOCK_S):
+                return
+            self._note_lateness(clock.wall_elapsed() - clock.sim_time, clock.sim_time)
+            with self._lock:
+                self._publish_state()
+            if not fifo and clock.wall_elapsed() < clock.sim_time + 0.5 * period:
                 # On time: let Zenoh's TX thread send the state before the next step's work
-                # (never when behind: the yield could hand the CPU to another process).
+                # (never when behind: the yield could hand the CPU to another process; a FIFO
+                # thread's yield would only go to another FIFO thread).
                 _yield_cpu()
 
     def lend_world(self, task_id: str) -> Any:
@@ -251,12 +351,13 @@ class RobotNode:
         Raises:
             InputError: a kinematic plant (no world) or the world is lent already.
         """
-        world = self.world.acquire(task_id)
-        self._end_motion("track_stopped", detail={"reason": f"task {task_id} took the arm"})
-        self._lease_origin = (self.hub.clock.sim_time, float(world.time))
-        self._world_moved = asyncio.Event()
-        self.hub.publish_event(node=self.name, event="world_lent", task_id=task_id,
-                               detail={"world_time": float(world.time)})
+        with self._lock:
+            world = self.world.acquire(task_id)
+            self._end_motion("track_stopped", detail={"reason": f"task {task_id} took the arm"})
+            self._lease_origin = (self.hub.clock.sim_time, float(world.time))
+            self._world_moved = asyncio.Event()
+            self.hub.publish_event(node=self.name, event="world_lent", task_id=task_id,
+                                   detail={"world_time": float(world.time)})
         return world
 
     def world_stepped(self) -> None:
@@ -269,17 +370,18 @@ class RobotNode:
 
     def return_world(self, task_id: str) -> None:
         """Take the world back from ``task_id`` (on the loop): the arm holds where it was left."""
-        if self.world.holder != task_id:
-            return
-        self.world.release(task_id)
-        self.target = self.plant.command_q
-        self.finger_target = self.plant.command_fingers
-        moved, self._world_moved = self._world_moved, None
-        if moved is not None:
-            moved.set()
-        snapshot = self.world.snapshot
-        self.hub.publish_event(node=self.name, event="world_returned", task_id=task_id,
-                               detail={"world_time": None if snapshot is None else snapshot.time})
+        with self._lock:
+            if self.world.holder != task_id:
+                return
+            self.world.release(task_id)
+            self.target = self.plant.command_q
+            self.finger_target = self.plant.command_fingers
+            moved, self._world_moved = self._world_moved, None
+            if moved is not None:
+                moved.set()
+            snapshot = self.world.snapshot
+            self.hub.publish_event(node=self.name, event="world_returned", task_id=task_id,
+                                   detail={"world_time": None if snapshot is None else snapshot.time})
 
     def world_lead(self) -> float:
         """How far (s) the lent world's latest snapshot is ahead of the runtime clock, both
@@ -314,7 +416,9 @@ class RobotNode:
 
     def _drain_commands(self) -> None:
         # Between steps, a bounded batch: a flood waits in the (bounded, latest-wins) queue
-        # instead of delaying the next step.
+        # instead of delaying the next step. In the robot's own process cmd/speed comes from a
+        # one-slot ring instead (commands.command_subscriptions): its newest enters the queue now.
+        self._gate.poll_latest()
         batch = self.commands.take(MAX_COMMANDS_PER_STEP)
         for command in batch:
             self.apply(command)
@@ -399,7 +503,8 @@ class RobotNode:
 
     async def shutdown(self, *, reason: str) -> None:
         """End a running motion with ``track_stopped`` (``reason``) before the runtime closes."""
-        self._end_motion("track_stopped", detail={"reason": reason})
+        with self._lock:
+            self._end_motion("track_stopped", detail={"reason": reason})
 
     def _control_step(self) -> None:
         plant = self.plant
@@ -463,6 +568,7 @@ class RobotNode:
 
     def status_detail(self) -> dict[str, Any]:
         """Status and model info for ``status/robot``."""
+        motion = self.motion  # one read: the control thread may end it meanwhile
         return {
             "steps": self.steps,
             "late_steps": self.late_steps,
@@ -472,8 +578,11 @@ class RobotNode:
             # late the loop ran during a window, seen from another process
             "lateness_by_second": [list(row) for row in self._lateness_by_second],
             "commands_applied": self.commands_applied,
-            "tracking": self.motion is not None,
-            "track_id": None if self.motion is None else self.motion.track_id,
+            # where the loop runs and how the OS schedules it (runtime/realtime.py)
+            "control_loop": {"thread": "event loop" if self.control_thread_id is None else "own",
+                             "thread_id": self.control_thread_id, **self.scheduling.as_dict()},
+            "tracking": motion is not None,
+            "track_id": None if motion is None else motion.track_id,
             "q_target": self.target.tolist(),
             "speed_scale": self.speed_scale,
             "robot_id": self.hub.keys.robot_id,

@@ -22,7 +22,7 @@ async def test_a_start_with_no_executor_reachable_is_refused_not_reported_sent(s
 
     def send() -> None:
         with Client(connect=robot_endpoint) as client:
-            # The robot's gate subscribes to cmd/** and matches this publisher, but drops start.
+            # The robot's own process subscribes only the verbs its node takes: start is not one.
             client.send("start", {"object": "cup_2", "deadline": 30}, match_timeout_s=0.5)
 
     with pytest.raises(TimeoutError, match=r"no runtime node takes cmd/start at tcp/127\.0\.0\.1"):

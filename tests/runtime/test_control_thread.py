@@ -1,0 +1,191 @@
+"""The robot's real-time control loop (issue 26: 10k ``cmd/speed`` in a second made control steps
+late by up to 100 ms in the split runtime): its own thread at ``SCHED_FIFO`` where the OS allows
+it, a clean fallback where it does not, and a robot process that reads ``cmd/speed`` from a
+one-slot ring instead of decoding every sample of a flood.
+
+Counted, not timed: steps taken while the event loop is blocked, samples read against steps,
+the scheduling policy the OS reports for the thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import threading
+import time
+
+import pytest
+from _fixtures_runtime import Collector, send_command, wait_matching, wait_until
+
+from imfo_runtime.errors import InputError
+from imfo_runtime.robot.jaco import HOME_Q
+from imfo_runtime.runtime import realtime
+from imfo_runtime.runtime.commands import CommandSubscriptions, command_subscriptions
+from imfo_runtime.runtime.keys import KeySpace
+from imfo_runtime.runtime.messages import ErrorReport, TaskEvent
+from imfo_runtime.runtime.realtime import (
+    CONTROL_PRIORITY,
+    SchedulingPolicy,
+    check_priority,
+    take_realtime_priority,
+)
+from imfo_runtime.runtime.robot_node import RobotNode
+
+KEYS = KeySpace()
+ROBOT_VERBS = RobotNode.verbs
+
+
+def _in_a_thread(priority: int | None) -> tuple[SchedulingPolicy, int]:
+    """Ask the policy in a throwaway thread: (what it got, what the OS says of that thread)."""
+    result: list[tuple[SchedulingPolicy, int]] = []
+
+    def body() -> None:
+        policy = take_realtime_priority(priority)
+        result.append((policy, os.sched_getscheduler(threading.get_native_id())))
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    thread.join()
+    return result[0]
+
+
+def _fifo_allowed() -> bool:
+    policy, _ = _in_a_thread(1)
+    return policy.policy == "SCHED_FIFO"
+
+
+def test_the_thread_gets_fifo_where_the_os_allows_it_and_only_that_thread():
+    policy, reported = _in_a_thread(CONTROL_PRIORITY)
+    if policy.refused is None:
+        assert policy == SchedulingPolicy("SCHED_FIFO", CONTROL_PRIORITY)
+        assert reported == os.SCHED_FIFO
+    else:  # CI without CAP_SYS_NICE: time-shared, and it says why
+        assert policy.policy == "SCHED_OTHER" and policy.priority == 0
+        assert policy.refused.startswith(f"SCHED_FIFO {CONTROL_PRIORITY} refused by the OS (")
+        assert reported == os.SCHED_OTHER
+    # the policy is the thread's: the test's own thread stays time-shared
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert _in_a_thread(None) == (SchedulingPolicy("SCHED_OTHER", 0), os.SCHED_OTHER)
+
+
+def test_a_refused_or_missing_fifo_falls_back_to_time_sharing(monkeypatch):
+    def refuse(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
+    assert take_realtime_priority(40) == SchedulingPolicy(
+        "SCHED_OTHER", 0, "SCHED_FIFO 40 refused by the OS (Operation not permitted)")
+    monkeypatch.delattr(realtime.os, "sched_setscheduler")
+    assert take_realtime_priority(40) == SchedulingPolicy(
+        "SCHED_OTHER", 0, "SCHED_FIFO is not available on this platform")
+    assert take_realtime_priority(None).as_dict() == {"policy": "SCHED_OTHER", "priority": 0,
+                                                      "refused": None}
+
+
+@pytest.mark.parametrize("priority", [1, 99, None])
+def test_fifo_priorities_one_to_ninety_nine_are_taken(priority):
+    assert check_priority(priority) == priority
+
+
+@pytest.mark.parametrize("priority", [0, 100, -5, True, 40.0, "40"])
+def test_other_priorities_are_refused_in_one_line(priority):
+    with pytest.raises(InputError) as info:
+        check_priority(priority, field="RuntimeConfig control_priority")
+    assert str(info.value) == (f"RuntimeConfig control_priority {priority!r}: give an integer "
+                               "SCHED_FIFO priority in 1..99, or None for the default "
+                               "time-shared policy")
+
+
+def test_the_robot_process_alone_reads_speed_from_a_ring_and_every_other_takes_cmd_all():
+    alone = command_subscriptions(nodes=("robot",), verbs=ROBOT_VERBS)
+    assert alone == CommandSubscriptions(False, ("goto", "object", "stop", "track"), ("speed",))
+    assert command_subscriptions(nodes=("robot", "planner"), verbs=ROBOT_VERBS) == alone
+    everything = CommandSubscriptions(True, (), ())
+    for nodes in (("robot", "executor"), ("robot", "planner", "executor"), ("planner",),
+                  ("executor",), ("planner", "executor")):
+        assert command_subscriptions(nodes=nodes, verbs=ROBOT_VERBS) == everything, nodes
+    # stop is never read from a ring: only latest-wins verbs are
+    assert command_subscriptions(nodes=("robot",), verbs=("stop", "goto")).latest == ()
+
+
+async def test_the_control_loop_steps_on_while_the_event_loop_is_blocked(
+        start_runtime, runtime_endpoint):
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="realtime")
+    robot = runtime.nodes[0]
+    await wait_until(lambda: robot.steps > 10, what="the control loop running")
+    before = robot.steps
+    time.sleep(0.3)  # the event loop's thread does nothing for 30 control periods
+    during = robot.steps - before
+    # on the event loop (before issue 26's change) no step could run: 0
+    assert during >= 15, f"{during} control steps while the event loop was blocked 0.3 s"
+    loop_info = robot.status_detail()["control_loop"]
+    assert loop_info["thread"] == "own" and loop_info["thread_id"] != threading.get_native_id()
+    assert loop_info["policy"] == ("SCHED_FIFO" if _fifo_allowed() else "SCHED_OTHER")
+    if loop_info["policy"] == "SCHED_FIFO":
+        assert os.sched_getscheduler(loop_info["thread_id"]) == os.SCHED_FIFO
+        assert loop_info["priority"] == CONTROL_PRIORITY
+
+
+async def test_a_refused_priority_is_said_once_and_the_loop_runs_time_shared(
+        start_runtime, runtime_endpoint, monkeypatch, capfd):
+    def refuse(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="realtime")
+    robot = runtime.nodes[0]
+    await wait_until(lambda: robot.steps > 30, what="30 control steps")
+    assert robot.status_detail()["control_loop"] == {
+        "thread": "own", "thread_id": robot.control_thread_id, "policy": "SCHED_OTHER",
+        "priority": 0, "refused": "SCHED_FIFO 40 refused by the OS (Operation not permitted)"}
+    said = [line for line in capfd.readouterr().err.splitlines() if "time-shared" in line]
+    assert said == ["imfo runtime: robot control loop runs time-shared: SCHED_FIFO 40 refused "
+                    "by the OS (Operation not permitted)"]
+
+
+async def test_the_fast_clock_keeps_the_loop_on_the_event_loop(start_runtime, runtime_endpoint):
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="fast")
+    robot = runtime.nodes[0]
+    await wait_until(lambda: robot.steps > 10, what="the control loop running")
+    assert robot.status_detail()["control_loop"] == {
+        "thread": "event loop", "thread_id": None, "policy": "SCHED_OTHER", "priority": 0,
+        "refused": None}
+
+
+async def test_a_speed_flood_reaches_the_robot_one_per_step_and_a_stop_in_it_is_taken(
+        start_runtime, runtime_endpoint, zenoh_peer):
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="realtime")
+    robot, gate = runtime.nodes[0], runtime.gate
+    assert gate.subscriptions.latest == ("speed",)
+    peer = zenoh_peer(runtime_endpoint)
+    events, errors = Collector(peer, KEYS.event), Collector(peer, KEYS.error)
+    await wait_matching(peer, KEYS.command("speed"))
+    goto = await wait_matching(peer, KEYS.command("goto"))
+    target = list(HOME_Q)
+    target[0] += 0.6
+    goto.put(json.dumps({"schema_version": 1, "q": target, "duration": 20.0,
+                         "command_id": "long"}))
+    await wait_until(lambda: robot.motion is not None, what="the goto's motion")
+    steps, read = robot.steps, gate.latest_read
+    speed, stop = KEYS.command("speed"), KEYS.command("stop")
+    for index in range(3000):
+        send_command(peer, speed, '{"schema_version": 1, "speed_scale": %s}'
+                     % (0.5 + 0.01 * (index % 40)))
+        if index == 1500:
+            send_command(peer, stop, '{"schema_version": 1, "reason": "stop in a flood"}')
+    send_command(peer, speed, '{"schema_version": 1, "speed_scale": 0.66}')
+    await wait_until(lambda: robot.speed_scale == 0.66, what="the last speed in force")
+    stopped = [e for e in events.of(TaskEvent) if e.event == "track_stopped"]
+    assert len(stopped) == 1 and stopped[0].detail["reason"] == "stop in a flood"
+    assert stopped[0].detail["command_id"] == "long" and robot.motion is None
+    # one sample read a step at most: the rest were superseded in Zenoh, never decoded
+    read = gate.latest_read - read
+    assert 1 <= read <= robot.steps - steps + 1, (read, robot.steps - steps)
+    assert gate.accepted < 1000
+    # the newest speed is checked like any command: a bad one is answered, not applied
+    send_command(peer, speed, '{"schema_version": 1, "speed_scale": 9}')
+    await wait_until(lambda: errors.of(ErrorReport), what="the bad speed's answer")
+    await asyncio.sleep(0.05)
+    [report] = errors.of(ErrorReport)
+    assert report.key == speed and "speed_scale" in report.error and robot.speed_scale == 0.66
