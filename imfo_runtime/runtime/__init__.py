@@ -7,7 +7,8 @@ command gate), :mod:`.robot_node` / :mod:`.planner_node` / :mod:`.executor_node`
 :mod:`.tasks` (the executor's runner protocol), :mod:`.app` (assembly, clock, signals),
 :mod:`.client` (other processes: send, follow, status), :mod:`.listen` (``imfo listen``),
 :mod:`.freshness` (seals: signed and fresh internal traffic), :mod:`.heartbeat` (signed beats of
-every node), :mod:`.split_launch` (``imfo runtime --split``: processes sharing a made secret).
+every node), :mod:`.realtime` (the robot's control thread at SCHED_FIFO where allowed),
+:mod:`.split_launch` (``imfo runtime --split``: processes sharing a made secret).
 :mod:`.recording` / :mod:`.replay` (MCAP recordings, ``imfo record`` / ``imfo replay``),
 :mod:`.foxglove_view` / :mod:`.foxglove_live` (Foxglove schemas, live WebSocket view); those four
 are imported from their modules, not re-exported here: they load mcap, the foxglove SDK and MuJoCo,
@@ -86,11 +87,18 @@ from imfo_runtime.runtime.nodes import (
     parse_base_pose,
 )
 from imfo_runtime.runtime.outbox import Outbox
+from imfo_runtime.runtime.realtime import (
+    CONTROL_PRIORITY,
+    SchedulingPolicy,
+    check_priority,
+    take_realtime_priority,
+)
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
 from imfo_runtime.runtime.world_postures import WorldPostureReproducer
 
 __all__ = [
     "COMMAND_VERBS",
+    "CONTROL_PRIORITY",
     "DEFAULT_ENDPOINT",
     "DEFAULT_PREFIX",
     "DEFAULT_ROBOT_ID",
@@ -132,6 +140,7 @@ __all__ = [
     "Runtime",
     "RuntimeConfig",
     "SampleQueue",
+    "SchedulingPolicy",
     "Seal",
     "Sealer",
     "SendOutcome",
@@ -149,6 +158,7 @@ __all__ = [
     "advance",
     "build_command",
     "build_nodes",
+    "check_priority",
     "check_signing",
     "parse_base_pose",
     "decode_command",
@@ -168,6 +178,7 @@ __all__ = [
     "send_deadline",
     "subscribe_queue",
     "subscribe_states",
+    "take_realtime_priority",
     "wait_for_consumer",
     "wait_for_tokens",
     "zenoh_config",
