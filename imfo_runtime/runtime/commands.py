@@ -135,9 +135,11 @@ class CommandGate:
         """Latest-wins samples read from the rings (the rest were superseded unread)."""
 
     def add_route(self, *, node: str, verbs: tuple[str, ...], loop: asyncio.AbstractEventLoop,
-                  check: Callable[[Command], None] | None = None, maxsize: int = 256) -> CommandInbox:
+                  check: Callable[[Command], None] | None = None, maxsize: int = 256,
+                  polled: bool = False) -> CommandInbox:
         """Register a node's verbs; return the queue its commands arrive on (bounded; a
-        ``cmd/speed`` replaces the one still waiting: :data:`LATEST_WINS`)."""
+        ``cmd/speed`` replaces the one still waiting: :data:`LATEST_WINS`; ``polled``: the
+        node takes them with ``take()`` and its loop is never woken for them)."""
         unknown = set(verbs) - set(COMMAND_TYPES)
         if unknown:
             raise InputError(f"node {node}: unknown command verbs {sorted(unknown)}")
@@ -148,7 +150,8 @@ class CommandGate:
                                    command_id=command.command_id)
 
         queue = self._hub.watch_queue(
-            CommandInbox(loop=loop, maxsize=maxsize, latest_wins=LATEST_WINS, on_drop=on_full))
+            CommandInbox(loop=loop, maxsize=maxsize, latest_wins=LATEST_WINS, on_drop=on_full,
+                         wakes=not polled))
         self._routes.append(CommandRoute(node, frozenset(verbs), queue, check or (lambda c: None)))
         return queue
 

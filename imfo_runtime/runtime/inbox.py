@@ -3,7 +3,9 @@ command, with latest-wins verbs.
 
 Issue 26: 10k valid ``cmd/speed`` in a second stalled the robot's control loop up to 464 ms (a
 loop callback per command, every one applied, an event published per command by the executor).
-Here a command is appended under a lock on the Zenoh thread; the loop is woken once per batch;
+Here a command is appended under a lock on the Zenoh thread; the loop is woken once per batch
+(never by a command that replaces a waiting one: a wake is already on its way; never at all for a
+consumer that polls, like the robot's control loop);
 a *latest-wins* command (``cmd/speed``) replaces the one of its kind still waiting, so a flood
 of them costs the consumer one command per turn; an ordered command that finds the queue full
 is refused (the newest is dropped and answered, as before: commands run in order of arrival).
@@ -67,17 +69,21 @@ class CommandInbox:
         maxsize: how many may wait (>= 1).
         latest_wins: command types of which only the newest waits.
         on_drop: called (on the producing thread) with each refused command, to answer it.
+        wakes: wake ``loop`` for :meth:`get` (False: the consumer polls with :meth:`take`, and a
+            command costs its producer no write to the loop's wake-up pipe: a speed flood made
+            ~5,000 of them a second, 0.1 ms each, all under the GIL).
     """
 
     def __init__(self, *, loop: asyncio.AbstractEventLoop, maxsize: int = 256,
                  latest_wins: tuple[type, ...] = (),
-                 on_drop: Callable[[Any], None] | None = None) -> None:
+                 on_drop: Callable[[Any], None] | None = None, wakes: bool = True) -> None:
         if maxsize < 1:
             raise InputError(f"maxsize {maxsize} must be >= 1")
         self._loop = loop
         self.maxsize = maxsize
         self.latest_wins = latest_wins
         self._on_drop = on_drop
+        self._wakes = wakes
         self._pending: collections.deque[Any] = collections.deque()
         self._lock = threading.Lock()
         self._ready = asyncio.Event()
@@ -106,7 +112,8 @@ class CommandInbox:
                     self.coalesced += 1
                 self._pending.append(command)
                 self.delivered += 1
-                if not self._wake_scheduled:
+                # a replaced command was waiting: its wake is scheduled or the consumer is up
+                if self._wakes and place.replaces is None and not self._wake_scheduled:
                     self._wake_scheduled = wake = True
         if refused:
             if self._on_drop is not None:
@@ -137,7 +144,7 @@ class CommandInbox:
             return self._pending.popleft()
 
     async def get(self) -> Any:
-        """Wait for the oldest waiting command (on the consuming loop)."""
+        """Wait for the oldest waiting command (on the consuming loop; only with ``wakes``)."""
         while True:
             with self._lock:
                 if self._pending:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import gc
 import os
 import sys
 import threading
@@ -126,7 +127,8 @@ class RobotNode:
         self._world_moved: asyncio.Event | None = None
         self._loop = loop
         self._gate = gate
-        self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check)
+        self.commands = gate.add_route(node=self.name, verbs=self.verbs, loop=loop, check=self.check,
+                                       polled=True)
         reading = self.plant.reading()
         self.target = reading.q.copy()
         self.finger_target = float(np.mean(reading.fingers))
@@ -251,10 +253,18 @@ class RobotNode:
         # runtime, 6 bursts of 10k cmd/speed each beside one job: 17 late steps at 5 ms, 3 at
         # 1 ms); the cost is more GIL hand-offs, process-wide.
         sys.setswitchinterval(min(sys.getswitchinterval(), CONTROL_SWITCH_INTERVAL_S))
-        if self.hub.clock.mode == "realtime":
-            await self._run_control_thread()
-        else:
-            await self._run_unpaced()
+        # The collector's full passes walk every tracked object, and the process's start-up
+        # (MuJoCo, the model, JAX, imports) leaves ~160k of them: one pass took 150 ms here,
+        # holding the GIL the control thread needs. Frozen, they are never walked again
+        # (collected objects made since are; the frozen ones live as long as the process).
+        gc.freeze()
+        try:
+            if self.hub.clock.mode == "realtime":
+                await self._run_control_thread()
+            else:
+                await self._run_unpaced()
+        finally:
+            gc.unfreeze()  # a test process that ran this runtime collects its objects again
 
     async def _run_unpaced(self) -> None:
         clock = self.hub.clock

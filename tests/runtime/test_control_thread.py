@@ -189,3 +189,50 @@ async def test_a_speed_flood_reaches_the_robot_one_per_step_and_a_stop_in_it_is_
     await asyncio.sleep(0.05)
     [report] = errors.of(ErrorReport)
     assert report.key == speed and "speed_scale" in report.error and robot.speed_scale == 0.66
+
+
+async def test_a_polled_inbox_never_wakes_the_loop_and_a_replacement_never_does():
+    from imfo_runtime.runtime.inbox import CommandInbox
+    from imfo_runtime.runtime.messages import SetSpeed, StopTask
+
+    loop = asyncio.get_running_loop()
+    scheduled: list[object] = []
+    real = loop.call_soon_threadsafe
+
+    def counting(callback, *args):
+        scheduled.append(callback)
+        return real(callback, *args)
+
+    loop.call_soon_threadsafe = counting  # type: ignore[method-assign]
+    try:
+        polled = CommandInbox(loop=loop, latest_wins=(SetSpeed,), wakes=False)
+        woken = CommandInbox(loop=loop, latest_wins=(SetSpeed,))
+        for inbox in (polled, woken):
+            inbox.push_threadsafe(StopTask(schema_version=1))
+            for index in range(1000):  # the loop does not run meanwhile: nothing is taken
+                inbox.push_threadsafe(SetSpeed(schema_version=1, speed_scale=0.1 + index * 1e-4))
+        assert len(scheduled) == 1  # the woken inbox's first command; speeds only replaced
+        await asyncio.sleep(0.01)
+        assert [type(c) for c in polled.take(8)] == [StopTask, SetSpeed] == [
+            type(c) for c in woken.take(8)]
+        woken.push_threadsafe(SetSpeed(schema_version=1, speed_scale=0.5))  # none waits: a wake
+        await asyncio.sleep(0.01)  # the wake ran: the consumer is told, and has not taken it
+        woken.push_threadsafe(SetSpeed(schema_version=1, speed_scale=0.6))  # replaces: none
+        polled.push_threadsafe(StopTask(schema_version=1))
+        assert len(scheduled) == 2
+        assert (await asyncio.wait_for(woken.get(), 2)).speed_scale == 0.6
+    finally:
+        loop.call_soon_threadsafe = real  # type: ignore[method-assign]
+
+
+async def test_the_start_up_objects_are_frozen_out_of_the_collector_while_the_robot_runs(
+        start_runtime, runtime_endpoint):
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="realtime")
+    await wait_until(lambda: runtime.nodes[0].steps > 5, what="the control loop running")
+    # the plant, its MuJoCo model and every module: tens of thousands of objects
+    assert gc.get_freeze_count() > 10_000
+    await runtime.stop()
+    assert gc.get_freeze_count() == 0
