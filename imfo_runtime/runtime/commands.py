@@ -123,6 +123,7 @@ class CommandGate:
         self._hub = hub
         self._gate_node = gate_node
         self._routes: list[CommandRoute] = []
+        self._verbs: frozenset[str] = frozenset()  # kept with the routes: read per sample
         self.accepted = 0
         self.stale_refused = 0
         """Signed commands refused as replayed, reordered, of an earlier session or too old."""
@@ -153,12 +154,13 @@ class CommandGate:
             CommandInbox(loop=loop, maxsize=maxsize, latest_wins=LATEST_WINS, on_drop=on_full,
                          wakes=not polled))
         self._routes.append(CommandRoute(node, frozenset(verbs), queue, check or (lambda c: None)))
+        self._verbs = frozenset().union(*(route.verbs for route in self._routes))
         return queue
 
     @property
     def verbs(self) -> frozenset[str]:
         """Every verb some local node consumes."""
-        return frozenset().union(*(route.verbs for route in self._routes))
+        return self._verbs
 
     def start(self) -> None:
         """Declare the command subscribers (call after every route is added:
@@ -227,7 +229,7 @@ class CommandGate:
     def _consumes(self, key: str) -> bool:
         """Whether a local node acts on this key's verb (an unknown verb is answered too)."""
         verb = self._hub.keys.verb_of(key)
-        return verb is not None and (verb not in COMMAND_TYPES or verb in self.verbs)
+        return verb is not None and (verb not in COMMAND_TYPES or verb in self._verbs)
 
     def refuse_stale(self, key: str, payload: bytes, judgement: Judgement) -> str:
         """Refuse a signed command the freshness guard dropped: not acted on, answered (unsigned)

@@ -405,11 +405,16 @@ def _unique_fields(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return dict(pairs)
 
 
+_PAIRS_DECODER = json.JSONDecoder(object_pairs_hook=_unique_fields)
+
+
 def _refuse_repeated_fields(verb: str, payload: bytes) -> None:
     """Refuse a JSON object that gives a field twice: msgspec (like most decoders) keeps the last
     one, so ``{"schema_version": 2, "schema_version": 1}`` passed as version 1."""
     try:
-        json.loads(payload, object_pairs_hook=_unique_fields)
+        # one decoder for every call: json.loads builds a new one each time, a third of this
+        # check's cost, paid per command of a flood (issue 26's burst)
+        _PAIRS_DECODER.decode(payload.decode("utf-8"))
     except _RepeatedField as exc:
         raise InputError(f"cmd/{verb}: field {exc.name!r} is given twice; each field at most "
                          "once") from None

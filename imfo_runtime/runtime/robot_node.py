@@ -210,6 +210,8 @@ class RobotNode:
 
     def check(self, command: Command) -> None:
         """Refuse joint targets outside the limits (runs on Zenoh's thread, before queueing)."""
+        if isinstance(command, (StopTask, SetSpeed)):
+            return  # nothing to check against this robot (the decoder checked the values)
         # late import: keeps mujoco, scipy off this module's import path
         from imfo_runtime.robot.jaco import check_arm_configuration
 
