@@ -236,3 +236,44 @@ async def test_the_start_up_objects_are_frozen_out_of_the_collector_while_the_ro
     assert gc.get_freeze_count() > 10_000
     await runtime.stop()
     assert gc.get_freeze_count() == 0
+
+
+async def test_in_a_split_runtime_every_refused_speed_of_a_flood_is_still_answered(
+        start_runtime, zenoh_peer):
+    from _fixtures_runtime import free_port
+
+    robot_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    robot_rt = await start_runtime(robot_endpoint, nodes=("robot",), clock="realtime")
+    split = await start_runtime(f"tcp/127.0.0.1:{free_port()}", nodes=("planner", "executor"),
+                                clock="realtime", connect=(robot_endpoint,))
+    robot, executor = robot_rt.nodes[0], split.nodes[-1]
+    peer = zenoh_peer(robot_endpoint)
+    errors = Collector(peer, KEYS.error)
+    speed = KEYS.command("speed")
+    await wait_matching(peer, speed)
+    from imfo_runtime.runtime import wait_for_tokens
+
+    # the executor's process is a gossip hop away from the peer: wait until it is reached
+    assert await asyncio.to_thread(wait_for_tokens, peer, [KEYS.consumer("speed", "executor")],
+                                   timeout_s=20.0)
+    assert split.gate.subscriptions.everything
+    assert robot_rt.gate.subscriptions.latest == ("speed",)
+    before = split.gate.accepted
+    bad = [f"bad-{index}" for index in range(0, 2000, 100)]
+    for index in range(2000):
+        if index % 100 == 0:
+            payload = {"schema_version": 1, "speed_scale": 1.5, "command_id": f"bad-{index}"}
+        else:
+            payload = {"schema_version": 1, "speed_scale": 0.5 + 0.0002 * index}
+        send_command(peer, speed, json.dumps(payload))
+    send_command(peer, speed, '{"schema_version": 1, "speed_scale": 0.44}')
+    await wait_until(lambda: robot.speed_scale == 0.44 and executor.speed_scale == 0.44,
+                     timeout=20, what="the last speed in both processes")
+    await wait_until(lambda: split.gate.accepted - before == 2000 - len(bad) + 1, timeout=20,
+                     what="every good speed through the executor's gate")
+    await wait_until(lambda: {r.command_id for r in errors.of(ErrorReport)} >= set(bad),
+                     timeout=20, what="every refused speed answered")
+    by_executor = [r for r in errors.of(ErrorReport) if r.node == "planner+executor"]
+    assert sorted(r.command_id for r in by_executor) == sorted(bad)
+    # the robot's process decoded one sample a step at most, never the whole flood
+    assert robot_rt.gate.accepted + robot_rt.hub.errors < 1000
