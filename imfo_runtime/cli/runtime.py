@@ -56,6 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="the robot node's plant: its MuJoCo world with the objects (default), "
                           "or kinematic (joints set to the target, no physics, no objects; for "
                           "speed, and states say plant: kinematic)")
+    run.add_argument("--control-priority", default=None, metavar="N|off",
+                     help="SCHED_FIFO priority (1..99) of the robot's real-time control thread, "
+                          "taken where the OS allows it, else time-shared (status/robot says "
+                          "which); off: time-shared (default 40)")
     run.add_argument("--base", default=None, metavar="X,Y,YAW",
                      help="this robot's base pose in the shared world frame (m, m, rad), part of "
                           "its configuration and reported by status/robot (default 0,0,0)")
@@ -166,6 +170,11 @@ def _run_runtime(args: argparse.Namespace) -> int:
     if args.split is not None:
         return _run_split(args)
     nodes = parse_node_list(args.nodes or "robot,planner,executor")
+    # late import: keeps msgspec, zenoh off this module's import path
+    from imfo_runtime.runtime.realtime import parse_priority
+
+    priority = ({} if args.control_priority is None
+                else {"control_priority": parse_priority(args.control_priority)})
     require_secret(nodes, has_secret=args.secret_file is not None, unsigned=args.unsigned)
     observers = _observers(args)  # bad --record / --foxglove refused before anything loads
     secret = None if args.secret_file is None else read_secret(args.secret_file)
@@ -182,7 +191,7 @@ def _run_runtime(args: argparse.Namespace) -> int:
         rate_hz=args.rate, run_for=args.run_for, runner=runner, runner_info=runner_info,
         plan=plan, plan_info=plan_info, secret=secret, unsigned=args.unsigned,
         shared_memory=args.shared_memory,
-        allow_remote=args.allow_remote, base=base, plant=args.plant)
+        allow_remote=args.allow_remote, base=base, plant=args.plant, **priority)
     status = run_runtime(config)
     args.exit_without_teardown = True  # see cli.main: the process ends once everything closed
     return status
@@ -206,7 +215,7 @@ def _run_split(args: argparse.Namespace) -> int:
     passthrough = ["--fast" if args.clock == "fast" else "--realtime", "--rate", repr(args.rate),
                    "--prefix", args.prefix, "--robot", args.robot_id]
     for flag, value in (("--for", args.run_for), ("--base", args.base), ("--demos", args.demos),
-                        ("--model", args.model)):
+                        ("--model", args.model), ("--control-priority", args.control_priority)):
         if value is not None:
             passthrough += [flag, str(value)]
     passthrough += ["--executor", args.executor, "--plant", args.plant]

@@ -91,6 +91,7 @@ from imfo_runtime.runtime.realtime import (
     CONTROL_PRIORITY,
     SchedulingPolicy,
     check_priority,
+    parse_priority,
     take_realtime_priority,
 )
 from imfo_runtime.runtime.tasks import PlannedTaskRunner, PostureReproducer, TaskRunner, TaskSession
@@ -170,6 +171,7 @@ __all__ = [
     "make_key_space",
     "open_session",
     "pacing_delay",
+    "parse_priority",
     "publish_heartbeat",
     "resolve_bus",
     "run_heartbeats",

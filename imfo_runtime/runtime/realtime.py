@@ -22,7 +22,8 @@ from typing import Any, NamedTuple
 
 from imfo_runtime.errors import InputError
 
-__all__ = ["CONTROL_PRIORITY", "SchedulingPolicy", "check_priority", "take_realtime_priority"]
+__all__ = ["CONTROL_PRIORITY", "SchedulingPolicy", "check_priority", "parse_priority",
+           "take_realtime_priority"]
 
 CONTROL_PRIORITY = 40
 """The control thread's ``SCHED_FIFO`` priority: below Linux's threaded interrupt handlers (50),
@@ -65,6 +66,25 @@ def check_priority(priority: int | None, *, field: str = "control_priority") -> 
         raise InputError(f"{field} {priority!r}: give an integer SCHED_FIFO priority in "
                          f"{low}..{high}, or None for the default time-shared policy")
     return priority
+
+
+def parse_priority(text: str, *, field: str = "--control-priority") -> int | None:
+    """``"40"`` -> 40, ``"off"`` -> None (time-shared), checked like :func:`check_priority`.
+
+    Raises:
+        InputError: neither ``off`` nor an integer in 1..99 (one line naming the field).
+    """
+    if text.strip().lower() == "off":
+        return None
+    low, high = FIFO_PRIORITIES
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not low <= value <= high:
+        raise InputError(f"{field} {text!r}: give an integer SCHED_FIFO priority in "
+                         f"{low}..{high}, or off for the default time-shared policy")
+    return value
 
 
 def take_realtime_priority(priority: int | None) -> SchedulingPolicy:

@@ -277,3 +277,22 @@ async def test_in_a_split_runtime_every_refused_speed_of_a_flood_is_still_answer
     assert sorted(r.command_id for r in by_executor) == sorted(bad)
     # the robot's process decoded one sample a step at most, never the whole flood
     assert robot_rt.gate.accepted + robot_rt.hub.errors < 1000
+
+
+@pytest.mark.parametrize(("text", "priority"), [("off", None), ("OFF", None), ("1", 1),
+                                                ("99", 99), ("40", 40)])
+def test_the_cli_priority_is_off_or_one_to_ninety_nine(text, priority):
+    from imfo_runtime.runtime.realtime import parse_priority
+
+    assert parse_priority(text) == priority
+
+
+def test_a_bad_cli_priority_is_one_line_and_exit_2(capsys):
+    from imfo_runtime.cli import main
+
+    for text in ("0", "100", "high", "4.5"):
+        says = (f"--control-priority {text!r}: give an integer SCHED_FIFO priority in 1..99, "
+                "or off for the default time-shared policy")
+        assert main(["runtime", "--nodes", "robot", "--unsigned", "--control-priority", text]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].endswith(says), err
