@@ -89,8 +89,10 @@ from imfo_runtime.runtime.nodes import (
 from imfo_runtime.runtime.outbox import Outbox
 from imfo_runtime.runtime.realtime import (
     CONTROL_PRIORITY,
+    REALTIME_BEHIND_S,
     SchedulingPolicy,
     check_priority,
+    leave_realtime_priority,
     parse_priority,
     take_realtime_priority,
 )
@@ -100,6 +102,7 @@ from imfo_runtime.runtime.world_postures import WorldPostureReproducer
 __all__ = [
     "COMMAND_VERBS",
     "CONTROL_PRIORITY",
+    "REALTIME_BEHIND_S",
     "DEFAULT_ENDPOINT",
     "DEFAULT_PREFIX",
     "DEFAULT_ROBOT_ID",
@@ -181,6 +184,7 @@ __all__ = [
     "subscribe_queue",
     "subscribe_states",
     "take_realtime_priority",
+    "leave_realtime_priority",
     "wait_for_consumer",
     "wait_for_tokens",
     "zenoh_config",

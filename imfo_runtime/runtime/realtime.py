@@ -22,12 +22,16 @@ from typing import Any, NamedTuple
 
 from imfo_runtime.errors import InputError
 
-__all__ = ["CONTROL_PRIORITY", "SchedulingPolicy", "check_priority", "parse_priority",
-           "take_realtime_priority"]
+__all__ = ["CONTROL_PRIORITY", "REALTIME_BEHIND_S", "SchedulingPolicy", "check_priority",
+           "leave_realtime_priority", "parse_priority", "take_realtime_priority"]
 
 CONTROL_PRIORITY = 40
 """The control thread's ``SCHED_FIFO`` priority: below Linux's threaded interrupt handlers (50),
 so the network's interrupts still preempt it, above every time-shared task."""
+REALTIME_BEHIND_S = 0.5
+"""How far (s) a FIFO control loop may fall behind its clock before it leaves FIFO: a step whose
+work outlasts its period would otherwise run back to back ahead of every time-shared task of its
+core (the zenoh threads, the event loop, other processes) for as long as it stays behind."""
 FIFO_PRIORITIES = (1, 99)
 """The ``SCHED_FIFO`` priorities Linux defines (``sched_get_priority_min/max``)."""
 
@@ -109,3 +113,18 @@ def take_realtime_priority(priority: int | None) -> SchedulingPolicy:
         return SchedulingPolicy("SCHED_OTHER", 0,
                                 f"SCHED_FIFO {priority} refused by the OS ({exc.strerror or exc})")
     return SchedulingPolicy("SCHED_FIFO", priority)
+
+
+def leave_realtime_priority(reason: str) -> SchedulingPolicy:
+    """Put the calling thread back on the time-shared policy (always allowed), saying why.
+
+    Args:
+        reason: why the thread leaves FIFO (carried in ``refused``, as ``status/robot`` shows).
+
+    Returns:
+        The time-shared policy, ``refused`` = ``reason``.
+    """
+    setscheduler = getattr(os, "sched_setscheduler", None)
+    if setscheduler is not None and hasattr(os, "SCHED_OTHER"):
+        setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return SchedulingPolicy("SCHED_OTHER", 0, reason)

@@ -63,8 +63,10 @@ from imfo_runtime.runtime.motion import Motion, goto_motion, limit_target, sampl
 from imfo_runtime.runtime.plant import make_plant
 from imfo_runtime.runtime.realtime import (
     CONTROL_PRIORITY,
+    REALTIME_BEHIND_S,
     SchedulingPolicy,
     check_priority,
+    leave_realtime_priority,
     take_realtime_priority,
 )
 from imfo_runtime.runtime.world_lease import WorldLease
@@ -340,8 +342,15 @@ class RobotNode:
                 self._drain_commands()
                 self._control_step()
             clock.tick()
-            if clock.wall_elapsed() > clock.sim_time + period:
+            behind = clock.wall_elapsed() - clock.sim_time
+            if behind > period:
                 self.late_steps += 1
+            if fifo and behind > REALTIME_BEHIND_S:
+                self.scheduling = leave_realtime_priority(
+                    f"left SCHED_FIFO {behind:.2f} s behind its clock (a step's work outlasts "
+                    "its period: run back to back at FIFO it would starve its core)")
+                self.hub.log(f"robot control loop runs time-shared: {self.scheduling.refused}")
+                fifo = False
             if clock.block_until_due(stop.wait, at_least=CONTROL_MIN_BLOCK_S):
                 return
             self._note_lateness(clock.wall_elapsed() - clock.sim_time, clock.sim_time)

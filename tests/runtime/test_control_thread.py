@@ -296,3 +296,33 @@ def test_a_bad_cli_priority_is_one_line_and_exit_2(capsys):
         assert main(["runtime", "--nodes", "robot", "--unsigned", "--control-priority", text]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].endswith(says), err
+
+
+async def test_a_fifo_loop_that_falls_behind_its_clock_leaves_fifo_and_says_so(
+        start_runtime, runtime_endpoint, monkeypatch, capfd):
+    """A step whose work outlasts its period, run back to back at FIFO, would starve its core:
+    past REALTIME_BEHIND_S behind, the thread goes back to time-sharing (said once)."""
+    calls: list[tuple[int, int]] = []
+    monkeypatch.setattr(realtime.os, "sched_setscheduler",
+                        lambda pid, policy, param: calls.append((policy, param.sched_priority)))
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), clock="realtime")
+    robot = runtime.nodes[0]
+    await wait_until(lambda: robot.steps > 5, what="the control loop running")
+    assert robot.status_detail()["control_loop"]["policy"] == "SCHED_FIFO"
+    step = robot._control_step
+    period = runtime.hub.clock.state.period
+
+    def slow_step() -> None:  # three periods of work a period: behind by two more each step
+        time.sleep(3 * period)
+        step()
+
+    monkeypatch.setattr(robot, "_control_step", slow_step)
+    await wait_until(lambda: robot.status_detail()["control_loop"]["policy"] == "SCHED_OTHER",
+                     timeout=30, what="the loop leaving FIFO")
+    detail = robot.status_detail()["control_loop"]
+    assert detail["refused"].startswith("left SCHED_FIFO ") and detail["priority"] == 0
+    behind = float(detail["refused"].split()[2])
+    assert realtime.REALTIME_BEHIND_S < behind < realtime.REALTIME_BEHIND_S + 4 * period
+    assert calls == [(os.SCHED_FIFO, CONTROL_PRIORITY), (os.SCHED_OTHER, 0)]
+    said = [line for line in capfd.readouterr().err.splitlines() if "left SCHED_FIFO" in line]
+    assert len(said) == 1
