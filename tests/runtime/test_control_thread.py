@@ -322,7 +322,8 @@ async def test_a_fifo_loop_that_falls_behind_its_clock_leaves_fifo_and_says_so(
     detail = robot.status_detail()["control_loop"]
     assert detail["refused"].startswith("left SCHED_FIFO ") and detail["priority"] == 0
     behind = float(detail["refused"].split()[2])
-    assert realtime.REALTIME_BEHIND_S < behind < realtime.REALTIME_BEHIND_S + 4 * period
+    # said to 0.01 s: a hair past the threshold reads as it
+    assert realtime.REALTIME_BEHIND_S - 0.005 <= behind < realtime.REALTIME_BEHIND_S + 4 * period
     assert calls == [(os.SCHED_FIFO, CONTROL_PRIORITY), (os.SCHED_OTHER, 0)]
     said = [line for line in capfd.readouterr().err.splitlines() if "left SCHED_FIFO" in line]
     assert len(said) == 1
