@@ -83,7 +83,8 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
     from imfo_runtime.fleet.plan import SOONEST
     from imfo_runtime.fleet.scenario import rehearse
 
-    cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
+    cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects,
+                                 durations=durations)
     # as the scenario: trays at the planner's fastest until its bound is what the JACO can do
     rehearsals = rehearse(cell, objects, reproducer=reproducer, durations=durations,
                           config=ExecutorConfig(), options=options) if rehearsal else 0
@@ -190,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", default="3",
                         help="the tray: 3, 4 (with cup_3), 3,4 (both, one after the other) or "
                              "a comma list of object names (default 3: bowl,cup_1,cup_2)")
-    parser.add_argument("--layout", default="sides", choices=("sides", "ring"),
+    parser.add_argument("--layout", default="sides", choices=("sides", "across", "ring"),
                         help="fleet layout (fleet.scene.fleet_layout; default sides)")
     parser.add_argument("--no-rehearsal", action="store_true",
                         help="plan from the demonstrations' bound alone (no rehearsal trays, "

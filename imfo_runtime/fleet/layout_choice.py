@@ -76,7 +76,8 @@ def choose_layout(robots: int, *, reproducer: Any, durations: Any, objects: Sequ
     refused: dict[str, str] = {}
     for layout in FLEET_LAYOUTS:
         try:
-            cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
+            cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects,
+                                        durations=durations, config=config)
         except InputError as exc:
             refused[layout] = str(exc)
             continue
@@ -89,7 +90,8 @@ def choose_layout(robots: int, *, reproducer: Any, durations: Any, objects: Sequ
                          f"({'; '.join(refused.values())})")
     # one robot on the same tray: the 3-object tray in the one-arm scene, an extra object in
     # the sides cell (its cup_3 slot and shelf)
-    cell, options = fleet_setup(1, "sides", reproducer=reproducer, objects=objects)
+    cell, options = fleet_setup(1, "sides", reproducer=reproducer, objects=objects,
+                                 durations=durations, config=config)
     one = float(plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
                           durations=durations, config=config, **options).fastest_makespan)
     best = min(fastest, key=lambda name: fastest[name])

@@ -44,15 +44,22 @@ from imfo_runtime.execution.retarget import wrap_offset
 from imfo_runtime.execution.task import ActionStep
 from imfo_runtime.fleet.cell import ArmCell, FleetCell
 from imfo_runtime.fleet.extras import EXTRA_OBJECTS, object_role
-from imfo_runtime.fleet.planner import TRAY_ZONE, FleetPlan, RobotWork, StepTimes, assign_objects
+from imfo_runtime.fleet.planner import (
+    TRAY_ZONE,
+    FleetPlan,
+    RobotWork,
+    StepTimes,
+    assign_objects,
+    zone_union,
+)
 from imfo_runtime.fleet.scene import fleet_layout, slot_reach, station_spots
 from imfo_runtime.fleet.serving import executor_steps, robot_orders, serving_queue
-from imfo_runtime.fleet.zones import DEFAULT_ZONE_RADIUS, hand_points
+from imfo_runtime.fleet.zones import CELL_PREFIX, DEFAULT_ZONE_RADIUS, hand_points, tray_cells
 from imfo_runtime.formulas import minimum_jerk_phase
 
 __all__ = ["EXIT_MARGIN", "KNOCK_ORDER", "SOONEST", "batch_zones", "fleet_setup", "in_order", "in_sequence",
-           "into_tray", "order_rules", "park_estimate", "plan_tray", "ready_poses", "robot_work", "sequence_rules",
-           "tray_spots", "zone_steps"]
+           "into_tray", "order_rules", "park_estimate", "plan_tray", "reach_start", "ready_poses",
+           "robot_work", "sequence_rules", "start_poses", "tray_spots", "zone_cells", "zone_steps"]
 
 SOONEST = 1e-3
 """A deadline below any tray: :func:`plan_tray` asked with it plans the soonest tray (its
@@ -69,10 +76,17 @@ def into_tray(steps: Sequence[Any]) -> list[bool]:
     return [s.kind in ("place", "reach") for s in steps]
 
 
+def zone_cells(cell: FleetCell, objects: Sequence[str]) -> dict[str, np.ndarray]:
+    """The tray cut into one cell per slot of ``objects`` (:func:`~imfo_runtime.fleet.zones.tray_cells`):
+    cell name (``"tray/<object>"``) -> the slot's world (x, y); empty: one cell."""
+    return {CELL_PREFIX + name: np.asarray(cell.slots[name], dtype=float)[:2] for name in objects}
+
+
 def zone_steps(arm: ArmCell, steps: Sequence[Any], *, reproducer: Any,
                q_from: np.ndarray | None = None, radius: float = DEFAULT_ZONE_RADIUS,
-               exit_margin: float = EXIT_MARGIN) -> list[tuple[bool, float]]:
-    """Per step: (reaches into the tray zone, share of it after which the hand has left).
+               exit_margin: float = EXIT_MARGIN, names: Sequence[str] | None = None,
+               cells: Sequence[str] = ()) -> list[tuple[str | None, float]]:
+    """Per step: (the zone it reaches into or None, share of it after which the hand has left).
 
     Args:
         arm: the robot's arm cell (base pose, kinematics).
@@ -81,18 +95,25 @@ def zone_steps(arm: ArmCell, steps: Sequence[Any], *, reproducer: Any,
         q_from: joints it starts from (default: its servo's command now).
         radius: the zone's radius about the tray's axis (m).
         exit_margin: share of a leaving step's duration added to its estimated exit.
+        names: the object each step acts on (default: the steps' targets).
+        cells: objects whose slots cut the tray into cells (:func:`zone_cells`); a step's zone
+            is then the cells its hand path enters (a place: its own slot's at least); empty:
+            the whole tray, ``TRAY_ZONE``.
 
     Returns:
-        One ``(into, exit)`` per step; ``exit`` < 1 only on the last step of a zone run that is
+        One ``(zone, exit)`` per step; ``exit`` < 1 only on the last step of a zone run that is
         not a place.
     """
+    names = [s.target for s in steps] if names is None else list(names)
+    slots = zone_cells(arm.fleet, cells)
+    whole = zone_union(list(slots)) if slots else TRAY_ZONE
     reference = getattr(reproducer, "reference_joints", None)
     if reference is None:
-        return [(into, 1.0) for into in into_tray(steps)]
+        return [(whole if into else None, 1.0) for into in into_tray(steps)]
     centre = arm.fleet.object_position("tray")[:2]
     q_prev = np.asarray(arm.servo.command.q if q_from is None else q_from, dtype=float)
-    inside_per_step = []
-    for step in steps:
+    inside_per_step, zones = [], []
+    for step, name in zip(steps, names, strict=True):
         ref = np.asarray(reference(step), dtype=float)
         delta = wrap_offset(q_prev - ref[0], continuous=arm.continuous)
         weight = minimum_jerk_phase(np.linspace(0.0, 1.0, len(ref)))
@@ -101,23 +122,26 @@ def zone_steps(arm: ArmCell, steps: Sequence[Any], *, reproducer: Any,
         xy = points[..., :2] - centre
         inside = np.any(np.einsum("tki,tki->tk", xy, xy) <= radius**2, axis=1)
         inside_per_step.append(inside)
+        entered = tray_cells(points.reshape(-1, 3), centre=centre, radius=radius, slots=slots)
+        if step.kind == "place":
+            entered |= {CELL_PREFIX + name} if slots else {TRAY_ZONE}
+        zones.append(zone_union(sorted(entered)) if entered else None)
         q_prev = path[-1]
-    into = [bool(step.kind == "place" or inside.any())
-            for step, inside in zip(steps, inside_per_step, strict=True)]
     out = []
     for k, (step, inside) in enumerate(zip(steps, inside_per_step, strict=True)):
-        last_of_run = into[k] and (k + 1 == len(steps) or not into[k + 1])
+        last_of_run = zones[k] is not None and (k + 1 == len(steps) or zones[k + 1] is None)
         exit_share = 1.0
         if last_of_run and step.kind != "place" and inside.any():
             last_in = int(np.flatnonzero(inside)[-1])
             exit_share = min(1.0, (last_in + 1) / max(len(inside) - 1, 1) + exit_margin)
-        out.append((into[k], exit_share))
+        out.append((zones[k], exit_share))
     return out
 
 
 def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, durations: Any,
                config: ExecutorConfig = ExecutorConfig(), ready_at: float = 0.0,
-               q_from: np.ndarray | None = None, earliest: float = 0.0) -> RobotWork:
+               q_from: np.ndarray | None = None, earliest: float = 0.0,
+               cells: Sequence[str] = ()) -> RobotWork:
     """What the planner knows of ``arm`` placing ``objects`` (in order) from ``q_from``.
 
     Args:
@@ -127,6 +151,7 @@ def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, duratio
         ready_at: tray time it can start (s).
         q_from: joints it starts from (default: its servo's command now).
         earliest: tray time before which none of these objects can be started.
+        cells: the objects whose slots cut the tray into cells (:func:`zone_steps`).
 
     Returns:
         A :class:`RobotWork` of reach/grasp/place steps, zones from :func:`zone_steps`.
@@ -149,33 +174,33 @@ def robot_work(arm: ArmCell, objects: Sequence[str], *, reproducer: Any, duratio
     unseen = [min(float(t.p) for t in mine.values()) - min(float(t.p) for t in its.values())
               for mine, its in zip(remaining, floored_durations(learned, own), strict=True)]
     times = []
-    zoned = zone_steps(arm, steps, reproducer=reproducer, q_from=q_from)
-    for step, name, per_speed, (into, exit_share), hidden in zip(steps, names, remaining, zoned,
+    zoned = zone_steps(arm, steps, reproducer=reproducer, q_from=q_from, names=names,
+                       cells=cells)
+    for step, name, per_speed, (zone, exit_share), hidden in zip(steps, names, remaining, zoned,
                                                                  unseen, strict=True):
         fastest = min(float(t.p) for t in per_speed.values())
         slowest = max(float(t.q) for t in per_speed.values())
-        times.append(StepTimes(step.kind, name, per_speed, fastest, slowest,
-                               TRAY_ZONE if into else None, float(earliest), float(exit_share),
-                               max(float(hidden), 0.0)))
+        times.append(StepTimes(step.kind, name, per_speed, fastest, slowest, zone,
+                               float(earliest), float(exit_share), max(float(hidden), 0.0)))
     return RobotWork(arm.name, tuple(times), float(ready_at))
 
 
 def batch_zones(plan: FleetPlan, robot: str, steps, names, arm: ArmCell,
-                 reproducer: Any) -> tuple[list[bool], list[float]]:
-    """Per step of a batch (executor steps and the object each acts on): whether it is a zone
-    step and its ``zone_exit``, as the plan has it (the same estimate, :func:`zone_steps`,
-    where the plan does not know the steps).
+                reproducer: Any, cells: Sequence[str] = ()) -> tuple[list[str | None], list[float]]:
+    """Per step of a batch (executor steps and the object each acts on): the zone it reaches
+    into (None: none) and its ``zone_exit``, as the plan has it (the same estimate,
+    :func:`zone_steps` with ``cells``, where the plan does not know the steps).
 
     Returns:
-        ``(zoned, exits)``, one entry per step each.
+        ``(zones, exits)``, one entry per step each.
     """
     planned = {(p.kind, p.target): p for p in plan.steps.get(robot, ())}
     keys = [(s.kind, n) for s, n in zip(steps, names, strict=True)]
     if all(k in planned for k in keys):
         chosen = [planned[k] for k in keys]
-        return [p.zone is not None for p in chosen], [float(p.zone_exit) for p in chosen]
-    estimated = zone_steps(arm, steps, reproducer=reproducer)
-    return [into for into, _ in estimated], [exit_share for _, exit_share in estimated]
+        return [p.zone for p in chosen], [float(p.zone_exit) for p in chosen]
+    estimated = zone_steps(arm, steps, reproducer=reproducer, names=names, cells=cells)
+    return [zone for zone, _ in estimated], [exit_share for _, exit_share in estimated]
 
 
 def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, reproducer: Any,
@@ -185,7 +210,8 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
               landing: Sequence[str] | None = None,
               contiguous: bool = True,
               orders: Mapping[str, Sequence[str]] | None = None,
-              permute: bool = False) -> FleetPlan:
+              permute: bool = False, from_first_reach: bool = False,
+              cells: Sequence[str] = ()) -> FleetPlan:
     """Assign ``objects`` to the fleet's robots (each at its rest pose) and time them for
     ``deadline``.
 
@@ -207,6 +233,11 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
             :func:`order_rules` allows and they land in any order; the planner takes the
             split, orders and landing (zone) order whose tray is full soonest (ask with
             :data:`SOONEST` for the soonest tray).
+        from_first_reach: each robot starts from the demonstrated start of the reach toward
+            the first object of the share tried (:func:`reach_start`), not from its rest pose:
+            the rule :func:`start_poses` sets the rest poses by (``fleet_setup``).
+        cells: objects whose slots cut the tray into cells (:func:`zone_steps`; empty: the
+            tray is one zone).
 
     Returns:
         The :class:`FleetPlan` (:func:`~imfo_runtime.fleet.planner.assign_objects`).
@@ -214,8 +245,11 @@ def plan_tray(cell: FleetCell, objects: Sequence[str], *, deadline: float, repro
     robots = list(robots if robots is not None else cell.arms)
 
     def work_for(robot: str, extra: tuple[str, ...]) -> RobotWork:
+        start = reach_start(reproducer, extra[0]) if from_first_reach and extra else None
         return robot_work(cell.arms[robot], extra, reproducer=reproducer, durations=durations,
-                          config=config, q_from=cell.arms[robot].rest_q)
+                          config=config,
+                          q_from=cell.arms[robot].rest_q if start is None else start,
+                          cells=cells)
 
     park = {r: park_estimate(cell, reproducer, [o for o in objects if reach is None
                                                 or o in reach.get(r, frozenset())] or objects,
@@ -343,6 +377,49 @@ def park_estimate(cell: FleetCell, reproducer: Any, objects: Sequence[str], *,
     return float(longest)
 
 
+def reach_start(reproducer: Any, name: str) -> np.ndarray | None:
+    """The joints the demonstrated reach toward ``name`` (its role's) starts from; None
+    without ``reproducer.reference_joints``."""
+    reference = getattr(reproducer, "reference_joints", None)
+    if reference is None:
+        return None
+    return np.asarray(reference(ActionStep("reach", object_role(name))), dtype=float)[0]
+
+
+def start_poses(cell: FleetCell, objects: Sequence[str], *, reproducer: Any, durations: Any,
+                config: ExecutorConfig = ExecutorConfig(),
+                options: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """Where each robot waits for a tray: the demonstrated start of the reach toward the first
+    object the soonest tray gives it (:func:`plan_tray` ``from_first_reach``: every split is
+    timed with each robot starting there), one robot or several alike; a robot given nothing
+    keeps its rest pose. Empty without ``reference_joints``.
+
+    Why: a JACO waiting at home starts its first reach with a joint move the demonstrations do
+    not show (home -> ``cup_2``'s grasp crosses the tray, 13.2 s; from the demonstrated start
+    5.1 s); where it waits between customers is free to choose, as long as every fleet size
+    follows the same rule.
+
+    Args:
+        cell: the fleet cell (its bases, objects; rest poses unused).
+        objects, reproducer, durations, config: as :func:`plan_tray`'s.
+        options: :func:`plan_tray`'s layout options (``fleet_setup``'s).
+
+    Returns:
+        Robot -> joints (6,), for the robots given an object.
+    """
+    if getattr(reproducer, "reference_joints", None) is None:
+        return {}
+    plan = plan_tray(cell, objects, deadline=SOONEST, reproducer=reproducer,
+                     durations=durations, config=config, from_first_reach=True,
+                     **dict(options or {}))
+    out = {}
+    for robot, share in plan.assignment.items():
+        start = reach_start(reproducer, share[0]) if share else None
+        if start is not None:
+            out[robot] = start
+    return out
+
+
 def ready_poses(reproducer: Any, reach: Mapping[str, frozenset[str]],
                 objects: Sequence[str]) -> dict[str, np.ndarray]:
     """Rest poses for the robots that may take only some of ``objects`` (a layout's side
@@ -373,8 +450,9 @@ def tray_spots(cell: FleetCell, assignment: Mapping[str, Sequence[str]]) -> dict
     return spots
 
 
-def fleet_setup(robots: int, layout: str, *, reproducer: Any,
-                objects: Sequence[str]) -> tuple[FleetCell, dict[str, Any]]:
+def fleet_setup(robots: int, layout: str, *, reproducer: Any, objects: Sequence[str],
+                durations: Any = None, config: ExecutorConfig = ExecutorConfig(),
+                ) -> tuple[FleetCell, dict[str, Any]]:
     """A fleet cell of ``robots`` JACOs in ``layout`` and the planner's options for it.
 
     ``ring``: ``fleet.scene.fleet_bases``, any robot any object, a contiguous run each, the tray's
@@ -388,11 +466,17 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
     ``r0`` only), and handles objects in its :func:`robot_orders` order (ring: they land in
     ``r0``'s).
 
+    With ``durations`` (``sides``, ``across``) every robot, ``r0`` of a one-robot fleet too,
+    waits at the demonstrated start of the reach toward the first object of the soonest
+    tray's share (:func:`start_poses`); without, a side robot rests at the start of the reach
+    toward the first object it may take and the others at home (:func:`ready_poses`).
+
     Args:
         robots: how many JACOs.
         layout: one of ``fleet.scene.FLEET_LAYOUTS``.
         reproducer: for the rest poses (``reference_joints``).
         objects: the tray's objects.
+        durations, config: the planner's, for :func:`start_poses` (None: :func:`ready_poses`).
 
     Returns:
         ``(cell, options)``; pass ``options`` to :func:`plan_tray` and :class:`~imfo_runtime.fleet.tray_run.TrayRun`.
@@ -408,7 +492,16 @@ def fleet_setup(robots: int, layout: str, *, reproducer: Any,
         orders = robot_orders(cell, objects)
         return cell, {"reach": reach, "orders": orders, "landing": orders[bases[0].name]}
     cell = FleetCell(bases, rest=ready_poses(reproducer, reach, objects), extra=extra)
-    options = {"reach": reach, "landing": (), "contiguous": False, "permute": True}
+    # the tray cut into one cell per slot: each robot works at its own end while the other
+    # works at the other end (issue 25), the bowl's middle cell shared
+    options = {"reach": reach, "landing": (), "contiguous": False, "permute": True,
+               "cells": tuple(objects)}
     if extra:
         options["orders"] = robot_orders(cell, objects)
+    if durations is not None:
+        rest = start_poses(cell, objects, reproducer=reproducer, durations=durations,
+                           config=config, options=options)
+        for robot, q in rest.items():
+            cell.arms[robot].rest_q = q
+        cell.reset()
     return cell, options

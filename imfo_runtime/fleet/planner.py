@@ -18,7 +18,11 @@ the hand has left: ``zone_exit`` of the run's last step when that is < 1 (the ha
 (:func:`zone_runs`);
 another robot's step into the zone starts only after that. Reservations are given in the order
 the robots ask for them (the earlier request first; ties: the order of the robots), so the
-schedule's zone intervals never overlap (:func:`zone_overlaps` checks a plan).
+schedule's zone intervals never overlap (:func:`zone_overlaps` checks a plan). A zone may be
+made of parts (``"tray/cup_1+tray/bowl"``, :func:`zone_parts`; the tray cut into one cell per
+slot, :mod:`imfo_runtime.fleet.zones`): a run holds the union of its steps' parts, and two
+zones exclude each other only when they share a part (:func:`zones_conflict`), so two robots
+may work at the two ends of the tray at once. ``"tray"`` is one part: the whole tray.
 
 Timing (:func:`plan_fleet`). The fastest schedule (every step at its fastest, reservations
 honoured, waits where a zone is taken) gives the earliest the tray can be full. Every duration
@@ -68,11 +72,35 @@ __all__ = [
     "schedule_fleet",
     "segment",
     "zone_overlaps",
+    "zone_parts",
     "zone_runs",
+    "zone_union",
+    "zones_conflict",
 ]
 
 TRAY_ZONE = "tray"
 """The zone over the shared tray; every place reaches into it."""
+
+ZONE_JOIN = "+"
+"""Joins the parts of a zone made of several (``"tray/bowl+tray/cup_1"``)."""
+
+
+def zone_parts(zone: str | None) -> frozenset[str]:
+    """The parts a zone is made of: ``"a+b"`` of ``a`` and ``b``, a plain name of itself,
+    None of none."""
+    return frozenset() if zone is None else frozenset(zone.split(ZONE_JOIN))
+
+
+def zone_union(zones: Sequence[str | None]) -> str | None:
+    """The zone made of every part of ``zones`` (its canonical name), None when they have none."""
+    parts = sorted(frozenset().union(*(zone_parts(z) for z in zones)))
+    return ZONE_JOIN.join(parts) if parts else None
+
+
+def zones_conflict(a: str | None, b: str | None) -> bool:
+    """Whether two zones exclude each other: they share a part (one robot's hand at a time in
+    a part; two robots may hold zones with no part in common at once)."""
+    return bool(zone_parts(a) & zone_parts(b))
 
 
 @dataclass(frozen=True)
@@ -218,7 +246,8 @@ def schedule_fleet(
     Returns:
         ({robot: [(start, end, wait) per step]}, reservations in the order given).
     """
-    free = dict(zone_free or {})
+    free: dict[str, tuple[float, str | None]] = {z: (float(t), None)
+                                                 for z, t in (zone_free or {}).items()}
     cursor = {w.robot: (float(w.ready_at), 0) for w in work}
     steps = {w.robot: w.steps for w in work}
     times: dict[str, list[tuple[float, float, float]]] = {w.robot: [] for w in work}
@@ -256,8 +285,12 @@ def schedule_fleet(
         start = ready
         if step.zone is not None and not _continues_run(steps[robot], index):
             # a run of consecutive steps into one zone holds it from its start to its end
-            # plus ``exit_share`` of the step after it (the hand leaving)
-            start = max(ready, free.get(step.zone, -math.inf))
+            # plus ``exit_share`` of the step after it (the hand leaving); it waits for the
+            # other robots' zones that share a part with it (its own earlier hold is the same
+            # hand: a run into a larger zone right after a place grows its hold)
+            claim = step.zone
+            start = max([ready] + [t for z, (t, owner) in free.items()
+                                   if owner != robot and zones_conflict(z, claim)])
             last = index
             while last + 1 < len(steps[robot]) and _continues_run(steps[robot], last + 1):
                 last += 1
@@ -269,8 +302,8 @@ def schedule_fleet(
             else:
                 park = park_time.get(robot, 0.0) if isinstance(park_time, Mapping) else park_time
                 hold = exit_share * _duration(after, scale) if after is not None else park
-            free[step.zone] = start + run + hold
-            uses.append(ZoneUse(step.zone, robot, index, start, start + run + hold))
+            free[claim] = (max(free.get(claim, (-math.inf, None))[0], start + run + hold), robot)
+            uses.append(ZoneUse(claim, robot, index, start, start + run + hold))
         end = start + duration
         if step.kind == "place":
             landed[step.target] = end
@@ -286,7 +319,8 @@ def _continues_run(steps: Sequence[StepTimes], index: int) -> bool:
 
 def zone_runs(steps: Sequence[StepTimes]) -> list[tuple[int, int]]:
     """(first, last exclusive) of each run of consecutive steps into one zone: each run is one
-    reservation (asked for before its first step, given back after its last)."""
+    reservation (asked for before its first step, given back after its last; a run into
+    another zone right after it is asked for while the hand is still in the first)."""
     runs = []
     for i, step in enumerate(steps):
         if step.zone is None:
@@ -395,10 +429,11 @@ def segment(plan: FleetPlan, robot: str, index: int) -> tuple[int, int, float]:
 
 
 def zone_overlaps(plan: FleetPlan) -> list[tuple[ZoneUse, ZoneUse]]:
-    """Pairs of reservations of one zone by two robots that overlap in time (none, by design)."""
+    """Pairs of reservations of zones sharing a part by two robots that overlap in time
+    (none, by design)."""
     found = []
     for a, b in itertools.combinations(plan.reservations, 2):
-        if a.zone == b.zone and a.robot != b.robot and a.start < b.end - 1e-9 \
+        if zones_conflict(a.zone, b.zone) and a.robot != b.robot and a.start < b.end - 1e-9 \
                 and b.start < a.end - 1e-9:
             found.append((a, b))
     return found
@@ -479,9 +514,10 @@ def _best_landing(moved: Sequence[str], robots: Sequence[str], *, work_for: Work
                   options: Mapping[str, Any], earliest: float = 0.0,
                   allowed: SequenceRules | None = None):
     """Every split of ``moved`` over ``robots`` and every order the objects may land in
-    (each robot handles its share in that order, if ``allowed``; the zone is taken in it):
-    the one whose fastest schedule ends soonest (ties: fewer objects away from the first
-    robot, then the enumeration order). Returns ``(split, work, landing)``."""
+    (each robot handles its share in that order, if ``allowed``; the zone is taken in it), or
+    with each robot in that order landing in any (zones granted as they are asked for): the
+    one whose fastest schedule ends soonest (ties: fewer objects away from the first robot,
+    then the enumeration order). Returns ``(split, work, landing)``."""
 
     choices = _robots_in_reach(moved, robots, reach)
     cache: dict[tuple[str, tuple[str, ...]], RobotWork] = {}
@@ -496,15 +532,18 @@ def _best_landing(moved: Sequence[str], robots: Sequence[str], *, work_for: Work
     for combo in itertools.product(*choices):
         owner = dict(zip(moved, combo, strict=True))
         away = sum(1 for who in combo if who != robots[0])
-        for landing in itertools.permutations(moved):
-            extra = {r: tuple(o for o in landing if owner[o] == r) for r in robots}
+        for order in itertools.permutations(moved):
+            extra = {r: tuple(o for o in order if owner[o] == r) for r in robots}
             if not all(_sequence_allowed(allowed, r, objs) for r, objs in extra.items() if objs):
                 continue
             work = [work_of(r, extra[r]) for r in robots]
-            times, _ = schedule_fleet(work, landing=landing, **rest)
-            key = (round(_makespan(times, now), 9), away)
-            if best is None or key < best[0]:
-                best = (key, extra, work, landing)
+            # landing in this order, or in any (zones with no part in common may be used at
+            # once: a landing order would make their places wait for each other)
+            for landing in (order, ()):
+                times, _ = schedule_fleet(work, landing=landing, **rest)
+                key = (round(_makespan(times, now), 9), away)
+                if best is None or key < best[0]:
+                    best = (key, extra, work, landing)
     if best is None:
         raise InputError(f"fleet: no split of the objects {list(moved)} over the robots "
                          f"{list(robots)} gives every robot a sequence it can do")

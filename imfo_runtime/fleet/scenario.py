@@ -132,7 +132,8 @@ def run_fleet_scenario(
     if bases is not None:
         cell, options = FleetCell(tuple(bases)), {}
     else:
-        cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
+        cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects,
+                                     durations=durations, config=executor_config)
     rng = np.random.default_rng(seed)
     gaps, early_index, advance = customer_gaps(config, reps, rng)
     rehearsed = rehearse(cell, objects, reproducer=reproducer, durations=durations,

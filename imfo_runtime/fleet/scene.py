@@ -42,7 +42,7 @@ from imfo_runtime.robot.jaco import (
 )
 from imfo_runtime.robot.scene import MOVABLE_OBJECTS, SCENE_OBJECTS, TRAY_SLOTS, add_scene, yaw_quat
 
-__all__ = ["FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "SIDES_SLOT", "ArmContact", "RobotBase",
+__all__ = ["ACROSS_SLOT", "FLEET_LAYOUTS", "MAX_DEFAULT_FLEET", "SIDES_SLOT", "ArmContact", "RobotBase",
            "arm_arm_contacts", "arm_geoms", "arm_indices", "build_fleet_spec", "check_bases",
            "check_spots", "fleet_bases", "fleet_layout", "slot_reach", "station_spots"]
 
@@ -112,11 +112,17 @@ def fleet_bases(count: int) -> tuple[RobotBase, ...]:
     return tuple(bases)
 
 
-FLEET_LAYOUTS = ("ring", "sides")
-"""Fleet layouts :func:`fleet_layout` knows: ``ring`` (:func:`fleet_bases`) and ``sides``."""
+FLEET_LAYOUTS = ("ring", "sides", "across")
+"""Fleet layouts :func:`fleet_layout` knows: ``ring`` (:func:`fleet_bases`), ``sides`` and
+``across``."""
 
 SIDES_SLOT = "cup_2"
 """In the ``sides`` layout, the object whose tray slot robot ``r1`` works on (the west end)."""
+
+ACROSS_SLOT = "cup_1"
+"""In the ``across`` layout, the object whose tray slot robot ``r1`` works on (the east end):
+``r0`` keeps ``cup_2`` and the bowl, the pair whose reach from one to the other is short
+(``cup_2``'s slot -> the bowl 7.0 s, against 13.6 s from ``cup_1``'s)."""
 
 
 def fleet_layout(count: int, layout: str = "ring") -> tuple[RobotBase, ...]:
@@ -127,10 +133,12 @@ def fleet_layout(count: int, layout: str = "ring") -> tuple[RobotBase, ...]:
     where the one-arm robot does (its demonstrated place works unchanged) and comes to it from
     the tray's far (west) end, while ``r0`` comes to the other two slots from the east; each
     arm's station (:func:`station_spots`) is on its own side of the tray. The other two slots
-    are not where ``r1``'s demonstrations put them (:func:`slot_reach`).
+    are not where ``r1``'s demonstrations put them (:func:`slot_reach`). ``across`` (1 or 2
+    robots): the same with :data:`ACROSS_SLOT`'s slot as the pivot: ``r1`` stands south of the
+    tray, 1.10 m from ``r0``, and works on its east end.
 
     Args:
-        count: robots (``ring``: 1..:data:`MAX_DEFAULT_FLEET`; ``sides``: 1 or 2).
+        count: robots (``ring``: 1..:data:`MAX_DEFAULT_FLEET`; ``sides``, ``across``: 1 or 2).
         layout: one of :data:`FLEET_LAYOUTS`.
 
     Returns:
@@ -142,8 +150,8 @@ def fleet_layout(count: int, layout: str = "ring") -> tuple[RobotBase, ...]:
     if layout == "ring":
         return fleet_bases(count)
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 2:
-        raise InputError(f"fleet: robots {count!r} is not 1 or 2 (layout 'sides')")
-    pivot = TRAY_SLOTS[SIDES_SLOT][:2]
+        raise InputError(f"fleet: robots {count!r} is not 1 or 2 (layout {layout!r})")
+    pivot = TRAY_SLOTS[SIDES_SLOT if layout == "sides" else ACROSS_SLOT][:2]
     bases = [RobotBase("r0")]
     if count == 2:  # r0's pose turned by pi about the slot: base = 2 * pivot - r0's origin
         bases.append(RobotBase("r1", round(float(2 * pivot[0]), 12),

@@ -53,10 +53,11 @@ from imfo_runtime.fleet.plan import (
     robot_work,
     sequence_rules,
     tray_spots,
+    zone_cells,
 )
-from imfo_runtime.fleet.planner import FleetPlan, RobotWork, reassign
+from imfo_runtime.fleet.planner import FleetPlan, RobotWork, reassign, zone_parts, zone_union
 from imfo_runtime.fleet.serving import ServingLine, executor_steps
-from imfo_runtime.fleet.zones import LOOKAHEAD_STRIDE, ZoneBoard, hand_points
+from imfo_runtime.fleet.zones import CELL_PREFIX, LOOKAHEAD_STRIDE, ZoneBoard, hand_points
 from imfo_runtime.formulas import minimum_jerk_phase, minimum_jerk_rates
 from imfo_runtime.robot import FINGER_OPEN, HOME_Q
 
@@ -180,9 +181,10 @@ class TrayRun:
         emit: receives (robot, event) for every executor event.
         plan: a plan to follow instead of :func:`~imfo_runtime.fleet.plan.plan_tray`'s.
         reset: put the objects at their stations first (False: they already stand there).
-        reach, landing, contiguous, orders, permute: as
-            :func:`~imfo_runtime.fleet.plan.plan_tray`'s (the first four also for a re-plan
-            after a drop-out).
+        reach, landing, contiguous, orders, permute, cells: as
+            :func:`~imfo_runtime.fleet.plan.plan_tray`'s (all but ``permute`` also for a
+            re-plan after a drop-out); without ``cells`` the zone board takes the cells the
+            plan's zones name (none: the tray is one zone).
 
     An object that shares its station spot with one before it (``cup_3`` after ``cup_2``)
     waits on the serving shelf and is handed to the spot once that one has been placed
@@ -214,8 +216,10 @@ class TrayRun:
         contiguous: bool = True,
         orders: Mapping[str, Sequence[str]] | None = None,
         permute: bool = False,
+        cells: Sequence[str] = (),
     ) -> None:
         self.cell = cell
+        self.cells = tuple(cells)
         self.objects = tuple(objects)
         self.handle = deadline if isinstance(deadline, Deadline) else Deadline(deadline)
         self.reproducer = reproducer
@@ -261,8 +265,9 @@ class TrayRun:
                                   reproducer=self.reproducer, durations=self.durations,
                                   config=self.config, reach=self.reach, landing=self.landing,
                                   contiguous=self.contiguous, orders=self.orders,
-                                  permute=self.permute)
+                                  permute=self.permute, cells=self.cells)
         plan = self.plan
+        self.cells = self.cells or _plan_cells(plan)
         if self.reset:
             cell.reset_objects(spots=tray_spots(cell, plan.assignment))
         else:
@@ -279,7 +284,8 @@ class TrayRun:
         self.t0, self.told = cell.time, handle.value
         self.park = {r: park_estimate(cell, self.reproducer, self.objects, robots=[r])
                      for r in cell.arms}
-        self.zone = ZoneBoard(centre=cell.object_position("tray")[:2])
+        self.zone = ZoneBoard(centre=cell.object_position("tray")[:2],
+                              slots=zone_cells(cell, self.cells))
         self.zone.set_order(_zone_order(plan))
         self.robots = {r: _Robot(r, plan.assignment.get(r, ()), _robot_due(plan, r))
                        for r in cell.arms}
@@ -326,7 +332,8 @@ class TrayRun:
 
     # -- the shared zone ------------------------------------------------------------------------
     def _stays_out(self, name: str) -> bool:
-        """Look-ahead: the rest of ``name``'s recorded path keeps its hand out of the zone."""
+        """Look-ahead: the rest of ``name``'s recorded path keeps its hand out of the zone it
+        holds."""
         zone = self.zone
         if zone.steps < self.next_check.get(name, 0):
             return False
@@ -336,7 +343,7 @@ class TrayRun:
             return False
         sample = np.vstack([path[::LOOKAHEAD_STRIDE], path[-1:]])
         out = not zone.inside(hand_points(arm, sample).reshape(-1, 3),
-                              margin=zone.release_margin)
+                              margin=zone.release_margin, zone=zone.held_zone(name))
         if not out:  # it comes back in: look again a little later
             self.next_check[name] = zone.steps + 5 * LOOKAHEAD_STRIDE
         return out
@@ -345,13 +352,15 @@ class TrayRun:
         """A motion the plan did not mark as a zone step whose path enters the zone waits, at
         rest, until the zone is free (counted: ``unplanned_enters``)."""
         name, zone = arm.name, self.zone
-        if zone.holder == name or self.robots[name].dropped \
+        if self.robots[name].dropped \
                 or np.max(np.abs(arm.servo.command.qd)) > 1e-3:  # moving: it cannot stop here
             return
         sample = np.vstack([q_path[::LOOKAHEAD_STRIDE], q_path[-1:]])
-        if not zone.inside(hand_points(arm, sample).reshape(-1, 3)):
+        entered = zone.cells(hand_points(arm, sample).reshape(-1, 3))
+        if not entered or entered <= zone_parts(zone.held_zone(name)):
             return
-        while not zone.try_enter(name, self._now(), unplanned=True):
+        while not zone.try_enter(name, self._now(), zone=zone_union(sorted(entered)),
+                                 unplanned=True):
             arm.idle()
         zone.done(name)  # given back once the path has taken the hand out again
 
@@ -392,7 +401,7 @@ class TrayRun:
             running = list(dict.fromkeys(t for _, t in robot.remaining))
             work = robot_work(self.cell.arms[name], tuple(running + robot.queue) + extra,
                               reproducer=self.reproducer, durations=self.durations,
-                              config=self.config, ready_at=now)
+                              config=self.config, ready_at=now, cells=self.cells)
             # the running object's steps that have already ended are no work left
             return RobotWork(name, work.steps[3 * len(running) - len(robot.remaining):], now)
 
@@ -402,7 +411,7 @@ class TrayRun:
                        allowed=sequence_rules(self.objects, self.contiguous, self.orders),
                        landing=tuple(landing), park_time=self.park, orders=self.orders)
         result.plans.append(new)
-        self.zone.set_order(_zone_order(new, holder=self.zone.holder))
+        self.zone.set_order(_zone_order(new, holders=frozenset(self.zone.held)))
         for name, target in new.handovers.items():
             if name in moved:
                 result.reassigned[name] = target
@@ -452,10 +461,10 @@ class TrayRun:
         robot.steps = tuple((s.kind, n) for s, n in zip(task.steps, names, strict=True))
         robot.remaining = list(robot.steps)
         zoned, exits = batch_zones(result.plan, robot.name, task.steps, names, arm,
-                                   self.reproducer)
+                                   self.reproducer, self.cells)
         self._ready(arm, task.steps[0], names[0])
         if zoned[0]:  # the batch's first step reaches into the zone already
-            while not zone.try_enter(robot.name, self._now()):
+            while not zone.try_enter(robot.name, self._now(), zone=zoned[0]):
                 arm.idle()
             if exits[0] < 1.0:
                 zone.done(robot.name)
@@ -512,7 +521,7 @@ class TrayRun:
             robot.remaining = robot.remaining[1:]
             nxt = event.step + 1
             if zoned[event.step] and exits[event.step] >= 1.0 and nxt < len(zoned) \
-                    and not zoned[nxt]:
+                    and zoned[nxt] != zoned[event.step]:
                 zone.done(robot.name)  # the last step of a zone run: give it back
             result.timeline.append(dict(
                 robot=robot.name, kind=kind, target=target,
@@ -540,8 +549,10 @@ class TrayRun:
                     return
             if nxt < len(task.steps):
                 self._ready(arm, task.steps[nxt], names[nxt])
-            if nxt < len(zoned) and zoned[nxt] and not zoned[event.step]:
-                while not zone.try_enter(robot.name, self._now()):
+            if nxt < len(zoned) and zoned[nxt] and zoned[nxt] != zoned[event.step]:
+                # a run into another zone: asked for even with the hand still in the last
+                # one (that one is given back once the hand has left it)
+                while not zone.try_enter(robot.name, self._now(), zone=zoned[nxt]):
                     arm.idle()
             if nxt < len(zoned) and zoned[nxt] and exits[nxt] < 1.0:
                 # a step that sets off from over the tray: the zone is given back as soon as
@@ -592,11 +603,20 @@ def steer_deadline(plan: FleetPlan, robot: str, steps: Sequence[tuple[str, str]]
     return max(now - batch_start + target + ratio * rest, 1e-3)
 
 
-def _zone_order(plan: FleetPlan, *, holder: str | None = None) -> list[str]:
-    """The robots in the order the plan has them use the zone; a run under way by ``holder``
-    (its reservation from its step 0, the running one) holds it already and is left out."""
-    return [u.robot for u in sorted(plan.reservations, key=lambda u: (u.start, u.robot))
-            if not (u.robot == holder and u.step == 0)]
+def _zone_order(plan: FleetPlan, *, holders: frozenset[str] = frozenset()
+                ) -> list[tuple[str, str]]:
+    """The (robot, zone) reservations in the order the plan has them taken; a run under way by
+    one of ``holders`` (its reservation from its step 0, the running one) holds its zone
+    already and is left out."""
+    return [(u.robot, u.zone) for u in sorted(plan.reservations, key=lambda u: (u.start, u.robot))
+            if not (u.robot in holders and u.step == 0)]
+
+
+def _plan_cells(plan: FleetPlan) -> tuple[str, ...]:
+    """The objects whose tray cells the plan's zones name (none: the tray is one zone)."""
+    parts = frozenset().union(*(zone_parts(s.zone) for steps in plan.steps.values()
+                                for s in steps))
+    return tuple(sorted(p[len(CELL_PREFIX):] for p in parts if p.startswith(CELL_PREFIX)))
 
 
 def _robot_due(plan: FleetPlan, robot: str, *, default: float | None = None) -> float:
