@@ -2,8 +2,8 @@
 
 Run: ``.venv/bin/python bench/fleet.py [--model M] [--reps 20] [--slack 1.15] [--seed 0]
 [--objects 3|4|3,4|NAMES]``. For one and for two robots (``fleet.scene.fleet_layout``,
-``--layout sides`` by default: ``r0`` is the one-arm robot in both runs, ``r1`` works on the
-tray's far end; ``fleet.plan.fleet_setup``) in the same run, on the SAME tray: the planner's
+``--layout auto`` by default: the planner's fastest layout for the tray; ``r0`` is the one-arm
+robot in both runs, ``r1`` works on one end of the tray; ``fleet.plan.fleet_setup``) in the same run, on the SAME tray: the planner's
 fastest tray (``fleet.plan.plan_tray``), a deadline of ``slack`` x that, then ``--reps`` trays
 filled (objects jittered a few mm, seeded) by ``fleet.TrayRun`` in the fleet cell with the
 shared-zone reservation.
@@ -12,7 +12,7 @@ slot 11 cm west of ``cup_2``'s, handed at the robot's ``cup_2`` spot once that i
 ``3,4``: both trays, one after the other. Per tray and fleet: placement error when each place
 ended and at the tray's end (``knocked``: an object moved > 1 cm after its place, or tilted
 > 0.2 rad). Prints one JSON object, then a short table. Targets: two robots' tray time
-<= 0.6 x one robot's; every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
+<= 0.7 x one robot's on 3 objects, 0.6 on 4 (issue 25); every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
 
 Without ``--model`` a small latent model is trained from data/demos.npz first (seeded).
 """
@@ -33,6 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 TARGETS = {"ratio_two_over_one": 0.6, "within_5pct_share": 1.0, "arm_contacts": 0}
+RATIO_TARGETS = {3: 0.7, 4: 0.6}
+"""Issue 25's two / one robot targets by the tray's object count (else ``TARGETS``')."""
 SMALL_MODEL = {"trainer": "sparse", "num_steps": 150, "num_inducing": 100,
                "inverse_samples": 300, "inverse_heldout": 100}
 
@@ -151,6 +153,10 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
     }
 
 
+def _ratio_target(objects: tuple[str, ...]) -> float:
+    return RATIO_TARGETS.get(len(objects), TARGETS["ratio_two_over_one"])
+
+
 def _object_sets(text: str) -> list[tuple[str, ...]]:
     """``--objects``: counts (``3``, ``4``, ``3,4``) or one comma list of object names."""
     from imfo_runtime.fleet.extras import tray_objects
@@ -163,7 +169,15 @@ def _object_sets(text: str) -> list[tuple[str, ...]]:
 
 def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, reproducer,
             durations, layout: str, rehearsal: bool = True) -> dict:
-    """One and two robots on one tray of ``objects``: both runs, the ratio and the bound."""
+    """One and two robots on one tray of ``objects``: both runs, the ratio and the bound
+    (``layout`` ``auto``: the two robots in the layout whose tray the planner finds fastest,
+    ``fleet.layout_choice``, as ``imfo scenario tray --robots 2``; one robot is ``r0`` in
+    every layout)."""
+    if layout == "auto":
+        from imfo_runtime.fleet.layout_choice import choose_layout
+
+        layout = choose_layout(2, reproducer=reproducer, durations=durations,
+                               objects=objects).layout
     runs = {n: run_fleet(n, reps=reps, slack=slack, seed=seed, reproducer=reproducer,
                          durations=durations, objects=objects, layout=layout,
                          rehearsal=rehearsal) for n in (1, 2)}
@@ -171,10 +185,11 @@ def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, rep
     total = sum(r["reps"] for r in runs.values())
     within = sum(r["within_5pct"] for r in runs.values())
     contacts = sum(r["arm_contacts"] for r in runs.values())
-    return {"objects": list(objects), "ratio_two_over_one": ratio,
+    return {"objects": list(objects), "layout": layout, "ratio_two_over_one": ratio,
             "ratio_bound_no_zone": runs[2]["no_zone_bound_s"] / runs[1]["no_zone_bound_s"],
             "within_5pct": within, "trays": total, "arm_contacts": contacts,
-            "met": {"ratio_two_over_one": ratio <= TARGETS["ratio_two_over_one"],
+            "ratio_target": _ratio_target(objects),
+            "met": {"ratio_two_over_one": ratio <= _ratio_target(objects),
                     "within_5pct": within == total, "arm_contacts": contacts == 0},
             "fleets": {str(n): r for n, r in runs.items()}}
 
@@ -191,8 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", default="3",
                         help="the tray: 3, 4 (with cup_3), 3,4 (both, one after the other) or "
                              "a comma list of object names (default 3: bowl,cup_1,cup_2)")
-    parser.add_argument("--layout", default="sides", choices=("sides", "across", "ring"),
-                        help="fleet layout (fleet.scene.fleet_layout; default sides)")
+    parser.add_argument("--layout", default="auto", choices=("auto", "sides", "across", "ring"),
+                        help="fleet layout (fleet.scene.fleet_layout; default auto: the "
+                             "planner's fastest for the tray, as imfo scenario tray)")
     parser.add_argument("--no-rehearsal", action="store_true",
                         help="plan from the demonstrations' bound alone (no rehearsal trays, "
                              "fleet.scenario.rehearse)")
@@ -227,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{1000 * r['max_final_error_m']:>14.1f} {r['knocked']:>7}  {r['assignment']}")
     for res in results:
         print(f"{len(res['objects'])} objects: two / one robot tray time "
-              f"{res['ratio_two_over_one']:.3f} (target <= {TARGETS['ratio_two_over_one']}; "
+              f"{res['ratio_two_over_one']:.3f} (target <= {res['ratio_target']}; "
               f"best any allowed split could do without a zone: "
               f"{res['ratio_bound_no_zone']:.3f})")
     return 0
