@@ -72,7 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     tray.add_argument("--layout", default=None, metavar="NAME",
                       help="with --robots > 1: where the arms stand (ring: around the tray, any "
                            "arm any object; sides: r1 opposite r0 across cup_2's slot, r1 takes "
-                           "cup_2 only; docs/fleet.md; default: the layout whose tray the "
+                           "cup_2 only; across: the same about cup_1's slot, r1 takes cup_1; "
+                           "docs/fleet.md; default: the layout whose tray the "
                            "planner finds fastest, said on stderr with why it is no faster)")
     tray.add_argument("--objects", type=int, default=3, metavar="N",
                       help="with --robots > 1: objects on the tray (3, or 4: and cup_3, a copy "

@@ -126,7 +126,7 @@ def test_latent_model_three_seeds_within_ten_percent(small_imfo_model_path, caps
     (["--robots", "2", "--drop", "r7:1"], "--drop 'r7:1': need ROBOT:K with ROBOT one of"),
     (["--drop", "r0:1"], "--drop 'r0:1': need ROBOT:K with ROBOT one of"),
     (["--robots", "2", "--displace", "0.1"], "--robots 2: --displace and --realtime are"),
-    (["--robots", "2", "--layout", "line"], "--layout 'line': need one of ring, sides"),
+    (["--robots", "2", "--layout", "line"], "--layout 'line': need one of ring, sides, across"),
 ])
 def test_bad_fleet_arguments_exit_2_with_one_line(capsys, args, message):
     assert main(["scenario", "tray", *args]) == 2
@@ -150,12 +150,13 @@ def test_two_robots_json_has_the_fleet_keys(stand_in_model, capsys):
     assert set(tray["assignment"].get("r1", [])) <= {"cup_2"}  # sides: r1 sees only cup_2's slot
 
 
-@pytest.mark.parametrize("robots, layout", [(2, "sides"), (3, "ring")])
+@pytest.mark.parametrize("robots, layout", [(2, "across"), (3, "ring")])
 def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, capsys, robots,
                                                layout):
-    """The planner picks: two arms ``sides`` (``ring`` split two arms no faster than one:
-    ratio 1.00); three arms, which ``sides`` cannot seat, ``ring``; the choice is said with why
-    it is no faster."""
+    """The planner picks: two arms ``across`` on the 3-object tray (``r0`` keeps ``cup_2`` and
+    the bowl, 7 s apart; ``sides`` leaves it ``cup_1`` and the bowl, 13.6 s apart; ``ring``
+    split two arms no faster than one); three arms, which neither seats, ``ring``; the choice
+    is said with why it is no faster."""
     import imfo_runtime.fleet.scenario as fleet_scenario
 
     seen = {}
@@ -176,4 +177,4 @@ def test_the_default_layout_is_the_faster_split(stand_in_model, monkeypatch, cap
             if line.startswith(f"imfo: --robots {robots}: layout {layout} (")]
     assert len(said) == 1 and "x one robot's" in said[0]
     if robots == 2:
-        assert "ring" in said[0] and "busier robot" in said[0]
+        assert "ring" in said[0] and "sides" in said[0] and "busier robot" in said[0]
