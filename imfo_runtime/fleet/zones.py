@@ -201,6 +201,10 @@ class ZoneBoard:
         True when it holds it."""
         zone = self.whole if zone is None else zone
         if zone_parts(zone) <= self._held_parts(robot):
+            # its hand has not left the cells yet: it takes its turn (left waiting, the turn
+            # would hold back every reservation sharing a cell with it)
+            if (robot, zone) in self.order:
+                self.order.remove((robot, zone))
             return True
         if any(zones_conflict(zone, other) for name, zones in self.held.items()
                if name != robot for other in zones):

@@ -161,3 +161,14 @@ def test_every_robot_waits_at_the_demonstrated_start_of_its_first_reach(scaled_r
             assert np.allclose(reach_start(scaled_reproducer, share[0]), start)
         assert options["cells"] == objects
     assert reach_start(object(), "bowl") is None  # no demonstrations: no such pose
+
+
+def test_a_turn_taken_while_the_hand_is_still_in_its_cells_is_not_left_in_the_order():
+    board = ZoneBoard(centre=np.zeros(2), radius=0.25, slots=SLOTS, band=0.02)
+    board.set_order([("r0", board.whole), ("r0", EAST), ("r1", f"{EAST}+{MIDDLE}")])
+    assert board.try_enter("r0", 0.0)  # the whole tray (a swing over it)
+    board.done("r0")
+    assert board.try_enter("r0", 1.0, zone=EAST)  # its place, the swing not yet released
+    board.update(2.0, {"r0": np.array([[0.6, 0.0, 0.1]])})  # out of every cell
+    assert not board.holds("r0")
+    assert board.try_enter("r1", 2.0, zone=f"{EAST}+{MIDDLE}")  # r0's turn is not in the way
