@@ -61,12 +61,16 @@ from imfo_runtime.fleet.zones import CELL_PREFIX, LOOKAHEAD_STRIDE, ZoneBoard, h
 from imfo_runtime.formulas import minimum_jerk_phase, minimum_jerk_rates
 from imfo_runtime.robot import FINGER_OPEN, HOME_Q
 
-__all__ = ["FleetTrayResult", "TrayRun", "park_arm", "steer_deadline"]
+__all__ = ["SETTLE_TIME", "FleetTrayResult", "TrayRun", "park_arm", "steer_deadline"]
+
+SETTLE_TIME = 1.0
+"""Most seconds a park's commands take to come to rest before its zone gate (:func:`park_arm`)."""
 
 
 def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> float:
     """Move ``arm`` to its rest pose (``rest_q``; home) along a minimum-jerk joint path inside
-    its limits (recorded for the zone's look-ahead); returns seconds.
+    its limits (recorded for the zone's look-ahead; ``arm.before_motion`` sees it first, the
+    tray run's zone gate); returns seconds.
 
     Args:
         arm: the arm (its servo's last command is the start).
@@ -76,6 +80,14 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     Returns:
         The park's duration (s).
     """
+    if arm.before_motion is not None:
+        # a park that swings over tray cells the robot does not hold waits for them at rest,
+        # as any motion the plan did not mark (to the first reach's start it may cross the
+        # tray): its commands come to rest first (the park starts from rest anyway)
+        for _ in range(int(round(SETTLE_TIME / arm.dt))):
+            if np.max(np.abs(arm.servo.command.qd)) <= 1e-3:
+                break
+            arm.hold(arm.dt)
     q0 = arm.servo.command.q.copy()
     delta = getattr(arm, "rest_q", None)
     if delta is None:
@@ -89,7 +101,10 @@ def park_arm(arm: ArmCell, *, min_time: float = 1.5, margin: float = 0.8) -> flo
     grid = np.arange(1, n + 1) / n
     shape = minimum_jerk_phase(grid)
     rate, accel = minimum_jerk_rates(grid)
-    arm.expect_path(q0 + shape[:, None] * delta)
+    path = q0 + shape[:, None] * delta
+    if arm.before_motion is not None:
+        arm.before_motion(arm, path)
+    arm.expect_path(path)
     for k in range(1, n + 1):
         arm.path_k = k  # the look-ahead's place on the recorded path
         arm.step(q0 + shape[k - 1] * delta, rate[k - 1] / seconds * delta,

@@ -172,3 +172,22 @@ def test_a_turn_taken_while_the_hand_is_still_in_its_cells_is_not_left_in_the_or
     board.update(2.0, {"r0": np.array([[0.6, 0.0, 0.1]])})  # out of every cell
     assert not board.holds("r0")
     assert board.try_enter("r1", 2.0, zone=f"{EAST}+{MIDDLE}")  # r0's turn is not in the way
+
+
+def test_a_park_comes_to_rest_and_asks_the_zone_gate_before_it_swings():
+    from imfo_runtime.fleet.cell import FleetCell
+    from imfo_runtime.fleet.scene import fleet_layout
+    from imfo_runtime.fleet.tray_run import park_arm
+
+    cell = FleetCell(fleet_layout(1, "sides"))
+    arm = cell.arms["r0"]
+    speed = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for k in range(1, 40):  # leave it moving, as at the end of a place
+        arm.step(arm.rest_q + speed * k * arm.dt, speed, np.zeros(6), fingers=None)
+    assert np.max(np.abs(arm.servo.command.qd)) > 0.1
+    seen = []
+    arm.before_motion = lambda a, path: seen.append(
+        (float(np.max(np.abs(a.servo.command.qd))), np.asarray(path)))
+    park_arm(arm)
+    assert len(seen) == 1 and seen[0][0] <= 1e-3  # at rest when the gate is asked
+    assert np.allclose(seen[0][1][-1], arm.rest_q) and np.allclose(arm.servo.command.q, arm.rest_q)
