@@ -52,28 +52,44 @@ def _setup(path: Path | None, seed: int):
 
 def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...]) -> float:
     """The soonest tray any allowed split could give with no zone at all: the least, over the
-    splits, of the busiest robot's sum of fastest step durations (s)."""
+    splits (and, where the planner searches them, each robot's allowed orders, from the
+    demonstrated start of its first reach as ``fleet.plan.start_poses`` has it), of the busiest
+    robot's sum of fastest step durations (s)."""
     import itertools
 
-    from imfo_runtime.fleet.plan import robot_work, sequence_rules
+    from imfo_runtime.fleet.plan import order_rules, reach_start, robot_work, sequence_rules
 
     reach = options.get("reach")
     orders = options.get("orders")
-    rules = sequence_rules(objects, options.get("contiguous", True), orders)
+    permute = bool(options.get("permute"))
+    rules = order_rules(cell, objects) if permute else sequence_rules(
+        objects, options.get("contiguous", True), orders)
     robots = list(cell.arms)
+
+    def allowed(robot: str, objs: tuple[str, ...]) -> bool:
+        return (rules[robot] if isinstance(rules, dict) else rules)(objs)
+
+    def busy(robot: str, objs: tuple[str, ...]) -> float:
+        tried = [o for o in itertools.permutations(objs) if allowed(robot, o)] if permute \
+            else [objs]
+        best_share = float("inf")
+        for order in tried:
+            start = reach_start(reproducer, order[0]) if permute else None
+            steps = robot_work(cell.arms[robot], order, reproducer=reproducer,
+                               durations=durations,
+                               q_from=cell.arms[robot].rest_q if start is None else start).steps
+            best_share = min(best_share, sum(s.fastest for s in steps))
+        return best_share
+
     best = float("inf")
     for combo in itertools.product(robots, repeat=len(objects)):
         order = {r: tuple((orders or {}).get(r, objects)) for r in robots}
         split = {r: tuple(o for o in order[r] if combo[objects.index(o)] == r) for r in robots}
         if reach is not None and any(o not in reach[r] for r, objs in split.items() for o in objs):
             continue
-        if not all((rules[r] if isinstance(rules, dict) else rules)(objs)
-                   for r, objs in split.items() if objs):
+        if not permute and not all(allowed(r, objs) for r, objs in split.items() if objs):
             continue
-        busiest = max(sum(s.fastest for s in robot_work(
-            cell.arms[r], objs, reproducer=reproducer, durations=durations,
-            q_from=cell.arms[r].rest_q).steps) for r, objs in split.items())
-        best = min(best, busiest)
+        best = min(best, max(busy(r, objs) for r, objs in split.items() if objs))
     return best
 
 
