@@ -258,7 +258,8 @@ def run_fleet_tray(
         live: mirror the cell in Meshcat (both arms), from now on.
         visualizer: the Meshcat visualizer (default: the shared one).
         layout: where the arms stand, one of ``fleet.FLEET_LAYOUTS`` ("ring": around the tray,
-            any arm any object; "sides": r1 across cup_2's slot, takes cup_2 only; docs/fleet.md).
+            any arm any object; "sides": r1 across cup_2's slot, takes cup_2 only; "across":
+            the same about cup_1's slot; docs/fleet.md).
 
     Returns:
         A :class:`FleetTrayRun`: the plan, its timeline figure; call ``run()`` to fill it.

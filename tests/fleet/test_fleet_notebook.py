@@ -100,7 +100,7 @@ def test_an_unknown_layout_is_refused_with_one_line():
     from imfo_runtime.errors import InputError
     from workbench.fleet import run_fleet_tray
 
-    with pytest.raises(InputError, match=r"^fleet: layout 'line' is not one of ring, sides$"):
+    with pytest.raises(InputError, match=r"^fleet: layout 'line' is not one of ring, sides, across$"):
         run_fleet_tray(None, None, layout="line", live=False)
 
 
