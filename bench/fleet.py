@@ -2,8 +2,8 @@
 
 Run: ``.venv/bin/python bench/fleet.py [--model M] [--reps 20] [--slack 1.15] [--seed 0]
 [--objects 3|4|3,4|NAMES]``. For one and for two robots (``fleet.scene.fleet_layout``,
-``--layout sides`` by default: ``r0`` is the one-arm robot in both runs, ``r1`` works on the
-tray's far end; ``fleet.plan.fleet_setup``) in the same run, on the SAME tray: the planner's
+``--layout auto`` by default: the planner's fastest layout for the tray; ``r0`` is the one-arm
+robot in both runs, ``r1`` works on one end of the tray; ``fleet.plan.fleet_setup``) in the same run, on the SAME tray: the planner's
 fastest tray (``fleet.plan.plan_tray``), a deadline of ``slack`` x that, then ``--reps`` trays
 filled (objects jittered a few mm, seeded) by ``fleet.TrayRun`` in the fleet cell with the
 shared-zone reservation.
@@ -12,7 +12,7 @@ slot 11 cm west of ``cup_2``'s, handed at the robot's ``cup_2`` spot once that i
 ``3,4``: both trays, one after the other. Per tray and fleet: placement error when each place
 ended and at the tray's end (``knocked``: an object moved > 1 cm after its place, or tilted
 > 0.2 rad). Prints one JSON object, then a short table. Targets: two robots' tray time
-<= 0.6 x one robot's; every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
+<= 0.7 x one robot's on 3 objects, 0.6 on 4 (issue 25); every tray within 5 % of its commanded time; 0 arm-arm contacts (MuJoCo).
 
 Without ``--model`` a small latent model is trained from data/demos.npz first (seeded).
 """
@@ -33,6 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 TARGETS = {"ratio_two_over_one": 0.6, "within_5pct_share": 1.0, "arm_contacts": 0}
+RATIO_TARGETS = {3: 0.7, 4: 0.6}
+"""Issue 25's two / one robot targets by the tray's object count (else ``TARGETS``')."""
 SMALL_MODEL = {"trainer": "sparse", "num_steps": 150, "num_inducing": 100,
                "inverse_samples": 300, "inverse_heldout": 100}
 
@@ -50,28 +52,44 @@ def _setup(path: Path | None, seed: int):
 
 def bound(cell, options: dict, *, reproducer, durations, objects: tuple[str, ...]) -> float:
     """The soonest tray any allowed split could give with no zone at all: the least, over the
-    splits, of the busiest robot's sum of fastest step durations (s)."""
+    splits (and, where the planner searches them, each robot's allowed orders, from the
+    demonstrated start of its first reach as ``fleet.plan.start_poses`` has it), of the busiest
+    robot's sum of fastest step durations (s)."""
     import itertools
 
-    from imfo_runtime.fleet.plan import robot_work, sequence_rules
+    from imfo_runtime.fleet.plan import order_rules, reach_start, robot_work, sequence_rules
 
     reach = options.get("reach")
     orders = options.get("orders")
-    rules = sequence_rules(objects, options.get("contiguous", True), orders)
+    permute = bool(options.get("permute"))
+    rules = order_rules(cell, objects) if permute else sequence_rules(
+        objects, options.get("contiguous", True), orders)
     robots = list(cell.arms)
+
+    def allowed(robot: str, objs: tuple[str, ...]) -> bool:
+        return (rules[robot] if isinstance(rules, dict) else rules)(objs)
+
+    def busy(robot: str, objs: tuple[str, ...]) -> float:
+        tried = [o for o in itertools.permutations(objs) if allowed(robot, o)] if permute \
+            else [objs]
+        best_share = float("inf")
+        for order in tried:
+            start = reach_start(reproducer, order[0]) if permute else None
+            steps = robot_work(cell.arms[robot], order, reproducer=reproducer,
+                               durations=durations,
+                               q_from=cell.arms[robot].rest_q if start is None else start).steps
+            best_share = min(best_share, sum(s.fastest for s in steps))
+        return best_share
+
     best = float("inf")
     for combo in itertools.product(robots, repeat=len(objects)):
         order = {r: tuple((orders or {}).get(r, objects)) for r in robots}
         split = {r: tuple(o for o in order[r] if combo[objects.index(o)] == r) for r in robots}
         if reach is not None and any(o not in reach[r] for r, objs in split.items() for o in objs):
             continue
-        if not all((rules[r] if isinstance(rules, dict) else rules)(objs)
-                   for r, objs in split.items() if objs):
+        if not permute and not all(allowed(r, objs) for r, objs in split.items() if objs):
             continue
-        busiest = max(sum(s.fastest for s in robot_work(
-            cell.arms[r], objs, reproducer=reproducer, durations=durations,
-            q_from=cell.arms[r].rest_q).steps) for r, objs in split.items())
-        best = min(best, busiest)
+        best = min(best, max(busy(r, objs) for r, objs in split.items() if objs))
     return best
 
 
@@ -83,7 +101,8 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
     from imfo_runtime.fleet.plan import SOONEST
     from imfo_runtime.fleet.scenario import rehearse
 
-    cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects)
+    cell, options = fleet_setup(robots, layout, reproducer=reproducer, objects=objects,
+                                 durations=durations)
     # as the scenario: trays at the planner's fastest until its bound is what the JACO can do
     rehearsals = rehearse(cell, objects, reproducer=reproducer, durations=durations,
                           config=ExecutorConfig(), options=options) if rehearsal else 0
@@ -150,6 +169,10 @@ def run_fleet(robots: int, *, reps: int, slack: float, seed: int, reproducer, du
     }
 
 
+def _ratio_target(objects: tuple[str, ...]) -> float:
+    return RATIO_TARGETS.get(len(objects), TARGETS["ratio_two_over_one"])
+
+
 def _object_sets(text: str) -> list[tuple[str, ...]]:
     """``--objects``: counts (``3``, ``4``, ``3,4``) or one comma list of object names."""
     from imfo_runtime.fleet.extras import tray_objects
@@ -162,7 +185,15 @@ def _object_sets(text: str) -> list[tuple[str, ...]]:
 
 def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, reproducer,
             durations, layout: str, rehearsal: bool = True) -> dict:
-    """One and two robots on one tray of ``objects``: both runs, the ratio and the bound."""
+    """One and two robots on one tray of ``objects``: both runs, the ratio and the bound
+    (``layout`` ``auto``: the two robots in the layout whose tray the planner finds fastest,
+    ``fleet.layout_choice``, as ``imfo scenario tray --robots 2``; one robot is ``r0`` in
+    every layout)."""
+    if layout == "auto":
+        from imfo_runtime.fleet.layout_choice import choose_layout
+
+        layout = choose_layout(2, reproducer=reproducer, durations=durations,
+                               objects=objects).layout
     runs = {n: run_fleet(n, reps=reps, slack=slack, seed=seed, reproducer=reproducer,
                          durations=durations, objects=objects, layout=layout,
                          rehearsal=rehearsal) for n in (1, 2)}
@@ -170,10 +201,11 @@ def compare(objects: tuple[str, ...], *, reps: int, slack: float, seed: int, rep
     total = sum(r["reps"] for r in runs.values())
     within = sum(r["within_5pct"] for r in runs.values())
     contacts = sum(r["arm_contacts"] for r in runs.values())
-    return {"objects": list(objects), "ratio_two_over_one": ratio,
+    return {"objects": list(objects), "layout": layout, "ratio_two_over_one": ratio,
             "ratio_bound_no_zone": runs[2]["no_zone_bound_s"] / runs[1]["no_zone_bound_s"],
             "within_5pct": within, "trays": total, "arm_contacts": contacts,
-            "met": {"ratio_two_over_one": ratio <= TARGETS["ratio_two_over_one"],
+            "ratio_target": _ratio_target(objects),
+            "met": {"ratio_two_over_one": ratio <= _ratio_target(objects),
                     "within_5pct": within == total, "arm_contacts": contacts == 0},
             "fleets": {str(n): r for n, r in runs.items()}}
 
@@ -190,8 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", default="3",
                         help="the tray: 3, 4 (with cup_3), 3,4 (both, one after the other) or "
                              "a comma list of object names (default 3: bowl,cup_1,cup_2)")
-    parser.add_argument("--layout", default="sides", choices=("sides", "ring"),
-                        help="fleet layout (fleet.scene.fleet_layout; default sides)")
+    parser.add_argument("--layout", default="auto", choices=("auto", "sides", "across", "ring"),
+                        help="fleet layout (fleet.scene.fleet_layout; default auto: the "
+                             "planner's fastest for the tray, as imfo scenario tray)")
     parser.add_argument("--no-rehearsal", action="store_true",
                         help="plan from the demonstrations' bound alone (no rehearsal trays, "
                              "fleet.scenario.rehearse)")
@@ -226,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{1000 * r['max_final_error_m']:>14.1f} {r['knocked']:>7}  {r['assignment']}")
     for res in results:
         print(f"{len(res['objects'])} objects: two / one robot tray time "
-              f"{res['ratio_two_over_one']:.3f} (target <= {TARGETS['ratio_two_over_one']}; "
+              f"{res['ratio_two_over_one']:.3f} (target <= {res['ratio_target']}; "
               f"best any allowed split could do without a zone: "
               f"{res['ratio_bound_no_zone']:.3f})")
     return 0
