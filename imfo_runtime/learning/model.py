@@ -532,8 +532,6 @@ def train_imfo(demos: Any, *, seed: int = 0,
             exact=trainer == "exact", seed=seed)
         if callback is not None:
             callback("joint", bc_config.steps, bc_config.steps, fits["joint"].final_loss)
-        hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
-        hls_history = rls_history = np.asarray(fits["joint"].loss_history)
         if projection is None:
             projection = ProjectionConfig(method="back_constraint")
     elif rls_latent == "sector":
@@ -546,12 +544,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
             num_inducing=num_inducing, exact=trainer == "exact", seed=seed)
         if callback is not None:
             callback("joint", sector_config.steps, sector_config.steps, fits["joint"].final_loss)
-        hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
-        hls_history = rls_history = np.asarray(fits["joint"].loss_history)
         if projection is None:
             projection = ProjectionConfig(method="sector")
     elif rls_latent == "joint":
         fits["joint"] = fit("joint", np.hstack([has, ras]), seed)
+    if "joint" in fits:  # one GPLVM over [HAS | RAS]: its latents are both spaces'
         hls_model, rls_model = _split_joint(fits["joint"].model, has, ras)
         hls_history = rls_history = np.asarray(fits["joint"].loss_history)
     else:

@@ -129,7 +129,7 @@ class CommandGate:
         """Signed commands refused as replayed, reordered, of an earlier session or too old."""
         self._guard = hub.freshness_guard()
         self._subscribers: list[Any] = []
-        self._rings: list[tuple[str, Any]] = []  # (command key, ring subscriber)
+        self._rings: list[Any] = []  # the latest-wins verbs' ring subscribers
         self.subscriptions = CommandSubscriptions(True, (), ())
         """What :meth:`start` subscribed."""
         self.latest_read = 0
@@ -184,10 +184,10 @@ class CommandGate:
             self._subscribers.append(hub.keep(
                 session.declare_subscriber(hub.keys.command(verb), self._on_sample)))
         for verb in plan.latest:
-            key = hub.keys.command(verb)
-            ring = hub.keep(session.declare_subscriber(key, zenoh.handlers.RingChannel(1)))
+            ring = hub.keep(session.declare_subscriber(hub.keys.command(verb),
+                                                       zenoh.handlers.RingChannel(1)))
             self._subscribers.append(ring)
-            self._rings.append((key, ring))
+            self._rings.append(ring)
         liveliness = session.liveliness()
         for route in self._routes:
             for verb in sorted(route.verbs):
@@ -202,7 +202,7 @@ class CommandGate:
             How many samples were read (0 or 1 per ring).
         """
         read = 0
-        for _, ring in self._rings:
+        for ring in self._rings:
             sample = ring.try_recv()
             if sample is not None:
                 read += 1
