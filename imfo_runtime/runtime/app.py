@@ -160,7 +160,7 @@ class Runtime:
         check_priority(config.control_priority, field="RuntimeConfig control_priority")
         if config.run_for is not None and not config.run_for > 0:
             raise InputError(f"run_for {config.run_for!r} s must be > 0")
-        self.clock = Clock(mode=config.clock, rate_hz=config.rate_hz)
+        self.clock = Clock(mode=config.clock, rate_hz=config.rate_hz, end=config.run_for)
         self.session: Any = None
         self.hub: Hub | None = None
         self.gate: CommandGate | None = None
@@ -220,7 +220,7 @@ class Runtime:
         # Unpaced, simulated time runs far ahead of wall time: check once per event-loop turn
         # (each control step yields), not per 5 ms of wall time, or a loaded machine overshoots.
         poll = 0.0 if self.config.clock == "fast" else 0.005
-        while self.clock.sim_time < sim_seconds:
+        while not self.clock.at_end:  # the clock stops at run_for (Clock.end)
             await asyncio.sleep(poll)
         self.request_stop(reason=f"--for {sim_seconds:g} s reached")
 

@@ -63,14 +63,18 @@ class Clock:
     Args:
         mode: ``"realtime"`` paces simulated time to the wall clock; ``"fast"`` does not.
         rate_hz: the robot's control rate.
+        end: simulated time stops here (s; a run ``--for`` that long: what is left until the
+            runtime closes simulates nothing more, however long closing takes); None: never.
     """
 
-    def __init__(self, *, mode: ClockMode = "realtime", rate_hz: float = 100.0) -> None:
+    def __init__(self, *, mode: ClockMode = "realtime", rate_hz: float = 100.0,
+                 end: float | None = None) -> None:
         if mode not in CLOCK_MODES:
             raise InputError(f"clock mode {mode!r} must be one of {', '.join(CLOCK_MODES)}")
         self.mode: ClockMode = mode
         self.state = init_clock(rate_hz=rate_hz)
         self.rate_hz = float(rate_hz)
+        self.end = end
         self.sim_time = 0.0
         self._wall_start = time.monotonic()
         self._started = False
@@ -82,8 +86,16 @@ class Clock:
         self._wall_start = time.monotonic()
         self._started = True
 
+    @property
+    def at_end(self) -> bool:
+        """Whether simulated time has reached :attr:`end` (half a period early: steps count)."""
+        return self.end is not None and self.sim_time >= self.end - 0.5 * self.state.period
+
     def tick(self) -> float:
-        """Advance one control period (robot node only); return the new simulated time."""
+        """Advance one control period (robot node only; not past :attr:`end`); return the new
+        simulated time."""
+        if self.at_end:
+            return self.sim_time
         self.state = advance(self.state)
         self.sim_time = self.state.sim_time
         return self.sim_time
@@ -103,7 +115,11 @@ class Clock:
         return time.monotonic() - self._wall_start
 
     async def pace(self) -> None:
-        """Wait until the wall clock reaches the current simulated time (realtime), else yield."""
+        """Wait until the wall clock reaches the current simulated time (realtime), else yield;
+        at :attr:`end`, a period (no time is left to simulate: the loop only turns)."""
+        if self.at_end:
+            await asyncio.sleep(self.state.period)
+            return
         if self.mode == "fast":
             await asyncio.sleep(0)
             return
@@ -124,6 +140,8 @@ class Clock:
         Returns:
             True when ``wait`` said stop.
         """
+        if self.at_end:  # nothing left to simulate: a period, not a spin at real-time priority
+            return bool(wait(max(self.state.period, at_least)))
         delay = pacing_delay(sim_time=self.sim_time, wall_elapsed=self.wall_elapsed(), mode=self.mode)
         self.paced_s += delay
         return bool(wait(max(delay, at_least)))

@@ -342,6 +342,10 @@ class RobotNode:
                 self._drain_commands()
                 self._control_step()
             clock.tick()
+            if clock.at_end:  # nothing left to simulate (Clock.end): wait to be stopped
+                if clock.block_until_due(stop.wait, at_least=CONTROL_MIN_BLOCK_S):
+                    return
+                continue
             behind = clock.wall_elapsed() - clock.sim_time
             if behind > period:
                 self.late_steps += 1

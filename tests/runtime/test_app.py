@@ -323,3 +323,34 @@ async def test_a_trained_latent_model_drives_the_executor(runtime_endpoint, star
         hls = np.asarray(trajectory.hls)
         assert hls.shape == (len(trajectory.times), 2) and np.ptp(hls, axis=0).max() > 0
         assert np.asarray(trajectory.rls).shape == hls.shape
+
+
+def test_the_clock_stops_at_its_end_and_never_passes_it():
+    """``run_for`` ends simulated time (``Clock.end``): a loaded machine's slow close used to
+    let an unpaced robot loop simulate 0.6 s past ``--for 2``."""
+    from imfo_runtime.runtime.clock import Clock
+
+    clock = Clock(mode="fast", rate_hz=100.0, end=0.05)
+    times = [clock.tick() for _ in range(20)]
+    assert times[:5] == pytest.approx([0.01, 0.02, 0.03, 0.04, 0.05])
+    assert times[5:] == [times[4]] * 15 and clock.at_end
+    assert not Clock(mode="fast").at_end  # no end: never
+    # a process without a robot follows the robot's time, and its end with it
+    follower = Clock(mode="fast", end=0.05)
+    follower.observe(0.04)
+    assert not follower.at_end
+    follower.observe(0.05)
+    assert follower.at_end
+
+
+async def test_a_clock_at_its_end_waits_a_period_a_turn_instead_of_spinning():
+    from imfo_runtime.runtime.clock import Clock
+
+    clock = Clock(mode="fast", rate_hz=20.0, end=0.05)
+    clock.tick()
+    started = time.monotonic()
+    await clock.pace()  # at the end: a period (50 ms), not a bare yield
+    assert time.monotonic() - started >= 0.045 and clock.paced_s == 0.0
+    waited: list[float] = []
+    assert not clock.block_until_due(lambda s: waited.append(s) or False)
+    assert waited == [pytest.approx(0.05)]
