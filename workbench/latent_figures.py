@@ -55,6 +55,16 @@ def latent_figure_rows(record: dict[str, Any]) -> list[dict[str, Any]]:
                      "holds when": claim,
                      "holds": (min(values.values()) >= SPEED_SILHOUETTE_TARGET) if claim
                      else ""})
+    within, data = record.get("silhouette_within_speed"), record.get("silhouette_data")
+    if within is not None and data is not None:  # records measured before these rows: without
+        rows.append({"figure": "silhouette by kind and object within each speed",
+                     "HLS": round(float(within["hls"]["kind_object"]), 3),
+                     "RLS": round(float(within["rls"]["kind_object"]), 3),
+                     "holds when": "", "holds": ""})
+        rows.append({"figure": "the same, of the data rows themselves (HAS | RAS, no latent space)",
+                     "HLS": round(float(data["has"]["kind_object_in_speed"]), 3),
+                     "RLS": round(float(data["ras"]["kind_object_in_speed"]), 3),
+                     "holds when": "", "holds": ""})
     for key, title in (("training_steps", "training"), ("heldout_steps", "held-out projected")):
         steps = record[key]
         worst = {space: float(steps[space]["max"]) for space in ("hls", "rls")}

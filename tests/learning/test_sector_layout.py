@@ -327,3 +327,13 @@ def test_latent_space_figures_of_a_sector_model(nine, sector_model):
     assert 0 < figures["project_ms_per_100_frames"] < 50  # one RBF expansion and a rotation
     table = format_latent_space_figures({"sector": figures})
     assert f"{within:+.3f}" in table
+    # the no-learning baseline is the GPLVMs' own training rows, not their latents
+    rows = np.asarray(model.hls_model.data)
+    data_within = np.mean([silhouette(rows[speeds == s], pairs[speeds == s])
+                           for s in ("low", "normal", "high")])
+    baseline = figures["silhouette_data"]
+    assert baseline["has"]["kind_object_in_speed"] == pytest.approx(data_within)
+    assert baseline["ras"]["speed"] == pytest.approx(
+        silhouette(np.asarray(model.rls_model.data), speeds))
+    assert abs(baseline["has"]["speed"] - figures["silhouette"]["hls"]["speed"]) > 0.1
+    assert "HAS rows kind/obj in speed" in table and f"{data_within:+.3f}" in table

@@ -85,5 +85,9 @@ def test_a_model_without_its_training_set_is_one_line_and_bad_sets_refused():
 def test_it_measures_a_real_model(small_imfo_model):
     view = LatentFiguresView(small_imfo_model)
     record = view.measure()
-    assert record is not None and len(view.rows) == 10
+    assert record is not None and len(view.rows) == 12
     assert view.rows[0]["HLS"] == round(record["silhouette"]["hls"]["speed"], 3)
+    within, data = view.rows[4], view.rows[5]  # the latent space beside its own data rows
+    assert within["RLS"] == round(record["silhouette_within_speed"]["rls"]["kind_object"], 3)
+    assert data["HLS"] == round(record["silhouette_data"]["has"]["kind_object_in_speed"], 3)
+    assert "data rows" in data["figure"] and data["holds"] == ""

@@ -2,7 +2,9 @@
 
 Per latent space (HLS, RLS): the silhouette of the training points by speed, by kind and by
 object (:func:`~imfo_runtime.learning.gplvm.latent_quality.silhouette`), and by kind and object
-among each speed class's own points (do actions stay apart within a speed's sector?); the largest
+among each speed class's own points (do actions stay apart within a speed's sector?), beside the
+same silhouettes of the GPLVMs' own standardised training rows (the no-learning baseline: what
+the human and robot data themselves separate, before any latent space); the largest
 frame-to-frame step over the median step of every training trajectory and of every held-out
 action projected by the model's own projection (``IMFOModel.project_human``; its RLS image by
 G_T); held-out speed recognition from a prefix beside the raw k-NN baselines
@@ -67,7 +69,9 @@ def latent_space_figures(model: IMFOModel, *, seed: int = 0, sets: int = 4,
     Returns:
         ``{"silhouette": {"hls"|"rls": {"speed", "kind", "object", "kind_object"}},
         "silhouette_within_speed": {"hls"|"rls": {"kind_object"}}, "training_steps":
-        {"hls"|"rls": {"max", "median", "over_5", "over_20", "count"}}, "training_jumps":
+        {"hls"|"rls": {"max", "median", "over_5", "over_20", "count"}}, "silhouette_data":
+        {"has"|"ras": {"speed", "kind", "object", "kind_object", "kind_object_in_speed"}} (the
+        baseline: the human and robot GPLVMs' standardised training rows), "training_jumps":
         {"min", "max"} (steps over JUMP_FACTOR medians per HLS trajectory), "heldout_steps":
         {...as training_steps}, "recognition": {"prefix", "latent", "raw_knn_wrist_time",
         "raw_knn"}, "project_ms_per_100_frames", "seconds"}``.
@@ -96,6 +100,14 @@ def latent_space_figures(model: IMFOModel, *, seed: int = 0, sets: int = 4,
         "training_steps": {name: _ratios(step_ratios(points, ids))
                            for name, points in spaces.items()},
     }
+    # the data's own separation: a latent space above it has pulled groups apart (a torn one can,
+    # by making every action an island), one below it has merged what the data keeps apart
+    rows = {"has": np.asarray(model.hls_model.data), "ras": np.asarray(model.rls_model.data)}
+    result["silhouette_data"] = {
+        name: {**{label: silhouette(data, values) for label, values in labels.items()},
+               "kind_object_in_speed": _within_speed(data, labels["speed"],
+                                                     labels["kind_object"])}
+        for name, data in rows.items()}
     jumps = _jumps(model.hls, ids)
     result["training_jumps"] = {"min": min(jumps), "max": max(jumps)}
     held_out = [entry[s] for i in range(sets)
@@ -144,6 +156,12 @@ def format_latent_space_figures(records: dict[str, dict[str, Any]]) -> str:
         rows.append((f"silhouette {space} kind/obj in speed",
                      lambda r, s=space: "-" if "silhouette_within_speed" not in r else
                      f"{r['silhouette_within_speed'][s]['kind_object']:+.3f}"))
+    for space in ("has", "ras"):
+        for label, title in (("speed", "by speed"), ("kind_object", "by kind/obj"),
+                             ("kind_object_in_speed", "kind/obj in speed")):
+            rows.append((f"  {space.upper()} rows {title}",
+                         lambda r, s=space, lb=label: "-" if "silhouette_data" not in r else
+                         f"{r['silhouette_data'][s][lb]:+.3f}"))
     for key, title in (("training_steps", "train"), ("heldout_steps", "held-out")):
         for space in ("hls", "rls"):
             rows.append((f"max/median step {title} {space}",
