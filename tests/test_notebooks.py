@@ -86,7 +86,8 @@ assert "download='table_I_run1.csv'" in trainer.table_downloads.value
 assert "download='latent.png'" in trainer.latent_view.downloads.value
 # issue 30: Fig. 5's claims measured under the latent plot, with their verdicts and downloads
 figures = trainer.latent_figures
-assert figures.record is not None and len(figures.rows) == 10 and not figures.stale.stale
+assert figures.record is not None and len(figures.rows) == 12 and not figures.stale.stale
+assert "data rows" in figures.rows[5]["figure"]  # the no-learning baseline beside the latents
 assert figures.rows[0]["HLS"] == round(figures.record["silhouette"]["hls"]["speed"], 3)
 assert "claims fail on this model" in figures.status.value or \
     figures.status.value == "every claim holds"
