@@ -275,6 +275,9 @@ class RobotNode:
         clock.start()
         self._publish_state()
         while True:
+            if clock.at_end:  # nothing left to simulate (Clock.end): no step, no physics
+                await clock.pace()
+                continue
             with self._lock:
                 self._check_deadman()
                 self._drain_commands()
@@ -337,15 +340,15 @@ class RobotNode:
         with self._lock:
             self._publish_state()
         while not stop.is_set():
+            if clock.at_end:  # nothing left to simulate (Clock.end): no step, wait to be stopped
+                if clock.block_until_due(stop.wait, at_least=CONTROL_MIN_BLOCK_S):
+                    return
+                continue
             with self._lock:
                 self._check_deadman()
                 self._drain_commands()
                 self._control_step()
             clock.tick()
-            if clock.at_end:  # nothing left to simulate (Clock.end): wait to be stopped
-                if clock.block_until_due(stop.wait, at_least=CONTROL_MIN_BLOCK_S):
-                    return
-                continue
             behind = clock.wall_elapsed() - clock.sim_time
             if behind > period:
                 self.late_steps += 1

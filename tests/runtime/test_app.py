@@ -194,10 +194,14 @@ async def test_run_for_stops_after_simulated_seconds(runtime_endpoint):
                                     unsigned=True))
     await runtime.start()
     await asyncio.wait_for(runtime.wait(), 30)
+    await asyncio.sleep(0.1)  # a slow close: the loop still turns (a period a turn)
     await runtime.stop()
     assert 2.0 <= runtime.clock.sim_time < 2.2
     # Unpaced: never waited for the wall clock (a wall-time bound fails on a loaded machine).
     assert runtime.clock.paced_s == 0.0
+    # no control step (no physics) past the end, however long the close takes: one per tick
+    robot = next(node for node in runtime.nodes if node.name == "robot")
+    assert robot.steps == round(runtime.clock.sim_time * runtime.clock.rate_hz)
 
 
 async def test_the_realtime_clock_waits_for_the_wall_clock(runtime_endpoint):
