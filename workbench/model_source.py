@@ -134,7 +134,7 @@ class ModelSource:
             from imfo_runtime.learning.model import save_model as save_fn
         path = self.path
         frames = sum(int(a.frames) for a in self.demos.actions)
-        fits = fit_stages(self.settings, frames)
+        fits = fit_stages(self.settings, frames, self.demos)
         self.panel.begin([*fits, Stage("inverse", "INV_Tr, G_T and the inverse map's check"),
                           Stage("save", f"saving {path.name} for the next notebooks")])
         self.panel.start(fits[0].key, note="the first chunk includes JAX compiling")

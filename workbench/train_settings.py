@@ -17,9 +17,13 @@ __all__ = ["LAYOUTS", "NOTEBOOK_SETTINGS", "SETTING_LABELS", "TRAINERS", "TrainS
            "fit_stages", "training_stages"]
 
 TRAINERS = ("sparse", "exact", "algorithm1")
-LAYOUTS = ("joint", "hls", "pca")
+LAYOUTS = ("auto", "joint", "hls", "pca", "sector")
+"""Layouts the trainer offers; "auto" (default) trains "sector" where the demonstrations can be
+laid out in speed sectors, else "joint" (`imfo_runtime.learning.model.choose_latent`)."""
 _FIT_LABELS = {"joint": "joint GPLVM fit (human and robot share one latent space)",
-               "hls": "human GPLVM fit (HAS -> HLS)", "rls": "robot GPLVM fit (RAS -> RLS)"}
+               "hls": "human GPLVM fit (HAS -> HLS)", "rls": "robot GPLVM fit (RAS -> RLS)",
+               "sector": "sector-layout GPLVM fit (one shared latent space, a sector per "
+                         "speed)"}
 # How the settings are named on screen (messages use these, not the field names).
 SETTING_LABELS = {"trainer": "trainer", "rls_latent": "latent layout", "num_steps": "steps",
                   "num_inducing": "inducing points", "seed": "seed",
@@ -30,7 +34,7 @@ SETTING_LABELS = {"trainer": "trainer", "rls_latent": "latent layout", "num_step
 class TrainSettings:
     """Validated training settings (keyword-only; what `train_imfo` and `evaluate_model` take)."""
 
-    def __init__(self, *, trainer: str = "sparse", rls_latent: str = "joint",
+    def __init__(self, *, trainer: str = "sparse", rls_latent: str = "auto",
                  num_steps: int = 300, num_inducing: int = 100, seed: int = 0,
                  inverse_samples: int = 2000, inverse_heldout: int = 500,
                  eval_perturbations: int = 10, eval_seed: int = 1) -> None:
@@ -67,23 +71,36 @@ NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=150, num_inducing=
                                   inverse_samples=500, inverse_heldout=100, eval_perturbations=2)
 
 
-def fit_stages(settings: TrainSettings, frames: int) -> list[Stage]:
-    """The GPLVM fit stage(s) of a training, each with the steps its callback will report."""
-    from imfo_runtime.learning.gplvm import planned_steps
+def fit_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[Stage]:
+    """The GPLVM fit stage(s) of a training, each with the steps its callback will report.
+
+    Layout "auto" is resolved on ``demos`` (as `train_imfo` will); without them it is taken
+    for "sector" when ``frames`` reach the layout's centres and the trainer has a sector form."""
+    from imfo_runtime.learning.gplvm import SectorLayoutConfig, planned_steps
+    from imfo_runtime.learning.model import choose_latent
 
     def steps(*, warm: bool = False) -> int:
         return planned_steps(frames, trainer=settings.trainer, num_steps=settings.num_steps,
                              warm_start=warm)
 
-    if settings.rls_latent == "joint":
+    layout = settings.rls_latent
+    if layout == "auto":
+        if demos is not None:
+            layout = choose_latent(demos, trainer=settings.trainer)[0]
+        else:
+            layout = ("sector" if settings.trainer != "algorithm1"
+                      and frames >= SectorLayoutConfig().centres else "joint")
+    if layout == "sector":  # one joint fit whose callback reports its steps once, at the end
+        return [Stage("joint", _FIT_LABELS["sector"], total=settings.num_steps)]
+    if layout == "joint":
         return [Stage("joint", _FIT_LABELS["joint"], total=steps())]
     return [Stage("hls", _FIT_LABELS["hls"], total=steps()),
             Stage("rls", _FIT_LABELS["rls"], total=steps(warm=settings.rls_latent == "hls"))]
 
 
-def training_stages(settings: TrainSettings, frames: int) -> list[Stage]:
+def training_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[Stage]:
     """Every stage of a training: the fit(s), INV_Tr and G_T, then Table I (when M >= 2)."""
-    stages = fit_stages(settings, frames)
+    stages = fit_stages(settings, frames, demos)
     stages.append(Stage("inverse", "INV_Tr, G_T and the inverse map's check"))
     if settings.eval_perturbations >= 2:
         stages.append(Stage("evaluation",

@@ -261,7 +261,7 @@ class GPLVMTrainer:
             self.message.show(_screen_message(exc))
             return False
         frames = sum(int(a.frames) for a in self.demos.actions)
-        stages = training_stages(settings, frames)
+        stages = training_stages(settings, frames, self.demos)
         self.runs += 1
         self.message.clear()
         self.stale.clear()

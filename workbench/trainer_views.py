@@ -23,6 +23,8 @@ __all__ = ["METRICS", "SPEED_ORDER", "draw_latents", "draw_losses", "table_cell"
 SPEED_ORDER = ("low", "normal", "high")
 _SPEED_KEYS = {"low": "L", "normal": "N", "high": "H"}
 METRICS = ("E_HLS", "E_RLS", "E_EF", "E_t")
+SHARED_LAYOUTS = ("joint", "bc", "sector")
+"""Layouts whose HLS and RLS are one latent space (a GPLVM over [HAS | RAS])."""
 # The model's loss history of each fit stage ("joint" learns one space: its history is hls's).
 _HISTORY = {"joint": "hls", "hls": "hls", "rls": "rls"}
 
@@ -101,7 +103,8 @@ def draw_latents(fig: Figure, model: Any) -> None:
     (broken between trajectories: `trajectory_lines`)."""
     speeds = np.asarray(model.train_speeds)
     ids = np.asarray(model.train_action_ids)
-    shared = (getattr(model, "report", {}) or {}).get("rls_latent") == "joint"
+    # one GPLVM over [HAS | RAS] (joint, and its sector / back-constrained forms): HLS = RLS
+    shared = (getattr(model, "report", {}) or {}).get("rls_latent") in SHARED_LAYOUTS
     fig.clear()
     for axis, (name, latent) in zip(fig.subplots(1, 2), (("HLS", model.hls), ("RLS", model.rls)),
                                     strict=True):
@@ -181,9 +184,10 @@ def table_html(record: Mapping[str, Any], *, model: Any = None, stamp: str = "")
              "the latent space, against the spread of its speed's training cluster (Eqs. 2-3): "
              "1 cm perturbations of the joint centres move them very little, so they are near "
              "0.</i>"]
-    if layout == "joint":
-        notes.append("<i>HLS = RLS: the default layout learns one latent space for human and "
-                     "robot (latent layout 'joint'), so E_RLS equals E_HLS by construction.</i>")
+    if layout in SHARED_LAYOUTS:
+        notes.append("<i>HLS = RLS: this layout learns one latent space for human and "
+                     f"robot (latent layout '{layout}'), so E_RLS equals E_HLS by "
+                     "construction.</i>")
     # the paper measured its training actions with normalisers it does not state
     notes.append("<i>The paper's column is for orientation only: its Table I was measured on "
                  "its training actions with undisclosed normalisers; ours are Eqs. 2-5 on "

@@ -33,9 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     train.add_argument("--steps", type=int, default=None, help="optimiser steps per fit")
     train.add_argument("--inducing", type=int, default=100, help="inducing points (sparse)")
-    train.add_argument("--latent", choices=("joint", "hls", "pca", "bc", "sector"),
-                       default="joint",
-                       help="latent layout: joint GPLVM (default), RLS from HLS, independent, "
+    train.add_argument("--latent", choices=("auto", "joint", "hls", "pca", "bc", "sector"),
+                       default="auto",
+                       help="latent layout: auto (default: sector where the set has >= 2 speed "
+                            "classes and enough frames, else joint; the choice is printed), "
+                            "joint GPLVM, RLS from HLS, independent, "
                             "bc (joint, back-constrained: speed sectors, one-step projection), "
                             "or sector (one shared action layout rotated into a sector per speed)")
     train.add_argument("--bc-width", type=float, default=None, metavar="W",
@@ -201,7 +203,9 @@ def _train(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) in "
               f"{model.timings.get('total', 0.0):.1f} s: trainer {report['trainer']}, "
-              f"layout {report['rls_latent']}, loss {report['final_loss']}")
+              f"layout {report['rls_latent']}"
+              + (f" (auto: {report['rls_latent_auto']})" if "rls_latent_auto" in report else "")
+              + f", loss {report['final_loss']}")
         print(f"G_T: reflected {report['association_reflected']}, residual "
               f"{report['association_residual_rms']:.3g}; INV_Tr: {report['inverse_method']} "
               f"(joint error on the perturbed demonstrations' reproduction path: RBF "

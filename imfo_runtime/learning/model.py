@@ -9,7 +9,13 @@ separates speeds on every frame, not only where the timestamps differ.
 How the two latent spaces are laid out (``rls_latent``; measured on the shipped demonstrations,
 see docs/metrics.md and the model report):
 
-- "joint" (default): one GPLVM on the paired rows [HAS | RAS] (the shared GPLVM of Shon et al.,
+- "auto" (default): "sector" where the set can be laid out in sectors, else "joint"
+  (:func:`choose_latent`: at least 2 speed classes with distinct mean durations, at least the
+  layout's ``centres`` frames, latent_dim 2, a duration column, a trainer other than
+  "algorithm1"); the model's report keeps the layout chosen (``rls_latent``) and why
+  (``rls_latent_auto``). Measured on the shipped set (README, issue 30): silhouette by speed
+  +0.552 vs -0.014, largest step 4.0x vs 561x the median, 30 % prefix speed 0.861 vs 0.648.
+- "joint": one GPLVM on the paired rows [HAS | RAS] (the shared GPLVM of Shon et al.,
   NIPS 2005, for human-to-robot imitation), split into the human and the robot GPLVM: same
   latents and kernel, each with its own normaliser and decoder. Kinesthetic teaching gives the
   frame-by-frame correspondence, so HLS and RLS coincide and G_T comes out as the identity
@@ -109,7 +115,9 @@ __all__ = [
     "MODEL_SCHEMA_VERSION",
     "READABLE_MODEL_SCHEMAS",
     "LATENT_LAYOUTS",
+    "DEFAULT_LATENT",
     "DURATION_COLUMNS",
+    "choose_latent",
     "human_features",
     "IMFOModel",
     "ProjectionConfig",
@@ -124,7 +132,9 @@ MODEL_SCHEMA_VERSION = 3
 READABLE_MODEL_SCHEMAS = (2, 3)
 """Schema versions :func:`load_model` reads: 2 (no training set kept) and 3."""
 SPEED_ORDER = ("low", "normal", "high")
-LATENT_LAYOUTS = ("joint", "hls", "pca", "bc", "sector")
+LATENT_LAYOUTS = ("auto", "joint", "hls", "pca", "bc", "sector")
+"""``rls_latent`` values: "auto" picks "sector" or "joint" for the set (:func:`choose_latent`)."""
+DEFAULT_LATENT = "auto"
 PROJECTION_METHODS = ("trajectory", "frames", "back_constraint", "sector")
 DURATION_COLUMNS = 1
 PROJECTION_MEMO = 256
@@ -408,6 +418,34 @@ def _sector_boundaries(demos: Any) -> np.ndarray:
     return np.sqrt(means[1:] * means[:-1])
 
 
+def choose_latent(demos: Any, *, trainer: str = "sparse", latent_dim: int = 2,
+                  duration_columns: int = DURATION_COLUMNS,
+                  sector_layout: SectorLayoutConfig | None = None,
+                  ) -> tuple[Literal["sector", "joint"], str]:
+    """The layout ``rls_latent="auto"`` trains: "sector" where the set can be laid out in speed
+    sectors, else "joint" (what an explicit ``rls_latent="sector"`` refuses).
+
+    Returns:
+        (the layout, one line saying why).
+    """
+    config = sector_layout or SectorLayoutConfig()
+    if trainer == "algorithm1":
+        return "joint", "trainer algorithm1 has no sector form"
+    if latent_dim != 2 or duration_columns < 1:
+        return "joint", (f"sector needs latent_dim 2 and a duration column (latent_dim "
+                         f"{latent_dim}, duration_columns {duration_columns})")
+    order = _sector_order(demos)
+    if len(order) < 2:
+        return "joint", f"speed classes {order}: sector needs at least 2"
+    means = [_durations(demos)[name][0] for name in order]
+    if not all(b > a for a, b in zip(means, means[1:], strict=False)):
+        return "joint", "speed classes with equal mean durations: no sector order"
+    frames = sum(int(a.frames) for a in demos.actions)
+    if frames < max(config.centres, 4):
+        return "joint", f"{frames} frames: sector needs at least {max(config.centres, 4)}"
+    return "sector", f"{len(order)} speed classes, {frames} frames"
+
+
 def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
                        rms: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """RLS points of every demonstrated action, perturbed (so no input is a training frame) and
@@ -424,7 +462,7 @@ def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
 def train_imfo(demos: Any, *, seed: int = 0,
                trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
                num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
-               rls_latent: Literal["joint", "hls", "pca", "bc", "sector"] = "joint",
+               rls_latent: Literal["auto", "joint", "hls", "pca", "bc", "sector"] = "auto",
                back_constraint: BackConstraintConfig | None = None,
                sector_layout: SectorLayoutConfig | None = None,
                inverse_samples: int = 2000, inverse_heldout: int = 500,
@@ -444,7 +482,10 @@ def train_imfo(demos: Any, *, seed: int = 0,
         num_steps: optimiser steps per GPLVM fit (the trainer's default when None).
         num_inducing: inducing points of a sparse fit.
         latent_dim: q (the paper's 2).
-        rls_latent: latent layout, "joint", "hls", "pca", "bc" or "sector" (module docstring).
+        rls_latent: latent layout, "auto", "joint", "hls", "pca", "bc" or "sector" (module
+            docstring); "auto" (default) trains "sector" where :func:`choose_latent` finds the
+            set can be laid out in sectors, else "joint"; the report's ``rls_latent`` is the
+            layout trained, ``rls_latent_auto`` why it was chosen.
         back_constraint: the "bc" layout's back-constraint and priors (default
             :class:`~imfo_runtime.learning.gplvm.back_constraint.BackConstraintConfig`;
             ``num_steps`` overrides its steps); trainer "exact" gives it the exact decoder.
@@ -494,6 +535,11 @@ def train_imfo(demos: Any, *, seed: int = 0,
     # Everything below learns from the rounded set: files equal to round-off give one model.
     training = training_set_of(demos, path=source)
     demos = training.demos
+    chosen_because = None
+    if rls_latent == "auto":
+        rls_latent, chosen_because = choose_latent(
+            demos, trainer=trainer, latent_dim=latent_dim, duration_columns=duration_columns,
+            sector_layout=sector_layout)
     has = np.concatenate([human_features(a.has, duration_columns=duration_columns)
                           for a in demos.actions])
     ras = np.asarray(demos.ras_matrix())
@@ -603,6 +649,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
         "inverse_sampled_decoder_percent": inverse.sampled_decoder,
         "inverse_rbf_smoothing": inverse.smoothing,
     }
+    if chosen_because is not None:
+        report["rls_latent_auto"] = chosen_because
     if rls_latent == "bc":
         report["back_constraint"] = dataclasses.asdict(bc_config)
     if rls_latent == "sector":
