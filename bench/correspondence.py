@@ -151,7 +151,9 @@ def run_teacher(teacher: str, args: argparse.Namespace) -> dict:
         triplets = generate_demos(seed=0, teacher=teacher, triplets=True,
                                   per_speed=args.triplet_actions)
         folds = evaluate_folds(triplets, folds=args.folds, seed=args.seed, methods=methods,
-                               train={"num_steps": args.fold_steps} if args.fold_steps else None)
+                               train={"rls_latent": args.latent,
+                                      **({"num_steps": args.fold_steps} if args.fold_steps
+                                         else {})})
         record["fold_rows"] = folds["rows"]
         rows = rows + folds["rows"]
     record["verdicts"] = verdicts(rows, teacher=teacher, default=DEFAULT_METHOD)
@@ -328,8 +330,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--triplet-actions", type=int, default=18,
                         help="spatial actions of the triplet set (18: two per kind and object, "
                              "each at three speeds)")
-    parser.add_argument("--latent", choices=("joint", "hls", "pca", "bc", "sector"), default="joint",
-                        help="the trained model's latent layout (imfo train --latent; joint)")
+    parser.add_argument("--latent", choices=("auto", "joint", "hls", "pca", "bc", "sector"),
+                        default="auto",
+                        help="the trained model's latent layout (imfo train --latent; auto, "
+                             "its default: sector on these sets)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--tables", type=Path, default=None, metavar="JSON",
                         help="print the README and docs/metrics.md tables of a run's JSON "

@@ -1,7 +1,9 @@
 """Shared learning fixtures: one small IMFO model trained once per session on the shipped demos.
 
-Cheap on purpose (a sparse joint GPLVM with 150 steps and 100 inducing points, a small INV_Tr
-sample): ~15 s on two quiet cores, most of it compiling the trainer. Other areas (execution, runtime, notebooks) reuse
+Cheap on purpose (the default layout, "auto": a sparse sector-layout GPLVM on these
+demonstrations, 300 steps and 100 inducing points, a small INV_Tr sample): ~15 s on two quiet
+cores, most of it compiling the trainer. ``small_joint_model`` is the same with layout "joint"
+(the default before issue 30), for the tests of joint-specific behaviour. Other areas (execution, runtime, notebooks) reuse
 ``small_imfo_model`` / ``small_imfo_model_path``; the accuracy figures of a fully trained model
 come from ``imfo evaluate``, not from this fixture.
 """
@@ -14,9 +16,13 @@ from pathlib import Path
 
 import pytest
 
-SMALL_MODEL_KWARGS = {"seed": 0, "trainer": "sparse", "num_steps": 150, "num_inducing": 100,
+SMALL_MODEL_KWARGS = {"seed": 0, "trainer": "sparse", "num_steps": 300, "num_inducing": 100,
                       "inverse_samples": 300, "inverse_heldout": 100}
-"""Training arguments of the session model (train_imfo keywords)."""
+"""Training arguments of the session model (train_imfo keywords). 300 steps, the sector layout's
+own default: at 150 its G_T(HLS) decodes 47.5 mm from the truth on the check cases (the
+``robot_decoding`` check allows 40), at 300 32.0 mm (seed 0)."""
+JOINT_MODEL_KWARGS = {**SMALL_MODEL_KWARGS, "num_steps": 150, "rls_latent": "joint"}
+"""The joint session model's (the session model before issue 30 made sector the default)."""
 
 DEMOS_PATH = Path(__file__).resolve().parents[1] / "data" / "demos.npz"
 
@@ -57,6 +63,22 @@ def small_imfo_model_path(small_imfo_model, tmp_path_factory) -> Path:
     from imfo_runtime.learning.model import save_model
 
     return save_model(small_imfo_model, tmp_path_factory.mktemp("imfo_model") / "model.npz")
+
+
+@pytest.fixture(scope="session")
+def small_joint_model(learning_demos):
+    """The small model of layout "joint", :data:`JOINT_MODEL_KWARGS` (session-scoped)."""
+    from imfo_runtime.learning.model import train_imfo
+
+    return train_imfo(learning_demos, **JOINT_MODEL_KWARGS)
+
+
+@pytest.fixture(scope="session")
+def small_joint_model_path(small_joint_model, tmp_path_factory) -> Path:
+    """``small_joint_model`` saved to a file."""
+    from imfo_runtime.learning.model import save_model
+
+    return save_model(small_joint_model, tmp_path_factory.mktemp("imfo_joint") / "model.npz")
 
 
 def refused_train(tmp_path: Path, *args: str) -> str:

@@ -21,14 +21,35 @@ def test_train_writes_a_loadable_model_with_progress(tmp_path, capsys):
     captured = capsys.readouterr()
     assert status == 0
     report = json.loads(captured.out)
-    assert report["model"] == str(out) and report["rls_latent"] == "joint"
-    from imfo_runtime.demos import load_demos
-    from imfo_runtime.learning.gplvm import planned_steps
-
-    frames = len(load_demos(DEMOS_PATH).has_matrix())
-    bar_total = planned_steps(frames, trainer="sparse", num_steps=60)  # warm-up stages included
-    assert "GPLVM joint" in captured.err and f"{bar_total}/{bar_total}" in captured.err  # tqdm
+    # the default layout, auto, is sector on the shipped set (three speed classes; issue 30)
+    assert report["model"] == str(out) and report["rls_latent"] == "sector"
+    assert report["rls_latent_auto"] == "3 speed classes, 3000 frames"
+    # the sector fit reports its steps once, at the end (no warm-up stage)
+    assert "GPLVM joint" in captured.err and "60/60" in captured.err  # tqdm
     assert load_model(out).report["num_steps"] == 60
+
+
+def test_train_default_layout_falls_back_to_joint_on_one_speed_and_says_so(tmp_path, capsys):
+    from _fixtures_learning import DEMOS_PATH
+
+    from imfo_runtime.demos import load_demos
+    from imfo_runtime.demos.io import save_demos
+    from imfo_runtime.demos.schema import DemoSet
+
+    demos = load_demos(DEMOS_PATH)
+    one = save_demos(DemoSet(tuple(a for a in demos.actions if a.speed == "high"),
+                             dict(demos.meta)), tmp_path / "high.npz")
+    small = ["--steps", "20", "--inducing", "20", "--inverse-samples", "100", "--no-progress"]
+    status = main(["train", "--demos", str(one), "--out", str(tmp_path / "m.npz"), *small])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert ("layout joint (auto: speed classes ['high']: sector needs at least 2)" in out), out
+    # asked for by name, the sector layout still refuses such a set with one line
+    status = main(["train", "--demos", str(one), "--out", str(tmp_path / "s.npz"), *small,
+                   "--latent", "sector"])
+    err = capsys.readouterr().err
+    assert status == 2 and "layout sector needs at least 2" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 @pytest.fixture(scope="module")
@@ -115,10 +136,12 @@ _GRID = ["--sets", "same", "displaced", "durations", "combined", "--displacement
          "retarget", "--no-table", "--speed-sets", "1", "--json"]
 
 
-def test_evaluate_generalisation_rows_follow_the_interface(small_imfo_model_path, capsys):
+def test_evaluate_generalisation_rows_follow_the_interface(small_joint_model_path, capsys):
     from _fixtures_learning import DEMOS_PATH
 
-    status = main(["evaluate", "--model", str(small_imfo_model_path), "--seed", "5",
+    # the joint layout's model: one of the default (sector) layout fails latent_reconstruction
+    # (its 10 cm move decoded 94.6 mm from the wrist path here; README, issue 30)
+    status = main(["evaluate", "--model", str(small_joint_model_path), "--seed", "5",
                    "--train-demos", str(DEMOS_PATH), *_GRID])
     report = json.loads(capsys.readouterr().out)
     assert status == 0 and "table" not in report

@@ -159,7 +159,9 @@ def test_method_names_match_the_protocol():
 # action 12 at its own duration, (end error, path RMS) bounds in mm; measured: blend
 # 0.057 / 0.080, decoder (the GP decoder's demonstrated motion) 9.2 / 5.8 on the 1e-9-grid data
 # (18.2 / 8.0 before: the decoder's figure moves with the model, the lower bounds keep "not a copy")
-_SHAPING_MM = {"blend": ((0.0, 0.15), (0.0, 0.2)), "decoder": ((5.0, 25.0), (3.0, 11.0))}
+# decoder (action 12 at its own 11.3 s), end / path RMS mm: the session model (sector layout)
+# 4.2 / 9.5, the joint layout's (150 steps) 8.1 / 5.3: off the demonstration, within bounds
+_SHAPING_MM = {"blend": ((0.0, 0.15), (0.0, 0.2)), "decoder": ((3.0, 25.0), (3.0, 11.0))}
 
 
 @pytest.mark.parametrize("method", ["blend", "decoder"])

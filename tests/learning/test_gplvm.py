@@ -213,7 +213,9 @@ def test_train_imfo_forwards_every_steps_loss_to_a_callback_that_takes_them(lear
 
     for callback in (with_losses, plain):
         with pytest.raises(Enough):
-            train_imfo(subset, seed=0, num_steps=30, num_inducing=20, callback=callback)
+            # the joint fit reports in chunks; the sector layout (the default here) once
+            train_imfo(subset, seed=0, num_steps=30, num_inducing=20, callback=callback,
+                       rls_latent="joint")
     (stage, steps, total, loss, losses), second = calls
     assert (stage, steps, total) == ("joint", 25, 30)
     assert losses.shape == (25,) and losses[-1] == loss and np.all(np.isfinite(losses))

@@ -256,10 +256,13 @@ def test_wrong_rotation_gives_a_large_error(small_imfo_model, small_record):
     assert worst > 10 * max(plain["E_EF"][k]["mean"] for k in ("L", "N", "H"))
 
 
-def test_shuffled_latents_give_a_large_error(small_imfo_model):
+def test_shuffled_latents_give_a_large_error(small_joint_model):
     from imfo_runtime.learning.evaluation import evaluate_model
 
-    model = small_imfo_model
+    # the joint layout's projection refines on the human GPLVM's latents, so permuting them
+    # breaks it; the sector layout (the default) projects through its back-constraint and
+    # never reads them (its shuffled-latents losses: bench/correspondence.py, README)
+    model = small_joint_model
     order = np.random.default_rng(0).permutation(len(model.hls))
     hls_model = model.hls_model._replace(latent=model.hls_model.latent[order])
     broken = dataclasses.replace(model, hls_model=hls_model)

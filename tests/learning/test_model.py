@@ -25,10 +25,13 @@ from imfo_runtime.learning.reproduction import reproduce
 from imfo_runtime.learning.serialization import HEADER_KEY, read_archive, write_archive
 
 
-def test_training_report_and_joint_layout(small_imfo_model):
+def test_training_report_and_default_layout(small_imfo_model):
     model = small_imfo_model
     report = model.report
-    assert report["rls_latent"] == "joint" and report["frames"] == 3000
+    # the default, "auto", trains the sector layout on a set of three speed classes (issue 30)
+    assert report["rls_latent"] == "sector" and report["frames"] == 3000
+    assert report["rls_latent_auto"] == "3 speed classes, 3000 frames"
+    assert model.sector_layout is not None and model.projection.method == "sector"
     # One shared latent: G_T is the identity, not a reflection.
     np.testing.assert_allclose(model.association.rotation, np.eye(2), atol=1e-9)
     assert report["association_residual_rms"] < 1e-9 and not report["association_reflected"]
@@ -231,6 +234,13 @@ def test_project_human_keeps_recent_projections(small_imfo_model, learning_demos
         return real(*args, **kwargs)
 
     monkeypatch.setattr(model_module, "project_trajectory", counted)
+    real_sector = model_module.sector_latent
+
+    def counted_sector(*args, **kwargs):  # the default (sector) model's one-step projection
+        calls.append(1)
+        return real_sector(*args, **kwargs)
+
+    monkeypatch.setattr(model_module, "sector_latent", counted_sector)
     first_has, second_has = learning_demos[0].has, learning_demos[1].has
     first = model.project_human(first_has)
     again = model.project_human(first_has.copy())
@@ -250,3 +260,30 @@ def test_project_human_keeps_recent_projections(small_imfo_model, learning_demos
     fresh = dataclasses.replace(model, projection=model.projection._replace(iterations=0))
     fresh.project_human(first_has)
     assert len(calls) == 5  # another projection config: another memo
+
+
+def test_auto_layout_is_sector_where_the_set_can_be_laid_out_else_joint(learning_demos):
+    """The default layout ("auto"): sector on >= 2 speed classes and enough frames, else joint
+    (what an explicit "sector" refuses); the report says which and why."""
+    from imfo_runtime.demos.schema import DemoSet
+    from imfo_runtime.learning.model import DEFAULT_LATENT, choose_latent
+
+    assert DEFAULT_LATENT == "auto"
+    assert choose_latent(learning_demos) == ("sector", "3 speed classes, 3000 frames")
+    meta = dict(learning_demos.meta)
+    one_speed = DemoSet(tuple(a for a in learning_demos.actions if a.speed == "low"), meta)
+    assert choose_latent(one_speed) == ("joint", "speed classes ['low']: sector needs at least 2")
+    two = DemoSet((next(a for a in learning_demos.actions if a.speed == "normal"),
+                   next(a for a in learning_demos.actions if a.speed == "high")), meta)
+    assert {a.speed for a in two.actions} == {"normal", "high"}
+    assert choose_latent(two) == ("joint", "200 frames: sector needs at least 300")
+    assert choose_latent(learning_demos, trainer="algorithm1")[0] == "joint"
+    assert choose_latent(learning_demos, latent_dim=3)[0] == "joint"
+    assert choose_latent(learning_demos, duration_columns=0)[0] == "joint"
+    model = train_imfo(one_speed, seed=0, num_steps=20, num_inducing=20, inverse_samples=100,
+                       inverse_heldout=20)
+    assert model.report["rls_latent"] == "joint" and model.sector_layout is None
+    assert model.report["rls_latent_auto"] == "speed classes ['low']: sector needs at least 2"
+    explicit = train_imfo(one_speed, seed=0, num_steps=20, num_inducing=20, inverse_samples=100,
+                          inverse_heldout=20, rls_latent="joint")
+    assert "rls_latent_auto" not in explicit.report

@@ -75,7 +75,10 @@ def mixed(imported):
                  str(train), "--test", str(test)]) == 0
     assert main(["demos", "merge", str(DEMOS), str(train), "--out", str(merged)]) == 0
     demos = load_demos(merged)
-    model = train_imfo(demos, seed=0, trainer="sparse", num_steps=80, num_inducing=60,
+    # the default layout (sector here) at its own 300 steps: at 80 (this fixture's steps with
+    # the joint layout) the blend of a held-out real reach needed 1.08 x the JACO's
+    # acceleration limit at the human's 4.45 s
+    model = train_imfo(demos, seed=0, trainer="sparse", num_steps=300, num_inducing=60,
                        inverse_samples=300, inverse_heldout=60)
     return model, demos, load_demos(test)
 
