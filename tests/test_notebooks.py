@@ -77,11 +77,11 @@ reloaded = load_model(saved)
 assert reloaded.hls.shape == trainer.model.hls.shape == (sum(a.frames for a in demos), 2)
 # issue 29: Train saved into notebooks/out/ at once, said where beside the button, made it current
 from workbench.model_files import current_model
-assert saved.name == "model_sparse_150steps_seed0.npz" and saved.parent == Path(OUT_DIR)
+assert saved.name == "model_sparse_300steps_seed0.npz" and saved.parent == Path(OUT_DIR)
 assert str(saved) in trainer.save_note.text and current_model(OUT_DIR) == saved
 assert trainer.picker.header_line().startswith(f"model: {saved.name}, trained ")
 assert "on demos.npz (30 actions) sha256 " in trainer.picker.header_line()
-assert "sparse, 150 steps, teacher retarget" in trainer.picker.header_line()
+assert "sparse, 300 steps, teacher retarget" in trainer.picker.header_line()
 assert "download='table_I_run1.csv'" in trainer.table_downloads.value
 assert "download='latent.png'" in trainer.latent_view.downloads.value
 # issue 30: Fig. 5's claims measured under the latent plot, with their verdicts and downloads
@@ -91,9 +91,9 @@ assert figures.rows[0]["HLS"] == round(figures.record["silhouette"]["hls"]["spee
 assert "claims fail on this model" in figures.status.value or \
     figures.status.value == "every claim holds"
 assert "download='latent_space_figures.csv'" in figures.downloads.value
-trainer.num_steps.value = 300  # a changed setting marks the results stale
-assert trainer.stale.stale and "steps 150 -> 300" in trainer.stale.reason
-trainer.num_steps.value = 150
+trainer.num_steps.value = 600  # a changed setting marks the results stale
+assert trainer.stale.stale and "steps 300 -> 600" in trainer.stale.reason
+trainer.num_steps.value = 300
 assert not trainer.stale.stale
 print("ok:", trainer.status.value, "| speed accuracy", trainer.metrics["speed_accuracy"])
 """,

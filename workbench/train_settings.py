@@ -66,8 +66,10 @@ class TrainSettings:
 # Small settings for the notebooks (02 trains with them, 04 and 05 reuse or retrain that model):
 # about half a minute on two quiet cores. The paper's figures want more steps and M = 50.
 # 100 inducing points, not fewer: with the duration column, 40-60 points gave models whose
-# reproductions missed the tray scenario's grasps (measured with 150-300 steps).
-NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=150, num_inducing=100,
+# reproductions missed the tray scenario's grasps (measured with 150-300 steps). 300 steps, the
+# default layout's (sector, issue 30) own: at 150 its G_T(HLS) decoded held-out actions 47.5 mm
+# from the truth (imfo evaluate's robot_decoding allows 40), at 300 32.0 mm (seed 0).
+NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=300, num_inducing=100,
                                   inverse_samples=500, inverse_heldout=100, eval_perturbations=2)
 
 
