@@ -158,10 +158,12 @@ def back_constraint_latent(constraint: BackConstraint,
     check_finite_rows(values, name="inputs")
     scaled = (values - constraint.input_mean) / constraint.input_std
     centres = np.asarray(constraint.centres)
+    # einsum, not BLAS: numpy's OpenBLAS splits a product differently when two evaluation
+    # threads call it at once, which moved figures at round-off between 1 and 2 workers
     squared = (np.sum(scaled**2, 1)[:, None] + np.sum(centres**2, 1)[None, :]
-               - 2.0 * scaled @ centres.T)
+               - 2.0 * np.einsum("tf,pf->tp", scaled, centres))
     kernel = np.exp(-0.5 * np.maximum(squared, 0.0) / float(constraint.width) ** 2)
-    return kernel @ np.asarray(constraint.weights)
+    return np.einsum("tp,pq->tq", kernel, np.asarray(constraint.weights))
 
 
 def back_constraint_to_arrays(constraint: BackConstraint) -> dict[str, np.ndarray]:
