@@ -50,6 +50,27 @@ def _openblas() -> ctypes.CDLL | None:
     return None
 
 
+@cache
+def _numpy_openblas() -> ctypes.CDLL | None:
+    """numpy's own OpenBLAS (``libscipy_openblas64_``), which numpy's ``@`` calls into."""
+    import numpy  # noqa: F401  (loads numpy's OpenBLAS)
+
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            paths = {line.split()[-1] for line in maps if "libscipy_openblas64" in line}
+    except OSError:
+        return None
+    for path in sorted(paths):
+        try:
+            library = ctypes.CDLL(path)
+            library.scipy_openblas_get_num_threads64_.restype = ctypes.c_int
+            library.scipy_openblas_set_num_threads64_.argtypes = [ctypes.c_int]
+        except (OSError, AttributeError):
+            continue
+        return library
+    return None
+
+
 def all_cores() -> int:
     """Cores this process may run on."""
     try:
@@ -79,14 +100,19 @@ def blas_threads(count: int) -> Iterator[None]:
 
 @contextlib.contextmanager
 def pinned_blas_threads(count: int) -> Iterator[None]:
-    """Hold scipy's OpenBLAS at `count` threads for the block, in every thread: each
+    """Hold scipy's (and numpy's) OpenBLAS at `count` threads for the block, in every thread: each
     `blas_threads` scope opened meanwhile (by this or another thread) changes nothing."""
-    library = _openblas()
+    library, numpy_library = _openblas(), _numpy_openblas()
     with _PIN_LOCK:
         outermost = _pins[0] == 0
         if library is not None and outermost:
             previous = library.scipy_openblas_get_num_threads()
             library.scipy_openblas_set_num_threads(count)
+        # numpy's copy too: its products (the sector layout's decoder, distances) split their
+        # work by the threads free at the call, so two evaluation threads moved the last bits
+        if numpy_library is not None and outermost:
+            numpy_previous = numpy_library.scipy_openblas_get_num_threads64_()
+            numpy_library.scipy_openblas_set_num_threads64_(count)
         _pins[0] += 1
     try:
         yield
@@ -95,3 +121,5 @@ def pinned_blas_threads(count: int) -> Iterator[None]:
             _pins[0] -= 1
             if library is not None and outermost:
                 library.scipy_openblas_set_num_threads(previous)
+            if numpy_library is not None and outermost:
+                numpy_library.scipy_openblas_set_num_threads64_(numpy_previous)
