@@ -78,7 +78,9 @@ def fit_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[
 
     Layout "auto" is resolved on ``demos`` (as `train_imfo` will); without them it is taken
     for "sector" when ``frames`` reach the layout's centres and the trainer has a sector form."""
-    from imfo_runtime.learning.gplvm import SectorLayoutConfig, planned_steps
+    import dataclasses
+
+    from imfo_runtime.learning.gplvm import SectorLayoutConfig, planned_sector_steps, planned_steps
     from imfo_runtime.learning.model import choose_latent
 
     def steps(*, warm: bool = False) -> int:
@@ -92,8 +94,10 @@ def fit_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[
         else:
             layout = ("sector" if settings.trainer != "algorithm1"
                       and frames >= SectorLayoutConfig().centres else "joint")
-    if layout == "sector":  # one joint fit whose callback reports its steps once, at the end
-        return [Stage("joint", _FIT_LABELS["sector"], total=settings.num_steps)]
+    if layout == "sector":  # the layout's steps, then its decoder's, reported chunk by chunk
+        config = dataclasses.replace(SectorLayoutConfig(), steps=int(settings.num_steps))
+        return [Stage("joint", _FIT_LABELS["sector"],
+                      total=planned_sector_steps(config, exact=settings.trainer == "exact"))]
     if layout == "joint":
         return [Stage("joint", _FIT_LABELS["joint"], total=steps())]
     return [Stage("hls", _FIT_LABELS["hls"], total=steps()),

@@ -96,6 +96,7 @@ from imfo_runtime.learning.gplvm.sector_layout import (
     SectorLayout,
     SectorLayoutConfig,
     fit_sector_gplvm,
+    planned_sector_steps,
     sector_latent,
     sector_layout_from_arrays,
     sector_layout_to_arrays,
@@ -505,9 +506,9 @@ def train_imfo(demos: Any, *, seed: int = 0,
             of the fits; stage is "joint", "hls" or "rls". One that takes a keyword ``losses``
             (or ``**kwargs``) also gets ``losses=``, the chunk's per-step losses ((k,) array,
             the last one ``loss``), so a live curve can show every step.
-        stop_requested: asked while a fit runs (`fit_gplvm`'s); True stops it within ~20 ms at
-            the last chunk reported (the notebook's Stop: a later fit then runs no step; the
-            back-constrained layout stops through ``callback`` only).
+        stop_requested: asked while a fit runs (`fit_gplvm`'s, the sector layout's); True stops
+            it within ~20 ms at the last chunk reported (the notebook's Stop: a later fit then
+            runs no step; the "bc" layout reports once, at the end, and cannot be stopped).
         source: the demonstrations' file, recorded in the model's ``training`` (None: made in
             memory).
 
@@ -584,12 +585,20 @@ def train_imfo(demos: Any, *, seed: int = 0,
         sector_config = sector_layout or SectorLayoutConfig()
         if num_steps is not None:
             sector_config = dataclasses.replace(sector_config, steps=int(num_steps))
+        sector_total = planned_sector_steps(sector_config, exact=trainer == "exact")
+
+        def on_sector_chunk(steps: int, loss: float, *, losses: np.ndarray) -> bool:
+            # the layout's and then the decoder's chunks, one stage to the workbench's curve
+            if callback is None:
+                return False
+            if with_losses:
+                return bool(callback("joint", steps, sector_total, loss, losses=losses))
+            return bool(callback("joint", steps, sector_total, loss))
         fits["joint"], layout = fit_sector_gplvm(
             np.hstack([has, ras]), sector_codes=_sector_codes(speeds, demos),
             boundaries=_sector_boundaries(demos), config=sector_config,
-            num_inducing=num_inducing, exact=trainer == "exact", seed=seed)
-        if callback is not None:
-            callback("joint", sector_config.steps, sector_config.steps, fits["joint"].final_loss)
+            num_inducing=num_inducing, exact=trainer == "exact", seed=seed,
+            callback=on_sector_chunk, stop_requested=stop_requested)
         if projection is None:
             projection = ProjectionConfig(method="sector")
     elif rls_latent == "joint":

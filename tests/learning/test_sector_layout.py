@@ -166,6 +166,48 @@ def test_the_decoder_is_fitted_again_on_the_fixed_latents(fitted):
     assert fit.final_loss == pytest.approx(bound(fit.model), rel=1e-6)  # the refit is the last
 
 
+def test_the_fit_reports_every_chunk_and_runs_exactly_its_steps(fitted, monkeypatch):
+    """Progress after every CHUNK_STEPS steps, counted across the layout's and the decoder's fit
+    (60 + 30 steps: chunks end at 25, 50, 60, then 85, 90); the last chunk's extra steps change
+    nothing: the same model as one chunk of each fit's exact length."""
+    import imfo_runtime.learning.gplvm.sector_layout as sector_module
+
+    y, codes, _, fit, _ = fitted
+    reports = []
+
+    def callback(steps, loss, *, losses):
+        reports.append((steps, len(losses)))
+        assert loss == losses[-1]
+        return False
+
+    chunked, _ = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                  config=SectorLayoutConfig(**TINY), num_inducing=30, seed=0,
+                                  callback=callback)
+    assert sector_module.CHUNK_STEPS == 25
+    assert reports == [(25, 25), (50, 25), (60, 10), (85, 25), (90, 5)]
+    np.testing.assert_array_equal(chunked.loss_history, fit.loss_history)  # callback changes nothing
+    monkeypatch.setattr(sector_module, "CHUNK_STEPS", 60)  # the layout's 60 steps in one chunk
+    whole, _ = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                config=SectorLayoutConfig(**{**TINY, "decoder_steps": 60}),
+                                num_inducing=30, seed=0)
+    np.testing.assert_allclose(np.asarray(whole.model.latent), np.asarray(fit.model.latent),
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(whole.loss_history[:61], fit.loss_history[:61], rtol=1e-9)
+
+
+def test_a_stop_ends_the_layout_fit_at_its_chunk_and_skips_the_decoder(fitted):
+    y, codes, _, _, _ = fitted
+    stopped, _ = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                  config=SectorLayoutConfig(**TINY), num_inducing=30, seed=0,
+                                  callback=lambda steps, loss: steps >= 25)
+    assert stopped.stopped_early and stopped.steps == 25
+    assert stopped.loss_history.shape == (26,) and np.shape(stopped.model.inducing) == (30, 2)
+    never, _ = fit_sector_gplvm(y, sector_codes=codes, boundaries=np.array([7.0, 14.0]),
+                                config=SectorLayoutConfig(**TINY), num_inducing=30, seed=0,
+                                stop_requested=lambda: True)
+    assert never.stopped_early and never.steps == 0 and never.loss_history.shape == (1,)
+
+
 @pytest.mark.parametrize(("field", "value", "message"), [
     ("width", 0.0, "width: value 0.0 is not a number > 0"),
     ("width", -1.0, "width: value -1.0 is not a number > 0"),
@@ -236,9 +278,26 @@ def test_sector_layout_projects_in_one_step_and_round_trips(nine, sector_model, 
     path = save_model(model, tmp_path / "sector.npz")
     loaded = load_model(path)
     np.testing.assert_array_equal(loaded.project_human(action.has), projected)
+    reports = []  # the workbench's live curve: every chunk of the layout's and decoder's fit
     again = train_imfo(nine, seed=0, rls_latent="sector", sector_layout=config, num_inducing=30,
-                       inverse_samples=100, inverse_heldout=20)
+                       inverse_samples=100, inverse_heldout=20,
+                       callback=lambda stage, steps, total, loss: reports.append(
+                           (stage, steps, total)))
+    assert reports == [("joint", s, 90) for s in (25, 50, 60, 85, 90)]
     assert save_model(again, tmp_path / "again.npz").read_bytes() == path.read_bytes()
+
+
+def test_a_stop_ends_a_sector_training_at_its_chunk(nine):
+    """The workbench's Stop reaches inside the sector fit: the model is the one of the steps
+    done, marked stopped, without the decoder's fit."""
+    from imfo_runtime.learning.model import train_imfo
+
+    reports = []
+    model = train_imfo(nine, seed=0, rls_latent="sector", sector_layout=SectorLayoutConfig(**TINY),
+                       num_inducing=30, inverse_samples=100, inverse_heldout=20,
+                       callback=lambda stage, steps, total, loss: reports.append(steps) or True)
+    assert reports == [25]
+    assert model.report["stopped_early"] is True and np.shape(model.rls_model.inducing) == (30, 2)
 
 
 def test_sector_layout_refuses_what_it_cannot_hold(nine, sector_model):

@@ -644,7 +644,8 @@ def test_a_stopped_model_never_replaces_the_finished_one_of_the_same_settings(
 
 def test_the_default_layout_is_auto_and_its_fit_stage_follows_the_demonstrations(learning_demos):
     """TrainSettings' default layout is "auto" (issue 30): one sector fit on a set it can lay
-    out (reported once, num_steps), the joint fit's planned steps on one speed class."""
+    out (num_steps, then the decoder's 100, reported chunk by chunk; an exact decoder is not
+    fitted again), the joint fit's planned steps on one speed class."""
     from imfo_runtime.demos.schema import DemoSet
     from imfo_runtime.learning.gplvm import planned_steps
     from workbench.train_settings import LAYOUTS, TrainSettings, fit_stages
@@ -653,7 +654,9 @@ def test_the_default_layout_is_auto_and_its_fit_stage_follows_the_demonstrations
     assert settings.rls_latent == "auto" and settings.train_kwargs()["rls_latent"] == "auto"
     assert {"auto", "joint", "sector"} <= set(LAYOUTS)
     (stage,) = fit_stages(settings, 3000, learning_demos)
-    assert stage.key == "joint" and stage.total == 40 and "sector" in stage.label
+    assert stage.key == "joint" and stage.total == 40 + 100 and "sector" in stage.label
+    (stage,) = fit_stages(TrainSettings(num_steps=40, trainer="exact"), 3000, learning_demos)
+    assert stage.total == 40
     one = DemoSet(tuple(a for a in learning_demos.actions if a.speed == "low"),
                   dict(learning_demos.meta))
     (stage,) = fit_stages(settings, 1000, one)

@@ -33,6 +33,7 @@ phase, never across sectors (:func:`sector_prefix_costs`).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -52,10 +53,16 @@ from imfo_runtime.learning.gplvm.back_constraint import (
     rbf_design,
 )
 from imfo_runtime.learning.gplvm.blas import blas_threads
-from imfo_runtime.learning.gplvm.fit import GPLVMFit, check_finite_rows, pca_latent
+from imfo_runtime.learning.gplvm.fit import (
+    GPLVMFit,
+    ProgressCallback,
+    check_finite_rows,
+    pca_latent,
+)
 from imfo_runtime.learning.gplvm.kernel import KernelParams, init_kernel_params
 from imfo_runtime.learning.gplvm.model import build_gplvm
 from imfo_runtime.learning.gplvm.objectives import GPLVMParams, sparse_negative_bound
+from imfo_runtime.learning.gplvm.trainers import Trainer, run_chunks
 from imfo_runtime.precision import require_float64
 
 __all__ = [
@@ -64,6 +71,7 @@ __all__ = [
     "SectorLayoutConfig",
     "fit_sector_gplvm",
     "layout_inputs",
+    "planned_sector_steps",
     "refit_decoder",
     "sector_prefix_costs",
     "sector_latent",
@@ -78,6 +86,9 @@ shoulder and elbow columns are left out: they carry per-demonstration offsets (5
 differ between one action's speeds, which would place its three versions apart."""
 _HAS_TIME = 10
 _DURATION = 11
+CHUNK_STEPS = 25
+"""Adam steps per jitted chunk of a sector fit: how often its progress callback is called and its
+stop request asked (the workbench's live loss curve and Stop)."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +134,13 @@ class SectorLayoutConfig:
             positive=("width", "radius", "spread", "phase_weight", "learning_rate", "ridge"),
             integers=(("centres", 2), ("steps", 0), ("decoder_inducing", 0),
                       ("decoder_steps", 1)))
+
+
+def planned_sector_steps(config: SectorLayoutConfig, *, exact: bool = False) -> int:
+    """Steps a sector fit's progress callback counts to: the layout's, then the decoder's where
+    it is fitted again (not for an exact decoder, nor with ``decoder_inducing`` 0)."""
+    refit = not exact and config.decoder_inducing > 0
+    return config.steps + (config.decoder_steps if refit else 0)
 
 
 class SectorLayout(NamedTuple):
@@ -298,9 +316,45 @@ def _objective(params: _Trainable, arrays: tuple[Array, ...], spread: float,
     return value + 0.5 * jnp.sum(z**2) / spread**2
 
 
+def _adam_trainer(objective: Callable[[Any, Any], Array], *, name: str, learning_rate: float,
+                  steps: int, alpha: float) -> Trainer:
+    """Adam on ``objective(params, targets)`` with a cosine-decayed rate over exactly ``steps``
+    steps, run `CHUNK_STEPS` at a time (the targets an argument, not a constant of the jitted
+    chunk: large constants made compiling the sector fit take as long as running it).
+
+    ``run_chunks`` runs whole chunks; the steps of the last chunk past ``steps`` leave the
+    parameters and the optimiser state as they are, so a fit of any length is the same fit.
+    """
+    optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=alpha))
+
+    def init(params: Any, _targets: Any) -> tuple[Any, Any, Array]:
+        return params, optimiser.init(params), jnp.zeros((), dtype=jnp.int32)
+
+    @jax.jit
+    def run_chunk(state: tuple[Any, Any, Array], targets: Any
+                  ) -> tuple[tuple[Any, Any, Array], Array, Array]:
+        def step(carry: tuple[Any, Any, Array], _: None) -> tuple[tuple[Any, Any, Array], Array]:
+            current, opt_state, count = carry
+            value, grad = jax.value_and_grad(objective)(current, targets)
+            updates, next_state = optimiser.update(grad, opt_state, current)
+            active = count < steps
+
+            def kept(new: Any, old: Any) -> Any:
+                return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, old)
+            return (kept(optax.apply_updates(current, updates), current),
+                    kept(next_state, opt_state), count + active.astype(jnp.int32)), value
+
+        state, values = jax.lax.scan(step, state, None, length=CHUNK_STEPS)
+        return state, values, jnp.ones((CHUNK_STEPS,), dtype=jnp.int32)
+
+    return Trainer(name, CHUNK_STEPS, init, run_chunk, lambda state: state[0])
+
+
 def refit_decoder(latent: Float[Array, "N 2"], data: Float[Array, "N D"], *,
                   kernel: KernelParams, inducing: Float[Array, "M 2"], steps: int,
-                  learning_rate: float = 0.02) -> tuple[KernelParams, Array, Array]:
+                  learning_rate: float = 0.02, callback: ProgressCallback | None = None,
+                  offset: int = 0, stop_requested: Callable[[], bool] | None = None,
+                  ) -> tuple[KernelParams, Array, Array, bool]:
     """Fit a sparse decoder's kernel and inducing points to fixed latents (negative Titsias bound,
     Adam with a cosine-decayed rate).
 
@@ -311,29 +365,25 @@ def refit_decoder(latent: Float[Array, "N 2"], data: Float[Array, "N D"], *,
         inducing: (M, 2) the start inducing points.
         steps: Adam steps (>= 1).
         learning_rate: Adam's initial rate.
+        callback: ``callback(steps_done, loss[, losses=])`` after every `CHUNK_STEPS` steps
+            (``run_chunks``' convention); True stops.
+        offset: steps done before this fit (added to ``steps_done``).
+        stop_requested: polled while a chunk computes; True stops.
 
     Returns:
-        (kernel, inducing points, (steps + 1,) the bound before each step and after the last).
+        (kernel, inducing points, the bound before each step run and after the last, whether
+        the callback or ``stop_requested`` stopped the fit).
     """
-    optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
+    def loss(decoder: tuple[KernelParams, Array], fixed: tuple[Array, Array]) -> Array:
+        return sparse_negative_bound(GPLVMParams(fixed[0], *decoder), fixed[1])
 
-    def loss(decoder: tuple[KernelParams, Array]) -> Array:
-        return sparse_negative_bound(GPLVMParams(latent, *decoder), data)
-
-    @jax.jit
-    def run(decoder: tuple[KernelParams, Array]) -> tuple[tuple[KernelParams, Array], Array]:
-        def step(carry: tuple[Any, Any], _: None) -> tuple[tuple[Any, Any], Array]:
-            current, state = carry
-            value, grad = jax.value_and_grad(loss)(current)
-            updates, state = optimiser.update(grad, state, current)
-            return (optax.apply_updates(current, updates), state), value
-
-        (final, _), values = jax.lax.scan(step, (decoder, optimiser.init(decoder)), None,
-                                          length=steps)
-        return final, jnp.append(values, loss(final))
-
-    (kernel_out, inducing_out), history = run((kernel, inducing))
-    return kernel_out, inducing_out, history
+    trainer = _adam_trainer(loss, name="sector-decoder", learning_rate=learning_rate,
+                            steps=steps, alpha=0.05)
+    (kernel_out, inducing_out), _, values, _, _, stopped = run_chunks(
+        trainer, (kernel, inducing), (latent, data), num_steps=steps, callback=callback, offset=offset,
+        stop_requested=stop_requested)
+    history = np.append(values, float(jax.jit(loss)((kernel_out, inducing_out), (latent, data))))
+    return kernel_out, inducing_out, jnp.asarray(history), stopped
 
 
 @blas_threads(1)
@@ -346,6 +396,8 @@ def fit_sector_gplvm(
     num_inducing: int = 100,
     exact: bool = False,
     seed: int = 0,
+    callback: ProgressCallback | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> tuple[GPLVMFit, SectorLayout]:
     """Fit a sector-layout GPLVM (2-D latents; sparse Titsias bound, Adam).
 
@@ -359,6 +411,12 @@ def fit_sector_gplvm(
         exact: build the exact GP decoder on the trained latents instead of the sparse one (the
             fit itself uses the sparse bound, as :func:`~.back_constraint.fit_back_constrained`).
         seed: chooses the centres and the inducing points; same seed, same model.
+        callback: ``callback(steps_done, loss[, losses=])`` after every `CHUNK_STEPS` steps of the
+            layout fit and then of the decoder's, steps counted across both (``config.steps`` +
+            ``config.decoder_steps`` where the decoder is fitted again); True stops.
+        stop_requested: polled while a chunk computes (``run_chunks``); True stops within
+            ``STOP_POLL_S``. A stopped fit keeps the parameters of its last finished chunk and
+            skips the decoder's fit (``stopped_early``).
 
     Returns:
         (the fit, its model's latents the rolled layout at the training rows, its loss history
@@ -406,43 +464,37 @@ def fit_sector_gplvm(
                            jnp.asarray(latent0[inducing_rows]))
     arrays = (jnp.asarray(design), jnp.asarray(data), jnp.asarray(row_angles))
     spread, radius = float(config.spread), float(config.radius)
-    optimiser = optax.adam(optax.cosine_decay_schedule(config.learning_rate,
-                                                       max(config.steps, 1), alpha=0.02))
+    def objective(params: _Trainable, targets: tuple[Array, ...]) -> Array:
+        return _objective(params, targets, spread, radius)
 
-    @jax.jit
-    def run(params: _Trainable, arrays: tuple[Array, ...]) -> tuple[_Trainable, Array]:
-        def step(carry: tuple[_Trainable, Any], _: None) -> tuple[tuple[_Trainable, Any], Array]:
-            current, state = carry
-            value, grad = jax.value_and_grad(_objective)(current, arrays, spread, radius)
-            updates, state = optimiser.update(grad, state, current)
-            return (optax.apply_updates(current, updates), state), value
-
-        (final, _), values = jax.lax.scan(step, (params, optimiser.init(params)), None,
-                                          length=config.steps)
-        return final, jnp.append(values, _objective(final, arrays, spread, radius))
-
-    final, history = run(trainable, arrays)
+    trainer = _adam_trainer(objective, name="sector-layout", learning_rate=config.learning_rate,
+                            steps=config.steps, alpha=0.02)
+    final, _, values, _, _, stopped = run_chunks(
+        trainer, trainable, arrays, num_steps=config.steps, callback=callback, offset=0,
+        stop_requested=stop_requested)
+    history = jnp.asarray(np.append(values, float(jax.jit(objective)(final, arrays))))
     constraint = BackConstraint(centres=centres, weights=np.asarray(final.weights),
                                 input_mean=input_mean, input_std=input_std,
                                 width=np.asarray(float(config.width)))
     layout = SectorLayout(constraint, angles, limits, np.asarray(radius))
     latent = jnp.asarray(_rolled(design @ np.asarray(final.weights), row_angles, radius, np))
     kernel, inducing = final.kernel, final.inducing
-    evaluations = config.steps + 1
-    if not exact and config.decoder_inducing > 0:
+    evaluations = len(values) + 1
+    if not exact and config.decoder_inducing > 0 and not stopped:
         decoder_rows = np.sort(rng.choice(raw.shape[0], size=min(config.decoder_inducing,
                                                                  raw.shape[0]), replace=False))
-        kernel, inducing, decoder_history = refit_decoder(
+        kernel, inducing, decoder_history, stopped = refit_decoder(
             latent, jnp.asarray(data), kernel=kernel, inducing=latent[decoder_rows],
-            steps=config.decoder_steps)
+            steps=config.decoder_steps, callback=callback, offset=config.steps,
+            stop_requested=stop_requested)
         history = jnp.concatenate([history, decoder_history])
-        evaluations += config.decoder_steps + 1
+        evaluations += len(decoder_history)
     params = GPLVMParams(latent, kernel, None if exact else inducing)
     model = build_gplvm(params, jnp.asarray(data), data_mean=mean, data_std=std)
     history_np = np.asarray(history)
     fit = GPLVMFit(model=model, loss_history=history_np,
                    trainer="exact-sector" if exact else "sparse-sector",
-                   seconds=time.perf_counter() - started, steps=config.steps,
+                   seconds=time.perf_counter() - started, steps=len(values),
                    evaluations=evaluations, final_loss=float(history_np[-1]),
-                   stopped_early=False)
+                   stopped_early=stopped)
     return fit, layout

@@ -414,7 +414,7 @@ def _chunk_unless_stopped(trainer: Trainer, state: Any, targets: Any,
     return outcome[0]
 
 
-def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int,
+def run_chunks(trainer: Trainer, params: Any, targets, *, num_steps: int,
                callback: Callable[..., bool | None] | None, offset: int,
                stop_requested: Callable[[], bool] | None = None):
     """Run ``num_steps`` trainer steps chunk by chunk, reporting each chunk to ``callback``.
@@ -424,9 +424,9 @@ def run_chunks(trainer: Trainer, params: GPLVMParams, targets, *, num_steps: int
     trip is once per chunk.
 
     Args:
-        trainer: from `make_trainer`.
-        params: the start.
-        targets: (N, D) standardised data or `PaddedTargets`.
+        trainer: from `make_trainer` (or any `Trainer`, e.g. the sector layout's).
+        params: the start (the trainer's parameter pytree: `GPLVMParams` for `make_trainer`'s).
+        targets: (N, D) standardised data or `PaddedTargets` (whatever the trainer's chunk takes).
         num_steps: steps to run (the last chunk's extra steps are discarded).
         callback: progress callback, or None; returning True stops.
         offset: steps done in earlier stages (added to ``steps_done``).
