@@ -24,8 +24,9 @@ def test_train_writes_a_loadable_model_with_progress(tmp_path, capsys):
     # the default layout, auto, is sector on the shipped set (three speed classes; issue 30)
     assert report["model"] == str(out) and report["rls_latent"] == "sector"
     assert report["rls_latent_auto"] == "3 speed classes, 3000 frames"
-    # the sector fit reports its steps once, at the end (no warm-up stage)
-    assert "GPLVM joint" in captured.err and "60/60" in captured.err  # tqdm
+    # the sector fit reports every 25 steps: the layout's 60, then the decoder's 100 (tqdm)
+    assert "GPLVM joint" in captured.err
+    assert "25/160" in captured.err and "60/160" in captured.err and "160/160" in captured.err
     assert load_model(out).report["num_steps"] == 60
 
 
