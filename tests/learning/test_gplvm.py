@@ -213,7 +213,8 @@ def test_train_imfo_forwards_every_steps_loss_to_a_callback_that_takes_them(lear
 
     for callback in (with_losses, plain):
         with pytest.raises(Enough):
-            # the joint fit reports in chunks; the sector layout (the default here) once
+            # the joint fit's planned total (30 steps); the sector layout's (the default here)
+            # counts its decoder's steps too (tests/learning/test_sector_layout.py)
             train_imfo(subset, seed=0, num_steps=30, num_inducing=20, callback=callback,
                        rls_latent="joint")
     (stage, steps, total, loss, losses), second = calls
