@@ -549,10 +549,8 @@ def train_imfo(demos: Any, *, seed: int = 0,
     started = time.perf_counter()
     with_losses = accepts_losses(callback)
 
-    def fit(stage: str, data: np.ndarray, stage_seed: int,
-            init_model: GPLVM | None = None) -> GPLVMFit:
-        stage_total = planned_steps(len(data), trainer=trainer, num_steps=num_steps)
-
+    def stage_progress(stage: str, stage_total: int) -> Callable[..., bool]:
+        """A fit's chunk callback that reports as ``stage`` of ``stage_total`` steps."""
         def on_chunk(steps: int, loss: float, *, losses: np.ndarray) -> bool:
             # Forward the callback's answer: True stops the fit (the notebook's Stop button);
             # every step's loss to a callback that takes them.
@@ -561,9 +559,15 @@ def train_imfo(demos: Any, *, seed: int = 0,
             if with_losses:
                 return bool(callback(stage, steps, stage_total, loss, losses=losses))
             return bool(callback(stage, steps, stage_total, loss))
+        return on_chunk
+
+    def fit(stage: str, data: np.ndarray, stage_seed: int,
+            init_model: GPLVM | None = None) -> GPLVMFit:
+        stage_total = planned_steps(len(data), trainer=trainer, num_steps=num_steps)
         return fit_gplvm(data, latent_dim=latent_dim, trainer=trainer, num_steps=num_steps,
                          num_inducing=num_inducing, seed=stage_seed, init_model=init_model,
-                         callback=on_chunk, stop_requested=stop_requested)
+                         callback=stage_progress(stage, stage_total),
+                         stop_requested=stop_requested)
 
     fits: dict[str, Any] = {}
     constraint = None
@@ -585,20 +589,13 @@ def train_imfo(demos: Any, *, seed: int = 0,
         sector_config = sector_layout or SectorLayoutConfig()
         if num_steps is not None:
             sector_config = dataclasses.replace(sector_config, steps=int(num_steps))
+        # the layout's and then the decoder's chunks: one stage of the workbench's curve
         sector_total = planned_sector_steps(sector_config, exact=trainer == "exact")
-
-        def on_sector_chunk(steps: int, loss: float, *, losses: np.ndarray) -> bool:
-            # the layout's and then the decoder's chunks, one stage to the workbench's curve
-            if callback is None:
-                return False
-            if with_losses:
-                return bool(callback("joint", steps, sector_total, loss, losses=losses))
-            return bool(callback("joint", steps, sector_total, loss))
         fits["joint"], layout = fit_sector_gplvm(
             np.hstack([has, ras]), sector_codes=_sector_codes(speeds, demos),
             boundaries=_sector_boundaries(demos), config=sector_config,
             num_inducing=num_inducing, exact=trainer == "exact", seed=seed,
-            callback=on_sector_chunk, stop_requested=stop_requested)
+            callback=stage_progress("joint", sector_total), stop_requested=stop_requested)
         if projection is None:
             projection = ProjectionConfig(method="sector")
     elif rls_latent == "joint":
