@@ -76,8 +76,7 @@ NOTEBOOK_SETTINGS = TrainSettings(trainer="sparse", num_steps=300, num_inducing=
 def fit_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[Stage]:
     """The GPLVM fit stage(s) of a training, each with the steps its callback will report.
 
-    Layout "auto" is resolved on ``demos`` (as `train_imfo` will); without them it is taken
-    for "sector" when ``frames`` reach the layout's centres and the trainer has a sector form."""
+    Layout "auto" is resolved on ``demos`` by `choose_latent`, as `train_imfo` will."""
     import dataclasses
 
     from imfo_runtime.learning.gplvm import SectorLayoutConfig, planned_sector_steps, planned_steps
@@ -89,11 +88,9 @@ def fit_stages(settings: TrainSettings, frames: int, demos: Any = None) -> list[
 
     layout = settings.rls_latent
     if layout == "auto":
-        if demos is not None:
-            layout = choose_latent(demos, trainer=settings.trainer)[0]
-        else:
-            layout = ("sector" if settings.trainer != "algorithm1"
-                      and frames >= SectorLayoutConfig().centres else "joint")
+        if demos is None:
+            raise TypeError("fit_stages: layout 'auto' needs the demonstrations (demos=)")
+        layout = choose_latent(demos, trainer=settings.trainer)[0]
     if layout == "sector":  # the layout's steps, then its decoder's, reported chunk by chunk
         config = dataclasses.replace(SectorLayoutConfig(), steps=int(settings.num_steps))
         return [Stage("joint", _FIT_LABELS["sector"],

@@ -13,8 +13,9 @@ see docs/metrics.md and the model report):
   (:func:`choose_latent`: at least 2 speed classes with distinct mean durations, at least the
   layout's ``centres`` frames, latent_dim 2, a duration column, a trainer other than
   "algorithm1"); the model's report keeps the layout chosen (``rls_latent``) and why
-  (``rls_latent_auto``). Measured on the shipped set (README, issue 30): silhouette by speed
-  +0.552 vs -0.014, largest step 4.0x vs 561x the median, 30 % prefix speed 0.861 vs 0.648.
+  (``rls_latent_auto``). Measured on the shipped set (README, issue 30; ``bench/latent.py
+  --models joint sector``, seed 0), sector vs joint: silhouette by speed +0.583 vs -0.018,
+  largest step 4.2x vs 483x the median, 30 % prefix speed 0.861 vs 0.583.
 - "joint": one GPLVM on the paired rows [HAS | RAS] (the shared GPLVM of Shon et al.,
   NIPS 2005, for human-to-robot imitation), split into the human and the robot GPLVM: same
   latents and kernel, each with its own normaliser and decoder. Kinesthetic teaching gives the
@@ -62,7 +63,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, cast
+from typing import Any, Final, Literal, NamedTuple, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -135,7 +136,8 @@ READABLE_MODEL_SCHEMAS = (2, 3)
 SPEED_ORDER = ("low", "normal", "high")
 LATENT_LAYOUTS = ("auto", "joint", "hls", "pca", "bc", "sector")
 """``rls_latent`` values: "auto" picks "sector" or "joint" for the set (:func:`choose_latent`)."""
-DEFAULT_LATENT = "auto"
+DEFAULT_LATENT: Final = "auto"
+"""The default ``rls_latent`` of :func:`train_imfo` (and the CLI's and workbench's)."""
 PROJECTION_METHODS = ("trajectory", "frames", "back_constraint", "sector")
 DURATION_COLUMNS = 1
 PROJECTION_MEMO = 256
@@ -463,7 +465,7 @@ def _reproduction_path(model: IMFOModel, demos: Any, *, seed: int,
 def train_imfo(demos: Any, *, seed: int = 0,
                trainer: Literal["sparse", "exact", "algorithm1"] = "sparse",
                num_steps: int | None = None, num_inducing: int = 100, latent_dim: int = 2,
-               rls_latent: Literal["auto", "joint", "hls", "pca", "bc", "sector"] = "auto",
+               rls_latent: Literal["auto", "joint", "hls", "pca", "bc", "sector"] = DEFAULT_LATENT,
                back_constraint: BackConstraintConfig | None = None,
                sector_layout: SectorLayoutConfig | None = None,
                inverse_samples: int = 2000, inverse_heldout: int = 500,

@@ -663,3 +663,5 @@ def test_the_default_layout_is_auto_and_its_fit_stage_follows_the_demonstrations
     assert stage.key == "joint" and "sector" not in stage.label
     assert stage.total == planned_steps(1000, trainer="sparse", num_steps=40)
     assert "sector" in fit_stages(TrainSettings(rls_latent="sector", num_steps=40), 3000)[0].label
+    with pytest.raises(TypeError, match="layout 'auto' needs the demonstrations"):
+        fit_stages(settings, 3000)  # one rule for auto, choose_latent's, not a guess from frames

@@ -28,26 +28,35 @@ _PIN_LOCK = threading.Lock()
 _pins = [0]  # open pinned_blas_threads scopes (any thread)
 
 
-@cache
-def _openblas() -> ctypes.CDLL | None:
-    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS)
-
+def _loaded_openblas(*, numpy_copy: bool) -> ctypes.CDLL | None:
+    """An OpenBLAS this process has loaded, its thread getter and setter typed: scipy's
+    (``libscipy_openblas``), or numpy's own copy (``libscipy_openblas64_``, symbols suffixed
+    ``64_``); None where none is loaded (or not on Linux)."""
+    suffix = "64_" if numpy_copy else ""
     try:
         with open("/proc/self/maps", encoding="utf-8") as maps:
             paths = {line.split()[-1] for line in maps if "libscipy_openblas" in line}
     except OSError:
         return None
     for path in sorted(paths):
-        if "openblas64" in os.path.basename(path):
-            continue  # numpy's copy; jaxlib's LAPACK goes through scipy's
+        if ("openblas64" in os.path.basename(path)) != numpy_copy:
+            continue  # the other copy (jaxlib's LAPACK goes through scipy's)
         try:
             library = ctypes.CDLL(path)
-            library.scipy_openblas_get_num_threads.restype = ctypes.c_int
-            library.scipy_openblas_set_num_threads.argtypes = [ctypes.c_int]
+            getattr(library, f"scipy_openblas_get_num_threads{suffix}").restype = ctypes.c_int
+            getattr(library, f"scipy_openblas_set_num_threads{suffix}").argtypes = [ctypes.c_int]
         except (OSError, AttributeError):
             continue
         return library
     return None
+
+
+@cache
+def _openblas() -> ctypes.CDLL | None:
+    """scipy's OpenBLAS, which jaxlib's LAPACK calls into."""
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS)
+
+    return _loaded_openblas(numpy_copy=False)
 
 
 @cache
@@ -55,20 +64,7 @@ def _numpy_openblas() -> ctypes.CDLL | None:
     """numpy's own OpenBLAS (``libscipy_openblas64_``), which numpy's ``@`` calls into."""
     import numpy  # noqa: F401  (loads numpy's OpenBLAS)
 
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as maps:
-            paths = {line.split()[-1] for line in maps if "libscipy_openblas64" in line}
-    except OSError:
-        return None
-    for path in sorted(paths):
-        try:
-            library = ctypes.CDLL(path)
-            library.scipy_openblas_get_num_threads64_.restype = ctypes.c_int
-            library.scipy_openblas_set_num_threads64_.argtypes = [ctypes.c_int]
-        except (OSError, AttributeError):
-            continue
-        return library
-    return None
+    return _loaded_openblas(numpy_copy=True)
 
 
 def all_cores() -> int:
