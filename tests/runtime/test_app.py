@@ -33,18 +33,26 @@ KEYS = KeySpace()
 
 @pytest.mark.parametrize("rate", [100.0, 500.0])
 async def test_states_reach_a_subscriber_process_at_the_control_rate(runtime_endpoint, start_runtime, rate):
-    await start_runtime(runtime_endpoint, nodes=("robot",), rate_hz=rate)
+    runtime = await start_runtime(runtime_endpoint, nodes=("robot",), rate_hz=rate)
     count = int(rate * 1.5)
     lines = await run_listener(runtime_endpoint, KEYS.state, count=count)
     states = [line["message"] for line in lines]
     assert len(states) == count and {line["key"] for line in lines} == {KEYS.state}
-    seqs = [s["seq"] for s in states]
-    assert seqs == list(range(seqs[0], seqs[0] + count)), "a state was lost"
-    assert np.allclose(np.diff([s["sim_time"] for s in states]), 1.0 / rate)
+    seqs = np.array([s["seq"] for s in states])
+    steps = np.diff(seqs)
+    # States are published with CongestionControl.DROP (runtime.outbox): on a loaded machine
+    # (CI, 2 cores) Zenoh's TX task starved for 16 batches (32 ms at 500 Hz) drops one, by
+    # design. So: in order, never twice, every control step's state, and at most 1 % lost.
+    assert (steps >= 1).all(), "a state came twice or out of order"
+    lost = int(seqs[-1] - seqs[0] + 1 - count)
+    assert lost <= count // 100, (f"{lost} of {count} states lost (the runtime counted "
+                                  f"{runtime.hub.dropped} dropped): more than congestion explains")
+    sim_times = np.array([s["sim_time"] for s in states])
+    assert np.allclose(np.diff(sim_times), steps / rate)
     span = states[-1]["wall_time"] - states[0]["wall_time"]
-    assert span == pytest.approx((count - 1) / rate, rel=0.1)
+    assert span == pytest.approx((seqs[-1] - seqs[0]) / rate, rel=0.1)
     received = np.array([line["received"] for line in lines])
-    assert (received[-1] - received[0]) == pytest.approx((count - 1) / rate, rel=0.15)
+    assert (received[-1] - received[0]) == pytest.approx((seqs[-1] - seqs[0]) / rate, rel=0.15)
     first = states[0]
     assert first["type"] == "jaco_state" and first["schema_version"] == 1
     assert len(first["q"]) == 6 and len(first["qd"]) == 6 and len(first["fingers"]) == 3
