@@ -42,7 +42,8 @@ async def test_states_reach_a_subscriber_process_at_the_control_rate(runtime_end
     steps = np.diff(seqs)
     # States are published with CongestionControl.DROP (runtime.outbox): on a loaded machine
     # (CI, 2 cores) Zenoh's TX task starved for 16 batches (32 ms at 500 Hz) drops one, by
-    # design. So: in order, never twice, every control step's state, and at most 1 % lost.
+    # design. So: in order, never twice, sim_time one control period per seq step, and at
+    # most 1 % lost.
     assert (steps >= 1).all(), "a state came twice or out of order"
     lost = int(seqs[-1] - seqs[0] + 1 - count)
     assert lost <= count // 100, (f"{lost} of {count} states lost (the runtime counted "
